@@ -1,0 +1,365 @@
+//! Exact accumulation of pixel samples.
+//!
+//! Floating-point addition is not associative, so a film that adds a 7-sample partial sum at
+//! once would differ in its last bits from one that added the samples one by one. Here every
+//! radiance sample is rounded once to a fixed-point integer and all sums are integer sums:
+//! any partition of a pixel's samples into ranges, merged in any order, on any number of
+//! threads or machines, gives the same bits.
+//!
+//! # Range and precision
+//!
+//! A radiance channel value `v` becomes `q = round(v * 2^24)` ([`FIXED_ONE`]), so the
+//! resolution is 2^-24 ~ 6.0e-8 (finer than an f32 ulp at 1.0). Values at or above
+//! [`MAX_RADIANCE`] = 65536 are clamped to it, and the sample is counted in
+//! [`PixelSums::saturated`]; negative values (which a correct integrator never makes) clamp to 0.
+//! A NaN or infinite sample contributes zero radiance in all channels and is counted in
+//! [`PixelSums::invalid`]; it still counts as a sample taken, so no pixel divides 0 by 0.
+//! Sums of `q` are `u64`: 2^24 samples at the clamp value fit; beyond that the sum saturates
+//! at `u64::MAX` (deterministically, and counted). Sums of `q^2` are exact `u128`.
+
+use glam::Vec3A;
+
+/// 1.0 in the fixed-point radiance representation.
+pub const FIXED_ONE: f64 = (1u64 << 24) as f64;
+/// Largest representable radiance channel value; larger samples are clamped.
+pub const MAX_RADIANCE: f32 = 65536.0;
+/// Fixed-point scale of the auxiliary outputs (depth, normal, albedo): 2^-32.
+const AOV_ONE: f64 = 4294967296.0;
+/// Auxiliary values are clamped to +-2^30 (about 1.07e9 scene units of depth).
+const AOV_MAX: f64 = 1073741824.0;
+
+/// The outputs besides radiance that a render may keep.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Aovs {
+    pub depth: bool,
+    pub normal: bool,
+    pub albedo: bool,
+}
+
+impl Aovs {
+    pub fn any(&self) -> bool {
+        self.depth || self.normal || self.albedo
+    }
+    /// Number of scalar channels kept per pixel.
+    pub fn channels(&self) -> usize {
+        self.depth as usize + 3 * self.normal as usize + 3 * self.albedo as usize
+    }
+}
+
+/// What one camera sample produced.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SampleValue {
+    pub radiance: Vec3A,
+    /// Distance along the camera ray to the first hit, 0 on a miss.
+    pub depth: f32,
+    pub normal: Vec3A,
+    pub albedo: Vec3A,
+}
+
+/// Exact sums of one pixel. The fields are the whole state adaptive sampling and merging
+/// need; they are plain integers so they serialise without loss.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct PixelSums {
+    /// Sum of the fixed-point radiance of each channel (saturating).
+    pub sum: [u64; 3],
+    /// Sum of the squared fixed-point radiance of each channel.
+    pub sum_sq: [u128; 3],
+    /// Samples taken, including invalid ones.
+    pub count: u64,
+    /// Samples that were NaN or infinite (counted as zero radiance).
+    pub invalid: u64,
+    /// Samples clamped at [`MAX_RADIANCE`], plus sums that saturated.
+    pub saturated: u64,
+}
+
+impl PixelSums {
+    #[inline]
+    pub fn add_sample(&mut self, v: Vec3A) {
+        self.count += 1;
+        if !v.is_finite() {
+            self.invalid += 1;
+            return;
+        }
+        let mut sat = false;
+        for (c, &x) in [v.x, v.y, v.z].iter().enumerate() {
+            let x = if x >= MAX_RADIANCE {
+                sat = true;
+                MAX_RADIANCE
+            } else {
+                x.max(0.0)
+            };
+            let q = (x as f64 * FIXED_ONE).round() as u64;
+            let (s, o) = self.sum[c].overflowing_add(q);
+            self.sum[c] = if o {
+                sat = true;
+                u64::MAX
+            } else {
+                s
+            };
+            self.sum_sq[c] = self.sum_sq[c].saturating_add(q as u128 * q as u128);
+        }
+        if sat {
+            self.saturated += 1;
+        }
+    }
+
+    /// Adds another partial sum of the same pixel. Commutative and associative.
+    #[inline]
+    pub fn merge(&mut self, o: &PixelSums) {
+        for c in 0..3 {
+            let (s, ov) = self.sum[c].overflowing_add(o.sum[c]);
+            if ov {
+                self.saturated += 1;
+                self.sum[c] = u64::MAX;
+            } else {
+                self.sum[c] = s;
+            }
+            self.sum_sq[c] = self.sum_sq[c].saturating_add(o.sum_sq[c]);
+        }
+        self.count += o.count;
+        self.invalid += o.invalid;
+        self.saturated += o.saturated;
+    }
+
+    /// The pixel's mean radiance. The divisor is the number of samples taken.
+    pub fn mean(&self) -> [f32; 3] {
+        if self.count == 0 {
+            return [0.0; 3];
+        }
+        let n = self.count as f64;
+        self.sum.map(|s| (s as f64 / FIXED_ONE / n) as f32)
+    }
+
+    /// Unbiased sample variance of each channel's radiance.
+    pub fn variance(&self) -> [f64; 3] {
+        if self.count < 2 {
+            return [0.0; 3];
+        }
+        let n = self.count as f64;
+        let mut out = [0.0; 3];
+        for (c, o) in out.iter_mut().enumerate() {
+            let m = self.sum[c] as f64 / FIXED_ONE / n;
+            let m2 = self.sum_sq[c] as f64 / (FIXED_ONE * FIXED_ONE) / n;
+            *o = ((m2 - m * m) * n / (n - 1.0)).max(0.0);
+        }
+        out
+    }
+}
+
+#[inline]
+fn aov_fixed(x: f32) -> i64 {
+    let x = if x.is_finite() { x as f64 } else { 0.0 };
+    (x.clamp(-AOV_MAX, AOV_MAX) * AOV_ONE).round() as i64
+}
+
+/// Sums of a rectangle of pixels, `x0..x0+width` by `y0..y0+height` of the frame.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Film {
+    pub x0: u32,
+    pub y0: u32,
+    pub width: u32,
+    pub height: u32,
+    pub aovs: Aovs,
+    pub pixels: Vec<PixelSums>,
+    /// Per-pixel sums of the auxiliary channels, `aovs.channels()` per pixel, in the order
+    /// depth, normal xyz, albedo rgb (those kept). Exact i128 sums of 2^-32 fixed point.
+    pub aov_sums: Vec<i128>,
+}
+
+impl Film {
+    pub fn new(x0: u32, y0: u32, width: u32, height: u32, aovs: Aovs) -> Self {
+        let n = width as usize * height as usize;
+        Film {
+            x0,
+            y0,
+            width,
+            height,
+            aovs,
+            pixels: vec![PixelSums::default(); n],
+            aov_sums: vec![0; n * aovs.channels()],
+        }
+    }
+
+    #[inline]
+    fn local_index(&self, x: u32, y: u32) -> usize {
+        (y - self.y0) as usize * self.width as usize + (x - self.x0) as usize
+    }
+
+    /// Adds one sample to frame pixel `(x, y)`, which must lie inside this film.
+    #[inline]
+    pub fn add(&mut self, x: u32, y: u32, s: &SampleValue) {
+        let i = self.local_index(x, y);
+        self.pixels[i].add_sample(s.radiance);
+        if self.aovs.any() {
+            let nc = self.aovs.channels();
+            let base = i * nc;
+            let mut k = base;
+            let mut push = |v: f32, k: &mut usize| {
+                self.aov_sums[*k] += aov_fixed(v) as i128;
+                *k += 1;
+            };
+            if self.aovs.depth {
+                push(s.depth, &mut k);
+            }
+            if self.aovs.normal {
+                for v in [s.normal.x, s.normal.y, s.normal.z] {
+                    push(v, &mut k);
+                }
+            }
+            if self.aovs.albedo {
+                for v in [s.albedo.x, s.albedo.y, s.albedo.z] {
+                    push(v, &mut k);
+                }
+            }
+        }
+    }
+
+    /// Merges a film covering a sub-rectangle (or the same rectangle) into this one.
+    /// Exact: the result does not depend on the order of merges.
+    pub fn merge(&mut self, other: &Film) {
+        assert!(
+            other.x0 >= self.x0
+                && other.y0 >= self.y0
+                && other.x0 + other.width <= self.x0 + self.width
+                && other.y0 + other.height <= self.y0 + self.height
+                && other.aovs == self.aovs,
+            "merged film must lie inside the target"
+        );
+        let nc = self.aovs.channels();
+        for y in 0..other.height {
+            for x in 0..other.width {
+                let src = (y * other.width + x) as usize;
+                let dst = self.local_index(other.x0 + x, other.y0 + y);
+                let p = other.pixels[src];
+                self.pixels[dst].merge(&p);
+                for c in 0..nc {
+                    self.aov_sums[dst * nc + c] += other.aov_sums[src * nc + c];
+                }
+            }
+        }
+    }
+
+    /// Mean radiance as interleaved RGB.
+    pub fn rgb(&self) -> Vec<f32> {
+        self.pixels.iter().flat_map(|p| p.mean()).collect()
+    }
+
+    /// Mean of auxiliary channel `c` (index into the kept channels) of every pixel.
+    pub fn aov_channel(&self, c: usize) -> Vec<f32> {
+        let nc = self.aovs.channels();
+        self.pixels
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                if p.count == 0 {
+                    0.0
+                } else {
+                    (self.aov_sums[i * nc + c] as f64 / AOV_ONE / p.count as f64) as f32
+                }
+            })
+            .collect()
+    }
+
+    pub fn total_samples(&self) -> u64 {
+        self.pixels.iter().map(|p| p.count).sum()
+    }
+    pub fn invalid_samples(&self) -> u64 {
+        self.pixels.iter().map(|p| p.invalid).sum()
+    }
+    pub fn saturated_samples(&self) -> u64 {
+        self.pixels.iter().map(|p| p.saturated).sum()
+    }
+
+    /// A stable digest of every sum: equal digests mean bit-identical films.
+    pub fn digest(&self) -> [u8; 32] {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        for v in [self.x0, self.y0, self.width, self.height] {
+            h.update(v.to_le_bytes());
+        }
+        for p in &self.pixels {
+            for s in p.sum {
+                h.update(s.to_le_bytes());
+            }
+            for s in p.sum_sq {
+                h.update(s.to_le_bytes());
+            }
+            h.update(p.count.to_le_bytes());
+            h.update(p.invalid.to_le_bytes());
+            h.update(p.saturated.to_le_bytes());
+        }
+        for s in &self.aov_sums {
+            h.update(s.to_le_bytes());
+        }
+        h.finalize().into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nan_and_inf_count_as_zero_and_as_samples() {
+        let mut p = PixelSums::default();
+        p.add_sample(Vec3A::new(f32::NAN, 1.0, 1.0));
+        p.add_sample(Vec3A::new(f32::INFINITY, 1.0, 1.0));
+        p.add_sample(Vec3A::splat(1.0));
+        assert_eq!(p.count, 3);
+        assert_eq!(p.invalid, 2);
+        assert_eq!(p.mean(), [1.0 / 3.0; 3]);
+    }
+
+    #[test]
+    fn saturation_is_clamped_and_counted() {
+        let mut p = PixelSums::default();
+        p.add_sample(Vec3A::new(1e9, 0.5, 0.5));
+        assert_eq!(p.saturated, 1);
+        assert_eq!(p.mean()[0], MAX_RADIANCE);
+        assert_eq!(p.mean()[1], 0.5);
+    }
+
+    #[test]
+    fn empty_pixel_is_black_not_nan() {
+        assert_eq!(PixelSums::default().mean(), [0.0; 3]);
+    }
+
+    #[test]
+    fn variance_matches_definition() {
+        let mut p = PixelSums::default();
+        for v in [1.0f32, 2.0, 3.0, 4.0] {
+            p.add_sample(Vec3A::splat(v));
+        }
+        assert!((p.variance()[0] - 5.0 / 3.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn merge_is_order_independent() {
+        // Samples split into uneven partial sums and merged in different orders.
+        let samples: Vec<Vec3A> = (0..97)
+            .map(|i| Vec3A::new(i as f32 * 0.137, 1.0 / (i as f32 + 0.3), (i % 7) as f32))
+            .collect();
+        let mut whole = PixelSums::default();
+        for s in &samples {
+            whole.add_sample(*s);
+        }
+        let mut parts = Vec::new();
+        for chunk in samples.chunks(13) {
+            let mut p = PixelSums::default();
+            for s in chunk {
+                p.add_sample(*s);
+            }
+            parts.push(p);
+        }
+        let mut fwd = PixelSums::default();
+        for p in &parts {
+            fwd.merge(p);
+        }
+        let mut rev = PixelSums::default();
+        for p in parts.iter().rev() {
+            rev.merge(p);
+        }
+        assert_eq!(whole, fwd);
+        assert_eq!(whole, rev);
+    }
+}

@@ -1,0 +1,199 @@
+//! The unidirectional path tracer: next-event estimation with multiple importance sampling
+//! (power heuristic), Russian roulette, and pbrt-v4's depth convention (`max_depth` N: at
+//! most N scattering events after the camera ray).
+//!
+//! Each sample's dimensions are laid out at fixed offsets (film 0-1, lens 2-3, then
+//! [`DIMS_PER_BOUNCE`] per bounce) so the value a bounce draws never depends on how many
+//! values an earlier bounce happened to use.
+
+use crate::film::SampleValue;
+use crate::geometry::{Ray, NO_LIGHT};
+use crate::light::Light;
+use crate::math::{offset_ray_origin, Frame};
+use crate::sampling::{power_heuristic, PixelSampler};
+use crate::scene::Scene;
+use glam::{Vec2, Vec3A};
+
+const DIM_FILM: u32 = 0;
+const DIM_LENS: u32 = 2;
+const DIM_BOUNCE0: u32 = 4;
+pub const DIMS_PER_BOUNCE: u32 = 8;
+
+/// Counters of one sample.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SampleStats {
+    pub rays: u64,
+}
+
+/// Traces sample `index` of frame pixel `(x, y)` of frame `frame`.
+#[inline]
+pub fn trace_sample(scene: &Scene, frame: u32, x: u32, y: u32, index: u64) -> (SampleValue, SampleStats) {
+    let set = &scene.settings;
+    let mut sampler = PixelSampler::new(set.sampler, set.seed, frame, x, y, index);
+    sampler.set_dimension(DIM_FILM);
+    let offset = set.filter.sample(sampler.get_2d());
+    let film = Vec2::new(x as f32 + 0.5, y as f32 + 0.5) + offset;
+    let ray = if scene.camera.is_pinhole() {
+        scene.camera.primary_ray(film)
+    } else {
+        sampler.set_dimension(DIM_LENS);
+        scene.camera.generate_ray(film, sampler.get_2d())
+    };
+    li(scene, ray, &mut sampler)
+}
+
+/// Radiance along a camera ray (and the auxiliary values of its first hit).
+pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
+    let geom = &scene.geometry;
+    let lights = &scene.lights;
+    let env = scene.environment.as_ref();
+    let env_light = scene.env_light_index;
+    let max_depth = scene.settings.max_depth;
+    let mut out = SampleValue::default();
+    let mut stats = SampleStats::default();
+    let mut l = Vec3A::ZERO;
+    let mut beta = Vec3A::ONE;
+    let mut eta_scale = 1.0f32;
+    let mut depth = 0u32;
+    let mut specular_bounce = false;
+    let mut prev_pdf = 0.0f32;
+    let mut prev_p = ray.o;
+
+    loop {
+        stats.rays += 1;
+        let hit = geom.intersect(&ray, f32::INFINITY);
+        let Some(hit) = hit else {
+            if let Some(env) = env {
+                let le = env.radiance(ray.d);
+                match env_light {
+                    Some(i) if depth > 0 && !specular_bounce => {
+                        let lp = lights.pdf(geom, Some(env), i, prev_p, ray.d, 0.0, Vec3A::ZERO);
+                        l += beta * le * power_heuristic(prev_pdf, lp);
+                    }
+                    _ => l += beta * le,
+                }
+            }
+            break;
+        };
+        let sp = geom.surface(&ray, &hit);
+        if depth == 0 {
+            out.depth = hit.t;
+            out.normal = sp.ns;
+            out.albedo = scene.materials[sp.info.material as usize].albedo();
+        }
+        // Light emitted by the surface hit.
+        if sp.info.light != NO_LIGHT {
+            let li = sp.info.light as usize;
+            let le = emitted(&lights.lights[li], sp.ng, ray.d);
+            if le != Vec3A::ZERO {
+                if depth == 0 || specular_bounce {
+                    l += beta * le;
+                } else {
+                    let lp = lights.pdf(geom, env, li, prev_p, ray.d, hit.t, sp.ng);
+                    l += beta * le * power_heuristic(prev_pdf, lp);
+                }
+            }
+        }
+        if depth == max_depth {
+            break;
+        }
+        let material = &scene.materials[sp.info.material as usize];
+        if !material.scatters() {
+            break;
+        }
+        let base = DIM_BOUNCE0 + depth * DIMS_PER_BOUNCE;
+        depth += 1;
+        let frame = Frame::from_normal(sp.ns);
+        let wo = frame.to_local(-ray.d);
+
+        // Next-event estimation.
+        if !material.is_specular() && !lights.is_empty() {
+            sampler.set_dimension(base + 3);
+            let u_sel = sampler.get_1d();
+            let u_light = sampler.get_2d();
+            if let Some(ls) = lights.sample(geom, env, sp.p, u_sel, u_light) {
+                let wi_local = frame.to_local(ls.wi);
+                let (f, bsdf_pdf) = material.eval(wo, wi_local);
+                let f = f * wi_local.z.abs();
+                if f != Vec3A::ZERO && ls.li != Vec3A::ZERO && ls.pdf > 0.0 {
+                    let o = offset_ray_origin(sp.p, sp.p_error, sp.ng, ls.wi);
+                    stats.rays += 1;
+                    let shadow = Ray { o, d: ls.wi };
+                    if !geom.occluded(&shadow, ls.t_max) {
+                        let w = if ls.delta {
+                            1.0
+                        } else {
+                            power_heuristic(ls.pdf, bsdf_pdf)
+                        };
+                        l += beta * f * ls.li * (w / ls.pdf);
+                    }
+                }
+            }
+        }
+
+        // Sample the BSDF for the next direction.
+        sampler.set_dimension(base);
+        let u_lobe = sampler.get_1d();
+        let u = sampler.get_2d();
+        let Some(bs) = material.sample(wo, u_lobe, u) else {
+            break;
+        };
+        let wi = frame.to_world(bs.wi);
+        beta *= bs.f * (bs.wi.z.abs() / bs.pdf);
+        if bs.wi.z * wo.z < 0.0 {
+            if let crate::material::Material::Dielectric { ior, .. } = material {
+                let eta = if wo.z > 0.0 { *ior } else { 1.0 / *ior };
+                eta_scale *= eta * eta;
+            }
+        }
+        specular_bounce = bs.specular;
+        prev_pdf = bs.pdf;
+        prev_p = sp.p;
+        if !beta.is_finite() || beta == Vec3A::ZERO {
+            break;
+        }
+        ray = Ray {
+            o: offset_ray_origin(sp.p, sp.p_error, sp.ng, wi),
+            d: wi,
+        };
+
+        // Russian roulette (pbrt-v4): once the throughput is below 1, continue with
+        // probability equal to it.
+        let rr_beta = (beta * eta_scale).max_element();
+        if rr_beta < 1.0 && depth > 1 {
+            let q = (1.0 - rr_beta).max(0.0);
+            sampler.set_dimension(base + 6);
+            if sampler.get_1d() < q {
+                break;
+            }
+            beta /= 1.0 - q;
+        }
+    }
+    out.radiance = l;
+    (out, stats)
+}
+
+#[inline]
+fn emitted(light: &Light, ng: Vec3A, d: Vec3A) -> Vec3A {
+    match light {
+        Light::Triangle {
+            radiance,
+            two_sided,
+            ..
+        } => {
+            if *two_sided || ng.dot(d) < 0.0 {
+                *radiance
+            } else {
+                Vec3A::ZERO
+            }
+        }
+        Light::Sphere { radiance, .. } => {
+            if ng.dot(d) < 0.0 {
+                *radiance
+            } else {
+                Vec3A::ZERO
+            }
+        }
+        _ => Vec3A::ZERO,
+    }
+}

@@ -1,0 +1,55 @@
+//! # rackfocus-core
+//!
+//! The render core of rackfocus: a thin-lens path tracer whose every sample is a pure
+//! function of `(seed, frame, pixel, sample index, dimension)` and whose film sums are
+//! exact integers, so a frame split into any tiles and sample ranges, traced on any number
+//! of threads or machines and merged in any order, is bit-identical to a single render.
+//! This crate has no async runtime and no networking; the coordinator and worker crates
+//! build on it.
+//!
+//! ```no_run
+//! use rackfocus_core::{load_scene, render, Overrides, RenderOptions};
+//! let scene = load_scene("scenes/spheres-dof.toml".as_ref(), &Overrides::default()).unwrap();
+//! let opts = RenderOptions { threads: 0, tile: 16, frame: 1, s0: 0, s1: scene.settings.spp as u64 };
+//! let (film, _stats) = render(&scene, &opts, None, None).unwrap();
+//! println!("{} samples", film.total_samples());
+//! ```
+//!
+//! # Layout
+//! - `camera`: the thin lens (focal point, lens point, secondary ray), plane or sphere focus.
+//! - `sampling`: the deterministic samplers (Owen-scrambled Sobol, independent) and warps.
+//! - `geometry`: spheres, watertight triangles, the binned-SAH BVH.
+//! - `material`: diffuse, conductor, dielectric and emissive BSDFs.
+//! - `light`: area, point and environment lights with their sampling pdfs.
+//! - `integrator`: the path tracer (NEE, MIS, Russian roulette).
+//! - `filter`: reconstruction filters, applied by importance sampling.
+//! - `film`: exact fixed-point accumulation and merging.
+//! - `scene`: the TOML scene format, mesh loading and validation.
+//! - `render`: tiles, threads, progress.
+//! - `output`: EXR and PNG writing, atomically.
+//! - `dof`: depth-of-field arithmetic (near/far limits, hyperfocal distance).
+//! - `math`: portable transcendental functions and robust ray offsets.
+
+pub mod camera;
+pub mod dof;
+pub mod film;
+pub mod filter;
+pub mod geometry;
+pub mod integrator;
+pub mod light;
+pub mod material;
+pub mod math;
+pub mod output;
+pub mod render;
+pub mod sampling;
+pub mod scene;
+
+pub use film::{Film, PixelSums};
+pub use render::{render, render_region, Region, RenderOptions, RenderStats};
+pub use scene::{load_scene, Overrides, Scene, SceneError};
+
+/// The build identity recorded in images: the crate version and the git commit the build
+/// came from (set by the build script when git is available).
+pub fn build_id() -> &'static str {
+    option_env!("RACKFOCUS_BUILD_ID").unwrap_or("unknown")
+}

@@ -1,0 +1,450 @@
+//! Lights: emissive shapes (area lights), point lights and the environment, with the
+//! sampling routines next-event estimation uses and the pdfs that MIS needs.
+
+use crate::geometry::{Geometry, Sphere, Triangle};
+use crate::math::{self, luminance, PI};
+use crate::sampling::{uniform_cone, uniform_triangle, Distribution1D};
+use glam::{Vec2, Vec3A};
+
+/// Fraction of a shadow ray's length left unchecked at the light end, relative to the
+/// distance (pbrt-v4's `ShadowEpsilon`), so the light's own surface does not occlude it.
+const SHADOW_EPSILON: f32 = 1e-4;
+
+#[derive(Clone, Debug)]
+pub enum Light {
+    /// An emissive triangle (index into `Geometry::triangles`).
+    Triangle {
+        index: u32,
+        radiance: Vec3A,
+        two_sided: bool,
+    },
+    /// An emissive sphere; it emits outward.
+    Sphere { index: u32, radiance: Vec3A },
+    Point { position: Vec3A, intensity: Vec3A },
+    /// The scene's environment, when next-event estimation samples it.
+    Environment,
+}
+
+/// The environment: what a ray that leaves the scene sees.
+#[derive(Clone, Debug)]
+pub enum Environment {
+    Constant(Vec3A),
+    Map(EnvMap),
+}
+
+impl Environment {
+    #[inline]
+    pub fn radiance(&self, d: Vec3A) -> Vec3A {
+        match self {
+            Environment::Constant(c) => *c,
+            Environment::Map(m) => m.lookup(d),
+        }
+    }
+}
+
+/// An equirectangular (latitude-longitude) environment map. `+y` is up (the top row), and
+/// the centre of the image looks along `+z`, turned by `rotation` about `+y`.
+#[derive(Clone, Debug)]
+pub struct EnvMap {
+    pub width: usize,
+    pub height: usize,
+    pub pixels: Vec<Vec3A>,
+    pub scale: f32,
+    pub rotation: f32,
+    marginal: Distribution1D,
+    conditional: Vec<Distribution1D>,
+    average: Vec3A,
+}
+
+impl EnvMap {
+    pub fn new(width: usize, height: usize, pixels: Vec<Vec3A>, scale: f32, rotation: f32) -> Self {
+        let mut conditional = Vec::with_capacity(height);
+        let mut row_weight = Vec::with_capacity(height);
+        let mut sum = Vec3A::ZERO;
+        for y in 0..height {
+            let sin_t = math::sin(PI * (y as f32 + 0.5) / height as f32);
+            let row: Vec<f32> = (0..width)
+                .map(|x| {
+                    let c = pixels[y * width + x];
+                    sum += c * sin_t;
+                    luminance(c).max(0.0) * sin_t
+                })
+                .collect();
+            let d = Distribution1D::new(&row);
+            row_weight.push(d.integral);
+            conditional.push(d);
+        }
+        let norm: f32 = (0..height)
+            .map(|y| math::sin(PI * (y as f32 + 0.5) / height as f32))
+            .sum::<f32>()
+            * width as f32;
+        EnvMap {
+            width,
+            height,
+            pixels,
+            scale,
+            rotation,
+            marginal: Distribution1D::new(&row_weight),
+            conditional,
+            average: sum / norm.max(1e-20) * scale,
+        }
+    }
+
+    #[inline]
+    fn dir_to_uv(&self, d: Vec3A) -> Vec2 {
+        let phi = math::atan2(d.x, d.z) - self.rotation;
+        let u = (phi / (2.0 * PI) + 0.5).rem_euclid(1.0);
+        let v = math::acos(d.y) / PI;
+        Vec2::new(u, v)
+    }
+
+    #[inline]
+    fn uv_to_dir(&self, uv: Vec2) -> (Vec3A, f32) {
+        let phi = (uv.x - 0.5) * 2.0 * PI + self.rotation;
+        let theta = uv.y * PI;
+        let (st, ct) = math::sin_cos(theta);
+        let (sp, cp) = math::sin_cos(phi);
+        (Vec3A::new(st * sp, ct, st * cp), st)
+    }
+
+    #[inline]
+    pub fn lookup(&self, d: Vec3A) -> Vec3A {
+        let uv = self.dir_to_uv(d);
+        let x = ((uv.x * self.width as f32) as usize).min(self.width - 1);
+        let y = ((uv.y * self.height as f32) as usize).min(self.height - 1);
+        self.pixels[y * self.width + x] * self.scale
+    }
+
+    /// Samples a direction proportional to luminance x sin(theta); returns (dir, pdf in
+    /// solid angle).
+    #[inline]
+    pub fn sample(&self, u: Vec2) -> Option<(Vec3A, f32)> {
+        let (v, pdf_v, row) = self.marginal.sample_continuous(u.y);
+        let (uu, pdf_u, _) = self.conditional[row].sample_continuous(u.x);
+        let (d, sin_t) = self.uv_to_dir(Vec2::new(uu, v));
+        if sin_t <= 0.0 {
+            return None;
+        }
+        let pdf = pdf_u * pdf_v / (2.0 * PI * PI * sin_t);
+        (pdf > 0.0).then_some((d, pdf))
+    }
+
+    #[inline]
+    pub fn pdf(&self, d: Vec3A) -> f32 {
+        let uv = self.dir_to_uv(d);
+        let sin_t = math::sin(uv.y * PI);
+        if sin_t <= 0.0 {
+            return 0.0;
+        }
+        let y = ((uv.y * self.height as f32) as usize).min(self.height - 1);
+        let x = ((uv.x * self.width as f32) as usize).min(self.width - 1);
+        let c = &self.conditional[y];
+        let pdf_u = if c.integral > 0.0 {
+            c.func[x] / c.integral
+        } else {
+            1.0
+        };
+        let pdf_v = if self.marginal.integral > 0.0 {
+            self.marginal.func[y] / self.marginal.integral
+        } else {
+            1.0
+        };
+        pdf_u * pdf_v / (2.0 * PI * PI * sin_t)
+    }
+}
+
+/// A sampled light contribution at a shading point.
+pub struct LightSample {
+    pub li: Vec3A,
+    pub wi: Vec3A,
+    /// Length of the shadow ray (infinite for the environment).
+    pub t_max: f32,
+    /// Solid-angle pdf including the light selection probability.
+    pub pdf: f32,
+    pub delta: bool,
+}
+
+/// The lights of a scene and the distribution that chooses among them (by power).
+#[derive(Clone, Debug, Default)]
+pub struct Lights {
+    pub lights: Vec<Light>,
+    select: Option<Distribution1D>,
+}
+
+impl Lights {
+    pub fn new(lights: Vec<Light>, geom: &Geometry, env: Option<&Environment>) -> Lights {
+        let radius = {
+            let b = geom.bounds();
+            if b.is_empty() {
+                1.0
+            } else {
+                ((b.max - b.min).length() * 0.5).max(1e-3)
+            }
+        };
+        let power: Vec<f32> = lights
+            .iter()
+            .map(|l| match l {
+                Light::Triangle {
+                    index,
+                    radiance,
+                    two_sided,
+                } => {
+                    let a = geom.triangles[*index as usize].area();
+                    luminance(*radiance) * a * PI * if *two_sided { 2.0 } else { 1.0 }
+                }
+                Light::Sphere { index, radiance } => {
+                    luminance(*radiance) * geom.spheres[*index as usize].area() * PI
+                }
+                Light::Point { intensity, .. } => 4.0 * PI * luminance(*intensity),
+                Light::Environment => {
+                    let avg = match env {
+                        Some(Environment::Constant(c)) => *c,
+                        Some(Environment::Map(m)) => m.average,
+                        None => Vec3A::ZERO,
+                    };
+                    PI * radius * radius * luminance(avg)
+                }
+            })
+            .map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 })
+            .collect();
+        let select = if power.iter().any(|&p| p > 0.0) {
+            Some(Distribution1D::new(&power))
+        } else {
+            None
+        };
+        Lights { lights, select }
+    }
+
+    /// No light can be sampled: next-event estimation is skipped entirely.
+    pub fn is_empty(&self) -> bool {
+        self.select.is_none()
+    }
+
+    #[inline]
+    pub fn selection_pdf(&self, i: usize) -> f32 {
+        self.select.as_ref().map_or(0.0, |d| d.discrete_pdf(i))
+    }
+
+    /// Samples one light at point `p`.
+    #[inline]
+    pub fn sample(
+        &self,
+        geom: &Geometry,
+        env: Option<&Environment>,
+        p: Vec3A,
+        u_select: f32,
+        u: Vec2,
+    ) -> Option<LightSample> {
+        let select = self.select.as_ref()?;
+        let (i, p_sel) = select.sample_discrete(u_select);
+        if p_sel == 0.0 {
+            return None;
+        }
+        let mut s = match &self.lights[i] {
+            Light::Triangle {
+                index,
+                radiance,
+                two_sided,
+            } => sample_triangle(&geom.triangles[*index as usize], *radiance, *two_sided, p, u)?,
+            Light::Sphere { index, radiance } => {
+                sample_sphere(&geom.spheres[*index as usize], *radiance, p, u)?
+            }
+            Light::Point {
+                position,
+                intensity,
+            } => {
+                let d = *position - p;
+                let d2 = d.length_squared();
+                if d2 == 0.0 {
+                    return None;
+                }
+                let dist = d2.sqrt();
+                LightSample {
+                    li: *intensity / d2,
+                    wi: d / dist,
+                    t_max: dist * (1.0 - SHADOW_EPSILON),
+                    pdf: 1.0,
+                    delta: true,
+                }
+            }
+            Light::Environment => match env? {
+                Environment::Constant(c) => {
+                    let wi = crate::sampling::uniform_sphere(u);
+                    LightSample {
+                        li: *c,
+                        wi,
+                        t_max: f32::INFINITY,
+                        pdf: 1.0 / (4.0 * PI),
+                        delta: false,
+                    }
+                }
+                Environment::Map(m) => {
+                    let (wi, pdf) = m.sample(u)?;
+                    LightSample {
+                        li: m.lookup(wi),
+                        wi,
+                        t_max: f32::INFINITY,
+                        pdf,
+                        delta: false,
+                    }
+                }
+            },
+        };
+        s.pdf *= p_sel;
+        Some(s)
+    }
+
+    /// Solid-angle pdf that `sample` would produce direction `wi` from `p` towards light
+    /// `i`, hit at distance `t` on a surface with normal `n` (for MIS of BSDF samples).
+    #[inline]
+    pub fn pdf(
+        &self,
+        geom: &Geometry,
+        env: Option<&Environment>,
+        i: usize,
+        p: Vec3A,
+        wi: Vec3A,
+        t: f32,
+        n: Vec3A,
+    ) -> f32 {
+        let p_sel = self.selection_pdf(i);
+        if p_sel == 0.0 {
+            return 0.0;
+        }
+        let pdf = match &self.lights[i] {
+            Light::Triangle { index, .. } => {
+                let a = geom.triangles[*index as usize].area();
+                let cos = n.dot(wi).abs();
+                if cos == 0.0 || a == 0.0 {
+                    0.0
+                } else {
+                    t * t / (cos * a)
+                }
+            }
+            Light::Sphere { index, .. } => {
+                let s = &geom.spheres[*index as usize];
+                sphere_pdf(s, p, wi, t, n)
+            }
+            Light::Point { .. } => 0.0,
+            Light::Environment => match env {
+                Some(Environment::Constant(_)) => 1.0 / (4.0 * PI),
+                Some(Environment::Map(m)) => m.pdf(wi),
+                None => 0.0,
+            },
+        };
+        pdf * p_sel
+    }
+
+    /// Index of the environment in the light list, if NEE samples it.
+    pub fn environment_index(&self) -> Option<usize> {
+        self.lights
+            .iter()
+            .position(|l| matches!(l, Light::Environment))
+    }
+}
+
+#[inline]
+fn sample_triangle(
+    tri: &Triangle,
+    radiance: Vec3A,
+    two_sided: bool,
+    p: Vec3A,
+    u: Vec2,
+) -> Option<LightSample> {
+    let (b0, b1, b2) = uniform_triangle(u);
+    let q = tri.p[0] * b0 + tri.p[1] * b1 + tri.p[2] * b2;
+    let n = (tri.p[1] - tri.p[0]).cross(tri.p[2] - tri.p[0]);
+    let area2 = n.length();
+    if area2 == 0.0 {
+        return None;
+    }
+    let n = n / area2;
+    let d = q - p;
+    let d2 = d.length_squared();
+    if d2 == 0.0 {
+        return None;
+    }
+    let dist = d2.sqrt();
+    let wi = d / dist;
+    let cos_l = -n.dot(wi);
+    if cos_l <= 0.0 && !two_sided || cos_l == 0.0 {
+        return None;
+    }
+    let pdf = d2 / (cos_l.abs() * 0.5 * area2);
+    Some(LightSample {
+        li: radiance,
+        wi,
+        t_max: dist * (1.0 - SHADOW_EPSILON),
+        pdf,
+        delta: false,
+    })
+}
+
+/// 1 - cos(theta_max) of the cone a sphere subtends, accurate for tiny angles.
+#[inline]
+fn one_minus_cos_max(sin2: f32) -> f32 {
+    if sin2 < 1e-4 {
+        // 1 - sqrt(1 - x) = x/2 + x^2/8 + ...
+        sin2 * 0.5 + sin2 * sin2 * 0.125
+    } else {
+        1.0 - math::safe_sqrt(1.0 - sin2)
+    }
+}
+
+#[inline]
+fn sample_sphere(s: &Sphere, radiance: Vec3A, p: Vec3A, u: Vec2) -> Option<LightSample> {
+    let to_c = s.center - p;
+    let dc2 = to_c.length_squared();
+    let r2 = s.radius * s.radius;
+    if dc2 <= r2 * 1.0001 {
+        // Inside (or on) the sphere: sample its area uniformly.
+        let n = crate::sampling::uniform_sphere(u);
+        let q = s.center + n * s.radius;
+        let d = q - p;
+        let d2 = d.length_squared();
+        if d2 == 0.0 {
+            return None;
+        }
+        let dist = d2.sqrt();
+        let wi = d / dist;
+        let cos = n.dot(wi).abs();
+        if cos == 0.0 {
+            return None;
+        }
+        return Some(LightSample {
+            li: radiance,
+            wi,
+            t_max: dist * (1.0 - SHADOW_EPSILON),
+            pdf: d2 / (cos * s.area()),
+            delta: false,
+        });
+    }
+    let dc = dc2.sqrt();
+    let axis = to_c / dc;
+    let sin2 = r2 / dc2;
+    let omc = one_minus_cos_max(sin2);
+    let wi = uniform_cone(u, 1.0 - omc, axis);
+    let ray = crate::geometry::Ray { o: p, d: wi };
+    let t = s.intersect(&ray, f32::INFINITY).unwrap_or(dc - s.radius);
+    Some(LightSample {
+        li: radiance,
+        wi,
+        t_max: t * (1.0 - SHADOW_EPSILON),
+        pdf: 1.0 / (2.0 * PI * omc),
+        delta: false,
+    })
+}
+
+#[inline]
+fn sphere_pdf(s: &Sphere, p: Vec3A, wi: Vec3A, t: f32, n: Vec3A) -> f32 {
+    let dc2 = (s.center - p).length_squared();
+    let r2 = s.radius * s.radius;
+    if dc2 <= r2 * 1.0001 {
+        let cos = n.dot(wi).abs();
+        if cos == 0.0 {
+            return 0.0;
+        }
+        return t * t / (cos * s.area());
+    }
+    1.0 / (2.0 * PI * one_minus_cos_max(r2 / dc2))
+}

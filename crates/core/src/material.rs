@@ -1,0 +1,441 @@
+//! Materials and their BSDFs, in the local shading frame (z along the shading normal).
+//!
+//! - `Diffuse`: Lambertian reflection.
+//! - `Conductor`: metal. Fresnel from an RGB complex index of refraction (`eta`, `k`) or,
+//!   when only a colour is given, Schlick's approximation with that colour as normal-incidence
+//!   reflectance. Roughness uses the GGX (Trowbridge–Reitz) distribution with Smith masking,
+//!   sampled by visible normals (Heitz 2018); `alpha = roughness^2`, and below 1e-3 the metal
+//!   is a perfect mirror.
+//! - `Dielectric`: smooth glass with exact Fresnel reflection and refraction.
+//! - `Emissive`: black; the light it sends is an area light on the shape.
+//!
+//! Diffuse and conductor surfaces are two-sided, as in pbrt-v4.
+
+use crate::math::{self, safe_sqrt, PI};
+use crate::sampling::cosine_hemisphere;
+use glam::{Vec2, Vec3A};
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Material {
+    Diffuse {
+        albedo: Vec3A,
+    },
+    Conductor {
+        /// Normal-incidence reflectance (Schlick), used when `eta_k` is `None`.
+        albedo: Vec3A,
+        eta_k: Option<(Vec3A, Vec3A)>,
+        alpha: f32,
+    },
+    Dielectric {
+        ior: f32,
+        tint: Vec3A,
+    },
+    Emissive,
+}
+
+pub struct BsdfSample {
+    /// BSDF value (not multiplied by the cosine).
+    pub f: Vec3A,
+    pub wi: Vec3A,
+    pub pdf: f32,
+    /// A delta lobe: no light sampling, no MIS.
+    pub specular: bool,
+}
+
+const SPECULAR_ALPHA: f32 = 1e-3;
+
+impl Material {
+    /// True when every lobe is a delta (mirror, smooth glass) or there is none: light
+    /// sampling is useless there.
+    pub fn is_specular(&self) -> bool {
+        match self {
+            Material::Diffuse { .. } => false,
+            Material::Conductor { alpha, .. } => *alpha < SPECULAR_ALPHA,
+            Material::Dielectric { .. } => true,
+            Material::Emissive => true,
+        }
+    }
+
+    /// Whether this surface scatters at all.
+    pub fn scatters(&self) -> bool {
+        !matches!(self, Material::Emissive)
+    }
+
+    /// Colour for the albedo output.
+    pub fn albedo(&self) -> Vec3A {
+        match self {
+            Material::Diffuse { albedo } => *albedo,
+            Material::Conductor { albedo, eta_k, .. } => match eta_k {
+                Some((eta, k)) => fresnel_complex_rgb(1.0, *eta, *k),
+                None => *albedo,
+            },
+            Material::Dielectric { tint, .. } => *tint,
+            Material::Emissive => Vec3A::ZERO,
+        }
+    }
+
+    /// BSDF value and sampling pdf for a pair of directions (zero for delta lobes).
+    #[inline]
+    pub fn eval(&self, wo: Vec3A, wi: Vec3A) -> (Vec3A, f32) {
+        match self {
+            Material::Diffuse { albedo } => {
+                if wo.z * wi.z <= 0.0 {
+                    return (Vec3A::ZERO, 0.0);
+                }
+                (*albedo * math::INV_PI, wi.z.abs() * math::INV_PI)
+            }
+            Material::Conductor {
+                albedo,
+                eta_k,
+                alpha,
+            } => {
+                if *alpha < SPECULAR_ALPHA || wo.z * wi.z <= 0.0 {
+                    return (Vec3A::ZERO, 0.0);
+                }
+                // Work on the side of wo (two-sided).
+                let s = wo.z.signum();
+                let wo = Vec3A::new(wo.x, wo.y, wo.z * s);
+                let wi = Vec3A::new(wi.x, wi.y, wi.z * s);
+                let wm = wo + wi;
+                if wm.length_squared() == 0.0 {
+                    return (Vec3A::ZERO, 0.0);
+                }
+                let wm = wm.normalize();
+                let d = ggx_d(wm, *alpha);
+                let g = 1.0 / (1.0 + ggx_lambda(wo, *alpha) + ggx_lambda(wi, *alpha));
+                let f = conductor_fresnel(wo.dot(wm).abs(), *albedo, *eta_k);
+                let val = f * (d * g / (4.0 * wo.z * wi.z));
+                let pdf = ggx_g1(wo, *alpha) * d / (4.0 * wo.z);
+                (val, pdf)
+            }
+            Material::Dielectric { .. } | Material::Emissive => (Vec3A::ZERO, 0.0),
+        }
+    }
+
+    /// Samples an incident direction. `u_lobe` chooses between reflection and refraction.
+    #[inline]
+    pub fn sample(&self, wo: Vec3A, u_lobe: f32, u: Vec2) -> Option<BsdfSample> {
+        match self {
+            Material::Diffuse { albedo } => {
+                let mut wi = cosine_hemisphere(u);
+                if wo.z < 0.0 {
+                    wi.z = -wi.z;
+                }
+                let pdf = wi.z.abs() * math::INV_PI;
+                if pdf == 0.0 {
+                    return None;
+                }
+                Some(BsdfSample {
+                    f: *albedo * math::INV_PI,
+                    wi,
+                    pdf,
+                    specular: false,
+                })
+            }
+            Material::Conductor {
+                albedo,
+                eta_k,
+                alpha,
+            } => {
+                if wo.z == 0.0 {
+                    return None;
+                }
+                if *alpha < SPECULAR_ALPHA {
+                    let wi = Vec3A::new(-wo.x, -wo.y, wo.z);
+                    let f = conductor_fresnel(wo.z.abs(), *albedo, *eta_k) / wi.z.abs();
+                    return Some(BsdfSample {
+                        f,
+                        wi,
+                        pdf: 1.0,
+                        specular: true,
+                    });
+                }
+                let s = wo.z.signum();
+                let wo_up = Vec3A::new(wo.x, wo.y, wo.z * s);
+                let wm = ggx_sample_visible(wo_up, *alpha, u);
+                let wi_up = reflect(wo_up, wm);
+                if wi_up.z <= 0.0 {
+                    return None;
+                }
+                let wi = Vec3A::new(wi_up.x, wi_up.y, wi_up.z * s);
+                let (f, pdf) = self.eval(wo, wi);
+                if pdf == 0.0 {
+                    return None;
+                }
+                Some(BsdfSample {
+                    f,
+                    wi,
+                    pdf,
+                    specular: false,
+                })
+            }
+            Material::Dielectric { ior, tint } => {
+                let cos_o = wo.z;
+                // eta is the relative index of the side the light refracts into.
+                let eta = if cos_o > 0.0 { *ior } else { 1.0 / *ior };
+                let r = fresnel_dielectric(cos_o, *ior);
+                let t = 1.0 - r;
+                if u_lobe < r {
+                    let wi = Vec3A::new(-wo.x, -wo.y, wo.z);
+                    Some(BsdfSample {
+                        f: Vec3A::splat(r / wi.z.abs()),
+                        wi,
+                        pdf: r,
+                        specular: true,
+                    })
+                } else {
+                    let n = Vec3A::new(0.0, 0.0, cos_o.signum());
+                    let wi = refract(wo, n, eta)?;
+                    // Radiance is scaled by 1/eta^2 crossing the interface (non-symmetric
+                    // transport of radiance).
+                    let ft = *tint * (t / (eta * eta)) / wi.z.abs();
+                    Some(BsdfSample {
+                        f: ft,
+                        wi,
+                        pdf: t,
+                        specular: true,
+                    })
+                }
+            }
+            Material::Emissive => None,
+        }
+    }
+}
+
+#[inline]
+fn reflect(wo: Vec3A, n: Vec3A) -> Vec3A {
+    -wo + n * (2.0 * wo.dot(n))
+}
+
+/// Refracts `wi` about `n` (same side as `wi`) into a medium `eta` times denser.
+#[inline]
+fn refract(wi: Vec3A, n: Vec3A, eta: f32) -> Option<Vec3A> {
+    let cos_i = n.dot(wi);
+    let sin2_i = (1.0 - cos_i * cos_i).max(0.0);
+    let sin2_t = sin2_i / (eta * eta);
+    if sin2_t >= 1.0 {
+        return None;
+    }
+    let cos_t = safe_sqrt(1.0 - sin2_t);
+    Some((-wi / eta + n * (cos_i / eta - cos_t)).normalize())
+}
+
+/// Unpolarised Fresnel reflectance of a dielectric interface; `cos_i` signed (negative from
+/// inside), `eta` the index of the inside relative to the outside.
+#[inline]
+pub fn fresnel_dielectric(cos_i: f32, eta: f32) -> f32 {
+    let mut cos_i = cos_i.clamp(-1.0, 1.0);
+    let mut eta = eta;
+    if cos_i < 0.0 {
+        eta = 1.0 / eta;
+        cos_i = -cos_i;
+    }
+    let sin2_i = 1.0 - cos_i * cos_i;
+    let sin2_t = sin2_i / (eta * eta);
+    if sin2_t >= 1.0 {
+        return 1.0;
+    }
+    let cos_t = safe_sqrt(1.0 - sin2_t);
+    let r_parl = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    let r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    (r_parl * r_parl + r_perp * r_perp) * 0.5
+}
+
+/// Fresnel reflectance of a conductor with complex index `eta + i k` (pbrt-v4 `FrComplex`).
+#[inline]
+fn fresnel_complex(cos_i: f32, eta: f32, k: f32) -> f32 {
+    let cos_i = cos_i.clamp(0.0, 1.0);
+    // Complex arithmetic in (re, im) pairs.
+    let sin2_i = 1.0 - cos_i * cos_i;
+    // eta^2 = (eta + ik)^2
+    let (e2r, e2i) = (eta * eta - k * k, 2.0 * eta * k);
+    // sin2_t = sin2_i / eta^2
+    let den = e2r * e2r + e2i * e2i;
+    let (s2r, s2i) = (sin2_i * e2r / den, -sin2_i * e2i / den);
+    // cos_t = sqrt(1 - sin2_t)
+    let (ar, ai) = (1.0 - s2r, -s2i);
+    let (ctr, cti) = complex_sqrt(ar, ai);
+    // r_parl = (eta cos_i - cos_t) / (eta cos_i + cos_t)
+    let (nr, ni) = (eta * cos_i - ctr, k * cos_i - cti);
+    let (dr, di) = (eta * cos_i + ctr, k * cos_i + cti);
+    let r_parl = (nr * nr + ni * ni) / (dr * dr + di * di);
+    // r_perp = (cos_i - eta cos_t) / (cos_i + eta cos_t)
+    let (ecr, eci) = (eta * ctr - k * cti, eta * cti + k * ctr);
+    let (nr, ni) = (cos_i - ecr, -eci);
+    let (dr, di) = (cos_i + ecr, eci);
+    let r_perp = (nr * nr + ni * ni) / (dr * dr + di * di);
+    ((r_parl + r_perp) * 0.5).clamp(0.0, 1.0)
+}
+
+#[inline]
+fn complex_sqrt(re: f32, im: f32) -> (f32, f32) {
+    let n = (re * re + im * im).sqrt();
+    if n == 0.0 {
+        return (0.0, 0.0);
+    }
+    let t1 = safe_sqrt(0.5 * (n + re.abs()));
+    let t2 = 0.5 * im / t1;
+    if re >= 0.0 {
+        (t1, t2)
+    } else {
+        (t2.abs(), t1.copysign(im))
+    }
+}
+
+pub fn fresnel_complex_rgb(cos_i: f32, eta: Vec3A, k: Vec3A) -> Vec3A {
+    Vec3A::new(
+        fresnel_complex(cos_i, eta.x, k.x),
+        fresnel_complex(cos_i, eta.y, k.y),
+        fresnel_complex(cos_i, eta.z, k.z),
+    )
+}
+
+#[inline]
+fn conductor_fresnel(cos_i: f32, f0: Vec3A, eta_k: Option<(Vec3A, Vec3A)>) -> Vec3A {
+    match eta_k {
+        Some((eta, k)) => fresnel_complex_rgb(cos_i, eta, k),
+        None => {
+            let m = (1.0 - cos_i.clamp(0.0, 1.0)).max(0.0);
+            let m5 = m * m * m * m * m;
+            f0 + (Vec3A::ONE - f0) * m5
+        }
+    }
+}
+
+#[inline]
+fn ggx_d(wm: Vec3A, alpha: f32) -> f32 {
+    let a2 = alpha * alpha;
+    let c2 = wm.z * wm.z;
+    let t = c2 * (a2 - 1.0) + 1.0;
+    a2 / (PI * t * t)
+}
+
+#[inline]
+fn ggx_lambda(w: Vec3A, alpha: f32) -> f32 {
+    let c2 = w.z * w.z;
+    if c2 == 0.0 {
+        return f32::INFINITY;
+    }
+    let t2 = (1.0 - c2).max(0.0) / c2;
+    ((1.0 + alpha * alpha * t2).sqrt() - 1.0) * 0.5
+}
+
+#[inline]
+fn ggx_g1(w: Vec3A, alpha: f32) -> f32 {
+    1.0 / (1.0 + ggx_lambda(w, alpha))
+}
+
+/// Heitz 2018, "Sampling the GGX Distribution of Visible Normals".
+#[inline]
+fn ggx_sample_visible(wo: Vec3A, alpha: f32, u: Vec2) -> Vec3A {
+    let vh = Vec3A::new(alpha * wo.x, alpha * wo.y, wo.z).normalize();
+    let lensq = vh.x * vh.x + vh.y * vh.y;
+    let t1 = if lensq > 0.0 {
+        Vec3A::new(-vh.y, vh.x, 0.0) / lensq.sqrt()
+    } else {
+        Vec3A::X
+    };
+    let t2 = vh.cross(t1);
+    let r = u.x.sqrt();
+    let (s, c) = math::sin_cos(2.0 * PI * u.y);
+    let p1 = r * c;
+    let mut p2 = r * s;
+    let sh = 0.5 * (1.0 + vh.z);
+    p2 = (1.0 - sh) * safe_sqrt(1.0 - p1 * p1) + sh * p2;
+    let nh = t1 * p1 + t2 * p2 + vh * safe_sqrt(1.0 - p1 * p1 - p2 * p2);
+    Vec3A::new(alpha * nh.x, alpha * nh.y, nh.z.max(1e-6)).normalize()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampling::{PixelSampler, SamplerKind};
+
+    /// Estimates the directional albedo by sampling; compares with numerical integration of
+    /// eval over the hemisphere, which checks that sample() and eval() agree.
+    fn check_sample_matches_eval(m: &Material, wo: Vec3A) {
+        let n = 200_000u64;
+        let mut est = Vec3A::ZERO;
+        for i in 0..n {
+            let mut s = PixelSampler::new(SamplerKind::Independent, 9, 1, 0, 0, i);
+            let ul = s.get_1d();
+            if let Some(bs) = m.sample(wo, ul, s.get_2d()) {
+                est += bs.f * bs.wi.z.abs() / bs.pdf;
+                // pdf from eval agrees with the sampled one.
+                let (f, pdf) = m.eval(wo, bs.wi);
+                assert!((pdf - bs.pdf).abs() <= 1e-3 * bs.pdf.max(1.0), "{pdf} {}", bs.pdf);
+                assert!((f - bs.f).abs().max_element() <= 1e-3 * bs.f.max_element().max(1.0));
+            }
+        }
+        est /= n as f32;
+        // Brute-force integral of f cos over the hemisphere with uniform sampling.
+        let mut brute = Vec3A::ZERO;
+        let m2 = 400_000u64;
+        for i in 0..m2 {
+            let u = PixelSampler::new(SamplerKind::Independent, 10, 1, 0, 0, i).get_2d();
+            let z = u.x;
+            let r = safe_sqrt(1.0 - z * z);
+            let (sn, c) = math::sin_cos(2.0 * PI * u.y);
+            let wi = Vec3A::new(r * c, r * sn, z);
+            brute += m.eval(wo, wi).0 * z * (2.0 * PI);
+        }
+        brute /= m2 as f32;
+        assert!(
+            (est - brute).abs().max_element() < 0.02,
+            "sampled {est} vs integrated {brute}"
+        );
+    }
+
+    #[test]
+    fn diffuse_sampling_matches_eval() {
+        check_sample_matches_eval(
+            &Material::Diffuse {
+                albedo: Vec3A::new(0.8, 0.5, 0.2),
+            },
+            Vec3A::new(0.3, 0.1, 0.9).normalize(),
+        );
+    }
+
+    #[test]
+    fn rough_conductor_sampling_matches_eval() {
+        check_sample_matches_eval(
+            &Material::Conductor {
+                albedo: Vec3A::new(0.9, 0.6, 0.3),
+                eta_k: None,
+                alpha: 0.3,
+            },
+            Vec3A::new(0.5, 0.0, 0.7).normalize(),
+        );
+    }
+
+    #[test]
+    fn glass_conserves_energy() {
+        let m = Material::Dielectric {
+            ior: 1.5,
+            tint: Vec3A::ONE,
+        };
+        let r = fresnel_dielectric(1.0, 1.5);
+        assert!((r - 0.04).abs() < 1e-4);
+        // Total internal reflection beyond the critical angle from inside.
+        assert_eq!(fresnel_dielectric(-0.2, 1.5), 1.0);
+        let wo = Vec3A::new(0.0, 0.6, 0.8);
+        let refl = m.sample(wo, 0.0, Vec2::ZERO).unwrap();
+        assert!((refl.wi - Vec3A::new(0.0, -0.6, 0.8)).length() < 1e-6);
+        let refr = m.sample(wo, 0.99, Vec2::ZERO).unwrap();
+        assert!(refr.wi.z < 0.0);
+        // Snell: sin_t = sin_i / 1.5
+        let sin_t = (refr.wi.x * refr.wi.x + refr.wi.y * refr.wi.y).sqrt();
+        assert!((sin_t - 0.6 / 1.5).abs() < 1e-5);
+    }
+
+    #[test]
+    fn complex_fresnel_of_gold_is_yellow() {
+        // pbrt's Au at roughly 650/550/450 nm.
+        let f = fresnel_complex_rgb(
+            1.0,
+            Vec3A::new(0.143, 0.374, 1.442),
+            Vec3A::new(3.983, 2.385, 1.603),
+        );
+        assert!(f.x > 0.9 && f.x > f.y && f.y > f.z, "{f}");
+    }
+}

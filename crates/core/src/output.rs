@@ -1,0 +1,251 @@
+//! Writing images: OpenEXR (the exact means, as 32-bit floats) and PNG previews. Both
+//! are written to a temporary file beside the target and renamed into place, so a reader
+//! never sees half an image and a failed write leaves any earlier file untouched.
+
+use crate::film::Film;
+use crate::scene::format::Tonemap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum OutputError {
+    #[error("{path}: cannot write image: {message}")]
+    Write { path: PathBuf, message: String },
+    #[error("{path}: cannot read image: {message}")]
+    Read { path: PathBuf, message: String },
+}
+
+/// Key/value metadata stored in the EXR header (rackfocus version, scene hash, seed...).
+pub type Metadata = Vec<(String, String)>;
+
+/// Writes `bytes` produced by `write` to `path` atomically.
+pub fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), OutputError> {
+    let err = |message: String| OutputError::Write {
+        path: path.to_path_buf(),
+        message,
+    };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !dir.is_dir() {
+        return Err(err(format!("folder {} does not exist", dir.display())));
+    }
+    let file_name = path
+        .file_name()
+        .ok_or_else(|| err("not a file name".into()))?
+        .to_string_lossy()
+        .to_string();
+    // Keep the extension last: some encoders choose the format by it.
+    let tmp = dir.join(format!(".{}.tmp-{}-{}", file_name, std::process::id(), unique()));
+    let tmp = match path.extension() {
+        Some(e) => tmp.with_extension(format!("tmp.{}", e.to_string_lossy())),
+        None => tmp,
+    };
+    if let Err(m) = write(&tmp) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(m));
+    }
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        err(e.to_string())
+    })
+}
+
+fn unique() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    N.fetch_add(1, Ordering::Relaxed)
+}
+
+/// Writes the film as EXR: `R`, `G`, `B`, `A` (alpha 1) as f32, then `spp.Y` (samples per
+/// pixel) and the requested auxiliary layers (`depth.Z`, `normal.X/Y/Z`, `albedo.R/G/B`).
+pub fn write_exr(path: &Path, film: &Film, meta: &Metadata) -> Result<(), OutputError> {
+    use exr::prelude::*;
+    let w = film.width as usize;
+    let h = film.height as usize;
+    let rgb = film.rgb();
+    let chan = |c: usize| -> Vec<f32> { rgb.iter().skip(c).step_by(3).copied().collect() };
+    let mut channels: Vec<AnyChannel<FlatSamples>> = vec![
+        AnyChannel::new("R", FlatSamples::F32(chan(0))),
+        AnyChannel::new("G", FlatSamples::F32(chan(1))),
+        AnyChannel::new("B", FlatSamples::F32(chan(2))),
+        AnyChannel::new("A", FlatSamples::F32(vec![1.0; w * h])),
+        AnyChannel::new(
+            "spp.Y",
+            FlatSamples::F32(film.pixels.iter().map(|p| p.count as f32).collect()),
+        ),
+    ];
+    let mut k = 0;
+    let mut names = Vec::new();
+    if film.aovs.depth {
+        names.push("depth.Z");
+    }
+    if film.aovs.normal {
+        names.extend(["normal.X", "normal.Y", "normal.Z"]);
+    }
+    if film.aovs.albedo {
+        names.extend(["albedo.R", "albedo.G", "albedo.B"]);
+    }
+    for n in names {
+        channels.push(AnyChannel::new(n, FlatSamples::F32(film.aov_channel(k))));
+        k += 1;
+    }
+    let mut attrs = LayerAttributes::default();
+    for (k, v) in meta {
+        attrs.other.insert(
+            Text::from(format!("rackfocus:{k}").as_str()),
+            AttributeValue::Text(Text::from(v.as_str())),
+        );
+    }
+    let layer = Layer::new(
+        (w, h),
+        attrs,
+        Encoding::SMALL_LOSSLESS,
+        AnyChannels::sort(channels.into()),
+    );
+    let image = Image::from_layer(layer);
+    write_atomic(path, |tmp| {
+        image.write().to_file(tmp).map_err(|e| e.to_string())
+    })
+}
+
+/// Reads the RGB of an EXR's first layer (for environment maps and comparisons).
+pub fn read_exr_rgb(bytes: &[u8]) -> Result<(usize, usize, Vec<glam::Vec3A>), String> {
+    use exr::prelude::*;
+    let img = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .rgba_channels(
+            |res, _| (res.width(), vec![glam::Vec3A::ZERO; res.width() * res.height()]),
+            |px: &mut (usize, Vec<glam::Vec3A>), pos, (r, g, b, _a): (f32, f32, f32, f32)| {
+                px.1[pos.y() * px.0 + pos.x()] = glam::Vec3A::new(r, g, b);
+            },
+        )
+        .first_valid_layer()
+        .all_attributes()
+        .from_buffered(std::io::Cursor::new(bytes))
+        .map_err(|e| e.to_string())?;
+    let size = img.layer_data.size;
+    let (_, px) = img.layer_data.channel_data.pixels;
+    if px.iter().any(|p| !p.is_finite()) {
+        return Err("the image contains NaN or infinite values".into());
+    }
+    Ok((size.width(), size.height(), px))
+}
+
+/// Reads an EXR file's RGB and size.
+pub fn read_exr_file(path: &Path) -> Result<(usize, usize, Vec<glam::Vec3A>), OutputError> {
+    let bytes = std::fs::read(path).map_err(|e| OutputError::Read {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    read_exr_rgb(&bytes).map_err(|message| OutputError::Read {
+        path: path.to_path_buf(),
+        message,
+    })
+}
+
+/// The sRGB transfer curve (IEC 61966-2-1).
+fn srgb(x: f32) -> f32 {
+    if x <= 0.0031308 {
+        12.92 * x
+    } else {
+        1.055 * crate::math::powf(x, 1.0 / 2.4) - 0.055
+    }
+}
+
+/// ACES filmic approximation (Krzysztof Narkowicz, 2015).
+fn aces(x: f32) -> f32 {
+    let (a, b, c, d, e) = (2.51, 0.03, 2.43, 0.59, 0.14);
+    (x * (a * x + b)) / (x * (c * x + d) + e)
+}
+
+/// 8-bit sRGB preview: multiply by 2^exposure, tone-map, encode.
+pub fn to_srgb8(rgb: &[f32], exposure: f32, tonemap: Tonemap) -> Vec<u8> {
+    let gain = crate::math::powf(2.0, exposure);
+    rgb.iter()
+        .map(|&v| {
+            let v = if v.is_finite() { v * gain } else { 0.0 };
+            let t = match tonemap {
+                Tonemap::Clamp => v,
+                Tonemap::Filmic => aces(v.max(0.0)),
+            };
+            (srgb(t.clamp(0.0, 1.0)) * 255.0 + 0.5) as u8
+        })
+        .collect()
+}
+
+pub fn write_png(
+    path: &Path,
+    film: &Film,
+    exposure: f32,
+    tonemap: Tonemap,
+) -> Result<(), OutputError> {
+    let bytes = to_srgb8(&film.rgb(), exposure, tonemap);
+    write_png_rgb8(path, film.width, film.height, &bytes)
+}
+
+pub fn write_png_rgb8(path: &Path, w: u32, h: u32, bytes: &[u8]) -> Result<(), OutputError> {
+    write_atomic(path, |tmp| {
+        let img = image::RgbImage::from_raw(w, h, bytes.to_vec())
+            .ok_or_else(|| "image buffer size mismatch".to_string())?;
+        let mut f = std::fs::File::create(tmp).map_err(|e| e.to_string())?;
+        let mut buf = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+            .map_err(|e| e.to_string())?;
+        f.write_all(&buf).map_err(|e| e.to_string())?;
+        f.sync_all().map_err(|e| e.to_string())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::film::{Aovs, Film, SampleValue};
+
+    #[test]
+    fn exr_round_trip_keeps_float_bits() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut film = Film::new(0, 0, 3, 2, Aovs::default());
+        for y in 0..2 {
+            for x in 0..3 {
+                film.add(
+                    x,
+                    y,
+                    &SampleValue {
+                        radiance: glam::Vec3A::new(x as f32 * 0.3, y as f32 * 7.0, 0.125),
+                        ..Default::default()
+                    },
+                );
+            }
+        }
+        let p = dir.path().join("a.exr");
+        write_exr(&p, &film, &vec![("seed".into(), "1".into())]).unwrap();
+        let (w, h, px) = read_exr_file(&p).unwrap();
+        assert_eq!((w, h), (3, 2));
+        let rgb = film.rgb();
+        for (i, p) in px.iter().enumerate() {
+            assert_eq!(p.x.to_bits(), rgb[3 * i].to_bits());
+            assert_eq!(p.y.to_bits(), rgb[3 * i + 1].to_bits());
+        }
+        // No temporary file is left behind.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn write_into_missing_folder_fails_cleanly() {
+        let film = Film::new(0, 0, 1, 1, Aovs::default());
+        let e = write_exr(Path::new("/nonexistent-dir/x.exr"), &film, &vec![]).unwrap_err();
+        assert!(e.to_string().contains("does not exist"));
+    }
+
+    #[test]
+    fn srgb_endpoints() {
+        assert_eq!(to_srgb8(&[0.0, 1.0, 0.5], 0.0, Tonemap::Clamp), vec![0, 255, 188]);
+    }
+}

@@ -1,0 +1,137 @@
+//! Rendering a frame, or any rectangle and sample range of it, on a rayon pool.
+//!
+//! A pixel's samples depend only on (seed, frame, pixel, sample index), and films merge by
+//! integer addition, so the result does not depend on the thread count, the tile size or
+//! the order in which tiles finish.
+
+use crate::film::Film;
+use crate::integrator::trace_sample;
+use crate::scene::Scene;
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Mutex;
+
+/// A rectangle of the frame and a range of sample indices: the unit of work.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Region {
+    pub x0: u32,
+    pub y0: u32,
+    pub width: u32,
+    pub height: u32,
+    /// Sample indices `s0..s1` of every pixel.
+    pub s0: u64,
+    pub s1: u64,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RenderStats {
+    pub samples: u64,
+    pub rays: u64,
+}
+
+impl RenderStats {
+    fn add(&mut self, o: &RenderStats) {
+        self.samples += o.samples;
+        self.rays += o.rays;
+    }
+}
+
+/// Traces a region on the calling thread.
+pub fn render_region(scene: &Scene, frame: u32, r: &Region, progress: Option<&AtomicU64>) -> (Film, RenderStats) {
+    let mut film = Film::new(r.x0, r.y0, r.width, r.height, scene.settings.aovs);
+    let mut stats = RenderStats::default();
+    for y in r.y0..r.y0 + r.height {
+        for x in r.x0..r.x0 + r.width {
+            for s in r.s0..r.s1 {
+                let (v, st) = trace_sample(scene, frame, x, y, s);
+                film.add(x, y, &v);
+                stats.rays += st.rays;
+            }
+        }
+        if let Some(p) = progress {
+            p.fetch_add(r.width as u64 * (r.s1 - r.s0), Ordering::Relaxed);
+        }
+    }
+    stats.samples = r.width as u64 * r.height as u64 * (r.s1 - r.s0);
+    (film, stats)
+}
+
+/// How to split and run a render.
+#[derive(Clone, Debug)]
+pub struct RenderOptions {
+    /// Worker threads; 0 means one per core.
+    pub threads: usize,
+    /// Tile edge in pixels.
+    pub tile: u32,
+    pub frame: u32,
+    /// Sample indices to take per pixel.
+    pub s0: u64,
+    pub s1: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RenderError {
+    #[error("cannot start {threads} render threads: {message}")]
+    Threads { threads: usize, message: String },
+    #[error("render cancelled")]
+    Cancelled,
+}
+
+/// Splits the frame into tiles.
+pub fn tiles(width: u32, height: u32, tile: u32, s0: u64, s1: u64) -> Vec<Region> {
+    let tile = tile.max(1);
+    let mut out = Vec::new();
+    for y0 in (0..height).step_by(tile as usize) {
+        for x0 in (0..width).step_by(tile as usize) {
+            out.push(Region {
+                x0,
+                y0,
+                width: tile.min(width - x0),
+                height: tile.min(height - y0),
+                s0,
+                s1,
+            });
+        }
+    }
+    out
+}
+
+/// Renders the whole frame. `progress` counts samples done; `cancel` stops early.
+pub fn render(
+    scene: &Scene,
+    opts: &RenderOptions,
+    progress: Option<&AtomicU64>,
+    cancel: Option<&AtomicBool>,
+) -> Result<(Film, RenderStats), RenderError> {
+    let set = &scene.settings;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads)
+        .thread_name(|i| format!("rackfocus-render-{i}"))
+        .build()
+        .map_err(|e| RenderError::Threads {
+            threads: opts.threads,
+            message: e.to_string(),
+        })?;
+    let regions = tiles(set.width, set.height, opts.tile, opts.s0, opts.s1);
+    let frame = Mutex::new(Film::new(0, 0, set.width, set.height, set.aovs));
+    let stats = Mutex::new(RenderStats::default());
+    pool.install(|| {
+        regions.par_iter().for_each(|r| {
+            if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                return;
+            }
+            let (tile, st) = render_region(scene, opts.frame, r, progress);
+            // Integer merge: the order tiles arrive in does not matter.
+            frame.lock().unwrap_or_else(|e| e.into_inner()).merge(&tile);
+            stats.lock().unwrap_or_else(|e| e.into_inner()).add(&st);
+        })
+    });
+    if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+        return Err(RenderError::Cancelled);
+    }
+    Ok((
+        frame.into_inner().unwrap_or_else(|e| e.into_inner()),
+        stats.into_inner().unwrap_or_else(|e| e.into_inner()),
+    ))
+}

@@ -1,0 +1,278 @@
+//! The native TOML scene format, as documented in `docs/scene-format.md`. Every table
+//! denies unknown fields; values are read in f64.
+
+use serde::Deserialize;
+
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFile {
+    pub camera: Option<CameraDesc>,
+    #[serde(default)]
+    pub image: ImageDesc,
+    #[serde(default)]
+    pub render: RenderDesc,
+    pub environment: Option<EnvironmentDesc>,
+    #[serde(default)]
+    pub materials: std::collections::BTreeMap<String, MaterialDesc>,
+    #[serde(default)]
+    pub shapes: Vec<ShapeDesc>,
+    #[serde(default)]
+    pub lights: Vec<LightDesc>,
+}
+
+pub type V3 = [f64; 3];
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraDesc {
+    pub look_from: V3,
+    pub look_at: V3,
+    #[serde(default = "default_up")]
+    pub up: V3,
+    #[serde(default = "default_vfov")]
+    pub vfov: f64,
+    pub lens_radius: Option<f64>,
+    pub f_number: Option<f64>,
+    #[serde(default = "default_sensor")]
+    pub sensor_width: f64,
+    pub focus_distance: Option<f64>,
+    pub focus_point: Option<V3>,
+    pub autofocus: Option<[f64; 2]>,
+    #[serde(default)]
+    pub focus_surface: crate::camera::FocusSurface,
+    #[serde(default)]
+    pub lens_sampling: crate::camera::LensSampling,
+    #[serde(default)]
+    pub blades: u32,
+    #[serde(default)]
+    pub blade_rotation: f64,
+    #[serde(default = "one")]
+    pub aperture_ratio: f64,
+}
+
+fn default_up() -> V3 {
+    [0.0, 1.0, 0.0]
+}
+fn default_vfov() -> f64 {
+    45.0
+}
+fn default_sensor() -> f64 {
+    36.0
+}
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum FilterKind {
+    #[default]
+    Box,
+    Tent,
+    Gaussian,
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Tonemap {
+    /// Exposure, then clamp to [0, 1], then the sRGB curve.
+    #[default]
+    Clamp,
+    /// Exposure, then the ACES filmic curve (Narkowicz's fit), then sRGB.
+    Filmic,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImageDesc {
+    #[serde(default = "default_width")]
+    pub width: u32,
+    #[serde(default = "default_height")]
+    pub height: u32,
+    #[serde(default = "default_spp")]
+    pub spp: u32,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default)]
+    pub sampler: crate::sampling::SamplerKind,
+    #[serde(default)]
+    pub filter: FilterKind,
+    pub filter_radius: Option<f64>,
+    #[serde(default = "default_sigma")]
+    pub gaussian_sigma: f64,
+    #[serde(default)]
+    pub exposure: f64,
+    #[serde(default)]
+    pub tonemap: Tonemap,
+    pub output: Option<String>,
+}
+
+fn default_width() -> u32 {
+    320
+}
+fn default_height() -> u32 {
+    240
+}
+fn default_spp() -> u32 {
+    16
+}
+fn default_sigma() -> f64 {
+    0.5
+}
+
+impl Default for ImageDesc {
+    fn default() -> Self {
+        ImageDesc {
+            width: default_width(),
+            height: default_height(),
+            spp: default_spp(),
+            seed: 0,
+            sampler: Default::default(),
+            filter: FilterKind::Box,
+            filter_radius: None,
+            gaussian_sigma: default_sigma(),
+            exposure: 0.0,
+            tonemap: Tonemap::Clamp,
+            output: None,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvNee {
+    /// Sample an environment map by next-event estimation; leave a constant environment
+    /// to cosine-weighted BSDF sampling, which already matches it well.
+    #[default]
+    Auto,
+    On,
+    Off,
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutputKind {
+    Depth,
+    Normal,
+    Albedo,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RenderDesc {
+    #[serde(default = "default_depth")]
+    pub max_depth: u32,
+    #[serde(default)]
+    pub outputs: Vec<OutputKind>,
+    #[serde(default)]
+    pub environment_nee: EnvNee,
+}
+
+fn default_depth() -> u32 {
+    5
+}
+
+impl Default for RenderDesc {
+    fn default() -> Self {
+        RenderDesc {
+            max_depth: default_depth(),
+            outputs: Vec::new(),
+            environment_nee: EnvNee::Auto,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvironmentDesc {
+    pub radiance: Option<V3>,
+    pub map: Option<String>,
+    #[serde(default = "one")]
+    pub scale: f64,
+    #[serde(default)]
+    pub rotation: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum MaterialDesc {
+    Diffuse {
+        albedo: V3,
+    },
+    Conductor {
+        albedo: Option<V3>,
+        eta: Option<V3>,
+        k: Option<V3>,
+        #[serde(default)]
+        roughness: f64,
+    },
+    Dielectric {
+        #[serde(default = "default_ior")]
+        ior: f64,
+        tint: Option<V3>,
+    },
+    Emissive {
+        radiance: V3,
+        #[serde(default)]
+        two_sided: bool,
+    },
+}
+
+fn default_ior() -> f64 {
+    1.5
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ShapeDesc {
+    Sphere {
+        center: V3,
+        radius: f64,
+        material: String,
+    },
+    /// A parallelogram `origin + s edge_u + t edge_v`, s, t in [0, 1].
+    Quad {
+        origin: V3,
+        edge_u: V3,
+        edge_v: V3,
+        material: String,
+        scale: Option<Scale>,
+        rotate: Option<V3>,
+        translate: Option<V3>,
+    },
+    Triangle {
+        vertices: [V3; 3],
+        material: String,
+        scale: Option<Scale>,
+        rotate: Option<V3>,
+        translate: Option<V3>,
+    },
+    Mesh {
+        file: String,
+        material: String,
+        #[serde(default = "yes")]
+        smooth: bool,
+        scale: Option<Scale>,
+        rotate: Option<V3>,
+        translate: Option<V3>,
+    },
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// `scale`: one factor or one per axis. Shape transforms apply scale, then `rotate`
+/// (degrees about x, then y, then z), then `translate`.
+#[derive(Debug, Deserialize, Clone, Copy)]
+#[serde(untagged)]
+pub enum Scale {
+    Uniform(f64),
+    PerAxis(V3),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum LightDesc {
+    Point { position: V3, intensity: V3 },
+}

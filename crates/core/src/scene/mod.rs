@@ -1,0 +1,665 @@
+//! Scenes: the runtime description the renderer traces, and loading it from a TOML file.
+//!
+//! # Layout
+//! - `format`: the serde structures of the TOML format (unknown fields are errors).
+//! - `mesh`: OBJ and PLY loading.
+//! - `error`: [`SceneError`], which names the file, line and field of every failure.
+//! - `locate`: maps a field path such as `shapes[3].radius` to its line in the file.
+//!
+//! The loader reads numbers and composes transforms in f64, subtracts the eye position,
+//! and only then converts to f32: the renderer works relative to the camera, so a scene
+//! 1e7 units from the origin keeps its shape where it is seen.
+
+mod error;
+pub mod format;
+mod locate;
+pub mod mesh;
+
+pub use error::SceneError;
+
+use crate::camera::{Aperture, Camera, FocusSurface};
+use crate::film::Aovs;
+use crate::filter::Filter;
+use crate::geometry::{Geometry, PrimInfo, Ray, Sphere, Triangle, NO_LIGHT};
+use crate::light::{EnvMap, Environment, Light, Lights};
+use crate::material::Material;
+use crate::sampling::SamplerKind;
+use format::*;
+use glam::{DMat4, DVec3, Vec2, Vec3A};
+use locate::{Locator, Seg};
+use std::path::{Path, PathBuf};
+
+/// Render settings resolved from the file and the command line.
+#[derive(Clone, Debug)]
+pub struct Settings {
+    pub width: u32,
+    pub height: u32,
+    pub spp: u32,
+    pub seed: u64,
+    pub sampler: SamplerKind,
+    pub filter: Filter,
+    pub max_depth: u32,
+    pub aovs: Aovs,
+    pub exposure: f32,
+    pub tonemap: Tonemap,
+}
+
+/// A scene ready to render.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub camera: Camera,
+    pub settings: Settings,
+    pub geometry: Geometry,
+    pub materials: Vec<Material>,
+    pub lights: Lights,
+    pub environment: Option<Environment>,
+    /// Index of the environment in `lights` when next-event estimation samples it.
+    pub env_light_index: Option<usize>,
+    /// The eye in world coordinates (render space is relative to it).
+    pub eye_world: DVec3,
+    /// SHA-256 of the scene file and every file it references.
+    pub hash: [u8; 32],
+    /// Output file named by the scene, relative paths resolved against the scene's folder.
+    pub output: Option<PathBuf>,
+}
+
+impl Scene {
+    pub fn hash_hex(&self) -> String {
+        self.hash.iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+/// Command-line values that replace the file's.
+#[derive(Clone, Debug, Default)]
+pub struct Overrides {
+    pub width: Option<u32>,
+    pub height: Option<u32>,
+    pub spp: Option<u32>,
+    pub seed: Option<u64>,
+}
+
+/// Loads a TOML scene from disk, reading referenced files relative to its folder.
+pub fn load_scene(path: &Path, ov: &Overrides) -> Result<Scene, SceneError> {
+    let bytes = std::fs::read(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    parse_scene(path, &bytes, ov, &|p| std::fs::read(base.join(p)), &base)
+}
+
+type ReadFile<'a> = dyn Fn(&Path) -> std::io::Result<Vec<u8>> + 'a;
+
+/// Parses scene bytes. `name` is used in messages; `read` fetches a referenced file by the
+/// path written in the scene (so a cluster worker can serve them from memory).
+pub fn parse_scene(
+    name: &Path,
+    bytes: &[u8],
+    ov: &Overrides,
+    read: &ReadFile,
+    base: &Path,
+) -> Result<Scene, SceneError> {
+    let text = std::str::from_utf8(bytes).map_err(|_| SceneError::NotText {
+        path: name.to_path_buf(),
+    })?;
+    if text.contains('\0') {
+        return Err(SceneError::NotText {
+            path: name.to_path_buf(),
+        });
+    }
+    if text.trim().is_empty() {
+        return Err(SceneError::Empty {
+            path: name.to_path_buf(),
+        });
+    }
+    let file: SceneFile = toml::from_str(text).map_err(|e| SceneError::Syntax {
+        path: name.to_path_buf(),
+        line: e.span().map(|s| line_of(text, s.start)),
+        message: e.message().trim().to_string(),
+    })?;
+    let loc = Locator::new(text);
+    let mut b = Builder {
+        name,
+        loc,
+        read,
+        base,
+        hasher: {
+            use sha2::Digest;
+            let mut h = sha2::Sha256::new();
+            h.update(bytes);
+            h
+        },
+    };
+    b.build(file, ov)
+}
+
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+struct Builder<'a> {
+    name: &'a Path,
+    loc: Locator<'a>,
+    read: &'a ReadFile<'a>,
+    base: &'a Path,
+    hasher: sha2::Sha256,
+}
+
+fn field_name(path: &[Seg]) -> String {
+    let mut s = String::new();
+    for seg in path {
+        match seg {
+            Seg::Key(k) => {
+                if !s.is_empty() {
+                    s.push('.');
+                }
+                s.push_str(k);
+            }
+            Seg::Index(i) => s.push_str(&format!("[{i}]")),
+        }
+    }
+    s
+}
+
+macro_rules! p {
+    ($($e:expr),*) => { &[$(Seg::from($e)),*] };
+}
+
+impl Builder<'_> {
+    fn invalid(&self, path: &[Seg], message: impl Into<String>) -> SceneError {
+        SceneError::Invalid {
+            path: self.name.to_path_buf(),
+            line: self.loc.line(path),
+            field: field_name(path),
+            message: message.into(),
+        }
+    }
+
+    fn finite(&self, path: &[Seg], v: f64) -> Result<f64, SceneError> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(self.invalid(path, format!("must be a finite number (got {v})")))
+        }
+    }
+
+    fn vec3(&self, path: &[Seg], v: V3) -> Result<DVec3, SceneError> {
+        for c in v {
+            if !c.is_finite() {
+                return Err(self.invalid(path, format!("every component must be finite (got {v:?})")));
+            }
+        }
+        Ok(DVec3::from_array(v))
+    }
+
+    fn colour(&self, path: &[Seg], v: V3, max: Option<f64>) -> Result<Vec3A, SceneError> {
+        let c = self.vec3(path, v)?;
+        if c.min_element() < 0.0 || max.is_some_and(|m| c.max_element() > m) {
+            return Err(self.invalid(
+                path,
+                match max {
+                    Some(m) => format!("components must lie in [0, {m}] (got {v:?})"),
+                    None => format!("components must be >= 0 (got {v:?})"),
+                },
+            ));
+        }
+        Ok(c.as_vec3a())
+    }
+
+    fn read_file(&mut self, field: &[Seg], rel: &str, what: &str) -> Result<Vec<u8>, SceneError> {
+        let p = Path::new(rel);
+        let bytes = (self.read)(p).map_err(|e| {
+            let shown = self.base.join(p);
+            SceneError::Invalid {
+                path: self.name.to_path_buf(),
+                line: self.loc.line(field),
+                field: field_name(field),
+                message: format!("cannot read {what} `{}`: {e}", shown.display()),
+            }
+        })?;
+        use sha2::Digest;
+        self.hasher.update(rel.as_bytes());
+        self.hasher.update((bytes.len() as u64).to_le_bytes());
+        self.hasher.update(&bytes);
+        Ok(bytes)
+    }
+
+    fn build(&mut self, file: SceneFile, ov: &Overrides) -> Result<Scene, SceneError> {
+        let Some(cam) = &file.camera else {
+            return Err(self.invalid(p!["camera"], "the scene needs a [camera] table"));
+        };
+        // --- image settings
+        let img = &file.image;
+        let width = ov.width.unwrap_or(img.width);
+        let height = ov.height.unwrap_or(img.height);
+        for (v, f) in [(width, "width"), (height, "height")] {
+            if v == 0 || v > 65536 {
+                return Err(self.invalid(p!["image", f], format!("must be in 1..=65536 (got {v})")));
+            }
+        }
+        let spp = ov.spp.unwrap_or(img.spp);
+        if spp == 0 {
+            return Err(self.invalid(p!["image", "spp"], "must be at least 1"));
+        }
+        let radius = match img.filter_radius {
+            Some(r) => {
+                let r = self.finite(p!["image", "filter_radius"], r)?;
+                if !(r > 0.0 && r <= 16.0) {
+                    return Err(self.invalid(p!["image", "filter_radius"], format!("must be in (0, 16] pixels (got {r})")));
+                }
+                r as f32
+            }
+            None => match img.filter {
+                FilterKind::Box => 0.5,
+                FilterKind::Tent => 1.0,
+                FilterKind::Gaussian => 1.5,
+            },
+        };
+        let filter = match img.filter {
+            FilterKind::Box => Filter::Box { radius },
+            FilterKind::Tent => Filter::Tent { radius },
+            FilterKind::Gaussian => {
+                let s = self.finite(p!["image", "gaussian_sigma"], img.gaussian_sigma)?;
+                if s <= 0.0 {
+                    return Err(self.invalid(p!["image", "gaussian_sigma"], "must be > 0"));
+                }
+                Filter::gaussian(radius, s as f32)
+            }
+        };
+        let exposure = self.finite(p!["image", "exposure"], img.exposure)? as f32;
+        let mut aovs = Aovs::default();
+        for o in &file.render.outputs {
+            match o {
+                OutputKind::Depth => aovs.depth = true,
+                OutputKind::Normal => aovs.normal = true,
+                OutputKind::Albedo => aovs.albedo = true,
+            }
+        }
+        if file.render.max_depth > 1024 {
+            return Err(self.invalid(p!["render", "max_depth"], "must be at most 1024"));
+        }
+        let settings = Settings {
+            width,
+            height,
+            spp,
+            seed: ov.seed.unwrap_or(img.seed),
+            sampler: img.sampler,
+            filter,
+            max_depth: file.render.max_depth,
+            aovs,
+            exposure,
+            tonemap: img.tonemap,
+        };
+
+        // --- camera frame (world, f64)
+        let eye = self.vec3(p!["camera", "look_from"], cam.look_from)?;
+        let target = self.vec3(p!["camera", "look_at"], cam.look_at)?;
+        let up = self.vec3(p!["camera", "up"], cam.up)?;
+        let fwd = target - eye;
+        if fwd.length() == 0.0 || fwd.length() <= eye.abs().max_element() * 1e-12 {
+            return Err(self.invalid(p!["camera", "look_at"], "look_at equals look_from: the camera has no view direction"));
+        }
+        let fwd = fwd.normalize();
+        if up.length() == 0.0 || up.normalize().cross(fwd).length() < 1e-9 {
+            return Err(self.invalid(p!["camera", "up"], format!("up {:?} is parallel to the view direction (or zero)", cam.up)));
+        }
+        let vfov = self.finite(p!["camera", "vfov"], cam.vfov)?;
+        if !(vfov > 0.0 && vfov < 180.0) {
+            return Err(self.invalid(p!["camera", "vfov"], format!("must lie in (0, 180) degrees (got {vfov})")));
+        }
+        let rel = |p: DVec3| (p - eye).as_vec3a();
+        let mut camera = Camera::look_at(
+            Vec3A::ZERO,
+            (target - eye).as_vec3a(),
+            up.as_vec3a(),
+            vfov.to_radians() as f32,
+            width,
+            height,
+        );
+        // Re-derive the basis in f64 for accuracy, then store it.
+        {
+            let right = up.cross(fwd).normalize();
+            let true_up = fwd.cross(right);
+            camera.forward = fwd.as_vec3a();
+            camera.right = right.as_vec3a();
+            camera.up = true_up.as_vec3a();
+        }
+        // --- aperture
+        let lens_radius = match (cam.lens_radius, cam.f_number) {
+            (Some(_), Some(_)) => {
+                return Err(self.invalid(p!["camera", "f_number"], "give lens_radius or f_number, not both"))
+            }
+            (Some(r), None) => {
+                let r = self.finite(p!["camera", "lens_radius"], r)?;
+                if r < 0.0 {
+                    return Err(self.invalid(p!["camera", "lens_radius"], format!("must be >= 0 (got {r})")));
+                }
+                r
+            }
+            (None, Some(n)) => {
+                let n = self.finite(p!["camera", "f_number"], n)?;
+                if n <= 0.0 {
+                    return Err(self.invalid(p!["camera", "f_number"], format!("must be > 0 (got {n})")));
+                }
+                let sensor = self.finite(p!["camera", "sensor_width"], cam.sensor_width)?;
+                if sensor <= 0.0 {
+                    return Err(self.invalid(p!["camera", "sensor_width"], "must be > 0 mm"));
+                }
+                focal_length_mm(vfov, width, height, sensor) / 1000.0 / (2.0 * n)
+            }
+            (None, None) => 0.0,
+        };
+        if cam.blades != 0 && cam.blades < 3 {
+            return Err(self.invalid(p!["camera", "blades"], format!("must be 0 (round) or at least 3 (got {})", cam.blades)));
+        }
+        let ratio = self.finite(p!["camera", "aperture_ratio"], cam.aperture_ratio)?;
+        if ratio <= 0.0 {
+            return Err(self.invalid(p!["camera", "aperture_ratio"], "must be > 0"));
+        }
+        camera.aperture = Aperture {
+            radius: lens_radius as f32,
+            sampling: cam.lens_sampling,
+            blades: cam.blades,
+            blade_rotation: self.finite(p!["camera", "blade_rotation"], cam.blade_rotation)?.to_radians() as f32,
+            ratio: ratio as f32,
+        };
+        camera.focus_surface = cam.focus_surface;
+        let focus_given = [cam.focus_distance.is_some(), cam.focus_point.is_some(), cam.autofocus.is_some()]
+            .iter()
+            .filter(|&&b| b)
+            .count();
+        if focus_given > 1 {
+            return Err(self.invalid(p!["camera"], "give one of focus_distance, focus_point and autofocus"));
+        }
+        let focus_of_point = |p: DVec3| match cam.focus_surface {
+            FocusSurface::Plane => (p - eye).dot(fwd),
+            FocusSurface::Sphere => (p - eye).length(),
+        };
+        let mut focus = if let Some(f) = cam.focus_distance {
+            let f = self.finite(p!["camera", "focus_distance"], f)?;
+            if f <= 0.0 {
+                return Err(self.invalid(p!["camera", "focus_distance"], format!("must be > 0 (got {f})")));
+            }
+            f
+        } else if let Some(fp) = cam.focus_point {
+            let fp = self.vec3(p!["camera", "focus_point"], fp)?;
+            let f = focus_of_point(fp);
+            if f <= 0.0 {
+                return Err(self.invalid(p!["camera", "focus_point"], "the point lies behind the camera"));
+            }
+            f
+        } else {
+            // Default: focus on look_at.
+            focus_of_point(target)
+        };
+
+        // --- materials
+        let mut materials = Vec::new();
+        let mut names = std::collections::BTreeMap::new();
+        let mut emission: Vec<Option<(Vec3A, bool)>> = Vec::new();
+        for (name, m) in &file.materials {
+            let base = |f: &'static str| -> Vec<Seg> { vec![Seg::from("materials"), Seg::Key(name.clone()), Seg::from(f)] };
+            let (mat, emit) = match m {
+                MaterialDesc::Diffuse { albedo } => (Material::Diffuse { albedo: self.colour(&base("albedo"), *albedo, Some(1.0))? }, None),
+                MaterialDesc::Conductor { albedo, eta, k, roughness } => {
+                    let r = self.finite(&base("roughness"), *roughness)?;
+                    if !(0.0..=1.0).contains(&r) {
+                        return Err(self.invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})")));
+                    }
+                    let eta_k = match (eta, k) {
+                        (Some(e), Some(k)) => Some((self.colour(&base("eta"), *e, None)?, self.colour(&base("k"), *k, None)?)),
+                        (None, None) => None,
+                        _ => return Err(self.invalid(&base("eta"), "give both eta and k, or neither")),
+                    };
+                    let albedo = match albedo {
+                        Some(a) => self.colour(&base("albedo"), *a, Some(1.0))?,
+                        None if eta_k.is_some() => Vec3A::ONE,
+                        None => return Err(self.invalid(&base("albedo"), "a conductor needs albedo, or eta and k")),
+                    };
+                    (Material::Conductor { albedo, eta_k, alpha: (r * r) as f32 }, None)
+                }
+                MaterialDesc::Dielectric { ior, tint } => {
+                    let i = self.finite(&base("ior"), *ior)?;
+                    if i <= 0.0 {
+                        return Err(self.invalid(&base("ior"), format!("must be > 0 (got {i})")));
+                    }
+                    let tint = match tint {
+                        Some(t) => self.colour(&base("tint"), *t, Some(1.0))?,
+                        None => Vec3A::ONE,
+                    };
+                    (Material::Dielectric { ior: i as f32, tint }, None)
+                }
+                MaterialDesc::Emissive { radiance, two_sided } => {
+                    let r = self.colour(&base("radiance"), *radiance, None)?;
+                    (Material::Emissive, Some((r, *two_sided)))
+                }
+            };
+            names.insert(name.clone(), materials.len() as u32);
+            materials.push(mat);
+            emission.push(emit);
+        }
+
+        // --- shapes, relative to the eye
+        let mut geom = Geometry::default();
+        let mut lights = Vec::new();
+        let mut any_normals = false;
+        for (i, shape) in file.shapes.iter().enumerate() {
+            let at = |f: &'static str| -> Vec<Seg> { vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)] };
+            let material_name = match shape {
+                ShapeDesc::Sphere { material, .. }
+                | ShapeDesc::Quad { material, .. }
+                | ShapeDesc::Triangle { material, .. }
+                | ShapeDesc::Mesh { material, .. } => material,
+            };
+            let Some(&mid) = names.get(material_name) else {
+                let known: Vec<&str> = names.keys().map(|s| s.as_str()).collect();
+                return Err(self.invalid(&at("material"), format!("no material named `{material_name}` (defined: {})", if known.is_empty() { "none".to_string() } else { known.join(", ") })));
+            };
+            let emit = emission[mid as usize];
+            match shape {
+                ShapeDesc::Sphere { center, radius, .. } => {
+                    let c = self.vec3(&at("center"), *center)?;
+                    let r = self.finite(&at("radius"), *radius)?;
+                    if r <= 0.0 {
+                        return Err(self.invalid(&at("radius"), format!("must be > 0 (got {r})")));
+                    }
+                    let idx = geom.spheres.len() as u32;
+                    geom.spheres.push(Sphere { center: rel(c), radius: r as f32 });
+                    let light = match emit {
+                        Some((radiance, _)) => {
+                            lights.push(Light::Sphere { index: idx, radiance });
+                            (lights.len() - 1) as u32
+                        }
+                        None => NO_LIGHT,
+                    };
+                    geom.sphere_info.push(PrimInfo { material: mid, light });
+                }
+                ShapeDesc::Quad { origin, edge_u, edge_v, scale, rotate, translate, .. } => {
+                    let xf = self.transform(i, *scale, *rotate, *translate)?;
+                    let o = self.vec3(&at("origin"), *origin)?;
+                    let u = self.vec3(&at("edge_u"), *edge_u)?;
+                    let v = self.vec3(&at("edge_v"), *edge_v)?;
+                    let c = [o, o + u, o + u + v, o + v].map(|p| rel(xf.transform_point3(p)));
+                    for t in [[c[0], c[1], c[2]], [c[0], c[2], c[3]]] {
+                        push_triangle(&mut geom, &mut lights, Triangle { p: t }, None, mid, emit);
+                    }
+                }
+                ShapeDesc::Triangle { vertices, scale, rotate, translate, .. } => {
+                    let xf = self.transform(i, *scale, *rotate, *translate)?;
+                    let mut t = [Vec3A::ZERO; 3];
+                    for (k, v) in vertices.iter().enumerate() {
+                        t[k] = rel(xf.transform_point3(self.vec3(&at("vertices"), *v)?));
+                    }
+                    push_triangle(&mut geom, &mut lights, Triangle { p: t }, None, mid, emit);
+                }
+                ShapeDesc::Mesh { file: mesh_file, smooth, scale, rotate, translate, .. } => {
+                    let xf = self.transform(i, *scale, *rotate, *translate)?;
+                    let bytes = self.read_file(&at("file"), mesh_file, "mesh")?;
+                    let shown = self.base.join(mesh_file);
+                    let mesh = mesh::load_mesh(&shown, &bytes)?;
+                    let pts: Vec<Vec3A> = mesh.positions.iter().map(|&p| rel(xf.transform_point3(p))).collect();
+                    let nxf = xf.inverse().transpose();
+                    let normals: Option<Vec<Vec3A>> = if *smooth {
+                        mesh.normals.as_ref().map(|ns| ns.iter().map(|&n| nxf.transform_vector3(n).normalize_or_zero().as_vec3a()).collect())
+                    } else {
+                        None
+                    };
+                    any_normals |= normals.is_some();
+                    for tri in &mesh.indices {
+                        let t = Triangle { p: tri.map(|k| pts[k as usize]) };
+                        let n = normals.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
+                        push_triangle(&mut geom, &mut lights, t, n, mid, emit);
+                    }
+                }
+            }
+        }
+        if !any_normals {
+            geom.tri_normals.clear();
+        }
+        for (i, l) in file.lights.iter().enumerate() {
+            match l {
+                LightDesc::Point { position, intensity } => {
+                    let p = self.vec3(p!["lights", Seg::Index(i), "position"], *position)?;
+                    let c = self.colour(p!["lights", Seg::Index(i), "intensity"], *intensity, None)?;
+                    lights.push(Light::Point { position: rel(p), intensity: c });
+                }
+            }
+        }
+
+        // --- environment
+        let environment = match &file.environment {
+            None => None,
+            Some(e) => {
+                let scale = self.finite(p!["environment", "scale"], e.scale)?;
+                if scale < 0.0 {
+                    return Err(self.invalid(p!["environment", "scale"], "must be >= 0"));
+                }
+                match (&e.radiance, &e.map) {
+                    (Some(r), None) => Some(Environment::Constant(self.colour(p!["environment", "radiance"], *r, None)? * scale as f32)),
+                    (None, Some(m)) => {
+                        let bytes = self.read_file(p!["environment", "map"], m, "environment map")?;
+                        let rot = self.finite(p!["environment", "rotation"], e.rotation)?;
+                        let (w, h, px) = crate::output::read_exr_rgb(&bytes).map_err(|msg| SceneError::Image { path: self.base.join(m), message: msg })?;
+                        Some(Environment::Map(EnvMap::new(w, h, px, scale as f32, rot.to_radians() as f32)))
+                    }
+                    (Some(_), Some(_)) => return Err(self.invalid(p!["environment", "map"], "give radiance or map, not both")),
+                    (None, None) => return Err(self.invalid(p!["environment"], "needs radiance = [r, g, b] or map = \"file.exr\"")),
+                }
+            }
+        };
+
+        if geom.is_empty() && lights.is_empty() {
+            return Err(SceneError::Empty { path: self.name.to_path_buf() });
+        }
+        geom.build();
+        let env_nee = match (file.render.environment_nee, &environment) {
+            (_, None) => false,
+            (EnvNee::On, _) => true,
+            (EnvNee::Off, _) => false,
+            (EnvNee::Auto, Some(Environment::Map(_))) => true,
+            (EnvNee::Auto, Some(Environment::Constant(_))) => false,
+        };
+        if env_nee {
+            lights.push(Light::Environment);
+        }
+        let lights = Lights::new(lights, &geom, environment.as_ref());
+        let env_light_index = lights.environment_index();
+
+        // --- autofocus: trace the pinhole ray through the image position.
+        if let Some([u, v]) = cam.autofocus {
+            let field = p!["camera", "autofocus"];
+            if !(0.0..=1.0).contains(&u) || !(0.0..=1.0).contains(&v) {
+                return Err(self.invalid(field, format!("image position must lie in [0, 1] x [0, 1] (got [{u}, {v}])")));
+            }
+            let film = Vec2::new(u as f32 * width as f32, v as f32 * height as f32);
+            let ray: Ray = camera.primary_ray(film);
+            match geom.intersect(&ray, f32::INFINITY) {
+                Some(hit) => {
+                    let t = hit.t as f64;
+                    focus = match cam.focus_surface {
+                        FocusSurface::Plane => t * ray.d.dot(camera.forward) as f64,
+                        FocusSurface::Sphere => t,
+                    };
+                }
+                None => return Err(self.invalid(field, format!("the ray through [{u}, {v}] hits nothing to focus on"))),
+            }
+        }
+        camera.focus_distance = focus as f32;
+        if !(camera.focus_distance > 0.0 && camera.focus_distance.is_finite()) {
+            return Err(self.invalid(p!["camera", "focus_distance"], format!("resolves to {focus}, which is not a positive finite distance")));
+        }
+
+        let output = img.output.as_ref().map(|o| self.base.join(o));
+        let hash = {
+            use sha2::Digest;
+            std::mem::take(&mut self.hasher).finalize().into()
+        };
+        Ok(Scene {
+            camera,
+            settings,
+            geometry: geom,
+            materials,
+            lights,
+            environment,
+            env_light_index,
+            eye_world: eye,
+            hash,
+            output,
+        })
+    }
+
+    fn transform(&self, i: usize, scale: Option<Scale>, rotate: Option<V3>, translate: Option<V3>) -> Result<DMat4, SceneError> {
+        let at = |f: &'static str| -> Vec<Seg> { vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)] };
+        let s = match scale {
+            None => DVec3::ONE,
+            Some(Scale::Uniform(s)) => DVec3::splat(self.finite(&at("scale"), s)?),
+            Some(Scale::PerAxis(v)) => self.vec3(&at("scale"), v)?,
+        };
+        if s.x * s.y * s.z == 0.0 {
+            return Err(self.invalid(&at("scale"), "a zero scale flattens the shape"));
+        }
+        let r = match rotate {
+            Some(r) => self.vec3(&at("rotate"), r)?,
+            None => DVec3::ZERO,
+        };
+        let t = match translate {
+            Some(t) => self.vec3(&at("translate"), t)?,
+            None => DVec3::ZERO,
+        };
+        Ok(DMat4::from_translation(t)
+            * DMat4::from_rotation_z(r.z.to_radians())
+            * DMat4::from_rotation_y(r.y.to_radians())
+            * DMat4::from_rotation_x(r.x.to_radians())
+            * DMat4::from_scale(s))
+    }
+}
+
+fn push_triangle(
+    geom: &mut Geometry,
+    lights: &mut Vec<Light>,
+    t: Triangle,
+    normals: Option<[Vec3A; 3]>,
+    material: u32,
+    emit: Option<(Vec3A, bool)>,
+) {
+    let idx = geom.triangles.len() as u32;
+    geom.triangles.push(t);
+    geom.tri_normals.push(normals);
+    let light = match emit {
+        Some((radiance, two_sided)) if t.area() > 0.0 => {
+            lights.push(Light::Triangle { index: idx, radiance, two_sided });
+            (lights.len() - 1) as u32
+        }
+        _ => NO_LIGHT,
+    };
+    geom.tri_info.push(PrimInfo { material, light });
+}
+
+/// Focal length in mm from the field of view, the way Blender's automatic sensor fit does
+/// it: the sensor width spans the larger image dimension.
+pub fn focal_length_mm(vfov_deg: f64, width: u32, height: u32, sensor_mm: f64) -> f64 {
+    let tan_y = (vfov_deg.to_radians() * 0.5).tan();
+    let aspect = width as f64 / height as f64;
+    let tan_larger = tan_y * aspect.max(1.0);
+    sensor_mm * 0.5 / tan_larger
+}

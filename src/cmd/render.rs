@@ -1,0 +1,231 @@
+//! `rackfocus render`: one process, all cores, one frame.
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rackfocus_core::output::{write_exr, write_png, Metadata};
+use rackfocus_core::{load_scene, render, Overrides, RenderOptions};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// Scene file (TOML).
+    scene: PathBuf,
+    /// Output EXR (default: the scene's `image.output`, else SCENE-NAME.exr here).
+    #[arg(short, long, value_name = "FILE.exr")]
+    output: Option<PathBuf>,
+    /// Also write an sRGB PNG preview.
+    #[arg(long, value_name = "FILE.png")]
+    png: Option<PathBuf>,
+    /// Samples per pixel (overrides the scene).
+    #[arg(long)]
+    spp: Option<u32>,
+    /// Seed of the sample sequences (overrides the scene).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Render threads (default: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    #[arg(long)]
+    width: Option<u32>,
+    #[arg(long)]
+    height: Option<u32>,
+    /// Animation frame (1-based); part of every sample's address.
+    #[arg(long, default_value_t = 1)]
+    frame: u32,
+    /// Tile edge in pixels (does not change the image).
+    #[arg(long, default_value_t = 16)]
+    tile: u32,
+    /// Print a JSON summary on stdout when done.
+    #[arg(long)]
+    json: bool,
+    /// Trace one sample and print its address and value: `X,Y,SAMPLE` (as pbrt-v4's
+    /// --debugstart), then exit without writing images.
+    #[arg(long, value_name = "X,Y,SAMPLE")]
+    debug_sample: Option<String>,
+}
+
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes into the zeroed struct we pass and has no other effects.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return 0.0;
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
+}
+
+fn peak_rss_bytes() -> u64 {
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: as above.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return 0;
+    }
+    u.ru_maxrss as u64 * 1024
+}
+
+fn check_ext(p: &Path, ext: &str, flag: &str) -> Result<()> {
+    match p.extension().and_then(|e| e.to_str()) {
+        Some(e) if e.eq_ignore_ascii_case(ext) => Ok(()),
+        _ => bail!("{flag} {}: the file name must end in .{ext}", p.display()),
+    }
+}
+
+fn check_dir(p: &Path, flag: &str) -> Result<()> {
+    let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        bail!("{flag} {}: folder {} does not exist", p.display(), dir.display());
+    }
+    Ok(())
+}
+
+pub fn run(a: RenderArgs) -> Result<()> {
+    let ov = Overrides {
+        width: a.width,
+        height: a.height,
+        spp: a.spp,
+        seed: a.seed,
+    };
+    if a.frame == 0 {
+        bail!("--frame counts from 1");
+    }
+    if a.tile == 0 {
+        bail!("--tile must be at least 1 pixel");
+    }
+    let scene = load_scene(&a.scene, &ov)?;
+    if let Some(spec) = &a.debug_sample {
+        return debug_sample(&scene, a.frame, spec);
+    }
+    let output = a.output.clone().or_else(|| scene.output.clone()).unwrap_or_else(|| {
+        let stem = a.scene.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or("render".into());
+        PathBuf::from(format!("{stem}.exr"))
+    });
+    check_ext(&output, "exr", "-o")?;
+    check_dir(&output, "-o")?;
+    if let Some(p) = &a.png {
+        check_ext(p, "png", "--png")?;
+        check_dir(p, "--png")?;
+    }
+    let set = &scene.settings;
+    let total = set.width as u64 * set.height as u64 * set.spp as u64;
+    let opts = RenderOptions {
+        threads: a.threads,
+        tile: a.tile,
+        frame: a.frame,
+        s0: 0,
+        s1: set.spp as u64,
+    };
+    let progress = Arc::new(AtomicU64::new(0));
+    let done = Arc::new(AtomicBool::new(false));
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {percent:>3}% {msg} ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let watcher = {
+        let (progress, done, bar) = (progress.clone(), done.clone(), bar.clone());
+        std::thread::spawn(move || {
+            let start = Instant::now();
+            while !done.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(100));
+                let n = progress.load(Ordering::Relaxed);
+                bar.set_position(n);
+                let rate = n as f64 / start.elapsed().as_secs_f64().max(1e-9);
+                bar.set_message(format!("{:.2} Msamples/s", rate / 1e6));
+            }
+        })
+    };
+    let cpu0 = cpu_seconds();
+    let t0 = Instant::now();
+    let result = render(&scene, &opts, Some(&progress), None);
+    let seconds = t0.elapsed().as_secs_f64();
+    let cpu = cpu_seconds() - cpu0;
+    done.store(true, Ordering::Relaxed);
+    let _ = watcher.join();
+    bar.finish_and_clear();
+    let (film, stats) = result?;
+
+    let meta: Metadata = vec![
+        ("version".into(), env!("CARGO_PKG_VERSION").into()),
+        ("build".into(), rackfocus_core::build_id().into()),
+        ("scene".into(), a.scene.display().to_string()),
+        ("scene_hash".into(), scene.hash_hex()),
+        ("seed".into(), set.seed.to_string()),
+        ("spp".into(), set.spp.to_string()),
+        ("sampler".into(), set.sampler.name().into()),
+        ("frame".into(), a.frame.to_string()),
+        ("filter".into(), format!("{} {}", set.filter.name(), set.filter.radius())),
+        ("max_depth".into(), set.max_depth.to_string()),
+    ];
+    write_exr(&output, &film, &meta).context("writing the EXR")?;
+    if let Some(p) = &a.png {
+        write_png(p, &film, set.exposure, set.tonemap).context("writing the PNG")?;
+    }
+    let invalid = film.invalid_samples();
+    if a.json {
+        let v = serde_json::json!({
+            "scene": a.scene.display().to_string(),
+            "output": output.display().to_string(),
+            "seconds": seconds,
+            "cpu_seconds": cpu,
+            "spp": set.spp,
+            "width": set.width,
+            "height": set.height,
+            "threads": if a.threads == 0 { rayon::current_num_threads() } else { a.threads },
+            "samples": stats.samples,
+            "rays": stats.rays,
+            "samples_per_second": stats.samples as f64 / seconds,
+            "samples_per_cpu_second": stats.samples as f64 / cpu.max(1e-9),
+            "rays_per_second": stats.rays as f64 / seconds,
+            "invalid_samples": invalid,
+            "saturated_samples": film.saturated_samples(),
+            "peak_rss_bytes": peak_rss_bytes(),
+            "scene_hash": scene.hash_hex(),
+            "image_digest": film.digest().iter().map(|b| format!("{b:02x}")).collect::<String>(),
+        });
+        println!("{v}");
+    } else {
+        eprintln!(
+            "rendered {}x{} at {} spp in {:.2} s ({:.2} Msamples/s) -> {}",
+            set.width,
+            set.height,
+            set.spp,
+            seconds,
+            stats.samples as f64 / seconds / 1e6,
+            output.display()
+        );
+        if invalid > 0 {
+            eprintln!("warning: {invalid} samples were NaN or infinite and counted as black");
+        }
+    }
+    Ok(())
+}
+
+fn debug_sample(scene: &rackfocus_core::Scene, frame: u32, spec: &str) -> Result<()> {
+    let parts: Vec<&str> = spec.split(',').collect();
+    let parse = |s: &str| s.trim().parse::<u64>().ok();
+    let (Some(x), Some(y), Some(s)) = (
+        parts.first().and_then(|v| parse(v)),
+        parts.get(1).and_then(|v| parse(v)),
+        parts.get(2).and_then(|v| parse(v)),
+    ) else {
+        bail!("--debug-sample {spec}: expected X,Y,SAMPLE (three non-negative integers)");
+    };
+    let set = &scene.settings;
+    if x >= set.width as u64 || y >= set.height as u64 {
+        bail!("--debug-sample {spec}: pixel outside the {}x{} image", set.width, set.height);
+    }
+    let (v, st) = rackfocus_core::integrator::trace_sample(scene, frame, x as u32, y as u32, s);
+    println!(
+        "{}",
+        serde_json::json!({
+            "frame": frame, "x": x, "y": y, "sample": s,
+            "radiance": [v.radiance.x, v.radiance.y, v.radiance.z],
+            "depth": v.depth, "rays": st.rays,
+            "valid": v.radiance.is_finite(),
+        })
+    );
+    Ok(())
+}

@@ -1,0 +1,39 @@
+//! The `rackfocus` command line: `render` a scene, and `dof` arithmetic.
+//!
+//! `main` only parses flags and maps errors to exit codes: 2 for bad input (with the
+//! message on stderr), 0 on success.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "rackfocus", version = rackfocus_core::build_id(), about = "A deterministic thin-lens ray tracer for depth of field")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene to EXR (and optionally a PNG preview).
+    Render(cmd::render::RenderArgs),
+    /// Depth-of-field limits of a thin lens: near and far sharpness, hyperfocal distance.
+    Dof(cmd::dof::DofArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(a) => cmd::render::run(a),
+        Command::Dof(a) => cmd::dof::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("rackfocus: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
