@@ -88,7 +88,9 @@ impl PixelSums {
             } else {
                 x.max(0.0)
             };
-            let q = (x as f64 * FIXED_ONE).round() as u64;
+            // x * 2^24 is exact in f64 and so is adding 0.5 (at most 41 significant bits):
+            // truncation then rounds half up, with no call into a rounding function.
+            let q = (x as f64 * FIXED_ONE + 0.5) as u64;
             let (s, o) = self.sum[c].overflowing_add(q);
             self.sum[c] = if o {
                 sat = true;

@@ -49,6 +49,7 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
     let env = scene.environment.as_ref();
     let env_light = scene.env_light_index;
     let max_depth = scene.settings.max_depth;
+    let want_aovs = scene.settings.aovs.any();
     let mut out = SampleValue::default();
     let mut stats = SampleStats::default();
     let mut l = Vec3A::ZERO;
@@ -76,7 +77,7 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
             break;
         };
         let sp = geom.surface(&ray, &hit);
-        if depth == 0 {
+        if depth == 0 && want_aovs {
             out.depth = hit.t;
             out.normal = sp.ns;
             out.albedo = scene.materials[sp.info.material as usize].albedo();

@@ -42,6 +42,18 @@ pub fn powf(x: f32, y: f32) -> f32 {
     libm::powf(x, y)
 }
 
+/// Sine and cosine of an angle in [-pi/4, pi/4] by minimax polynomials (the cephes
+/// kernels, |error| < 1e-7): plain multiplies and adds, so the bits are the same on every
+/// machine, and several times faster than a general `sincosf`. The warps that need trig
+/// (concentric disc, cosine hemisphere) reduce their angles to this range themselves.
+#[inline]
+pub fn sin_cos_quarter(x: f32) -> (f32, f32) {
+    let z = x * x;
+    let s = ((-1.951_529_6e-4 * z + 8.332_160_9e-3) * z - 1.666_665_5e-1) * z * x + x;
+    let c = ((2.443_315_7e-5 * z - 1.388_731_6e-3) * z + 4.166_664_6e-2) * z * z - 0.5 * z + 1.0;
+    (s, c)
+}
+
 /// `sqrt` of a value clamped at zero: rounding can push `1 - x*x` slightly negative.
 #[inline]
 pub fn safe_sqrt(x: f32) -> f32 {
@@ -150,6 +162,16 @@ mod tests {
         assert!(next_float_up(0.0) > 0.0);
         assert!(next_float_down(0.0) < 0.0);
         assert_eq!(next_float_up(-1.0), -0.99999994);
+    }
+
+    #[test]
+    fn quarter_sin_cos_is_accurate() {
+        for i in 0..=1000 {
+            let x = -PI / 4.0 + PI / 2.0 * i as f32 / 1000.0;
+            let (s, c) = sin_cos_quarter(x);
+            assert!((s as f64 - (x as f64).sin()).abs() < 2e-7, "sin {x}");
+            assert!((c as f64 - (x as f64).cos()).abs() < 2e-7, "cos {x}");
+        }
     }
 
     #[test]

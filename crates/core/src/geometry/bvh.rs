@@ -223,8 +223,12 @@ impl Bvh {
         let tn = t0.min(t1);
         let tf = t0.max(t1);
         // Widen the far bound by the rounding error of the slab test (pbrt-v4).
-        let t_near = tn.max_element().max(0.0);
-        let t_far = tf.min_element().min(t_max) * (1.0 + 2.0 * gamma(3));
+        // Plain comparisons rather than f32::max/min: those carry NaN handling that
+        // lengthens this, the hottest dependency chain of a traversal.
+        let a = tn.max_element();
+        let t_near = if a > 0.0 { a } else { 0.0 };
+        let b = tf.min_element();
+        let t_far = if b < t_max { b } else { t_max } * (1.0 + 2.0 * gamma(3));
         t_near <= t_far
     }
 
@@ -258,10 +262,10 @@ impl Bvh {
         }
         let inv_d = Vec3A::ONE / ray.d;
         let neg = [inv_d.x < 0.0, inv_d.y < 0.0, inv_d.z < 0.0];
-        let sh = RayShear::new(ray.d);
+        let sh = RayShear::new_if(ray.d, !tris.is_empty());
         let mut best: Option<Hit> = None;
         let mut t_max = t_max;
-        let mut stack = [0u32; STACK];
+        let mut stack = Stack::new();
         let mut sp = 0usize;
         let mut i = 0usize;
         loop {
@@ -284,7 +288,7 @@ impl Bvh {
                     } else {
                         (i + 1, n.offset as usize)
                     };
-                    stack[sp] = second as u32;
+                    stack.push(sp, second as u32);
                     sp += 1;
                     i = first;
                     continue;
@@ -294,7 +298,7 @@ impl Bvh {
                 break;
             }
             sp -= 1;
-            i = stack[sp] as usize;
+            i = stack.get(sp) as usize;
         }
         best
     }
@@ -305,8 +309,8 @@ impl Bvh {
         }
         let inv_d = Vec3A::ONE / ray.d;
         let neg = [inv_d.x < 0.0, inv_d.y < 0.0, inv_d.z < 0.0];
-        let sh = RayShear::new(ray.d);
-        let mut stack = [0u32; STACK];
+        let sh = RayShear::new_if(ray.d, !tris.is_empty());
+        let mut stack = Stack::new();
         let mut sp = 0usize;
         let mut i = 0usize;
         loop {
@@ -326,7 +330,7 @@ impl Bvh {
                     } else {
                         (i + 1, n.offset as usize)
                     };
-                    stack[sp] = second as u32;
+                    stack.push(sp, second as u32);
                     sp += 1;
                     i = first;
                     continue;
@@ -336,8 +340,29 @@ impl Bvh {
                 return false;
             }
             sp -= 1;
-            i = stack[sp] as usize;
+            i = stack.get(sp) as usize;
         }
+    }
+}
+
+/// The traversal stack, left uninitialised: zeroing 256 bytes per ray cost more than
+/// many slab tests in small scenes.
+struct Stack([std::mem::MaybeUninit<u32>; STACK]);
+
+impl Stack {
+    #[inline(always)]
+    fn new() -> Self {
+        Stack([std::mem::MaybeUninit::uninit(); STACK])
+    }
+    #[inline(always)]
+    fn push(&mut self, i: usize, v: u32) {
+        self.0[i].write(v);
+    }
+    #[inline(always)]
+    fn get(&self, i: usize) -> u32 {
+        // SAFETY: traversal reads entry i only after pushing it (sp counts pushes), and
+        // the tree depth is capped at STACK - 2 by the builder.
+        unsafe { self.0[i].assume_init() }
     }
 }
 

@@ -22,6 +22,23 @@ pub struct RayShear {
 }
 
 impl RayShear {
+    /// The shear for `d`, or a placeholder when no triangle will be tested.
+    #[inline]
+    pub fn new_if(d: Vec3A, needed: bool) -> Self {
+        if needed {
+            Self::new(d)
+        } else {
+            RayShear {
+                kx: 0,
+                ky: 1,
+                kz: 2,
+                sx: 0.0,
+                sy: 0.0,
+                sz: 1.0,
+            }
+        }
+    }
+
     #[inline]
     pub fn new(d: Vec3A) -> Self {
         let a = d.abs();
