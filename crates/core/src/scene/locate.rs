@@ -84,3 +84,17 @@ impl<'a> Locator<'a> {
         best.map(|o| self.text[..o.min(self.text.len())].matches('\n').count() + 1)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finds_keys_in_tables_arrays_of_tables_and_inline_tables() {
+        let text = "a = 1\n[cam]\nx = 2\n\n[[s]]\nt = 1\n\n[[s]]\nt = 2\nfile = \"f\"\nv = [1,\n 2]\n";
+        let l = Locator::new(text);
+        assert_eq!(l.line(&["cam".into(), "x".into()]), Some(3));
+        assert_eq!(l.line(&[Seg::from("s"), Seg::Index(1), Seg::from("file")]), Some(10));
+        assert_eq!(l.line(&[Seg::from("s"), Seg::Index(1), Seg::from("v"), Seg::Index(1)]), Some(12));
+    }
+}

@@ -112,11 +112,30 @@ pub fn parse_scene(
             path: name.to_path_buf(),
         });
     }
-    let file: SceneFile = toml::from_str(text).map_err(|e| SceneError::Syntax {
-        path: name.to_path_buf(),
-        line: e.span().map(|s| line_of(text, s.start)),
-        message: e.message().trim().to_string(),
+    let file: SceneFile = toml::from_str(text).map_err(|e| {
+        let line = e.span().map(|s| line_of(text, s.start));
+        // Quote the offending line: serde's messages name the type, not the field.
+        let quoted = line
+            .and_then(|l| text.lines().nth(l - 1))
+            .map(|l| l.trim())
+            .filter(|l| !l.is_empty() && l.len() < 120)
+            .map(|l| format!(" (in `{l}`)"))
+            .unwrap_or_default();
+        SceneError::Syntax {
+            path: name.to_path_buf(),
+            line,
+            message: format!("{}{quoted}", e.message().trim()),
+        }
     })?;
+    if file.camera.is_none()
+        && file.shapes.is_empty()
+        && file.lights.is_empty()
+        && file.environment.is_none()
+    {
+        return Err(SceneError::Empty {
+            path: name.to_path_buf(),
+        });
+    }
     let loc = Locator::new(text);
     let mut b = Builder {
         name,

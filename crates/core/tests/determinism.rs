@@ -1,0 +1,225 @@
+//! Determinism of the whole core: a frame cut into any tiles and sample ranges, traced on
+//! any number of threads and merged in any order, is bit-identical to one render; and the
+//! bits of a small render are pinned so any change to them is made on purpose.
+
+use rackfocus_core::render::{render_region, tiles, Region};
+use rackfocus_core::sampling::mix64;
+use rackfocus_core::scene::parse_scene;
+use rackfocus_core::{render, Film, Overrides, RenderOptions, Scene};
+use std::path::Path;
+
+/// A small scene that exercises every material, an area light, a point light, a mesh-like
+/// quad, the lens with blades and a Gaussian filter.
+const SCENE: &str = r#"
+[camera]
+look_from = [0, 1, -4]
+look_at = [0, 0.8, 0]
+vfov = 40
+lens_radius = 0.08
+blades = 6
+focus_distance = 4
+
+[image]
+width = 40
+height = 30
+spp = 12
+filter = "gaussian"
+seed = 7
+
+[render]
+max_depth = 6
+outputs = ["depth", "normal", "albedo"]
+
+[environment]
+radiance = [0.3, 0.35, 0.4]
+
+[materials.white]
+type = "diffuse"
+albedo = [0.8, 0.8, 0.8]
+[materials.metal]
+type = "conductor"
+albedo = [0.9, 0.7, 0.4]
+roughness = 0.3
+[materials.glass]
+type = "dielectric"
+[materials.lamp]
+type = "emissive"
+radiance = [8, 8, 6]
+
+[[shapes]]
+type = "quad"
+origin = [-5, 0, -5]
+edge_u = [0, 0, 10]
+edge_v = [10, 0, 0]
+material = "white"
+[[shapes]]
+type = "sphere"
+center = [-0.8, 0.5, 0]
+radius = 0.5
+material = "metal"
+[[shapes]]
+type = "sphere"
+center = [0.7, 0.5, 0.5]
+radius = 0.5
+material = "glass"
+[[shapes]]
+type = "quad"
+origin = [-0.5, 3, -0.5]
+edge_u = [1, 0, 0]
+edge_v = [0, 0, 1]
+material = "lamp"
+
+[[lights]]
+type = "point"
+position = [2, 2, -2]
+intensity = [3, 3, 3]
+"#;
+
+fn scene(text: &str) -> Scene {
+    parse_scene(
+        Path::new("test.toml"),
+        text.as_bytes(),
+        &Overrides::default(),
+        &|_| Err(std::io::Error::other("no files")),
+        Path::new("."),
+    )
+    .expect("test scene parses")
+}
+
+fn full(scene: &Scene, threads: usize, tile: u32) -> Film {
+    let opts = RenderOptions {
+        threads,
+        tile,
+        frame: 1,
+        s0: 0,
+        s1: scene.settings.spp as u64,
+    };
+    render(scene, &opts, None, None).expect("render").0
+}
+
+#[test]
+fn thread_counts_and_tile_sizes_give_the_same_bits() {
+    let s = scene(SCENE);
+    let reference = full(&s, 1, 16);
+    for (threads, tile) in [(2, 16), (7, 16), (2, 5), (7, 1), (3, 64)] {
+        let f = full(&s, threads, tile);
+        assert_eq!(f.digest(), reference.digest(), "{threads} threads, tile {tile}");
+        assert_eq!(f, reference);
+    }
+}
+
+#[test]
+fn random_partitions_merged_in_random_orders_give_the_same_bits() {
+    let s = scene(SCENE);
+    let set = &s.settings;
+    let reference = full(&s, 2, 8);
+    let mut rng = 12345u64;
+    let mut next = |n: u64| {
+        rng = mix64(rng);
+        rng % n
+    };
+    for trial in 0..6 {
+        // Random tile size, and each tile's samples cut into random ranges.
+        let tile = 1 + next(17) as u32;
+        let mut units: Vec<Region> = Vec::new();
+        for t in tiles(set.width, set.height, tile, 0, set.spp as u64) {
+            let mut s0 = 0;
+            while s0 < set.spp as u64 {
+                let s1 = (s0 + 1 + next(set.spp as u64)).min(set.spp as u64);
+                units.push(Region { s0, s1, ..t });
+                s0 = s1;
+            }
+        }
+        // Shuffle the order of arrival.
+        for i in (1..units.len()).rev() {
+            let j = next(i as u64 + 1) as usize;
+            units.swap(i, j);
+        }
+        let mut film = Film::new(0, 0, set.width, set.height, set.aovs);
+        for u in &units {
+            film.merge(&render_region(&s, 1, u, None).0);
+        }
+        assert_eq!(film.digest(), reference.digest(), "trial {trial}, tile {tile}");
+    }
+}
+
+#[test]
+fn the_frame_is_part_of_every_sample_address() {
+    let s = scene(SCENE);
+    let r = Region {
+        x0: 10,
+        y0: 10,
+        width: 4,
+        height: 4,
+        s0: 0,
+        s1: 4,
+    };
+    let a = render_region(&s, 1, &r, None).0;
+    let b = render_region(&s, 2, &r, None).0;
+    assert_ne!(a.digest(), b.digest());
+}
+
+/// The pinned bits of a small render. If an intended change to sampling, geometry or
+/// shading alters them, update the constant in the same commit and say why.
+#[test]
+fn golden_render_hash() {
+    let s = scene(SCENE);
+    let f = full(&s, 2, 16);
+    let hex: String = f.digest().iter().map(|b| format!("{b:02x}")).collect();
+    assert_eq!(f.invalid_samples(), 0);
+    assert_eq!(hex, GOLDEN, "the render's bits changed");
+}
+
+const GOLDEN: &str = "a5ceaf91231c4afffc482bf4c9f1978ca172a52620ff6d3be266e9a1657643d2";
+
+fn furnace(albedo: f32, nee: &str, sampler: &str) -> (f64, f64) {
+    let text = format!(
+        r#"
+[camera]
+look_from = [0, 0, -3]
+look_at = [0, 0, 0]
+vfov = 30
+[image]
+width = 16
+height = 16
+spp = 64
+sampler = "{sampler}"
+[render]
+max_depth = 50
+environment_nee = "{nee}"
+[environment]
+radiance = [1, 1, 1]
+[materials.m]
+type = "diffuse"
+albedo = [{albedo}, {albedo}, {albedo}]
+[[shapes]]
+type = "sphere"
+center = [0, 0, 0]
+radius = 1
+material = "m"
+"#
+    );
+    let s = scene(&text);
+    let f = full(&s, 2, 8);
+    let rgb = f.rgb();
+    let n = rgb.len() as f64;
+    let mean = rgb.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let max_dev = rgb.iter().map(|&v| (v as f64 - albedo as f64).abs()).fold(0.0, f64::max);
+    (mean, max_dev)
+}
+
+#[test]
+fn white_furnace() {
+    // A convex diffuse sphere in a uniform environment of radiance 1 reflects `albedo`
+    // everywhere: with BSDF sampling alone exactly (one bounce, then the sky); with the
+    // environment also sampled by NEE and combined by MIS, within noise. Pixels that
+    // see the sky directly are 1; with albedo 1 every pixel is 1.
+    let (mean, dev) = furnace(1.0, "off", "sobol");
+    assert!((mean - 1.0).abs() < 1e-5 && dev < 1e-4, "mean {mean}, dev {dev}");
+    for sampler in ["sobol", "independent"] {
+        let (mean, _) = furnace(1.0, "on", sampler);
+        // 16x16 pixels x 64 spp; per-sample std of the MIS estimate is < 0.5, so the
+        // mean's std is < 0.5 / 128 = 0.004: 4 sigma = 0.016.
+        assert!((mean - 1.0).abs() < 0.016, "{sampler}: mean {mean}");
+    }
+}

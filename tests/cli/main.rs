@@ -1,0 +1,6 @@
+//! Integration tests that run the real `rackfocus` binary, one module per surface.
+
+mod bad_input;
+mod dof;
+mod render;
+mod util;

@@ -1,0 +1,73 @@
+//! Helpers: a fresh temp dir per test, running the binary, a minimal valid scene.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub fn bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_rackfocus"))
+}
+
+pub fn run(args: &[&str], cwd: &Path) -> Output {
+    Command::new(bin())
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("the rackfocus binary runs")
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).to_string()
+}
+
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `../shared/data`, or `None` with a printed reason.
+pub fn shared_data() -> Option<PathBuf> {
+    let p = repo().join("../shared/data");
+    if p.is_dir() {
+        Some(p)
+    } else {
+        eprintln!("skipped: {} is absent (a user's clone has no ../shared)", p.display());
+        None
+    }
+}
+
+/// A valid scene, small and fast, that tests mutate one line at a time.
+pub const MINIMAL: &str = r#"[camera]
+look_from = [0, 1, -3]
+look_at = [0, 0.5, 0]
+up = [0, 1, 0]
+vfov = 40
+lens_radius = 0.05
+focus_distance = 3
+
+[image]
+width = 24
+height = 16
+spp = 4
+
+[environment]
+radiance = [1, 1, 1]
+
+[materials.grey]
+type = "diffuse"
+albedo = [0.5, 0.5, 0.5]
+
+[[shapes]]
+type = "sphere"
+center = [0, 0.5, 0]
+radius = 0.5
+material = "grey"
+"#;
+
+pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).expect("write test file");
+    p
+}
