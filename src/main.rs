@@ -1,4 +1,4 @@
-//! The `rackfocus` command line: `render` a scene, and `dof` arithmetic.
+//! The `rackfocus` command line: `render` a scene, `dof` arithmetic, `diff` two images.
 //!
 //! `main` only parses flags and maps errors to exit codes: 2 for bad input (with the
 //! message on stderr), 0 on success.
@@ -21,16 +21,19 @@ enum Command {
     Render(cmd::render::RenderArgs),
     /// Depth-of-field limits of a thin lens: near and far sharpness, hyperfocal distance.
     Dof(cmd::dof::DofArgs),
+    /// Compare two EXR renders: RMSE, mean and maximum absolute difference.
+    Diff(cmd::diff::DiffArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Render(a) => cmd::render::run(a),
-        Command::Dof(a) => cmd::dof::run(a),
+        Command::Render(a) => cmd::render::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Dof(a) => cmd::dof::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Diff(a) => cmd::diff::run(a),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("rackfocus: error: {e:#}");
             ExitCode::from(2)

@@ -1,3 +1,4 @@
 //! One module per subcommand.
+pub mod diff;
 pub mod dof;
 pub mod render;

@@ -5,7 +5,8 @@
 //! the order in which tiles finish.
 
 use crate::film::Film;
-use crate::integrator::trace_sample;
+use crate::integrator::trace_pixel_sample;
+use crate::sampling::PixelSampler;
 use crate::scene::Scene;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -42,8 +43,9 @@ pub fn render_region(scene: &Scene, frame: u32, r: &Region, progress: Option<&At
     let mut stats = RenderStats::default();
     for y in r.y0..r.y0 + r.height {
         for x in r.x0..r.x0 + r.width {
+            let ps = PixelSampler::pixel_seed(scene.settings.seed, frame, x, y);
             for s in r.s0..r.s1 {
-                let (v, st) = trace_sample(scene, frame, x, y, s);
+                let (v, st) = trace_pixel_sample(scene, ps, x, y, s);
                 film.add(x, y, &v);
                 stats.rays += st.rays;
             }

@@ -67,7 +67,23 @@ impl PixelSampler {
     /// value here), `(x, y)` the pixel in full-frame raster coordinates.
     #[inline]
     pub fn new(kind: SamplerKind, seed: u64, frame: u32, x: u32, y: u32, index: u64) -> Self {
-        let pixel_seed = hash_words(&[seed, frame as u64, ((y as u64) << 32) | x as u64]);
+        PixelSampler {
+            kind,
+            pixel_seed: Self::pixel_seed(seed, frame, x, y),
+            index,
+            dim: 0,
+        }
+    }
+
+    /// The per-pixel part of the address, hashed once per pixel rather than per sample.
+    #[inline]
+    pub fn pixel_seed(seed: u64, frame: u32, x: u32, y: u32) -> u64 {
+        hash_words(&[seed, frame as u64, ((y as u64) << 32) | x as u64])
+    }
+
+    /// Same as `new` with `pixel_seed` precomputed.
+    #[inline]
+    pub fn with_pixel_seed(kind: SamplerKind, pixel_seed: u64, index: u64) -> Self {
         PixelSampler {
             kind,
             pixel_seed,
@@ -145,7 +161,8 @@ fn shuffled_index_rev(index: u64, seed: u64) -> (u32, u32) {
     (owen_scramble_rev((index as u32).reverse_bits(), s_index), seed as u32)
 }
 
-/// Generator matrix of Sobol dimension 1, applied a byte at a time.
+/// Generator matrix of Sobol dimension 1, applied a byte at a time, with its output
+/// bit-reversed.
 const SOBOL1_TABLE: [[u32; 256]; 4] = {
     let mut cols = [0u32; 32];
     let mut v = 1u32 << 31;
@@ -168,7 +185,8 @@ const SOBOL1_TABLE: [[u32; 256]; 4] = {
                 }
                 bit += 1;
             }
-            t[byte][b] = acc;
+            // Stored bit-reversed: the scramble works on reversed values.
+            t[byte][b] = acc.reverse_bits();
             b += 1;
         }
         byte += 1;
@@ -176,8 +194,9 @@ const SOBOL1_TABLE: [[u32; 256]; 4] = {
     t
 };
 
+/// Bit-reversed value of Sobol dimension 1 at (natural-order) index `i`.
 #[inline]
-fn sobol1(i: u32) -> u32 {
+fn sobol1_rev(i: u32) -> u32 {
     SOBOL1_TABLE[0][(i & 0xff) as usize]
         ^ SOBOL1_TABLE[1][((i >> 8) & 0xff) as usize]
         ^ SOBOL1_TABLE[2][((i >> 16) & 0xff) as usize]
@@ -191,7 +210,7 @@ fn sobol_2d(index: u64, seed: u64) -> Vec2 {
     // Its value, bit-reversed, is the (shuffled) index in natural bit order.
     let i = i_rev.reverse_bits();
     let x_rev = i;
-    let y_rev = sobol1(i).reverse_bits();
+    let y_rev = sobol1_rev(i);
     let s1 = s.wrapping_mul(0x9e37_79b9) ^ 0x68bc_21eb;
     let s2 = s.wrapping_mul(0x85eb_ca6b) ^ 0x02e5_be93;
     Vec2::new(

@@ -170,7 +170,7 @@ fn golden_render_hash() {
     assert_eq!(hex, GOLDEN, "the render's bits changed");
 }
 
-const GOLDEN: &str = "a5ceaf91231c4afffc482bf4c9f1978ca172a52620ff6d3be266e9a1657643d2";
+const GOLDEN: &str = "71e025a3e7156a0a67b71d9aed1a3ddc59c3d6ac573fc32b8ce7091fde2a21f9";
 
 fn furnace(albedo: f32, nee: &str, sampler: &str) -> (f64, f64) {
     let text = format!(

@@ -72,6 +72,8 @@ pub struct Bvh {
 const BINS: usize = 16;
 const MAX_LEAF: usize = 4;
 const STACK: usize = 64;
+/// Scenes with at most this many primitives get a single leaf.
+const SMALL_SCENE: usize = 8;
 
 struct BuildPrim {
     bounds: Aabb,
@@ -131,7 +133,8 @@ impl Bvh {
     fn build_node(&mut self, prims: &mut [BuildPrim], depth: usize) {
         let b = prims.iter().fold(Aabb::EMPTY, |a, p| a.union(&p.bounds));
         let n = prims.len();
-        if n <= 1 || depth >= STACK - 2 {
+        // A handful of primitives is tested faster in one list than through a tree.
+        if n <= 1 || depth >= STACK - 2 || (depth == 0 && n <= SMALL_SCENE) {
             self.push_leaf(prims, b);
             return;
         }
@@ -216,6 +219,22 @@ impl Bvh {
         self.build_node(r, depth + 1);
     }
 
+    /// Entry distance of the ray into the node's box, or infinity on a miss.
+    #[inline(always)]
+    fn slab_t(n: &Node, o: Vec3A, inv_d: Vec3A, t_max: f32) -> f32 {
+        let t0 = (Vec3A::from_array(n.min) - o) * inv_d;
+        let t1 = (Vec3A::from_array(n.max) - o) * inv_d;
+        let a = t0.min(t1).max_element();
+        let t_near = if a > 0.0 { a } else { 0.0 };
+        let b = t0.max(t1).min_element();
+        let t_far = if b < t_max { b } else { t_max } * (1.0 + 2.0 * gamma(3));
+        if t_near <= t_far {
+            t_near
+        } else {
+            f32::INFINITY
+        }
+    }
+
     #[inline]
     fn slab(n: &Node, o: Vec3A, inv_d: Vec3A, t_max: f32) -> bool {
         let t0 = (Vec3A::from_array(n.min) - o) * inv_d;
@@ -261,46 +280,66 @@ impl Bvh {
             return None;
         }
         let inv_d = Vec3A::ONE / ray.d;
-        let neg = [inv_d.x < 0.0, inv_d.y < 0.0, inv_d.z < 0.0];
         let sh = RayShear::new_if(ray.d, !tris.is_empty());
         let mut best: Option<Hit> = None;
         let mut t_max = t_max;
+        if Self::slab_t(&self.nodes[0], ray.o, inv_d, t_max) == f32::INFINITY {
+            return None;
+        }
+        // Both children are tested at an interior node; only those hit are visited,
+        // nearest first, and the far one waits on the stack with its entry distance so it
+        // is skipped if a closer hit has been found meanwhile.
         let mut stack = Stack::new();
+        let mut stack_t = [0f32; STACK];
         let mut sp = 0usize;
         let mut i = 0usize;
         loop {
             let n = &self.nodes[i];
-            if Self::slab(n, ray.o, inv_d, t_max) {
-                let count = (n.count_axis >> 2) as usize;
-                if count > 0 {
-                    let s = n.offset as usize;
-                    for &r in &self.refs[s..s + count] {
-                        if let Some((t, b1, b2)) = Self::prim_hit(r, ray, &sh, t_max, spheres, tris)
-                        {
-                            t_max = t;
-                            best = Some(Hit { t, prim: r, b1, b2 });
-                        }
+            let count = (n.count_axis >> 2) as usize;
+            if count > 0 {
+                let s = n.offset as usize;
+                for &r in &self.refs[s..s + count] {
+                    if let Some((t, b1, b2)) = Self::prim_hit(r, ray, &sh, t_max, spheres, tris) {
+                        t_max = t;
+                        best = Some(Hit { t, prim: r, b1, b2 });
                     }
-                } else {
-                    // Visit the near child first.
-                    let (first, second) = if neg[(n.count_axis & 3) as usize] {
-                        (n.offset as usize, i + 1)
-                    } else {
-                        (i + 1, n.offset as usize)
-                    };
-                    stack.push(sp, second as u32);
-                    sp += 1;
-                    i = first;
-                    continue;
+                }
+            } else {
+                let (l, r) = (i + 1, n.offset as usize);
+                let tl = Self::slab_t(&self.nodes[l], ray.o, inv_d, t_max);
+                let tr = Self::slab_t(&self.nodes[r], ray.o, inv_d, t_max);
+                match (tl < f32::INFINITY, tr < f32::INFINITY) {
+                    (true, true) => {
+                        let (near, far, t_far) = if tl <= tr { (l, r, tr) } else { (r, l, tl) };
+                        stack.push(sp, far as u32);
+                        stack_t[sp] = t_far;
+                        sp += 1;
+                        i = near;
+                        continue;
+                    }
+                    (true, false) => {
+                        i = l;
+                        continue;
+                    }
+                    (false, true) => {
+                        i = r;
+                        continue;
+                    }
+                    (false, false) => {}
                 }
             }
-            if sp == 0 {
-                break;
+            // Pop the next node whose box starts before the closest hit so far.
+            loop {
+                if sp == 0 {
+                    return best;
+                }
+                sp -= 1;
+                if stack_t[sp] <= t_max {
+                    i = stack.get(sp) as usize;
+                    break;
+                }
             }
-            sp -= 1;
-            i = stack.get(sp) as usize;
         }
-        best
     }
 
     pub fn occluded(&self, ray: &Ray, t_max: f32, spheres: &[Sphere], tris: &[Triangle]) -> bool {

@@ -166,6 +166,12 @@ pub struct RenderDesc {
     pub outputs: Vec<OutputKind>,
     #[serde(default)]
     pub environment_nee: EnvNee,
+    #[serde(default = "default_rr")]
+    pub rr_depth: u32,
+}
+
+fn default_rr() -> u32 {
+    3
 }
 
 fn default_depth() -> u32 {
@@ -178,6 +184,7 @@ impl Default for RenderDesc {
             max_depth: default_depth(),
             outputs: Vec::new(),
             environment_nee: EnvNee::Auto,
+            rr_depth: default_rr(),
         }
     }
 }

@@ -39,6 +39,8 @@ pub struct Settings {
     pub sampler: SamplerKind,
     pub filter: Filter,
     pub max_depth: u32,
+    /// Russian roulette starts after this many scattering events.
+    pub rr_depth: u32,
     pub aovs: Aovs,
     pub exposure: f32,
     pub tonemap: Tonemap,
@@ -305,6 +307,7 @@ impl Builder<'_> {
             sampler: img.sampler,
             filter,
             max_depth: file.render.max_depth,
+            rr_depth: file.render.rr_depth,
             aovs,
             exposure,
             tonemap: img.tonemap,
