@@ -61,21 +61,20 @@ impl Sphere {
     /// Hit point re-projected onto the surface, its error bound and the outward normal.
     #[inline]
     pub fn surface(&self, ray: &Ray, t: f32) -> (Vec3A, Vec3A, Vec3A) {
-        let mut local = ray.o + ray.d * t - self.center;
-        let len = local.length();
-        if len > 0.0 {
-            local *= self.radius / len;
-        }
-        let n = if len > 0.0 {
-            local / self.radius.abs().max(f32::MIN_POSITIVE)
+        let local = ray.o + ray.d * t - self.center;
+        let len2 = local.length_squared();
+        // One square root gives both the unit normal and the re-projected point.
+        let n = if len2 > 0.0 {
+            local * (1.0 / len2.sqrt())
         } else {
             Vec3A::Z
         };
+        let local = n * self.radius;
         let p = self.center + local;
         // Error of the re-projection (pbrt-v4: gamma(5) |p_obj|) plus that of adding the
         // centre back.
         let p_error = local.abs() * gamma(5) + (self.center.abs() + local.abs()) * gamma(1);
-        (p, p_error, n.normalize_or(Vec3A::Z))
+        (p, p_error, n)
     }
 }
 
