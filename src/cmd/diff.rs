@@ -19,7 +19,11 @@ pub fn run(a: DiffArgs) -> Result<ExitCode> {
     let (wa, ha, pa) = read_exr_file(&a.a)?;
     let (wb, hb, pb) = read_exr_file(&a.b)?;
     if (wa, ha) != (wb, hb) {
-        bail!("{} is {wa}x{ha} but {} is {wb}x{hb}", a.a.display(), a.b.display());
+        bail!(
+            "{} is {wa}x{ha} but {} is {wb}x{hb}",
+            a.a.display(),
+            a.b.display()
+        );
     }
     let mut se = 0.0f64;
     let mut ae = 0.0f64;
@@ -54,5 +58,9 @@ pub fn run(a: DiffArgs) -> Result<ExitCode> {
             pa.len()
         );
     }
-    Ok(if differ == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if differ == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }

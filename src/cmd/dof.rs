@@ -73,17 +73,36 @@ pub fn run(a: DofArgs) -> Result<()> {
         println!("{v}");
         return Ok(());
     }
-    println!("thin lens {f} mm f/{} focused at {} m (c = {} mm, sensor {} mm, {} px wide)", a.f_number, a.focus, a.coc, a.sensor, a.width);
+    println!(
+        "thin lens {f} mm f/{} focused at {} m (c = {} mm, sensor {} mm, {} px wide)",
+        a.f_number, a.focus, a.coc, a.sensor, a.width
+    );
     println!("  hyperfocal distance  {:>10.3} m", m(l.hyperfocal));
-    println!("  near limit           {:>10.3} m  ({:.3} m in front of focus)", m(l.near), m(front));
+    println!(
+        "  near limit           {:>10.3} m  ({:.3} m in front of focus)",
+        m(l.near),
+        m(front)
+    );
     if l.far.is_finite() {
-        println!("  far limit            {:>10.3} m  ({:.3} m behind focus)", m(l.far), m(behind));
+        println!(
+            "  far limit            {:>10.3} m  ({:.3} m behind focus)",
+            m(l.far),
+            m(behind)
+        );
         println!("  depth of field       {:>10.3} m", m(l.far - l.near));
     } else {
-        println!("  far limit              infinity  (focus is at or beyond the hyperfocal distance)");
+        println!(
+            "  far limit              infinity  (focus is at or beyond the hyperfocal distance)"
+        );
     }
-    println!("  blur circle limit    {:>10.2} px  (c at {} px over {} mm)", coc_px, a.width, a.sensor);
-    println!("  background blur      {:>10.2} px  (a point at infinity)", bg_px);
+    println!(
+        "  blur circle limit    {:>10.2} px  (c at {} px over {} mm)",
+        coc_px, a.width, a.sensor
+    );
+    println!(
+        "  background blur      {:>10.2} px  (a point at infinity)",
+        bg_px
+    );
     match l.front_fraction {
         Some(fr) => println!(
             "  in front of focus    {:>10.1} %  (the one-third rule says 33.3 %: {})",

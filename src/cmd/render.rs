@@ -74,9 +74,16 @@ fn check_ext(p: &Path, ext: &str, flag: &str) -> Result<()> {
 }
 
 fn check_dir(p: &Path, flag: &str) -> Result<()> {
-    let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = p
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     if !dir.is_dir() {
-        bail!("{flag} {}: folder {} does not exist", p.display(), dir.display());
+        bail!(
+            "{flag} {}: folder {} does not exist",
+            p.display(),
+            dir.display()
+        );
     }
     Ok(())
 }
@@ -98,10 +105,18 @@ pub fn run(a: RenderArgs) -> Result<()> {
     if let Some(spec) = &a.debug_sample {
         return debug_sample(&scene, a.frame, spec);
     }
-    let output = a.output.clone().or_else(|| scene.output.clone()).unwrap_or_else(|| {
-        let stem = a.scene.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or("render".into());
-        PathBuf::from(format!("{stem}.exr"))
-    });
+    let output = a
+        .output
+        .clone()
+        .or_else(|| scene.output.clone())
+        .unwrap_or_else(|| {
+            let stem = a
+                .scene
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or("render".into());
+            PathBuf::from(format!("{stem}.exr"))
+        });
     check_ext(&output, "exr", "-o")?;
     check_dir(&output, "-o")?;
     if let Some(p) = &a.png {
@@ -156,7 +171,10 @@ pub fn run(a: RenderArgs) -> Result<()> {
         ("spp".into(), set.spp.to_string()),
         ("sampler".into(), set.sampler.name().into()),
         ("frame".into(), a.frame.to_string()),
-        ("filter".into(), format!("{} {}", set.filter.name(), set.filter.radius())),
+        (
+            "filter".into(),
+            format!("{} {}", set.filter.name(), set.filter.radius()),
+        ),
         ("max_depth".into(), set.max_depth.to_string()),
     ];
     write_exr(&output, &film, &meta).context("writing the EXR")?;
@@ -215,7 +233,11 @@ fn debug_sample(scene: &rackfocus_core::Scene, frame: u32, spec: &str) -> Result
     };
     let set = &scene.settings;
     if x >= set.width as u64 || y >= set.height as u64 {
-        bail!("--debug-sample {spec}: pixel outside the {}x{} image", set.width, set.height);
+        bail!(
+            "--debug-sample {spec}: pixel outside the {}x{} image",
+            set.width,
+            set.height
+        );
     }
     let (v, st) = rackfocus_core::integrator::trace_sample(scene, frame, x as u32, y as u32, s);
     println!(

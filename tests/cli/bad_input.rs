@@ -29,17 +29,25 @@ fn replace(from: &str, to: &str) -> String {
 
 #[test]
 fn unknown_field() {
-    expect_error(&replace("vfov = 40", "vfov = 40\nfocal_lenght = 3"), &["bad.toml:6", "focal_lenght"]);
+    expect_error(
+        &replace("vfov = 40", "vfov = 40\nfocal_lenght = 3"),
+        &["bad.toml:6", "focal_lenght"],
+    );
 }
 
 #[test]
 fn unknown_field_in_a_shape() {
-    expect_error(&replace("radius = 0.5", "radius = 0.5\nradiu = 2"), &["bad.toml:", "radiu"]);
+    expect_error(
+        &replace("radius = 0.5", "radius = 0.5\nradiu = 2"),
+        &["bad.toml:", "radiu"],
+    );
 }
 
 #[test]
 fn missing_mesh() {
-    let t = format!("{MINIMAL}\n[[shapes]]\ntype = \"mesh\"\nfile = \"nope.obj\"\nmaterial = \"grey\"\n");
+    let t = format!(
+        "{MINIMAL}\n[[shapes]]\ntype = \"mesh\"\nfile = \"nope.obj\"\nmaterial = \"grey\"\n"
+    );
     expect_error(&t, &["bad.toml:29", "shapes[1].file", "nope.obj"]);
 }
 
@@ -48,24 +56,39 @@ fn unreadable_mesh_is_reported() {
     // A folder where a file is expected cannot be read.
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir(dir.path().join("dir.obj")).unwrap();
-    let t = format!("{MINIMAL}\n[[shapes]]\ntype = \"mesh\"\nfile = \"dir.obj\"\nmaterial = \"grey\"\n");
+    let t = format!(
+        "{MINIMAL}\n[[shapes]]\ntype = \"mesh\"\nfile = \"dir.obj\"\nmaterial = \"grey\"\n"
+    );
     let scene = write(dir.path(), "bad.toml", &t);
-    check(dir.path(), scene.to_str().unwrap(), &["shapes[1].file", "dir.obj"]);
+    check(
+        dir.path(),
+        scene.to_str().unwrap(),
+        &["shapes[1].file", "dir.obj"],
+    );
 }
 
 fn with_mesh(name: &str, bytes: &[u8], needles: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join(name), bytes).unwrap();
-    let t = format!("{MINIMAL}\n[[shapes]]\ntype = \"mesh\"\nfile = \"{name}\"\nmaterial = \"grey\"\n");
+    let t =
+        format!("{MINIMAL}\n[[shapes]]\ntype = \"mesh\"\nfile = \"{name}\"\nmaterial = \"grey\"\n");
     let scene = write(dir.path(), "bad.toml", &t);
     check(dir.path(), scene.to_str().unwrap(), needles);
 }
 
 #[test]
 fn malformed_obj() {
-    with_mesh("m.obj", b"v 0 0 0\nv 1 0 zero\nf 1 2 3\n", &["m.obj", "malformed OBJ"]);
+    with_mesh(
+        "m.obj",
+        b"v 0 0 0\nv 1 0 zero\nf 1 2 3\n",
+        &["m.obj", "malformed OBJ"],
+    );
     with_mesh("i.obj", b"v 0 0 0\nv 1 0 0\nf 1 2 9\n", &["i.obj"]);
-    with_mesh("b.obj", &[0xff, 0xfe, 0x00, 0x12, 0x80], &["b.obj", "not text"]);
+    with_mesh(
+        "b.obj",
+        &[0xff, 0xfe, 0x00, 0x12, 0x80],
+        &["b.obj", "not text"],
+    );
 }
 
 #[test]
@@ -75,40 +98,87 @@ fn truncated_ply() {
     let mut bin = b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
     bin.extend([0u8; 20]);
     with_mesh("b.ply", &bin, &["b.ply", "truncated PLY"]);
-    with_mesh("h.ply", b"ply\nformat ascii 1.0\nelement vertex 3\n", &["h.ply", "end_header"]);
+    with_mesh(
+        "h.ply",
+        b"ply\nformat ascii 1.0\nelement vertex 3\n",
+        &["h.ply", "end_header"],
+    );
 }
 
 #[test]
 fn non_finite_numbers() {
-    expect_error(&replace("lens_radius = 0.05", "lens_radius = nan"), &["bad.toml:6", "camera.lens_radius", "finite"]);
-    expect_error(&replace("radius = 0.5", "radius = inf"), &["shapes[0].radius", "finite"]);
-    expect_error(&replace("center = [0, 0.5, 0]", "center = [0, -inf, 0]"), &["shapes[0].center", "finite"]);
+    expect_error(
+        &replace("lens_radius = 0.05", "lens_radius = nan"),
+        &["bad.toml:6", "camera.lens_radius", "finite"],
+    );
+    expect_error(
+        &replace("radius = 0.5", "radius = inf"),
+        &["shapes[0].radius", "finite"],
+    );
+    expect_error(
+        &replace("center = [0, 0.5, 0]", "center = [0, -inf, 0]"),
+        &["shapes[0].center", "finite"],
+    );
 }
 
 #[test]
 fn out_of_range_values() {
-    expect_error(&replace("lens_radius = 0.05", "lens_radius = -0.1"), &["bad.toml:6", "camera.lens_radius", ">= 0"]);
-    expect_error(&replace("focus_distance = 3", "focus_distance = 0"), &["bad.toml:7", "camera.focus_distance", "> 0"]);
-    expect_error(&replace("focus_distance = 3", "focus_distance = -2"), &["camera.focus_distance"]);
-    expect_error(&replace("vfov = 40", "vfov = 0"), &["bad.toml:5", "camera.vfov", "(0, 180)"]);
+    expect_error(
+        &replace("lens_radius = 0.05", "lens_radius = -0.1"),
+        &["bad.toml:6", "camera.lens_radius", ">= 0"],
+    );
+    expect_error(
+        &replace("focus_distance = 3", "focus_distance = 0"),
+        &["bad.toml:7", "camera.focus_distance", "> 0"],
+    );
+    expect_error(
+        &replace("focus_distance = 3", "focus_distance = -2"),
+        &["camera.focus_distance"],
+    );
+    expect_error(
+        &replace("vfov = 40", "vfov = 0"),
+        &["bad.toml:5", "camera.vfov", "(0, 180)"],
+    );
     expect_error(&replace("vfov = 40", "vfov = 180"), &["camera.vfov"]);
-    expect_error(&replace("width = 24", "width = 0"), &["bad.toml:10", "image.width"]);
-    expect_error(&replace("radius = 0.5", "radius = -1"), &["shapes[0].radius", "> 0"]);
-    expect_error(&replace("albedo = [0.5, 0.5, 0.5]", "albedo = [0.5, -0.5, 0.5]"), &["materials.grey.albedo"]);
+    expect_error(
+        &replace("width = 24", "width = 0"),
+        &["bad.toml:10", "image.width"],
+    );
+    expect_error(
+        &replace("radius = 0.5", "radius = -1"),
+        &["shapes[0].radius", "> 0"],
+    );
+    expect_error(
+        &replace("albedo = [0.5, 0.5, 0.5]", "albedo = [0.5, -0.5, 0.5]"),
+        &["materials.grey.albedo"],
+    );
 }
 
 #[test]
 fn zero_size_from_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
     let scene = write(dir.path(), "s.toml", MINIMAL);
-    let o = run(&["render", scene.to_str().unwrap(), "-o", "o.exr", "--height", "0"], dir.path());
+    let o = run(
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "-o",
+            "o.exr",
+            "--height",
+            "0",
+        ],
+        dir.path(),
+    );
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("image.height"), "{}", stderr(&o));
 }
 
 #[test]
 fn look_from_equal_to_look_at() {
-    expect_error(&replace("look_at = [0, 0.5, 0]", "look_at = [0, 1, -3]"), &["bad.toml:3", "camera.look_at", "equals look_from"]);
+    expect_error(
+        &replace("look_at = [0, 0.5, 0]", "look_at = [0, 1, -3]"),
+        &["bad.toml:3", "camera.look_at", "equals look_from"],
+    );
 }
 
 #[test]
@@ -122,7 +192,10 @@ fn up_parallel_to_the_view() {
 #[test]
 fn not_toml() {
     expect_error("this is { not toml\n", &["bad.toml:1"]);
-    expect_error(&replace("spp = 4", "spp = \"four\""), &["bad.toml:12", "spp"]);
+    expect_error(
+        &replace("spp = 4", "spp = \"four\""),
+        &["bad.toml:12", "spp"],
+    );
 }
 
 #[test]
@@ -130,7 +203,11 @@ fn binary_file() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bin.toml");
     std::fs::write(&p, [0x7f, b'E', b'L', b'F', 0, 1, 2, 0xff, 0xfe]).unwrap();
-    check(dir.path(), p.to_str().unwrap(), &["bin.toml", "not a text file"]);
+    check(
+        dir.path(),
+        p.to_str().unwrap(),
+        &["bin.toml", "not a text file"],
+    );
 }
 
 #[test]
@@ -144,24 +221,38 @@ fn empty_scene() {
 #[test]
 fn missing_scene_file() {
     let dir = tempfile::tempdir().unwrap();
-    check(dir.path(), "does-not-exist.toml", &["does-not-exist.toml", "cannot read"]);
+    check(
+        dir.path(),
+        "does-not-exist.toml",
+        &["does-not-exist.toml", "cannot read"],
+    );
 }
 
 #[test]
 fn unknown_material_name() {
-    expect_error(&replace("material = \"grey\"", "material = \"gray\""), &["shapes[0].material", "gray", "grey"]);
+    expect_error(
+        &replace("material = \"grey\"", "material = \"gray\""),
+        &["shapes[0].material", "gray", "grey"],
+    );
 }
 
 #[test]
 fn autofocus_on_nothing() {
-    expect_error(&replace("focus_distance = 3", "autofocus = [0.5, 0.01]").replace("[environment]\nradiance = [1, 1, 1]\n", ""), &["camera.autofocus", "hits nothing"]);
+    expect_error(
+        &replace("focus_distance = 3", "autofocus = [0.5, 0.01]")
+            .replace("[environment]\nradiance = [1, 1, 1]\n", ""),
+        &["camera.autofocus", "hits nothing"],
+    );
 }
 
 #[test]
 fn output_into_a_missing_folder() {
     let dir = tempfile::tempdir().unwrap();
     let scene = write(dir.path(), "s.toml", MINIMAL);
-    let o = run(&["render", scene.to_str().unwrap(), "-o", "no/such/dir/o.exr"], dir.path());
+    let o = run(
+        &["render", scene.to_str().unwrap(), "-o", "no/such/dir/o.exr"],
+        dir.path(),
+    );
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("does not exist"), "{}", stderr(&o));
 }

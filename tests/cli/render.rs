@@ -11,12 +11,29 @@ fn renders_exr_and_png_with_a_json_summary() {
     let dir = tempfile::tempdir().unwrap();
     let scene = write(dir.path(), "s.toml", MINIMAL);
     let o = run(
-        &["render", scene.to_str().unwrap(), "-o", "out.exr", "--png", "out.png", "--json"],
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "-o",
+            "out.exr",
+            "--png",
+            "out.png",
+            "--json",
+        ],
         dir.path(),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let v = json(&o);
-    for k in ["seconds", "cpu_seconds", "spp", "width", "height", "samples_per_second", "rays_per_second", "invalid_samples"] {
+    for k in [
+        "seconds",
+        "cpu_seconds",
+        "spp",
+        "width",
+        "height",
+        "samples_per_second",
+        "rays_per_second",
+        "invalid_samples",
+    ] {
         assert!(v.get(k).is_some(), "missing {k}");
     }
     assert_eq!(v["spp"], 4);
@@ -25,18 +42,39 @@ fn renders_exr_and_png_with_a_json_summary() {
     // The EXR holds plain RGBA, the sample count and the metadata.
     let img = exr::prelude::read_all_flat_layers_from_file(dir.path().join("out.exr")).unwrap();
     let layer = &img.layer_data[0];
-    let names: Vec<String> = layer.channel_data.list.iter().map(|c| c.name.to_string()).collect();
+    let names: Vec<String> = layer
+        .channel_data
+        .list
+        .iter()
+        .map(|c| c.name.to_string())
+        .collect();
     for n in ["R", "G", "B", "A", "spp.Y"] {
         assert!(names.contains(&n.to_string()), "{names:?}");
     }
-    let attrs: Vec<String> = layer.attributes.other.keys().map(|k| k.to_string()).collect();
-    for k in ["rackfocus:version", "rackfocus:build", "rackfocus:scene_hash", "rackfocus:seed", "rackfocus:spp", "rackfocus:sampler", "rackfocus:frame"] {
+    let attrs: Vec<String> = layer
+        .attributes
+        .other
+        .keys()
+        .map(|k| k.to_string())
+        .collect();
+    for k in [
+        "rackfocus:version",
+        "rackfocus:build",
+        "rackfocus:scene_hash",
+        "rackfocus:seed",
+        "rackfocus:spp",
+        "rackfocus:sampler",
+        "rackfocus:frame",
+    ] {
         assert!(attrs.contains(&k.to_string()), "{attrs:?}");
     }
     let png = std::fs::read(dir.path().join("out.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
     // Nothing temporary is left behind.
-    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
     assert_eq!(left.len(), 3, "{left:?}");
 }
 
@@ -45,12 +83,27 @@ fn flags_override_the_scene() {
     let dir = tempfile::tempdir().unwrap();
     let scene = write(dir.path(), "s.toml", MINIMAL);
     let o = run(
-        &["render", scene.to_str().unwrap(), "-o", "o.exr", "--spp", "2", "--width", "10", "--height", "6", "--json"],
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "-o",
+            "o.exr",
+            "--spp",
+            "2",
+            "--width",
+            "10",
+            "--height",
+            "6",
+            "--json",
+        ],
         dir.path(),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let v = json(&o);
-    assert_eq!((v["spp"].as_u64(), v["width"].as_u64(), v["height"].as_u64()), (Some(2), Some(10), Some(6)));
+    assert_eq!(
+        (v["spp"].as_u64(), v["width"].as_u64(), v["height"].as_u64()),
+        (Some(2), Some(10), Some(6))
+    );
 }
 
 #[test]
@@ -59,13 +112,35 @@ fn thread_count_does_not_change_the_image() {
     let scene = write(dir.path(), "s.toml", MINIMAL);
     let mut digests = Vec::new();
     for t in ["1", "2", "7"] {
-        let o = run(&["render", scene.to_str().unwrap(), "-o", "o.exr", "--threads", t, "--json"], dir.path());
+        let o = run(
+            &[
+                "render",
+                scene.to_str().unwrap(),
+                "-o",
+                "o.exr",
+                "--threads",
+                t,
+                "--json",
+            ],
+            dir.path(),
+        );
         assert!(o.status.success(), "{}", stderr(&o));
         digests.push(json(&o)["image_digest"].as_str().unwrap().to_string());
     }
     assert!(digests.iter().all(|d| d == &digests[0]), "{digests:?}");
     // A different seed changes it.
-    let o = run(&["render", scene.to_str().unwrap(), "-o", "o.exr", "--seed", "9", "--json"], dir.path());
+    let o = run(
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "-o",
+            "o.exr",
+            "--seed",
+            "9",
+            "--json",
+        ],
+        dir.path(),
+    );
     assert_ne!(json(&o)["image_digest"].as_str().unwrap(), digests[0]);
 }
 
@@ -78,14 +153,30 @@ fn example_scenes_render_without_nan() {
         }
         let dir = tempfile::tempdir().unwrap();
         let o = run(
-            &["render", scenes.join(name).to_str().unwrap(), "-o", "o.exr", "--spp", "2", "--width", "64", "--height", "48", "--json"],
+            &[
+                "render",
+                scenes.join(name).to_str().unwrap(),
+                "-o",
+                "o.exr",
+                "--spp",
+                "2",
+                "--width",
+                "64",
+                "--height",
+                "48",
+                "--json",
+            ],
             dir.path(),
         );
         assert!(o.status.success(), "{name}: {}", stderr(&o));
         assert_eq!(json(&o)["invalid_samples"], 0, "{name}");
         let img = exr::prelude::read_first_flat_layer_from_file(dir.path().join("o.exr")).unwrap();
         for c in &img.layer_data.channel_data.list {
-            assert!(c.sample_data.values_as_f32().all(|v| v.is_finite()), "{name}: {}", c.name);
+            assert!(
+                c.sample_data.values_as_f32().all(|v| v.is_finite()),
+                "{name}: {}",
+                c.name
+            );
         }
     }
 }
@@ -93,18 +184,38 @@ fn example_scenes_render_without_nan() {
 #[test]
 fn auxiliary_outputs_are_written_as_layers() {
     let dir = tempfile::tempdir().unwrap();
-    let text = MINIMAL.replace("[environment]", "[render]\noutputs = [\"depth\", \"normal\", \"albedo\"]\n\n[environment]");
+    let text = MINIMAL.replace(
+        "[environment]",
+        "[render]\noutputs = [\"depth\", \"normal\", \"albedo\"]\n\n[environment]",
+    );
     let scene = write(dir.path(), "s.toml", &text);
-    let o = run(&["render", scene.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    let o = run(
+        &["render", scene.to_str().unwrap(), "-o", "o.exr"],
+        dir.path(),
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let img = exr::prelude::read_first_flat_layer_from_file(dir.path().join("o.exr")).unwrap();
-    let names: Vec<String> = img.layer_data.channel_data.list.iter().map(|c| c.name.to_string()).collect();
-    for n in ["depth.Z", "normal.X", "normal.Y", "normal.Z", "albedo.R", "albedo.G", "albedo.B"] {
+    let names: Vec<String> = img
+        .layer_data
+        .channel_data
+        .list
+        .iter()
+        .map(|c| c.name.to_string())
+        .collect();
+    for n in [
+        "depth.Z", "normal.X", "normal.Y", "normal.Z", "albedo.R", "albedo.G", "albedo.B",
+    ] {
         assert!(names.contains(&n.to_string()), "{names:?}");
     }
     // The centre pixel sees the sphere: depth near 3 - 0.5 (camera 3.04 from the centre).
     let w = 24;
-    let depth = img.layer_data.channel_data.list.iter().find(|c| c.name.to_string() == "depth.Z").unwrap();
+    let depth = img
+        .layer_data
+        .channel_data
+        .list
+        .iter()
+        .find(|c| c.name.to_string() == "depth.Z")
+        .unwrap();
     let d: Vec<f32> = depth.sample_data.values_as_f32().collect();
     let centre = d[8 * w + 12];
     assert!((centre - 2.55).abs() < 0.2, "depth at centre {centre}");
@@ -114,8 +225,24 @@ fn auxiliary_outputs_are_written_as_layers() {
 fn debug_sample_replays_one_sample() {
     let dir = tempfile::tempdir().unwrap();
     let scene = write(dir.path(), "s.toml", MINIMAL);
-    let a = run(&["render", scene.to_str().unwrap(), "--debug-sample", "12,8,3"], dir.path());
-    let b = run(&["render", scene.to_str().unwrap(), "--debug-sample", "12,8,3"], dir.path());
+    let a = run(
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "--debug-sample",
+            "12,8,3",
+        ],
+        dir.path(),
+    );
+    let b = run(
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "--debug-sample",
+            "12,8,3",
+        ],
+        dir.path(),
+    );
     assert!(a.status.success(), "{}", stderr(&a));
     assert_eq!(stdout(&a), stdout(&b));
     let v = json(&a);

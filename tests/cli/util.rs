@@ -33,7 +33,10 @@ pub fn shared_data() -> Option<PathBuf> {
     if p.is_dir() {
         Some(p)
     } else {
-        eprintln!("skipped: {} is absent (a user's clone has no ../shared)", p.display());
+        eprintln!(
+            "skipped: {} is absent (a user's clone has no ../shared)",
+            p.display()
+        );
         None
     }
 }

@@ -95,7 +95,11 @@ mod tests {
             for i in 0..1000 {
                 let u = Vec2::new((i as f32 + 0.5) / 1000.0, ((i * 7) % 1000) as f32 / 1000.0);
                 let o = f.sample(u);
-                assert!(o.x.abs() <= r + 1e-5 && o.y.abs() <= r + 1e-5, "{} {o}", f.name());
+                assert!(
+                    o.x.abs() <= r + 1e-5 && o.y.abs() <= r + 1e-5,
+                    "{} {o}",
+                    f.name()
+                );
             }
         }
     }

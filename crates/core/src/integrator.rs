@@ -29,7 +29,13 @@ pub struct SampleStats {
 
 /// Traces sample `index` of frame pixel `(x, y)` of frame `frame`.
 #[inline]
-pub fn trace_sample(scene: &Scene, frame: u32, x: u32, y: u32, index: u64) -> (SampleValue, SampleStats) {
+pub fn trace_sample(
+    scene: &Scene,
+    frame: u32,
+    x: u32,
+    y: u32,
+    index: u64,
+) -> (SampleValue, SampleStats) {
     let set = &scene.settings;
     let pixel_seed = PixelSampler::pixel_seed(set.seed, frame, x, y);
     trace_pixel_sample(scene, pixel_seed, x, y, index)
@@ -37,7 +43,13 @@ pub fn trace_sample(scene: &Scene, frame: u32, x: u32, y: u32, index: u64) -> (S
 
 /// `trace_sample` with the pixel's seed already hashed (see [`PixelSampler::pixel_seed`]).
 #[inline]
-pub fn trace_pixel_sample(scene: &Scene, pixel_seed: u64, x: u32, y: u32, index: u64) -> (SampleValue, SampleStats) {
+pub fn trace_pixel_sample(
+    scene: &Scene,
+    pixel_seed: u64,
+    x: u32,
+    y: u32,
+    index: u64,
+) -> (SampleValue, SampleStats) {
     let set = &scene.settings;
     let mut sampler = PixelSampler::with_pixel_seed(set.sampler, pixel_seed, index);
     sampler.set_dimension(DIM_FILM);

@@ -19,8 +19,14 @@ pub enum Light {
         two_sided: bool,
     },
     /// An emissive sphere; it emits outward.
-    Sphere { index: u32, radiance: Vec3A },
-    Point { position: Vec3A, intensity: Vec3A },
+    Sphere {
+        index: u32,
+        radiance: Vec3A,
+    },
+    Point {
+        position: Vec3A,
+        intensity: Vec3A,
+    },
     /// The scene's environment, when next-event estimation samples it.
     Environment,
 }
@@ -245,7 +251,13 @@ impl Lights {
                 index,
                 radiance,
                 two_sided,
-            } => sample_triangle(&geom.triangles[*index as usize], *radiance, *two_sided, p, u)?,
+            } => sample_triangle(
+                &geom.triangles[*index as usize],
+                *radiance,
+                *two_sided,
+                p,
+                u,
+            )?,
             Light::Sphere { index, radiance } => {
                 sample_sphere(&geom.spheres[*index as usize], *radiance, p, u)?
             }
@@ -296,6 +308,8 @@ impl Lights {
 
     /// Solid-angle pdf that `sample` would produce direction `wi` from `p` towards light
     /// `i`, hit at distance `t` on a surface with normal `n` (for MIS of BSDF samples).
+    // Plain arguments rather than a packed struct: this runs once per bounce in the hot loop.
+    #[allow(clippy::too_many_arguments)]
     #[inline]
     pub fn pdf(
         &self,

@@ -363,7 +363,11 @@ mod tests {
                 est += bs.f * bs.wi.z.abs() / bs.pdf;
                 // pdf from eval agrees with the sampled one.
                 let (f, pdf) = m.eval(wo, bs.wi);
-                assert!((pdf - bs.pdf).abs() <= 1e-3 * bs.pdf.max(1.0), "{pdf} {}", bs.pdf);
+                assert!(
+                    (pdf - bs.pdf).abs() <= 1e-3 * bs.pdf.max(1.0),
+                    "{pdf} {}",
+                    bs.pdf
+                );
                 assert!((f - bs.f).abs().max_element() <= 1e-3 * bs.f.max_element().max(1.0));
             }
         }

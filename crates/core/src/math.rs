@@ -46,6 +46,8 @@ pub fn powf(x: f32, y: f32) -> f32 {
 /// kernels, |error| < 1e-7): plain multiplies and adds, so the bits are the same on every
 /// machine, and several times faster than a general `sincosf`. The warps that need trig
 /// (concentric disc, cosine hemisphere) reduce their angles to this range themselves.
+// The coefficients are cephes' published single-precision kernels, digit for digit.
+#[allow(clippy::excessive_precision)]
 #[inline]
 pub fn sin_cos_quarter(x: f32) -> (f32, f32) {
     let z = x * x;
@@ -176,7 +178,12 @@ mod tests {
 
     #[test]
     fn frame_is_orthonormal() {
-        for n in [Vec3A::Z, -Vec3A::Z, Vec3A::X, Vec3A::new(0.3, -0.5, 0.8).normalize()] {
+        for n in [
+            Vec3A::Z,
+            -Vec3A::Z,
+            Vec3A::X,
+            Vec3A::new(0.3, -0.5, 0.8).normalize(),
+        ] {
             let f = Frame::from_normal(n);
             assert!((f.s.length() - 1.0).abs() < 1e-5);
             assert!(f.s.dot(f.t).abs() < 1e-5 && f.s.dot(n).abs() < 1e-5);

@@ -41,7 +41,12 @@ pub fn write_atomic(
         .to_string_lossy()
         .to_string();
     // Keep the extension last: some encoders choose the format by it.
-    let tmp = dir.join(format!(".{}.tmp-{}-{}", file_name, std::process::id(), unique()));
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}-{}",
+        file_name,
+        std::process::id(),
+        unique()
+    ));
     let tmp = match path.extension() {
         Some(e) => tmp.with_extension(format!("tmp.{}", e.to_string_lossy())),
         None => tmp,
@@ -80,7 +85,6 @@ pub fn write_exr(path: &Path, film: &Film, meta: &Metadata) -> Result<(), Output
             FlatSamples::F32(film.pixels.iter().map(|p| p.count as f32).collect()),
         ),
     ];
-    let mut k = 0;
     let mut names = Vec::new();
     if film.aovs.depth {
         names.push("depth.Z");
@@ -91,9 +95,8 @@ pub fn write_exr(path: &Path, film: &Film, meta: &Metadata) -> Result<(), Output
     if film.aovs.albedo {
         names.extend(["albedo.R", "albedo.G", "albedo.B"]);
     }
-    for n in names {
+    for (k, n) in names.into_iter().enumerate() {
         channels.push(AnyChannel::new(n, FlatSamples::F32(film.aov_channel(k))));
-        k += 1;
     }
     let mut attrs = LayerAttributes::default();
     for (k, v) in meta {
@@ -121,7 +124,12 @@ pub fn read_exr_rgb(bytes: &[u8]) -> Result<(usize, usize, Vec<glam::Vec3A>), St
         .no_deep_data()
         .largest_resolution_level()
         .rgba_channels(
-            |res, _| (res.width(), vec![glam::Vec3A::ZERO; res.width() * res.height()]),
+            |res, _| {
+                (
+                    res.width(),
+                    vec![glam::Vec3A::ZERO; res.width() * res.height()],
+                )
+            },
             |px: &mut (usize, Vec<glam::Vec3A>), pos, (r, g, b, _a): (f32, f32, f32, f32)| {
                 px.1[pos.y() * px.0 + pos.x()] = glam::Vec3A::new(r, g, b);
             },
@@ -246,6 +254,9 @@ mod tests {
 
     #[test]
     fn srgb_endpoints() {
-        assert_eq!(to_srgb8(&[0.0, 1.0, 0.5], 0.0, Tonemap::Clamp), vec![0, 255, 188]);
+        assert_eq!(
+            to_srgb8(&[0.0, 1.0, 0.5], 0.0, Tonemap::Clamp),
+            vec![0, 255, 188]
+        );
     }
 }

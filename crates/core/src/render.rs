@@ -38,7 +38,12 @@ impl RenderStats {
 }
 
 /// Traces a region on the calling thread.
-pub fn render_region(scene: &Scene, frame: u32, r: &Region, progress: Option<&AtomicU64>) -> (Film, RenderStats) {
+pub fn render_region(
+    scene: &Scene,
+    frame: u32,
+    r: &Region,
+    progress: Option<&AtomicU64>,
+) -> (Film, RenderStats) {
     let mut film = Film::new(r.x0, r.y0, r.width, r.height, scene.settings.aovs);
     let mut stats = RenderStats::default();
     for y in r.y0..r.y0 + r.height {

@@ -112,7 +112,13 @@ impl PixelSampler {
         match self.kind {
             SamplerKind::Sobol => {
                 let (i_rev, s) = shuffled_index_rev(self.index, seed);
-                u32_to_unit(owen_scramble_rev(i_rev.reverse_bits(), s.wrapping_mul(0x9e37_79b9) ^ 0x68bc_21eb).reverse_bits())
+                u32_to_unit(
+                    owen_scramble_rev(
+                        i_rev.reverse_bits(),
+                        s.wrapping_mul(0x9e37_79b9) ^ 0x68bc_21eb,
+                    )
+                    .reverse_bits(),
+                )
             }
             SamplerKind::Independent => u32_to_unit((mix64(seed ^ mix64(self.index)) >> 32) as u32),
         }
@@ -156,9 +162,16 @@ fn owen_scramble_rev(mut x: u32, seed: u32) -> u32 {
 /// The shuffled sample index, bit-reversed, and a seed for the value scrambles.
 #[inline]
 fn shuffled_index_rev(index: u64, seed: u64) -> (u32, u32) {
-    let seed = if index >> 32 != 0 { mix64(seed ^ (index >> 32)) } else { seed };
+    let seed = if index >> 32 != 0 {
+        mix64(seed ^ (index >> 32))
+    } else {
+        seed
+    };
     let s_index = (seed >> 32) as u32;
-    (owen_scramble_rev((index as u32).reverse_bits(), s_index), seed as u32)
+    (
+        owen_scramble_rev((index as u32).reverse_bits(), s_index),
+        seed as u32,
+    )
 }
 
 /// Generator matrix of Sobol dimension 1, applied a byte at a time, with its output
@@ -375,7 +388,11 @@ impl Distribution1D {
         } else {
             1.0
         };
-        (((i as f32 + du) / self.len() as f32).min(1.0 - f32::EPSILON), pdf, i)
+        (
+            ((i as f32 + du) / self.len() as f32).min(1.0 - f32::EPSILON),
+            pdf,
+            i,
+        )
     }
 
     /// Returns (bucket index, probability of that bucket).
@@ -518,7 +535,10 @@ mod tests {
     #[test]
     fn uniform_radius_crowds_the_centre() {
         let chi = chi_square_disk(uniform_radius_disk);
-        assert!(chi > 1000.0, "chi-square {chi}: uniform-radius should not look uniform");
+        assert!(
+            chi > 1000.0,
+            "chi-square {chi}: uniform-radius should not look uniform"
+        );
         // The inner ring (r < sqrt(1/8) = 0.354) holds 35% of samples instead of 12.5%.
         let n = 10_000;
         let inner = (0..n)

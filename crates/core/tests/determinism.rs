@@ -103,7 +103,11 @@ fn thread_counts_and_tile_sizes_give_the_same_bits() {
     let reference = full(&s, 1, 16);
     for (threads, tile) in [(2, 16), (7, 16), (2, 5), (7, 1), (3, 64)] {
         let f = full(&s, threads, tile);
-        assert_eq!(f.digest(), reference.digest(), "{threads} threads, tile {tile}");
+        assert_eq!(
+            f.digest(),
+            reference.digest(),
+            "{threads} threads, tile {tile}"
+        );
         assert_eq!(f, reference);
     }
 }
@@ -139,7 +143,11 @@ fn random_partitions_merged_in_random_orders_give_the_same_bits() {
         for u in &units {
             film.merge(&render_region(&s, 1, u, None).0);
         }
-        assert_eq!(film.digest(), reference.digest(), "trial {trial}, tile {tile}");
+        assert_eq!(
+            film.digest(),
+            reference.digest(),
+            "trial {trial}, tile {tile}"
+        );
     }
 }
 
@@ -170,7 +178,7 @@ fn golden_render_hash() {
     assert_eq!(hex, GOLDEN, "the render's bits changed");
 }
 
-const GOLDEN: &str = "71e025a3e7156a0a67b71d9aed1a3ddc59c3d6ac573fc32b8ce7091fde2a21f9";
+const GOLDEN: &str = "4a038b925b1acf7feb5e91d00bdf81ed4661eaeef5aaa147544312aea19d1aec";
 
 fn furnace(albedo: f32, nee: &str, sampler: &str) -> (f64, f64) {
     let text = format!(
@@ -204,7 +212,10 @@ material = "m"
     let rgb = f.rgb();
     let n = rgb.len() as f64;
     let mean = rgb.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let max_dev = rgb.iter().map(|&v| (v as f64 - albedo as f64).abs()).fold(0.0, f64::max);
+    let max_dev = rgb
+        .iter()
+        .map(|&v| (v as f64 - albedo as f64).abs())
+        .fold(0.0, f64::max);
     (mean, max_dev)
 }
 
@@ -215,7 +226,10 @@ fn white_furnace() {
     // environment also sampled by NEE and combined by MIS, within noise. Pixels that
     // see the sky directly are 1; with albedo 1 every pixel is 1.
     let (mean, dev) = furnace(1.0, "off", "sobol");
-    assert!((mean - 1.0).abs() < 1e-5 && dev < 1e-4, "mean {mean}, dev {dev}");
+    assert!(
+        (mean - 1.0).abs() < 1e-5 && dev < 1e-4,
+        "mean {mean}, dev {dev}"
+    );
     for sampler in ["sobol", "independent"] {
         let (mean, _) = furnace(1.0, "on", sampler);
         // 16x16 pixels x 64 spp; per-sample std of the MIS estimate is < 0.5, so the

@@ -9,7 +9,13 @@ use std::path::{Path, PathBuf};
 
 fn parse_with(text: &str, dir: &Path) -> Result<Scene, SceneError> {
     let d = dir.to_path_buf();
-    parse_scene(Path::new("t.toml"), text.as_bytes(), &Overrides::default(), &move |p| std::fs::read(d.join(p)), dir)
+    parse_scene(
+        Path::new("t.toml"),
+        text.as_bytes(),
+        &Overrides::default(),
+        &move |p| std::fs::read(d.join(p)),
+        dir,
+    )
 }
 
 fn parse(text: &str) -> Scene {
@@ -23,16 +29,30 @@ const BALL: &str = "[materials.m]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\
 fn f_number_gives_the_blender_lens_radius() {
     // 36 mm sensor across a square image with vfov 40: f = 18 / tan(20 deg) = 49.45 mm;
     // at f/2 the radius is f / 4 = 12.36 mm = 0.01236 scene units (metres).
-    let s = parse(&format!("{CAM}f_number = 2\n[image]\nwidth = 64\nheight = 64\n{BALL}"));
+    let s = parse(&format!(
+        "{CAM}f_number = 2\n[image]\nwidth = 64\nheight = 64\n{BALL}"
+    ));
     let expect = 18.0 / (20f64.to_radians().tan()) / 1000.0 / 4.0;
-    assert!((s.camera.aperture.radius as f64 - expect).abs() < 1e-6, "{}", s.camera.aperture.radius);
+    assert!(
+        (s.camera.aperture.radius as f64 - expect).abs() < 1e-6,
+        "{}",
+        s.camera.aperture.radius
+    );
 }
 
 #[test]
 fn autofocus_focuses_on_what_the_centre_ray_hits() {
-    let s = parse(&format!("{CAM}lens_radius = 0.1\nautofocus = [0.5, 0.5]\n{BALL}"));
-    assert!((s.camera.focus_distance - 4.0).abs() < 1e-4, "{}", s.camera.focus_distance);
-    let s = parse(&format!("{CAM}lens_radius = 0.1\nfocus_point = [0.5, 0.5, 2]\n{BALL}"));
+    let s = parse(&format!(
+        "{CAM}lens_radius = 0.1\nautofocus = [0.5, 0.5]\n{BALL}"
+    ));
+    assert!(
+        (s.camera.focus_distance - 4.0).abs() < 1e-4,
+        "{}",
+        s.camera.focus_distance
+    );
+    let s = parse(&format!(
+        "{CAM}lens_radius = 0.1\nfocus_point = [0.5, 0.5, 2]\n{BALL}"
+    ));
     assert!((s.camera.focus_distance - 7.0).abs() < 1e-5);
 }
 
@@ -43,7 +63,13 @@ fn focus_defaults_to_look_at() {
 }
 
 fn mean_rgb(s: &Scene) -> Vec<f32> {
-    let opts = RenderOptions { threads: 2, tile: 8, frame: 1, s0: 0, s1: s.settings.spp as u64 };
+    let opts = RenderOptions {
+        threads: 2,
+        tile: 8,
+        frame: 1,
+        s0: 0,
+        s1: s.settings.spp as u64,
+    };
     render(s, &opts, None, None).unwrap().0.rgb()
 }
 
@@ -67,7 +93,9 @@ fn area_light_seen_directly_has_its_radiance() {
     let rgb = mean_rgb(&s);
     // One-sided: edge_u x edge_v = (0, 0, -4) faces the camera.
     assert_eq!(&rgb[..3], &[3.0, 2.0, 1.0]);
-    let flipped = text.replace("edge_u = [-2, 0, 0]", "edge_u = [2, 0, 0]").replace("origin = [1, -1, 0]", "origin = [-1, -1, 0]");
+    let flipped = text
+        .replace("edge_u = [-2, 0, 0]", "edge_u = [2, 0, 0]")
+        .replace("origin = [1, -1, 0]", "origin = [-1, -1, 0]");
     assert_eq!(&mean_rgb(&parse(&flipped))[..3], &[0.0, 0.0, 0.0]);
 }
 
@@ -79,19 +107,34 @@ fn environment_map_is_read_sampled_and_unbiased() {
     let mut film = Film::new(0, 0, 16, 8, Aovs::default());
     for y in 0..8 {
         for x in 0..16 {
-            film.add(x, y, &SampleValue { radiance: Vec3A::ONE, ..Default::default() });
+            film.add(
+                x,
+                y,
+                &SampleValue {
+                    radiance: Vec3A::ONE,
+                    ..Default::default()
+                },
+            );
         }
     }
     rackfocus_core::output::write_exr(&dir.path().join("env.exr"), &film, &vec![]).unwrap();
     let text = format!("{CAM}[image]\nwidth = 16\nheight = 16\nspp = 64\n[render]\nmax_depth = 20\n[environment]\nmap = \"env.exr\"\n[materials.m]\ntype = \"diffuse\"\nalbedo = [1, 1, 1]\n[[shapes]]\ntype = \"sphere\"\ncenter = [0, 0, 0]\nradius = 1\nmaterial = \"m\"\n");
     let s = parse_with(&text, dir.path()).unwrap();
-    assert!(s.env_light_index.is_some(), "a map is sampled by NEE by default");
+    assert!(
+        s.env_light_index.is_some(),
+        "a map is sampled by NEE by default"
+    );
     let rgb = mean_rgb(&s);
     let mean = rgb.iter().sum::<f32>() / rgb.len() as f32;
     assert!((mean - 1.0).abs() < 0.016, "{mean}");
     // A missing map is reported with the field.
-    let e = parse_with(&text.replace("env.exr", "none.exr"), dir.path()).unwrap_err().to_string();
-    assert!(e.contains("environment.map") && e.contains("none.exr"), "{e}");
+    let e = parse_with(&text.replace("env.exr", "none.exr"), dir.path())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("environment.map") && e.contains("none.exr"),
+        "{e}"
+    );
 }
 
 fn shared() -> Option<PathBuf> {

@@ -462,7 +462,9 @@ mod tests {
                     brute = t;
                 }
             }
-            let got = bvh.intersect(&ray, f32::INFINITY, &spheres, &tris).map(|h| h.t);
+            let got = bvh
+                .intersect(&ray, f32::INFINITY, &spheres, &tris)
+                .map(|h| h.t);
             assert_eq!(got.unwrap_or(f32::INFINITY), brute);
             assert_eq!(
                 bvh.occluded(&ray, f32::INFINITY, &spheres, &tris),

@@ -17,7 +17,7 @@ mod triangle;
 
 pub use bvh::{Aabb, Bvh};
 pub use sphere::Sphere;
-pub use triangle::Triangle;
+pub use triangle::{RayShear, Triangle};
 
 use glam::Vec3A;
 
@@ -104,13 +104,15 @@ impl Geometry {
     /// Closest hit with `t < t_max`.
     #[inline]
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
-        self.bvh.intersect(ray, t_max, &self.spheres, &self.triangles)
+        self.bvh
+            .intersect(ray, t_max, &self.spheres, &self.triangles)
     }
 
     /// Whether anything blocks the ray before `t_max`.
     #[inline]
     pub fn occluded(&self, ray: &Ray, t_max: f32) -> bool {
-        self.bvh.occluded(ray, t_max, &self.spheres, &self.triangles)
+        self.bvh
+            .occluded(ray, t_max, &self.spheres, &self.triangles)
     }
 
     /// Reconstructs the surface at a hit.

@@ -77,7 +77,9 @@ impl Triangle {
     }
 
     pub fn area(&self) -> f32 {
-        0.5 * (self.p[1] - self.p[0]).cross(self.p[2] - self.p[0]).length()
+        0.5 * (self.p[1] - self.p[0])
+            .cross(self.p[2] - self.p[0])
+            .length()
     }
 
     /// Woop–Benthin–Wald watertight intersection: rays through a shared edge or vertex
@@ -100,7 +102,8 @@ impl Triangle {
         let mut e2 = p0[0] * p1[1] - p0[1] * p1[0];
         if e0 == 0.0 || e1 == 0.0 || e2 == 0.0 {
             // Fall back to double precision on an edge, as pbrt-v4 does.
-            let d = |a: f32, b: f32, c: f32, e: f32| (a as f64 * b as f64 - c as f64 * e as f64) as f32;
+            let d =
+                |a: f32, b: f32, c: f32, e: f32| (a as f64 * b as f64 - c as f64 * e as f64) as f32;
             e0 = d(p1[0], p2[1], p1[1], p2[0]);
             e1 = d(p2[0], p0[1], p2[1], p0[0]);
             e2 = d(p0[0], p1[1], p0[1], p1[0]);
@@ -124,7 +127,7 @@ impl Triangle {
         }
         let inv_det = 1.0 / det;
         let t = t_scaled * inv_det;
-        if !(t < t_max) {
+        if t.is_nan() || t >= t_max {
             return None;
         }
         // Make sure t is conservatively greater than zero (pbrt-v4 section 6.8.7).
@@ -161,32 +164,51 @@ mod tests {
     use super::*;
 
     fn ray(o: Vec3A, d: Vec3A) -> Ray {
-        Ray { o, d: d.normalize() }
+        Ray {
+            o,
+            d: d.normalize(),
+        }
     }
 
     #[test]
     fn hits_inside_misses_outside() {
         let t = Triangle {
-            p: [Vec3A::new(-1.0, -1.0, 5.0), Vec3A::new(1.0, -1.0, 5.0), Vec3A::new(0.0, 1.0, 5.0)],
+            p: [
+                Vec3A::new(-1.0, -1.0, 5.0),
+                Vec3A::new(1.0, -1.0, 5.0),
+                Vec3A::new(0.0, 1.0, 5.0),
+            ],
         };
         let r = ray(Vec3A::ZERO, Vec3A::Z);
         let (tt, b1, b2) = t.intersect(&r, &RayShear::new(r.d), f32::INFINITY).unwrap();
         assert!((tt - 5.0).abs() < 1e-5);
         assert!(b1 > 0.0 && b2 > 0.0 && b1 + b2 < 1.0);
         let r = ray(Vec3A::new(2.0, 0.0, 0.0), Vec3A::Z);
-        assert!(t.intersect(&r, &RayShear::new(r.d), f32::INFINITY).is_none());
+        assert!(t
+            .intersect(&r, &RayShear::new(r.d), f32::INFINITY)
+            .is_none());
         let r = ray(Vec3A::ZERO, -Vec3A::Z);
-        assert!(t.intersect(&r, &RayShear::new(r.d), f32::INFINITY).is_none());
+        assert!(t
+            .intersect(&r, &RayShear::new(r.d), f32::INFINITY)
+            .is_none());
     }
 
     #[test]
     fn shared_edge_never_leaks() {
         // Two triangles sharing the diagonal of a quad; rays aimed exactly at the diagonal.
         let a = Triangle {
-            p: [Vec3A::new(0.0, 0.0, 3.0), Vec3A::new(1.0, 0.0, 3.0), Vec3A::new(1.0, 1.0, 3.0)],
+            p: [
+                Vec3A::new(0.0, 0.0, 3.0),
+                Vec3A::new(1.0, 0.0, 3.0),
+                Vec3A::new(1.0, 1.0, 3.0),
+            ],
         };
         let b = Triangle {
-            p: [Vec3A::new(0.0, 0.0, 3.0), Vec3A::new(1.0, 1.0, 3.0), Vec3A::new(0.0, 1.0, 3.0)],
+            p: [
+                Vec3A::new(0.0, 0.0, 3.0),
+                Vec3A::new(1.0, 1.0, 3.0),
+                Vec3A::new(0.0, 1.0, 3.0),
+            ],
         };
         for i in 0..1000 {
             let s = (i as f32 + 0.5) / 1000.0;
@@ -205,9 +227,15 @@ mod tests {
     #[test]
     fn degenerate_triangle_is_never_hit() {
         let t = Triangle {
-            p: [Vec3A::new(0.0, 0.0, 3.0), Vec3A::new(1.0, 0.0, 3.0), Vec3A::new(2.0, 0.0, 3.0)],
+            p: [
+                Vec3A::new(0.0, 0.0, 3.0),
+                Vec3A::new(1.0, 0.0, 3.0),
+                Vec3A::new(2.0, 0.0, 3.0),
+            ],
         };
         let r = ray(Vec3A::new(0.5, 0.0, 0.0), Vec3A::Z);
-        assert!(t.intersect(&r, &RayShear::new(r.d), f32::INFINITY).is_none());
+        assert!(t
+            .intersect(&r, &RayShear::new(r.d), f32::INFINITY)
+            .is_none());
     }
 }

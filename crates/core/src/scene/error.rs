@@ -80,7 +80,11 @@ impl fmt::Display for SceneError {
                 write!(f, ": {message}")
             }
             SceneError::Image { path, message } => {
-                write!(f, "{}: cannot read environment map: {message}", path.display())
+                write!(
+                    f,
+                    "{}: cannot read environment map: {message}",
+                    path.display()
+                )
             }
             SceneError::Empty { path } => write!(
                 f,

@@ -56,16 +56,12 @@ impl<'a> Locator<'a> {
                         .or_else(|| t.get(k).and_then(|i| i.span())),
                     t.get(k).and_then(of_item),
                 ),
-                (Node::Value(Value::InlineTable(t)), Seg::Key(k)) => (
-                    t.key(k).and_then(|k| k.span()),
-                    t.get(k).map(Node::Value),
-                ),
+                (Node::Value(Value::InlineTable(t)), Seg::Key(k)) => {
+                    (t.key(k).and_then(|k| k.span()), t.get(k).map(Node::Value))
+                }
                 (Node::Aot(a), Seg::Index(i)) => {
                     let t = a.get(*i);
-                    (
-                        t.and_then(|t| t.span()),
-                        t.map(Node::Table),
-                    )
+                    (t.and_then(|t| t.span()), t.map(Node::Table))
                 }
                 (Node::Value(Value::Array(a)), Seg::Index(i)) => {
                     let v = a.get(*i);
@@ -91,10 +87,17 @@ mod tests {
 
     #[test]
     fn finds_keys_in_tables_arrays_of_tables_and_inline_tables() {
-        let text = "a = 1\n[cam]\nx = 2\n\n[[s]]\nt = 1\n\n[[s]]\nt = 2\nfile = \"f\"\nv = [1,\n 2]\n";
+        let text =
+            "a = 1\n[cam]\nx = 2\n\n[[s]]\nt = 1\n\n[[s]]\nt = 2\nfile = \"f\"\nv = [1,\n 2]\n";
         let l = Locator::new(text);
         assert_eq!(l.line(&["cam".into(), "x".into()]), Some(3));
-        assert_eq!(l.line(&[Seg::from("s"), Seg::Index(1), Seg::from("file")]), Some(10));
-        assert_eq!(l.line(&[Seg::from("s"), Seg::Index(1), Seg::from("v"), Seg::Index(1)]), Some(12));
+        assert_eq!(
+            l.line(&[Seg::from("s"), Seg::Index(1), Seg::from("file")]),
+            Some(10)
+        );
+        assert_eq!(
+            l.line(&[Seg::from("s"), Seg::Index(1), Seg::from("v"), Seg::Index(1)]),
+            Some(12)
+        );
     }
 }

@@ -48,7 +48,11 @@ impl MeshData {
         }
         if let Some(ns) = &self.normals {
             if ns.len() != self.positions.len() {
-                return Err(mesh_err(path, None, "normal count differs from vertex count"));
+                return Err(mesh_err(
+                    path,
+                    None,
+                    "normal count differs from vertex count",
+                ));
             }
         }
         Ok(self)
@@ -85,10 +89,9 @@ fn load_obj(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
         ..Default::default()
     };
     let mut reader = std::io::BufReader::new(bytes);
-    let (models, _) = tobj::load_obj_buf(&mut reader, &opts, |_| {
-        Ok((Vec::new(), Default::default()))
-    })
-    .map_err(|e| mesh_err(path, None, format!("malformed OBJ: {e}")))?;
+    let (models, _) =
+        tobj::load_obj_buf(&mut reader, &opts, |_| Ok((Vec::new(), Default::default())))
+            .map_err(|e| mesh_err(path, None, format!("malformed OBJ: {e}")))?;
     let mut out = MeshData::default();
     let mut all_normals = true;
     let mut normals = Vec::new();
@@ -292,7 +295,11 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
         let w: Vec<&str> = line.split_whitespace().collect();
         if i == 0 {
             if w.first() != Some(&"ply") {
-                return Err(mesh_err(path, ln, "not a PLY file: the first line must be `ply`"));
+                return Err(mesh_err(
+                    path,
+                    ln,
+                    "not a PLY file: the first line must be `ply`",
+                ));
             }
             continue;
         }
@@ -315,7 +322,11 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
             Some("element") => {
                 let (Some(name), Some(count)) = (w.get(1), w.get(2).and_then(|c| c.parse().ok()))
                 else {
-                    return Err(mesh_err(path, ln, "malformed PLY: `element NAME COUNT` expected"));
+                    return Err(mesh_err(
+                        path,
+                        ln,
+                        "malformed PLY: `element NAME COUNT` expected",
+                    ));
                 };
                 elements.push(PlyElement {
                     name: name.to_string(),
@@ -325,9 +336,19 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
             }
             Some("property") => {
                 let Some(el) = elements.last_mut() else {
-                    return Err(mesh_err(path, ln, "malformed PLY: property before any element"));
+                    return Err(mesh_err(
+                        path,
+                        ln,
+                        "malformed PLY: property before any element",
+                    ));
                 };
-                let bad = || mesh_err(path, ln, format!("malformed PLY: bad property line `{line}`"));
+                let bad = || {
+                    mesh_err(
+                        path,
+                        ln,
+                        format!("malformed PLY: bad property line `{line}`"),
+                    )
+                };
                 let prop = if w.get(1) == Some(&"list") {
                     PlyProperty {
                         list: Some(w.get(2).and_then(|t| PlyType::parse(t)).ok_or_else(bad)?),
@@ -352,8 +373,8 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
             }
         }
     }
-    let format =
-        format.ok_or_else(|| mesh_err(path, None, "malformed PLY: no `format` line in the header"))?;
+    let format = format
+        .ok_or_else(|| mesh_err(path, None, "malformed PLY: no `format` line in the header"))?;
     let body = &bytes[body_start..];
     let text = if format == PlyFormat::Ascii {
         std::str::from_utf8(body)
@@ -381,7 +402,11 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
         let (inx, iny, inz) = (idx("nx"), idx("ny"), idx("nz"));
         if is_vertex {
             if ix.is_none() || iy.is_none() || iz.is_none() {
-                return Err(mesh_err(path, None, "malformed PLY: vertex element lacks x, y or z"));
+                return Err(mesh_err(
+                    path,
+                    None,
+                    "malformed PLY: vertex element lacks x, y or z",
+                ));
             }
             has_normals = inx.is_some() && iny.is_some() && inz.is_some();
             out.positions.reserve(el.count);
@@ -484,7 +509,10 @@ mod tests {
         let cut = &ASCII[..ASCII.len() - 12];
         let e = load_mesh(Path::new("q.ply"), cut.as_bytes()).unwrap_err();
         let s = e.to_string();
-        assert!(s.contains("truncated PLY") && s.starts_with("q.ply:"), "{s}");
+        assert!(
+            s.contains("truncated PLY") && s.starts_with("q.ply:"),
+            "{s}"
+        );
     }
 
     #[test]

@@ -207,7 +207,9 @@ impl Builder<'_> {
     fn vec3(&self, path: &[Seg], v: V3) -> Result<DVec3, SceneError> {
         for c in v {
             if !c.is_finite() {
-                return Err(self.invalid(path, format!("every component must be finite (got {v:?})")));
+                return Err(
+                    self.invalid(path, format!("every component must be finite (got {v:?})"))
+                );
             }
         }
         Ok(DVec3::from_array(v))
@@ -266,7 +268,10 @@ impl Builder<'_> {
             Some(r) => {
                 let r = self.finite(p!["image", "filter_radius"], r)?;
                 if !(r > 0.0 && r <= 16.0) {
-                    return Err(self.invalid(p!["image", "filter_radius"], format!("must be in (0, 16] pixels (got {r})")));
+                    return Err(self.invalid(
+                        p!["image", "filter_radius"],
+                        format!("must be in (0, 16] pixels (got {r})"),
+                    ));
                 }
                 r as f32
             }
@@ -319,15 +324,27 @@ impl Builder<'_> {
         let up = self.vec3(p!["camera", "up"], cam.up)?;
         let fwd = target - eye;
         if fwd.length() == 0.0 || fwd.length() <= eye.abs().max_element() * 1e-12 {
-            return Err(self.invalid(p!["camera", "look_at"], "look_at equals look_from: the camera has no view direction"));
+            return Err(self.invalid(
+                p!["camera", "look_at"],
+                "look_at equals look_from: the camera has no view direction",
+            ));
         }
         let fwd = fwd.normalize();
         if up.length() == 0.0 || up.normalize().cross(fwd).length() < 1e-9 {
-            return Err(self.invalid(p!["camera", "up"], format!("up {:?} is parallel to the view direction (or zero)", cam.up)));
+            return Err(self.invalid(
+                p!["camera", "up"],
+                format!(
+                    "up {:?} is parallel to the view direction (or zero)",
+                    cam.up
+                ),
+            ));
         }
         let vfov = self.finite(p!["camera", "vfov"], cam.vfov)?;
         if !(vfov > 0.0 && vfov < 180.0) {
-            return Err(self.invalid(p!["camera", "vfov"], format!("must lie in (0, 180) degrees (got {vfov})")));
+            return Err(self.invalid(
+                p!["camera", "vfov"],
+                format!("must lie in (0, 180) degrees (got {vfov})"),
+            ));
         }
         let rel = |p: DVec3| (p - eye).as_vec3a();
         let mut camera = Camera::look_at(
@@ -349,19 +366,27 @@ impl Builder<'_> {
         // --- aperture
         let lens_radius = match (cam.lens_radius, cam.f_number) {
             (Some(_), Some(_)) => {
-                return Err(self.invalid(p!["camera", "f_number"], "give lens_radius or f_number, not both"))
+                return Err(self.invalid(
+                    p!["camera", "f_number"],
+                    "give lens_radius or f_number, not both",
+                ))
             }
             (Some(r), None) => {
                 let r = self.finite(p!["camera", "lens_radius"], r)?;
                 if r < 0.0 {
-                    return Err(self.invalid(p!["camera", "lens_radius"], format!("must be >= 0 (got {r})")));
+                    return Err(self.invalid(
+                        p!["camera", "lens_radius"],
+                        format!("must be >= 0 (got {r})"),
+                    ));
                 }
                 r
             }
             (None, Some(n)) => {
                 let n = self.finite(p!["camera", "f_number"], n)?;
                 if n <= 0.0 {
-                    return Err(self.invalid(p!["camera", "f_number"], format!("must be > 0 (got {n})")));
+                    return Err(
+                        self.invalid(p!["camera", "f_number"], format!("must be > 0 (got {n})"))
+                    );
                 }
                 let sensor = self.finite(p!["camera", "sensor_width"], cam.sensor_width)?;
                 if sensor <= 0.0 {
@@ -372,7 +397,10 @@ impl Builder<'_> {
             (None, None) => 0.0,
         };
         if cam.blades != 0 && cam.blades < 3 {
-            return Err(self.invalid(p!["camera", "blades"], format!("must be 0 (round) or at least 3 (got {})", cam.blades)));
+            return Err(self.invalid(
+                p!["camera", "blades"],
+                format!("must be 0 (round) or at least 3 (got {})", cam.blades),
+            ));
         }
         let ratio = self.finite(p!["camera", "aperture_ratio"], cam.aperture_ratio)?;
         if ratio <= 0.0 {
@@ -382,16 +410,25 @@ impl Builder<'_> {
             radius: lens_radius as f32,
             sampling: cam.lens_sampling,
             blades: cam.blades,
-            blade_rotation: self.finite(p!["camera", "blade_rotation"], cam.blade_rotation)?.to_radians() as f32,
+            blade_rotation: self
+                .finite(p!["camera", "blade_rotation"], cam.blade_rotation)?
+                .to_radians() as f32,
             ratio: ratio as f32,
         };
         camera.focus_surface = cam.focus_surface;
-        let focus_given = [cam.focus_distance.is_some(), cam.focus_point.is_some(), cam.autofocus.is_some()]
-            .iter()
-            .filter(|&&b| b)
-            .count();
+        let focus_given = [
+            cam.focus_distance.is_some(),
+            cam.focus_point.is_some(),
+            cam.autofocus.is_some(),
+        ]
+        .iter()
+        .filter(|&&b| b)
+        .count();
         if focus_given > 1 {
-            return Err(self.invalid(p!["camera"], "give one of focus_distance, focus_point and autofocus"));
+            return Err(self.invalid(
+                p!["camera"],
+                "give one of focus_distance, focus_point and autofocus",
+            ));
         }
         let focus_of_point = |p: DVec3| match cam.focus_surface {
             FocusSurface::Plane => (p - eye).dot(fwd),
@@ -400,14 +437,20 @@ impl Builder<'_> {
         let mut focus = if let Some(f) = cam.focus_distance {
             let f = self.finite(p!["camera", "focus_distance"], f)?;
             if f <= 0.0 {
-                return Err(self.invalid(p!["camera", "focus_distance"], format!("must be > 0 (got {f})")));
+                return Err(self.invalid(
+                    p!["camera", "focus_distance"],
+                    format!("must be > 0 (got {f})"),
+                ));
             }
             f
         } else if let Some(fp) = cam.focus_point {
             let fp = self.vec3(p!["camera", "focus_point"], fp)?;
             let f = focus_of_point(fp);
             if f <= 0.0 {
-                return Err(self.invalid(p!["camera", "focus_point"], "the point lies behind the camera"));
+                return Err(self.invalid(
+                    p!["camera", "focus_point"],
+                    "the point lies behind the camera",
+                ));
             }
             f
         } else {
@@ -420,25 +463,57 @@ impl Builder<'_> {
         let mut names = std::collections::BTreeMap::new();
         let mut emission: Vec<Option<(Vec3A, bool)>> = Vec::new();
         for (name, m) in &file.materials {
-            let base = |f: &'static str| -> Vec<Seg> { vec![Seg::from("materials"), Seg::Key(name.clone()), Seg::from(f)] };
+            let base = |f: &'static str| -> Vec<Seg> {
+                vec![Seg::from("materials"), Seg::Key(name.clone()), Seg::from(f)]
+            };
             let (mat, emit) = match m {
-                MaterialDesc::Diffuse { albedo } => (Material::Diffuse { albedo: self.colour(&base("albedo"), *albedo, Some(1.0))? }, None),
-                MaterialDesc::Conductor { albedo, eta, k, roughness } => {
+                MaterialDesc::Diffuse { albedo } => (
+                    Material::Diffuse {
+                        albedo: self.colour(&base("albedo"), *albedo, Some(1.0))?,
+                    },
+                    None,
+                ),
+                MaterialDesc::Conductor {
+                    albedo,
+                    eta,
+                    k,
+                    roughness,
+                } => {
                     let r = self.finite(&base("roughness"), *roughness)?;
                     if !(0.0..=1.0).contains(&r) {
-                        return Err(self.invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})")));
+                        return Err(self
+                            .invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})")));
                     }
                     let eta_k = match (eta, k) {
-                        (Some(e), Some(k)) => Some((self.colour(&base("eta"), *e, None)?, self.colour(&base("k"), *k, None)?)),
+                        (Some(e), Some(k)) => Some((
+                            self.colour(&base("eta"), *e, None)?,
+                            self.colour(&base("k"), *k, None)?,
+                        )),
                         (None, None) => None,
-                        _ => return Err(self.invalid(&base("eta"), "give both eta and k, or neither")),
+                        _ => {
+                            return Err(
+                                self.invalid(&base("eta"), "give both eta and k, or neither")
+                            )
+                        }
                     };
                     let albedo = match albedo {
                         Some(a) => self.colour(&base("albedo"), *a, Some(1.0))?,
                         None if eta_k.is_some() => Vec3A::ONE,
-                        None => return Err(self.invalid(&base("albedo"), "a conductor needs albedo, or eta and k")),
+                        None => {
+                            return Err(self.invalid(
+                                &base("albedo"),
+                                "a conductor needs albedo, or eta and k",
+                            ))
+                        }
                     };
-                    (Material::Conductor { albedo, eta_k, alpha: (r * r) as f32 }, None)
+                    (
+                        Material::Conductor {
+                            albedo,
+                            eta_k,
+                            alpha: (r * r) as f32,
+                        },
+                        None,
+                    )
                 }
                 MaterialDesc::Dielectric { ior, tint } => {
                     let i = self.finite(&base("ior"), *ior)?;
@@ -449,9 +524,18 @@ impl Builder<'_> {
                         Some(t) => self.colour(&base("tint"), *t, Some(1.0))?,
                         None => Vec3A::ONE,
                     };
-                    (Material::Dielectric { ior: i as f32, tint }, None)
+                    (
+                        Material::Dielectric {
+                            ior: i as f32,
+                            tint,
+                        },
+                        None,
+                    )
                 }
-                MaterialDesc::Emissive { radiance, two_sided } => {
+                MaterialDesc::Emissive {
+                    radiance,
+                    two_sided,
+                } => {
                     let r = self.colour(&base("radiance"), *radiance, None)?;
                     (Material::Emissive, Some((r, *two_sided)))
                 }
@@ -466,7 +550,9 @@ impl Builder<'_> {
         let mut lights = Vec::new();
         let mut any_normals = false;
         for (i, shape) in file.shapes.iter().enumerate() {
-            let at = |f: &'static str| -> Vec<Seg> { vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)] };
+            let at = |f: &'static str| -> Vec<Seg> {
+                vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)]
+            };
             let material_name = match shape {
                 ShapeDesc::Sphere { material, .. }
                 | ShapeDesc::Quad { material, .. }
@@ -475,7 +561,17 @@ impl Builder<'_> {
             };
             let Some(&mid) = names.get(material_name) else {
                 let known: Vec<&str> = names.keys().map(|s| s.as_str()).collect();
-                return Err(self.invalid(&at("material"), format!("no material named `{material_name}` (defined: {})", if known.is_empty() { "none".to_string() } else { known.join(", ") })));
+                return Err(self.invalid(
+                    &at("material"),
+                    format!(
+                        "no material named `{material_name}` (defined: {})",
+                        if known.is_empty() {
+                            "none".to_string()
+                        } else {
+                            known.join(", ")
+                        }
+                    ),
+                ));
             };
             let emit = emission[mid as usize];
             match shape {
@@ -486,17 +582,34 @@ impl Builder<'_> {
                         return Err(self.invalid(&at("radius"), format!("must be > 0 (got {r})")));
                     }
                     let idx = geom.spheres.len() as u32;
-                    geom.spheres.push(Sphere { center: rel(c), radius: r as f32 });
+                    geom.spheres.push(Sphere {
+                        center: rel(c),
+                        radius: r as f32,
+                    });
                     let light = match emit {
                         Some((radiance, _)) => {
-                            lights.push(Light::Sphere { index: idx, radiance });
+                            lights.push(Light::Sphere {
+                                index: idx,
+                                radiance,
+                            });
                             (lights.len() - 1) as u32
                         }
                         None => NO_LIGHT,
                     };
-                    geom.sphere_info.push(PrimInfo { material: mid, light });
+                    geom.sphere_info.push(PrimInfo {
+                        material: mid,
+                        light,
+                    });
                 }
-                ShapeDesc::Quad { origin, edge_u, edge_v, scale, rotate, translate, .. } => {
+                ShapeDesc::Quad {
+                    origin,
+                    edge_u,
+                    edge_v,
+                    scale,
+                    rotate,
+                    translate,
+                    ..
+                } => {
                     let xf = self.transform(i, *scale, *rotate, *translate)?;
                     let o = self.vec3(&at("origin"), *origin)?;
                     let u = self.vec3(&at("edge_u"), *edge_u)?;
@@ -506,7 +619,13 @@ impl Builder<'_> {
                         push_triangle(&mut geom, &mut lights, Triangle { p: t }, None, mid, emit);
                     }
                 }
-                ShapeDesc::Triangle { vertices, scale, rotate, translate, .. } => {
+                ShapeDesc::Triangle {
+                    vertices,
+                    scale,
+                    rotate,
+                    translate,
+                    ..
+                } => {
                     let xf = self.transform(i, *scale, *rotate, *translate)?;
                     let mut t = [Vec3A::ZERO; 3];
                     for (k, v) in vertices.iter().enumerate() {
@@ -514,21 +633,38 @@ impl Builder<'_> {
                     }
                     push_triangle(&mut geom, &mut lights, Triangle { p: t }, None, mid, emit);
                 }
-                ShapeDesc::Mesh { file: mesh_file, smooth, scale, rotate, translate, .. } => {
+                ShapeDesc::Mesh {
+                    file: mesh_file,
+                    smooth,
+                    scale,
+                    rotate,
+                    translate,
+                    ..
+                } => {
                     let xf = self.transform(i, *scale, *rotate, *translate)?;
                     let bytes = self.read_file(&at("file"), mesh_file, "mesh")?;
                     let shown = self.base.join(mesh_file);
                     let mesh = mesh::load_mesh(&shown, &bytes)?;
-                    let pts: Vec<Vec3A> = mesh.positions.iter().map(|&p| rel(xf.transform_point3(p))).collect();
+                    let pts: Vec<Vec3A> = mesh
+                        .positions
+                        .iter()
+                        .map(|&p| rel(xf.transform_point3(p)))
+                        .collect();
                     let nxf = xf.inverse().transpose();
                     let normals: Option<Vec<Vec3A>> = if *smooth {
-                        mesh.normals.as_ref().map(|ns| ns.iter().map(|&n| nxf.transform_vector3(n).normalize_or_zero().as_vec3a()).collect())
+                        mesh.normals.as_ref().map(|ns| {
+                            ns.iter()
+                                .map(|&n| nxf.transform_vector3(n).normalize_or_zero().as_vec3a())
+                                .collect()
+                        })
                     } else {
                         None
                     };
                     any_normals |= normals.is_some();
                     for tri in &mesh.indices {
-                        let t = Triangle { p: tri.map(|k| pts[k as usize]) };
+                        let t = Triangle {
+                            p: tri.map(|k| pts[k as usize]),
+                        };
                         let n = normals.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
                         push_triangle(&mut geom, &mut lights, t, n, mid, emit);
                     }
@@ -540,10 +676,17 @@ impl Builder<'_> {
         }
         for (i, l) in file.lights.iter().enumerate() {
             match l {
-                LightDesc::Point { position, intensity } => {
+                LightDesc::Point {
+                    position,
+                    intensity,
+                } => {
                     let p = self.vec3(p!["lights", Seg::Index(i), "position"], *position)?;
-                    let c = self.colour(p!["lights", Seg::Index(i), "intensity"], *intensity, None)?;
-                    lights.push(Light::Point { position: rel(p), intensity: c });
+                    let c =
+                        self.colour(p!["lights", Seg::Index(i), "intensity"], *intensity, None)?;
+                    lights.push(Light::Point {
+                        position: rel(p),
+                        intensity: c,
+                    });
                 }
             }
         }
@@ -557,21 +700,45 @@ impl Builder<'_> {
                     return Err(self.invalid(p!["environment", "scale"], "must be >= 0"));
                 }
                 match (&e.radiance, &e.map) {
-                    (Some(r), None) => Some(Environment::Constant(self.colour(p!["environment", "radiance"], *r, None)? * scale as f32)),
+                    (Some(r), None) => Some(Environment::Constant(
+                        self.colour(p!["environment", "radiance"], *r, None)? * scale as f32,
+                    )),
                     (None, Some(m)) => {
-                        let bytes = self.read_file(p!["environment", "map"], m, "environment map")?;
+                        let bytes =
+                            self.read_file(p!["environment", "map"], m, "environment map")?;
                         let rot = self.finite(p!["environment", "rotation"], e.rotation)?;
-                        let (w, h, px) = crate::output::read_exr_rgb(&bytes).map_err(|msg| SceneError::Image { path: self.base.join(m), message: msg })?;
-                        Some(Environment::Map(EnvMap::new(w, h, px, scale as f32, rot.to_radians() as f32)))
+                        let (w, h, px) = crate::output::read_exr_rgb(&bytes).map_err(|msg| {
+                            SceneError::Image {
+                                path: self.base.join(m),
+                                message: msg,
+                            }
+                        })?;
+                        Some(Environment::Map(EnvMap::new(
+                            w,
+                            h,
+                            px,
+                            scale as f32,
+                            rot.to_radians() as f32,
+                        )))
                     }
-                    (Some(_), Some(_)) => return Err(self.invalid(p!["environment", "map"], "give radiance or map, not both")),
-                    (None, None) => return Err(self.invalid(p!["environment"], "needs radiance = [r, g, b] or map = \"file.exr\"")),
+                    (Some(_), Some(_)) => {
+                        return Err(self
+                            .invalid(p!["environment", "map"], "give radiance or map, not both"))
+                    }
+                    (None, None) => {
+                        return Err(self.invalid(
+                            p!["environment"],
+                            "needs radiance = [r, g, b] or map = \"file.exr\"",
+                        ))
+                    }
                 }
             }
         };
 
         if geom.is_empty() && lights.is_empty() {
-            return Err(SceneError::Empty { path: self.name.to_path_buf() });
+            return Err(SceneError::Empty {
+                path: self.name.to_path_buf(),
+            });
         }
         geom.build();
         let env_nee = match (file.render.environment_nee, &environment) {
@@ -591,7 +758,10 @@ impl Builder<'_> {
         if let Some([u, v]) = cam.autofocus {
             let field = p!["camera", "autofocus"];
             if !(0.0..=1.0).contains(&u) || !(0.0..=1.0).contains(&v) {
-                return Err(self.invalid(field, format!("image position must lie in [0, 1] x [0, 1] (got [{u}, {v}])")));
+                return Err(self.invalid(
+                    field,
+                    format!("image position must lie in [0, 1] x [0, 1] (got [{u}, {v}])"),
+                ));
             }
             let film = Vec2::new(u as f32 * width as f32, v as f32 * height as f32);
             let ray: Ray = camera.primary_ray(film);
@@ -603,12 +773,20 @@ impl Builder<'_> {
                         FocusSurface::Sphere => t,
                     };
                 }
-                None => return Err(self.invalid(field, format!("the ray through [{u}, {v}] hits nothing to focus on"))),
+                None => {
+                    return Err(self.invalid(
+                        field,
+                        format!("the ray through [{u}, {v}] hits nothing to focus on"),
+                    ))
+                }
             }
         }
         camera.focus_distance = focus as f32;
         if !(camera.focus_distance > 0.0 && camera.focus_distance.is_finite()) {
-            return Err(self.invalid(p!["camera", "focus_distance"], format!("resolves to {focus}, which is not a positive finite distance")));
+            return Err(self.invalid(
+                p!["camera", "focus_distance"],
+                format!("resolves to {focus}, which is not a positive finite distance"),
+            ));
         }
 
         let output = img.output.as_ref().map(|o| self.base.join(o));
@@ -630,8 +808,16 @@ impl Builder<'_> {
         })
     }
 
-    fn transform(&self, i: usize, scale: Option<Scale>, rotate: Option<V3>, translate: Option<V3>) -> Result<DMat4, SceneError> {
-        let at = |f: &'static str| -> Vec<Seg> { vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)] };
+    fn transform(
+        &self,
+        i: usize,
+        scale: Option<Scale>,
+        rotate: Option<V3>,
+        translate: Option<V3>,
+    ) -> Result<DMat4, SceneError> {
+        let at = |f: &'static str| -> Vec<Seg> {
+            vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)]
+        };
         let s = match scale {
             None => DVec3::ONE,
             Some(Scale::Uniform(s)) => DVec3::splat(self.finite(&at("scale"), s)?),
@@ -669,7 +855,11 @@ fn push_triangle(
     geom.tri_normals.push(normals);
     let light = match emit {
         Some((radiance, two_sided)) if t.area() > 0.0 => {
-            lights.push(Light::Triangle { index: idx, radiance, two_sided });
+            lights.push(Light::Triangle {
+                index: idx,
+                radiance,
+                two_sided,
+            });
             (lights.len() - 1) as u32
         }
         _ => NO_LIGHT,
