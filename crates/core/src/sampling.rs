@@ -59,6 +59,10 @@ pub struct PixelSampler {
     kind: SamplerKind,
     pixel_seed: u64,
     index: u64,
+    /// Low 32 bits of `index`, bit-reversed once here rather than at every draw.
+    index_rev: u32,
+    /// Seed offset of the 2^32-sample block `index` falls in (0 for the first block).
+    block: u64,
     dim: u32,
 }
 
@@ -67,12 +71,7 @@ impl PixelSampler {
     /// value here), `(x, y)` the pixel in full-frame raster coordinates.
     #[inline]
     pub fn new(kind: SamplerKind, seed: u64, frame: u32, x: u32, y: u32, index: u64) -> Self {
-        PixelSampler {
-            kind,
-            pixel_seed: Self::pixel_seed(seed, frame, x, y),
-            index,
-            dim: 0,
-        }
+        Self::with_pixel_seed(kind, Self::pixel_seed(seed, frame, x, y), index)
     }
 
     /// The per-pixel part of the address, hashed once per pixel rather than per sample.
@@ -88,6 +87,8 @@ impl PixelSampler {
             kind,
             pixel_seed,
             index,
+            index_rev: (index as u32).reverse_bits(),
+            block: if index >> 32 != 0 { mix64(index >> 32) } else { 0 },
             dim: 0,
         }
     }
@@ -111,7 +112,7 @@ impl PixelSampler {
         let seed = self.dim_seed(d);
         match self.kind {
             SamplerKind::Sobol => {
-                let (i_rev, s) = shuffled_index_rev(self.index, seed);
+                let (i_rev, s) = shuffled_index_rev(self.index_rev, self.block, seed);
                 u32_to_unit(
                     owen_scramble_rev(
                         i_rev.reverse_bits(),
@@ -130,7 +131,7 @@ impl PixelSampler {
         self.dim += 2;
         let seed = self.dim_seed(d);
         match self.kind {
-            SamplerKind::Sobol => sobol_2d(self.index, seed),
+            SamplerKind::Sobol => sobol_2d(self.index_rev, self.block, seed),
             SamplerKind::Independent => {
                 let h = mix64(seed ^ mix64(self.index));
                 Vec2::new(u32_to_unit((h >> 32) as u32), u32_to_unit(h as u32))
@@ -160,18 +161,13 @@ fn owen_scramble_rev(mut x: u32, seed: u32) -> u32 {
 }
 
 /// The shuffled sample index, bit-reversed, and a seed for the value scrambles.
+/// `index_rev` is the bit-reversed low word of the index; `block` the seed offset of its
+/// 2^32-sample block (0 for the first).
 #[inline]
-fn shuffled_index_rev(index: u64, seed: u64) -> (u32, u32) {
-    let seed = if index >> 32 != 0 {
-        mix64(seed ^ (index >> 32))
-    } else {
-        seed
-    };
+fn shuffled_index_rev(index_rev: u32, block: u64, seed: u64) -> (u32, u32) {
+    let seed = if block != 0 { mix64(seed ^ block) } else { seed };
     let s_index = (seed >> 32) as u32;
-    (
-        owen_scramble_rev((index as u32).reverse_bits(), s_index),
-        seed as u32,
-    )
+    (owen_scramble_rev(index_rev, s_index), seed as u32)
 }
 
 /// Generator matrix of Sobol dimension 1, applied a byte at a time, with its output
@@ -217,8 +213,8 @@ fn sobol1_rev(i: u32) -> u32 {
 }
 
 #[inline]
-fn sobol_2d(index: u64, seed: u64) -> Vec2 {
-    let (i_rev, s) = shuffled_index_rev(index, seed);
+fn sobol_2d(index_rev: u32, block: u64, seed: u64) -> Vec2 {
+    let (i_rev, s) = shuffled_index_rev(index_rev, block, seed);
     // Dimension 0 is the van der Corput sequence, the bit-reversed index.
     // Its value, bit-reversed, is the (shuffled) index in natural bit order.
     let i = i_rev.reverse_bits();
