@@ -3,7 +3,8 @@
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rackfocus_core::output::{write_exr, write_png, Metadata};
-use rackfocus_core::{load_scene, render, Overrides, RenderOptions};
+use rackfocus_core::scene::Format;
+use rackfocus_core::{load_scene_with, render, LoadOptions, Overrides, RenderOptions};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -41,6 +42,13 @@ pub struct RenderArgs {
     /// Print a JSON summary on stdout when done.
     #[arg(long)]
     json: bool,
+    /// Scene format: `toml` or `pbrt` (default: by extension, `.pbrt` is pbrt-v4).
+    #[arg(long, value_parser = ["toml", "pbrt"])]
+    format: Option<String>,
+    /// Treat every warning of a pbrt-v4 import (an unsupported directive or parameter) as an
+    /// error.
+    #[arg(long)]
+    strict: bool,
     /// Trace one sample and print its address and value: `X,Y,SAMPLE` (as pbrt-v4's
     /// --debugstart), then exit without writing images.
     #[arg(long, value_name = "X,Y,SAMPLE")]
@@ -101,7 +109,14 @@ pub fn run(a: RenderArgs) -> Result<()> {
     if a.tile == 0 {
         bail!("--tile must be at least 1 pixel");
     }
-    let scene = load_scene(&a.scene, &ov)?;
+    let opts = LoadOptions {
+        format: a.format.as_deref().map(|f| if f == "pbrt" { Format::Pbrt } else { Format::Toml }),
+        strict: a.strict,
+    };
+    let (scene, warnings) = load_scene_with(&a.scene, &ov, &opts)?;
+    for w in &warnings {
+        eprintln!("{w}");
+    }
     if let Some(spec) = &a.debug_sample {
         return debug_sample(&scene, a.frame, spec);
     }

@@ -40,13 +40,14 @@ pub mod light;
 pub mod material;
 pub mod math;
 pub mod output;
+pub mod pbrt;
 pub mod render;
 pub mod sampling;
 pub mod scene;
 
 pub use film::{Film, PixelSums};
 pub use render::{render, render_region, Region, RenderOptions, RenderStats};
-pub use scene::{load_scene, Overrides, Scene, SceneError};
+pub use scene::{load_scene, load_scene_with, LoadOptions, Overrides, Scene, SceneError};
 
 /// The build identity recorded in images: the crate version and the git commit the build
 /// came from (set by the build script when git is available).

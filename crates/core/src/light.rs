@@ -27,6 +27,20 @@ pub enum Light {
         position: Vec3A,
         intensity: Vec3A,
     },
+    /// A spot light (pbrt-v4's): `intensity` inside the cone of cosine `cos_falloff_start`,
+    /// a smoothstep down to zero at `cos_total`.
+    Spot {
+        position: Vec3A,
+        direction: Vec3A,
+        intensity: Vec3A,
+        cos_total: f32,
+        cos_falloff_start: f32,
+    },
+    /// Parallel light travelling along `direction` with irradiance `irradiance`.
+    Distant {
+        direction: Vec3A,
+        irradiance: Vec3A,
+    },
     /// The scene's environment, when next-event estimation samples it.
     Environment,
 }
@@ -202,6 +216,15 @@ impl Lights {
                     luminance(*radiance) * geom.spheres[*index as usize].area() * PI
                 }
                 Light::Point { intensity, .. } => 4.0 * PI * luminance(*intensity),
+                Light::Spot {
+                    intensity,
+                    cos_total,
+                    cos_falloff_start,
+                    ..
+                } => {
+                    2.0 * PI * luminance(*intensity) * (1.0 - 0.5 * (cos_total + cos_falloff_start))
+                }
+                Light::Distant { irradiance, .. } => PI * radius * radius * luminance(*irradiance),
                 Light::Environment => {
                     let avg = match env {
                         Some(Environment::Constant(c)) => *c,
@@ -279,6 +302,43 @@ impl Lights {
                     delta: true,
                 }
             }
+            Light::Spot {
+                position,
+                direction,
+                intensity,
+                cos_total,
+                cos_falloff_start,
+            } => {
+                let d = *position - p;
+                let d2 = d.length_squared();
+                if d2 == 0.0 {
+                    return None;
+                }
+                let dist = d2.sqrt();
+                let wi = d / dist;
+                let cos = (-wi).dot(*direction);
+                let falloff = smoothstep(*cos_total, *cos_falloff_start, cos);
+                if falloff == 0.0 {
+                    return None;
+                }
+                LightSample {
+                    li: *intensity * (falloff / d2),
+                    wi,
+                    t_max: dist * (1.0 - SHADOW_EPSILON),
+                    pdf: 1.0,
+                    delta: true,
+                }
+            }
+            Light::Distant {
+                direction,
+                irradiance,
+            } => LightSample {
+                li: *irradiance,
+                wi: -*direction,
+                t_max: f32::INFINITY,
+                pdf: 1.0,
+                delta: true,
+            },
             Light::Environment => match env? {
                 Environment::Constant(c) => {
                     let wi = crate::sampling::uniform_sphere(u);
@@ -339,7 +399,7 @@ impl Lights {
                 let s = &geom.spheres[*index as usize];
                 sphere_pdf(s, p, wi, t, n)
             }
-            Light::Point { .. } => 0.0,
+            Light::Point { .. } | Light::Spot { .. } | Light::Distant { .. } => 0.0,
             Light::Environment => match env {
                 Some(Environment::Constant(_)) => 1.0 / (4.0 * PI),
                 Some(Environment::Map(m)) => m.pdf(wi),
@@ -355,6 +415,15 @@ impl Lights {
             .iter()
             .position(|l| matches!(l, Light::Environment))
     }
+}
+
+#[inline]
+fn smoothstep(a: f32, b: f32, x: f32) -> f32 {
+    if a == b {
+        return if x < a { 0.0 } else { 1.0 };
+    }
+    let t = ((x - a) / (b - a)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
 }
 
 #[inline]

@@ -48,6 +48,10 @@ pub struct CameraDesc {
     pub blade_rotation: f64,
     #[serde(default = "one")]
     pub aperture_ratio: f64,
+    /// Mirror the image left to right: what a camera transform with a negative
+    /// determinant does in pbrt-v4 (pbrt files that flip handedness import with this).
+    #[serde(default)]
+    pub flip_x: bool,
 }
 
 fn default_up() -> V3 {
@@ -236,6 +240,11 @@ pub enum ShapeDesc {
         center: V3,
         radius: f64,
         material: String,
+        /// Makes the shape an area light that also keeps its material (pbrt-v4's
+        /// `AreaLightSource` on a shape): radiance leaving the front side.
+        emission: Option<V3>,
+        #[serde(default)]
+        emission_two_sided: bool,
     },
     /// A parallelogram `origin + s edge_u + t edge_v`, s, t in [0, 1].
     Quad {
@@ -243,6 +252,11 @@ pub enum ShapeDesc {
         edge_u: V3,
         edge_v: V3,
         material: String,
+        /// Makes the shape an area light that also keeps its material (pbrt-v4's
+        /// `AreaLightSource` on a shape): radiance leaving the front side.
+        emission: Option<V3>,
+        #[serde(default)]
+        emission_two_sided: bool,
         scale: Option<Scale>,
         rotate: Option<V3>,
         translate: Option<V3>,
@@ -250,6 +264,11 @@ pub enum ShapeDesc {
     Triangle {
         vertices: [V3; 3],
         material: String,
+        /// Makes the shape an area light that also keeps its material (pbrt-v4's
+        /// `AreaLightSource` on a shape): radiance leaving the front side.
+        emission: Option<V3>,
+        #[serde(default)]
+        emission_two_sided: bool,
         scale: Option<Scale>,
         rotate: Option<V3>,
         translate: Option<V3>,
@@ -257,8 +276,28 @@ pub enum ShapeDesc {
     Mesh {
         file: String,
         material: String,
+        /// Makes the shape an area light that also keeps its material (pbrt-v4's
+        /// `AreaLightSource` on a shape): radiance leaving the front side.
+        emission: Option<V3>,
+        #[serde(default)]
+        emission_two_sided: bool,
         #[serde(default = "yes")]
         smooth: bool,
+        scale: Option<Scale>,
+        rotate: Option<V3>,
+        translate: Option<V3>,
+    },
+    /// A mesh given inline (what pbrt-v4's `trianglemesh` becomes).
+    TriangleMesh {
+        positions: Vec<V3>,
+        indices: Vec<[u32; 3]>,
+        normals: Option<Vec<V3>>,
+        material: String,
+        /// Makes the shape an area light that also keeps its material (pbrt-v4's
+        /// `AreaLightSource` on a shape): radiance leaving the front side.
+        emission: Option<V3>,
+        #[serde(default)]
+        emission_two_sided: bool,
         scale: Option<Scale>,
         rotate: Option<V3>,
         translate: Option<V3>,
@@ -281,5 +320,32 @@ pub enum Scale {
 #[derive(Debug, Deserialize)]
 #[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum LightDesc {
-    Point { position: V3, intensity: V3 },
+    Point {
+        position: V3,
+        intensity: V3,
+    },
+    /// A spot light at `position` pointing at `target`: full intensity inside
+    /// `cone_angle - cone_delta`, falling smoothly to zero at `cone_angle` (degrees).
+    Spot {
+        position: V3,
+        target: V3,
+        intensity: V3,
+        #[serde(default = "default_cone")]
+        cone_angle: f64,
+        #[serde(default = "default_cone_delta")]
+        cone_delta: f64,
+    },
+    /// A distant (directional) light: light travelling along `direction`, with irradiance
+    /// `irradiance` on a surface facing it.
+    Distant {
+        direction: V3,
+        irradiance: V3,
+    },
+}
+
+fn default_cone() -> f64 {
+    30.0
+}
+fn default_cone_delta() -> f64 {
+    5.0
 }

@@ -154,6 +154,85 @@ pub fn parse_scene(
     b.build(file, ov)
 }
 
+/// The scene file formats rackfocus reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// The native TOML format (`docs/scene-format.md`).
+    Toml,
+    /// pbrt-v4's scene format.
+    Pbrt,
+}
+
+impl Format {
+    /// By extension: `.pbrt` is pbrt-v4, anything else the native format.
+    pub fn of_path(path: &Path) -> Format {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some(e) if e.eq_ignore_ascii_case("pbrt") => Format::Pbrt,
+            _ => Format::Toml,
+        }
+    }
+}
+
+/// How to read a scene file.
+#[derive(Clone, Debug, Default)]
+pub struct LoadOptions {
+    /// `None`: decided by the file's extension.
+    pub format: Option<Format>,
+    /// Turn every warning (unsupported directive or parameter) into an error.
+    pub strict: bool,
+}
+
+/// Loads a scene in either format. Returns the scene and the warnings of the import (each
+/// names its file and line); the native format has none.
+pub fn load_scene_with(
+    path: &Path,
+    ov: &Overrides,
+    opts: &LoadOptions,
+) -> Result<(Scene, Vec<String>), SceneError> {
+    let format = opts.format.unwrap_or_else(|| Format::of_path(path));
+    if format == Format::Toml {
+        return load_scene(path, ov).map(|s| (s, Vec::new()));
+    }
+    let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let read = |p: &Path| {
+        if p == path {
+            std::fs::read(p)
+        } else {
+            std::fs::read(base.join(p))
+        }
+    };
+    let imp = crate::pbrt::import(path, &read, opts.strict)?;
+    let scene = build_imported(path, imp.file, &imp.files, ov, &|p| std::fs::read(base.join(p)), &base)?;
+    Ok((scene, imp.warnings))
+}
+
+/// Builds a scene from an already-parsed [`SceneFile`] (an import from another format).
+/// `files` are the bytes the import read, for the scene hash.
+pub fn build_imported(
+    name: &Path,
+    file: SceneFile,
+    files: &[(PathBuf, Vec<u8>)],
+    ov: &Overrides,
+    read: &ReadFile,
+    base: &Path,
+) -> Result<Scene, SceneError> {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    for (p, b) in files {
+        h.update(p.to_string_lossy().as_bytes());
+        h.update((b.len() as u64).to_le_bytes());
+        h.update(b);
+    }
+    let mut b = Builder {
+        name,
+        loc: Locator::new(""),
+        read,
+        base,
+        hasher: h,
+    };
+    b.build(file, ov)
+}
+
 fn line_of(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].matches('\n').count() + 1
 }
@@ -416,6 +495,9 @@ impl Builder<'_> {
             ratio: ratio as f32,
         };
         camera.focus_surface = cam.focus_surface;
+        if cam.flip_x {
+            camera.right = -camera.right;
+        }
         let focus_given = [
             cam.focus_distance.is_some(),
             cam.focus_point.is_some(),
@@ -553,11 +635,14 @@ impl Builder<'_> {
             let at = |f: &'static str| -> Vec<Seg> {
                 vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)]
             };
-            let material_name = match shape {
-                ShapeDesc::Sphere { material, .. }
-                | ShapeDesc::Quad { material, .. }
-                | ShapeDesc::Triangle { material, .. }
-                | ShapeDesc::Mesh { material, .. } => material,
+            let (material_name, shape_emission, shape_two_sided) = match shape {
+                ShapeDesc::Sphere { material, emission, emission_two_sided, .. }
+                | ShapeDesc::Quad { material, emission, emission_two_sided, .. }
+                | ShapeDesc::Triangle { material, emission, emission_two_sided, .. }
+                | ShapeDesc::Mesh { material, emission, emission_two_sided, .. }
+                | ShapeDesc::TriangleMesh { material, emission, emission_two_sided, .. } => {
+                    (material, emission, *emission_two_sided)
+                }
             };
             let Some(&mid) = names.get(material_name) else {
                 let known: Vec<&str> = names.keys().map(|s| s.as_str()).collect();
@@ -573,7 +658,10 @@ impl Builder<'_> {
                     ),
                 ));
             };
-            let emit = emission[mid as usize];
+            let emit = match shape_emission {
+                Some(e) => Some((self.colour(&at("emission"), *e, None)?, shape_two_sided)),
+                None => emission[mid as usize],
+            };
             match shape {
                 ShapeDesc::Sphere { center, radius, .. } => {
                     let c = self.vec3(&at("center"), *center)?;
@@ -669,6 +757,48 @@ impl Builder<'_> {
                         push_triangle(&mut geom, &mut lights, t, n, mid, emit);
                     }
                 }
+                ShapeDesc::TriangleMesh {
+                    positions,
+                    indices,
+                    normals,
+                    scale,
+                    rotate,
+                    translate,
+                    ..
+                } => {
+                    let xf = self.transform(i, *scale, *rotate, *translate)?;
+                    let mut pts = Vec::with_capacity(positions.len());
+                    for p in positions {
+                        pts.push(rel(xf.transform_point3(self.vec3(&at("positions"), *p)?)));
+                    }
+                    let n = pts.len() as u32;
+                    if indices.is_empty() {
+                        return Err(self.invalid(&at("indices"), "the mesh has no triangles"));
+                    }
+                    if let Some(t) = indices.iter().find(|t| t.iter().any(|&k| k >= n)) {
+                        return Err(self.invalid(&at("indices"), format!("triangle {t:?} refers to a vertex beyond the {n} positions")));
+                    }
+                    let nxf = xf.inverse().transpose();
+                    let ns: Option<Vec<Vec3A>> = match normals {
+                        Some(ns) if ns.len() != positions.len() => {
+                            return Err(self.invalid(&at("normals"), format!("{} normals for {} positions", ns.len(), positions.len())))
+                        }
+                        Some(ns) => {
+                            let mut out = Vec::with_capacity(ns.len());
+                            for v in ns {
+                                out.push(nxf.transform_vector3(self.vec3(&at("normals"), *v)?).normalize_or_zero().as_vec3a());
+                            }
+                            Some(out)
+                        }
+                        None => None,
+                    };
+                    any_normals |= ns.is_some();
+                    for tri in indices {
+                        let t = Triangle { p: tri.map(|k| pts[k as usize]) };
+                        let nn = ns.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
+                        push_triangle(&mut geom, &mut lights, t, nn, mid, emit);
+                    }
+                }
             }
         }
         if !any_normals {
@@ -687,6 +817,39 @@ impl Builder<'_> {
                         position: rel(p),
                         intensity: c,
                     });
+                }
+                LightDesc::Spot { position, target, intensity, cone_angle, cone_delta } => {
+                    let at = |f: &'static str| -> Vec<Seg> { vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)] };
+                    let p = self.vec3(&at("position"), *position)?;
+                    let t = self.vec3(&at("target"), *target)?;
+                    if (t - p).length() == 0.0 {
+                        return Err(self.invalid(&at("target"), "target equals position"));
+                    }
+                    let c = self.colour(&at("intensity"), *intensity, None)?;
+                    let angle = self.finite(&at("cone_angle"), *cone_angle)?;
+                    let delta = self.finite(&at("cone_delta"), *cone_delta)?;
+                    if !(angle > 0.0 && angle <= 180.0) {
+                        return Err(self.invalid(&at("cone_angle"), format!("must lie in (0, 180] degrees (got {angle})")));
+                    }
+                    if !(0.0..=angle).contains(&delta) {
+                        return Err(self.invalid(&at("cone_delta"), format!("must lie in [0, cone_angle] (got {delta})")));
+                    }
+                    lights.push(Light::Spot {
+                        position: rel(p),
+                        direction: (t - p).normalize().as_vec3a(),
+                        intensity: c,
+                        cos_total: angle.to_radians().cos() as f32,
+                        cos_falloff_start: (angle - delta).to_radians().cos() as f32,
+                    });
+                }
+                LightDesc::Distant { direction, irradiance } => {
+                    let at = |f: &'static str| -> Vec<Seg> { vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)] };
+                    let d = self.vec3(&at("direction"), *direction)?;
+                    if d.length() == 0.0 {
+                        return Err(self.invalid(&at("direction"), "must not be zero"));
+                    }
+                    let e = self.colour(&at("irradiance"), *irradiance, None)?;
+                    lights.push(Light::Distant { direction: d.normalize().as_vec3a(), irradiance: e });
                 }
             }
         }

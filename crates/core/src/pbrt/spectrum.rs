@@ -1,0 +1,169 @@
+//! Spectra to RGB. pbrt-v4 is spectral and rackfocus is RGB, so every spectral value is
+//! converted once at import:
+//!
+//! - `rgb` values are used as they are (pbrt-v4's RGB illuminant and albedo spectra
+//!   reproduce the given RGB on an sRGB film).
+//! - `blackbody` T: Planck's law integrated against the CIE 1931 observer (Wyman, Sloan and
+//!   Shirley's analytic fit, 2013), normalised to luminance Y = 1 as pbrt-v4 normalises light
+//!   spectra, then converted to linear sRGB.
+//! - Sampled spectra `[lambda value ...]`: integrated the same way; as an emitter, normalised
+//!   to Y = 1; as a reflectance, under an illuminant approximated by a 6504 K black body (D65's
+//!   correlated colour temperature).
+//! - Named spectra: conductors' `metal-*-eta` / `metal-*-k` by RGB values fitted at roughly
+//!   650, 550 and 450 nm (the values rendering practice uses for these metals); glasses by
+//!   their index at the sodium d line; standard illuminants as white (D65), or as a black body
+//!   (A: 2856 K).
+
+/// CIE 1931 colour matching functions, analytic multi-lobe fit (Wyman et al. 2013).
+fn cie_xyz(lambda: f64) -> [f64; 3] {
+    let g = |x: f64, mu: f64, s1: f64, s2: f64| {
+        let t = (x - mu) / if x < mu { s1 } else { s2 };
+        (-0.5 * t * t).exp()
+    };
+    let x = 1.056 * g(lambda, 599.8, 37.9, 31.0) + 0.362 * g(lambda, 442.0, 16.0, 26.7)
+        - 0.065 * g(lambda, 501.1, 20.4, 26.2);
+    let y = 0.821 * g(lambda, 568.8, 46.9, 40.5) + 0.286 * g(lambda, 530.9, 16.3, 31.1);
+    let z = 1.217 * g(lambda, 437.0, 11.8, 36.0) + 0.681 * g(lambda, 459.0, 26.0, 13.8);
+    [x, y, z]
+}
+
+fn planck(lambda_nm: f64, t: f64) -> f64 {
+    let l = lambda_nm * 1e-9;
+    let c = 299_792_458.0;
+    let h = 6.626_070_15e-34;
+    let kb = 1.380_649e-23;
+    (2.0 * h * c * c) / (l.powi(5) * ((h * c / (l * kb * t)).exp() - 1.0))
+}
+
+fn xyz_to_srgb(xyz: [f64; 3]) -> [f64; 3] {
+    let [x, y, z] = xyz;
+    [
+        3.2404542 * x - 1.5371385 * y - 0.4985314 * z,
+        -0.9692660 * x + 1.8760108 * y + 0.0415560 * z,
+        0.0556434 * x - 0.2040259 * y + 1.0572252 * z,
+    ]
+}
+
+/// Integrates `f` (per nm) against the observer over 360..830 nm.
+fn integrate(f: impl Fn(f64) -> f64) -> [f64; 3] {
+    let mut acc = [0.0; 3];
+    let mut l = 360.0;
+    while l <= 830.0 {
+        let c = cie_xyz(l);
+        let v = f(l);
+        for k in 0..3 {
+            acc[k] += c[k] * v;
+        }
+        l += 1.0;
+    }
+    acc
+}
+
+fn clamp_rgb(c: [f64; 3]) -> [f64; 3] {
+    c.map(|v| v.max(0.0))
+}
+
+/// RGB of an emitter with a black-body spectrum at `t` kelvin, luminance 1.
+pub fn blackbody_rgb(t: f64) -> [f64; 3] {
+    let xyz = integrate(|l| planck(l, t));
+    let y = xyz[1].max(1e-300);
+    clamp_rgb(xyz_to_srgb(xyz.map(|v| v / y)))
+}
+
+/// Linear interpolation of sampled (lambda, value) pairs, constant beyond the ends.
+fn sampled(pairs: &[(f64, f64)], l: f64) -> f64 {
+    if pairs.is_empty() {
+        return 0.0;
+    }
+    if l <= pairs[0].0 {
+        return pairs[0].1;
+    }
+    for w in pairs.windows(2) {
+        if l <= w[1].0 {
+            let t = (l - w[0].0) / (w[1].0 - w[0].0).max(1e-12);
+            return w[0].1 + t * (w[1].1 - w[0].1);
+        }
+    }
+    pairs[pairs.len() - 1].1
+}
+
+/// RGB of a sampled emission spectrum, luminance 1.
+pub fn emission_rgb(pairs: &[(f64, f64)]) -> [f64; 3] {
+    let xyz = integrate(|l| sampled(pairs, l));
+    let y = xyz[1].max(1e-300);
+    clamp_rgb(xyz_to_srgb(xyz.map(|v| v / y)))
+}
+
+/// RGB of a sampled reflectance spectrum under a D65-like illuminant.
+pub fn reflectance_rgb(pairs: &[(f64, f64)]) -> [f64; 3] {
+    let white = integrate(|l| planck(l, 6504.0));
+    let xyz = integrate(|l| sampled(pairs, l) * planck(l, 6504.0));
+    let w = xyz_to_srgb(white.map(|v| v / white[1]));
+    let c = xyz_to_srgb(xyz.map(|v| v / white[1]));
+    // Divide by the illuminant's own RGB so a flat spectrum of 1 maps to (1, 1, 1).
+    clamp_rgb([c[0] / w[0], c[1] / w[1], c[2] / w[2]])
+}
+
+/// Named spectra pbrt-v4 ships that scenes use. `None` for an unknown name.
+pub fn named_rgb(name: &str) -> Option<[f64; 3]> {
+    Some(match name {
+        "metal-Cu-eta" => [0.200, 0.924, 1.102],
+        "metal-Cu-k" => [3.912, 2.452, 2.142],
+        "metal-Au-eta" => [0.143, 0.374, 1.442],
+        "metal-Au-k" => [3.983, 2.385, 1.603],
+        "metal-Ag-eta" => [0.155, 0.117, 0.138],
+        "metal-Ag-k" => [4.828, 3.122, 2.147],
+        "metal-Al-eta" => [1.657, 0.880, 0.521],
+        "metal-Al-k" => [9.224, 6.270, 4.837],
+        "metal-CuZn-eta" => [0.444, 0.527, 1.094],
+        "metal-CuZn-k" => [3.695, 2.765, 1.829],
+        "metal-MgO-eta" => [1.732, 1.739, 1.750],
+        "metal-MgO-k" => [0.0, 0.0, 0.0],
+        "metal-TiO2-eta" => [2.874, 2.997, 3.266],
+        "metal-TiO2-k" => [0.0, 0.0, 0.0],
+        "stdillum-D65" | "stdillum-D50" | "illum-acesD60" => [1.0, 1.0, 1.0],
+        "stdillum-A" => return Some(blackbody_rgb(2856.0)),
+        _ => {
+            let ior = glass_ior(name)?;
+            [ior, ior, ior]
+        }
+    })
+}
+
+/// Refractive index of pbrt-v4's named glasses at 587.6 nm.
+pub fn glass_ior(name: &str) -> Option<f64> {
+    Some(match name {
+        "glass-BK7" => 1.5168,
+        "glass-BAF10" => 1.6700,
+        "glass-FK51A" => 1.4866,
+        "glass-LASF9" => 1.8503,
+        "glass-F5" | "glass-SF5" => 1.6034,
+        "glass-F10" | "glass-SF10" => 1.7283,
+        "glass-F11" | "glass-SF11" => 1.7847,
+        "fused-silica" | "glass-fused-silica" => 1.4585,
+        _ => return None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blackbodies_run_from_red_to_blue() {
+        let warm = blackbody_rgb(2700.0);
+        let cool = blackbody_rgb(10000.0);
+        assert!(warm[0] > warm[2] && cool[2] > cool[0], "{warm:?} {cool:?}");
+        let d = blackbody_rgb(6504.0);
+        // Near white at D65's temperature.
+        assert!((d[0] / d[2] - 1.0).abs() < 0.25, "{d:?}");
+    }
+
+    #[test]
+    fn flat_reflectance_is_grey() {
+        let c = reflectance_rgb(&[(400.0, 0.5), (700.0, 0.5)]);
+        for v in c {
+            assert!((v - 0.5).abs() < 1e-6, "{c:?}");
+        }
+    }
+}
