@@ -29,6 +29,7 @@ pub fn run(a: DiffArgs) -> Result<ExitCode> {
     let mut ae = 0.0f64;
     let mut max = 0.0f64;
     let mut differ = 0usize;
+    let (mut sum_a, mut sum_b) = (0.0f64, 0.0f64);
     for (x, y) in pa.iter().zip(&pb) {
         let xs = [x.x, x.y, x.z];
         let ys = [y.x, y.y, y.z];
@@ -36,6 +37,8 @@ pub fn run(a: DiffArgs) -> Result<ExitCode> {
             differ += 1;
         }
         for (p, q) in xs.iter().zip(&ys) {
+            sum_a += *p as f64;
+            sum_b += *q as f64;
             let d = (*p as f64 - *q as f64).abs();
             se += d * d;
             ae += d;
@@ -48,14 +51,16 @@ pub fn run(a: DiffArgs) -> Result<ExitCode> {
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"rmse": rmse, "mae": mae, "max_abs": max, "pixels_differing": differ, "pixels": pa.len(), "bit_identical": differ == 0})
+            serde_json::json!({"mean_a": sum_a / n, "mean_b": sum_b / n, "rmse": rmse, "mae": mae, "max_abs": max, "pixels_differing": differ, "pixels": pa.len(), "bit_identical": differ == 0})
         );
     } else if differ == 0 {
         println!("bit-identical");
     } else {
         println!(
-            "{differ} of {} pixels differ: rmse {rmse:.6}, mean abs {mae:.6}, max abs {max:.6}",
-            pa.len()
+            "{differ} of {} pixels differ: rmse {rmse:.6}, mean abs {mae:.6}, max abs {max:.6}; means {:.6} and {:.6}",
+            pa.len(),
+            sum_a / n,
+            sum_b / n
         );
     }
     Ok(if differ == 0 {

@@ -110,7 +110,13 @@ pub fn run(a: RenderArgs) -> Result<()> {
         bail!("--tile must be at least 1 pixel");
     }
     let opts = LoadOptions {
-        format: a.format.as_deref().map(|f| if f == "pbrt" { Format::Pbrt } else { Format::Toml }),
+        format: a.format.as_deref().map(|f| {
+            if f == "pbrt" {
+                Format::Pbrt
+            } else {
+                Format::Toml
+            }
+        }),
         strict: a.strict,
     };
     let (scene, warnings) = load_scene_with(&a.scene, &ov, &opts)?;

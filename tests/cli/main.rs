@@ -2,5 +2,6 @@
 
 mod bad_input;
 mod dof;
+mod pbrt;
 mod render;
 mod util;

@@ -88,7 +88,11 @@ impl PixelSampler {
             pixel_seed,
             index,
             index_rev: (index as u32).reverse_bits(),
-            block: if index >> 32 != 0 { mix64(index >> 32) } else { 0 },
+            block: if index >> 32 != 0 {
+                mix64(index >> 32)
+            } else {
+                0
+            },
             dim: 0,
         }
     }
@@ -165,7 +169,11 @@ fn owen_scramble_rev(mut x: u32, seed: u32) -> u32 {
 /// 2^32-sample block (0 for the first).
 #[inline]
 fn shuffled_index_rev(index_rev: u32, block: u64, seed: u64) -> (u32, u32) {
-    let seed = if block != 0 { mix64(seed ^ block) } else { seed };
+    let seed = if block != 0 {
+        mix64(seed ^ block)
+    } else {
+        seed
+    };
     let s_index = (seed >> 32) as u32;
     (owen_scramble_rev(index_rev, s_index), seed as u32)
 }

@@ -38,11 +38,17 @@ pub fn tokenize(path: &Path, text: &str) -> Result<Vec<Token>, PbrtError> {
                 }
             }
             b'[' => {
-                out.push(Token { tok: Tok::Open, line });
+                out.push(Token {
+                    tok: Tok::Open,
+                    line,
+                });
                 i += 1;
             }
             b']' => {
-                out.push(Token { tok: Tok::Close, line });
+                out.push(Token {
+                    tok: Tok::Close,
+                    line,
+                });
                 i += 1;
             }
             b'"' => {
@@ -59,7 +65,11 @@ pub fn tokenize(path: &Path, text: &str) -> Result<Vec<Token>, PbrtError> {
                             break;
                         }
                         b'\n' => {
-                            return Err(PbrtError::syntax(path, start_line, "unterminated string (a newline inside quotes)"));
+                            return Err(PbrtError::syntax(
+                                path,
+                                start_line,
+                                "unterminated string (a newline inside quotes)",
+                            ));
                         }
                         b'\\' if i + 1 < b.len() => {
                             s.push(match b[i + 1] {
@@ -77,25 +87,52 @@ pub fn tokenize(path: &Path, text: &str) -> Result<Vec<Token>, PbrtError> {
                         }
                     }
                 }
-                out.push(Token { tok: Tok::Str(s), line: start_line });
+                out.push(Token {
+                    tok: Tok::Str(s),
+                    line: start_line,
+                });
             }
             _ => {
                 let start = i;
-                while i < b.len() && !matches!(b[i], b' ' | b'\t' | b'\r' | b'\n' | b'[' | b']' | b'"' | b'#') {
+                while i < b.len()
+                    && !matches!(
+                        b[i],
+                        b' ' | b'\t' | b'\r' | b'\n' | b'[' | b']' | b'"' | b'#'
+                    )
+                {
                     i += 1;
                 }
                 let w = &text[start..i];
                 let first = w.as_bytes()[0];
                 if first.is_ascii_digit() || first == b'-' || first == b'+' || first == b'.' {
-                    let v: f64 = w.parse().map_err(|_| PbrtError::syntax(path, line, format!("`{w}` is not a number")))?;
+                    let v: f64 = w.parse().map_err(|_| {
+                        PbrtError::syntax(path, line, format!("`{w}` is not a number"))
+                    })?;
                     if !v.is_finite() {
-                        return Err(PbrtError::syntax(path, line, format!("`{w}` is not a finite number")));
+                        return Err(PbrtError::syntax(
+                            path,
+                            line,
+                            format!("`{w}` is not a finite number"),
+                        ));
                     }
-                    out.push(Token { tok: Tok::Num(v), line });
-                } else if w.eq_ignore_ascii_case("nan") || w.eq_ignore_ascii_case("inf") || w.eq_ignore_ascii_case("infinity") {
-                    return Err(PbrtError::syntax(path, line, format!("`{w}` is not a finite number")));
+                    out.push(Token {
+                        tok: Tok::Num(v),
+                        line,
+                    });
+                } else if w.eq_ignore_ascii_case("nan")
+                    || w.eq_ignore_ascii_case("inf")
+                    || w.eq_ignore_ascii_case("infinity")
+                {
+                    return Err(PbrtError::syntax(
+                        path,
+                        line,
+                        format!("`{w}` is not a finite number"),
+                    ));
                 } else {
-                    out.push(Token { tok: Tok::Word(w.to_string()), line });
+                    out.push(Token {
+                        tok: Tok::Word(w.to_string()),
+                        line,
+                    });
                 }
             }
         }
@@ -118,7 +155,11 @@ mod tests {
 
     #[test]
     fn tokens_and_lines() {
-        let t = tokenize(Path::new("a.pbrt"), "Shape \"sphere\" # c\n \"float radius\" [ 2.5 ]\n").unwrap();
+        let t = tokenize(
+            Path::new("a.pbrt"),
+            "Shape \"sphere\" # c\n \"float radius\" [ 2.5 ]\n",
+        )
+        .unwrap();
         assert_eq!(t[0].tok, Tok::Word("Shape".into()));
         assert_eq!(t[1].tok, Tok::Str("sphere".into()));
         assert_eq!(t[2].line, 2);
@@ -129,7 +170,9 @@ mod tests {
     fn non_finite_and_bad_numbers_are_errors() {
         assert!(tokenize(Path::new("a.pbrt"), "Scale 1 nan 1").is_err());
         assert!(tokenize(Path::new("a.pbrt"), "Scale 1 -inf 1").is_err());
-        let e = tokenize(Path::new("a.pbrt"), "\n\nScale 1 2x 1").unwrap_err().to_string();
+        let e = tokenize(Path::new("a.pbrt"), "\n\nScale 1 2x 1")
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("a.pbrt:3:"), "{e}");
     }
 }

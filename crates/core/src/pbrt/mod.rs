@@ -115,7 +115,8 @@ pub fn import(path: &Path, read: &ReadFile, strict: bool) -> Result<PbrtImport, 
         depth: 0,
     };
     // pbrt-v4's default material: diffuse, reflectance 0.5.
-    im.materials.insert("default".into(), MaterialDesc::Diffuse { albedo: [0.5; 3] });
+    im.materials
+        .insert("default".into(), MaterialDesc::Diffuse { albedo: [0.5; 3] });
     im.gs.material = "default".into();
     let bytes = (im.read)(path).map_err(|source| SceneError::Io {
         path: path.to_path_buf(),
@@ -123,7 +124,11 @@ pub fn import(path: &Path, read: &ReadFile, strict: bool) -> Result<PbrtImport, 
     })?;
     im.run_file(path, &bytes)?;
     if let Some((_, path, line)) = im.stack.last() {
-        return Err(err(path, *line, "AttributeBegin without a matching AttributeEnd"));
+        return Err(err(
+            path,
+            *line,
+            "AttributeBegin without a matching AttributeEnd",
+        ));
     }
     let file = im.finish(path)?;
     Ok(PbrtImport {
@@ -146,13 +151,18 @@ impl Importer<'_> {
         if self.strict {
             return Err(err(path, line, format!("{msg} (an error under --strict)")));
         }
-        self.warnings.push(format!("{}:{line}: warning: {msg}", path.display()));
+        self.warnings
+            .push(format!("{}:{line}: warning: {msg}", path.display()));
         Ok(())
     }
 
     fn report_unused(&mut self, path: &Path, what: &str, ps: &ParamSet) -> Result<(), SceneError> {
         for (p, line) in ps.unused() {
-            self.warn(path, line, format!("{what}: parameter {p} is not supported and was ignored"))?;
+            self.warn(
+                path,
+                line,
+                format!("{what}: parameter {p} is not supported and was ignored"),
+            )?;
         }
         Ok(())
     }
@@ -160,9 +170,15 @@ impl Importer<'_> {
     fn run_file(&mut self, path: &Path, bytes: &[u8]) -> Result<(), SceneError> {
         self.depth += 1;
         if self.depth > 32 {
-            return Err(err(path, 1, "Include nesting deeper than 32 (an include cycle?)"));
+            return Err(err(
+                path,
+                1,
+                "Include nesting deeper than 32 (an include cycle?)",
+            ));
         }
-        let text = std::str::from_utf8(bytes).map_err(|_| SceneError::NotText { path: path.to_path_buf() })?;
+        let text = std::str::from_utf8(bytes).map_err(|_| SceneError::NotText {
+            path: path.to_path_buf(),
+        })?;
         self.files.push((path.to_path_buf(), bytes.to_vec()));
         let toks = lexer::tokenize(path, text)?;
         let mut i = 0;
@@ -170,7 +186,11 @@ impl Importer<'_> {
             let t = &toks[i];
             let line = t.line;
             let Some(dir) = word(t) else {
-                return Err(err(path, line, format!("expected a directive, found {:?}", t.tok)));
+                return Err(err(
+                    path,
+                    line,
+                    format!("expected a directive, found {:?}", t.tok),
+                ));
             };
             let dir = dir.to_string();
             i += 1;
@@ -180,7 +200,13 @@ impl Importer<'_> {
         Ok(())
     }
 
-    fn nums<const N: usize>(path: &Path, toks: &[Token], i: &mut usize, dir: &str, line: usize) -> Result<[f64; N], SceneError> {
+    fn nums<const N: usize>(
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<[f64; N], SceneError> {
         let mut out = [0.0; N];
         let bracketed = matches!(toks.get(*i), Some(Token { tok: Tok::Open, .. }));
         if bracketed {
@@ -188,25 +214,49 @@ impl Importer<'_> {
         }
         for (k, o) in out.iter_mut().enumerate() {
             match toks.get(*i) {
-                Some(Token { tok: Tok::Num(v), .. }) => {
+                Some(Token {
+                    tok: Tok::Num(v), ..
+                }) => {
                     *o = *v;
                     *i += 1;
                 }
-                _ => return Err(err(path, line, format!("{dir} needs {N} numbers, found {k}"))),
+                _ => {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("{dir} needs {N} numbers, found {k}"),
+                    ))
+                }
             }
         }
         if bracketed {
             match toks.get(*i) {
-                Some(Token { tok: Tok::Close, .. }) => *i += 1,
-                _ => return Err(err(path, line, format!("{dir}: expected `]` after {N} numbers"))),
+                Some(Token {
+                    tok: Tok::Close, ..
+                }) => *i += 1,
+                _ => {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("{dir}: expected `]` after {N} numbers"),
+                    ))
+                }
             }
         }
         Ok(out)
     }
 
-    fn string_arg(path: &Path, toks: &[Token], i: &mut usize, dir: &str, line: usize) -> Result<String, SceneError> {
+    fn string_arg(
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<String, SceneError> {
         match toks.get(*i) {
-            Some(Token { tok: Tok::Str(s), .. }) => {
+            Some(Token {
+                tok: Tok::Str(s), ..
+            }) => {
                 *i += 1;
                 Ok(s.clone())
             }
@@ -214,7 +264,14 @@ impl Importer<'_> {
         }
     }
 
-    fn directive(&mut self, path: &Path, toks: &[Token], i: &mut usize, dir: &str, line: usize) -> Result<(), SceneError> {
+    fn directive(
+        &mut self,
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<(), SceneError> {
         match dir {
             "Identity" => self.gs.ctm = DMat4::IDENTITY,
             "Translate" => {
@@ -240,15 +297,28 @@ impl Importer<'_> {
                 let up = DVec3::new(v[6], v[7], v[8]);
                 let d = look - eye;
                 if d.length() == 0.0 {
-                    return Err(err(path, line, "LookAt: the eye is at the target (no view direction)"));
+                    return Err(err(
+                        path,
+                        line,
+                        "LookAt: the eye is at the target (no view direction)",
+                    ));
                 }
                 let d = d.normalize();
                 if up.length() == 0.0 || up.normalize().cross(d).length() < 1e-9 {
-                    return Err(err(path, line, "LookAt: the up vector is parallel to the view direction"));
+                    return Err(err(
+                        path,
+                        line,
+                        "LookAt: the up vector is parallel to the view direction",
+                    ));
                 }
                 let right = up.normalize().cross(d).normalize();
                 let new_up = d.cross(right);
-                let world_from_camera = DMat4::from_cols(right.extend(0.0), new_up.extend(0.0), d.extend(0.0), eye.extend(1.0));
+                let world_from_camera = DMat4::from_cols(
+                    right.extend(0.0),
+                    new_up.extend(0.0),
+                    d.extend(0.0),
+                    eye.extend(1.0),
+                );
                 self.gs.ctm *= world_from_camera.inverse();
             }
             "Transform" | "ConcatTransform" => {
@@ -272,7 +342,11 @@ impl Importer<'_> {
                 let n = Self::string_arg(path, toks, i, dir, line)?;
                 match self.named_cs.get(&n) {
                     Some(m) => self.gs.ctm = *m,
-                    None => self.warn(path, line, format!("CoordSysTransform: no coordinate system named \"{n}\""))?,
+                    None => self.warn(
+                        path,
+                        line,
+                        format!("CoordSysTransform: no coordinate system named \"{n}\""),
+                    )?,
                 }
             }
             "ReverseOrientation" => self.gs.reverse_orientation = !self.gs.reverse_orientation,
@@ -293,12 +367,24 @@ impl Importer<'_> {
                         self.gs = gs;
                     }
                 }
-                None => return Err(err(path, line, format!("{dir} without a matching {}", dir.replace("End", "Begin")))),
+                None => {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("{dir} without a matching {}", dir.replace("End", "Begin")),
+                    ))
+                }
             },
             "Include" | "Import" => {
                 let f = Self::string_arg(path, toks, i, dir, line)?;
                 let p = self.base.join(&f);
-                let bytes = (self.read)(Path::new(&f)).map_err(|e| err(path, line, format!("{dir} \"{f}\": cannot read {}: {e}", p.display())))?;
+                let bytes = (self.read)(Path::new(&f)).map_err(|e| {
+                    err(
+                        path,
+                        line,
+                        format!("{dir} \"{f}\": cannot read {}: {e}", p.display()),
+                    )
+                })?;
                 self.run_file(&p, &bytes)?;
             }
             "ObjectBegin" => {
@@ -319,13 +405,20 @@ impl Importer<'_> {
             "ObjectInstance" => {
                 let n = Self::string_arg(path, toks, i, dir, line)?;
                 let Some(obj) = self.objects.get(&n) else {
-                    return Err(err(path, line, format!("ObjectInstance: no object named \"{n}\"")));
+                    return Err(err(
+                        path,
+                        line,
+                        format!("ObjectInstance: no object named \"{n}\""),
+                    ));
                 };
                 let xf = self.gs.ctm;
-                let inst: Vec<ShapeDesc> = obj.shapes.iter().map(|s| transform_shape(s, &xf)).collect();
+                let inst: Vec<ShapeDesc> =
+                    obj.shapes.iter().map(|s| transform_shape(s, &xf)).collect();
                 self.shapes.extend(inst);
             }
-            "Camera" | "Film" | "Sampler" | "Integrator" | "PixelFilter" | "Shape" | "Material" | "LightSource" | "AreaLightSource" | "Accelerator" | "ColorSpace" | "MakeNamedMedium" => {
+            "Camera" | "Film" | "Sampler" | "Integrator" | "PixelFilter" | "Shape" | "Material"
+            | "LightSource" | "AreaLightSource" | "Accelerator" | "ColorSpace"
+            | "MakeNamedMedium" => {
                 let ty = Self::string_arg(path, toks, i, dir, line)?;
                 let ps = params::parse(path, toks, i)?;
                 self.typed(path, dir, &ty, ps, line)?;
@@ -333,7 +426,13 @@ impl Importer<'_> {
             "MakeNamedMaterial" => {
                 let name = Self::string_arg(path, toks, i, dir, line)?;
                 let ps = params::parse(path, toks, i)?;
-                let ty = ps.string("type")?.ok_or_else(|| err(path, line, format!("MakeNamedMaterial \"{name}\" has no \"string type\"")))?;
+                let ty = ps.string("type")?.ok_or_else(|| {
+                    err(
+                        path,
+                        line,
+                        format!("MakeNamedMaterial \"{name}\" has no \"string type\""),
+                    )
+                })?;
                 let key = format!("named:{name}");
                 let m = self.material(path, &ty, &ps, line)?;
                 self.report_unused(path, &format!("material \"{name}\""), &ps)?;
@@ -344,7 +443,13 @@ impl Importer<'_> {
                 let name = Self::string_arg(path, toks, i, dir, line)?;
                 match self.named_materials.get(&name) {
                     Some(k) => self.gs.material = k.clone(),
-                    None => return Err(err(path, line, format!("NamedMaterial: no material named \"{name}\""))),
+                    None => {
+                        return Err(err(
+                            path,
+                            line,
+                            format!("NamedMaterial: no material named \"{name}\""),
+                        ))
+                    }
                 }
             }
             "Texture" => {
@@ -365,10 +470,17 @@ impl Importer<'_> {
             }
             "MediumInterface" => {
                 let _ = Self::string_arg(path, toks, i, dir, line)?;
-                if let Some(Token { tok: Tok::Str(_), .. }) = toks.get(*i) {
+                if let Some(Token {
+                    tok: Tok::Str(_), ..
+                }) = toks.get(*i)
+                {
                     *i += 1;
                 }
-                self.warn(path, line, "MediumInterface: participating media are not supported")?;
+                self.warn(
+                    path,
+                    line,
+                    "MediumInterface: participating media are not supported",
+                )?;
             }
             "TransformTimes" => {
                 let _ = Self::nums::<2>(path, toks, i, dir, line)?;
@@ -378,7 +490,11 @@ impl Importer<'_> {
                 let w = toks.get(*i).and_then(word).unwrap_or("").to_string();
                 *i += 1;
                 if w != "All" {
-                    self.warn(path, line, format!("ActiveTransform {w}: motion blur is not supported"))?;
+                    self.warn(
+                        path,
+                        line,
+                        format!("ActiveTransform {w}: motion blur is not supported"),
+                    )?;
                 }
             }
             other => return Err(err(path, line, format!("unknown directive `{other}`"))),
@@ -386,11 +502,22 @@ impl Importer<'_> {
         Ok(())
     }
 
-    fn typed(&mut self, path: &Path, dir: &str, ty: &str, ps: ParamSet, line: usize) -> Result<(), SceneError> {
+    fn typed(
+        &mut self,
+        path: &Path,
+        dir: &str,
+        ty: &str,
+        ps: ParamSet,
+        line: usize,
+    ) -> Result<(), SceneError> {
         match dir {
             "Camera" => {
                 if ty != "perspective" {
-                    return Err(err(path, line, format!("Camera \"{ty}\" is not supported (only \"perspective\")")));
+                    return Err(err(
+                        path,
+                        line,
+                        format!("Camera \"{ty}\" is not supported (only \"perspective\")"),
+                    ));
                 }
                 self.named_cs.insert("camera".into(), self.gs.ctm.inverse());
                 self.camera = Some((ps, self.gs.ctm, path.to_path_buf(), line));
@@ -405,7 +532,11 @@ impl Importer<'_> {
             "Integrator" => self.integrator = Some((ty.to_string(), ps, line)),
             "PixelFilter" => self.filter = Some((ty.to_string(), ps)),
             "Accelerator" | "ColorSpace" | "MakeNamedMedium" => {
-                self.warn(path, line, format!("{dir} \"{ty}\" is not supported and was ignored"))?;
+                self.warn(
+                    path,
+                    line,
+                    format!("{dir} \"{ty}\" is not supported and was ignored"),
+                )?;
             }
             "Material" => {
                 let m = self.material(path, ty, &ps, line)?;
@@ -417,16 +548,28 @@ impl Importer<'_> {
             }
             "AreaLightSource" => {
                 if ty != "diffuse" {
-                    return Err(err(path, line, format!("AreaLightSource \"{ty}\" is not supported (only \"diffuse\")")));
+                    return Err(err(
+                        path,
+                        line,
+                        format!("AreaLightSource \"{ty}\" is not supported (only \"diffuse\")"),
+                    ));
                 }
                 let l = self.emission(&ps, "L")?.unwrap_or([1.0; 3]);
                 let scale = ps.float("scale", 1.0)?;
                 let two = ps.bool("twosided", false)?;
                 if scale < 0.0 {
-                    return Err(err(path, ps.line_of("scale").unwrap_or(line), "AreaLightSource: scale must be >= 0"));
+                    return Err(err(
+                        path,
+                        ps.line_of("scale").unwrap_or(line),
+                        "AreaLightSource: scale must be >= 0",
+                    ));
                 }
                 if ps.float_opt("power")?.is_some() {
-                    self.warn(path, line, "AreaLightSource: \"float power\" is not supported; L and scale are used")?;
+                    self.warn(
+                        path,
+                        line,
+                        "AreaLightSource: \"float power\" is not supported; L and scale are used",
+                    )?;
                 }
                 self.report_unused(path, "AreaLightSource", &ps)?;
                 self.gs.area_light = Some((l.map(|v| v * scale), two));
@@ -451,10 +594,21 @@ impl Importer<'_> {
         }))
     }
 
-    fn reflectance(&mut self, path: &Path, ps: &ParamSet, name: &str, default: [f64; 3], line: usize) -> Result<[f64; 3], SceneError> {
+    fn reflectance(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        name: &str,
+        default: [f64; 3],
+        line: usize,
+    ) -> Result<[f64; 3], SceneError> {
         if ps.is_texture(name) {
             let _ = ps.string(name);
-            self.warn(path, ps.line_of(name).unwrap_or(line), format!("texture for \"{name}\" is not supported; using 0.5"))?;
+            self.warn(
+                path,
+                ps.line_of(name).unwrap_or(line),
+                format!("texture for \"{name}\" is not supported; using 0.5"),
+            )?;
             return Ok([0.5; 3]);
         }
         Ok(match ps.colour(name, false)? {
@@ -463,7 +617,13 @@ impl Importer<'_> {
         })
     }
 
-    fn material(&mut self, path: &Path, ty: &str, ps: &ParamSet, line: usize) -> Result<MaterialDesc, SceneError> {
+    fn material(
+        &mut self,
+        path: &Path,
+        ty: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<MaterialDesc, SceneError> {
         let roughness_alpha = |ps: &ParamSet| -> Result<(f64, bool), SceneError> {
             let r = ps.float("roughness", 0.0)?;
             let u = ps.float("uroughness", r)?;
@@ -473,7 +633,9 @@ impl Importer<'_> {
             Ok(((to_alpha(u) + to_alpha(v)) * 0.5, (u - v).abs() > 1e-9))
         };
         Ok(match ty {
-            "diffuse" => MaterialDesc::Diffuse { albedo: self.reflectance(path, ps, "reflectance", [0.5; 3], line)? },
+            "diffuse" => MaterialDesc::Diffuse {
+                albedo: self.reflectance(path, ps, "reflectance", [0.5; 3], line)?,
+            },
             "coateddiffuse" => {
                 let albedo = self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
                 let _ = ps.float("roughness", 0.0);
@@ -491,7 +653,12 @@ impl Importer<'_> {
                 let roughness = alpha.sqrt().min(1.0);
                 if let Some(c) = ps.colour("reflectance", false)? {
                     let (Colour::Rgb(a) | Colour::Emission(a)) = c;
-                    MaterialDesc::Conductor { albedo: Some(a.map(|v| v.clamp(0.0, 1.0))), eta: None, k: None, roughness }
+                    MaterialDesc::Conductor {
+                        albedo: Some(a.map(|v| v.clamp(0.0, 1.0))),
+                        eta: None,
+                        k: None,
+                        roughness,
+                    }
                 } else {
                     let eta = match ps.colour("eta", false)? {
                         Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c,
@@ -501,7 +668,12 @@ impl Importer<'_> {
                         Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c,
                         None => spectrum::named_rgb("metal-Cu-k").unwrap_or([3.9, 2.45, 2.14]),
                     };
-                    MaterialDesc::Conductor { albedo: None, eta: Some(eta), k: Some(k), roughness }
+                    MaterialDesc::Conductor {
+                        albedo: None,
+                        eta: Some(eta),
+                        k: Some(k),
+                        roughness,
+                    }
                 }
             }
             "dielectric" | "thindielectric" => {
@@ -514,20 +686,35 @@ impl Importer<'_> {
                     None => 1.5,
                 };
                 if ior <= 0.0 {
-                    return Err(err(path, ps.line_of("eta").unwrap_or(line), format!("dielectric: eta must be > 0 (got {ior})")));
+                    return Err(err(
+                        path,
+                        ps.line_of("eta").unwrap_or(line),
+                        format!("dielectric: eta must be > 0 (got {ior})"),
+                    ));
                 }
                 let (alpha, _) = roughness_alpha(ps)?;
                 if alpha > 0.0 {
                     self.warn(path, line, "dielectric: rough glass is rendered smooth")?;
                 }
                 if ty == "thindielectric" {
-                    self.warn(path, line, "thindielectric is rendered as a solid dielectric")?;
+                    self.warn(
+                        path,
+                        line,
+                        "thindielectric is rendered as a solid dielectric",
+                    )?;
                 }
                 MaterialDesc::Dielectric { ior, tint: None }
             }
-            "interface" | "" | "none" => MaterialDesc::Emissive { radiance: [0.0; 3], two_sided: false },
+            "interface" | "" | "none" => MaterialDesc::Emissive {
+                radiance: [0.0; 3],
+                two_sided: false,
+            },
             other => {
-                self.warn(path, line, format!("material \"{other}\" is not supported; using diffuse 0.5"))?;
+                self.warn(
+                    path,
+                    line,
+                    format!("material \"{other}\" is not supported; using diffuse 0.5"),
+                )?;
                 for p in &ps.params {
                     p.used.set(true);
                 }
@@ -536,45 +723,90 @@ impl Importer<'_> {
         })
     }
 
-    fn light(&mut self, path: &Path, ty: &str, ps: &ParamSet, line: usize) -> Result<(), SceneError> {
+    fn light(
+        &mut self,
+        path: &Path,
+        ty: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<(), SceneError> {
         let scale = ps.float("scale", 1.0)?;
         if ps.float_opt("power")?.is_some() {
-            self.warn(path, line, format!("LightSource \"{ty}\": \"float power\" is not supported"))?;
+            self.warn(
+                path,
+                line,
+                format!("LightSource \"{ty}\": \"float power\" is not supported"),
+            )?;
         }
         let ctm = self.gs.ctm;
         match ty {
             "point" => {
-                let i = self.emission(ps, "I")?.unwrap_or([1.0; 3]).map(|v| v * scale);
+                let i = self
+                    .emission(ps, "I")?
+                    .unwrap_or([1.0; 3])
+                    .map(|v| v * scale);
                 let from = DVec3::from_array(ps.point3("from", [0.0; 3])?);
-                self.lights.push(LightDesc::Point { position: ctm.transform_point3(from).to_array(), intensity: i });
+                self.lights.push(LightDesc::Point {
+                    position: ctm.transform_point3(from).to_array(),
+                    intensity: i,
+                });
             }
             "spot" => {
-                let i = self.emission(ps, "I")?.unwrap_or([1.0; 3]).map(|v| v * scale);
+                let i = self
+                    .emission(ps, "I")?
+                    .unwrap_or([1.0; 3])
+                    .map(|v| v * scale);
                 let from = ctm.transform_point3(DVec3::from_array(ps.point3("from", [0.0; 3])?));
                 let to = ctm.transform_point3(DVec3::from_array(ps.point3("to", [0.0, 0.0, 1.0])?));
                 let angle = ps.float("coneangle", 30.0)?;
                 let delta = ps.float("conedelta", 5.0)?;
-                self.lights.push(LightDesc::Spot { position: from.to_array(), target: to.to_array(), intensity: i, cone_angle: angle, cone_delta: delta });
+                self.lights.push(LightDesc::Spot {
+                    position: from.to_array(),
+                    target: to.to_array(),
+                    intensity: i,
+                    cone_angle: angle,
+                    cone_delta: delta,
+                });
             }
             "distant" => {
-                let l = self.emission(ps, "L")?.unwrap_or([1.0; 3]).map(|v| v * scale);
+                let l = self
+                    .emission(ps, "L")?
+                    .unwrap_or([1.0; 3])
+                    .map(|v| v * scale);
                 let from = DVec3::from_array(ps.point3("from", [0.0; 3])?);
                 let to = DVec3::from_array(ps.point3("to", [0.0, 0.0, 1.0])?);
                 let d = ctm.transform_vector3(to - from);
-                self.lights.push(LightDesc::Distant { direction: d.to_array(), irradiance: l });
+                self.lights.push(LightDesc::Distant {
+                    direction: d.to_array(),
+                    irradiance: l,
+                });
             }
             "infinite" => {
                 if let Some(f) = ps.string("filename")? {
                     let rot = self.env_rotation(path, line)?;
-                    self.environment = Some(EnvironmentDesc { radiance: None, map: Some(f), scale, rotation: rot });
+                    self.environment = Some(EnvironmentDesc {
+                        radiance: None,
+                        map: Some(f),
+                        scale,
+                        rotation: rot,
+                    });
                 } else {
                     let l = self.emission(ps, "L")?.unwrap_or([1.0; 3]);
-                    self.environment = Some(EnvironmentDesc { radiance: Some(l), map: None, scale, rotation: 0.0 });
+                    self.environment = Some(EnvironmentDesc {
+                        radiance: Some(l),
+                        map: None,
+                        scale,
+                        rotation: 0.0,
+                    });
                 }
                 let _ = ps.float("illuminance", 0.0);
             }
             other => {
-                self.warn(path, line, format!("LightSource \"{other}\" is not supported and was ignored"))?;
+                self.warn(
+                    path,
+                    line,
+                    format!("LightSource \"{other}\" is not supported and was ignored"),
+                )?;
                 return Ok(());
             }
         }
@@ -588,10 +820,18 @@ impl Importer<'_> {
         Ok(0.0)
     }
 
-    fn shape(&mut self, path: &Path, ty: &str, ps: &ParamSet, line: usize) -> Result<Vec<ShapeDesc>, SceneError> {
+    fn shape(
+        &mut self,
+        path: &Path,
+        ty: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<Vec<ShapeDesc>, SceneError> {
         let ctm = self.gs.ctm;
         let material = self.gs.material.clone();
-        if matches!(self.materials.get(&material), Some(MaterialDesc::Emissive { radiance, .. }) if *radiance == [0.0; 3]) && self.gs.area_light.is_none() {
+        if matches!(self.materials.get(&material), Some(MaterialDesc::Emissive { radiance, .. }) if *radiance == [0.0; 3])
+            && self.gs.area_light.is_none()
+        {
             // An interface: it bounds media and is invisible.
             for p in &ps.params {
                 p.used.set(true);
@@ -604,43 +844,77 @@ impl Importer<'_> {
         };
         let swaps = ctm.determinant() < 0.0;
         let flip = self.gs.reverse_orientation ^ swaps;
-        let mesh = |pos: Vec<DVec3>, idx: Vec<[u32; 3]>, normals: Option<Vec<DVec3>>| -> ShapeDesc {
-            let nxf = ctm.inverse().transpose();
-            let positions: Vec<V3> = pos.iter().map(|&p| ctm.transform_point3(p).to_array()).collect();
-            let normals: Option<Vec<V3>> = normals.map(|ns| ns.iter().map(|&n| nxf.transform_vector3(n).normalize_or_zero().to_array()).collect());
-            // Orient each triangle as pbrt-v4 orients its normal: towards the shading
-            // normals when the mesh has them, else flipped by ReverseOrientation and by a
-            // transform that swaps handedness.
-            let indices: Vec<[u32; 3]> = idx
-                .into_iter()
-                .map(|t| {
-                    let p = t.map(|k| DVec3::from_array(positions[k as usize]));
-                    let ng = (p[1] - p[0]).cross(p[2] - p[0]);
-                    let want_flip = match &normals {
-                        Some(ns) => {
-                            let n: DVec3 = t.iter().map(|&k| DVec3::from_array(ns[k as usize])).sum();
-                            ng.dot(n) < 0.0
+        let mesh =
+            |pos: Vec<DVec3>, idx: Vec<[u32; 3]>, normals: Option<Vec<DVec3>>| -> ShapeDesc {
+                let nxf = ctm.inverse().transpose();
+                let positions: Vec<V3> = pos
+                    .iter()
+                    .map(|&p| ctm.transform_point3(p).to_array())
+                    .collect();
+                let normals: Option<Vec<V3>> = normals.map(|ns| {
+                    ns.iter()
+                        .map(|&n| nxf.transform_vector3(n).normalize_or_zero().to_array())
+                        .collect()
+                });
+                // Orient each triangle as pbrt-v4 orients its normal: towards the shading
+                // normals when the mesh has them, else flipped by ReverseOrientation and by a
+                // transform that swaps handedness.
+                let indices: Vec<[u32; 3]> = idx
+                    .into_iter()
+                    .map(|t| {
+                        let p = t.map(|k| DVec3::from_array(positions[k as usize]));
+                        let ng = (p[1] - p[0]).cross(p[2] - p[0]);
+                        let want_flip = match &normals {
+                            Some(ns) => {
+                                let n: DVec3 =
+                                    t.iter().map(|&k| DVec3::from_array(ns[k as usize])).sum();
+                                ng.dot(n) < 0.0
+                            }
+                            None => flip,
+                        };
+                        if want_flip {
+                            [t[0], t[2], t[1]]
+                        } else {
+                            t
                         }
-                        None => flip,
-                    };
-                    if want_flip {
-                        [t[0], t[2], t[1]]
-                    } else {
-                        t
-                    }
-                })
-                .collect();
-            ShapeDesc::TriangleMesh { positions, indices, normals, material: material.clone(), emission, emission_two_sided: two_sided, scale: None, rotate: None, translate: None }
-        };
-        let check_indices = |idx: &[i64], n: usize, line: usize| -> Result<Vec<[u32; 3]>, SceneError> {
-            if idx.len() % 3 != 0 {
-                return Err(err(path, line, format!("\"integer indices\" holds {} values, not a multiple of 3", idx.len())));
-            }
-            if let Some(bad) = idx.iter().find(|&&k| k < 0 || k as usize >= n) {
-                return Err(err(path, line, format!("index {bad} is out of range for {n} vertices")));
-            }
-            Ok(idx.chunks(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect())
-        };
+                    })
+                    .collect();
+                ShapeDesc::TriangleMesh {
+                    positions,
+                    indices,
+                    normals,
+                    material: material.clone(),
+                    emission,
+                    emission_two_sided: two_sided,
+                    scale: None,
+                    rotate: None,
+                    translate: None,
+                }
+            };
+        let check_indices =
+            |idx: &[i64], n: usize, line: usize| -> Result<Vec<[u32; 3]>, SceneError> {
+                if !idx.len().is_multiple_of(3) {
+                    return Err(err(
+                        path,
+                        line,
+                        format!(
+                            "\"integer indices\" holds {} values, not a multiple of 3",
+                            idx.len()
+                        ),
+                    ));
+                }
+                if let Some(bad) = idx.iter().find(|&&k| k < 0 || k as usize >= n) {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("index {bad} is out of range for {n} vertices"),
+                    ));
+                }
+                Ok(idx
+                    .chunks(3)
+                    .map(|c| [c[0] as u32, c[1] as u32, c[2] as u32])
+                    .collect())
+            };
         Ok(match ty {
             "sphere" => {
                 let r = ps.float("radius", 1.0)?;
@@ -690,7 +964,7 @@ impl Importer<'_> {
                     None if n_verts == 4 => vec![0, 1, 2, 3],
                     None => return Err(err(path, line, "bilinearmesh needs \"integer indices\" unless it has exactly 4 vertices")),
                 };
-                if quads.len() % 4 != 0 || quads.iter().any(|&k| k < 0 || k as usize >= n_verts) {
+                if !quads.len().is_multiple_of(4) || quads.iter().any(|&k| k < 0 || k as usize >= n_verts) {
                     return Err(err(path, ps.line_of("indices").unwrap_or(line), "bilinearmesh indices must come in fours, each within the vertices"));
                 }
                 // Patch vertices are p00, p10, p01, p11: two triangles each.
@@ -736,13 +1010,20 @@ impl Importer<'_> {
     }
 
     fn finish(&mut self, main: &Path) -> Result<SceneFile, SceneError> {
-        let (cam_ps, camera_from_world, cam_path, cam_line) = self.camera.take().ok_or_else(|| err(main, 1, "no Camera directive"))?;
+        let (cam_ps, camera_from_world, cam_path, cam_line) = self
+            .camera
+            .take()
+            .ok_or_else(|| err(main, 1, "no Camera directive"))?;
         let film = self.film.take().unwrap_or_default();
         let width = film.int("xresolution", 1280)?;
         let height = film.int("yresolution", 720)?;
         for (n, v) in [("xresolution", width), ("yresolution", height)] {
             if !(1..=65536).contains(&v) {
-                return Err(err(&film.file, film.line_of(n).unwrap_or(1), format!("Film \"{n}\" must lie in 1..=65536 (got {v})")));
+                return Err(err(
+                    &film.file,
+                    film.line_of(n).unwrap_or(1),
+                    format!("Film \"{n}\" must lie in 1..=65536 (got {v})"),
+                ));
             }
         }
         let output = film.string("filename")?.map(|f| {
@@ -751,13 +1032,32 @@ impl Importer<'_> {
         });
         if let Some(c) = film.floats("cropwindow", &["float"], 4)? {
             if c != [0.0, 1.0, 0.0, 1.0] {
-                self.warn(&film.file, film.line_of("cropwindow").unwrap_or(1), "Film \"cropwindow\" is not supported; the whole frame is rendered")?;
+                self.warn(
+                    &film.file,
+                    film.line_of("cropwindow").unwrap_or(1),
+                    "Film \"cropwindow\" is not supported; the whole frame is rendered",
+                )?;
             }
         }
-        for p in ["iso", "exposuretime", "whitebalance", "sensor", "savefp16", "maxcomponentvalue", "diagonal"] {
+        for p in [
+            "iso",
+            "exposuretime",
+            "whitebalance",
+            "sensor",
+            "savefp16",
+            "maxcomponentvalue",
+            "diagonal",
+        ] {
             if film.params.iter().any(|q| q.name == p) {
-                self.warn(&film.file, film.line_of(p).unwrap_or(1), format!("Film \"{p}\" is not supported (the default exposure, 1, is used)"))?;
-                film.params.iter().filter(|q| q.name == p).for_each(|q| q.used.set(true));
+                self.warn(
+                    &film.file,
+                    film.line_of(p).unwrap_or(1),
+                    format!("Film \"{p}\" is not supported (the default exposure, 1, is used)"),
+                )?;
+                film.params
+                    .iter()
+                    .filter(|q| q.name == p)
+                    .for_each(|q| q.used.set(true));
             }
         }
         self.report_unused(&film.file.clone(), "Film", &film)?;
@@ -767,23 +1067,45 @@ impl Importer<'_> {
         let cf = |name: &str, default: f64| cam_ps.float(name, default);
         let fov = cf("fov", 90.0)?;
         if !(fov > 0.0 && fov < 180.0) {
-            return Err(err(&cam_path, cam_ps.line_of("fov").unwrap_or(cam_line), format!("Camera \"fov\" must lie in (0, 180) degrees (got {fov})")));
+            return Err(err(
+                &cam_path,
+                cam_ps.line_of("fov").unwrap_or(cam_line),
+                format!("Camera \"fov\" must lie in (0, 180) degrees (got {fov})"),
+            ));
         }
         let lens = cf("lensradius", 0.0)?;
         if lens < 0.0 {
-            return Err(err(&cam_path, cam_ps.line_of("lensradius").unwrap_or(cam_line), format!("Camera \"lensradius\" must be >= 0 (got {lens})")));
+            return Err(err(
+                &cam_path,
+                cam_ps.line_of("lensradius").unwrap_or(cam_line),
+                format!("Camera \"lensradius\" must be >= 0 (got {lens})"),
+            ));
         }
         let focus = cf("focaldistance", 1e6)?;
         if focus <= 0.0 {
-            return Err(err(&cam_path, cam_ps.line_of("focaldistance").unwrap_or(cam_line), format!("Camera \"focaldistance\" must be > 0 (got {focus})")));
+            return Err(err(
+                &cam_path,
+                cam_ps.line_of("focaldistance").unwrap_or(cam_line),
+                format!("Camera \"focaldistance\" must be > 0 (got {focus})"),
+            ));
         }
         if cam_ps.floats("screenwindow", &["float"], 4)?.is_some() {
-            self.warn(&cam_path, cam_ps.line_of("screenwindow").unwrap_or(cam_line), "Camera \"screenwindow\" is not supported; the default window is used")?;
+            self.warn(
+                &cam_path,
+                cam_ps.line_of("screenwindow").unwrap_or(cam_line),
+                "Camera \"screenwindow\" is not supported; the default window is used",
+            )?;
         }
         let _ = cf("frameaspectratio", 0.0);
         self.report_unused(&cam_path, "Camera", &cam_ps)?;
         let aspect = width as f64 / height as f64;
-        let vfov = if aspect >= 1.0 { fov } else { 2.0 * ((fov.to_radians() * 0.5).tan() / aspect).atan().to_degrees() };
+        let vfov = if aspect >= 1.0 {
+            fov
+        } else {
+            2.0 * ((fov.to_radians() * 0.5).tan() / aspect)
+                .atan()
+                .to_degrees()
+        };
         let wfc = camera_from_world.inverse();
         let eye = wfc.transform_point3(DVec3::ZERO);
         let fwd = wfc.transform_vector3(DVec3::Z).normalize();
@@ -813,7 +1135,11 @@ impl Importer<'_> {
             Some((ty, ps)) => {
                 let spp = ps.int("pixelsamples", 16)?;
                 if spp < 1 {
-                    return Err(err(&ps.file, ps.line_of("pixelsamples").unwrap_or(1), format!("Sampler \"pixelsamples\" must be >= 1 (got {spp})")));
+                    return Err(err(
+                        &ps.file,
+                        ps.line_of("pixelsamples").unwrap_or(1),
+                        format!("Sampler \"pixelsamples\" must be >= 1 (got {spp})"),
+                    ));
                 }
                 let kind = match ty.as_str() {
                     "independent" | "stratified" => crate::sampling::SamplerKind::Independent,
@@ -831,11 +1157,19 @@ impl Importer<'_> {
         let max_depth = match self.integrator.take() {
             Some((ty, ps, line)) => {
                 if ty != "path" && ty != "volpath" {
-                    self.warn(&ps.file.clone(), line, format!("Integrator \"{ty}\" is approximated by \"path\""))?;
+                    self.warn(
+                        &ps.file.clone(),
+                        line,
+                        format!("Integrator \"{ty}\" is approximated by \"path\""),
+                    )?;
                 }
                 let d = ps.int("maxdepth", 5)?;
                 if d < 0 {
-                    return Err(err(&ps.file, ps.line_of("maxdepth").unwrap_or(line), "Integrator \"maxdepth\" must be >= 0"));
+                    return Err(err(
+                        &ps.file,
+                        ps.line_of("maxdepth").unwrap_or(line),
+                        "Integrator \"maxdepth\" must be >= 0",
+                    ));
                 }
                 let _ = ps.bool("regularize", false);
                 let _ = ps.string("lightsampler");
@@ -852,14 +1186,22 @@ impl Importer<'_> {
                     "triangle" => (FilterKind::Tent, 2.0),
                     "gaussian" => (FilterKind::Gaussian, 1.5),
                     other => {
-                        self.warn(&ps.file.clone(), 1, format!("PixelFilter \"{other}\" is approximated by a Gaussian"))?;
+                        self.warn(
+                            &ps.file.clone(),
+                            1,
+                            format!("PixelFilter \"{other}\" is approximated by a Gaussian"),
+                        )?;
                         (FilterKind::Gaussian, 1.5)
                     }
                 };
                 let xr = ps.float("xradius", def)?;
                 let yr = ps.float("yradius", def)?;
                 if xr != yr {
-                    self.warn(&ps.file.clone(), ps.line_of("xradius").unwrap_or(1), "PixelFilter: different x and y radii; the larger is used")?;
+                    self.warn(
+                        &ps.file.clone(),
+                        ps.line_of("xradius").unwrap_or(1),
+                        "PixelFilter: different x and y radii; the larger is used",
+                    )?;
                 }
                 let s = ps.float("sigma", 0.5)?;
                 for p in &ps.params {
@@ -884,7 +1226,12 @@ impl Importer<'_> {
         };
         // rackfocus's Russian roulette default differs from pbrt-v4's (which starts after
         // the first bounce); both are unbiased.
-        let render = RenderDesc { max_depth, outputs: Vec::new(), environment_nee: EnvNee::Auto, rr_depth: 3 };
+        let render = RenderDesc {
+            max_depth,
+            outputs: Vec::new(),
+            environment_nee: EnvNee::Auto,
+            rr_depth: 3,
+        };
         Ok(SceneFile {
             camera: Some(camera),
             image,
@@ -901,13 +1248,33 @@ impl Importer<'_> {
 fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
     let tp = |p: &V3| xf.transform_point3(DVec3::from_array(*p)).to_array();
     match s {
-        ShapeDesc::TriangleMesh { positions, indices, normals, material, emission, emission_two_sided, .. } => {
+        ShapeDesc::TriangleMesh {
+            positions,
+            indices,
+            normals,
+            material,
+            emission,
+            emission_two_sided,
+            ..
+        } => {
             let nxf = xf.inverse().transpose();
             let swap = xf.determinant() < 0.0 && normals.is_none();
             ShapeDesc::TriangleMesh {
                 positions: positions.iter().map(tp).collect(),
-                indices: if swap { indices.iter().map(|t| [t[0], t[2], t[1]]).collect() } else { indices.clone() },
-                normals: normals.as_ref().map(|ns| ns.iter().map(|n| nxf.transform_vector3(DVec3::from_array(*n)).normalize_or_zero().to_array()).collect()),
+                indices: if swap {
+                    indices.iter().map(|t| [t[0], t[2], t[1]]).collect()
+                } else {
+                    indices.clone()
+                },
+                normals: normals.as_ref().map(|ns| {
+                    ns.iter()
+                        .map(|n| {
+                            nxf.transform_vector3(DVec3::from_array(*n))
+                                .normalize_or_zero()
+                                .to_array()
+                        })
+                        .collect()
+                }),
                 material: material.clone(),
                 emission: *emission,
                 emission_two_sided: *emission_two_sided,
@@ -916,9 +1283,24 @@ fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
                 translate: None,
             }
         }
-        ShapeDesc::Sphere { center, radius, material, emission, emission_two_sided } => {
-            let s = (xf.transform_vector3(DVec3::X).length() + xf.transform_vector3(DVec3::Y).length() + xf.transform_vector3(DVec3::Z).length()) / 3.0;
-            ShapeDesc::Sphere { center: tp(center), radius: radius * s, material: material.clone(), emission: *emission, emission_two_sided: *emission_two_sided }
+        ShapeDesc::Sphere {
+            center,
+            radius,
+            material,
+            emission,
+            emission_two_sided,
+        } => {
+            let s = (xf.transform_vector3(DVec3::X).length()
+                + xf.transform_vector3(DVec3::Y).length()
+                + xf.transform_vector3(DVec3::Z).length())
+                / 3.0;
+            ShapeDesc::Sphere {
+                center: tp(center),
+                radius: radius * s,
+                material: material.clone(),
+                emission: *emission,
+                emission_two_sided: *emission_two_sided,
+            }
         }
         other => unreachable!("the importer only makes spheres and triangle meshes, not {other:?}"),
     }

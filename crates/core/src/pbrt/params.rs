@@ -38,8 +38,23 @@ pub fn err(path: &Path, line: usize, msg: impl Into<String>) -> SceneError {
 }
 
 const TYPES: &[&str] = &[
-    "integer", "float", "point2", "vector2", "point3", "vector3", "normal3", "normal", "point",
-    "vector", "color", "rgb", "spectrum", "bool", "string", "texture", "blackbody",
+    "integer",
+    "float",
+    "point2",
+    "vector2",
+    "point3",
+    "vector3",
+    "normal3",
+    "normal",
+    "point",
+    "vector",
+    "color",
+    "rgb",
+    "spectrum",
+    "bool",
+    "string",
+    "texture",
+    "blackbody",
 ];
 
 /// Parses parameters starting at `toks[*i]` until the next token that is not a quoted
@@ -49,7 +64,11 @@ pub fn parse(path: &Path, toks: &[Token], i: &mut usize) -> Result<ParamSet, Sce
         params: Vec::new(),
         file: path.to_path_buf(),
     };
-    while let Some(Token { tok: Tok::Str(decl), line }) = toks.get(*i) {
+    while let Some(Token {
+        tok: Tok::Str(decl),
+        line,
+    }) = toks.get(*i)
+    {
         let line = *line;
         let words: Vec<&str> = decl.split_whitespace().collect();
         let [ty, name] = words[..] else {
@@ -57,7 +76,11 @@ pub fn parse(path: &Path, toks: &[Token], i: &mut usize) -> Result<ParamSet, Sce
             break;
         };
         if !TYPES.contains(&ty) {
-            return Err(err(path, line, format!("unknown parameter type `{ty}` in \"{decl}\"")));
+            return Err(err(
+                path,
+                line,
+                format!("unknown parameter type `{ty}` in \"{decl}\""),
+            ));
         }
         *i += 1;
         let mut nums = Vec::new();
@@ -69,11 +92,25 @@ pub fn parse(path: &Path, toks: &[Token], i: &mut usize) -> Result<ParamSet, Sce
                 Tok::Str(s) if ty == "bool" => match s.as_str() {
                     "true" => bools.push(true),
                     "false" => bools.push(false),
-                    _ => return Err(err(path, t.line, format!("\"{decl}\": `{s}` is not true or false"))),
+                    _ => {
+                        return Err(err(
+                            path,
+                            t.line,
+                            format!("\"{decl}\": `{s}` is not true or false"),
+                        ))
+                    }
                 },
-                Tok::Word(w) if ty == "bool" && (w == "true" || w == "false") => bools.push(w == "true"),
+                Tok::Word(w) if ty == "bool" && (w == "true" || w == "false") => {
+                    bools.push(w == "true")
+                }
                 Tok::Str(s) => strs.push(s.clone()),
-                other => return Err(err(path, t.line, format!("\"{decl}\": unexpected {other:?} among the values"))),
+                other => {
+                    return Err(err(
+                        path,
+                        t.line,
+                        format!("\"{decl}\": unexpected {other:?} among the values"),
+                    ))
+                }
             }
             Ok(())
         };
@@ -82,7 +119,9 @@ pub fn parse(path: &Path, toks: &[Token], i: &mut usize) -> Result<ParamSet, Sce
                 *i += 1;
                 loop {
                     match toks.get(*i) {
-                        Some(Token { tok: Tok::Close, .. }) => {
+                        Some(Token {
+                            tok: Tok::Close, ..
+                        }) => {
                             *i += 1;
                             break;
                         }
@@ -90,11 +129,22 @@ pub fn parse(path: &Path, toks: &[Token], i: &mut usize) -> Result<ParamSet, Sce
                             push(t)?;
                             *i += 1;
                         }
-                        None => return Err(err(path, line, format!("\"{decl}\": the value list is not closed with `]`"))),
+                        None => {
+                            return Err(err(
+                                path,
+                                line,
+                                format!("\"{decl}\": the value list is not closed with `]`"),
+                            ))
+                        }
                     }
                 }
             }
-            Some(t @ Token { tok: Tok::Num(_) | Tok::Str(_) | Tok::Word(_), .. }) => {
+            Some(
+                t @ Token {
+                    tok: Tok::Num(_) | Tok::Str(_) | Tok::Word(_),
+                    ..
+                },
+            ) => {
                 push(t)?;
                 *i += 1;
             }
@@ -106,7 +156,11 @@ pub fn parse(path: &Path, toks: &[Token], i: &mut usize) -> Result<ParamSet, Sce
             "spectrum" if !strs.is_empty() => Values::Strs(strs),
             _ => {
                 if !strs.is_empty() {
-                    return Err(err(path, line, format!("\"{decl}\" expects numbers, got a string")));
+                    return Err(err(
+                        path,
+                        line,
+                        format!("\"{decl}\" expects numbers, got a string"),
+                    ));
                 }
                 Values::Nums(nums)
             }
@@ -137,31 +191,62 @@ impl ParamSet {
     }
 
     pub fn line_of(&self, name: &str) -> Option<usize> {
-        self.params.iter().rev().find(|p| p.name == name).map(|p| p.line)
+        self.params
+            .iter()
+            .rev()
+            .find(|p| p.name == name)
+            .map(|p| p.line)
     }
 
-    fn nums(&self, name: &str, types: &[&str], arity: Option<usize>) -> Result<Option<(&[f64], usize)>, SceneError> {
-        let Some(p) = self.find(name) else { return Ok(None) };
+    fn nums(
+        &self,
+        name: &str,
+        types: &[&str],
+        arity: Option<usize>,
+    ) -> Result<Option<(&[f64], usize)>, SceneError> {
+        let Some(p) = self.find(name) else {
+            return Ok(None);
+        };
         if !types.contains(&p.ty.as_str()) {
-            return Err(err(&self.file, p.line, format!("parameter `{name}` has type {}, expected {}", p.ty, types.join(" or "))));
+            return Err(err(
+                &self.file,
+                p.line,
+                format!(
+                    "parameter `{name}` has type {}, expected {}",
+                    p.ty,
+                    types.join(" or ")
+                ),
+            ));
         }
         let Values::Nums(v) = &p.values else {
-            return Err(err(&self.file, p.line, format!("parameter `{name}` expects numbers")));
+            return Err(err(
+                &self.file,
+                p.line,
+                format!("parameter `{name}` expects numbers"),
+            ));
         };
         if let Some(n) = arity {
             if v.len() != n {
-                return Err(err(&self.file, p.line, format!("parameter `{name}` needs {n} value(s), got {}", v.len())));
+                return Err(err(
+                    &self.file,
+                    p.line,
+                    format!("parameter `{name}` needs {n} value(s), got {}", v.len()),
+                ));
             }
         }
         Ok(Some((v.as_slice(), p.line)))
     }
 
     pub fn float(&self, name: &str, default: f64) -> Result<f64, SceneError> {
-        Ok(self.nums(name, &["float"], Some(1))?.map_or(default, |(v, _)| v[0]))
+        Ok(self
+            .nums(name, &["float"], Some(1))?
+            .map_or(default, |(v, _)| v[0]))
     }
 
     pub fn float_opt(&self, name: &str) -> Result<Option<(f64, usize)>, SceneError> {
-        Ok(self.nums(name, &["float"], Some(1))?.map(|(v, l)| (v[0], l)))
+        Ok(self
+            .nums(name, &["float"], Some(1))?
+            .map(|(v, l)| (v[0], l)))
     }
 
     pub fn int(&self, name: &str, default: i64) -> Result<i64, SceneError> {
@@ -169,7 +254,11 @@ impl ParamSet {
             None => Ok(default),
             Some((v, line)) => {
                 if v[0].fract() != 0.0 {
-                    return Err(err(&self.file, line, format!("parameter `{name}` must be an integer")));
+                    return Err(err(
+                        &self.file,
+                        line,
+                        format!("parameter `{name}` must be an integer"),
+                    ));
                 }
                 Ok(v[0] as i64)
             }
@@ -181,19 +270,35 @@ impl ParamSet {
             None => Ok(None),
             Some((v, line)) => {
                 if v.iter().any(|x| x.fract() != 0.0) {
-                    return Err(err(&self.file, line, format!("parameter `{name}` must hold integers")));
+                    return Err(err(
+                        &self.file,
+                        line,
+                        format!("parameter `{name}` must hold integers"),
+                    ));
                 }
                 Ok(Some(v.iter().map(|&x| x as i64).collect()))
             }
         }
     }
 
-    pub fn floats(&self, name: &str, types: &[&str], multiple_of: usize) -> Result<Option<Vec<f64>>, SceneError> {
+    pub fn floats(
+        &self,
+        name: &str,
+        types: &[&str],
+        multiple_of: usize,
+    ) -> Result<Option<Vec<f64>>, SceneError> {
         match self.nums(name, types, None)? {
             None => Ok(None),
             Some((v, line)) => {
                 if v.len() % multiple_of != 0 {
-                    return Err(err(&self.file, line, format!("parameter `{name}` needs a multiple of {multiple_of} values, got {}", v.len())));
+                    return Err(err(
+                        &self.file,
+                        line,
+                        format!(
+                            "parameter `{name}` needs a multiple of {multiple_of} values, got {}",
+                            v.len()
+                        ),
+                    ));
                 }
                 Ok(Some(v.to_vec()))
             }
@@ -202,34 +307,56 @@ impl ParamSet {
 
     pub fn point3(&self, name: &str, default: [f64; 3]) -> Result<[f64; 3], SceneError> {
         Ok(self
-            .nums(name, &["point3", "point", "vector3", "vector", "normal", "normal3"], Some(3))?
+            .nums(
+                name,
+                &["point3", "point", "vector3", "vector", "normal", "normal3"],
+                Some(3),
+            )?
             .map_or(default, |(v, _)| [v[0], v[1], v[2]]))
     }
 
     pub fn string(&self, name: &str) -> Result<Option<String>, SceneError> {
-        let Some(p) = self.find(name) else { return Ok(None) };
+        let Some(p) = self.find(name) else {
+            return Ok(None);
+        };
         match &p.values {
-            Values::Strs(s) if s.len() == 1 && (p.ty == "string" || p.ty == "texture") => Ok(Some(s[0].clone())),
-            _ => Err(err(&self.file, p.line, format!("parameter `{name}` must be one string"))),
+            Values::Strs(s) if s.len() == 1 && (p.ty == "string" || p.ty == "texture") => {
+                Ok(Some(s[0].clone()))
+            }
+            _ => Err(err(
+                &self.file,
+                p.line,
+                format!("parameter `{name}` must be one string"),
+            )),
         }
     }
 
     pub fn bool(&self, name: &str, default: bool) -> Result<bool, SceneError> {
-        let Some(p) = self.find(name) else { return Ok(default) };
+        let Some(p) = self.find(name) else {
+            return Ok(default);
+        };
         match &p.values {
             Values::Bools(b) if b.len() == 1 => Ok(b[0]),
-            _ => Err(err(&self.file, p.line, format!("parameter `{name}` must be one bool"))),
+            _ => Err(err(
+                &self.file,
+                p.line,
+                format!("parameter `{name}` must be one bool"),
+            )),
         }
     }
 
     /// Whether a parameter is a texture reference (unsupported: reported by the caller).
     pub fn is_texture(&self, name: &str) -> bool {
-        self.params.iter().any(|p| p.name == name && p.ty == "texture")
+        self.params
+            .iter()
+            .any(|p| p.name == name && p.ty == "texture")
     }
 
     /// A colour from `rgb`, `blackbody`, `spectrum` (sampled or named) or a single float.
     pub fn colour(&self, name: &str, emitter: bool) -> Result<Option<Colour>, SceneError> {
-        let Some(p) = self.find(name) else { return Ok(None) };
+        let Some(p) = self.find(name) else {
+            return Ok(None);
+        };
         let bad = |m: &str| err(&self.file, p.line, format!("parameter `{name}`: {m}"));
         let c = match (&p.ty[..], &p.values) {
             ("rgb" | "color", Values::Nums(v)) => {

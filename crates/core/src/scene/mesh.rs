@@ -188,6 +188,16 @@ struct PlyElement {
     props: Vec<PlyProperty>,
 }
 
+/// Which element is being read, formatted only when an error needs it (formatting it for
+/// every value made loading large meshes several times slower).
+struct What<'a>(&'a str, usize, usize);
+
+impl std::fmt::Display for What<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} {} of {}", self.0, self.1, self.2)
+    }
+}
+
 /// Reads scalar values from the body of a PLY file.
 struct PlyBody<'a> {
     format: PlyFormat,
@@ -201,7 +211,7 @@ struct PlyBody<'a> {
 }
 
 impl<'a> PlyBody<'a> {
-    fn read(&mut self, ty: PlyType, path: &Path, what: &str) -> Result<f64, SceneError> {
+    fn read(&mut self, ty: PlyType, path: &Path, what: &What) -> Result<f64, SceneError> {
         match self.format {
             PlyFormat::Ascii => {
                 while self.tok >= self.tokens.len() {
@@ -412,9 +422,10 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
             out.positions.reserve(el.count);
         }
         let mut vals = vec![0.0f64; el.props.len()];
+        let mut list: Vec<f64> = Vec::new();
         for item in 0..el.count {
             for (k, p) in el.props.iter().enumerate() {
-                let what = format!("{} {item} of {}", el.name, el.count);
+                let what = What(&el.name, item, el.count);
                 match p.list {
                     None => vals[k] = rd.read(p.ty, path, &what)?,
                     Some(ct) => {
@@ -426,7 +437,7 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
                                 format!("malformed PLY: bad list length {n} in {what}"),
                             ));
                         }
-                        let mut list = Vec::with_capacity(n as usize);
+                        list.clear();
                         for _ in 0..n as usize {
                             list.push(rd.read(p.ty, path, &what)?);
                         }

@@ -202,7 +202,14 @@ pub fn load_scene_with(
         }
     };
     let imp = crate::pbrt::import(path, &read, opts.strict)?;
-    let scene = build_imported(path, imp.file, &imp.files, ov, &|p| std::fs::read(base.join(p)), &base)?;
+    let scene = build_imported(
+        path,
+        imp.file,
+        &imp.files,
+        ov,
+        &|p| std::fs::read(base.join(p)),
+        &base,
+    )?;
     Ok((scene, imp.warnings))
 }
 
@@ -636,13 +643,36 @@ impl Builder<'_> {
                 vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)]
             };
             let (material_name, shape_emission, shape_two_sided) = match shape {
-                ShapeDesc::Sphere { material, emission, emission_two_sided, .. }
-                | ShapeDesc::Quad { material, emission, emission_two_sided, .. }
-                | ShapeDesc::Triangle { material, emission, emission_two_sided, .. }
-                | ShapeDesc::Mesh { material, emission, emission_two_sided, .. }
-                | ShapeDesc::TriangleMesh { material, emission, emission_two_sided, .. } => {
-                    (material, emission, *emission_two_sided)
+                ShapeDesc::Sphere {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
                 }
+                | ShapeDesc::Quad {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
+                }
+                | ShapeDesc::Triangle {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
+                }
+                | ShapeDesc::Mesh {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
+                }
+                | ShapeDesc::TriangleMesh {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
+                } => (material, emission, *emission_two_sided),
             };
             let Some(&mid) = names.get(material_name) else {
                 let known: Vec<&str> = names.keys().map(|s| s.as_str()).collect();
@@ -776,17 +806,27 @@ impl Builder<'_> {
                         return Err(self.invalid(&at("indices"), "the mesh has no triangles"));
                     }
                     if let Some(t) = indices.iter().find(|t| t.iter().any(|&k| k >= n)) {
-                        return Err(self.invalid(&at("indices"), format!("triangle {t:?} refers to a vertex beyond the {n} positions")));
+                        return Err(self.invalid(
+                            &at("indices"),
+                            format!("triangle {t:?} refers to a vertex beyond the {n} positions"),
+                        ));
                     }
                     let nxf = xf.inverse().transpose();
                     let ns: Option<Vec<Vec3A>> = match normals {
                         Some(ns) if ns.len() != positions.len() => {
-                            return Err(self.invalid(&at("normals"), format!("{} normals for {} positions", ns.len(), positions.len())))
+                            return Err(self.invalid(
+                                &at("normals"),
+                                format!("{} normals for {} positions", ns.len(), positions.len()),
+                            ))
                         }
                         Some(ns) => {
                             let mut out = Vec::with_capacity(ns.len());
                             for v in ns {
-                                out.push(nxf.transform_vector3(self.vec3(&at("normals"), *v)?).normalize_or_zero().as_vec3a());
+                                out.push(
+                                    nxf.transform_vector3(self.vec3(&at("normals"), *v)?)
+                                        .normalize_or_zero()
+                                        .as_vec3a(),
+                                );
                             }
                             Some(out)
                         }
@@ -794,7 +834,9 @@ impl Builder<'_> {
                     };
                     any_normals |= ns.is_some();
                     for tri in indices {
-                        let t = Triangle { p: tri.map(|k| pts[k as usize]) };
+                        let t = Triangle {
+                            p: tri.map(|k| pts[k as usize]),
+                        };
                         let nn = ns.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
                         push_triangle(&mut geom, &mut lights, t, nn, mid, emit);
                     }
@@ -818,8 +860,16 @@ impl Builder<'_> {
                         intensity: c,
                     });
                 }
-                LightDesc::Spot { position, target, intensity, cone_angle, cone_delta } => {
-                    let at = |f: &'static str| -> Vec<Seg> { vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)] };
+                LightDesc::Spot {
+                    position,
+                    target,
+                    intensity,
+                    cone_angle,
+                    cone_delta,
+                } => {
+                    let at = |f: &'static str| -> Vec<Seg> {
+                        vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)]
+                    };
                     let p = self.vec3(&at("position"), *position)?;
                     let t = self.vec3(&at("target"), *target)?;
                     if (t - p).length() == 0.0 {
@@ -829,10 +879,16 @@ impl Builder<'_> {
                     let angle = self.finite(&at("cone_angle"), *cone_angle)?;
                     let delta = self.finite(&at("cone_delta"), *cone_delta)?;
                     if !(angle > 0.0 && angle <= 180.0) {
-                        return Err(self.invalid(&at("cone_angle"), format!("must lie in (0, 180] degrees (got {angle})")));
+                        return Err(self.invalid(
+                            &at("cone_angle"),
+                            format!("must lie in (0, 180] degrees (got {angle})"),
+                        ));
                     }
                     if !(0.0..=angle).contains(&delta) {
-                        return Err(self.invalid(&at("cone_delta"), format!("must lie in [0, cone_angle] (got {delta})")));
+                        return Err(self.invalid(
+                            &at("cone_delta"),
+                            format!("must lie in [0, cone_angle] (got {delta})"),
+                        ));
                     }
                     lights.push(Light::Spot {
                         position: rel(p),
@@ -842,14 +898,22 @@ impl Builder<'_> {
                         cos_falloff_start: (angle - delta).to_radians().cos() as f32,
                     });
                 }
-                LightDesc::Distant { direction, irradiance } => {
-                    let at = |f: &'static str| -> Vec<Seg> { vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)] };
+                LightDesc::Distant {
+                    direction,
+                    irradiance,
+                } => {
+                    let at = |f: &'static str| -> Vec<Seg> {
+                        vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)]
+                    };
                     let d = self.vec3(&at("direction"), *direction)?;
                     if d.length() == 0.0 {
                         return Err(self.invalid(&at("direction"), "must not be zero"));
                     }
                     let e = self.colour(&at("irradiance"), *irradiance, None)?;
-                    lights.push(Light::Distant { direction: d.normalize().as_vec3a(), irradiance: e });
+                    lights.push(Light::Distant {
+                        direction: d.normalize().as_vec3a(),
+                        irradiance: e,
+                    });
                 }
             }
         }

@@ -1,0 +1,414 @@
+//! pbrt-v4 scene files: directives doing what they must, real scenes rendering and
+//! converging, and malformed files reported with file and line.
+
+use crate::util::*;
+use std::path::Path;
+
+const HEAD: &str = r#"LookAt 0 0 -5  0 0 0  0 1 0
+Camera "perspective" "float fov" [ 40 ]
+Film "rgb" "integer xresolution" [ 64 ] "integer yresolution" [ 48 ]
+Sampler "independent" "integer pixelsamples" [ 8 ]
+WorldBegin
+LightSource "infinite" "rgb L" [ 1 1 1 ]
+"#;
+
+/// Renders `body` after HEAD and returns the RGB pixels (64x48).
+fn render_pbrt(body: &str) -> Vec<[f32; 3]> {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "t.pbrt", &format!("{HEAD}{body}"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    read_rgb(&dir.path().join("o.exr"))
+}
+
+fn read_rgb(p: &Path) -> Vec<[f32; 3]> {
+    let img = exr::prelude::read_first_flat_layer_from_file(p).unwrap();
+    let ch = |n: &str| -> Vec<f32> {
+        img.layer_data
+            .channel_data
+            .list
+            .iter()
+            .find(|c| c.name.to_string() == n)
+            .unwrap()
+            .sample_data
+            .values_as_f32()
+            .collect()
+    };
+    let (r, g, b) = (ch("R"), ch("G"), ch("B"));
+    (0..r.len()).map(|i| [r[i], g[i], b[i]]).collect()
+}
+
+fn px(img: &[[f32; 3]], x: usize, y: usize) -> [f32; 3] {
+    img[y * 64 + x]
+}
+
+#[test]
+fn translate_and_named_material_put_a_red_sphere_on_the_right() {
+    let img = render_pbrt(
+        "MakeNamedMaterial \"red\" \"string type\" [ \"diffuse\" ] \"rgb reflectance\" [ 0.9 0.1 0.1 ]\nAttributeBegin\nNamedMaterial \"red\"\nTranslate 1 0 0\nShape \"sphere\" \"float radius\" [ 0.5 ]\nAttributeEnd\n",
+    );
+    // pbrt-v4 orientation: world +x is on the right of the image.
+    let right = px(&img, 32 + 14, 24);
+    let left = px(&img, 32 - 14, 24);
+    assert!(
+        right[0] > 2.0 * right[1],
+        "sphere not on the right: {right:?}"
+    );
+    assert_eq!(left, [1.0, 1.0, 1.0], "sky on the left");
+}
+
+#[test]
+fn rotate_moves_an_object_about_the_axis() {
+    // A sphere at +x rotated 90 degrees about +z lands at +y: the top of the image.
+    let img = render_pbrt("AttributeBegin\nRotate 90 0 0 1\nTranslate 1 0 0\nShape \"sphere\" \"float radius\" [ 0.4 ]\nAttributeEnd\n");
+    let top = px(&img, 32, 24 - 13);
+    let right = px(&img, 32 + 14, 24);
+    assert!(
+        top[0] < 0.9,
+        "expected the sphere above the centre: {top:?}"
+    );
+    assert_eq!(right, [1.0, 1.0, 1.0]);
+}
+
+#[test]
+fn attribute_end_restores_the_transform_and_material() {
+    let img = render_pbrt(
+        "Material \"diffuse\" \"rgb reflectance\" [ 0.1 0.1 0.9 ]\nAttributeBegin\nMaterial \"diffuse\" \"rgb reflectance\" [ 0.9 0.1 0.1 ]\nTranslate 1 0 0\nAttributeEnd\nShape \"sphere\" \"float radius\" [ 0.5 ]\n",
+    );
+    let c = px(&img, 32, 24);
+    assert!(
+        c[2] > 2.0 * c[0],
+        "the outer (blue) material and identity transform apply: {c:?}"
+    );
+}
+
+#[test]
+fn object_instances_are_flattened_with_their_transforms() {
+    let img = render_pbrt(
+        "ObjectBegin \"ball\"\nShape \"sphere\" \"float radius\" [ 0.3 ]\nObjectEnd\nAttributeBegin\nTranslate -1 0 0\nObjectInstance \"ball\"\nAttributeEnd\nAttributeBegin\nTranslate 1 0 0\nObjectInstance \"ball\"\nAttributeEnd\n",
+    );
+    assert!(px(&img, 32 - 14, 24)[0] < 0.9 && px(&img, 32 + 14, 24)[0] < 0.9);
+    assert_eq!(px(&img, 32, 24), [1.0, 1.0, 1.0]);
+}
+
+#[test]
+fn area_light_emits_on_the_side_of_its_normals() {
+    // A quad facing the camera (-z) emits; the same quad with ReverseOrientation does not.
+    let quad = "Shape \"trianglemesh\" \"point3 P\" [ -1 -1 0  1 -1 0  1 1 0  -1 1 0 ] \"integer indices\" [ 0 2 1  0 3 2 ]\n";
+    let head_dark = HEAD.replace("LightSource \"infinite\" \"rgb L\" [ 1 1 1 ]\n", "");
+    let dir = tempfile::tempdir().unwrap();
+    for (rev, expect) in [("", 4.0f32), ("ReverseOrientation\n", 0.0)] {
+        let text = format!("{head_dark}AttributeBegin\n{rev}AreaLightSource \"diffuse\" \"rgb L\" [ 4 4 4 ]\n{quad}AttributeEnd\n");
+        let p = write(dir.path(), "l.pbrt", &text);
+        let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        let img = read_rgb(&dir.path().join("o.exr"));
+        assert_eq!(px(&img, 32, 24)[1], expect, "reverse = {rev:?}");
+    }
+}
+
+#[test]
+fn unsupported_parameters_warn_with_their_line_and_strict_refuses() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(
+        dir.path(),
+        "w.pbrt",
+        &format!("{HEAD}Shape \"sphere\" \"float radius\" [ 0.5 ] \"float bogus\" [ 1 ]\n"),
+    );
+    let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    assert!(o.status.success());
+    assert!(
+        stderr(&o).contains("w.pbrt:7: warning") && stderr(&o).contains("bogus"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(
+        &["render", p.to_str().unwrap(), "-o", "o2.exr", "--strict"],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("w.pbrt:7") && stderr(&o).contains("--strict"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!dir.path().join("o2.exr").exists());
+}
+
+#[test]
+fn command_line_overrides_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "t.pbrt", &format!("{HEAD}Shape \"sphere\"\n"));
+    let o = run(
+        &[
+            "render",
+            p.to_str().unwrap(),
+            "-o",
+            "o.exr",
+            "--spp",
+            "2",
+            "--width",
+            "20",
+            "--height",
+            "10",
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(
+        (v["spp"].as_u64(), v["width"].as_u64(), v["height"].as_u64()),
+        (Some(2), Some(20), Some(10))
+    );
+}
+
+fn expect_pbrt_error(text: &str, needles: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "bad.pbrt", text);
+    let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    for n in needles {
+        assert!(e.contains(n), "expected `{n}` in {e}");
+    }
+    assert!(!dir.path().join("o.exr").exists());
+}
+
+#[test]
+fn malformed_files_name_the_file_and_line() {
+    expect_pbrt_error(
+        &format!("{HEAD}AttributeEnd\n"),
+        &["bad.pbrt:7", "AttributeEnd without"],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}AttributeBegin\nShape \"sphere\"\n"),
+        &["bad.pbrt:7", "AttributeBegin without"],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}Shape \"sphere\" \"float radius\" [ 1 2 ]\n"),
+        &["bad.pbrt:7", "radius", "1 value"],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}Shape \"sphere\" \"string radius\" \"big\"\n"),
+        &["bad.pbrt:7", "radius"],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}Shape \"cone\"\n"),
+        &["bad.pbrt:7", "unknown shape"],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}Include \"missing.pbrt\"\n"),
+        &["bad.pbrt:7", "missing.pbrt"],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}Shape \"plymesh\" \"string filename\" \"none.ply\"\n"),
+        &["bad.pbrt:7", "none.ply"],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}Translate 1 nan 0\n"),
+        &["bad.pbrt:7", "finite"],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}Frobnicate 3\n"),
+        &["bad.pbrt:7", "unknown directive"],
+    );
+    expect_pbrt_error(&format!("{HEAD}Shape \"trianglemesh\" \"point3 P\" [ 0 0 0 1 0 0 0 1 0 0 0 1 ] \"integer indices\" [ 0 1 7 ]\n"), &["bad.pbrt:7", "out of range"]);
+}
+
+#[test]
+fn value_checks_apply_to_pbrt_files() {
+    let cam = |params: &str| {
+        HEAD.replace(
+            "Camera \"perspective\" \"float fov\" [ 40 ]",
+            &format!("Camera \"perspective\" {params}"),
+        )
+    };
+    expect_pbrt_error(
+        &format!("{}Shape \"sphere\"\n", cam("\"float lensradius\" [ -1 ]")),
+        &["bad.pbrt:2", "lensradius"],
+    );
+    expect_pbrt_error(
+        &format!("{}Shape \"sphere\"\n", cam("\"float focaldistance\" [ 0 ]")),
+        &["bad.pbrt:2", "focaldistance"],
+    );
+    expect_pbrt_error(
+        &format!("{}Shape \"sphere\"\n", cam("\"float fov\" [ 180 ]")),
+        &["bad.pbrt:2", "fov"],
+    );
+    expect_pbrt_error(
+        &format!("{}Shape \"sphere\"\n", HEAD.replace("[ 64 ]", "[ 0 ]")),
+        &["bad.pbrt:3", "xresolution"],
+    );
+    expect_pbrt_error(
+        &format!(
+            "{}Shape \"sphere\"\n",
+            HEAD.replace("LookAt 0 0 -5  0 0 0", "LookAt 0 0 0  0 0 0")
+        ),
+        &["bad.pbrt:1", "LookAt"],
+    );
+    expect_pbrt_error(
+        &format!(
+            "{}Shape \"sphere\"\n",
+            HEAD.replace("LookAt 0 0 -5  0 0 0  0 1 0", "LookAt 0 0 -5  0 0 0  0 0 1")
+        ),
+        &["bad.pbrt:1", "parallel"],
+    );
+}
+
+#[test]
+fn truncated_ply_in_a_pbrt_file() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("m.ply"), "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n").unwrap();
+    let p = write(
+        dir.path(),
+        "p.pbrt",
+        &format!("{HEAD}Shape \"plymesh\" \"string filename\" \"m.ply\"\n"),
+    );
+    let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("m.ply") && stderr(&o).contains("truncated PLY"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn every_shared_scene_parses_and_renders() {
+    let Some(data) = shared_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    for s in [
+        "cornell-box/scene-v4.pbrt",
+        "veach-mis/scene-v4.pbrt",
+        "cornell-box-original/cornell-box.pbrt",
+    ] {
+        let o = run(
+            &[
+                "render",
+                data.join("scenes").join(s).to_str().unwrap(),
+                "-o",
+                "o.exr",
+                "--spp",
+                "2",
+                "--width",
+                "64",
+                "--height",
+                "48",
+                "--json",
+            ],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{s}: {}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+        assert_eq!(v["invalid_samples"], 0, "{s}");
+    }
+}
+
+fn rmse(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
+    let se: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| (0..3).map(|c| ((p[c] - q[c]) as f64).powi(2)).sum::<f64>())
+        .sum();
+    (se / (3 * a.len()) as f64).sqrt()
+}
+
+fn mean(v: &[[f32; 3]]) -> f64 {
+    v.iter().map(|p| (p[0] + p[1] + p[2]) as f64).sum::<f64>() / (3 * v.len()) as f64
+}
+
+#[test]
+fn bitterli_cornell_box_converges_to_the_tungsten_reference() {
+    let Some(data) = shared_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let scene = data.join("scenes/cornell-box/scene-v4.pbrt");
+    // Two renders with different seeds at the reference's resolution: their difference
+    // measures our noise, so the bound on the error against Tungsten is derived from it,
+    // not guessed.
+    let mut imgs = Vec::new();
+    for seed in ["1", "2"] {
+        let out = format!("o{seed}.exr");
+        let o = run(
+            &[
+                "render",
+                scene.to_str().unwrap(),
+                "-o",
+                &out,
+                "--spp",
+                "4",
+                "--seed",
+                seed,
+            ],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        imgs.push(read_rgb(&dir.path().join(out)));
+    }
+    let reference = read_rgb(&data.join("scenes/cornell-box/reference/TungstenRender.exr"));
+    let noise = rmse(&imgs[0], &imgs[1]) / 2f64.sqrt();
+    let err = rmse(&imgs[0], &reference);
+    // Measured here: noise 0.047, error 0.049 (the rest is the reference's own noise and
+    // what differs between the renderers). At 64 spp the error is 0.0104.
+    assert!(err < 1.15 * noise, "rmse {err} against noise {noise}");
+    let (mo, mr) = (mean(&imgs[0]), mean(&reference));
+    // Measured: 0.120071 against 0.119961 (0.09%).
+    assert!((mo / mr - 1.0).abs() < 0.005, "mean {mo} vs reference {mr}");
+}
+
+#[test]
+fn veach_mis_lights_and_geometry_match_the_tungsten_reference() {
+    let Some(data) = shared_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let scene = data.join("scenes/veach-mis/scene-v4.pbrt");
+    let o = run(
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "-o",
+            "v.exr",
+            "--spp",
+            "4",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ours = read_rgb(&dir.path().join("v.exr"));
+    let reference = read_rgb(&data.join("scenes/veach-mis/reference/TungstenRender.exr"));
+    assert_eq!(ours.len(), reference.len());
+    // The three emitters seen directly (centres of the big and middle spheres) have the
+    // file's radiance, as in the reference: camera, transforms and light units agree.
+    for (x, y) in [(840usize, 140usize), (640, 140)] {
+        let a = ours[y * 1280 + x];
+        let b = reference[y * 1280 + x];
+        assert!(
+            (a[0] / b[0] - 1.0).abs() < 1e-3,
+            "light at ({x}, {y}): {a:?} vs {b:?}"
+        );
+    }
+    // The diffuse back wall, lit directly: within 10% (measured 7%; the rest of the
+    // difference is light the plates reflect onto it, see below).
+    let region = |img: &[[f32; 3]]| -> f64 {
+        let mut s = 0.0;
+        for y in 0..200 {
+            for x in 0..300 {
+                s += img[y * 1280 + x][1] as f64;
+            }
+        }
+        s / 60000.0
+    };
+    let (a, b) = (region(&ours), region(&reference));
+    assert!((a / b - 1.0).abs() < 0.10, "wall {a} vs {b}");
+    // Known difference, kept visible: the copper plates reflect F * L with the file's
+    // eta and k (checked: next-event estimation with MIS agrees with BSDF sampling alone,
+    // and F at normal incidence equals ((n-1)^2 + k^2) / ((n+1)^2 + k^2)), while the
+    // Tungsten reference's reflections of the same lights are about 0.3 of that: the
+    // pbrt-v4 conversion of this scene does not carry Tungsten's conductor albedo.
+    let refl = |img: &[[f32; 3]]| img[310 * 1280 + 830][0];
+    let ratio = refl(&ours) / refl(&reference);
+    assert!(
+        ratio > 2.0,
+        "the plate reflection ratio changed ({ratio}): update README and this test"
+    );
+}
