@@ -1,4 +1,4 @@
-//! The `rackfocus` command line: `render` a scene, `dof` arithmetic, `diff` two images.
+//! The `rackfocus` command line: `render` a scene, `dof` arithmetic, `diff` two images, `convert` pbrt-v4 scenes.
 //!
 //! `main` only parses flags and maps errors to exit codes: 2 for bad input (with the
 //! message on stderr), 0 on success.
@@ -23,6 +23,8 @@ enum Command {
     Dof(cmd::dof::DofArgs),
     /// Compare two EXR renders: RMSE, mean and maximum absolute difference.
     Diff(cmd::diff::DiffArgs),
+    /// Convert a pbrt-v4 scene to the native TOML format.
+    Convert(cmd::convert::ConvertArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +33,7 @@ fn main() -> ExitCode {
         Command::Render(a) => cmd::render::run(a).map(|()| ExitCode::SUCCESS),
         Command::Dof(a) => cmd::dof::run(a).map(|()| ExitCode::SUCCESS),
         Command::Diff(a) => cmd::diff::run(a),
+        Command::Convert(a) => cmd::convert::run(a).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

@@ -412,3 +412,62 @@ fn veach_mis_lights_and_geometry_match_the_tungsten_reference() {
         "the plate reflection ratio changed ({ratio}): update README and this test"
     );
 }
+
+#[test]
+fn convert_writes_a_native_scene_that_renders_the_same_bits() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(
+        dir.path(),
+        "c.pbrt",
+        &format!("{HEAD}MakeNamedMaterial \"m\" \"string type\" \"conductor\" \"spectrum eta\" \"metal-Au-eta\" \"spectrum k\" \"metal-Au-k\" \"float roughness\" 0.2\nNamedMaterial \"m\"\nShape \"sphere\" \"float radius\" 0.7\nAttributeBegin\nAreaLightSource \"diffuse\" \"blackbody L\" [ 3000 ] \"float scale\" 4\nTranslate 0 2 0\nShape \"disk\" \"float radius\" 0.5\nAttributeEnd\n"),
+    );
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "c.toml"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("c.toml")).unwrap();
+    assert!(
+        text.contains("type = \"conductor\"") && text.contains("type = \"triangle-mesh\""),
+        "{text}"
+    );
+    let digest = |scene: &str| {
+        let o = run(&["render", scene, "-o", "o.exr", "--json"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+        v["image_digest"].as_str().unwrap().to_string()
+    };
+    assert_eq!(digest("c.pbrt"), digest("c.toml"));
+}
+
+#[test]
+fn a_scene_far_from_the_origin_keeps_its_shape() {
+    // Everything moved 1e7 units: f32 has a spacing of 1.0 there, but numbers are read and
+    // transforms composed in f64 and the renderer works relative to the camera.
+    let near = format!("{HEAD}Shape \"sphere\" \"float radius\" [ 0.5 ]\n");
+    let far = near
+        .replace(
+            "LookAt 0 0 -5  0 0 0",
+            "LookAt 1e7 1e7 9999995  1e7 1e7 1e7",
+        )
+        .replace(
+            "Shape \"sphere\"",
+            "Translate 1e7 1e7 1e7\nShape \"sphere\"",
+        );
+    let dir = tempfile::tempdir().unwrap();
+    let pa = write(dir.path(), "near.pbrt", &near);
+    let pb = write(dir.path(), "far.pbrt", &far);
+    for (p, o) in [(&pa, "near.exr"), (&pb, "far.exr")] {
+        let r = run(&["render", p.to_str().unwrap(), "-o", o], dir.path());
+        assert!(r.status.success(), "{}", stderr(&r));
+    }
+    let (ia, ib) = (
+        read_rgb(&dir.path().join("near.exr")),
+        read_rgb(&dir.path().join("far.exr")),
+    );
+    let e = rmse(&ia, &ib);
+    assert!(
+        e < 0.02,
+        "rmse {e} between the scene at the origin and at 1e7"
+    );
+}

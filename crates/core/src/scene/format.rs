@@ -1,16 +1,18 @@
 //! The native TOML scene format, as documented in `docs/scene-format.md`. Every table
 //! denies unknown fields; values are read in f64.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize, Serialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct SceneFile {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub camera: Option<CameraDesc>,
     #[serde(default)]
     pub image: ImageDesc,
     #[serde(default)]
     pub render: RenderDesc,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub environment: Option<EnvironmentDesc>,
     #[serde(default)]
     pub materials: std::collections::BTreeMap<String, MaterialDesc>,
@@ -22,7 +24,7 @@ pub struct SceneFile {
 
 pub type V3 = [f64; 3];
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraDesc {
     pub look_from: V3,
@@ -31,12 +33,17 @@ pub struct CameraDesc {
     pub up: V3,
     #[serde(default = "default_vfov")]
     pub vfov: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub lens_radius: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub f_number: Option<f64>,
     #[serde(default = "default_sensor")]
     pub sensor_width: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub focus_distance: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub focus_point: Option<V3>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub autofocus: Option<[f64; 2]>,
     #[serde(default)]
     pub focus_surface: crate::camera::FocusSurface,
@@ -67,7 +74,7 @@ fn one() -> f64 {
     1.0
 }
 
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Deserialize, Serialize, Clone, Copy, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum FilterKind {
     #[default]
@@ -76,7 +83,7 @@ pub enum FilterKind {
     Gaussian,
 }
 
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Deserialize, Serialize, Clone, Copy, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Tonemap {
     /// Exposure, then clamp to [0, 1], then the sRGB curve.
@@ -86,7 +93,7 @@ pub enum Tonemap {
     Filmic,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ImageDesc {
     #[serde(default = "default_width")]
@@ -101,6 +108,7 @@ pub struct ImageDesc {
     pub sampler: crate::sampling::SamplerKind,
     #[serde(default)]
     pub filter: FilterKind,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub filter_radius: Option<f64>,
     #[serde(default = "default_sigma")]
     pub gaussian_sigma: f64,
@@ -108,6 +116,7 @@ pub struct ImageDesc {
     pub exposure: f64,
     #[serde(default)]
     pub tonemap: Tonemap,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub output: Option<String>,
 }
 
@@ -142,7 +151,7 @@ impl Default for ImageDesc {
     }
 }
 
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Deserialize, Serialize, Clone, Copy, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum EnvNee {
     /// Sample an environment map by next-event estimation; leave a constant environment
@@ -153,7 +162,7 @@ pub enum EnvNee {
     Off,
 }
 
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Deserialize, Serialize, Clone, Copy, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
 pub enum OutputKind {
     Depth,
@@ -161,7 +170,7 @@ pub enum OutputKind {
     Albedo,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RenderDesc {
     #[serde(default = "default_depth")]
@@ -193,10 +202,12 @@ impl Default for RenderDesc {
     }
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EnvironmentDesc {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub radiance: Option<V3>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub map: Option<String>,
     #[serde(default = "one")]
     pub scale: f64,
@@ -204,15 +215,18 @@ pub struct EnvironmentDesc {
     pub rotation: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum MaterialDesc {
     Diffuse {
         albedo: V3,
     },
     Conductor {
+        #[serde(skip_serializing_if = "Option::is_none")]
         albedo: Option<V3>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         eta: Option<V3>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         k: Option<V3>,
         #[serde(default)]
         roughness: f64,
@@ -220,6 +234,7 @@ pub enum MaterialDesc {
     Dielectric {
         #[serde(default = "default_ior")]
         ior: f64,
+        #[serde(skip_serializing_if = "Option::is_none")]
         tint: Option<V3>,
     },
     Emissive {
@@ -233,7 +248,7 @@ fn default_ior() -> f64 {
     1.5
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum ShapeDesc {
     Sphere {
@@ -242,8 +257,9 @@ pub enum ShapeDesc {
         material: String,
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
+        #[serde(skip_serializing_if = "Option::is_none")]
         emission: Option<V3>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
     },
     /// A parallelogram `origin + s edge_u + t edge_v`, s, t in [0, 1].
@@ -254,11 +270,15 @@ pub enum ShapeDesc {
         material: String,
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
+        #[serde(skip_serializing_if = "Option::is_none")]
         emission: Option<V3>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
+        #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         rotate: Option<V3>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         translate: Option<V3>,
     },
     Triangle {
@@ -266,11 +286,15 @@ pub enum ShapeDesc {
         material: String,
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
+        #[serde(skip_serializing_if = "Option::is_none")]
         emission: Option<V3>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
+        #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         rotate: Option<V3>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         translate: Option<V3>,
     },
     Mesh {
@@ -278,28 +302,37 @@ pub enum ShapeDesc {
         material: String,
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
+        #[serde(skip_serializing_if = "Option::is_none")]
         emission: Option<V3>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
         #[serde(default = "yes")]
         smooth: bool,
+        #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         rotate: Option<V3>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         translate: Option<V3>,
     },
     /// A mesh given inline (what pbrt-v4's `trianglemesh` becomes).
     TriangleMesh {
         positions: Vec<V3>,
         indices: Vec<[u32; 3]>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         normals: Option<Vec<V3>>,
         material: String,
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
+        #[serde(skip_serializing_if = "Option::is_none")]
         emission: Option<V3>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
+        #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         rotate: Option<V3>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         translate: Option<V3>,
     },
 }
@@ -310,14 +343,14 @@ fn yes() -> bool {
 
 /// `scale`: one factor or one per axis. Shape transforms apply scale, then `rotate`
 /// (degrees about x, then y, then z), then `translate`.
-#[derive(Debug, Deserialize, Clone, Copy)]
+#[derive(Debug, Deserialize, Serialize, Clone, Copy)]
 #[serde(untagged)]
 pub enum Scale {
     Uniform(f64),
     PerAxis(V3),
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum LightDesc {
     Point {
