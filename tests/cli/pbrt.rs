@@ -471,3 +471,40 @@ fn a_scene_far_from_the_origin_keeps_its_shape() {
         "rmse {e} between the scene at the origin and at 1e7"
     );
 }
+
+#[test]
+fn octahedral_environment_map_follows_the_light_transform() {
+    // An equal-area octahedral map bright only where light-space z > 0 (the inner diamond),
+    // turned so light +z is world +y: a diffuse sphere is lit from above.
+    let dir = tempfile::tempdir().unwrap();
+    let n = 32usize;
+    exr::prelude::write_rgb_file(dir.path().join("sky.exr"), n, n, |x, y| {
+        let u = 2.0 * (x as f32 + 0.5) / n as f32 - 1.0;
+        let v = 2.0 * (y as f32 + 0.5) / n as f32 - 1.0;
+        if u.abs() + v.abs() < 1.0 {
+            (2.0f32, 2.0f32, 2.0f32)
+        } else {
+            (0.0, 0.0, 0.0)
+        }
+    })
+    .unwrap();
+    let scene = HEAD.replace(
+        "LightSource \"infinite\" \"rgb L\" [ 1 1 1 ]\n",
+        "AttributeBegin\nRotate -90 1 0 0\nLightSource \"infinite\" \"string filename\" \"sky.exr\"\nAttributeEnd\n",
+    ) + "Shape \"sphere\" \"float radius\" [ 1 ]\n";
+    let p = write(dir.path(), "o.pbrt", &scene);
+    let o = run(
+        &["render", p.to_str().unwrap(), "-o", "o.exr", "--spp", "64"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = read_rgb(&dir.path().join("o.exr"));
+    let top = px(&img, 32, 24 - 9);
+    let bottom = px(&img, 32, 24 + 9);
+    assert!(
+        top[1] > 0.5 && top[1] > 3.0 * bottom[1],
+        "top {top:?} bottom {bottom:?}"
+    );
+    // Above the sphere the camera sees the bright upper sky; below it the dark lower half.
+    assert!(px(&img, 32, 1)[1] > 1.5 && px(&img, 32, 46)[1] < 0.01);
+}

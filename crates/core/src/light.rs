@@ -62,102 +62,155 @@ impl Environment {
     }
 }
 
-/// An equirectangular (latitude-longitude) environment map. `+y` is up (the top row), and
-/// the centre of the image looks along `+z`, turned by `rotation` about `+y`.
+/// How an environment image covers the sphere of directions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvLayout {
+    /// Latitude-longitude: the top row is +y (map space), the centre column looks along +z.
+    #[default]
+    Equirect,
+    /// pbrt-v4's equal-area octahedral square (Clarberg's mapping), +z up in map space.
+    Octahedral,
+}
+
+/// An environment map: an image over the sphere of directions, importance-sampled by
+/// luminance. `from_world` turns world directions into map space.
 #[derive(Clone, Debug)]
 pub struct EnvMap {
     pub width: usize,
     pub height: usize,
     pub pixels: Vec<Vec3A>,
     pub scale: f32,
-    pub rotation: f32,
+    pub layout: EnvLayout,
+    pub from_world: glam::Mat3A,
     marginal: Distribution1D,
     conditional: Vec<Distribution1D>,
     average: Vec3A,
 }
 
 impl EnvMap {
-    pub fn new(width: usize, height: usize, pixels: Vec<Vec3A>, scale: f32, rotation: f32) -> Self {
+    /// `from_world`: the rotation from world to map directions (orthonormal).
+    pub fn new(
+        width: usize,
+        height: usize,
+        pixels: Vec<Vec3A>,
+        scale: f32,
+        layout: EnvLayout,
+        from_world: glam::Mat3A,
+    ) -> Self {
         let mut conditional = Vec::with_capacity(height);
         let mut row_weight = Vec::with_capacity(height);
         let mut sum = Vec3A::ZERO;
+        let mut norm = 0.0f32;
         for y in 0..height {
-            let sin_t = math::sin(PI * (y as f32 + 0.5) / height as f32);
+            // Equirect rows shrink towards the poles; octahedral texels are equal-area.
+            let w = match layout {
+                EnvLayout::Equirect => math::sin(PI * (y as f32 + 0.5) / height as f32),
+                EnvLayout::Octahedral => 1.0,
+            };
             let row: Vec<f32> = (0..width)
                 .map(|x| {
                     let c = pixels[y * width + x];
-                    sum += c * sin_t;
-                    luminance(c).max(0.0) * sin_t
+                    sum += c * w;
+                    norm += w;
+                    luminance(c).max(0.0) * w
                 })
                 .collect();
             let d = Distribution1D::new(&row);
             row_weight.push(d.integral);
             conditional.push(d);
         }
-        let norm: f32 = (0..height)
-            .map(|y| math::sin(PI * (y as f32 + 0.5) / height as f32))
-            .sum::<f32>()
-            * width as f32;
         EnvMap {
             width,
             height,
             pixels,
             scale,
-            rotation,
+            layout,
+            from_world,
             marginal: Distribution1D::new(&row_weight),
             conditional,
             average: sum / norm.max(1e-20) * scale,
         }
     }
 
+    /// Map-space direction to image coordinates in [0, 1)^2 (v down).
     #[inline]
     fn dir_to_uv(&self, d: Vec3A) -> Vec2 {
-        let phi = math::atan2(d.x, d.z) - self.rotation;
-        let u = (phi / (2.0 * PI) + 0.5).rem_euclid(1.0);
-        let v = math::acos(d.y) / PI;
-        Vec2::new(u, v)
+        match self.layout {
+            EnvLayout::Equirect => {
+                let phi = math::atan2(d.x, d.z);
+                let u = (phi / (2.0 * PI) + 0.5).rem_euclid(1.0);
+                let v = math::acos(d.y) / PI;
+                Vec2::new(u, v)
+            }
+            EnvLayout::Octahedral => equal_area_sphere_to_square(d),
+        }
+    }
+
+    /// Image coordinates to a map-space direction and the Jacobian factor of the layout
+    /// (sin(theta) for equirect, 1 for octahedral).
+    #[inline]
+    fn uv_to_dir(&self, uv: Vec2) -> (Vec3A, f32) {
+        match self.layout {
+            EnvLayout::Equirect => {
+                let phi = (uv.x - 0.5) * 2.0 * PI;
+                let theta = uv.y * PI;
+                let (st, ct) = math::sin_cos(theta);
+                let (sp, cp) = math::sin_cos(phi);
+                (Vec3A::new(st * sp, ct, st * cp), st)
+            }
+            EnvLayout::Octahedral => (equal_area_square_to_sphere(uv), 1.0),
+        }
+    }
+
+    /// Solid-angle pdf from an image-space pdf.
+    #[inline]
+    fn pdf_factor(&self, jac: f32) -> f32 {
+        match self.layout {
+            EnvLayout::Equirect => {
+                if jac <= 0.0 {
+                    0.0
+                } else {
+                    1.0 / (2.0 * PI * PI * jac)
+                }
+            }
+            EnvLayout::Octahedral => 1.0 / (4.0 * PI),
+        }
     }
 
     #[inline]
-    fn uv_to_dir(&self, uv: Vec2) -> (Vec3A, f32) {
-        let phi = (uv.x - 0.5) * 2.0 * PI + self.rotation;
-        let theta = uv.y * PI;
-        let (st, ct) = math::sin_cos(theta);
-        let (sp, cp) = math::sin_cos(phi);
-        (Vec3A::new(st * sp, ct, st * cp), st)
+    fn texel(&self, uv: Vec2) -> (usize, usize) {
+        let x = ((uv.x * self.width as f32) as usize).min(self.width - 1);
+        let y = ((uv.y * self.height as f32) as usize).min(self.height - 1);
+        (x, y)
     }
 
     #[inline]
     pub fn lookup(&self, d: Vec3A) -> Vec3A {
-        let uv = self.dir_to_uv(d);
-        let x = ((uv.x * self.width as f32) as usize).min(self.width - 1);
-        let y = ((uv.y * self.height as f32) as usize).min(self.height - 1);
+        let (x, y) = self.texel(self.dir_to_uv(self.from_world * d));
         self.pixels[y * self.width + x] * self.scale
     }
 
-    /// Samples a direction proportional to luminance x sin(theta); returns (dir, pdf in
-    /// solid angle).
+    /// Samples a world direction proportional to luminance (times the layout's area
+    /// element); returns (dir, pdf in solid angle).
     #[inline]
     pub fn sample(&self, u: Vec2) -> Option<(Vec3A, f32)> {
         let (v, pdf_v, row) = self.marginal.sample_continuous(u.y);
         let (uu, pdf_u, _) = self.conditional[row].sample_continuous(u.x);
-        let (d, sin_t) = self.uv_to_dir(Vec2::new(uu, v));
-        if sin_t <= 0.0 {
-            return None;
-        }
-        let pdf = pdf_u * pdf_v / (2.0 * PI * PI * sin_t);
-        (pdf > 0.0).then_some((d, pdf))
+        let (d, jac) = self.uv_to_dir(Vec2::new(uu, v));
+        let pdf = pdf_u * pdf_v * self.pdf_factor(jac);
+        (pdf > 0.0).then(|| (self.from_world.transpose() * d, pdf))
     }
 
     #[inline]
     pub fn pdf(&self, d: Vec3A) -> f32 {
-        let uv = self.dir_to_uv(d);
-        let sin_t = math::sin(uv.y * PI);
-        if sin_t <= 0.0 {
-            return 0.0;
-        }
-        let y = ((uv.y * self.height as f32) as usize).min(self.height - 1);
-        let x = ((uv.x * self.width as f32) as usize).min(self.width - 1);
+        let local = self.from_world * d;
+        let uv = self.dir_to_uv(local);
+        let jac = match self.layout {
+            EnvLayout::Equirect => math::sin(uv.y * PI),
+            EnvLayout::Octahedral => 1.0,
+        };
+        let (x, y) = self.texel(uv);
         let c = &self.conditional[y];
         let pdf_u = if c.integral > 0.0 {
             c.func[x] / c.integral
@@ -169,8 +222,48 @@ impl EnvMap {
         } else {
             1.0
         };
-        pdf_u * pdf_v / (2.0 * PI * PI * sin_t)
+        pdf_u * pdf_v * self.pdf_factor(jac)
     }
+}
+
+/// pbrt-v4's `EqualAreaSquareToSphere` (Clarberg 2008).
+#[inline]
+pub fn equal_area_square_to_sphere(p: Vec2) -> Vec3A {
+    let u = 2.0 * p.x - 1.0;
+    let v = 2.0 * p.y - 1.0;
+    let up = u.abs();
+    let vp = v.abs();
+    let signed_distance = 1.0 - (up + vp);
+    let d = signed_distance.abs();
+    let r = 1.0 - d;
+    let phi = if r == 0.0 { 1.0 } else { (vp - up) / r + 1.0 } * PI / 4.0;
+    let z = (1.0 - r * r).copysign(signed_distance);
+    let (sp, cp) = math::sin_cos(phi);
+    let k = r * math::safe_sqrt(2.0 - r * r);
+    Vec3A::new(cp.copysign(u) * k, sp.copysign(v) * k, z)
+}
+
+/// pbrt-v4's `EqualAreaSphereToSquare`, its inverse.
+#[inline]
+pub fn equal_area_sphere_to_square(d: Vec3A) -> Vec2 {
+    let (x, y, z) = (d.x.abs(), d.y.abs(), d.z.abs());
+    let r = math::safe_sqrt(1.0 - z);
+    let a = x.max(y);
+    let b = if a == 0.0 { 0.0 } else { x.min(y) / a };
+    let mut phi = libm::atanf(b) * 2.0 / PI;
+    if x < y {
+        phi = 1.0 - phi;
+    }
+    let mut v = phi * r;
+    let mut u = r - v;
+    if d.z < 0.0 {
+        std::mem::swap(&mut u, &mut v);
+        u = 1.0 - u;
+        v = 1.0 - v;
+    }
+    u = u.copysign(d.x);
+    v = v.copysign(d.y);
+    Vec2::new((u + 1.0) * 0.5, (v + 1.0) * 0.5)
 }
 
 /// A sampled light contribution at a shading point.
@@ -414,6 +507,25 @@ impl Lights {
         self.lights
             .iter()
             .position(|l| matches!(l, Light::Environment))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equal_area_mapping_round_trips() {
+        for i in 0..200 {
+            let u = Vec2::new(
+                (i % 20) as f32 / 20.0 + 0.025,
+                (i / 20) as f32 / 10.0 + 0.05,
+            );
+            let d = equal_area_square_to_sphere(u);
+            assert!((d.length() - 1.0).abs() < 1e-5);
+            let back = equal_area_sphere_to_square(d);
+            assert!((back - u).length() < 1e-4, "{u} -> {d} -> {back}");
+        }
     }
 }
 

@@ -127,6 +127,39 @@ fn environment_map_is_read_sampled_and_unbiased() {
     let rgb = mean_rgb(&s);
     let mean = rgb.iter().sum::<f32>() / rgb.len() as f32;
     assert!((mean - 1.0).abs() < 0.016, "{mean}");
+    // The same in pbrt-v4's equal-area octahedral layout (a square map).
+    let mut sq = Film::new(0, 0, 16, 16, Aovs::default());
+    for y in 0..16 {
+        for x in 0..16 {
+            sq.add(
+                x,
+                y,
+                &SampleValue {
+                    radiance: Vec3A::ONE,
+                    ..Default::default()
+                },
+            );
+        }
+    }
+    rackfocus_core::output::write_exr(&dir.path().join("oct.exr"), &sq, &vec![]).unwrap();
+    let oct = text.replace(
+        "map = \"env.exr\"",
+        "map = \"oct.exr\"\nlayout = \"octahedral\"",
+    );
+    let rgb = mean_rgb(&parse_with(&oct, dir.path()).unwrap());
+    let mean = rgb.iter().sum::<f32>() / rgb.len() as f32;
+    assert!((mean - 1.0).abs() < 0.016, "octahedral: {mean}");
+    // A non-square octahedral map is refused.
+    let e = parse_with(
+        &text.replace(
+            "map = \"env.exr\"",
+            "map = \"env.exr\"\nlayout = \"octahedral\"",
+        ),
+        dir.path(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("square"), "{e}");
     // A missing map is reported with the field.
     let e = parse_with(&text.replace("env.exr", "none.exr"), dir.path())
         .unwrap_err()
@@ -161,4 +194,23 @@ fn bunny_obj_and_binary_ply_agree() {
     assert!(obj.positions.len() <= 35_947 && ply.positions.len() == 35_947);
     let teapot = load("teapot.obj");
     assert!(!teapot.indices.is_empty());
+}
+
+#[test]
+fn distant_and_spot_lights_match_the_analytic_irradiance() {
+    let base = "[camera]\nlook_from = [0, 3, 0]\nlook_at = [0, 0, 0]\nup = [0, 0, 1]\nvfov = 1\n[image]\nwidth = 4\nheight = 4\nspp = 4\n[render]\nmax_depth = 1\n[materials.m]\ntype = \"diffuse\"\nalbedo = [0.6, 0.6, 0.6]\n[[shapes]]\ntype = \"quad\"\norigin = [-5, 0, -5]\nedge_u = [0, 0, 10]\nedge_v = [10, 0, 0]\nmaterial = \"m\"\n";
+    let a = 0.6 / std::f32::consts::PI;
+    // Distant light at 60 degrees from the normal: E cos(60).
+    let d = format!("{base}[[lights]]\ntype = \"distant\"\ndirection = [0.8660254, -0.5, 0]\nirradiance = [2, 2, 2]\n");
+    for v in mean_rgb(&parse(&d)) {
+        assert!((v - a * 2.0 * 0.5).abs() < 1e-3, "distant: {v}");
+    }
+    // Spot light 2 above the plane pointing down: I / d^2 inside the cone.
+    let s = format!("{base}[[lights]]\ntype = \"spot\"\nposition = [0, 2, 0]\ntarget = [0, 0, 0]\nintensity = [8, 8, 8]\ncone_angle = 20\ncone_delta = 5\n");
+    for v in mean_rgb(&parse(&s)) {
+        assert!((v - a * 8.0 / 4.0).abs() < 1e-3, "spot: {v}");
+    }
+    // Pointing away from the seen spot, the cone leaves it dark.
+    let away = s.replace("target = [0, 0, 0]", "target = [3, 0, 0]");
+    assert!(mean_rgb(&parse(&away)).iter().all(|&v| v == 0.0));
 }

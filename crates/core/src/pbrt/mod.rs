@@ -783,13 +783,35 @@ impl Importer<'_> {
             }
             "infinite" => {
                 if let Some(f) = ps.string("filename")? {
-                    let rot = self.env_rotation(path, line)?;
+                    // pbrt-v4 reads equal-area octahedral squares, +z up in light space;
+                    // the light's transform turns light space into world space.
+                    let m3 = glam::DMat3::from_mat4(ctm);
+                    let r = glam::DMat3::from_cols(
+                        m3.x_axis.normalize(),
+                        m3.y_axis.normalize(),
+                        m3.z_axis.normalize(),
+                    );
+                    let from_world = r.inverse();
+                    let rows = [
+                        from_world.row(0).to_array(),
+                        from_world.row(1).to_array(),
+                        from_world.row(2).to_array(),
+                    ];
                     self.environment = Some(EnvironmentDesc {
                         radiance: None,
                         map: Some(f),
                         scale,
-                        rotation: rot,
+                        rotation: 0.0,
+                        layout: crate::light::EnvLayout::Octahedral,
+                        matrix: Some(rows),
                     });
+                    if ps.colour("L", true)?.is_some() {
+                        self.warn(
+                            path,
+                            line,
+                            "LightSource \"infinite\": \"L\" is ignored when a filename is given",
+                        )?;
+                    }
                 } else {
                     let l = self.emission(ps, "L")?.unwrap_or([1.0; 3]);
                     self.environment = Some(EnvironmentDesc {
@@ -797,6 +819,8 @@ impl Importer<'_> {
                         map: None,
                         scale,
                         rotation: 0.0,
+                        layout: crate::light::EnvLayout::Equirect,
+                        matrix: None,
                     });
                 }
                 let _ = ps.float("illuminance", 0.0);
@@ -811,13 +835,6 @@ impl Importer<'_> {
             }
         }
         self.report_unused(path, &format!("LightSource \"{ty}\""), ps)
-    }
-
-    /// pbrt-v4's infinite lights use +z up in light space; ours use +y. A transform that
-    /// maps z to y (Rotate -90 1 0 0) is the identity for us; other transforms are reported.
-    fn env_rotation(&mut self, path: &Path, line: usize) -> Result<f64, SceneError> {
-        self.warn(path, line, "LightSource \"infinite\" with a filename: read as an equirectangular map with +y up; pbrt-v4's equal-area octahedral maps and the light's transform are not supported")?;
-        Ok(0.0)
     }
 
     fn shape(

@@ -213,6 +213,13 @@ pub struct EnvironmentDesc {
     pub scale: f64,
     #[serde(default)]
     pub rotation: f64,
+    /// How the map covers the sphere (see `docs/scene-format.md`).
+    #[serde(default)]
+    pub layout: crate::light::EnvLayout,
+    /// World-to-map rotation as three rows, replacing `rotation` (what the pbrt-v4 importer
+    /// writes for an infinite light's transform).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub matrix: Option<[V3; 3]>,
 }
 
 #[derive(Debug, Deserialize, Serialize)]

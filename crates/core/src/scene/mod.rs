@@ -940,12 +940,34 @@ impl Builder<'_> {
                                 message: msg,
                             }
                         })?;
+                        let from_world = match e.matrix {
+                            Some(rows) => {
+                                let m = glam::DMat3::from_cols_array_2d(&rows).transpose();
+                                if !m.is_finite() || (m.determinant().abs() - 1.0).abs() > 1e-6 {
+                                    return Err(self.invalid(
+                                        p!["environment", "matrix"],
+                                        "must be a rotation (orthonormal, determinant +-1)",
+                                    ));
+                                }
+                                glam::Mat3A::from(m.as_mat3())
+                            }
+                            // Turning the map by `rotation` about +y turns world directions
+                            // by minus that.
+                            None => glam::Mat3A::from_rotation_y(-(rot.to_radians() as f32)),
+                        };
+                        if e.layout == crate::light::EnvLayout::Octahedral && w != h {
+                            return Err(self.invalid(
+                                p!["environment", "layout"],
+                                format!("an octahedral map must be square (the image is {w}x{h})"),
+                            ));
+                        }
                         Some(Environment::Map(EnvMap::new(
                             w,
                             h,
                             px,
                             scale as f32,
-                            rot.to_radians() as f32,
+                            e.layout,
+                            from_world,
                         )))
                     }
                     (Some(_), Some(_)) => {
