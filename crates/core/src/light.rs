@@ -510,25 +510,6 @@ impl Lights {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn equal_area_mapping_round_trips() {
-        for i in 0..200 {
-            let u = Vec2::new(
-                (i % 20) as f32 / 20.0 + 0.025,
-                (i / 20) as f32 / 10.0 + 0.05,
-            );
-            let d = equal_area_square_to_sphere(u);
-            assert!((d.length() - 1.0).abs() < 1e-5);
-            let back = equal_area_sphere_to_square(d);
-            assert!((back - u).length() < 1e-4, "{u} -> {d} -> {back}");
-        }
-    }
-}
-
 #[inline]
 fn smoothstep(a: f32, b: f32, x: f32) -> f32 {
     if a == b {
@@ -642,4 +623,23 @@ fn sphere_pdf(s: &Sphere, p: Vec3A, wi: Vec3A, t: f32, n: Vec3A) -> f32 {
         return t * t / (cos * s.area());
     }
     1.0 / (2.0 * PI * one_minus_cos_max(r2 / dc2))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equal_area_mapping_round_trips() {
+        for i in 0..200 {
+            let u = Vec2::new(
+                (i % 20) as f32 / 20.0 + 0.025,
+                (i / 20) as f32 / 10.0 + 0.05,
+            );
+            let d = equal_area_square_to_sphere(u);
+            assert!((d.length() - 1.0).abs() < 1e-5);
+            let back = equal_area_sphere_to_square(d);
+            assert!((back - u).length() < 1e-4, "{u} -> {d} -> {back}");
+        }
+    }
 }
