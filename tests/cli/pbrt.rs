@@ -508,3 +508,57 @@ fn octahedral_environment_map_follows_the_light_transform() {
     // Above the sphere the camera sees the bright upper sky; below it the dark lower half.
     assert!(px(&img, 32, 1)[1] > 1.5 && px(&img, 32, 46)[1] < 0.01);
 }
+
+#[test]
+fn include_coordinate_systems_and_mesh_shapes() {
+    let dir = tempfile::tempdir().unwrap();
+    // A PLY quad (binary), a disk and a bilinear patch, each placed by its own transform;
+    // the camera's coordinate system is recalled with CoordSysTransform.
+    let mut ply = b"ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n".to_vec();
+    for v in [
+        -0.3f32, -0.3, 0.0, 0.3, -0.3, 0.0, 0.3, 0.3, 0.0, -0.3, 0.3, 0.0,
+    ] {
+        ply.extend(v.to_le_bytes());
+    }
+    ply.push(4);
+    for i in [0i32, 1, 2, 3] {
+        ply.extend(i.to_le_bytes());
+    }
+    std::fs::write(dir.path().join("q.ply"), ply).unwrap();
+    write(dir.path(), "inc.pbrt", "AttributeBegin\nTranslate -1.2 0 0\nShape \"plymesh\" \"string filename\" \"q.ply\"\nAttributeEnd\n");
+    let body = "Include \"inc.pbrt\"\nAttributeBegin\nTranslate 1.2 0 0\nShape \"disk\" \"float radius\" [ 0.3 ]\nAttributeEnd\nAttributeBegin\nCoordSysTransform \"camera\"\nTranslate 0 0.9 5\nShape \"bilinearmesh\" \"point3 P\" [ -0.3 -0.2 0  0.3 -0.2 0  -0.3 0.2 0  0.3 0.2 0 ]\nAttributeEnd\n";
+    let p = write(dir.path(), "m.pbrt", &format!("{HEAD}{body}"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = read_rgb(&dir.path().join("o.exr"));
+    // Left: the PLY quad; right: the disk; above the centre: the patch placed in camera
+    // space 5 units ahead and 0.9 up. The centre itself sees the sky.
+    assert!(px(&img, 32 - 17, 24)[0] < 0.9, "ply quad");
+    assert!(px(&img, 32 + 17, 24)[0] < 0.9, "disk");
+    assert!(px(&img, 32, 24 - 12)[0] < 0.9, "bilinear patch");
+    assert_eq!(px(&img, 32, 24), [1.0, 1.0, 1.0]);
+}
+
+#[test]
+fn screenwindow_zooms_the_film() {
+    let a = 64.0 / 48.0;
+    let body = "Shape \"sphere\" \"float radius\" [ 0.5 ]\n";
+    let full = render_pbrt(body);
+    let dir = tempfile::tempdir().unwrap();
+    let zoomed = HEAD.replace(
+        "\"float fov\" [ 40 ]",
+        &format!(
+            "\"float fov\" [ 40 ] \"float screenwindow\" [ {} {} -0.5 0.5 ]",
+            -a / 2.0,
+            a / 2.0
+        ),
+    );
+    let p = write(dir.path(), "z.pbrt", &format!("{zoomed}{body}"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "z.exr"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let zoom = read_rgb(&dir.path().join("z.exr"));
+    // The sphere spans about 6.6 pixels of radius at full view and 13 when zoomed twice.
+    assert_eq!(px(&full, 32 + 10, 24), [1.0, 1.0, 1.0]);
+    assert!(px(&zoom, 32 + 10, 24)[0] < 0.9);
+    assert_eq!(px(&zoom, 32 + 16, 24), [1.0, 1.0, 1.0]);
+}

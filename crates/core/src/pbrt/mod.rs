@@ -1106,13 +1106,17 @@ impl Importer<'_> {
                 format!("Camera \"focaldistance\" must be > 0 (got {focus})"),
             ));
         }
-        if cam_ps.floats("screenwindow", &["float"], 4)?.is_some() {
-            self.warn(
-                &cam_path,
-                cam_ps.line_of("screenwindow").unwrap_or(cam_line),
-                "Camera \"screenwindow\" is not supported; the default window is used",
-            )?;
-        }
+        let screen_window = match cam_ps.floats("screenwindow", &["float"], 4)? {
+            Some(w) if w.len() == 4 => Some([w[0], w[1], w[2], w[3]]),
+            Some(_) => {
+                return Err(err(
+                    &cam_path,
+                    cam_ps.line_of("screenwindow").unwrap_or(cam_line),
+                    "Camera \"screenwindow\" needs 4 values",
+                ))
+            }
+            None => None,
+        };
         let _ = cf("frameaspectratio", 0.0);
         self.report_unused(&cam_path, "Camera", &cam_ps)?;
         let aspect = width as f64 / height as f64;
@@ -1146,6 +1150,7 @@ impl Importer<'_> {
             blade_rotation: 0.0,
             aperture_ratio: 1.0,
             flip_x,
+            screen_window,
         };
 
         let (sampler, spp) = match self.sampler.take() {

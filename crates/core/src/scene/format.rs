@@ -59,6 +59,11 @@ pub struct CameraDesc {
     /// determinant does in pbrt-v4 (pbrt files that flip handedness import with this).
     #[serde(default)]
     pub flip_x: bool,
+    /// pbrt-v4's `screenwindow`: [xmin, xmax, ymin, ymax] of the image on the film plane,
+    /// in units of tan(fov / 2) of the shorter image axis (default: [-a, a, -1, 1] for a
+    /// landscape image of aspect a).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub screen_window: Option<[f64; 4]>,
 }
 
 fn default_up() -> V3 {

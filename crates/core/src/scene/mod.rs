@@ -505,6 +505,20 @@ impl Builder<'_> {
         if cam.flip_x {
             camera.right = -camera.right;
         }
+        if let Some(w) = cam.screen_window {
+            let field = p!["camera", "screen_window"];
+            if w.iter().any(|v| !v.is_finite()) || !(w[0] < w[1] && w[2] < w[3]) {
+                return Err(self.invalid(
+                    field,
+                    format!("needs finite xmin < xmax and ymin < ymax (got {w:?})"),
+                ));
+            }
+            let t = camera.tan_half_x.min(camera.tan_half_y) as f64;
+            let sx = t / camera.tan_half_x as f64;
+            let sy = t / camera.tan_half_y as f64;
+            camera.screen_min = Vec2::new((w[0] * sx) as f32, (w[2] * sy) as f32);
+            camera.screen_max = Vec2::new((w[1] * sx) as f32, (w[3] * sy) as f32);
+        }
         let focus_given = [
             cam.focus_distance.is_some(),
             cam.focus_point.is_some(),
