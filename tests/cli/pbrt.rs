@@ -562,3 +562,38 @@ fn screenwindow_zooms_the_film() {
     assert!(px(&zoom, 32 + 10, 24)[0] < 0.9);
     assert_eq!(px(&zoom, 32 + 16, 24), [1.0, 1.0, 1.0]);
 }
+
+#[test]
+fn checkerboard_and_image_textures_colour_the_reflectance() {
+    let quad = "Shape \"trianglemesh\" \"point3 P\" [ -2 -1.5 0  2 -1.5 0  2 1.5 0  -2 1.5 0 ] \"point2 uv\" [ 0 0 1 0 1 1 0 1 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n";
+    let img = render_pbrt(&format!(
+        "Texture \"checks\" \"spectrum\" \"checkerboard\" \"float uscale\" [ 2 ] \"float vscale\" [ 2 ] \"rgb tex1\" [ 0.9 0.9 0.9 ] \"rgb tex2\" [ 0.1 0.1 0.8 ]\nMaterial \"diffuse\" \"texture reflectance\" \"checks\"\n{quad}"
+    ));
+    // Four squares: (u, v) in [0, 0.5)^2 is tex1 (even), its neighbours tex2. The quad's
+    // u runs with world +x (right), v with +y (up).
+    let lower_left = px(&img, 32 - 10, 24 + 8);
+    let lower_right = px(&img, 32 + 10, 24 + 8);
+    assert!(
+        lower_left[0] > 0.8 && lower_right[2] > 3.0 * lower_right[0],
+        "{lower_left:?} {lower_right:?}"
+    );
+    // An image map: a 2x1 EXR, red on the left, green on the right.
+    let dir = tempfile::tempdir().unwrap();
+    exr::prelude::write_rgb_file(dir.path().join("t.exr"), 2, 1, |x, _| {
+        if x == 0 {
+            (0.8f32, 0.0f32, 0.0f32)
+        } else {
+            (0.0, 0.8, 0.0)
+        }
+    })
+    .unwrap();
+    let p = write(dir.path(), "i.pbrt", &format!("{HEAD}Texture \"img\" \"spectrum\" \"imagemap\" \"string filename\" \"t.exr\"\nMaterial \"diffuse\" \"texture reflectance\" \"img\"\n{quad}"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = read_rgb(&dir.path().join("o.exr"));
+    let (l, r) = (px(&img, 32 - 10, 24), px(&img, 32 + 10, 24));
+    assert!(
+        l[0] > 0.5 && l[1] < 0.05 && r[1] > 0.5 && r[0] < 0.05,
+        "{l:?} {r:?}"
+    );
+}

@@ -103,7 +103,12 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         if depth == 0 && want_aovs {
             out.depth = hit.t;
             out.normal = sp.ns;
-            out.albedo = scene.materials[sp.info.material as usize].albedo();
+            out.albedo = match &scene.materials[sp.info.material as usize] {
+                crate::material::Material::TexturedDiffuse { texture } => {
+                    scene.textures[*texture as usize].eval(geom.uv(&ray, &hit))
+                }
+                m => m.albedo(),
+            };
         }
         // Light emitted by the surface hit.
         if sp.info.light != NO_LIGHT {
@@ -121,7 +126,14 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         if depth == max_depth {
             break;
         }
-        let material = &scene.materials[sp.info.material as usize];
+        let mut material = &scene.materials[sp.info.material as usize];
+        let resolved;
+        if let crate::material::Material::TexturedDiffuse { texture } = material {
+            resolved = crate::material::Material::Diffuse {
+                albedo: scene.textures[*texture as usize].eval(geom.uv(&ray, &hit)),
+            };
+            material = &resolved;
+        }
         if !material.scatters() {
             break;
         }

@@ -27,6 +27,8 @@
 //! - `scene`: the TOML scene format, mesh loading and validation.
 //! - `render`: tiles, threads, progress.
 //! - `output`: EXR and PNG writing, atomically.
+//! - `texture`: checkerboard and image textures for diffuse reflectance.
+//! - `pbrt`: reading pbrt-v4 scene files into the native scene.
 //! - `dof`: depth-of-field arithmetic (near/far limits, hyperfocal distance).
 //! - `math`: portable transcendental functions and robust ray offsets.
 
@@ -44,6 +46,7 @@ pub mod pbrt;
 pub mod render;
 pub mod sampling;
 pub mod scene;
+pub mod texture;
 
 pub use film::{Film, PixelSums};
 pub use render::{render, render_region, Region, RenderOptions, RenderStats};

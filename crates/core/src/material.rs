@@ -31,6 +31,11 @@ pub enum Material {
         tint: Vec3A,
     },
     Emissive,
+    /// Diffuse with its reflectance from `Scene::textures[texture]` at the hit's (u, v);
+    /// the integrator resolves it to `Diffuse` at each hit before shading.
+    TexturedDiffuse {
+        texture: u32,
+    },
 }
 
 pub struct BsdfSample {
@@ -53,6 +58,7 @@ impl Material {
             Material::Conductor { alpha, .. } => *alpha < SPECULAR_ALPHA,
             Material::Dielectric { .. } => true,
             Material::Emissive => true,
+            Material::TexturedDiffuse { .. } => false,
         }
     }
 
@@ -71,6 +77,7 @@ impl Material {
             },
             Material::Dielectric { tint, .. } => *tint,
             Material::Emissive => Vec3A::ZERO,
+            Material::TexturedDiffuse { .. } => Vec3A::splat(0.5),
         }
     }
 
@@ -108,7 +115,9 @@ impl Material {
                 let pdf = ggx_g1(wo, *alpha) * d / (4.0 * wo.z);
                 (val, pdf)
             }
-            Material::Dielectric { .. } | Material::Emissive => (Vec3A::ZERO, 0.0),
+            Material::Dielectric { .. } | Material::Emissive | Material::TexturedDiffuse { .. } => {
+                (Vec3A::ZERO, 0.0)
+            }
         }
     }
 
@@ -197,7 +206,7 @@ impl Material {
                     })
                 }
             }
-            Material::Emissive => None,
+            Material::Emissive | Material::TexturedDiffuse { .. } => None,
         }
     }
 }

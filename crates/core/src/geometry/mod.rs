@@ -74,6 +74,9 @@ pub struct Geometry {
     /// Vertex normals per triangle, or empty when no mesh has normals; `None` entries use
     /// the geometric normal.
     pub tri_normals: Vec<Option<[Vec3A; 3]>>,
+    /// Texture coordinates per triangle, or empty when no shape has any; triangles of
+    /// meshes without them get pbrt-v4's (0,0), (1,0), (1,1).
+    pub tri_uvs: Vec<[glam::Vec2; 3]>,
     pub bvh: Bvh,
 }
 
@@ -113,6 +116,27 @@ impl Geometry {
     pub fn occluded(&self, ray: &Ray, t_max: f32) -> bool {
         self.bvh
             .occluded(ray, t_max, &self.spheres, &self.triangles)
+    }
+
+    /// Surface (u, v) at a hit, for textures. Spheres use pbrt-v4's parameterisation about
+    /// the world z axis: u = phi / 2 pi, v = 1 - theta / pi.
+    pub fn uv(&self, ray: &Ray, hit: &Hit) -> glam::Vec2 {
+        if hit.prim & SPHERE_BIT != 0 {
+            let s = &self.spheres[(hit.prim & !SPHERE_BIT) as usize];
+            let d = (ray.o + ray.d * hit.t - s.center).normalize_or(Vec3A::Z);
+            let phi = crate::math::atan2(d.y, d.x);
+            let u = (phi / (2.0 * crate::math::PI)).rem_euclid(1.0);
+            let v = 1.0 - crate::math::acos(d.z) / crate::math::PI;
+            glam::Vec2::new(u, v)
+        } else {
+            let uv = self.tri_uvs.get(hit.prim as usize).copied().unwrap_or([
+                glam::Vec2::ZERO,
+                glam::Vec2::X,
+                glam::Vec2::ONE,
+            ]);
+            let b0 = 1.0 - hit.b1 - hit.b2;
+            uv[0] * b0 + uv[1] * hit.b1 + uv[2] * hit.b2
+        }
     }
 
     /// Reconstructs the surface at a hit.

@@ -75,6 +75,10 @@ struct Importer<'a> {
     integrator: Option<(String, ParamSet, usize)>,
     filter: Option<(String, ParamSet)>,
     objects: HashMap<String, ObjectDef>,
+    /// pbrt texture name to native texture key.
+    textures: HashMap<String, String>,
+    texture_descs: BTreeMap<String, TextureDesc>,
+    const_textures: HashMap<String, [f64; 3]>,
     current_object: Option<(String, Vec<ShapeDesc>)>,
     in_world: bool,
     anon: usize,
@@ -109,14 +113,22 @@ pub fn import(path: &Path, read: &ReadFile, strict: bool) -> Result<PbrtImport, 
         integrator: None,
         filter: None,
         objects: HashMap::new(),
+        textures: HashMap::new(),
+        texture_descs: BTreeMap::new(),
+        const_textures: HashMap::new(),
         current_object: None,
         in_world: false,
         anon: 0,
         depth: 0,
     };
     // pbrt-v4's default material: diffuse, reflectance 0.5.
-    im.materials
-        .insert("default".into(), MaterialDesc::Diffuse { albedo: [0.5; 3] });
+    im.materials.insert(
+        "default".into(),
+        MaterialDesc::Diffuse {
+            albedo: Some([0.5; 3]),
+            texture: None,
+        },
+    );
     im.gs.material = "default".into();
     let bytes = (im.read)(path).map_err(|source| SceneError::Io {
         path: path.to_path_buf(),
@@ -454,10 +466,10 @@ impl Importer<'_> {
             }
             "Texture" => {
                 let name = Self::string_arg(path, toks, i, dir, line)?;
-                let _ = Self::string_arg(path, toks, i, dir, line)?;
+                let ty = Self::string_arg(path, toks, i, dir, line)?;
                 let class = Self::string_arg(path, toks, i, dir, line)?;
-                let _ = params::parse(path, toks, i)?;
-                self.warn(path, line, format!("Texture \"{name}\" (\"{class}\") is not supported; materials that use it get a constant 0.5"))?;
+                let ps = params::parse(path, toks, i)?;
+                self.texture(path, &name, &ty, &class, &ps, line)?;
             }
             "Attribute" => {
                 let _ = Self::string_arg(path, toks, i, dir, line)?;
@@ -594,6 +606,7 @@ impl Importer<'_> {
         }))
     }
 
+    /// A reflectance: a colour, or the native texture a pbrt texture became.
     fn reflectance(
         &mut self,
         path: &Path,
@@ -601,20 +614,123 @@ impl Importer<'_> {
         name: &str,
         default: [f64; 3],
         line: usize,
-    ) -> Result<[f64; 3], SceneError> {
+    ) -> Result<(Option<[f64; 3]>, Option<String>), SceneError> {
         if ps.is_texture(name) {
-            let _ = ps.string(name);
+            let tex = ps.string(name)?.unwrap_or_default();
+            if let Some(key) = self.textures.get(&tex) {
+                return Ok((None, Some(key.clone())));
+            }
+            if let Some(c) = self.const_textures.get(&tex) {
+                return Ok((Some(*c), None));
+            }
             self.warn(
                 path,
                 ps.line_of(name).unwrap_or(line),
-                format!("texture for \"{name}\" is not supported; using 0.5"),
+                format!("no supported texture named \"{tex}\" for \"{name}\"; using 0.5"),
             )?;
-            return Ok([0.5; 3]);
+            return Ok((Some([0.5; 3]), None));
         }
-        Ok(match ps.colour(name, false)? {
-            Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c.map(|v| v.clamp(0.0, 1.0)),
-            None => default,
-        })
+        Ok((
+            Some(match ps.colour(name, false)? {
+                Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c.map(|v| v.clamp(0.0, 1.0)),
+                None => default,
+            }),
+            None,
+        ))
+    }
+
+    /// `Texture "name" "spectrum" "checkerboard" | "imagemap" | "constant"`.
+    fn texture(
+        &mut self,
+        path: &Path,
+        name: &str,
+        ty: &str,
+        class: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<(), SceneError> {
+        if ty == "float" {
+            for p in &ps.params {
+                p.used.set(true);
+            }
+            return self.warn(
+                path,
+                line,
+                format!("float Texture \"{name}\" is not supported (only reflectance textures)"),
+            );
+        }
+        let mapping = ps.string("mapping")?.unwrap_or_else(|| "uv".into());
+        if mapping != "uv" {
+            self.warn(
+                path,
+                line,
+                format!("Texture \"{name}\": mapping \"{mapping}\" is read as \"uv\""),
+            )?;
+        }
+        let (su, sv, du, dv) = (
+            ps.float("uscale", 1.0)?,
+            ps.float("vscale", 1.0)?,
+            ps.float("udelta", 0.0)?,
+            ps.float("vdelta", 0.0)?,
+        );
+        let desc = match class {
+            "checkerboard" => {
+                if ps.int("dimension", 2)? != 2 {
+                    self.warn(path, line, "checkerboard \"dimension\" 3 is read as 2")?;
+                }
+                let (t1, _) = self.reflectance(path, ps, "tex1", [1.0; 3], line)?;
+                let (t2, _) = self.reflectance(path, ps, "tex2", [0.0; 3], line)?;
+                TextureDesc::Checkerboard {
+                    tex1: t1.unwrap_or([0.5; 3]),
+                    tex2: t2.unwrap_or([0.5; 3]),
+                    uscale: su,
+                    vscale: sv,
+                    udelta: du,
+                    vdelta: dv,
+                }
+            }
+            "imagemap" => {
+                let f = ps.string("filename")?.ok_or_else(|| {
+                    err(
+                        path,
+                        line,
+                        format!("Texture \"{name}\": imagemap needs \"string filename\""),
+                    )
+                })?;
+                let scale = ps.float("scale", 1.0)?;
+                if ps.bool("invert", false)? {
+                    self.warn(path, line, "imagemap \"invert\" is not supported")?;
+                }
+                let _ = ps.string("filter");
+                let _ = ps.string("wrap");
+                let _ = ps.string("encoding");
+                TextureDesc::Image {
+                    file: f,
+                    scale,
+                    uscale: su,
+                    vscale: sv,
+                    udelta: du,
+                    vdelta: dv,
+                }
+            }
+            "constant" => {
+                let (c, _) = self.reflectance(path, ps, "value", [1.0; 3], line)?;
+                self.const_textures
+                    .insert(name.to_string(), c.unwrap_or([1.0; 3]));
+                return self.report_unused(path, &format!("Texture \"{name}\""), ps);
+            }
+            other => {
+                for p in &ps.params {
+                    p.used.set(true);
+                }
+                return self.warn(path, line, format!("Texture class \"{other}\" is not supported; materials that use \"{name}\" get 0.5"));
+            }
+        };
+        self.report_unused(path, &format!("Texture \"{name}\""), ps)?;
+        let key = format!("tex:{name}");
+        self.texture_descs.insert(key.clone(), desc);
+        self.textures.insert(name.to_string(), key);
+        Ok(())
     }
 
     fn material(
@@ -633,16 +749,19 @@ impl Importer<'_> {
             Ok(((to_alpha(u) + to_alpha(v)) * 0.5, (u - v).abs() > 1e-9))
         };
         Ok(match ty {
-            "diffuse" => MaterialDesc::Diffuse {
-                albedo: self.reflectance(path, ps, "reflectance", [0.5; 3], line)?,
-            },
+            "diffuse" => {
+                let (albedo, texture) =
+                    self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
+                MaterialDesc::Diffuse { albedo, texture }
+            }
             "coateddiffuse" => {
-                let albedo = self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
+                let (albedo, texture) =
+                    self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
                 let _ = ps.float("roughness", 0.0);
                 let _ = ps.float("thickness", 0.01);
                 let _ = ps.float("eta", 1.5);
                 self.warn(path, line, "coateddiffuse is approximated as diffuse with its reflectance (the varnish layer's gloss is dropped)")?;
-                MaterialDesc::Diffuse { albedo }
+                MaterialDesc::Diffuse { albedo, texture }
             }
             "conductor" => {
                 let (alpha, aniso) = roughness_alpha(ps)?;
@@ -718,7 +837,10 @@ impl Importer<'_> {
                 for p in &ps.params {
                     p.used.set(true);
                 }
-                MaterialDesc::Diffuse { albedo: [0.5; 3] }
+                MaterialDesc::Diffuse {
+                    albedo: Some([0.5; 3]),
+                    texture: None,
+                }
             }
         })
     }
@@ -861,53 +983,57 @@ impl Importer<'_> {
         };
         let swaps = ctm.determinant() < 0.0;
         let flip = self.gs.reverse_orientation ^ swaps;
-        let mesh =
-            |pos: Vec<DVec3>, idx: Vec<[u32; 3]>, normals: Option<Vec<DVec3>>| -> ShapeDesc {
-                let nxf = ctm.inverse().transpose();
-                let positions: Vec<V3> = pos
-                    .iter()
-                    .map(|&p| ctm.transform_point3(p).to_array())
-                    .collect();
-                let normals: Option<Vec<V3>> = normals.map(|ns| {
-                    ns.iter()
-                        .map(|&n| nxf.transform_vector3(n).normalize_or_zero().to_array())
-                        .collect()
-                });
-                // Orient each triangle as pbrt-v4 orients its normal: towards the shading
-                // normals when the mesh has them, else flipped by ReverseOrientation and by a
-                // transform that swaps handedness.
-                let indices: Vec<[u32; 3]> = idx
-                    .into_iter()
-                    .map(|t| {
-                        let p = t.map(|k| DVec3::from_array(positions[k as usize]));
-                        let ng = (p[1] - p[0]).cross(p[2] - p[0]);
-                        let want_flip = match &normals {
-                            Some(ns) => {
-                                let n: DVec3 =
-                                    t.iter().map(|&k| DVec3::from_array(ns[k as usize])).sum();
-                                ng.dot(n) < 0.0
-                            }
-                            None => flip,
-                        };
-                        if want_flip {
-                            [t[0], t[2], t[1]]
-                        } else {
-                            t
+        let mesh = |pos: Vec<DVec3>,
+                    idx: Vec<[u32; 3]>,
+                    normals: Option<Vec<DVec3>>,
+                    uvs: Option<Vec<[f64; 2]>>|
+         -> ShapeDesc {
+            let nxf = ctm.inverse().transpose();
+            let positions: Vec<V3> = pos
+                .iter()
+                .map(|&p| ctm.transform_point3(p).to_array())
+                .collect();
+            let normals: Option<Vec<V3>> = normals.map(|ns| {
+                ns.iter()
+                    .map(|&n| nxf.transform_vector3(n).normalize_or_zero().to_array())
+                    .collect()
+            });
+            // Orient each triangle as pbrt-v4 orients its normal: towards the shading
+            // normals when the mesh has them, else flipped by ReverseOrientation and by a
+            // transform that swaps handedness.
+            let indices: Vec<[u32; 3]> = idx
+                .into_iter()
+                .map(|t| {
+                    let p = t.map(|k| DVec3::from_array(positions[k as usize]));
+                    let ng = (p[1] - p[0]).cross(p[2] - p[0]);
+                    let want_flip = match &normals {
+                        Some(ns) => {
+                            let n: DVec3 =
+                                t.iter().map(|&k| DVec3::from_array(ns[k as usize])).sum();
+                            ng.dot(n) < 0.0
                         }
-                    })
-                    .collect();
-                ShapeDesc::TriangleMesh {
-                    positions,
-                    indices,
-                    normals,
-                    material: material.clone(),
-                    emission,
-                    emission_two_sided: two_sided,
-                    scale: None,
-                    rotate: None,
-                    translate: None,
-                }
-            };
+                        None => flip,
+                    };
+                    if want_flip {
+                        [t[0], t[2], t[1]]
+                    } else {
+                        t
+                    }
+                })
+                .collect();
+            ShapeDesc::TriangleMesh {
+                positions,
+                uvs,
+                indices,
+                normals,
+                material: material.clone(),
+                emission,
+                emission_two_sided: two_sided,
+                scale: None,
+                rotate: None,
+                translate: None,
+            }
+        };
         let check_indices =
             |idx: &[i64], n: usize, line: usize| -> Result<Vec<[u32; 3]>, SceneError> {
                 if !idx.len().is_multiple_of(3) {
@@ -968,10 +1094,16 @@ impl Importer<'_> {
                     Some(n) => Some(n.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()),
                     None => None,
                 };
-                let _ = ps.floats("uv", &["point2"], 2);
+                let uvs = match ps.floats("uv", &["point2"], 2)? {
+                    Some(uv) if uv.len() / 2 == n_verts => Some(uv.chunks(2).map(|c| [c[0], c[1]]).collect()),
+                    Some(uv) => {
+                        return Err(err(path, ps.line_of("uv").unwrap_or(line), format!("\"point2 uv\" has {} values for {n_verts} vertices", uv.len() / 2)))
+                    }
+                    None => None,
+                };
                 let _ = ps.floats("S", &["vector3", "vector"], 3);
                 let _ = ps.ints("faceIndices");
-                vec![mesh(p.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect(), idx, normals)]
+                vec![mesh(p.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect(), idx, normals, uvs)]
             }
             "bilinearmesh" => {
                 let p = ps.floats("P", &["point3", "point"], 3)?.ok_or_else(|| err(path, line, "bilinearmesh needs \"point3 P\""))?;
@@ -987,9 +1119,9 @@ impl Importer<'_> {
                 // Patch vertices are p00, p10, p01, p11: two triangles each.
                 let tris: Vec<[u32; 3]> = quads.chunks(4).flat_map(|q| [[q[0] as u32, q[1] as u32, q[3] as u32], [q[0] as u32, q[3] as u32, q[2] as u32]]).collect();
                 let normals = ps.floats("N", &["normal", "normal3"], 3)?.map(|n| n.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect::<Vec<_>>()).filter(|n: &Vec<DVec3>| n.len() == n_verts);
-                let _ = ps.floats("uv", &["point2"], 2);
+                let uvs = ps.floats("uv", &["point2"], 2)?.filter(|uv| uv.len() / 2 == n_verts).map(|uv| uv.chunks(2).map(|c| [c[0], c[1]]).collect());
                 self.warn(path, line, "bilinearmesh: each patch is rendered as two triangles")?;
-                vec![mesh(p.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect(), tris, normals)]
+                vec![mesh(p.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect(), tris, normals, uvs)]
             }
             "disk" => {
                 let r = ps.float("radius", 1.0)?;
@@ -1008,7 +1140,7 @@ impl Importer<'_> {
                 }
                 let tris: Vec<[u32; 3]> = (0..N).map(|k| [0, 1 + k as u32, 1 + ((k + 1) % N) as u32]).collect();
                 // The fan winds counter-clockwise about +z: its normal is +z, pbrt's disk normal.
-                vec![mesh(pos, tris, None)]
+                vec![mesh(pos, tris, None, None)]
             }
             "plymesh" => {
                 let f = ps.string("filename")?.ok_or_else(|| err(path, line, "plymesh needs \"string filename\""))?;
@@ -1020,7 +1152,7 @@ impl Importer<'_> {
                     self.warn(path, line, "plymesh displacement is not supported")?;
                 }
                 let _ = ps.float("edgelength", 1.0);
-                vec![mesh(m.positions, m.indices, m.normals)]
+                vec![mesh(m.positions, m.indices, m.normals, m.uvs)]
             }
             other => return Err(err(path, line, format!("unknown shape \"{other}\" (supported: sphere, trianglemesh, plymesh, bilinearmesh, disk)"))),
         })
@@ -1262,6 +1394,7 @@ impl Importer<'_> {
             materials: std::mem::take(&mut self.materials),
             shapes: std::mem::take(&mut self.shapes),
             lights: std::mem::take(&mut self.lights),
+            textures: std::mem::take(&mut self.texture_descs),
         })
     }
 }
@@ -1273,6 +1406,7 @@ fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
         ShapeDesc::TriangleMesh {
             positions,
             indices,
+            uvs,
             normals,
             material,
             emission,
@@ -1282,6 +1416,7 @@ fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
             let nxf = xf.inverse().transpose();
             let swap = xf.determinant() < 0.0 && normals.is_none();
             ShapeDesc::TriangleMesh {
+                uvs: uvs.clone(),
                 positions: positions.iter().map(tp).collect(),
                 indices: if swap {
                     indices.iter().map(|t| [t[0], t[2], t[1]]).collect()

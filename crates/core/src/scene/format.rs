@@ -20,6 +20,39 @@ pub struct SceneFile {
     pub shapes: Vec<ShapeDesc>,
     #[serde(default)]
     pub lights: Vec<LightDesc>,
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub textures: std::collections::BTreeMap<String, TextureDesc>,
+}
+
+/// A texture for diffuse reflectance (see `docs/scene-format.md`).
+#[derive(Debug, Deserialize, Serialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum TextureDesc {
+    Checkerboard {
+        tex1: V3,
+        tex2: V3,
+        #[serde(default = "one")]
+        uscale: f64,
+        #[serde(default = "one")]
+        vscale: f64,
+        #[serde(default)]
+        udelta: f64,
+        #[serde(default)]
+        vdelta: f64,
+    },
+    Image {
+        file: String,
+        #[serde(default = "one")]
+        scale: f64,
+        #[serde(default = "one")]
+        uscale: f64,
+        #[serde(default = "one")]
+        vscale: f64,
+        #[serde(default)]
+        udelta: f64,
+        #[serde(default)]
+        vdelta: f64,
+    },
 }
 
 pub type V3 = [f64; 3];
@@ -231,7 +264,11 @@ pub struct EnvironmentDesc {
 #[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum MaterialDesc {
     Diffuse {
-        albedo: V3,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        albedo: Option<V3>,
+        /// A texture name instead of `albedo`.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        texture: Option<String>,
     },
     Conductor {
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -331,6 +368,8 @@ pub enum ShapeDesc {
     TriangleMesh {
         positions: Vec<V3>,
         indices: Vec<[u32; 3]>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        uvs: Option<Vec<[f64; 2]>>,
         #[serde(skip_serializing_if = "Option::is_none")]
         normals: Option<Vec<V3>>,
         material: String,

@@ -10,6 +10,8 @@ use std::path::Path;
 pub struct MeshData {
     pub positions: Vec<DVec3>,
     pub normals: Option<Vec<DVec3>>,
+    /// Texture coordinates per vertex, when the file has them.
+    pub uvs: Option<Vec<[f64; 2]>>,
     pub indices: Vec<[u32; 3]>,
 }
 
@@ -95,6 +97,8 @@ fn load_obj(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
     let mut out = MeshData::default();
     let mut all_normals = true;
     let mut normals = Vec::new();
+    let mut all_uvs = true;
+    let mut uvs = Vec::new();
     for m in &models {
         let mesh = &m.mesh;
         let base = out.positions.len() as u32;
@@ -115,6 +119,15 @@ fn load_obj(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
         } else {
             all_normals = false;
         }
+        if !mesh.texcoords.is_empty() && mesh.texcoords.len() / 2 == mesh.positions.len() / 3 {
+            uvs.extend(
+                mesh.texcoords
+                    .chunks_exact(2)
+                    .map(|t| [t[0] as f64, t[1] as f64]),
+            );
+        } else {
+            all_uvs = false;
+        }
         if mesh.indices.len() % 3 != 0 {
             return Err(mesh_err(path, None, "malformed OBJ: a face is incomplete"));
         }
@@ -126,6 +139,9 @@ fn load_obj(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
     }
     if all_normals && !normals.is_empty() {
         out.normals = Some(normals);
+    }
+    if all_uvs && !uvs.is_empty() {
+        out.uvs = Some(uvs);
     }
     Ok(out)
 }
@@ -404,12 +420,22 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
     let mut out = MeshData::default();
     let mut normals: Vec<DVec3> = Vec::new();
     let mut has_normals = false;
+    let mut uvs: Vec<[f64; 2]> = Vec::new();
     for el in &elements {
         let is_vertex = el.name == "vertex";
         let is_face = el.name == "face";
         let idx = |n: &str| el.props.iter().position(|p| p.name == n);
         let (ix, iy, iz) = (idx("x"), idx("y"), idx("z"));
         let (inx, iny, inz) = (idx("nx"), idx("ny"), idx("nz"));
+        let iu = idx("u")
+            .or(idx("s"))
+            .or(idx("texture_u"))
+            .or(idx("texture_s"));
+        let iv = idx("v")
+            .or(idx("t"))
+            .or(idx("texture_v"))
+            .or(idx("texture_t"));
+        let has_uv = is_vertex && iu.is_some() && iv.is_some();
         if is_vertex {
             if ix.is_none() || iy.is_none() || iz.is_none() {
                 return Err(mesh_err(
@@ -469,6 +495,9 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
                     vals[iy.unwrap_or(0)],
                     vals[iz.unwrap_or(0)],
                 ));
+                if has_uv {
+                    uvs.push([vals[iu.unwrap_or(0)], vals[iv.unwrap_or(0)]]);
+                }
                 if has_normals {
                     normals.push(DVec3::new(
                         vals[inx.unwrap_or(0)],
@@ -481,6 +510,9 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
     }
     if has_normals {
         out.normals = Some(normals);
+    }
+    if !uvs.is_empty() && uvs.len() == out.positions.len() {
+        out.uvs = Some(uvs);
     }
     Ok(out)
 }

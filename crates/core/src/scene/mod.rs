@@ -63,6 +63,8 @@ pub struct Scene {
     pub hash: [u8; 32],
     /// Output file named by the scene, relative paths resolved against the scene's folder.
     pub output: Option<PathBuf>,
+    /// Textures that `Material::TexturedDiffuse` refers to.
+    pub textures: Vec<crate::texture::Texture>,
 }
 
 impl Scene {
@@ -562,6 +564,77 @@ impl Builder<'_> {
         };
 
         // --- materials
+        // --- textures
+        let mut textures = Vec::new();
+        let mut texture_names = std::collections::BTreeMap::new();
+        for (name, t) in &file.textures {
+            let at = |f: &'static str| -> Vec<Seg> {
+                vec![Seg::from("textures"), Seg::Key(name.clone()), Seg::from(f)]
+            };
+            let mapping = |b: &Self,
+                           su: f64,
+                           sv: f64,
+                           du: f64,
+                           dv: f64|
+             -> Result<crate::texture::UvMapping, SceneError> {
+                Ok(crate::texture::UvMapping {
+                    su: b.finite(&at("uscale"), su)? as f32,
+                    sv: b.finite(&at("vscale"), sv)? as f32,
+                    du: b.finite(&at("udelta"), du)? as f32,
+                    dv: b.finite(&at("vdelta"), dv)? as f32,
+                })
+            };
+            let tex = match t {
+                TextureDesc::Checkerboard {
+                    tex1,
+                    tex2,
+                    uscale,
+                    vscale,
+                    udelta,
+                    vdelta,
+                } => crate::texture::Texture::Checkerboard {
+                    even: self.colour(&at("tex1"), *tex1, Some(1.0))?,
+                    odd: self.colour(&at("tex2"), *tex2, Some(1.0))?,
+                    mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
+                },
+                TextureDesc::Image {
+                    file: f,
+                    scale,
+                    uscale,
+                    vscale,
+                    udelta,
+                    vdelta,
+                } => {
+                    let bytes = self.read_file(&at("file"), f, "texture")?;
+                    let (w, h, px) =
+                        crate::texture::decode_image(f, &bytes).map_err(|message| {
+                            SceneError::Image {
+                                path: self.base.join(f),
+                                message,
+                            }
+                        })?;
+                    if w == 0 || h == 0 {
+                        return Err(SceneError::Image {
+                            path: self.base.join(f),
+                            message: "the image is empty".into(),
+                        });
+                    }
+                    let sc = self.finite(&at("scale"), *scale)?;
+                    if sc < 0.0 {
+                        return Err(self.invalid(&at("scale"), "must be >= 0"));
+                    }
+                    crate::texture::Texture::Image {
+                        width: w,
+                        height: h,
+                        pixels: px,
+                        scale: sc as f32,
+                        mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
+                    }
+                }
+            };
+            texture_names.insert(name.clone(), textures.len() as u32);
+            textures.push(tex);
+        }
         let mut materials = Vec::new();
         let mut names = std::collections::BTreeMap::new();
         let mut emission: Vec<Option<(Vec3A, bool)>> = Vec::new();
@@ -570,12 +643,43 @@ impl Builder<'_> {
                 vec![Seg::from("materials"), Seg::Key(name.clone()), Seg::from(f)]
             };
             let (mat, emit) = match m {
-                MaterialDesc::Diffuse { albedo } => (
-                    Material::Diffuse {
-                        albedo: self.colour(&base("albedo"), *albedo, Some(1.0))?,
+                MaterialDesc::Diffuse { albedo, texture } => match (albedo, texture) {
+                    (Some(a), None) => (
+                        Material::Diffuse {
+                            albedo: self.colour(&base("albedo"), *a, Some(1.0))?,
+                        },
+                        None,
+                    ),
+                    (None, Some(t)) => match texture_names.get(t) {
+                        Some(&k) => (Material::TexturedDiffuse { texture: k }, None),
+                        None => {
+                            let known: Vec<&str> =
+                                texture_names.keys().map(|s| s.as_str()).collect();
+                            return Err(self.invalid(
+                                &base("texture"),
+                                format!(
+                                    "no texture named `{t}` (defined: {})",
+                                    if known.is_empty() {
+                                        "none".into()
+                                    } else {
+                                        known.join(", ")
+                                    }
+                                ),
+                            ));
+                        }
                     },
-                    None,
-                ),
+                    (Some(_), Some(_)) => {
+                        return Err(
+                            self.invalid(&base("texture"), "give albedo or texture, not both")
+                        )
+                    }
+                    (None, None) => {
+                        return Err(self.invalid(
+                            &base("albedo"),
+                            "a diffuse material needs albedo = [r, g, b] or texture = \"name\"",
+                        ))
+                    }
+                },
                 MaterialDesc::Conductor {
                     albedo,
                     eta,
@@ -652,6 +756,7 @@ impl Builder<'_> {
         let mut geom = Geometry::default();
         let mut lights = Vec::new();
         let mut any_normals = false;
+        let mut any_uv = false;
         for (i, shape) in file.shapes.iter().enumerate() {
             let at = |f: &'static str| -> Vec<Seg> {
                 vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)]
@@ -748,7 +853,15 @@ impl Builder<'_> {
                     let v = self.vec3(&at("edge_v"), *edge_v)?;
                     let c = [o, o + u, o + u + v, o + v].map(|p| rel(xf.transform_point3(p)));
                     for t in [[c[0], c[1], c[2]], [c[0], c[2], c[3]]] {
-                        push_triangle(&mut geom, &mut lights, Triangle { p: t }, None, mid, emit);
+                        push_triangle(
+                            &mut geom,
+                            &mut lights,
+                            Triangle { p: t },
+                            None,
+                            None,
+                            mid,
+                            emit,
+                        );
                     }
                 }
                 ShapeDesc::Triangle {
@@ -763,7 +876,15 @@ impl Builder<'_> {
                     for (k, v) in vertices.iter().enumerate() {
                         t[k] = rel(xf.transform_point3(self.vec3(&at("vertices"), *v)?));
                     }
-                    push_triangle(&mut geom, &mut lights, Triangle { p: t }, None, mid, emit);
+                    push_triangle(
+                        &mut geom,
+                        &mut lights,
+                        Triangle { p: t },
+                        None,
+                        None,
+                        mid,
+                        emit,
+                    );
                 }
                 ShapeDesc::Mesh {
                     file: mesh_file,
@@ -793,17 +914,28 @@ impl Builder<'_> {
                         None
                     };
                     any_normals |= normals.is_some();
+                    if mesh.uvs.is_some() {
+                        any_uv = true;
+                    }
+                    let uv_of = |tri: &[u32; 3]| {
+                        mesh.uvs.as_ref().map(|uv| {
+                            tri.map(|k| {
+                                Vec2::new(uv[k as usize][0] as f32, uv[k as usize][1] as f32)
+                            })
+                        })
+                    };
                     for tri in &mesh.indices {
                         let t = Triangle {
                             p: tri.map(|k| pts[k as usize]),
                         };
                         let n = normals.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
-                        push_triangle(&mut geom, &mut lights, t, n, mid, emit);
+                        push_triangle(&mut geom, &mut lights, t, n, uv_of(tri), mid, emit);
                     }
                 }
                 ShapeDesc::TriangleMesh {
                     positions,
                     indices,
+                    uvs,
                     normals,
                     scale,
                     rotate,
@@ -847,18 +979,40 @@ impl Builder<'_> {
                         None => None,
                     };
                     any_normals |= ns.is_some();
+                    if let Some(uv) = uvs {
+                        if uv.len() != positions.len() {
+                            return Err(self.invalid(
+                                &at("uvs"),
+                                format!("{} uvs for {} positions", uv.len(), positions.len()),
+                            ));
+                        }
+                        if uv.iter().flatten().any(|v| !v.is_finite()) {
+                            return Err(self.invalid(&at("uvs"), "every uv must be finite"));
+                        }
+                        any_uv = true;
+                    }
+                    let uv_of = |tri: &[u32; 3]| {
+                        uvs.as_ref().map(|uv| {
+                            tri.map(|k| {
+                                Vec2::new(uv[k as usize][0] as f32, uv[k as usize][1] as f32)
+                            })
+                        })
+                    };
                     for tri in indices {
                         let t = Triangle {
                             p: tri.map(|k| pts[k as usize]),
                         };
                         let nn = ns.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
-                        push_triangle(&mut geom, &mut lights, t, nn, mid, emit);
+                        push_triangle(&mut geom, &mut lights, t, nn, uv_of(tri), mid, emit);
                     }
                 }
             }
         }
         if !any_normals {
             geom.tri_normals.clear();
+        }
+        if !any_uv {
+            geom.tri_uvs.clear();
         }
         for (i, l) in file.lights.iter().enumerate() {
             match l {
@@ -1068,6 +1222,7 @@ impl Builder<'_> {
             eye_world: eye,
             hash,
             output,
+            textures,
         })
     }
 
@@ -1110,12 +1265,15 @@ fn push_triangle(
     lights: &mut Vec<Light>,
     t: Triangle,
     normals: Option<[Vec3A; 3]>,
+    uv: Option<[Vec2; 3]>,
     material: u32,
     emit: Option<(Vec3A, bool)>,
 ) {
     let idx = geom.triangles.len() as u32;
     geom.triangles.push(t);
     geom.tri_normals.push(normals);
+    geom.tri_uvs
+        .push(uv.unwrap_or([Vec2::ZERO, Vec2::X, Vec2::ONE]));
     let light = match emit {
         Some((radiance, two_sided)) if t.area() > 0.0 => {
             lights.push(Light::Triangle {
