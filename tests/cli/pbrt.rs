@@ -597,3 +597,38 @@ fn checkerboard_and_image_textures_colour_the_reflectance() {
         "{l:?} {r:?}"
     );
 }
+
+#[test]
+fn cropwindow_renders_the_same_pixels_as_the_full_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let body = "Shape \"sphere\" \"float radius\" [ 0.8 ]\n";
+    let full = write(dir.path(), "f.pbrt", &format!("{HEAD}{body}"));
+    let crop = write(
+        dir.path(),
+        "c.pbrt",
+        &format!(
+            "{}{body}",
+            HEAD.replace(
+                "\"integer yresolution\" [ 48 ]",
+                "\"integer yresolution\" [ 48 ] \"float cropwindow\" [ 0.25 0.75 0.5 1 ]"
+            )
+        ),
+    );
+    for (p, o) in [(&full, "f.exr"), (&crop, "c.exr")] {
+        let r = run(&["render", p.to_str().unwrap(), "-o", o], dir.path());
+        assert!(r.status.success(), "{}", stderr(&r));
+    }
+    let f = read_rgb(&dir.path().join("f.exr"));
+    let c = read_rgb(&dir.path().join("c.exr"));
+    // pbrt-v4's rounding: x from ceil(64 * 0.25) = 16 to 48, y from 24 to 48.
+    assert_eq!(c.len(), 32 * 24);
+    for y in 0..24 {
+        for x in 0..32 {
+            assert_eq!(
+                c[y * 32 + x],
+                f[(y + 24) * 64 + x + 16],
+                "pixel ({x}, {y}) of the crop"
+            );
+        }
+    }
+}

@@ -120,8 +120,15 @@ pub fn render(
             threads: opts.threads,
             message: e.to_string(),
         })?;
-    let regions = tiles(set.width, set.height, opts.tile, opts.s0, opts.s1);
-    let frame = Mutex::new(Film::new(0, 0, set.width, set.height, set.aovs));
+    // A crop window renders its pixels with their full-frame addresses, so they are the
+    // same bits as in a full render.
+    let (cx, cy, cw, ch) = set.crop.unwrap_or((0, 0, set.width, set.height));
+    let mut regions = tiles(cw, ch, opts.tile, opts.s0, opts.s1);
+    for r in &mut regions {
+        r.x0 += cx;
+        r.y0 += cy;
+    }
+    let frame = Mutex::new(Film::new(cx, cy, cw, ch, set.aovs));
     let stats = Mutex::new(RenderStats::default());
     pool.install(|| {
         regions.par_iter().for_each(|r| {

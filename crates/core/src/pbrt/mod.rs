@@ -1179,15 +1179,11 @@ impl Importer<'_> {
             let p = Path::new(&f);
             p.with_extension("exr").to_string_lossy().to_string()
         });
-        if let Some(c) = film.floats("cropwindow", &["float"], 4)? {
-            if c != [0.0, 1.0, 0.0, 1.0] {
-                self.warn(
-                    &film.file,
-                    film.line_of("cropwindow").unwrap_or(1),
-                    "Film \"cropwindow\" is not supported; the whole frame is rendered",
-                )?;
-            }
-        }
+        let crop_window = match film.floats("cropwindow", &["float"], 4)? {
+            Some(c) if c == [0.0, 1.0, 0.0, 1.0] => None,
+            Some(c) => Some([c[0], c[1], c[2], c[3]]),
+            None => None,
+        };
         for p in [
             "iso",
             "exposuretime",
@@ -1377,6 +1373,7 @@ impl Importer<'_> {
             exposure: 0.0,
             tonemap: Tonemap::Clamp,
             output,
+            crop_window,
         };
         // rackfocus's Russian roulette default differs from pbrt-v4's (which starts after
         // the first bounce); both are unbiased.

@@ -156,6 +156,10 @@ pub struct ImageDesc {
     pub tonemap: Tonemap,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub output: Option<String>,
+    /// Render only [x0, x1, y0, y1] of the frame, in fractions of the image (pbrt-v4's
+    /// `cropwindow`); pixels keep their full-frame sample addresses.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub crop_window: Option<[f64; 4]>,
 }
 
 fn default_width() -> u32 {
@@ -185,6 +189,7 @@ impl Default for ImageDesc {
             exposure: 0.0,
             tonemap: Tonemap::Clamp,
             output: None,
+            crop_window: None,
         }
     }
 }

@@ -44,6 +44,8 @@ pub struct Settings {
     pub aovs: Aovs,
     pub exposure: f32,
     pub tonemap: Tonemap,
+    /// Render only this rectangle (x0, y0, width, height) of the frame.
+    pub crop: Option<(u32, u32, u32, u32)>,
 }
 
 /// A scene ready to render.
@@ -404,6 +406,33 @@ impl Builder<'_> {
             aovs,
             exposure,
             tonemap: img.tonemap,
+            crop: match img.crop_window {
+                None => None,
+                Some(c) => {
+                    let field = p!["image", "crop_window"];
+                    if c.iter().any(|v| !v.is_finite() || *v < 0.0 || *v > 1.0)
+                        || !(c[0] < c[1] && c[2] < c[3])
+                    {
+                        return Err(self.invalid(
+                            field,
+                            format!("needs 0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1 (got {c:?})"),
+                        ));
+                    }
+                    // pbrt-v4's rounding: pixels from ceil(res * lo) to ceil(res * hi).
+                    let px = |lo: f64, hi: f64, res: u32| {
+                        (
+                            (res as f64 * lo).ceil() as u32,
+                            (res as f64 * hi).ceil() as u32,
+                        )
+                    };
+                    let (x0, x1) = px(c[0], c[1], width);
+                    let (y0, y1) = px(c[2], c[3], height);
+                    if x1 <= x0 || y1 <= y0 {
+                        return Err(self.invalid(field, "covers no pixel"));
+                    }
+                    Some((x0, y0, x1 - x0, y1 - y0))
+                }
+            },
         };
 
         // --- camera frame (world, f64)
