@@ -632,3 +632,43 @@ fn cropwindow_renders_the_same_pixels_as_the_full_frame() {
         }
     }
 }
+
+#[test]
+fn scale_transform_concat_identity_and_named_coordinate_systems() {
+    // Scale 2 makes a 0.25 sphere as wide as a 0.5 one; Transform and ConcatTransform take
+    // column-major matrices (pbrt-v4); Identity resets; CoordinateSystem names a frame.
+    let img = render_pbrt(
+        "AttributeBegin\nTranslate 5 5 5\nCoordinateSystem \"off\"\nIdentity\nScale 2 2 2\nShape \"sphere\" \"float radius\" [ 0.25 ]\nAttributeEnd\n\
+         AttributeBegin\nTransform [ 1 0 0 0  0 1 0 0  0 0 1 0  1.3 0 0 1 ]\nConcatTransform [ 1 0 0 0  0 1 0 0  0 0 1 0  0 0.9 0 1 ]\nShape \"sphere\" \"float radius\" [ 0.2 ]\nAttributeEnd\n\
+         AttributeBegin\nCoordSysTransform \"off\"\nShape \"sphere\" \"float radius\" [ 0.2 ]\nAttributeEnd\n",
+    );
+    // The scaled sphere (radius 0.5 on screen) covers the centre and 5 pixels out.
+    assert!(px(&img, 32 + 5, 24)[0] < 0.9 && px(&img, 32, 24)[0] < 0.9);
+    // The transformed sphere sits at (1.3, 0.9): right and up.
+    assert!(px(&img, 32 + 18, 24 - 12)[0] < 0.9);
+    // Nothing at (-1.3, -0.9).
+    assert_eq!(px(&img, 32 - 18, 24 + 12), [1.0, 1.0, 1.0]);
+}
+
+#[test]
+fn point_spot_and_distant_lights_from_pbrt() {
+    // A floor lit only by one light at a time, seen from above.
+    let head = "LookAt 0 5 0  0 0 0  0 0 1\nCamera \"perspective\" \"float fov\" [ 10 ]\nFilm \"rgb\" \"integer xresolution\" [ 8 ] \"integer yresolution\" [ 8 ]\nSampler \"independent\" \"integer pixelsamples\" [ 4 ]\nIntegrator \"path\" \"integer maxdepth\" [ 1 ]\nWorldBegin\nMaterial \"diffuse\" \"rgb reflectance\" [ 0.5 0.5 0.5 ]\nShape \"trianglemesh\" \"point3 P\" [ -9 0 -9  9 0 -9  9 0 9  -9 0 9 ] \"integer indices\" [ 0 2 1  0 3 2 ]\n";
+    let dir = tempfile::tempdir().unwrap();
+    let a = 0.5 / std::f32::consts::PI;
+    for (light, expect) in [
+        ("LightSource \"point\" \"rgb I\" [ 4 4 4 ] \"point3 from\" [ 0 2 0 ]", a * 4.0 / 4.0),
+        ("LightSource \"spot\" \"rgb I\" [ 4 4 4 ] \"point3 from\" [ 0 2 0 ] \"point3 to\" [ 0 0 0 ] \"float coneangle\" [ 30 ]", a * 4.0 / 4.0),
+        ("LightSource \"distant\" \"rgb L\" [ 3 3 3 ] \"point3 from\" [ 0 1 0 ] \"point3 to\" [ 0 0 0 ]", a * 3.0),
+        ("LightSource \"point\" \"blackbody I\" [ 6500 ] \"float scale\" [ 4 ] \"point3 from\" [ 0 2 0 ]", a),
+    ] {
+        let p = write(dir.path(), "l.pbrt", &format!("{head}{light}\n"));
+        let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+        assert!(o.status.success(), "{light}: {}", stderr(&o));
+        let img = read_rgb(&dir.path().join("o.exr"));
+        let c = img[4 * 8 + 4];
+        // The centre pixel is within 0.2 units of the light's foot: cos^3 > 0.99.
+        let lum = 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
+        assert!((lum / expect - 1.0).abs() < 0.02, "{light}: {c:?} vs {expect}");
+    }
+}
