@@ -38,4 +38,8 @@ sed 's/focus_distance = 1/focus_distance = 1\nlens_sampling = "uniform-radius"/'
 $rf render "$tmp/bokeh2.toml" -o "$tmp/f.exr" --png docs/images/bokeh-uniform-radius.png
 sed 's/focus_distance = 1/focus_distance = 1\nblades = 6\nblade_rotation = 15/' "$tmp/bokeh.toml" > "$tmp/bokeh3.toml"
 $rf render "$tmp/bokeh3.toml" -o "$tmp/g.exr" --png docs/images/bokeh-hexagon.png
-echo "wrote docs/images/*.png"
+
+# Run time against error on spheres-dof (README: Accuracy). The reference is cached in
+# target/rackfocus-cache.
+$rf bench error scenes/spheres-dof.toml --spp 1,4,16,64,256 --reference-spp 4096 -o docs/accuracy
+echo "wrote docs/images/*.png and docs/accuracy/"

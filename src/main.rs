@@ -25,6 +25,9 @@ enum Command {
     Diff(cmd::diff::DiffArgs),
     /// Convert a pbrt-v4 scene to the native TOML format.
     Convert(cmd::convert::ConvertArgs),
+    /// Measurements: `bench error` (run time against error).
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCommand),
 }
 
 fn main() -> ExitCode {
@@ -34,6 +37,7 @@ fn main() -> ExitCode {
         Command::Dof(a) => cmd::dof::run(a).map(|()| ExitCode::SUCCESS),
         Command::Diff(a) => cmd::diff::run(a),
         Command::Convert(a) => cmd::convert::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Bench(c) => cmd::bench::run(c).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

@@ -1,6 +1,7 @@
 //! Integration tests that run the real `rackfocus` binary, one module per surface.
 
 mod bad_input;
+mod bench;
 mod dof;
 mod pbrt;
 mod render;

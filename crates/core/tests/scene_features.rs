@@ -175,7 +175,12 @@ fn shared() -> Option<PathBuf> {
     if p.is_dir() {
         Some(p)
     } else {
-        eprintln!("skipped: {} is absent", p.display());
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
+            "skipped: {} is absent (a user's clone has no ../shared)",
+            p.display()
+        );
         None
     }
 }

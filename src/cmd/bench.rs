@@ -1,0 +1,380 @@
+//! `rackfocus bench error`: run time against error. Renders a scene at several budgets
+//! (samples per pixel or seconds) with each sampler, measures wall and CPU time and the
+//! error against a reference, and writes `results.csv`, `error-vs-time.svg` and `README.md`.
+//!
+//! The reference, when not given, is rendered once as two halves with seeds of its own
+//! (independent of the measured renders), cached by scene hash and settings; the
+//! difference of the halves estimates the reference's own noise, which the report states so
+//! nobody reads it as error.
+
+use anyhow::{bail, Context, Result};
+use rackfocus_core::film::Film;
+use rackfocus_core::output::{read_exr_file, write_atomic, write_exr};
+use rackfocus_core::sampling::SamplerKind;
+use rackfocus_core::scene::Format;
+use rackfocus_core::{load_scene_with, render, LoadOptions, Overrides, RenderOptions, Scene};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(clap::Subcommand)]
+pub enum BenchCommand {
+    /// Run time against error (RMSE, relative MSE, mean absolute error) at several budgets.
+    Error(ErrorArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ErrorArgs {
+    scene: PathBuf,
+    /// A reference image (EXR of the same size); default: render and cache one.
+    #[arg(long, value_name = "REF.exr", conflicts_with = "reference_spp")]
+    reference: Option<PathBuf>,
+    /// Samples per pixel of the rendered reference.
+    #[arg(long, default_value_t = 1024)]
+    reference_spp: u32,
+    /// Budgets in samples per pixel, comma-separated.
+    #[arg(long, value_delimiter = ',', conflicts_with = "seconds")]
+    spp: Option<Vec<u32>>,
+    /// Budgets in seconds of wall time, comma-separated (the spp is chosen from a 1-spp
+    /// timing and the actual time recorded).
+    #[arg(long, value_delimiter = ',')]
+    seconds: Option<Vec<f64>>,
+    /// Samplers to compare, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "sobol,independent")]
+    sampler: Vec<String>,
+    /// Report folder.
+    #[arg(short, long, default_value = "report")]
+    output: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long)]
+    width: Option<u32>,
+    #[arg(long)]
+    height: Option<u32>,
+    /// Where rendered references are cached.
+    #[arg(long, value_name = "DIR")]
+    cache: Option<PathBuf>,
+}
+
+pub fn run(c: BenchCommand) -> Result<()> {
+    match c {
+        BenchCommand::Error(a) => error(a),
+    }
+}
+
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage only writes the struct it is given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return 0.0;
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
+}
+
+struct Measured {
+    sampler: String,
+    spp: u32,
+    seconds: f64,
+    cpu_seconds: f64,
+    rmse: f64,
+    relmse: f64,
+    mae: f64,
+}
+
+fn render_film(scene: &Scene, spp: u32, threads: usize) -> Result<(Film, f64, f64)> {
+    let opts = RenderOptions {
+        threads,
+        tile: 16,
+        frame: 1,
+        s0: 0,
+        s1: spp as u64,
+    };
+    let cpu0 = cpu_seconds();
+    let t0 = Instant::now();
+    let (film, _) = render(scene, &opts, None, None)?;
+    Ok((film, t0.elapsed().as_secs_f64(), cpu_seconds() - cpu0))
+}
+
+/// (rmse, relative mse, mean absolute error) of interleaved RGB against a reference.
+fn errors(img: &[f32], reference: &[f32]) -> (f64, f64, f64) {
+    let n = img.len().max(1) as f64;
+    let (mut se, mut rel, mut ae) = (0.0, 0.0, 0.0);
+    for (a, r) in img.iter().zip(reference) {
+        let d = *a as f64 - *r as f64;
+        se += d * d;
+        rel += d * d / ((*r as f64) * (*r as f64) + 1e-2);
+        ae += d.abs();
+    }
+    ((se / n).sqrt(), rel / n, ae / n)
+}
+
+fn parse_sampler(s: &str) -> Result<SamplerKind> {
+    Ok(match s {
+        "sobol" => SamplerKind::Sobol,
+        "independent" => SamplerKind::Independent,
+        other => bail!("--sampler {other}: expected sobol or independent"),
+    })
+}
+
+fn error(a: ErrorArgs) -> Result<()> {
+    let ov = Overrides {
+        width: a.width,
+        height: a.height,
+        spp: None,
+        seed: a.seed,
+    };
+    let opts = LoadOptions {
+        format: None,
+        strict: false,
+    };
+    let _ = Format::Toml;
+    let (scene, warnings) = load_scene_with(&a.scene, &ov, &opts)?;
+    for w in &warnings {
+        eprintln!("{w}");
+    }
+    let samplers: Vec<(String, SamplerKind)> = a
+        .sampler
+        .iter()
+        .map(|s| parse_sampler(s).map(|k| (s.clone(), k)))
+        .collect::<Result<_>>()?;
+    if a.reference_spp == 0 {
+        bail!("--reference-spp must be at least 1");
+    }
+    let (w, h) = (scene.settings.width, scene.settings.height);
+    std::fs::create_dir_all(&a.output)
+        .with_context(|| format!("creating {}", a.output.display()))?;
+
+    // --- the reference and its noise
+    let (reference, ref_noise, ref_desc) = match &a.reference {
+        Some(p) => {
+            let (rw, rh, px) = read_exr_file(p)?;
+            if (rw as u32, rh as u32) != (w, h) {
+                bail!(
+                    "--reference {} is {rw}x{rh}; the scene renders {w}x{h}",
+                    p.display()
+                );
+            }
+            (
+                px.iter()
+                    .flat_map(|v| [v.x, v.y, v.z])
+                    .collect::<Vec<f32>>(),
+                None,
+                format!("`{}`", p.display()),
+            )
+        }
+        None => {
+            let cache = a
+                .cache
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("target/rackfocus-cache"));
+            std::fs::create_dir_all(&cache)
+                .with_context(|| format!("creating {}", cache.display()))?;
+            let key = format!(
+                "{}-{w}x{h}-{}spp-depth{}",
+                &scene.hash_hex()[..16],
+                a.reference_spp,
+                scene.settings.max_depth
+            );
+            let (r, noise) = cached_reference(&scene, &cache, &key, a.reference_spp, a.threads)?;
+            (
+                r,
+                Some(noise),
+                format!(
+                    "{} spp (two halves with their own seeds, cached as `{}`)",
+                    a.reference_spp,
+                    cache.join(format!("ref-{key}.exr")).display()
+                ),
+            )
+        }
+    };
+
+    // --- the measured renders
+    let mut rows: Vec<Measured> = Vec::new();
+    for (name, kind) in &samplers {
+        let mut s = scene.clone();
+        s.settings.sampler = *kind;
+        let budgets: Vec<u32> = match (&a.spp, &a.seconds) {
+            (Some(v), _) => v.clone(),
+            (None, Some(secs)) => {
+                let (_, t1, _) = render_film(&s, 1, a.threads)?;
+                secs.iter()
+                    .map(|&t| ((t / t1.max(1e-6)).round() as u32).max(1))
+                    .collect()
+            }
+            (None, None) => vec![1, 4, 16, 64, 256],
+        };
+        for spp in budgets {
+            if spp == 0 {
+                bail!("--spp: budgets must be at least 1");
+            }
+            let (film, seconds, cpu) = render_film(&s, spp, a.threads)?;
+            let (rmse, relmse, mae) = errors(&film.rgb(), &reference);
+            eprintln!("{name:>12} {spp:>6} spp {seconds:>8.3} s  rmse {rmse:.6}");
+            rows.push(Measured {
+                sampler: name.clone(),
+                spp,
+                seconds,
+                cpu_seconds: cpu,
+                rmse,
+                relmse,
+                mae,
+            });
+        }
+    }
+
+    // --- the report
+    let mut csv = String::from("sampler,spp,seconds,cpu_seconds,rmse,relmse,mae\n");
+    for r in &rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{:.6},{:.6},{:.8},{:.8},{:.8}",
+            r.sampler, r.spp, r.seconds, r.cpu_seconds, r.rmse, r.relmse, r.mae
+        );
+    }
+    write_text(&a.output.join("results.csv"), &csv)?;
+    write_text(&a.output.join("error-vs-time.svg"), &svg(&rows, ref_noise))?;
+    let mut md = format!(
+        "# Run time against error: `{}`\n\n{w}x{h}, path depth {}, {} thread(s). Reference: {ref_desc}.\n",
+        a.scene.display(),
+        scene.settings.max_depth,
+        if a.threads == 0 { "all".to_string() } else { a.threads.to_string() },
+    );
+    if let Some(n) = ref_noise {
+        let _ = writeln!(md, "The reference's own noise is RMSE {n:.6}: errors near it are the reference's, not the render's.");
+    }
+    md.push_str("\n![error against time](error-vs-time.svg)\n\n| sampler | spp | seconds | CPU seconds | RMSE | relative MSE | mean abs error |\n|---|---|---|---|---|---|---|\n");
+    for r in &rows {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.3} | {:.3} | {:.6} | {:.6} | {:.6} |",
+            r.sampler, r.spp, r.seconds, r.cpu_seconds, r.rmse, r.relmse, r.mae
+        );
+    }
+    md.push_str("\nRegenerate with `rackfocus bench error` and the same arguments.\n");
+    write_text(&a.output.join("README.md"), &md)?;
+    eprintln!(
+        "wrote {}/results.csv, error-vs-time.svg, README.md",
+        a.output.display()
+    );
+    Ok(())
+}
+
+fn write_text(p: &Path, text: &str) -> Result<()> {
+    write_atomic(p, |tmp| {
+        std::fs::write(tmp, text).map_err(|e| e.to_string())
+    })?;
+    Ok(())
+}
+
+/// Renders (or reads from the cache) the reference: two halves with seeds of their own,
+/// merged exactly; returns the interleaved RGB and the estimated RMSE noise of the merge.
+fn cached_reference(
+    scene: &Scene,
+    cache: &Path,
+    key: &str,
+    spp: u32,
+    threads: usize,
+) -> Result<(Vec<f32>, f64)> {
+    let exr = cache.join(format!("ref-{key}.exr"));
+    let meta = cache.join(format!("ref-{key}.noise"));
+    if let (Ok((_, _, px)), Ok(noise)) = (read_exr_file(&exr), std::fs::read_to_string(&meta)) {
+        if let Ok(n) = noise.trim().parse::<f64>() {
+            eprintln!("reference from the cache: {}", exr.display());
+            return Ok((px.iter().flat_map(|v| [v.x, v.y, v.z]).collect(), n));
+        }
+    }
+    eprintln!("rendering the reference at {spp} spp (cached afterwards) ...");
+    let half = (spp / 2).max(1);
+    let mut halves = Vec::new();
+    for k in 0..2u64 {
+        let mut s = scene.clone();
+        // Seeds far from any a user would pick for the measured renders.
+        s.settings.seed = scene.settings.seed ^ (0x5eed_0000_0000_0000 + k);
+        halves.push(render_film(&s, half, threads)?.0);
+    }
+    let (rmse_halves, _, _) = errors(&halves[0].rgb(), &halves[1].rgb());
+    let mut merged = halves[0].clone();
+    merged.merge(&halves[1]);
+    // Each half's error is rmse_halves / sqrt(2); the mean of two halves has half the variance.
+    let noise = rmse_halves / 2.0;
+    write_exr(
+        &exr,
+        &merged,
+        &vec![("reference_spp".into(), (2 * half).to_string())],
+    )?;
+    write_text(&meta, &format!("{noise}\n"))?;
+    Ok((merged.rgb(), noise))
+}
+
+/// A log-log plot of RMSE against wall time, one line per sampler, written by hand (no
+/// font or plotting library needed).
+fn svg(rows: &[Measured], ref_noise: Option<f64>) -> String {
+    let (w, h, l, r, t, b) = (640.0, 420.0, 70.0, 150.0, 30.0, 50.0);
+    let pts: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|m| m.seconds > 0.0 && m.rmse > 0.0)
+        .map(|m| (m.seconds.log10(), m.rmse.log10()))
+        .collect();
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in &pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if let Some(n) = ref_noise.filter(|n| *n > 0.0) {
+        y0 = y0.min(n.log10());
+    }
+    if pts.is_empty() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let (x0, x1, y0, y1) = (
+        x0.floor(),
+        x1.ceil().max(x0.floor() + 1.0),
+        y0.floor(),
+        y1.ceil().max(y0.floor() + 1.0),
+    );
+    let px = |x: f64| l + (x - x0) / (x1 - x0) * (w - l - r);
+    let py = |y: f64| t + (y1 - y) / (y1 - y0) * (h - t - b);
+    let mut s = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n");
+    for e in (x0 as i32)..=(x1 as i32) {
+        let x = px(e as f64);
+        let _ = writeln!(s, "<line x1=\"{x}\" y1=\"{t}\" x2=\"{x}\" y2=\"{}\" stroke=\"#ddd\"/><text x=\"{x}\" y=\"{}\" text-anchor=\"middle\">1e{e}</text>", h - b, h - b + 18.0);
+    }
+    for e in (y0 as i32)..=(y1 as i32) {
+        let y = py(e as f64);
+        let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{}\" text-anchor=\"end\">1e{e}</text>", w - r, l - 6.0, y + 4.0);
+    }
+    let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">wall seconds</text><text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">RMSE</text>", (l + w - r) / 2.0, h - 10.0, h / 2.0, h / 2.0);
+    if let Some(n) = ref_noise.filter(|n| *n > 0.0) {
+        let y = py(n.log10());
+        let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#999\" stroke-dasharray=\"4 3\"/><text x=\"{}\" y=\"{}\" fill=\"#666\">reference noise</text>", w - r, w - r + 6.0, y + 4.0);
+    }
+    let colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd"];
+    let mut names: Vec<&str> = rows.iter().map(|m| m.sampler.as_str()).collect();
+    names.dedup();
+    for (k, name) in names.iter().enumerate() {
+        let c = colours[k % colours.len()];
+        let line: Vec<String> = rows
+            .iter()
+            .filter(|m| m.sampler == *name && m.seconds > 0.0 && m.rmse > 0.0)
+            .map(|m| format!("{:.1},{:.1}", px(m.seconds.log10()), py(m.rmse.log10())))
+            .collect();
+        let _ = writeln!(
+            s,
+            "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"2\" points=\"{}\"/>",
+            line.join(" ")
+        );
+        for p in &line {
+            let (x, y) = p.split_once(',').unwrap_or(("0", "0"));
+            let _ = writeln!(s, "<circle cx=\"{x}\" cy=\"{y}\" r=\"3\" fill=\"{c}\"/>");
+        }
+        let ly = t + 20.0 * (k as f64 + 1.0);
+        let _ = writeln!(s, "<line x1=\"{}\" y1=\"{ly}\" x2=\"{}\" y2=\"{ly}\" stroke=\"{c}\" stroke-width=\"2\"/><text x=\"{}\" y=\"{}\">{name}</text>", w - r + 8.0, w - r + 30.0, w - r + 36.0, ly + 4.0);
+    }
+    s.push_str("</svg>\n");
+    s
+}
