@@ -1181,7 +1181,7 @@ impl Builder<'_> {
             }
         };
 
-        if geom.is_empty() && lights.is_empty() {
+        if geom.is_empty() && lights.is_empty() && environment.is_none() {
             return Err(SceneError::Empty {
                 path: self.name.to_path_buf(),
             });
