@@ -43,3 +43,4 @@ $rf render "$tmp/bokeh3.toml" -o "$tmp/g.exr" --png docs/images/bokeh-hexagon.pn
 # target/rackfocus-cache.
 $rf bench error scenes/spheres-dof.toml --spp 1,4,16,64,256 --reference-spp 4096 -o docs/accuracy
 echo "wrote docs/images/*.png and docs/accuracy/"
+$rf bench stress -o docs/accuracy/stress.md

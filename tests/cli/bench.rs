@@ -108,3 +108,16 @@ fn diff_exit_codes() {
     assert_eq!(missing.status.code(), Some(2));
     assert!(stderr(&missing).contains("nope.exr"));
 }
+
+#[test]
+fn bench_stress_reports_no_invalid_samples() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = run(&["bench", "stress", "-o", "s.md", "--spp", "1"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(dir.path().join("s.md")).unwrap();
+    assert!(
+        md.contains("| moved by 1e7 | 0 |")
+            && md.contains("Invalid (NaN or infinite) samples in all: 0."),
+        "{md}"
+    );
+}
