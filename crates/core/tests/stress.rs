@@ -227,7 +227,7 @@ proptest! {
                 let f = [o[0] - c[0], o[1] - c[1], o[2] - c[2]];
                 let b_ = f[0] * d[0] + f[1] * d[1] + f[2] * d[2];
                 let disc = b_ * b_ - (f[0] * f[0] + f[1] * f[1] + f[2] * f[2] - (r32 as f64).powi(2));
-                let near_zero = a.map_or(false, |t| t < 1e-3) || b.map_or(false, |t| t < 1e-3);
+                let near_zero = a.is_some_and(|t| t < 1e-3) || b.is_some_and(|t| t < 1e-3);
                 prop_assert!(disc.abs() < 1e-3 * (1.0 + r32 as f64 * r32 as f64) || near_zero, "f64 {a:?} vs {b:?}, disc {disc}");
             }
         }
