@@ -208,3 +208,51 @@ fn the_focal_plane_stays_sharp_and_sphere_focus_blurs_off_axis() {
         "sphere focus {sphere} vs plane {wide}"
     );
 }
+
+/// Full width at half maximum along row `y` around column `cx`.
+fn fwhm_row(img: &[f64], y: usize, cx: usize) -> f64 {
+    let get = |x: usize| img[y * N + x];
+    let peak = (cx - 1..=cx + 1).map(get).sum::<f64>() / 3.0;
+    let half = peak / 2.0;
+    let mut left = cx as f64;
+    for x in (1..=cx).rev() {
+        if get(x - 1) < half {
+            left = (x - 1) as f64 + (half - get(x - 1)) / (get(x) - get(x - 1));
+            break;
+        }
+    }
+    let mut right = cx as f64;
+    for x in cx..N - 1 {
+        if get(x + 1) < half {
+            right = x as f64 + (get(x) - half) / (get(x) - get(x + 1));
+            break;
+        }
+    }
+    right - left
+}
+
+#[test]
+fn sphere_focus_blurs_off_axis_points_of_the_focal_plane_by_the_predicted_amount() {
+    // An emitter on the focal plane z = f, 8 degrees off axis. Plane focus: sharp (its own
+    // image, ~2.3 px). Sphere focus: the focal point of that ray lies at depth f cos(8 deg),
+    // so the point blurs by 2 R |1 / (f cos) - 1 / f| on the film plane at z = 1.
+    let (f, r) = (5.0f64, 6.0f64);
+    let theta = 8f64.to_radians();
+    let x0 = f * theta.tan();
+    let text = |surface: &str| {
+        format!(
+            "[camera]\nlook_from = [0, 0, 0]\nlook_at = [0, 0, 1]\nvfov = 20\nlens_radius = {r}\nfocus_distance = {f}\nfocus_surface = \"{surface}\"\n[image]\nwidth = {N}\nheight = {N}\nspp = 1024\n[render]\nmax_depth = 0\n[materials.l]\ntype = \"emissive\"\nradiance = [1000, 1000, 1000]\n[[shapes]]\ntype = \"sphere\"\ncenter = [{x0}, 0, {f}]\nradius = 0.008\nmaterial = \"l\"\n"
+        )
+    };
+    // Image column of the point: x / z over tan(10 deg), from the centre.
+    let cx = (N as f64 / 2.0 + (x0 / f) / TAN_HALF * N as f64 / 2.0) as usize;
+    let plane = fwhm_row(&luminance_image(&scene(&text("plane"))), N / 2, cx);
+    let sphere = fwhm_row(&luminance_image(&scene(&text("sphere"))), N / 2, cx);
+    let predicted = 2.0 * r * (1.0 / (f * theta.cos()) - 1.0 / f) / TAN_HALF * N as f64 / 2.0;
+    assert!(plane < 3.0, "plane focus: {plane} px");
+    assert!(predicted > 6.0, "test setup: {predicted}");
+    assert!(
+        (sphere - predicted).abs() < 1.5,
+        "sphere focus {sphere} px, predicted {predicted}"
+    );
+}
