@@ -251,7 +251,7 @@ impl Bvh {
         t_near <= t_far
     }
 
-    #[inline]
+    #[inline(always)]
     fn prim_hit(
         r: PrimRef,
         ray: &Ray,
@@ -279,10 +279,22 @@ impl Bvh {
         if self.nodes.is_empty() {
             return None;
         }
-        let inv_d = Vec3A::ONE / ray.d;
         let sh = RayShear::new_if(ray.d, !tris.is_empty());
         let mut best: Option<Hit> = None;
         let mut t_max = t_max;
+        // A scene that is a single leaf (a handful of primitives): test them all, no box.
+        if self.nodes.len() == 1 {
+            let n = &self.nodes[0];
+            let s = n.offset as usize;
+            for &r in &self.refs[s..s + (n.count_axis >> 2) as usize] {
+                if let Some((t, b1, b2)) = Self::prim_hit(r, ray, &sh, t_max, spheres, tris) {
+                    t_max = t;
+                    best = Some(Hit { t, prim: r, b1, b2 });
+                }
+            }
+            return best;
+        }
+        let inv_d = Vec3A::ONE / ray.d;
         if Self::slab_t(&self.nodes[0], ray.o, inv_d, t_max) == f32::INFINITY {
             return None;
         }
@@ -290,7 +302,8 @@ impl Bvh {
         // nearest first, and the far one waits on the stack with its entry distance so it
         // is skipped if a closer hit has been found meanwhile.
         let mut stack = Stack::new();
-        let mut stack_t = [0f32; STACK];
+        // Entry distances of the stacked nodes; uninitialised like the stack itself.
+        let mut stack_t = [std::mem::MaybeUninit::<f32>::uninit(); STACK];
         let mut sp = 0usize;
         let mut i = 0usize;
         loop {
@@ -312,7 +325,7 @@ impl Bvh {
                     (true, true) => {
                         let (near, far, t_far) = if tl <= tr { (l, r, tr) } else { (r, l, tl) };
                         stack.push(sp, far as u32);
-                        stack_t[sp] = t_far;
+                        stack_t[sp].write(t_far);
                         sp += 1;
                         i = near;
                         continue;
@@ -334,7 +347,8 @@ impl Bvh {
                     return best;
                 }
                 sp -= 1;
-                if stack_t[sp] <= t_max {
+                // SAFETY: entry sp was written when it was pushed (as for `stack`).
+                if unsafe { stack_t[sp].assume_init() } <= t_max {
                     i = stack.get(sp) as usize;
                     break;
                 }
@@ -346,9 +360,16 @@ impl Bvh {
         if self.nodes.is_empty() {
             return false;
         }
+        let sh = RayShear::new_if(ray.d, !tris.is_empty());
+        if self.nodes.len() == 1 {
+            let n = &self.nodes[0];
+            let s = n.offset as usize;
+            return self.refs[s..s + (n.count_axis >> 2) as usize]
+                .iter()
+                .any(|&r| Self::prim_hit(r, ray, &sh, t_max, spheres, tris).is_some());
+        }
         let inv_d = Vec3A::ONE / ray.d;
         let neg = [inv_d.x < 0.0, inv_d.y < 0.0, inv_d.z < 0.0];
-        let sh = RayShear::new_if(ray.d, !tris.is_empty());
         let mut stack = Stack::new();
         let mut sp = 0usize;
         let mut i = 0usize;

@@ -78,6 +78,20 @@ pub struct Geometry {
     /// meshes without them get pbrt-v4's (0,0), (1,0), (1,1).
     pub tri_uvs: Vec<[glam::Vec2; 3]>,
     pub bvh: Bvh,
+    /// For scenes of a few spheres and nothing else: the spheres four to a SIMD group, used
+    /// as a conservative pre-test before the exact scalar test (so the bits are the same).
+    small_spheres: Vec<SphereQuad>,
+}
+
+/// Four spheres in structure-of-arrays form; unused lanes can never pass the pre-test.
+#[derive(Clone, Debug)]
+struct SphereQuad {
+    cx: glam::Vec4,
+    cy: glam::Vec4,
+    cz: glam::Vec4,
+    r2: glam::Vec4,
+    first: u32,
+    count: u32,
 }
 
 impl Geometry {
@@ -94,6 +108,58 @@ impl Geometry {
             refs.push(i as u32);
         }
         self.bvh = Bvh::build(&bounds, refs);
+        self.small_spheres.clear();
+        if self.triangles.is_empty() && !self.spheres.is_empty() && self.spheres.len() <= 8 {
+            for (q, chunk) in self.spheres.chunks(4).enumerate() {
+                let lane =
+                    |k: usize, f: &dyn Fn(&Sphere) -> f32, pad: f32| chunk.get(k).map_or(pad, f);
+                let v = |f: &dyn Fn(&Sphere) -> f32, pad: f32| {
+                    glam::Vec4::new(
+                        lane(0, f, pad),
+                        lane(1, f, pad),
+                        lane(2, f, pad),
+                        lane(3, f, pad),
+                    )
+                };
+                self.small_spheres.push(SphereQuad {
+                    cx: v(&|s| s.center.x, 0.0),
+                    cy: v(&|s| s.center.y, 0.0),
+                    cz: v(&|s| s.center.z, 0.0),
+                    r2: v(&|s| s.radius * s.radius, -1.0),
+                    first: (q * 4) as u32,
+                    count: chunk.len() as u32,
+                });
+            }
+        }
+    }
+
+    /// Lanes of a quad whose discriminant might be >= 0: a pre-test with a relative margin,
+    /// so a sphere the exact test would hit is never skipped.
+    #[inline(always)]
+    fn quad_candidates(q: &SphereQuad, ray: &Ray) -> u32 {
+        use glam::Vec4;
+        let (ox, oy, oz) = (
+            Vec4::splat(ray.o.x),
+            Vec4::splat(ray.o.y),
+            Vec4::splat(ray.o.z),
+        );
+        let (dx, dy, dz) = (
+            Vec4::splat(ray.d.x),
+            Vec4::splat(ray.d.y),
+            Vec4::splat(ray.d.z),
+        );
+        let fx = ox - q.cx;
+        let fy = oy - q.cy;
+        let fz = oz - q.cz;
+        let b = -(fx * dx + fy * dy + fz * dz);
+        let lx = fx + dx * b;
+        let ly = fy + dy * b;
+        let lz = fz + dz * b;
+        let l2 = lx * lx + ly * ly + lz * lz;
+        let disc = q.r2 - l2;
+        // Rounding of this and of the scalar test differ by a few ulps of l2 and r2.
+        let margin = (q.r2.abs() + l2) * 1e-5;
+        (disc + margin).cmpge(Vec4::ZERO).bitmask() & ((1u32 << q.count) - 1)
     }
 
     pub fn is_empty(&self) -> bool {
@@ -107,6 +173,30 @@ impl Geometry {
     /// Closest hit with `t < t_max`.
     #[inline]
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        if !self.small_spheres.is_empty() {
+            // Same spheres, same order, same exact test as the BVH's single leaf: only the
+            // SIMD pre-test skips the spheres that cannot be hit.
+            let mut best = None;
+            let mut t_max = t_max;
+            for q in &self.small_spheres {
+                let mut m = Self::quad_candidates(q, ray);
+                while m != 0 {
+                    let k = m.trailing_zeros();
+                    m &= m - 1;
+                    let i = q.first + k;
+                    if let Some(t) = self.spheres[i as usize].intersect(ray, t_max) {
+                        t_max = t;
+                        best = Some(Hit {
+                            t,
+                            prim: i | SPHERE_BIT,
+                            b1: 0.0,
+                            b2: 0.0,
+                        });
+                    }
+                }
+            }
+            return best;
+        }
         self.bvh
             .intersect(ray, t_max, &self.spheres, &self.triangles)
     }
@@ -114,6 +204,22 @@ impl Geometry {
     /// Whether anything blocks the ray before `t_max`.
     #[inline]
     pub fn occluded(&self, ray: &Ray, t_max: f32) -> bool {
+        if !self.small_spheres.is_empty() {
+            return self.small_spheres.iter().any(|q| {
+                let mut m = Self::quad_candidates(q, ray);
+                while m != 0 {
+                    let k = m.trailing_zeros();
+                    m &= m - 1;
+                    if self.spheres[(q.first + k) as usize]
+                        .intersect(ray, t_max)
+                        .is_some()
+                    {
+                        return true;
+                    }
+                }
+                false
+            });
+        }
         self.bvh
             .occluded(ray, t_max, &self.spheres, &self.triangles)
     }

@@ -27,7 +27,7 @@ impl Sphere {
     /// Improvements for Ray/Sphere Intersection" (Haines et al., Ray Tracing Gems 2019):
     /// `r^2 - |f + b d|^2` does not cancel catastrophically for small spheres far away, and
     /// the smaller root comes from `c / q`, not from a difference of near-equal numbers.
-    #[inline]
+    #[inline(always)]
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<f32> {
         let f = ray.o - self.center;
         let b = -f.dot(ray.d);
