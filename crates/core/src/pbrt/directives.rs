@@ -1,0 +1,428 @@
+//! Directives: the transform stack, attributes, includes, instances, and the typed
+//! directives dispatched to their readers.
+
+use super::shapes::transform_shape;
+use super::*;
+
+impl Importer<'_> {
+    pub(super) fn run_file(&mut self, path: &Path, bytes: &[u8]) -> Result<(), SceneError> {
+        self.depth += 1;
+        if self.depth > 32 {
+            return Err(err(
+                path,
+                1,
+                "Include nesting deeper than 32 (an include cycle?)",
+            ));
+        }
+        let text = std::str::from_utf8(bytes).map_err(|_| SceneError::NotText {
+            path: path.to_path_buf(),
+        })?;
+        self.files.push((path.to_path_buf(), bytes.to_vec()));
+        let toks = lexer::tokenize(path, text)?;
+        let mut i = 0;
+        while i < toks.len() {
+            let t = &toks[i];
+            let line = t.line;
+            let Some(dir) = word(t) else {
+                return Err(err(
+                    path,
+                    line,
+                    format!("expected a directive, found {:?}", t.tok),
+                ));
+            };
+            let dir = dir.to_string();
+            i += 1;
+            self.directive(path, &toks, &mut i, &dir, line)?;
+        }
+        self.depth -= 1;
+        Ok(())
+    }
+
+    pub(super) fn nums<const N: usize>(
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<[f64; N], SceneError> {
+        let mut out = [0.0; N];
+        let bracketed = matches!(toks.get(*i), Some(Token { tok: Tok::Open, .. }));
+        if bracketed {
+            *i += 1;
+        }
+        for (k, o) in out.iter_mut().enumerate() {
+            match toks.get(*i) {
+                Some(Token {
+                    tok: Tok::Num(v), ..
+                }) => {
+                    *o = *v;
+                    *i += 1;
+                }
+                _ => {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("{dir} needs {N} numbers, found {k}"),
+                    ))
+                }
+            }
+        }
+        if bracketed {
+            match toks.get(*i) {
+                Some(Token {
+                    tok: Tok::Close, ..
+                }) => *i += 1,
+                _ => {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("{dir}: expected `]` after {N} numbers"),
+                    ))
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    pub(super) fn string_arg(
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<String, SceneError> {
+        match toks.get(*i) {
+            Some(Token {
+                tok: Tok::Str(s), ..
+            }) => {
+                *i += 1;
+                Ok(s.clone())
+            }
+            _ => Err(err(path, line, format!("{dir} needs a quoted name"))),
+        }
+    }
+
+    pub(super) fn directive(
+        &mut self,
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<(), SceneError> {
+        match dir {
+            "Identity" => self.gs.ctm = DMat4::IDENTITY,
+            "Translate" => {
+                let [x, y, z] = Self::nums::<3>(path, toks, i, dir, line)?;
+                self.gs.ctm *= DMat4::from_translation(DVec3::new(x, y, z));
+            }
+            "Scale" => {
+                let [x, y, z] = Self::nums::<3>(path, toks, i, dir, line)?;
+                self.gs.ctm *= DMat4::from_scale(DVec3::new(x, y, z));
+            }
+            "Rotate" => {
+                let [a, x, y, z] = Self::nums::<4>(path, toks, i, dir, line)?;
+                let axis = DVec3::new(x, y, z);
+                if axis.length() == 0.0 {
+                    return Err(err(path, line, "Rotate about a zero axis"));
+                }
+                self.gs.ctm *= DMat4::from_axis_angle(axis.normalize(), a.to_radians());
+            }
+            "LookAt" => {
+                let v = Self::nums::<9>(path, toks, i, dir, line)?;
+                let eye = DVec3::new(v[0], v[1], v[2]);
+                let look = DVec3::new(v[3], v[4], v[5]);
+                let up = DVec3::new(v[6], v[7], v[8]);
+                let d = look - eye;
+                if d.length() == 0.0 {
+                    return Err(err(
+                        path,
+                        line,
+                        "LookAt: the eye is at the target (no view direction)",
+                    ));
+                }
+                let d = d.normalize();
+                if up.length() == 0.0 || up.normalize().cross(d).length() < 1e-9 {
+                    return Err(err(
+                        path,
+                        line,
+                        "LookAt: the up vector is parallel to the view direction",
+                    ));
+                }
+                let right = up.normalize().cross(d).normalize();
+                let new_up = d.cross(right);
+                let world_from_camera = DMat4::from_cols(
+                    right.extend(0.0),
+                    new_up.extend(0.0),
+                    d.extend(0.0),
+                    eye.extend(1.0),
+                );
+                self.gs.ctm *= world_from_camera.inverse();
+            }
+            "Transform" | "ConcatTransform" => {
+                let m = Self::nums::<16>(path, toks, i, dir, line)?;
+                // pbrt-v4 transposes the row-major list: the list is column-major.
+                let t = DMat4::from_cols_array(&m);
+                if t.determinant() == 0.0 || !t.is_finite() {
+                    return Err(err(path, line, format!("{dir}: the matrix is singular")));
+                }
+                if dir == "Transform" {
+                    self.gs.ctm = t;
+                } else {
+                    self.gs.ctm *= t;
+                }
+            }
+            "CoordinateSystem" => {
+                let n = Self::string_arg(path, toks, i, dir, line)?;
+                self.named_cs.insert(n, self.gs.ctm);
+            }
+            "CoordSysTransform" => {
+                let n = Self::string_arg(path, toks, i, dir, line)?;
+                match self.named_cs.get(&n) {
+                    Some(m) => self.gs.ctm = *m,
+                    None => self.warn(
+                        path,
+                        line,
+                        format!("CoordSysTransform: no coordinate system named \"{n}\""),
+                    )?,
+                }
+            }
+            "ReverseOrientation" => self.gs.reverse_orientation = !self.gs.reverse_orientation,
+            "WorldBegin" => {
+                self.in_world = true;
+                self.named_cs.insert("world".into(), DMat4::IDENTITY);
+                self.gs.ctm = DMat4::IDENTITY;
+            }
+            "WorldEnd" => {}
+            "AttributeBegin" | "TransformBegin" => {
+                self.stack.push((self.gs.clone(), path.to_path_buf(), line));
+            }
+            "AttributeEnd" | "TransformEnd" => match self.stack.pop() {
+                Some((gs, _, _)) => {
+                    if dir == "TransformEnd" {
+                        self.gs.ctm = gs.ctm;
+                    } else {
+                        self.gs = gs;
+                    }
+                }
+                None => {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("{dir} without a matching {}", dir.replace("End", "Begin")),
+                    ))
+                }
+            },
+            "Include" | "Import" => {
+                let f = Self::string_arg(path, toks, i, dir, line)?;
+                let p = self.base.join(&f);
+                let bytes = (self.read)(Path::new(&f)).map_err(|e| {
+                    err(
+                        path,
+                        line,
+                        format!("{dir} \"{f}\": cannot read {}: {e}", p.display()),
+                    )
+                })?;
+                self.run_file(&p, &bytes)?;
+            }
+            "ObjectBegin" => {
+                let n = Self::string_arg(path, toks, i, dir, line)?;
+                self.stack.push((self.gs.clone(), path.to_path_buf(), line));
+                self.current_object = Some((n, Vec::new()));
+            }
+            "ObjectEnd" => {
+                let Some((n, shapes)) = self.current_object.take() else {
+                    return Err(err(path, line, "ObjectEnd without ObjectBegin"));
+                };
+                self.objects.insert(n, ObjectDef { shapes });
+                match self.stack.pop() {
+                    Some((gs, _, _)) => self.gs = gs,
+                    None => return Err(err(path, line, "ObjectEnd without ObjectBegin")),
+                }
+            }
+            "ObjectInstance" => {
+                let n = Self::string_arg(path, toks, i, dir, line)?;
+                let Some(obj) = self.objects.get(&n) else {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("ObjectInstance: no object named \"{n}\""),
+                    ));
+                };
+                let xf = self.gs.ctm;
+                let inst: Vec<ShapeDesc> =
+                    obj.shapes.iter().map(|s| transform_shape(s, &xf)).collect();
+                self.shapes.extend(inst);
+            }
+            "Camera" | "Film" | "Sampler" | "Integrator" | "PixelFilter" | "Shape" | "Material"
+            | "LightSource" | "AreaLightSource" | "Accelerator" | "ColorSpace"
+            | "MakeNamedMedium" => {
+                let ty = Self::string_arg(path, toks, i, dir, line)?;
+                let ps = params::parse(path, toks, i)?;
+                self.typed(path, dir, &ty, ps, line)?;
+            }
+            "MakeNamedMaterial" => {
+                let name = Self::string_arg(path, toks, i, dir, line)?;
+                let ps = params::parse(path, toks, i)?;
+                let ty = ps.string("type")?.ok_or_else(|| {
+                    err(
+                        path,
+                        line,
+                        format!("MakeNamedMaterial \"{name}\" has no \"string type\""),
+                    )
+                })?;
+                let key = format!("named:{name}");
+                let m = self.material(path, &ty, &ps, line)?;
+                self.report_unused(path, &format!("material \"{name}\""), &ps)?;
+                self.materials.insert(key.clone(), m);
+                self.named_materials.insert(name, key);
+            }
+            "NamedMaterial" => {
+                let name = Self::string_arg(path, toks, i, dir, line)?;
+                match self.named_materials.get(&name) {
+                    Some(k) => self.gs.material = k.clone(),
+                    None => {
+                        return Err(err(
+                            path,
+                            line,
+                            format!("NamedMaterial: no material named \"{name}\""),
+                        ))
+                    }
+                }
+            }
+            "Texture" => {
+                let name = Self::string_arg(path, toks, i, dir, line)?;
+                let ty = Self::string_arg(path, toks, i, dir, line)?;
+                let class = Self::string_arg(path, toks, i, dir, line)?;
+                let ps = params::parse(path, toks, i)?;
+                self.texture(path, &name, &ty, &class, &ps, line)?;
+            }
+            "Attribute" => {
+                let _ = Self::string_arg(path, toks, i, dir, line)?;
+                let _ = params::parse(path, toks, i)?;
+                self.warn(path, line, "Attribute is not supported and was ignored")?;
+            }
+            "Option" => {
+                let _ = params::parse(path, toks, i)?;
+                self.warn(path, line, "Option is not supported and was ignored")?;
+            }
+            "MediumInterface" => {
+                let _ = Self::string_arg(path, toks, i, dir, line)?;
+                if let Some(Token {
+                    tok: Tok::Str(_), ..
+                }) = toks.get(*i)
+                {
+                    *i += 1;
+                }
+                self.warn(
+                    path,
+                    line,
+                    "MediumInterface: participating media are not supported",
+                )?;
+            }
+            "TransformTimes" => {
+                let _ = Self::nums::<2>(path, toks, i, dir, line)?;
+                self.warn(path, line, "TransformTimes: motion blur is not supported")?;
+            }
+            "ActiveTransform" => {
+                let w = toks.get(*i).and_then(word).unwrap_or("").to_string();
+                *i += 1;
+                if w != "All" {
+                    self.warn(
+                        path,
+                        line,
+                        format!("ActiveTransform {w}: motion blur is not supported"),
+                    )?;
+                }
+            }
+            other => return Err(err(path, line, format!("unknown directive `{other}`"))),
+        }
+        Ok(())
+    }
+
+    pub(super) fn typed(
+        &mut self,
+        path: &Path,
+        dir: &str,
+        ty: &str,
+        ps: ParamSet,
+        line: usize,
+    ) -> Result<(), SceneError> {
+        match dir {
+            "Camera" => {
+                if ty != "perspective" {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("Camera \"{ty}\" is not supported (only \"perspective\")"),
+                    ));
+                }
+                self.named_cs.insert("camera".into(), self.gs.ctm.inverse());
+                self.camera = Some((ps, self.gs.ctm, path.to_path_buf(), line));
+            }
+            "Film" => {
+                if ty != "rgb" {
+                    self.warn(path, line, format!("Film \"{ty}\" is read as \"rgb\""))?;
+                }
+                self.film = Some(ps);
+            }
+            "Sampler" => self.sampler = Some((ty.to_string(), ps)),
+            "Integrator" => self.integrator = Some((ty.to_string(), ps, line)),
+            "PixelFilter" => self.filter = Some((ty.to_string(), ps)),
+            "Accelerator" | "ColorSpace" | "MakeNamedMedium" => {
+                self.warn(
+                    path,
+                    line,
+                    format!("{dir} \"{ty}\" is not supported and was ignored"),
+                )?;
+            }
+            "Material" => {
+                let m = self.material(path, ty, &ps, line)?;
+                self.report_unused(path, &format!("Material \"{ty}\""), &ps)?;
+                self.anon += 1;
+                let key = format!("m{}", self.anon);
+                self.materials.insert(key.clone(), m);
+                self.gs.material = key;
+            }
+            "AreaLightSource" => {
+                if ty != "diffuse" {
+                    return Err(err(
+                        path,
+                        line,
+                        format!("AreaLightSource \"{ty}\" is not supported (only \"diffuse\")"),
+                    ));
+                }
+                let l = self.emission(&ps, "L")?.unwrap_or([1.0; 3]);
+                let scale = ps.float("scale", 1.0)?;
+                let two = ps.bool("twosided", false)?;
+                if scale < 0.0 {
+                    return Err(err(
+                        path,
+                        ps.line_of("scale").unwrap_or(line),
+                        "AreaLightSource: scale must be >= 0",
+                    ));
+                }
+                if ps.float_opt("power")?.is_some() {
+                    self.warn(
+                        path,
+                        line,
+                        "AreaLightSource: \"float power\" is not supported; L and scale are used",
+                    )?;
+                }
+                self.report_unused(path, "AreaLightSource", &ps)?;
+                self.gs.area_light = Some((l.map(|v| v * scale), two));
+            }
+            "LightSource" => self.light(path, ty, &ps, line)?,
+            "Shape" => {
+                let shapes = self.shape(path, ty, &ps, line)?;
+                self.report_unused(path, &format!("Shape \"{ty}\""), &ps)?;
+                match &mut self.current_object {
+                    Some((_, list)) => list.extend(shapes),
+                    None => self.shapes.extend(shapes),
+                }
+            }
+            _ => unreachable!("typed() is called only for the directives listed"),
+        }
+        Ok(())
+    }
+}

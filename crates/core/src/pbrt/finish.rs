@@ -1,0 +1,242 @@
+//! The camera, film, sampler, integrator and filter, resolved once every directive is read.
+
+use super::*;
+
+impl Importer<'_> {
+    pub(super) fn finish(&mut self, main: &Path) -> Result<SceneFile, SceneError> {
+        let (cam_ps, camera_from_world, cam_path, cam_line) = self
+            .camera
+            .take()
+            .ok_or_else(|| err(main, 1, "no Camera directive"))?;
+        let film = self.film.take().unwrap_or_default();
+        let width = film.int("xresolution", 1280)?;
+        let height = film.int("yresolution", 720)?;
+        for (n, v) in [("xresolution", width), ("yresolution", height)] {
+            if !(1..=65536).contains(&v) {
+                return Err(err(
+                    &film.file,
+                    film.line_of(n).unwrap_or(1),
+                    format!("Film \"{n}\" must lie in 1..=65536 (got {v})"),
+                ));
+            }
+        }
+        let output = film.string("filename")?.map(|f| {
+            let p = Path::new(&f);
+            p.with_extension("exr").to_string_lossy().to_string()
+        });
+        let crop_window = match film.floats("cropwindow", &["float"], 4)? {
+            Some(c) if c == [0.0, 1.0, 0.0, 1.0] => None,
+            Some(c) => Some([c[0], c[1], c[2], c[3]]),
+            None => None,
+        };
+        for p in [
+            "iso",
+            "exposuretime",
+            "whitebalance",
+            "sensor",
+            "savefp16",
+            "maxcomponentvalue",
+            "diagonal",
+        ] {
+            if film.params.iter().any(|q| q.name == p) {
+                self.warn(
+                    &film.file,
+                    film.line_of(p).unwrap_or(1),
+                    format!("Film \"{p}\" is not supported (the default exposure, 1, is used)"),
+                )?;
+                film.params
+                    .iter()
+                    .filter(|q| q.name == p)
+                    .for_each(|q| q.used.set(true));
+            }
+        }
+        self.report_unused(&film.file.clone(), "Film", &film)?;
+
+        // Camera: pbrt's camera space looks along +z with +y up and +x to the right of the
+        // image; `fov` spans the shorter image axis.
+        let cf = |name: &str, default: f64| cam_ps.float(name, default);
+        let fov = cf("fov", 90.0)?;
+        if !(fov > 0.0 && fov < 180.0) {
+            return Err(err(
+                &cam_path,
+                cam_ps.line_of("fov").unwrap_or(cam_line),
+                format!("Camera \"fov\" must lie in (0, 180) degrees (got {fov})"),
+            ));
+        }
+        let lens = cf("lensradius", 0.0)?;
+        if lens < 0.0 {
+            return Err(err(
+                &cam_path,
+                cam_ps.line_of("lensradius").unwrap_or(cam_line),
+                format!("Camera \"lensradius\" must be >= 0 (got {lens})"),
+            ));
+        }
+        let focus = cf("focaldistance", 1e6)?;
+        if focus <= 0.0 {
+            return Err(err(
+                &cam_path,
+                cam_ps.line_of("focaldistance").unwrap_or(cam_line),
+                format!("Camera \"focaldistance\" must be > 0 (got {focus})"),
+            ));
+        }
+        let screen_window = match cam_ps.floats("screenwindow", &["float"], 4)? {
+            Some(w) if w.len() == 4 => Some([w[0], w[1], w[2], w[3]]),
+            Some(_) => {
+                return Err(err(
+                    &cam_path,
+                    cam_ps.line_of("screenwindow").unwrap_or(cam_line),
+                    "Camera \"screenwindow\" needs 4 values",
+                ))
+            }
+            None => None,
+        };
+        let _ = cf("frameaspectratio", 0.0);
+        self.report_unused(&cam_path, "Camera", &cam_ps)?;
+        let aspect = width as f64 / height as f64;
+        let vfov = if aspect >= 1.0 {
+            fov
+        } else {
+            2.0 * ((fov.to_radians() * 0.5).tan() / aspect)
+                .atan()
+                .to_degrees()
+        };
+        let wfc = camera_from_world.inverse();
+        let eye = wfc.transform_point3(DVec3::ZERO);
+        let fwd = wfc.transform_vector3(DVec3::Z).normalize();
+        let up = wfc.transform_vector3(DVec3::Y).normalize();
+        let right = wfc.transform_vector3(DVec3::X);
+        let flip_x = up.cross(fwd).dot(right) < 0.0;
+        let camera = CameraDesc {
+            look_from: eye.to_array(),
+            look_at: (eye + fwd * focus.min(1.0)).to_array(),
+            up: up.to_array(),
+            vfov,
+            lens_radius: Some(lens),
+            f_number: None,
+            sensor_width: 36.0,
+            focus_distance: Some(focus),
+            focus_point: None,
+            autofocus: None,
+            focus_surface: crate::camera::FocusSurface::Plane,
+            lens_sampling: crate::camera::LensSampling::Concentric,
+            blades: 0,
+            blade_rotation: 0.0,
+            aperture_ratio: 1.0,
+            flip_x,
+            screen_window,
+        };
+
+        let (sampler, spp) = match self.sampler.take() {
+            Some((ty, ps)) => {
+                let spp = ps.int("pixelsamples", 16)?;
+                if spp < 1 {
+                    return Err(err(
+                        &ps.file,
+                        ps.line_of("pixelsamples").unwrap_or(1),
+                        format!("Sampler \"pixelsamples\" must be >= 1 (got {spp})"),
+                    ));
+                }
+                let kind = match ty.as_str() {
+                    "independent" | "stratified" => crate::sampling::SamplerKind::Independent,
+                    _ => crate::sampling::SamplerKind::Sobol,
+                };
+                let _ = ps.int("seed", 0);
+                let _ = ps.string("randomization");
+                let _ = ps.bool("jitter", true);
+                let _ = ps.int("xsamples", 4);
+                let _ = ps.int("ysamples", 4);
+                (kind, spp as u32)
+            }
+            None => (crate::sampling::SamplerKind::Sobol, 16),
+        };
+        let max_depth = match self.integrator.take() {
+            Some((ty, ps, line)) => {
+                if ty != "path" && ty != "volpath" {
+                    self.warn(
+                        &ps.file.clone(),
+                        line,
+                        format!("Integrator \"{ty}\" is approximated by \"path\""),
+                    )?;
+                }
+                let d = ps.int("maxdepth", 5)?;
+                if d < 0 {
+                    return Err(err(
+                        &ps.file,
+                        ps.line_of("maxdepth").unwrap_or(line),
+                        "Integrator \"maxdepth\" must be >= 0",
+                    ));
+                }
+                let _ = ps.bool("regularize", false);
+                let _ = ps.string("lightsampler");
+                self.report_unused(&ps.file.clone(), &format!("Integrator \"{ty}\""), &ps)?;
+                d.min(1024) as u32
+            }
+            None => 5,
+        };
+        // pbrt-v4's default filter is a Gaussian of radius 1.5 and sigma 0.5.
+        let (filter, filter_radius, sigma) = match self.filter.take() {
+            Some((ty, ps)) => {
+                let (kind, def) = match ty.as_str() {
+                    "box" => (FilterKind::Box, 0.5),
+                    "triangle" => (FilterKind::Tent, 2.0),
+                    "gaussian" => (FilterKind::Gaussian, 1.5),
+                    other => {
+                        self.warn(
+                            &ps.file.clone(),
+                            1,
+                            format!("PixelFilter \"{other}\" is approximated by a Gaussian"),
+                        )?;
+                        (FilterKind::Gaussian, 1.5)
+                    }
+                };
+                let xr = ps.float("xradius", def)?;
+                let yr = ps.float("yradius", def)?;
+                if xr != yr {
+                    self.warn(
+                        &ps.file.clone(),
+                        ps.line_of("xradius").unwrap_or(1),
+                        "PixelFilter: different x and y radii; the larger is used",
+                    )?;
+                }
+                let s = ps.float("sigma", 0.5)?;
+                for p in &ps.params {
+                    p.used.set(true);
+                }
+                (kind, xr.max(yr), s)
+            }
+            None => (FilterKind::Gaussian, 1.5, 0.5),
+        };
+        let image = ImageDesc {
+            width: width as u32,
+            height: height as u32,
+            spp,
+            seed: 0,
+            sampler,
+            filter,
+            filter_radius: Some(filter_radius),
+            gaussian_sigma: sigma,
+            exposure: 0.0,
+            tonemap: Tonemap::Clamp,
+            output,
+            crop_window,
+        };
+        // rackfocus's Russian roulette default differs from pbrt-v4's (which starts after
+        // the first bounce); both are unbiased.
+        let render = RenderDesc {
+            max_depth,
+            outputs: Vec::new(),
+            environment_nee: EnvNee::Auto,
+            rr_depth: 3,
+        };
+        Ok(SceneFile {
+            camera: Some(camera),
+            image,
+            render,
+            environment: self.environment.take(),
+            materials: std::mem::take(&mut self.materials),
+            shapes: std::mem::take(&mut self.shapes),
+            lights: std::mem::take(&mut self.lights),
+            textures: std::mem::take(&mut self.texture_descs),
+        })
+    }
+}

@@ -1,0 +1,368 @@
+//! Materials, textures and lights.
+
+use super::*;
+
+impl Importer<'_> {
+    pub(super) fn emission(
+        &self,
+        ps: &ParamSet,
+        name: &str,
+    ) -> Result<Option<[f64; 3]>, SceneError> {
+        Ok(ps.colour(name, true)?.map(|c| match c {
+            Colour::Rgb(c) | Colour::Emission(c) => c,
+        }))
+    }
+
+    /// A reflectance: a colour, or the native texture a pbrt texture became.
+    pub(super) fn reflectance(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        name: &str,
+        default: [f64; 3],
+        line: usize,
+    ) -> Result<(Option<[f64; 3]>, Option<String>), SceneError> {
+        if ps.is_texture(name) {
+            let tex = ps.string(name)?.unwrap_or_default();
+            if let Some(key) = self.textures.get(&tex) {
+                return Ok((None, Some(key.clone())));
+            }
+            if let Some(c) = self.const_textures.get(&tex) {
+                return Ok((Some(*c), None));
+            }
+            self.warn(
+                path,
+                ps.line_of(name).unwrap_or(line),
+                format!("no supported texture named \"{tex}\" for \"{name}\"; using 0.5"),
+            )?;
+            return Ok((Some([0.5; 3]), None));
+        }
+        Ok((
+            Some(match ps.colour(name, false)? {
+                Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c.map(|v| v.clamp(0.0, 1.0)),
+                None => default,
+            }),
+            None,
+        ))
+    }
+
+    /// `Texture "name" "spectrum" "checkerboard" | "imagemap" | "constant"`.
+    pub(super) fn texture(
+        &mut self,
+        path: &Path,
+        name: &str,
+        ty: &str,
+        class: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<(), SceneError> {
+        if ty == "float" {
+            for p in &ps.params {
+                p.used.set(true);
+            }
+            return self.warn(
+                path,
+                line,
+                format!("float Texture \"{name}\" is not supported (only reflectance textures)"),
+            );
+        }
+        let mapping = ps.string("mapping")?.unwrap_or_else(|| "uv".into());
+        if mapping != "uv" {
+            self.warn(
+                path,
+                line,
+                format!("Texture \"{name}\": mapping \"{mapping}\" is read as \"uv\""),
+            )?;
+        }
+        let (su, sv, du, dv) = (
+            ps.float("uscale", 1.0)?,
+            ps.float("vscale", 1.0)?,
+            ps.float("udelta", 0.0)?,
+            ps.float("vdelta", 0.0)?,
+        );
+        let desc = match class {
+            "checkerboard" => {
+                if ps.int("dimension", 2)? != 2 {
+                    self.warn(path, line, "checkerboard \"dimension\" 3 is read as 2")?;
+                }
+                let (t1, _) = self.reflectance(path, ps, "tex1", [1.0; 3], line)?;
+                let (t2, _) = self.reflectance(path, ps, "tex2", [0.0; 3], line)?;
+                TextureDesc::Checkerboard {
+                    tex1: t1.unwrap_or([0.5; 3]),
+                    tex2: t2.unwrap_or([0.5; 3]),
+                    uscale: su,
+                    vscale: sv,
+                    udelta: du,
+                    vdelta: dv,
+                }
+            }
+            "imagemap" => {
+                let f = ps.string("filename")?.ok_or_else(|| {
+                    err(
+                        path,
+                        line,
+                        format!("Texture \"{name}\": imagemap needs \"string filename\""),
+                    )
+                })?;
+                let scale = ps.float("scale", 1.0)?;
+                if ps.bool("invert", false)? {
+                    self.warn(path, line, "imagemap \"invert\" is not supported")?;
+                }
+                let _ = ps.string("filter");
+                let _ = ps.string("wrap");
+                let _ = ps.string("encoding");
+                TextureDesc::Image {
+                    file: f,
+                    scale,
+                    uscale: su,
+                    vscale: sv,
+                    udelta: du,
+                    vdelta: dv,
+                }
+            }
+            "constant" => {
+                let (c, _) = self.reflectance(path, ps, "value", [1.0; 3], line)?;
+                self.const_textures
+                    .insert(name.to_string(), c.unwrap_or([1.0; 3]));
+                return self.report_unused(path, &format!("Texture \"{name}\""), ps);
+            }
+            other => {
+                for p in &ps.params {
+                    p.used.set(true);
+                }
+                return self.warn(path, line, format!("Texture class \"{other}\" is not supported; materials that use \"{name}\" get 0.5"));
+            }
+        };
+        self.report_unused(path, &format!("Texture \"{name}\""), ps)?;
+        let key = format!("tex:{name}");
+        self.texture_descs.insert(key.clone(), desc);
+        self.textures.insert(name.to_string(), key);
+        Ok(())
+    }
+
+    pub(super) fn material(
+        &mut self,
+        path: &Path,
+        ty: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<MaterialDesc, SceneError> {
+        let roughness_alpha = |ps: &ParamSet| -> Result<(f64, bool), SceneError> {
+            let r = ps.float("roughness", 0.0)?;
+            let u = ps.float("uroughness", r)?;
+            let v = ps.float("vroughness", r)?;
+            let remap = ps.bool("remaproughness", true)?;
+            let to_alpha = |x: f64| if remap { x.max(0.0).sqrt() } else { x.max(0.0) };
+            Ok(((to_alpha(u) + to_alpha(v)) * 0.5, (u - v).abs() > 1e-9))
+        };
+        Ok(match ty {
+            "diffuse" => {
+                let (albedo, texture) =
+                    self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
+                MaterialDesc::Diffuse { albedo, texture }
+            }
+            "coateddiffuse" => {
+                let (albedo, texture) =
+                    self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
+                let _ = ps.float("roughness", 0.0);
+                let _ = ps.float("thickness", 0.01);
+                let _ = ps.float("eta", 1.5);
+                self.warn(path, line, "coateddiffuse is approximated as diffuse with its reflectance (the varnish layer's gloss is dropped)")?;
+                MaterialDesc::Diffuse { albedo, texture }
+            }
+            "conductor" => {
+                let (alpha, aniso) = roughness_alpha(ps)?;
+                if aniso {
+                    self.warn(path, line, "conductor: anisotropic roughness is averaged")?;
+                }
+                // Our roughness r has alpha = r^2.
+                let roughness = alpha.sqrt().min(1.0);
+                if let Some(c) = ps.colour("reflectance", false)? {
+                    let (Colour::Rgb(a) | Colour::Emission(a)) = c;
+                    MaterialDesc::Conductor {
+                        albedo: Some(a.map(|v| v.clamp(0.0, 1.0))),
+                        eta: None,
+                        k: None,
+                        roughness,
+                    }
+                } else {
+                    let eta = match ps.colour("eta", false)? {
+                        Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c,
+                        None => spectrum::named_rgb("metal-Cu-eta").unwrap_or([0.2, 0.92, 1.1]),
+                    };
+                    let k = match ps.colour("k", false)? {
+                        Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c,
+                        None => spectrum::named_rgb("metal-Cu-k").unwrap_or([3.9, 2.45, 2.14]),
+                    };
+                    MaterialDesc::Conductor {
+                        albedo: None,
+                        eta: Some(eta),
+                        k: Some(k),
+                        roughness,
+                    }
+                }
+            }
+            "dielectric" | "thindielectric" => {
+                let ior = match ps.params.iter().rev().find(|p| p.name == "eta") {
+                    Some(p) if p.ty == "float" => ps.float("eta", 1.5)?,
+                    Some(_) => match ps.colour("eta", false)? {
+                        Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c[1],
+                        None => 1.5,
+                    },
+                    None => 1.5,
+                };
+                if ior <= 0.0 {
+                    return Err(err(
+                        path,
+                        ps.line_of("eta").unwrap_or(line),
+                        format!("dielectric: eta must be > 0 (got {ior})"),
+                    ));
+                }
+                let (alpha, _) = roughness_alpha(ps)?;
+                if alpha > 0.0 {
+                    self.warn(path, line, "dielectric: rough glass is rendered smooth")?;
+                }
+                if ty == "thindielectric" {
+                    self.warn(
+                        path,
+                        line,
+                        "thindielectric is rendered as a solid dielectric",
+                    )?;
+                }
+                MaterialDesc::Dielectric { ior, tint: None }
+            }
+            "interface" | "" | "none" => MaterialDesc::Emissive {
+                radiance: [0.0; 3],
+                two_sided: false,
+            },
+            other => {
+                self.warn(
+                    path,
+                    line,
+                    format!("material \"{other}\" is not supported; using diffuse 0.5"),
+                )?;
+                for p in &ps.params {
+                    p.used.set(true);
+                }
+                MaterialDesc::Diffuse {
+                    albedo: Some([0.5; 3]),
+                    texture: None,
+                }
+            }
+        })
+    }
+
+    pub(super) fn light(
+        &mut self,
+        path: &Path,
+        ty: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<(), SceneError> {
+        let scale = ps.float("scale", 1.0)?;
+        if ps.float_opt("power")?.is_some() {
+            self.warn(
+                path,
+                line,
+                format!("LightSource \"{ty}\": \"float power\" is not supported"),
+            )?;
+        }
+        let ctm = self.gs.ctm;
+        match ty {
+            "point" => {
+                let i = self
+                    .emission(ps, "I")?
+                    .unwrap_or([1.0; 3])
+                    .map(|v| v * scale);
+                let from = DVec3::from_array(ps.point3("from", [0.0; 3])?);
+                self.lights.push(LightDesc::Point {
+                    position: ctm.transform_point3(from).to_array(),
+                    intensity: i,
+                });
+            }
+            "spot" => {
+                let i = self
+                    .emission(ps, "I")?
+                    .unwrap_or([1.0; 3])
+                    .map(|v| v * scale);
+                let from = ctm.transform_point3(DVec3::from_array(ps.point3("from", [0.0; 3])?));
+                let to = ctm.transform_point3(DVec3::from_array(ps.point3("to", [0.0, 0.0, 1.0])?));
+                let angle = ps.float("coneangle", 30.0)?;
+                let delta = ps.float("conedelta", 5.0)?;
+                self.lights.push(LightDesc::Spot {
+                    position: from.to_array(),
+                    target: to.to_array(),
+                    intensity: i,
+                    cone_angle: angle,
+                    cone_delta: delta,
+                });
+            }
+            "distant" => {
+                let l = self
+                    .emission(ps, "L")?
+                    .unwrap_or([1.0; 3])
+                    .map(|v| v * scale);
+                let from = DVec3::from_array(ps.point3("from", [0.0; 3])?);
+                let to = DVec3::from_array(ps.point3("to", [0.0, 0.0, 1.0])?);
+                let d = ctm.transform_vector3(to - from);
+                self.lights.push(LightDesc::Distant {
+                    direction: d.to_array(),
+                    irradiance: l,
+                });
+            }
+            "infinite" => {
+                if let Some(f) = ps.string("filename")? {
+                    // pbrt-v4 reads equal-area octahedral squares, +z up in light space;
+                    // the light's transform turns light space into world space.
+                    let m3 = glam::DMat3::from_mat4(ctm);
+                    let r = glam::DMat3::from_cols(
+                        m3.x_axis.normalize(),
+                        m3.y_axis.normalize(),
+                        m3.z_axis.normalize(),
+                    );
+                    let from_world = r.inverse();
+                    let rows = [
+                        from_world.row(0).to_array(),
+                        from_world.row(1).to_array(),
+                        from_world.row(2).to_array(),
+                    ];
+                    self.environment = Some(EnvironmentDesc {
+                        radiance: None,
+                        map: Some(f),
+                        scale,
+                        rotation: 0.0,
+                        layout: crate::light::EnvLayout::Octahedral,
+                        matrix: Some(rows),
+                    });
+                    if ps.colour("L", true)?.is_some() {
+                        self.warn(
+                            path,
+                            line,
+                            "LightSource \"infinite\": \"L\" is ignored when a filename is given",
+                        )?;
+                    }
+                } else {
+                    let l = self.emission(ps, "L")?.unwrap_or([1.0; 3]);
+                    self.environment = Some(EnvironmentDesc {
+                        radiance: Some(l),
+                        map: None,
+                        scale,
+                        rotation: 0.0,
+                        layout: crate::light::EnvLayout::Equirect,
+                        matrix: None,
+                    });
+                }
+                let _ = ps.float("illuminance", 0.0);
+            }
+            other => {
+                self.warn(
+                    path,
+                    line,
+                    format!("LightSource \"{other}\" is not supported and was ignored"),
+                )?;
+                return Ok(());
+            }
+        }
+        self.report_unused(path, &format!("LightSource \"{ty}\""), ps)
+    }
+}

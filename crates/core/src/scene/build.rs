@@ -1,0 +1,729 @@
+//! The scene builder: validates a parsed [`SceneFile`] field by field (each error names
+//! the file, line and field) and turns it into the [`Scene`] the renderer traces, in f64
+//! relative to the eye before converting to f32.
+
+use super::*;
+
+pub(super) struct Builder<'a> {
+    pub(super) name: &'a Path,
+    pub(super) loc: Locator<'a>,
+    pub(super) read: &'a ReadFile<'a>,
+    pub(super) base: &'a Path,
+    pub(super) hasher: sha2::Sha256,
+}
+
+fn field_name(path: &[Seg]) -> String {
+    let mut s = String::new();
+    for seg in path {
+        match seg {
+            Seg::Key(k) => {
+                if !s.is_empty() {
+                    s.push('.');
+                }
+                s.push_str(k);
+            }
+            Seg::Index(i) => s.push_str(&format!("[{i}]")),
+        }
+    }
+    s
+}
+
+impl Builder<'_> {
+    pub(super) fn invalid(&self, path: &[Seg], message: impl Into<String>) -> SceneError {
+        SceneError::Invalid {
+            path: self.name.to_path_buf(),
+            line: self.loc.line(path),
+            field: field_name(path),
+            message: message.into(),
+        }
+    }
+
+    pub(super) fn finite(&self, path: &[Seg], v: f64) -> Result<f64, SceneError> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(self.invalid(path, format!("must be a finite number (got {v})")))
+        }
+    }
+
+    pub(super) fn vec3(&self, path: &[Seg], v: V3) -> Result<DVec3, SceneError> {
+        for c in v {
+            if !c.is_finite() {
+                return Err(
+                    self.invalid(path, format!("every component must be finite (got {v:?})"))
+                );
+            }
+        }
+        Ok(DVec3::from_array(v))
+    }
+
+    pub(super) fn colour(
+        &self,
+        path: &[Seg],
+        v: V3,
+        max: Option<f64>,
+    ) -> Result<Vec3A, SceneError> {
+        let c = self.vec3(path, v)?;
+        if c.min_element() < 0.0 || max.is_some_and(|m| c.max_element() > m) {
+            return Err(self.invalid(
+                path,
+                match max {
+                    Some(m) => format!("components must lie in [0, {m}] (got {v:?})"),
+                    None => format!("components must be >= 0 (got {v:?})"),
+                },
+            ));
+        }
+        Ok(c.as_vec3a())
+    }
+
+    pub(super) fn read_file(
+        &mut self,
+        field: &[Seg],
+        rel: &str,
+        what: &str,
+    ) -> Result<Vec<u8>, SceneError> {
+        let p = Path::new(rel);
+        let bytes = (self.read)(p).map_err(|e| {
+            let shown = self.base.join(p);
+            SceneError::Invalid {
+                path: self.name.to_path_buf(),
+                line: self.loc.line(field),
+                field: field_name(field),
+                message: format!("cannot read {what} `{}`: {e}", shown.display()),
+            }
+        })?;
+        use sha2::Digest;
+        self.hasher.update(rel.as_bytes());
+        self.hasher.update((bytes.len() as u64).to_le_bytes());
+        self.hasher.update(&bytes);
+        Ok(bytes)
+    }
+
+    pub(super) fn build(&mut self, file: SceneFile, ov: &Overrides) -> Result<Scene, SceneError> {
+        let Some(cam) = &file.camera else {
+            return Err(self.invalid(p!["camera"], "the scene needs a [camera] table"));
+        };
+        // --- image settings
+        let img = &file.image;
+        let width = ov.width.unwrap_or(img.width);
+        let height = ov.height.unwrap_or(img.height);
+        for (v, f) in [(width, "width"), (height, "height")] {
+            if v == 0 || v > 65536 {
+                return Err(self.invalid(p!["image", f], format!("must be in 1..=65536 (got {v})")));
+            }
+        }
+        let spp = ov.spp.unwrap_or(img.spp);
+        if spp == 0 {
+            return Err(self.invalid(p!["image", "spp"], "must be at least 1"));
+        }
+        let radius = match img.filter_radius {
+            Some(r) => {
+                let r = self.finite(p!["image", "filter_radius"], r)?;
+                if !(r > 0.0 && r <= 16.0) {
+                    return Err(self.invalid(
+                        p!["image", "filter_radius"],
+                        format!("must be in (0, 16] pixels (got {r})"),
+                    ));
+                }
+                r as f32
+            }
+            None => match img.filter {
+                FilterKind::Box => 0.5,
+                FilterKind::Tent => 1.0,
+                FilterKind::Gaussian => 1.5,
+            },
+        };
+        let filter = match img.filter {
+            FilterKind::Box => Filter::Box { radius },
+            FilterKind::Tent => Filter::Tent { radius },
+            FilterKind::Gaussian => {
+                let s = self.finite(p!["image", "gaussian_sigma"], img.gaussian_sigma)?;
+                if s <= 0.0 {
+                    return Err(self.invalid(p!["image", "gaussian_sigma"], "must be > 0"));
+                }
+                Filter::gaussian(radius, s as f32)
+            }
+        };
+        let exposure = self.finite(p!["image", "exposure"], img.exposure)? as f32;
+        let mut aovs = Aovs::default();
+        for o in &file.render.outputs {
+            match o {
+                OutputKind::Depth => aovs.depth = true,
+                OutputKind::Normal => aovs.normal = true,
+                OutputKind::Albedo => aovs.albedo = true,
+            }
+        }
+        if file.render.max_depth > 1024 {
+            return Err(self.invalid(p!["render", "max_depth"], "must be at most 1024"));
+        }
+        let settings = Settings {
+            width,
+            height,
+            spp,
+            seed: ov.seed.unwrap_or(img.seed),
+            sampler: img.sampler,
+            filter,
+            max_depth: file.render.max_depth,
+            rr_depth: file.render.rr_depth,
+            aovs,
+            exposure,
+            tonemap: img.tonemap,
+            crop: match img.crop_window {
+                None => None,
+                Some(c) => {
+                    let field = p!["image", "crop_window"];
+                    if c.iter().any(|v| !v.is_finite() || *v < 0.0 || *v > 1.0)
+                        || !(c[0] < c[1] && c[2] < c[3])
+                    {
+                        return Err(self.invalid(
+                            field,
+                            format!("needs 0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1 (got {c:?})"),
+                        ));
+                    }
+                    // pbrt-v4's rounding: pixels from ceil(res * lo) to ceil(res * hi).
+                    let px = |lo: f64, hi: f64, res: u32| {
+                        (
+                            (res as f64 * lo).ceil() as u32,
+                            (res as f64 * hi).ceil() as u32,
+                        )
+                    };
+                    let (x0, x1) = px(c[0], c[1], width);
+                    let (y0, y1) = px(c[2], c[3], height);
+                    if x1 <= x0 || y1 <= y0 {
+                        return Err(self.invalid(field, "covers no pixel"));
+                    }
+                    Some((x0, y0, x1 - x0, y1 - y0))
+                }
+            },
+        };
+
+        // --- camera frame (world, f64)
+        let eye = self.vec3(p!["camera", "look_from"], cam.look_from)?;
+        let target = self.vec3(p!["camera", "look_at"], cam.look_at)?;
+        let up = self.vec3(p!["camera", "up"], cam.up)?;
+        let fwd = target - eye;
+        if fwd.length() == 0.0 || fwd.length() <= eye.abs().max_element() * 1e-12 {
+            return Err(self.invalid(
+                p!["camera", "look_at"],
+                "look_at equals look_from: the camera has no view direction",
+            ));
+        }
+        let fwd = fwd.normalize();
+        if up.length() == 0.0 || up.normalize().cross(fwd).length() < 1e-9 {
+            return Err(self.invalid(
+                p!["camera", "up"],
+                format!(
+                    "up {:?} is parallel to the view direction (or zero)",
+                    cam.up
+                ),
+            ));
+        }
+        let vfov = self.finite(p!["camera", "vfov"], cam.vfov)?;
+        if !(vfov > 0.0 && vfov < 180.0) {
+            return Err(self.invalid(
+                p!["camera", "vfov"],
+                format!("must lie in (0, 180) degrees (got {vfov})"),
+            ));
+        }
+        let mut camera = Camera::look_at(
+            Vec3A::ZERO,
+            (target - eye).as_vec3a(),
+            up.as_vec3a(),
+            vfov.to_radians() as f32,
+            width,
+            height,
+        );
+        // Re-derive the basis in f64 for accuracy, then store it.
+        {
+            let right = up.cross(fwd).normalize();
+            let true_up = fwd.cross(right);
+            camera.forward = fwd.as_vec3a();
+            camera.right = right.as_vec3a();
+            camera.up = true_up.as_vec3a();
+        }
+        // --- aperture
+        let lens_radius = match (cam.lens_radius, cam.f_number) {
+            (Some(_), Some(_)) => {
+                return Err(self.invalid(
+                    p!["camera", "f_number"],
+                    "give lens_radius or f_number, not both",
+                ))
+            }
+            (Some(r), None) => {
+                let r = self.finite(p!["camera", "lens_radius"], r)?;
+                if r < 0.0 {
+                    return Err(self.invalid(
+                        p!["camera", "lens_radius"],
+                        format!("must be >= 0 (got {r})"),
+                    ));
+                }
+                r
+            }
+            (None, Some(n)) => {
+                let n = self.finite(p!["camera", "f_number"], n)?;
+                if n <= 0.0 {
+                    return Err(
+                        self.invalid(p!["camera", "f_number"], format!("must be > 0 (got {n})"))
+                    );
+                }
+                let sensor = self.finite(p!["camera", "sensor_width"], cam.sensor_width)?;
+                if sensor <= 0.0 {
+                    return Err(self.invalid(p!["camera", "sensor_width"], "must be > 0 mm"));
+                }
+                focal_length_mm(vfov, width, height, sensor) / 1000.0 / (2.0 * n)
+            }
+            (None, None) => 0.0,
+        };
+        if cam.blades != 0 && cam.blades < 3 {
+            return Err(self.invalid(
+                p!["camera", "blades"],
+                format!("must be 0 (round) or at least 3 (got {})", cam.blades),
+            ));
+        }
+        let ratio = self.finite(p!["camera", "aperture_ratio"], cam.aperture_ratio)?;
+        if ratio <= 0.0 {
+            return Err(self.invalid(p!["camera", "aperture_ratio"], "must be > 0"));
+        }
+        camera.aperture = Aperture {
+            radius: lens_radius as f32,
+            sampling: cam.lens_sampling,
+            blades: cam.blades,
+            blade_rotation: self
+                .finite(p!["camera", "blade_rotation"], cam.blade_rotation)?
+                .to_radians() as f32,
+            ratio: ratio as f32,
+        };
+        camera.focus_surface = cam.focus_surface;
+        if cam.flip_x {
+            camera.right = -camera.right;
+        }
+        if let Some(w) = cam.screen_window {
+            let field = p!["camera", "screen_window"];
+            if w.iter().any(|v| !v.is_finite()) || !(w[0] < w[1] && w[2] < w[3]) {
+                return Err(self.invalid(
+                    field,
+                    format!("needs finite xmin < xmax and ymin < ymax (got {w:?})"),
+                ));
+            }
+            let t = camera.tan_half_x.min(camera.tan_half_y) as f64;
+            let sx = t / camera.tan_half_x as f64;
+            let sy = t / camera.tan_half_y as f64;
+            camera.screen_min = Vec2::new((w[0] * sx) as f32, (w[2] * sy) as f32);
+            camera.screen_max = Vec2::new((w[1] * sx) as f32, (w[3] * sy) as f32);
+        }
+        let focus_given = [
+            cam.focus_distance.is_some(),
+            cam.focus_point.is_some(),
+            cam.autofocus.is_some(),
+        ]
+        .iter()
+        .filter(|&&b| b)
+        .count();
+        if focus_given > 1 {
+            return Err(self.invalid(
+                p!["camera"],
+                "give one of focus_distance, focus_point and autofocus",
+            ));
+        }
+        let focus_of_point = |p: DVec3| match cam.focus_surface {
+            FocusSurface::Plane => (p - eye).dot(fwd),
+            FocusSurface::Sphere => (p - eye).length(),
+        };
+        let mut focus = if let Some(f) = cam.focus_distance {
+            let f = self.finite(p!["camera", "focus_distance"], f)?;
+            if f <= 0.0 {
+                return Err(self.invalid(
+                    p!["camera", "focus_distance"],
+                    format!("must be > 0 (got {f})"),
+                ));
+            }
+            f
+        } else if let Some(fp) = cam.focus_point {
+            let fp = self.vec3(p!["camera", "focus_point"], fp)?;
+            let f = focus_of_point(fp);
+            if f <= 0.0 {
+                return Err(self.invalid(
+                    p!["camera", "focus_point"],
+                    "the point lies behind the camera",
+                ));
+            }
+            f
+        } else {
+            // Default: focus on look_at.
+            focus_of_point(target)
+        };
+
+        // --- materials
+        // --- textures
+        let mut textures = Vec::new();
+        let mut texture_names = std::collections::BTreeMap::new();
+        for (name, t) in &file.textures {
+            let at = |f: &'static str| -> Vec<Seg> {
+                vec![Seg::from("textures"), Seg::Key(name.clone()), Seg::from(f)]
+            };
+            let mapping = |b: &Self,
+                           su: f64,
+                           sv: f64,
+                           du: f64,
+                           dv: f64|
+             -> Result<crate::texture::UvMapping, SceneError> {
+                Ok(crate::texture::UvMapping {
+                    su: b.finite(&at("uscale"), su)? as f32,
+                    sv: b.finite(&at("vscale"), sv)? as f32,
+                    du: b.finite(&at("udelta"), du)? as f32,
+                    dv: b.finite(&at("vdelta"), dv)? as f32,
+                })
+            };
+            let tex = match t {
+                TextureDesc::Checkerboard {
+                    tex1,
+                    tex2,
+                    uscale,
+                    vscale,
+                    udelta,
+                    vdelta,
+                } => crate::texture::Texture::Checkerboard {
+                    even: self.colour(&at("tex1"), *tex1, Some(1.0))?,
+                    odd: self.colour(&at("tex2"), *tex2, Some(1.0))?,
+                    mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
+                },
+                TextureDesc::Image {
+                    file: f,
+                    scale,
+                    uscale,
+                    vscale,
+                    udelta,
+                    vdelta,
+                } => {
+                    let bytes = self.read_file(&at("file"), f, "texture")?;
+                    let (w, h, px) =
+                        crate::texture::decode_image(f, &bytes).map_err(|message| {
+                            SceneError::Image {
+                                path: self.base.join(f),
+                                message,
+                            }
+                        })?;
+                    if w == 0 || h == 0 {
+                        return Err(SceneError::Image {
+                            path: self.base.join(f),
+                            message: "the image is empty".into(),
+                        });
+                    }
+                    let sc = self.finite(&at("scale"), *scale)?;
+                    if sc < 0.0 {
+                        return Err(self.invalid(&at("scale"), "must be >= 0"));
+                    }
+                    crate::texture::Texture::Image {
+                        width: w,
+                        height: h,
+                        pixels: px,
+                        scale: sc as f32,
+                        mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
+                    }
+                }
+            };
+            texture_names.insert(name.clone(), textures.len() as u32);
+            textures.push(tex);
+        }
+        let mut materials = Vec::new();
+        let mut names = std::collections::BTreeMap::new();
+        let mut emission: Vec<Option<(Vec3A, bool)>> = Vec::new();
+        for (name, m) in &file.materials {
+            let base = |f: &'static str| -> Vec<Seg> {
+                vec![Seg::from("materials"), Seg::Key(name.clone()), Seg::from(f)]
+            };
+            let (mat, emit) = match m {
+                MaterialDesc::Diffuse { albedo, texture } => match (albedo, texture) {
+                    (Some(a), None) => (
+                        Material::Diffuse {
+                            albedo: self.colour(&base("albedo"), *a, Some(1.0))?,
+                        },
+                        None,
+                    ),
+                    (None, Some(t)) => match texture_names.get(t) {
+                        Some(&k) => (Material::TexturedDiffuse { texture: k }, None),
+                        None => {
+                            let known: Vec<&str> =
+                                texture_names.keys().map(|s| s.as_str()).collect();
+                            return Err(self.invalid(
+                                &base("texture"),
+                                format!(
+                                    "no texture named `{t}` (defined: {})",
+                                    if known.is_empty() {
+                                        "none".into()
+                                    } else {
+                                        known.join(", ")
+                                    }
+                                ),
+                            ));
+                        }
+                    },
+                    (Some(_), Some(_)) => {
+                        return Err(
+                            self.invalid(&base("texture"), "give albedo or texture, not both")
+                        )
+                    }
+                    (None, None) => {
+                        return Err(self.invalid(
+                            &base("albedo"),
+                            "a diffuse material needs albedo = [r, g, b] or texture = \"name\"",
+                        ))
+                    }
+                },
+                MaterialDesc::Conductor {
+                    albedo,
+                    eta,
+                    k,
+                    roughness,
+                } => {
+                    let r = self.finite(&base("roughness"), *roughness)?;
+                    if !(0.0..=1.0).contains(&r) {
+                        return Err(self
+                            .invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})")));
+                    }
+                    let eta_k = match (eta, k) {
+                        (Some(e), Some(k)) => Some((
+                            self.colour(&base("eta"), *e, None)?,
+                            self.colour(&base("k"), *k, None)?,
+                        )),
+                        (None, None) => None,
+                        _ => {
+                            return Err(
+                                self.invalid(&base("eta"), "give both eta and k, or neither")
+                            )
+                        }
+                    };
+                    let albedo = match albedo {
+                        Some(a) => self.colour(&base("albedo"), *a, Some(1.0))?,
+                        None if eta_k.is_some() => Vec3A::ONE,
+                        None => {
+                            return Err(self.invalid(
+                                &base("albedo"),
+                                "a conductor needs albedo, or eta and k",
+                            ))
+                        }
+                    };
+                    (
+                        Material::Conductor {
+                            albedo,
+                            eta_k,
+                            alpha: (r * r) as f32,
+                        },
+                        None,
+                    )
+                }
+                MaterialDesc::Dielectric { ior, tint } => {
+                    let i = self.finite(&base("ior"), *ior)?;
+                    if i <= 0.0 {
+                        return Err(self.invalid(&base("ior"), format!("must be > 0 (got {i})")));
+                    }
+                    let tint = match tint {
+                        Some(t) => self.colour(&base("tint"), *t, Some(1.0))?,
+                        None => Vec3A::ONE,
+                    };
+                    (
+                        Material::Dielectric {
+                            ior: i as f32,
+                            tint,
+                        },
+                        None,
+                    )
+                }
+                MaterialDesc::Emissive {
+                    radiance,
+                    two_sided,
+                } => {
+                    let r = self.colour(&base("radiance"), *radiance, None)?;
+                    (Material::Emissive, Some((r, *two_sided)))
+                }
+            };
+            names.insert(name.clone(), materials.len() as u32);
+            materials.push(mat);
+            emission.push(emit);
+        }
+
+        // --- shapes and lights, relative to the eye
+        let (mut geom, mut lights) = self.shapes_and_lights(&file, eye, &names, &emission)?;
+
+        // --- environment
+        let environment = match &file.environment {
+            None => None,
+            Some(e) => {
+                let scale = self.finite(p!["environment", "scale"], e.scale)?;
+                if scale < 0.0 {
+                    return Err(self.invalid(p!["environment", "scale"], "must be >= 0"));
+                }
+                match (&e.radiance, &e.map) {
+                    (Some(r), None) => Some(Environment::Constant(
+                        self.colour(p!["environment", "radiance"], *r, None)? * scale as f32,
+                    )),
+                    (None, Some(m)) => {
+                        let bytes =
+                            self.read_file(p!["environment", "map"], m, "environment map")?;
+                        let rot = self.finite(p!["environment", "rotation"], e.rotation)?;
+                        let (w, h, px) = crate::output::read_exr_rgb(&bytes).map_err(|msg| {
+                            SceneError::Image {
+                                path: self.base.join(m),
+                                message: msg,
+                            }
+                        })?;
+                        let from_world = match e.matrix {
+                            Some(rows) => {
+                                let m = glam::DMat3::from_cols_array_2d(&rows).transpose();
+                                if !m.is_finite() || (m.determinant().abs() - 1.0).abs() > 1e-6 {
+                                    return Err(self.invalid(
+                                        p!["environment", "matrix"],
+                                        "must be a rotation (orthonormal, determinant +-1)",
+                                    ));
+                                }
+                                glam::Mat3A::from(m.as_mat3())
+                            }
+                            // Turning the map by `rotation` about +y turns world directions
+                            // by minus that.
+                            None => glam::Mat3A::from_rotation_y(-(rot.to_radians() as f32)),
+                        };
+                        if e.layout == crate::light::EnvLayout::Octahedral && w != h {
+                            return Err(self.invalid(
+                                p!["environment", "layout"],
+                                format!("an octahedral map must be square (the image is {w}x{h})"),
+                            ));
+                        }
+                        Some(Environment::Map(EnvMap::new(
+                            w,
+                            h,
+                            px,
+                            scale as f32,
+                            e.layout,
+                            from_world,
+                        )))
+                    }
+                    (Some(_), Some(_)) => {
+                        return Err(self
+                            .invalid(p!["environment", "map"], "give radiance or map, not both"))
+                    }
+                    (None, None) => {
+                        return Err(self.invalid(
+                            p!["environment"],
+                            "needs radiance = [r, g, b] or map = \"file.exr\"",
+                        ))
+                    }
+                }
+            }
+        };
+
+        if geom.is_empty() && lights.is_empty() && environment.is_none() {
+            return Err(SceneError::Empty {
+                path: self.name.to_path_buf(),
+            });
+        }
+        geom.build();
+        let env_nee = match (file.render.environment_nee, &environment) {
+            (_, None) => false,
+            (EnvNee::On, _) => true,
+            (EnvNee::Off, _) => false,
+            (EnvNee::Auto, Some(Environment::Map(_))) => true,
+            (EnvNee::Auto, Some(Environment::Constant(_))) => false,
+        };
+        if env_nee {
+            lights.push(Light::Environment);
+        }
+        let lights = Lights::new(lights, &geom, environment.as_ref());
+        let env_light_index = lights.environment_index();
+
+        // --- autofocus: trace the pinhole ray through the image position.
+        if let Some([u, v]) = cam.autofocus {
+            let field = p!["camera", "autofocus"];
+            if !(0.0..=1.0).contains(&u) || !(0.0..=1.0).contains(&v) {
+                return Err(self.invalid(
+                    field,
+                    format!("image position must lie in [0, 1] x [0, 1] (got [{u}, {v}])"),
+                ));
+            }
+            let film = Vec2::new(u as f32 * width as f32, v as f32 * height as f32);
+            let ray: Ray = camera.primary_ray(film);
+            match geom.intersect(&ray, f32::INFINITY) {
+                Some(hit) => {
+                    let t = hit.t as f64;
+                    focus = match cam.focus_surface {
+                        FocusSurface::Plane => t * ray.d.dot(camera.forward) as f64,
+                        FocusSurface::Sphere => t,
+                    };
+                }
+                None => {
+                    return Err(self.invalid(
+                        field,
+                        format!("the ray through [{u}, {v}] hits nothing to focus on"),
+                    ))
+                }
+            }
+        }
+        camera.focus_distance = focus as f32;
+        if !(camera.focus_distance > 0.0 && camera.focus_distance.is_finite()) {
+            return Err(self.invalid(
+                p!["camera", "focus_distance"],
+                format!("resolves to {focus}, which is not a positive finite distance"),
+            ));
+        }
+
+        let output = img.output.as_ref().map(|o| self.base.join(o));
+        let hash = {
+            use sha2::Digest;
+            std::mem::take(&mut self.hasher).finalize().into()
+        };
+        Ok(Scene {
+            camera,
+            settings,
+            geometry: geom,
+            materials,
+            lights,
+            environment,
+            env_light_index,
+            eye_world: eye,
+            hash,
+            output,
+            textures,
+        })
+    }
+
+    pub(super) fn transform(
+        &self,
+        i: usize,
+        scale: Option<Scale>,
+        rotate: Option<V3>,
+        translate: Option<V3>,
+    ) -> Result<DMat4, SceneError> {
+        let at = |f: &'static str| -> Vec<Seg> {
+            vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)]
+        };
+        let s = match scale {
+            None => DVec3::ONE,
+            Some(Scale::Uniform(s)) => DVec3::splat(self.finite(&at("scale"), s)?),
+            Some(Scale::PerAxis(v)) => self.vec3(&at("scale"), v)?,
+        };
+        if s.x * s.y * s.z == 0.0 {
+            return Err(self.invalid(&at("scale"), "a zero scale flattens the shape"));
+        }
+        let r = match rotate {
+            Some(r) => self.vec3(&at("rotate"), r)?,
+            None => DVec3::ZERO,
+        };
+        let t = match translate {
+            Some(t) => self.vec3(&at("translate"), t)?,
+            None => DVec3::ZERO,
+        };
+        Ok(DMat4::from_translation(t)
+            * DMat4::from_rotation_z(r.z.to_radians())
+            * DMat4::from_rotation_y(r.y.to_radians())
+            * DMat4::from_rotation_x(r.x.to_radians())
+            * DMat4::from_scale(s))
+    }
+}
+
+/// Focal length in mm from the field of view, the way Blender's automatic sensor fit does
+/// it: the sensor width spans the larger image dimension.
+pub fn focal_length_mm(vfov_deg: f64, width: u32, height: u32, sensor_mm: f64) -> f64 {
+    let tan_y = (vfov_deg.to_radians() * 0.5).tan();
+    let aspect = width as f64 / height as f64;
+    let tan_larger = tan_y * aspect.max(1.0);
+    sensor_mm * 0.5 / tan_larger
+}

@@ -1,0 +1,378 @@
+//! Shapes and lights of a scene, relative to the eye, with their area lights.
+
+use super::*;
+use std::collections::BTreeMap;
+
+impl Builder<'_> {
+    pub(super) fn shapes_and_lights(
+        &mut self,
+        file: &SceneFile,
+        eye: DVec3,
+        names: &BTreeMap<String, u32>,
+        emission: &[Option<(Vec3A, bool)>],
+    ) -> Result<(Geometry, Vec<Light>), SceneError> {
+        let rel = |p: DVec3| (p - eye).as_vec3a();
+        // --- shapes, relative to the eye
+        let mut geom = Geometry::default();
+        let mut lights = Vec::new();
+        let mut any_normals = false;
+        let mut any_uv = false;
+        for (i, shape) in file.shapes.iter().enumerate() {
+            let at = |f: &'static str| -> Vec<Seg> {
+                vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)]
+            };
+            let (material_name, shape_emission, shape_two_sided) = match shape {
+                ShapeDesc::Sphere {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
+                }
+                | ShapeDesc::Quad {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
+                }
+                | ShapeDesc::Triangle {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
+                }
+                | ShapeDesc::Mesh {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
+                }
+                | ShapeDesc::TriangleMesh {
+                    material,
+                    emission,
+                    emission_two_sided,
+                    ..
+                } => (material, emission, *emission_two_sided),
+            };
+            let Some(&mid) = names.get(material_name) else {
+                let known: Vec<&str> = names.keys().map(|s| s.as_str()).collect();
+                return Err(self.invalid(
+                    &at("material"),
+                    format!(
+                        "no material named `{material_name}` (defined: {})",
+                        if known.is_empty() {
+                            "none".to_string()
+                        } else {
+                            known.join(", ")
+                        }
+                    ),
+                ));
+            };
+            let emit = match shape_emission {
+                Some(e) => Some((self.colour(&at("emission"), *e, None)?, shape_two_sided)),
+                None => emission[mid as usize],
+            };
+            match shape {
+                ShapeDesc::Sphere { center, radius, .. } => {
+                    let c = self.vec3(&at("center"), *center)?;
+                    let r = self.finite(&at("radius"), *radius)?;
+                    if r <= 0.0 {
+                        return Err(self.invalid(&at("radius"), format!("must be > 0 (got {r})")));
+                    }
+                    let idx = geom.spheres.len() as u32;
+                    geom.spheres.push(Sphere {
+                        center: rel(c),
+                        radius: r as f32,
+                    });
+                    let light = match emit {
+                        Some((radiance, _)) => {
+                            lights.push(Light::Sphere {
+                                index: idx,
+                                radiance,
+                            });
+                            (lights.len() - 1) as u32
+                        }
+                        None => NO_LIGHT,
+                    };
+                    geom.sphere_info.push(PrimInfo {
+                        material: mid,
+                        light,
+                    });
+                }
+                ShapeDesc::Quad {
+                    origin,
+                    edge_u,
+                    edge_v,
+                    scale,
+                    rotate,
+                    translate,
+                    ..
+                } => {
+                    let xf = self.transform(i, *scale, *rotate, *translate)?;
+                    let o = self.vec3(&at("origin"), *origin)?;
+                    let u = self.vec3(&at("edge_u"), *edge_u)?;
+                    let v = self.vec3(&at("edge_v"), *edge_v)?;
+                    let c = [o, o + u, o + u + v, o + v].map(|p| rel(xf.transform_point3(p)));
+                    for t in [[c[0], c[1], c[2]], [c[0], c[2], c[3]]] {
+                        push_triangle(
+                            &mut geom,
+                            &mut lights,
+                            Triangle { p: t },
+                            None,
+                            None,
+                            mid,
+                            emit,
+                        );
+                    }
+                }
+                ShapeDesc::Triangle {
+                    vertices,
+                    scale,
+                    rotate,
+                    translate,
+                    ..
+                } => {
+                    let xf = self.transform(i, *scale, *rotate, *translate)?;
+                    let mut t = [Vec3A::ZERO; 3];
+                    for (k, v) in vertices.iter().enumerate() {
+                        t[k] = rel(xf.transform_point3(self.vec3(&at("vertices"), *v)?));
+                    }
+                    push_triangle(
+                        &mut geom,
+                        &mut lights,
+                        Triangle { p: t },
+                        None,
+                        None,
+                        mid,
+                        emit,
+                    );
+                }
+                ShapeDesc::Mesh {
+                    file: mesh_file,
+                    smooth,
+                    scale,
+                    rotate,
+                    translate,
+                    ..
+                } => {
+                    let xf = self.transform(i, *scale, *rotate, *translate)?;
+                    let bytes = self.read_file(&at("file"), mesh_file, "mesh")?;
+                    let shown = self.base.join(mesh_file);
+                    let mesh = mesh::load_mesh(&shown, &bytes)?;
+                    let pts: Vec<Vec3A> = mesh
+                        .positions
+                        .iter()
+                        .map(|&p| rel(xf.transform_point3(p)))
+                        .collect();
+                    let nxf = xf.inverse().transpose();
+                    let normals: Option<Vec<Vec3A>> = if *smooth {
+                        mesh.normals.as_ref().map(|ns| {
+                            ns.iter()
+                                .map(|&n| nxf.transform_vector3(n).normalize_or_zero().as_vec3a())
+                                .collect()
+                        })
+                    } else {
+                        None
+                    };
+                    any_normals |= normals.is_some();
+                    if mesh.uvs.is_some() {
+                        any_uv = true;
+                    }
+                    let uv_of = |tri: &[u32; 3]| {
+                        mesh.uvs.as_ref().map(|uv| {
+                            tri.map(|k| {
+                                Vec2::new(uv[k as usize][0] as f32, uv[k as usize][1] as f32)
+                            })
+                        })
+                    };
+                    for tri in &mesh.indices {
+                        let t = Triangle {
+                            p: tri.map(|k| pts[k as usize]),
+                        };
+                        let n = normals.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
+                        push_triangle(&mut geom, &mut lights, t, n, uv_of(tri), mid, emit);
+                    }
+                }
+                ShapeDesc::TriangleMesh {
+                    positions,
+                    indices,
+                    uvs,
+                    normals,
+                    scale,
+                    rotate,
+                    translate,
+                    ..
+                } => {
+                    let xf = self.transform(i, *scale, *rotate, *translate)?;
+                    let mut pts = Vec::with_capacity(positions.len());
+                    for p in positions {
+                        pts.push(rel(xf.transform_point3(self.vec3(&at("positions"), *p)?)));
+                    }
+                    let n = pts.len() as u32;
+                    if indices.is_empty() {
+                        return Err(self.invalid(&at("indices"), "the mesh has no triangles"));
+                    }
+                    if let Some(t) = indices.iter().find(|t| t.iter().any(|&k| k >= n)) {
+                        return Err(self.invalid(
+                            &at("indices"),
+                            format!("triangle {t:?} refers to a vertex beyond the {n} positions"),
+                        ));
+                    }
+                    let nxf = xf.inverse().transpose();
+                    let ns: Option<Vec<Vec3A>> = match normals {
+                        Some(ns) if ns.len() != positions.len() => {
+                            return Err(self.invalid(
+                                &at("normals"),
+                                format!("{} normals for {} positions", ns.len(), positions.len()),
+                            ))
+                        }
+                        Some(ns) => {
+                            let mut out = Vec::with_capacity(ns.len());
+                            for v in ns {
+                                out.push(
+                                    nxf.transform_vector3(self.vec3(&at("normals"), *v)?)
+                                        .normalize_or_zero()
+                                        .as_vec3a(),
+                                );
+                            }
+                            Some(out)
+                        }
+                        None => None,
+                    };
+                    any_normals |= ns.is_some();
+                    if let Some(uv) = uvs {
+                        if uv.len() != positions.len() {
+                            return Err(self.invalid(
+                                &at("uvs"),
+                                format!("{} uvs for {} positions", uv.len(), positions.len()),
+                            ));
+                        }
+                        if uv.iter().flatten().any(|v| !v.is_finite()) {
+                            return Err(self.invalid(&at("uvs"), "every uv must be finite"));
+                        }
+                        any_uv = true;
+                    }
+                    let uv_of = |tri: &[u32; 3]| {
+                        uvs.as_ref().map(|uv| {
+                            tri.map(|k| {
+                                Vec2::new(uv[k as usize][0] as f32, uv[k as usize][1] as f32)
+                            })
+                        })
+                    };
+                    for tri in indices {
+                        let t = Triangle {
+                            p: tri.map(|k| pts[k as usize]),
+                        };
+                        let nn = ns.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
+                        push_triangle(&mut geom, &mut lights, t, nn, uv_of(tri), mid, emit);
+                    }
+                }
+            }
+        }
+        if !any_normals {
+            geom.tri_normals.clear();
+        }
+        if !any_uv {
+            geom.tri_uvs.clear();
+        }
+        for (i, l) in file.lights.iter().enumerate() {
+            match l {
+                LightDesc::Point {
+                    position,
+                    intensity,
+                } => {
+                    let p = self.vec3(p!["lights", Seg::Index(i), "position"], *position)?;
+                    let c =
+                        self.colour(p!["lights", Seg::Index(i), "intensity"], *intensity, None)?;
+                    lights.push(Light::Point {
+                        position: rel(p),
+                        intensity: c,
+                    });
+                }
+                LightDesc::Spot {
+                    position,
+                    target,
+                    intensity,
+                    cone_angle,
+                    cone_delta,
+                } => {
+                    let at = |f: &'static str| -> Vec<Seg> {
+                        vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)]
+                    };
+                    let p = self.vec3(&at("position"), *position)?;
+                    let t = self.vec3(&at("target"), *target)?;
+                    if (t - p).length() == 0.0 {
+                        return Err(self.invalid(&at("target"), "target equals position"));
+                    }
+                    let c = self.colour(&at("intensity"), *intensity, None)?;
+                    let angle = self.finite(&at("cone_angle"), *cone_angle)?;
+                    let delta = self.finite(&at("cone_delta"), *cone_delta)?;
+                    if !(angle > 0.0 && angle <= 180.0) {
+                        return Err(self.invalid(
+                            &at("cone_angle"),
+                            format!("must lie in (0, 180] degrees (got {angle})"),
+                        ));
+                    }
+                    if !(0.0..=angle).contains(&delta) {
+                        return Err(self.invalid(
+                            &at("cone_delta"),
+                            format!("must lie in [0, cone_angle] (got {delta})"),
+                        ));
+                    }
+                    lights.push(Light::Spot {
+                        position: rel(p),
+                        direction: (t - p).normalize().as_vec3a(),
+                        intensity: c,
+                        cos_total: angle.to_radians().cos() as f32,
+                        cos_falloff_start: (angle - delta).to_radians().cos() as f32,
+                    });
+                }
+                LightDesc::Distant {
+                    direction,
+                    irradiance,
+                } => {
+                    let at = |f: &'static str| -> Vec<Seg> {
+                        vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)]
+                    };
+                    let d = self.vec3(&at("direction"), *direction)?;
+                    if d.length() == 0.0 {
+                        return Err(self.invalid(&at("direction"), "must not be zero"));
+                    }
+                    let e = self.colour(&at("irradiance"), *irradiance, None)?;
+                    lights.push(Light::Distant {
+                        direction: d.normalize().as_vec3a(),
+                        irradiance: e,
+                    });
+                }
+            }
+        }
+        Ok((geom, lights))
+    }
+}
+
+pub(super) fn push_triangle(
+    geom: &mut Geometry,
+    lights: &mut Vec<Light>,
+    t: Triangle,
+    normals: Option<[Vec3A; 3]>,
+    uv: Option<[Vec2; 3]>,
+    material: u32,
+    emit: Option<(Vec3A, bool)>,
+) {
+    let idx = geom.triangles.len() as u32;
+    geom.triangles.push(t);
+    geom.tri_normals.push(normals);
+    geom.tri_uvs
+        .push(uv.unwrap_or([Vec2::ZERO, Vec2::X, Vec2::ONE]));
+    let light = match emit {
+        Some((radiance, two_sided)) if t.area() > 0.0 => {
+            lights.push(Light::Triangle {
+                index: idx,
+                radiance,
+                two_sided,
+            });
+            (lights.len() - 1) as u32
+        }
+        _ => NO_LIGHT,
+    };
+    geom.tri_info.push(PrimInfo { material, light });
+}
