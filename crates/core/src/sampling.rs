@@ -230,10 +230,12 @@ fn sobol_2d(index_rev: u32, block: u64, seed: u64) -> Vec2 {
     let y_rev = sobol1_rev(i);
     let s1 = s.wrapping_mul(0x9e37_79b9) ^ 0x68bc_21eb;
     let s2 = s.wrapping_mul(0x85eb_ca6b) ^ 0x02e5_be93;
-    Vec2::new(
-        u32_to_unit(owen_scramble_rev(x_rev, s1).reverse_bits()),
-        u32_to_unit(owen_scramble_rev(y_rev, s2).reverse_bits()),
-    )
+    // x86-64 has no bit-reverse instruction; reversing both words in one u64 costs little
+    // more than reversing one (reverse(a << 32 | b) = reverse(b) << 32 | reverse(a)).
+    let both = (((owen_scramble_rev(x_rev, s1) as u64) << 32)
+        | owen_scramble_rev(y_rev, s2) as u64)
+        .reverse_bits();
+    Vec2::new(u32_to_unit(both as u32), u32_to_unit((both >> 32) as u32))
 }
 
 /// Shirley–Chiu concentric mapping of the unit square onto the unit disc: uniform in area
