@@ -33,7 +33,11 @@ pub fn shared_data() -> Option<PathBuf> {
     if p.is_dir() {
         Some(p)
     } else {
-        eprintln!(
+        // Written to the stderr handle directly: libtest captures only the print macros,
+        // so the reason shows in the test output even when the test passes.
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
             "skipped: {} is absent (a user's clone has no ../shared)",
             p.display()
         );
