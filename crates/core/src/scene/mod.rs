@@ -6,6 +6,7 @@
 //! - `error`: [`SceneError`], which names the file, line and field of every failure.
 //! - `locate`: maps a field path such as `shapes[3].radius` to its line in the file.
 //! - `build`: the builder that validates a parsed file and produces the [`Scene`].
+//! - `materials`: the builder's textures and materials.
 //! - `shapes`: the builder's shapes and lights (meshes, quads, emission, uv).
 //!
 //! The loader reads numbers and composes transforms in f64, subtracts the eye position,
@@ -21,6 +22,7 @@ mod build;
 mod error;
 pub mod format;
 mod locate;
+mod materials;
 pub mod mesh;
 mod shapes;
 
