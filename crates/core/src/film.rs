@@ -90,7 +90,8 @@ impl PixelSums {
             };
             // x * 2^24 is exact in f64 and so is adding 0.5 (at most 41 significant bits):
             // truncation then rounds half up, with no call into a rounding function.
-            let q = (x as f64 * FIXED_ONE + 0.5) as u64;
+            // In [0, 2^40]: the signed conversion is one instruction and gives the same value.
+            let q = (x as f64 * FIXED_ONE + 0.5) as i64 as u64;
             let (s, o) = self.sum[c].overflowing_add(q);
             self.sum[c] = if o {
                 sat = true;
