@@ -256,3 +256,43 @@ fn output_into_a_missing_folder() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("does not exist"), "{}", stderr(&o));
 }
+
+#[test]
+fn an_image_too_large_for_memory_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write(dir.path(), "s.toml", MINIMAL);
+    let o = run(
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "-o",
+            "o.exr",
+            "--width",
+            "65536",
+            "--height",
+            "65536",
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("pixels") && !stderr(&o).contains("panicked"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn a_ply_header_claiming_a_trillion_vertices_is_an_error_not_an_abort() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("huge.ply"), "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0").unwrap();
+    let t = format!(
+        "{MINIMAL}\n[[shapes]]\ntype = \"mesh\"\nfile = \"huge.ply\"\nmaterial = \"grey\"\n"
+    );
+    let scene = write(dir.path(), "bad.toml", &t);
+    check(
+        dir.path(),
+        scene.to_str().unwrap(),
+        &["huge.ply", "truncated PLY"],
+    );
+}

@@ -112,6 +112,14 @@ impl Builder<'_> {
                 return Err(self.invalid(p!["image", f], format!("must be in 1..=65536 (got {v})")));
             }
         }
+        // The film keeps 88 bytes of exact sums per pixel: 2^27 pixels is 11 GiB.
+        const MAX_PIXELS: u64 = 1 << 27;
+        if width as u64 * height as u64 > MAX_PIXELS {
+            return Err(self.invalid(
+                p!["image", "width"],
+                format!("{width}x{height} is more than {MAX_PIXELS} pixels (the film would need {} GiB); render it in crops", width as u64 * height as u64 * 88 >> 30),
+            ));
+        }
         let spp = ov.spp.unwrap_or(img.spp);
         if spp == 0 {
             return Err(self.invalid(p!["image", "spp"], "must be at least 1"));

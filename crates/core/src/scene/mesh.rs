@@ -445,7 +445,8 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
                 ));
             }
             has_normals = inx.is_some() && iny.is_some() && inz.is_some();
-            out.positions.reserve(el.count);
+            // A header may claim any count: reserve no more than the bytes could hold.
+            out.positions.reserve(el.count.min(body.len() / 3 + 1));
         }
         let mut vals = vec![0.0f64; el.props.len()];
         let mut list: Vec<f64> = Vec::new();
