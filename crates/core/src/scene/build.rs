@@ -117,7 +117,7 @@ impl Builder<'_> {
         if width as u64 * height as u64 > MAX_PIXELS {
             return Err(self.invalid(
                 p!["image", "width"],
-                format!("{width}x{height} is more than {MAX_PIXELS} pixels (the film would need {} GiB); render it in crops", width as u64 * height as u64 * 88 >> 30),
+                format!("{width}x{height} is more than {MAX_PIXELS} pixels (the film would need {} GiB); render it in crops", (width as u64 * height as u64 * 88) >> 30),
             ));
         }
         let spp = ov.spp.unwrap_or(img.spp);
