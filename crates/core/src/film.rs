@@ -29,7 +29,7 @@ const AOV_ONE: f64 = 4294967296.0;
 const AOV_MAX: f64 = 1073741824.0;
 
 /// The outputs besides radiance that a render may keep.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Aovs {
     pub depth: bool,
     pub normal: bool,
@@ -58,7 +58,9 @@ pub struct SampleValue {
 
 /// Exact sums of one pixel. The fields are the whole state adaptive sampling and merging
 /// need; they are plain integers so they serialise without loss.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
 pub struct PixelSums {
     /// Sum of the fixed-point radiance of each channel (saturating).
     pub sum: [u64; 3],
@@ -156,7 +158,9 @@ fn aov_fixed(x: f32) -> i64 {
 }
 
 /// Sums of a rectangle of pixels, `x0..x0+width` by `y0..y0+height` of the frame.
-#[derive(Clone, Debug, PartialEq, Eq)]
+/// Serialisable without loss (all integers), so partial results can travel and a
+/// coordinator's state can be saved.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Film {
     pub x0: u32,
     pub y0: u32,
@@ -334,6 +338,42 @@ mod tests {
             p.add_sample(Vec3A::splat(v));
         }
         assert!((p.variance()[0] - 5.0 / 3.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn film_round_trips_through_serde_without_loss() {
+        let mut f = Film::new(
+            3,
+            4,
+            2,
+            2,
+            Aovs {
+                depth: true,
+                normal: false,
+                albedo: false,
+            },
+        );
+        f.add(
+            3,
+            4,
+            &SampleValue {
+                radiance: Vec3A::new(0.1, 70000.0, f32::NAN),
+                depth: 2.5,
+                ..Default::default()
+            },
+        );
+        f.add(
+            4,
+            5,
+            &SampleValue {
+                radiance: Vec3A::splat(1.0 / 3.0),
+                ..Default::default()
+            },
+        );
+        let text = serde_json::to_string(&f).unwrap();
+        let back: Film = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, f);
+        assert_eq!(back.digest(), f.digest());
     }
 
     #[test]
