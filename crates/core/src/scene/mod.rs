@@ -6,6 +6,7 @@
 //! - `error`: [`SceneError`], which names the file, line and field of every failure.
 //! - `locate`: maps a field path such as `shapes[3].radius` to its line in the file.
 //! - `build`: the builder that validates a parsed file and produces the [`Scene`].
+//! - `camera`: the builder's camera, aperture and focus.
 //! - `materials`: the builder's textures and materials.
 //! - `shapes`: the builder's shapes and lights (meshes, quads, emission, uv).
 //!
@@ -19,6 +20,7 @@ macro_rules! p {
 }
 
 mod build;
+mod camera;
 mod error;
 pub mod format;
 mod locate;
