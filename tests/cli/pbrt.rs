@@ -672,3 +672,37 @@ fn point_spot_and_distant_lights_from_pbrt() {
         assert!((lum / expect - 1.0).abs() < 0.02, "{light}: {c:?} vs {expect}");
     }
 }
+
+#[test]
+fn sampler_and_filter_parameters_are_read_or_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = HEAD.replace(
+        "Sampler \"independent\" \"integer pixelsamples\" [ 8 ]",
+        "Sampler \"stratified\" \"integer xsamples\" [ 2 ] \"integer ysamples\" [ 3 ] \"integer seed\" [ 5 ] \"float wobble\" [ 1 ]\nPixelFilter \"mitchell\" \"float B\" [ 0.3 ]",
+    ) + "Shape \"sphere\"\n";
+    let p = write(dir.path(), "s.pbrt", &text);
+    let o = run(
+        &["render", p.to_str().unwrap(), "-o", "o.exr", "--json"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    // Stratified: xsamples x ysamples per pixel.
+    assert_eq!(v["spp"], 6);
+    let e = stderr(&o);
+    assert!(
+        e.contains("s.pbrt:4: warning") && e.contains("wobble"),
+        "{e}"
+    );
+    assert!(e.contains("mitchell") && e.contains("Gaussian"), "{e}");
+    // The sampler's seed is the render's seed.
+    let img = exr::prelude::read_first_flat_layer_from_file(dir.path().join("o.exr")).unwrap();
+    let seed = img
+        .layer_data
+        .attributes
+        .other
+        .iter()
+        .find(|(k, _)| k.to_string() == "rackfocus:seed")
+        .map(|(_, v)| format!("{v:?}"));
+    assert!(seed.unwrap_or_default().contains('5'));
+}

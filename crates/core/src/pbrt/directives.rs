@@ -366,9 +366,9 @@ impl Importer<'_> {
                 }
                 self.film = Some(ps);
             }
-            "Sampler" => self.sampler = Some((ty.to_string(), ps)),
+            "Sampler" => self.sampler = Some((ty.to_string(), ps, line)),
             "Integrator" => self.integrator = Some((ty.to_string(), ps, line)),
-            "PixelFilter" => self.filter = Some((ty.to_string(), ps)),
+            "PixelFilter" => self.filter = Some((ty.to_string(), ps, line)),
             "Accelerator" | "ColorSpace" | "MakeNamedMedium" => {
                 self.warn(
                     path,

@@ -126,25 +126,50 @@ impl Importer<'_> {
             screen_window,
         };
 
+        let mut seed = 0u64;
         let (sampler, spp) = match self.sampler.take() {
-            Some((ty, ps)) => {
-                let spp = ps.int("pixelsamples", 16)?;
+            Some((ty, ps, line)) => {
+                let kind = match ty.as_str() {
+                    "independent" | "stratified" => crate::sampling::SamplerKind::Independent,
+                    "sobol" | "zsobol" | "paddedsobol" | "halton" | "pmj02bn" => {
+                        crate::sampling::SamplerKind::Sobol
+                    }
+                    other => {
+                        self.warn(
+                            &ps.file.clone(),
+                            line,
+                            format!("Sampler \"{other}\" is unknown; Owen-scrambled Sobol is used"),
+                        )?;
+                        crate::sampling::SamplerKind::Sobol
+                    }
+                };
+                // pbrt-v4's stratified sampler takes xsamples x ysamples per pixel.
+                let spp = if ty == "stratified" {
+                    ps.int("xsamples", 4)? * ps.int("ysamples", 4)?
+                } else {
+                    ps.int("pixelsamples", 16)?
+                };
                 if spp < 1 {
                     return Err(err(
                         &ps.file,
-                        ps.line_of("pixelsamples").unwrap_or(1),
-                        format!("Sampler \"pixelsamples\" must be >= 1 (got {spp})"),
+                        ps.line_of("pixelsamples")
+                            .or(ps.line_of("xsamples"))
+                            .unwrap_or(line),
+                        format!("Sampler: samples per pixel must be >= 1 (got {spp})"),
                     ));
                 }
-                let kind = match ty.as_str() {
-                    "independent" | "stratified" => crate::sampling::SamplerKind::Independent,
-                    _ => crate::sampling::SamplerKind::Sobol,
-                };
-                let _ = ps.int("seed", 0);
+                let s = ps.int("seed", 0)?;
+                if s < 0 {
+                    return Err(err(
+                        &ps.file,
+                        ps.line_of("seed").unwrap_or(line),
+                        "Sampler \"seed\" must be >= 0",
+                    ));
+                }
+                seed = s as u64;
                 let _ = ps.string("randomization");
                 let _ = ps.bool("jitter", true);
-                let _ = ps.int("xsamples", 4);
-                let _ = ps.int("ysamples", 4);
+                self.report_unused(&ps.file.clone(), &format!("Sampler \"{ty}\""), &ps)?;
                 (kind, spp as u32)
             }
             None => (crate::sampling::SamplerKind::Sobol, 16),
@@ -175,7 +200,7 @@ impl Importer<'_> {
         };
         // pbrt-v4's default filter is a Gaussian of radius 1.5 and sigma 0.5.
         let (filter, filter_radius, sigma) = match self.filter.take() {
-            Some((ty, ps)) => {
+            Some((ty, ps, line)) => {
                 let (kind, def) = match ty.as_str() {
                     "box" => (FilterKind::Box, 0.5),
                     "triangle" => (FilterKind::Tent, 2.0),
@@ -183,7 +208,7 @@ impl Importer<'_> {
                     other => {
                         self.warn(
                             &ps.file.clone(),
-                            1,
+                            line,
                             format!("PixelFilter \"{other}\" is approximated by a Gaussian"),
                         )?;
                         (FilterKind::Gaussian, 1.5)
@@ -199,9 +224,19 @@ impl Importer<'_> {
                     )?;
                 }
                 let s = ps.float("sigma", 0.5)?;
-                for p in &ps.params {
-                    p.used.set(true);
+                // Parameters of the filters approximated by a Gaussian (Mitchell's B and C,
+                // Lanczos' tau) are read so they are not reported twice.
+                let _ = ps.float("B", 1.0 / 3.0);
+                let _ = ps.float("C", 1.0 / 3.0);
+                let _ = ps.float("tau", 3.0);
+                if xr <= 0.0 || yr <= 0.0 || s <= 0.0 {
+                    return Err(err(
+                        &ps.file,
+                        line,
+                        "PixelFilter radii and sigma must be > 0",
+                    ));
                 }
+                self.report_unused(&ps.file.clone(), &format!("PixelFilter \"{ty}\""), &ps)?;
                 (kind, xr.max(yr), s)
             }
             None => (FilterKind::Gaussian, 1.5, 0.5),
@@ -210,7 +245,7 @@ impl Importer<'_> {
             width: width as u32,
             height: height as u32,
             spp,
-            seed: 0,
+            seed,
             sampler,
             filter,
             filter_radius: Some(filter_radius),

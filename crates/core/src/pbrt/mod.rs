@@ -79,9 +79,9 @@ struct Importer<'a> {
     environment: Option<EnvironmentDesc>,
     camera: Option<(ParamSet, DMat4, PathBuf, usize)>,
     film: Option<ParamSet>,
-    sampler: Option<(String, ParamSet)>,
+    sampler: Option<(String, ParamSet, usize)>,
     integrator: Option<(String, ParamSet, usize)>,
-    filter: Option<(String, ParamSet)>,
+    filter: Option<(String, ParamSet, usize)>,
     objects: HashMap<String, ObjectDef>,
     /// pbrt texture name to native texture key.
     textures: HashMap<String, String>,
