@@ -702,7 +702,7 @@ fn sampler_and_filter_parameters_are_read_or_reported() {
         .attributes
         .other
         .iter()
-        .find(|(k, _)| k.to_string() == "rackfocus:seed")
+        .find(|(k, _)| *k == "rackfocus:seed")
         .map(|(_, v)| format!("{v:?}"));
     assert!(seed.unwrap_or_default().contains('5'));
 }
