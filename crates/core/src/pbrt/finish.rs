@@ -90,7 +90,13 @@ impl Importer<'_> {
             }
             None => None,
         };
-        let _ = cf("frameaspectratio", 0.0);
+        if let Some((_, l)) = cam_ps.float_opt("frameaspectratio")? {
+            self.warn(
+                &cam_path,
+                l,
+                "Camera \"frameaspectratio\" is not supported; the film's aspect is used",
+            )?;
+        }
         self.report_unused(&cam_path, "Camera", &cam_ps)?;
         let aspect = width as f64 / height as f64;
         let vfov = if aspect >= 1.0 {
@@ -191,8 +197,24 @@ impl Importer<'_> {
                         "Integrator \"maxdepth\" must be >= 0",
                     ));
                 }
-                let _ = ps.bool("regularize", false);
-                let _ = ps.string("lightsampler");
+                if ps.bool("regularize", false)? {
+                    self.warn(
+                        &ps.file.clone(),
+                        ps.line_of("regularize").unwrap_or(line),
+                        "Integrator \"regularize\" is not supported",
+                    )?;
+                }
+                if let Some(ls) = ps.string("lightsampler")? {
+                    if ls != "power" && ls != "bvh" {
+                        self.warn(
+                            &ps.file.clone(),
+                            ps.line_of("lightsampler").unwrap_or(line),
+                            format!(
+                                "Integrator \"lightsampler\" \"{ls}\": lights are chosen by power"
+                            ),
+                        )?;
+                    }
+                }
                 self.report_unused(&ps.file.clone(), &format!("Integrator \"{ty}\""), &ps)?;
                 d.min(1024) as u32
             }
