@@ -3,6 +3,7 @@
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rackfocus_core::output::{write_exr, write_png, Metadata};
+use rackfocus_core::scene::format::Tonemap;
 use rackfocus_core::scene::Format;
 use rackfocus_core::{load_scene_with, render, LoadOptions, Overrides, RenderOptions};
 use std::path::{Path, PathBuf};
@@ -33,6 +34,12 @@ pub struct RenderArgs {
     width: Option<u32>,
     #[arg(long)]
     height: Option<u32>,
+    /// PNG preview exposure in stops (overrides `image.exposure`; the EXR is never changed).
+    #[arg(long, allow_hyphen_values = true)]
+    exposure: Option<f32>,
+    /// PNG preview tone map: `clamp` or `filmic` (overrides `image.tonemap`).
+    #[arg(long, value_parser = ["clamp", "filmic"])]
+    tonemap: Option<String>,
     /// Animation frame (1-based); part of every sample's address.
     #[arg(long, default_value_t = 1)]
     frame: u32,
@@ -200,7 +207,16 @@ pub fn run(a: RenderArgs) -> Result<()> {
     ];
     write_exr(&output, &film, &meta).context("writing the EXR")?;
     if let Some(p) = &a.png {
-        write_png(p, &film, set.exposure, set.tonemap).context("writing the PNG")?;
+        let exposure = a.exposure.unwrap_or(set.exposure);
+        if !exposure.is_finite() {
+            bail!("--exposure must be a finite number of stops");
+        }
+        let tonemap = match a.tonemap.as_deref() {
+            Some("filmic") => Tonemap::Filmic,
+            Some(_) => Tonemap::Clamp,
+            None => set.tonemap,
+        };
+        write_png(p, &film, exposure, tonemap).context("writing the PNG")?;
     }
     let invalid = film.invalid_samples();
     if a.json {

@@ -250,3 +250,28 @@ fn debug_sample_replays_one_sample() {
     // No image was written.
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 }
+
+#[test]
+fn exposure_and_tonemap_change_only_the_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write(dir.path(), "s.toml", MINIMAL);
+    for (name, extra) in [
+        ("a", vec![]),
+        ("b", vec!["--exposure", "-2", "--tonemap", "filmic"]),
+    ] {
+        let mut args = vec!["render", scene.to_str().unwrap(), "-o"];
+        let exr = format!("{name}.exr");
+        let png = format!("{name}.png");
+        args.push(&exr);
+        args.push("--png");
+        args.push(&png);
+        args.extend(extra.iter().copied());
+        let o = run(&args, dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let same = run(&["diff", "a.exr", "b.exr"], dir.path());
+    assert_eq!(same.status.code(), Some(0), "the EXR must not change");
+    let pa = std::fs::read(dir.path().join("a.png")).unwrap();
+    let pb = std::fs::read(dir.path().join("b.png")).unwrap();
+    assert_ne!(pa, pb, "the PNG follows exposure and tone map");
+}
