@@ -204,7 +204,14 @@ fn coord() -> impl Strategy<Value = f64> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+    // A fixed seed: the suite must give the same verdict on every run (and no regression
+    // files are written into the source tree).
+    #![proptest_config(ProptestConfig {
+        cases: 2000,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x5eed_2026),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn ray_sphere_agrees_with_f64(o in [coord(), coord(), coord()], t in [coord(), coord(), coord()], c in [coord(), coord(), coord()], r in 0.01f64..5.0) {
@@ -249,7 +256,11 @@ proptest! {
         if let Some(a) = reference {
             prop_assume!(a > 1e-3);
             let b = got.expect("the watertight test misses a ray aimed inside the triangle");
-            prop_assert!((a - b as f64).abs() <= 1e-4 * (1.0 + a), "f64 {a} vs {b}");
+            // The error along the ray is the error across the plane over the cosine of the
+            // incidence: grazing hits are ill-conditioned in any precision.
+            let n = (tri.p[1] - tri.p[0]).cross(tri.p[2] - tri.p[0]).normalize();
+            let cos = (n.dot(d32) as f64).abs().max(1e-3);
+            prop_assert!((a - b as f64).abs() <= 2e-5 * (1.0 + a) / cos, "f64 {a} vs {b} (cos {cos})");
         }
     }
 
