@@ -7,11 +7,11 @@
 //! difference of the halves estimates the reference's own noise, which the report states so
 //! nobody reads it as error.
 
+use super::usage::cpu_seconds;
 use anyhow::{bail, Context, Result};
 use rackfocus_core::film::Film;
 use rackfocus_core::output::{read_exr_file, write_atomic, write_exr};
 use rackfocus_core::sampling::SamplerKind;
-use rackfocus_core::scene::Format;
 use rackfocus_core::{load_scene_with, render, LoadOptions, Overrides, RenderOptions, Scene};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -80,16 +80,6 @@ pub fn run(c: BenchCommand) -> Result<()> {
     }
 }
 
-fn cpu_seconds() -> f64 {
-    // SAFETY: getrusage only writes the struct it is given.
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
-        return 0.0;
-    }
-    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
-    t(u.ru_utime) + t(u.ru_stime)
-}
-
 struct Measured {
     sampler: String,
     spp: u32,
@@ -146,7 +136,6 @@ fn error(a: ErrorArgs) -> Result<()> {
         format: None,
         strict: false,
     };
-    let _ = Format::Toml;
     let (scene, warnings) = load_scene_with(&a.scene, &ov, &opts)?;
     for w in &warnings {
         eprintln!("{w}");

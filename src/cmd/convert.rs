@@ -23,15 +23,7 @@ pub fn run(a: ConvertArgs) -> Result<()> {
         bail!("-o {}: the file name must end in .toml", a.output.display());
     }
     let base = a.scene.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let scene_path = a.scene.clone();
-    let read = |p: &Path| {
-        if p == scene_path {
-            std::fs::read(p)
-        } else {
-            std::fs::read(base.join(p))
-        }
-    };
-    let mut imp = rackfocus_core::pbrt::import(&a.scene, &read, a.strict)?;
+    let mut imp = rackfocus_core::pbrt::import_file(&a.scene, a.strict)?;
     for w in &imp.warnings {
         eprintln!("{w}");
     }

@@ -4,3 +4,4 @@ pub mod convert;
 pub mod diff;
 pub mod dof;
 pub mod render;
+pub mod usage;

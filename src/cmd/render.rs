@@ -1,5 +1,6 @@
 //! `rackfocus render`: one process, all cores, one frame.
 
+use super::usage::{cpu_seconds, peak_rss_bytes};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rackfocus_core::output::{write_exr, write_png, Metadata};
@@ -60,25 +61,6 @@ pub struct RenderArgs {
     /// --debugstart), then exit without writing images.
     #[arg(long, value_name = "X,Y,SAMPLE")]
     debug_sample: Option<String>,
-}
-
-fn cpu_seconds() -> f64 {
-    // SAFETY: getrusage writes into the zeroed struct we pass and has no other effects.
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
-        return 0.0;
-    }
-    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
-    t(u.ru_utime) + t(u.ru_stime)
-}
-
-fn peak_rss_bytes() -> u64 {
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: as above.
-    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
-        return 0;
-    }
-    u.ru_maxrss as u64 * 1024
 }
 
 fn check_ext(p: &Path, ext: &str, flag: &str) -> Result<()> {

@@ -156,17 +156,9 @@ fn out_of_range_values() {
 
 #[test]
 fn zero_size_from_the_command_line() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
+    let (dir, scene) = minimal_scene();
     let o = run(
-        &[
-            "render",
-            scene.to_str().unwrap(),
-            "-o",
-            "o.exr",
-            "--height",
-            "0",
-        ],
+        &["render", &scene, "-o", "o.exr", "--height", "0"],
         dir.path(),
     );
     assert_eq!(o.status.code(), Some(2));
@@ -247,30 +239,18 @@ fn autofocus_on_nothing() {
 
 #[test]
 fn output_into_a_missing_folder() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
-    let o = run(
-        &["render", scene.to_str().unwrap(), "-o", "no/such/dir/o.exr"],
-        dir.path(),
-    );
+    let (dir, scene) = minimal_scene();
+    let o = run(&["render", &scene, "-o", "no/such/dir/o.exr"], dir.path());
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("does not exist"), "{}", stderr(&o));
 }
 
 #[test]
 fn an_image_too_large_for_memory_is_refused() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
+    let (dir, scene) = minimal_scene();
     let o = run(
         &[
-            "render",
-            scene.to_str().unwrap(),
-            "-o",
-            "o.exr",
-            "--width",
-            "65536",
-            "--height",
-            "65536",
+            "render", &scene, "-o", "o.exr", "--width", "65536", "--height", "65536",
         ],
         dir.path(),
     );

@@ -4,13 +4,12 @@ use crate::util::*;
 
 #[test]
 fn bench_error_writes_csv_plot_and_table() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
+    let (dir, scene) = minimal_scene();
     let o = run(
         &[
             "bench",
             "error",
-            scene.to_str().unwrap(),
+            &scene,
             "--spp",
             "1,4",
             "--reference-spp",
@@ -51,7 +50,7 @@ fn bench_error_writes_csv_plot_and_table() {
         &[
             "bench",
             "error",
-            scene.to_str().unwrap(),
+            &scene,
             "--spp",
             "1",
             "--reference-spp",
@@ -72,15 +71,13 @@ fn bench_error_writes_csv_plot_and_table() {
 
 #[test]
 fn diff_exit_codes() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
+    let (dir, scene) = minimal_scene();
     for (out, seed) in [("a.exr", "1"), ("b.exr", "1"), ("c.exr", "2")] {
-        assert!(run(
-            &["render", scene.to_str().unwrap(), "-o", out, "--seed", seed],
-            dir.path()
-        )
-        .status
-        .success());
+        assert!(
+            run(&["render", &scene, "-o", out, "--seed", seed], dir.path())
+                .status
+                .success()
+        );
     }
     let same = run(&["diff", "a.exr", "b.exr"], dir.path());
     assert_eq!(same.status.code(), Some(0));
@@ -89,14 +86,7 @@ fn diff_exit_codes() {
     assert_eq!(differ.status.code(), Some(1));
     assert!(stdout(&differ).contains("rmse"));
     assert!(run(
-        &[
-            "render",
-            scene.to_str().unwrap(),
-            "-o",
-            "d.exr",
-            "--width",
-            "8"
-        ],
+        &["render", &scene, "-o", "d.exr", "--width", "8"],
         dir.path()
     )
     .status

@@ -19,7 +19,7 @@ fn prints_the_thin_lens_limits() {
         dir.path(),
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let v = json(&o);
     let near = v["near_m"].as_f64().unwrap();
     let far = v["far_m"].as_f64().unwrap();
     let h = v["hyperfocal_m"].as_f64().unwrap();
@@ -59,7 +59,7 @@ fn beyond_the_hyperfocal_distance_the_far_limit_is_infinite() {
         ],
         dir.path(),
     );
-    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let v = json(&o);
     assert_eq!(v["far_m"], "infinity");
 }
 

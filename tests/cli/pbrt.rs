@@ -156,7 +156,7 @@ fn command_line_overrides_the_file() {
         dir.path(),
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let v = json(&o);
     assert_eq!(
         (v["spp"].as_u64(), v["width"].as_u64(), v["height"].as_u64()),
         (Some(2), Some(20), Some(10))
@@ -301,7 +301,7 @@ fn every_shared_scene_parses_and_renders() {
             dir.path(),
         );
         assert!(o.status.success(), "{s}: {}", stderr(&o));
-        let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+        let v = json(&o);
         assert_eq!(v["invalid_samples"], 0, "{s}");
     }
 }
@@ -434,7 +434,7 @@ fn convert_writes_a_native_scene_that_renders_the_same_bits() {
     let digest = |scene: &str| {
         let o = run(&["render", scene, "-o", "o.exr", "--json"], dir.path());
         assert!(o.status.success(), "{}", stderr(&o));
-        let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+        let v = json(&o);
         v["image_digest"].as_str().unwrap().to_string()
     };
     assert_eq!(digest("c.pbrt"), digest("c.toml"));
@@ -686,7 +686,7 @@ fn sampler_and_filter_parameters_are_read_or_reported() {
         dir.path(),
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let v = json(&o);
     // Stratified: xsamples x ysamples per pixel.
     assert_eq!(v["spp"], 6);
     let e = stderr(&o);

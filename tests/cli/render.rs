@@ -2,23 +2,12 @@
 
 use crate::util::*;
 
-fn json(o: &std::process::Output) -> serde_json::Value {
-    serde_json::from_str(stdout(o).trim()).expect("--json prints one JSON object")
-}
-
 #[test]
 fn renders_exr_and_png_with_a_json_summary() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
+    let (dir, scene) = minimal_scene();
     let o = run(
         &[
-            "render",
-            scene.to_str().unwrap(),
-            "-o",
-            "out.exr",
-            "--png",
-            "out.png",
-            "--json",
+            "render", &scene, "-o", "out.exr", "--png", "out.png", "--json",
         ],
         dir.path(),
     );
@@ -80,20 +69,10 @@ fn renders_exr_and_png_with_a_json_summary() {
 
 #[test]
 fn flags_override_the_scene() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
+    let (dir, scene) = minimal_scene();
     let o = run(
         &[
-            "render",
-            scene.to_str().unwrap(),
-            "-o",
-            "o.exr",
-            "--spp",
-            "2",
-            "--width",
-            "10",
-            "--height",
-            "6",
+            "render", &scene, "-o", "o.exr", "--spp", "2", "--width", "10", "--height", "6",
             "--json",
         ],
         dir.path(),
@@ -108,20 +87,11 @@ fn flags_override_the_scene() {
 
 #[test]
 fn thread_count_does_not_change_the_image() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
+    let (dir, scene) = minimal_scene();
     let mut digests = Vec::new();
     for t in ["1", "2", "7"] {
         let o = run(
-            &[
-                "render",
-                scene.to_str().unwrap(),
-                "-o",
-                "o.exr",
-                "--threads",
-                t,
-                "--json",
-            ],
+            &["render", &scene, "-o", "o.exr", "--threads", t, "--json"],
             dir.path(),
         );
         assert!(o.status.success(), "{}", stderr(&o));
@@ -130,15 +100,7 @@ fn thread_count_does_not_change_the_image() {
     assert!(digests.iter().all(|d| d == &digests[0]), "{digests:?}");
     // A different seed changes it.
     let o = run(
-        &[
-            "render",
-            scene.to_str().unwrap(),
-            "-o",
-            "o.exr",
-            "--seed",
-            "9",
-            "--json",
-        ],
+        &["render", &scene, "-o", "o.exr", "--seed", "9", "--json"],
         dir.path(),
     );
     assert_ne!(json(&o)["image_digest"].as_str().unwrap(), digests[0]);
@@ -223,26 +185,9 @@ fn auxiliary_outputs_are_written_as_layers() {
 
 #[test]
 fn debug_sample_replays_one_sample() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
-    let a = run(
-        &[
-            "render",
-            scene.to_str().unwrap(),
-            "--debug-sample",
-            "12,8,3",
-        ],
-        dir.path(),
-    );
-    let b = run(
-        &[
-            "render",
-            scene.to_str().unwrap(),
-            "--debug-sample",
-            "12,8,3",
-        ],
-        dir.path(),
-    );
+    let (dir, scene) = minimal_scene();
+    let a = run(&["render", &scene, "--debug-sample", "12,8,3"], dir.path());
+    let b = run(&["render", &scene, "--debug-sample", "12,8,3"], dir.path());
     assert!(a.status.success(), "{}", stderr(&a));
     assert_eq!(stdout(&a), stdout(&b));
     let v = json(&a);
@@ -253,13 +198,12 @@ fn debug_sample_replays_one_sample() {
 
 #[test]
 fn exposure_and_tonemap_change_only_the_png() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = write(dir.path(), "s.toml", MINIMAL);
+    let (dir, scene) = minimal_scene();
     for (name, extra) in [
         ("a", vec![]),
         ("b", vec!["--exposure", "-2", "--tonemap", "filmic"]),
     ] {
-        let mut args = vec!["render", scene.to_str().unwrap(), "-o"];
+        let mut args = vec!["render", &scene, "-o"];
         let exr = format!("{name}.exr");
         let png = format!("{name}.png");
         args.push(&exr);

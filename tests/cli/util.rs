@@ -23,6 +23,19 @@ pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).to_string()
 }
 
+/// The one JSON object a `--json` run prints.
+pub fn json(o: &Output) -> serde_json::Value {
+    serde_json::from_str(stdout(o).trim()).expect("--json prints one JSON object")
+}
+
+/// A fresh temp dir holding `s.toml` = [`MINIMAL`]; returns the dir and the scene's path
+/// as a string for the command line.
+pub fn minimal_scene() -> (tempfile::TempDir, String) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = write(dir.path(), "s.toml", MINIMAL);
+    (dir, scene.to_string_lossy().to_string())
+}
+
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }

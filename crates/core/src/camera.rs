@@ -173,12 +173,7 @@ impl Camera {
             };
         }
         // Focal point C on the focal surface.
-        let c = match self.focus_surface {
-            // The plane z = f: d has z = 1, so C = f d.
-            FocusSurface::Plane => d * self.focus_distance,
-            // The sphere |C| = f.
-            FocusSurface::Sphere => d.normalize() * self.focus_distance,
-        };
+        let c = self.focal_point_camera(d);
         // Lens point O' = O + r, r in the right/up plane.
         let r = self.lens_point(lens_u);
         let o_lens = Vec3A::new(r.x, r.y, 0.0);
@@ -189,14 +184,20 @@ impl Camera {
         }
     }
 
+    /// Focal point in camera space of the primary direction `d` (z = 1).
+    #[inline]
+    fn focal_point_camera(&self, d: Vec3A) -> Vec3A {
+        match self.focus_surface {
+            // The plane z = f: d has z = 1, so C = f d.
+            FocusSurface::Plane => d * self.focus_distance,
+            // The sphere |C| = f.
+            FocusSurface::Sphere => d.normalize() * self.focus_distance,
+        }
+    }
+
     /// The focal point (world) of the primary ray through `film`.
     pub fn focal_point(&self, film: Vec2) -> Vec3A {
-        let d = self.camera_dir(film);
-        let c = match self.focus_surface {
-            FocusSurface::Plane => d * self.focus_distance,
-            FocusSurface::Sphere => d.normalize() * self.focus_distance,
-        };
-        self.eye + self.to_world(c)
+        self.eye + self.to_world(self.focal_point_camera(self.camera_dir(film)))
     }
 }
 

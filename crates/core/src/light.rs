@@ -380,21 +380,7 @@ impl Lights {
             Light::Point {
                 position,
                 intensity,
-            } => {
-                let d = *position - p;
-                let d2 = d.length_squared();
-                if d2 == 0.0 {
-                    return None;
-                }
-                let dist = d2.sqrt();
-                LightSample {
-                    li: *intensity / d2,
-                    wi: d / dist,
-                    t_max: dist * (1.0 - SHADOW_EPSILON),
-                    pdf: 1.0,
-                    delta: true,
-                }
-            }
+            } => sample_point(*position, *intensity, p)?,
             Light::Spot {
                 position,
                 direction,
@@ -402,25 +388,13 @@ impl Lights {
                 cos_total,
                 cos_falloff_start,
             } => {
-                let d = *position - p;
-                let d2 = d.length_squared();
-                if d2 == 0.0 {
-                    return None;
-                }
-                let dist = d2.sqrt();
-                let wi = d / dist;
-                let cos = (-wi).dot(*direction);
-                let falloff = smoothstep(*cos_total, *cos_falloff_start, cos);
+                let mut s = sample_point(*position, *intensity, p)?;
+                let falloff = smoothstep(*cos_total, *cos_falloff_start, (-s.wi).dot(*direction));
                 if falloff == 0.0 {
                     return None;
                 }
-                LightSample {
-                    li: *intensity * (falloff / d2),
-                    wi,
-                    t_max: dist * (1.0 - SHADOW_EPSILON),
-                    pdf: 1.0,
-                    delta: true,
-                }
+                s.li *= falloff;
+                s
             }
             Light::Distant {
                 direction,
@@ -508,6 +482,24 @@ impl Lights {
             .iter()
             .position(|l| matches!(l, Light::Environment))
     }
+}
+
+/// A point source of `intensity` at `position` seen from `p`: radiance over distance squared.
+#[inline]
+fn sample_point(position: Vec3A, intensity: Vec3A, p: Vec3A) -> Option<LightSample> {
+    let d = position - p;
+    let d2 = d.length_squared();
+    if d2 == 0.0 {
+        return None;
+    }
+    let dist = d2.sqrt();
+    Some(LightSample {
+        li: intensity / d2,
+        wi: d / dist,
+        t_max: dist * (1.0 - SHADOW_EPSILON),
+        pdf: 1.0,
+        delta: true,
+    })
 }
 
 #[inline]

@@ -3,30 +3,13 @@
 //! sphere focus, and energy through the lens. Tolerances come from the geometry (a pixel
 //! of quantisation) or from the noise of the estimate, not guesses.
 
-use rackfocus_core::scene::parse_scene;
-use rackfocus_core::{render, Overrides, RenderOptions, Scene};
-use std::path::Path;
+use rackfocus_core::Scene;
 
-fn scene(text: &str) -> Scene {
-    parse_scene(
-        Path::new("t.toml"),
-        text.as_bytes(),
-        &Overrides::default(),
-        &|_| Err(std::io::Error::other("none")),
-        Path::new("."),
-    )
-    .expect("scene")
-}
+mod common;
+use common::{parse as scene, render_film};
 
 fn luminance_image(s: &Scene) -> Vec<f64> {
-    let opts = RenderOptions {
-        threads: 2,
-        tile: 16,
-        frame: 1,
-        s0: 0,
-        s1: s.settings.spp as u64,
-    };
-    let rgb = render(s, &opts, None, None).unwrap().0.rgb();
+    let rgb = render_film(s).rgb();
     rgb.chunks(3)
         .map(|c| (c[0] + c[1] + c[2]) as f64 / 3.0)
         .collect()

@@ -4,9 +4,10 @@
 
 use rackfocus_core::render::{render_region, tiles, Region};
 use rackfocus_core::sampling::mix64;
-use rackfocus_core::scene::parse_scene;
-use rackfocus_core::{render, Film, Overrides, RenderOptions, Scene};
-use std::path::Path;
+use rackfocus_core::{Film, Scene};
+
+mod common;
+use common::{parse as scene, render_with};
 
 /// A small scene that exercises every material, an area light, a point light, a mesh-like
 /// quad, the lens with blades and a Gaussian filter.
@@ -75,26 +76,8 @@ position = [2, 2, -2]
 intensity = [3, 3, 3]
 "#;
 
-fn scene(text: &str) -> Scene {
-    parse_scene(
-        Path::new("test.toml"),
-        text.as_bytes(),
-        &Overrides::default(),
-        &|_| Err(std::io::Error::other("no files")),
-        Path::new("."),
-    )
-    .expect("test scene parses")
-}
-
 fn full(scene: &Scene, threads: usize, tile: u32) -> Film {
-    let opts = RenderOptions {
-        threads,
-        tile,
-        frame: 1,
-        s0: 0,
-        s1: scene.settings.spp as u64,
-    };
-    render(scene, &opts, None, None).expect("render").0
+    render_with(scene, threads, tile)
 }
 
 #[test]

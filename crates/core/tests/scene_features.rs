@@ -3,23 +3,14 @@
 
 use glam::Vec3A;
 use rackfocus_core::film::{Aovs, Film, SampleValue};
-use rackfocus_core::scene::{parse_scene, SceneError};
-use rackfocus_core::{render, Overrides, RenderOptions, Scene};
+use rackfocus_core::Scene;
 use std::path::{Path, PathBuf};
 
-fn parse_with(text: &str, dir: &Path) -> Result<Scene, SceneError> {
-    let d = dir.to_path_buf();
-    parse_scene(
-        Path::new("t.toml"),
-        text.as_bytes(),
-        &Overrides::default(),
-        &move |p| std::fs::read(d.join(p)),
-        dir,
-    )
-}
+mod common;
+use common::{parse, parse_with, render_film};
 
-fn parse(text: &str) -> Scene {
-    parse_with(text, Path::new(".")).expect("scene parses")
+fn mean_rgb(s: &Scene) -> Vec<f32> {
+    render_film(s).rgb()
 }
 
 const CAM: &str = "[camera]\nlook_from = [0, 0, -5]\nlook_at = [0, 0, 0]\nvfov = 40\n";
@@ -60,17 +51,6 @@ fn autofocus_focuses_on_what_the_centre_ray_hits() {
 fn focus_defaults_to_look_at() {
     let s = parse(&format!("{CAM}lens_radius = 0.1\n{BALL}"));
     assert!((s.camera.focus_distance - 5.0).abs() < 1e-6);
-}
-
-fn mean_rgb(s: &Scene) -> Vec<f32> {
-    let opts = RenderOptions {
-        threads: 2,
-        tile: 8,
-        frame: 1,
-        s0: 0,
-        s1: s.settings.spp as u64,
-    };
-    render(s, &opts, None, None).unwrap().0.rgb()
 }
 
 #[test]

@@ -7,31 +7,9 @@ use proptest::prelude::*;
 use rackfocus_core::film::PixelSums;
 use rackfocus_core::geometry::{Ray, RayShear, Sphere, Triangle};
 use rackfocus_core::integrator::trace_sample;
-use rackfocus_core::scene::parse_scene;
-use rackfocus_core::{render, Film, Overrides, RenderOptions, Scene};
-use std::path::Path;
 
-fn scene(text: &str) -> Scene {
-    parse_scene(
-        Path::new("t.toml"),
-        text.as_bytes(),
-        &Overrides::default(),
-        &|_| Err(std::io::Error::other("none")),
-        Path::new("."),
-    )
-    .expect("scene")
-}
-
-fn film(s: &Scene) -> Film {
-    let opts = RenderOptions {
-        threads: 2,
-        tile: 16,
-        frame: 1,
-        s0: 0,
-        s1: s.settings.spp as u64,
-    };
-    render(s, &opts, None, None).unwrap().0
-}
+mod common;
+use common::{parse as scene, render_film as film};
 
 /// spheres-dof, moved by `o` and scaled by `k` about the origin (camera included).
 fn spheres(o: f64, k: f64, lens: f64, focus: f64, spp: u32, seed: u64) -> String {

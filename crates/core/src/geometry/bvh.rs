@@ -219,7 +219,9 @@ impl Bvh {
         self.build_node(r, depth + 1);
     }
 
-    /// Entry distance of the ray into the node's box, or infinity on a miss.
+    /// Entry distance of the ray into the node's box, or infinity on a miss. The far bound
+    /// is widened by the rounding error of the test (pbrt-v4); plain comparisons rather than
+    /// f32::max/min, whose NaN handling lengthens the hottest chain of a traversal.
     #[inline(always)]
     fn slab_t(n: &Node, o: Vec3A, inv_d: Vec3A, t_max: f32) -> f32 {
         let t0 = (Vec3A::from_array(n.min) - o) * inv_d;
@@ -233,22 +235,6 @@ impl Bvh {
         } else {
             f32::INFINITY
         }
-    }
-
-    #[inline]
-    fn slab(n: &Node, o: Vec3A, inv_d: Vec3A, t_max: f32) -> bool {
-        let t0 = (Vec3A::from_array(n.min) - o) * inv_d;
-        let t1 = (Vec3A::from_array(n.max) - o) * inv_d;
-        let tn = t0.min(t1);
-        let tf = t0.max(t1);
-        // Widen the far bound by the rounding error of the slab test (pbrt-v4).
-        // Plain comparisons rather than f32::max/min: those carry NaN handling that
-        // lengthens this, the hottest dependency chain of a traversal.
-        let a = tn.max_element();
-        let t_near = if a > 0.0 { a } else { 0.0 };
-        let b = tf.min_element();
-        let t_far = if b < t_max { b } else { t_max } * (1.0 + 2.0 * gamma(3));
-        t_near <= t_far
     }
 
     #[inline(always)]
@@ -375,7 +361,7 @@ impl Bvh {
         let mut i = 0usize;
         loop {
             let n = &self.nodes[i];
-            if Self::slab(n, ray.o, inv_d, t_max) {
+            if Self::slab_t(n, ray.o, inv_d, t_max) < f32::INFINITY {
                 let count = (n.count_axis >> 2) as usize;
                 if count > 0 {
                     let s = n.offset as usize;

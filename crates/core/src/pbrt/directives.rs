@@ -392,7 +392,7 @@ impl Importer<'_> {
                         format!("AreaLightSource \"{ty}\" is not supported (only \"diffuse\")"),
                     ));
                 }
-                let l = self.emission(&ps, "L")?.unwrap_or([1.0; 3]);
+                let l = ps.colour("L", true)?.unwrap_or([1.0; 3]);
                 let scale = ps.float("scale", 1.0)?;
                 let two = ps.bool("twosided", false)?;
                 if scale < 0.0 {

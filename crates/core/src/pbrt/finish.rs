@@ -114,7 +114,7 @@ impl Importer<'_> {
         let flip_x = up.cross(fwd).dot(right) < 0.0;
         let camera = CameraDesc {
             look_from: eye.to_array(),
-            look_at: (eye + fwd * focus.min(1.0)).to_array(),
+            look_at: (eye + fwd).to_array(),
             up: up.to_array(),
             vfov,
             lens_radius: Some(lens),

@@ -3,16 +3,6 @@
 use super::*;
 
 impl Importer<'_> {
-    pub(super) fn emission(
-        &self,
-        ps: &ParamSet,
-        name: &str,
-    ) -> Result<Option<[f64; 3]>, SceneError> {
-        Ok(ps.colour(name, true)?.map(|c| match c {
-            Colour::Rgb(c) | Colour::Emission(c) => c,
-        }))
-    }
-
     /// A reflectance: a colour, or the native texture a pbrt texture became.
     pub(super) fn reflectance(
         &mut self,
@@ -38,10 +28,10 @@ impl Importer<'_> {
             return Ok((Some([0.5; 3]), None));
         }
         Ok((
-            Some(match ps.colour(name, false)? {
-                Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c.map(|v| v.clamp(0.0, 1.0)),
-                None => default,
-            }),
+            Some(
+                ps.colour(name, false)?
+                    .map_or(default, |c| c.map(|v| v.clamp(0.0, 1.0))),
+            ),
             None,
         ))
     }
@@ -177,8 +167,7 @@ impl Importer<'_> {
                 }
                 // Our roughness r has alpha = r^2.
                 let roughness = alpha.sqrt().min(1.0);
-                if let Some(c) = ps.colour("reflectance", false)? {
-                    let (Colour::Rgb(a) | Colour::Emission(a)) = c;
+                if let Some(a) = ps.colour("reflectance", false)? {
                     MaterialDesc::Conductor {
                         albedo: Some(a.map(|v| v.clamp(0.0, 1.0))),
                         eta: None,
@@ -186,14 +175,9 @@ impl Importer<'_> {
                         roughness,
                     }
                 } else {
-                    let eta = match ps.colour("eta", false)? {
-                        Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c,
-                        None => spectrum::named_rgb("metal-Cu-eta").unwrap_or([0.2, 0.92, 1.1]),
-                    };
-                    let k = match ps.colour("k", false)? {
-                        Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c,
-                        None => spectrum::named_rgb("metal-Cu-k").unwrap_or([3.9, 2.45, 2.14]),
-                    };
+                    // pbrt-v4's defaults: copper.
+                    let eta = ps.colour("eta", false)?.unwrap_or([0.200, 0.924, 1.102]);
+                    let k = ps.colour("k", false)?.unwrap_or([3.912, 2.452, 2.142]);
                     MaterialDesc::Conductor {
                         albedo: None,
                         eta: Some(eta),
@@ -203,14 +187,8 @@ impl Importer<'_> {
                 }
             }
             "dielectric" | "thindielectric" => {
-                let ior = match ps.params.iter().rev().find(|p| p.name == "eta") {
-                    Some(p) if p.ty == "float" => ps.float("eta", 1.5)?,
-                    Some(_) => match ps.colour("eta", false)? {
-                        Some(Colour::Rgb(c)) | Some(Colour::Emission(c)) => c[1],
-                        None => 1.5,
-                    },
-                    None => 1.5,
-                };
+                // A float, or a named glass spectrum (its index at the d line).
+                let ior = ps.colour("eta", false)?.map_or(1.5, |c| c[1]);
                 if ior <= 0.0 {
                     return Err(err(
                         path,
@@ -270,10 +248,7 @@ impl Importer<'_> {
         let ctm = self.gs.ctm;
         match ty {
             "point" => {
-                let i = self
-                    .emission(ps, "I")?
-                    .unwrap_or([1.0; 3])
-                    .map(|v| v * scale);
+                let i = ps.colour("I", true)?.unwrap_or([1.0; 3]).map(|v| v * scale);
                 let from = DVec3::from_array(ps.point3("from", [0.0; 3])?);
                 self.lights.push(LightDesc::Point {
                     position: ctm.transform_point3(from).to_array(),
@@ -281,10 +256,7 @@ impl Importer<'_> {
                 });
             }
             "spot" => {
-                let i = self
-                    .emission(ps, "I")?
-                    .unwrap_or([1.0; 3])
-                    .map(|v| v * scale);
+                let i = ps.colour("I", true)?.unwrap_or([1.0; 3]).map(|v| v * scale);
                 let from = ctm.transform_point3(DVec3::from_array(ps.point3("from", [0.0; 3])?));
                 let to = ctm.transform_point3(DVec3::from_array(ps.point3("to", [0.0, 0.0, 1.0])?));
                 let angle = ps.float("coneangle", 30.0)?;
@@ -298,10 +270,7 @@ impl Importer<'_> {
                 });
             }
             "distant" => {
-                let l = self
-                    .emission(ps, "L")?
-                    .unwrap_or([1.0; 3])
-                    .map(|v| v * scale);
+                let l = ps.colour("L", true)?.unwrap_or([1.0; 3]).map(|v| v * scale);
                 let from = DVec3::from_array(ps.point3("from", [0.0; 3])?);
                 let to = DVec3::from_array(ps.point3("to", [0.0, 0.0, 1.0])?);
                 let d = ctm.transform_vector3(to - from);
@@ -342,7 +311,7 @@ impl Importer<'_> {
                         )?;
                     }
                 } else {
-                    let l = self.emission(ps, "L")?.unwrap_or([1.0; 3]);
+                    let l = ps.colour("L", true)?.unwrap_or([1.0; 3]);
                     self.environment = Some(EnvironmentDesc {
                         radiance: Some(l),
                         map: None,

@@ -29,7 +29,7 @@ use crate::scene::format::*;
 use crate::scene::SceneError;
 use glam::{DMat4, DVec3};
 use lexer::{Tok, Token};
-use params::{err, Colour, ParamSet};
+use params::{err, ParamSet};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -93,8 +93,25 @@ struct Importer<'a> {
     depth: usize,
 }
 
-/// Reads a pbrt-v4 file and everything it includes.
-pub fn import(path: &Path, read: &ReadFile, strict: bool) -> Result<PbrtImport, SceneError> {
+/// Reads a pbrt-v4 file from disk; included files, meshes and textures are read relative
+/// to its folder.
+pub fn import_file(path: &Path, strict: bool) -> Result<PbrtImport, SceneError> {
+    let bytes = std::fs::read(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    import(path, &bytes, &|p| std::fs::read(base.join(p)), strict)
+}
+
+/// Reads pbrt-v4 scene bytes; `read` fetches every file the scene refers to by the path
+/// written in it (relative to the scene's folder), so the files may come from memory.
+pub fn import(
+    path: &Path,
+    bytes: &[u8],
+    read: &ReadFile,
+    strict: bool,
+) -> Result<PbrtImport, SceneError> {
     let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
     let mut im = Importer {
         read,
@@ -138,11 +155,7 @@ pub fn import(path: &Path, read: &ReadFile, strict: bool) -> Result<PbrtImport, 
         },
     );
     im.gs.material = "default".into();
-    let bytes = (im.read)(path).map_err(|source| SceneError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    im.run_file(path, &bytes)?;
+    im.run_file(path, bytes)?;
     if let Some((_, path, line)) = im.stack.last() {
         return Err(err(
             path,

@@ -176,13 +176,6 @@ pub fn parse(path: &Path, toks: &[Token], i: &mut usize) -> Result<ParamSet, Sce
     Ok(set)
 }
 
-/// A colour value read from any of pbrt's spectral spellings.
-pub enum Colour {
-    Rgb([f64; 3]),
-    /// A spectrum, converted according to its use.
-    Emission([f64; 3]),
-}
-
 impl ParamSet {
     fn find(&self, name: &str) -> Option<&Param> {
         let p = self.params.iter().rev().find(|p| p.name == name)?;
@@ -353,7 +346,9 @@ impl ParamSet {
     }
 
     /// A colour from `rgb`, `blackbody`, `spectrum` (sampled or named) or a single float.
-    pub fn colour(&self, name: &str, emitter: bool) -> Result<Option<Colour>, SceneError> {
+    /// `emitter` chooses how a sampled spectrum becomes RGB (normalised to luminance 1 for
+    /// a light, under a D65-like illuminant for a reflectance).
+    pub fn colour(&self, name: &str, emitter: bool) -> Result<Option<[f64; 3]>, SceneError> {
         let Some(p) = self.find(name) else {
             return Ok(None);
         };
@@ -366,33 +361,33 @@ impl ParamSet {
                 if v.iter().any(|x| *x < 0.0) {
                     return Err(bad("rgb values must be >= 0"));
                 }
-                Colour::Rgb([v[0], v[1], v[2]])
+                [v[0], v[1], v[2]]
             }
             ("blackbody", Values::Nums(v)) => {
                 if v.len() != 1 || v[0] <= 0.0 {
                     return Err(bad("blackbody needs one temperature in kelvin, > 0"));
                 }
-                Colour::Emission(spectrum::blackbody_rgb(v[0]))
+                spectrum::blackbody_rgb(v[0])
             }
             ("spectrum", Values::Nums(v)) => {
                 if v.len() == 1 {
-                    Colour::Rgb([v[0]; 3])
+                    [v[0]; 3]
                 } else if v.len() % 2 != 0 || v.is_empty() {
                     return Err(bad("a sampled spectrum needs (wavelength, value) pairs"));
                 } else {
                     let pairs: Vec<(f64, f64)> = v.chunks(2).map(|c| (c[0], c[1])).collect();
                     if emitter {
-                        Colour::Emission(spectrum::emission_rgb(&pairs))
+                        spectrum::emission_rgb(&pairs)
                     } else {
-                        Colour::Rgb(spectrum::reflectance_rgb(&pairs))
+                        spectrum::reflectance_rgb(&pairs)
                     }
                 }
             }
             ("spectrum", Values::Strs(s)) => match spectrum::named_rgb(&s[0]) {
-                Some(c) => Colour::Rgb(c),
+                Some(c) => c,
                 None => return Err(bad(&format!("unknown named spectrum or spectrum file `{}` (only pbrt-v4's named metals, glasses and standard illuminants are built in)", s[0]))),
             },
-            ("float", Values::Nums(v)) if v.len() == 1 => Colour::Rgb([v[0]; 3]),
+            ("float", Values::Nums(v)) if v.len() == 1 => [v[0]; 3],
             (ty, _) => return Err(bad(&format!("type {ty} is not a colour"))),
         };
         Ok(Some(c))

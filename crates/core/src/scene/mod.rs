@@ -213,14 +213,7 @@ pub fn load_scene_with(
         return load_scene(path, ov).map(|s| (s, Vec::new()));
     }
     let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let read = |p: &Path| {
-        if p == path {
-            std::fs::read(p)
-        } else {
-            std::fs::read(base.join(p))
-        }
-    };
-    let imp = crate::pbrt::import(path, &read, opts.strict)?;
+    let imp = crate::pbrt::import_file(path, opts.strict)?;
     let scene = build_imported(
         path,
         imp.file,

@@ -1,0 +1,19 @@
+//! Resource use of this process, for the JSON summaries and the benchmarks.
+
+/// User plus system CPU seconds of the whole process (every thread).
+pub fn cpu_seconds() -> f64 {
+    let u = rusage();
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    u.map_or(0.0, |u| t(u.ru_utime) + t(u.ru_stime))
+}
+
+/// Peak resident set size in bytes.
+pub fn peak_rss_bytes() -> u64 {
+    rusage().map_or(0, |u| u.ru_maxrss as u64 * 1024)
+}
+
+fn rusage() -> Option<libc::rusage> {
+    // SAFETY: getrusage only writes the struct it is given, which is plain data.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    (unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } == 0).then_some(u)
+}
