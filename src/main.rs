@@ -1,7 +1,9 @@
-//! The `rackfocus` command line: `render` a scene, `dof` arithmetic, `diff` two images, `convert` pbrt-v4 scenes.
+//! The `rackfocus` command line: `render` a scene, `dof` arithmetic, `diff` two images,
+//! `convert` pbrt-v4 scenes, and the render farm: `coordinator`, `worker`, `submit`,
+//! `status`, and `cluster` (a local farm in one command).
 //!
-//! `main` only parses flags and maps errors to exit codes: 2 for bad input (with the
-//! message on stderr), 0 on success.
+//! `main` only parses flags and maps errors to exit codes: 2 for bad input or a failed job
+//! (with the message on stderr), 130 when interrupted, 0 on success.
 
 mod cmd;
 
@@ -25,6 +27,16 @@ enum Command {
     Diff(cmd::diff::DiffArgs),
     /// Convert a pbrt-v4 scene to the native TOML format.
     Convert(cmd::convert::ConvertArgs),
+    /// Serve a render farm: queue jobs, lease units to workers, merge and write frames.
+    Coordinator(cmd::coordinator::CoordinatorArgs),
+    /// Trace units for a coordinator.
+    Worker(cmd::worker::WorkerArgs),
+    /// Send a scene to a coordinator and write the finished frame here.
+    Submit(cmd::submit::SubmitArgs),
+    /// Workers, jobs, units in flight and determinism violations of a coordinator.
+    Status(cmd::status::StatusArgs),
+    /// Render on a local farm: a coordinator and N worker processes, torn down afterwards.
+    Cluster(cmd::cluster::ClusterArgs),
     /// Measurements: `bench error` (run time against error).
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -38,9 +50,18 @@ fn main() -> ExitCode {
         Command::Diff(a) => cmd::diff::run(a),
         Command::Convert(a) => cmd::convert::run(a).map(|()| ExitCode::SUCCESS),
         Command::Bench(c) => cmd::bench::run(c).map(|()| ExitCode::SUCCESS),
+        Command::Coordinator(a) => cmd::coordinator::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Worker(a) => cmd::worker::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Submit(a) => cmd::submit::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Status(a) => cmd::status::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Cluster(a) => cmd::cluster::run(a).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,
+        Err(e) if e.is::<cmd::submit::Interrupted>() => {
+            eprintln!("rackfocus: interrupted");
+            ExitCode::from(130)
+        }
         Err(e) => {
             eprintln!("rackfocus: error: {e:#}");
             ExitCode::from(2)

@@ -1,7 +1,14 @@
 //! One module per subcommand.
 pub mod bench;
 pub mod convert;
+pub mod client;
+pub mod cluster;
+pub mod coordinator;
 pub mod diff;
 pub mod dof;
+pub mod image_args;
 pub mod render;
+pub mod status;
+pub mod submit;
 pub mod usage;
+pub mod worker;

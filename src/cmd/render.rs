@@ -3,142 +3,57 @@
 use super::usage::{cpu_seconds, peak_rss_bytes};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use rackfocus_core::output::{write_exr, write_png, Metadata};
-use rackfocus_core::scene::format::Tonemap;
-use rackfocus_core::scene::Format;
-use rackfocus_core::{load_scene_with, render, LoadOptions, Overrides, RenderOptions};
-use std::path::{Path, PathBuf};
+use rackfocus_core::output::{render_metadata, write_exr, write_png};
+use super::image_args::ImageArgs;
+use rackfocus_core::{load_scene_with, render, RenderOptions};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
-    /// Scene file (TOML).
+    /// Scene file (TOML, or pbrt-v4 by its `.pbrt` extension).
     scene: PathBuf,
-    /// Output EXR (default: the scene's `image.output`, else SCENE-NAME.exr here).
-    #[arg(short, long, value_name = "FILE.exr")]
-    output: Option<PathBuf>,
-    /// Also write an sRGB PNG preview.
-    #[arg(long, value_name = "FILE.png")]
-    png: Option<PathBuf>,
-    /// Samples per pixel (overrides the scene).
-    #[arg(long)]
-    spp: Option<u32>,
-    /// Seed of the sample sequences (overrides the scene).
-    #[arg(long)]
-    seed: Option<u64>,
+    #[command(flatten)]
+    image: ImageArgs,
     /// Render threads (default: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
-    #[arg(long)]
-    width: Option<u32>,
-    #[arg(long)]
-    height: Option<u32>,
-    /// PNG preview exposure in stops (overrides `image.exposure`; the EXR is never changed).
-    #[arg(long, allow_hyphen_values = true)]
-    exposure: Option<f32>,
-    /// PNG preview tone map: `clamp` or `filmic` (overrides `image.tonemap`).
-    #[arg(long, value_parser = ["clamp", "filmic"])]
-    tonemap: Option<String>,
-    /// Animation frame (1-based); part of every sample's address.
-    #[arg(long, default_value_t = 1)]
-    frame: u32,
     /// Tile edge in pixels (does not change the image).
     #[arg(long, default_value_t = 16)]
     tile: u32,
     /// Print a JSON summary on stdout when done.
     #[arg(long)]
     json: bool,
-    /// Scene format: `toml` or `pbrt` (default: by extension, `.pbrt` is pbrt-v4).
-    #[arg(long, value_parser = ["toml", "pbrt"])]
-    format: Option<String>,
-    /// Treat every warning of a pbrt-v4 import (an unsupported directive or parameter) as an
-    /// error.
-    #[arg(long)]
-    strict: bool,
     /// Trace one sample and print its address and value: `X,Y,SAMPLE` (as pbrt-v4's
     /// --debugstart), then exit without writing images.
     #[arg(long, value_name = "X,Y,SAMPLE")]
     debug_sample: Option<String>,
 }
 
-fn check_ext(p: &Path, ext: &str, flag: &str) -> Result<()> {
-    match p.extension().and_then(|e| e.to_str()) {
-        Some(e) if e.eq_ignore_ascii_case(ext) => Ok(()),
-        _ => bail!("{flag} {}: the file name must end in .{ext}", p.display()),
-    }
-}
-
-fn check_dir(p: &Path, flag: &str) -> Result<()> {
-    let dir = p
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    if !dir.is_dir() {
-        bail!(
-            "{flag} {}: folder {} does not exist",
-            p.display(),
-            dir.display()
-        );
-    }
-    Ok(())
-}
-
 pub fn run(a: RenderArgs) -> Result<()> {
-    let ov = Overrides {
-        width: a.width,
-        height: a.height,
-        spp: a.spp,
-        seed: a.seed,
-    };
-    if a.frame == 0 {
+    if a.image.frame == 0 {
         bail!("--frame counts from 1");
     }
     if a.tile == 0 {
         bail!("--tile must be at least 1 pixel");
     }
-    let opts = LoadOptions {
-        format: a.format.as_deref().map(|f| {
-            if f == "pbrt" {
-                Format::Pbrt
-            } else {
-                Format::Toml
-            }
-        }),
-        strict: a.strict,
-    };
+    let (ov, opts) = (a.image.overrides(), a.image.load_options());
     let (scene, warnings) = load_scene_with(&a.scene, &ov, &opts)?;
     for w in &warnings {
         eprintln!("{w}");
     }
     if let Some(spec) = &a.debug_sample {
-        return debug_sample(&scene, a.frame, spec);
+        return debug_sample(&scene, a.image.frame, spec);
     }
-    let output = a
-        .output
-        .clone()
-        .or_else(|| scene.output.clone())
-        .unwrap_or_else(|| {
-            let stem = a
-                .scene
-                .file_stem()
-                .map(|s| s.to_string_lossy().to_string())
-                .unwrap_or("render".into());
-            PathBuf::from(format!("{stem}.exr"))
-        });
-    check_ext(&output, "exr", "-o")?;
-    check_dir(&output, "-o")?;
-    if let Some(p) = &a.png {
-        check_ext(p, "png", "--png")?;
-        check_dir(p, "--png")?;
-    }
+    let (output, png) = a.image.outputs(&a.scene, &scene)?;
     let set = &scene.settings;
     let total = set.width as u64 * set.height as u64 * set.spp as u64;
     let opts = RenderOptions {
         threads: a.threads,
         tile: a.tile,
-        frame: a.frame,
+        frame: a.image.frame,
         s0: 0,
         s1: set.spp as u64,
     };
@@ -172,32 +87,10 @@ pub fn run(a: RenderArgs) -> Result<()> {
     bar.finish_and_clear();
     let (film, stats) = result?;
 
-    let meta: Metadata = vec![
-        ("version".into(), env!("CARGO_PKG_VERSION").into()),
-        ("build".into(), rackfocus_core::build_id().into()),
-        ("scene".into(), a.scene.display().to_string()),
-        ("scene_hash".into(), scene.hash_hex()),
-        ("seed".into(), set.seed.to_string()),
-        ("spp".into(), set.spp.to_string()),
-        ("sampler".into(), set.sampler.name().into()),
-        ("frame".into(), a.frame.to_string()),
-        (
-            "filter".into(),
-            format!("{} {}", set.filter.name(), set.filter.radius()),
-        ),
-        ("max_depth".into(), set.max_depth.to_string()),
-    ];
+    let meta = render_metadata(&a.scene.display().to_string(), &scene, a.image.frame);
     write_exr(&output, &film, &meta).context("writing the EXR")?;
-    if let Some(p) = &a.png {
-        let exposure = a.exposure.unwrap_or(set.exposure);
-        if !exposure.is_finite() {
-            bail!("--exposure must be a finite number of stops");
-        }
-        let tonemap = match a.tonemap.as_deref() {
-            Some("filmic") => Tonemap::Filmic,
-            Some(_) => Tonemap::Clamp,
-            None => set.tonemap,
-        };
+    if let Some(p) = &png {
+        let (exposure, tonemap) = a.image.preview(&scene);
         write_png(p, &film, exposure, tonemap).context("writing the PNG")?;
     }
     let invalid = film.invalid_samples();

@@ -19,6 +19,28 @@ pub enum OutputError {
 /// Key/value metadata stored in the EXR header (rackfocus version, scene hash, seed...).
 pub type Metadata = Vec<(String, String)>;
 
+/// The provenance every frame's EXR carries. `scene_name` is the scene's path as the user
+/// wrote it. A single-process render and a cluster render of the same frame write the same
+/// metadata, so their files are byte-identical.
+pub fn render_metadata(scene_name: &str, scene: &crate::Scene, frame: u32) -> Metadata {
+    let set = &scene.settings;
+    vec![
+        ("version".into(), env!("CARGO_PKG_VERSION").into()),
+        ("build".into(), crate::build_id().into()),
+        ("scene".into(), scene_name.into()),
+        ("scene_hash".into(), scene.hash_hex()),
+        ("seed".into(), set.seed.to_string()),
+        ("spp".into(), set.spp.to_string()),
+        ("sampler".into(), set.sampler.name().into()),
+        ("frame".into(), frame.to_string()),
+        (
+            "filter".into(),
+            format!("{} {}", set.filter.name(), set.filter.radius()),
+        ),
+        ("max_depth".into(), set.max_depth.to_string()),
+    ]
+}
+
 /// Writes `bytes` produced by `write` to `path` atomically.
 pub fn write_atomic(
     path: &Path,
@@ -112,9 +134,67 @@ pub fn write_exr(path: &Path, film: &Film, meta: &Metadata) -> Result<(), Output
         AnyChannels::sort(channels.into()),
     );
     let image = Image::from_layer(layer);
-    write_atomic(path, |tmp| {
-        image.write().to_file(tmp).map_err(|e| e.to_string())
-    })
+    let mut buf = std::io::Cursor::new(Vec::new());
+    image
+        .write()
+        .non_parallel()
+        .to_buffered(&mut buf)
+        .map_err(|e| OutputError::Write {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    let mut bytes = buf.into_inner();
+    sort_header_attributes(&mut bytes);
+    write_atomic(path, |tmp| std::fs::write(tmp, &bytes).map_err(|e| e.to_string()))
+}
+
+/// Puts a single-part EXR's header attributes in name order. The exr crate keeps custom
+/// attributes in a hash map, so their order (and the file's bytes) would otherwise change
+/// from run to run; sorting keeps the header's length, so the offset table stays valid, and
+/// the same frame is the same file whoever renders it. Anything unexpected is left as is.
+fn sort_header_attributes(bytes: &mut [u8]) {
+    const MULTIPART: u32 = 0x1000;
+    if bytes.len() < 8 || bytes[..4] != [0x76, 0x2f, 0x31, 0x01] {
+        return;
+    }
+    let flags = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]);
+    if flags & MULTIPART != 0 {
+        return;
+    }
+    let cstr_end = |from: usize| bytes[from..].iter().position(|&b| b == 0).map(|p| from + p);
+    let mut spans = Vec::new();
+    let mut at = 8;
+    loop {
+        let Some(name_end) = cstr_end(at) else { return };
+        if name_end == at {
+            break; // the header's terminating null byte
+        }
+        let Some(type_end) = cstr_end(name_end + 1) else { return };
+        if type_end + 5 > bytes.len() {
+            return;
+        }
+        let size = i32::from_le_bytes([
+            bytes[type_end + 1],
+            bytes[type_end + 2],
+            bytes[type_end + 3],
+            bytes[type_end + 4],
+        ]);
+        let Ok(size) = usize::try_from(size) else { return };
+        let end = type_end + 5 + size;
+        if end > bytes.len() {
+            return;
+        }
+        spans.push((at, name_end, end));
+        at = end;
+    }
+    let region = bytes[8..at].to_vec();
+    let mut sorted: Vec<&(usize, usize, usize)> = spans.iter().collect();
+    sorted.sort_by(|a, b| bytes[a.0..a.1].cmp(&bytes[b.0..b.1]));
+    let mut out = Vec::with_capacity(region.len());
+    for &&(s, _, e) in &sorted {
+        out.extend_from_slice(&region[s - 8..e - 8]);
+    }
+    bytes[8..at].copy_from_slice(&out);
 }
 
 /// Reads the RGB of an EXR's first layer (for environment maps and comparisons).

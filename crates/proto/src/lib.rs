@@ -1,0 +1,45 @@
+//! # rackfocus-proto
+//!
+//! The render-farm protocol shared by the coordinator, the worker and the clients: the
+//! gRPC messages and service generated from `proto/rackfocus/v1/farm.proto`, and the exact,
+//! size-checked encodings that travel in them.
+//!
+//! ```
+//! use rackfocus_proto::{decode_film, encode_film};
+//! use rackfocus_core::film::{Aovs, Film};
+//! let film = Film::new(32, 0, 8, 4, Aovs::default());
+//! let (sums, aovs) = encode_film(&film);
+//! assert_eq!(decode_film(32, 0, 8, 4, Aovs::default(), &sums, &aovs).unwrap(), film);
+//! ```
+//!
+//! # Layout
+//! - `v1`: the generated messages, `render_farm_client` and `render_farm_server`.
+//! - `sums`: partial sums to and from the `UnitResult` byte fields, with validation.
+//! - `bundle`: scenes as content-addressed bytes, and the chunking of large payloads.
+
+mod bundle;
+mod sums;
+
+pub use bundle::{chunks, hash_hex, Assembler, BundleError, SceneBundleExt, CHUNK_BYTES};
+pub use sums::{decode_film, encode_film, unit_digest, SumsError, AOV_BYTES, PIXEL_BYTES};
+
+/// The generated protocol, package `rackfocus.v1`.
+pub mod v1 {
+    #![allow(clippy::all, missing_docs)]
+    tonic::include_proto!("rackfocus.v1");
+
+    /// The descriptor set the code was generated from (for the contract test).
+    pub const FILE_DESCRIPTOR_SET: &[u8] =
+        include_bytes!(concat!(env!("OUT_DIR"), "/farm_descriptor.bin"));
+}
+
+/// The protocol version a worker states at registration; a coordinator of another
+/// version answers FAILED_PRECONDITION.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Upper bound of every message, both directions (tonic's decoding limit is set to it).
+pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
+
+/// Largest tile edge a job may ask for, so a tile result stays under [`MAX_MESSAGE_BYTES`]
+/// with every auxiliary channel kept.
+pub const MAX_TILE: u32 = 256;

@@ -1,0 +1,128 @@
+//! The flags `render`, `submit` and `cluster` share: they mean the same on each.
+
+use rackfocus_core::scene::format::Tonemap;
+use rackfocus_core::scene::Format;
+use anyhow::{bail, Result};
+use rackfocus_core::{LoadOptions, Overrides, Scene};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct ImageArgs {
+    /// Output EXR (default: the scene's `image.output`, else SCENE-NAME.exr here).
+    #[arg(short, long, value_name = "FILE.exr")]
+    pub output: Option<PathBuf>,
+    /// Also write an sRGB PNG preview.
+    #[arg(long, value_name = "FILE.png")]
+    pub png: Option<PathBuf>,
+    /// Samples per pixel (overrides the scene).
+    #[arg(long)]
+    pub spp: Option<u32>,
+    /// Seed of the sample sequences (overrides the scene).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    #[arg(long)]
+    pub width: Option<u32>,
+    #[arg(long)]
+    pub height: Option<u32>,
+    /// PNG preview exposure in stops (overrides `image.exposure`; the EXR is never changed).
+    #[arg(long, allow_hyphen_values = true)]
+    pub exposure: Option<f32>,
+    /// PNG preview tone map: `clamp` or `filmic` (overrides `image.tonemap`).
+    #[arg(long, value_parser = ["clamp", "filmic"])]
+    pub tonemap: Option<String>,
+    /// Animation frame (1-based); part of every sample's address.
+    #[arg(long, default_value_t = 1)]
+    pub frame: u32,
+    /// Scene format: `toml` or `pbrt` (default: by extension, `.pbrt` is pbrt-v4).
+    #[arg(long, value_parser = ["toml", "pbrt"])]
+    pub format: Option<String>,
+    /// Treat every warning of a pbrt-v4 import (an unsupported directive or parameter) as an
+    /// error.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+impl ImageArgs {
+    pub fn overrides(&self) -> Overrides {
+        Overrides {
+            width: self.width,
+            height: self.height,
+            spp: self.spp,
+            seed: self.seed,
+        }
+    }
+
+    pub fn load_options(&self) -> LoadOptions {
+        LoadOptions {
+            format: self.format.as_deref().map(|f| {
+                if f == "pbrt" {
+                    Format::Pbrt
+                } else {
+                    Format::Toml
+                }
+            }),
+            strict: self.strict,
+        }
+    }
+
+    /// The EXR to write (`-o`, else the scene's `image.output`, else SCENE-NAME.exr here)
+    /// and the PNG preview, both checked before any work starts.
+    pub fn outputs(&self, scene_path: &Path, scene: &Scene) -> Result<(PathBuf, Option<PathBuf>)> {
+        if self.frame == 0 {
+            bail!("--frame counts from 1");
+        }
+        if self.exposure.is_some_and(|e| !e.is_finite()) {
+            bail!("--exposure must be a finite number of stops");
+        }
+        let output = self
+            .output
+            .clone()
+            .or_else(|| scene.output.clone())
+            .unwrap_or_else(|| {
+                let stem = scene_path
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().to_string())
+                    .unwrap_or("render".into());
+                PathBuf::from(format!("{stem}.exr"))
+            });
+        check_ext(&output, "exr", "-o")?;
+        check_dir(&output, "-o")?;
+        if let Some(p) = &self.png {
+            check_ext(p, "png", "--png")?;
+            check_dir(p, "--png")?;
+        }
+        Ok((output, self.png.clone()))
+    }
+
+    /// The PNG preview's exposure and tone map: the flags, else the scene's.
+    pub fn preview(&self, scene: &Scene) -> (f32, Tonemap) {
+        let tonemap = match self.tonemap.as_deref() {
+            Some("filmic") => Tonemap::Filmic,
+            Some(_) => Tonemap::Clamp,
+            None => scene.settings.tonemap,
+        };
+        (self.exposure.unwrap_or(scene.settings.exposure), tonemap)
+    }
+}
+
+fn check_ext(p: &Path, ext: &str, flag: &str) -> Result<()> {
+    match p.extension().and_then(|e| e.to_str()) {
+        Some(e) if e.eq_ignore_ascii_case(ext) => Ok(()),
+        _ => bail!("{flag} {}: the file name must end in .{ext}", p.display()),
+    }
+}
+
+fn check_dir(p: &Path, flag: &str) -> Result<()> {
+    let dir = p
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        bail!(
+            "{flag} {}: folder {} does not exist",
+            p.display(),
+            dir.display()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,125 @@
+//! `rackfocus status`: the farm at a glance.
+
+use super::client::{self, block_on};
+use anyhow::Result;
+use rackfocus_proto::v1;
+use std::time::Duration;
+
+#[derive(clap::Args)]
+pub struct StatusArgs {
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:7878")]
+    coordinator: String,
+    /// Print the whole status as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Seconds to keep trying to reach the coordinator.
+    #[arg(long, default_value_t = 5.0)]
+    connect_timeout: f64,
+}
+
+fn state_name(s: i32) -> &'static str {
+    match v1::JobState::try_from(s) {
+        Ok(v1::JobState::Queued) => "queued",
+        Ok(v1::JobState::Running) => "running",
+        Ok(v1::JobState::Done) => "done",
+        Ok(v1::JobState::Failed) => "failed",
+        Ok(v1::JobState::Cancelled) => "cancelled",
+        _ => "unknown",
+    }
+}
+
+pub fn run(a: StatusArgs) -> Result<()> {
+    let patience = Duration::from_secs_f64(a.connect_timeout.clamp(0.0, 1e6));
+    let st = block_on(async move {
+        let mut c = client::connect(&a.coordinator, patience).await?;
+        c.status(v1::StatusRequest {})
+            .await
+            .map(|r| r.into_inner())
+            .map_err(|e| client::status_error("status", e))
+    })??;
+    if a.json {
+        let workers: Vec<_> = st
+            .workers
+            .iter()
+            .map(|w| {
+                let s = w.stats.unwrap_or_default();
+                serde_json::json!({
+                    "id": w.worker_id, "name": w.name, "threads": w.threads,
+                    "build": w.build_id, "units_in_flight": w.units_in_flight,
+                    "units_done": s.units_done, "samples": s.samples,
+                    "scenes_fetched": s.scenes_fetched, "scenes_built": s.scenes_built,
+                    "seconds_since_heartbeat": w.seconds_since_heartbeat,
+                })
+            })
+            .collect();
+        let jobs: Vec<_> = st
+            .jobs
+            .iter()
+            .map(|j| {
+                let p = j.progress.clone().unwrap_or_default();
+                serde_json::json!({
+                    "id": p.job_id, "scene": j.scene, "state": state_name(p.state),
+                    "units_done": p.units_done, "units_total": p.units_total,
+                    "units_in_flight": j.units_in_flight, "frames_done": p.frames_done,
+                    "frames_total": p.frames_total, "error": p.error,
+                    "reproducible": p.reproducible,
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({
+                "build": st.build_id, "protocol_version": st.protocol_version,
+                "workers": workers, "jobs": jobs, "units_in_flight": st.units_in_flight,
+                "results_accepted": st.results_accepted,
+                "results_duplicate": st.results_duplicate,
+                "results_rejected": st.results_rejected,
+                "determinism_violations": st.determinism_violations,
+                "leases_expired": st.leases_expired,
+            })
+        );
+        return Ok(());
+    }
+    println!(
+        "coordinator build {} (protocol {}): {} workers, {} units in flight",
+        st.build_id,
+        st.protocol_version,
+        st.workers.len(),
+        st.units_in_flight
+    );
+    println!(
+        "results: {} accepted, {} duplicate, {} rejected; determinism violations: {}; leases expired: {}",
+        st.results_accepted,
+        st.results_duplicate,
+        st.results_rejected,
+        st.determinism_violations,
+        st.leases_expired
+    );
+    for w in &st.workers {
+        let s = w.stats.unwrap_or_default();
+        println!(
+            "  worker {} {:<24} {} threads, {} in flight, {} units done, {} scene fetches, {} builds",
+            w.worker_id, w.name, w.threads, w.units_in_flight, s.units_done, s.scenes_fetched, s.scenes_built
+        );
+    }
+    for j in &st.jobs {
+        let p = j.progress.clone().unwrap_or_default();
+        println!(
+            "  job {} {:<9} {}/{} units, frames {}/{}  {}{}",
+            p.job_id,
+            state_name(p.state),
+            p.units_done,
+            p.units_total,
+            p.frames_done,
+            p.frames_total,
+            j.scene,
+            if p.error.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", p.error)
+            }
+        );
+    }
+    Ok(())
+}
