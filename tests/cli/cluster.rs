@@ -1,0 +1,433 @@
+//! The render farm as real processes on loopback ports: `cluster` and `render` agree bit
+//! for bit whatever the layout; workers killed or paused mid-job change nothing; scenes
+//! travel as bytes and are built once per worker; bad input and unreachable coordinators
+//! get clear messages; Ctrl-C leaves no process behind.
+
+use crate::util::{bin, repo, run, stderr, write};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn spheres() -> String {
+    repo().join("scenes/spheres-dof.toml").to_string_lossy().into()
+}
+
+fn render_reference(dir: &Path, scene: &str, size: &[&str]) -> Vec<u8> {
+    let out = dir.join("reference.exr");
+    let mut args = vec!["render", scene, "--threads", "2", "-o"];
+    let o = out.to_string_lossy().to_string();
+    args.push(&o);
+    args.extend_from_slice(size);
+    let r = run(&args, dir);
+    assert!(r.status.success(), "{}", stderr(&r));
+    std::fs::read(out).unwrap()
+}
+
+fn same_file(a: &[u8], b: &Path) -> bool {
+    std::fs::read(b).map(|x| x == a).unwrap_or(false)
+}
+
+/// A process that is killed when the test ends, however it ends.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn signal(c: &Child, sig: libc::c_int) {
+    // SAFETY: sends a signal to our own child process.
+    unsafe {
+        libc::kill(c.id() as libc::pid_t, sig);
+    }
+}
+
+fn wait_exit(c: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
+    let t = Instant::now();
+    while t.elapsed() < limit {
+        if let Ok(Some(s)) = c.try_wait() {
+            return Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+/// Starts `rackfocus coordinator` on a free port; returns it and its URL.
+fn coordinator(dir: &Path, extra: &[&str]) -> (Proc, String) {
+    let addr_file = dir.join("coordinator.addr");
+    let child = Command::new(bin())
+        .args(["coordinator", "--listen", "127.0.0.1:0", "--log", "warn"])
+        .arg("--address-file")
+        .arg(&addr_file)
+        .arg("--output-dir")
+        .arg(dir.join("frames"))
+        .args(extra)
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    let p = Proc(child);
+    let t = Instant::now();
+    loop {
+        if let Ok(a) = std::fs::read_to_string(&addr_file) {
+            return (p, format!("http://{}", a.trim()));
+        }
+        assert!(t.elapsed() < Duration::from_secs(20), "coordinator did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn worker(url: &str, threads: u32, json: bool) -> Proc {
+    let mut c = Command::new(bin());
+    c.args(["worker", "--coordinator", url, "--log", "warn"])
+        .args(["--threads", &threads.to_string()])
+        .stdin(Stdio::null());
+    if json {
+        c.arg("--json").stdout(Stdio::piped());
+    }
+    Proc(c.spawn().unwrap())
+}
+
+fn submit(dir: &Path, url: &str, scene: &str, out: &Path, extra: &[&str]) -> Proc {
+    Proc(
+        Command::new(bin())
+            .current_dir(dir)
+            .args(["submit", scene, "--coordinator", url, "-o"])
+            .arg(out)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+fn finish(mut p: Proc, limit: Duration) -> String {
+    let s = wait_exit(&mut p.0, limit).expect("the process finishes in time");
+    let mut err = String::new();
+    if let Some(mut e) = p.0.stderr.take() {
+        use std::io::Read;
+        let _ = e.read_to_string(&mut err);
+    }
+    assert!(s.success(), "exit {s}: {err}");
+    err
+}
+
+fn status(url: &str) -> serde_json::Value {
+    let o = run(&["status", "--coordinator", url, "--json"], Path::new("."));
+    assert!(o.status.success(), "{}", stderr(&o));
+    crate::util::json(&o)
+}
+
+/// A small xorshift generator: the moments of the faults vary from run to run (the seed is
+/// printed so a failure can be replayed by hand).
+struct Rng(u64);
+
+impl Rng {
+    fn from_time() -> Rng {
+        let seed = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64
+            | 1;
+        eprintln!("fault schedule seed {seed}");
+        Rng(seed)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0 % n
+    }
+}
+
+#[test]
+fn cluster_is_bit_identical_to_render_for_any_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let size = ["--width", "96", "--height", "64", "--spp", "16"];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    // (workers, tile, samples per unit, threads per worker): every value of each factor
+    // appears, in different company.
+    let layouts = [
+        (1, 16, 1, 1),
+        (2, 32, 7, 2),
+        (3, 61, 64, 1),
+        (5, 16, 64, 1),
+        (2, 61, 1, 1),
+        (3, 32, 7, 2),
+        (5, 61, 7, 2),
+    ];
+    for (w, tile, spu, t) in layouts {
+        let out = dir.path().join(format!("c-{w}-{tile}-{spu}-{t}.exr"));
+        let (w, tile, spu, t) = (w.to_string(), tile.to_string(), spu.to_string(), t.to_string());
+        let o = out.to_string_lossy().to_string();
+        let mut args = vec![
+            "cluster", &spheres(), "--workers", &w, "--threads", &t, "--tile", &tile,
+            "--samples-per-unit", &spu, "-o", &o,
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+        args.extend(size.iter().map(|s| s.to_string()));
+        let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+        let r = run(&args, dir.path());
+        assert!(r.status.success(), "{args:?}: {}", stderr(&r));
+        assert!(
+            same_file(&reference, &out),
+            "{args:?} differs from `render`"
+        );
+    }
+}
+
+#[test]
+fn workers_killed_at_random_moments_change_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let size = ["--width", "320", "--height", "180", "--spp", "192"];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    let (_coord, url) = coordinator(dir.path(), &["--lease-timeout", "2"]);
+    let mut workers: Vec<Proc> = (0..3).map(|_| worker(&url, 1, false)).collect();
+    let out = dir.path().join("killed.exr");
+    let mut args = vec!["--samples-per-unit", "16"];
+    args.extend_from_slice(&size);
+    let mut job = submit(dir.path(), &url, &spheres(), &out, &args);
+    let mut rng = Rng::from_time();
+    let mut kills = 0;
+    while kills < 4 {
+        std::thread::sleep(Duration::from_millis(150 + rng.below(400)));
+        if job.0.try_wait().unwrap().is_some() {
+            break;
+        }
+        let victim = rng.below(workers.len() as u64) as usize;
+        signal(&workers[victim].0, libc::SIGKILL);
+        let _ = workers[victim].0.wait();
+        workers[victim] = worker(&url, 1, false);
+        kills += 1;
+    }
+    assert!(kills >= 2, "the job ended before the faults: make it longer");
+    let _ = wait_exit(&mut job.0, Duration::from_secs(120)).expect("the job completes");
+    let err = finish(job, Duration::from_secs(1));
+    assert!(same_file(&reference, &out), "differs after {kills} kills: {err}");
+    let st = status(&url);
+    assert_eq!(st["determinism_violations"], 0);
+}
+
+#[test]
+fn a_worker_paused_past_its_lease_corrupts_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let size = ["--width", "320", "--height", "180", "--spp", "128"];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    let (_coord, url) = coordinator(
+        dir.path(),
+        &["--lease-timeout", "0.8", "--heartbeat-interval", "0.1"],
+    );
+    let a = worker(&url, 1, false);
+    let _b = worker(&url, 1, false);
+    let out = dir.path().join("paused.exr");
+    let mut args = vec!["--samples-per-unit", "16"];
+    args.extend_from_slice(&size);
+    let job = submit(dir.path(), &url, &spheres(), &out, &args);
+    std::thread::sleep(Duration::from_millis(400));
+    signal(&a.0, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(2000));
+    let expired = status(&url)["leases_expired"].as_u64().unwrap();
+    signal(&a.0, libc::SIGCONT);
+    finish(job, Duration::from_secs(120));
+    assert!(same_file(&reference, &out));
+    assert!(expired >= 1, "the paused worker's leases lapsed");
+    assert_eq!(status(&url)["determinism_violations"], 0);
+}
+
+const MESH_SCENE: &str = r#"
+[camera]
+look_from = [0, 0.6, -3]
+look_at = [0, 0.4, 0]
+vfov = 40
+lens_radius = 0.05
+focus_distance = 3
+[image]
+width = 64
+height = 48
+spp = 16
+[environment]
+radiance = [1, 1, 1]
+[materials.white]
+type = "diffuse"
+albedo = [0.8, 0.8, 0.8]
+[[shapes]]
+type = "mesh"
+file = "meshes/pyramid.obj"
+material = "white"
+"#;
+
+const PYRAMID: &str = "v -1 0 -1\nv 1 0 -1\nv 1 0 1\nv -1 0 1\nv 0 1.2 0\n\
+f 1 2 5\nf 2 3 5\nf 3 4 5\nf 4 1 5\nf 1 3 2\nf 1 4 3\n";
+
+#[test]
+fn a_mesh_scene_travels_as_bytes_and_is_built_once_per_worker() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("meshes")).unwrap();
+    write(dir.path(), "meshes/pyramid.obj", PYRAMID);
+    let scene = write(dir.path(), "mesh.toml", MESH_SCENE);
+    let scene = scene.to_string_lossy().to_string();
+    let reference = render_reference(dir.path(), &scene, &[]);
+    let (_coord, url) = coordinator(dir.path(), &[]);
+    // The workers run elsewhere: they can only have the mesh from the coordinator.
+    let elsewhere = tempfile::tempdir().unwrap();
+    let workers: Vec<Proc> = (0..2)
+        .map(|_| {
+            let mut c = Command::new(bin());
+            c.current_dir(elsewhere.path())
+                .args(["worker", "--coordinator", &url, "--threads", "1", "--json", "--log", "warn"])
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped());
+            Proc(c.spawn().unwrap())
+        })
+        .collect();
+    let out = dir.path().join("mesh.exr");
+    finish(
+        submit(dir.path(), &url, &scene, &out, &["--tile", "8", "--samples-per-unit", "4"]),
+        Duration::from_secs(60),
+    );
+    assert!(same_file(&reference, &out));
+    let st = status(&url);
+    assert_eq!(st["jobs"][0]["state"], "done");
+    assert_eq!(st["workers"].as_array().unwrap().len(), 2);
+    let mut traced = 0;
+    for mut w in workers {
+        signal(&w.0, libc::SIGTERM);
+        let s = wait_exit(&mut w.0, Duration::from_secs(10)).expect("the worker leaves");
+        assert!(s.success(), "a worker exits cleanly on SIGTERM");
+        let mut text = String::new();
+        use std::io::Read;
+        w.0.stdout.take().unwrap().read_to_string(&mut text).unwrap();
+        let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+        if v["units_done"].as_u64().unwrap() > 0 {
+            traced += 1;
+            assert_eq!(v["scenes_fetched"], 1, "{v}");
+            assert_eq!(v["scenes_built"], 1, "{v}");
+        }
+    }
+    assert!(traced >= 1);
+}
+
+fn closed_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
+
+#[test]
+fn a_broken_scene_is_refused_before_anything_is_sent() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = write(
+        dir.path(),
+        "bad.toml",
+        &MESH_SCENE.replace("meshes/pyramid.obj", "meshes/missing.obj"),
+    );
+    let url = format!("http://127.0.0.1:{}", closed_port());
+    let o = run(
+        &["submit", &bad.to_string_lossy(), "--coordinator", &url, "-o", "x.exr"],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("missing.obj") && e.contains("bad.toml"), "{e}");
+    assert!(!e.contains("cannot reach"), "the scene is checked first: {e}");
+    assert!(!dir.path().join("x.exr").exists());
+}
+
+#[test]
+fn an_unreachable_coordinator_is_reported_and_retried() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("http://127.0.0.1:{}", closed_port());
+    let o = run(
+        &["submit", &spheres(), "--coordinator", &url, "--connect-timeout", "1", "-o", "x.exr"],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("cannot reach the coordinator") && e.contains("retrying"), "{e}");
+
+    let mut w = Command::new(bin())
+        .args(["worker", "--coordinator", &url])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(&w, libc::SIGTERM);
+    let s = wait_exit(&mut w, Duration::from_secs(10)).expect("the worker stops on SIGTERM");
+    let mut e = String::new();
+    use std::io::Read;
+    w.stderr.take().unwrap().read_to_string(&mut e).unwrap();
+    assert!(s.success(), "{e}");
+    assert!(e.contains("cannot reach the coordinator") && e.contains("retrying"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+}
+
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(p) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
+            continue;
+        };
+        // Fields after the parenthesised command: state, then the parent's pid.
+        if let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r) {
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            if f.get(1).and_then(|s| s.parse::<u32>().ok()) == Some(pid) {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            let state = s.rsplit_once(')').map(|(_, r)| r.trim_start().chars().next());
+            state != Some(Some('Z'))
+        })
+        .unwrap_or(false)
+}
+
+#[test]
+fn ctrl_c_tears_the_local_cluster_down() {
+    if !Path::new("/proc/self/stat").exists() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Command::new(bin())
+        .current_dir(dir.path())
+        .args(["cluster", &spheres(), "--workers", "2", "--threads", "1", "--spp", "4096"])
+        .args(["-o", "never.exr"])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    let kids = loop {
+        let k = children_of(c.id());
+        if k.len() >= 2 {
+            break k;
+        }
+        assert!(t.elapsed() < Duration::from_secs(20), "no workers started");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    signal(&c, libc::SIGINT);
+    let s = wait_exit(&mut c, Duration::from_secs(20)).expect("cluster stops on Ctrl-C");
+    assert_eq!(s.code(), Some(130));
+    let t = Instant::now();
+    while kids.iter().any(|&k| alive(k)) {
+        assert!(t.elapsed() < Duration::from_secs(10), "workers left behind: {kids:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(!dir.path().join("never.exr").exists(), "no half-written output");
+}
+
