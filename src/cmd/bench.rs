@@ -24,6 +24,9 @@ pub enum BenchCommand {
     /// Numerical stability: spheres-dof under extreme focus and aperture, moved far from
     /// the origin and scaled; writes a Markdown table.
     Stress(StressArgs),
+    /// The farm's overhead: `cluster` against `render` on the same scene, and wall time
+    /// against the worker count.
+    Cluster(super::bench_cluster::ClusterBenchArgs),
 }
 
 #[derive(clap::Args)]
@@ -77,6 +80,7 @@ pub fn run(c: BenchCommand) -> Result<()> {
     match c {
         BenchCommand::Error(a) => error(a),
         BenchCommand::Stress(a) => stress(a),
+        BenchCommand::Cluster(a) => super::bench_cluster::run(a),
     }
 }
 

@@ -17,7 +17,9 @@ pub type Client = RenderFarmClient<Channel>;
 /// Connects, retrying with backoff for up to `patience`.
 pub async fn connect(url: &str, patience: Duration) -> Result<Client> {
     let endpoint = Endpoint::from_shared(url.to_string())
-        .map_err(|e| anyhow!("--coordinator {url}: not an address ({e}); expected http://HOST:PORT"))?
+        .map_err(|e| {
+            anyhow!("--coordinator {url}: not an address ({e}); expected http://HOST:PORT")
+        })?
         .connect_timeout(Duration::from_secs(3))
         .tcp_nodelay(true);
     let start = Instant::now();
@@ -177,8 +179,10 @@ pub async fn fetch_frame(
         asm.push(&c)?;
     }
     let bytes = asm.finish()?;
-    write_atomic(path, |tmp| std::fs::write(tmp, &bytes).map_err(|e| e.to_string()))
-        .with_context(|| format!("writing {}", path.display()))?;
+    write_atomic(path, |tmp| {
+        std::fs::write(tmp, &bytes).map_err(|e| e.to_string())
+    })
+    .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 

@@ -55,7 +55,8 @@ impl Workers {
                     });
                 }
             }
-            set.0.push(cmd.spawn().context("starting a worker process")?);
+            set.0
+                .push(cmd.spawn().context("starting a worker process")?);
         }
         Ok(set)
     }

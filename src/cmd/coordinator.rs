@@ -75,7 +75,10 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
                 std::fs::write(tmp, format!("{addr}\n")).map_err(|e| e.to_string())
             })?;
         }
-        tracing::info!("coordinator listening on http://{addr}, frames go to {}", config.output_dir.display());
+        tracing::info!(
+            "coordinator listening on http://{addr}, frames go to {}",
+            config.output_dir.display()
+        );
         rackfocus_coordinator::run(listener, config, interrupted()).await?;
         Ok(())
     })?

@@ -1,8 +1,8 @@
 //! The flags `render`, `submit` and `cluster` share: they mean the same on each.
 
+use anyhow::{bail, Result};
 use rackfocus_core::scene::format::Tonemap;
 use rackfocus_core::scene::Format;
-use anyhow::{bail, Result};
 use rackfocus_core::{LoadOptions, Overrides, Scene};
 use std::path::{Path, PathBuf};
 

@@ -1,8 +1,9 @@
 //! One module per subcommand.
 pub mod bench;
-pub mod convert;
+pub mod bench_cluster;
 pub mod client;
 pub mod cluster;
+pub mod convert;
 pub mod coordinator;
 pub mod diff;
 pub mod dof;

@@ -1,10 +1,10 @@
 //! `rackfocus render`: one process, all cores, one frame.
 
+use super::image_args::ImageArgs;
 use super::usage::{cpu_seconds, peak_rss_bytes};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rackfocus_core::output::{render_metadata, write_exr, write_png};
-use super::image_args::ImageArgs;
 use rackfocus_core::{load_scene_with, render, RenderOptions};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

@@ -49,9 +49,16 @@ pub struct Interrupted;
 
 /// Loads the scene here (so a scene that does not load is refused before anything is
 /// sent) and prepares the job.
-pub fn prepare(scene: &std::path::Path, image: &ImageArgs, split: &SplitArgs) -> Result<Submission> {
+pub fn prepare(
+    scene: &std::path::Path,
+    image: &ImageArgs,
+    split: &SplitArgs,
+) -> Result<Submission> {
     if split.tile > MAX_TILE {
-        bail!("--tile: {} pixels is more than the limit of {MAX_TILE}", split.tile);
+        bail!(
+            "--tile: {} pixels is more than the limit of {MAX_TILE}",
+            split.tile
+        );
     }
     let (bundle, loaded, warnings) =
         SceneBundle::collect(scene, &image.overrides(), &image.load_options())?;

@@ -9,7 +9,10 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn spheres() -> String {
-    repo().join("scenes/spheres-dof.toml").to_string_lossy().into()
+    repo()
+        .join("scenes/spheres-dof.toml")
+        .to_string_lossy()
+        .into()
 }
 
 fn render_reference(dir: &Path, scene: &str, size: &[&str]) -> Vec<u8> {
@@ -74,7 +77,10 @@ fn coordinator(dir: &Path, extra: &[&str]) -> (Proc, String) {
         if let Ok(a) = std::fs::read_to_string(&addr_file) {
             return (p, format!("http://{}", a.trim()));
         }
-        assert!(t.elapsed() < Duration::from_secs(20), "coordinator did not start");
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "coordinator did not start"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -162,11 +168,26 @@ fn cluster_is_bit_identical_to_render_for_any_layout() {
     ];
     for (w, tile, spu, t) in layouts {
         let out = dir.path().join(format!("c-{w}-{tile}-{spu}-{t}.exr"));
-        let (w, tile, spu, t) = (w.to_string(), tile.to_string(), spu.to_string(), t.to_string());
+        let (w, tile, spu, t) = (
+            w.to_string(),
+            tile.to_string(),
+            spu.to_string(),
+            t.to_string(),
+        );
         let o = out.to_string_lossy().to_string();
         let mut args = vec![
-            "cluster", &spheres(), "--workers", &w, "--threads", &t, "--tile", &tile,
-            "--samples-per-unit", &spu, "-o", &o,
+            "cluster",
+            &spheres(),
+            "--workers",
+            &w,
+            "--threads",
+            &t,
+            "--tile",
+            &tile,
+            "--samples-per-unit",
+            &spu,
+            "-o",
+            &o,
         ]
         .into_iter()
         .map(String::from)
@@ -206,10 +227,16 @@ fn workers_killed_at_random_moments_change_nothing() {
         workers[victim] = worker(&url, 1, false);
         kills += 1;
     }
-    assert!(kills >= 2, "the job ended before the faults: make it longer");
+    assert!(
+        kills >= 2,
+        "the job ended before the faults: make it longer"
+    );
     let _ = wait_exit(&mut job.0, Duration::from_secs(120)).expect("the job completes");
     let err = finish(job, Duration::from_secs(1));
-    assert!(same_file(&reference, &out), "differs after {kills} kills: {err}");
+    assert!(
+        same_file(&reference, &out),
+        "differs after {kills} kills: {err}"
+    );
     let st = status(&url);
     assert_eq!(st["determinism_violations"], 0);
 }
@@ -280,7 +307,16 @@ fn a_mesh_scene_travels_as_bytes_and_is_built_once_per_worker() {
         .map(|_| {
             let mut c = Command::new(bin());
             c.current_dir(elsewhere.path())
-                .args(["worker", "--coordinator", &url, "--threads", "1", "--json", "--log", "warn"])
+                .args([
+                    "worker",
+                    "--coordinator",
+                    &url,
+                    "--threads",
+                    "1",
+                    "--json",
+                    "--log",
+                    "warn",
+                ])
                 .stdin(Stdio::null())
                 .stdout(Stdio::piped());
             Proc(c.spawn().unwrap())
@@ -288,7 +324,13 @@ fn a_mesh_scene_travels_as_bytes_and_is_built_once_per_worker() {
         .collect();
     let out = dir.path().join("mesh.exr");
     finish(
-        submit(dir.path(), &url, &scene, &out, &["--tile", "8", "--samples-per-unit", "4"]),
+        submit(
+            dir.path(),
+            &url,
+            &scene,
+            &out,
+            &["--tile", "8", "--samples-per-unit", "4"],
+        ),
         Duration::from_secs(60),
     );
     assert!(same_file(&reference, &out));
@@ -302,7 +344,11 @@ fn a_mesh_scene_travels_as_bytes_and_is_built_once_per_worker() {
         assert!(s.success(), "a worker exits cleanly on SIGTERM");
         let mut text = String::new();
         use std::io::Read;
-        w.0.stdout.take().unwrap().read_to_string(&mut text).unwrap();
+        w.0.stdout
+            .take()
+            .unwrap()
+            .read_to_string(&mut text)
+            .unwrap();
         let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
         if v["units_done"].as_u64().unwrap() > 0 {
             traced += 1;
@@ -328,13 +374,23 @@ fn a_broken_scene_is_refused_before_anything_is_sent() {
     );
     let url = format!("http://127.0.0.1:{}", closed_port());
     let o = run(
-        &["submit", &bad.to_string_lossy(), "--coordinator", &url, "-o", "x.exr"],
+        &[
+            "submit",
+            &bad.to_string_lossy(),
+            "--coordinator",
+            &url,
+            "-o",
+            "x.exr",
+        ],
         dir.path(),
     );
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
     assert!(e.contains("missing.obj") && e.contains("bad.toml"), "{e}");
-    assert!(!e.contains("cannot reach"), "the scene is checked first: {e}");
+    assert!(
+        !e.contains("cannot reach"),
+        "the scene is checked first: {e}"
+    );
     assert!(!dir.path().join("x.exr").exists());
 }
 
@@ -343,12 +399,24 @@ fn an_unreachable_coordinator_is_reported_and_retried() {
     let dir = tempfile::tempdir().unwrap();
     let url = format!("http://127.0.0.1:{}", closed_port());
     let o = run(
-        &["submit", &spheres(), "--coordinator", &url, "--connect-timeout", "1", "-o", "x.exr"],
+        &[
+            "submit",
+            &spheres(),
+            "--coordinator",
+            &url,
+            "--connect-timeout",
+            "1",
+            "-o",
+            "x.exr",
+        ],
         dir.path(),
     );
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
-    assert!(e.contains("cannot reach the coordinator") && e.contains("retrying"), "{e}");
+    assert!(
+        e.contains("cannot reach the coordinator") && e.contains("retrying"),
+        "{e}"
+    );
 
     let mut w = Command::new(bin())
         .args(["worker", "--coordinator", &url])
@@ -363,7 +431,10 @@ fn an_unreachable_coordinator_is_reported_and_retried() {
     use std::io::Read;
     w.stderr.take().unwrap().read_to_string(&mut e).unwrap();
     assert!(s.success(), "{e}");
-    assert!(e.contains("cannot reach the coordinator") && e.contains("retrying"), "{e}");
+    assert!(
+        e.contains("cannot reach the coordinator") && e.contains("retrying"),
+        "{e}"
+    );
     assert!(!e.contains("panicked"), "{e}");
 }
 
@@ -390,7 +461,9 @@ fn children_of(pid: u32) -> Vec<u32> {
 fn alive(pid: u32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/stat"))
         .map(|s| {
-            let state = s.rsplit_once(')').map(|(_, r)| r.trim_start().chars().next());
+            let state = s
+                .rsplit_once(')')
+                .map(|(_, r)| r.trim_start().chars().next());
             state != Some(Some('Z'))
         })
         .unwrap_or(false)
@@ -404,7 +477,16 @@ fn ctrl_c_tears_the_local_cluster_down() {
     let dir = tempfile::tempdir().unwrap();
     let mut c = Command::new(bin())
         .current_dir(dir.path())
-        .args(["cluster", &spheres(), "--workers", "2", "--threads", "1", "--spp", "4096"])
+        .args([
+            "cluster",
+            &spheres(),
+            "--workers",
+            "2",
+            "--threads",
+            "1",
+            "--spp",
+            "4096",
+        ])
         .args(["-o", "never.exr"])
         .stdin(Stdio::null())
         .stderr(Stdio::piped())
@@ -425,9 +507,14 @@ fn ctrl_c_tears_the_local_cluster_down() {
     assert_eq!(s.code(), Some(130));
     let t = Instant::now();
     while kids.iter().any(|&k| alive(k)) {
-        assert!(t.elapsed() < Duration::from_secs(10), "workers left behind: {kids:?}");
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "workers left behind: {kids:?}"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
-    assert!(!dir.path().join("never.exr").exists(), "no half-written output");
+    assert!(
+        !dir.path().join("never.exr").exists(),
+        "no half-written output"
+    );
 }
-

@@ -60,7 +60,10 @@ pub enum JobState {
 
 impl JobState {
     pub fn is_terminal(self) -> bool {
-        matches!(self, JobState::Done | JobState::Failed | JobState::Cancelled)
+        matches!(
+            self,
+            JobState::Done | JobState::Failed | JobState::Cancelled
+        )
     }
     pub fn to_wire(self) -> v1::JobState {
         match self {
@@ -205,8 +208,7 @@ impl Job {
                 meta: rackfocus_core::output::render_metadata(&scene_name, scene, number),
             });
         }
-        let samples_total =
-            rect.2 as u64 * rect.3 as u64 * spp * plan.frames.len() as u64;
+        let samples_total = rect.2 as u64 * rect.3 as u64 * spp * plan.frames.len() as u64;
         Job {
             id,
             scene_hash,

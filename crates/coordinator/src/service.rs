@@ -81,10 +81,8 @@ impl Farm {
             let mut stopping = self.stopping.clone();
             tokio::spawn(async move {
                 let timeout = farm.config.lease_timeout.as_millis() as u64;
-                let tick = (farm.config.lease_timeout / 8).clamp(
-                    Duration::from_millis(20),
-                    Duration::from_millis(250),
-                );
+                let tick = (farm.config.lease_timeout / 8)
+                    .clamp(Duration::from_millis(20), Duration::from_millis(250));
                 let mut iv = tokio::time::interval(tick);
                 loop {
                     tokio::select! {
@@ -132,7 +130,12 @@ impl Farm {
         tokio::task::spawn_blocking(move || {
             let result = write_frame_files(&farm.config.output_dir, &ready);
             match &result {
-                Ok(p) => tracing::info!(job = ready.job, frame = ready.number, "wrote {}", p.display()),
+                Ok(p) => tracing::info!(
+                    job = ready.job,
+                    frame = ready.number,
+                    "wrote {}",
+                    p.display()
+                ),
                 Err(e) => tracing::error!(job = ready.job, frame = ready.number, "{e}"),
             }
             let now = farm.now();
@@ -147,7 +150,8 @@ impl Farm {
 }
 
 fn frame_path(dir: &std::path::Path, job: u64, frame: u32, ext: &str) -> PathBuf {
-    dir.join(format!("job-{job}")).join(format!("frame_{frame:04}.{ext}"))
+    dir.join(format!("job-{job}"))
+        .join(format!("frame_{frame:04}.{ext}"))
 }
 
 fn write_frame_files(dir: &std::path::Path, r: &FrameReady) -> Result<PathBuf, String> {
@@ -340,7 +344,12 @@ impl RenderFarm for Farm {
             Ok(f) => f,
             Err(e) => {
                 self.state().counters.rejected += 1;
-                tracing::warn!(worker = r.worker_id, job = r.job_id, unit = r.unit_id, "result rejected: {e}");
+                tracing::warn!(
+                    worker = r.worker_id,
+                    job = r.job_id,
+                    unit = r.unit_id,
+                    "result rejected: {e}"
+                );
                 return Err(report_status(e));
             }
         };
@@ -448,7 +457,11 @@ impl RenderFarm for Farm {
             .ok_or_else(|| {
                 Status::not_found(format!("no scene {}; upload it first", r.scene_hash))
             })?;
-        let tile = if r.tile == 0 { self.config.tile } else { r.tile };
+        let tile = if r.tile == 0 {
+            self.config.tile
+        } else {
+            r.tile
+        };
         if tile > MAX_TILE {
             return Err(Status::invalid_argument(format!(
                 "tile: {tile} pixels is more than the limit of {MAX_TILE}"
@@ -465,7 +478,9 @@ impl RenderFarm for Farm {
             r.frames.clone()
         };
         if frames.contains(&0) {
-            return Err(Status::invalid_argument("frames: frame numbers count from 1"));
+            return Err(Status::invalid_argument(
+                "frames: frame numbers count from 1",
+            ));
         }
         let mut sorted = frames.clone();
         sorted.sort_unstable();
@@ -483,7 +498,9 @@ impl RenderFarm for Farm {
             }
         };
         if r.exposure.is_some_and(|e| !e.is_finite()) {
-            return Err(Status::invalid_argument("exposure must be a finite number of stops"));
+            return Err(Status::invalid_argument(
+                "exposure must be a finite number of stops",
+            ));
         }
         let ov = JobOverrides::from_wire(r.overrides.as_ref());
         let hash = r.scene_hash.clone();

@@ -134,7 +134,10 @@ impl State {
             .and_then(|w| w.stream.as_ref())
             .is_some_and(|(s, _)| *s == session);
         if current {
-            tracing::info!(worker, "worker's connection closed; its leases return to the queue");
+            tracing::info!(
+                worker,
+                "worker's connection closed; its leases return to the queue"
+            );
             self.remove_worker(worker, now);
         }
     }
@@ -200,7 +203,11 @@ impl State {
             .collect();
         for &id in &dead {
             let n = self.workers[&id].leases.len() as u64;
-            tracing::warn!(worker = id, leases = n, "worker missed its heartbeats; leases expired");
+            tracing::warn!(
+                worker = id,
+                leases = n,
+                "worker missed its heartbeats; leases expired"
+            );
             self.counters.leases_expired += n;
             self.remove_worker(id, now);
         }
@@ -229,7 +236,10 @@ impl State {
                 let Some((job_id, unit)) = self.next_unit() else {
                     return;
                 };
-                let job = self.jobs.get_mut(&job_id).expect("next_unit returns a live job");
+                let job = self
+                    .jobs
+                    .get_mut(&job_id)
+                    .expect("next_unit returns a live job");
                 let u = &mut job.units[unit as usize];
                 u.attempts += 1;
                 u.holders += 1;
@@ -241,7 +251,11 @@ impl State {
                 let msg = job.work_unit(unit);
                 let w = self.workers.get_mut(&wid).expect("worker listed above");
                 if !w.reproducible && job.reproducible {
-                    tracing::warn!(job = job_id, worker = wid, "a worker of another build joined: the job is not reproducible");
+                    tracing::warn!(
+                        job = job_id,
+                        worker = wid,
+                        "a worker of another build joined: the job is not reproducible"
+                    );
                     job.reproducible = false;
                 }
                 let sent = w
@@ -406,7 +420,13 @@ impl State {
         }
         u.failures += 1;
         u.last_error = Some(message.to_string());
-        tracing::warn!(job = job_id, unit, worker, failures = u.failures, "unit failed: {message}");
+        tracing::warn!(
+            job = job_id,
+            unit,
+            worker,
+            failures = u.failures,
+            "unit failed: {message}"
+        );
         if matches!(u.state, UnitState::Leased) && u.holders == 0 {
             u.state = UnitState::Pending;
             job.queue.push_front(unit);

@@ -215,7 +215,11 @@ async fn refuses_other_protocol_versions_and_builds() {
     assert!(e.message().contains("protocol version"), "{}", e.message());
     let e = c.register(register_req("0.0.0+other")).await.unwrap_err();
     assert_eq!(e.code(), Code::FailedPrecondition);
-    assert!(e.message().contains("differs from the coordinator's build"), "{}", e.message());
+    assert!(
+        e.message().contains("differs from the coordinator's build"),
+        "{}",
+        e.message()
+    );
     farm.stop().await;
 }
 
@@ -223,12 +227,18 @@ async fn refuses_other_protocol_versions_and_builds() {
 async fn mixed_builds_are_admitted_only_when_allowed_and_mark_the_job() {
     let farm = Farm::start(|c| c.allow_mixed_builds = true).await;
     let mut c = farm.client().await;
-    let r = c.register(register_req("0.0.0+other")).await.unwrap().into_inner();
+    let r = c
+        .register(register_req("0.0.0+other"))
+        .await
+        .unwrap()
+        .into_inner();
     assert!(!r.reproducible);
     let b = bundle(farm.dir.path(), SCENE);
     let hash = upload(&mut c, &b).await;
     let mut work = c
-        .work(v1::WorkRequest { worker_id: r.worker_id })
+        .work(v1::WorkRequest {
+            worker_id: r.worker_id,
+        })
         .await
         .unwrap()
         .into_inner();
@@ -249,7 +259,11 @@ async fn out_of_order_duplicate_and_bad_results_leave_the_image_exact() {
     let (scene, _) = b.load(&Default::default()).unwrap();
     let hash = upload(&mut c, &b).await;
     let id = register(&mut c).await;
-    let mut work = c.work(v1::WorkRequest { worker_id: id }).await.unwrap().into_inner();
+    let mut work = c
+        .work(v1::WorkRequest { worker_id: id })
+        .await
+        .unwrap()
+        .into_inner();
     let job = submit(&mut c, &hash).await;
     // 40x24 in 16-pixel tiles = 6 tiles, 8 spp in 4-sample units = 2 ranges.
     assert_eq!(job.units, 12);
@@ -272,7 +286,12 @@ async fn out_of_order_duplicate_and_bad_results_leave_the_image_exact() {
     let first = accepted_once.unwrap();
 
     // A faithful duplicate is recognised.
-    let out = c.report(first.clone()).await.unwrap().into_inner().outcome();
+    let out = c
+        .report(first.clone())
+        .await
+        .unwrap()
+        .into_inner()
+        .outcome();
     assert_eq!(out, Outcome::Duplicate);
     // A duplicate with other bits is a determinism violation, counted; the image keeps the
     // first.
@@ -293,10 +312,16 @@ async fn out_of_order_duplicate_and_bad_results_leave_the_image_exact() {
     // attempt never given out.
     let mut bad = first.clone();
     bad.tile.as_mut().unwrap().width += 1;
-    assert_eq!(c.report(bad).await.unwrap_err().code(), Code::InvalidArgument);
+    assert_eq!(
+        c.report(bad).await.unwrap_err().code(),
+        Code::InvalidArgument
+    );
     let mut bad = first.clone();
     bad.pixel_sums = bad.pixel_sums.slice(..96);
-    assert_eq!(c.report(bad).await.unwrap_err().code(), Code::InvalidArgument);
+    assert_eq!(
+        c.report(bad).await.unwrap_err().code(),
+        Code::InvalidArgument
+    );
     let mut bad = first.clone();
     let mut px = bad.pixel_sums.to_vec();
     px[72..80].copy_from_slice(&1000u64.to_le_bytes());
@@ -305,10 +330,16 @@ async fn out_of_order_duplicate_and_bad_results_leave_the_image_exact() {
     assert!(e.message().contains("samples"), "{}", e.message());
     let mut bad = first.clone();
     bad.trace_seconds = f64::NAN;
-    assert_eq!(c.report(bad).await.unwrap_err().code(), Code::InvalidArgument);
+    assert_eq!(
+        c.report(bad).await.unwrap_err().code(),
+        Code::InvalidArgument
+    );
     let mut bad = first.clone();
     bad.attempt = 9;
-    assert_eq!(c.report(bad).await.unwrap_err().code(), Code::InvalidArgument);
+    assert_eq!(
+        c.report(bad).await.unwrap_err().code(),
+        Code::InvalidArgument
+    );
 
     let p = wait_done(&mut c, job.job_id).await;
     assert_eq!(p.state, v1::JobState::Done as i32, "{}", p.error);
@@ -320,7 +351,10 @@ async fn out_of_order_duplicate_and_bad_results_leave_the_image_exact() {
 
     let exr = farm.dir.path().join("frames/job-1/frame_0001.exr");
     let got = std::fs::read(&exr).unwrap();
-    assert!(got == reference(farm.dir.path()), "the frame differs from a single-process render");
+    assert!(
+        got == reference(farm.dir.path()),
+        "the frame differs from a single-process render"
+    );
     farm.stop().await;
 }
 
@@ -333,18 +367,27 @@ async fn a_closed_stream_returns_its_leases_at_once() {
     let b = bundle(farm.dir.path(), SCENE);
     let hash = upload(&mut c, &b).await;
     let a = register(&mut c).await;
-    let mut wa = c.work(v1::WorkRequest { worker_id: a }).await.unwrap().into_inner();
+    let mut wa = c
+        .work(v1::WorkRequest { worker_id: a })
+        .await
+        .unwrap()
+        .into_inner();
     let job = submit(&mut c, &hash).await;
     let first = next_unit(&mut wa).await;
     drop(wa);
     let b_id = register(&mut c).await;
-    let mut wb = c.work(v1::WorkRequest { worker_id: b_id }).await.unwrap().into_inner();
+    let mut wb = c
+        .work(v1::WorkRequest { worker_id: b_id })
+        .await
+        .unwrap()
+        .into_inner();
     let mut seen = Vec::new();
     for _ in 0..4 {
         seen.push(next_unit(&mut wb).await);
     }
     assert!(
-        seen.iter().any(|u| u.unit_id == first.unit_id && u.attempt == 2),
+        seen.iter()
+            .any(|u| u.unit_id == first.unit_id && u.attempt == 2),
         "the unit of the closed stream is given out again as attempt 2"
     );
     let _ = job;
@@ -359,13 +402,20 @@ async fn silent_workers_lose_their_leases_and_late_results_still_count() {
     let (scene, _) = b.load(&Default::default()).unwrap();
     let hash = upload(&mut c, &b).await;
     let a = register(&mut c).await;
-    let mut wa = c.work(v1::WorkRequest { worker_id: a }).await.unwrap().into_inner();
+    let mut wa = c
+        .work(v1::WorkRequest { worker_id: a })
+        .await
+        .unwrap()
+        .into_inner();
     submit(&mut c, &hash).await;
     let held = next_unit(&mut wa).await;
     // No heartbeat: after the timeout the worker is forgotten.
     tokio::time::sleep(Duration::from_millis(900)).await;
     let e = c
-        .heartbeat(v1::HeartbeatRequest { worker_id: a, stats: None })
+        .heartbeat(v1::HeartbeatRequest {
+            worker_id: a,
+            stats: None,
+        })
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
@@ -373,7 +423,12 @@ async fn silent_workers_lose_their_leases_and_late_results_still_count() {
     assert!(st.leases_expired >= 1);
     assert!(st.workers.is_empty());
     // Its late result arrives while the unit is still open: merged.
-    let out = c.report(trace(&scene, a, &held)).await.unwrap().into_inner().outcome();
+    let out = c
+        .report(trace(&scene, a, &held))
+        .await
+        .unwrap()
+        .into_inner()
+        .outcome();
     assert_eq!(out, Outcome::Accepted);
     farm.stop().await;
 }
@@ -385,7 +440,11 @@ async fn repeated_failures_fail_the_job_with_the_reason() {
     let b = bundle(farm.dir.path(), SCENE);
     let hash = upload(&mut c, &b).await;
     let id = register(&mut c).await;
-    let mut work = c.work(v1::WorkRequest { worker_id: id }).await.unwrap().into_inner();
+    let mut work = c
+        .work(v1::WorkRequest { worker_id: id })
+        .await
+        .unwrap()
+        .into_inner();
     let job = submit(&mut c, &hash).await;
     let mut target = None;
     let mut failures = 0;
@@ -407,7 +466,11 @@ async fn repeated_failures_fail_the_job_with_the_reason() {
     }
     let p = wait_done(&mut c, job.job_id).await;
     assert_eq!(p.state, v1::JobState::Failed as i32);
-    assert!(p.error.contains("failed 3 times") && p.error.contains("out of memory"), "{}", p.error);
+    assert!(
+        p.error.contains("failed 3 times") && p.error.contains("out of memory"),
+        "{}",
+        p.error
+    );
     farm.stop().await;
 }
 
@@ -417,7 +480,9 @@ async fn a_scene_that_does_not_load_is_refused_at_submit() {
     let mut c = farm.client().await;
     let mut b = bundle(farm.dir.path(), SCENE);
     // Break the scene inside the bundle: a material that does not exist.
-    b.files[0].data = SCENE.replace("material = \"grey\"", "material = \"gray\"").into_bytes();
+    b.files[0].data = SCENE
+        .replace("material = \"grey\"", "material = \"gray\"")
+        .into_bytes();
     let hash = upload(&mut c, &b).await;
     let e = c
         .submit(v1::SubmitRequest {
@@ -427,7 +492,11 @@ async fn a_scene_that_does_not_load_is_refused_at_submit() {
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
-    assert!(e.message().contains("gray") && e.message().contains("scene.toml"), "{}", e.message());
+    assert!(
+        e.message().contains("gray") && e.message().contains("scene.toml"),
+        "{}",
+        e.message()
+    );
     let st = c.status(v1::StatusRequest {}).await.unwrap().into_inner();
     assert!(st.jobs.is_empty(), "no job was queued");
     let e = c

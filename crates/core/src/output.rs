@@ -145,7 +145,9 @@ pub fn write_exr(path: &Path, film: &Film, meta: &Metadata) -> Result<(), Output
         })?;
     let mut bytes = buf.into_inner();
     sort_header_attributes(&mut bytes);
-    write_atomic(path, |tmp| std::fs::write(tmp, &bytes).map_err(|e| e.to_string()))
+    write_atomic(path, |tmp| {
+        std::fs::write(tmp, &bytes).map_err(|e| e.to_string())
+    })
 }
 
 /// Puts a single-part EXR's header attributes in name order. The exr crate keeps custom
@@ -169,7 +171,9 @@ fn sort_header_attributes(bytes: &mut [u8]) {
         if name_end == at {
             break; // the header's terminating null byte
         }
-        let Some(type_end) = cstr_end(name_end + 1) else { return };
+        let Some(type_end) = cstr_end(name_end + 1) else {
+            return;
+        };
         if type_end + 5 > bytes.len() {
             return;
         }
@@ -179,7 +183,9 @@ fn sort_header_attributes(bytes: &mut [u8]) {
             bytes[type_end + 3],
             bytes[type_end + 4],
         ]);
-        let Ok(size) = usize::try_from(size) else { return };
+        let Ok(size) = usize::try_from(size) else {
+            return;
+        };
         let end = type_end + 5 + size;
         if end > bytes.len() {
             return;

@@ -263,7 +263,10 @@ mod tests {
 
         let mut a = Assembler::new("payload", 1 << 30);
         a.push(&cs[0]).unwrap();
-        assert!(matches!(a.push(&cs[2]), Err(BundleError::OutOfOrder { .. })));
+        assert!(matches!(
+            a.push(&cs[2]),
+            Err(BundleError::OutOfOrder { .. })
+        ));
         let mut a = Assembler::new("payload", 1 << 30);
         a.push(&cs[0]).unwrap();
         assert!(a.finish().is_err(), "a truncated stream is an error");

@@ -18,7 +18,9 @@ pub enum SumsError {
         got: usize,
         want: usize,
     },
-    #[error("auxiliary sums are {got} bytes, a {width}x{height} tile with these layers needs {want}")]
+    #[error(
+        "auxiliary sums are {got} bytes, a {width}x{height} tile with these layers needs {want}"
+    )]
     AovLength {
         width: u32,
         height: u32,

@@ -133,8 +133,19 @@ fn the_service_has_the_methods_the_code_serves() {
     assert_eq!(
         names,
         [
-            "Cancel", "FetchFrame", "FetchScene", "Heartbeat", "Leave", "Register", "Report",
-            "ReportFailure", "Status", "Submit", "UploadScene", "Watch", "Work"
+            "Cancel",
+            "FetchFrame",
+            "FetchScene",
+            "Heartbeat",
+            "Leave",
+            "Register",
+            "Report",
+            "ReportFailure",
+            "Status",
+            "Submit",
+            "UploadScene",
+            "Watch",
+            "Work"
         ]
     );
     // The generated server routes exactly these paths.

@@ -16,11 +16,14 @@ type Key = (String, [Option<u64>; 4]);
 /// A scene that could not be loaded: the worker reports the message, it is not retried.
 pub type Loaded = Result<Arc<Scene>, String>;
 
+/// Built scenes by key, and the keys in the order they arrived (for eviction).
+type Built = (HashMap<Key, Arc<OnceCell<Loaded>>>, VecDeque<Key>);
+
 #[derive(Default)]
 pub struct Scenes {
     limit: usize,
     bundles: Mutex<HashMap<String, Arc<OnceCell<Arc<SceneBundle>>>>>,
-    built: Mutex<(HashMap<Key, Arc<OnceCell<Loaded>>>, VecDeque<Key>)>,
+    built: Mutex<Built>,
     pub fetched: AtomicU64,
     pub builds: AtomicU64,
 }

@@ -158,7 +158,16 @@ pub async fn run(
         let client = RenderFarmClient::new(channel)
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
-        match session(&config, threads, client, &shared, stop_rx.clone(), &mut backoff).await {
+        match session(
+            &config,
+            threads,
+            client,
+            &shared,
+            stop_rx.clone(),
+            &mut backoff,
+        )
+        .await
+        {
             Ok(()) => {}
             Err(SessionEnd::Refused(m)) => return Err(WorkerError::Refused(m)),
             Err(SessionEnd::Lost(m)) => {
@@ -311,7 +320,10 @@ async fn session(
         }
         while tasks.join_next().await.is_some() {}
         // Units that arrived after we stopped reading go back to the queue here.
-        let _ = client.clone().leave(v1::LeaveRequest { worker_id: id }).await;
+        let _ = client
+            .clone()
+            .leave(v1::LeaveRequest { worker_id: id })
+            .await;
         drop(units);
     } else {
         drop(units);
@@ -384,8 +396,15 @@ async fn trace_and_report(
             let message = format!(
                 "tracing panicked (frame {frame}, tile {}x{} at {},{}, samples {}..{}); \
                  replay one sample with `rackfocus render --frame {frame} --debug-sample {},{},{}`",
-                region.width, region.height, region.x0, region.y0, region.s0, region.s1,
-                region.x0, region.y0, region.s0
+                region.width,
+                region.height,
+                region.x0,
+                region.y0,
+                region.s0,
+                region.s1,
+                region.x0,
+                region.y0,
+                region.s0
             );
             let _ = client
                 .clone()
@@ -451,7 +470,12 @@ async fn trace_and_report(
                     Code::InvalidArgument | Code::NotFound | Code::FailedPrecondition
                 ) =>
             {
-                tracing::error!(job = unit.job_id, unit = unit.unit_id, "result refused: {}", s.message());
+                tracing::error!(
+                    job = unit.job_id,
+                    unit = unit.unit_id,
+                    "result refused: {}",
+                    s.message()
+                );
                 return;
             }
             Err(_) => {
@@ -461,4 +485,3 @@ async fn trace_and_report(
         }
     }
 }
-

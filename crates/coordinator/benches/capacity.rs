@@ -1,0 +1,201 @@
+//! Coordinator capacity: 64 simulated workers on loopback, each on its own connection,
+//! answer every unit at once with a precomputed result for a 32x32 tile. What is measured
+//! is the coordinator's side alone: receiving, checking, digesting and merging results,
+//! and handing out the next units. Run with `cargo bench -p rackfocus-coordinator --bench
+//! capacity`; the target is 5,000 results per second.
+
+use rackfocus_core::film::{Aovs, Film};
+use rackfocus_proto::v1::render_farm_client::RenderFarmClient;
+use rackfocus_proto::v1::{self, SceneBundle};
+use rackfocus_proto::{chunks, encode_film, SceneBundleExt, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
+use std::time::{Duration, Instant};
+
+const WORKERS: usize = 64;
+
+fn scene(dir: &std::path::Path, spp: u32) -> SceneBundle {
+    let p = dir.join("capacity.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "[camera]\nlook_from = [0, 0, 0]\nlook_at = [0, 0, 1]\nvfov = 40\n\
+             [image]\nwidth = 1024\nheight = 1024\nspp = {spp}\n\
+             [environment]\nradiance = [1, 1, 1]\n"
+        ),
+    )
+    .unwrap();
+    SceneBundle::collect(&p, &Default::default(), &Default::default())
+        .unwrap()
+        .0
+}
+
+fn rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
+        .map_or(0, |kb| kb * 1024)
+}
+
+async fn simulated_worker(url: String, spu: u64) {
+    let ch = tonic::transport::Endpoint::from_shared(url)
+        .unwrap()
+        .tcp_nodelay(true)
+        .connect()
+        .await
+        .unwrap();
+    let mut c = RenderFarmClient::new(ch)
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let id = c
+        .register(v1::RegisterRequest {
+            name: "sim".into(),
+            threads: 1,
+            protocol_version: PROTOCOL_VERSION,
+            build_id: rackfocus_core::build_id().into(),
+            capacity: 4,
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .worker_id;
+    // A valid 32x32 result of `spu` samples a pixel (all black): the coordinator checks it
+    // as it checks any other.
+    let mut film = Film::new(0, 0, 32, 32, Aovs::default());
+    for p in &mut film.pixels {
+        p.count = spu;
+    }
+    let (px, aov) = encode_film(&film);
+    let (px, aov): (prost::bytes::Bytes, prost::bytes::Bytes) = (px.into(), aov.into());
+    let mut units = c
+        .work(v1::WorkRequest { worker_id: id })
+        .await
+        .unwrap()
+        .into_inner();
+    while let Ok(Some(u)) = units.message().await {
+        let r = v1::UnitResult {
+            worker_id: id,
+            job_id: u.job_id,
+            unit_id: u.unit_id,
+            attempt: u.attempt,
+            frame: u.frame,
+            tile: u.tile,
+            s0: u.s0,
+            s1: u.s1,
+            pixel_sums: px.clone(),
+            aov_sums: aov.clone(),
+            invalid_samples: 0,
+            rays: 0,
+            trace_seconds: 0.0,
+        };
+        let mut c = c.clone();
+        tokio::spawn(async move {
+            let _ = c.report(r).await;
+        });
+    }
+}
+
+async fn run_once(spp: u32, spu: u32) -> (u64, f64, u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let config = rackfocus_coordinator::Config {
+        output_dir: dir.path().join("frames"),
+        tile: 32,
+        samples_per_unit: spu,
+        ..Default::default()
+    };
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
+        let _ = stop_rx.await;
+    }));
+    let mut c = loop {
+        if let Ok(c) = RenderFarmClient::connect(url.clone()).await {
+            break c;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    };
+    let workers: Vec<_> = (0..WORKERS)
+        .map(|_| tokio::spawn(simulated_worker(url.clone(), spu as u64)))
+        .collect();
+    while c
+        .status(v1::StatusRequest {})
+        .await
+        .unwrap()
+        .into_inner()
+        .workers
+        .len()
+        < WORKERS
+    {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let b = scene(dir.path(), spp);
+    let bytes = b.encode();
+    let hash = c
+        .upload_scene(tokio_stream::iter(chunks(&bytes)))
+        .await
+        .unwrap()
+        .into_inner()
+        .scene_hash;
+    let t0 = Instant::now();
+    let job = c
+        .submit(v1::SubmitRequest {
+            scene_hash: hash,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut w = c
+        .watch(v1::WatchRequest { job_id: job.job_id })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut peak = 0;
+    // The frame's EXR is written after the last merge; the clock stops at the last merge.
+    let secs = loop {
+        let p = w.message().await.unwrap().unwrap();
+        peak = peak.max(rss_bytes());
+        if p.units_done == p.units_total {
+            break t0.elapsed().as_secs_f64();
+        }
+    };
+    let _ = stop_tx.send(());
+    let _ = server.await;
+    for h in workers {
+        h.abort();
+    }
+    (job.units, secs, peak)
+}
+
+fn main() {
+    // `cargo bench` passes flags such as --bench; nothing to parse.
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    println!("coordinator capacity, {WORKERS} simulated workers, 1024x1024 frame in 32x32 tiles");
+    println!(
+        "{:>6} {:>6} {:>8} {:>9} {:>12} {:>16}",
+        "spp", "spu", "units", "seconds", "results/s", "peak RSS MiB"
+    );
+    for (spp, spu) in [(256, 4), (4096, 64), (4096, 4)] {
+        let (units, secs, peak) = rt.block_on(run_once(spp, spu));
+        println!(
+            "{spp:>6} {spu:>6} {units:>8} {secs:>9.2} {:>12.0} {:>16.1}",
+            units as f64 / secs,
+            peak as f64 / (1 << 20) as f64
+        );
+    }
+    // Memory: a frame in flight holds its exact sums; a unit holds its bookkeeping and, once
+    // merged, its 16-byte digest. Neither depends on the samples per pixel; the unit count
+    // grows with spp / spu.
+    println!(
+        "state per unit: {} bytes; per frame in flight: {} bytes a pixel ({} MiB for 1024x1024)",
+        std::mem::size_of::<rackfocus_coordinator::Unit>() + 4,
+        std::mem::size_of::<rackfocus_core::PixelSums>(),
+        (1024 * 1024 * std::mem::size_of::<rackfocus_core::PixelSums>()) >> 20
+    );
+}
