@@ -518,3 +518,31 @@ fn ctrl_c_tears_the_local_cluster_down() {
         "no half-written output"
     );
 }
+
+#[test]
+fn detached_submit_returns_a_job_id_and_the_coordinator_stops_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut coord, url) = coordinator(dir.path(), &[]);
+    // No workers: the job stays queued, and `--detach` does not wait for it.
+    let o = run(
+        &[
+            "submit",
+            &spheres(),
+            "--coordinator",
+            &url,
+            "--detach",
+            "-o",
+            "later.exr",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let id: u64 = crate::util::stdout(&o).trim().parse().expect("a job id");
+    let st = status(&url);
+    assert_eq!(st["jobs"][0]["id"], id);
+    assert_eq!(st["jobs"][0]["state"], "queued");
+    signal(&coord.0, libc::SIGTERM);
+    let s = wait_exit(&mut coord.0, Duration::from_secs(10)).expect("stops on SIGTERM");
+    assert!(s.success());
+    assert!(!dir.path().join("later.exr").exists());
+}

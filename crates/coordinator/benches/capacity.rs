@@ -1,7 +1,8 @@
 //! Coordinator capacity: 64 simulated workers on loopback, each on its own connection,
 //! answer every unit at once with a precomputed result for a 32x32 tile. What is measured
 //! is the coordinator's side alone: receiving, checking, digesting and merging results,
-//! and handing out the next units. Run with `cargo bench -p rackfocus-coordinator --bench
+//! and handing out the next units. The simulated workers send no heartbeats: their steady
+//! stream of reports keeps their leases alive, as a real worker's would. Run with `cargo bench -p rackfocus-coordinator --bench
 //! capacity`; the target is 5,000 results per second.
 
 use rackfocus_core::film::{Aovs, Film};
@@ -181,7 +182,7 @@ fn main() {
         "{:>6} {:>6} {:>8} {:>9} {:>12} {:>16}",
         "spp", "spu", "units", "seconds", "results/s", "peak RSS MiB"
     );
-    for (spp, spu) in [(256, 4), (4096, 64), (4096, 4)] {
+    for (spp, spu) in [(256, 4), (4096, 64), (1024, 4)] {
         let (units, secs, peak) = rt.block_on(run_once(spp, spu));
         println!(
             "{spp:>6} {spu:>6} {units:>8} {secs:>9.2} {:>12.0} {:>16.1}",

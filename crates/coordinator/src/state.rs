@@ -322,6 +322,8 @@ impl State {
     ) -> (v1::report_response::Outcome, Option<FrameReady>) {
         use v1::report_response::Outcome;
         if let Some(w) = self.workers.get_mut(&worker) {
+            // A worker delivering results is alive: a report counts as a heartbeat.
+            w.last_heartbeat_ms = now;
             if w.leases.remove(&(job_id, unit)) {
                 if let Some(j) = self.jobs.get_mut(&job_id) {
                     let u = &mut j.units[unit as usize];
