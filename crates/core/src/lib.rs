@@ -37,6 +37,7 @@ pub mod dof;
 pub mod film;
 pub mod filter;
 pub mod geometry;
+pub mod animation;
 pub mod integrator;
 pub mod light;
 pub mod material;
