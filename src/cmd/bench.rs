@@ -135,6 +135,7 @@ fn error(a: ErrorArgs) -> Result<()> {
         height: a.height,
         spp: None,
         seed: a.seed,
+        frames: None,
     };
     let opts = LoadOptions {
         format: None,

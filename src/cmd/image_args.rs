@@ -33,6 +33,9 @@ pub struct ImageArgs {
     /// Animation frame (1-based); part of every sample's address.
     #[arg(long, default_value_t = 1)]
     pub frame: u32,
+    /// Retime the scene's animation to N frames (its keys keep their normalised times).
+    #[arg(long, value_name = "N")]
+    pub frames: Option<u32>,
     /// Scene format: `toml` or `pbrt` (default: by extension, `.pbrt` is pbrt-v4).
     #[arg(long, value_parser = ["toml", "pbrt"])]
     pub format: Option<String>,
@@ -49,6 +52,7 @@ impl ImageArgs {
             height: self.height,
             spp: self.spp,
             seed: self.seed,
+            frames: self.frames,
         }
     }
 
@@ -70,6 +74,15 @@ impl ImageArgs {
     pub fn outputs(&self, scene_path: &Path, scene: &Scene) -> Result<(PathBuf, Option<PathBuf>)> {
         if self.frame == 0 {
             bail!("--frame counts from 1");
+        }
+        // A still scene renders any frame number (it only changes the sample pattern).
+        if !scene.frame_cameras.is_empty() && self.frame > scene.settings.frames {
+            bail!(
+                "--frame {}: the scene has {} frame{}",
+                self.frame,
+                scene.settings.frames,
+                if scene.settings.frames == 1 { "" } else { "s" }
+            );
         }
         if self.exposure.is_some_and(|e| !e.is_finite()) {
             bail!("--exposure must be a finite number of stops");

@@ -73,6 +73,7 @@ pub fn prepare(
             height: image.height,
             spp: image.spp,
             seed: image.seed,
+            frames: image.frames,
         }),
         frames: vec![image.frame],
         tile: split.tile,

@@ -546,3 +546,49 @@ fn detached_submit_returns_a_job_id_and_the_coordinator_stops_cleanly() {
     assert!(s.success());
     assert!(!dir.path().join("later.exr").exists());
 }
+
+#[test]
+fn an_animated_frame_on_the_cluster_is_the_frame_render_writes() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = repo()
+        .join("scenes/focus-pull.toml")
+        .to_string_lossy()
+        .to_string();
+    let size = [
+        "--width", "80", "--height", "45", "--spp", "8", "--frame", "30",
+    ];
+    let reference = render_reference(dir.path(), &scene, &size);
+    let out = dir.path().join("f30.exr");
+    let o = out.to_string_lossy().to_string();
+    let mut args = vec![
+        "cluster",
+        &scene,
+        "--workers",
+        "2",
+        "--threads",
+        "1",
+        "-o",
+        &o,
+    ];
+    args.extend_from_slice(&size);
+    let r = run(&args, dir.path());
+    assert!(r.status.success(), "{}", stderr(&r));
+    assert!(same_file(&reference, &out));
+    // Frame 30 is not frame 1: the focus moved.
+    let f1 = dir.path().join("f1.exr").to_string_lossy().to_string();
+    let r = run(
+        &[
+            "render", &scene, "--width", "80", "--height", "45", "--spp", "8", "-o", &f1,
+        ],
+        dir.path(),
+    );
+    assert!(r.status.success());
+    let d = run(&["diff", &o, &f1], dir.path());
+    assert_eq!(d.status.code(), Some(1), "{}", crate::util::stdout(&d));
+    let bad = run(
+        &["render", &scene, "--frame", "49", "-o", "x.exr"],
+        dir.path(),
+    );
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(stderr(&bad).contains("48 frames"), "{}", stderr(&bad));
+}

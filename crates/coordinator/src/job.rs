@@ -19,6 +19,7 @@ pub struct JobOverrides {
     pub height: Option<u32>,
     pub spp: Option<u32>,
     pub seed: Option<u64>,
+    pub frames: Option<u32>,
 }
 
 impl JobOverrides {
@@ -28,6 +29,7 @@ impl JobOverrides {
             height: o.height,
             spp: o.spp,
             seed: o.seed,
+            frames: o.frames,
         })
         .unwrap_or_default()
     }
@@ -37,6 +39,7 @@ impl JobOverrides {
             height: self.height,
             spp: self.spp,
             seed: self.seed,
+            frames: self.frames,
         }
     }
     pub fn to_core(self) -> rackfocus_core::Overrides {
@@ -45,6 +48,7 @@ impl JobOverrides {
             height: self.height,
             spp: self.spp,
             seed: self.seed,
+            frames: self.frames,
         }
     }
 }

@@ -139,7 +139,12 @@ fn fritsch_carlson(k: &[(f64, f64)]) -> Vec<f64> {
 mod tests {
     use super::*;
 
-    const MODES: [Interp; 4] = [Interp::Step, Interp::Linear, Interp::Smooth, Interp::Monotone];
+    const MODES: [Interp; 4] = [
+        Interp::Step,
+        Interp::Linear,
+        Interp::Smooth,
+        Interp::Monotone,
+    ];
 
     fn keys() -> Vec<(f64, f64)> {
         // Monotone increasing, with a flat stretch and a steep jump (where Catmull-Rom

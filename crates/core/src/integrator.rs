@@ -38,13 +38,15 @@ pub fn trace_sample(
 ) -> (SampleValue, SampleStats) {
     let set = &scene.settings;
     let pixel_seed = PixelSampler::pixel_seed(set.seed, frame, x, y);
-    trace_pixel_sample(scene, pixel_seed, x, y, index)
+    trace_pixel_sample(scene, scene.camera_for(frame), pixel_seed, x, y, index)
 }
 
-/// `trace_sample` with the pixel's seed already hashed (see [`PixelSampler::pixel_seed`]).
+/// `trace_sample` with the frame's camera looked up and the pixel's seed already hashed
+/// (see [`PixelSampler::pixel_seed`]).
 #[inline]
 pub fn trace_pixel_sample(
     scene: &Scene,
+    camera: &crate::camera::Camera,
     pixel_seed: u64,
     x: u32,
     y: u32,
@@ -55,11 +57,11 @@ pub fn trace_pixel_sample(
     sampler.set_dimension(DIM_FILM);
     let offset = set.filter.sample(sampler.get_2d());
     let film = Vec2::new(x as f32 + 0.5, y as f32 + 0.5) + offset;
-    let ray = if scene.camera.is_pinhole() {
-        scene.camera.primary_ray(film)
+    let ray = if camera.is_pinhole() {
+        camera.primary_ray(film)
     } else {
         sampler.set_dimension(DIM_LENS);
-        scene.camera.generate_ray(film, sampler.get_2d())
+        camera.generate_ray(film, sampler.get_2d())
     };
     li(scene, ray, &mut sampler)
 }

@@ -32,12 +32,12 @@
 //! - `dof`: depth-of-field arithmetic (near/far limits, hyperfocal distance).
 //! - `math`: portable transcendental functions and robust ray offsets.
 
+pub mod animation;
 pub mod camera;
 pub mod dof;
 pub mod film;
 pub mod filter;
 pub mod geometry;
-pub mod animation;
 pub mod integrator;
 pub mod light;
 pub mod material;

@@ -46,11 +46,12 @@ pub fn render_region(
 ) -> (Film, RenderStats) {
     let mut film = Film::new(r.x0, r.y0, r.width, r.height, scene.settings.aovs);
     let mut stats = RenderStats::default();
+    let camera = scene.camera_for(frame);
     for y in r.y0..r.y0 + r.height {
         for x in r.x0..r.x0 + r.width {
             let ps = PixelSampler::pixel_seed(scene.settings.seed, frame, x, y);
             for s in r.s0..r.s1 {
-                let (v, st) = trace_pixel_sample(scene, ps, x, y, s);
+                let (v, st) = trace_pixel_sample(scene, camera, ps, x, y, s);
                 film.add(x, y, &v);
                 stats.rays += st.rays;
             }

@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use tokio::sync::OnceCell;
 use tonic::transport::Channel;
 
-type Key = (String, [Option<u64>; 4]);
+type Key = (String, [Option<u64>; 5]);
 
 /// A scene that could not be loaded: the worker reports the message, it is not retried.
 pub type Loaded = Result<Arc<Scene>, String>;
@@ -36,6 +36,7 @@ fn key(hash: &str, o: &v1::Overrides) -> Key {
             o.height.map(u64::from),
             o.spp.map(u64::from),
             o.seed,
+            o.frames.map(u64::from),
         ],
     )
 }
@@ -77,6 +78,7 @@ impl Scenes {
                 height: ov.height,
                 spp: ov.spp,
                 seed: ov.seed,
+                frames: ov.frames,
             };
             let built = tokio::task::spawn_blocking(move || {
                 bundle

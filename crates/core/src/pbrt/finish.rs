@@ -294,6 +294,7 @@ impl Importer<'_> {
             shapes: std::mem::take(&mut self.shapes),
             lights: std::mem::take(&mut self.lights),
             textures: std::mem::take(&mut self.texture_descs),
+            animation: None,
         })
     }
 }

@@ -164,10 +164,11 @@ impl Builder<'_> {
         if file.render.max_depth > 1024 {
             return Err(self.invalid(p!["render", "max_depth"], "must be at most 1024"));
         }
-        let settings = Settings {
+        let mut settings = Settings {
             width,
             height,
             spp,
+            frames: 1,
             seed: ov.seed.unwrap_or(img.seed),
             sampler: img.sampler,
             filter,
@@ -300,31 +301,8 @@ impl Builder<'_> {
         let env_light_index = lights.environment_index();
 
         // --- autofocus: trace the pinhole ray through the image position.
-        if let Some([u, v]) = cam.autofocus {
-            let field = p!["camera", "autofocus"];
-            if !(0.0..=1.0).contains(&u) || !(0.0..=1.0).contains(&v) {
-                return Err(self.invalid(
-                    field,
-                    format!("image position must lie in [0, 1] x [0, 1] (got [{u}, {v}])"),
-                ));
-            }
-            let film = Vec2::new(u as f32 * width as f32, v as f32 * height as f32);
-            let ray: Ray = camera.primary_ray(film);
-            match geom.intersect(&ray, f32::INFINITY) {
-                Some(hit) => {
-                    let t = hit.t as f64;
-                    focus = match cam.focus_surface {
-                        FocusSurface::Plane => t * ray.d.dot(camera.forward) as f64,
-                        FocusSurface::Sphere => t,
-                    };
-                }
-                None => {
-                    return Err(self.invalid(
-                        field,
-                        format!("the ray through [{u}, {v}] hits nothing to focus on"),
-                    ))
-                }
-            }
+        if let Some(uv) = cam.autofocus {
+            focus = self.autofocus(cam, uv, &camera, &geom, width, height)?;
         }
         camera.focus_distance = focus as f32;
         if !(camera.focus_distance > 0.0 && camera.focus_distance.is_finite()) {
@@ -333,6 +311,16 @@ impl Builder<'_> {
                 format!("resolves to {focus}, which is not a positive finite distance"),
             ));
         }
+        // --- animation: one camera per frame, all relative to this eye.
+        let (frames, frame_cameras) = match &file.animation {
+            Some(a) => {
+                let cams = self.frame_cameras(cam, a, ov.frames, width, height, eye, &geom)?;
+                camera = cams[0].clone();
+                (cams.len() as u32, cams)
+            }
+            None => (1, Vec::new()),
+        };
+        settings.frames = frames;
 
         let output = img.output.as_ref().map(|o| self.base.join(o));
         let hash = {
@@ -348,10 +336,45 @@ impl Builder<'_> {
             environment,
             env_light_index,
             eye_world: eye,
+            frame_cameras,
             hash,
             output,
             textures,
         })
+    }
+
+    /// The focus distance found by tracing the pinhole ray through image position `uv`.
+    pub(super) fn autofocus(
+        &self,
+        cam: &CameraDesc,
+        [u, v]: [f64; 2],
+        camera: &Camera,
+        geom: &Geometry,
+        width: u32,
+        height: u32,
+    ) -> Result<f64, SceneError> {
+        let field = p!["camera", "autofocus"];
+        if !(0.0..=1.0).contains(&u) || !(0.0..=1.0).contains(&v) {
+            return Err(self.invalid(
+                field,
+                format!("image position must lie in [0, 1] x [0, 1] (got [{u}, {v}])"),
+            ));
+        }
+        let film = Vec2::new(u as f32 * width as f32, v as f32 * height as f32);
+        let ray: Ray = camera.primary_ray(film);
+        match geom.intersect(&ray, f32::INFINITY) {
+            Some(hit) => {
+                let t = hit.t as f64;
+                Ok(match cam.focus_surface {
+                    FocusSurface::Plane => t * ray.d.dot(camera.forward) as f64,
+                    FocusSurface::Sphere => t,
+                })
+            }
+            None => Err(self.invalid(
+                field,
+                format!("the ray through [{u}, {v}] hits nothing to focus on"),
+            )),
+        }
     }
 
     pub(super) fn transform(
@@ -391,7 +414,8 @@ impl Builder<'_> {
 /// Focal length in mm from the field of view, the way Blender's automatic sensor fit does
 /// it: the sensor width spans the larger image dimension.
 pub fn focal_length_mm(vfov_deg: f64, width: u32, height: u32, sensor_mm: f64) -> f64 {
-    let tan_y = (vfov_deg.to_radians() * 0.5).tan();
+    // Pure-Rust tan: the platform maths library may round differently.
+    let tan_y = libm::tan(vfov_deg.to_radians() * 0.5);
     let aspect = width as f64 / height as f64;
     let tan_larger = tan_y * aspect.max(1.0);
     sensor_mm * 0.5 / tan_larger

@@ -22,6 +22,83 @@ pub struct SceneFile {
     pub lights: Vec<LightDesc>,
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub textures: std::collections::BTreeMap<String, TextureDesc>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub animation: Option<AnimationDesc>,
+}
+
+/// `[animation]`: a frame count and keyframed camera tracks (see `docs/scene-format.md`).
+#[derive(Debug, Deserialize, Serialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct AnimationDesc {
+    pub frames: u32,
+    #[serde(default = "default_fps")]
+    pub fps: f64,
+    #[serde(default)]
+    pub tracks: Vec<TrackDesc>,
+}
+
+fn default_fps() -> f64 {
+    24.0
+}
+
+#[derive(Debug, Deserialize, Serialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct TrackDesc {
+    pub param: AnimParam,
+    #[serde(default)]
+    pub interpolation: crate::animation::Interp,
+    pub keys: Vec<KeyDesc>,
+}
+
+/// The camera values a track may drive.
+#[derive(Debug, Deserialize, Serialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum AnimParam {
+    FocusDistance,
+    FocusPoint,
+    LensRadius,
+    FNumber,
+    LookFrom,
+    LookAt,
+    Vfov,
+}
+
+impl AnimParam {
+    pub fn name(self) -> &'static str {
+        match self {
+            AnimParam::FocusDistance => "focus_distance",
+            AnimParam::FocusPoint => "focus_point",
+            AnimParam::LensRadius => "lens_radius",
+            AnimParam::FNumber => "f_number",
+            AnimParam::LookFrom => "look_from",
+            AnimParam::LookAt => "look_at",
+            AnimParam::Vfov => "vfov",
+        }
+    }
+    pub fn is_vector(self) -> bool {
+        matches!(
+            self,
+            AnimParam::FocusPoint | AnimParam::LookFrom | AnimParam::LookAt
+        )
+    }
+}
+
+/// A key at a frame (from 1, may be fractional) or a time in seconds (frame = time * fps + 1).
+#[derive(Debug, Deserialize, Serialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct KeyDesc {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time: Option<f64>,
+    pub value: KeyValue,
+}
+
+#[derive(Debug, Deserialize, Serialize, Clone, Copy)]
+#[serde(untagged)]
+pub enum KeyValue {
+    Scalar(f64),
+    Vector(V3),
 }
 
 /// A texture for diffuse reflectance (see `docs/scene-format.md`).
@@ -57,7 +134,7 @@ pub enum TextureDesc {
 
 pub type V3 = [f64; 3];
 
-#[derive(Debug, Deserialize, Serialize)]
+#[derive(Debug, Deserialize, Serialize, Clone)]
 #[serde(deny_unknown_fields)]
 pub struct CameraDesc {
     pub look_from: V3,

@@ -9,6 +9,7 @@
 //! - `camera`: the builder's camera, aperture and focus.
 //! - `materials`: the builder's textures and materials.
 //! - `shapes`: the builder's shapes and lights (meshes, quads, emission, uv).
+//! - `animate`: the builder's `[animation]`: keyframe tracks to one camera per frame.
 //!
 //! The loader reads numbers and composes transforms in f64, subtracts the eye position,
 //! and only then converts to f32: the renderer works relative to the camera, so a scene
@@ -19,6 +20,7 @@ macro_rules! p {
     ($($e:expr),*) => { &[$(Seg::from($e)),*] };
 }
 
+mod animate;
 mod build;
 mod camera;
 mod error;
@@ -50,6 +52,8 @@ pub struct Settings {
     pub width: u32,
     pub height: u32,
     pub spp: u32,
+    /// Frames of the animation (1 without one), after `--frames`.
+    pub frames: u32,
     pub seed: u64,
     pub sampler: SamplerKind,
     pub filter: Filter,
@@ -76,6 +80,8 @@ pub struct Scene {
     pub env_light_index: Option<usize>,
     /// The eye in world coordinates (render space is relative to it).
     pub eye_world: DVec3,
+    /// One camera per frame of an animation (frame K at index K - 1); empty without one.
+    pub frame_cameras: Vec<Camera>,
     /// SHA-256 of the scene file and every file it references.
     pub hash: [u8; 32],
     /// Output file named by the scene, relative paths resolved against the scene's folder.
@@ -85,6 +91,15 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// The camera of frame `frame` (from 1). Frames past the animation's end hold its last
+    /// camera; a scene without an animation has one camera for every frame.
+    pub fn camera_for(&self, frame: u32) -> &Camera {
+        match self.frame_cameras.len() {
+            0 => &self.camera,
+            n => &self.frame_cameras[(frame.max(1) as usize).min(n) - 1],
+        }
+    }
+
     pub fn hash_hex(&self) -> String {
         self.hash.iter().map(|b| format!("{b:02x}")).collect()
     }
@@ -97,6 +112,8 @@ pub struct Overrides {
     pub height: Option<u32>,
     pub spp: Option<u32>,
     pub seed: Option<u64>,
+    /// Retime the animation to this many frames (its keys keep their normalised times).
+    pub frames: Option<u32>,
 }
 
 /// Loads a TOML scene from disk, reading referenced files relative to its folder.
