@@ -32,7 +32,7 @@ pub async fn connect(url: &str, patience: Duration) -> Result<Client> {
                     .max_encoding_message_size(MAX_MESSAGE_BYTES))
             }
             Err(e) => {
-                let why = chain(&e);
+                let why = rackfocus_proto::error_chain(&e);
                 if start.elapsed() + wait > patience {
                     bail!(
                         "cannot reach the coordinator at {url}: {why} (gave up after {:.0} s)",
@@ -48,17 +48,6 @@ pub async fn connect(url: &str, patience: Duration) -> Result<Client> {
             }
         }
     }
-}
-
-fn chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut src = e.source();
-    while let Some(x) = src {
-        s.push_str(": ");
-        s.push_str(&x.to_string());
-        src = x.source();
-    }
-    s
 }
 
 /// A coordinator's refusal, as a user reads it.

@@ -43,3 +43,16 @@ pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 /// Largest tile edge a job may ask for, so a tile result stays under [`MAX_MESSAGE_BYTES`]
 /// with every auxiliary channel kept.
 pub const MAX_TILE: u32 = 256;
+
+/// An error and its sources on one line: transport errors say what failed only in their
+/// sources ("transport error: tcp connect error: Connection refused").
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut src = e.source();
+    while let Some(x) = src {
+        s.push_str(": ");
+        s.push_str(&x.to_string());
+        src = x.source();
+    }
+    s
+}

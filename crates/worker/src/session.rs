@@ -146,7 +146,7 @@ pub async fn run(
                 tracing::warn!(
                     "cannot reach the coordinator at {}: {}; retrying in {:.1} s",
                     config.coordinator,
-                    error_chain(&e),
+                    rackfocus_proto::error_chain(&e),
                     wait.as_secs_f64()
                 );
                 if sleep_or_stop(wait, &stop_rx).await {
@@ -180,17 +180,6 @@ pub async fn run(
         }
     }
     Ok(shared.summary())
-}
-
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut src = e.source();
-    while let Some(x) = src {
-        s.push_str(": ");
-        s.push_str(&x.to_string());
-        src = x.source();
-    }
-    s
 }
 
 /// Sleeps; true if the worker was told to stop meanwhile.
@@ -335,6 +324,29 @@ async fn session(
     end
 }
 
+/// Tells the coordinator why a unit could not be traced (it counts towards the unit's
+/// failure limit).
+async fn report_failure(
+    client: &RenderFarmClient<Channel>,
+    shared: &Shared,
+    worker: u64,
+    unit: &v1::WorkUnit,
+    message: String,
+) {
+    shared.failures.fetch_add(1, Ordering::Relaxed);
+    tracing::error!(job = unit.job_id, unit = unit.unit_id, "{message}");
+    let _ = client
+        .clone()
+        .report_failure(v1::UnitFailure {
+            worker_id: worker,
+            job_id: unit.job_id,
+            unit_id: unit.unit_id,
+            attempt: unit.attempt,
+            message,
+        })
+        .await;
+}
+
 /// Traces one unit on the pool and reports it (or why it could not be traced).
 async fn trace_and_report(
     client: RenderFarmClient<Channel>,
@@ -346,18 +358,8 @@ async fn trace_and_report(
     let scene = match shared.scenes.get(&client, &unit.scene_hash, &ov).await {
         Ok(Ok(s)) => s,
         Ok(Err(message)) => {
-            shared.failures.fetch_add(1, Ordering::Relaxed);
-            tracing::error!(job = unit.job_id, "cannot load the scene: {message}");
-            let _ = client
-                .clone()
-                .report_failure(v1::UnitFailure {
-                    worker_id: worker,
-                    job_id: unit.job_id,
-                    unit_id: unit.unit_id,
-                    attempt: unit.attempt,
-                    message: format!("cannot load the scene: {message}"),
-                })
-                .await;
+            let message = format!("cannot load the scene: {message}");
+            report_failure(&client, &shared, worker, &unit, message).await;
             return;
         }
         Err(s) => {
@@ -392,7 +394,6 @@ async fn trace_and_report(
     let (film, stats) = match traced {
         Ok(x) => x,
         Err(_) => {
-            shared.failures.fetch_add(1, Ordering::Relaxed);
             let message = format!(
                 "tracing panicked (frame {frame}, tile {}x{} at {},{}, samples {}..{}); \
                  replay one sample with `rackfocus render --frame {frame} --debug-sample {},{},{}`",
@@ -406,16 +407,7 @@ async fn trace_and_report(
                 region.y0,
                 region.s0
             );
-            let _ = client
-                .clone()
-                .report_failure(v1::UnitFailure {
-                    worker_id: worker,
-                    job_id: unit.job_id,
-                    unit_id: unit.unit_id,
-                    attempt: unit.attempt,
-                    message,
-                })
-                .await;
+            report_failure(&client, &shared, worker, &unit, message).await;
             return;
         }
     };
