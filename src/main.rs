@@ -27,6 +27,8 @@ enum Command {
     Diff(cmd::diff::DiffArgs),
     /// Convert a pbrt-v4 scene to the native TOML format.
     Convert(cmd::convert::ConvertArgs),
+    /// Render every frame of a scene's animation (here or on a farm), with previews.
+    Animate(cmd::animate::AnimateArgs),
     /// Serve a render farm: queue jobs, lease units to workers, merge and write frames.
     Coordinator(cmd::coordinator::CoordinatorArgs),
     /// Trace units for a coordinator.
@@ -50,6 +52,7 @@ fn main() -> ExitCode {
         Command::Diff(a) => cmd::diff::run(a),
         Command::Convert(a) => cmd::convert::run(a).map(|()| ExitCode::SUCCESS),
         Command::Bench(c) => cmd::bench::run(c).map(|()| ExitCode::SUCCESS),
+        Command::Animate(a) => cmd::animate::run(a).map(|()| ExitCode::SUCCESS),
         Command::Coordinator(a) => cmd::coordinator::run(a).map(|()| ExitCode::SUCCESS),
         Command::Worker(a) => cmd::worker::run(a).map(|()| ExitCode::SUCCESS),
         Command::Submit(a) => cmd::submit::run(a).map(|()| ExitCode::SUCCESS),

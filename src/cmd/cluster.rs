@@ -31,10 +31,10 @@ pub struct ClusterArgs {
 }
 
 /// The worker processes; dropping the set stops them.
-struct Workers(Vec<Child>);
+pub(super) struct Workers(Vec<Child>);
 
 impl Workers {
-    fn spawn(n: u32, threads: usize, url: &str) -> Result<Workers> {
+    pub(super) fn spawn(n: u32, threads: usize, url: &str) -> Result<Workers> {
         let exe = std::env::current_exe().context("finding the rackfocus executable")?;
         let mut set = Workers(Vec::new());
         for i in 0..n {
@@ -90,7 +90,7 @@ impl Drop for Workers {
 }
 
 /// A scratch folder for the coordinator's frames, removed afterwards.
-struct Scratch(PathBuf);
+pub(super) struct Scratch(pub(super) PathBuf);
 
 impl Drop for Scratch {
     fn drop(&mut self) {

@@ -1,5 +1,6 @@
 //! Integration tests that run the real `rackfocus` binary, one module per surface.
 
+mod animate;
 mod bad_input;
 mod bench;
 mod cluster;

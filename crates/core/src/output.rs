@@ -38,7 +38,52 @@ pub fn render_metadata(scene_name: &str, scene: &crate::Scene, frame: u32) -> Me
             format!("{} {}", set.filter.name(), set.filter.radius()),
         ),
         ("max_depth".into(), set.max_depth.to_string()),
+        ("settings_hash".into(), settings_hash(scene, frame)),
     ]
+}
+
+/// SHA-256 (hex) of everything that decides a frame's pixels: the scene's bytes, the
+/// resolved settings and the frame's camera. Equal hashes, equal frames: `animate` skips a
+/// frame already on disk whose hash matches.
+pub fn settings_hash(scene: &crate::Scene, frame: u32) -> String {
+    use sha2::Digest;
+    let set = &scene.settings;
+    let mut h = sha2::Sha256::new();
+    h.update(scene.hash);
+    h.update(
+        format!(
+            "{}x{} spp {} seed {} {} {:?} depth {} rr {} {:?} {:?} frame {frame} {:?}",
+            set.width,
+            set.height,
+            set.spp,
+            set.seed,
+            set.sampler.name(),
+            set.filter,
+            set.max_depth,
+            set.rr_depth,
+            set.aovs,
+            set.crop,
+            scene.camera_for(frame),
+        )
+        .as_bytes(),
+    );
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A text attribute `rackfocus:KEY` of an EXR file's header, if the file reads as an EXR.
+pub fn read_exr_attribute(path: &Path, key: &str) -> Option<String> {
+    use exr::prelude::*;
+    let meta = exr::meta::MetaData::read_from_file(path, false).ok()?;
+    let name = format!("rackfocus:{key}");
+    meta.headers
+        .first()?
+        .own_attributes
+        .other
+        .iter()
+        .find_map(|(k, v)| match v {
+            AttributeValue::Text(t) if k.to_string() == name => Some(t.to_string()),
+            _ => None,
+        })
 }
 
 /// Writes `bytes` produced by `write` to `path` atomically.

@@ -169,6 +169,7 @@ impl Builder<'_> {
             height,
             spp,
             frames: 1,
+            fps: file.animation.as_ref().map_or(24.0, |a| a.fps),
             seed: ov.seed.unwrap_or(img.seed),
             sampler: img.sampler,
             filter,

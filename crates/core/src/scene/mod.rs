@@ -52,8 +52,9 @@ pub struct Settings {
     pub width: u32,
     pub height: u32,
     pub spp: u32,
-    /// Frames of the animation (1 without one), after `--frames`.
+    /// Frames of the animation (1 without one), after `--frames`, and their rate.
     pub frames: u32,
+    pub fps: f64,
     pub seed: u64,
     pub sampler: SamplerKind,
     pub filter: Filter,
