@@ -29,6 +29,8 @@ pub struct AnimateArgs {
     /// Retime the animation to N frames.
     #[arg(long, value_name = "N")]
     frames: Option<u32>,
+    #[command(flatten)]
+    pull: super::image_args::PullArgs,
     #[arg(long)]
     spp: Option<u32>,
     #[arg(long)]
@@ -76,6 +78,7 @@ pub fn run(a: AnimateArgs) -> Result<()> {
         spp: a.spp,
         seed: a.seed,
         frames: a.frames,
+        focus_pull: a.pull.focus_pull(),
     };
     let opts = LoadOptions {
         format: a.format.as_deref().map(|f| {
@@ -175,15 +178,18 @@ fn local(
 
 /// One job for every frame still to do; frames are fetched as they complete.
 fn farm(a: &AnimateArgs, bundle: &SceneBundle, todo: &[u32], exposure: f32) -> Result<()> {
+    let mut overrides = v1::Overrides {
+        width: a.width,
+        height: a.height,
+        spp: a.spp,
+        seed: a.seed,
+        frames: a.frames,
+        ..Default::default()
+    };
+    a.pull.wire(&mut overrides);
     let request = v1::SubmitRequest {
         scene_hash: String::new(),
-        overrides: Some(v1::Overrides {
-            width: a.width,
-            height: a.height,
-            spp: a.spp,
-            seed: a.seed,
-            frames: a.frames,
-        }),
+        overrides: Some(overrides),
         frames: todo.to_vec(),
         tile: a.tile,
         samples_per_unit: a.samples_per_unit,

@@ -136,6 +136,7 @@ fn error(a: ErrorArgs) -> Result<()> {
         spp: None,
         seed: a.seed,
         frames: None,
+        focus_pull: None,
     };
     let opts = LoadOptions {
         format: None,

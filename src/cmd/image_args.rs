@@ -36,6 +36,8 @@ pub struct ImageArgs {
     /// Retime the scene's animation to N frames (its keys keep their normalised times).
     #[arg(long, value_name = "N")]
     pub frames: Option<u32>,
+    #[command(flatten)]
+    pub pull: PullArgs,
     /// Scene format: `toml` or `pbrt` (default: by extension, `.pbrt` is pbrt-v4).
     #[arg(long, value_parser = ["toml", "pbrt"])]
     pub format: Option<String>,
@@ -43,6 +45,36 @@ pub struct ImageArgs {
     /// error.
     #[arg(long)]
     pub strict: bool,
+}
+
+/// A focus pull from the command line, replacing the scene's focus tracks.
+#[derive(clap::Args, Clone, Debug)]
+pub struct PullArgs {
+    /// Focus distance at the first frame of a pull (with --focus-to).
+    #[arg(long, requires = "focus_to", allow_hyphen_values = true)]
+    pub focus_from: Option<f64>,
+    /// Focus distance at the last frame of a pull (with --focus-from).
+    #[arg(long, requires = "focus_from", allow_hyphen_values = true)]
+    pub focus_to: Option<f64>,
+    /// Interpolation of the pull.
+    #[arg(long, default_value = "smooth", value_parser = ["step", "linear", "smooth", "monotone"])]
+    pub ease: String,
+}
+
+impl PullArgs {
+    pub fn focus_pull(&self) -> Option<(f64, f64, rackfocus_core::animation::Interp)> {
+        let ease = rackfocus_core::animation::Interp::parse(&self.ease)?;
+        Some((self.focus_from?, self.focus_to?, ease))
+    }
+
+    /// The pull as the wire's `Overrides` fields.
+    pub fn wire(&self, o: &mut rackfocus_proto::v1::Overrides) {
+        if let Some((a, b, _)) = self.focus_pull() {
+            o.focus_from = Some(a);
+            o.focus_to = Some(b);
+            o.ease = self.ease.clone();
+        }
+    }
 }
 
 impl ImageArgs {
@@ -53,6 +85,7 @@ impl ImageArgs {
             spp: self.spp,
             seed: self.seed,
             frames: self.frames,
+            focus_pull: self.pull.focus_pull(),
         }
     }
 

@@ -66,15 +66,18 @@ pub fn prepare(
         eprintln!("{w}");
     }
     let (output, png) = image.outputs(scene, &loaded)?;
+    let mut overrides = v1::Overrides {
+        width: image.width,
+        height: image.height,
+        spp: image.spp,
+        seed: image.seed,
+        frames: image.frames,
+        ..Default::default()
+    };
+    image.pull.wire(&mut overrides);
     let request = v1::SubmitRequest {
         scene_hash: String::new(),
-        overrides: Some(v1::Overrides {
-            width: image.width,
-            height: image.height,
-            spp: image.spp,
-            seed: image.seed,
-            frames: image.frames,
-        }),
+        overrides: Some(overrides),
         frames: vec![image.frame],
         tile: split.tile,
         samples_per_unit: split.samples_per_unit,

@@ -79,3 +79,46 @@ fn a_still_scene_is_refused() {
         stderr(&o)
     );
 }
+
+#[test]
+fn a_focus_pull_flag_means_the_same_on_render_and_on_the_cluster() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scene();
+    let pull = [
+        "--focus-from",
+        "8",
+        "--focus-to",
+        "2",
+        "--ease",
+        "monotone",
+        "--frame",
+        "2",
+    ];
+    let mut r = vec!["render", s.as_str(), "-o", "r.exr"];
+    r.extend_from_slice(&SIZE);
+    r.extend_from_slice(&pull);
+    let o = run(&r, dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut c = vec![
+        "cluster",
+        s.as_str(),
+        "--workers",
+        "2",
+        "--threads",
+        "1",
+        "-o",
+        "c.exr",
+    ];
+    c.extend_from_slice(&SIZE);
+    c.extend_from_slice(&pull);
+    let o = run(&c, dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (dir.path().join("r.exr"), dir.path().join("c.exr"));
+    assert!(std::fs::read(a).unwrap() == std::fs::read(b).unwrap());
+    // And it is not the scene's own pull.
+    let mut plain = vec!["render", s.as_str(), "-o", "p.exr", "--frame", "2"];
+    plain.extend_from_slice(&SIZE);
+    assert!(run(&plain, dir.path()).status.success());
+    let d = run(&["diff", "r.exr", "p.exr"], dir.path());
+    assert_eq!(d.status.code(), Some(1));
+}

@@ -13,13 +13,14 @@ use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
 /// Command-line values that replace the scene file's (the wire's `Overrides`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct JobOverrides {
     pub width: Option<u32>,
     pub height: Option<u32>,
     pub spp: Option<u32>,
     pub seed: Option<u64>,
     pub frames: Option<u32>,
+    pub focus_pull: Option<(f64, f64, rackfocus_core::animation::Interp)>,
 }
 
 impl JobOverrides {
@@ -30,6 +31,7 @@ impl JobOverrides {
             spp: o.spp,
             seed: o.seed,
             frames: o.frames,
+            focus_pull: rackfocus_proto::focus_pull(o),
         })
         .unwrap_or_default()
     }
@@ -40,6 +42,12 @@ impl JobOverrides {
             spp: self.spp,
             seed: self.seed,
             frames: self.frames,
+            focus_from: self.focus_pull.map(|p| p.0),
+            focus_to: self.focus_pull.map(|p| p.1),
+            ease: self
+                .focus_pull
+                .map(|p| ease_name(p.2).to_string())
+                .unwrap_or_default(),
         }
     }
     pub fn to_core(self) -> rackfocus_core::Overrides {
@@ -49,7 +57,18 @@ impl JobOverrides {
             spp: self.spp,
             seed: self.seed,
             frames: self.frames,
+            focus_pull: self.focus_pull,
         }
+    }
+}
+
+fn ease_name(i: rackfocus_core::animation::Interp) -> &'static str {
+    use rackfocus_core::animation::Interp;
+    match i {
+        Interp::Step => "step",
+        Interp::Linear => "linear",
+        Interp::Smooth => "smooth",
+        Interp::Monotone => "monotone",
     }
 }
 

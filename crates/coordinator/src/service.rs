@@ -502,6 +502,19 @@ impl RenderFarm for Farm {
                 "exposure must be a finite number of stops",
             ));
         }
+        if let Some(o) = &r.overrides {
+            if o.focus_from.is_some() != o.focus_to.is_some() {
+                return Err(Status::invalid_argument(
+                    "overrides: a focus pull needs both focus_from and focus_to",
+                ));
+            }
+            if !o.ease.is_empty() && rackfocus_core::animation::Interp::parse(&o.ease).is_none() {
+                return Err(Status::invalid_argument(format!(
+                    "overrides: ease {:?} is none of step, linear, smooth, monotone",
+                    o.ease
+                )));
+            }
+        }
         let ov = JobOverrides::from_wire(r.overrides.as_ref());
         let hash = r.scene_hash.clone();
         // Loading builds the BVH: off the async threads.

@@ -212,3 +212,32 @@ fn each_subject_is_sharpest_where_the_focus_reaches_it() {
         "{red:?} {blue:?}"
     );
 }
+
+#[test]
+fn a_focus_pull_from_the_command_line_replaces_the_focus_track() {
+    let ov = Overrides {
+        frames: Some(5),
+        focus_pull: Some((8.0, 2.0, rackfocus_core::animation::Interp::Linear)),
+        ..Default::default()
+    };
+    let s = with_overrides(&example(), &ov);
+    let f: Vec<f32> = (1..=5).map(|k| s.camera_for(k).focus_distance).collect();
+    assert_eq!(f, [8.0, 6.5, 5.0, 3.5, 2.0]);
+    // A still scene needs --frames to become a pull.
+    let still = "[camera]\nlook_from = [0, 1, 0]\nlook_at = [0, 1, 5]\nlens_radius = 0.1\n\
+                 [environment]\nradiance = [1, 1, 1]\n";
+    let mut ov = ov;
+    ov.frames = None;
+    let e = parse_scene(
+        Path::new("t.toml"),
+        still.as_bytes(),
+        &ov,
+        &|p| std::fs::read(p),
+        Path::new("."),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("--frames"), "{e}");
+    ov.frames = Some(3);
+    assert_eq!(with_overrides(still, &ov).camera_for(3).focus_distance, 2.0);
+}

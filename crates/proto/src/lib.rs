@@ -44,6 +44,17 @@ pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 /// with every auxiliary channel kept.
 pub const MAX_TILE: u32 = 256;
 
+/// The focus pull an `Overrides` asks for: both ends given, and a known `ease` (empty is
+/// smooth). `None` when absent or malformed (the coordinator checks at submit).
+pub fn focus_pull(o: &v1::Overrides) -> Option<(f64, f64, rackfocus_core::animation::Interp)> {
+    let ease = if o.ease.is_empty() {
+        rackfocus_core::animation::Interp::Smooth
+    } else {
+        rackfocus_core::animation::Interp::parse(&o.ease)?
+    };
+    Some((o.focus_from?, o.focus_to?, ease))
+}
+
 /// An error and its sources on one line: transport errors say what failed only in their
 /// sources ("transport error: tcp connect error: Connection refused").
 pub fn error_chain(e: &dyn std::error::Error) -> String {

@@ -99,7 +99,7 @@ fn work_units_and_registration_travel_as_the_proto_says() {
             height: None,
             spp: Some(0),
             seed: Some(9),
-            frames: None,
+            ..Default::default()
         }),
     };
     let m = decode("rackfocus.v1.WorkUnit", &u.encode_to_vec());

@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use tokio::sync::OnceCell;
 use tonic::transport::Channel;
 
-type Key = (String, [Option<u64>; 5]);
+type Key = (String, [Option<u64>; 5], Option<(u64, u64, String)>);
 
 /// A scene that could not be loaded: the worker reports the message, it is not retried.
 pub type Loaded = Result<Arc<Scene>, String>;
@@ -38,6 +38,9 @@ fn key(hash: &str, o: &v1::Overrides) -> Key {
             o.seed,
             o.frames.map(u64::from),
         ],
+        o.focus_from
+            .zip(o.focus_to)
+            .map(|(a, b)| (a.to_bits(), b.to_bits(), o.ease.clone())),
     )
 }
 
@@ -79,6 +82,7 @@ impl Scenes {
                 spp: ov.spp,
                 seed: ov.seed,
                 frames: ov.frames,
+                focus_pull: rackfocus_proto::focus_pull(ov),
             };
             let built = tokio::task::spawn_blocking(move || {
                 bundle

@@ -354,7 +354,7 @@ async fn trace_and_report(
     worker: u64,
     unit: v1::WorkUnit,
 ) {
-    let ov = unit.overrides.unwrap_or_default();
+    let ov = unit.overrides.clone().unwrap_or_default();
     let scene = match shared.scenes.get(&client, &unit.scene_hash, &ov).await {
         Ok(Ok(s)) => s,
         Ok(Err(message)) => {

@@ -313,7 +313,46 @@ impl Builder<'_> {
             ));
         }
         // --- animation: one camera per frame, all relative to this eye.
-        let (frames, frame_cameras) = match &file.animation {
+        let animation = match (&file.animation, ov.focus_pull) {
+            (a, None) => a.clone(),
+            (a, Some((from, to, ease))) => {
+                // The pull replaces any focus track, over the whole animation.
+                let mut a = match (a, ov.frames) {
+                    (Some(a), _) => a.clone(),
+                    (None, Some(n)) => AnimationDesc {
+                        frames: n,
+                        fps: 24.0,
+                        tracks: Vec::new(),
+                    },
+                    (None, None) => {
+                        return Err(self.invalid(
+                            p!["animation"],
+                            "a focus pull needs an [animation] section or --frames",
+                        ))
+                    }
+                };
+                a.tracks.retain(|t| {
+                    !matches!(t.param, AnimParam::FocusDistance | AnimParam::FocusPoint)
+                });
+                let key = |frame: u32, value: f64| KeyDesc {
+                    frame: Some(frame as f64),
+                    time: None,
+                    value: KeyValue::Scalar(value),
+                };
+                let last = a.frames.max(1);
+                a.tracks.push(TrackDesc {
+                    param: AnimParam::FocusDistance,
+                    interpolation: ease,
+                    keys: if last == 1 {
+                        vec![key(1, from)]
+                    } else {
+                        vec![key(1, from), key(last, to)]
+                    },
+                });
+                Some(a)
+            }
+        };
+        let (frames, frame_cameras) = match &animation {
             Some(a) => {
                 let cams = self.frame_cameras(cam, a, ov.frames, width, height, eye, &geom)?;
                 camera = cams[0].clone();

@@ -115,6 +115,9 @@ pub struct Overrides {
     pub seed: Option<u64>,
     /// Retime the animation to this many frames (its keys keep their normalised times).
     pub frames: Option<u32>,
+    /// A focus pull from the first frame to the last, replacing the scene's focus tracks:
+    /// (from, to, interpolation).
+    pub focus_pull: Option<(f64, f64, crate::animation::Interp)>,
 }
 
 /// Loads a TOML scene from disk, reading referenced files relative to its folder.
