@@ -37,7 +37,7 @@ pub fn trace_sample(
     index: u64,
 ) -> (SampleValue, SampleStats) {
     let set = &scene.settings;
-    let pixel_seed = PixelSampler::pixel_seed(set.seed, frame, x, y);
+    let pixel_seed = PixelSampler::pixel_seed(set.seed, set.sample_frame(frame), x, y);
     trace_pixel_sample(scene, scene.camera_for(frame), pixel_seed, x, y, index)
 }
 

@@ -52,7 +52,7 @@ pub fn settings_hash(scene: &crate::Scene, frame: u32) -> String {
     h.update(scene.hash);
     h.update(
         format!(
-            "{}x{} spp {} seed {} {} {:?} depth {} rr {} {:?} {:?} frame {frame} {:?}",
+            "{}x{} spp {} seed {} {} {:?} depth {} rr {} {:?} {:?} frame {frame} samples {} {:?}",
             set.width,
             set.height,
             set.spp,
@@ -63,6 +63,7 @@ pub fn settings_hash(scene: &crate::Scene, frame: u32) -> String {
             set.rr_depth,
             set.aovs,
             set.crop,
+            set.sample_frame(frame),
             scene.camera_for(frame),
         )
         .as_bytes(),

@@ -49,7 +49,12 @@ pub fn render_region(
     let camera = scene.camera_for(frame);
     for y in r.y0..r.y0 + r.height {
         for x in r.x0..r.x0 + r.width {
-            let ps = PixelSampler::pixel_seed(scene.settings.seed, frame, x, y);
+            let ps = PixelSampler::pixel_seed(
+                scene.settings.seed,
+                scene.settings.sample_frame(frame),
+                x,
+                y,
+            );
             for s in r.s0..r.s1 {
                 let (v, st) = trace_pixel_sample(scene, camera, ps, x, y, s);
                 film.add(x, y, &v);

@@ -241,3 +241,30 @@ fn a_focus_pull_from_the_command_line_replaces_the_focus_track() {
     ov.frames = Some(3);
     assert_eq!(with_overrides(still, &ov).camera_for(3).focus_distance, 2.0);
 }
+
+#[test]
+fn fixed_noise_reuses_frame_one_pattern_and_per_frame_does_not() {
+    // A track that changes nothing: any difference between frames is the sample pattern.
+    let text = |noise: &str| {
+        format!(
+            "{BASE}[materials.grey]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n\
+             [[shapes]]\ntype = \"sphere\"\ncenter = [0, 1, 4]\nradius = 1\nmaterial = \"grey\"\n\
+             [animation]\nframes = 2\nnoise = \"{noise}\"\n\
+             [[animation.tracks]]\nparam = \"vfov\"\nkeys = [{{ frame = 1, value = 45 }}]\n"
+        )
+    };
+    let r = Region {
+        x0: 0,
+        y0: 0,
+        width: 32,
+        height: 24,
+        s0: 0,
+        s1: 4,
+    };
+    let fixed = parse(&text("fixed"));
+    let per = parse(&text("per-frame"));
+    let f = |s: &rackfocus_core::Scene, k| render_region(s, k, &r, None).0.digest();
+    assert!(f(&fixed, 1) == f(&fixed, 2));
+    assert!(f(&per, 1) != f(&per, 2));
+    assert!(f(&per, 1) == f(&fixed, 1));
+}

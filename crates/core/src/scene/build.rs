@@ -170,6 +170,10 @@ impl Builder<'_> {
             spp,
             frames: 1,
             fps: file.animation.as_ref().map_or(24.0, |a| a.fps),
+            fixed_noise: file
+                .animation
+                .as_ref()
+                .is_some_and(|a| a.noise == NoiseMode::Fixed),
             seed: ov.seed.unwrap_or(img.seed),
             sampler: img.sampler,
             filter,
@@ -322,6 +326,7 @@ impl Builder<'_> {
                     (None, Some(n)) => AnimationDesc {
                         frames: n,
                         fps: 24.0,
+                        noise: NoiseMode::PerFrame,
                         tracks: Vec::new(),
                     },
                     (None, None) => {

@@ -33,8 +33,20 @@ pub struct AnimationDesc {
     pub frames: u32,
     #[serde(default = "default_fps")]
     pub fps: f64,
+    /// `per-frame` (default): each frame has its own sample pattern; `fixed`: every frame
+    /// uses frame 1's.
+    #[serde(default)]
+    pub noise: NoiseMode,
     #[serde(default)]
     pub tracks: Vec<TrackDesc>,
+}
+
+#[derive(Debug, Deserialize, Serialize, Clone, Copy, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoiseMode {
+    #[default]
+    PerFrame,
+    Fixed,
 }
 
 fn default_fps() -> f64 {

@@ -55,6 +55,8 @@ pub struct Settings {
     /// Frames of the animation (1 without one), after `--frames`, and their rate.
     pub frames: u32,
     pub fps: f64,
+    /// Every frame samples with frame 1's pattern (`[animation] noise = "fixed"`).
+    pub fixed_noise: bool,
     pub seed: u64,
     pub sampler: SamplerKind,
     pub filter: Filter,
@@ -89,6 +91,17 @@ pub struct Scene {
     pub output: Option<PathBuf>,
     /// Textures that `Material::TexturedDiffuse` refers to.
     pub textures: Vec<crate::texture::Texture>,
+}
+
+impl Settings {
+    /// The frame number that enters the sample addresses of frame `frame`.
+    pub fn sample_frame(&self, frame: u32) -> u32 {
+        if self.fixed_noise {
+            1
+        } else {
+            frame
+        }
+    }
 }
 
 impl Scene {
