@@ -27,6 +27,8 @@ pub enum BenchCommand {
     /// The farm's overhead: `cluster` against `render` on the same scene, and wall time
     /// against the worker count.
     Cluster(super::bench_cluster::ClusterBenchArgs),
+    /// A focus pull on a local farm: frames per second, and what each worker loaded.
+    Animate(super::bench_cluster::AnimateBenchArgs),
 }
 
 #[derive(clap::Args)]
@@ -81,6 +83,7 @@ pub fn run(c: BenchCommand) -> Result<()> {
         BenchCommand::Error(a) => error(a),
         BenchCommand::Stress(a) => stress(a),
         BenchCommand::Cluster(a) => super::bench_cluster::run(a),
+        BenchCommand::Animate(a) => super::bench_cluster::animate(a),
     }
 }
 
