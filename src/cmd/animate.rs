@@ -5,15 +5,15 @@
 //! file `rackfocus render --frame K` writes.
 
 use super::client::{self, block_on, interrupted};
-use super::cluster::{Scratch, Workers};
+use super::cluster::LocalFarm;
+use super::image_args::{load_options, preview, wire_overrides};
 use super::submit::Interrupted;
 use anyhow::{bail, Context, Result};
 use rackfocus_core::output::{
     read_exr_attribute, render_metadata, settings_hash, write_atomic, write_exr, write_png,
 };
 use rackfocus_core::scene::format::Tonemap;
-use rackfocus_core::scene::Format;
-use rackfocus_core::{render, LoadOptions, Overrides, RenderOptions, Scene};
+use rackfocus_core::{render, Overrides, RenderOptions, Scene};
 use rackfocus_proto::v1::{self, SceneBundle};
 use rackfocus_proto::SceneBundleExt;
 use std::path::{Path, PathBuf};
@@ -80,16 +80,7 @@ pub fn run(a: AnimateArgs) -> Result<()> {
         frames: a.frames,
         focus_pull: a.pull.focus_pull(),
     };
-    let opts = LoadOptions {
-        format: a.format.as_deref().map(|f| {
-            if f == "pbrt" {
-                Format::Pbrt
-            } else {
-                Format::Toml
-            }
-        }),
-        strict: a.strict,
-    };
+    let opts = load_options(a.format.as_deref(), a.strict);
     let (bundle, scene, warnings) = SceneBundle::collect(&a.scene, &ov, &opts)?;
     for w in &warnings {
         eprintln!("{w}");
@@ -105,12 +96,7 @@ pub fn run(a: AnimateArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&a.output)
         .with_context(|| format!("-o {}: cannot create the folder", a.output.display()))?;
-    let exposure = a.exposure.unwrap_or(scene.settings.exposure);
-    let tonemap = match a.tonemap.as_deref() {
-        Some("filmic") => Tonemap::Filmic,
-        Some(_) => Tonemap::Clamp,
-        None => scene.settings.tonemap,
-    };
+    let (exposure, tonemap) = preview(a.exposure, a.tonemap.as_deref(), &scene);
     let frames = scene.settings.frames;
     let name = a.scene.display().to_string();
     // Resume: frames on disk with the same settings hash are done.
@@ -132,7 +118,7 @@ pub fn run(a: AnimateArgs) -> Result<()> {
     if !todo.is_empty() {
         match (&a.workers, &a.coordinator) {
             (None, None) => local(&a, &scene, &name, &todo, exposure, tonemap)?,
-            _ => farm(&a, &bundle, &todo, exposure)?,
+            _ => farm(&a, &bundle, &ov, &todo, exposure)?,
         }
     }
     if !a.no_preview {
@@ -177,19 +163,16 @@ fn local(
 }
 
 /// One job for every frame still to do; frames are fetched as they complete.
-fn farm(a: &AnimateArgs, bundle: &SceneBundle, todo: &[u32], exposure: f32) -> Result<()> {
-    let mut overrides = v1::Overrides {
-        width: a.width,
-        height: a.height,
-        spp: a.spp,
-        seed: a.seed,
-        frames: a.frames,
-        ..Default::default()
-    };
-    a.pull.wire(&mut overrides);
+fn farm(
+    a: &AnimateArgs,
+    bundle: &SceneBundle,
+    ov: &Overrides,
+    todo: &[u32],
+    exposure: f32,
+) -> Result<()> {
     let request = v1::SubmitRequest {
         scene_hash: String::new(),
-        overrides: Some(overrides),
+        overrides: Some(wire_overrides(ov, &a.pull)),
         frames: todo.to_vec(),
         tile: a.tile,
         samples_per_unit: a.samples_per_unit,
@@ -204,30 +187,16 @@ fn farm(a: &AnimateArgs, bundle: &SceneBundle, todo: &[u32], exposure: f32) -> R
         png: None,
     };
     block_on(async move {
-        // A local farm, or the one named.
-        let mut local = None;
-        let url = match (&a.workers, &a.coordinator) {
-            (_, Some(u)) => u.clone(),
-            (Some(n), None) => {
-                let scratch = Scratch(
-                    std::env::temp_dir().join(format!("rackfocus-animate-{}", std::process::id())),
-                );
-                let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
-                let url = format!("http://{}", listener.local_addr()?);
-                let config = rackfocus_coordinator::Config {
-                    output_dir: scratch.0.clone(),
-                    ..Default::default()
-                };
-                let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-                let task = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
-                    let _ = rx.await;
-                }));
-                let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-                let threads = (cores / (*n).max(1) as usize).max(1);
-                let workers = Workers::spawn((*n).max(1), threads, &url)?;
-                local = Some((workers, tx, task, scratch));
-                url
+        // The farm named, or a local one.
+        let local = match &a.workers {
+            Some(n) if a.coordinator.is_none() => {
+                Some(LocalFarm::start((*n).max(1), 0, Duration::from_secs(10)).await?)
             }
+            _ => None,
+        };
+        let url = match (&a.coordinator, &local) {
+            (Some(u), _) => u.clone(),
+            (None, Some(f)) => f.url.clone(),
             (None, None) => unreachable!("farm() is called with a farm"),
         };
         let result = async {
@@ -242,11 +211,8 @@ fn farm(a: &AnimateArgs, bundle: &SceneBundle, todo: &[u32], exposure: f32) -> R
             }
         }
         .await;
-        if let Some((workers, tx, task, scratch)) = local {
-            drop(workers);
-            let _ = tx.send(());
-            let _ = task.await;
-            drop(scratch);
+        if let Some(f) = local {
+            f.stop().await;
         }
         result
     })?

@@ -31,10 +31,10 @@ pub struct ClusterArgs {
 }
 
 /// The worker processes; dropping the set stops them.
-pub(super) struct Workers(Vec<Child>);
+struct Workers(Vec<Child>);
 
 impl Workers {
-    pub(super) fn spawn(n: u32, threads: usize, url: &str) -> Result<Workers> {
+    fn spawn(n: u32, threads: usize, url: &str) -> Result<Workers> {
         let exe = std::env::current_exe().context("finding the rackfocus executable")?;
         let mut set = Workers(Vec::new());
         for i in 0..n {
@@ -90,12 +90,77 @@ impl Drop for Workers {
 }
 
 /// A scratch folder for the coordinator's frames, removed afterwards.
-pub(super) struct Scratch(pub(super) PathBuf);
+struct Scratch(PathBuf);
 
 impl Drop for Scratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }
+}
+
+/// A farm on this machine: a coordinator in this process on a free loopback port, writing
+/// into a scratch folder, and worker processes. `stop` tears it down in order (workers,
+/// coordinator, folder).
+pub(super) struct LocalFarm {
+    pub(super) url: String,
+    workers: Workers,
+    stop: tokio::sync::oneshot::Sender<()>,
+    coordinator: tokio::task::JoinHandle<Result<(), rackfocus_coordinator::CoordinatorError>>,
+    scratch: Scratch,
+}
+
+impl LocalFarm {
+    /// `threads` 0 shares the cores out among the workers.
+    pub(super) async fn start(
+        workers: u32,
+        threads: usize,
+        lease_timeout: Duration,
+    ) -> Result<LocalFarm> {
+        let scratch = Scratch(std::env::temp_dir().join(format!(
+            "rackfocus-farm-{}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos())
+        )));
+        let config = rackfocus_coordinator::Config {
+            lease_timeout,
+            output_dir: scratch.0.clone(),
+            ..Default::default()
+        };
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .context("binding a loopback port for the coordinator")?;
+        let url = format!("http://{}", listener.local_addr()?);
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let coordinator = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
+            let _ = stop_rx.await;
+        }));
+        let workers = Workers::spawn(workers, threads_per_worker(workers, threads), &url)?;
+        Ok(LocalFarm {
+            url,
+            workers,
+            stop,
+            coordinator,
+            scratch,
+        })
+    }
+
+    pub(super) async fn stop(self) {
+        drop(self.workers);
+        let _ = self.stop.send(());
+        let _ = self.coordinator.await;
+        drop(self.scratch);
+    }
+}
+
+/// Threads per worker: the given number, or the cores shared out among the workers.
+pub(super) fn threads_per_worker(workers: u32, threads: usize) -> usize {
+    if threads > 0 {
+        return threads;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (cores / workers.max(1) as usize).max(1)
 }
 
 pub fn run(a: ClusterArgs) -> Result<()> {
@@ -107,47 +172,20 @@ pub fn run(a: ClusterArgs) -> Result<()> {
         bail!("--lease-timeout must be a positive number of seconds");
     }
     let s = prepare(&a.scene, &a.image, &a.split)?;
-    let threads = if a.threads == 0 {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        (cores / a.workers as usize).max(1)
-    } else {
-        a.threads
-    };
-    let scratch = Scratch(std::env::temp_dir().join(format!(
-        "rackfocus-cluster-{}-{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos())
-    )));
-    let config = rackfocus_coordinator::Config {
-        lease_timeout: Duration::from_secs_f64(a.lease_timeout),
-        output_dir: scratch.0.clone(),
-        ..Default::default()
-    };
+    let threads = threads_per_worker(a.workers, a.threads);
+    let lease_timeout = Duration::from_secs_f64(a.lease_timeout);
     let extra = serde_json::json!({ "workers": a.workers, "threads_per_worker": threads });
     block_on(async move {
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-            .await
-            .context("binding a loopback port for the coordinator")?;
-        let url = format!("http://{}", listener.local_addr()?);
-        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-        let coordinator = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
-            let _ = stop_rx.await;
-        }));
-        let workers = Workers::spawn(a.workers, threads, &url)?;
+        let farm = LocalFarm::start(a.workers, threads, lease_timeout).await?;
         let result = async {
-            let mut c = client::connect(&url, Duration::from_secs(10)).await?;
+            let mut c = client::connect(&farm.url, Duration::from_secs(10)).await?;
             tokio::select! {
                 r = drive(&mut c, &s, &a.split, false, extra) => r,
                 _ = interrupted() => Err(Interrupted.into()),
             }
         }
         .await;
-        drop(workers);
-        let _ = stop_tx.send(());
-        let _ = coordinator.await;
-        drop(scratch);
+        farm.stop().await;
         result
     })?
 }

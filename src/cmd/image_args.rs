@@ -66,15 +66,48 @@ impl PullArgs {
         let ease = rackfocus_core::animation::Interp::parse(&self.ease)?;
         Some((self.focus_from?, self.focus_to?, ease))
     }
+}
 
-    /// The pull as the wire's `Overrides` fields.
-    pub fn wire(&self, o: &mut rackfocus_proto::v1::Overrides) {
-        if let Some((a, b, _)) = self.focus_pull() {
-            o.focus_from = Some(a);
-            o.focus_to = Some(b);
-            o.ease = self.ease.clone();
-        }
+/// Command-line overrides as the wire carries them to the coordinator and the workers.
+pub fn wire_overrides(ov: &Overrides, pull: &PullArgs) -> rackfocus_proto::v1::Overrides {
+    let mut o = rackfocus_proto::v1::Overrides {
+        width: ov.width,
+        height: ov.height,
+        spp: ov.spp,
+        seed: ov.seed,
+        frames: ov.frames,
+        ..Default::default()
+    };
+    if let Some((a, b, _)) = ov.focus_pull {
+        o.focus_from = Some(a);
+        o.focus_to = Some(b);
+        o.ease = pull.ease.clone();
     }
+    o
+}
+
+/// `--format` and `--strict` as loader options.
+pub fn load_options(format: Option<&str>, strict: bool) -> LoadOptions {
+    LoadOptions {
+        format: format.map(|f| {
+            if f == "pbrt" {
+                Format::Pbrt
+            } else {
+                Format::Toml
+            }
+        }),
+        strict,
+    }
+}
+
+/// The PNG preview's exposure and tone map: the flags, else the scene's.
+pub fn preview(exposure: Option<f32>, tonemap: Option<&str>, scene: &Scene) -> (f32, Tonemap) {
+    let tonemap = match tonemap {
+        Some("filmic") => Tonemap::Filmic,
+        Some(_) => Tonemap::Clamp,
+        None => scene.settings.tonemap,
+    };
+    (exposure.unwrap_or(scene.settings.exposure), tonemap)
 }
 
 impl ImageArgs {
@@ -90,16 +123,7 @@ impl ImageArgs {
     }
 
     pub fn load_options(&self) -> LoadOptions {
-        LoadOptions {
-            format: self.format.as_deref().map(|f| {
-                if f == "pbrt" {
-                    Format::Pbrt
-                } else {
-                    Format::Toml
-                }
-            }),
-            strict: self.strict,
-        }
+        load_options(self.format.as_deref(), self.strict)
     }
 
     /// The EXR to write (`-o`, else the scene's `image.output`, else SCENE-NAME.exr here)
@@ -142,12 +166,7 @@ impl ImageArgs {
 
     /// The PNG preview's exposure and tone map: the flags, else the scene's.
     pub fn preview(&self, scene: &Scene) -> (f32, Tonemap) {
-        let tonemap = match self.tonemap.as_deref() {
-            Some("filmic") => Tonemap::Filmic,
-            Some(_) => Tonemap::Clamp,
-            None => scene.settings.tonemap,
-        };
-        (self.exposure.unwrap_or(scene.settings.exposure), tonemap)
+        preview(self.exposure, self.tonemap.as_deref(), scene)
     }
 }
 

@@ -1,7 +1,7 @@
 //! `rackfocus submit`: send a scene to a coordinator, follow the job, write the frame here.
 
 use super::client::{self, block_on, interrupted, Client, Submission};
-use super::image_args::ImageArgs;
+use super::image_args::{wire_overrides, ImageArgs};
 use anyhow::{bail, Result};
 use rackfocus_proto::v1::{self, SceneBundle};
 use rackfocus_proto::{SceneBundleExt, MAX_TILE};
@@ -66,18 +66,9 @@ pub fn prepare(
         eprintln!("{w}");
     }
     let (output, png) = image.outputs(scene, &loaded)?;
-    let mut overrides = v1::Overrides {
-        width: image.width,
-        height: image.height,
-        spp: image.spp,
-        seed: image.seed,
-        frames: image.frames,
-        ..Default::default()
-    };
-    image.pull.wire(&mut overrides);
     let request = v1::SubmitRequest {
         scene_hash: String::new(),
-        overrides: Some(overrides),
+        overrides: Some(wire_overrides(&image.overrides(), &image.pull)),
         frames: vec![image.frame],
         tile: split.tile,
         samples_per_unit: split.samples_per_unit,
