@@ -62,6 +62,10 @@ pub struct AnimateArgs {
     tile: u32,
     #[arg(long, default_value_t = 0)]
     samples_per_unit: u32,
+    /// Seconds to keep trying to reach the coordinator, at the start and whenever it goes
+    /// away while the job runs.
+    #[arg(long, default_value_t = 60.0)]
+    connect_timeout: f64,
     /// Skip the contact sheet and the animated preview.
     #[arg(long)]
     no_preview: bool,
@@ -199,11 +203,15 @@ fn farm(
             (None, Some(f)) => f.url.clone(),
             (None, None) => unreachable!("farm() is called with a farm"),
         };
+        let reach = client::Reach {
+            url: url.clone(),
+            patience: Duration::from_secs_f64(a.connect_timeout.clamp(0.0, 1e6)),
+        };
         let result = async {
-            let mut c = client::connect(&url, Duration::from_secs(10)).await?;
+            let mut c = client::connect(&url, reach.patience).await?;
             let job = client::submit(&mut c, &sub).await?;
             tokio::select! {
-                r = follow(&mut c, job.job_id, &a.output) => r,
+                r = follow(&mut c, &reach, job.job_id, &a.output) => r,
                 _ = interrupted() => {
                     let _ = c.cancel(v1::CancelRequest { job_id: job.job_id }).await;
                     Err(Interrupted.into())
@@ -218,34 +226,28 @@ fn farm(
     })?
 }
 
-/// Watches the job and writes each frame as soon as the coordinator has it.
-async fn follow(c: &mut client::Client, job: u64, dir: &Path) -> Result<()> {
-    let mut stream = c
-        .watch(v1::WatchRequest { job_id: job })
-        .await
-        .map_err(|e| client::status_error("watching the job", e))?
-        .into_inner();
-    let mut fetched = 0;
-    let mut fc = c.clone();
-    while let Some(p) = stream
-        .message()
-        .await
-        .map_err(|e| client::status_error("watching the job", e))?
-    {
-        for &k in &p.completed_frames[fetched..] {
-            client::fetch_frame(&mut fc, job, k, false, &frame_path(dir, k, "exr")).await?;
-            client::fetch_frame(&mut fc, job, k, true, &frame_path(dir, k, "png")).await?;
+/// Watches the job and writes each frame as soon as the coordinator has it; rides out a
+/// coordinator restart (the job resumes from its durable state).
+async fn follow(c: &mut client::Client, reach: &client::Reach, job: u64, dir: &Path) -> Result<()> {
+    let mut watcher = client::Watcher::new(c.clone(), reach, job);
+    let mut fetched = std::collections::BTreeSet::new();
+    loop {
+        let p = watcher.next().await?;
+        for &k in &p.completed_frames {
+            if !fetched.insert(k) {
+                continue;
+            }
+            client::fetch_frame(c, reach, job, k, false, &frame_path(dir, k, "exr")).await?;
+            client::fetch_frame(c, reach, job, k, true, &frame_path(dir, k, "png")).await?;
             eprintln!("frame {k} -> {}", frame_path(dir, k, "exr").display());
         }
-        fetched = p.completed_frames.len();
-        match v1::JobState::try_from(p.state) {
-            Ok(v1::JobState::Done) => return Ok(()),
-            Ok(v1::JobState::Failed) => bail!("job {job} failed: {}", p.error),
-            Ok(v1::JobState::Cancelled) => bail!("job {job} was cancelled"),
-            _ => {}
+        if !matches!(
+            v1::JobState::try_from(p.state),
+            Ok(v1::JobState::Queued | v1::JobState::Running)
+        ) {
+            return client::outcome(&p);
         }
     }
-    bail!("the coordinator stopped before job {job} finished")
 }
 
 /// Every frame's preview, scaled down, in a grid of up to 8 columns.

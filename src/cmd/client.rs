@@ -84,13 +84,162 @@ pub async fn submit(client: &mut Client, s: &Submission) -> Result<v1::SubmitRes
     Ok(r)
 }
 
+/// Where the coordinator is, and how long to keep trying when it is away.
+#[derive(Clone, Debug)]
+pub struct Reach {
+    pub url: String,
+    pub patience: Duration,
+}
+
+/// Whether a failed call is worth trying again: the coordinator is away or restarting
+/// (not: it answered that the request is wrong).
+pub fn transient(s: &tonic::Status) -> bool {
+    use tonic::Code::*;
+    !matches!(
+        s.code(),
+        NotFound
+            | InvalidArgument
+            | PermissionDenied
+            | Unauthenticated
+            | FailedPrecondition
+            | ResourceExhausted
+            | Unimplemented
+            | AlreadyExists
+            | OutOfRange
+    )
+}
+
+/// Rides out a coordinator that is away: waits with backoff and reconnects, for at most
+/// `Reach::patience` since it was last heard from.
+struct Outage<'a> {
+    reach: &'a Reach,
+    since: Option<Instant>,
+    wait: Duration,
+}
+
+impl<'a> Outage<'a> {
+    fn new(reach: &'a Reach) -> Self {
+        Outage {
+            reach,
+            since: None,
+            wait: Duration::from_millis(100),
+        }
+    }
+    fn heard(&mut self) {
+        if self.since.take().is_some() {
+            eprintln!("rackfocus: the coordinator at {} is back", self.reach.url);
+        }
+        self.wait = Duration::from_millis(100);
+    }
+    /// Waits, then replaces `client` with a fresh connection if one can be had; an error
+    /// once the coordinator has been away for longer than the patience.
+    async fn lost(&mut self, client: &mut Client, why: &str) -> Result<()> {
+        let since = *self.since.get_or_insert_with(|| {
+            eprintln!(
+                "rackfocus: lost the coordinator at {} ({why}); reconnecting for up to {:.0} s",
+                self.reach.url,
+                self.reach.patience.as_secs_f64()
+            );
+            Instant::now()
+        });
+        if since.elapsed() >= self.reach.patience {
+            bail!(
+                "the coordinator at {} has been unreachable for {:.0} s ({why})",
+                self.reach.url,
+                since.elapsed().as_secs_f64()
+            );
+        }
+        tokio::time::sleep(self.wait).await;
+        self.wait = (self.wait * 2).min(Duration::from_secs(2));
+        if let Ok(c) = connect(&self.reach.url, Duration::ZERO).await {
+            *client = c;
+        }
+        Ok(())
+    }
+}
+
+/// A job's progress reports, reconnecting (and watching the same job again) when the
+/// coordinator goes away and comes back, as after a restart.
+pub struct Watcher<'a> {
+    client: Client,
+    outage: Outage<'a>,
+    job: u64,
+    stream: Option<tonic::Streaming<v1::JobProgress>>,
+}
+
+impl<'a> Watcher<'a> {
+    pub fn new(client: Client, reach: &'a Reach, job: u64) -> Self {
+        Watcher {
+            client,
+            outage: Outage::new(reach),
+            job,
+            stream: None,
+        }
+    }
+
+    /// The next report; an error when the job is unknown or the coordinator stayed away.
+    pub async fn next(&mut self) -> Result<v1::JobProgress> {
+        loop {
+            let stream = match &mut self.stream {
+                Some(s) => s,
+                None => match self
+                    .client
+                    .watch(v1::WatchRequest { job_id: self.job })
+                    .await
+                {
+                    Ok(s) => self.stream.insert(s.into_inner()),
+                    Err(s) if transient(&s) => {
+                        self.outage.lost(&mut self.client, s.message()).await?;
+                        continue;
+                    }
+                    Err(s) => return Err(status_error("watching the job", s)),
+                },
+            };
+            let why = match stream.message().await {
+                Ok(Some(p)) => {
+                    self.outage.heard();
+                    return Ok(p);
+                }
+                Ok(None) => "the progress stream closed".to_string(),
+                Err(s) if transient(&s) => s.message().to_string(),
+                Err(s) => return Err(status_error("watching the job", s)),
+            };
+            self.stream = None;
+            self.outage.lost(&mut self.client, &why).await?;
+        }
+    }
+}
+
+fn ended(p: &v1::JobProgress) -> bool {
+    matches!(
+        v1::JobState::try_from(p.state),
+        Ok(v1::JobState::Done | v1::JobState::Failed | v1::JobState::Cancelled)
+    )
+}
+
+/// The job's end as a result: Ok for done, the reason otherwise.
+pub fn outcome(p: &v1::JobProgress) -> Result<()> {
+    match v1::JobState::try_from(p.state) {
+        Ok(v1::JobState::Done) => Ok(()),
+        Ok(v1::JobState::Failed) => bail!("job {} failed: {}", p.job_id, p.error),
+        Ok(v1::JobState::Cancelled) => bail!("job {} was cancelled", p.job_id),
+        _ => bail!(
+            "job {} is not finished ({}/{} units done)",
+            p.job_id,
+            p.units_done,
+            p.units_total
+        ),
+    }
+}
+
 /// Follows a job to its end with a progress bar; returns its final progress.
-pub async fn watch(client: &mut Client, job: u64, quiet: bool) -> Result<v1::JobProgress> {
-    let mut stream = client
-        .watch(v1::WatchRequest { job_id: job })
-        .await
-        .map_err(|e| status_error("watching the job", e))?
-        .into_inner();
+pub async fn watch(
+    client: &Client,
+    reach: &Reach,
+    job: u64,
+    quiet: bool,
+) -> Result<v1::JobProgress> {
+    let mut watcher = Watcher::new(client.clone(), reach, job);
     let bar = if quiet {
         ProgressBar::hidden()
     } else {
@@ -100,12 +249,14 @@ pub async fn watch(client: &mut Client, job: u64, quiet: bool) -> Result<v1::Job
         ProgressStyle::with_template("{bar:40} {percent:>3}% {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut last = None;
-    while let Some(p) = stream
-        .message()
-        .await
-        .map_err(|e| status_error("watching the job", e))?
-    {
+    let p = loop {
+        let p = match watcher.next().await {
+            Ok(p) => p,
+            Err(e) => {
+                bar.finish_and_clear();
+                return Err(e);
+            }
+        };
         bar.set_length(p.samples_total.max(1));
         bar.set_position(p.samples_done);
         bar.set_message(format!(
@@ -118,61 +269,87 @@ pub async fn watch(client: &mut Client, job: u64, quiet: bool) -> Result<v1::Job
             p.frames_total,
             p.eta_seconds
         ));
-        let end = matches!(
-            v1::JobState::try_from(p.state),
-            Ok(v1::JobState::Done | v1::JobState::Failed | v1::JobState::Cancelled)
-        );
-        last = Some(p);
-        if end {
-            break;
+        if ended(&p) {
+            break p;
         }
-    }
+    };
     bar.finish_and_clear();
-    let p = last.ok_or_else(|| anyhow!("the coordinator closed the progress stream"))?;
-    match v1::JobState::try_from(p.state) {
-        Ok(v1::JobState::Done) => Ok(p),
-        Ok(v1::JobState::Failed) => bail!("job {job} failed: {}", p.error),
-        Ok(v1::JobState::Cancelled) => bail!("job {job} was cancelled"),
-        _ => bail!(
-            "the coordinator stopped before job {job} finished ({}/{} units done)",
-            p.units_done,
-            p.units_total
-        ),
-    }
+    outcome(&p)?;
+    Ok(p)
 }
 
-/// Fetches a finished frame and writes it atomically to `path`.
-pub async fn fetch_frame(
+async fn fetch_bytes(
     client: &mut Client,
     job: u64,
     frame: u32,
-    png: bool,
-    path: &Path,
-) -> Result<()> {
-    let kind = if png { Kind::Png } else { Kind::Exr };
-    let mut stream = client
+    kind: Kind,
+) -> Result<std::result::Result<Vec<u8>, tonic::Status>> {
+    let mut stream = match client
         .fetch_frame(v1::FetchFrameRequest {
             job_id: job,
             frame,
             kind: kind as i32,
         })
         .await
-        .map_err(|e| status_error("fetching the frame", e))?
-        .into_inner();
-    let mut asm = Assembler::new(format!("frame {frame}"), u64::MAX);
-    while let Some(c) = stream
-        .message()
-        .await
-        .map_err(|e| status_error("fetching the frame", e))?
     {
-        asm.push(&c)?;
+        Ok(s) => s.into_inner(),
+        Err(s) => return Ok(Err(s)),
+    };
+    let mut asm = Assembler::new(format!("frame {frame}"), u64::MAX);
+    loop {
+        match stream.message().await {
+            Ok(Some(c)) => asm.push(&c)?,
+            Ok(None) => return Ok(Ok(asm.finish()?)),
+            Err(s) => return Ok(Err(s)),
+        }
     }
-    let bytes = asm.finish()?;
+}
+
+/// Fetches a finished frame and writes it atomically to `path`, riding out a coordinator
+/// that restarts meanwhile.
+pub async fn fetch_frame(
+    client: &mut Client,
+    reach: &Reach,
+    job: u64,
+    frame: u32,
+    png: bool,
+    path: &Path,
+) -> Result<()> {
+    let kind = if png { Kind::Png } else { Kind::Exr };
+    let mut outage = Outage::new(reach);
+    let bytes = loop {
+        match fetch_bytes(client, job, frame, kind).await? {
+            Ok(b) => break b,
+            Err(s) if transient(&s) => outage.lost(client, s.message()).await?,
+            Err(s) => return Err(status_error("fetching the frame", s)),
+        }
+    };
     write_atomic(path, |tmp| {
         std::fs::write(tmp, &bytes).map_err(|e| e.to_string())
     })
     .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
+}
+
+/// A unary call, tried again while the coordinator is away (for at most the patience).
+pub async fn retry<T, F, Fut>(
+    client: &mut Client,
+    reach: &Reach,
+    what: &str,
+    mut call: F,
+) -> Result<T>
+where
+    F: FnMut(Client) -> Fut,
+    Fut: std::future::Future<Output = std::result::Result<T, tonic::Status>>,
+{
+    let mut outage = Outage::new(reach);
+    loop {
+        match call(client.clone()).await {
+            Ok(t) => return Ok(t),
+            Err(s) if transient(&s) => outage.lost(client, s.message()).await?,
+            Err(s) => return Err(status_error(what, s)),
+        }
+    }
 }
 
 /// Runs a future on a fresh runtime (the commands are synchronous at the top).

@@ -178,9 +178,13 @@ pub fn run(a: ClusterArgs) -> Result<()> {
     block_on(async move {
         let farm = LocalFarm::start(a.workers, threads, lease_timeout).await?;
         let result = async {
-            let mut c = client::connect(&farm.url, Duration::from_secs(10)).await?;
+            let reach = client::Reach {
+                url: farm.url.clone(),
+                patience: Duration::from_secs(10),
+            };
+            let mut c = client::connect(&farm.url, reach.patience).await?;
             tokio::select! {
-                r = drive(&mut c, &s, &a.split, false, extra) => r,
+                r = drive(&mut c, &reach, &s, &a.split, false, extra) => r,
                 _ = interrupted() => Err(Interrupted.into()),
             }
         }

@@ -32,12 +32,62 @@ pub struct CoordinatorArgs {
     /// Failures a unit may report before its job fails.
     #[arg(long, default_value_t = 3)]
     max_unit_failures: u32,
+    /// Where the coordinator keeps its durable state (jobs, job ids, merge progress, scene
+    /// bundles), so a restart resumes every unfinished job [default: OUTPUT_DIR/.rackfocus-state].
+    #[arg(long, value_name = "DIR")]
+    state_dir: Option<PathBuf>,
+    /// Seconds between checkpoints of merge progress: after a crash, at most the units
+    /// merged since the last one are traced again.
+    #[arg(long, default_value_t = 2.0)]
+    checkpoint_interval: f64,
+    /// Finished, failed and cancelled jobs to keep (the most recent); older ones are
+    /// forgotten, their frames stay in the output folder.
+    #[arg(long, default_value_t = 100)]
+    keep_finished: usize,
+    /// Refuse jobs of more units than this (tiles x sample ranges x frames).
+    #[arg(long, default_value_t = 100_000_000)]
+    max_job_units: u64,
+    /// Refuse jobs of more frames than this.
+    #[arg(long, default_value_t = 100_000)]
+    max_job_frames: usize,
+    /// Memory the coordinator plans for, e.g. 4G or 512M: the films of frames being merged
+    /// take at most a third of it, and a job whose one frame would not fit is refused.
+    #[arg(long, default_value = "4G", value_parser = parse_size)]
+    max_memory: u64,
+    /// Seconds an uploaded scene that no job uses is kept.
+    #[arg(long, default_value_t = 3600.0)]
+    upload_ttl: f64,
+    /// A lease past this multiple of its job's median lease-to-result time (and past
+    /// --lease-timeout) is also given to another worker; the first result wins, the second
+    /// is compared with it.
+    #[arg(long, default_value_t = 4.0)]
+    backup_factor: f64,
     /// Accept workers of another build; the jobs they work on are marked not reproducible.
     #[arg(long)]
     allow_mixed_builds: bool,
     /// Log level (`RACKFOCUS_LOG` overrides).
     #[arg(long, default_value = "info")]
     log: String,
+}
+
+/// A byte size: a number with an optional K, M, G or T suffix (powers of 1024).
+fn parse_size(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let (num, mul) = match t.chars().last().map(|c| c.to_ascii_uppercase()) {
+        Some('K') => (&t[..t.len() - 1], 1u64 << 10),
+        Some('M') => (&t[..t.len() - 1], 1 << 20),
+        Some('G') => (&t[..t.len() - 1], 1 << 30),
+        Some('T') => (&t[..t.len() - 1], 1 << 40),
+        _ => (t, 1),
+    };
+    let n: f64 = num
+        .parse()
+        .map_err(|_| format!("{s:?} is not a size such as 4G, 512M or 1000000"))?;
+    let bytes = n * mul as f64;
+    if !(bytes.is_finite() && bytes >= (1 << 20) as f64 && bytes < 2f64.powi(60)) {
+        return Err(format!("{s:?}: give at least 1M"));
+    }
+    Ok(bytes as u64)
 }
 
 fn seconds(flag: &str, s: f64) -> Result<Duration> {
@@ -56,16 +106,32 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
         samples_per_unit: a.samples_per_unit,
         max_unit_failures: a.max_unit_failures.max(1),
         output_dir: a.output_dir.clone(),
+        state_dir: a.state_dir.clone(),
+        checkpoint_interval: seconds("--checkpoint-interval", a.checkpoint_interval)?,
+        keep_finished: a.keep_finished,
+        max_job_units: a.max_job_units.max(1),
+        max_job_frames: a.max_job_frames.max(1),
+        max_memory: a.max_memory,
+        upload_ttl: seconds("--upload-ttl", a.upload_ttl)?,
+        backup_factor: a.backup_factor,
         allow_mixed_builds: a.allow_mixed_builds,
         ..Config::default()
     };
     if config.tile == 0 || config.tile > rackfocus_proto::MAX_TILE {
         anyhow::bail!("--tile must be 1..={}", rackfocus_proto::MAX_TILE);
     }
+    if !(a.backup_factor.is_finite() && a.backup_factor >= 1.0) {
+        anyhow::bail!(
+            "--backup-factor must be a number of at least 1, not {}",
+            a.backup_factor
+        );
+    }
     if config.samples_per_unit == 0 {
         anyhow::bail!("--samples-per-unit must be at least 1");
     }
+    // The state is opened before the port: a bad state folder fails fast, exit 2, untouched.
     block_on(async move {
+        let farm = rackfocus_coordinator::Farm::open(config.clone())?;
         let listener = tokio::net::TcpListener::bind(&a.listen)
             .await
             .with_context(|| format!("--listen {}: cannot listen", a.listen))?;
@@ -79,7 +145,7 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
             "coordinator listening on http://{addr}, frames go to {}",
             config.output_dir.display()
         );
-        rackfocus_coordinator::run(listener, config, interrupted()).await?;
+        farm.serve(listener, interrupted()).await?;
         Ok(())
     })?
 }

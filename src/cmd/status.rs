@@ -16,6 +16,12 @@ pub struct StatusArgs {
     /// Seconds to keep trying to reach the coordinator.
     #[arg(long, default_value_t = 5.0)]
     connect_timeout: f64,
+    /// Jobs to list, the most recent (default: the coordinator's, 100; at most 1000).
+    #[arg(long, default_value_t = 0)]
+    jobs: u32,
+    /// List only jobs older than this id (the `jobs_next_before` of a previous page).
+    #[arg(long, value_name = "JOB_ID", default_value_t = 0)]
+    before: u64,
 }
 
 fn state_name(s: i32) -> &'static str {
@@ -30,13 +36,20 @@ fn state_name(s: i32) -> &'static str {
 }
 
 pub fn run(a: StatusArgs) -> Result<()> {
-    let patience = Duration::from_secs_f64(a.connect_timeout.clamp(0.0, 1e6));
+    let reach = client::Reach {
+        url: a.coordinator.clone(),
+        patience: Duration::from_secs_f64(a.connect_timeout.clamp(0.0, 1e6)),
+    };
+    let req = v1::StatusRequest {
+        max_jobs: a.jobs,
+        jobs_before: a.before,
+    };
     let st = block_on(async move {
-        let mut c = client::connect(&a.coordinator, patience).await?;
-        c.status(v1::StatusRequest {})
-            .await
-            .map(|r| r.into_inner())
-            .map_err(|e| client::status_error("status", e))
+        let mut c = client::connect(&reach.url, reach.patience).await?;
+        client::retry(&mut c, &reach, "status", |mut c| async move {
+            c.status(req).await.map(|r| r.into_inner())
+        })
+        .await
     })??;
     if a.json {
         let workers: Vec<_> = st
@@ -77,6 +90,11 @@ pub fn run(a: StatusArgs) -> Result<()> {
                 "results_rejected": st.results_rejected,
                 "determinism_violations": st.determinism_violations,
                 "leases_expired": st.leases_expired,
+                "jobs_total": st.jobs_total,
+                "jobs_next_before": st.jobs_next_before,
+                "run_id": st.run_id,
+                "results_refused": st.results_refused,
+                "backup_leases": st.backup_leases,
             })
         );
         return Ok(());
@@ -89,12 +107,14 @@ pub fn run(a: StatusArgs) -> Result<()> {
         st.units_in_flight
     );
     println!(
-        "results: {} accepted, {} duplicate, {} rejected; determinism violations: {}; leases expired: {}",
+        "results: {} accepted, {} duplicate, {} rejected, {} refused (no lease); determinism violations: {}; leases expired: {}; backups: {}",
         st.results_accepted,
         st.results_duplicate,
         st.results_rejected,
+        st.results_refused,
         st.determinism_violations,
-        st.leases_expired
+        st.leases_expired,
+        st.backup_leases
     );
     for w in &st.workers {
         let s = w.stats.unwrap_or_default();
@@ -119,6 +139,12 @@ pub fn run(a: StatusArgs) -> Result<()> {
             } else {
                 format!(" ({})", p.error)
             }
+        );
+    }
+    if st.jobs_next_before != 0 {
+        println!(
+            "  ({} jobs kept; older ones: --before {})",
+            st.jobs_total, st.jobs_next_before
         );
     }
     Ok(())

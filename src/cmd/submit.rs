@@ -37,8 +37,9 @@ pub struct SubmitArgs {
     /// Print the job id and return at once; the frames stay on the coordinator.
     #[arg(long)]
     detach: bool,
-    /// Seconds to keep trying to reach the coordinator.
-    #[arg(long, default_value_t = 10.0)]
+    /// Seconds to keep trying to reach the coordinator, at the start and whenever it goes
+    /// away while the job runs (a restarted coordinator resumes the job).
+    #[arg(long, default_value_t = 60.0)]
     connect_timeout: f64,
 }
 
@@ -88,6 +89,7 @@ pub fn prepare(
 /// the job.
 pub async fn drive(
     client: &mut Client,
+    reach: &client::Reach,
     s: &Submission,
     split: &SplitArgs,
     detach: bool,
@@ -99,18 +101,17 @@ pub async fn drive(
         println!("{}", job.job_id);
         return Ok(());
     }
-    let mut watcher = client.clone();
     let progress = tokio::select! {
-        p = client::watch(&mut watcher, job.job_id, split.json) => p?,
+        p = client::watch(client, reach, job.job_id, split.json) => p?,
         _ = interrupted() => {
             let _ = client.cancel(v1::CancelRequest { job_id: job.job_id }).await;
             return Err(Interrupted.into());
         }
     };
     let frame = s.request.frames[0];
-    client::fetch_frame(client, job.job_id, frame, false, &s.output).await?;
+    client::fetch_frame(client, reach, job.job_id, frame, false, &s.output).await?;
     if let Some(p) = &s.png {
-        client::fetch_frame(client, job.job_id, frame, true, p).await?;
+        client::fetch_frame(client, reach, job.job_id, frame, true, p).await?;
     }
     let seconds = t0.elapsed().as_secs_f64();
     if split.json {
@@ -147,9 +148,20 @@ pub async fn drive(
 
 pub fn run(a: SubmitArgs) -> Result<()> {
     let s = prepare(&a.scene, &a.image, &a.split)?;
-    let patience = Duration::from_secs_f64(a.connect_timeout.clamp(0.0, 1e6));
+    let reach = client::Reach {
+        url: a.coordinator.clone(),
+        patience: Duration::from_secs_f64(a.connect_timeout.clamp(0.0, 1e6)),
+    };
     block_on(async move {
-        let mut c = client::connect(&a.coordinator, patience).await?;
-        drive(&mut c, &s, &a.split, a.detach, serde_json::json!({})).await
+        let mut c = client::connect(&reach.url, reach.patience).await?;
+        drive(
+            &mut c,
+            &reach,
+            &s,
+            &a.split,
+            a.detach,
+            serde_json::json!({}),
+        )
+        .await
     })?
 }

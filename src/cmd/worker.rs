@@ -47,6 +47,7 @@ pub fn run(a: WorkerArgs) -> Result<()> {
                 "duplicates": s.duplicates,
                 "conflicts": s.conflicts,
                 "failures": s.failures,
+                "units_traced": s.units_traced,
             })
         );
     } else {

@@ -50,18 +50,18 @@ async fn simulated_worker(url: String, spu: u64) {
     let mut c = RenderFarmClient::new(ch)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let id = c
+    let reg = c
         .register(v1::RegisterRequest {
             name: "sim".into(),
-            threads: 1,
+            threads: 2,
             protocol_version: PROTOCOL_VERSION,
             build_id: rackfocus_core::build_id().into(),
             capacity: 4,
         })
         .await
         .unwrap()
-        .into_inner()
-        .worker_id;
+        .into_inner();
+    let (id, token) = (reg.worker_id, reg.session_token);
     // A valid 32x32 result of `spu` samples a pixel (all black): the coordinator checks it
     // as it checks any other.
     let mut film = Film::new(0, 0, 32, 32, Aovs::default());
@@ -71,7 +71,10 @@ async fn simulated_worker(url: String, spu: u64) {
     let (px, aov) = encode_film(&film);
     let (px, aov): (prost::bytes::Bytes, prost::bytes::Bytes) = (px.into(), aov.into());
     let mut units = c
-        .work(v1::WorkRequest { worker_id: id })
+        .work(v1::WorkRequest {
+            worker_id: id,
+            session_token: token.clone(),
+        })
         .await
         .unwrap()
         .into_inner();
@@ -90,6 +93,9 @@ async fn simulated_worker(url: String, spu: u64) {
             invalid_samples: 0,
             rays: 0,
             trace_seconds: 0.0,
+            session_token: token.clone(),
+            run_id: u.run_id,
+            scene_hash: u.scene_hash,
         };
         let mut c = c.clone();
         tokio::spawn(async move {
@@ -122,7 +128,7 @@ async fn run_once(spp: u32, spu: u32) -> (u64, f64, u64) {
         .map(|_| tokio::spawn(simulated_worker(url.clone(), spu as u64)))
         .collect();
     while c
-        .status(v1::StatusRequest {})
+        .status(v1::StatusRequest::default())
         .await
         .unwrap()
         .into_inner()
@@ -190,12 +196,11 @@ fn main() {
             peak as f64 / (1 << 20) as f64
         );
     }
-    // Memory: a frame in flight holds its exact sums; a unit holds its bookkeeping and, once
-    // merged, its 16-byte digest. Neither depends on the samples per pixel; the unit count
-    // grows with spp / spu.
+    // Memory: a frame in flight holds its exact sums and one bit per unit; units are never
+    // listed, only those leased have a record. Nothing depends on the samples per pixel.
     println!(
-        "state per unit: {} bytes; per frame in flight: {} bytes a pixel ({} MiB for 1024x1024)",
-        std::mem::size_of::<rackfocus_coordinator::Unit>() + 4,
+        "per frame in flight: {} bytes a pixel ({} MiB for 1024x1024); no state per unit \
+         that is not leased",
         std::mem::size_of::<rackfocus_core::PixelSums>(),
         (1024 * 1024 * std::mem::size_of::<rackfocus_core::PixelSums>()) >> 20
     );

@@ -1,16 +1,21 @@
-//! A job: its frames, its units (tile x sample range x frame) and what has been merged.
+//! A job: its frames, how they split into units (tile x sample range x frame), and what has
+//! been merged.
 //!
-//! Everything here is plain data that serialises (the films are exact integers), so a
-//! coordinator's state can be saved and restored without losing a unit.
+//! Units are never listed up front. A unit's id is its place in the job's order (frames in
+//! order; within a frame, sample ranges outermost so the frame fills in progressively, then
+//! tiles row by row), and [`Layout::unit`] turns an id back into its region by arithmetic.
+//! The job keeps a cursor (the next id never given out), a queue of ids to give out again,
+//! and a record only for units that were given out and are not settled. So a job's memory
+//! is O(frames + units in flight), however many samples it asks for; only the frames being
+//! merged hold a film and a bitset of their merged units.
 
-use rackfocus_core::film::{Aovs, Film};
+use rackfocus_core::film::{Aovs, Film, PixelSums};
 use rackfocus_core::output::Metadata;
-use rackfocus_core::render::tiles;
 use rackfocus_core::scene::format::Tonemap;
 use rackfocus_core::{Region, Scene};
 use rackfocus_proto::v1;
 use serde::{Deserialize, Serialize};
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 
 /// Command-line values that replace the scene file's (the wire's `Overrides`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -99,81 +104,11 @@ impl JobState {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum UnitState {
-    /// In the job's queue (or about to be put back in it).
-    Pending,
-    /// Given to at least one worker (`Unit::holders`) and not yet done.
-    Leased,
-    /// Merged. The digest of the accepted sums tells a faithful duplicate from a
-    /// determinism violation.
-    Done { digest: [u8; 16] },
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Unit {
-    /// Index into `Job::frames`.
-    pub frame: u32,
-    pub region: Region,
-    pub state: UnitState,
-    /// Attempts given out so far; the next one is `attempts + 1`.
-    pub attempts: u32,
-    /// Workers holding a lease on it now. Guards the return to `Pending`: a unit goes back
-    /// to the queue only when nobody is still tracing it.
-    pub holders: u32,
-    /// Failures reported by workers, and leases lost to dead workers.
-    pub failures: u32,
-    pub losses: u32,
-    pub last_error: Option<String>,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Frame {
-    /// The animation frame number (from 1).
-    pub number: u32,
-    /// The merged sums, allocated when the first result arrives and released once the frame
-    /// is written: memory follows the frames in flight, not the sample count.
-    pub film: Option<Film>,
-    /// Units not yet merged.
-    pub remaining: u32,
-    pub written: bool,
-    pub meta: Metadata,
-}
-
 /// How a frame's preview is made.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 pub struct Preview {
     pub exposure: f32,
     pub tonemap: Tonemap,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Job {
-    pub id: u64,
-    pub scene_hash: String,
-    pub scene_name: String,
-    pub overrides: JobOverrides,
-    /// The film rectangle (the crop window, or the whole frame).
-    pub rect: (u32, u32, u32, u32),
-    pub aovs: Aovs,
-    pub frames: Vec<Frame>,
-    pub units: Vec<Unit>,
-    /// Unit indices waiting for a worker. Units lost by a worker go to the front. Entries
-    /// of units no longer `Pending` are skipped when popped.
-    pub queue: VecDeque<u32>,
-    pub state: JobState,
-    pub error: Option<String>,
-    pub units_done: u64,
-    pub samples_done: u64,
-    pub samples_total: u64,
-    /// Milliseconds on the coordinator's clock when the first unit was given out.
-    pub started_ms: Option<u64>,
-    pub finished_ms: Option<u64>,
-    /// Frames written, in the order they completed.
-    pub completed_frames: Vec<u32>,
-    /// False once a worker of another build has worked on it.
-    pub reproducible: bool,
-    pub preview: Option<Preview>,
 }
 
 /// What a submit asks for, checked.
@@ -185,88 +120,317 @@ pub struct Plan {
     pub preview: Option<Preview>,
 }
 
-impl Job {
-    /// Splits the frames into units: sample ranges outermost within a frame, so the
-    /// frame fills in progressively, and frames in order, so they complete one by one.
-    pub fn plan(
+/// How a frame splits into units: pure arithmetic, no list.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Layout {
+    /// The film rectangle (the crop window, or the whole frame): x0, y0, width, height.
+    pub rect: (u32, u32, u32, u32),
+    pub tile: u32,
+    pub spp: u64,
+    pub samples_per_unit: u64,
+}
+
+impl Layout {
+    pub fn tiles_x(&self) -> u64 {
+        (self.rect.2 as u64).div_ceil(self.tile as u64)
+    }
+    pub fn tiles(&self) -> u64 {
+        self.tiles_x() * (self.rect.3 as u64).div_ceil(self.tile as u64)
+    }
+    pub fn ranges(&self) -> u64 {
+        self.spp.div_ceil(self.samples_per_unit)
+    }
+    pub fn units_per_frame(&self) -> u64 {
+        self.tiles() * self.ranges()
+    }
+    /// The region of the unit at `index` within its frame: sample ranges outermost, then
+    /// tiles row by row (the order `render::tiles` lists them in).
+    pub fn unit(&self, index: u64) -> Region {
+        let tiles = self.tiles();
+        let (range, t) = (index / tiles, index % tiles);
+        let (ty, tx) = (t / self.tiles_x(), t % self.tiles_x());
+        let (x, y) = (tx as u32 * self.tile, ty as u32 * self.tile);
+        let s0 = range * self.samples_per_unit;
+        Region {
+            x0: self.rect.0 + x,
+            y0: self.rect.1 + y,
+            width: self.tile.min(self.rect.2 - x),
+            height: self.tile.min(self.rect.3 - y),
+            s0,
+            s1: (s0 + self.samples_per_unit).min(self.spp),
+        }
+    }
+    pub fn pixels(&self) -> u64 {
+        self.rect.2 as u64 * self.rect.3 as u64
+    }
+}
+
+/// Bytes a frame being merged takes: its film and its bitset of merged units.
+pub fn frame_bytes(layout: &Layout, aovs: Aovs) -> u64 {
+    let per_pixel = std::mem::size_of::<PixelSums>() as u64 + 16 * aovs.channels() as u64;
+    layout.pixels() * per_pixel + layout.units_per_frame().div_ceil(8)
+}
+
+/// What a job is, fixed at submit: everything needed to rebuild it after a restart.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct JobSpec {
+    pub id: u64,
+    pub scene_hash: String,
+    pub scene_name: String,
+    pub overrides: JobOverrides,
+    pub layout: Layout,
+    pub aovs: Aovs,
+    /// Animation frame numbers (from 1), in the order they are traced.
+    pub frames: Vec<u32>,
+    pub metas: Vec<Metadata>,
+    pub preview: Option<Preview>,
+}
+
+impl JobSpec {
+    pub fn new(
         id: u64,
         scene_hash: String,
         scene_name: String,
         overrides: JobOverrides,
         scene: &Scene,
         plan: &Plan,
-    ) -> Job {
+    ) -> Self {
         let set = &scene.settings;
-        let rect = set.crop.unwrap_or((0, 0, set.width, set.height));
-        let spp = set.spp as u64;
-        let spu = plan.samples_per_unit.max(1) as u64;
-        let mut units = Vec::new();
-        let mut frames = Vec::new();
-        for (fi, &number) in plan.frames.iter().enumerate() {
-            let before = units.len();
-            let mut s0 = 0;
-            while s0 < spp {
-                let s1 = (s0 + spu).min(spp);
-                for mut r in tiles(rect.2, rect.3, plan.tile, s0, s1) {
-                    r.x0 += rect.0;
-                    r.y0 += rect.1;
-                    units.push(Unit {
-                        frame: fi as u32,
-                        region: r,
-                        state: UnitState::Pending,
-                        attempts: 0,
-                        holders: 0,
-                        failures: 0,
-                        losses: 0,
-                        last_error: None,
-                    });
-                }
-                s0 = s1;
-            }
-            frames.push(Frame {
-                number,
-                film: None,
-                remaining: (units.len() - before) as u32,
-                written: false,
-                meta: rackfocus_core::output::render_metadata(&scene_name, scene, number),
-            });
-        }
-        let samples_total = rect.2 as u64 * rect.3 as u64 * spp * plan.frames.len() as u64;
-        Job {
+        let layout = Layout {
+            rect: set.crop.unwrap_or((0, 0, set.width, set.height)),
+            tile: plan.tile.max(1),
+            spp: set.spp as u64,
+            samples_per_unit: plan.samples_per_unit.max(1) as u64,
+        };
+        let metas = plan
+            .frames
+            .iter()
+            .map(|&n| rackfocus_core::output::render_metadata(&scene_name, scene, n))
+            .collect();
+        JobSpec {
             id,
             scene_hash,
             scene_name,
             overrides,
-            rect,
+            layout,
             aovs: set.aovs,
-            queue: (0..units.len() as u32).collect(),
-            frames,
-            units,
-            state: JobState::Queued,
-            error: None,
-            units_done: 0,
-            samples_done: 0,
-            samples_total,
-            started_ms: None,
-            finished_ms: None,
-            completed_frames: Vec::new(),
-            reproducible: true,
+            frames: plan.frames.clone(),
+            metas,
             preview: plan.preview,
         }
     }
+    pub fn units_total(&self) -> u64 {
+        self.layout.units_per_frame() * self.frames.len() as u64
+    }
+    pub fn samples_total(&self) -> u64 {
+        self.layout.pixels() * self.layout.spp * self.frames.len() as u64
+    }
+}
 
-    /// Ends the job; queued units are forgotten and the films released.
-    pub fn finish(&mut self, state: JobState, error: Option<String>, now_ms: u64) {
+/// A set of unit indices within a frame, one bit each.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Bits(pub Vec<u64>);
+
+impl Bits {
+    pub fn new(n: u64) -> Bits {
+        Bits(vec![0; n.div_ceil(64) as usize])
+    }
+    pub fn get(&self, i: u64) -> bool {
+        self.0[(i / 64) as usize] >> (i % 64) & 1 == 1
+    }
+    pub fn set(&mut self, i: u64) {
+        self.0[(i / 64) as usize] |= 1 << (i % 64);
+    }
+    pub fn count(&self) -> u64 {
+        self.0.iter().map(|w| w.count_ones() as u64).sum()
+    }
+    pub fn to_bytes(&self) -> Vec<u8> {
+        self.0.iter().flat_map(|w| w.to_le_bytes()).collect()
+    }
+    pub fn from_bytes(b: &[u8], n: u64) -> Option<Bits> {
+        let words = n.div_ceil(64) as usize;
+        if b.len() != words * 8 {
+            return None;
+        }
+        let bits = Bits(
+            b.chunks_exact(8)
+                .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+                .collect(),
+        );
+        // No bit past the last unit.
+        let tail = n % 64;
+        if tail != 0 && bits.0.last().is_some_and(|w| w >> tail != 0) {
+            return None;
+        }
+        Some(bits)
+    }
+}
+
+/// A frame's merge progress.
+#[derive(Clone, Debug, Default)]
+pub struct Frame {
+    /// The merged sums and which units they hold: allocated when the frame's first unit
+    /// is given out, released once the frame is written. Memory follows the frames in
+    /// flight, not the sample count.
+    pub merge: Option<(Film, Bits)>,
+    /// Units merged (the bits set).
+    pub merged: u64,
+    /// Every unit is merged and the film went to be written: nothing more is merged.
+    pub sealed: bool,
+    pub written: bool,
+    /// Changed since the last checkpoint.
+    pub dirty: bool,
+}
+
+/// A unit that was given out and is not settled: how often, to whom it went wrong.
+#[derive(Clone, Debug, Default)]
+pub struct Open {
+    /// Attempts given out so far in this coordinator run; the next one is `attempts + 1`.
+    pub attempts: u32,
+    /// Sessions holding a live lease on it now (more than one after a backup). Guards the
+    /// return to the queue: a unit is queued again only when nobody is tracing it.
+    pub holders: u32,
+    /// Leases not yet answered, lapsed ones included (their results still count). Guards
+    /// `done`: the digest is kept while a second result may still come.
+    pub outstanding: u32,
+    pub failures: u32,
+    pub losses: u32,
+    /// Backup leases given because every holder passed its deadline.
+    pub backups: u32,
+    /// In the retry queue.
+    pub queued: bool,
+    pub last_error: Option<String>,
+    /// The digest of the merged result, once merged, while another lease is outstanding:
+    /// a second result is compared with it (duplicate or determinism violation).
+    pub done: Option<[u8; 16]>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Job {
+    pub spec: JobSpec,
+    pub state: JobState,
+    pub error: Option<String>,
+    pub frames: Vec<Frame>,
+    /// The next unit never given out; every unit below it was given out (or merged before
+    /// a restart).
+    pub cursor: u64,
+    /// Units to give out again: lost by their worker, failed, or overdue (a backup).
+    pub retry: VecDeque<u64>,
+    pub open: HashMap<u64, Open>,
+    pub units_done: u64,
+    pub samples_done: u64,
+    /// Milliseconds on the coordinator's clock when the first unit was given out.
+    pub started_ms: Option<u64>,
+    pub finished_ms: Option<u64>,
+    /// Wall-clock seconds since the epoch when the job ended (for `--keep-finished`).
+    pub finished_unix: Option<u64>,
+    /// Frames written, in the order they completed.
+    pub completed_frames: Vec<u32>,
+    /// False once a worker of another build has worked on it.
+    pub reproducible: bool,
+    /// Recent lease-to-result times in ms, for the backup deadline.
+    pub latencies: VecDeque<u64>,
+    /// Changed since the last checkpoint (state, error, reproducibility).
+    pub dirty: bool,
+}
+
+/// How many lease-to-result times the backup deadline's median is taken over.
+const LATENCY_WINDOW: usize = 64;
+
+impl Job {
+    pub fn new(spec: JobSpec) -> Job {
+        let frames = vec![Frame::default(); spec.frames.len()];
+        Job {
+            spec,
+            state: JobState::Queued,
+            error: None,
+            frames,
+            cursor: 0,
+            retry: VecDeque::new(),
+            open: HashMap::new(),
+            units_done: 0,
+            samples_done: 0,
+            started_ms: None,
+            finished_ms: None,
+            finished_unix: None,
+            completed_frames: Vec::new(),
+            reproducible: true,
+            latencies: VecDeque::new(),
+            dirty: true,
+        }
+    }
+
+    pub fn id(&self) -> u64 {
+        self.spec.id
+    }
+
+    /// The frame index and region of a unit id, if it is one of this job's.
+    pub fn locate(&self, unit: u64) -> Option<(usize, Region)> {
+        let upf = self.spec.layout.units_per_frame();
+        let fi = usize::try_from(unit / upf).ok()?;
+        (fi < self.frames.len()).then(|| (fi, self.spec.layout.unit(unit % upf)))
+    }
+
+    /// Whether the unit's sums are already in its frame (or the frame is written).
+    pub fn is_merged(&self, unit: u64) -> bool {
+        let upf = self.spec.layout.units_per_frame();
+        let f = &self.frames[(unit / upf) as usize];
+        f.written || f.sealed || f.merge.as_ref().is_some_and(|(_, b)| b.get(unit % upf))
+    }
+
+    /// Allocates a frame's film and bitset if it has none; returns the bytes allocated.
+    pub fn open_frame(&mut self, fi: usize) -> u64 {
+        let f = &mut self.frames[fi];
+        if f.merge.is_some() || f.written || f.sealed {
+            return 0;
+        }
+        let (x, y, w, h) = self.spec.layout.rect;
+        f.merge = Some((
+            Film::new(x, y, w, h, self.spec.aovs),
+            Bits::new(self.spec.layout.units_per_frame()),
+        ));
+        frame_bytes(&self.spec.layout, self.spec.aovs)
+    }
+
+    /// Ends the job; queued units are forgotten and the films released. Returns the bytes
+    /// released.
+    pub fn finish(&mut self, state: JobState, error: Option<String>, now_ms: u64) -> u64 {
         if self.state.is_terminal() {
-            return;
+            return 0;
         }
         self.state = state;
         self.error = error;
-        self.queue.clear();
+        self.retry.clear();
+        self.open.clear();
+        self.latencies.clear();
         self.finished_ms = Some(now_ms);
+        self.finished_unix = Some(unix_now());
+        self.dirty = true;
+        let mut freed = 0;
         for f in &mut self.frames {
-            f.film = None;
+            if f.merge.take().is_some() {
+                freed += frame_bytes(&self.spec.layout, self.spec.aovs);
+            }
+            f.dirty = true;
         }
+        freed
+    }
+
+    pub fn record_latency(&mut self, ms: u64) {
+        if self.latencies.len() == LATENCY_WINDOW {
+            self.latencies.pop_front();
+        }
+        self.latencies.push_back(ms);
+    }
+
+    /// The median lease-to-result time, once a few results are in.
+    pub fn median_latency(&self) -> Option<u64> {
+        if self.latencies.len() < 5 {
+            return None;
+        }
+        let mut v: Vec<u64> = self.latencies.iter().copied().collect();
+        v.sort_unstable();
+        Some(v[v.len() / 2])
     }
 
     pub fn progress(&self, now_ms: u64, workers: u32) -> v1::JobProgress {
@@ -280,18 +444,19 @@ impl Job {
         } else {
             0.0
         };
+        let total = self.spec.samples_total();
         let eta = if rate > 0.0 && !self.state.is_terminal() {
-            (self.samples_total - self.samples_done) as f64 / rate
+            total.saturating_sub(self.samples_done) as f64 / rate
         } else {
             0.0
         };
         v1::JobProgress {
-            job_id: self.id,
+            job_id: self.id(),
             state: self.state.to_wire() as i32,
             units_done: self.units_done,
-            units_total: self.units.len() as u64,
+            units_total: self.spec.units_total(),
             samples_done: self.samples_done,
-            samples_total: self.samples_total,
+            samples_total: total,
             samples_per_second: rate,
             eta_seconds: eta,
             workers,
@@ -304,14 +469,13 @@ impl Job {
     }
 
     /// A unit as the wire describes it.
-    pub fn work_unit(&self, index: u32) -> v1::WorkUnit {
-        let u = &self.units[index as usize];
-        let r = u.region;
+    pub fn work_unit(&self, unit: u64, attempt: u32, run_id: u64) -> v1::WorkUnit {
+        let (fi, r) = self.locate(unit).expect("a unit of this job");
         v1::WorkUnit {
-            job_id: self.id,
-            unit_id: index as u64,
-            attempt: u.attempts,
-            frame: self.frames[u.frame as usize].number,
+            job_id: self.id(),
+            unit_id: unit,
+            attempt,
+            frame: self.spec.frames[fi],
             tile: Some(v1::Rect {
                 x0: r.x0,
                 y0: r.y0,
@@ -320,8 +484,54 @@ impl Job {
             }),
             s0: r.s0,
             s1: r.s1,
-            scene_hash: self.scene_hash.clone(),
-            overrides: Some(self.overrides.to_wire()),
+            scene_hash: self.spec.scene_hash.clone(),
+            overrides: Some(self.spec.overrides.to_wire()),
+            run_id,
         }
+    }
+}
+
+pub fn unix_now() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layout_lists_units_in_the_order_render_tiles_does() {
+        let l = Layout {
+            rect: (3, 2, 70, 45),
+            tile: 32,
+            spp: 10,
+            samples_per_unit: 4,
+        };
+        let mut want = Vec::new();
+        for s0 in [0u64, 4, 8] {
+            for mut r in rackfocus_core::render::tiles(70, 45, 32, s0, (s0 + 4).min(10)) {
+                r.x0 += 3;
+                r.y0 += 2;
+                want.push(r);
+            }
+        }
+        let got: Vec<Region> = (0..l.units_per_frame()).map(|i| l.unit(i)).collect();
+        assert_eq!(got, want);
+    }
+
+    #[test]
+    fn bits_round_trip_and_reject_stray_bits() {
+        let mut b = Bits::new(70);
+        b.set(0);
+        b.set(69);
+        assert_eq!(b.count(), 2);
+        let bytes = b.to_bytes();
+        assert_eq!(Bits::from_bytes(&bytes, 70), Some(b));
+        let mut bad = bytes.clone();
+        bad[15] |= 0x80;
+        assert_eq!(Bits::from_bytes(&bad, 70), None);
+        assert_eq!(Bits::from_bytes(&bytes[..8], 70), None);
     }
 }

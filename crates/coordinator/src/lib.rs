@@ -19,17 +19,26 @@
 //! ```
 //!
 //! # Layout
-//! - `job`: a job's frames and units, planning and progress (plain, serialisable data).
-//! - `state`: the state machine: workers, leases, dispatch, merging, failures.
+//! - `job`: a job's frames and how they split into units (arithmetic, never a list), its
+//!   merge progress (plain data).
+//! - `state`: the state machine: sessions, leases, dispatch, backups, merging, failures.
+//! - `store`: the durable state (SQLite): job ids, jobs, finished frames, checkpoints.
+//! - `scenes`: scene bundles on disk by content hash, and their expiry.
+//! - `checkpoint`: the periodic snapshot of the state into the store, and eviction of
+//!   old finished jobs.
 //! - `service`: the tonic service, where errors become `tonic::Status`.
 
+mod checkpoint;
 mod job;
+mod scenes;
 mod service;
 mod state;
+mod store;
 
-pub use job::{Job, JobOverrides, JobState, Plan, Preview, Unit, UnitState};
+pub use job::{frame_bytes, Job, JobOverrides, JobSpec, JobState, Layout, Plan, Preview};
 pub use service::Farm;
-pub use state::{Counters, State};
+pub use state::{Counters, Rules, State};
+pub use store::StoreError;
 
 use std::future::Future;
 use std::path::PathBuf;
@@ -51,6 +60,27 @@ pub struct Config {
     pub max_lease_losses: u32,
     /// Where finished frames are written: `DIR/job-N/frame_0001.exr`.
     pub output_dir: PathBuf,
+    /// Where the durable state lives; `None`: `OUTPUT_DIR/.rackfocus-state`.
+    pub state_dir: Option<PathBuf>,
+    /// At most this long between checkpoints of merge progress (longer only while a
+    /// checkpoint's own write takes over a tenth of it). A crash loses at most the units
+    /// merged since the last one: they are traced again.
+    pub checkpoint_interval: Duration,
+    /// Finished, failed and cancelled jobs kept (the most recent); older ones are forgotten
+    /// (their frames stay on disk).
+    pub keep_finished: usize,
+    /// Largest job, in units (tiles x sample ranges x frames).
+    pub max_job_units: u64,
+    /// Most frames one job may ask for.
+    pub max_job_frames: usize,
+    /// Memory the coordinator may plan for: the films of frames being merged take at most
+    /// a third of it (a checkpoint copies them; scene checks need the rest).
+    pub max_memory: u64,
+    /// Uploaded scenes that no job uses are deleted after this long.
+    pub upload_ttl: Duration,
+    /// A lease gets a backup after this multiple of its job's median lease-to-result time
+    /// (never before `lease_timeout`).
+    pub backup_factor: f64,
     /// Admit workers of another build and mark the jobs they touch as not reproducible.
     pub allow_mixed_builds: bool,
     /// Largest scene bundle accepted.
@@ -69,10 +99,30 @@ impl Default for Config {
             max_unit_failures: 3,
             max_lease_losses: 10,
             output_dir: PathBuf::from("rackfocus-jobs"),
+            state_dir: None,
+            checkpoint_interval: Duration::from_secs(2),
+            keep_finished: 100,
+            max_job_units: 100_000_000,
+            max_job_frames: 100_000,
+            max_memory: 4 << 30,
+            upload_ttl: Duration::from_secs(3600),
+            backup_factor: 4.0,
             allow_mixed_builds: false,
             max_scene_bytes: 1 << 30,
             build_id: rackfocus_core::build_id().to_string(),
         }
+    }
+}
+
+impl Config {
+    pub fn state_dir(&self) -> PathBuf {
+        self.state_dir
+            .clone()
+            .unwrap_or_else(|| self.output_dir.join(".rackfocus-state"))
+    }
+    /// Bytes the films of frames being merged may take together.
+    pub fn frame_budget(&self) -> u64 {
+        self.max_memory / 3
     }
 }
 
@@ -84,21 +134,20 @@ pub enum CoordinatorError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error("{0}")]
+    Store(#[from] StoreError),
     #[error("gRPC server: {0}")]
     Transport(#[from] tonic::transport::Error),
 }
 
-/// Serves the farm on `listener` until `shutdown` completes, then ends every open stream
-/// and returns (after at most a few seconds' grace for open connections).
+/// Opens the state (resuming every unfinished job), serves the farm on `listener` until
+/// `shutdown` completes, then ends every open stream, writes a last checkpoint and returns
+/// (after at most a few seconds' grace for open connections).
 pub async fn run(
     listener: tokio::net::TcpListener,
     config: Config,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), CoordinatorError> {
-    std::fs::create_dir_all(&config.output_dir).map_err(|source| CoordinatorError::OutputDir {
-        path: config.output_dir.clone(),
-        source,
-    })?;
-    let farm = Farm::new(config);
+    let farm = Farm::open(config)?;
     farm.serve(listener, shutdown).await
 }

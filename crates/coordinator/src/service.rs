@@ -1,38 +1,47 @@
 //! The gRPC service. Handlers check what arrives, take the state's lock for a short
 //! bookkeeping step, and turn every error into a `tonic::Status` here, at the edge.
 
-use crate::job::{JobOverrides, JobState, Plan, Preview};
-use crate::state::{new_job, FrameReady, ReportError, State};
-use crate::{Config, CoordinatorError};
+use crate::job::{frame_bytes, Job, JobOverrides, JobSpec, Plan, Preview};
+use crate::scenes::{valid_hash, Scenes};
+use crate::state::{bounded, FrameReady, ReportError, Rules, State, MAX_NAME_BYTES, MAX_SESSIONS};
+use crate::store::Store;
+use crate::{checkpoint, Config, CoordinatorError};
 use rackfocus_core::scene::format::Tonemap;
 use rackfocus_proto::v1::render_farm_server::{RenderFarm, RenderFarmServer};
 use rackfocus_proto::v1::{self, report_response::Outcome};
 use rackfocus_proto::{
-    chunks, decode_film, unit_digest, Assembler, SceneBundleExt, MAX_MESSAGE_BYTES, MAX_TILE,
+    decode_film, unit_digest, Assembler, SceneBundleExt, CHUNK_BYTES, MAX_MESSAGE_BYTES, MAX_TILE,
     PROTOCOL_VERSION,
 };
-use std::collections::HashMap;
 use std::future::Future;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::task::{Context, Poll};
 use std::time::{Duration, Instant};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{mpsc, watch, Semaphore};
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status, Streaming};
 
 type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 
+/// Jobs a `Status` answer lists unless asked for fewer, and at most.
+const STATUS_JOBS: usize = 100;
+const STATUS_JOBS_MAX: usize = 1000;
+
 /// The coordinator service. Cheap to clone: everything is shared.
 #[derive(Clone)]
 pub struct Farm {
     state: Arc<Mutex<State>>,
-    /// Encoded scene bundles by their SHA-256.
-    scenes: Arc<Mutex<HashMap<String, Arc<Vec<u8>>>>>,
+    store: Arc<Store>,
+    scenes: Arc<Scenes>,
     config: Arc<Config>,
     clock: Instant,
+    /// Lowest job id the output folder allows (above every `job-N` folder found there).
+    id_floor: Arc<Mutex<u64>>,
+    /// Uploads and scene checks held in memory at once.
+    loads: Arc<Semaphore>,
     /// Turns true when the coordinator stops; long-lived streams watch it.
     stopping: watch::Receiver<bool>,
     stop: Arc<watch::Sender<bool>>,
@@ -42,17 +51,83 @@ fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The highest `N` of the `job-N` folders in the output folder.
+fn highest_job_dir(dir: &Path) -> std::io::Result<u64> {
+    let mut max = 0;
+    for e in std::fs::read_dir(dir)? {
+        let name = e?.file_name();
+        if let Some(n) = name
+            .to_str()
+            .and_then(|s| s.strip_prefix("job-"))
+            .and_then(|n| n.parse::<u64>().ok())
+        {
+            max = max.max(n);
+        }
+    }
+    Ok(max)
+}
+
+fn frame_path(dir: &Path, job: u64, frame: u32, ext: &str) -> PathBuf {
+    dir.join(format!("job-{job}"))
+        .join(format!("frame_{frame:04}.{ext}"))
+}
+
 impl Farm {
-    pub fn new(config: Config) -> Self {
+    /// Opens the state folder and the output folder, and restores every kept job.
+    pub fn open(config: Config) -> Result<Farm, CoordinatorError> {
+        let out = &config.output_dir;
+        let out_err = |source| CoordinatorError::OutputDir {
+            path: out.clone(),
+            source,
+        };
+        std::fs::create_dir_all(out).map_err(out_err)?;
+        let floor = highest_job_dir(out).map_err(out_err)? + 1;
+        let state_dir = config.state_dir();
+        let (store, run_id) = Store::open(&state_dir, &config.build_id)?;
+        let scenes = Scenes::open(state_dir.join("scenes"), config.upload_ttl).map_err(|e| {
+            crate::StoreError::Dir {
+                path: state_dir.clone(),
+                message: format!("scenes folder: {e}"),
+            }
+        })?;
+        let rules = Rules {
+            max_lease_losses: config.max_lease_losses,
+            lease_timeout_ms: config.lease_timeout.as_millis() as u64,
+            backup_factor: config.backup_factor,
+            frame_budget: config.frame_budget(),
+        };
+        let mut state = State::new(rules, run_id);
+        for stored in store.load()? {
+            let id = stored.spec.id;
+            let job =
+                crate::store::restore_job(stored, |n| frame_path(out, id, n, "exr").is_file());
+            for f in &job.frames {
+                if f.merge.is_some() {
+                    state.open_bytes += frame_bytes(&job.spec.layout, job.spec.aovs);
+                }
+            }
+            if !job.state.is_terminal() {
+                tracing::info!(
+                    job = id,
+                    units_done = job.units_done,
+                    units_total = job.spec.units_total(),
+                    "resuming job"
+                );
+            }
+            state.add_job(job);
+        }
         let (stop, stopping) = watch::channel(false);
-        Farm {
-            state: Arc::new(Mutex::new(State::new(config.max_lease_losses))),
-            scenes: Arc::default(),
+        Ok(Farm {
+            state: Arc::new(Mutex::new(state)),
+            store: Arc::new(store),
+            scenes: Arc::new(scenes),
             config: Arc::new(config),
             clock: Instant::now(),
+            id_floor: Arc::new(Mutex::new(floor)),
+            loads: Arc::new(Semaphore::new(2)),
             stopping,
             stop: Arc::new(stop),
-        }
+        })
     }
 
     fn now(&self) -> u64 {
@@ -68,6 +143,30 @@ impl Farm {
         f(&self.state())
     }
 
+    /// Writes what changed since the last checkpoint; returns how long the write took.
+    async fn checkpoint(&self) -> Duration {
+        let snap = checkpoint::take(&mut self.state(), self.config.keep_finished);
+        if snap.is_empty() {
+            return Duration::ZERO;
+        }
+        let t0 = Instant::now();
+        let store = self.store.clone();
+        let (snap, r) = tokio::task::spawn_blocking(move || {
+            let r = store.write(&snap);
+            (snap, r)
+        })
+        .await
+        .expect("the checkpoint task does not panic");
+        if let Err(e) = r {
+            tracing::error!("checkpoint failed (retried at the next one): {e}");
+            checkpoint::unwrite(&mut self.state(), &snap);
+        }
+        let in_use = self.state().scenes_in_use();
+        let scenes = self.scenes.clone();
+        let _ = tokio::task::spawn_blocking(move || scenes.expire(&in_use)).await;
+        t0.elapsed()
+    }
+
     /// Serves on `listener` until `shutdown`, with gRPC health checking.
     pub async fn serve(
         self,
@@ -76,24 +175,8 @@ impl Farm {
     ) -> Result<(), CoordinatorError> {
         let (reporter, health) = tonic_health::server::health_reporter();
         reporter.set_serving::<RenderFarmServer<Farm>>().await;
-        let reaper = {
-            let farm = self.clone();
-            let mut stopping = self.stopping.clone();
-            tokio::spawn(async move {
-                let timeout = farm.config.lease_timeout.as_millis() as u64;
-                let tick = (farm.config.lease_timeout / 8)
-                    .clamp(Duration::from_millis(20), Duration::from_millis(250));
-                let mut iv = tokio::time::interval(tick);
-                loop {
-                    tokio::select! {
-                        _ = iv.tick() => {}
-                        _ = stopping.changed() => break,
-                    }
-                    let now = farm.now();
-                    farm.state().expire(timeout, now);
-                }
-            })
-        };
+        let reaper = self.spawn_reaper();
+        let checkpointer = self.spawn_checkpointer();
         let svc = RenderFarmServer::new(self.clone())
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
@@ -108,21 +191,58 @@ impl Farm {
                 let _ = graceful_rx.await;
             });
         tokio::pin!(server);
-        tokio::select! {
-            r = &mut server => { r?; }
+        let served = tokio::select! {
+            r = &mut server => r,
             _ = shutdown => {
                 tracing::info!("shutting down: closing the work streams");
                 reporter.set_not_serving::<RenderFarmServer<Farm>>().await;
                 self.state().shut_down();
                 let _ = self.stop.send(true);
                 let _ = graceful_tx.send(());
-                if tokio::time::timeout(Duration::from_secs(5), &mut server).await.is_err() {
-                    tracing::warn!("connections still open after 5 s; stopping anyway");
+                if tokio::time::timeout(Duration::from_secs(3), &mut server).await.is_err() {
+                    tracing::warn!("connections still open after 3 s; stopping anyway");
                 }
+                Ok(())
             }
-        }
+        };
         reaper.abort();
+        checkpointer.abort();
+        // The last checkpoint: a restart resumes from exactly here.
+        self.checkpoint().await;
+        served?;
         Ok(())
+    }
+
+    fn spawn_reaper(&self) -> tokio::task::JoinHandle<()> {
+        let farm = self.clone();
+        let mut stopping = self.stopping.clone();
+        tokio::spawn(async move {
+            let tick = (farm.config.lease_timeout / 8)
+                .clamp(Duration::from_millis(20), Duration::from_millis(250));
+            let mut iv = tokio::time::interval(tick);
+            loop {
+                tokio::select! {
+                    _ = iv.tick() => {}
+                    _ = stopping.changed() => break,
+                }
+                let now = farm.now();
+                farm.state().expire(now);
+            }
+        })
+    }
+
+    /// Checkpoints every interval, or ten times the last write's duration if longer (so
+    /// writing never takes more than a tenth of the time).
+    fn spawn_checkpointer(&self) -> tokio::task::JoinHandle<()> {
+        let farm = self.clone();
+        tokio::spawn(async move {
+            let mut wait = farm.config.checkpoint_interval;
+            loop {
+                tokio::time::sleep(wait).await;
+                let took = farm.checkpoint().await;
+                wait = farm.config.checkpoint_interval.max(took * 10);
+            }
+        })
     }
 
     fn write_frame(&self, ready: FrameReady) {
@@ -147,24 +267,81 @@ impl Farm {
     fn frame_path(&self, job: u64, frame: u32, ext: &str) -> PathBuf {
         frame_path(&self.config.output_dir, job, frame, ext)
     }
+
+    /// A job id no one has used: durable in the store, and its `job-N` folder created here
+    /// (exclusively, so no other coordinator's frames are ever overwritten).
+    fn new_job_id(&self) -> Result<u64, Status> {
+        let mut floor = self.id_floor.lock().unwrap_or_else(|e| e.into_inner());
+        for _ in 0..1000 {
+            let id = self
+                .store
+                .next_job_id(*floor)
+                .map_err(|e| Status::internal(e.to_string()))?;
+            *floor = id + 1;
+            let dir = self.config.output_dir.join(format!("job-{id}"));
+            match std::fs::create_dir(&dir) {
+                Ok(()) => return Ok(id),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+                Err(e) => {
+                    return Err(Status::internal(format!("{}: {e}", dir.display())));
+                }
+            }
+        }
+        Err(Status::internal(
+            "no free job folder in the output folder after 1000 tries",
+        ))
+    }
+
+    /// The session a worker RPC names, checked against its `worker_id` field.
+    fn session(&self, token: &str, worker_id: u64, live: bool) -> Result<u64, Status> {
+        let id = self
+            .state()
+            .session(token, live)
+            .map_err(|e| report_status(e))?;
+        if worker_id != 0 && worker_id != id {
+            return Err(Status::permission_denied(format!(
+                "worker_id {worker_id} is not the session's worker {id}"
+            )));
+        }
+        Ok(id)
+    }
+
+    fn refuse(&self, e: ReportError, r: &v1::UnitResult) -> Status {
+        let mut st = self.state();
+        match e {
+            ReportError::NoSession(_) | ReportError::NoLease(_) => st.counters.refused += 1,
+            _ => st.counters.rejected += 1,
+        }
+        drop(st);
+        tracing::warn!(
+            worker = r.worker_id,
+            job = r.job_id,
+            unit = r.unit_id,
+            "result refused: {e}"
+        );
+        report_status(e)
+    }
 }
 
-fn frame_path(dir: &std::path::Path, job: u64, frame: u32, ext: &str) -> PathBuf {
-    dir.join(format!("job-{job}"))
-        .join(format!("frame_{frame:04}.{ext}"))
-}
-
-fn write_frame_files(dir: &std::path::Path, r: &FrameReady) -> Result<PathBuf, String> {
+/// Writes the PNG (if asked for), then the EXR: an EXR on disk means the frame is complete.
+/// An EXR already there is never replaced.
+fn write_frame_files(dir: &Path, r: &FrameReady) -> Result<PathBuf, String> {
     let exr = frame_path(dir, r.job, r.number, "exr");
     if let Some(d) = exr.parent() {
         std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
     }
-    rackfocus_core::output::write_exr(&exr, &r.film, &r.meta).map_err(|e| e.to_string())?;
+    if exr.exists() {
+        return Err(format!(
+            "{} already exists; a finished frame is never overwritten",
+            exr.display()
+        ));
+    }
     if let Some(p) = r.preview {
         let png = frame_path(dir, r.job, r.number, "png");
         rackfocus_core::output::write_png(&png, &r.film, p.exposure, p.tonemap)
             .map_err(|e| e.to_string())?;
     }
+    rackfocus_core::output::write_exr(&exr, &r.film, &r.meta).map_err(|e| e.to_string())?;
     Ok(exr)
 }
 
@@ -174,7 +351,7 @@ struct WorkStream {
     rx: ReceiverStream<Result<v1::WorkUnit, Status>>,
     farm: Farm,
     worker: u64,
-    session: u64,
+    stream: u64,
 }
 
 impl Stream for WorkStream {
@@ -187,7 +364,7 @@ impl Stream for WorkStream {
 impl Drop for WorkStream {
     fn drop(&mut self) {
         let now = self.farm.now();
-        self.farm.state().detach(self.worker, self.session, now);
+        self.farm.state().detach(self.worker, self.stream, now);
     }
 }
 
@@ -197,6 +374,8 @@ fn report_status(e: ReportError) -> Status {
             Status::not_found(e.to_string())
         }
         ReportError::Mismatch(_) => Status::invalid_argument(e.to_string()),
+        ReportError::NoSession(m) => Status::failed_precondition(m),
+        ReportError::NoLease(m) => Status::permission_denied(m),
     }
 }
 
@@ -208,6 +387,15 @@ fn check_result(
     let g = shape.region;
     let tile = r.tile.unwrap_or_default();
     let bad = |m: String| Err(ReportError::Mismatch(m));
+    if r.scene_hash != shape.scene_hash {
+        return Err(ReportError::NoLease(format!(
+            "the result was traced from scene {:?}; unit {} of job {} is of scene {}",
+            bounded(&r.scene_hash, 80),
+            r.unit_id,
+            r.job_id,
+            shape.scene_hash
+        )));
+    }
     if r.frame != shape.frame
         || (tile.x0, tile.y0, tile.width, tile.height) != (g.x0, g.y0, g.width, g.height)
         || (r.s0, r.s1) != (g.s0, g.s1)
@@ -216,12 +404,6 @@ fn check_result(
             "frame {} tile {}x{} at {},{} samples {}..{}; the unit is frame {} tile {}x{} at {},{} samples {}..{}",
             r.frame, tile.width, tile.height, tile.x0, tile.y0, r.s0, r.s1,
             shape.frame, g.width, g.height, g.x0, g.y0, g.s0, g.s1
-        ));
-    }
-    if r.attempt == 0 || r.attempt > shape.attempts {
-        return bad(format!(
-            "attempt {} was never given out (last is {})",
-            r.attempt, shape.attempts
         ));
     }
     if !r.trace_seconds.is_finite() || r.trace_seconds < 0.0 {
@@ -256,6 +438,105 @@ fn check_result(
     Ok(film)
 }
 
+/// The submit request's own fields, checked (the scene is checked by loading it).
+fn check_submit(r: &v1::SubmitRequest, config: &Config) -> Result<(Plan, Option<Tonemap>), Status> {
+    let tile = if r.tile == 0 { config.tile } else { r.tile };
+    if tile > MAX_TILE {
+        return Err(Status::invalid_argument(format!(
+            "tile: {tile} pixels is more than the limit of {MAX_TILE}"
+        )));
+    }
+    let spu = if r.samples_per_unit == 0 {
+        config.samples_per_unit
+    } else {
+        r.samples_per_unit
+    };
+    let frames = if r.frames.is_empty() {
+        vec![1]
+    } else {
+        r.frames.clone()
+    };
+    if frames.len() > config.max_job_frames {
+        return Err(Status::invalid_argument(format!(
+            "frames: {} frames is more than --max-job-frames {}",
+            frames.len(),
+            config.max_job_frames
+        )));
+    }
+    if frames.contains(&0) {
+        return Err(Status::invalid_argument(
+            "frames: frame numbers count from 1",
+        ));
+    }
+    let mut sorted = frames.clone();
+    sorted.sort_unstable();
+    if sorted.windows(2).any(|w| w[0] == w[1]) {
+        return Err(Status::invalid_argument("frames: a frame is listed twice"));
+    }
+    let tonemap = match r.tonemap.as_str() {
+        "" => None,
+        "clamp" => Some(Tonemap::Clamp),
+        "filmic" => Some(Tonemap::Filmic),
+        t => {
+            return Err(Status::invalid_argument(format!(
+                "tonemap: {:?} is neither clamp nor filmic",
+                bounded(t, 40)
+            )))
+        }
+    };
+    if r.exposure.is_some_and(|e| !e.is_finite()) {
+        return Err(Status::invalid_argument(
+            "exposure must be a finite number of stops",
+        ));
+    }
+    if let Some(o) = &r.overrides {
+        if o.focus_from.is_some() != o.focus_to.is_some() {
+            return Err(Status::invalid_argument(
+                "overrides: a focus pull needs both focus_from and focus_to",
+            ));
+        }
+        if !o.ease.is_empty() && rackfocus_core::animation::Interp::parse(&o.ease).is_none() {
+            return Err(Status::invalid_argument(format!(
+                "overrides: ease {:?} is none of step, linear, smooth, monotone",
+                bounded(&o.ease, 40)
+            )));
+        }
+    }
+    let plan = Plan {
+        frames,
+        tile,
+        samples_per_unit: spu,
+        preview: None,
+    };
+    Ok((plan, tonemap))
+}
+
+/// Refuses a job that would pass the coordinator's limits, naming the flag that raises it.
+fn check_size(spec: &JobSpec, config: &Config) -> Result<(), Status> {
+    let l = &spec.layout;
+    let units = l.units_per_frame() as u128 * spec.frames.len() as u128;
+    if units > config.max_job_units as u128 {
+        return Err(Status::resource_exhausted(format!(
+            "the job has {units} units ({} tiles x {} sample ranges x {} frames), more than \
+             --max-job-units {} allows; raise it, or use larger --samples-per-unit or --tile",
+            l.tiles(),
+            l.ranges(),
+            spec.frames.len(),
+            config.max_job_units
+        )));
+    }
+    let bytes = frame_bytes(l, spec.aovs);
+    if bytes > config.frame_budget() {
+        return Err(Status::resource_exhausted(format!(
+            "one frame of this job needs {} MiB while it is merged, more than a third of \
+             --max-memory {} MiB; raise --max-memory, or render a smaller image",
+            bytes >> 20,
+            config.max_memory >> 20
+        )));
+    }
+    Ok(())
+}
+
 #[tonic::async_trait]
 impl RenderFarm for Farm {
     async fn register(
@@ -269,6 +550,11 @@ impl RenderFarm for Farm {
                 r.protocol_version
             )));
         }
+        if r.name.len() > MAX_NAME_BYTES || r.build_id.len() > MAX_NAME_BYTES {
+            return Err(Status::invalid_argument(format!(
+                "name and build_id may have at most {MAX_NAME_BYTES} bytes"
+            )));
+        }
         let same_build = r.build_id == self.config.build_id;
         if !same_build && !self.config.allow_mixed_builds {
             return Err(Status::failed_precondition(format!(
@@ -279,14 +565,28 @@ impl RenderFarm for Farm {
                 r.build_id, self.config.build_id
             )));
         }
+        let mut secret = [0u8; 32];
+        getrandom::fill(&mut secret)
+            .map_err(|e| Status::internal(format!("the system's random source: {e}")))?;
         let now = self.now();
-        let id = self.state().register(&r, same_build, now);
+        let mut st = self.state();
+        if st.workers.len() >= MAX_SESSIONS {
+            return Err(Status::resource_exhausted(format!(
+                "the coordinator already keeps {MAX_SESSIONS} worker sessions"
+            )));
+        }
+        let (id, token, cap) = st.register(&r, same_build, secret, now);
+        let run_id = st.run_id;
+        drop(st);
         tracing::info!(worker = id, name = %r.name, threads = r.threads, "worker registered");
         Ok(Response::new(v1::RegisterResponse {
             worker_id: id,
             heartbeat_interval_ms: self.config.heartbeat_interval.as_millis() as u32,
             lease_timeout_ms: self.config.lease_timeout.as_millis() as u32,
             reproducible: same_build,
+            session_token: token,
+            run_id,
+            max_units: cap,
         }))
     }
 
@@ -296,16 +596,17 @@ impl RenderFarm for Farm {
         &self,
         req: Request<v1::WorkRequest>,
     ) -> Result<Response<Self::WorkStream>, Status> {
-        let worker = req.into_inner().worker_id;
+        let r = req.into_inner();
+        let worker = self.session(&r.session_token, r.worker_id, true)?;
         let cap = self
             .state()
             .workers
             .get(&worker)
-            .map(|w| w.capacity as usize)
+            .map(|w| w.cap as usize)
             .ok_or_else(|| Status::not_found(format!("no worker {worker}; register first")))?;
         let (tx, rx) = mpsc::channel(cap);
         let now = self.now();
-        let session = self
+        let stream = self
             .state()
             .attach(worker, tx, now)
             .ok_or_else(|| Status::not_found(format!("no worker {worker}; register first")))?;
@@ -313,7 +614,7 @@ impl RenderFarm for Farm {
             rx: ReceiverStream::new(rx),
             farm: self.clone(),
             worker,
-            session,
+            stream,
         })))
     }
 
@@ -322,15 +623,19 @@ impl RenderFarm for Farm {
         req: Request<v1::HeartbeatRequest>,
     ) -> Result<Response<v1::HeartbeatResponse>, Status> {
         let r = req.into_inner();
+        // NOT_FOUND tells the worker to register again (its session lapsed, or this is a
+        // new coordinator run).
+        let worker = self
+            .session(&r.session_token, r.worker_id, true)
+            .map_err(|s| match s.code() {
+                tonic::Code::FailedPrecondition => {
+                    Status::not_found(format!("worker {}: {}", r.worker_id, s.message()))
+                }
+                _ => s,
+            })?;
         let now = self.now();
-        if self.state().heartbeat(r.worker_id, r.stats, now) {
-            Ok(Response::new(v1::HeartbeatResponse {}))
-        } else {
-            Err(Status::not_found(format!(
-                "worker {} is not registered (its leases lapsed or the coordinator restarted); register again",
-                r.worker_id
-            )))
-        }
+        self.state().heartbeat(worker, r.stats, now);
+        Ok(Response::new(v1::HeartbeatResponse {}))
     }
 
     async fn report(
@@ -338,26 +643,38 @@ impl RenderFarm for Farm {
         req: Request<v1::UnitResult>,
     ) -> Result<Response<v1::ReportResponse>, Status> {
         let r = req.into_inner();
+        let session = self.state().session(&r.session_token, false);
+        let worker = match session {
+            Ok(w) if r.worker_id == 0 || r.worker_id == w => w,
+            Ok(w) => {
+                let e = ReportError::NoLease(format!(
+                    "worker_id {} is not the session's worker {w}",
+                    r.worker_id
+                ));
+                return Err(self.refuse(e, &r));
+            }
+            Err(e) => return Err(self.refuse(e, &r)),
+        };
+        let run = self.state().run_id;
+        if r.run_id != run {
+            let e = ReportError::NoSession(format!(
+                "the lease is of coordinator run {}, this is run {run}",
+                r.run_id
+            ));
+            return Err(self.refuse(e, &r));
+        }
         let shape = self.state().unit_shape(r.job_id, r.unit_id);
         let checked = shape.and_then(|s| check_result(&r, &s));
         let film = match checked {
             Ok(f) => f,
-            Err(e) => {
-                self.state().counters.rejected += 1;
-                tracing::warn!(
-                    worker = r.worker_id,
-                    job = r.job_id,
-                    unit = r.unit_id,
-                    "result rejected: {e}"
-                );
-                return Err(report_status(e));
-            }
+            Err(e) => return Err(self.refuse(e, &r)),
         };
         let digest = unit_digest(&r.pixel_sums, &r.aov_sums);
         let now = self.now();
-        let (outcome, ready) =
-            self.state()
-                .accept(r.worker_id, r.job_id, r.unit_id as u32, &film, digest, now);
+        let accepted = self
+            .state()
+            .accept(worker, r.job_id, r.unit_id, r.attempt, &film, digest, now);
+        let (outcome, ready) = accepted.map_err(|e| self.refuse(e, &r))?;
         if let Some(ready) = ready {
             self.write_frame(ready);
         }
@@ -371,18 +688,24 @@ impl RenderFarm for Farm {
         req: Request<v1::UnitFailure>,
     ) -> Result<Response<v1::ReportResponse>, Status> {
         let r = req.into_inner();
-        let unit = u32::try_from(r.unit_id).map_err(|_| Status::not_found("no such unit"))?;
+        let worker = self.session(&r.session_token, r.worker_id, false)?;
+        if r.run_id != self.state().run_id {
+            return Err(Status::failed_precondition(
+                "the lease is of an earlier coordinator run",
+            ));
+        }
         let now = self.now();
         self.state()
             .fail_unit(
-                r.worker_id,
+                worker,
                 r.job_id,
-                unit,
+                r.unit_id,
+                r.attempt,
                 &r.message,
                 self.config.max_unit_failures,
                 now,
             )
-            .map_err(report_status)?;
+            .map_err(|e| report_status(e))?;
         Ok(Response::new(v1::ReportResponse {
             outcome: Outcome::Dropped as i32,
         }))
@@ -392,7 +715,8 @@ impl RenderFarm for Farm {
         &self,
         req: Request<v1::LeaveRequest>,
     ) -> Result<Response<v1::LeaveResponse>, Status> {
-        let id = req.into_inner().worker_id;
+        let r = req.into_inner();
+        let id = self.session(&r.session_token, r.worker_id, false)?;
         let now = self.now();
         self.state().remove_worker(id, now);
         tracing::info!(worker = id, "worker left");
@@ -405,23 +729,24 @@ impl RenderFarm for Farm {
         &self,
         req: Request<v1::FetchSceneRequest>,
     ) -> Result<Response<Self::FetchSceneStream>, Status> {
-        let hash = req.into_inner().scene_hash;
-        let bytes = self
+        let r = req.into_inner();
+        self.session(&r.session_token, 0, false)?;
+        let path = self
             .scenes
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .get(&hash)
-            .cloned()
-            .ok_or_else(|| Status::not_found(format!("no scene {hash}")))?;
-        Ok(Response::new(Box::pin(tokio_stream::iter(
-            chunks(&bytes).into_iter().map(Ok),
-        ))))
+            .file(&r.scene_hash)
+            .ok_or_else(|| Status::not_found(format!("no scene {}", bounded(&r.scene_hash, 80))))?;
+        Ok(Response::new(Box::pin(file_chunks(path))))
     }
 
     async fn upload_scene(
         &self,
         req: Request<Streaming<v1::Chunk>>,
     ) -> Result<Response<v1::UploadSceneResponse>, Status> {
+        let _permit = self
+            .loads
+            .acquire()
+            .await
+            .map_err(|_| Status::unavailable("the coordinator is shutting down"))?;
         let mut stream = req.into_inner();
         let mut asm = Assembler::new("scene bundle", self.config.max_scene_bytes);
         while let Some(c) = stream.message().await? {
@@ -431,15 +756,21 @@ impl RenderFarm for Farm {
         let bytes = asm
             .finish()
             .map_err(|e| Status::invalid_argument(e.to_string()))?;
-        let bundle: v1::SceneBundle = prost::Message::decode(bytes.as_slice())
-            .map_err(|e| Status::invalid_argument(format!("scene bundle: {e}")))?;
-        // Stored in canonical form, so the hash is the same whoever encoded it.
-        let canonical = bundle.encode();
-        let hash = rackfocus_proto::hash_hex(&canonical);
-        self.scenes
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .insert(hash.clone(), Arc::new(canonical));
+        let scenes = self.scenes.clone();
+        let hash = tokio::task::spawn_blocking(move || {
+            let bundle: v1::SceneBundle = prost::Message::decode(bytes.as_slice())
+                .map_err(|e| Status::invalid_argument(format!("scene bundle: {e}")))?;
+            drop(bytes);
+            // Stored in canonical form, so the hash is the same whoever encoded it.
+            let canonical = bundle.encode();
+            let hash = rackfocus_proto::hash_hex(&canonical);
+            scenes
+                .put(&hash, &canonical)
+                .map_err(|e| Status::internal(format!("storing the scene: {e}")))?;
+            Ok::<_, Status>(hash)
+        })
+        .await
+        .map_err(|e| Status::internal(e.to_string()))??;
         Ok(Response::new(v1::UploadSceneResponse { scene_hash: hash }))
     }
 
@@ -448,106 +779,65 @@ impl RenderFarm for Farm {
         req: Request<v1::SubmitRequest>,
     ) -> Result<Response<v1::SubmitResponse>, Status> {
         let r = req.into_inner();
-        let bytes = self
-            .scenes
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .get(&r.scene_hash)
-            .cloned()
-            .ok_or_else(|| {
-                Status::not_found(format!("no scene {}; upload it first", r.scene_hash))
-            })?;
-        let tile = if r.tile == 0 {
-            self.config.tile
-        } else {
-            r.tile
-        };
-        if tile > MAX_TILE {
-            return Err(Status::invalid_argument(format!(
-                "tile: {tile} pixels is more than the limit of {MAX_TILE}"
-            )));
-        }
-        let spu = if r.samples_per_unit == 0 {
-            self.config.samples_per_unit
-        } else {
-            r.samples_per_unit
-        };
-        let frames = if r.frames.is_empty() {
-            vec![1]
-        } else {
-            r.frames.clone()
-        };
-        if frames.contains(&0) {
+        let (mut plan, tonemap) = check_submit(&r, &self.config)?;
+        if !valid_hash(&r.scene_hash) {
             return Err(Status::invalid_argument(
-                "frames: frame numbers count from 1",
+                "scene_hash: not the SHA-256 hex digest UploadScene answers",
             ));
         }
-        let mut sorted = frames.clone();
-        sorted.sort_unstable();
-        if sorted.windows(2).any(|w| w[0] == w[1]) {
-            return Err(Status::invalid_argument("frames: a frame is listed twice"));
-        }
-        let tonemap = match r.tonemap.as_str() {
-            "" => None,
-            "clamp" => Some(Tonemap::Clamp),
-            "filmic" => Some(Tonemap::Filmic),
-            t => {
-                return Err(Status::invalid_argument(format!(
-                    "tonemap: {t:?} is neither clamp nor filmic"
-                )))
-            }
-        };
-        if r.exposure.is_some_and(|e| !e.is_finite()) {
-            return Err(Status::invalid_argument(
-                "exposure must be a finite number of stops",
-            ));
-        }
-        if let Some(o) = &r.overrides {
-            if o.focus_from.is_some() != o.focus_to.is_some() {
-                return Err(Status::invalid_argument(
-                    "overrides: a focus pull needs both focus_from and focus_to",
-                ));
-            }
-            if !o.ease.is_empty() && rackfocus_core::animation::Interp::parse(&o.ease).is_none() {
-                return Err(Status::invalid_argument(format!(
-                    "overrides: ease {:?} is none of step, linear, smooth, monotone",
-                    o.ease
-                )));
-            }
-        }
+        let _permit = self
+            .loads
+            .acquire()
+            .await
+            .map_err(|_| Status::unavailable("the coordinator is shutting down"))?;
         let ov = JobOverrides::from_wire(r.overrides.as_ref());
+        let scenes = self.scenes.clone();
         let hash = r.scene_hash.clone();
         // Loading builds the BVH: off the async threads.
         let loaded = tokio::task::spawn_blocking(move || {
+            let bytes = scenes.get(&hash).ok_or_else(|| {
+                Status::not_found(format!(
+                    "no scene {hash} (never uploaded, or unused for longer than the upload \
+                     time-to-live); upload it again"
+                ))
+            })?;
             let bundle: v1::SceneBundle = prost::Message::decode(bytes.as_slice())
-                .map_err(|e| format!("scene bundle: {e}"))?;
-            let (scene, warnings) = bundle.load(&ov.to_core()).map_err(|e| e.to_string())?;
-            Ok::<_, String>((bundle.name, scene, warnings))
+                .map_err(|e| Status::invalid_argument(format!("scene bundle: {e}")))?;
+            let (scene, warnings) = bundle
+                .load(&ov.to_core())
+                .map_err(|e| Status::invalid_argument(e.to_string()))?;
+            Ok::<_, Status>((bounded(&bundle.name, 4096), scene, warnings))
         })
         .await
         .map_err(|e| Status::internal(e.to_string()))?;
-        let (name, scene, warnings) = loaded.map_err(Status::invalid_argument)?;
+        let (name, scene, warnings) = loaded?;
         let set = &scene.settings;
-        let plan = Plan {
-            frames: frames.clone(),
-            tile,
-            samples_per_unit: spu,
-            preview: r.png.then(|| Preview {
-                exposure: r.exposure.unwrap_or(set.exposure),
-                tonemap: tonemap.unwrap_or(set.tonemap),
-            }),
-        };
+        plan.preview = r.png.then(|| Preview {
+            exposure: r.exposure.unwrap_or(set.exposure),
+            tonemap: tonemap.unwrap_or(set.tonemap),
+        });
+        let mut spec = JobSpec::new(0, r.scene_hash.clone(), name, ov, &scene, &plan);
+        drop(scene);
+        check_size(&spec, &self.config)?;
+        spec.id = self.new_job_id()?;
+        let id = spec.id;
+        let units = spec.units_total();
+        let frames = spec.frames.len() as u32;
+        let store = self.store.clone();
+        let spec = tokio::task::spawn_blocking(move || store.insert_job(&spec).map(|()| spec))
+            .await
+            .map_err(|e| Status::internal(e.to_string()))?
+            .map_err(|e| Status::internal(e.to_string()))?;
         let now = self.now();
         let mut st = self.state();
-        let id = new_job(&mut st, hash, name, ov, &scene, &plan);
-        let units = st.jobs[&id].units.len() as u64;
+        st.add_job(Job::new(spec));
         st.dispatch(now);
         drop(st);
-        tracing::info!(job = id, units, frames = frames.len(), "job submitted");
+        tracing::info!(job = id, units, frames, "job submitted");
         Ok(Response::new(v1::SubmitResponse {
             job_id: id,
             units,
-            frames: frames.len() as u32,
+            frames,
             warnings,
         }))
     }
@@ -582,12 +872,10 @@ impl RenderFarm for Farm {
                     st.jobs.get(&id).map(|j| j.progress(now, workers))
                 };
                 let Some(p) = p else { return };
-                let end = JobState::is_terminal(match v1::JobState::try_from(p.state) {
-                    Ok(v1::JobState::Done) => JobState::Done,
-                    Ok(v1::JobState::Failed) => JobState::Failed,
-                    Ok(v1::JobState::Cancelled) => JobState::Cancelled,
-                    _ => JobState::Running,
-                });
+                let end = matches!(
+                    v1::JobState::try_from(p.state),
+                    Ok(v1::JobState::Done | v1::JobState::Failed | v1::JobState::Cancelled)
+                );
                 if tx.send(Ok(p)).await.is_err() || end {
                     return;
                 }
@@ -604,39 +892,42 @@ impl RenderFarm for Farm {
     ) -> Result<Response<Self::FetchFrameStream>, Status> {
         let r = req.into_inner();
         let png = r.kind == v1::fetch_frame_request::Kind::Png as i32;
+        let path = self.frame_path(r.job_id, r.frame, if png { "png" } else { "exr" });
         {
             let st = self.state();
-            let job = st
-                .jobs
-                .get(&r.job_id)
-                .ok_or_else(|| Status::not_found(format!("no job {}", r.job_id)))?;
-            let f = job
+            let job = st.jobs.get(&r.job_id).ok_or_else(|| {
+                Status::not_found(format!(
+                    "no job {} (never submitted, or finished and forgotten: see \
+                     --keep-finished; its frames stay in {})",
+                    r.job_id,
+                    path.parent().unwrap_or(Path::new(".")).display()
+                ))
+            })?;
+            let fi = job
+                .spec
                 .frames
                 .iter()
-                .find(|f| f.number == r.frame)
+                .position(|&f| f == r.frame)
                 .ok_or_else(|| {
                     Status::not_found(format!("job {} has no frame {}", r.job_id, r.frame))
                 })?;
-            if !f.written {
+            if !job.frames[fi].written {
                 return Err(Status::failed_precondition(format!(
                     "frame {} of job {} is not finished",
                     r.frame, r.job_id
                 )));
             }
-            if png && job.preview.is_none() {
+            if png && job.spec.preview.is_none() {
                 return Err(Status::not_found(format!(
                     "job {} was submitted without PNG previews",
                     r.job_id
                 )));
             }
         }
-        let path = self.frame_path(r.job_id, r.frame, if png { "png" } else { "exr" });
-        let bytes = tokio::fs::read(&path)
-            .await
-            .map_err(|e| Status::internal(format!("{}: {e}", path.display())))?;
-        Ok(Response::new(Box::pin(tokio_stream::iter(
-            chunks(&bytes).into_iter().map(Ok),
-        ))))
+        if !path.is_file() {
+            return Err(Status::internal(format!("{} is missing", path.display())));
+        }
+        Ok(Response::new(Box::pin(file_chunks(path))))
     }
 
     async fn cancel(
@@ -645,43 +936,81 @@ impl RenderFarm for Farm {
     ) -> Result<Response<v1::CancelResponse>, Status> {
         let id = req.into_inner().job_id;
         let now = self.now();
-        if self.state().cancel(id, now) {
-            Ok(Response::new(v1::CancelResponse {}))
-        } else {
-            Err(Status::not_found(format!("no job {id}")))
+        let row = {
+            let mut st = self.state();
+            if !st.cancel(id, now) {
+                return Err(Status::not_found(format!("no job {id}")));
+            }
+            checkpoint::job_row(&st, id)
+        };
+        // Written at once: a cancelled job must not come back after a crash.
+        if let Some(row) = row {
+            let store = self.store.clone();
+            let snap = crate::store::Snapshot {
+                jobs: vec![row],
+                ..Default::default()
+            };
+            tokio::task::spawn_blocking(move || store.write(&snap))
+                .await
+                .map_err(|e| Status::internal(e.to_string()))?
+                .map_err(|e| Status::internal(e.to_string()))?;
         }
+        Ok(Response::new(v1::CancelResponse {}))
     }
 
     async fn status(
         &self,
-        _req: Request<v1::StatusRequest>,
+        req: Request<v1::StatusRequest>,
     ) -> Result<Response<v1::StatusResponse>, Status> {
+        let q = req.into_inner();
         let now = self.now();
         let st = self.state();
         let workers = st
             .workers
             .iter()
+            .filter(|(_, w)| w.lapsed_ms.is_none())
             .map(|(&id, w)| v1::WorkerInfo {
                 worker_id: id,
                 name: w.name.clone(),
                 threads: w.threads,
                 build_id: w.build_id.clone(),
-                units_in_flight: w.leases.len() as u32,
+                units_in_flight: w.leases.values().filter(|l| l.live).count() as u32,
                 stats: Some(w.stats),
                 seconds_since_heartbeat: now.saturating_sub(w.last_heartbeat_ms) as f64 / 1000.0,
             })
             .collect();
-        let jobs = st
+        let limit = match q.max_jobs as usize {
+            0 => STATUS_JOBS,
+            n => n.min(STATUS_JOBS_MAX),
+        };
+        let before = if q.jobs_before == 0 {
+            u64::MAX
+        } else {
+            q.jobs_before
+        };
+        let mut page: Vec<&Job> = st
             .jobs
-            .values()
-            .map(|j| v1::JobInfo {
-                progress: Some(j.progress(now, st.workers_on(j.id))),
-                scene: j.scene_name.clone(),
-                units_in_flight: st
-                    .workers
-                    .values()
-                    .map(|w| w.leases.iter().filter(|(jj, _)| *jj == j.id).count() as u32)
-                    .sum(),
+            .range(..before)
+            .rev()
+            .take(limit)
+            .map(|(_, j)| j)
+            .collect();
+        let next = match page.last() {
+            Some(j) if st.jobs.range(..j.id()).next().is_some() => j.id(),
+            _ => 0,
+        };
+        page.reverse();
+        let jobs = page
+            .into_iter()
+            .map(|j| {
+                let mut progress = j.progress(now, st.workers_on(j.id()));
+                // Bounded: the frame list of a long animation stays in Watch.
+                progress.completed_frames.clear();
+                v1::JobInfo {
+                    progress: Some(progress),
+                    scene: j.spec.scene_name.clone(),
+                    units_in_flight: st.units_in_flight_of(j.id()),
+                }
             })
             .collect();
         let c = st.counters;
@@ -696,6 +1025,51 @@ impl RenderFarm for Farm {
             results_rejected: c.rejected,
             determinism_violations: c.violations,
             leases_expired: c.leases_expired,
+            jobs_total: st.jobs.len() as u64,
+            jobs_next_before: next,
+            run_id: st.run_id,
+            results_refused: c.refused,
+            backup_leases: c.backups,
         }))
     }
+}
+
+/// A file as a stream of chunks, read a chunk at a time (a scene bundle or a frame may be
+/// large; neither is held whole in memory).
+fn file_chunks(path: PathBuf) -> impl Stream<Item = Result<v1::Chunk, Status>> + Send {
+    let (tx, rx) = mpsc::channel(2);
+    tokio::task::spawn_blocking(move || {
+        use std::io::Read;
+        let fail = |e: std::io::Error| Status::internal(format!("{}: {e}", path.display()));
+        let mut f = match std::fs::File::open(&path) {
+            Ok(f) => f,
+            Err(e) => {
+                let _ = tx.blocking_send(Err(fail(e)));
+                return;
+            }
+        };
+        let total = f.metadata().map(|m| m.len()).unwrap_or(0);
+        let mut offset = 0u64;
+        loop {
+            let mut buf = vec![0u8; CHUNK_BYTES.min((total - offset) as usize)];
+            if let Err(e) = f.read_exact(&mut buf) {
+                let _ = tx.blocking_send(Err(fail(e)));
+                return;
+            }
+            let n = buf.len() as u64;
+            let c = v1::Chunk {
+                offset,
+                total,
+                data: buf.into(),
+            };
+            if tx.blocking_send(Ok(c)).is_err() {
+                return;
+            }
+            offset += n;
+            if offset >= total {
+                return;
+            }
+        }
+    });
+    ReceiverStream::new(rx)
 }

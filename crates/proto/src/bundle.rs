@@ -205,7 +205,8 @@ impl Assembler {
         }
         match self.total {
             None => {
-                self.buf.reserve_exact(c.total as usize);
+                // Grows as bytes arrive: a stated total is not a promise to send them.
+                self.buf.reserve(c.total.min(16 << 20) as usize);
                 self.total = Some(c.total);
             }
             Some(t) if t != c.total => {

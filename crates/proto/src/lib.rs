@@ -35,7 +35,7 @@ pub mod v1 {
 
 /// The protocol version a worker states at registration; a coordinator of another
 /// version answers FAILED_PRECONDITION.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Upper bound of every message, both directions (tonic's decoding limit is set to it).
 pub const MAX_MESSAGE_BYTES: usize = 16 << 20;

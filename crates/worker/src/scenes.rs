@@ -58,6 +58,7 @@ impl Scenes {
         &self,
         client: &RenderFarmClient<Channel>,
         hash: &str,
+        token: &str,
         ov: &v1::Overrides,
     ) -> Result<Loaded, tonic::Status> {
         let k = key(hash, ov);
@@ -75,7 +76,7 @@ impl Scenes {
             map.entry(k).or_default().clone()
         };
         cell.get_or_try_init(|| async {
-            let bundle = self.bundle(client, hash).await?;
+            let bundle = self.bundle(client, hash, token).await?;
             let core_ov = Overrides {
                 width: ov.width,
                 height: ov.height,
@@ -103,6 +104,7 @@ impl Scenes {
         &self,
         client: &RenderFarmClient<Channel>,
         hash: &str,
+        token: &str,
     ) -> Result<Arc<SceneBundle>, tonic::Status> {
         let cell = {
             let mut map = self.bundles.lock().unwrap_or_else(|e| e.into_inner());
@@ -117,6 +119,7 @@ impl Scenes {
                 .clone()
                 .fetch_scene(v1::FetchSceneRequest {
                     scene_hash: hash.to_string(),
+                    session_token: token.to_string(),
                 })
                 .await?
                 .into_inner();
@@ -128,6 +131,13 @@ impl Scenes {
             let bytes = asm
                 .finish()
                 .map_err(|e| tonic::Status::data_loss(e.to_string()))?;
+            // The coordinator is a remote peer: the bytes must be the ones the hash names.
+            let got = rackfocus_proto::hash_hex(&bytes);
+            if got != hash {
+                return Err(tonic::Status::data_loss(format!(
+                    "scene {hash}: the coordinator sent bytes whose hash is {got}"
+                )));
+            }
             if rackfocus_proto::hash_hex(&bytes) != hash {
                 return Err(tonic::Status::data_loss(format!(
                     "scene {hash}: the bytes received do not have that hash"

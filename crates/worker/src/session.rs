@@ -27,6 +27,9 @@ pub struct Summary {
     pub duplicates: u64,
     pub conflicts: u64,
     pub failures: u64,
+    /// Units traced, delivered or not (a coordinator that died before a result arrived
+    /// has it traced again elsewhere).
+    pub units_traced: u64,
 }
 
 struct Shared {
@@ -39,6 +42,8 @@ struct Shared {
     conflicts: AtomicU64,
     failures: AtomicU64,
     trace_nanos: AtomicU64,
+    /// Units traced, whether or not their result could be delivered.
+    traced: AtomicU64,
 }
 
 impl Shared {
@@ -50,6 +55,7 @@ impl Shared {
             scenes_fetched: self.scenes.fetched.load(Ordering::Relaxed),
             scenes_built: self.scenes.builds.load(Ordering::Relaxed),
             trace_seconds: self.trace_nanos.load(Ordering::Relaxed) as f64 * 1e-9,
+            units_traced: self.traced.load(Ordering::Relaxed),
         }
     }
     fn summary(&self) -> Summary {
@@ -64,6 +70,7 @@ impl Shared {
             duplicates: self.duplicates.load(Ordering::Relaxed),
             conflicts: self.conflicts.load(Ordering::Relaxed),
             failures: self.failures.load(Ordering::Relaxed),
+            units_traced: s.units_traced,
         }
     }
 }
@@ -128,6 +135,7 @@ pub async fn run(
         conflicts: AtomicU64::new(0),
         failures: AtomicU64::new(0),
         trace_nanos: AtomicU64::new(0),
+        traced: AtomicU64::new(0),
     });
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     tokio::spawn(async move {
@@ -229,6 +237,7 @@ async fn session(
         })?
         .into_inner();
     let id = reg.worker_id;
+    let token: Arc<str> = reg.session_token.clone().into();
     backoff.reset();
     tracing::info!(
         worker = id,
@@ -243,7 +252,10 @@ async fn session(
     );
     let mut units = client
         .clone()
-        .work(v1::WorkRequest { worker_id: id })
+        .work(v1::WorkRequest {
+            worker_id: id,
+            session_token: token.to_string(),
+        })
         .await
         .map_err(|s| SessionEnd::Lost(format!("opening the work stream failed: {}", s.message())))?
         .into_inner();
@@ -253,6 +265,7 @@ async fn session(
     let heart = {
         let client = client.clone();
         let shared = shared.clone();
+        let token = token.clone();
         let every = Duration::from_millis(reg.heartbeat_interval_ms.max(50) as u64);
         let lease = Duration::from_millis(reg.lease_timeout_ms as u64);
         tokio::spawn(async move {
@@ -265,6 +278,7 @@ async fn session(
                     .heartbeat(v1::HeartbeatRequest {
                         worker_id: id,
                         stats: Some(shared.stats()),
+                        session_token: token.to_string(),
                     })
                     .await;
                 match r {
@@ -292,7 +306,7 @@ async fn session(
             m = lost_rx.recv() => break Err(SessionEnd::Lost(m.unwrap_or_default())),
             u = units.message() => match u {
                 Ok(Some(unit)) => {
-                    tasks.spawn(trace_and_report(client.clone(), shared.clone(), id, unit));
+                    tasks.spawn(trace_and_report(client.clone(), shared.clone(), id, token.clone(), unit));
                 }
                 Ok(None) => break Err(SessionEnd::Lost("the coordinator closed the work stream".into())),
                 Err(s) => break Err(SessionEnd::Lost(format!("work stream: {}", s.message()))),
@@ -311,7 +325,10 @@ async fn session(
         // Units that arrived after we stopped reading go back to the queue here.
         let _ = client
             .clone()
-            .leave(v1::LeaveRequest { worker_id: id })
+            .leave(v1::LeaveRequest {
+                worker_id: id,
+                session_token: token.to_string(),
+            })
             .await;
         drop(units);
     } else {
@@ -330,6 +347,7 @@ async fn report_failure(
     client: &RenderFarmClient<Channel>,
     shared: &Shared,
     worker: u64,
+    token: &str,
     unit: &v1::WorkUnit,
     message: String,
 ) {
@@ -343,6 +361,8 @@ async fn report_failure(
             unit_id: unit.unit_id,
             attempt: unit.attempt,
             message,
+            session_token: token.to_string(),
+            run_id: unit.run_id,
         })
         .await;
 }
@@ -352,14 +372,19 @@ async fn trace_and_report(
     client: RenderFarmClient<Channel>,
     shared: Arc<Shared>,
     worker: u64,
+    token: Arc<str>,
     unit: v1::WorkUnit,
 ) {
     let ov = unit.overrides.clone().unwrap_or_default();
-    let scene = match shared.scenes.get(&client, &unit.scene_hash, &ov).await {
+    let scene = match shared
+        .scenes
+        .get(&client, &unit.scene_hash, &token, &ov)
+        .await
+    {
         Ok(Ok(s)) => s,
         Ok(Err(message)) => {
             let message = format!("cannot load the scene: {message}");
-            report_failure(&client, &shared, worker, &unit, message).await;
+            report_failure(&client, &shared, worker, &token, &unit, message).await;
             return;
         }
         Err(s) => {
@@ -391,6 +416,7 @@ async fn trace_and_report(
     let Ok((traced, took)) = rx.await else {
         return;
     };
+    shared.traced.fetch_add(1, Ordering::Relaxed);
     let (film, stats) = match traced {
         Ok(x) => x,
         Err(_) => {
@@ -407,7 +433,7 @@ async fn trace_and_report(
                 region.y0,
                 region.s0
             );
-            report_failure(&client, &shared, worker, &unit, message).await;
+            report_failure(&client, &shared, worker, &token, &unit, message).await;
             return;
         }
     };
@@ -426,6 +452,9 @@ async fn trace_and_report(
         invalid_samples: film.invalid_samples(),
         rays: stats.rays,
         trace_seconds: took.as_secs_f64(),
+        session_token: token.to_string(),
+        run_id: unit.run_id,
+        scene_hash: unit.scene_hash.clone(),
     };
     // A report that cannot be delivered is retried briefly; after that the lease lapses
     // and the unit is traced again elsewhere.
@@ -459,7 +488,10 @@ async fn trace_and_report(
             Err(s)
                 if matches!(
                     s.code(),
-                    Code::InvalidArgument | Code::NotFound | Code::FailedPrecondition
+                    Code::InvalidArgument
+                        | Code::NotFound
+                        | Code::FailedPrecondition
+                        | Code::PermissionDenied
                 ) =>
             {
                 tracing::error!(

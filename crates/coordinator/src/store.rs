@@ -1,0 +1,533 @@
+//! The coordinator's durable state: one SQLite database in the state folder.
+//!
+//! Why SQLite (through rusqlite, with SQLite compiled from its bundled source): it is
+//! embedded (no server to install or start), every state change that matters is one ACID
+//! transaction, the file survives `kill -9` at any moment (write-ahead log, `synchronous =
+//! FULL`), and the database can be opened with the `sqlite3` shell when a user needs to look
+//! inside. Flamenco's manager keeps its jobs the same way. redb would do too; SQLite's
+//! tooling and its record for surviving crashes decided it.
+//!
+//! What is kept: the job-id sequence (never reused), the run counter (each start is a new
+//! run), every job's specification, state and finished frames, and for each frame being
+//! merged its exact partial sums and the bitset of units they hold, as of the last
+//! checkpoint. What is not: leases and sessions (workers register again after a restart)
+//! and units merged since the last checkpoint, which are traced again. The scene bundles
+//! live beside the database, one file per content hash (see `scenes`).
+//!
+//! The state machine stays plain data: this module only reads rows into it and writes
+//! snapshots of it.
+
+use crate::job::{Bits, Job, JobSpec, JobState};
+use rackfocus_core::film::Film;
+use rusqlite::{params, Connection, OptionalExtension};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+const SCHEMA_VERSION: i64 = 1;
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS jobs (
+    id INTEGER PRIMARY KEY,
+    spec TEXT NOT NULL,
+    state TEXT NOT NULL,
+    error TEXT,
+    reproducible INTEGER NOT NULL,
+    completed TEXT NOT NULL,
+    finished_unix INTEGER
+);
+CREATE TABLE IF NOT EXISTS frames (
+    job INTEGER NOT NULL,
+    idx INTEGER NOT NULL,
+    written INTEGER NOT NULL,
+    bits BLOB,
+    sums BLOB,
+    aovs BLOB,
+    PRIMARY KEY (job, idx)
+);
+";
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StoreError {
+    #[error("--state-dir {path}: {message}")]
+    Dir { path: PathBuf, message: String },
+    #[error(
+        "--state-dir {path} is in use by another coordinator (its lock is held); \
+         stop it, or give this one another --state-dir"
+    )]
+    Locked { path: PathBuf },
+    #[error(
+        "--state-dir {path}: the state database is unreadable ({message}); it was left as it is"
+    )]
+    Corrupt { path: PathBuf, message: String },
+    #[error(
+        "--state-dir {path} holds the state of build {theirs}, and this is build {ours}: \
+         partial sums of two builds must not be merged. Finish those jobs with that build, \
+         or give this coordinator another --state-dir (the old one is left as it is)"
+    )]
+    OtherBuild {
+        path: PathBuf,
+        theirs: String,
+        ours: String,
+    },
+    #[error(
+        "--state-dir {path}: schema version {version} is newer than this build's {SCHEMA_VERSION}"
+    )]
+    NewerSchema { path: PathBuf, version: i64 },
+    #[error("state database {path}: {message}")]
+    Write { path: PathBuf, message: String },
+}
+
+/// What changed since the last checkpoint, copied out under the state lock.
+#[derive(Debug, Default)]
+pub struct Snapshot {
+    pub jobs: Vec<JobRow>,
+    pub frames: Vec<FrameRow>,
+    /// Jobs forgotten (`--keep-finished`): their rows go.
+    pub evicted: Vec<u64>,
+}
+
+impl Snapshot {
+    pub fn is_empty(&self) -> bool {
+        self.jobs.is_empty() && self.frames.is_empty() && self.evicted.is_empty()
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct JobRow {
+    pub id: u64,
+    pub state: JobState,
+    pub error: Option<String>,
+    pub reproducible: bool,
+    pub completed: Vec<u32>,
+    pub finished_unix: Option<u64>,
+}
+
+#[derive(Debug)]
+pub struct FrameRow {
+    pub job: u64,
+    pub idx: u32,
+    pub written: bool,
+    pub merge: Option<(Film, Bits)>,
+}
+
+/// A job as the database held it.
+pub struct StoredJob {
+    pub spec: JobSpec,
+    pub row: JobRow,
+    pub frames: Vec<FrameRow>,
+}
+
+pub struct Store {
+    conn: Mutex<Connection>,
+    path: PathBuf,
+    /// Held for the store's life: one coordinator per state folder.
+    _lock: std::fs::File,
+}
+
+fn state_name(s: JobState) -> &'static str {
+    match s {
+        JobState::Queued => "queued",
+        JobState::Running => "running",
+        JobState::Done => "done",
+        JobState::Failed => "failed",
+        JobState::Cancelled => "cancelled",
+    }
+}
+
+fn parse_state(s: &str) -> Option<JobState> {
+    Some(match s {
+        "queued" => JobState::Queued,
+        "running" => JobState::Running,
+        "done" => JobState::Done,
+        "failed" => JobState::Failed,
+        "cancelled" => JobState::Cancelled,
+        _ => return None,
+    })
+}
+
+fn lock_dir(dir: &Path) -> Result<std::fs::File, StoreError> {
+    let path = dir.join("lock");
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| StoreError::Dir {
+            path: dir.to_path_buf(),
+            message: format!("cannot open {}: {e}", path.display()),
+        })?;
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: flock on a descriptor we own; released when the file closes.
+    let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if r != 0 {
+        return Err(StoreError::Locked {
+            path: dir.to_path_buf(),
+        });
+    }
+    Ok(f)
+}
+
+impl Store {
+    /// Opens (or creates) the state in `dir` and starts a new run; returns the store and
+    /// the run's id. Never deletes or rewrites what it cannot read.
+    pub fn open(dir: &Path, build_id: &str) -> Result<(Store, u64), StoreError> {
+        std::fs::create_dir_all(dir).map_err(|e| StoreError::Dir {
+            path: dir.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let probe = dir.join(".write-probe");
+        std::fs::write(&probe, b"").map_err(|e| StoreError::Dir {
+            path: dir.to_path_buf(),
+            message: format!("not writable: {e}"),
+        })?;
+        let _ = std::fs::remove_file(&probe);
+        let lock = lock_dir(dir)?;
+        let path = dir.join("state.sqlite3");
+        let corrupt = |e: rusqlite::Error| StoreError::Corrupt {
+            path: dir.to_path_buf(),
+            message: e.to_string(),
+        };
+        let conn = Connection::open(&path).map_err(corrupt)?;
+        let check: String = conn
+            .query_row("PRAGMA quick_check", [], |r| r.get(0))
+            .map_err(corrupt)?;
+        if check != "ok" {
+            return Err(StoreError::Corrupt {
+                path: dir.to_path_buf(),
+                message: check,
+            });
+        }
+        conn.pragma_update(None, "journal_mode", "WAL")
+            .map_err(corrupt)?;
+        conn.pragma_update(None, "synchronous", "FULL")
+            .map_err(corrupt)?;
+        conn.execute_batch(SCHEMA).map_err(corrupt)?;
+        let store = Store {
+            conn: Mutex::new(conn),
+            path,
+            _lock: lock,
+        };
+        let run = store.start_run(dir, build_id)?;
+        Ok((store, run))
+    }
+
+    fn conn(&self) -> std::sync::MutexGuard<'_, Connection> {
+        self.conn.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn write_err(&self, e: impl std::fmt::Display) -> StoreError {
+        StoreError::Write {
+            path: self.path.clone(),
+            message: e.to_string(),
+        }
+    }
+
+    fn start_run(&self, dir: &Path, build_id: &str) -> Result<u64, StoreError> {
+        let mut c = self.conn();
+        let tx = c.transaction().map_err(|e| self.write_err(e))?;
+        let get = |k: &str| -> Result<Option<String>, rusqlite::Error> {
+            tx.query_row("SELECT value FROM meta WHERE key = ?1", [k], |r| r.get(0))
+                .optional()
+        };
+        let corrupt = |m: String| StoreError::Corrupt {
+            path: dir.to_path_buf(),
+            message: m,
+        };
+        match get("schema_version").map_err(|e| corrupt(e.to_string()))? {
+            None => {
+                for (k, v) in [
+                    ("schema_version", SCHEMA_VERSION.to_string()),
+                    ("build_id", build_id.to_string()),
+                    ("next_job", "1".to_string()),
+                    ("run", "0".to_string()),
+                ] {
+                    tx.execute(
+                        "INSERT INTO meta (key, value) VALUES (?1, ?2)",
+                        params![k, v],
+                    )
+                    .map_err(|e| self.write_err(e))?;
+                }
+            }
+            Some(v) => {
+                let version: i64 = v
+                    .parse()
+                    .map_err(|_| corrupt(format!("schema_version {v:?}")))?;
+                if version > SCHEMA_VERSION {
+                    return Err(StoreError::NewerSchema {
+                        path: dir.to_path_buf(),
+                        version,
+                    });
+                }
+                let theirs = get("build_id")
+                    .map_err(|e| corrupt(e.to_string()))?
+                    .unwrap_or_default();
+                if theirs != build_id {
+                    return Err(StoreError::OtherBuild {
+                        path: dir.to_path_buf(),
+                        theirs,
+                        ours: build_id.to_string(),
+                    });
+                }
+            }
+        }
+        let run: u64 = get("run")
+            .map_err(|e| corrupt(e.to_string()))?
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(|| corrupt("no run counter".into()))?;
+        tx.execute(
+            "UPDATE meta SET value = ?1 WHERE key = 'run'",
+            [(run + 1).to_string()],
+        )
+        .map_err(|e| self.write_err(e))?;
+        tx.commit().map_err(|e| self.write_err(e))?;
+        Ok(run + 1)
+    }
+
+    /// Takes the next job id, at least `floor`; the sequence is durable before the id is
+    /// used, so no id is ever given twice.
+    pub fn next_job_id(&self, floor: u64) -> Result<u64, StoreError> {
+        let mut c = self.conn();
+        let tx = c.transaction().map_err(|e| self.write_err(e))?;
+        let next: u64 = tx
+            .query_row("SELECT value FROM meta WHERE key = 'next_job'", [], |r| {
+                r.get::<_, String>(0)
+            })
+            .map_err(|e| self.write_err(e))?
+            .parse()
+            .map_err(|e| self.write_err(e))?;
+        let id = next.max(floor).max(1);
+        tx.execute(
+            "UPDATE meta SET value = ?1 WHERE key = 'next_job'",
+            [(id + 1).to_string()],
+        )
+        .map_err(|e| self.write_err(e))?;
+        tx.commit().map_err(|e| self.write_err(e))?;
+        Ok(id)
+    }
+
+    /// Records a new job (before its id is answered to the submitter).
+    pub fn insert_job(&self, spec: &JobSpec) -> Result<(), StoreError> {
+        let text = serde_json::to_string(spec).map_err(|e| self.write_err(e))?;
+        self.conn()
+            .execute(
+                "INSERT INTO jobs (id, spec, state, error, reproducible, completed) \
+                 VALUES (?1, ?2, 'queued', NULL, 1, '[]')",
+                params![spec.id as i64, text],
+            )
+            .map_err(|e| self.write_err(e))?;
+        Ok(())
+    }
+
+    /// Writes a snapshot in one transaction.
+    pub fn write(&self, snap: &Snapshot) -> Result<(), StoreError> {
+        let mut c = self.conn();
+        let tx = c.transaction().map_err(|e| self.write_err(e))?;
+        for j in &snap.jobs {
+            let completed = serde_json::to_string(&j.completed).map_err(|e| self.write_err(e))?;
+            tx.execute(
+                "UPDATE jobs SET state = ?2, error = ?3, reproducible = ?4, completed = ?5, \
+                 finished_unix = ?6 WHERE id = ?1",
+                params![
+                    j.id as i64,
+                    state_name(j.state),
+                    j.error,
+                    j.reproducible,
+                    completed,
+                    j.finished_unix.map(|t| t as i64)
+                ],
+            )
+            .map_err(|e| self.write_err(e))?;
+        }
+        for f in &snap.frames {
+            match (&f.merge, f.written) {
+                (Some((film, bits)), false) => {
+                    let (sums, aovs) = rackfocus_proto::encode_film(film);
+                    tx.execute(
+                        "INSERT OR REPLACE INTO frames (job, idx, written, bits, sums, aovs) \
+                         VALUES (?1, ?2, 0, ?3, ?4, ?5)",
+                        params![f.job as i64, f.idx, bits.to_bytes(), sums, aovs],
+                    )
+                }
+                (_, true) => tx.execute(
+                    "INSERT OR REPLACE INTO frames (job, idx, written, bits, sums, aovs) \
+                     VALUES (?1, ?2, 1, NULL, NULL, NULL)",
+                    params![f.job as i64, f.idx],
+                ),
+                (None, false) => tx.execute(
+                    "DELETE FROM frames WHERE job = ?1 AND idx = ?2",
+                    params![f.job as i64, f.idx],
+                ),
+            }
+            .map_err(|e| self.write_err(e))?;
+        }
+        for id in &snap.evicted {
+            tx.execute("DELETE FROM frames WHERE job = ?1", [*id as i64])
+                .map_err(|e| self.write_err(e))?;
+            tx.execute("DELETE FROM jobs WHERE id = ?1", [*id as i64])
+                .map_err(|e| self.write_err(e))?;
+        }
+        tx.commit().map_err(|e| self.write_err(e))
+    }
+
+    /// Every job kept, with its frames' progress as of the last checkpoint.
+    pub fn load(&self) -> Result<Vec<StoredJob>, StoreError> {
+        let c = self.conn();
+        let bad = |m: String| StoreError::Corrupt {
+            path: self.path.clone(),
+            message: m,
+        };
+        let mut stmt = c
+            .prepare(
+                "SELECT id, spec, state, error, reproducible, completed, finished_unix \
+                 FROM jobs ORDER BY id",
+            )
+            .map_err(|e| bad(e.to_string()))?;
+        type Raw = (
+            i64,
+            String,
+            String,
+            Option<String>,
+            bool,
+            String,
+            Option<i64>,
+        );
+        let rows: Vec<Raw> = stmt
+            .query_map([], |r| {
+                Ok((
+                    r.get(0)?,
+                    r.get(1)?,
+                    r.get(2)?,
+                    r.get(3)?,
+                    r.get(4)?,
+                    r.get(5)?,
+                    r.get(6)?,
+                ))
+            })
+            .and_then(|it| it.collect())
+            .map_err(|e| bad(e.to_string()))?;
+        let mut jobs = Vec::with_capacity(rows.len());
+        for (id, spec, state, error, reproducible, completed, finished) in rows {
+            let spec: JobSpec =
+                serde_json::from_str(&spec).map_err(|e| bad(format!("job {id}: {e}")))?;
+            let state =
+                parse_state(&state).ok_or_else(|| bad(format!("job {id}: state {state:?}")))?;
+            let completed: Vec<u32> = serde_json::from_str(&completed)
+                .map_err(|e| bad(format!("job {id}: completed frames: {e}")))?;
+            if spec.id != id as u64 || spec.frames.is_empty() || spec.layout.tile == 0 {
+                return Err(bad(format!(
+                    "job {id}: its specification does not fit its row"
+                )));
+            }
+            let frames = self.load_frames(&c, &spec)?;
+            jobs.push(StoredJob {
+                row: JobRow {
+                    id: id as u64,
+                    state,
+                    error,
+                    reproducible,
+                    completed,
+                    finished_unix: finished.map(|t| t as u64),
+                },
+                spec,
+                frames,
+            });
+        }
+        Ok(jobs)
+    }
+
+    fn load_frames(&self, c: &Connection, spec: &JobSpec) -> Result<Vec<FrameRow>, StoreError> {
+        let bad = |m: String| StoreError::Corrupt {
+            path: self.path.clone(),
+            message: format!("job {}: {m}", spec.id),
+        };
+        let mut stmt = c
+            .prepare(
+                "SELECT idx, written, bits, sums, aovs FROM frames WHERE job = ?1 ORDER BY idx",
+            )
+            .map_err(|e| bad(e.to_string()))?;
+        type Raw = (u32, bool, Option<Vec<u8>>, Option<Vec<u8>>, Option<Vec<u8>>);
+        let rows: Vec<Raw> = stmt
+            .query_map([spec.id as i64], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?))
+            })
+            .and_then(|it| it.collect())
+            .map_err(|e| bad(e.to_string()))?;
+        let l = spec.layout;
+        let mut out = Vec::new();
+        for (idx, written, bits, sums, aovs) in rows {
+            if idx as usize >= spec.frames.len() {
+                return Err(bad(format!("frame index {idx} out of range")));
+            }
+            let merge = match (written, bits, sums, aovs) {
+                (false, Some(b), Some(s), Some(a)) => {
+                    let bits = Bits::from_bytes(&b, l.units_per_frame())
+                        .ok_or_else(|| bad(format!("frame {idx}: bitset of the wrong size")))?;
+                    let (x, y, w, h) = l.rect;
+                    let film = rackfocus_proto::decode_film(x, y, w, h, spec.aovs, &s, &a)
+                        .map_err(|e| bad(format!("frame {idx}: {e}")))?;
+                    Some((film, bits))
+                }
+                _ => None,
+            };
+            out.push(FrameRow {
+                job: spec.id,
+                idx,
+                written,
+                merge,
+            });
+        }
+        Ok(out)
+    }
+}
+
+/// Rebuilds a job from its stored rows. Frames whose EXR exists (`on_disk`) are written:
+/// the frame was finished after the last checkpoint, and a finished frame is never redone.
+pub fn restore_job(stored: StoredJob, on_disk: impl Fn(u32) -> bool) -> Job {
+    let StoredJob { spec, row, frames } = stored;
+    let mut job = Job::new(spec);
+    job.state = row.state;
+    job.error = row.error;
+    job.reproducible = row.reproducible;
+    job.completed_frames = row.completed;
+    job.finished_unix = row.finished_unix;
+    job.dirty = false;
+    let upf = job.spec.layout.units_per_frame();
+    let pixels_spp = job.spec.layout.pixels() * job.spec.layout.spp;
+    for f in frames {
+        let fr = &mut job.frames[f.idx as usize];
+        fr.written = f.written;
+        if let Some((film, bits)) = f.merge {
+            if !job.state.is_terminal() {
+                fr.merged = bits.count();
+                job.units_done += fr.merged;
+                job.samples_done += film.pixels.iter().map(|p| p.count).sum::<u64>();
+                fr.merge = Some((film, bits));
+            }
+        }
+    }
+    for (i, &number) in job.spec.frames.clone().iter().enumerate() {
+        let fr = &mut job.frames[i];
+        if !fr.written && on_disk(number) {
+            fr.written = true;
+            fr.dirty = true;
+            if let Some((film, _)) = fr.merge.take() {
+                job.units_done -= fr.merged;
+                job.samples_done -= film.pixels.iter().map(|p| p.count).sum::<u64>();
+            }
+            if !job.completed_frames.contains(&number) {
+                job.completed_frames.push(number);
+            }
+            job.dirty = true;
+        }
+        if fr.written {
+            job.units_done += upf;
+            job.samples_done += pixels_spp;
+        }
+    }
+    if !job.state.is_terminal() && job.frames.iter().all(|f| f.written) {
+        job.finish(JobState::Done, None, 0);
+    }
+    job
+}
