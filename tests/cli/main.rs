@@ -5,6 +5,8 @@ mod bad_input;
 mod bench;
 mod cluster;
 mod dof;
+mod farm;
+mod farm_restart;
 mod pbrt;
 mod render;
 mod util;

@@ -145,6 +145,9 @@ impl Farm {
 
     /// Writes what changed since the last checkpoint; returns how long the write took.
     async fn checkpoint(&self) -> Duration {
+        let in_use = self.state().scenes_in_use();
+        let scenes = self.scenes.clone();
+        let _ = tokio::task::spawn_blocking(move || scenes.expire(&in_use)).await;
         let snap = checkpoint::take(&mut self.state(), self.config.keep_finished);
         if snap.is_empty() {
             return Duration::ZERO;
@@ -161,9 +164,6 @@ impl Farm {
             tracing::error!("checkpoint failed (retried at the next one): {e}");
             checkpoint::unwrite(&mut self.state(), &snap);
         }
-        let in_use = self.state().scenes_in_use();
-        let scenes = self.scenes.clone();
-        let _ = tokio::task::spawn_blocking(move || scenes.expire(&in_use)).await;
         t0.elapsed()
     }
 
@@ -209,6 +209,7 @@ impl Farm {
         checkpointer.abort();
         // The last checkpoint: a restart resumes from exactly here.
         self.checkpoint().await;
+        self.store.close();
         served?;
         Ok(())
     }

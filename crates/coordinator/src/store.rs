@@ -120,10 +120,10 @@ pub struct StoredJob {
 }
 
 pub struct Store {
-    conn: Mutex<Connection>,
+    /// The database and the folder's lock; `None` once closed (a coordinator that stopped
+    /// lets the next one in at once, whatever tasks of it are still winding down).
+    conn: Mutex<Option<(Connection, std::fs::File)>>,
     path: PathBuf,
-    /// Held for the store's life: one coordinator per state folder.
-    _lock: std::fs::File,
 }
 
 fn state_name(s: JobState) -> &'static str {
@@ -169,6 +169,22 @@ fn lock_dir(dir: &Path) -> Result<std::fs::File, StoreError> {
     Ok(f)
 }
 
+/// The open database, under the store's mutex.
+struct ConnGuard<'a>(std::sync::MutexGuard<'a, Option<(Connection, std::fs::File)>>);
+
+impl std::ops::Deref for ConnGuard<'_> {
+    type Target = Connection;
+    fn deref(&self) -> &Connection {
+        &self.0.as_ref().expect("checked when taken").0
+    }
+}
+
+impl std::ops::DerefMut for ConnGuard<'_> {
+    fn deref_mut(&mut self) -> &mut Connection {
+        &mut self.0.as_mut().expect("checked when taken").0
+    }
+}
+
 impl Store {
     /// Opens (or creates) the state in `dir` and starts a new run; returns the store and
     /// the run's id. Never deletes or rewrites what it cannot read.
@@ -205,16 +221,24 @@ impl Store {
             .map_err(corrupt)?;
         conn.execute_batch(SCHEMA).map_err(corrupt)?;
         let store = Store {
-            conn: Mutex::new(conn),
+            conn: Mutex::new(Some((conn, lock))),
             path,
-            _lock: lock,
         };
         let run = store.start_run(dir, build_id)?;
         Ok((store, run))
     }
 
-    fn conn(&self) -> std::sync::MutexGuard<'_, Connection> {
-        self.conn.lock().unwrap_or_else(|e| e.into_inner())
+    fn conn(&self) -> Result<ConnGuard<'_>, StoreError> {
+        let g = self.conn.lock().unwrap_or_else(|e| e.into_inner());
+        if g.is_none() {
+            return Err(self.write_err("the coordinator has stopped"));
+        }
+        Ok(ConnGuard(g))
+    }
+
+    /// Closes the database and releases the folder's lock.
+    pub fn close(&self) {
+        self.conn.lock().unwrap_or_else(|e| e.into_inner()).take();
     }
 
     fn write_err(&self, e: impl std::fmt::Display) -> StoreError {
@@ -225,7 +249,7 @@ impl Store {
     }
 
     fn start_run(&self, dir: &Path, build_id: &str) -> Result<u64, StoreError> {
-        let mut c = self.conn();
+        let mut c = self.conn()?;
         let tx = c.transaction().map_err(|e| self.write_err(e))?;
         let get = |k: &str| -> Result<Option<String>, rusqlite::Error> {
             tx.query_row("SELECT value FROM meta WHERE key = ?1", [k], |r| r.get(0))
@@ -288,7 +312,7 @@ impl Store {
     /// Takes the next job id, at least `floor`; the sequence is durable before the id is
     /// used, so no id is ever given twice.
     pub fn next_job_id(&self, floor: u64) -> Result<u64, StoreError> {
-        let mut c = self.conn();
+        let mut c = self.conn()?;
         let tx = c.transaction().map_err(|e| self.write_err(e))?;
         let next: u64 = tx
             .query_row("SELECT value FROM meta WHERE key = 'next_job'", [], |r| {
@@ -310,7 +334,7 @@ impl Store {
     /// Records a new job (before its id is answered to the submitter).
     pub fn insert_job(&self, spec: &JobSpec) -> Result<(), StoreError> {
         let text = serde_json::to_string(spec).map_err(|e| self.write_err(e))?;
-        self.conn()
+        self.conn()?
             .execute(
                 "INSERT INTO jobs (id, spec, state, error, reproducible, completed) \
                  VALUES (?1, ?2, 'queued', NULL, 1, '[]')",
@@ -322,7 +346,7 @@ impl Store {
 
     /// Writes a snapshot in one transaction.
     pub fn write(&self, snap: &Snapshot) -> Result<(), StoreError> {
-        let mut c = self.conn();
+        let mut c = self.conn()?;
         let tx = c.transaction().map_err(|e| self.write_err(e))?;
         for j in &snap.jobs {
             let completed = serde_json::to_string(&j.completed).map_err(|e| self.write_err(e))?;
@@ -373,7 +397,7 @@ impl Store {
 
     /// Every job kept, with its frames' progress as of the last checkpoint.
     pub fn load(&self) -> Result<Vec<StoredJob>, StoreError> {
-        let c = self.conn();
+        let c = self.conn()?;
         let bad = |m: String| StoreError::Corrupt {
             path: self.path.clone(),
             message: m,

@@ -1,0 +1,207 @@
+//! A coordinator that dies or is stopped mid-job, as real processes: `kill -9` with a
+//! `submit` waiting and two workers, then a restart with the same flags, must give the frame
+//! `render` gives, with a bounded number of units traced twice; SIGTERM checkpoints
+//! everything; bad state folders are refused with exit 2 and left alone.
+
+use crate::farm::*;
+use crate::util::{run, stderr};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+fn units_done(url: &str) -> (u64, u64) {
+    let st = status(url);
+    let j = &st["jobs"][0];
+    (
+        j["units_done"].as_u64().unwrap_or(0),
+        j["units_total"].as_u64().unwrap_or(0),
+    )
+}
+
+/// The address a coordinator wrote to its address file.
+fn address(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("coordinator.addr"))
+        .unwrap()
+        .trim()
+        .to_string()
+}
+
+fn stop_worker(mut w: Proc) -> serde_json::Value {
+    signal(&w.0, libc::SIGTERM);
+    let s = wait_exit(&mut w.0, Duration::from_secs(30)).expect("the worker stops");
+    assert!(s.success());
+    let mut out = String::new();
+    use std::io::Read;
+    w.0.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+    serde_json::from_str(out.trim()).expect("the worker's --json summary")
+}
+
+#[test]
+fn a_coordinator_killed_mid_job_resumes_and_the_frame_is_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let size = ["--width", "640", "--height", "360", "--spp", "256"];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    let flags = ["--checkpoint-interval", "2"];
+    let (mut coord, url) = coordinator(dir.path(), &flags);
+    let listen = address(dir.path());
+    let workers = [worker(&url, 1, true), worker(&url, 1, true)];
+    let out = dir.path().join("resumed.exr");
+    let mut args = vec!["--samples-per-unit", "16", "--tile", "32"];
+    args.extend_from_slice(&size);
+    let job = submit(dir.path(), &url, &spheres(), &out, &args);
+
+    // Kill it once about a third of the job is merged.
+    let t0 = Instant::now();
+    let (before, total) = loop {
+        let (done, total) = units_done(&url);
+        if total > 0 && done * 3 >= total {
+            break (done, total);
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let rate = before as f64 / t0.elapsed().as_secs_f64();
+    signal(&coord.0, libc::SIGKILL);
+    let _ = coord.0.wait();
+    drop(coord);
+    std::thread::sleep(Duration::from_millis(1500));
+
+    let (_coord, url2) = coordinator_on(dir.path(), &listen, &flags);
+    assert_eq!(url, url2);
+    let (restored, _) = units_done(&url);
+    let err = finish(job, Duration::from_secs(300));
+    assert!(
+        same_file(&reference, &out),
+        "the resumed frame differs from `render`: {err}"
+    );
+    let traced: u64 = workers
+        .into_iter()
+        .map(|w| stop_worker(w)["units_traced"].as_u64().unwrap())
+        .sum();
+    // Traced twice: merged after the last checkpoint, or in flight when it died. Bounded
+    // by the units merged in one checkpoint interval (at the rate measured before the
+    // kill, with half again for the machine's noise) plus what two one-thread workers hold.
+    let twice = traced.saturating_sub(total);
+    let bound = (rate * 2.0 * 1.5).ceil() as u64 + 2 * 2;
+    eprintln!(
+        "{total} units; {before} merged when killed, {restored} restored from the last \
+         checkpoint; {traced} traced: {twice} traced twice (bound {bound} = {rate:.0} units/s \
+         x 2 s x 1.5 + 4 in flight)"
+    );
+    assert!(
+        twice <= bound,
+        "{twice} units traced twice, more than {bound}"
+    );
+    assert!(restored > 0, "the checkpoint held merged units");
+    assert_eq!(status(&url)["determinism_violations"], 0);
+}
+
+#[test]
+fn sigterm_checkpoints_everything_and_a_restart_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let size = ["--width", "320", "--height", "180", "--spp", "128"];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    // A checkpoint interval far longer than the test: only SIGTERM's checkpoint can save.
+    let flags = ["--checkpoint-interval", "600"];
+    let (mut coord, url) = coordinator(dir.path(), &flags);
+    let listen = address(dir.path());
+    let w = worker(&url, 1, false);
+    let out = dir.path().join("detached.exr");
+    let mut args = vec!["--samples-per-unit", "16", "--detach"];
+    args.extend_from_slice(&size);
+    let o = run(
+        &[
+            &["submit", &spheres(), "--coordinator", &url, "-o"][..],
+            &[out.to_str().unwrap()],
+            &args[..],
+        ]
+        .concat(),
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t0 = Instant::now();
+    let before = loop {
+        let (done, total) = units_done(&url);
+        if done * 4 >= total && total > 0 {
+            break done;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    drop(w);
+    let t = Instant::now();
+    signal(&coord.0, libc::SIGTERM);
+    let s = wait_exit(&mut coord.0, Duration::from_secs(10)).expect("stops within seconds");
+    assert!(s.success());
+    eprintln!(
+        "coordinator stopped {:.2} s after SIGTERM",
+        t.elapsed().as_secs_f64()
+    );
+
+    let (_coord, url) = coordinator_on(dir.path(), &listen, &flags);
+    let (restored, _) = units_done(&url);
+    assert!(
+        restored >= before,
+        "restored {restored} of the {before} merged"
+    );
+    let _w = worker(&url, 1, false);
+    let t0 = Instant::now();
+    while status(&url)["jobs"][0]["state"] != "done" {
+        assert!(t0.elapsed() < Duration::from_secs(120), "the job finishes");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let frame = dir.path().join("frames/job-1/frame_0001.exr");
+    assert!(same_file(&reference, &frame));
+}
+
+#[test]
+fn bad_state_folders_are_refused_with_exit_2_and_left_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("not-a-folder");
+    std::fs::write(&file, "a user's file").unwrap();
+    let o = run(
+        &[
+            "coordinator",
+            "--listen",
+            "127.0.0.1:0",
+            "--state-dir",
+            file.to_str().unwrap(),
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--state-dir"), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "a user's file");
+
+    let state = dir.path().join("state");
+    std::fs::create_dir(&state).unwrap();
+    std::fs::write(state.join("state.sqlite3"), "not a database").unwrap();
+    let o = run(
+        &[
+            "coordinator",
+            "--listen",
+            "127.0.0.1:0",
+            "--state-dir",
+            state.to_str().unwrap(),
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("unreadable"), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(state.join("state.sqlite3")).unwrap(),
+        "not a database"
+    );
+
+    for (flag, value) in [
+        ("--max-memory", "lots"),
+        ("--checkpoint-interval", "0"),
+        ("--backup-factor", "0.5"),
+    ] {
+        let o = run(
+            &["coordinator", "--listen", "127.0.0.1:0", flag, value],
+            dir.path(),
+        );
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}");
+        assert!(stderr(&o).contains(flag), "{}", stderr(&o));
+    }
+}
