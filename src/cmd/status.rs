@@ -95,6 +95,7 @@ pub fn run(a: StatusArgs) -> Result<()> {
                 "run_id": st.run_id,
                 "results_refused": st.results_refused,
                 "backup_leases": st.backup_leases,
+                "units_not_checkpointed": st.units_not_checkpointed,
             })
         );
         return Ok(());

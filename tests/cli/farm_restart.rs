@@ -40,7 +40,8 @@ fn a_coordinator_killed_mid_job_resumes_and_the_frame_is_exact() {
     let dir = tempfile::tempdir().unwrap();
     let size = ["--width", "640", "--height", "360", "--spp", "256"];
     let reference = render_reference(dir.path(), &spheres(), &size);
-    let flags = ["--checkpoint-interval", "2"];
+    // Long enough that the kill usually falls between checkpoints (work is traced again).
+    let flags = ["--checkpoint-interval", "5"];
     let (mut coord, url) = coordinator(dir.path(), &flags);
     let listen = address(dir.path());
     let workers = [worker(&url, 1, true), worker(&url, 1, true)];
@@ -49,21 +50,35 @@ fn a_coordinator_killed_mid_job_resumes_and_the_frame_is_exact() {
     args.extend_from_slice(&size);
     let job = submit(dir.path(), &url, &spheres(), &out, &args);
 
-    // Kill it once about a third of the job is merged.
+    // Once a third of the job is merged and a checkpoint holds some of it: pause the workers (what they were sending
+    // lands), read what a crash would lose, and kill the coordinator.
     let t0 = Instant::now();
-    let (before, total) = loop {
-        let (done, total) = units_done(&url);
-        if total > 0 && done * 3 >= total {
-            break (done, total);
+    let total = loop {
+        let st = status(&url);
+        let done = st["jobs"][0]["units_done"].as_u64().unwrap_or(0);
+        let total = st["jobs"][0]["units_total"].as_u64().unwrap_or(0);
+        let unchecked = st["units_not_checkpointed"].as_u64().unwrap_or(0);
+        // ... and a checkpoint already holds part of it.
+        if total > 0 && done * 3 >= total && unchecked < done {
+            break total;
         }
         assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
         std::thread::sleep(Duration::from_millis(50));
     };
-    let rate = before as f64 / t0.elapsed().as_secs_f64();
+    for w in &workers {
+        signal(&w.0, libc::SIGSTOP);
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let st = status(&url);
+    let before = st["jobs"][0]["units_done"].as_u64().unwrap();
+    let unchecked = st["units_not_checkpointed"].as_u64().unwrap();
     signal(&coord.0, libc::SIGKILL);
     let _ = coord.0.wait();
     drop(coord);
-    std::thread::sleep(Duration::from_millis(1500));
+    for w in &workers {
+        signal(&w.0, libc::SIGCONT);
+    }
+    std::thread::sleep(Duration::from_millis(1000));
 
     let (_coord, url2) = coordinator_on(dir.path(), &listen, &flags);
     assert_eq!(url, url2);
@@ -77,15 +92,14 @@ fn a_coordinator_killed_mid_job_resumes_and_the_frame_is_exact() {
         .into_iter()
         .map(|w| stop_worker(w)["units_traced"].as_u64().unwrap())
         .sum();
-    // Traced twice: merged after the last checkpoint, or in flight when it died. Bounded
-    // by the units merged in one checkpoint interval (at the rate measured before the
-    // kill, with half again for the machine's noise) plus what two one-thread workers hold.
+    // Traced twice: merged after the last checkpoint (the coordinator said how many), or
+    // leased when it died (at most two a worker: twice its one thread).
     let twice = traced.saturating_sub(total);
-    let bound = (rate * 2.0 * 1.5).ceil() as u64 + 2 * 2;
+    let bound = unchecked + 2 * 2;
     eprintln!(
-        "{total} units; {before} merged when killed, {restored} restored from the last \
-         checkpoint; {traced} traced: {twice} traced twice (bound {bound} = {rate:.0} units/s \
-         x 2 s x 1.5 + 4 in flight)"
+        "{total} units; {before} merged when killed, {unchecked} of them not yet checkpointed, \
+         {restored} restored; {traced} traced: {twice} traced twice (bound {bound} = \
+         {unchecked} + 4 in flight)"
     );
     assert!(
         twice <= bound,

@@ -4,6 +4,12 @@
 //! and handing out the next units. The simulated workers send no heartbeats: their steady
 //! stream of reports keeps their leases alive, as a real worker's would. Run with `cargo bench -p rackfocus-coordinator --bench
 //! capacity`; the target is 5,000 results per second.
+//!
+//! Then a load test: 1,000 jobs submitted in a row to the same 64 workers, while a probe
+//! asks for `status` every 20 ms. It reports the coordinator's memory as the jobs finish
+//! (it must stay flat: finished jobs free their films, old ones are forgotten), the largest
+//! `status` answer (it must stay under 1 MiB) and the slowest `status` and `submit` calls.
+//! `docs/cluster/make-capacity.sh` writes the report to `docs/cluster/capacity.txt`.
 
 use rackfocus_core::film::{Aovs, Film};
 use rackfocus_proto::v1::render_farm_client::RenderFarmClient;
@@ -14,12 +20,16 @@ use std::time::{Duration, Instant};
 const WORKERS: usize = 64;
 
 fn scene(dir: &std::path::Path, spp: u32) -> SceneBundle {
+    scene_of(dir, 1024, 1024, spp)
+}
+
+fn scene_of(dir: &std::path::Path, width: u32, height: u32, spp: u32) -> SceneBundle {
     let p = dir.join("capacity.toml");
     std::fs::write(
         &p,
         format!(
             "[camera]\nlook_from = [0, 0, 0]\nlook_at = [0, 0, 1]\nvfov = 40\n\
-             [image]\nwidth = 1024\nheight = 1024\nspp = {spp}\n\
+             [image]\nwidth = {width}\nheight = {height}\nspp = {spp}\n\
              [environment]\nradiance = [1, 1, 1]\n"
         ),
     )
@@ -104,12 +114,13 @@ async fn simulated_worker(url: String, spu: u64) {
     }
 }
 
-async fn run_once(spp: u32, spu: u32) -> (u64, f64, u64) {
+async fn run_once(spp: u32, spu: u32, checkpoint: Duration) -> (u64, f64, u64) {
     let dir = tempfile::tempdir().unwrap();
     let config = rackfocus_coordinator::Config {
         output_dir: dir.path().join("frames"),
         tile: 32,
         samples_per_unit: spu,
+        checkpoint_interval: checkpoint,
         ..Default::default()
     };
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -177,6 +188,119 @@ async fn run_once(spp: u32, spu: u32) -> (u64, f64, u64) {
     (job.units, secs, peak)
 }
 
+/// Slowest and 99th-percentile of a set of durations, in ms.
+fn worst(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let p99 = v.get(v.len() * 99 / 100).copied().unwrap_or(0.0);
+    (v.last().copied().unwrap_or(0.0), p99)
+}
+
+/// 1,000 jobs in a row (a 64x32 frame, 2 units each) on 64 simulated workers.
+async fn load(jobs: u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let config = rackfocus_coordinator::Config {
+        output_dir: dir.path().join("frames"),
+        tile: 32,
+        samples_per_unit: 4,
+        ..Default::default()
+    };
+    let keep = config.keep_finished;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
+        let _ = stop_rx.await;
+    }));
+    let mut c = loop {
+        if let Ok(c) = RenderFarmClient::connect(url.clone()).await {
+            break c;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    };
+    let workers: Vec<_> = (0..WORKERS)
+        .map(|_| tokio::spawn(simulated_worker(url.clone(), 4)))
+        .collect();
+    let b = scene_of(dir.path(), 64, 32, 4);
+    let bytes = b.encode();
+    let hash = c
+        .upload_scene(tokio_stream::iter(chunks(&bytes)))
+        .await
+        .unwrap()
+        .into_inner()
+        .scene_hash;
+    // The probe: `status` every 20 ms, timed, its size kept.
+    let probe = {
+        let mut c = c.clone();
+        tokio::spawn(async move {
+            let (mut times, mut largest) = (Vec::new(), 0usize);
+            loop {
+                let t = Instant::now();
+                let Ok(r) = c.status(v1::StatusRequest::default()).await else {
+                    return (times, largest);
+                };
+                times.push(t.elapsed().as_secs_f64() * 1e3);
+                largest = largest.max(prost::Message::encoded_len(r.get_ref()));
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        })
+    };
+    println!("\nload: {jobs} jobs submitted in a row (64x32, 2 units each), {WORKERS} simulated workers, keep-finished {keep}");
+    println!("{:>10} {:>14} {:>16}", "submitted", "RSS MiB", "seconds");
+    let t0 = Instant::now();
+    let mut submits = Vec::new();
+    let mut last = 0;
+    for i in 1..=jobs {
+        let t = Instant::now();
+        let j = c
+            .submit(v1::SubmitRequest {
+                scene_hash: hash.clone(),
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        submits.push(t.elapsed().as_secs_f64() * 1e3);
+        last = j.job_id;
+        if i % 100 == 0 {
+            println!("{i:>10} {:>14.1} {:>16.2}", rss_bytes() as f64 / (1 << 20) as f64, t0.elapsed().as_secs_f64());
+        }
+    }
+    let mut w = c
+        .watch(v1::WatchRequest { job_id: last })
+        .await
+        .unwrap()
+        .into_inner();
+    while let Ok(Some(p)) = w.message().await {
+        if p.state == v1::JobState::Done as i32 {
+            break;
+        }
+    }
+    // Past a checkpoint, old finished jobs are forgotten.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let st = c.status(v1::StatusRequest::default()).await.unwrap().into_inner();
+    println!(
+        "{:>10} {:>14.1} {:>16.2}  (all done; {} jobs kept)",
+        "end",
+        rss_bytes() as f64 / (1 << 20) as f64,
+        t0.elapsed().as_secs_f64(),
+        st.jobs_total
+    );
+    let _ = stop_tx.send(());
+    let _ = server.await;
+    for h in workers {
+        h.abort();
+    }
+    let (times, largest) = probe.await.unwrap();
+    let (status_max, status_p99) = worst(times.clone());
+    let (submit_max, submit_p99) = worst(submits);
+    println!(
+        "status: {} calls, largest answer {:.1} KiB, slowest {status_max:.1} ms (p99 {status_p99:.1} ms); \
+         submit: slowest {submit_max:.1} ms (p99 {submit_p99:.1} ms)",
+        times.len(),
+        largest as f64 / 1024.0
+    );
+}
+
 fn main() {
     // `cargo bench` passes flags such as --bench; nothing to parse.
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -185,13 +309,17 @@ fn main() {
         .unwrap();
     println!("coordinator capacity, {WORKERS} simulated workers, 1024x1024 frame in 32x32 tiles");
     println!(
-        "{:>6} {:>6} {:>8} {:>9} {:>12} {:>16}",
-        "spp", "spu", "units", "seconds", "results/s", "peak RSS MiB"
+        "{:>6} {:>6} {:>8} {:>12} {:>9} {:>12} {:>16}",
+        "spp", "spu", "units", "checkpoints", "seconds", "results/s", "peak RSS MiB"
     );
-    for (spp, spu) in [(256, 4), (4096, 64), (1024, 4)] {
-        let (units, secs, peak) = rt.block_on(run_once(spp, spu));
+    // The first two rows differ only in checkpointing: every 2 s (the default), or never
+    // within the run; side by side, they show what durability costs.
+    let every = |s| Duration::from_secs(s);
+    for (spp, spu, ck) in [(256, 4, 2), (256, 4, 3600), (4096, 64, 2), (1024, 4, 2)] {
+        let (units, secs, peak) = rt.block_on(run_once(spp, spu, every(ck)));
+        let label = if ck == 2 { "every 2 s" } else { "none" };
         println!(
-            "{spp:>6} {spu:>6} {units:>8} {secs:>9.2} {:>12.0} {:>16.1}",
+            "{spp:>6} {spu:>6} {units:>8} {label:>12} {secs:>9.2} {:>12.0} {:>16.1}",
             units as f64 / secs,
             peak as f64 / (1 << 20) as f64
         );
@@ -204,4 +332,5 @@ fn main() {
         std::mem::size_of::<rackfocus_core::PixelSums>(),
         (1024 * 1024 * std::mem::size_of::<rackfocus_core::PixelSums>()) >> 20
     );
+    rt.block_on(load(1000));
 }

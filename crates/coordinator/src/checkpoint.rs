@@ -9,6 +9,7 @@ use crate::store::{FrameRow, JobRow, Snapshot};
 /// jobs beyond the `keep` most recent.
 pub fn take(state: &mut State, keep: usize) -> Snapshot {
     let mut snap = Snapshot::default();
+    state.merged_in_checkpoint += std::mem::take(&mut state.merged_since_checkpoint);
     let finished: Vec<u64> = state
         .jobs
         .values()

@@ -150,6 +150,7 @@ impl Farm {
         let _ = tokio::task::spawn_blocking(move || scenes.expire(&in_use)).await;
         let snap = checkpoint::take(&mut self.state(), self.config.keep_finished);
         if snap.is_empty() {
+            self.state().merged_in_checkpoint = 0;
             return Duration::ZERO;
         }
         let t0 = Instant::now();
@@ -160,9 +161,13 @@ impl Farm {
         })
         .await
         .expect("the checkpoint task does not panic");
-        if let Err(e) = r {
-            tracing::error!("checkpoint failed (retried at the next one): {e}");
-            checkpoint::unwrite(&mut self.state(), &snap);
+        let mut st = self.state();
+        match r {
+            Ok(()) => st.merged_in_checkpoint = 0,
+            Err(e) => {
+                tracing::error!("checkpoint failed (retried at the next one): {e}");
+                checkpoint::unwrite(&mut st, &snap);
+            }
         }
         t0.elapsed()
     }
@@ -1031,6 +1036,7 @@ impl RenderFarm for Farm {
             run_id: st.run_id,
             results_refused: c.refused,
             backup_leases: c.backups,
+            units_not_checkpointed: st.merged_since_checkpoint + st.merged_in_checkpoint,
         }))
     }
 }

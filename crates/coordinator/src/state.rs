@@ -155,6 +155,10 @@ pub struct State {
     pub rules: Rules,
     /// Bytes of the films (and bitsets) of frames being merged.
     pub open_bytes: u64,
+    /// Units merged since the last checkpoint was taken, and those of the checkpoint being
+    /// written: together, what a crash now would have traced again.
+    pub merged_since_checkpoint: u64,
+    pub merged_in_checkpoint: u64,
     next_worker: u64,
     next_stream: u64,
     pub shutting_down: bool,
@@ -664,6 +668,7 @@ impl State {
             }
         } else {
             self.counters.accepted += 1;
+            self.merged_since_checkpoint += 1;
             let ready = merge(job, unit, film, digest, &mut self.open_bytes);
             if ready.is_some() {
                 self.open_bytes = self

@@ -367,12 +367,8 @@ impl Store {
         for f in &snap.frames {
             match (&f.merge, f.written) {
                 (Some((film, bits)), false) => {
-                    let (sums, aovs) = rackfocus_proto::encode_film(film);
-                    tx.execute(
-                        "INSERT OR REPLACE INTO frames (job, idx, written, bits, sums, aovs) \
-                         VALUES (?1, ?2, 0, ?3, ?4, ?5)",
-                        params![f.job as i64, f.idx, bits.to_bytes(), sums, aovs],
-                    )
+                    write_film(&tx, f.job, f.idx, film, bits).map_err(|e| self.write_err(e))?;
+                    Ok(1)
                 }
                 (_, true) => tx.execute(
                     "INSERT OR REPLACE INTO frames (job, idx, written, bits, sums, aovs) \
@@ -504,6 +500,46 @@ impl Store {
         }
         Ok(out)
     }
+}
+
+/// Pixels encoded at a time into a frame's blob: the film is never encoded whole.
+const PIXELS_PER_WRITE: usize = 4096;
+
+/// A frame's partial sums, streamed into zero-filled blobs a slice at a time (incremental
+/// blob I/O): a checkpoint of a large frame holds the film's copy and a small buffer, not
+/// two more copies of it.
+fn write_film(
+    tx: &rusqlite::Transaction<'_>,
+    job: u64,
+    idx: u32,
+    film: &Film,
+    bits: &Bits,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use std::io::Write;
+    let sums_len = film.pixels.len() * rackfocus_proto::PIXEL_BYTES;
+    let aovs_len = film.aov_sums.len() * rackfocus_proto::AOV_BYTES;
+    tx.execute(
+        "INSERT OR REPLACE INTO frames (job, idx, written, bits, sums, aovs) \
+         VALUES (?1, ?2, 0, ?3, zeroblob(?4), zeroblob(?5))",
+        params![job as i64, idx, bits.to_bytes(), sums_len as i64, aovs_len as i64],
+    )?;
+    let row = tx.last_insert_rowid();
+    let main = rusqlite::MAIN_DB;
+    let mut buf = Vec::with_capacity(PIXELS_PER_WRITE * rackfocus_proto::PIXEL_BYTES);
+    let mut blob = tx.blob_open(main, "frames", "sums", row, false)?;
+    for chunk in film.pixels.chunks(PIXELS_PER_WRITE) {
+        buf.clear();
+        rackfocus_proto::encode_pixels(chunk, &mut buf);
+        blob.write_all(&buf)?;
+    }
+    drop(blob);
+    let mut blob = tx.blob_open(main, "frames", "aovs", row, false)?;
+    for chunk in film.aov_sums.chunks(PIXELS_PER_WRITE) {
+        buf.clear();
+        rackfocus_proto::encode_aovs(chunk, &mut buf);
+        blob.write_all(&buf)?;
+    }
+    Ok(())
 }
 
 /// Rebuilds a job from its stored rows. Frames whose EXR exists (`on_disk`) are written:

@@ -21,7 +21,10 @@ mod bundle;
 mod sums;
 
 pub use bundle::{chunks, hash_hex, Assembler, BundleError, SceneBundleExt, CHUNK_BYTES};
-pub use sums::{decode_film, encode_film, unit_digest, SumsError, AOV_BYTES, PIXEL_BYTES};
+pub use sums::{
+    decode_film, encode_aovs, encode_film, encode_pixels, unit_digest, SumsError, AOV_BYTES,
+    PIXEL_BYTES,
+};
 
 /// The generated protocol, package `rackfocus.v1`.
 pub mod v1 {

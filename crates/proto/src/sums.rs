@@ -34,7 +34,16 @@ pub enum SumsError {
 /// The byte fields of a `UnitResult` for `film`.
 pub fn encode_film(film: &Film) -> (Vec<u8>, Vec<u8>) {
     let mut px = Vec::with_capacity(film.pixels.len() * PIXEL_BYTES);
-    for p in &film.pixels {
+    encode_pixels(&film.pixels, &mut px);
+    let mut aov = Vec::with_capacity(film.aov_sums.len() * AOV_BYTES);
+    encode_aovs(&film.aov_sums, &mut aov);
+    (px, aov)
+}
+
+/// Appends pixels' sums in the `pixel_sums` encoding (a large film can be encoded a slice
+/// at a time, as the coordinator's checkpoints do).
+pub fn encode_pixels(pixels: &[PixelSums], px: &mut Vec<u8>) {
+    for p in pixels {
         for s in p.sum {
             px.extend_from_slice(&s.to_le_bytes());
         }
@@ -45,11 +54,13 @@ pub fn encode_film(film: &Film) -> (Vec<u8>, Vec<u8>) {
         px.extend_from_slice(&p.invalid.to_le_bytes());
         px.extend_from_slice(&p.saturated.to_le_bytes());
     }
-    let mut aov = Vec::with_capacity(film.aov_sums.len() * AOV_BYTES);
-    for a in &film.aov_sums {
+}
+
+/// Appends auxiliary sums in the `aov_sums` encoding.
+pub fn encode_aovs(sums: &[i128], aov: &mut Vec<u8>) {
+    for a in sums {
         aov.extend_from_slice(&a.to_le_bytes());
     }
-    (px, aov)
 }
 
 fn u64_at(b: &[u8], o: usize) -> u64 {
