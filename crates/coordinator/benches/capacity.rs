@@ -188,6 +188,19 @@ async fn run_once(spp: u32, spu: u32, checkpoint: Duration) -> (u64, f64, u64) {
     (job.units, secs, peak)
 }
 
+/// A client with Nagle's algorithm off, as the CLI's are.
+async fn client(url: &str) -> RenderFarmClient<tonic::transport::Channel> {
+    loop {
+        let ep = tonic::transport::Endpoint::from_shared(url.to_string())
+            .unwrap()
+            .tcp_nodelay(true);
+        if let Ok(ch) = ep.connect().await {
+            return RenderFarmClient::new(ch);
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
 /// Slowest and 99th-percentile of a set of durations, in ms.
 fn worst(mut v: Vec<f64>) -> (f64, f64) {
     v.sort_by(f64::total_cmp);
@@ -211,12 +224,7 @@ async fn load(jobs: u64) {
     let server = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
         let _ = stop_rx.await;
     }));
-    let mut c = loop {
-        if let Ok(c) = RenderFarmClient::connect(url.clone()).await {
-            break c;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    };
+    let mut c = client(&url).await;
     let workers: Vec<_> = (0..WORKERS)
         .map(|_| tokio::spawn(simulated_worker(url.clone(), 4)))
         .collect();
