@@ -7,6 +7,7 @@ mod cluster;
 mod dof;
 mod farm;
 mod farm_restart;
+mod netfault;
 mod pbrt;
 mod render;
 mod util;

@@ -270,7 +270,11 @@ async fn load(jobs: u64) {
         submits.push(t.elapsed().as_secs_f64() * 1e3);
         last = j.job_id;
         if i % 100 == 0 {
-            println!("{i:>10} {:>14.1} {:>16.2}", rss_bytes() as f64 / (1 << 20) as f64, t0.elapsed().as_secs_f64());
+            println!(
+                "{i:>10} {:>14.1} {:>16.2}",
+                rss_bytes() as f64 / (1 << 20) as f64,
+                t0.elapsed().as_secs_f64()
+            );
         }
     }
     let mut w = c
@@ -285,7 +289,11 @@ async fn load(jobs: u64) {
     }
     // Past a checkpoint, old finished jobs are forgotten.
     tokio::time::sleep(Duration::from_secs(3)).await;
-    let st = c.status(v1::StatusRequest::default()).await.unwrap().into_inner();
+    let st = c
+        .status(v1::StatusRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
     println!(
         "{:>10} {:>14.1} {:>16.2}  (all done; {} jobs kept)",
         "end",

@@ -521,7 +521,13 @@ fn write_film(
     tx.execute(
         "INSERT OR REPLACE INTO frames (job, idx, written, bits, sums, aovs) \
          VALUES (?1, ?2, 0, ?3, zeroblob(?4), zeroblob(?5))",
-        params![job as i64, idx, bits.to_bytes(), sums_len as i64, aovs_len as i64],
+        params![
+            job as i64,
+            idx,
+            bits.to_bytes(),
+            sums_len as i64,
+            aovs_len as i64
+        ],
     )?;
     let row = tx.last_insert_rowid();
     let main = rusqlite::MAIN_DB;
