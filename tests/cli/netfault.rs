@@ -79,7 +79,7 @@ impl Jitter {
     fn hold(&mut self) -> Duration {
         let r = self.next();
         let mut ms = 10 + r % 21;
-        if (r >> 32) % 100 == 0 {
+        if (r >> 32).is_multiple_of(100) {
             ms += 200;
         }
         Duration::from_millis(ms)

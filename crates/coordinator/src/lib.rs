@@ -21,12 +21,14 @@
 //! # Layout
 //! - `job`: a job's frames and how they split into units (arithmetic, never a list), its
 //!   merge progress (plain data).
-//! - `state`: the state machine: sessions, leases, dispatch, backups, merging, failures.
+//! - `state`: the state machine: dispatch, merging, failures; `state::sessions`: worker
+//!   sessions, their leases, lapses and backups.
 //! - `store`: the durable state (SQLite): job ids, jobs, finished frames, checkpoints.
 //! - `scenes`: scene bundles on disk by content hash, and their expiry.
 //! - `checkpoint`: the periodic snapshot of the state into the store, and eviction of
 //!   old finished jobs.
-//! - `service`: the tonic service, where errors become `tonic::Status`.
+//! - `service`: the tonic service, where errors become `tonic::Status` (`rpc` the handlers,
+//!   `checks` what results and submits must satisfy, `files` frame files and chunked reads).
 
 mod checkpoint;
 mod job;

@@ -56,25 +56,9 @@ async fn mixed_builds_are_admitted_only_when_allowed_and_mark_the_job() {
     farm.stop().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn out_of_order_duplicate_and_bad_results_leave_the_image_exact() {
-    let farm = Farm::start(|_| {}).await;
-    let mut c = farm.client().await;
-    let b = bundle(farm.dir.path(), SCENE);
-    let (scene, _) = b.load(&Default::default()).unwrap();
-    let hash = upload(&mut c, &b).await;
-    let a = register(&mut c).await;
-    let mut wa = work(&mut c, &a).await;
-    let job = submit(&mut c, &hash).await;
-    // 40x24 in 16-pixel tiles = 6 tiles, 8 spp in 4-sample units = 2 ranges.
-    assert_eq!(job.units, 12);
-    // Two threads: four units at once.
-    let mut held = Vec::new();
-    for _ in 0..4 {
-        held.push(trace(&scene, &a, &next_unit(&mut wa).await));
-    }
-    let first = held[0].clone();
-
+/// Sends forms of `first` that must not be merged: six malformed (rejected), five that fit
+/// no lease of the session (refused). Each leaves the lease in place.
+async fn rejected_and_refused_leave_the_lease(c: &mut Client, first: &v1::UnitResult, worker: u64) {
     // Malformed results are rejected and leave the lease in place.
     let mut unknown = first.clone();
     unknown.unit_id = 999;
@@ -115,7 +99,7 @@ async fn out_of_order_duplicate_and_bad_results_leave_the_image_exact() {
         Code::PermissionDenied
     );
     let mut bad = first.clone();
-    bad.worker_id = a.id + 1;
+    bad.worker_id = worker + 1;
     assert_eq!(
         c.report(bad).await.unwrap_err().code(),
         Code::PermissionDenied
@@ -138,6 +122,28 @@ async fn out_of_order_duplicate_and_bad_results_leave_the_image_exact() {
         c.report(bad).await.unwrap_err().code(),
         Code::PermissionDenied
     );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn out_of_order_duplicate_and_bad_results_leave_the_image_exact() {
+    let farm = Farm::start(|_| {}).await;
+    let mut c = farm.client().await;
+    let b = bundle(farm.dir.path(), SCENE);
+    let (scene, _) = b.load(&Default::default()).unwrap();
+    let hash = upload(&mut c, &b).await;
+    let a = register(&mut c).await;
+    let mut wa = work(&mut c, &a).await;
+    let job = submit(&mut c, &hash).await;
+    // 40x24 in 16-pixel tiles = 6 tiles, 8 spp in 4-sample units = 2 ranges.
+    assert_eq!(job.units, 12);
+    // Two threads: four units at once.
+    let mut held = Vec::new();
+    for _ in 0..4 {
+        held.push(trace(&scene, &a, &next_unit(&mut wa).await));
+    }
+    let first = held[0].clone();
+
+    rejected_and_refused_leave_the_lease(&mut c, &first, a.id).await;
 
     // Released in reverse order: merged whatever the order.
     for r in held[2..].iter().rev() {

@@ -20,6 +20,10 @@ use rackfocus_proto::v1;
 use std::collections::{BTreeMap, BTreeSet};
 use tokio::sync::mpsc;
 
+mod sessions;
+
+pub use sessions::{Lease, Worker};
+
 /// The sending half of a worker's `Work` stream.
 pub type UnitSender = mpsc::Sender<Result<v1::WorkUnit, tonic::Status>>;
 
@@ -32,42 +36,6 @@ pub const MAX_MESSAGE_BYTES: usize = 2048;
 pub const MAX_SESSIONS: usize = 4096;
 /// Backup leases a unit may get.
 const MAX_BACKUPS: u32 = 2;
-
-/// One unit given to one session.
-#[derive(Clone, Copy, Debug)]
-pub struct Lease {
-    pub attempt: u32,
-    pub granted_ms: u64,
-    /// False once the session lapsed or the unit was given back: the unit no longer counts
-    /// this session among its holders, but the session's result is still recognised.
-    pub live: bool,
-    /// This lease passed its deadline and asked for a backup (once).
-    pub backed_up: bool,
-}
-
-#[derive(Debug)]
-pub struct Worker {
-    pub name: String,
-    pub threads: u32,
-    pub build_id: String,
-    /// False for a worker of another build admitted under `allow_mixed_builds`.
-    pub reproducible: bool,
-    /// Units this session may hold at once: from its threads, whatever it asked for.
-    pub cap: u32,
-    pub last_heartbeat_ms: u64,
-    /// The session's secret; the token is `run.worker.secret`.
-    pub secret: [u8; 32],
-    /// Leases given to this session and not yet answered, by (job, unit). Live ones are the
-    /// session's share of `Open::holders`; all of them count against `cap`, so a worker
-    /// that never reports stops getting units.
-    pub leases: BTreeMap<(u64, u64), Lease>,
-    /// The open `Work` stream, with a stream number: a stream that closes after a newer
-    /// one opened must not take the newer one's leases with it.
-    pub stream: Option<(u64, UnitSender)>,
-    pub stats: v1::WorkerStats,
-    /// When the session lapsed (heartbeats stopped or its stream closed).
-    pub lapsed_ms: Option<u64>,
-}
 
 /// Counters shown by `status`.
 #[derive(Clone, Copy, Debug, Default)]
@@ -164,30 +132,6 @@ pub struct State {
     pub shutting_down: bool,
 }
 
-/// Compares two secrets in time that does not depend on where they differ.
-fn same_secret(a: &[u8; 32], b: &[u8; 32]) -> bool {
-    let mut d = 0u8;
-    for (x, y) in a.iter().zip(b) {
-        d |= x ^ y;
-    }
-    std::hint::black_box(d) == 0
-}
-
-fn hex(b: &[u8]) -> String {
-    b.iter().map(|x| format!("{x:02x}")).collect()
-}
-
-fn unhex32(s: &str) -> Option<[u8; 32]> {
-    if s.len() != 64 {
-        return None;
-    }
-    let mut out = [0u8; 32];
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = u8::from_str_radix(s.get(2 * i..2 * i + 2)?, 16).ok()?;
-    }
-    Some(out)
-}
-
 /// Cuts a client's string to `max` bytes on a character boundary.
 pub fn bounded(s: &str, max: usize) -> String {
     if s.len() <= max {
@@ -206,257 +150,6 @@ impl State {
             rules,
             run_id,
             ..State::default()
-        }
-    }
-
-    /// Adds a session; returns its worker id and token. `secret` comes from the system's
-    /// random source (the service draws it).
-    pub fn register(
-        &mut self,
-        req: &v1::RegisterRequest,
-        reproducible: bool,
-        secret: [u8; 32],
-        now: u64,
-    ) -> (u64, String, u32) {
-        self.next_worker += 1;
-        let id = self.next_worker;
-        let threads = req.threads.clamp(1, 1024);
-        let cap = req.capacity.clamp(1, 2 * threads);
-        self.workers.insert(
-            id,
-            Worker {
-                name: req.name.clone(),
-                threads,
-                build_id: req.build_id.clone(),
-                reproducible,
-                cap,
-                last_heartbeat_ms: now,
-                secret,
-                leases: BTreeMap::new(),
-                stream: None,
-                stats: v1::WorkerStats::default(),
-                lapsed_ms: None,
-            },
-        );
-        (id, format!("{}.{id}.{}", self.run_id, hex(&secret)), cap)
-    }
-
-    /// The worker whose session `token` names. A lapsed session still authenticates (its
-    /// results count) unless `live` is asked for.
-    pub fn session(&self, token: &str, live: bool) -> Result<u64, ReportError> {
-        let no = |m: &str| Err(ReportError::NoSession(m.to_string()));
-        if token.is_empty() {
-            return no("no session token: register first");
-        }
-        let mut parts = token.splitn(3, '.');
-        let (Some(run), Some(id), Some(secret)) = (parts.next(), parts.next(), parts.next()) else {
-            return no("malformed session token");
-        };
-        if run.parse::<u64>().ok() != Some(self.run_id) {
-            return no("the session belongs to an earlier coordinator run; register again");
-        }
-        let (Some(id), Some(secret)) = (id.parse::<u64>().ok(), unhex32(secret)) else {
-            return no("malformed session token");
-        };
-        match self.workers.get(&id) {
-            Some(w) if same_secret(&w.secret, &secret) => {
-                if live && w.lapsed_ms.is_some() {
-                    no("the session lapsed (missed heartbeats or a closed work stream); register again")
-                } else {
-                    Ok(id)
-                }
-            }
-            _ => no("unknown session (forgotten, or never registered); register again"),
-        }
-    }
-
-    pub fn live_sessions(&self) -> usize {
-        self.workers
-            .values()
-            .filter(|w| w.lapsed_ms.is_none())
-            .count()
-    }
-
-    /// Attaches a worker's `Work` stream; returns its stream number.
-    pub fn attach(&mut self, worker: u64, tx: UnitSender, now: u64) -> Option<u64> {
-        self.next_stream += 1;
-        let n = self.next_stream;
-        let w = self.workers.get_mut(&worker)?;
-        w.stream = Some((n, tx));
-        w.last_heartbeat_ms = now;
-        self.dispatch(now);
-        Some(n)
-    }
-
-    /// The worker's stream `n` closed: its session lapses and its leases go back at once.
-    pub fn detach(&mut self, worker: u64, n: u64, now: u64) {
-        let current = self
-            .workers
-            .get(&worker)
-            .and_then(|w| w.stream.as_ref())
-            .is_some_and(|(s, _)| *s == n);
-        if current {
-            tracing::info!(
-                worker,
-                "worker's connection closed; its leases return to the queue"
-            );
-            self.lapse(worker, now);
-            self.dispatch(now);
-        }
-    }
-
-    pub fn heartbeat(&mut self, worker: u64, stats: Option<v1::WorkerStats>, now: u64) {
-        if let Some(w) = self.workers.get_mut(&worker) {
-            w.last_heartbeat_ms = now;
-            if let Some(s) = stats {
-                w.stats = s;
-            }
-        }
-    }
-
-    /// The session stops getting units; the units only it held are queued again.
-    fn lapse(&mut self, worker: u64, now: u64) {
-        let Some(w) = self.workers.get_mut(&worker) else {
-            return;
-        };
-        w.stream = None;
-        w.lapsed_ms.get_or_insert(now);
-        let live: Vec<(u64, u64)> = w
-            .leases
-            .iter_mut()
-            .filter(|(_, l)| l.live)
-            .map(|(k, l)| {
-                l.live = false;
-                *k
-            })
-            .collect();
-        for (job, unit) in live {
-            self.release(job, unit, now);
-        }
-    }
-
-    /// A worker leaves cleanly: it is forgotten and its remaining units are queued again.
-    pub fn remove_worker(&mut self, worker: u64, now: u64) {
-        self.lapse(worker, now);
-        if let Some(w) = self.workers.remove(&worker) {
-            self.forget_leases(w.leases.keys());
-        }
-        self.dispatch(now);
-    }
-
-    /// Lease entries that will never be answered (their session is gone).
-    fn forget_leases<'a>(&mut self, leases: impl Iterator<Item = &'a (u64, u64)>) {
-        for (job_id, unit) in leases {
-            if let Some(job) = self.jobs.get_mut(job_id) {
-                settle(job, *unit);
-            }
-        }
-    }
-
-    /// A live lease of the unit ended without a result.
-    fn release(&mut self, job_id: u64, unit: u64, now: u64) {
-        let Some(job) = self.jobs.get_mut(&job_id) else {
-            return;
-        };
-        let merged = job.state.is_terminal() || job.is_merged(unit);
-        let Some(o) = job.open.get_mut(&unit) else {
-            return;
-        };
-        o.holders = o.holders.saturating_sub(1);
-        if o.holders > 0 || merged || o.done.is_some() {
-            return;
-        }
-        o.losses += 1;
-        let losses = o.losses;
-        if !o.queued {
-            o.queued = true;
-            job.retry.push_front(unit);
-        }
-        if losses > self.rules.max_lease_losses {
-            let msg = unit_message(job, unit, &format!("lost its worker {losses} times"));
-            self.open_bytes -= job.finish(JobState::Failed, Some(msg), now);
-        }
-    }
-
-    /// Sessions whose last heartbeat is older than the lease timeout lapse; lapsed ones
-    /// are forgotten after a while; leases past their deadline get a backup.
-    pub fn expire(&mut self, now: u64) {
-        let timeout = self.rules.lease_timeout_ms;
-        let dead: Vec<u64> = self
-            .workers
-            .iter()
-            .filter(|(_, w)| {
-                w.lapsed_ms.is_none() && now.saturating_sub(w.last_heartbeat_ms) > timeout
-            })
-            .map(|(&id, _)| id)
-            .collect();
-        for &id in &dead {
-            let n = self.workers[&id].leases.values().filter(|l| l.live).count() as u64;
-            tracing::warn!(
-                worker = id,
-                leases = n,
-                "worker missed its heartbeats; leases expired"
-            );
-            self.counters.leases_expired += n;
-            self.lapse(id, now);
-        }
-        let forget = timeout.saturating_mul(LAPSED_SESSION_LEASES);
-        let gone: Vec<u64> = self
-            .workers
-            .iter()
-            .filter(|(_, w)| w.lapsed_ms.is_some_and(|t| now.saturating_sub(t) > forget))
-            .map(|(&id, _)| id)
-            .collect();
-        for id in gone {
-            if let Some(w) = self.workers.remove(&id) {
-                self.forget_leases(w.leases.keys());
-            }
-        }
-        self.backups(now);
-        self.dispatch(now);
-    }
-
-    /// Queues a backup of every unit whose live leases all passed their deadline.
-    fn backups(&mut self, now: u64) {
-        let mut overdue = Vec::new();
-        for w in self.workers.values_mut() {
-            for (&(job_id, unit), l) in w.leases.iter_mut() {
-                if !l.live || l.backed_up {
-                    continue;
-                }
-                let Some(job) = self.jobs.get(&job_id) else {
-                    continue;
-                };
-                let Some(median) = job.median_latency() else {
-                    continue;
-                };
-                let deadline = (median as f64 * self.rules.backup_factor) as u64;
-                if now.saturating_sub(l.granted_ms) > deadline.max(self.rules.lease_timeout_ms) {
-                    l.backed_up = true;
-                    overdue.push((job_id, unit));
-                }
-            }
-        }
-        for (job_id, unit) in overdue {
-            let job = self.jobs.get_mut(&job_id).expect("looked up above");
-            if job.state.is_terminal() || job.is_merged(unit) {
-                continue;
-            }
-            let Some(o) = job.open.get_mut(&unit) else {
-                continue;
-            };
-            if o.queued || o.backups >= MAX_BACKUPS {
-                continue;
-            }
-            o.backups += 1;
-            o.queued = true;
-            job.retry.push_front(unit);
-            self.counters.backups += 1;
-            tracing::info!(
-                job = job_id,
-                unit,
-                "lease past its deadline: a backup is queued"
-            );
         }
     }
 
@@ -584,30 +277,6 @@ impl State {
             aovs: j.spec.aovs,
             scene_hash: j.spec.scene_hash.clone(),
         })
-    }
-
-    /// Takes the session's lease that a result or failure answers.
-    fn take_lease(
-        &mut self,
-        worker: u64,
-        job_id: u64,
-        unit: u64,
-        attempt: u32,
-    ) -> Result<Lease, ReportError> {
-        let w = self
-            .workers
-            .get_mut(&worker)
-            .ok_or_else(|| ReportError::NoSession("unknown session".into()))?;
-        match w.leases.get(&(job_id, unit)) {
-            Some(l) if l.attempt == attempt => Ok(w.leases.remove(&(job_id, unit)).expect("found")),
-            Some(l) => Err(ReportError::NoLease(format!(
-                "this session holds attempt {} of unit {unit} of job {job_id}, not attempt {attempt}",
-                l.attempt
-            ))),
-            None => Err(ReportError::NoLease(format!(
-                "this session holds no lease on unit {unit} of job {job_id}"
-            ))),
-        }
     }
 
     /// Merges a checked result from the session of `worker`. Returns the outcome and, when
@@ -846,7 +515,7 @@ fn next_from_cursor(job: &mut Job, open_bytes: &mut u64, budget: u64) -> Option<
         if let Some((_, bits)) = &f.merge {
             let i = job.cursor % upf;
             // Whole words of merged units are skipped at once.
-            if i % 64 == 0 && bits.0[(i / 64) as usize] == u64::MAX {
+            if i.is_multiple_of(64) && bits.0[(i / 64) as usize] == u64::MAX {
                 job.cursor += 64;
                 continue;
             }

@@ -1,0 +1,346 @@
+//! The gRPC service. Handlers check what arrives, take the state's lock for a short
+//! bookkeeping step, and turn every error into a `tonic::Status` here, at the edge.
+//!
+//! - `mod.rs`: the `Farm` (opening the state, serving, the reaper and checkpoint tasks).
+//! - `rpc`: the `RenderFarm` handlers.
+//! - `checks`: what a result or a submit must satisfy before the state sees it.
+//! - `files`: frame files, job folders, files streamed in chunks.
+
+mod checks;
+mod files;
+mod rpc;
+
+use checks::report_status;
+use files::{frame_path, highest_job_dir, write_frame_files};
+
+use crate::job::frame_bytes;
+use crate::scenes::Scenes;
+use crate::state::{FrameReady, ReportError, Rules, State};
+use crate::store::Store;
+use crate::{checkpoint, Config, CoordinatorError};
+use rackfocus_proto::v1;
+use rackfocus_proto::v1::render_farm_server::RenderFarmServer;
+use rackfocus_proto::MAX_MESSAGE_BYTES;
+use std::future::Future;
+use std::path::PathBuf;
+use std::pin::Pin;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::task::{Context, Poll};
+use std::time::{Duration, Instant};
+use tokio::sync::{watch, Semaphore};
+use tokio_stream::wrappers::ReceiverStream;
+use tokio_stream::Stream;
+use tonic::Status;
+
+type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
+
+/// Jobs a `Status` answer lists unless asked for fewer, and at most.
+const STATUS_JOBS: usize = 100;
+const STATUS_JOBS_MAX: usize = 1000;
+
+/// The coordinator service. Cheap to clone: everything is shared.
+#[derive(Clone)]
+pub struct Farm {
+    state: Arc<Mutex<State>>,
+    store: Arc<Store>,
+    scenes: Arc<Scenes>,
+    config: Arc<Config>,
+    clock: Instant,
+    /// Lowest job id the output folder allows (above every `job-N` folder found there).
+    id_floor: Arc<Mutex<u64>>,
+    /// Uploads and scene checks held in memory at once.
+    loads: Arc<Semaphore>,
+    /// Turns true when the coordinator stops; long-lived streams watch it.
+    stopping: watch::Receiver<bool>,
+    stop: Arc<watch::Sender<bool>>,
+}
+
+fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Farm {
+    /// Opens the state folder and the output folder, and restores every kept job.
+    pub fn open(config: Config) -> Result<Farm, CoordinatorError> {
+        let out = &config.output_dir;
+        let out_err = |source| CoordinatorError::OutputDir {
+            path: out.clone(),
+            source,
+        };
+        std::fs::create_dir_all(out).map_err(out_err)?;
+        let floor = highest_job_dir(out).map_err(out_err)? + 1;
+        let state_dir = config.state_dir();
+        let (store, run_id) = Store::open(&state_dir, &config.build_id)?;
+        let scenes = Scenes::open(state_dir.join("scenes"), config.upload_ttl).map_err(|e| {
+            crate::StoreError::Dir {
+                path: state_dir.clone(),
+                message: format!("scenes folder: {e}"),
+            }
+        })?;
+        let rules = Rules {
+            max_lease_losses: config.max_lease_losses,
+            lease_timeout_ms: config.lease_timeout.as_millis() as u64,
+            backup_factor: config.backup_factor,
+            frame_budget: config.frame_budget(),
+        };
+        let mut state = State::new(rules, run_id);
+        for stored in store.load()? {
+            let id = stored.spec.id;
+            let job =
+                crate::store::restore_job(stored, |n| frame_path(out, id, n, "exr").is_file());
+            for f in &job.frames {
+                if f.merge.is_some() {
+                    state.open_bytes += frame_bytes(&job.spec.layout, job.spec.aovs);
+                }
+            }
+            if !job.state.is_terminal() {
+                tracing::info!(
+                    job = id,
+                    units_done = job.units_done,
+                    units_total = job.spec.units_total(),
+                    "resuming job"
+                );
+            }
+            state.add_job(job);
+        }
+        let (stop, stopping) = watch::channel(false);
+        Ok(Farm {
+            state: Arc::new(Mutex::new(state)),
+            store: Arc::new(store),
+            scenes: Arc::new(scenes),
+            config: Arc::new(config),
+            clock: Instant::now(),
+            id_floor: Arc::new(Mutex::new(floor)),
+            loads: Arc::new(Semaphore::new(2)),
+            stopping,
+            stop: Arc::new(stop),
+        })
+    }
+
+    fn now(&self) -> u64 {
+        self.clock.elapsed().as_millis() as u64
+    }
+
+    fn state(&self) -> MutexGuard<'_, State> {
+        lock(&self.state)
+    }
+
+    /// A snapshot of the state, for tests and tools that run the farm in-process.
+    pub fn with_state<R>(&self, f: impl FnOnce(&State) -> R) -> R {
+        f(&self.state())
+    }
+
+    /// Writes what changed since the last checkpoint; returns how long the write took.
+    async fn checkpoint(&self) -> Duration {
+        let in_use = self.state().scenes_in_use();
+        let scenes = self.scenes.clone();
+        let _ = tokio::task::spawn_blocking(move || scenes.expire(&in_use)).await;
+        let snap = checkpoint::take(&mut self.state(), self.config.keep_finished);
+        if snap.is_empty() {
+            self.state().merged_in_checkpoint = 0;
+            return Duration::ZERO;
+        }
+        let t0 = Instant::now();
+        let store = self.store.clone();
+        let (snap, r) = tokio::task::spawn_blocking(move || {
+            let r = store.write(&snap);
+            (snap, r)
+        })
+        .await
+        .expect("the checkpoint task does not panic");
+        let mut st = self.state();
+        match r {
+            Ok(()) => st.merged_in_checkpoint = 0,
+            Err(e) => {
+                tracing::error!("checkpoint failed (retried at the next one): {e}");
+                checkpoint::unwrite(&mut st, &snap);
+            }
+        }
+        t0.elapsed()
+    }
+
+    /// Serves on `listener` until `shutdown`, with gRPC health checking.
+    pub async fn serve(
+        self,
+        listener: tokio::net::TcpListener,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> Result<(), CoordinatorError> {
+        let (reporter, health) = tonic_health::server::health_reporter();
+        reporter.set_serving::<RenderFarmServer<Farm>>().await;
+        let reaper = self.spawn_reaper();
+        let checkpointer = self.spawn_checkpointer();
+        let svc = RenderFarmServer::new(self.clone())
+            .max_decoding_message_size(MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        // Small answers go out at once: with Nagle's algorithm an answer can wait ~40 ms
+        // for the client's delayed acknowledgement of the previous one.
+        let incoming = tokio_stream::StreamExt::map(
+            tokio_stream::wrappers::TcpListenerStream::new(listener),
+            |s| {
+                s.inspect(|s| {
+                    let _ = s.set_nodelay(true);
+                })
+            },
+        );
+        let (graceful_tx, graceful_rx) = tokio::sync::oneshot::channel::<()>();
+        let server = tonic::transport::Server::builder()
+            .http2_keepalive_interval(Some(Duration::from_secs(5)))
+            .http2_keepalive_timeout(Some(Duration::from_secs(10)))
+            .add_service(health)
+            .add_service(svc)
+            .serve_with_incoming_shutdown(incoming, async {
+                let _ = graceful_rx.await;
+            });
+        tokio::pin!(server);
+        let served = tokio::select! {
+            r = &mut server => r,
+            _ = shutdown => {
+                tracing::info!("shutting down: closing the work streams");
+                reporter.set_not_serving::<RenderFarmServer<Farm>>().await;
+                self.state().shut_down();
+                let _ = self.stop.send(true);
+                let _ = graceful_tx.send(());
+                if tokio::time::timeout(Duration::from_secs(3), &mut server).await.is_err() {
+                    tracing::warn!("connections still open after 3 s; stopping anyway");
+                }
+                Ok(())
+            }
+        };
+        reaper.abort();
+        checkpointer.abort();
+        // The last checkpoint: a restart resumes from exactly here.
+        self.checkpoint().await;
+        self.store.close();
+        served?;
+        Ok(())
+    }
+
+    fn spawn_reaper(&self) -> tokio::task::JoinHandle<()> {
+        let farm = self.clone();
+        let mut stopping = self.stopping.clone();
+        tokio::spawn(async move {
+            let tick = (farm.config.lease_timeout / 8)
+                .clamp(Duration::from_millis(20), Duration::from_millis(250));
+            let mut iv = tokio::time::interval(tick);
+            loop {
+                tokio::select! {
+                    _ = iv.tick() => {}
+                    _ = stopping.changed() => break,
+                }
+                let now = farm.now();
+                farm.state().expire(now);
+            }
+        })
+    }
+
+    /// Checkpoints every interval, or ten times the last write's duration if longer (so
+    /// writing never takes more than a tenth of the time).
+    fn spawn_checkpointer(&self) -> tokio::task::JoinHandle<()> {
+        let farm = self.clone();
+        tokio::spawn(async move {
+            let mut wait = farm.config.checkpoint_interval;
+            loop {
+                tokio::time::sleep(wait).await;
+                let took = farm.checkpoint().await;
+                wait = farm.config.checkpoint_interval.max(took * 10);
+            }
+        })
+    }
+
+    fn write_frame(&self, ready: FrameReady) {
+        let farm = self.clone();
+        tokio::task::spawn_blocking(move || {
+            let result = write_frame_files(&farm.config.output_dir, &ready);
+            match &result {
+                Ok(p) => tracing::info!(
+                    job = ready.job,
+                    frame = ready.number,
+                    "wrote {}",
+                    p.display()
+                ),
+                Err(e) => tracing::error!(job = ready.job, frame = ready.number, "{e}"),
+            }
+            let now = farm.now();
+            farm.state()
+                .frame_written(ready.job, ready.frame_index, result.map(|_| ()), now);
+        });
+    }
+
+    fn frame_path(&self, job: u64, frame: u32, ext: &str) -> PathBuf {
+        frame_path(&self.config.output_dir, job, frame, ext)
+    }
+
+    /// A job id no one has used: durable in the store, and its `job-N` folder created here
+    /// (exclusively, so no other coordinator's frames are ever overwritten).
+    fn new_job_id(&self) -> Result<u64, Status> {
+        let mut floor = self.id_floor.lock().unwrap_or_else(|e| e.into_inner());
+        for _ in 0..1000 {
+            let id = self
+                .store
+                .next_job_id(*floor)
+                .map_err(|e| Status::internal(e.to_string()))?;
+            *floor = id + 1;
+            let dir = self.config.output_dir.join(format!("job-{id}"));
+            match std::fs::create_dir(&dir) {
+                Ok(()) => return Ok(id),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+                Err(e) => {
+                    return Err(Status::internal(format!("{}: {e}", dir.display())));
+                }
+            }
+        }
+        Err(Status::internal(
+            "no free job folder in the output folder after 1000 tries",
+        ))
+    }
+
+    /// The session a worker RPC names, checked against its `worker_id` field.
+    fn session(&self, token: &str, worker_id: u64, live: bool) -> Result<u64, Status> {
+        let id = self.state().session(token, live).map_err(report_status)?;
+        if worker_id != 0 && worker_id != id {
+            return Err(Status::permission_denied(format!(
+                "worker_id {worker_id} is not the session's worker {id}"
+            )));
+        }
+        Ok(id)
+    }
+
+    fn refuse(&self, e: ReportError, r: &v1::UnitResult) -> Status {
+        let mut st = self.state();
+        match e {
+            ReportError::NoSession(_) | ReportError::NoLease(_) => st.counters.refused += 1,
+            _ => st.counters.rejected += 1,
+        }
+        drop(st);
+        tracing::warn!(
+            worker = r.worker_id,
+            job = r.job_id,
+            unit = r.unit_id,
+            "result refused: {e}"
+        );
+        report_status(e)
+    }
+}
+
+/// A worker's `Work` stream. Dropping it (the worker's connection closed, or the worker was
+/// forgotten and its sender dropped) takes the worker's leases back at once.
+struct WorkStream {
+    rx: ReceiverStream<Result<v1::WorkUnit, Status>>,
+    farm: Farm,
+    worker: u64,
+    stream: u64,
+}
+
+impl Stream for WorkStream {
+    type Item = Result<v1::WorkUnit, Status>;
+    fn poll_next(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Option<Self::Item>> {
+        Pin::new(&mut self.rx).poll_next(cx)
+    }
+}
+
+impl Drop for WorkStream {
+    fn drop(&mut self) {
+        let now = self.farm.now();
+        self.farm.state().detach(self.worker, self.stream, now);
+    }
+}
