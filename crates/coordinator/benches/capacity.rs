@@ -318,7 +318,12 @@ async fn load(jobs: u64) {
 }
 
 fn main() {
-    // `cargo bench` passes flags such as --bench; nothing to parse.
+    // `cargo bench` passes --bench; `cargo test --all-targets` runs this too, without it:
+    // then a short smoke run checks the bench works, and its figures mean nothing.
+    let full = std::env::args().any(|a| a == "--bench");
+    if !full {
+        println!("smoke run (`cargo bench -p rackfocus-coordinator --bench capacity` measures)");
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -331,7 +336,12 @@ fn main() {
     // The first two rows differ only in checkpointing: every 2 s (the default), or never
     // within the run; side by side, they show what durability costs.
     let every = |s| Duration::from_secs(s);
-    for (spp, spu, ck) in [(256, 4, 2), (256, 4, 3600), (4096, 64, 2), (1024, 4, 2)] {
+    let runs: &[(u32, u32, u64)] = if full {
+        &[(256, 4, 2), (256, 4, 3600), (4096, 64, 2), (1024, 4, 2)]
+    } else {
+        &[(16, 4, 2)]
+    };
+    for &(spp, spu, ck) in runs {
         let (units, secs, peak) = rt.block_on(run_once(spp, spu, every(ck)));
         let label = if ck == 2 { "every 2 s" } else { "none" };
         println!(
@@ -348,5 +358,5 @@ fn main() {
         std::mem::size_of::<rackfocus_core::PixelSums>(),
         (1024 * 1024 * std::mem::size_of::<rackfocus_core::PixelSums>()) >> 20
     );
-    rt.block_on(load(1000));
+    rt.block_on(load(if full { 1000 } else { 50 }));
 }
