@@ -219,3 +219,85 @@ fn bad_state_folders_are_refused_with_exit_2_and_left_alone() {
         assert!(stderr(&o).contains(flag), "{}", stderr(&o));
     }
 }
+
+#[test]
+fn animate_on_a_farm_rides_out_a_coordinator_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = crate::util::repo()
+        .join("scenes/focus-pull.toml")
+        .to_string_lossy()
+        .to_string();
+    let size = [
+        "--frames", "8", "--width", "160", "--height", "90", "--spp", "64",
+    ];
+    let flags = ["--checkpoint-interval", "0.5"];
+    let (mut coord, url) = coordinator(dir.path(), &flags);
+    let listen = address(dir.path());
+    let _workers = [worker(&url, 1, false), worker(&url, 1, false)];
+    let mut args = vec![
+        "animate",
+        &scene,
+        "-o",
+        "anim",
+        "--coordinator",
+        &url,
+        "--no-preview",
+        "--samples-per-unit",
+        "8",
+    ];
+    args.extend_from_slice(&size);
+    let mut anim = Proc(
+        std::process::Command::new(crate::util::bin())
+            .args(&args)
+            .current_dir(dir.path())
+            .stdin(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    // Kill the coordinator once two frames are written and a checkpoint holds them.
+    let t0 = Instant::now();
+    loop {
+        let st = status(&url);
+        let frames = st["jobs"][0]["frames_done"].as_u64().unwrap_or(0);
+        let done = st["jobs"][0]["units_done"].as_u64().unwrap_or(0);
+        if frames >= 2 && st["units_not_checkpointed"].as_u64().unwrap_or(0) < done {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    signal(&coord.0, libc::SIGKILL);
+    let _ = coord.0.wait();
+    drop(coord);
+    std::thread::sleep(Duration::from_millis(1000));
+    let (_coord, _) = coordinator_on(dir.path(), &listen, &flags);
+    let s = wait_exit(&mut anim.0, Duration::from_secs(300)).expect("animate finishes");
+    let mut err = String::new();
+    use std::io::Read;
+    anim.0
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert!(s.success(), "{err}");
+    assert!(
+        err.contains("lost the coordinator") && err.contains("is back"),
+        "animate saw the restart: {err}"
+    );
+    for k in 1..=8u32 {
+        let r = format!("r{k}.exr");
+        let kk = k.to_string();
+        let mut args = vec!["render", scene.as_str(), "--frame", &kk, "-o", &r];
+        args.extend_from_slice(&size);
+        let o = run(&args, dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        let want = std::fs::read(dir.path().join(&r)).unwrap();
+        let got = std::fs::read(dir.path().join(format!("anim/frame_{k:04}.exr"))).unwrap();
+        assert!(
+            got == want,
+            "frame {k} differs from render --frame {k}: {err}"
+        );
+    }
+}
