@@ -443,3 +443,46 @@ async fn bad_state_folders_are_refused_and_left_alone() {
         b"this is not a database, but a user's file"
     );
 }
+
+/// A worker whose report's answer was lost sends it again: that is a duplicate (or, with
+/// other bits, a violation), not a result without a lease.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_report_sent_again_is_a_duplicate_not_a_refusal() {
+    use rackfocus_proto::v1::report_response::Outcome;
+    let farm = Farm::start(|_| {}).await;
+    let mut c = farm.client().await;
+    let b = bundle(farm.dir.path(), SCENE);
+    let (scene, _) = b.load(&Default::default()).unwrap();
+    let hash = upload(&mut c, &b).await;
+    let s = register(&mut c).await;
+    let mut w = work(&mut c, &s).await;
+    submit(&mut c, &hash).await;
+    let r = trace(&scene, &s, &next_unit(&mut w).await);
+    let outcome = |r: v1::ReportResponse| r.outcome();
+    assert_eq!(
+        outcome(c.report(r.clone()).await.unwrap().into_inner()),
+        Outcome::Accepted
+    );
+    assert_eq!(
+        outcome(c.report(r.clone()).await.unwrap().into_inner()),
+        Outcome::Duplicate
+    );
+    let mut other = r.clone();
+    let mut px = other.pixel_sums.to_vec();
+    px[0] ^= 1;
+    other.pixel_sums = px.into();
+    assert_eq!(
+        outcome(c.report(other).await.unwrap().into_inner()),
+        Outcome::Conflict
+    );
+    let st = status(&mut c).await;
+    assert_eq!(
+        (
+            st.results_duplicate,
+            st.determinism_violations,
+            st.results_refused
+        ),
+        (1, 1, 0)
+    );
+    farm.stop().await;
+}

@@ -293,7 +293,27 @@ impl State {
         now: u64,
     ) -> Result<(v1::report_response::Outcome, Option<FrameReady>), ReportError> {
         use v1::report_response::Outcome;
+        if let Some(d) = self.answered_before(worker, job_id, unit, attempt) {
+            // The same report again: its answer was lost on the way back.
+            return Ok((
+                if d == digest {
+                    self.counters.duplicate += 1;
+                    Outcome::Duplicate
+                } else {
+                    self.counters.violations += 1;
+                    tracing::error!(
+                        job = job_id,
+                        unit,
+                        worker,
+                        "determinism violation: a session sent two different results for one lease"
+                    );
+                    Outcome::Conflict
+                },
+                None,
+            ));
+        }
         let lease = self.take_lease(worker, job_id, unit, attempt)?;
+        self.remember_answer(worker, job_id, unit, attempt, digest);
         let w = self.workers.get_mut(&worker).expect("take_lease found it");
         if w.lapsed_ms.is_none() {
             // A worker delivering results is alive: a report counts as a heartbeat.

@@ -37,7 +37,13 @@ pub struct Worker {
     pub stats: v1::WorkerStats,
     /// When the session lapsed (heartbeats stopped or its stream closed).
     pub lapsed_ms: Option<u64>,
+    /// The last results this session delivered, as ((job, unit), attempt, digest): a report
+    /// sent again because its answer was lost is a duplicate, not a result without a lease.
+    pub answered: std::collections::VecDeque<((u64, u64), u32, [u8; 16])>,
 }
+
+/// Results remembered per session for recognising a retried report.
+const ANSWERED_KEPT: usize = 64;
 
 /// Compares two secrets in time that does not depend on where they differ.
 fn same_secret(a: &[u8; 32], b: &[u8; 32]) -> bool {
@@ -91,6 +97,7 @@ impl State {
                 stream: None,
                 stats: v1::WorkerStats::default(),
                 lapsed_ms: None,
+                answered: Default::default(),
             },
         );
         (id, format!("{}.{id}.{}", self.run_id, hex(&secret)), cap)
@@ -316,6 +323,38 @@ impl State {
     }
 
     /// Takes the session's lease that a result or failure answers.
+    /// The digest of this session's earlier delivery of the same lease, if it made one.
+    pub(super) fn answered_before(
+        &self,
+        worker: u64,
+        job_id: u64,
+        unit: u64,
+        attempt: u32,
+    ) -> Option<[u8; 16]> {
+        let w = self.workers.get(&worker)?;
+        w.answered
+            .iter()
+            .find(|(k, a, _)| *k == (job_id, unit) && *a == attempt)
+            .map(|(_, _, d)| *d)
+    }
+
+    /// Remembers a delivered result (a bounded window per session).
+    pub(super) fn remember_answer(
+        &mut self,
+        worker: u64,
+        job_id: u64,
+        unit: u64,
+        attempt: u32,
+        digest: [u8; 16],
+    ) {
+        if let Some(w) = self.workers.get_mut(&worker) {
+            if w.answered.len() == ANSWERED_KEPT {
+                w.answered.pop_front();
+            }
+            w.answered.push_back(((job_id, unit), attempt, digest));
+        }
+    }
+
     pub(super) fn take_lease(
         &mut self,
         worker: u64,
