@@ -241,10 +241,7 @@ async fn follow(c: &mut client::Client, reach: &client::Reach, job: u64, dir: &P
             client::fetch_frame(c, reach, job, k, true, &frame_path(dir, k, "png")).await?;
             eprintln!("frame {k} -> {}", frame_path(dir, k, "exr").display());
         }
-        if !matches!(
-            v1::JobState::try_from(p.state),
-            Ok(v1::JobState::Queued | v1::JobState::Running)
-        ) {
+        if client::ended(&p) {
             return client::outcome(&p);
         }
     }

@@ -210,7 +210,8 @@ impl<'a> Watcher<'a> {
     }
 }
 
-fn ended(p: &v1::JobProgress) -> bool {
+/// Whether the job has ended (done, failed or cancelled).
+pub fn ended(p: &v1::JobProgress) -> bool {
     matches!(
         v1::JobState::try_from(p.state),
         Ok(v1::JobState::Done | v1::JobState::Failed | v1::JobState::Cancelled)

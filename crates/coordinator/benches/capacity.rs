@@ -9,7 +9,7 @@
 //! asks for `status` every 20 ms. It reports the coordinator's memory as the jobs finish
 //! (it must stay flat: finished jobs free their films, old ones are forgotten), the largest
 //! `status` answer (it must stay under 1 MiB) and the slowest `status` and `submit` calls.
-//! `docs/cluster/make-capacity.sh` writes the report to `docs/cluster/capacity.txt`.
+//! `docs/cluster/make-figures.sh` writes the report to `docs/cluster/capacity.txt`.
 
 use rackfocus_core::film::{Aovs, Film};
 use rackfocus_proto::v1::render_farm_client::RenderFarmClient;
@@ -123,18 +123,8 @@ async fn run_once(spp: u32, spu: u32, checkpoint: Duration) -> (u64, f64, u64) {
         checkpoint_interval: checkpoint,
         ..Default::default()
     };
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let url = format!("http://{}", listener.local_addr().unwrap());
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
-        let _ = stop_rx.await;
-    }));
-    let mut c = loop {
-        if let Ok(c) = RenderFarmClient::connect(url.clone()).await {
-            break c;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    };
+    let (url, stop_tx, server) = start(config).await;
+    let mut c = client(&url).await;
     let workers: Vec<_> = (0..WORKERS)
         .map(|_| tokio::spawn(simulated_worker(url.clone(), spu as u64)))
         .collect();
@@ -188,6 +178,21 @@ async fn run_once(spp: u32, spu: u32, checkpoint: Duration) -> (u64, f64, u64) {
     (job.units, secs, peak)
 }
 
+type Server = tokio::task::JoinHandle<Result<(), rackfocus_coordinator::CoordinatorError>>;
+
+/// A coordinator on a loopback port: its URL, the sender that stops it, its task.
+async fn start(
+    config: rackfocus_coordinator::Config,
+) -> (String, tokio::sync::oneshot::Sender<()>, Server) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
+        let _ = stop_rx.await;
+    }));
+    (url, stop_tx, server)
+}
+
 /// A client with Nagle's algorithm off, as the CLI's are.
 async fn client(url: &str) -> RenderFarmClient<tonic::transport::Channel> {
     loop {
@@ -218,12 +223,7 @@ async fn load(jobs: u64) {
         ..Default::default()
     };
     let keep = config.keep_finished;
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let url = format!("http://{}", listener.local_addr().unwrap());
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
-        let _ = stop_rx.await;
-    }));
+    let (url, stop_tx, server) = start(config).await;
     let mut c = client(&url).await;
     let workers: Vec<_> = (0..WORKERS)
         .map(|_| tokio::spawn(simulated_worker(url.clone(), 4)))

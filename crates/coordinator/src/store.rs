@@ -559,37 +559,36 @@ pub fn restore_job(stored: StoredJob, on_disk: impl Fn(u32) -> bool) -> Job {
     job.completed_frames = row.completed;
     job.finished_unix = row.finished_unix;
     job.dirty = false;
+    let mut rows: Vec<Option<FrameRow>> = (0..job.frames.len()).map(|_| None).collect();
+    for f in frames {
+        let i = f.idx as usize;
+        rows[i] = Some(f);
+    }
     let upf = job.spec.layout.units_per_frame();
     let pixels_spp = job.spec.layout.pixels() * job.spec.layout.spp;
-    for f in frames {
-        let fr = &mut job.frames[f.idx as usize];
-        fr.written = f.written;
-        if let Some((film, bits)) = f.merge {
+    let mut completed: std::collections::HashSet<u32> =
+        job.completed_frames.iter().copied().collect();
+    for (i, row) in rows.into_iter().enumerate() {
+        let number = job.spec.frames[i];
+        let recorded = row.as_ref().is_some_and(|r| r.written);
+        let fr = &mut job.frames[i];
+        if recorded || on_disk(number) {
+            fr.written = true;
+            // Finished after the last checkpoint: recorded at the next one.
+            fr.dirty = !recorded;
+            job.dirty |= !recorded;
+            job.units_done += upf;
+            job.samples_done += pixels_spp;
+            if completed.insert(number) {
+                job.completed_frames.push(number);
+            }
+        } else if let Some((film, bits)) = row.and_then(|r| r.merge) {
             if !job.state.is_terminal() {
                 fr.merged = bits.count();
                 job.units_done += fr.merged;
                 job.samples_done += film.pixels.iter().map(|p| p.count).sum::<u64>();
                 fr.merge = Some((film, bits));
             }
-        }
-    }
-    for (i, &number) in job.spec.frames.clone().iter().enumerate() {
-        let fr = &mut job.frames[i];
-        if !fr.written && on_disk(number) {
-            fr.written = true;
-            fr.dirty = true;
-            if let Some((film, _)) = fr.merge.take() {
-                job.units_done -= fr.merged;
-                job.samples_done -= film.pixels.iter().map(|p| p.count).sum::<u64>();
-            }
-            if !job.completed_frames.contains(&number) {
-                job.completed_frames.push(number);
-            }
-            job.dirty = true;
-        }
-        if fr.written {
-            job.units_done += upf;
-            job.samples_done += pixels_spp;
         }
     }
     if !job.state.is_terminal() && job.frames.iter().all(|f| f.written) {

@@ -13,7 +13,6 @@ mod rpc;
 use checks::report_status;
 use files::{frame_path, highest_job_dir, write_frame_files};
 
-use crate::job::frame_bytes;
 use crate::scenes::Scenes;
 use crate::state::{FrameReady, ReportError, Rules, State};
 use crate::store::Store;
@@ -77,22 +76,11 @@ impl Farm {
                 message: format!("scenes folder: {e}"),
             }
         })?;
-        let rules = Rules {
-            max_lease_losses: config.max_lease_losses,
-            lease_timeout_ms: config.lease_timeout.as_millis() as u64,
-            backup_factor: config.backup_factor,
-            frame_budget: config.frame_budget(),
-        };
-        let mut state = State::new(rules, run_id);
+        let mut state = State::new(Rules::from_config(&config), run_id);
         for stored in store.load()? {
             let id = stored.spec.id;
             let job =
                 crate::store::restore_job(stored, |n| frame_path(out, id, n, "exr").is_file());
-            for f in &job.frames {
-                if f.merge.is_some() {
-                    state.open_bytes += frame_bytes(&job.spec.layout, job.spec.aovs);
-                }
-            }
             if !job.state.is_terminal() {
                 tracing::info!(
                     job = id,
@@ -294,11 +282,11 @@ impl Farm {
         ))
     }
 
-    /// The session a worker RPC names, checked against its `worker_id` field.
-    fn session(&self, token: &str, worker_id: u64, live: bool) -> Result<u64, Status> {
-        let id = self.state().session(token, live).map_err(report_status)?;
+    /// The session a worker RPC names, checked against its `worker_id` field (0: unset).
+    fn session(&self, token: &str, worker_id: u64, live: bool) -> Result<u64, ReportError> {
+        let id = self.state().session(token, live)?;
         if worker_id != 0 && worker_id != id {
-            return Err(Status::permission_denied(format!(
+            return Err(ReportError::NoLease(format!(
                 "worker_id {worker_id} is not the session's worker {id}"
             )));
         }

@@ -76,7 +76,9 @@ impl RenderFarm for Farm {
         req: Request<v1::WorkRequest>,
     ) -> Result<Response<Self::WorkStream>, Status> {
         let r = req.into_inner();
-        let worker = self.session(&r.session_token, r.worker_id, true)?;
+        let worker = self
+            .session(&r.session_token, r.worker_id, true)
+            .map_err(report_status)?;
         let cap = self
             .state()
             .workers
@@ -106,6 +108,7 @@ impl RenderFarm for Farm {
         // new coordinator run).
         let worker = self
             .session(&r.session_token, r.worker_id, true)
+            .map_err(report_status)
             .map_err(|s| match s.code() {
                 tonic::Code::FailedPrecondition => {
                     Status::not_found(format!("worker {}: {}", r.worker_id, s.message()))
@@ -122,18 +125,9 @@ impl RenderFarm for Farm {
         req: Request<v1::UnitResult>,
     ) -> Result<Response<v1::ReportResponse>, Status> {
         let r = req.into_inner();
-        let session = self.state().session(&r.session_token, false);
-        let worker = match session {
-            Ok(w) if r.worker_id == 0 || r.worker_id == w => w,
-            Ok(w) => {
-                let e = ReportError::NoLease(format!(
-                    "worker_id {} is not the session's worker {w}",
-                    r.worker_id
-                ));
-                return Err(self.refuse(e, &r));
-            }
-            Err(e) => return Err(self.refuse(e, &r)),
-        };
+        let worker = self
+            .session(&r.session_token, r.worker_id, false)
+            .map_err(|e| self.refuse(e, &r))?;
         let run = self.state().run_id;
         if r.run_id != run {
             let e = ReportError::NoSession(format!(
@@ -167,7 +161,9 @@ impl RenderFarm for Farm {
         req: Request<v1::UnitFailure>,
     ) -> Result<Response<v1::ReportResponse>, Status> {
         let r = req.into_inner();
-        let worker = self.session(&r.session_token, r.worker_id, false)?;
+        let worker = self
+            .session(&r.session_token, r.worker_id, false)
+            .map_err(report_status)?;
         if r.run_id != self.state().run_id {
             return Err(Status::failed_precondition(
                 "the lease is of an earlier coordinator run",
@@ -195,7 +191,9 @@ impl RenderFarm for Farm {
         req: Request<v1::LeaveRequest>,
     ) -> Result<Response<v1::LeaveResponse>, Status> {
         let r = req.into_inner();
-        let id = self.session(&r.session_token, r.worker_id, false)?;
+        let id = self
+            .session(&r.session_token, r.worker_id, false)
+            .map_err(report_status)?;
         let now = self.now();
         self.state().remove_worker(id, now);
         tracing::info!(worker = id, "worker left");
@@ -209,7 +207,8 @@ impl RenderFarm for Farm {
         req: Request<v1::FetchSceneRequest>,
     ) -> Result<Response<Self::FetchSceneStream>, Status> {
         let r = req.into_inner();
-        self.session(&r.session_token, 0, false)?;
+        self.session(&r.session_token, 0, false)
+            .map_err(report_status)?;
         let path = self
             .scenes
             .file(&r.scene_hash)
@@ -285,7 +284,7 @@ impl RenderFarm for Farm {
             let (scene, warnings) = bundle
                 .load(&ov.to_core())
                 .map_err(|e| Status::invalid_argument(e.to_string()))?;
-            Ok::<_, Status>((bounded(&bundle.name, 4096), scene, warnings))
+            Ok::<_, Status>((bounded(&bundle.name, 4096), scene, cap_warnings(warnings)))
         })
         .await
         .map_err(|e| Status::internal(e.to_string()))?;
@@ -298,15 +297,18 @@ impl RenderFarm for Farm {
         let mut spec = JobSpec::new(0, r.scene_hash.clone(), name, ov, &scene, &plan);
         drop(scene);
         check_size(&spec, &self.config)?;
-        spec.id = self.new_job_id()?;
-        let id = spec.id;
-        let units = spec.units_total();
-        let frames = spec.frames.len() as u32;
-        let store = self.store.clone();
-        let spec = tokio::task::spawn_blocking(move || store.insert_job(&spec).map(|()| spec))
-            .await
-            .map_err(|e| Status::internal(e.to_string()))?
-            .map_err(|e| Status::internal(e.to_string()))?;
+        // The id, its folder and the job's row: disk and database work, off the async threads.
+        let farm = self.clone();
+        let spec = tokio::task::spawn_blocking(move || {
+            spec.id = farm.new_job_id()?;
+            farm.store
+                .insert_job(&spec)
+                .map_err(|e| Status::internal(e.to_string()))?;
+            Ok::<_, Status>(spec)
+        })
+        .await
+        .map_err(|e| Status::internal(e.to_string()))??;
+        let (id, units, frames) = (spec.id, spec.units_total(), spec.frames.len() as u32);
         let now = self.now();
         let mut st = self.state();
         st.add_job(Job::new(spec));
@@ -348,13 +350,11 @@ impl RenderFarm for Farm {
                 let p = {
                     let st = farm.state();
                     let workers = st.workers_on(id);
-                    st.jobs.get(&id).map(|j| j.progress(now, workers))
+                    st.jobs
+                        .get(&id)
+                        .map(|j| (j.progress(now, workers), j.state.is_terminal()))
                 };
-                let Some(p) = p else { return };
-                let end = matches!(
-                    v1::JobState::try_from(p.state),
-                    Ok(v1::JobState::Done | v1::JobState::Failed | v1::JobState::Cancelled)
-                );
+                let Some((p, end)) = p else { return };
                 if tx.send(Ok(p)).await.is_err() || end {
                     return;
                 }
@@ -512,4 +512,19 @@ impl RenderFarm for Farm {
             units_not_checkpointed: st.merged_since_checkpoint + st.merged_in_checkpoint,
         }))
     }
+}
+
+/// Warnings a submit answers with: a hostile scene can make millions, a message holds few.
+const MAX_WARNINGS: usize = 100;
+
+fn cap_warnings(mut w: Vec<String>) -> Vec<String> {
+    if w.len() > MAX_WARNINGS {
+        let more = w.len() - MAX_WARNINGS;
+        w.truncate(MAX_WARNINGS);
+        w.push(format!("... and {more} more warnings"));
+    }
+    for s in &mut w {
+        *s = bounded(s, 1024);
+    }
+    w
 }

@@ -102,14 +102,20 @@ pub struct Rules {
     pub frame_budget: u64,
 }
 
+impl Rules {
+    pub fn from_config(c: &crate::Config) -> Self {
+        Rules {
+            max_lease_losses: c.max_lease_losses,
+            lease_timeout_ms: c.lease_timeout.as_millis() as u64,
+            backup_factor: c.backup_factor,
+            frame_budget: c.frame_budget(),
+        }
+    }
+}
+
 impl Default for Rules {
     fn default() -> Self {
-        Rules {
-            max_lease_losses: 10,
-            lease_timeout_ms: 10_000,
-            backup_factor: 4.0,
-            frame_budget: 2 << 30,
-        }
+        Rules::from_config(&crate::Config::default())
     }
 }
 
@@ -153,8 +159,20 @@ impl State {
         }
     }
 
+    /// Adds a job (new, or restored with frames being merged: their films count towards
+    /// the budget).
     pub fn add_job(&mut self, job: Job) {
+        let open = job.frames.iter().filter(|f| f.merge.is_some()).count() as u64;
+        self.open_bytes += open * crate::job::frame_bytes(&job.spec.layout, job.spec.aovs);
         self.jobs.insert(job.id(), job);
+    }
+
+    /// Ends a job and returns its films' bytes to the budget.
+    pub(crate) fn finish_job(&mut self, id: u64, state: JobState, error: Option<String>, now: u64) {
+        if let Some(job) = self.jobs.get_mut(&id) {
+            let freed = job.finish(state, error, now);
+            self.open_bytes = self.open_bytes.saturating_sub(freed);
+        }
     }
 
     /// Gives queued units to every live session with room, oldest job first.
@@ -295,22 +313,7 @@ impl State {
         use v1::report_response::Outcome;
         if let Some(d) = self.answered_before(worker, job_id, unit, attempt) {
             // The same report again: its answer was lost on the way back.
-            return Ok((
-                if d == digest {
-                    self.counters.duplicate += 1;
-                    Outcome::Duplicate
-                } else {
-                    self.counters.violations += 1;
-                    tracing::error!(
-                        job = job_id,
-                        unit,
-                        worker,
-                        "determinism violation: a session sent two different results for one lease"
-                    );
-                    Outcome::Conflict
-                },
-                None,
-            ));
+            return Ok((self.compare(d, digest, job_id, unit, worker), None));
         }
         let lease = self.take_lease(worker, job_id, unit, attempt)?;
         self.remember_answer(worker, job_id, unit, attempt, digest);
@@ -337,21 +340,7 @@ impl State {
             Outcome::Dropped
         } else if merged {
             match done {
-                Some(d) if d == digest => {
-                    self.counters.duplicate += 1;
-                    Outcome::Duplicate
-                }
-                Some(_) => {
-                    self.counters.violations += 1;
-                    tracing::error!(
-                        job = job_id,
-                        unit,
-                        worker,
-                        "determinism violation: a second result for this unit has different bits; \
-                         the first is kept"
-                    );
-                    Outcome::Conflict
-                }
+                Some(d) => self.compare(d, digest, job_id, unit, worker),
                 // The frame is already written and its digests released.
                 None => Outcome::Dropped,
             }
@@ -369,6 +358,32 @@ impl State {
         };
         self.dispatch(now);
         Ok((outcome, None))
+    }
+
+    /// A second result for a merged unit: the same bits are a duplicate, other bits a
+    /// determinism violation (the first result is kept, nobody is blamed).
+    fn compare(
+        &mut self,
+        kept: [u8; 16],
+        digest: [u8; 16],
+        job: u64,
+        unit: u64,
+        worker: u64,
+    ) -> v1::report_response::Outcome {
+        use v1::report_response::Outcome;
+        if kept == digest {
+            self.counters.duplicate += 1;
+            return Outcome::Duplicate;
+        }
+        self.counters.violations += 1;
+        tracing::error!(
+            job,
+            unit,
+            worker,
+            "determinism violation: a second result for this unit has different bits; the \
+             first is kept"
+        );
+        Outcome::Conflict
     }
 
     /// A worker could not trace a unit. After `max_failures` the job fails with the
@@ -418,9 +433,7 @@ impl State {
                 unit,
                 &format!("failed {failures} times; last: {message}"),
             );
-            self.open_bytes =
-                self.open_bytes
-                    .saturating_sub(job.finish(JobState::Failed, Some(msg), now));
+            self.finish_job(job_id, JobState::Failed, Some(msg), now);
         }
         self.dispatch(now);
         Ok(())
@@ -449,27 +462,17 @@ impl State {
                 let lo = frame_index as u64 * upf;
                 job.open.retain(|&u, _| u < lo || u >= lo + upf);
                 if job.frames.iter().all(|f| f.written) {
-                    self.open_bytes =
-                        self.open_bytes
-                            .saturating_sub(job.finish(JobState::Done, None, now));
+                    self.finish_job(job_id, JobState::Done, None, now);
                 }
             }
-            Err(e) => {
-                let freed = job.finish(JobState::Failed, Some(e), now);
-                self.open_bytes = self.open_bytes.saturating_sub(freed);
-            }
+            Err(e) => self.finish_job(job_id, JobState::Failed, Some(e), now),
         }
     }
 
     pub fn cancel(&mut self, job_id: u64, now: u64) -> bool {
-        match self.jobs.get_mut(&job_id) {
-            Some(j) => {
-                let freed = j.finish(JobState::Cancelled, Some("cancelled".into()), now);
-                self.open_bytes = self.open_bytes.saturating_sub(freed);
-                true
-            }
-            None => false,
-        }
+        let known = self.jobs.contains_key(&job_id);
+        self.finish_job(job_id, JobState::Cancelled, Some("cancelled".into()), now);
+        known
     }
 
     /// Live sessions currently holding a unit of the job.

@@ -132,13 +132,6 @@ impl State {
         }
     }
 
-    pub fn live_sessions(&self) -> usize {
-        self.workers
-            .values()
-            .filter(|w| w.lapsed_ms.is_none())
-            .count()
-    }
-
     /// Attaches a worker's `Work` stream; returns its stream number.
     pub fn attach(&mut self, worker: u64, tx: UnitSender, now: u64) -> Option<u64> {
         self.next_stream += 1;
@@ -236,7 +229,7 @@ impl State {
         }
         if losses > self.rules.max_lease_losses {
             let msg = unit_message(job, unit, &format!("lost its worker {losses} times"));
-            self.open_bytes -= job.finish(JobState::Failed, Some(msg), now);
+            self.finish_job(job_id, JobState::Failed, Some(msg), now);
         }
     }
 
@@ -278,7 +271,8 @@ impl State {
         self.dispatch(now);
     }
 
-    /// Queues a backup of every unit whose live leases all passed their deadline.
+    /// Queues a backup of a unit when one of its live leases passes its deadline (each
+    /// lease asks once; a unit gets at most `MAX_BACKUPS`).
     fn backups(&mut self, now: u64) {
         let mut overdue = Vec::new();
         for w in self.workers.values_mut() {
@@ -322,7 +316,6 @@ impl State {
         }
     }
 
-    /// Takes the session's lease that a result or failure answers.
     /// The digest of this session's earlier delivery of the same lease, if it made one.
     pub(super) fn answered_before(
         &self,
@@ -355,6 +348,7 @@ impl State {
         }
     }
 
+    /// Takes the session's lease that a result or failure answers.
     pub(super) fn take_lease(
         &mut self,
         worker: u64,

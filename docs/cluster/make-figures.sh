@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Regenerates the cluster figures the README quotes:
+#   docs/cluster/capacity.txt  the coordinator's capacity (results merged per second, with and
+#                              without checkpoints) and the 1,000-job load test
+#   docs/cluster/overhead.md   `cluster` against `render`, and the worker-count table
+#   docs/cluster/animate.txt   a focus pull on a local farm against the same frames rendered here
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+cargo build --release
+cargo bench -p rackfocus-coordinator --bench capacity 2>/dev/null | tee docs/cluster/capacity.txt
+./target/release/rackfocus bench cluster -o docs/cluster/overhead.md
+./target/release/rackfocus bench animate | tee docs/cluster/animate.txt
