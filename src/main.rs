@@ -39,6 +39,8 @@ enum Command {
     Status(cmd::status::StatusArgs),
     /// Render on a local farm: a coordinator and N worker processes, torn down afterwards.
     Cluster(cmd::cluster::ClusterArgs),
+    /// Print a new random token (256 bits, hex) for a token file.
+    Token(cmd::access::TokenArgs),
     /// Measurements: `bench error` (run time against error).
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -58,6 +60,7 @@ fn main() -> ExitCode {
         Command::Submit(a) => cmd::submit::run(a).map(|()| ExitCode::SUCCESS),
         Command::Status(a) => cmd::status::run(a).map(|()| ExitCode::SUCCESS),
         Command::Cluster(a) => cmd::cluster::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Token(a) => cmd::access::run_token(a).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

@@ -66,6 +66,8 @@ pub struct AnimateArgs {
     /// away while the job runs.
     #[arg(long, default_value_t = 60.0)]
     connect_timeout: f64,
+    #[command(flatten)]
+    access: super::access::AccessArgs,
     /// Skip the contact sheet and the animated preview.
     #[arg(long)]
     no_preview: bool,
@@ -198,17 +200,18 @@ fn farm(
             }
             _ => None,
         };
-        let url = match (&a.coordinator, &local) {
-            (Some(u), _) => u.clone(),
-            (None, Some(f)) => f.url.clone(),
+        let (url, access) = match (&a.coordinator, &local) {
+            (Some(u), _) => (u.clone(), a.access.load()?),
+            (None, Some(f)) => (f.url.clone(), f.access.clone()),
             (None, None) => unreachable!("farm() is called with a farm"),
         };
         let reach = client::Reach {
             url: url.clone(),
             patience: Duration::from_secs_f64(a.connect_timeout.clamp(0.0, 1e6)),
+            access,
         };
         let result = async {
-            let mut c = client::connect(&url, reach.patience).await?;
+            let mut c = client::connect(&reach, reach.patience).await?;
             let job = client::submit(&mut c, &sub).await?;
             tokio::select! {
                 r = follow(&mut c, &reach, job.job_id, &a.output) => r,

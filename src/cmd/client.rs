@@ -5,34 +5,33 @@
 use anyhow::{anyhow, bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rackfocus_core::output::write_atomic;
-use rackfocus_proto::v1::render_farm_client::RenderFarmClient;
+use rackfocus_proto::access::{self, ClientAccess, FarmClient};
 use rackfocus_proto::v1::{self, fetch_frame_request::Kind, SceneBundle};
-use rackfocus_proto::{chunks, Assembler, SceneBundleExt, MAX_MESSAGE_BYTES};
+use rackfocus_proto::{chunks, Assembler, SceneBundleExt};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use tonic::transport::{Channel, Endpoint};
 
-pub type Client = RenderFarmClient<Channel>;
+pub type Client = FarmClient;
 
-/// Connects, retrying with backoff for up to `patience`.
-pub async fn connect(url: &str, patience: Duration) -> Result<Client> {
-    let endpoint = Endpoint::from_shared(url.to_string())
-        .map_err(|e| {
-            anyhow!("--coordinator {url}: not an address ({e}); expected http://HOST:PORT")
-        })?
-        .connect_timeout(Duration::from_secs(3))
-        .tcp_nodelay(true);
+/// Connects, retrying with backoff for up to `patience`. A TLS verdict (a certificate the
+/// CA did not sign, a client certificate the coordinator requires) is not retried.
+pub async fn connect(reach: &Reach, patience: Duration) -> Result<Client> {
+    let url = &reach.url;
+    let endpoint = reach
+        .access
+        .endpoint(url)
+        .map_err(|e| anyhow!("--coordinator: {e}"))?;
     let start = Instant::now();
     let mut wait = Duration::from_millis(100);
     loop {
         match endpoint.connect().await {
-            Ok(ch) => {
-                return Ok(RenderFarmClient::new(ch)
-                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                    .max_encoding_message_size(MAX_MESSAGE_BYTES))
-            }
+            Ok(ch) => return Ok(reach.access.client(ch)),
             Err(e) => {
-                let why = rackfocus_proto::error_chain(&e);
+                let chain = rackfocus_proto::error_chain(&e);
+                let why = access::explain_connect_error(url, &chain);
+                if access::is_tls_verdict(&chain) {
+                    bail!("cannot connect to the coordinator at {url}: {why}");
+                }
                 if start.elapsed() + wait > patience {
                     bail!(
                         "cannot reach the coordinator at {url}: {why} (gave up after {:.0} s)",
@@ -52,7 +51,16 @@ pub async fn connect(url: &str, patience: Duration) -> Result<Client> {
 
 /// A coordinator's refusal, as a user reads it.
 pub fn status_error(what: &str, s: tonic::Status) -> anyhow::Error {
-    anyhow!("{what}: {}", s.message())
+    anyhow!("{what}: {}", explain_status(&s))
+}
+
+/// A refusal's message, with what a transport failure may mean (a TLS coordinator
+/// reached over http://, say).
+pub fn explain_status(s: &tonic::Status) -> String {
+    if s.code() == tonic::Code::Unknown || s.code() == tonic::Code::Unavailable {
+        return access::explain_connect_error("", &access::status_chain(s));
+    }
+    s.message().to_string()
 }
 
 /// What `submit` and `cluster` send, with the local checks done.
@@ -89,6 +97,8 @@ pub async fn submit(client: &mut Client, s: &Submission) -> Result<v1::SubmitRes
 pub struct Reach {
     pub url: String,
     pub patience: Duration,
+    /// The token and TLS files it is reached with.
+    pub access: ClientAccess,
 }
 
 /// Whether a failed call is worth trying again: the coordinator is away or restarting
@@ -134,6 +144,15 @@ impl<'a> Outage<'a> {
     /// Waits, then replaces `client` with a fresh connection if one can be had; an error
     /// once the coordinator has been away for longer than the patience.
     async fn lost(&mut self, client: &mut Client, why: &str) -> Result<()> {
+        if access::is_tls_verdict(why) {
+            bail!(
+                "the coordinator at {} refused the connection: {why}",
+                self.reach.url
+            );
+        }
+        if self.since.is_none() && access::speaks_tls(&self.reach.url).await {
+            bail!("{}: {}", self.reach.url, access::PLAINTEXT_TO_TLS);
+        }
         let since = *self.since.get_or_insert_with(|| {
             eprintln!(
                 "rackfocus: lost the coordinator at {} ({why}); reconnecting for up to {:.0} s",
@@ -151,7 +170,7 @@ impl<'a> Outage<'a> {
         }
         tokio::time::sleep(self.wait).await;
         self.wait = (self.wait * 2).min(Duration::from_secs(2));
-        if let Ok(c) = connect(&self.reach.url, Duration::ZERO).await {
+        if let Ok(c) = connect(self.reach, Duration::ZERO).await {
             *client = c;
         }
         Ok(())
@@ -189,7 +208,9 @@ impl<'a> Watcher<'a> {
                 {
                     Ok(s) => self.stream.insert(s.into_inner()),
                     Err(s) if transient(&s) => {
-                        self.outage.lost(&mut self.client, s.message()).await?;
+                        self.outage
+                            .lost(&mut self.client, &explain_status(&s))
+                            .await?;
                         continue;
                     }
                     Err(s) => return Err(status_error("watching the job", s)),
@@ -201,7 +222,7 @@ impl<'a> Watcher<'a> {
                     return Ok(p);
                 }
                 Ok(None) => "the progress stream closed".to_string(),
-                Err(s) if transient(&s) => s.message().to_string(),
+                Err(s) if transient(&s) => explain_status(&s),
                 Err(s) => return Err(status_error("watching the job", s)),
             };
             self.stream = None;
@@ -321,7 +342,7 @@ pub async fn fetch_frame(
     let bytes = loop {
         match fetch_bytes(client, job, frame, kind).await? {
             Ok(b) => break b,
-            Err(s) if transient(&s) => outage.lost(client, s.message()).await?,
+            Err(s) if transient(&s) => outage.lost(client, &explain_status(&s)).await?,
             Err(s) => return Err(status_error("fetching the frame", s)),
         }
     };
@@ -347,7 +368,7 @@ where
     loop {
         match call(client.clone()).await {
             Ok(t) => return Ok(t),
-            Err(s) if transient(&s) => outage.lost(client, s.message()).await?,
+            Err(s) if transient(&s) => outage.lost(client, &explain_status(&s)).await?,
             Err(s) => return Err(status_error(what, s)),
         }
     }

@@ -34,7 +34,7 @@ pub struct ClusterArgs {
 struct Workers(Vec<Child>);
 
 impl Workers {
-    fn spawn(n: u32, threads: usize, url: &str) -> Result<Workers> {
+    fn spawn(n: u32, threads: usize, url: &str, token: &str) -> Result<Workers> {
         let exe = std::env::current_exe().context("finding the rackfocus executable")?;
         let mut set = Workers(Vec::new());
         for i in 0..n {
@@ -42,6 +42,7 @@ impl Workers {
             cmd.args(["worker", "--coordinator", url, "--log", "warn"])
                 .args(["--threads", &threads.to_string()])
                 .args(["--name", &format!("cluster-worker-{}", i + 1)])
+                .env(rackfocus_proto::access::TOKEN_ENV, token)
                 .stdin(Stdio::null())
                 .stdout(Stdio::null());
             #[cfg(target_os = "linux")]
@@ -99,10 +100,13 @@ impl Drop for Scratch {
 }
 
 /// A farm on this machine: a coordinator in this process on a free loopback port, writing
-/// into a scratch folder, and worker processes. `stop` tears it down in order (workers,
+/// into a scratch folder, and worker processes. A token made for this farm alone keeps
+/// other users of the machine from its port. `stop` tears it down in order (workers,
 /// coordinator, folder).
 pub(super) struct LocalFarm {
     pub(super) url: String,
+    /// The farm's token, for both roles.
+    pub(super) access: rackfocus_proto::access::ClientAccess,
     workers: Workers,
     stop: tokio::sync::oneshot::Sender<()>,
     coordinator: tokio::task::JoinHandle<Result<(), rackfocus_coordinator::CoordinatorError>>,
@@ -123,9 +127,14 @@ impl LocalFarm {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos())
         )));
+        let token = super::access::new_token()?;
         let config = rackfocus_coordinator::Config {
             lease_timeout,
             output_dir: scratch.0.clone(),
+            tokens: Some(rackfocus_coordinator::Tokens::new(
+                std::slice::from_ref(&token),
+                std::slice::from_ref(&token),
+            )),
             ..Default::default()
         };
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
@@ -136,9 +145,13 @@ impl LocalFarm {
         let coordinator = tokio::spawn(rackfocus_coordinator::run(listener, config, async {
             let _ = stop_rx.await;
         }));
-        let workers = Workers::spawn(workers, threads_per_worker(workers, threads), &url)?;
+        let workers = Workers::spawn(workers, threads_per_worker(workers, threads), &url, &token)?;
         Ok(LocalFarm {
             url,
+            access: rackfocus_proto::access::ClientAccess {
+                token: Some(rackfocus_proto::access::Secret::new(token)),
+                ..Default::default()
+            },
             workers,
             stop,
             coordinator,
@@ -181,8 +194,9 @@ pub fn run(a: ClusterArgs) -> Result<()> {
             let reach = client::Reach {
                 url: farm.url.clone(),
                 patience: Duration::from_secs(10),
+                access: farm.access.clone(),
             };
-            let mut c = client::connect(&farm.url, reach.patience).await?;
+            let mut c = client::connect(&reach, reach.patience).await?;
             tokio::select! {
                 r = drive(&mut c, &reach, &s, &a.split, false, extra) => r,
                 _ = interrupted() => Err(Interrupted.into()),

@@ -65,6 +65,8 @@ pub struct CoordinatorArgs {
     /// Accept workers of another build; the jobs they work on are marked not reproducible.
     #[arg(long)]
     allow_mixed_builds: bool,
+    #[command(flatten)]
+    access: super::access::ServerAccessArgs,
     /// Log level (`RACKFOCUS_LOG` overrides).
     #[arg(long, default_value = "info")]
     log: String,
@@ -115,6 +117,9 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
         upload_ttl: seconds("--upload-ttl", a.upload_ttl)?,
         backup_factor: a.backup_factor,
         allow_mixed_builds: a.allow_mixed_builds,
+        tokens: a.access.tokens()?,
+        tls: a.access.tls()?,
+        insecure: a.access.insecure,
         ..Config::default()
     };
     if config.tile == 0 || config.tile > rackfocus_proto::MAX_TILE {
@@ -129,6 +134,13 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
     if config.samples_per_unit == 0 {
         anyhow::bail!("--samples-per-unit must be at least 1");
     }
+    // An exposed farm is refused before anything is opened.
+    let addrs: Vec<std::net::SocketAddr> = std::net::ToSocketAddrs::to_socket_addrs(&a.listen)
+        .with_context(|| format!("--listen {}: not an address", a.listen))?
+        .collect();
+    for addr in &addrs {
+        config.check_exposure(*addr)?;
+    }
     // The state is opened before the port: a bad state folder fails fast, exit 2, untouched.
     block_on(async move {
         let farm = rackfocus_coordinator::Farm::open(config.clone())?;
@@ -142,7 +154,19 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
             })?;
         }
         tracing::info!(
-            "coordinator listening on http://{addr}, frames go to {}",
+            "coordinator listening on {}://{addr}{}, frames go to {}",
+            if config.tls.is_some() {
+                "https"
+            } else {
+                "http"
+            },
+            match (&config.tokens, &config.tls) {
+                (Some(_), Some(t)) if t.client_ca_pem.is_some() => " (tokens, mutual TLS)",
+                (Some(_), Some(_)) => " (tokens, TLS)",
+                (Some(_), None) => " (tokens)",
+                (None, Some(_)) => " (TLS, no tokens)",
+                (None, None) => " (open: no tokens, no TLS)",
+            },
             config.output_dir.display()
         );
         farm.serve(listener, interrupted()).await?;

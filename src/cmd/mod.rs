@@ -1,4 +1,5 @@
 //! One module per subcommand.
+pub mod access;
 pub mod animate;
 pub mod bench;
 pub mod bench_cluster;

@@ -16,6 +16,8 @@ pub struct StatusArgs {
     /// Seconds to keep trying to reach the coordinator.
     #[arg(long, default_value_t = 5.0)]
     connect_timeout: f64,
+    #[command(flatten)]
+    access: super::access::AccessArgs,
     /// Jobs to list, the most recent (default: the coordinator's, 100; at most 1000).
     #[arg(long, default_value_t = 0)]
     jobs: u32,
@@ -39,13 +41,14 @@ pub fn run(a: StatusArgs) -> Result<()> {
     let reach = client::Reach {
         url: a.coordinator.clone(),
         patience: Duration::from_secs_f64(a.connect_timeout.clamp(0.0, 1e6)),
+        access: a.access.load()?,
     };
     let req = v1::StatusRequest {
         max_jobs: a.jobs,
         jobs_before: a.before,
     };
     let st = block_on(async move {
-        let mut c = client::connect(&reach.url, reach.patience).await?;
+        let mut c = client::connect(&reach, reach.patience).await?;
         client::retry(&mut c, &reach, "status", |mut c| async move {
             c.status(req).await.map(|r| r.into_inner())
         })

@@ -41,6 +41,8 @@ pub struct SubmitArgs {
     /// away while the job runs (a restarted coordinator resumes the job).
     #[arg(long, default_value_t = 60.0)]
     connect_timeout: f64,
+    #[command(flatten)]
+    access: super::access::AccessArgs,
 }
 
 /// Ctrl-C or SIGTERM ended the command (exit code 130).
@@ -151,9 +153,10 @@ pub fn run(a: SubmitArgs) -> Result<()> {
     let reach = client::Reach {
         url: a.coordinator.clone(),
         patience: Duration::from_secs_f64(a.connect_timeout.clamp(0.0, 1e6)),
+        access: a.access.load()?,
     };
     block_on(async move {
-        let mut c = client::connect(&reach.url, reach.patience).await?;
+        let mut c = client::connect(&reach, reach.patience).await?;
         drive(
             &mut c,
             &reach,

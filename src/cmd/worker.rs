@@ -20,6 +20,8 @@ pub struct WorkerArgs {
     /// Print the worker's totals as JSON on stdout when it exits.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    access: super::access::AccessArgs,
     /// Log level (`RACKFOCUS_LOG` overrides).
     #[arg(long, default_value = "info")]
     log: String,
@@ -30,6 +32,7 @@ pub fn run(a: WorkerArgs) -> Result<()> {
     let mut config = rackfocus_worker::Config::new(a.coordinator.clone());
     config.threads = a.threads;
     config.capacity = a.capacity;
+    config.access = a.access.load()?;
     if let Some(n) = &a.name {
         config.name = n.clone();
     }

@@ -10,4 +10,5 @@ mod farm_restart;
 mod netfault;
 mod pbrt;
 mod render;
+mod security;
 mod util;

@@ -38,7 +38,7 @@ mod state;
 mod store;
 
 pub use job::{frame_bytes, Job, JobOverrides, JobSpec, JobState, Layout, Plan, Preview};
-pub use service::Farm;
+pub use service::{Farm, Tokens};
 pub use state::{Counters, Rules, State};
 pub use store::StoreError;
 
@@ -89,6 +89,32 @@ pub struct Config {
     pub max_scene_bytes: u64,
     /// The build this coordinator (and every worker it admits) runs.
     pub build_id: String,
+    /// Tokens every request must carry (by role); `None`: anyone who can connect may call.
+    pub tokens: Option<Tokens>,
+    /// TLS on the listener; `None`: plaintext.
+    pub tls: Option<ServerTls>,
+    /// Serve a non-loopback address without tokens and TLS.
+    pub insecure: bool,
+}
+
+/// The coordinator's certificate and key, and (for mutual TLS) the CA its callers'
+/// certificates must be signed by. All PEM.
+#[derive(Clone)]
+pub struct ServerTls {
+    pub cert_pem: Vec<u8>,
+    pub key_pem: Vec<u8>,
+    /// When set, every caller must present a certificate this CA signed.
+    pub client_ca_pem: Option<Vec<u8>>,
+}
+
+impl std::fmt::Debug for ServerTls {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "ServerTls {{ mutual: {} }}",
+            self.client_ca_pem.is_some()
+        )
+    }
 }
 
 impl Default for Config {
@@ -112,6 +138,9 @@ impl Default for Config {
             allow_mixed_builds: false,
             max_scene_bytes: 1 << 30,
             build_id: rackfocus_core::build_id().to_string(),
+            tokens: None,
+            tls: None,
+            insecure: false,
         }
     }
 }
@@ -122,6 +151,28 @@ impl Config {
             .clone()
             .unwrap_or_else(|| self.output_dir.join(".rackfocus-state"))
     }
+    /// Refuses to serve `addr` when it is not loopback and the farm is open to anyone who
+    /// can reach it (no tokens, or no TLS for them to travel in), unless `insecure`.
+    pub fn check_exposure(&self, addr: std::net::SocketAddr) -> Result<(), CoordinatorError> {
+        if addr.ip().is_loopback() || self.insecure {
+            return Ok(());
+        }
+        let missing = match (self.tokens.is_some(), self.tls.is_some()) {
+            (true, true) => return Ok(()),
+            (false, false) => {
+                "tokens (--worker-token-file, --client-token-file) and TLS (--tls-cert, --tls-key)"
+            }
+            (false, true) => "tokens (--worker-token-file, --client-token-file)",
+            (true, false) => {
+                "TLS (--tls-cert, --tls-key), without which tokens travel in plaintext"
+            }
+        };
+        Err(CoordinatorError::Exposed {
+            addr,
+            missing: missing.to_string(),
+        })
+    }
+
     /// Bytes the films of frames being merged may take together.
     pub fn frame_budget(&self) -> u64 {
         self.max_memory / 3
@@ -138,6 +189,17 @@ pub enum CoordinatorError {
     },
     #[error("{0}")]
     Store(#[from] StoreError),
+    #[error(
+        "refusing to listen on {addr}: it is not a loopback address and this coordinator has no {missing}; \
+         anyone who can reach it could submit jobs and report results. Give them, or pass --insecure \
+         to serve it open on a network you trust"
+    )]
+    Exposed {
+        addr: std::net::SocketAddr,
+        missing: String,
+    },
+    #[error("TLS: {0}")]
+    Tls(String),
     #[error("gRPC server: {0}")]
     Transport(#[from] tonic::transport::Error),
 }

@@ -15,8 +15,10 @@
 //! # Layout
 //! - `v1`: the generated messages, `render_farm_client` and `render_farm_server`.
 //! - `sums`: partial sums to and from the `UnitResult` byte fields, with validation.
+//! - `access`: tokens and their roles, TLS on the client side, URL rules.
 //! - `bundle`: scenes as content-addressed bytes, and the chunking of large payloads.
 
+pub mod access;
 mod bundle;
 mod sums;
 

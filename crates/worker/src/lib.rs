@@ -32,7 +32,7 @@ pub use session::Summary;
 /// How the worker runs.
 #[derive(Clone, Debug)]
 pub struct Config {
-    /// The coordinator's URL, `http://HOST:PORT`.
+    /// The coordinator's URL, `http://HOST:PORT` or `https://HOST:PORT` (TLS).
     pub coordinator: String,
     /// The name shown in `status` (default: host name and process id).
     pub name: String,
@@ -46,6 +46,8 @@ pub struct Config {
     pub scene_cache: usize,
     /// The build this worker states at registration.
     pub build_id: String,
+    /// Its token and TLS material.
+    pub access: rackfocus_proto::access::ClientAccess,
 }
 
 impl Config {
@@ -61,6 +63,7 @@ impl Config {
             max_backoff: Duration::from_secs(5),
             scene_cache: 4,
             build_id: rackfocus_core::build_id().to_string(),
+            access: Default::default(),
         }
     }
 }
@@ -68,8 +71,10 @@ impl Config {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum WorkerError {
-    #[error("{url}: not a coordinator address ({message}); expected http://HOST:PORT")]
-    BadUrl { url: String, message: String },
+    #[error("{0}")]
+    BadUrl(String),
+    #[error("cannot connect to the coordinator at {url}: {message}")]
+    Connect { url: String, message: String },
     #[error("the coordinator refused this worker: {0}")]
     Refused(String),
     #[error("cannot start {threads} tracing threads: {message}")]

@@ -2,14 +2,13 @@
 //! (hash, overrides); concurrent units of a new scene wait for the one fetch and build.
 
 use rackfocus_core::{Overrides, Scene};
-use rackfocus_proto::v1::render_farm_client::RenderFarmClient;
+use rackfocus_proto::access::FarmClient;
 use rackfocus_proto::v1::{self, SceneBundle};
 use rackfocus_proto::{Assembler, SceneBundleExt};
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::sync::OnceCell;
-use tonic::transport::Channel;
 
 type Key = (String, [Option<u64>; 5], Option<(u64, u64, String)>);
 
@@ -56,7 +55,7 @@ impl Scenes {
     /// `Ok(Err(message))` is a scene that does not load.
     pub async fn get(
         &self,
-        client: &RenderFarmClient<Channel>,
+        client: &FarmClient,
         hash: &str,
         token: &str,
         ov: &v1::Overrides,
@@ -102,7 +101,7 @@ impl Scenes {
 
     async fn bundle(
         &self,
-        client: &RenderFarmClient<Channel>,
+        client: &FarmClient,
         hash: &str,
         token: &str,
     ) -> Result<Arc<SceneBundle>, tonic::Status> {

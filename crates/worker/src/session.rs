@@ -4,15 +4,14 @@
 use crate::scenes::Scenes;
 use crate::{Config, WorkerError};
 use rackfocus_core::render_region;
-use rackfocus_proto::v1::render_farm_client::RenderFarmClient;
+use rackfocus_proto::access::{self, FarmClient};
 use rackfocus_proto::v1::{self, report_response::Outcome};
-use rackfocus_proto::{encode_film, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
+use rackfocus_proto::{encode_film, PROTOCOL_VERSION};
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::task::JoinSet;
-use tonic::transport::{Channel, Endpoint};
 use tonic::Code;
 
 /// What a worker did, for its exit line and `status`.
@@ -107,15 +106,10 @@ pub async fn run(
     config: Config,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<Summary, WorkerError> {
-    let endpoint = Endpoint::from_shared(config.coordinator.clone())
-        .map_err(|e| WorkerError::BadUrl {
-            url: config.coordinator.clone(),
-            message: e.to_string(),
-        })?
-        .connect_timeout(Duration::from_secs(3))
-        .tcp_nodelay(true)
-        .http2_keep_alive_interval(Duration::from_secs(5))
-        .keep_alive_timeout(Duration::from_secs(10));
+    let endpoint = config
+        .access
+        .endpoint(&config.coordinator)
+        .map_err(|e| WorkerError::BadUrl(e.to_string()))?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(config.threads)
         .thread_name(|i| format!("rackfocus-trace-{i}"))
@@ -150,11 +144,18 @@ pub async fn run(
         let channel = match endpoint.connect().await {
             Ok(c) => c,
             Err(e) => {
+                let chain = rackfocus_proto::error_chain(&e);
+                let why = access::explain_connect_error(&config.coordinator, &chain);
+                if access::is_tls_verdict(&chain) {
+                    return Err(WorkerError::Connect {
+                        url: config.coordinator.clone(),
+                        message: why,
+                    });
+                }
                 let wait = backoff.step();
                 tracing::warn!(
-                    "cannot reach the coordinator at {}: {}; retrying in {:.1} s",
+                    "cannot reach the coordinator at {}: {why}; retrying in {:.1} s",
                     config.coordinator,
-                    rackfocus_proto::error_chain(&e),
                     wait.as_secs_f64()
                 );
                 if sleep_or_stop(wait, &stop_rx).await {
@@ -163,9 +164,7 @@ pub async fn run(
                 continue;
             }
         };
-        let client = RenderFarmClient::new(channel)
-            .max_decoding_message_size(MAX_MESSAGE_BYTES)
-            .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        let client = config.access.client(channel);
         match session(
             &config,
             threads,
@@ -178,7 +177,19 @@ pub async fn run(
         {
             Ok(()) => {}
             Err(SessionEnd::Refused(m)) => return Err(WorkerError::Refused(m)),
+            Err(SessionEnd::Lost(m)) if access::is_tls_verdict(&m) => {
+                return Err(WorkerError::Connect {
+                    url: config.coordinator.clone(),
+                    message: m,
+                });
+            }
             Err(SessionEnd::Lost(m)) => {
+                if access::speaks_tls(&config.coordinator).await {
+                    return Err(WorkerError::Connect {
+                        url: config.coordinator.clone(),
+                        message: access::PLAINTEXT_TO_TLS.into(),
+                    });
+                }
                 let wait = backoff.step();
                 tracing::warn!("{m}; reconnecting in {:.1} s", wait.as_secs_f64());
                 if sleep_or_stop(wait, &stop_rx).await {
@@ -211,7 +222,7 @@ enum SessionEnd {
 async fn session(
     config: &Config,
     threads: u32,
-    client: RenderFarmClient<Channel>,
+    client: FarmClient,
     shared: &Arc<Shared>,
     mut stop: tokio::sync::watch::Receiver<bool>,
     backoff: &mut Backoff,
@@ -232,8 +243,13 @@ async fn session(
         })
         .await
         .map_err(|s| match s.code() {
-            Code::FailedPrecondition => SessionEnd::Refused(s.message().to_string()),
-            _ => SessionEnd::Lost(format!("registering failed: {}", s.message())),
+            Code::FailedPrecondition | Code::Unauthenticated | Code::PermissionDenied => {
+                SessionEnd::Refused(s.message().to_string())
+            }
+            _ => SessionEnd::Lost(format!(
+                "registering failed: {}",
+                access::explain_connect_error(&config.coordinator, &access::status_chain(&s))
+            )),
         })?
         .into_inner();
     let id = reg.worker_id;
@@ -344,7 +360,7 @@ async fn session(
 /// Tells the coordinator why a unit could not be traced (it counts towards the unit's
 /// failure limit).
 async fn report_failure(
-    client: &RenderFarmClient<Channel>,
+    client: &FarmClient,
     shared: &Shared,
     worker: u64,
     token: &str,
@@ -369,7 +385,7 @@ async fn report_failure(
 
 /// Traces one unit on the pool and reports it (or why it could not be traced).
 async fn trace_and_report(
-    client: RenderFarmClient<Channel>,
+    client: FarmClient,
     shared: Arc<Shared>,
     worker: u64,
     token: Arc<str>,

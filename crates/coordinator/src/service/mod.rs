@@ -3,13 +3,16 @@
 //!
 //! - `mod.rs`: the `Farm` (opening the state, serving, the reaper and checkpoint tasks).
 //! - `rpc`: the `RenderFarm` handlers.
+//! - `auth`: the tower layer that checks every request's token and role.
 //! - `checks`: what a result or a submit must satisfy before the state sees it.
 //! - `files`: frame files, job folders, files streamed in chunks.
 
+mod auth;
 mod checks;
 mod files;
 mod rpc;
 
+pub use auth::Tokens;
 use checks::report_status;
 use files::{frame_path, highest_job_dir, write_frame_files};
 
@@ -153,6 +156,11 @@ impl Farm {
         listener: tokio::net::TcpListener,
         shutdown: impl Future<Output = ()> + Send + 'static,
     ) -> Result<(), CoordinatorError> {
+        self.config.check_exposure(
+            listener
+                .local_addr()
+                .map_err(|e| CoordinatorError::Tls(format!("the listener has no address: {e}")))?,
+        )?;
         let (reporter, health) = tonic_health::server::health_reporter();
         reporter.set_serving::<RenderFarmServer<Farm>>().await;
         let reaper = self.spawn_reaper();
@@ -171,9 +179,25 @@ impl Farm {
             },
         );
         let (graceful_tx, graceful_rx) = tokio::sync::oneshot::channel::<()>();
-        let server = tonic::transport::Server::builder()
+        let mut builder = tonic::transport::Server::builder();
+        if let Some(tls) = &self.config.tls {
+            let mut cfg = tonic::transport::ServerTlsConfig::new().identity(
+                tonic::transport::Identity::from_pem(&tls.cert_pem, &tls.key_pem),
+            );
+            if let Some(ca) = &tls.client_ca_pem {
+                cfg = cfg.client_ca_root(tonic::transport::Certificate::from_pem(ca));
+            }
+            builder = builder
+                .tls_config(cfg)
+                .map_err(|e| CoordinatorError::Tls(rackfocus_proto::error_chain(&e)))?;
+        }
+        let tokens = self.config.tokens.clone();
+        let server = builder
             .http2_keepalive_interval(Some(Duration::from_secs(5)))
             .http2_keepalive_timeout(Some(Duration::from_secs(10)))
+            .layer(tower::util::option_layer(
+                tokens.map(|t| auth::AuthLayer(Arc::new(t))),
+            ))
             .add_service(health)
             .add_service(svc)
             .serve_with_incoming_shutdown(incoming, async {

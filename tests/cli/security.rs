@@ -1,0 +1,359 @@
+//! Who may call what, over which transport: real coordinator, worker and client processes
+//! on loopback with tokens of two roles, TLS and mutual TLS (certificates made here with
+//! rcgen), and the refusal to serve an exposed farm without them.
+
+use crate::farm::{self, coordinator_on, finish, render_reference, same_file, spheres, Proc};
+use crate::util::{bin, run, stderr};
+use rackfocus_proto::access::{ClientAccess, Secret};
+use rackfocus_proto::v1;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use tonic::Code;
+
+const WORKER_TOKEN: &str = "worker-token-0123456789abcdef0123456789abcdef";
+const CLIENT_TOKEN: &str = "client-token-0123456789abcdef0123456789abcdef";
+const WRONG_TOKEN: &str = "wrong-token-0123456789abcdef0123456789abcdef00";
+
+struct Files {
+    worker: PathBuf,
+    client: PathBuf,
+}
+
+fn token_files(dir: &Path) -> Files {
+    let worker = dir.join("worker.tokens");
+    let client = dir.join("client.tokens");
+    std::fs::write(&worker, format!("# workers\n{WORKER_TOKEN}\n")).unwrap();
+    std::fs::write(&client, format!("{CLIENT_TOKEN}\n")).unwrap();
+    Files { worker, client }
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Calls one RPC of the farm with an empty request; the code it was answered with.
+async fn call(c: &mut rackfocus_proto::access::FarmClient, rpc: &str) -> Code {
+    let code = |r: Result<(), tonic::Status>| r.err().map_or(Code::Ok, |s| s.code());
+    match rpc {
+        "Register" => code(c.register(v1::RegisterRequest::default()).await.map(drop)),
+        "Work" => code(c.work(v1::WorkRequest::default()).await.map(drop)),
+        "Heartbeat" => code(c.heartbeat(v1::HeartbeatRequest::default()).await.map(drop)),
+        "Report" => code(c.report(v1::UnitResult::default()).await.map(drop)),
+        "ReportFailure" => code(c.report_failure(v1::UnitFailure::default()).await.map(drop)),
+        "Leave" => code(c.leave(v1::LeaveRequest::default()).await.map(drop)),
+        "FetchScene" => code(
+            c.fetch_scene(v1::FetchSceneRequest::default())
+                .await
+                .map(drop),
+        ),
+        "UploadScene" => code(
+            c.upload_scene(tokio_stream::iter(Vec::<v1::Chunk>::new()))
+                .await
+                .map(drop),
+        ),
+        "Submit" => code(c.submit(v1::SubmitRequest::default()).await.map(drop)),
+        "Watch" => code(c.watch(v1::WatchRequest::default()).await.map(drop)),
+        "FetchFrame" => code(
+            c.fetch_frame(v1::FetchFrameRequest::default())
+                .await
+                .map(drop),
+        ),
+        "Cancel" => code(c.cancel(v1::CancelRequest::default()).await.map(drop)),
+        "Status" => code(c.status(v1::StatusRequest::default()).await.map(drop)),
+        other => panic!("no such RPC {other}"),
+    }
+}
+
+const WORKER_RPCS: [&str; 7] = [
+    "Register",
+    "Work",
+    "Heartbeat",
+    "Report",
+    "ReportFailure",
+    "Leave",
+    "FetchScene",
+];
+const CLIENT_RPCS: [&str; 6] = [
+    "UploadScene",
+    "Submit",
+    "Watch",
+    "FetchFrame",
+    "Cancel",
+    "Status",
+];
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+async fn client(url: &str, token: Option<&str>) -> rackfocus_proto::access::FarmClient {
+    let access = ClientAccess {
+        token: token.map(|t| Secret::new(t.to_string())),
+        ..Default::default()
+    };
+    let ch = access.endpoint(url).unwrap().connect().await.unwrap();
+    access.client(ch)
+}
+
+#[test]
+fn every_rpc_refuses_no_token_a_wrong_one_and_the_other_roles() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = token_files(dir.path());
+    let (_c, url) = farm::coordinator(
+        dir.path(),
+        &[
+            "--worker-token-file",
+            path(&t.worker),
+            "--client-token-file",
+            path(&t.client),
+        ],
+    );
+    rt().block_on(async {
+        for (token, allowed) in [
+            (None, &[][..]),
+            (Some(WRONG_TOKEN), &[][..]),
+            (Some(WORKER_TOKEN), &WORKER_RPCS[..]),
+            (Some(CLIENT_TOKEN), &CLIENT_RPCS[..]),
+        ] {
+            let mut c = client(&url, token).await;
+            for rpc in WORKER_RPCS.iter().chain(CLIENT_RPCS.iter()) {
+                let got = call(&mut c, rpc).await;
+                let who = token.map_or("no token", |t| &t[..6]);
+                if allowed.contains(rpc) {
+                    assert!(
+                        !matches!(got, Code::Unauthenticated | Code::PermissionDenied),
+                        "{rpc} with {who}: refused ({got:?})"
+                    );
+                } else {
+                    let want = match token {
+                        Some(WORKER_TOKEN) | Some(CLIENT_TOKEN) => Code::PermissionDenied,
+                        _ => Code::Unauthenticated,
+                    };
+                    assert_eq!(got, want, "{rpc} with {who}");
+                }
+            }
+        }
+        // Health checking stays open for probes.
+        let ch = tonic::transport::Endpoint::from_shared(url.clone())
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let mut h = tonic_health::pb::health_client::HealthClient::new(ch);
+        let r = h
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: String::new(),
+            })
+            .await
+            .expect("health needs no token");
+        assert_eq!(r.into_inner().status, 1, "SERVING");
+    });
+
+    // The CLI says which flag or variable to set.
+    let o = run(
+        &["status", "--coordinator", &url, "--connect-timeout", "1"],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("RACKFOCUS_TOKEN"), "{}", stderr(&o));
+    let o = Command::new(bin())
+        .args(["status", "--coordinator", &url, "--connect-timeout", "1"])
+        .env("RACKFOCUS_TOKEN", WORKER_TOKEN)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--client-token-file"), "{}", stderr(&o));
+    // A worker with a client token is refused and exits, saying why.
+    let o = Command::new(bin())
+        .args(["worker", "--coordinator", &url, "--log", "warn"])
+        .args(["--token-file", path(&t.client)])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("worker tokens"), "{}", stderr(&o));
+}
+
+/// A CA, and a leaf it signed for `names` (server) or a client certificate.
+struct Pki {
+    ca: PathBuf,
+    cert: PathBuf,
+    key: PathBuf,
+}
+
+fn pki(dir: &Path, tag: &str, names: &[&str]) -> Pki {
+    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
+    let mut ca_params = CertificateParams::new(Vec::<String>::new()).unwrap();
+    ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca_params
+        .distinguished_name
+        .push(DnType::CommonName, format!("rackfocus test CA {tag}"));
+    let ca_key = KeyPair::generate().unwrap();
+    let ca_cert = ca_params.self_signed(&ca_key).unwrap();
+    let issuer = Issuer::new(ca_params, ca_key);
+    let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
+    let mut leaf = CertificateParams::new(names).unwrap();
+    leaf.distinguished_name
+        .push(DnType::CommonName, format!("rackfocus test {tag}"));
+    let key = KeyPair::generate().unwrap();
+    let cert = leaf.signed_by(&key, &issuer).unwrap();
+    let p = Pki {
+        ca: dir.join(format!("{tag}-ca.pem")),
+        cert: dir.join(format!("{tag}.pem")),
+        key: dir.join(format!("{tag}.key")),
+    };
+    std::fs::write(&p.ca, ca_cert.pem()).unwrap();
+    std::fs::write(&p.cert, cert.pem()).unwrap();
+    std::fs::write(&p.key, key.serialize_pem()).unwrap();
+    p
+}
+
+fn status_with(url: &str, extra: &[&str]) -> std::process::Output {
+    Command::new(bin())
+        .args(["status", "--coordinator", url, "--connect-timeout", "2"])
+        .args(extra)
+        .env("RACKFOCUS_TOKEN", CLIENT_TOKEN)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn tls_and_mutual_tls_work_over_https_and_fail_clearly_otherwise() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = token_files(dir.path());
+    let server = pki(dir.path(), "server", &["localhost", "127.0.0.1"]);
+    let other = pki(dir.path(), "other", &["localhost"]);
+    let clients = pki(dir.path(), "client", &["rackfocus-client"]);
+    let tokens = [
+        "--worker-token-file",
+        path(&t.worker),
+        "--client-token-file",
+        path(&t.client),
+    ];
+    let tls = [
+        "--tls-cert",
+        path(&server.cert),
+        "--tls-key",
+        path(&server.key),
+    ];
+    let (_c, url) = coordinator_on(dir.path(), "127.0.0.1:0", &[&tokens[..], &tls[..]].concat());
+    let https = url.replace("http://127.0.0.1:", "https://localhost:");
+    let ca = ["--tls-ca", path(&server.ca)];
+
+    let o = status_with(&https, &ca);
+    assert!(o.status.success(), "TLS status: {}", stderr(&o));
+    let o = status_with(&url, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("https://"),
+        "plaintext URL: {}",
+        stderr(&o)
+    );
+    let o = status_with(&https, &["--tls-ca", path(&other.ca)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("not signed by the CA"),
+        "wrong CA: {}",
+        stderr(&o)
+    );
+    let o = status_with(&url.replace("http://", "ftp://"), &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("ftp://"), "{}", stderr(&o));
+
+    // Mutual TLS: a caller without a certificate from the client CA is turned away.
+    let dir2 = tempfile::tempdir().unwrap();
+    let mtls = [&tls[..], &["--client-ca", path(&clients.ca)]].concat();
+    let (_m, murl) = coordinator_on(
+        dir2.path(),
+        "127.0.0.1:0",
+        &[&tokens[..], &mtls[..]].concat(),
+    );
+    let mhttps = murl.replace("http://127.0.0.1:", "https://localhost:");
+    let o = status_with(&mhttps, &ca);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).to_lowercase().contains("certificate"),
+        "no client certificate: {}",
+        stderr(&o)
+    );
+    let id = [
+        "--tls-cert",
+        path(&clients.cert),
+        "--tls-key",
+        path(&clients.key),
+    ];
+    let o = status_with(&mhttps, &[&ca[..], &id[..]].concat());
+    assert!(o.status.success(), "mTLS status: {}", stderr(&o));
+
+    // A frame rendered through tokens and mutual TLS is the frame `render` makes.
+    let size = ["--width", "40", "--height", "30", "--spp", "8"];
+    let reference = render_reference(dir2.path(), &spheres(), &size);
+    let _w = Proc(
+        Command::new(bin())
+            .args([
+                "worker",
+                "--coordinator",
+                &mhttps,
+                "--threads",
+                "1",
+                "--log",
+                "warn",
+            ])
+            .args(["--token-file", path(&t.worker)])
+            .args([&ca[..], &id[..]].concat())
+            .stdin(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let out = dir2.path().join("mtls.exr");
+    let p = Proc(
+        Command::new(bin())
+            .args(["submit", &spheres(), "--coordinator", &mhttps, "-o"])
+            .arg(&out)
+            .args(size)
+            .args(["--token-file", path(&t.client)])
+            .args([&ca[..], &id[..]].concat())
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    finish(p, Duration::from_secs(120));
+    assert!(
+        same_file(&reference, &out),
+        "the mTLS frame differs from render's"
+    );
+}
+
+#[test]
+fn an_exposed_listener_without_tokens_and_tls_refuses_to_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = token_files(dir.path());
+    let out = dir.path().join("frames");
+    let start = |extra: &[&str]| {
+        Command::new(bin())
+            .args(["coordinator", "--listen", "0.0.0.0:0", "--log", "warn"])
+            .arg("--output-dir")
+            .arg(&out)
+            .args(extra)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap()
+    };
+    let o = start(&[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--insecure"), "{}", stderr(&o));
+    let o = start(&[
+        "--worker-token-file",
+        path(&t.worker),
+        "--client-token-file",
+        path(&t.client),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("TLS (--tls-cert"), "{}", stderr(&o));
+    assert!(!out.exists(), "nothing is created by a refused start");
+}
