@@ -62,6 +62,11 @@ pub struct CoordinatorArgs {
     /// is compared with it.
     #[arg(long, default_value_t = 4.0)]
     backup_factor: f64,
+    /// Fraction of units traced a second time on another worker and compared bit for bit
+    /// (every new worker's first units are checked too); a worker that disagrees with two
+    /// others is quarantined. 0 turns checks off, 1 checks every unit.
+    #[arg(long, default_value_t = rackfocus_coordinator::DEFAULT_VERIFY_FRACTION)]
+    verify_fraction: f64,
     /// Accept workers of another build; the jobs they work on are marked not reproducible.
     #[arg(long)]
     allow_mixed_builds: bool,
@@ -120,6 +125,7 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
         tokens: a.access.tokens()?,
         tls: a.access.tls()?,
         insecure: a.access.insecure,
+        verify_fraction: a.verify_fraction,
         ..Config::default()
     };
     if config.tile == 0 || config.tile > rackfocus_proto::MAX_TILE {
@@ -129,6 +135,12 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
         anyhow::bail!(
             "--backup-factor must be a number of at least 1, not {}",
             a.backup_factor
+        );
+    }
+    if !(0.0..=1.0).contains(&a.verify_fraction) {
+        anyhow::bail!(
+            "--verify-fraction must be a number from 0 to 1, not {}",
+            a.verify_fraction
         );
     }
     if config.samples_per_unit == 0 {

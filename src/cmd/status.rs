@@ -37,6 +37,21 @@ fn state_name(s: i32) -> &'static str {
     }
 }
 
+fn hex(b: &[u8]) -> String {
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}
+
+fn quarantine_json(q: &v1::Quarantine) -> serde_json::Value {
+    serde_json::json!({
+        "job": q.job_id, "unit": q.unit_id,
+        "digest": hex(&q.digest), "agreed_digest": hex(&q.agreed_digest),
+        "units_retraced": q.units_retraced,
+        "frames_at_risk": q.frames_at_risk.iter()
+            .map(|f| serde_json::json!({"job": f.job_id, "frame": f.frame}))
+            .collect::<Vec<_>>(),
+    })
+}
+
 pub fn run(a: StatusArgs) -> Result<()> {
     let reach = client::Reach {
         url: a.coordinator.clone(),
@@ -66,6 +81,8 @@ pub fn run(a: StatusArgs) -> Result<()> {
                     "units_done": s.units_done, "samples": s.samples,
                     "scenes_fetched": s.scenes_fetched, "scenes_built": s.scenes_built,
                     "seconds_since_heartbeat": w.seconds_since_heartbeat,
+                    "quarantined": w.quarantined,
+                    "quarantine": w.quarantine.as_ref().map(quarantine_json),
                 })
             })
             .collect();
@@ -99,6 +116,11 @@ pub fn run(a: StatusArgs) -> Result<()> {
                 "results_refused": st.results_refused,
                 "backup_leases": st.backup_leases,
                 "units_not_checkpointed": st.units_not_checkpointed,
+                "verify_fraction": st.verify_fraction,
+                "checks_passed": st.checks_passed,
+                "checks_failed": st.checks_failed,
+                "checks_pending": st.checks_pending,
+                "units_retraced": st.units_retraced,
             })
         );
         return Ok(());
@@ -120,12 +142,39 @@ pub fn run(a: StatusArgs) -> Result<()> {
         st.leases_expired,
         st.backup_leases
     );
+    println!(
+        "checks (fraction {}): {} passed, {} failed, {} pending; {} units traced again after a quarantine",
+        st.verify_fraction, st.checks_passed, st.checks_failed, st.checks_pending, st.units_retraced
+    );
     for w in &st.workers {
         let s = w.stats.unwrap_or_default();
         println!(
-            "  worker {} {:<24} {} threads, {} in flight, {} units done, {} scene fetches, {} builds",
-            w.worker_id, w.name, w.threads, w.units_in_flight, s.units_done, s.scenes_fetched, s.scenes_built
+            "  worker {} {:<24} {} threads, {} in flight, {} units done, {} scene fetches, {} builds{}",
+            w.worker_id, w.name, w.threads, w.units_in_flight, s.units_done, s.scenes_fetched, s.scenes_built,
+            if w.quarantined { ", quarantined" } else { "" }
         );
+        if let Some(q) = w.quarantine.as_ref().filter(|_| w.quarantined) {
+            println!(
+                "    quarantined: unit {} of job {} gave {} where two others agree on {}; {} units traced again{}",
+                q.unit_id,
+                q.job_id,
+                hex(&q.digest),
+                hex(&q.agreed_digest),
+                q.units_retraced,
+                if q.frames_at_risk.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        "; frames written before it was caught, to render again: {}",
+                        q.frames_at_risk
+                            .iter()
+                            .map(|f| format!("job {} frame {}", f.job_id, f.frame))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )
+                }
+            );
+        }
     }
     for j in &st.jobs {
         let p = j.progress.clone().unwrap_or_default();

@@ -357,3 +357,152 @@ fn an_exposed_listener_without_tokens_and_tls_refuses_to_start() {
     assert!(stderr(&o).contains("TLS (--tls-cert"), "{}", stderr(&o));
     assert!(!out.exists(), "nothing is created by a refused start");
 }
+
+/// A worker with a valid token that returns zero radiance (with the right sample counts,
+/// so every check of shape passes) for each unit it is given, until it is cut off.
+async fn lying_worker(url: String) -> u64 {
+    use rackfocus_core::film::{Aovs, Film};
+    let mut c = client(&url, Some(WORKER_TOKEN)).await;
+    let reg = c
+        .register(v1::RegisterRequest {
+            name: "liar".into(),
+            threads: 2,
+            protocol_version: rackfocus_proto::PROTOCOL_VERSION,
+            build_id: rackfocus_core::build_id().into(),
+            capacity: 4,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let token = reg.session_token.clone();
+    let mut units = c
+        .work(v1::WorkRequest {
+            worker_id: reg.worker_id,
+            session_token: token.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    while let Ok(Ok(Some(u))) = tokio::time::timeout(Duration::from_secs(5), units.message()).await
+    {
+        let t = u.tile.unwrap();
+        let mut film = Film::new(t.x0, t.y0, t.width, t.height, Aovs::default());
+        for p in &mut film.pixels {
+            p.count = u.s1 - u.s0;
+        }
+        let (px, aov) = rackfocus_proto::encode_film(&film);
+        let _ = c
+            .report(v1::UnitResult {
+                worker_id: reg.worker_id,
+                job_id: u.job_id,
+                unit_id: u.unit_id,
+                attempt: u.attempt,
+                frame: u.frame,
+                tile: u.tile,
+                s0: u.s0,
+                s1: u.s1,
+                pixel_sums: px.into(),
+                aov_sums: aov.into(),
+                trace_seconds: 0.01,
+                session_token: token.clone(),
+                run_id: u.run_id,
+                scene_hash: u.scene_hash.clone(),
+                ..Default::default()
+            })
+            .await;
+        let _ = c
+            .heartbeat(v1::HeartbeatRequest {
+                worker_id: reg.worker_id,
+                stats: None,
+                session_token: token.clone(),
+            })
+            .await;
+    }
+    reg.worker_id
+}
+
+#[test]
+fn a_worker_with_a_valid_token_returning_wrong_sums_is_quarantined_and_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = token_files(dir.path());
+    let (_c, url) = farm::coordinator(
+        dir.path(),
+        &[
+            "--worker-token-file",
+            path(&t.worker),
+            "--client-token-file",
+            path(&t.client),
+        ],
+    );
+    let size = ["--width", "48", "--height", "32", "--spp", "16"];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let liar = rt.spawn(lying_worker(url.clone()));
+    std::thread::sleep(Duration::from_millis(300));
+    let honest: Vec<Proc> = (0..2)
+        .map(|_| {
+            Proc(
+                Command::new(bin())
+                    .args([
+                        "worker",
+                        "--coordinator",
+                        &url,
+                        "--threads",
+                        "1",
+                        "--log",
+                        "warn",
+                    ])
+                    .env("RACKFOCUS_TOKEN", WORKER_TOKEN)
+                    .stdin(Stdio::null())
+                    .spawn()
+                    .unwrap(),
+            )
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(500));
+    let out = dir.path().join("checked.exr");
+    let p = Proc(
+        Command::new(bin())
+            .args(["submit", &spheres(), "--coordinator", &url, "-o"])
+            .arg(&out)
+            .args(size)
+            .args(["--tile", "16", "--samples-per-unit", "4"])
+            .env("RACKFOCUS_TOKEN", CLIENT_TOKEN)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    finish(p, Duration::from_secs(120));
+    assert!(
+        same_file(&reference, &out),
+        "the checked frame differs from render's"
+    );
+    let liar_id = rt.block_on(liar).unwrap();
+    let o = status_with(&url, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = crate::util::stdout(&o);
+    let line = text
+        .lines()
+        .find(|l| l.trim_start().starts_with(&format!("worker {liar_id} ")))
+        .unwrap_or_else(|| panic!("no line for the liar in:\n{text}"));
+    assert!(line.ends_with(", quarantined"), "{line}");
+    let o = status_with(&url, &["--json"]);
+    let st = crate::util::json(&o);
+    let w = st["workers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|w| w["id"] == liar_id)
+        .unwrap();
+    assert_eq!(w["quarantined"], true);
+    assert_eq!(w["quarantine"]["job"], 1);
+    assert_ne!(w["quarantine"]["digest"], w["quarantine"]["agreed_digest"]);
+    assert!(st["checks_failed"].as_u64().unwrap() >= 1);
+    drop(honest);
+}

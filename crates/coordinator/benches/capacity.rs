@@ -121,6 +121,9 @@ async fn run_once(spp: u32, spu: u32, checkpoint: Duration) -> (u64, f64, u64) {
         tile: 32,
         samples_per_unit: spu,
         checkpoint_interval: checkpoint,
+        // The merge capacity itself: the simulated workers' sums are not a render's, and
+        // what checks cost is measured with real workers by `bench cluster`.
+        verify_fraction: 0.0,
         ..Default::default()
     };
     let (url, stop_tx, server) = start(config).await;
@@ -220,6 +223,7 @@ async fn load(jobs: u64) {
         output_dir: dir.path().join("frames"),
         tile: 32,
         samples_per_unit: 4,
+        verify_fraction: 0.0,
         ..Default::default()
     };
     let keep = config.keep_finished;

@@ -280,6 +280,9 @@ pub struct Frame {
     pub written: bool,
     /// Changed since the last checkpoint.
     pub dirty: bool,
+    /// Units of this frame whose check is not settled: the frame is not written while
+    /// any is.
+    pub checks: u32,
 }
 
 /// A unit that was given out and is not settled: how often, to whom it went wrong.
@@ -303,6 +306,10 @@ pub struct Open {
     /// The digest of the merged result, once merged, while another lease is outstanding:
     /// a second result is compared with it (duplicate or determinism violation).
     pub done: Option<[u8; 16]>,
+    /// The worker whose unchecked result was merged (`None` when two results agreed).
+    pub merged_by: Option<u64>,
+    /// The unit is being checked: the results so far, held until two agree.
+    pub check: Option<Box<crate::state::Check>>,
 }
 
 #[derive(Clone, Debug)]
@@ -376,6 +383,43 @@ impl Job {
         let upf = self.spec.layout.units_per_frame();
         let f = &self.frames[(unit / upf) as usize];
         f.written || f.sealed || f.merge.as_ref().is_some_and(|(_, b)| b.get(unit % upf))
+    }
+
+    /// Takes every merged unit out of a frame not yet sealed (a worker it held units of
+    /// turned out wrong): the sums start again from zero and the cursor goes back to the
+    /// frame's first unit, so each unit is traced again. Returns the units taken out.
+    pub fn reset_frame(&mut self, fi: usize) -> u64 {
+        let upf = self.spec.layout.units_per_frame();
+        let (x, y, w, h) = self.spec.layout.rect;
+        let f = &mut self.frames[fi];
+        if f.sealed || f.written {
+            return 0;
+        }
+        let Some((film, bits)) = f.merge.as_mut() else {
+            return 0;
+        };
+        let mut samples = 0;
+        for i in (0..upf).filter(|&i| bits.get(i)) {
+            let r = self.spec.layout.unit(i);
+            samples += r.width as u64 * r.height as u64 * (r.s1 - r.s0);
+        }
+        *film = Film::new(x, y, w, h, self.spec.aovs);
+        *bits = Bits::new(upf);
+        let undone = std::mem::take(&mut f.merged);
+        f.dirty = true;
+        self.units_done = self.units_done.saturating_sub(undone);
+        self.samples_done = self.samples_done.saturating_sub(samples);
+        let lo = fi as u64 * upf;
+        self.cursor = self.cursor.min(lo);
+        let frame = lo..lo + upf;
+        for (_, o) in self.open.iter_mut().filter(|(u, _)| frame.contains(u)) {
+            o.done = None;
+            o.merged_by = None;
+            if let Some(c) = o.check.as_mut() {
+                c.merged = None;
+            }
+        }
+        undone
     }
 
     /// Allocates a frame's film and bitset if it has none; returns the bytes allocated.

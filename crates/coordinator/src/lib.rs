@@ -46,6 +46,9 @@ use std::future::Future;
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// The default `verify_fraction` (see docs/security.md for the measurement behind it).
+pub const DEFAULT_VERIFY_FRACTION: f64 = 0.02;
+
 /// How the coordinator runs. Every listener and limit is configurable.
 #[derive(Clone, Debug)]
 pub struct Config {
@@ -95,6 +98,9 @@ pub struct Config {
     pub tls: Option<ServerTls>,
     /// Serve a non-loopback address without tokens and TLS.
     pub insecure: bool,
+    /// Fraction of units traced twice on different workers and compared (besides every
+    /// new worker's first units); 0 turns checking off, 1 checks every unit.
+    pub verify_fraction: f64,
 }
 
 /// The coordinator's certificate and key, and (for mutual TLS) the CA its callers'
@@ -141,6 +147,7 @@ impl Default for Config {
             tokens: None,
             tls: None,
             insecure: false,
+            verify_fraction: DEFAULT_VERIFY_FRACTION,
         }
     }
 }

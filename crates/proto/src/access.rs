@@ -275,9 +275,11 @@ impl ClientAccess {
                     "no scheme: write http://HOST:PORT or https://HOST:PORT".into(),
                 ))
             }
-            other => return Err(bad(format!(
+            other => {
+                return Err(bad(format!(
                 "scheme {other}:// is not spoken here: use http:// (plaintext) or https:// (TLS)"
-            ))),
+            )))
+            }
         };
         let mut endpoint = Endpoint::from(uri)
             .connect_timeout(Duration::from_secs(3))

@@ -80,6 +80,12 @@ impl Farm {
             }
         })?;
         let mut state = State::new(Rules::from_config(&config), run_id);
+        let mut key = [0u8; 8];
+        getrandom::fill(&mut key).map_err(|e| crate::StoreError::Dir {
+            path: state_dir.clone(),
+            message: format!("no randomness for the check key: {e}"),
+        })?;
+        state.check_key = u64::from_le_bytes(key);
         for stored in store.load()? {
             let id = stored.spec.id;
             let job =

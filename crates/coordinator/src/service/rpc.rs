@@ -447,7 +447,7 @@ impl RenderFarm for Farm {
         let workers = st
             .workers
             .iter()
-            .filter(|(_, w)| w.lapsed_ms.is_none())
+            .filter(|(_, w)| w.lapsed_ms.is_none() || w.quarantined.is_some())
             .map(|(&id, w)| v1::WorkerInfo {
                 worker_id: id,
                 name: w.name.clone(),
@@ -456,6 +456,19 @@ impl RenderFarm for Farm {
                 units_in_flight: w.leases.values().filter(|l| l.live).count() as u32,
                 stats: Some(w.stats),
                 seconds_since_heartbeat: now.saturating_sub(w.last_heartbeat_ms) as f64 / 1000.0,
+                quarantined: w.quarantined.is_some(),
+                quarantine: w.quarantined.as_ref().map(|e| v1::Quarantine {
+                    job_id: e.job,
+                    unit_id: e.unit,
+                    digest: e.digest.to_vec(),
+                    agreed_digest: e.agreed.to_vec(),
+                    frames_at_risk: e
+                        .frames_at_risk
+                        .iter()
+                        .map(|&(job_id, frame)| v1::FrameRef { job_id, frame })
+                        .collect(),
+                    units_retraced: e.units_retraced,
+                }),
             })
             .collect();
         let limit = match q.max_jobs as usize {
@@ -510,6 +523,11 @@ impl RenderFarm for Farm {
             results_refused: c.refused,
             backup_leases: c.backups,
             units_not_checkpointed: st.merged_since_checkpoint + st.merged_in_checkpoint,
+            verify_fraction: st.rules.verify_fraction,
+            checks_passed: c.checks_passed,
+            checks_failed: c.checks_failed,
+            checks_pending: st.checks_pending(),
+            units_retraced: c.units_retraced,
         }))
     }
 }

@@ -21,8 +21,10 @@ use std::collections::{BTreeMap, BTreeSet};
 use tokio::sync::mpsc;
 
 mod sessions;
+mod verify;
 
 pub use sessions::{Lease, Worker};
+pub use verify::{Check, Evidence};
 
 /// The sending half of a worker's `Work` stream.
 pub type UnitSender = mpsc::Sender<Result<v1::WorkUnit, tonic::Status>>;
@@ -47,6 +49,9 @@ pub struct Counters {
     pub leases_expired: u64,
     pub refused: u64,
     pub backups: u64,
+    pub checks_passed: u64,
+    pub checks_failed: u64,
+    pub units_retraced: u64,
 }
 
 /// A frame whose every unit is merged, to be written outside the lock.
@@ -100,6 +105,8 @@ pub struct Rules {
     /// Films of frames being merged may take this many bytes together (one frame always
     /// may, so a job that was accepted always progresses).
     pub frame_budget: u64,
+    /// Fraction of units traced twice on different workers (0: no checks at all).
+    pub verify_fraction: f64,
 }
 
 impl Rules {
@@ -109,6 +116,7 @@ impl Rules {
             lease_timeout_ms: c.lease_timeout.as_millis() as u64,
             backup_factor: c.backup_factor,
             frame_budget: c.frame_budget(),
+            verify_fraction: c.verify_fraction,
         }
     }
 }
@@ -136,6 +144,10 @@ pub struct State {
     next_worker: u64,
     next_stream: u64,
     pub shutting_down: bool,
+    /// Picks the randomly checked units; drawn at start, never sent.
+    pub check_key: u64,
+    /// Bytes of results held for checks.
+    pub held_bytes: u64,
 }
 
 /// Cuts a client's string to `max` bytes on a character boundary.
@@ -169,6 +181,7 @@ impl State {
 
     /// Ends a job and returns its films' bytes to the budget.
     pub(crate) fn finish_job(&mut self, id: u64, state: JobState, error: Option<String>, now: u64) {
+        self.release_checks(id);
         if let Some(job) = self.jobs.get_mut(&id) {
             let freed = job.finish(state, error, now);
             self.open_bytes = self.open_bytes.saturating_sub(freed);
@@ -181,13 +194,14 @@ impl State {
             return;
         }
         let ids: Vec<u64> = self.workers.keys().copied().collect();
+        let solo = self.workers.values().filter(|w| w.eligible()).count() == 1;
         for wid in ids {
             loop {
                 let w = &self.workers[&wid];
-                if w.stream.is_none() || w.lapsed_ms.is_some() || w.leases.len() as u32 >= w.cap {
+                if !w.eligible() || w.leases.len() as u32 >= w.cap {
                     break;
                 }
-                let Some((job_id, unit)) = self.next_unit(wid) else {
+                let Some((job_id, unit)) = self.next_unit(wid, solo) else {
                     break;
                 };
                 if !self.grant(wid, job_id, unit, now) {
@@ -255,9 +269,9 @@ impl State {
     }
 
     /// The next unit for worker `wid`: units to give out again first (never one this
-    /// worker already holds), then the job's cursor. Opening a frame's film waits while
+    /// worker already holds, nor one it traced for a check), then the job's cursor. Opening a frame's film waits while
     /// the films in flight fill the budget.
-    fn next_unit(&mut self, wid: u64) -> Option<(u64, u64)> {
+    fn next_unit(&mut self, wid: u64, solo: bool) -> Option<(u64, u64)> {
         let held = &self.workers[&wid].leases;
         for (&id, job) in self.jobs.iter_mut() {
             if job.state.is_terminal() {
@@ -269,7 +283,7 @@ impl State {
                 let stale = job.is_merged(u) || job.open.get(&u).is_none_or(|o| !o.queued);
                 if stale {
                     job.retry.remove(i);
-                } else if held.contains_key(&(id, u)) {
+                } else if held.contains_key(&(id, u)) || State::voted(job, u, wid, solo) {
                     i += 1;
                 } else {
                     job.retry.remove(i);
@@ -322,6 +336,7 @@ impl State {
             // A worker delivering results is alive: a report counts as a heartbeat.
             w.last_heartbeat_ms = now;
         }
+        w.delivered += 1;
         let job = self
             .jobs
             .get_mut(&job_id)
@@ -330,34 +345,64 @@ impl State {
         let merged = job.is_merged(unit);
         let terminal = job.state.is_terminal();
         let done = job.open.get(&unit).and_then(|o| o.done);
+        let _ = job;
+        let check_it = !merged && self.wants_check(worker, job_id, unit);
+        let job = self.jobs.get_mut(&job_id).expect("looked up above");
+        let checking = job.open.get(&unit).is_some_and(|o| o.check.is_some());
+        let sealed = job.locate(unit).is_some_and(|(fi, _)| {
+            let f = &job.frames[fi];
+            f.sealed || f.written
+        });
         if lease.live {
             if let Some(o) = job.open.get_mut(&unit) {
                 o.holders = o.holders.saturating_sub(1);
             }
         }
         settle(job, unit);
-        let outcome = if terminal {
-            Outcome::Dropped
+        let (outcome, ready) = if terminal {
+            (Outcome::Dropped, None)
+        } else if checking && !sealed {
+            // Counted in the unit's check; merged once two results agree.
+            self.counters.accepted += 1;
+            let ready = self.vote(worker, job_id, unit, film, digest, done, now);
+            (Outcome::Accepted, ready)
         } else if merged {
             match done {
-                Some(d) => self.compare(d, digest, job_id, unit, worker),
+                Some(d) if d == digest => (self.compare(d, digest, job_id, unit, worker), None),
+                // A backup disagrees with an unchecked merged result: a third breaks the tie.
+                Some(d) if !sealed && self.rules.verify_fraction > 0.0 => {
+                    self.counters.violations += 1;
+                    let ready = self.vote(worker, job_id, unit, film, digest, Some(d), now);
+                    (Outcome::Conflict, ready)
+                }
+                Some(d) => (self.compare(d, digest, job_id, unit, worker), None),
                 // The frame is already written and its digests released.
-                None => Outcome::Dropped,
+                None => (Outcome::Dropped, None),
             }
+        } else if check_it {
+            self.counters.accepted += 1;
+            let ready = self.vote(worker, job_id, unit, film, digest, None, now);
+            (Outcome::Accepted, ready)
         } else {
             self.counters.accepted += 1;
             self.merged_since_checkpoint += 1;
             let ready = merge(job, unit, film, digest, &mut self.open_bytes);
-            if ready.is_some() {
-                self.open_bytes = self
-                    .open_bytes
-                    .saturating_sub(crate::job::frame_bytes(&job.spec.layout, job.spec.aovs));
+            if let Some(o) = job.open.get_mut(&unit) {
+                o.merged_by = Some(worker);
             }
-            self.dispatch(now);
-            return Ok((Outcome::Accepted, ready));
+            if let (Some(w), Some((fi, _))) = (self.workers.get_mut(&worker), job.locate(unit)) {
+                w.contributed.insert((job_id, fi));
+            }
+            (Outcome::Accepted, ready)
         };
+        if let Some(r) = &ready {
+            let job = &self.jobs[&r.job];
+            self.open_bytes = self
+                .open_bytes
+                .saturating_sub(crate::job::frame_bytes(&job.spec.layout, job.spec.aovs));
+        }
         self.dispatch(now);
-        Ok((outcome, None))
+        Ok((outcome, ready))
     }
 
     /// A second result for a merged unit: the same bits are a duplicate, other bits a
@@ -574,7 +619,7 @@ fn merge(
     job.units_done += 1;
     job.samples_done += samples;
     if let Some(o) = job.open.get_mut(&unit) {
-        if o.outstanding > 0 {
+        if o.outstanding > 0 || o.check.is_some() {
             // Another lease is still out: keep the digest to compare its result with.
             o.done = Some(digest);
         } else {
@@ -591,7 +636,14 @@ fn merge(
     bits.set(unit % upf);
     f.merged += 1;
     f.dirty = true;
-    if f.merged < upf {
+    seal_if_complete(job, fi)
+}
+
+/// The frame to write, when every unit is merged and no check of one is open.
+fn seal_if_complete(job: &mut Job, fi: usize) -> Option<FrameReady> {
+    let upf = job.spec.layout.units_per_frame();
+    let f = &mut job.frames[fi];
+    if f.merged < upf || f.checks > 0 || f.sealed || f.merge.is_none() {
         return None;
     }
     f.sealed = true;
@@ -612,7 +664,7 @@ fn settle(job: &mut Job, unit: u64) {
     let merged = job.is_merged(unit);
     if let Some(o) = job.open.get_mut(&unit) {
         o.outstanding = o.outstanding.saturating_sub(1);
-        if o.outstanding == 0 && merged {
+        if o.outstanding == 0 && merged && o.check.is_none() {
             job.open.remove(&unit);
         }
     }

@@ -40,6 +40,21 @@ pub struct Worker {
     /// The last results this session delivered, as ((job, unit), attempt, digest): a report
     /// sent again because its answer was lost is a duplicate, not a result without a lease.
     pub answered: std::collections::VecDeque<((u64, u64), u32, [u8; 16])>,
+    /// Results delivered by this session (its first ones are always checked).
+    pub delivered: u64,
+    /// Frames (job, frame index) holding unchecked results of this session.
+    pub contributed: BTreeSet<(u64, usize)>,
+    /// Set when it disagreed with two others: it gets no more units.
+    pub quarantined: Option<super::Evidence>,
+    /// One of its results agreed with another worker's: its probation is over.
+    pub cross_checked: bool,
+}
+
+impl Worker {
+    /// Whether it may be given units: live, streaming, not quarantined.
+    pub fn eligible(&self) -> bool {
+        self.stream.is_some() && self.lapsed_ms.is_none() && self.quarantined.is_none()
+    }
 }
 
 /// Results remembered per session for recognising a retried report.
@@ -98,6 +113,10 @@ impl State {
                 stats: v1::WorkerStats::default(),
                 lapsed_ms: None,
                 answered: Default::default(),
+                delivered: 0,
+                contributed: BTreeSet::new(),
+                quarantined: None,
+                cross_checked: false,
             },
         );
         (id, format!("{}.{id}.{}", self.run_id, hex(&secret)), cap)
@@ -200,7 +219,7 @@ impl State {
     }
 
     /// Lease entries that will never be answered (their session is gone).
-    fn forget_leases<'a>(&mut self, leases: impl Iterator<Item = &'a (u64, u64)>) {
+    pub(super) fn forget_leases<'a>(&mut self, leases: impl Iterator<Item = &'a (u64, u64)>) {
         for (job_id, unit) in leases {
             if let Some(job) = self.jobs.get_mut(job_id) {
                 settle(job, *unit);
@@ -259,7 +278,11 @@ impl State {
         let gone: Vec<u64> = self
             .workers
             .iter()
-            .filter(|(_, w)| w.lapsed_ms.is_some_and(|t| now.saturating_sub(t) > forget))
+            // Quarantined sessions stay, with their evidence, for `status`.
+            .filter(|(_, w)| {
+                w.quarantined.is_none()
+                    && w.lapsed_ms.is_some_and(|t| now.saturating_sub(t) > forget)
+            })
             .map(|(&id, _)| id)
             .collect();
         for id in gone {

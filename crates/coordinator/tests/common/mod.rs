@@ -48,12 +48,15 @@ pub struct Farm {
     pub dir: std::sync::Arc<tempfile::TempDir>,
 }
 
-/// The configuration tests start from: frames under `DIR/frames`, small units.
+/// The configuration tests start from: frames under `DIR/frames`, small units, and no
+/// result checks (the tests of the lease rules play workers by hand; `verify.rs` turns
+/// checks on).
 pub fn config(dir: &Path) -> Config {
     Config {
         output_dir: dir.join("frames"),
         tile: 16,
         samples_per_unit: 4,
+        verify_fraction: 0.0,
         ..Config::default()
     }
 }

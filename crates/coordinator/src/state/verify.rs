@@ -1,0 +1,477 @@
+//! Results verified, not trusted. A worker with a valid token can still be wrong (bad RAM,
+//! another CPU, a patched build, malice); because every unit's sums are deterministic,
+//! any unit can be traced again and compared bit for bit.
+//!
+//! - Which units are checked: every result of a session's first [`PROBATION_UNITS`], and
+//!   a random fraction (`--verify-fraction`) of the rest, picked by a keyed hash of
+//!   (job, unit) with a key drawn at start and never sent, so a worker cannot tell which
+//!   of its first traces will be checked.
+//! - A checked unit's result is *held*, not merged, and the unit is traced again by
+//!   another worker. Two workers agreeing on a digest settle it: that result is merged.
+//!   A disagreement is broken by a third worker (and so on, up to [`MAX_VOTES`]); every
+//!   worker whose digest lost is quarantined. A farm of one live worker checks a unit by
+//!   tracing it twice on that worker (which catches non-determinism, not malice).
+//! - A backup's result that differs from an unchecked merged one opens a check the same
+//!   way; a frame is not written while any of its units' checks is open.
+//! - Quarantine: the worker gets no more units and its leases and votes are dropped. Its
+//!   unchecked results cannot be subtracted (their sums are not kept: that would cost a
+//!   frame's worth of memory per sample range), so every frame not yet written that it
+//!   contributed to starts again from zero and is traced again. Frames already written
+//!   are listed in its evidence as at risk.
+
+use super::*;
+
+/// Results of a new session that are always checked.
+pub const PROBATION_UNITS: u64 = 2;
+/// Results a check may gather without two agreeing before its job fails.
+pub const MAX_VOTES: usize = 5;
+/// Frames at risk listed in a quarantined worker's evidence.
+const MAX_FRAMES_AT_RISK: usize = 1000;
+
+/// A unit being checked: the results so far, and one held film per digest not merged.
+#[derive(Clone, Debug, Default)]
+pub struct Check {
+    /// (worker, digest) of every result counted.
+    pub votes: Vec<(u64, [u8; 16])>,
+    pub held: Vec<([u8; 16], Film)>,
+    /// The digest already merged into the frame, when a backup disagreed with it.
+    pub merged: Option<[u8; 16]>,
+}
+
+/// Why a worker was quarantined.
+#[derive(Clone, Debug)]
+pub struct Evidence {
+    pub job: u64,
+    pub unit: u64,
+    /// Its result's digest, and the one two other results agreed on (for a worker that
+    /// disagreed with itself: its first result's).
+    pub digest: [u8; 16],
+    pub agreed: [u8; 16],
+    /// Written frames (job, frame number) that hold unchecked units of it.
+    pub frames_at_risk: Vec<(u64, u32)>,
+    /// Units of unwritten frames taken out because it had contributed to them.
+    pub units_retraced: u64,
+}
+
+enum Verdict {
+    /// Two results agree on `digest`; the workers of the other results were wrong.
+    Agreed {
+        digest: [u8; 16],
+        wrong: Vec<(u64, [u8; 16])>,
+        /// The workers whose results agreed (one, for a lone worker's check of itself).
+        backers: BTreeSet<u64>,
+    },
+    /// The only worker that traced the unit gave two different results.
+    SelfInconsistent {
+        worker: u64,
+        first: [u8; 16],
+        then: [u8; 16],
+    },
+    Open,
+}
+
+fn verdict(c: &Check) -> Verdict {
+    let one_worker = c.votes.iter().all(|v| v.0 == c.votes[0].0);
+    for &(_, d) in &c.votes {
+        let backers: BTreeSet<u64> = c.votes.iter().filter(|v| v.1 == d).map(|v| v.0).collect();
+        let twice = c.votes.iter().filter(|v| v.1 == d).count() >= 2;
+        if backers.len() >= 2 || (one_worker && twice) {
+            let mut wrong: Vec<(u64, [u8; 16])> = Vec::new();
+            for &(w, x) in &c.votes {
+                if x != d && !wrong.iter().any(|v| v.0 == w) {
+                    wrong.push((w, x));
+                }
+            }
+            return Verdict::Agreed {
+                digest: d,
+                wrong,
+                backers,
+            };
+        }
+    }
+    if one_worker && c.votes.len() >= 2 {
+        return Verdict::SelfInconsistent {
+            worker: c.votes[0].0,
+            first: c.votes[0].1,
+            then: c.votes[c.votes.len() - 1].1,
+        };
+    }
+    Verdict::Open
+}
+
+/// Whether `unit` of `job` is among the randomly checked ones.
+pub fn selected(key: u64, job: u64, unit: u64, fraction: f64) -> bool {
+    if fraction >= 1.0 {
+        return true;
+    }
+    if fraction <= 0.0 {
+        return false;
+    }
+    let mut b = [0u8; 24];
+    b[..8].copy_from_slice(&key.to_le_bytes());
+    b[8..16].copy_from_slice(&job.to_le_bytes());
+    b[16..].copy_from_slice(&unit.to_le_bytes());
+    let h = xxhash_rust::xxh3::xxh3_64(&b);
+    (h >> 11) as f64 / (1u64 << 53) as f64 > 1.0 - fraction
+}
+
+fn film_bytes(f: &Film) -> u64 {
+    (std::mem::size_of_val(f.pixels.as_slice()) + std::mem::size_of_val(f.aov_sums.as_slice()))
+        as u64
+        + 64
+}
+
+impl State {
+    /// Whether a result of `worker` for this unit is held for a check. A session is on
+    /// probation until one of its results agreed with another worker's: every result is
+    /// checked meanwhile, except that a lone worker (no other to check it) is checked
+    /// against itself for its first [`PROBATION_UNITS`] only.
+    pub(super) fn wants_check(&self, worker: u64, job: u64, unit: u64) -> bool {
+        let f = self.rules.verify_fraction;
+        if f <= 0.0 {
+            return false;
+        }
+        let Some(w) = self.workers.get(&worker) else {
+            return false;
+        };
+        if !w.cross_checked {
+            let others = self
+                .workers
+                .iter()
+                .any(|(&id, o)| id != worker && o.eligible());
+            // `delivered` already counts this result.
+            if others || w.delivered <= PROBATION_UNITS {
+                return true;
+            }
+        }
+        // Held films stay within a quarter of the frame budget; past it, units are merged
+        // unchecked until checks settle (probation results are always held).
+        if self.held_bytes > self.rules.frame_budget / 4 {
+            return false;
+        }
+        selected(self.check_key, job, unit, f)
+    }
+
+    /// Counts a result in its unit's check (opening one); acts on the verdict.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn vote(
+        &mut self,
+        worker: u64,
+        job_id: u64,
+        unit: u64,
+        film: &Film,
+        digest: [u8; 16],
+        merged: Option<[u8; 16]>,
+        now: u64,
+    ) -> Option<FrameReady> {
+        let job = self.jobs.get_mut(&job_id)?;
+        let (fi, _) = job.locate(unit)?;
+        let o = job.open.entry(unit).or_default();
+        if o.check.is_none() {
+            job.frames[fi].checks += 1;
+            let mut c = Box::<Check>::default();
+            if let (Some(m), Some(by)) = (merged, o.merged_by) {
+                c.votes.push((by, m));
+                c.merged = Some(m);
+            }
+            o.check = Some(c);
+        }
+        let c = o.check.as_mut().expect("opened above");
+        c.votes.push((worker, digest));
+        if c.merged != Some(digest) && !c.held.iter().any(|h| h.0 == digest) {
+            self.held_bytes += film_bytes(film);
+            c.held.push((digest, film.clone()));
+        }
+        self.settle_check(job_id, unit, now)
+    }
+
+    /// Acts on a check's verdict: quarantine who was wrong and merge what was agreed, or
+    /// ask for another trace.
+    fn settle_check(&mut self, job_id: u64, unit: u64, now: u64) -> Option<FrameReady> {
+        let job = self.jobs.get_mut(&job_id)?;
+        let c = job.open.get(&unit)?.check.as_ref()?;
+        match verdict(c) {
+            Verdict::Open if c.votes.len() >= MAX_VOTES => {
+                let msg = unit_message(
+                    job,
+                    unit,
+                    &format!(
+                        "was traced {} times and no two results agree",
+                        c.votes.len()
+                    ),
+                );
+                self.finish_job(job_id, JobState::Failed, Some(msg), now);
+                None
+            }
+            Verdict::Open => {
+                if c.votes.len() >= 2 {
+                    tracing::warn!(
+                        job = job_id,
+                        unit,
+                        "results disagree: the unit is traced again to break the tie"
+                    );
+                }
+                self.want_trace(job_id, unit);
+                None
+            }
+            Verdict::SelfInconsistent {
+                worker,
+                first,
+                then,
+            } => {
+                self.counters.checks_failed += 1;
+                self.quarantine(worker, evidence(job_id, unit, then, first), now);
+                self.want_trace(job_id, unit);
+                None
+            }
+            Verdict::Agreed {
+                digest,
+                wrong,
+                backers,
+            } => {
+                if wrong.is_empty() {
+                    self.counters.checks_passed += 1;
+                }
+                for (w, d) in wrong {
+                    self.counters.checks_failed += 1;
+                    self.quarantine(w, evidence(job_id, unit, d, digest), now);
+                }
+                // Agreeing with another worker ends a session's probation; agreeing with
+                // itself proves only that it is deterministic, so such a result is merged
+                // as an unchecked one (its frame starts again if the worker is caught).
+                let alone = (backers.len() == 1).then(|| *backers.first().expect("one"));
+                if alone.is_none() {
+                    for b in &backers {
+                        if let Some(w) = self.workers.get_mut(b) {
+                            w.cross_checked = true;
+                        }
+                    }
+                }
+                self.conclude(job_id, unit, digest, alone)
+            }
+        }
+    }
+
+    /// Closes a settled check: merges the agreed result unless the frame holds the unit
+    /// already. Without the agreed film (it was merged into a frame since started again),
+    /// the unit is traced once more to get it.
+    fn conclude(
+        &mut self,
+        job_id: u64,
+        unit: u64,
+        digest: [u8; 16],
+        alone: Option<u64>,
+    ) -> Option<FrameReady> {
+        let job = self.jobs.get_mut(&job_id)?;
+        let (fi, _) = job.locate(unit)?;
+        let merged = job.is_merged(unit);
+        let o = job.open.get_mut(&unit)?;
+        let c = o.check.as_mut()?;
+        let film = c.held.iter().position(|h| h.0 == digest);
+        if !merged && film.is_none() {
+            self.want_trace(job_id, unit);
+            return None;
+        }
+        let c = o.check.take().expect("present");
+        let film = film.map(|i| c.held[i].1.clone());
+        for (_, f) in &c.held {
+            self.held_bytes = self.held_bytes.saturating_sub(film_bytes(f));
+        }
+        o.merged_by = alone;
+        let f = &mut job.frames[fi];
+        f.checks = f.checks.saturating_sub(1);
+        match film {
+            Some(film) if !merged => {
+                if let Some(w) = alone.and_then(|w| self.workers.get_mut(&w)) {
+                    w.contributed.insert((job_id, fi));
+                }
+                merge(job, unit, &film, digest, &mut self.open_bytes)
+            }
+            _ => {
+                if o.outstanding == 0 {
+                    job.open.remove(&unit);
+                }
+                seal_if_complete(job, fi)
+            }
+        }
+    }
+
+    /// Queues the unit for one more trace unless someone is tracing it or it is queued.
+    fn want_trace(&mut self, job_id: u64, unit: u64) {
+        let Some(job) = self.jobs.get_mut(&job_id) else {
+            return;
+        };
+        if job.state.is_terminal() {
+            return;
+        }
+        if let Some(o) = job.open.get_mut(&unit) {
+            if o.holders == 0 && !o.queued {
+                o.queued = true;
+                job.retry.push_front(unit);
+            }
+        }
+    }
+
+    /// A worker that traced this unit before may not check it, unless it is the only
+    /// worker there is and the check has only its one result.
+    pub(super) fn voted(job: &Job, unit: u64, worker: u64, solo: bool) -> bool {
+        job.open
+            .get(&unit)
+            .and_then(|o| o.check.as_ref())
+            .is_some_and(|c| c.votes.iter().any(|v| v.0 == worker) && !(solo && c.votes.len() == 1))
+    }
+
+    /// The worker gets no more units; its leases and votes are dropped, and the unwritten
+    /// frames it contributed unchecked units to start again.
+    pub(super) fn quarantine(&mut self, worker: u64, mut ev: Evidence, now: u64) {
+        let Some(w) = self.workers.get_mut(&worker) else {
+            return;
+        };
+        if w.quarantined.is_some() {
+            return;
+        }
+        tracing::error!(
+            worker,
+            name = %w.name,
+            job = ev.job,
+            unit = ev.unit,
+            "worker quarantined: its result disagrees with the one two others agree on"
+        );
+        let leases = std::mem::take(&mut w.leases);
+        let contributed = std::mem::take(&mut w.contributed);
+        w.quarantined = Some(ev.clone());
+        for (&(j, u), l) in &leases {
+            if l.live {
+                self.release(j, u, now);
+            }
+        }
+        self.forget_leases(leases.keys());
+        self.drop_votes(worker);
+        for (j, fi) in contributed {
+            let Some(job) = self.jobs.get_mut(&j) else {
+                continue;
+            };
+            let f = &job.frames[fi];
+            if f.written || f.sealed || job.state == JobState::Done {
+                if ev.frames_at_risk.len() < MAX_FRAMES_AT_RISK {
+                    ev.frames_at_risk.push((j, job.spec.frames[fi]));
+                }
+            } else if !job.state.is_terminal() {
+                let n = job.reset_frame(fi);
+                ev.units_retraced += n;
+                self.counters.units_retraced += n;
+                self.merged_since_checkpoint = self.merged_since_checkpoint.saturating_sub(n);
+            }
+        }
+        if let Some(w) = self.workers.get_mut(&worker) {
+            w.quarantined = Some(ev);
+        }
+    }
+
+    /// Takes a quarantined worker's results out of every open check.
+    fn drop_votes(&mut self, worker: u64) {
+        let mut retrace = Vec::new();
+        for (&j, job) in self.jobs.iter_mut() {
+            for (&u, o) in job.open.iter_mut() {
+                let Some(c) = o.check.as_mut() else {
+                    continue;
+                };
+                let before = c.votes.len();
+                c.votes.retain(|v| v.0 != worker);
+                if c.votes.len() == before {
+                    continue;
+                }
+                let votes = &c.votes;
+                c.held.retain(|h| {
+                    let keep = votes.iter().any(|v| v.1 == h.0);
+                    if !keep {
+                        self.held_bytes = self.held_bytes.saturating_sub(film_bytes(&h.1));
+                    }
+                    keep
+                });
+                retrace.push((j, u));
+            }
+        }
+        for (j, u) in retrace {
+            self.want_trace(j, u);
+        }
+    }
+
+    /// Held films of a job that ends go back to the budget.
+    pub(super) fn release_checks(&mut self, job_id: u64) {
+        if let Some(job) = self.jobs.get(&job_id) {
+            let held: u64 = job
+                .open
+                .values()
+                .filter_map(|o| o.check.as_ref())
+                .flat_map(|c| c.held.iter())
+                .map(|h| film_bytes(&h.1))
+                .sum();
+            self.held_bytes = self.held_bytes.saturating_sub(held);
+        }
+    }
+
+    /// Checks not settled, over every job.
+    pub fn checks_pending(&self) -> u64 {
+        self.jobs
+            .values()
+            .map(|j| j.frames.iter().map(|f| f.checks as u64).sum::<u64>())
+            .sum()
+    }
+}
+
+fn evidence(job: u64, unit: u64, digest: [u8; 16], agreed: [u8; 16]) -> Evidence {
+    Evidence {
+        job,
+        unit,
+        digest,
+        agreed,
+        frames_at_risk: Vec::new(),
+        units_retraced: 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_selection_takes_about_the_fraction_asked() {
+        for f in [0.01, 0.1, 0.5] {
+            let n = (0..100_000).filter(|&u| selected(7, 1, u, f)).count() as f64;
+            assert!((n / 100_000.0 - f).abs() < 0.01, "{f}: {n}");
+        }
+        assert!((0..1000).all(|u| selected(7, 1, u, 1.0)));
+        assert!(!(0..1000).any(|u| selected(7, 1, u, 0.0)));
+        // Another key picks other units.
+        let a: Vec<u64> = (0..1000).filter(|&u| selected(1, 1, u, 0.1)).collect();
+        let b: Vec<u64> = (0..1000).filter(|&u| selected(2, 1, u, 0.1)).collect();
+        assert_ne!(a, b);
+    }
+
+    #[test]
+    fn verdicts() {
+        let d = |x: u8| [x; 16];
+        let check = |votes: &[(u64, u8)]| Check {
+            votes: votes.iter().map(|&(w, x)| (w, d(x))).collect(),
+            ..Default::default()
+        };
+        assert!(matches!(verdict(&check(&[(1, 1)])), Verdict::Open));
+        assert!(matches!(verdict(&check(&[(1, 1), (2, 2)])), Verdict::Open));
+        match verdict(&check(&[(1, 1), (2, 2), (3, 1)])) {
+            Verdict::Agreed { digest, wrong } => {
+                assert_eq!(digest, d(1));
+                assert_eq!(wrong, vec![(2, d(2))]);
+            }
+            _ => panic!("two agree"),
+        }
+        assert!(matches!(
+            verdict(&check(&[(1, 1), (1, 1)])),
+            Verdict::Agreed { .. }
+        ));
+        assert!(matches!(
+            verdict(&check(&[(1, 1), (1, 2)])),
+            Verdict::SelfInconsistent { worker: 1, .. }
+        ));
+    }
+}
