@@ -15,6 +15,10 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Memory a scene may take to load, e.g. 12G (files read, triangles built): a hostile or
+    /// broken scene fails fast with the numbers [default: half the machine's memory].
+    #[arg(long, global = true, value_name = "SIZE", value_parser = cmd::coordinator::parse_size)]
+    max_scene_memory: Option<u64>,
 }
 
 #[derive(Subcommand)]
@@ -48,6 +52,9 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(m) = cli.max_scene_memory {
+        rackfocus_core::limits::set_scene_memory(m);
+    }
     let result = match cli.command {
         Command::Render(a) => cmd::render::run(a).map(|()| ExitCode::SUCCESS),
         Command::Dof(a) => cmd::dof::run(a).map(|()| ExitCode::SUCCESS),

@@ -276,3 +276,129 @@ fn a_ply_header_claiming_a_trillion_vertices_is_an_error_not_an_abort() {
         &["huge.ply", "truncated PLY"],
     );
 }
+
+// Found by fuzzing and by hand (issue 11): each once panicked, hung or ran out of memory.
+
+#[test]
+fn an_element_of_no_properties_and_a_huge_count_does_not_spin() {
+    // Once: counted through 10^18 items of nothing. Now: nothing to read, and the mesh
+    // (no vertex element) is refused at once.
+    let t = std::time::Instant::now();
+    with_mesh(
+        "n.ply",
+        b"ply\nformat ascii 1.0\nelement junk 1000000000000000000\nend_header\n",
+        &["n.ply"],
+    );
+    assert!(t.elapsed() < std::time::Duration::from_secs(20));
+}
+
+#[test]
+fn a_backslash_before_a_multibyte_character_in_a_pbrt_string_is_that_character() {
+    // Once: a panic slicing inside the character (exit 101).
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write(
+        dir.path(),
+        "s.pbrt",
+        "LookAt 0 0 5 0 0 0 0 1 0\nCamera \"perspective\"\nWorldBegin\nMaterial \"diffuse\" \"string name\" \"a\\é\\\"\"\nShape \"sphere\"\n",
+    );
+    let o = run(
+        &["convert", scene.to_str().unwrap(), "-o", "out.toml"],
+        dir.path(),
+    );
+    assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+    assert_ne!(o.status.code(), Some(101));
+}
+
+#[test]
+fn a_mesh_that_is_a_fifo_or_a_device_is_refused_before_reading() {
+    // Once: a FIFO hung `submit` and `/dev/zero` read until memory ran out.
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("pipe.ply");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    std::os::unix::fs::symlink("/dev/zero", dir.path().join("zero.ply")).unwrap();
+    let mut names = vec!["zero.ply"];
+    if made.is_ok_and(|s| s.success()) {
+        names.push("pipe.ply");
+    } else {
+        eprintln!("skipped the FIFO case: mkfifo is absent");
+    }
+    for name in names {
+        let t = format!(
+            "{MINIMAL}\n[[shapes]]\ntype = \"mesh\"\nfile = \"{name}\"\nmaterial = \"grey\"\n"
+        );
+        let scene = write(dir.path(), "bad.toml", &t);
+        check(
+            dir.path(),
+            scene.to_str().unwrap(),
+            &[name, "not a regular file"],
+        );
+        // `submit` reads the scene's files into its bundle before it connects.
+        let o = run(
+            &[
+                "submit",
+                scene.to_str().unwrap(),
+                "--coordinator",
+                "http://127.0.0.1:1",
+            ],
+            dir.path(),
+        );
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains("not a regular file"), "{}", stderr(&o));
+    }
+}
+
+#[test]
+fn instances_past_the_scene_memory_budget_are_refused_with_the_numbers() {
+    // 20,000 instances of a 20,000-triangle object once exhausted memory.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = String::from(
+        "LookAt 0 0 5 0 0 0 0 1 0\nCamera \"perspective\"\nWorldBegin\nObjectBegin \"grid\"\n",
+    );
+    let (n, tris) = (101usize, 20_000usize);
+    s.push_str("Shape \"trianglemesh\" \"point3 P\" [");
+    for i in 0..n * n {
+        s.push_str(&format!(" {} {} 0", i % n, i / n));
+    }
+    s.push_str(" ] \"integer indices\" [");
+    for t in 0..tris / 2 {
+        let (x, y) = (t % (n - 1), t / (n - 1));
+        let k = y * n + x;
+        s.push_str(&format!(
+            " {k} {} {} {} {} {}",
+            k + 1,
+            k + n,
+            k + 1,
+            k + n + 1,
+            k + n
+        ));
+    }
+    s.push_str(" ]\nObjectEnd\n");
+    for _ in 0..20_000 {
+        s.push_str("ObjectInstance \"grid\"\n");
+    }
+    let scene = write(dir.path(), "many.pbrt", &s);
+    let t = std::time::Instant::now();
+    let o = run(
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "-o",
+            "out.exr",
+            "--max-scene-memory",
+            "256M",
+        ],
+        dir.path(),
+    );
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("many.pbrt:") && err.contains("ObjectInstance"),
+        "{err}"
+    );
+    assert!(
+        err.contains("20000 each") && err.contains("--max-scene-memory"),
+        "{err}"
+    );
+    assert!(t.elapsed() < std::time::Duration::from_secs(60));
+    assert!(!dir.path().join("out.exr").exists());
+}

@@ -72,6 +72,12 @@ fn a_coordinator_killed_mid_job_resumes_and_the_frame_is_exact() {
     let st = status(&url);
     let before = st["jobs"][0]["units_done"].as_u64().unwrap();
     let unchecked = st["units_not_checkpointed"].as_u64().unwrap();
+    // Result checks trace a unit twice by design: those settled, and those still open
+    // (held, never merged) when the coordinator dies.
+    let checks = |st: &serde_json::Value| {
+        st["checks_passed"].as_u64().unwrap() + st["checks_pending"].as_u64().unwrap()
+    };
+    let checked_before = checks(&st);
     signal(&coord.0, libc::SIGKILL);
     let _ = coord.0.wait();
     drop(coord);
@@ -95,11 +101,12 @@ fn a_coordinator_killed_mid_job_resumes_and_the_frame_is_exact() {
     // Traced twice: merged after the last checkpoint (the coordinator said how many), or
     // leased when it died (at most two a worker: twice its one thread).
     let twice = traced.saturating_sub(total);
-    let bound = unchecked + 2 * 2;
+    let checked = checked_before + checks(&status(&url));
+    let bound = unchecked + 2 * 2 + checked;
     eprintln!(
         "{total} units; {before} merged when killed, {unchecked} of them not yet checkpointed, \
          {restored} restored; {traced} traced: {twice} traced twice (bound {bound} = \
-         {unchecked} + 4 in flight)"
+         {unchecked} + 4 in flight + {checked} checks)"
     );
     assert!(
         twice <= bound,

@@ -176,7 +176,15 @@ fn a_worker_cut_off_past_its_lease_rejoins_and_the_frame_is_exact() {
     let _coord = Proc(
         in_ns(
             &names[0],
-            &["coordinator", "--listen", &coord_addr, "--log", "warn"],
+            // The test's own namespaces: no one else can reach this address.
+            &[
+                "coordinator",
+                "--listen",
+                &coord_addr,
+                "--log",
+                "warn",
+                "--insecure",
+            ],
         )
         .args(["--lease-timeout", "1", "--heartbeat-interval", "0.2"])
         .arg("--output-dir")

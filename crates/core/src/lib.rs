@@ -40,6 +40,7 @@ pub mod filter;
 pub mod geometry;
 pub mod integrator;
 pub mod light;
+pub mod limits;
 pub mod material;
 pub mod math;
 pub mod output;

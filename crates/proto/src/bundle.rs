@@ -84,7 +84,7 @@ impl SceneBundleExt for SceneBundle {
         let format = opts.format.unwrap_or_else(|| Format::of_path(path));
         let seen: RefCell<BTreeMap<PathBuf, Vec<u8>>> = RefCell::new(BTreeMap::new());
         let read = |p: &Path| -> std::io::Result<Vec<u8>> {
-            let b = std::fs::read(p)?;
+            let b = rackfocus_core::limits::read_file(p)?;
             seen.borrow_mut().insert(p.to_path_buf(), b.clone());
             Ok(b)
         };

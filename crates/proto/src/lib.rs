@@ -20,6 +20,8 @@
 
 pub mod access;
 mod bundle;
+#[doc(hidden)]
+pub mod fuzzing;
 mod sums;
 
 pub use bundle::{chunks, hash_hex, Assembler, BundleError, SceneBundleExt, CHUNK_BYTES};

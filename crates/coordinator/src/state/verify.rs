@@ -459,7 +459,7 @@ mod tests {
         assert!(matches!(verdict(&check(&[(1, 1)])), Verdict::Open));
         assert!(matches!(verdict(&check(&[(1, 1), (2, 2)])), Verdict::Open));
         match verdict(&check(&[(1, 1), (2, 2), (3, 1)])) {
-            Verdict::Agreed { digest, wrong } => {
+            Verdict::Agreed { digest, wrong, .. } => {
                 assert_eq!(digest, d(1));
                 assert_eq!(wrong, vec![(2, d(2))]);
             }

@@ -249,6 +249,24 @@ impl Importer<'_> {
                         format!("ObjectInstance: no object named \"{n}\""),
                     ));
                 };
+                let tris: u64 = obj.shapes.iter().map(shape_triangles).sum();
+                let total = self.instanced_triangles + tris;
+                let max = crate::limits::max_triangles();
+                if total > max {
+                    return Err(err(
+                        path,
+                        line,
+                        format!(
+                            "ObjectInstance \"{n}\": instances would make {total} triangles \
+                             ({tris} each), more than the {max} the scene memory budget of {} \
+                             holds (--max-scene-memory; instances are copied, about {} bytes a \
+                             triangle)",
+                            crate::limits::human(crate::limits::scene_memory()),
+                            crate::limits::BYTES_PER_TRIANGLE
+                        ),
+                    ));
+                }
+                self.instanced_triangles = total;
                 let xf = self.gs.ctm;
                 let inst: Vec<ShapeDesc> =
                     obj.shapes.iter().map(|s| transform_shape(s, &xf)).collect();
@@ -424,5 +442,14 @@ impl Importer<'_> {
             _ => unreachable!("typed() is called only for the directives listed"),
         }
         Ok(())
+    }
+}
+
+/// Triangles a shape description makes: an inline mesh its indices, anything else one (a
+/// mesh file's triangles are counted when the scene is built and the file is read).
+fn shape_triangles(s: &ShapeDesc) -> u64 {
+    match s {
+        ShapeDesc::TriangleMesh { indices, .. } => indices.len() as u64,
+        _ => 1,
     }
 }

@@ -72,11 +72,17 @@ pub fn tokenize(path: &Path, text: &str) -> Result<Vec<Token>, PbrtError> {
                             ));
                         }
                         b'\\' if i + 1 < b.len() => {
-                            s.push(match b[i + 1] {
-                                b'n' => '\n',
-                                b't' => '\t',
-                                o => o as char,
-                            });
+                            match b[i + 1] {
+                                b'n' => s.push('\n'),
+                                b't' => s.push('\t'),
+                                o if o.is_ascii() => s.push(o as char),
+                                // An escaped multi-byte character is that character.
+                                o => {
+                                    let n = utf8_len(o).min(b.len() - i - 1);
+                                    s.push_str(&text[i + 1..i + 1 + n]);
+                                    i += n - 1;
+                                }
+                            }
                             i += 2;
                         }
                         _ => {

@@ -83,6 +83,10 @@ struct Importer<'a> {
     integrator: Option<(String, ParamSet, usize)>,
     filter: Option<(String, ParamSet, usize)>,
     objects: HashMap<String, ObjectDef>,
+    /// Triangles object instances have added: instancing is flattened, so 20,000 instances
+    /// of a 20,000-triangle object are 400 million triangles, checked against the budget
+    /// before they are copied.
+    instanced_triangles: u64,
     /// pbrt texture name to native texture key.
     textures: HashMap<String, String>,
     texture_descs: BTreeMap<String, TextureDesc>,
@@ -96,12 +100,17 @@ struct Importer<'a> {
 /// Reads a pbrt-v4 file from disk; included files, meshes and textures are read relative
 /// to its folder.
 pub fn import_file(path: &Path, strict: bool) -> Result<PbrtImport, SceneError> {
-    let bytes = std::fs::read(path).map_err(|source| SceneError::Io {
+    let bytes = crate::limits::read_file(path).map_err(|source| SceneError::Io {
         path: path.to_path_buf(),
         source,
     })?;
     let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    import(path, &bytes, &|p| std::fs::read(base.join(p)), strict)
+    import(
+        path,
+        &bytes,
+        &|p| crate::limits::read_file(&base.join(p)),
+        strict,
+    )
 }
 
 /// Reads pbrt-v4 scene bytes; `read` fetches every file the scene refers to by the path
@@ -138,6 +147,7 @@ pub fn import(
         integrator: None,
         filter: None,
         objects: HashMap::new(),
+        instanced_triangles: 0,
         textures: HashMap::new(),
         texture_descs: BTreeMap::new(),
         const_textures: HashMap::new(),

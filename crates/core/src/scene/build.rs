@@ -29,6 +29,29 @@ fn field_name(path: &[Seg]) -> String {
 }
 
 impl Builder<'_> {
+    /// Refuses a mesh whose triangles would take the scene past its memory budget.
+    pub(super) fn check_triangles(
+        &self,
+        field: &[Seg],
+        have: usize,
+        more: usize,
+    ) -> Result<(), SceneError> {
+        let max = crate::limits::max_triangles();
+        let total = have as u64 + more as u64;
+        if total <= max {
+            return Ok(());
+        }
+        Err(self.invalid(
+            field,
+            format!(
+                "{more} more triangles would make {total}, more than the {max} the scene \
+                 memory budget of {} holds (--max-scene-memory; about {} bytes a triangle)",
+                crate::limits::human(crate::limits::scene_memory()),
+                crate::limits::BYTES_PER_TRIANGLE
+            ),
+        ))
+    }
+
     pub(super) fn invalid(&self, path: &[Seg], message: impl Into<String>) -> SceneError {
         SceneError::Invalid {
             path: self.name.to_path_buf(),

@@ -448,6 +448,11 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
             // A header may claim any count: reserve no more than the bytes could hold.
             out.positions.reserve(el.count.min(body.len() / 3 + 1));
         }
+        if el.props.is_empty() {
+            // Items of no properties take no bytes: whatever the count claims, there is
+            // nothing to read (a count of 10^18 must not be counted through).
+            continue;
+        }
         let mut vals = vec![0.0f64; el.props.len()];
         let mut list: Vec<f64> = Vec::new();
         for item in 0..el.count {

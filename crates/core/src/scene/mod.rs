@@ -135,12 +135,18 @@ pub struct Overrides {
 
 /// Loads a TOML scene from disk, reading referenced files relative to its folder.
 pub fn load_scene(path: &Path, ov: &Overrides) -> Result<Scene, SceneError> {
-    let bytes = std::fs::read(path).map_err(|source| SceneError::Io {
+    let bytes = crate::limits::read_file(path).map_err(|source| SceneError::Io {
         path: path.to_path_buf(),
         source,
     })?;
     let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    parse_scene(path, &bytes, ov, &|p| std::fs::read(base.join(p)), &base)
+    parse_scene(
+        path,
+        &bytes,
+        ov,
+        &|p| crate::limits::read_file(&base.join(p)),
+        &base,
+    )
 }
 
 type ReadFile<'a> = dyn Fn(&Path) -> std::io::Result<Vec<u8>> + 'a;
@@ -253,7 +259,7 @@ pub fn load_scene_with(
         imp.file,
         &imp.files,
         ov,
-        &|p| std::fs::read(base.join(p)),
+        &|p| crate::limits::read_file(&base.join(p)),
         &base,
     )?;
     Ok((scene, imp.warnings))

@@ -158,6 +158,7 @@ impl Builder<'_> {
                     let bytes = self.read_file(&at("file"), mesh_file, "mesh")?;
                     let shown = self.base.join(mesh_file);
                     let mesh = mesh::load_mesh(&shown, &bytes)?;
+                    self.check_triangles(&at("file"), geom.triangles.len(), mesh.indices.len())?;
                     let pts: Vec<Vec3A> = mesh
                         .positions
                         .iter()
@@ -202,6 +203,7 @@ impl Builder<'_> {
                     translate,
                     ..
                 } => {
+                    self.check_triangles(&at("indices"), geom.triangles.len(), indices.len())?;
                     let xf = self.transform(i, *scale, *rotate, *translate)?;
                     let mut pts = Vec::with_capacity(positions.len());
                     for p in positions {
