@@ -2,7 +2,8 @@
 # Regenerates the cluster figures the README quotes:
 #   docs/cluster/capacity.txt  the coordinator's capacity (results merged per second, with and
 #                              without checkpoints) and the 1,000-job load test
-#   docs/cluster/overhead.md   `cluster` against `render`, and the worker-count table
+#   docs/cluster/overhead.md   `cluster` against `render`, the cost of result checks, and
+#                              the worker-count table
 #   docs/cluster/animate.txt   a focus pull on a local farm against the same frames rendered here
 set -euo pipefail
 cd "$(dirname "$0")/../.."

@@ -195,9 +195,15 @@ fn farm(
     block_on(async move {
         // The farm named, or a local one.
         let local = match &a.workers {
-            Some(n) if a.coordinator.is_none() => {
-                Some(LocalFarm::start((*n).max(1), 0, Duration::from_secs(10)).await?)
-            }
+            Some(n) if a.coordinator.is_none() => Some(
+                LocalFarm::start(
+                    (*n).max(1),
+                    0,
+                    Duration::from_secs(10),
+                    rackfocus_coordinator::DEFAULT_VERIFY_FRACTION,
+                )
+                .await?,
+            ),
             _ => None,
         };
         let (url, access) = match (&a.coordinator, &local) {

@@ -84,7 +84,7 @@ pub fn run(a: ClusterBenchArgs) -> Result<()> {
         v.extend(size(out));
         v
     };
-    let cluster_args = |w: u32, out: &str| {
+    let cluster_args = |w: u32, fraction: Option<f64>, out: &str| {
         let mut v = vec![
             "cluster".to_string(),
             scene.clone(),
@@ -93,35 +93,48 @@ pub fn run(a: ClusterBenchArgs) -> Result<()> {
             "--threads".into(),
             "1".into(),
         ];
+        if let Some(f) = fraction {
+            v.extend(["--verify-fraction".to_string(), f.to_string()]);
+        }
         v.extend(size(out));
         v
     };
-    let (mut r, mut c) = (Vec::new(), Vec::new());
+    // Three arms, their order rotated round by round so none always meets a warmer machine:
+    // render, cluster (result checks at the default fraction), cluster without checks.
+    let arms = [
+        render_args("render.exr"),
+        cluster_args(2, None, "cluster.exr"),
+        cluster_args(2, Some(0.0), "unchecked.exr"),
+    ];
+    let mut times = [Vec::new(), Vec::new(), Vec::new()];
     for round in 0..a.rounds {
-        // Alternate which goes first, so neither always meets a warmer machine.
-        let first_render = round % 2 == 0;
-        for k in 0..2 {
-            if (k == 0) == first_render {
-                r.push(timed(&render_args("render.exr"), &tmp)?);
-            } else {
-                c.push(timed(&cluster_args(2, "cluster.exr"), &tmp)?);
+        for k in 0..3 {
+            let arm = (round + k) % 3;
+            times[arm].push(timed(&arms[arm], &tmp)?);
+        }
+        for out in ["cluster.exr", "unchecked.exr"] {
+            if std::fs::read(tmp.join("render.exr"))? != std::fs::read(tmp.join(out))? {
+                bail!("the cluster's image ({out}) differs from render's");
             }
         }
-        if std::fs::read(tmp.join("render.exr"))? != std::fs::read(tmp.join("cluster.exr"))? {
-            bail!("the cluster's image differs from render's");
-        }
         eprintln!(
-            "round {}: render {:.2} s, cluster {:.2} s",
+            "round {}: render {:.2} s, cluster {:.2} s, cluster without checks {:.2} s",
             round + 1,
-            r[round],
-            c[round]
+            times[0][round],
+            times[1][round],
+            times[2][round]
         );
     }
-    let (rm, cm) = (median(&mut r), median(&mut c));
+    let [mut r, mut c, mut u] = times;
+    let (rm, cm, um) = (median(&mut r), median(&mut c), median(&mut u));
+    let all = timed(&cluster_args(2, Some(1.0), "checked.exr"), &tmp)?;
+    if std::fs::read(tmp.join("render.exr"))? != std::fs::read(tmp.join("checked.exr"))? {
+        bail!("the fully checked cluster's image differs from render's");
+    }
     let mut rows = Vec::new();
     for &w in &a.workers {
         let out = format!("cluster-{w}.exr");
-        let s = timed(&cluster_args(w, &out), &tmp)?;
+        let s = timed(&cluster_args(w, None, &out), &tmp)?;
         let same = std::fs::read(tmp.join(&out))? == std::fs::read(tmp.join("render.exr"))?;
         rows.push((w, s, same));
         eprintln!("{w} workers: {s:.2} s");
@@ -134,12 +147,22 @@ pub fn run(a: ClusterBenchArgs) -> Result<()> {
          | `render --threads 2` | {rm:.2} |\n\
          | `cluster --workers 2 --threads 1` | {cm:.2} |\n\
          | ratio | **{:.3}** |\n\n\
+         ## Result checks\n\n\
+         The cluster above checks results at the default fraction ({frac}: that fraction of \
+         units, and every worker's first units, traced twice on different workers and \
+         compared bit for bit).\n\n\
+         | | wall time (s) |\n|---|---|\n\
+         | `cluster ... --verify-fraction 0` (no checks), median | {um:.2} |\n\
+         | `cluster ...` (default fraction), median | {cm:.2} |\n\
+         | cost of the checks at the default fraction | **{:.3}** |\n\
+         | `cluster ... --verify-fraction 1` (every unit twice), one run | {all:.2} ({:.3}) |\n\n\
          ## Worker count (one thread each)\n\n\
          Every image below is the same file as `render`'s, so each run reaches the same \
          error: time to that error is the wall time. With {cores} cores, more than {cores} \
          workers only adds overhead; the table shows the overhead, not a speed-up.\n\n\
          | workers | wall time (s) | vs `render --threads 2` | image identical |\n|---|---|---|---|\n",
-        a.scene.display(), a.width, a.height, a.spp, a.rounds, cm / rm
+        a.scene.display(), a.width, a.height, a.spp, a.rounds, cm / rm, cm / um, all / um,
+        frac = rackfocus_coordinator::DEFAULT_VERIFY_FRACTION
     );
     for (w, s, same) in rows {
         md.push_str(&format!(

@@ -28,6 +28,9 @@ pub struct ClusterArgs {
     /// Seconds without a heartbeat after which a worker's leases lapse.
     #[arg(long, default_value_t = 10.0)]
     lease_timeout: f64,
+    /// Fraction of units traced twice and compared (see `coordinator --verify-fraction`).
+    #[arg(long, default_value_t = rackfocus_coordinator::DEFAULT_VERIFY_FRACTION)]
+    verify_fraction: f64,
 }
 
 /// The worker processes; dropping the set stops them.
@@ -119,6 +122,7 @@ impl LocalFarm {
         workers: u32,
         threads: usize,
         lease_timeout: Duration,
+        verify_fraction: f64,
     ) -> Result<LocalFarm> {
         let scratch = Scratch(std::env::temp_dir().join(format!(
             "rackfocus-farm-{}-{}",
@@ -130,6 +134,7 @@ impl LocalFarm {
         let token = super::access::new_token()?;
         let config = rackfocus_coordinator::Config {
             lease_timeout,
+            verify_fraction,
             output_dir: scratch.0.clone(),
             tokens: Some(rackfocus_coordinator::Tokens::new(
                 std::slice::from_ref(&token),
@@ -181,6 +186,9 @@ pub fn run(a: ClusterArgs) -> Result<()> {
     if a.workers == 0 {
         bail!("--workers must be at least 1");
     }
+    if !(0.0..=1.0).contains(&a.verify_fraction) {
+        bail!("--verify-fraction must be a number from 0 to 1");
+    }
     if !(a.lease_timeout.is_finite() && a.lease_timeout > 0.0) {
         bail!("--lease-timeout must be a positive number of seconds");
     }
@@ -189,7 +197,7 @@ pub fn run(a: ClusterArgs) -> Result<()> {
     let lease_timeout = Duration::from_secs_f64(a.lease_timeout);
     let extra = serde_json::json!({ "workers": a.workers, "threads_per_worker": threads });
     block_on(async move {
-        let farm = LocalFarm::start(a.workers, threads, lease_timeout).await?;
+        let farm = LocalFarm::start(a.workers, threads, lease_timeout, a.verify_fraction).await?;
         let result = async {
             let reach = client::Reach {
                 url: farm.url.clone(),

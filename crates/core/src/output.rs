@@ -252,6 +252,23 @@ fn sort_header_attributes(bytes: &mut [u8]) {
 /// Reads the RGB of an EXR's first layer (for environment maps and comparisons).
 pub fn read_exr_rgb(bytes: &[u8]) -> Result<(usize, usize, Vec<glam::Vec3A>), String> {
     use exr::prelude::*;
+    // The header's size is checked against the budget before any pixel is allocated: a
+    // few hundred bytes can claim a 50,000 x 50,000 image.
+    let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(bytes), false)
+        .map_err(|e| e.to_string())?;
+    for h in &meta.headers {
+        let (w, ht) = (h.layer_size.width() as u64, h.layer_size.height() as u64);
+        let need = w.saturating_mul(ht).saturating_mul(16);
+        let budget = crate::limits::scene_memory();
+        if need > budget {
+            return Err(format!(
+                "a {w}x{ht} image would take {}, more than the scene memory budget of {} \
+                 (--max-scene-memory)",
+                crate::limits::human(need),
+                crate::limits::human(budget)
+            ));
+        }
+    }
     let img = read()
         .no_deep_data()
         .largest_resolution_level()

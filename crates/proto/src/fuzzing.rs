@@ -25,6 +25,11 @@ pub const TARGETS: [(&str, Entry); 6] = [
     ("result", result),
 ];
 
+/// A budget small enough that what it admits fits a fuzzer's memory limit (2 GiB).
+fn budget() {
+    rackfocus_core::limits::set_scene_memory(256 << 20);
+}
+
 /// Files a fuzzed scene refers to: the input itself, under any name (so an include, a mesh
 /// or a texture reads fuzzed bytes too), at most a few times.
 fn reader(data: &[u8]) -> impl Fn(&Path) -> std::io::Result<Vec<u8>> + '_ {
@@ -43,6 +48,7 @@ fn reader(data: &[u8]) -> impl Fn(&Path) -> std::io::Result<Vec<u8>> + '_ {
 
 /// The native TOML scene format, built into a scene.
 pub fn scene_toml(data: &[u8]) {
+    budget();
     let read = reader(data);
     let _ = parse_scene(
         Path::new("fuzz.toml"),
@@ -55,6 +61,7 @@ pub fn scene_toml(data: &[u8]) {
 
 /// The pbrt-v4 lexer, parser and importer, and the build of what it imported.
 pub fn pbrt(data: &[u8]) {
+    budget();
     let read = reader(data);
     let name = Path::new("fuzz.pbrt");
     if let Ok(imp) = rackfocus_core::pbrt::import(name, data, &read, false) {
@@ -71,12 +78,14 @@ pub fn pbrt(data: &[u8]) {
 
 /// PLY (ASCII and binary) and OBJ meshes.
 pub fn mesh(data: &[u8]) {
+    budget();
     let _ = mesh::load_mesh(Path::new("fuzz.ply"), data);
     let _ = mesh::load_mesh(Path::new("fuzz.obj"), data);
 }
 
 /// Texture images: EXR, and every format the image crate is built with (PNG, GIF).
 pub fn image(data: &[u8]) {
+    budget();
     let _ = rackfocus_core::texture::decode_image("fuzz.exr", data);
     let _ = rackfocus_core::texture::decode_image("fuzz.png", data);
 }
@@ -84,6 +93,7 @@ pub fn image(data: &[u8]) {
 /// A scene bundle as the coordinator receives it: chunks (the first bytes say how the
 /// input is cut), reassembled, decoded and loaded.
 pub fn bundle(data: &[u8]) {
+    budget();
     let Some((&cut, rest)) = data.split_first() else {
         return;
     };
@@ -111,6 +121,7 @@ pub fn bundle(data: &[u8]) {
 
 /// A worker's result sums for a tile whose size and channels the first bytes choose.
 pub fn result(data: &[u8]) {
+    budget();
     let [w, h, a, rest @ ..] = data else {
         return;
     };

@@ -285,6 +285,8 @@ impl State {
                 if let Some(w) = alone.and_then(|w| self.workers.get_mut(&w)) {
                     w.contributed.insert((job_id, fi));
                 }
+                // What a crash before the next checkpoint would trace again.
+                self.merged_since_checkpoint += 1;
                 merge(job, unit, &film, digest, &mut self.open_bytes)
             }
             _ => {

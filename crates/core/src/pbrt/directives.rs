@@ -249,24 +249,13 @@ impl Importer<'_> {
                         format!("ObjectInstance: no object named \"{n}\""),
                     ));
                 };
-                let tris: u64 = obj.shapes.iter().map(shape_triangles).sum();
-                let total = self.instanced_triangles + tris;
-                let max = crate::limits::max_triangles();
-                if total > max {
-                    return Err(err(
-                        path,
-                        line,
-                        format!(
-                            "ObjectInstance \"{n}\": instances would make {total} triangles \
-                             ({tris} each), more than the {max} the scene memory budget of {} \
-                             holds (--max-scene-memory; instances are copied, about {} bytes a \
-                             triangle)",
-                            crate::limits::human(crate::limits::scene_memory()),
-                            crate::limits::BYTES_PER_TRIANGLE
-                        ),
-                    ));
-                }
-                self.instanced_triangles = total;
+                self.instanced_triangles = instance_budget(
+                    path,
+                    line,
+                    &n,
+                    self.instanced_triangles,
+                    obj.shapes.iter().map(shape_triangles).sum(),
+                )?;
                 let xf = self.gs.ctm;
                 let inst: Vec<ShapeDesc> =
                     obj.shapes.iter().map(|s| transform_shape(s, &xf)).collect();
@@ -452,4 +441,30 @@ fn shape_triangles(s: &ShapeDesc) -> u64 {
         ShapeDesc::TriangleMesh { indices, .. } => indices.len() as u64,
         _ => 1,
     }
+}
+
+/// The triangles instances make with one more of `tris`, refused past the budget.
+fn instance_budget(
+    path: &Path,
+    line: usize,
+    name: &str,
+    so_far: u64,
+    tris: u64,
+) -> Result<u64, SceneError> {
+    let total = so_far + tris;
+    let max = crate::limits::max_triangles();
+    if total <= max {
+        return Ok(total);
+    }
+    Err(err(
+        path,
+        line,
+        format!(
+            "ObjectInstance \"{name}\": instances would make {total} triangles ({tris} each), \
+             more than the {max} the scene memory budget of {} holds (--max-scene-memory; \
+             instances are copied, about {} bytes a triangle)",
+            crate::limits::human(crate::limits::scene_memory()),
+            crate::limits::BYTES_PER_TRIANGLE
+        ),
+    ))
 }
