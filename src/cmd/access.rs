@@ -119,7 +119,7 @@ impl ServerAccessArgs {
 pub fn new_token() -> Result<String> {
     let mut bytes = [0u8; 32];
     getrandom::fill(&mut bytes).map_err(|e| anyhow::anyhow!("no randomness: {e}"))?;
-    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
+    Ok(rackfocus_proto::hex(&bytes))
 }
 
 /// `rackfocus token`: prints a new token, for a token file.

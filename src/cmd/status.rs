@@ -37,14 +37,10 @@ fn state_name(s: i32) -> &'static str {
     }
 }
 
-fn hex(b: &[u8]) -> String {
-    b.iter().map(|x| format!("{x:02x}")).collect()
-}
-
 fn quarantine_json(q: &v1::Quarantine) -> serde_json::Value {
     serde_json::json!({
         "job": q.job_id, "unit": q.unit_id,
-        "digest": hex(&q.digest), "agreed_digest": hex(&q.agreed_digest),
+        "digest": rackfocus_proto::hex(&q.digest), "agreed_digest": rackfocus_proto::hex(&q.agreed_digest),
         "units_retraced": q.units_retraced,
         "frames_at_risk": q.frames_at_risk.iter()
             .map(|f| serde_json::json!({"job": f.job_id, "frame": f.frame}))
@@ -158,8 +154,8 @@ pub fn run(a: StatusArgs) -> Result<()> {
                 "    quarantined: unit {} of job {} gave {} where two others agree on {}; {} units traced again{}",
                 q.unit_id,
                 q.job_id,
-                hex(&q.digest),
-                hex(&q.agreed_digest),
+                rackfocus_proto::hex(&q.digest),
+                rackfocus_proto::hex(&q.agreed_digest),
                 q.units_retraced,
                 if q.frames_at_risk.is_empty() {
                     String::new()

@@ -20,6 +20,18 @@ struct Files {
     client: PathBuf,
 }
 
+impl Files {
+    /// The coordinator's flags that name these files.
+    fn flags(&self) -> [&str; 4] {
+        [
+            "--worker-token-file",
+            path(&self.worker),
+            "--client-token-file",
+            path(&self.client),
+        ]
+    }
+}
+
 fn token_files(dir: &Path) -> Files {
     let worker = dir.join("worker.tokens");
     let client = dir.join("client.tokens");
@@ -103,15 +115,7 @@ async fn client(url: &str, token: Option<&str>) -> rackfocus_proto::access::Farm
 fn every_rpc_refuses_no_token_a_wrong_one_and_the_other_roles() {
     let dir = tempfile::tempdir().unwrap();
     let t = token_files(dir.path());
-    let (_c, url) = farm::coordinator(
-        dir.path(),
-        &[
-            "--worker-token-file",
-            path(&t.worker),
-            "--client-token-file",
-            path(&t.client),
-        ],
-    );
+    let (_c, url) = farm::coordinator(dir.path(), &t.flags());
     rt().block_on(async {
         for (token, allowed) in [
             (None, &[][..]),
@@ -227,12 +231,7 @@ fn tls_and_mutual_tls_work_over_https_and_fail_clearly_otherwise() {
     let server = pki(dir.path(), "server", &["localhost", "127.0.0.1"]);
     let other = pki(dir.path(), "other", &["localhost"]);
     let clients = pki(dir.path(), "client", &["rackfocus-client"]);
-    let tokens = [
-        "--worker-token-file",
-        path(&t.worker),
-        "--client-token-file",
-        path(&t.client),
-    ];
+    let tokens = t.flags();
     let tls = [
         "--tls-cert",
         path(&server.cert),
@@ -347,12 +346,7 @@ fn an_exposed_listener_without_tokens_and_tls_refuses_to_start() {
     let o = start(&[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--insecure"), "{}", stderr(&o));
-    let o = start(&[
-        "--worker-token-file",
-        path(&t.worker),
-        "--client-token-file",
-        path(&t.client),
-    ]);
+    let o = start(&t.flags());
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("TLS (--tls-cert"), "{}", stderr(&o));
     assert!(!out.exists(), "nothing is created by a refused start");
@@ -425,15 +419,7 @@ async fn lying_worker(url: String) -> u64 {
 fn a_worker_with_a_valid_token_returning_wrong_sums_is_quarantined_and_named() {
     let dir = tempfile::tempdir().unwrap();
     let t = token_files(dir.path());
-    let (_c, url) = farm::coordinator(
-        dir.path(),
-        &[
-            "--worker-token-file",
-            path(&t.worker),
-            "--client-token-file",
-            path(&t.client),
-        ],
-    );
+    let (_c, url) = farm::coordinator(dir.path(), &t.flags());
     let size = ["--width", "48", "--height", "32", "--spp", "16"];
     let reference = render_reference(dir.path(), &spheres(), &size);
     let rt = tokio::runtime::Builder::new_multi_thread()

@@ -9,9 +9,9 @@ use std::io::Read;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// Bytes a triangle costs once built: its vertices, normals and texture coordinates, its
-/// share of the BVH and of the build's temporaries (measured on the Stanford bunny: about
-/// 200, rounded up).
+/// Bytes a triangle may cost once built, an upper estimate from the layout (not a
+/// measurement): its three vertices (48), normals (52, as an option), texture coordinates
+/// (24), material and index entries, and its share of the BVH and the build's temporaries.
 pub const BYTES_PER_TRIANGLE: u64 = 256;
 
 /// 0: not set, the default applies.

@@ -92,13 +92,8 @@ impl TokenDigest {
     pub fn of(token: &str) -> TokenDigest {
         TokenDigest(Sha256::digest(token.as_bytes()).into())
     }
-    /// Compares every byte, whatever the first difference.
     pub fn matches(&self, other: &TokenDigest) -> bool {
-        let mut diff = 0u8;
-        for (a, b) in self.0.iter().zip(other.0.iter()) {
-            diff |= a ^ b;
-        }
-        diff == 0
+        same_secret(&self.0, &other.0)
     }
 }
 
@@ -106,6 +101,15 @@ impl std::fmt::Debug for TokenDigest {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("TokenDigest(..)")
     }
+}
+
+/// Compares two 256-bit secrets in time that does not depend on where they differ.
+pub fn same_secret(a: &[u8; 32], b: &[u8; 32]) -> bool {
+    let mut diff = 0u8;
+    for (x, y) in a.iter().zip(b) {
+        diff |= x ^ y;
+    }
+    std::hint::black_box(diff) == 0
 }
 
 /// The token in an `authorization: Bearer TOKEN` header value.

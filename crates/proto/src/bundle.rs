@@ -149,10 +149,7 @@ impl SceneBundleExt for SceneBundle {
 /// SHA-256 of `bytes` in lowercase hex.
 pub fn hash_hex(bytes: &[u8]) -> String {
     use sha2::Digest;
-    sha2::Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    crate::hex(&sha2::Sha256::digest(bytes))
 }
 
 /// Splits a payload into chunks of at most [`CHUNK_BYTES`] (one empty chunk if empty).

@@ -62,6 +62,11 @@ pub fn focus_pull(o: &v1::Overrides) -> Option<(f64, f64, rackfocus_core::animat
     Some((o.focus_from?, o.focus_to?, ease))
 }
 
+/// Bytes in lowercase hex.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 /// An error and its sources on one line: transport errors say what failed only in their
 /// sources ("transport error: tcp connect error: Connection refused").
 pub fn error_chain(e: &dyn std::error::Error) -> String {

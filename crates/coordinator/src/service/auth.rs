@@ -63,21 +63,15 @@ impl Tokens {
         let digest = TokenDigest::of(token);
         let worker = self.holds(&digest, Role::Worker);
         let client = self.holds(&digest, Role::Client);
-        match needed {
-            Need::Open => Ok(()),
-            Need::AnyToken if worker || client => Ok(()),
-            Need::Role(Role::Worker) if worker => Ok(()),
-            Need::Role(Role::Client) if client => Ok(()),
-            _ if !(worker || client) => Err(Status::unauthenticated(format!(
+        if !(worker || client) {
+            return Err(Status::unauthenticated(format!(
                 "{what}: the token given is not one of this coordinator's \
                  (check RACKFOCUS_TOKEN or --token-file)"
-            ))),
-            Need::Role(r) => {
-                let other = if r == Role::Worker {
-                    Role::Client
-                } else {
-                    Role::Worker
-                };
+            )));
+        }
+        match needed {
+            Need::Role(r) if !(if r == Role::Worker { worker } else { client }) => {
+                let other = if worker { Role::Worker } else { Role::Client };
                 Err(Status::permission_denied(format!(
                     "{what} is for {} tokens (the coordinator's {}), and the token given is a {} token",
                     r.name(),
@@ -85,7 +79,7 @@ impl Tokens {
                     other.name()
                 )))
             }
-            Need::AnyToken => unreachable!("handled above"),
+            _ => Ok(()),
         }
     }
 }

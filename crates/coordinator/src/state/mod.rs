@@ -201,7 +201,8 @@ impl State {
                 if !w.eligible() || w.leases.len() as u32 >= w.cap {
                     break;
                 }
-                let Some((job_id, unit)) = self.next_unit(wid, solo) else {
+                let fresh = w.cross_checked || !self.checks_full();
+                let Some((job_id, unit)) = self.next_unit(wid, solo, fresh) else {
                     break;
                 };
                 if !self.grant(wid, job_id, unit, now) {
@@ -269,9 +270,10 @@ impl State {
     }
 
     /// The next unit for worker `wid`: units to give out again first (never one this
-    /// worker already holds, nor one it traced for a check), then the job's cursor. Opening a frame's film waits while
+    /// worker already holds, nor one it traced for a check), then (when `fresh`) the
+    /// job's cursor. Opening a frame's film waits while
     /// the films in flight fill the budget.
-    fn next_unit(&mut self, wid: u64, solo: bool) -> Option<(u64, u64)> {
+    fn next_unit(&mut self, wid: u64, solo: bool, fresh: bool) -> Option<(u64, u64)> {
         let held = &self.workers[&wid].leases;
         for (&id, job) in self.jobs.iter_mut() {
             if job.state.is_terminal() {
@@ -289,6 +291,9 @@ impl State {
                     job.retry.remove(i);
                     return Some((id, u));
                 }
+            }
+            if !fresh {
+                continue;
             }
             if let Some(u) = next_from_cursor(job, &mut self.open_bytes, self.rules.frame_budget) {
                 return Some((id, u));
@@ -345,7 +350,7 @@ impl State {
         let merged = job.is_merged(unit);
         let terminal = job.state.is_terminal();
         let done = job.open.get(&unit).and_then(|o| o.done);
-        let _ = job;
+        // `wants_check` reads the state as a whole: the job is looked up again after it.
         let check_it = !merged && self.wants_check(worker, job_id, unit);
         let job = self.jobs.get_mut(&job_id).expect("looked up above");
         let checking = job.open.get(&unit).is_some_and(|o| o.check.is_some());

@@ -60,18 +60,8 @@ impl Worker {
 /// Results remembered per session for recognising a retried report.
 const ANSWERED_KEPT: usize = 64;
 
-/// Compares two secrets in time that does not depend on where they differ.
-fn same_secret(a: &[u8; 32], b: &[u8; 32]) -> bool {
-    let mut d = 0u8;
-    for (x, y) in a.iter().zip(b) {
-        d |= x ^ y;
-    }
-    std::hint::black_box(d) == 0
-}
-
-fn hex(b: &[u8]) -> String {
-    b.iter().map(|x| format!("{x:02x}")).collect()
-}
+use rackfocus_proto::access::same_secret;
+use rackfocus_proto::hex;
 
 fn unhex32(s: &str) -> Option<[u8; 32]> {
     if s.len() != 64 {

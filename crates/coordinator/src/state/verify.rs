@@ -2,15 +2,17 @@
 //! another CPU, a patched build, malice); because every unit's sums are deterministic,
 //! any unit can be traced again and compared bit for bit.
 //!
-//! - Which units are checked: every result of a session's first [`PROBATION_UNITS`], and
-//!   a random fraction (`--verify-fraction`) of the rest, picked by a keyed hash of
-//!   (job, unit) with a key drawn at start and never sent, so a worker cannot tell which
-//!   of its first traces will be checked.
+//! - Which units are checked: every result of a session until one of them has agreed
+//!   with another worker's (probation; a lone worker, with no other to agree with, only its
+//!   first [`PROBATION_UNITS`]), and a random fraction (`--verify-fraction`) of the rest,
+//!   picked by a keyed hash of (job, unit) with a key drawn at start and never sent, so a
+//!   worker cannot tell which of its first traces will be checked.
 //! - A checked unit's result is *held*, not merged, and the unit is traced again by
 //!   another worker. Two workers agreeing on a digest settle it: that result is merged.
 //!   A disagreement is broken by a third worker (and so on, up to [`MAX_VOTES`]); every
 //!   worker whose digest lost is quarantined. A farm of one live worker checks a unit by
-//!   tracing it twice on that worker (which catches non-determinism, not malice).
+//!   tracing it twice on that worker (which catches non-determinism, not malice), and
+//!   such a result counts as unchecked.
 //! - A backup's result that differs from an unchecked merged one opens a check the same
 //!   way; a frame is not written while any of its units' checks is open.
 //! - Quarantine: the worker gets no more units and its leases and votes are dropped. Its
@@ -144,12 +146,19 @@ impl State {
                 return true;
             }
         }
-        // Held films stay within a quarter of the frame budget; past it, units are merged
-        // unchecked until checks settle (probation results are always held).
-        if self.held_bytes > self.rules.frame_budget / 4 {
+        // Past the held films' budget, random picks are merged unchecked until checks
+        // settle (probation results are always held; see `checks_full`).
+        if self.checks_full() {
             return false;
         }
         selected(self.check_key, job, unit, f)
+    }
+
+    /// Held films fill their budget, a quarter of the frame budget: sessions on probation
+    /// (every result of theirs is held) get only units to check until checks settle, so
+    /// what is held stays bounded however long a tie waits.
+    pub(super) fn checks_full(&self) -> bool {
+        self.held_bytes > self.rules.frame_budget / 4
     }
 
     /// Counts a result in its unit's check (opening one); acts on the verdict.
