@@ -288,7 +288,8 @@ pub struct Frame {
 /// A unit that was given out and is not settled: how often, to whom it went wrong.
 #[derive(Clone, Debug, Default)]
 pub struct Open {
-    /// Attempts given out so far in this coordinator run; the next one is `attempts + 1`.
+    /// The last attempt number given out in this coordinator run; the next one is
+    /// `attempts + 1`, or more after a frame reset (see `Job::attempt_floor`).
     pub attempts: u32,
     /// Sessions holding a live lease on it now (more than one after a backup). Guards the
     /// return to the queue: a unit is queued again only when nobody is tracing it.
@@ -339,6 +340,12 @@ pub struct Job {
     pub latencies: VecDeque<u64>,
     /// Changed since the last checkpoint (state, error, reproducibility).
     pub dirty: bool,
+    /// The highest attempt number given out in this run, and the one every unit's attempts
+    /// continue from after a frame was reset: a unit merged (its record forgotten) and then
+    /// given out again must not reuse an attempt number its earlier worker already
+    /// answered, or that worker's new result would pass for a resent old one.
+    pub max_attempt: u32,
+    pub attempt_floor: u32,
 }
 
 /// How many lease-to-result times the backup deadline's median is taken over.
@@ -364,6 +371,8 @@ impl Job {
             reproducible: true,
             latencies: VecDeque::new(),
             dirty: true,
+            max_attempt: 0,
+            attempt_floor: 0,
         }
     }
 
@@ -409,6 +418,7 @@ impl Job {
         f.dirty = true;
         self.units_done = self.units_done.saturating_sub(undone);
         self.samples_done = self.samples_done.saturating_sub(samples);
+        self.attempt_floor = self.max_attempt;
         let lo = fi as u64 * upf;
         self.cursor = self.cursor.min(lo);
         let frame = lo..lo + upf;

@@ -220,12 +220,14 @@ impl State {
             .jobs
             .get_mut(&job_id)
             .expect("next_unit returns a live job");
+        let floor = job.attempt_floor;
         let o = job.open.entry(unit).or_default();
-        o.attempts += 1;
+        o.attempts = o.attempts.max(floor) + 1;
         o.holders += 1;
         o.outstanding += 1;
         o.queued = false;
         let attempt = o.attempts;
+        job.max_attempt = job.max_attempt.max(attempt);
         if job.state == JobState::Queued {
             job.state = JobState::Running;
             job.dirty = true;

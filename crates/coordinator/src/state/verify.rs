@@ -445,6 +445,134 @@ fn evidence(job: u64, unit: u64, digest: [u8; 16], agreed: [u8; 16]) -> Evidence
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::job::{JobSpec, Layout};
+    use rackfocus_core::film::Aovs;
+
+    const LAYOUT: Layout = Layout {
+        rect: (0, 0, 4, 4),
+        tile: 2,
+        spp: 3,
+        samples_per_unit: 1,
+    };
+
+    /// The sums an honest worker returns for a unit (the same bits every time).
+    fn honest(unit: u64) -> ([u8; 16], Film) {
+        let r = LAYOUT.unit(unit % LAYOUT.units_per_frame());
+        let mut f = Film::new(r.x0, r.y0, r.width, r.height, Aovs::default());
+        for (i, p) in f.pixels.iter_mut().enumerate() {
+            p.count = r.s1 - r.s0;
+            p.sum = [1000 * (unit + 1) + i as u64, 7, 3];
+        }
+        ([unit as u8 + 1; 16], f)
+    }
+
+    /// A farm played on the state alone: workers 1 to 3 answer the units sent to them in an
+    /// order drawn from `seed`; worker 1 returns zero sums after its first `truthful`
+    /// results. Returns the written frame's film, whether the liar lied and whether it was
+    /// caught, or why the farm stalled.
+    fn play(seed: u64, truthful: u64, fraction: f64) -> Result<(Film, bool, bool), String> {
+        let rules = Rules {
+            verify_fraction: fraction,
+            ..Rules::default()
+        };
+        let mut st = State::new(rules, 1);
+        st.check_key = seed;
+        let mut rx = Vec::new();
+        for _ in 0..3 {
+            let req = v1::RegisterRequest {
+                threads: 1,
+                capacity: 2,
+                ..Default::default()
+            };
+            let (id, _, _) = st.register(&req, true, [0; 32], 0);
+            let (tx, r) = mpsc::channel(64);
+            st.attach(id, tx, 0);
+            rx.push((id, r));
+        }
+        let spec = JobSpec {
+            id: 1,
+            scene_hash: "h".into(),
+            scene_name: "s".into(),
+            overrides: Default::default(),
+            layout: LAYOUT,
+            aovs: Aovs::default(),
+            frames: vec![1],
+            metas: vec![Vec::new()],
+            preview: None,
+        };
+        st.add_job(Job::new(spec));
+        st.dispatch(0);
+        let mut x = seed | 1;
+        let mut told = 0;
+        for _ in 0..10_000 {
+            let ready: Vec<usize> = (0..rx.len()).filter(|&i| !rx[i].1.is_empty()).collect();
+            if ready.is_empty() {
+                let open: Vec<_> = st.jobs[&1]
+                    .open
+                    .iter()
+                    .map(|(u, o)| (*u, o.holders))
+                    .collect();
+                return Err(format!(
+                    "stalled: nothing sent, (unit, holders) open {open:?}"
+                ));
+            }
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let (wid, r) = &mut rx[ready[(x % ready.len() as u64) as usize]];
+            let u = r.try_recv().expect("not empty").expect("a unit");
+            let (mut digest, mut film) = honest(u.unit_id);
+            if *wid == 1 {
+                if told >= truthful {
+                    digest = [0xee; 16];
+                    film.pixels.iter_mut().for_each(|p| p.sum = [0; 3]);
+                }
+                told += 1;
+            }
+            let Ok((_, ready)) = st.accept(*wid, 1, u.unit_id, u.attempt, &film, digest, 0) else {
+                continue;
+            };
+            if let Some(f) = ready {
+                let caught = st.workers[&1].quarantined.is_some();
+                return Ok((f.film, told > truthful, caught));
+            }
+        }
+        Err("no frame after 10,000 results".into())
+    }
+
+    /// Orders of results that real workers only sometimes produce, played exhaustively
+    /// enough to find the one that once stalled a farm: a frame reset after a quarantine
+    /// gave a unit out again with an attempt number its first worker had already answered,
+    /// and that worker's new result was taken for a resent old one, its lease kept forever.
+    #[test]
+    fn a_farm_with_a_liar_writes_the_honest_frame_in_any_order() {
+        let mut want = Film::new(0, 0, 4, 4, Aovs::default());
+        for u in 0..LAYOUT.units_per_frame() {
+            want.merge(&honest(u).1);
+        }
+        let mut missed = 0;
+        for seed in 1..300 {
+            for truthful in [0, 2, 5] {
+                for fraction in [0.3, 1.0] {
+                    let case = format!("seed {seed}, liar truthful for {truthful}, {fraction}");
+                    let (got, lied, caught) =
+                        play(seed, truthful, fraction).unwrap_or_else(|e| panic!("{case}: {e}"));
+                    // Every result is checked at 1, and all of a session's until it agreed
+                    // with another; a random fraction may miss a later lie. A liar caught
+                    // before the frame is written leaves no trace in it.
+                    if lied && (fraction == 1.0 || truthful == 0) {
+                        assert!(caught, "{case}: the liar is caught");
+                    }
+                    if caught || !lied {
+                        assert!(got.pixels == want.pixels, "{case}: the frame differs");
+                    }
+                    missed += usize::from(lied && !caught);
+                }
+            }
+        }
+        // At 0.3 some late lies go unseen, most do not.
+        assert!(missed > 0 && missed < 299, "{missed} lies missed");
+    }
 
     #[test]
     fn the_selection_takes_about_the_fraction_asked() {
