@@ -33,6 +33,12 @@ pub struct AnimateArgs {
     pull: super::image_args::PullArgs,
     #[arg(long)]
     spp: Option<u32>,
+    /// Adaptive sampling: a pixel stops once its relative standard error is below T.
+    #[arg(long, value_name = "T", value_parser = super::image_args::parse_threshold)]
+    noise_threshold: Option<f64>,
+    /// Samples every pixel takes before adaptive sampling's first decision (default 16).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    min_spp: Option<u32>,
     #[arg(long)]
     seed: Option<u64>,
     #[arg(long)]
@@ -85,6 +91,8 @@ pub fn run(a: AnimateArgs) -> Result<()> {
         seed: a.seed,
         frames: a.frames,
         focus_pull: a.pull.focus_pull(),
+        noise_threshold: a.noise_threshold,
+        min_spp: a.min_spp,
     };
     let opts = load_options(a.format.as_deref(), a.strict);
     let (bundle, scene, warnings) = SceneBundle::collect(&a.scene, &ov, &opts)?;

@@ -140,6 +140,7 @@ fn error(a: ErrorArgs) -> Result<()> {
         seed: a.seed,
         frames: None,
         focus_pull: None,
+        ..Default::default()
     };
     let opts = LoadOptions {
         format: None,

@@ -20,6 +20,13 @@ pub struct ImageArgs {
     /// Seed of the sample sequences (overrides the scene).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Adaptive sampling: a pixel stops once the relative standard error of its mean is
+    /// below T (0.01: about 1% noise; 0: off); --spp is then the most a pixel takes.
+    #[arg(long, value_name = "T", value_parser = parse_threshold)]
+    pub noise_threshold: Option<f64>,
+    /// Samples every pixel takes before adaptive sampling's first decision (default 16).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    pub min_spp: Option<u32>,
     #[arg(long)]
     pub width: Option<u32>,
     #[arg(long)]
@@ -76,6 +83,8 @@ pub fn wire_overrides(ov: &Overrides, pull: &PullArgs) -> rackfocus_proto::v1::O
         spp: ov.spp,
         seed: ov.seed,
         frames: ov.frames,
+        noise_threshold: ov.noise_threshold,
+        min_spp: ov.min_spp,
         ..Default::default()
     };
     if let Some((a, b, _)) = ov.focus_pull {
@@ -119,6 +128,8 @@ impl ImageArgs {
             seed: self.seed,
             frames: self.frames,
             focus_pull: self.pull.focus_pull(),
+            noise_threshold: self.noise_threshold,
+            min_spp: self.min_spp,
         }
     }
 
@@ -170,14 +181,14 @@ impl ImageArgs {
     }
 }
 
-fn check_ext(p: &Path, ext: &str, flag: &str) -> Result<()> {
+pub fn check_ext(p: &Path, ext: &str, flag: &str) -> Result<()> {
     match p.extension().and_then(|e| e.to_str()) {
         Some(e) if e.eq_ignore_ascii_case(ext) => Ok(()),
         _ => bail!("{flag} {}: the file name must end in .{ext}", p.display()),
     }
 }
 
-fn check_dir(p: &Path, flag: &str) -> Result<()> {
+pub fn check_dir(p: &Path, flag: &str) -> Result<()> {
     let dir = p
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
@@ -190,4 +201,14 @@ fn check_dir(p: &Path, flag: &str) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// `--noise-threshold`: a number from 0 (off) to 10.
+pub fn parse_threshold(s: &str) -> Result<f64, String> {
+    let t: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if t.is_finite() && (0.0..=10.0).contains(&t) {
+        Ok(t)
+    } else {
+        Err(format!("{s} is not between 0 (off) and 10"))
+    }
 }

@@ -26,6 +26,10 @@ pub struct RenderArgs {
     /// Print a JSON summary on stdout when done.
     #[arg(long)]
     json: bool,
+    /// Also write the samples each pixel took as a heat-map PNG (most useful with
+    /// --noise-threshold: one colour step per doubling from --min-spp to --spp).
+    #[arg(long, value_name = "FILE.png")]
+    png_spp: Option<PathBuf>,
     /// Trace one sample and print its address and value: `X,Y,SAMPLE` (as pbrt-v4's
     /// --debugstart), then exit without writing images.
     #[arg(long, value_name = "X,Y,SAMPLE")]
@@ -48,6 +52,10 @@ pub fn run(a: RenderArgs) -> Result<()> {
         return debug_sample(&scene, a.image.frame, spec);
     }
     let (output, png) = a.image.outputs(&a.scene, &scene)?;
+    if let Some(p) = &a.png_spp {
+        super::image_args::check_ext(p, "png", "--png-spp")?;
+        super::image_args::check_dir(p, "--png-spp")?;
+    }
     let set = &scene.settings;
     let total = set.width as u64 * set.height as u64 * set.spp as u64;
     let opts = RenderOptions {
@@ -93,6 +101,12 @@ pub fn run(a: RenderArgs) -> Result<()> {
         let (exposure, tonemap) = a.image.preview(&scene);
         write_png(p, &film, exposure, tonemap).context("writing the PNG")?;
     }
+    if let Some(p) = &a.png_spp {
+        let min = set.adaptive.map_or(set.spp, |ad| ad.min_spp) as u64;
+        let map = rackfocus_core::output::sample_map_rgb8(&film, min, set.spp as u64);
+        rackfocus_core::output::write_png_rgb8(p, film.width, film.height, &map)
+            .context("writing the sample map")?;
+    }
     let invalid = film.invalid_samples();
     if a.json {
         let v = serde_json::json!({
@@ -101,6 +115,8 @@ pub fn run(a: RenderArgs) -> Result<()> {
             "seconds": seconds,
             "cpu_seconds": cpu,
             "spp": set.spp,
+            "mean_spp": stats.samples as f64 / film.pixels.len().max(1) as f64,
+            "noise_threshold": set.adaptive.map_or(0.0, |ad| ad.threshold),
             "width": set.width,
             "height": set.height,
             "threads": if a.threads == 0 { rayon::current_num_threads() } else { a.threads },

@@ -26,17 +26,26 @@ pub struct JobOverrides {
     pub seed: Option<u64>,
     pub frames: Option<u32>,
     pub focus_pull: Option<(f64, f64, rackfocus_core::animation::Interp)>,
+    #[serde(default)]
+    pub noise_threshold: Option<f64>,
+    #[serde(default)]
+    pub min_spp: Option<u32>,
 }
 
 impl JobOverrides {
     pub fn from_wire(o: Option<&v1::Overrides>) -> Self {
-        o.map(|o| JobOverrides {
-            width: o.width,
-            height: o.height,
-            spp: o.spp,
-            seed: o.seed,
-            frames: o.frames,
-            focus_pull: rackfocus_proto::focus_pull(o),
+        o.map(|o| {
+            let c = rackfocus_proto::core_overrides(o);
+            JobOverrides {
+                width: c.width,
+                height: c.height,
+                spp: c.spp,
+                seed: c.seed,
+                frames: c.frames,
+                focus_pull: c.focus_pull,
+                noise_threshold: c.noise_threshold,
+                min_spp: c.min_spp,
+            }
         })
         .unwrap_or_default()
     }
@@ -53,6 +62,8 @@ impl JobOverrides {
                 .focus_pull
                 .map(|p| ease_name(p.2).to_string())
                 .unwrap_or_default(),
+            noise_threshold: self.noise_threshold,
+            min_spp: self.min_spp,
         }
     }
     pub fn to_core(self) -> rackfocus_core::Overrides {
@@ -63,6 +74,8 @@ impl JobOverrides {
             seed: self.seed,
             frames: self.frames,
             focus_pull: self.focus_pull,
+            noise_threshold: self.noise_threshold,
+            min_spp: self.min_spp,
         }
     }
 }
@@ -541,6 +554,7 @@ impl Job {
             scene_hash: self.spec.scene_hash.clone(),
             overrides: Some(self.spec.overrides.to_wire()),
             run_id,
+            pixel_mask: Vec::new(),
         }
     }
 }

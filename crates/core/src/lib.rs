@@ -32,6 +32,7 @@
 //! - `dof`: depth-of-field arithmetic (near/far limits, hyperfocal distance).
 //! - `math`: portable transcendental functions and robust ray offsets.
 
+pub mod adaptive;
 pub mod animation;
 pub mod camera;
 pub mod dof;

@@ -24,7 +24,7 @@ pub type Metadata = Vec<(String, String)>;
 /// metadata, so their files are byte-identical.
 pub fn render_metadata(scene_name: &str, scene: &crate::Scene, frame: u32) -> Metadata {
     let set = &scene.settings;
-    vec![
+    let mut meta: Metadata = vec![
         ("version".into(), env!("CARGO_PKG_VERSION").into()),
         ("build".into(), crate::build_id().into()),
         ("scene".into(), scene_name.into()),
@@ -39,7 +39,12 @@ pub fn render_metadata(scene_name: &str, scene: &crate::Scene, frame: u32) -> Me
         ),
         ("max_depth".into(), set.max_depth.to_string()),
         ("settings_hash".into(), settings_hash(scene, frame)),
-    ]
+    ];
+    if let Some(a) = set.adaptive {
+        meta.push(("noise_threshold".into(), format!("{:?}", a.threshold)));
+        meta.push(("min_spp".into(), a.min_spp.to_string()));
+    }
+    meta
 }
 
 /// SHA-256 (hex) of everything that decides a frame's pixels: the scene's bytes, the
@@ -68,6 +73,9 @@ pub fn settings_hash(scene: &crate::Scene, frame: u32) -> String {
         )
         .as_bytes(),
     );
+    if let Some(a) = set.adaptive {
+        h.update(format!(" adaptive {:?} {}", a.threshold, a.min_spp).as_bytes());
+    }
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
@@ -137,6 +145,8 @@ fn unique() -> u64 {
 
 /// Writes the film as EXR: `R`, `G`, `B`, `A` (alpha 1) as f32, then `spp.Y` (samples per
 /// pixel) and the requested auxiliary layers (`depth.Z`, `normal.X/Y/Z`, `albedo.R/G/B`).
+/// An adaptive render's (its metadata names a `noise_threshold`) also gets `error.Y`, each
+/// pixel's estimated relative standard error ([`crate::adaptive::error2`], square-rooted).
 pub fn write_exr(path: &Path, film: &Film, meta: &Metadata) -> Result<(), OutputError> {
     use exr::prelude::*;
     let w = film.width as usize;
@@ -153,6 +163,13 @@ pub fn write_exr(path: &Path, film: &Film, meta: &Metadata) -> Result<(), Output
             FlatSamples::F32(film.pixels.iter().map(|p| p.count as f32).collect()),
         ),
     ];
+    if meta.iter().any(|(k, _)| k == "noise_threshold") {
+        let e = film
+            .pixels
+            .iter()
+            .map(|p| crate::adaptive::error2(p).sqrt() as f32);
+        channels.push(AnyChannel::new("error.Y", FlatSamples::F32(e.collect())));
+    }
     let mut names = Vec::new();
     if film.aovs.depth {
         names.push("depth.Z");
@@ -345,6 +362,37 @@ pub fn write_png(
 ) -> Result<(), OutputError> {
     let bytes = to_srgb8(&film.rgb(), exposure, tonemap);
     write_png_rgb8(path, film.width, film.height, &bytes)
+}
+
+/// The samples each pixel took as a heat map, for adaptive renders: black for none, then
+/// dark blue through red and yellow to white at `max_spp`, one step per doubling from
+/// `min_spp` (the stages where pixels stop).
+pub fn sample_map_rgb8(film: &Film, min_spp: u64, max_spp: u64) -> Vec<u8> {
+    const STOPS: [[f32; 3]; 5] = [
+        [0.05, 0.03, 0.25],
+        [0.45, 0.05, 0.55],
+        [0.90, 0.20, 0.15],
+        [1.00, 0.80, 0.10],
+        [1.00, 1.00, 0.95],
+    ];
+    let st = crate::adaptive::stages(min_spp, max_spp);
+    let last = (st.len() - 2).max(1) as f32;
+    let mut out = Vec::with_capacity(film.pixels.len() * 3);
+    for p in &film.pixels {
+        // The stage the pixel stopped after: 0 at min_spp, `last` at max_spp.
+        let k = st[1..].iter().filter(|&&b| b < p.count).count() as f32;
+        let t = if p.count == 0 { -1.0 } else { k / last };
+        let rgb = if t < 0.0 {
+            [0.0; 3]
+        } else {
+            let x = t * (STOPS.len() - 1) as f32;
+            let i = (x as usize).min(STOPS.len() - 2);
+            let f = x - i as f32;
+            std::array::from_fn(|c| STOPS[i][c] + (STOPS[i + 1][c] - STOPS[i][c]) * f)
+        };
+        out.extend(rgb.map(|v| (v * 255.0 + 0.5) as u8));
+    }
+    out
 }
 
 pub fn write_png_rgb8(path: &Path, w: u32, h: u32, bytes: &[u8]) -> Result<(), OutputError> {

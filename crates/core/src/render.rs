@@ -4,6 +4,7 @@
 //! integer addition, so the result does not depend on the thread count, the tile size or
 //! the order in which tiles finish.
 
+use crate::adaptive::{Adaptive, Mask};
 use crate::film::Film;
 use crate::integrator::trace_pixel_sample;
 use crate::sampling::PixelSampler;
@@ -44,11 +45,29 @@ pub fn render_region(
     r: &Region,
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
+    render_region_masked(scene, frame, r, None, progress)
+}
+
+/// Traces the pixels of a region that `mask` (the region's size; `None`: all) selects; the
+/// others keep zero samples.
+pub fn render_region_masked(
+    scene: &Scene,
+    frame: u32,
+    r: &Region,
+    mask: Option<&Mask>,
+    progress: Option<&AtomicU64>,
+) -> (Film, RenderStats) {
     let mut film = Film::new(r.x0, r.y0, r.width, r.height, scene.settings.aovs);
     let mut stats = RenderStats::default();
     let camera = scene.camera_for(frame);
+    let mut pixels = 0;
     for y in r.y0..r.y0 + r.height {
+        let row = pixels;
         for x in r.x0..r.x0 + r.width {
+            if mask.is_some_and(|m| !m.get(x - r.x0, y - r.y0)) {
+                continue;
+            }
+            pixels += 1;
             let ps = PixelSampler::pixel_seed(
                 scene.settings.seed,
                 scene.settings.sample_frame(frame),
@@ -62,10 +81,10 @@ pub fn render_region(
             }
         }
         if let Some(p) = progress {
-            p.fetch_add(r.width as u64 * (r.s1 - r.s0), Ordering::Relaxed);
+            p.fetch_add((pixels - row) * (r.s1 - r.s0), Ordering::Relaxed);
         }
     }
-    stats.samples = r.width as u64 * r.height as u64 * (r.s1 - r.s0);
+    stats.samples = pixels * (r.s1 - r.s0);
     (film, stats)
 }
 
@@ -129,24 +148,43 @@ pub fn render(
     // A crop window renders its pixels with their full-frame addresses, so they are the
     // same bits as in a full render.
     let (cx, cy, cw, ch) = set.crop.unwrap_or((0, 0, set.width, set.height));
-    let mut regions = tiles(cw, ch, opts.tile, opts.s0, opts.s1);
-    for r in &mut regions {
-        r.x0 += cx;
-        r.y0 += cy;
-    }
     let frame = Mutex::new(Film::new(cx, cy, cw, ch, set.aovs));
     let stats = Mutex::new(RenderStats::default());
-    pool.install(|| {
-        regions.par_iter().for_each(|r| {
-            if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-                return;
-            }
-            let (tile, st) = render_region(scene, opts.frame, r, progress);
-            // Integer merge: the order tiles arrive in does not matter.
-            frame.lock().unwrap_or_else(|e| e.into_inner()).merge(&tile);
-            stats.lock().unwrap_or_else(|e| e.into_inner()).add(&st);
-        })
-    });
+    let pass = |s0: u64, s1: u64, active: Option<&Mask>| {
+        let mut regions = tiles(cw, ch, opts.tile, s0, s1);
+        // Tiles with no pixel left to sample cost nothing.
+        regions.retain(|r| active.is_none_or(|m| m.any_in(r.x0, r.y0, r.width, r.height)));
+        pool.install(|| {
+            regions.par_iter().for_each(|r| {
+                if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                    return;
+                }
+                let sub = active.map(|m| m.sub(r.x0, r.y0, r.width, r.height));
+                let r = Region {
+                    x0: r.x0 + cx,
+                    y0: r.y0 + cy,
+                    ..*r
+                };
+                let (tile, st) =
+                    render_region_masked(scene, opts.frame, &r, sub.as_ref(), progress);
+                // Integer merge: the order tiles arrive in does not matter.
+                frame.lock().unwrap_or_else(|e| e.into_inner()).merge(&tile);
+                stats.lock().unwrap_or_else(|e| e.into_inner()).add(&st);
+            })
+        });
+    };
+    match set.adaptive {
+        Some(a) if opts.s0 == 0 && opts.s1 == set.spp as u64 => {
+            adaptive_passes(a, opts.s1, (cw, ch), |s0, s1, m| {
+                pass(s0, s1, m);
+                if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                    return None;
+                }
+                Some(frame.lock().unwrap_or_else(|e| e.into_inner()).clone())
+            })
+        }
+        _ => pass(opts.s0, opts.s1, None),
+    }
     if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
         return Err(RenderError::Cancelled);
     }
@@ -154,4 +192,25 @@ pub fn render(
         frame.into_inner().unwrap_or_else(|e| e.into_inner()),
         stats.into_inner().unwrap_or_else(|e| e.into_inner()),
     ))
+}
+
+/// Runs the stages of an adaptive render: `pass(s0, s1, active)` traces samples `s0..s1`
+/// of the active pixels and returns the film so far (`None`: cancelled), from which the
+/// next stage's pixels are decided.
+fn adaptive_passes(
+    a: Adaptive,
+    spp: u64,
+    (w, h): (u32, u32),
+    mut pass: impl FnMut(u64, u64, Option<&Mask>) -> Option<Film>,
+) {
+    let st = crate::adaptive::stages(a.min_spp as u64, spp);
+    let mut active = Mask::full(w, h);
+    for (k, s) in st.windows(2).enumerate() {
+        let Some(film) = pass(s[0], s[1], Some(&active)) else {
+            return;
+        };
+        if k + 2 < st.len() && crate::adaptive::decide(&film, &mut active, a.threshold) == 0 {
+            return;
+        }
+    }
 }

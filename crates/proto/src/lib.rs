@@ -62,6 +62,21 @@ pub fn focus_pull(o: &v1::Overrides) -> Option<(f64, f64, rackfocus_core::animat
     Some((o.focus_from?, o.focus_to?, ease))
 }
 
+/// The scene overrides a job's `Overrides` carry, as the loader takes them (the coordinator
+/// and the workers must read them the same way).
+pub fn core_overrides(o: &v1::Overrides) -> rackfocus_core::Overrides {
+    rackfocus_core::Overrides {
+        width: o.width,
+        height: o.height,
+        spp: o.spp,
+        seed: o.seed,
+        frames: o.frames,
+        focus_pull: focus_pull(o),
+        noise_threshold: o.noise_threshold,
+        min_spp: o.min_spp,
+    }
+}
+
 /// Bytes in lowercase hex.
 pub fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()

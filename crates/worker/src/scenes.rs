@@ -1,7 +1,7 @@
 //! The scene cache. A bundle is fetched once per content hash and a scene built once per
 //! (hash, overrides); concurrent units of a new scene wait for the one fetch and build.
 
-use rackfocus_core::{Overrides, Scene};
+use rackfocus_core::Scene;
 use rackfocus_proto::access::FarmClient;
 use rackfocus_proto::v1::{self, SceneBundle};
 use rackfocus_proto::{Assembler, SceneBundleExt};
@@ -76,14 +76,7 @@ impl Scenes {
         };
         cell.get_or_try_init(|| async {
             let bundle = self.bundle(client, hash, token).await?;
-            let core_ov = Overrides {
-                width: ov.width,
-                height: ov.height,
-                spp: ov.spp,
-                seed: ov.seed,
-                frames: ov.frames,
-                focus_pull: rackfocus_proto::focus_pull(ov),
-            };
+            let core_ov = rackfocus_proto::core_overrides(ov);
             let built = tokio::task::spawn_blocking(move || {
                 bundle
                     .load(&core_ov)

@@ -295,6 +295,7 @@ impl Importer<'_> {
             lights: std::mem::take(&mut self.lights),
             textures: std::mem::take(&mut self.texture_descs),
             animation: None,
+            sampler: Default::default(),
         })
     }
 }

@@ -187,7 +187,9 @@ impl Builder<'_> {
         if file.render.max_depth > 1024 {
             return Err(self.invalid(p!["render", "max_depth"], "must be at most 1024"));
         }
+        let adaptive = self.adaptive(&file.sampler, ov, spp)?;
         let mut settings = Settings {
+            adaptive,
             width,
             height,
             spp,
@@ -487,4 +489,36 @@ pub fn focal_length_mm(vfov_deg: f64, width: u32, height: u32, sensor_mm: f64) -
     let aspect = width as f64 / height as f64;
     let tan_larger = tan_y * aspect.max(1.0);
     sensor_mm * 0.5 / tan_larger
+}
+
+impl Builder<'_> {
+    /// `[sampler]` with the command line's `--noise-threshold` / `--min-spp` over it. A
+    /// threshold of 0 (or none) samples every pixel `spp` times.
+    fn adaptive(
+        &self,
+        s: &super::format::SamplerDesc,
+        ov: &Overrides,
+        spp: u32,
+    ) -> Result<Option<crate::adaptive::Adaptive>, SceneError> {
+        // The command line's values are checked here too: they may come over the network.
+        let t = ov.noise_threshold.or(s.noise_threshold).unwrap_or(0.0);
+        if !(t.is_finite() && (0.0..=10.0).contains(&t)) {
+            return Err(self.invalid(
+                p!["sampler", "noise_threshold"],
+                format!("must be between 0 (off) and 10 (got {t})"),
+            ));
+        }
+        let min_spp = ov
+            .min_spp
+            .or(s.min_spp)
+            .unwrap_or(crate::adaptive::DEFAULT_MIN_SPP);
+        if min_spp == 0 {
+            return Err(self.invalid(p!["sampler", "min_spp"], "must be at least 1"));
+        }
+        let min_spp = min_spp.min(spp);
+        Ok((t > 0.0).then_some(crate::adaptive::Adaptive {
+            threshold: t,
+            min_spp,
+        }))
+    }
 }

@@ -24,6 +24,27 @@ pub struct SceneFile {
     pub textures: std::collections::BTreeMap<String, TextureDesc>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub animation: Option<AnimationDesc>,
+    #[serde(default, skip_serializing_if = "SamplerDesc::is_default")]
+    pub sampler: SamplerDesc,
+}
+
+/// `[sampler]`: adaptive sampling. Without `noise_threshold` every pixel takes `image.spp`
+/// samples; with it, `image.spp` is the most a pixel takes.
+#[derive(Debug, Deserialize, Serialize, Clone, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SamplerDesc {
+    /// Relative standard error at which a pixel stops (0.01: about 1% noise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_threshold: Option<f64>,
+    /// Samples every pixel takes before the first decision.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_spp: Option<u32>,
+}
+
+impl SamplerDesc {
+    fn is_default(&self) -> bool {
+        *self == SamplerDesc::default()
+    }
 }
 
 /// `[animation]`: a frame count and keyframed camera tracks (see `docs/scene-format.md`).

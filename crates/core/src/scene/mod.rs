@@ -68,6 +68,8 @@ pub struct Settings {
     pub tonemap: Tonemap,
     /// Render only this rectangle (x0, y0, width, height) of the frame.
     pub crop: Option<(u32, u32, u32, u32)>,
+    /// Pixels stop sampling once their error is below a threshold (`spp` is the maximum).
+    pub adaptive: Option<crate::adaptive::Adaptive>,
 }
 
 /// A scene ready to render.
@@ -131,6 +133,9 @@ pub struct Overrides {
     /// A focus pull from the first frame to the last, replacing the scene's focus tracks:
     /// (from, to, interpolation).
     pub focus_pull: Option<(f64, f64, crate::animation::Interp)>,
+    /// Adaptive sampling's threshold (0 turns it off) and first samples.
+    pub noise_threshold: Option<f64>,
+    pub min_spp: Option<u32>,
 }
 
 /// Loads a TOML scene from disk, reading referenced files relative to its folder.
