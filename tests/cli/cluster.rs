@@ -451,3 +451,49 @@ fn an_animated_frame_on_the_cluster_is_the_frame_render_writes() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(stderr(&bad).contains("48 frames"), "{}", stderr(&bad));
 }
+
+/// Adaptive sampling on a farm: the coordinator decides each stage from the merged sums,
+/// workers trace only the pixels it names, and the frame is `render`'s, bit for bit.
+#[test]
+fn an_adaptive_cluster_render_is_bit_identical_to_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let size = [
+        "--width",
+        "120",
+        "--height",
+        "80",
+        "--spp",
+        "128",
+        "--noise-threshold",
+        "0.03",
+        "--min-spp",
+        "8",
+    ];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    for (w, tile, spu) in [("3", "16", "7"), ("2", "61", "1"), ("1", "32", "64")] {
+        let out = dir.path().join(format!("a-{w}-{tile}-{spu}.exr"));
+        let o = out.to_string_lossy().to_string();
+        let mut args = vec![
+            "cluster",
+            "--workers",
+            w,
+            "--threads",
+            "1",
+            "--tile",
+            tile,
+            "--samples-per-unit",
+            spu,
+            "-o",
+            &o,
+        ];
+        let s = spheres();
+        args.insert(1, &s);
+        args.extend_from_slice(&size);
+        let r = run(&args, dir.path());
+        assert!(r.status.success(), "{args:?}: {}", stderr(&r));
+        assert!(
+            same_file(&reference, &out),
+            "{args:?} differs from `render`"
+        );
+    }
+}

@@ -116,6 +116,62 @@ fn a_coordinator_killed_mid_job_resumes_and_the_frame_is_exact() {
     assert_eq!(status(&url)["determinism_violations"], 0);
 }
 
+/// An adaptive job's stages and chosen pixels survive a kill -9: the restarted coordinator
+/// goes on from the checkpointed stage and the frame is `render`'s.
+#[test]
+fn an_adaptive_job_resumes_its_stages_after_a_kill() {
+    let dir = tempfile::tempdir().unwrap();
+    let size = [
+        "--width",
+        "320",
+        "--height",
+        "180",
+        "--spp",
+        "512",
+        "--noise-threshold",
+        "0.02",
+    ];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    let flags = ["--checkpoint-interval", "1"];
+    let (mut coord, url) = coordinator(dir.path(), &flags);
+    let listen = address(dir.path());
+    let workers = [worker(&url, 1, false), worker(&url, 1, false)];
+    let out = dir.path().join("adaptive.exr");
+    let mut args = vec!["--samples-per-unit", "16", "--tile", "32"];
+    args.extend_from_slice(&size);
+    let job = submit(dir.path(), &url, &spheres(), &out, &args);
+    // Past the first stages (16 and 32 samples: 2 of the 10 ranges a tile can take), so
+    // the checkpoint holds a decided stage.
+    let t0 = Instant::now();
+    let total = loop {
+        let (done, total) = units_done(&url);
+        if total > 0 && done * 3 >= total {
+            break total;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // A checkpoint (every second) of a decided stage.
+    std::thread::sleep(Duration::from_millis(1200));
+    signal(&coord.0, libc::SIGKILL);
+    let _ = coord.0.wait();
+    drop(coord);
+    let (_coord, _) = coordinator_on(dir.path(), &listen, &flags);
+    let (restored, _) = units_done(&url);
+    let err = finish(job, Duration::from_secs(300));
+    assert!(restored > 0, "the checkpoint held merged units");
+    assert!(
+        restored < total,
+        "killed before the end ({restored} of {total})"
+    );
+    eprintln!("adaptive: {restored} of {total} units restored");
+    assert!(
+        same_file(&reference, &out),
+        "the resumed adaptive frame differs from `render`: {err}"
+    );
+    drop(workers);
+}
+
 #[test]
 fn sigterm_checkpoints_everything_and_a_restart_loses_nothing() {
     let dir = tempfile::tempdir().unwrap();

@@ -141,9 +141,79 @@ pub struct Layout {
     pub tile: u32,
     pub spp: u64,
     pub samples_per_unit: u64,
+    /// Adaptive sampling's first stage (0: every pixel takes `spp`): the sample ranges are
+    /// cut at each doubling from it, where pixels may stop (`rackfocus_core::adaptive`).
+    #[serde(default)]
+    pub min_spp: u64,
 }
 
 impl Layout {
+    /// The sample counts where stages end, after 0 (`[spp]` without adaptive sampling).
+    fn bounds(&self) -> impl Iterator<Item = u64> + '_ {
+        let mut next = if self.min_spp == 0 {
+            self.spp
+        } else {
+            self.min_spp.min(self.spp)
+        };
+        let mut done = false;
+        std::iter::from_fn(move || {
+            if done {
+                return None;
+            }
+            let b = next;
+            done = b >= self.spp;
+            next = b.saturating_mul(2).min(self.spp);
+            Some(b)
+        })
+    }
+    /// Stages of a frame (1 without adaptive sampling).
+    pub fn stages(&self) -> u32 {
+        self.bounds().count() as u32
+    }
+    /// The sample ranges of each stage, cut into `samples_per_unit`.
+    fn stage_ranges(&self) -> impl Iterator<Item = (u64, u64, u64)> + '_ {
+        let mut lo = 0;
+        self.bounds().map(move |b| {
+            let n = (b - lo).div_ceil(self.samples_per_unit);
+            let s = (lo, b, n);
+            lo = b;
+            s
+        })
+    }
+    /// Unit indices of stage `k` within a frame.
+    pub fn stage_units(&self, k: u32) -> std::ops::Range<u64> {
+        let mut first = 0;
+        for (i, (_, _, n)) in self.stage_ranges().enumerate() {
+            if i as u32 == k {
+                return first * self.tiles()..(first + n) * self.tiles();
+            }
+            first += n;
+        }
+        let end = first * self.tiles();
+        end..end
+    }
+    /// The stage of the unit at `index` within its frame.
+    pub fn stage_of(&self, index: u64) -> u32 {
+        let mut range = index / self.tiles();
+        for (i, (_, _, n)) in self.stage_ranges().enumerate() {
+            if range < n {
+                return i as u32;
+            }
+            range -= n;
+        }
+        self.stages()
+    }
+    /// Samples `s0..s1` of the `range`-th sample range of a frame.
+    fn range(&self, mut range: u64) -> (u64, u64) {
+        for (lo, hi, n) in self.stage_ranges() {
+            if range < n {
+                let s0 = lo + range * self.samples_per_unit;
+                return (s0, (s0 + self.samples_per_unit).min(hi));
+            }
+            range -= n;
+        }
+        (self.spp, self.spp)
+    }
     pub fn tiles_x(&self) -> u64 {
         (self.rect.2 as u64).div_ceil(self.tile as u64)
     }
@@ -151,7 +221,7 @@ impl Layout {
         self.tiles_x() * (self.rect.3 as u64).div_ceil(self.tile as u64)
     }
     pub fn ranges(&self) -> u64 {
-        self.spp.div_ceil(self.samples_per_unit)
+        self.stage_ranges().map(|r| r.2).sum()
     }
     pub fn units_per_frame(&self) -> u64 {
         self.tiles() * self.ranges()
@@ -163,14 +233,14 @@ impl Layout {
         let (range, t) = (index / tiles, index % tiles);
         let (ty, tx) = (t / self.tiles_x(), t % self.tiles_x());
         let (x, y) = (tx as u32 * self.tile, ty as u32 * self.tile);
-        let s0 = range * self.samples_per_unit;
+        let (s0, s1) = self.range(range);
         Region {
             x0: self.rect.0 + x,
             y0: self.rect.1 + y,
             width: self.tile.min(self.rect.2 - x),
             height: self.tile.min(self.rect.3 - y),
             s0,
-            s1: (s0 + self.samples_per_unit).min(self.spp),
+            s1,
         }
     }
     pub fn pixels(&self) -> u64 {
@@ -197,6 +267,9 @@ pub struct JobSpec {
     pub frames: Vec<u32>,
     pub metas: Vec<Metadata>,
     pub preview: Option<Preview>,
+    /// Adaptive sampling's threshold (0: off); the stages are in `layout`.
+    #[serde(default)]
+    pub noise_threshold: f64,
 }
 
 impl JobSpec {
@@ -214,6 +287,7 @@ impl JobSpec {
             tile: plan.tile.max(1),
             spp: set.spp as u64,
             samples_per_unit: plan.samples_per_unit.max(1) as u64,
+            min_spp: set.adaptive.map_or(0, |a| a.min_spp as u64),
         };
         let metas = plan
             .frames
@@ -230,6 +304,7 @@ impl JobSpec {
             frames: plan.frames.clone(),
             metas,
             preview: plan.preview,
+            noise_threshold: set.adaptive.map_or(0.0, |a| a.threshold),
         }
     }
     pub fn units_total(&self) -> u64 {
@@ -296,6 +371,10 @@ pub struct Frame {
     /// Units of this frame whose check is not settled: the frame is not written while
     /// any is.
     pub checks: u32,
+    /// Adaptive sampling: the stage whose units are given out (earlier ones are merged),
+    /// and the pixels of the frame's rectangle that take it (`None` at stage 0: all).
+    pub stage: u32,
+    pub active: Option<rackfocus_core::adaptive::Mask>,
 }
 
 /// A unit that was given out and is not settled: how often, to whom it went wrong.
@@ -400,6 +479,18 @@ impl Job {
         (fi < self.frames.len()).then(|| (fi, self.spec.layout.unit(unit % upf)))
     }
 
+    /// Whether the unit belongs to an adaptive stage of its frame not decided yet (it is
+    /// given out only once the stage before it is merged and its pixels are chosen).
+    pub fn stage_ahead(&self, unit: u64) -> bool {
+        let l = &self.spec.layout;
+        if l.min_spp == 0 {
+            return false;
+        }
+        let upf = l.units_per_frame();
+        let f = &self.frames[(unit / upf) as usize];
+        l.stage_of(unit % upf) > f.stage
+    }
+
     /// Whether the unit's sums are already in its frame (or the frame is written).
     pub fn is_merged(&self, unit: u64) -> bool {
         let upf = self.spec.layout.units_per_frame();
@@ -427,6 +518,8 @@ impl Job {
         }
         *film = Film::new(x, y, w, h, self.spec.aovs);
         *bits = Bits::new(upf);
+        f.stage = 0;
+        f.active = None;
         let undone = std::mem::take(&mut f.merged);
         f.dirty = true;
         self.units_done = self.units_done.saturating_sub(undone);
@@ -535,6 +628,16 @@ impl Job {
         }
     }
 
+    /// The pixels a unit traces, as the wire carries them: `None` for all of them.
+    pub fn unit_mask(&self, fi: usize, r: &Region) -> Option<Vec<u8>> {
+        let m = self.frames[fi].active.as_ref()?;
+        if r.s0 < self.spec.layout.min_spp {
+            return None;
+        }
+        let (x, y, _, _) = self.spec.layout.rect;
+        Some(m.to_tile_bytes(r.x0 - x, r.y0 - y, r.width, r.height))
+    }
+
     /// A unit as the wire describes it.
     pub fn work_unit(&self, unit: u64, attempt: u32, run_id: u64) -> v1::WorkUnit {
         let (fi, r) = self.locate(unit).expect("a unit of this job");
@@ -554,7 +657,7 @@ impl Job {
             scene_hash: self.spec.scene_hash.clone(),
             overrides: Some(self.spec.overrides.to_wire()),
             run_id,
-            pixel_mask: Vec::new(),
+            pixel_mask: self.unit_mask(fi, &r).unwrap_or_default(),
         }
     }
 }
@@ -576,6 +679,7 @@ mod tests {
             tile: 32,
             spp: 10,
             samples_per_unit: 4,
+            min_spp: 0,
         };
         let mut want = Vec::new();
         for s0 in [0u64, 4, 8] {
@@ -587,6 +691,38 @@ mod tests {
         }
         let got: Vec<Region> = (0..l.units_per_frame()).map(|i| l.unit(i)).collect();
         assert_eq!(got, want);
+    }
+
+    #[test]
+    fn adaptive_layouts_cut_ranges_at_each_stage() {
+        let l = Layout {
+            rect: (0, 0, 40, 20),
+            tile: 16,
+            spp: 100,
+            samples_per_unit: 7,
+            min_spp: 16,
+        };
+        // Stages 0..16, 16..32, 32..64, 64..100: ranges of at most 7 inside each.
+        assert_eq!(l.stages(), 4);
+        let want: Vec<(u64, u64)> = [(0, 16), (16, 32), (32, 64), (64, 100)]
+            .iter()
+            .flat_map(|&(a, b)| (a..b).step_by(7).map(move |s| (s, (s + 7).min(b))))
+            .collect();
+        assert_eq!(l.ranges(), want.len() as u64);
+        let tiles = l.tiles();
+        for (k, &(s0, s1)) in want.iter().enumerate() {
+            for t in 0..tiles {
+                let i = k as u64 * tiles + t;
+                let r = l.unit(i);
+                assert_eq!((r.s0, r.s1), (s0, s1), "unit {i}");
+                let st = l.stage_of(i);
+                assert!(l.stage_units(st).contains(&i));
+            }
+        }
+        assert_eq!(l.stage_units(0), 0..3 * tiles);
+        assert_eq!(l.stage_units(3).end, l.units_per_frame());
+        let uniform = Layout { min_spp: 0, ..l };
+        assert_eq!((uniform.stages(), uniform.ranges()), (1, 15));
     }
 
     #[test]

@@ -18,6 +18,7 @@
 //! snapshots of it.
 
 use crate::job::{Bits, Job, JobSpec, JobState};
+use rackfocus_core::adaptive::Mask;
 use rackfocus_core::film::Film;
 use rusqlite::{params, Connection, OptionalExtension};
 use std::path::{Path, PathBuf};
@@ -43,6 +44,8 @@ CREATE TABLE IF NOT EXISTS frames (
     bits BLOB,
     sums BLOB,
     aovs BLOB,
+    stage INTEGER NOT NULL DEFAULT 0,
+    active BLOB,
     PRIMARY KEY (job, idx)
 );
 ";
@@ -110,6 +113,9 @@ pub struct FrameRow {
     pub idx: u32,
     pub written: bool,
     pub merge: Option<(Film, Bits)>,
+    /// Adaptive sampling's stage and pixels (`Frame::stage`, `Frame::active` as bytes).
+    pub stage: u32,
+    pub active: Option<Vec<u8>>,
 }
 
 /// A job as the database held it.
@@ -367,7 +373,7 @@ impl Store {
         for f in &snap.frames {
             match (&f.merge, f.written) {
                 (Some((film, bits)), false) => {
-                    write_film(&tx, f.job, f.idx, film, bits).map_err(|e| self.write_err(e))?;
+                    write_film(&tx, f, film, bits).map_err(|e| self.write_err(e))?;
                     Ok(1)
                 }
                 (_, true) => tx.execute(
@@ -464,21 +470,41 @@ impl Store {
         };
         let mut stmt = c
             .prepare(
-                "SELECT idx, written, bits, sums, aovs FROM frames WHERE job = ?1 ORDER BY idx",
+                "SELECT idx, written, bits, sums, aovs, stage, active FROM frames \
+                 WHERE job = ?1 ORDER BY idx",
             )
             .map_err(|e| bad(e.to_string()))?;
-        type Raw = (u32, bool, Option<Vec<u8>>, Option<Vec<u8>>, Option<Vec<u8>>);
+        type Blob = Option<Vec<u8>>;
+        type Raw = (u32, bool, Blob, Blob, Blob, u32, Blob);
         let rows: Vec<Raw> = stmt
             .query_map([spec.id as i64], |r| {
-                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?))
+                Ok((
+                    r.get(0)?,
+                    r.get(1)?,
+                    r.get(2)?,
+                    r.get(3)?,
+                    r.get(4)?,
+                    r.get(5)?,
+                    r.get(6)?,
+                ))
             })
             .and_then(|it| it.collect())
             .map_err(|e| bad(e.to_string()))?;
         let l = spec.layout;
         let mut out = Vec::new();
-        for (idx, written, bits, sums, aovs) in rows {
+        for (idx, written, bits, sums, aovs, stage, active) in rows {
             if idx as usize >= spec.frames.len() {
                 return Err(bad(format!("frame index {idx} out of range")));
+            }
+            let (_, _, w, h) = l.rect;
+            if stage >= l.stages().max(1)
+                || active
+                    .as_ref()
+                    .is_some_and(|a| Mask::from_tile_bytes(a, w, h).is_none())
+            {
+                return Err(bad(format!(
+                    "frame {idx}: adaptive stage {stage} or its pixels"
+                )));
             }
             let merge = match (written, bits, sums, aovs) {
                 (false, Some(b), Some(s), Some(a)) => {
@@ -496,6 +522,8 @@ impl Store {
                 idx,
                 written,
                 merge,
+                stage,
+                active,
             });
         }
         Ok(out)
@@ -510,23 +538,25 @@ const PIXELS_PER_WRITE: usize = 4096;
 /// two more copies of it.
 fn write_film(
     tx: &rusqlite::Transaction<'_>,
-    job: u64,
-    idx: u32,
+    f: &FrameRow,
     film: &Film,
     bits: &Bits,
 ) -> Result<(), Box<dyn std::error::Error>> {
+    let (job, idx) = (f.job, f.idx);
     use std::io::Write;
     let sums_len = film.pixels.len() * rackfocus_proto::PIXEL_BYTES;
     let aovs_len = film.aov_sums.len() * rackfocus_proto::AOV_BYTES;
     tx.execute(
-        "INSERT OR REPLACE INTO frames (job, idx, written, bits, sums, aovs) \
-         VALUES (?1, ?2, 0, ?3, zeroblob(?4), zeroblob(?5))",
+        "INSERT OR REPLACE INTO frames (job, idx, written, bits, sums, aovs, stage, active) \
+         VALUES (?1, ?2, 0, ?3, zeroblob(?4), zeroblob(?5), ?6, ?7)",
         params![
             job as i64,
             idx,
             bits.to_bytes(),
             sums_len as i64,
-            aovs_len as i64
+            aovs_len as i64,
+            f.stage,
+            f.active
         ],
     )?;
     let row = tx.last_insert_rowid();
@@ -582,8 +612,17 @@ pub fn restore_job(stored: StoredJob, on_disk: impl Fn(u32) -> bool) -> Job {
             if completed.insert(number) {
                 job.completed_frames.push(number);
             }
-        } else if let Some((film, bits)) = row.and_then(|r| r.merge) {
+        } else if let Some(FrameRow {
+            merge: Some((film, bits)),
+            stage,
+            active,
+            ..
+        }) = row
+        {
             if !job.state.is_terminal() {
+                let (_, _, w, h) = job.spec.layout.rect;
+                fr.stage = stage;
+                fr.active = active.and_then(|a| Mask::from_tile_bytes(&a, w, h));
                 fr.merged = bits.count();
                 job.units_done += fr.merged;
                 job.samples_done += film.pixels.iter().map(|p| p.count).sum::<u64>();

@@ -108,6 +108,7 @@ fn work_units_and_registration_travel_as_the_proto_says() {
             ..Default::default()
         }),
         run_id: 8,
+        pixel_mask: vec![0b101],
     };
     let m = decode("rackfocus.v1.WorkUnit", &u.encode_to_vec());
     assert_eq!(field(&m, "run_id"), Value::U64(8));
@@ -195,6 +196,8 @@ const RELEASED_FIELDS: &[(&str, &str, u32)] = &[
     ("Overrides", "focus_from", 6),
     ("Overrides", "focus_to", 7),
     ("Overrides", "ease", 8),
+    ("Overrides", "noise_threshold", 9),
+    ("Overrides", "min_spp", 10),
     ("WorkUnit", "job_id", 1),
     ("WorkUnit", "unit_id", 2),
     ("WorkUnit", "attempt", 3),
@@ -204,6 +207,7 @@ const RELEASED_FIELDS: &[(&str, &str, u32)] = &[
     ("WorkUnit", "s1", 7),
     ("WorkUnit", "scene_hash", 8),
     ("WorkUnit", "overrides", 9),
+    ("WorkUnit", "pixel_mask", 11),
     ("UnitResult", "worker_id", 1),
     ("UnitResult", "job_id", 2),
     ("UnitResult", "unit_id", 3),

@@ -3,7 +3,8 @@
 
 use crate::scenes::Scenes;
 use crate::{Config, WorkerError};
-use rackfocus_core::render_region;
+use rackfocus_core::adaptive::Mask;
+use rackfocus_core::render::render_region_masked;
 use rackfocus_proto::access::{self, FarmClient};
 use rackfocus_proto::v1::{self, report_response::Outcome};
 use rackfocus_proto::{encode_film, PROTOCOL_VERSION};
@@ -419,13 +420,31 @@ async fn trace_and_report(
         s0: unit.s0,
         s1: unit.s1.max(unit.s0),
     };
+    let mask = if unit.pixel_mask.is_empty() {
+        None
+    } else {
+        match Mask::from_tile_bytes(&unit.pixel_mask, tile.width, tile.height) {
+            Some(m) => Some(m),
+            None => {
+                let message = format!(
+                    "the unit's pixel mask has {} bytes (or stray bits); a {}x{} tile needs {}",
+                    unit.pixel_mask.len(),
+                    tile.width,
+                    tile.height,
+                    (tile.width as u64 * tile.height as u64).div_ceil(8)
+                );
+                report_failure(&client, &shared, worker, &token, &unit, message).await;
+                return;
+            }
+        }
+    };
     let (tx, rx) = tokio::sync::oneshot::channel();
     let frame = unit.frame;
     let scene2 = scene.clone();
     shared.pool.spawn(move || {
         let t0 = Instant::now();
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            render_region(&scene2, frame, &region, None)
+            render_region_masked(&scene2, frame, &region, mask.as_ref(), None)
         }));
         let _ = tx.send((r, t0.elapsed()));
     });

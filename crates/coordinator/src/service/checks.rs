@@ -60,12 +60,29 @@ pub(super) fn check_result(
     )
     .map_err(|e| ReportError::Mismatch(e.to_string()))?;
     let n = g.s1 - g.s0;
-    if let Some((i, p)) = film.pixels.iter().enumerate().find(|(_, p)| p.count != n) {
+    let want = |i: usize| -> Option<u64> {
+        let (x, y) = (i as u32 % g.width, i as u32 / g.width);
+        match &shape.mask {
+            Some(m) => Some(if m.get(x, y) { n } else { 0 }),
+            None if shape.any_of => None,
+            None => Some(n),
+        }
+    };
+    let wrong = film
+        .pixels
+        .iter()
+        .enumerate()
+        .find(|(i, p)| match want(*i) {
+            Some(w) => p.count != w,
+            None => p.count != 0 && p.count != n,
+        });
+    if let Some((i, p)) = wrong {
         return bad(format!(
-            "pixel ({}, {}) has {} samples, the unit has {n}",
+            "pixel ({}, {}) has {} samples, the unit has {} for it",
             g.x0 + i as u32 % g.width,
             g.y0 + i as u32 / g.width,
-            p.count
+            p.count,
+            want(i).map_or(format!("0 or {n}"), |w| w.to_string())
         ));
     }
     let invalid: u64 = film.pixels.iter().map(|p| p.invalid).sum();

@@ -15,6 +15,7 @@
 //! after [`LAPSED_SESSION_LEASES`] lease timeouts.
 
 use crate::job::{Job, JobState};
+use rackfocus_core::adaptive::Mask;
 use rackfocus_core::film::Film;
 use rackfocus_proto::v1;
 use std::collections::{BTreeMap, BTreeSet};
@@ -72,6 +73,11 @@ pub struct UnitShape {
     pub frame: u32,
     pub aovs: rackfocus_core::film::Aovs,
     pub scene_hash: String,
+    /// The pixels an adaptive unit traces: `Some` for the frame's current stage, `None`
+    /// for every pixel; `any_of` when the unit is of another stage (a late result, merged
+    /// or dropped): each pixel then has either all the unit's samples or none.
+    pub mask: Option<Mask>,
+    pub any_of: bool,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -284,8 +290,13 @@ impl State {
             let mut i = 0;
             while i < job.retry.len() {
                 let u = job.retry[i];
-                let stale = job.is_merged(u) || job.open.get(&u).is_none_or(|o| !o.queued);
+                let stale = job.is_merged(u)
+                    || job.stage_ahead(u)
+                    || job.open.get(&u).is_none_or(|o| !o.queued);
                 if stale {
+                    if let Some(o) = job.open.get_mut(&u) {
+                        o.queued = false;
+                    }
                     job.retry.remove(i);
                 } else if held.contains_key(&(id, u)) || State::voted(job, u, wid, solo) {
                     i += 1;
@@ -310,11 +321,21 @@ impl State {
         let (fi, region) = j
             .locate(unit)
             .ok_or(ReportError::UnknownUnit { job, unit })?;
+        let l = &j.spec.layout;
+        let stage = l.stage_of(unit % l.units_per_frame());
+        let f = &j.frames[fi];
+        let current = stage == f.stage && stage > 0;
+        let mask = f.active.as_ref().filter(|_| current).map(|m| {
+            let (x, y, _, _) = l.rect;
+            m.sub(region.x0 - x, region.y0 - y, region.width, region.height)
+        });
         Ok(UnitShape {
             region,
             frame: j.spec.frames[fi],
             aovs: j.spec.aovs,
             scene_hash: j.spec.scene_hash.clone(),
+            mask,
+            any_of: stage > 0 && !current,
         })
     }
 
@@ -350,7 +371,8 @@ impl State {
             .ok_or(ReportError::UnknownJob(job_id))?;
         job.record_latency(now.saturating_sub(lease.granted_ms));
         let merged = job.is_merged(unit);
-        let terminal = job.state.is_terminal();
+        // A result for an adaptive stage the frame went back before (a reset frame).
+        let terminal = job.state.is_terminal() || (!merged && job.stage_ahead(unit));
         let done = job.open.get(&unit).and_then(|o| o.done);
         // `wants_check` reads the state as a whole: the job is looked up again after it.
         let check_it = !merged && self.wants_check(worker, job_id, unit);
@@ -583,7 +605,8 @@ fn next_from_cursor(job: &mut Job, open_bytes: &mut u64, budget: u64) -> Option<
     while job.cursor < total {
         let fi = (job.cursor / upf) as usize;
         let f = &job.frames[fi];
-        if f.written || f.sealed {
+        // A stage not decided yet: its units are queued when it is (see `advance`).
+        if f.written || f.sealed || job.stage_ahead(job.cursor) {
             job.cursor = (fi as u64 + 1) * upf;
             continue;
         }
@@ -621,8 +644,8 @@ fn merge(
     open_bytes: &mut u64,
 ) -> Option<FrameReady> {
     let upf = job.spec.layout.units_per_frame();
-    let (fi, region) = job.locate(unit).expect("checked before the lock");
-    let samples = region.width as u64 * region.height as u64 * (region.s1 - region.s0);
+    let (fi, _) = job.locate(unit).expect("checked before the lock");
+    let samples: u64 = film.pixels.iter().map(|p| p.count).sum();
     job.units_done += 1;
     job.samples_done += samples;
     if let Some(o) = job.open.get_mut(&unit) {
@@ -643,7 +666,54 @@ fn merge(
     bits.set(unit % upf);
     f.merged += 1;
     f.dirty = true;
+    advance(job, fi);
     seal_if_complete(job, fi)
+}
+
+/// Adaptive sampling: once every unit of the frame's stage is merged, decides which pixels
+/// take the next stage from the frame's exact sums (as `render` does), queues the units of
+/// tiles that have some, and counts the others as merged without tracing them.
+fn advance(job: &mut Job, fi: usize) {
+    let l = job.spec.layout;
+    let t = job.spec.noise_threshold;
+    if l.min_spp == 0 || t <= 0.0 {
+        return;
+    }
+    let upf = l.units_per_frame();
+    let base = fi as u64 * upf;
+    loop {
+        let f = &mut job.frames[fi];
+        let Some((film, bits)) = f.merge.as_mut() else {
+            return;
+        };
+        if f.stage + 1 >= l.stages() || !l.stage_units(f.stage).all(|i| bits.get(i)) {
+            return;
+        }
+        let (x, y, w, h) = l.rect;
+        let mut active = f.active.take().unwrap_or_else(|| Mask::full(w, h));
+        rackfocus_core::adaptive::decide(film, &mut active, t);
+        f.stage += 1;
+        let mut release = Vec::new();
+        for i in l.stage_units(f.stage) {
+            let r = l.unit(i);
+            if active.any_in(r.x0 - x, r.y0 - y, r.width, r.height) {
+                release.push(base + i);
+            } else if !bits.get(i) {
+                bits.set(i);
+                f.merged += 1;
+                job.units_done += 1;
+            }
+        }
+        f.active = Some(active);
+        f.dirty = true;
+        for u in release {
+            let o = job.open.entry(u).or_default();
+            if !o.queued && o.holders == 0 {
+                o.queued = true;
+                job.retry.push_back(u);
+            }
+        }
+    }
 }
 
 /// The frame to write, when every unit is merged and no check of one is open.

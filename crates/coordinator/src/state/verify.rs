@@ -453,6 +453,7 @@ mod tests {
         tile: 2,
         spp: 3,
         samples_per_unit: 1,
+        min_spp: 0,
     };
 
     /// The sums an honest worker returns for a unit (the same bits every time).
@@ -499,6 +500,7 @@ mod tests {
             frames: vec![1],
             metas: vec![Vec::new()],
             preview: None,
+            noise_threshold: 0.0,
         };
         st.add_job(Job::new(spec));
         st.dispatch(0);
