@@ -62,6 +62,16 @@ pub struct ErrorArgs {
     /// Samplers to compare, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "sobol,independent")]
     sampler: Vec<String>,
+    /// Adaptive budgets beside the uniform ones: noise thresholds, comma-separated (each
+    /// sampler renders once per threshold, up to --adaptive-max-spp samples a pixel).
+    #[arg(long, value_delimiter = ',', value_parser = super::image_args::parse_threshold)]
+    noise_threshold: Option<Vec<f64>>,
+    /// The most samples a pixel takes in the adaptive renders.
+    #[arg(long, default_value_t = 2048)]
+    adaptive_max_spp: u32,
+    /// Samples every pixel takes before adaptive sampling's first decision.
+    #[arg(long, default_value_t = rackfocus_core::adaptive::DEFAULT_MIN_SPP)]
+    min_spp: u32,
     /// Report folder.
     #[arg(short, long, default_value = "report")]
     output: PathBuf,
@@ -88,8 +98,14 @@ pub fn run(c: BenchCommand) -> Result<()> {
 }
 
 struct Measured {
+    /// The sampler, with "+adaptive" for adaptive renders (one line each in the plot).
     sampler: String,
+    /// Uniform: the samples per pixel; adaptive: the most a pixel may take.
     spp: u32,
+    threshold: f64,
+    mean_spp: f64,
+    /// Mean of all channels of all pixels (bias shows as a shift).
+    mean: f64,
     seconds: f64,
     cpu_seconds: f64,
     rmse: f64,
@@ -206,11 +222,107 @@ fn error(a: ErrorArgs) -> Result<()> {
         }
     };
 
-    // --- the measured renders
+    let rows = measure(&a, &scene, &samplers, &reference)?;
+
+    // --- the report
+    let mut csv = String::from(
+        "sampler,spp,seconds,cpu_seconds,rmse,relmse,mae,noise_threshold,mean_spp,mean\n",
+    );
+    for r in &rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{:.6},{:.6},{:.8},{:.8},{:.8},{},{:.2},{:.8}",
+            r.sampler,
+            r.spp,
+            r.seconds,
+            r.cpu_seconds,
+            r.rmse,
+            r.relmse,
+            r.mae,
+            r.threshold,
+            r.mean_spp,
+            r.mean
+        );
+    }
+    write_text(&a.output.join("results.csv"), &csv)?;
+    write_text(&a.output.join("error-vs-time.svg"), &svg(&rows, ref_noise))?;
+    let mut md = format!(
+        "# Run time against error: `{}`\n\n{w}x{h}, path depth {}, {} thread(s). Reference: {ref_desc}.\n",
+        a.scene.display(),
+        scene.settings.max_depth,
+        if a.threads == 0 { "all".to_string() } else { a.threads.to_string() },
+    );
+    if let Some(n) = ref_noise {
+        let _ = writeln!(md, "The reference's own noise is RMSE {n:.6}: errors near it are the reference's, not the render's.");
+    }
+    md.push_str("\n![error against CPU time](error-vs-time.svg)\n\n| sampler | spp | threshold | mean spp | seconds | CPU seconds | RMSE | relative MSE | mean abs error | image mean |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in &rows {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {:.1} | {:.3} | {:.3} | {:.6} | {:.6} | {:.6} | {:.6} |",
+            r.sampler,
+            r.spp,
+            r.threshold,
+            r.mean_spp,
+            r.seconds,
+            r.cpu_seconds,
+            r.rmse,
+            r.relmse,
+            r.mae,
+            r.mean
+        );
+    }
+    for (name, _) in &samplers {
+        if let Some((ratio, rmse)) = adaptive_cost(&rows, name, 256) {
+            let _ = writeln!(
+                md,
+                "\n{name}: adaptive reaches uniform 256 spp's RMSE {rmse:.6} in {ratio:.3} of its CPU time (interpolated between thresholds)."
+            );
+        }
+    }
+    md.push_str("\nRegenerate with `rackfocus bench error` and the same arguments.\n");
+    write_text(&a.output.join("README.md"), &md)?;
+    eprintln!(
+        "wrote {}/results.csv, error-vs-time.svg, README.md",
+        a.output.display()
+    );
+    Ok(())
+}
+
+/// The measured renders: each sampler at each uniform budget, then at each threshold.
+fn measure(
+    a: &ErrorArgs,
+    scene: &Scene,
+    samplers: &[(String, SamplerKind)],
+    reference: &[f32],
+) -> Result<Vec<Measured>> {
     let mut rows: Vec<Measured> = Vec::new();
-    for (name, kind) in &samplers {
+    let mut record = |name: String, spp: u32, threshold: f64, s: &Scene| -> Result<()> {
+        let (film, seconds, cpu) = render_film(s, spp, a.threads)?;
+        let rgb = film.rgb();
+        let (rmse, relmse, mae) = errors(&rgb, reference);
+        let samples: u64 = film.pixels.iter().map(|p| p.count).sum();
+        let mean_spp = samples as f64 / film.pixels.len().max(1) as f64;
+        let mean = rgb.iter().map(|&v| v as f64).sum::<f64>() / rgb.len().max(1) as f64;
+        eprintln!("{name:>20} {spp:>6} spp (mean {mean_spp:.1}) {cpu:>8.3} CPU s  rmse {rmse:.6}");
+        rows.push(Measured {
+            sampler: name,
+            spp,
+            threshold,
+            mean_spp,
+            mean,
+            seconds,
+            cpu_seconds: cpu,
+            rmse,
+            relmse,
+            mae,
+        });
+        Ok(())
+    };
+    for (name, kind) in samplers {
         let mut s = scene.clone();
         s.settings.sampler = *kind;
+        s.settings.adaptive = None;
         let budgets: Vec<u32> = match (&a.spp, &a.seconds) {
             (Some(v), _) => v.clone(),
             (None, Some(secs)) => {
@@ -225,56 +337,43 @@ fn error(a: ErrorArgs) -> Result<()> {
             if spp == 0 {
                 bail!("--spp: budgets must be at least 1");
             }
-            let (film, seconds, cpu) = render_film(&s, spp, a.threads)?;
-            let (rmse, relmse, mae) = errors(&film.rgb(), &reference);
-            eprintln!("{name:>12} {spp:>6} spp {seconds:>8.3} s  rmse {rmse:.6}");
-            rows.push(Measured {
-                sampler: name.clone(),
-                spp,
-                seconds,
-                cpu_seconds: cpu,
-                rmse,
-                relmse,
-                mae,
+            record(name.clone(), spp, 0.0, &s)?;
+        }
+        for &t in a.noise_threshold.iter().flatten().filter(|&&t| t > 0.0) {
+            let mut s = s.clone();
+            s.settings.spp = a.adaptive_max_spp.max(1);
+            s.settings.adaptive = Some(rackfocus_core::adaptive::Adaptive {
+                threshold: t,
+                min_spp: a.min_spp.clamp(1, s.settings.spp),
             });
+            record(format!("{name}+adaptive"), s.settings.spp, t, &s)?;
         }
     }
+    Ok(rows)
+}
 
-    // --- the report
-    let mut csv = String::from("sampler,spp,seconds,cpu_seconds,rmse,relmse,mae\n");
-    for r in &rows {
-        let _ = writeln!(
-            csv,
-            "{},{},{:.6},{:.6},{:.8},{:.8},{:.8}",
-            r.sampler, r.spp, r.seconds, r.cpu_seconds, r.rmse, r.relmse, r.mae
-        );
+/// What the adaptive renders of `sampler` cost to reach the RMSE its uniform render at
+/// `spp` reached: the CPU time interpolated (log-log) along the adaptive curve, as a
+/// fraction of the uniform render's. `None` without such a render or when the adaptive
+/// curve does not reach that RMSE.
+fn adaptive_cost(rows: &[Measured], sampler: &str, spp: u32) -> Option<(f64, f64)> {
+    let u = rows.iter().find(|m| m.sampler == sampler && m.spp == spp)?;
+    let name = format!("{sampler}+adaptive");
+    let mut pts: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|m| m.sampler == name && m.rmse > 0.0 && m.cpu_seconds > 0.0)
+        .map(|m| (m.rmse.ln(), m.cpu_seconds.ln()))
+        .collect();
+    pts.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let target = u.rmse.ln();
+    for w in pts.windows(2) {
+        let ((r0, c0), (r1, c1)) = (w[0], w[1]);
+        if r0 >= target && target >= r1 && r0 > r1 {
+            let c = c0 + (c1 - c0) * (r0 - target) / (r0 - r1);
+            return Some((c.exp() / u.cpu_seconds, u.rmse));
+        }
     }
-    write_text(&a.output.join("results.csv"), &csv)?;
-    write_text(&a.output.join("error-vs-time.svg"), &svg(&rows, ref_noise))?;
-    let mut md = format!(
-        "# Run time against error: `{}`\n\n{w}x{h}, path depth {}, {} thread(s). Reference: {ref_desc}.\n",
-        a.scene.display(),
-        scene.settings.max_depth,
-        if a.threads == 0 { "all".to_string() } else { a.threads.to_string() },
-    );
-    if let Some(n) = ref_noise {
-        let _ = writeln!(md, "The reference's own noise is RMSE {n:.6}: errors near it are the reference's, not the render's.");
-    }
-    md.push_str("\n![error against time](error-vs-time.svg)\n\n| sampler | spp | seconds | CPU seconds | RMSE | relative MSE | mean abs error |\n|---|---|---|---|---|---|---|\n");
-    for r in &rows {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {:.3} | {:.3} | {:.6} | {:.6} | {:.6} |",
-            r.sampler, r.spp, r.seconds, r.cpu_seconds, r.rmse, r.relmse, r.mae
-        );
-    }
-    md.push_str("\nRegenerate with `rackfocus bench error` and the same arguments.\n");
-    write_text(&a.output.join("README.md"), &md)?;
-    eprintln!(
-        "wrote {}/results.csv, error-vs-time.svg, README.md",
-        a.output.display()
-    );
-    Ok(())
+    None
 }
 
 fn write_text(p: &Path, text: &str) -> Result<()> {
@@ -324,14 +423,14 @@ fn cached_reference(
     Ok((merged.rgb(), noise))
 }
 
-/// A log-log plot of RMSE against wall time, one line per sampler, written by hand (no
+/// A log-log plot of RMSE against CPU time, one line per sampler (adaptive ones apart), written by hand (no
 /// font or plotting library needed).
 fn svg(rows: &[Measured], ref_noise: Option<f64>) -> String {
     let (w, h, l, r, t, b) = (640.0, 420.0, 70.0, 150.0, 30.0, 50.0);
     let pts: Vec<(f64, f64)> = rows
         .iter()
-        .filter(|m| m.seconds > 0.0 && m.rmse > 0.0)
-        .map(|m| (m.seconds.log10(), m.rmse.log10()))
+        .filter(|m| m.cpu_seconds > 0.0 && m.rmse > 0.0)
+        .map(|m| (m.cpu_seconds.log10(), m.rmse.log10()))
         .collect();
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for &(x, y) in &pts {
@@ -363,7 +462,7 @@ fn svg(rows: &[Measured], ref_noise: Option<f64>) -> String {
         let y = py(e as f64);
         let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{}\" text-anchor=\"end\">1e{e}</text>", w - r, l - 6.0, y + 4.0);
     }
-    let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">wall seconds</text><text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">RMSE</text>", (l + w - r) / 2.0, h - 10.0, h / 2.0, h / 2.0);
+    let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">CPU seconds</text><text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">RMSE</text>", (l + w - r) / 2.0, h - 10.0, h / 2.0, h / 2.0);
     if let Some(n) = ref_noise.filter(|n| *n > 0.0) {
         let y = py(n.log10());
         let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#999\" stroke-dasharray=\"4 3\"/><text x=\"{}\" y=\"{}\" fill=\"#666\">reference noise</text>", w - r, w - r + 6.0, y + 4.0);
@@ -375,8 +474,8 @@ fn svg(rows: &[Measured], ref_noise: Option<f64>) -> String {
         let c = colours[k % colours.len()];
         let line: Vec<String> = rows
             .iter()
-            .filter(|m| m.sampler == *name && m.seconds > 0.0 && m.rmse > 0.0)
-            .map(|m| format!("{:.1},{:.1}", px(m.seconds.log10()), py(m.rmse.log10())))
+            .filter(|m| m.sampler == *name && m.cpu_seconds > 0.0 && m.rmse > 0.0)
+            .map(|m| format!("{:.1},{:.1}", px(m.cpu_seconds.log10()), py(m.rmse.log10())))
             .collect();
         let _ = writeln!(
             s,
