@@ -273,11 +273,20 @@ fn error(a: ErrorArgs) -> Result<()> {
         );
     }
     for (name, _) in &samplers {
-        if let Some((ratio, rmse)) = adaptive_cost(&rows, name, 256) {
-            let _ = writeln!(
-                md,
-                "\n{name}: adaptive reaches uniform 256 spp's RMSE {rmse:.6} in {ratio:.3} of its CPU time (interpolated between thresholds)."
-            );
+        match adaptive_cost(&rows, name, 256) {
+            Some((ratio, rmse, false)) => {
+                let _ = writeln!(
+                    md,
+                    "\n{name}: adaptive reaches uniform 256 spp's RMSE {rmse:.6} in {ratio:.3} of its CPU time (interpolated between thresholds)."
+                );
+            }
+            Some((ratio, rmse, true)) => {
+                let _ = writeln!(
+                    md,
+                    "\n{name}: adaptive reaches uniform 256 spp's RMSE {rmse:.6} in at most {ratio:.3} of its CPU time (its cheapest render is already below it)."
+                );
+            }
+            None => {}
         }
     }
     md.push_str("\nRegenerate with `rackfocus bench error` and the same arguments.\n");
@@ -354,9 +363,10 @@ fn measure(
 
 /// What the adaptive renders of `sampler` cost to reach the RMSE its uniform render at
 /// `spp` reached: the CPU time interpolated (log-log) along the adaptive curve, as a
-/// fraction of the uniform render's. `None` without such a render or when the adaptive
-/// curve does not reach that RMSE.
-fn adaptive_cost(rows: &[Measured], sampler: &str, spp: u32) -> Option<(f64, f64)> {
+/// fraction of the uniform render's; `(fraction, rmse, true)` when even the cheapest
+/// adaptive render is below that RMSE (the fraction is then its cost, an upper bound).
+/// `None` without such renders or when no adaptive render reaches that RMSE.
+fn adaptive_cost(rows: &[Measured], sampler: &str, spp: u32) -> Option<(f64, f64, bool)> {
     let u = rows.iter().find(|m| m.sampler == sampler && m.spp == spp)?;
     let name = format!("{sampler}+adaptive");
     let mut pts: Vec<(f64, f64)> = rows
@@ -366,11 +376,14 @@ fn adaptive_cost(rows: &[Measured], sampler: &str, spp: u32) -> Option<(f64, f64
         .collect();
     pts.sort_by(|a, b| b.0.total_cmp(&a.0));
     let target = u.rmse.ln();
+    if let Some(&(_, c0)) = pts.first().filter(|p| p.0 <= target) {
+        return Some((c0.exp() / u.cpu_seconds, u.rmse, true));
+    }
     for w in pts.windows(2) {
         let ((r0, c0), (r1, c1)) = (w[0], w[1]);
         if r0 >= target && target >= r1 && r0 > r1 {
             let c = c0 + (c1 - c0) * (r0 - target) / (r0 - r1);
-            return Some((c.exp() / u.cpu_seconds, u.rmse));
+            return Some((c.exp() / u.cpu_seconds, u.rmse, false));
         }
     }
     None

@@ -35,8 +35,8 @@ use crate::film::{Film, PixelSums, FIXED_ONE};
 /// line says otherwise.
 pub const DEFAULT_MIN_SPP: u32 = 16;
 /// Linear radiance below which a pixel's error is measured against this value instead of
-/// its own brightness (about sRGB 0.25).
-pub const DARK_FLOOR: f64 = 0.05;
+/// its own brightness (middle grey: about 0.54 in sRGB).
+pub const DARK_FLOOR: f64 = 0.25;
 
 /// Adaptive sampling of a render: `threshold` is the relative standard error at which a
 /// pixel stops, `min_spp` the samples every pixel takes first.
