@@ -2,6 +2,57 @@
 
 use crate::util::*;
 
+/// Adaptive budgets beside uniform ones: their own line in the plot, their mean spp in the
+/// CSV, and the cost fraction in the report.
+#[test]
+fn bench_error_compares_adaptive_budgets() {
+    let (dir, scene) = minimal_scene();
+    let o = run(
+        &[
+            "bench",
+            "error",
+            &scene,
+            "--sampler",
+            "sobol",
+            "--spp",
+            "4,256",
+            "--noise-threshold",
+            "0.5,0.05",
+            "--adaptive-max-spp",
+            "64",
+            "--reference-spp",
+            "64",
+            "-o",
+            "rep",
+            "--cache",
+            "cache",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(dir.path().join("rep/results.csv")).unwrap();
+    let adaptive: Vec<Vec<&str>> = csv
+        .lines()
+        .filter(|l| l.starts_with("sobol+adaptive,"))
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(adaptive.len(), 2, "{csv}");
+    for r in &adaptive {
+        assert_eq!(r[1], "64", "the maximum spp: {r:?}");
+        let mean: f64 = r[8].parse().unwrap();
+        assert!((1.0..=64.0).contains(&mean), "mean spp {mean}");
+    }
+    let svg = std::fs::read_to_string(dir.path().join("rep/error-vs-time.svg")).unwrap();
+    assert_eq!(
+        svg.matches("<polyline").count(),
+        2,
+        "uniform and adaptive lines"
+    );
+    assert!(svg.contains("CPU seconds"));
+    let md = std::fs::read_to_string(dir.path().join("rep/README.md")).unwrap();
+    assert!(md.contains("| sobol+adaptive | 64 | 0.05 |"), "{md}");
+}
+
 #[test]
 fn bench_error_writes_csv_plot_and_table() {
     let (dir, scene) = minimal_scene();
@@ -26,7 +77,7 @@ fn bench_error_writes_csv_plot_and_table() {
     let mut lines = csv.lines();
     assert_eq!(
         lines.next(),
-        Some("sampler,spp,seconds,cpu_seconds,rmse,relmse,mae")
+        Some("sampler,spp,seconds,cpu_seconds,rmse,relmse,mae,noise_threshold,mean_spp,mean")
     );
     let rows: Vec<Vec<String>> = lines
         .map(|l| l.split(',').map(String::from).collect())
