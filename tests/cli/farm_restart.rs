@@ -140,8 +140,9 @@ fn an_adaptive_job_resumes_its_stages_after_a_kill() {
     let mut args = vec!["--samples-per-unit", "16", "--tile", "32"];
     args.extend_from_slice(&size);
     let job = submit(dir.path(), &url, &spheres(), &out, &args);
-    // Past the first stages (16 and 32 samples: 2 of the 10 ranges a tile can take), so
-    // the checkpoint holds a decided stage.
+    // Once a third of the units are merged (converged tiles count): pause the workers so
+    // nothing finishes meanwhile, let a checkpoint (every second) take what is merged, and
+    // kill the coordinator.
     let t0 = Instant::now();
     let total = loop {
         let (done, total) = units_done(&url);
@@ -151,15 +152,25 @@ fn an_adaptive_job_resumes_its_stages_after_a_kill() {
         assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
         std::thread::sleep(Duration::from_millis(50));
     };
-    // A checkpoint (every second) of a decided stage.
-    std::thread::sleep(Duration::from_millis(1200));
+    for w in &workers {
+        signal(&w.0, libc::SIGSTOP);
+    }
+    std::thread::sleep(Duration::from_millis(2500));
     signal(&coord.0, libc::SIGKILL);
     let _ = coord.0.wait();
     drop(coord);
+    for w in &workers {
+        signal(&w.0, libc::SIGCONT);
+    }
     let (_coord, _) = coordinator_on(dir.path(), &listen, &flags);
     let (restored, _) = units_done(&url);
     let err = finish(job, Duration::from_secs(300));
-    assert!(restored > 0, "the checkpoint held merged units");
+    // Stage 0 (samples 0..16) is 1 of the 32 sample ranges at 16 a unit: more restored
+    // means the checkpoint held a decided stage (and the tiles it let stop).
+    assert!(
+        restored > total / 32,
+        "the checkpoint held a decided stage ({restored} of {total})"
+    );
     assert!(
         restored < total,
         "killed before the end ({restored} of {total})"
