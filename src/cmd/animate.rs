@@ -36,7 +36,7 @@ pub struct AnimateArgs {
     /// Adaptive sampling: a pixel stops once its relative standard error is below T.
     #[arg(long, value_name = "T", value_parser = super::image_args::parse_threshold)]
     noise_threshold: Option<f64>,
-    /// Samples every pixel takes before adaptive sampling's first decision (default 16).
+    /// Samples every pixel takes before adaptive sampling's first decision (default 32).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     min_spp: Option<u32>,
     #[arg(long)]

@@ -24,7 +24,7 @@ pub struct ImageArgs {
     /// below T (0.01: about 1% noise; 0: off); --spp is then the most a pixel takes.
     #[arg(long, value_name = "T", value_parser = parse_threshold)]
     pub noise_threshold: Option<f64>,
-    /// Samples every pixel takes before adaptive sampling's first decision (default 16).
+    /// Samples every pixel takes before adaptive sampling's first decision (default 32).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub min_spp: Option<u32>,
     #[arg(long)]

@@ -33,7 +33,7 @@ use crate::film::{Film, PixelSums, FIXED_ONE};
 
 /// Samples every pixel takes before the first decision, unless the scene or the command
 /// line says otherwise.
-pub const DEFAULT_MIN_SPP: u32 = 16;
+pub const DEFAULT_MIN_SPP: u32 = 32;
 /// Linear radiance below which a pixel's error is measured against this value instead of
 /// its own brightness (middle grey: about 0.54 in sRGB).
 pub const DARK_FLOOR: f64 = 0.25;

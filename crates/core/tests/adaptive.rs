@@ -69,9 +69,10 @@ fn a_constant_sky_converges_at_the_minimum_everywhere() {
          [environment]\nradiance = [0.3, 0.6, 1]\n",
     );
     let f = render_film(&s);
+    let min = rackfocus_core::adaptive::DEFAULT_MIN_SPP as u64;
     assert!(
-        f.pixels.iter().all(|p| p.count == 16),
-        "default min_spp 16 everywhere"
+        f.pixels.iter().all(|p| p.count == min),
+        "the default min_spp ({min}) everywhere"
     );
 }
 
