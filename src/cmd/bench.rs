@@ -162,7 +162,10 @@ fn error(a: ErrorArgs) -> Result<()> {
         format: None,
         strict: false,
     };
-    let (scene, warnings) = load_scene_with(&a.scene, &ov, &opts)?;
+    let (mut scene, warnings) = load_scene_with(&a.scene, &ov, &opts)?;
+    // The reference and the uniform budgets sample every pixel alike, whatever the scene's
+    // `[sampler]` says; the adaptive budgets come from --noise-threshold.
+    scene.settings.adaptive = None;
     for w in &warnings {
         eprintln!("{w}");
     }
@@ -331,7 +334,6 @@ fn measure(
     for (name, kind) in samplers {
         let mut s = scene.clone();
         s.settings.sampler = *kind;
-        s.settings.adaptive = None;
         let budgets: Vec<u32> = match (&a.spp, &a.seconds) {
             (Some(v), _) => v.clone(),
             (None, Some(secs)) => {

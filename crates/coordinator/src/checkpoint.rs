@@ -49,10 +49,7 @@ pub fn take(state: &mut State, keep: usize) -> Snapshot {
                 // A terminal job keeps no partial sums.
                 merge: if terminal { None } else { f.merge.clone() },
                 stage: f.stage,
-                active: f
-                    .active
-                    .as_ref()
-                    .map(|m| m.to_tile_bytes(0, 0, m.width, m.height)),
+                active: f.active.clone(),
             });
         }
     }

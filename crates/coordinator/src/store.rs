@@ -113,9 +113,9 @@ pub struct FrameRow {
     pub idx: u32,
     pub written: bool,
     pub merge: Option<(Film, Bits)>,
-    /// Adaptive sampling's stage and pixels (`Frame::stage`, `Frame::active` as bytes).
+    /// Adaptive sampling's stage and pixels (`Frame::stage`, `Frame::active`).
     pub stage: u32,
-    pub active: Option<Vec<u8>>,
+    pub active: Option<Mask>,
 }
 
 /// A job as the database held it.
@@ -497,15 +497,19 @@ impl Store {
                 return Err(bad(format!("frame index {idx} out of range")));
             }
             let (_, _, w, h) = l.rect;
-            if stage >= l.stages().max(1)
-                || active
-                    .as_ref()
-                    .is_some_and(|a| Mask::from_tile_bytes(a, w, h).is_none())
-            {
+            if stage >= l.stages() {
                 return Err(bad(format!(
-                    "frame {idx}: adaptive stage {stage} or its pixels"
+                    "frame {idx}: adaptive stage {stage} out of range"
                 )));
             }
+            let active = match active {
+                None => None,
+                Some(a) => Some(Mask::from_tile_bytes(&a, w, h).ok_or_else(|| {
+                    bad(format!(
+                        "frame {idx}: adaptive pixel mask of the wrong size"
+                    ))
+                })?),
+            };
             let merge = match (written, bits, sums, aovs) {
                 (false, Some(b), Some(s), Some(a)) => {
                     let bits = Bits::from_bytes(&b, l.units_per_frame())
@@ -557,6 +561,8 @@ fn write_film(
             aovs_len as i64,
             f.stage,
             f.active
+                .as_ref()
+                .map(|m| m.to_tile_bytes(0, 0, m.width, m.height))
         ],
     )?;
     let row = tx.last_insert_rowid();
@@ -620,9 +626,8 @@ pub fn restore_job(stored: StoredJob, on_disk: impl Fn(u32) -> bool) -> Job {
         }) = row
         {
             if !job.state.is_terminal() {
-                let (_, _, w, h) = job.spec.layout.rect;
                 fr.stage = stage;
-                fr.active = active.and_then(|a| Mask::from_tile_bytes(&a, w, h));
+                fr.active = active;
                 fr.merged = bits.count();
                 job.units_done += fr.merged;
                 job.samples_done += film.pixels.iter().map(|p| p.count).sum::<u64>();

@@ -171,22 +171,6 @@ impl Mask {
         }
         m
     }
-
-    /// The raw words, for storing; [`Mask::from_words`] reads them back.
-    pub fn words(&self) -> &[u64] {
-        &self.bits
-    }
-
-    pub fn from_words(width: u32, height: u32, bits: Vec<u64>) -> Option<Mask> {
-        let full = Mask::full(width, height);
-        let fits =
-            bits.len() == full.bits.len() && bits.iter().zip(&full.bits).all(|(b, f)| b & !f == 0);
-        fits.then_some(Mask {
-            width,
-            height,
-            bits,
-        })
-    }
 }
 
 /// Takes the decision at a stage boundary: `active` holds the pixels of `film` (same
@@ -271,8 +255,9 @@ mod tests {
         let mut stray = b.clone();
         stray[1] |= 0x80;
         assert_eq!(Mask::from_tile_bytes(&stray, 5, 3), None);
-        assert_eq!(Mask::from_words(5, 3, m.words().to_vec()), Some(m));
-        assert_eq!(Mask::from_words(5, 3, vec![u64::MAX]), None);
+        // A whole mask as the checkpoint stores it.
+        let whole = m.to_tile_bytes(0, 0, 5, 3);
+        assert_eq!(Mask::from_tile_bytes(&whole, 5, 3), Some(m));
         assert_eq!(Mask::full(8, 8).count(), 64);
     }
 

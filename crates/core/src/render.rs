@@ -4,7 +4,7 @@
 //! integer addition, so the result does not depend on the thread count, the tile size or
 //! the order in which tiles finish.
 
-use crate::adaptive::{Adaptive, Mask};
+use crate::adaptive::Mask;
 use crate::film::Film;
 use crate::integrator::trace_pixel_sample;
 use crate::sampling::PixelSampler;
@@ -175,13 +175,19 @@ pub fn render(
     };
     match set.adaptive {
         Some(a) if opts.s0 == 0 && opts.s1 == set.spp as u64 => {
-            adaptive_passes(a, opts.s1, (cw, ch), |s0, s1, m| {
-                pass(s0, s1, m);
-                if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-                    return None;
+            let mut active = Mask::full(cw, ch);
+            let st = crate::adaptive::stages(a.min_spp as u64, opts.s1);
+            for (k, s) in st.windows(2).enumerate() {
+                pass(s[0], s[1], Some(&active));
+                if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) || k + 2 == st.len() {
+                    break;
                 }
-                Some(frame.lock().unwrap_or_else(|e| e.into_inner()).clone())
-            })
+                // Decided on the frame's sums in place (a copy would double a large frame).
+                let film = frame.lock().unwrap_or_else(|e| e.into_inner());
+                if crate::adaptive::decide(&film, &mut active, a.threshold) == 0 {
+                    break;
+                }
+            }
         }
         _ => pass(opts.s0, opts.s1, None),
     }
@@ -192,25 +198,4 @@ pub fn render(
         frame.into_inner().unwrap_or_else(|e| e.into_inner()),
         stats.into_inner().unwrap_or_else(|e| e.into_inner()),
     ))
-}
-
-/// Runs the stages of an adaptive render: `pass(s0, s1, active)` traces samples `s0..s1`
-/// of the active pixels and returns the film so far (`None`: cancelled), from which the
-/// next stage's pixels are decided.
-fn adaptive_passes(
-    a: Adaptive,
-    spp: u64,
-    (w, h): (u32, u32),
-    mut pass: impl FnMut(u64, u64, Option<&Mask>) -> Option<Film>,
-) {
-    let st = crate::adaptive::stages(a.min_spp as u64, spp);
-    let mut active = Mask::full(w, h);
-    for (k, s) in st.windows(2).enumerate() {
-        let Some(film) = pass(s[0], s[1], Some(&active)) else {
-            return;
-        };
-        if k + 2 < st.len() && crate::adaptive::decide(&film, &mut active, a.threshold) == 0 {
-            return;
-        }
-    }
 }

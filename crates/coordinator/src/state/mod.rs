@@ -644,6 +644,10 @@ fn merge(
     open_bytes: &mut u64,
 ) -> Option<FrameReady> {
     let upf = job.spec.layout.units_per_frame();
+    debug_assert!(
+        !job.stage_ahead(unit),
+        "a unit of an undecided stage is never merged"
+    );
     let (fi, _) = job.locate(unit).expect("checked before the lock");
     let samples: u64 = film.pixels.iter().map(|p| p.count).sum();
     job.units_done += 1;
@@ -671,34 +675,35 @@ fn merge(
 }
 
 /// Adaptive sampling: once every unit of the frame's stage is merged, decides which pixels
-/// take the next stage from the frame's exact sums (as `render` does), queues the units of
-/// tiles that have some, and counts the others as merged without tracing them.
+/// take the next stage from the frame's exact sums (as `render` does), counts the units of
+/// tiles with none left as merged without tracing them, and sends the cursor back to the
+/// new stage's first unit (the cursor skipped this frame while the stage was undecided).
 fn advance(job: &mut Job, fi: usize) {
     let l = job.spec.layout;
     let t = job.spec.noise_threshold;
     if l.min_spp == 0 || t <= 0.0 {
         return;
     }
-    let upf = l.units_per_frame();
-    let base = fi as u64 * upf;
+    let base = fi as u64 * l.units_per_frame();
     loop {
         let f = &mut job.frames[fi];
         let Some((film, bits)) = f.merge.as_mut() else {
             return;
         };
-        if f.stage + 1 >= l.stages() || !l.stage_units(f.stage).all(|i| bits.get(i)) {
+        // Units of later stages are never merged before their stage is decided, so the
+        // stage is complete when the merged count reaches its last unit.
+        let stage = l.stage_units(f.stage);
+        if f.stage + 1 >= l.stages() || f.merged < stage.end {
             return;
         }
         let (x, y, w, h) = l.rect;
         let mut active = f.active.take().unwrap_or_else(|| Mask::full(w, h));
         rackfocus_core::adaptive::decide(film, &mut active, t);
         f.stage += 1;
-        let mut release = Vec::new();
-        for i in l.stage_units(f.stage) {
+        let next = l.stage_units(f.stage);
+        for i in next.clone() {
             let r = l.unit(i);
-            if active.any_in(r.x0 - x, r.y0 - y, r.width, r.height) {
-                release.push(base + i);
-            } else if !bits.get(i) {
+            if !active.any_in(r.x0 - x, r.y0 - y, r.width, r.height) && !bits.get(i) {
                 bits.set(i);
                 f.merged += 1;
                 job.units_done += 1;
@@ -706,9 +711,12 @@ fn advance(job: &mut Job, fi: usize) {
         }
         f.active = Some(active);
         f.dirty = true;
-        for u in release {
-            let o = job.open.entry(u).or_default();
-            if !o.queued && o.holders == 0 {
+        job.cursor = job.cursor.min(base + next.start);
+        // The cursor skips units with a record: those left from before a frame reset
+        // (answered, dropped, nobody holding them) are queued instead.
+        let abs = base + next.start..base + next.end;
+        for (&u, o) in job.open.iter_mut() {
+            if abs.contains(&u) && o.holders == 0 && !o.queued && !bits.get(u - base) {
                 o.queued = true;
                 job.retry.push_back(u);
             }

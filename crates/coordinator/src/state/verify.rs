@@ -274,10 +274,12 @@ impl State {
         let job = self.jobs.get_mut(&job_id)?;
         let (fi, _) = job.locate(unit)?;
         let merged = job.is_merged(unit);
+        // A check of an adaptive stage its frame went back before (a reset): nothing merges.
+        let ahead = job.stage_ahead(unit);
         let o = job.open.get_mut(&unit)?;
         let c = o.check.as_mut()?;
         let film = c.held.iter().position(|h| h.0 == digest);
-        if !merged && film.is_none() {
+        if !merged && !ahead && film.is_none() {
             self.want_trace(job_id, unit);
             return None;
         }
@@ -290,7 +292,7 @@ impl State {
         let f = &mut job.frames[fi];
         f.checks = f.checks.saturating_sub(1);
         match film {
-            Some(film) if !merged => {
+            Some(film) if !merged && !ahead => {
                 if let Some(w) = alone.and_then(|w| self.workers.get_mut(&w)) {
                     w.contributed.insert((job_id, fi));
                 }
