@@ -2,7 +2,8 @@
 # Adaptive against uniform sampling, RMSE against CPU time, on the three benchmark scenes:
 # writes docs/accuracy/adaptive/{spheres,cornell,bunny}/ (results.csv, error-vs-time.svg,
 # README.md with the CPU-time fraction adaptive needs to reach uniform 256 spp's RMSE) and a
-# sample map of one adaptive render of each. One run each, both cores.
+# sample map of one adaptive render of each, and spheres/bound.txt (the least CPU time
+# an oracle allocation needs). One run each, both cores.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build -q --release
@@ -21,3 +22,6 @@ $R render scenes/spheres-dof.toml --spp 1024 --noise-threshold 0.03 -o "$out/sph
 $R render scenes/cornell-dof.toml --spp 1024 --noise-threshold 0.1 -o "$out/cornell/a.exr" --png-spp "$out/cornell/samples.png" --png "$out/cornell/image.png"
 $R render scenes/bunny-dof.toml --spp 1024 --noise-threshold 0.05 -o "$out/bunny/a.exr" --png-spp "$out/bunny/samples.png" --png "$out/bunny/image.png"
 rm -f "$out"/*/a.exr
+# The least CPU time any choice of per-pixel sample counts could take to reach uniform 256
+# spp's RMSE (oracles that know each pixel's variance or another render's errors).
+cargo run -q --release -p rackfocus-core --example allocation_bound -- scenes/spheres-dof.toml > "$out/spheres/bound.txt"
