@@ -130,8 +130,9 @@ fn smoothed(px: &[Pixel], w: usize, h: usize) -> Vec<[f64; 6]> {
             for yy in y.saturating_sub(1)..(y + 2).min(h) {
                 for xx in x.saturating_sub(1)..(x + 2).min(w) {
                     n += 1.0;
-                    for k in 0..6 {
-                        out[y * w + x][k] += px[yy * w + xx].err_other[k];
+                    let o = &mut out[y * w + x];
+                    for (e, p) in o.iter_mut().zip(&px[yy * w + xx].err_other) {
+                        *e += p;
                     }
                 }
             }
