@@ -45,6 +45,9 @@ enum Command {
     Cluster(cmd::cluster::ClusterArgs),
     /// Print a new random token (256 bits, hex) for a token file.
     Token(cmd::access::TokenArgs),
+    /// Whether a coordinator is serving (gRPC health; for container and Kubernetes probes):
+    /// exit 0 when it is, 1 when not or unreachable.
+    Health(cmd::health::HealthArgs),
     /// Measurements: `bench error` (run time against error).
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -68,6 +71,7 @@ fn main() -> ExitCode {
         Command::Status(a) => cmd::status::run(a).map(|()| ExitCode::SUCCESS),
         Command::Cluster(a) => cmd::cluster::run(a).map(|()| ExitCode::SUCCESS),
         Command::Token(a) => cmd::access::run_token(a).map(|()| ExitCode::SUCCESS),
+        Command::Health(a) => cmd::health::run(a),
     };
     match result {
         Ok(code) => code,

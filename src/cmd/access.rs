@@ -11,17 +11,27 @@ use std::path::PathBuf;
 pub struct AccessArgs {
     /// A file holding this side's token (its first token line); otherwise the
     /// RACKFOCUS_TOKEN environment variable, if set.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", env = "RACKFOCUS_TOKEN_FILE")]
     token_file: Option<PathBuf>,
     /// The CA certificate (PEM) that signed the coordinator's certificate, for an https://
     /// coordinator [default: the system's roots].
-    #[arg(long, value_name = "PEM")]
+    #[arg(long, value_name = "PEM", env = "RACKFOCUS_TLS_CA")]
     tls_ca: Option<PathBuf>,
     /// This side's certificate chain (PEM), for a coordinator that requires one (--client-ca).
-    #[arg(long, value_name = "PEM", requires = "tls_key")]
+    #[arg(
+        long,
+        value_name = "PEM",
+        requires = "tls_key",
+        env = "RACKFOCUS_TLS_CERT"
+    )]
     tls_cert: Option<PathBuf>,
     /// The key (PEM) of --tls-cert.
-    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    #[arg(
+        long,
+        value_name = "PEM",
+        requires = "tls_cert",
+        env = "RACKFOCUS_TLS_KEY"
+    )]
     tls_key: Option<PathBuf>,
 }
 

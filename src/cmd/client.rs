@@ -408,12 +408,34 @@ pub async fn interrupted() {
 
 /// Logging for the long-running commands: `RACKFOCUS_LOG` (e.g. `debug`), else `level`.
 pub fn init_logging(level: &str) {
+    init_logging_as(level, LogFormat::Text);
+}
+
+/// How log lines are written on stderr.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LogFormat {
+    /// For people: a line of text per event.
+    #[default]
+    Text,
+    /// For log collectors: one JSON object per line (timestamp, level, fields, message).
+    Json,
+}
+
+pub fn init_logging_as(level: &str, format: LogFormat) {
     let filter = tracing_subscriber::EnvFilter::try_from_env("RACKFOCUS_LOG")
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
-    let _ = tracing_subscriber::fmt()
+    let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_target(false)
-        .try_init();
+        .with_target(false);
+    let _ = match format {
+        LogFormat::Text => builder
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .try_init(),
+        LogFormat::Json => builder
+            .json()
+            .flatten_event(true)
+            .with_current_span(false)
+            .try_init(),
+    };
 }

@@ -1,6 +1,6 @@
 //! `rackfocus coordinator`: serve the farm until SIGINT or SIGTERM.
 
-use super::client::{block_on, init_logging, interrupted};
+use super::client::{block_on, init_logging_as, interrupted, LogFormat};
 use anyhow::{Context, Result};
 use rackfocus_coordinator::Config;
 use std::path::PathBuf;
@@ -75,6 +75,11 @@ pub struct CoordinatorArgs {
     /// Log level (`RACKFOCUS_LOG` overrides).
     #[arg(long, default_value = "info")]
     log: String,
+    /// Log lines as text or as JSON objects, one a line.
+    #[arg(long, value_enum, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+    #[command(flatten)]
+    metrics: super::metrics::MetricsArgs,
 }
 
 /// A byte size: a number with an optional K, M, G or T suffix (powers of 1024).
@@ -105,7 +110,7 @@ fn seconds(flag: &str, s: f64) -> Result<Duration> {
 }
 
 pub fn run(a: CoordinatorArgs) -> Result<()> {
-    init_logging(&a.log);
+    init_logging_as(&a.log, a.log_format);
     let config = Config {
         lease_timeout: seconds("--lease-timeout", a.lease_timeout)?,
         heartbeat_interval: seconds("--heartbeat-interval", a.heartbeat_interval)?,
@@ -156,6 +161,12 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
     // The state is opened before the port: a bad state folder fails fast, exit 2, untouched.
     block_on(async move {
         let farm = rackfocus_coordinator::Farm::open(config.clone())?;
+        if let Some(m) = a.metrics.bind().await? {
+            let mut registry = prometheus_client::registry::Registry::with_prefix("rackfocus");
+            farm.register_metrics(&mut registry);
+            super::metrics::register_process(&mut registry);
+            m.serve(registry);
+        }
         let listener = tokio::net::TcpListener::bind(&a.listen)
             .await
             .with_context(|| format!("--listen {}: cannot listen", a.listen))?;

@@ -8,7 +8,11 @@ use std::time::Duration;
 #[derive(clap::Args)]
 pub struct StatusArgs {
     /// The coordinator's URL.
-    #[arg(long, default_value = "http://127.0.0.1:7878")]
+    #[arg(
+        long,
+        env = "RACKFOCUS_COORDINATOR",
+        default_value = "http://127.0.0.1:7878"
+    )]
     coordinator: String,
     /// Print the whole status as JSON.
     #[arg(long)]

@@ -32,7 +32,11 @@ pub struct SubmitArgs {
     #[command(flatten)]
     split: SplitArgs,
     /// The coordinator's URL.
-    #[arg(long, default_value = "http://127.0.0.1:7878")]
+    #[arg(
+        long,
+        env = "RACKFOCUS_COORDINATOR",
+        default_value = "http://127.0.0.1:7878"
+    )]
     coordinator: String,
     /// Print the job id and return at once; the frames stay on the coordinator.
     #[arg(long)]

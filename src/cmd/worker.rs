@@ -1,12 +1,16 @@
 //! `rackfocus worker`: trace units for a coordinator until SIGINT or SIGTERM.
 
-use super::client::{block_on, init_logging, interrupted};
+use super::client::{block_on, init_logging_as, interrupted, LogFormat};
 use anyhow::Result;
 
 #[derive(clap::Args)]
 pub struct WorkerArgs {
     /// The coordinator's URL.
-    #[arg(long, default_value = "http://127.0.0.1:7878")]
+    #[arg(
+        long,
+        env = "RACKFOCUS_COORDINATOR",
+        default_value = "http://127.0.0.1:7878"
+    )]
     coordinator: String,
     /// Tracing threads (default: one per core).
     #[arg(long, default_value_t = 0)]
@@ -25,10 +29,15 @@ pub struct WorkerArgs {
     /// Log level (`RACKFOCUS_LOG` overrides).
     #[arg(long, default_value = "info")]
     log: String,
+    /// Log lines as text or as JSON objects, one a line.
+    #[arg(long, value_enum, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+    #[command(flatten)]
+    metrics: super::metrics::MetricsArgs,
 }
 
 pub fn run(a: WorkerArgs) -> Result<()> {
-    init_logging(&a.log);
+    init_logging_as(&a.log, a.log_format);
     let mut config = rackfocus_worker::Config::new(a.coordinator.clone());
     config.threads = a.threads;
     config.capacity = a.capacity;
@@ -36,7 +45,19 @@ pub fn run(a: WorkerArgs) -> Result<()> {
     if let Some(n) = &a.name {
         config.name = n.clone();
     }
-    let s = block_on(rackfocus_worker::run(config, interrupted()))??;
+    let metrics = a.metrics.clone();
+    let s = block_on(async move {
+        if let Some(m) = metrics.bind().await? {
+            let mut registry =
+                prometheus_client::registry::Registry::with_prefix("rackfocus_worker");
+            registry.register_collector(Box::new(config.metrics.clone()));
+            super::metrics::register_process(&mut registry);
+            m.serve(registry);
+        }
+        rackfocus_worker::run(config, interrupted())
+            .await
+            .map_err(anyhow::Error::from)
+    })??;
     if a.json {
         println!(
             "{}",

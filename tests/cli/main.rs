@@ -8,6 +8,7 @@ mod dof;
 mod farm;
 mod farm_restart;
 mod netfault;
+mod ops;
 mod pbrt;
 mod render;
 mod security;

@@ -244,6 +244,34 @@ fn tls_and_mutual_tls_work_over_https_and_fail_clearly_otherwise() {
 
     let o = status_with(&https, &ca);
     assert!(o.status.success(), "TLS status: {}", stderr(&o));
+    // `health` (the probes' command) speaks TLS, and needs no token.
+    let o = run(
+        &[
+            "health",
+            "--coordinator",
+            &https,
+            "--tls-ca",
+            path(&server.ca),
+        ],
+        Path::new("."),
+    );
+    assert_eq!(o.status.code(), Some(0), "TLS health: {}", stderr(&o));
+    let o = run(
+        &[
+            "health",
+            "--coordinator",
+            &https,
+            "--tls-ca",
+            path(&other.ca),
+        ],
+        Path::new("."),
+    );
+    assert_eq!(o.status.code(), Some(1), "wrong CA: {}", stderr(&o));
+    assert!(
+        stderr(&o).contains("not signed by the CA"),
+        "{}",
+        stderr(&o)
+    );
     let o = status_with(&url, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(

@@ -27,11 +27,14 @@
 //! - `scenes`: scene bundles on disk by content hash, and their expiry.
 //! - `checkpoint`: the periodic snapshot of the state into the store, and eviction of
 //!   old finished jobs.
+//! - `metrics`: the Prometheus metrics: the state's counters read at scrape time, the
+//!   service's RPC latency, bytes and store writes.
 //! - `service`: the tonic service, where errors become `tonic::Status` (`rpc` the handlers,
 //!   `checks` what results and submits must satisfy, `files` frame files and chunked reads).
 
 mod checkpoint;
 mod job;
+mod metrics;
 mod scenes;
 mod service;
 mod state;

@@ -18,15 +18,18 @@
 //! ```
 //!
 //! # Layout
+//! - `metrics`: the worker's live counters, also a Prometheus collector.
 //! - `scenes`: the scene cache (fetch once per hash, build once per hash and overrides).
 //! - `session`: one registration: the work stream, heartbeats, tracing and reporting.
 
+mod metrics;
 mod scenes;
 mod session;
 
 use std::future::Future;
 use std::time::Duration;
 
+pub use metrics::Metrics;
 pub use session::Summary;
 
 /// How the worker runs.
@@ -48,6 +51,8 @@ pub struct Config {
     pub build_id: String,
     /// Its token and TLS material.
     pub access: rackfocus_proto::access::ClientAccess,
+    /// Its counters, live (share the `Arc` with a metrics registry to read them).
+    pub metrics: std::sync::Arc<Metrics>,
 }
 
 impl Config {
@@ -64,6 +69,7 @@ impl Config {
             scene_cache: 4,
             build_id: rackfocus_core::build_id().to_string(),
             access: Default::default(),
+            metrics: Default::default(),
         }
     }
 }

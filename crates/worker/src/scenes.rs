@@ -1,16 +1,17 @@
 //! The scene cache. A bundle is fetched once per content hash and a scene built once per
 //! (hash, overrides); concurrent units of a new scene wait for the one fetch and build.
 
+use crate::metrics::Metrics;
 use rackfocus_core::Scene;
 use rackfocus_proto::access::FarmClient;
 use rackfocus_proto::v1::{self, SceneBundle};
 use rackfocus_proto::{Assembler, SceneBundleExt};
 use std::collections::{HashMap, VecDeque};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use tokio::sync::OnceCell;
 
-type Key = (String, [Option<u64>; 5], Option<(u64, u64, String)>);
+type Key = (String, [Option<u64>; 7], Option<(u64, u64, String)>);
 
 /// A scene that could not be loaded: the worker reports the message, it is not retried.
 pub type Loaded = Result<Arc<Scene>, String>;
@@ -23,8 +24,7 @@ pub struct Scenes {
     limit: usize,
     bundles: Mutex<HashMap<String, Arc<OnceCell<Arc<SceneBundle>>>>>,
     built: Mutex<Built>,
-    pub fetched: AtomicU64,
-    pub builds: AtomicU64,
+    metrics: Arc<Metrics>,
 }
 
 fn key(hash: &str, o: &v1::Overrides) -> Key {
@@ -36,6 +36,8 @@ fn key(hash: &str, o: &v1::Overrides) -> Key {
             o.spp.map(u64::from),
             o.seed,
             o.frames.map(u64::from),
+            o.noise_threshold.map(f64::to_bits),
+            o.min_spp.map(u64::from),
         ],
         o.focus_from
             .zip(o.focus_to)
@@ -44,9 +46,10 @@ fn key(hash: &str, o: &v1::Overrides) -> Key {
 }
 
 impl Scenes {
-    pub fn new(limit: usize) -> Self {
+    pub fn new(limit: usize, metrics: Arc<Metrics>) -> Self {
         Scenes {
             limit: limit.max(1),
+            metrics,
             ..Default::default()
         }
     }
@@ -85,7 +88,7 @@ impl Scenes {
             })
             .await
             .map_err(|e| tonic::Status::internal(e.to_string()))?;
-            self.builds.fetch_add(1, Ordering::Relaxed);
+            self.metrics.scenes_built.fetch_add(1, Ordering::Relaxed);
             Ok(built)
         })
         .await
@@ -137,7 +140,7 @@ impl Scenes {
             }
             let b: SceneBundle = prost::Message::decode(bytes.as_slice())
                 .map_err(|e| tonic::Status::data_loss(format!("scene {hash}: {e}")))?;
-            self.fetched.fetch_add(1, Ordering::Relaxed);
+            self.metrics.scenes_fetched.fetch_add(1, Ordering::Relaxed);
             Ok(Arc::new(b))
         })
         .await

@@ -1,6 +1,7 @@
 //! A worker's life: connect, register, hold the work stream, trace, report, heartbeat;
 //! start over with backoff when the coordinator goes away or forgets us.
 
+use crate::metrics::Metrics;
 use crate::scenes::Scenes;
 use crate::{Config, WorkerError};
 use rackfocus_core::adaptive::Mask;
@@ -35,27 +36,21 @@ pub struct Summary {
 struct Shared {
     pool: rayon::ThreadPool,
     scenes: Scenes,
-    units: AtomicU64,
-    samples: AtomicU64,
-    rays: AtomicU64,
-    duplicates: AtomicU64,
-    conflicts: AtomicU64,
-    failures: AtomicU64,
-    trace_nanos: AtomicU64,
-    /// Units traced, whether or not their result could be delivered.
-    traced: AtomicU64,
+    m: Arc<Metrics>,
 }
 
 impl Shared {
     fn stats(&self) -> v1::WorkerStats {
+        let m = &self.m;
+        let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
         v1::WorkerStats {
-            units_done: self.units.load(Ordering::Relaxed),
-            samples: self.samples.load(Ordering::Relaxed),
-            rays: self.rays.load(Ordering::Relaxed),
-            scenes_fetched: self.scenes.fetched.load(Ordering::Relaxed),
-            scenes_built: self.scenes.builds.load(Ordering::Relaxed),
-            trace_seconds: self.trace_nanos.load(Ordering::Relaxed) as f64 * 1e-9,
-            units_traced: self.traced.load(Ordering::Relaxed),
+            units_done: get(&m.units),
+            samples: get(&m.samples),
+            rays: get(&m.rays),
+            scenes_fetched: get(&m.scenes_fetched),
+            scenes_built: get(&m.scenes_built),
+            trace_seconds: get(&m.trace_nanos) as f64 * 1e-9,
+            units_traced: get(&m.traced),
         }
     }
     fn summary(&self) -> Summary {
@@ -67,11 +62,43 @@ impl Shared {
             scenes_fetched: s.scenes_fetched,
             scenes_built: s.scenes_built,
             trace_seconds: s.trace_seconds,
-            duplicates: self.duplicates.load(Ordering::Relaxed),
-            conflicts: self.conflicts.load(Ordering::Relaxed),
-            failures: self.failures.load(Ordering::Relaxed),
+            duplicates: self.m.duplicates.load(Ordering::Relaxed),
+            conflicts: self.m.conflicts.load(Ordering::Relaxed),
+            failures: self.m.failures.load(Ordering::Relaxed),
             units_traced: s.units_traced,
         }
+    }
+}
+
+/// Shows the worker as registered for as long as its session lasts.
+struct Registered(Arc<Metrics>);
+
+impl Registered {
+    fn new(m: &Arc<Metrics>) -> Registered {
+        m.registered.store(1, Ordering::Relaxed);
+        Registered(m.clone())
+    }
+}
+
+impl Drop for Registered {
+    fn drop(&mut self) {
+        self.0.registered.store(0, Ordering::Relaxed);
+    }
+}
+
+/// Counts a unit as held from when it arrives until its task ends, however it ends.
+struct Held(Arc<Metrics>);
+
+impl Held {
+    fn new(m: &Arc<Metrics>) -> Held {
+        m.held.fetch_add(1, Ordering::Relaxed);
+        Held(m.clone())
+    }
+}
+
+impl Drop for Held {
+    fn drop(&mut self) {
+        self.0.held.fetch_sub(1, Ordering::Relaxed);
     }
 }
 
@@ -120,17 +147,12 @@ pub async fn run(
             message: e.to_string(),
         })?;
     let threads = pool.current_num_threads() as u32;
+    let m = config.metrics.clone();
+    m.threads.store(threads as i64, Ordering::Relaxed);
     let shared = Arc::new(Shared {
         pool,
-        scenes: Scenes::new(config.scene_cache),
-        units: AtomicU64::new(0),
-        samples: AtomicU64::new(0),
-        rays: AtomicU64::new(0),
-        duplicates: AtomicU64::new(0),
-        conflicts: AtomicU64::new(0),
-        failures: AtomicU64::new(0),
-        trace_nanos: AtomicU64::new(0),
-        traced: AtomicU64::new(0),
+        scenes: Scenes::new(config.scene_cache, m.clone()),
+        m,
     });
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     tokio::spawn(async move {
@@ -256,6 +278,7 @@ async fn session(
     let id = reg.worker_id;
     let token: Arc<str> = reg.session_token.clone().into();
     backoff.reset();
+    let _registered = Registered::new(&shared.m);
     tracing::info!(
         worker = id,
         threads,
@@ -323,7 +346,12 @@ async fn session(
             m = lost_rx.recv() => break Err(SessionEnd::Lost(m.unwrap_or_default())),
             u = units.message() => match u {
                 Ok(Some(unit)) => {
-                    tasks.spawn(trace_and_report(client.clone(), shared.clone(), id, token.clone(), unit));
+                    let held = Held::new(&shared.m);
+                    let work = trace_and_report(client.clone(), shared.clone(), id, token.clone(), unit);
+                    tasks.spawn(async move {
+                        work.await;
+                        drop(held);
+                    });
                 }
                 Ok(None) => break Err(SessionEnd::Lost("the coordinator closed the work stream".into())),
                 Err(s) => break Err(SessionEnd::Lost(format!("work stream: {}", s.message()))),
@@ -368,7 +396,7 @@ async fn report_failure(
     unit: &v1::WorkUnit,
     message: String,
 ) {
-    shared.failures.fetch_add(1, Ordering::Relaxed);
+    shared.m.failures.fetch_add(1, Ordering::Relaxed);
     tracing::error!(job = unit.job_id, unit = unit.unit_id, "{message}");
     let _ = client
         .clone()
@@ -451,7 +479,7 @@ async fn trace_and_report(
     let Ok((traced, took)) = rx.await else {
         return;
     };
-    shared.traced.fetch_add(1, Ordering::Relaxed);
+    shared.m.traced.fetch_add(1, Ordering::Relaxed);
     let (film, stats) = match traced {
         Ok(x) => x,
         Err(_) => {
@@ -500,10 +528,10 @@ async fn trace_and_report(
                 match r.into_inner().outcome() {
                     Outcome::Accepted | Outcome::Dropped => {}
                     Outcome::Duplicate => {
-                        shared.duplicates.fetch_add(1, Ordering::Relaxed);
+                        shared.m.duplicates.fetch_add(1, Ordering::Relaxed);
                     }
                     Outcome::Conflict => {
-                        shared.conflicts.fetch_add(1, Ordering::Relaxed);
+                        shared.m.conflicts.fetch_add(1, Ordering::Relaxed);
                         tracing::error!(
                             job = unit.job_id,
                             unit = unit.unit_id,
@@ -512,10 +540,11 @@ async fn trace_and_report(
                     }
                     Outcome::Unspecified => {}
                 }
-                shared.units.fetch_add(1, Ordering::Relaxed);
-                shared.samples.fetch_add(stats.samples, Ordering::Relaxed);
-                shared.rays.fetch_add(stats.rays, Ordering::Relaxed);
+                shared.m.units.fetch_add(1, Ordering::Relaxed);
+                shared.m.samples.fetch_add(stats.samples, Ordering::Relaxed);
+                shared.m.rays.fetch_add(stats.rays, Ordering::Relaxed);
                 shared
+                    .m
                     .trace_nanos
                     .fetch_add(took.as_nanos() as u64, Ordering::Relaxed);
                 return;

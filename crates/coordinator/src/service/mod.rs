@@ -6,16 +6,19 @@
 //! - `auth`: the tower layer that checks every request's token and role.
 //! - `checks`: what a result or a submit must satisfy before the state sees it.
 //! - `files`: frame files, job folders, files streamed in chunks.
+//! - `observe`: RPC latency and bytes on the wire, for the metrics.
 
 mod auth;
 mod checks;
 mod files;
+mod observe;
 mod rpc;
 
 pub use auth::Tokens;
 use checks::report_status;
 use files::{frame_path, highest_job_dir, write_frame_files};
 
+use crate::metrics::{ServiceMetrics, StateCollector};
 use crate::scenes::Scenes;
 use crate::state::{FrameReady, ReportError, Rules, State};
 use crate::store::Store;
@@ -55,6 +58,7 @@ pub struct Farm {
     /// Turns true when the coordinator stops; long-lived streams watch it.
     stopping: watch::Receiver<bool>,
     stop: Arc<watch::Sender<bool>>,
+    metrics: Arc<ServiceMetrics>,
 }
 
 fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
@@ -111,7 +115,58 @@ impl Farm {
             loads: Arc::new(Semaphore::new(2)),
             stopping,
             stop: Arc::new(stop),
+            metrics: Arc::new(ServiceMetrics::default()),
         })
+    }
+
+    /// Adds the farm's metrics to `registry` (names in docs/metrics.md): the state's
+    /// counters and gauges, read at each scrape, and the service's RPC latency, bytes and
+    /// state-store write times.
+    pub fn register_metrics(&self, registry: &mut prometheus_client::registry::Registry) {
+        let m = &self.metrics;
+        registry.register(
+            "rpc_duration_seconds",
+            "Seconds from a request's arrival to its response (for streams, to the stream's start), by method",
+            m.rpc_seconds.clone(),
+        );
+        registry.register(
+            "received_bytes",
+            "Bytes read from accepted connections, TLS included",
+            m.bytes_received.clone(),
+        );
+        registry.register(
+            "sent_bytes",
+            "Bytes written to accepted connections, TLS included",
+            m.bytes_sent.clone(),
+        );
+        registry.register(
+            "store_write_seconds",
+            "Seconds a write to the state store took (checkpoints, cancellations)",
+            m.store_write_seconds.clone(),
+        );
+        registry.register_collector(Box::new(StateCollector {
+            state: self.state.clone(),
+            clock: self.clock,
+        }));
+    }
+
+    /// Writes `snap` to the state store on a blocking thread, timing it.
+    async fn write_store(
+        &self,
+        snap: crate::store::Snapshot,
+    ) -> (crate::store::Snapshot, Result<(), crate::StoreError>) {
+        let store = self.store.clone();
+        let metrics = self.metrics.clone();
+        tokio::task::spawn_blocking(move || {
+            let t0 = Instant::now();
+            let r = store.write(&snap);
+            metrics
+                .store_write_seconds
+                .observe(t0.elapsed().as_secs_f64());
+            (snap, r)
+        })
+        .await
+        .expect("the store write task does not panic")
     }
 
     fn now(&self) -> u64 {
@@ -138,13 +193,7 @@ impl Farm {
             return Duration::ZERO;
         }
         let t0 = Instant::now();
-        let store = self.store.clone();
-        let (snap, r) = tokio::task::spawn_blocking(move || {
-            let r = store.write(&snap);
-            (snap, r)
-        })
-        .await
-        .expect("the checkpoint task does not panic");
+        let (snap, r) = self.write_store(snap).await;
         let mut st = self.state();
         match r {
             Ok(()) => st.merged_in_checkpoint = 0,
@@ -176,12 +225,14 @@ impl Farm {
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
         // Small answers go out at once: with Nagle's algorithm an answer can wait ~40 ms
         // for the client's delayed acknowledgement of the previous one.
+        let metrics = self.metrics.clone();
         let incoming = tokio_stream::StreamExt::map(
             tokio_stream::wrappers::TcpListenerStream::new(listener),
-            |s| {
+            move |s| {
                 s.inspect(|s| {
                     let _ = s.set_nodelay(true);
                 })
+                .map(|s| observe::Counted::new(s, metrics.clone()))
             },
         );
         let (graceful_tx, graceful_rx) = tokio::sync::oneshot::channel::<()>();
@@ -201,6 +252,7 @@ impl Farm {
         let server = builder
             .http2_keepalive_interval(Some(Duration::from_secs(5)))
             .http2_keepalive_timeout(Some(Duration::from_secs(10)))
+            .layer(observe::TimingLayer(self.metrics.clone()))
             .layer(tower::util::option_layer(
                 tokens.map(|t| auth::AuthLayer(Arc::new(t))),
             ))

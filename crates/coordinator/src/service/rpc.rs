@@ -424,14 +424,13 @@ impl RenderFarm for Farm {
         };
         // Written at once: a cancelled job must not come back after a crash.
         if let Some(row) = row {
-            let store = self.store.clone();
             let snap = crate::store::Snapshot {
                 jobs: vec![row],
                 ..Default::default()
             };
-            tokio::task::spawn_blocking(move || store.write(&snap))
+            self.write_store(snap)
                 .await
-                .map_err(|e| Status::internal(e.to_string()))?
+                .1
                 .map_err(|e| Status::internal(e.to_string()))?;
         }
         Ok(Response::new(v1::CancelResponse {}))

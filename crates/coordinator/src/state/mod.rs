@@ -53,6 +53,8 @@ pub struct Counters {
     pub checks_passed: u64,
     pub checks_failed: u64,
     pub units_retraced: u64,
+    /// Units queued to be given out again after a lease was lost or a unit failed.
+    pub retried: u64,
 }
 
 /// A frame whose every unit is merged, to be written outside the lock.
@@ -500,6 +502,7 @@ impl State {
         if !merged && o.holders == 0 && !o.queued {
             o.queued = true;
             job.retry.push_front(unit);
+            self.counters.retried += 1;
         }
         if failures >= max_failures && !job.state.is_terminal() {
             let msg = unit_message(

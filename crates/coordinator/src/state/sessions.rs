@@ -235,6 +235,7 @@ impl State {
         if !o.queued {
             o.queued = true;
             job.retry.push_front(unit);
+            self.counters.retried += 1;
         }
         if losses > self.rules.max_lease_losses {
             let msg = unit_message(job, unit, &format!("lost its worker {losses} times"));
