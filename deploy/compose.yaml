@@ -70,6 +70,29 @@ services:
     stop_grace_period: 2m
     restart: unless-stopped
 
+  # One-off commands against the farm, with the client token:
+  #   docker compose -f deploy/compose.yaml run --rm client submit /scenes/spheres-dof.toml -o /out/spheres.exr
+  # Frames land in deploy/out (give your uid and gid so the files are yours:
+  # RACKFOCUS_UID=$(id -u) RACKFOCUS_GID=$(id -g) docker compose ... run ...).
+  client:
+    image: rackfocus:local
+    profiles: ["tools"]
+    user: "${RACKFOCUS_UID:-10001}:${RACKFOCUS_GID:-10001}"
+    command: ["status"]
+    environment:
+      RACKFOCUS_COORDINATOR: https://coordinator:7878
+      RACKFOCUS_TLS_CA: /run/secrets/ca_crt
+      RACKFOCUS_TOKEN_FILE: /run/secrets/client_token
+    volumes:
+      - ../scenes:/scenes:ro
+      - ./out:/out
+    working_dir: /out
+    healthcheck:
+      disable: true
+    secrets:
+      - client_token
+      - ca_crt
+
 secrets:
   worker_token:
     file: ./secrets/worker-token

@@ -4,6 +4,7 @@ mod animate;
 mod bad_input;
 mod bench;
 mod cluster;
+mod deploy;
 mod dof;
 mod farm;
 mod farm_restart;
