@@ -14,6 +14,13 @@ pub struct CoordinatorArgs {
     /// Write the address actually bound to this file (atomically) once listening.
     #[arg(long, value_name = "FILE")]
     address_file: Option<PathBuf>,
+    /// Serve the live view (jobs, workers, the frame filling in) on this address: a web
+    /// page; with tokens it asks for a client token, with TLS it is served over TLS.
+    #[arg(long, value_name = "ADDR")]
+    http: Option<String>,
+    /// Write the live view's address to this file (atomically) once listening.
+    #[arg(long, value_name = "FILE", requires = "http")]
+    http_address_file: Option<PathBuf>,
     /// Where finished frames are written: DIR/job-N/frame_0001.exr.
     #[arg(long, default_value = "rackfocus-jobs")]
     output_dir: PathBuf,
@@ -166,6 +173,30 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
             farm.register_metrics(&mut registry);
             super::metrics::register_process(&mut registry);
             m.serve(registry);
+        }
+        if let Some(addr) = &a.http {
+            let l = tokio::net::TcpListener::bind(addr)
+                .await
+                .with_context(|| format!("--http {addr}: cannot listen"))?;
+            let local = l.local_addr()?;
+            config.check_exposure(local)?;
+            if let Some(f) = &a.http_address_file {
+                rackfocus_core::output::write_atomic(f, |tmp| {
+                    std::fs::write(tmp, format!("{local}\n")).map_err(|e| e.to_string())
+                })?;
+            }
+            let scheme = if config.tls.is_some() {
+                "https"
+            } else {
+                "http"
+            };
+            tracing::info!("live view on {scheme}://{local}/");
+            let view = farm.clone();
+            tokio::spawn(async move {
+                if let Err(e) = view.serve_web(l).await {
+                    tracing::error!("the live view stopped: {e}");
+                }
+            });
         }
         let listener = tokio::net::TcpListener::bind(&a.listen)
             .await

@@ -14,3 +14,4 @@ mod pbrt;
 mod render;
 mod security;
 mod util;
+mod web;

@@ -106,6 +106,16 @@ impl JobState {
             JobState::Done | JobState::Failed | JobState::Cancelled
         )
     }
+    /// The state's name in lower case, as the live view shows it.
+    pub fn name(self) -> &'static str {
+        match self {
+            JobState::Queued => "queued",
+            JobState::Running => "running",
+            JobState::Done => "done",
+            JobState::Failed => "failed",
+            JobState::Cancelled => "cancelled",
+        }
+    }
     pub fn to_wire(self) -> v1::JobState {
         match self {
             JobState::Queued => v1::JobState::Queued,
@@ -375,6 +385,9 @@ pub struct Frame {
     /// and the pixels of the frame's rectangle that take it (`None` at stage 0: all).
     pub stage: u32,
     pub active: Option<rackfocus_core::adaptive::Mask>,
+    /// For the live view: the session whose result was merged last into each tile (0:
+    /// none yet), while the film is open. Not checkpointed.
+    pub painters: Vec<u64>,
 }
 
 /// A unit that was given out and is not settled: how often, to whom it went wrong.
@@ -518,6 +531,7 @@ impl Job {
         }
         *film = Film::new(x, y, w, h, self.spec.aovs);
         *bits = Bits::new(upf);
+        f.painters.iter_mut().for_each(|p| *p = 0);
         f.stage = 0;
         f.active = None;
         let undone = std::mem::take(&mut f.merged);
@@ -568,6 +582,7 @@ impl Job {
         self.dirty = true;
         let mut freed = 0;
         for f in &mut self.frames {
+            f.painters = Vec::new();
             if f.merge.take().is_some() {
                 freed += frame_bytes(&self.spec.layout, self.spec.aovs);
             }

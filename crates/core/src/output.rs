@@ -397,15 +397,21 @@ pub fn sample_map_rgb8(film: &Film, min_spp: u64, max_spp: u64) -> Vec<u8> {
 
 pub fn write_png_rgb8(path: &Path, w: u32, h: u32, bytes: &[u8]) -> Result<(), OutputError> {
     write_atomic(path, |tmp| {
-        let img = image::RgbImage::from_raw(w, h, bytes.to_vec())
-            .ok_or_else(|| "image buffer size mismatch".to_string())?;
+        let buf = png_rgb8(w, h, bytes)?;
         let mut f = std::fs::File::create(tmp).map_err(|e| e.to_string())?;
-        let mut buf = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-            .map_err(|e| e.to_string())?;
         f.write_all(&buf).map_err(|e| e.to_string())?;
         f.sync_all().map_err(|e| e.to_string())
     })
+}
+
+/// An 8-bit RGB image (`w * h * 3` bytes, row by row) as PNG file bytes.
+pub fn png_rgb8(w: u32, h: u32, bytes: &[u8]) -> Result<Vec<u8>, String> {
+    let img = image::RgbImage::from_raw(w, h, bytes.to_vec())
+        .ok_or_else(|| "image buffer size mismatch".to_string())?;
+    let mut buf = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+        .map_err(|e| e.to_string())?;
+    Ok(buf)
 }
 
 #[cfg(test)]

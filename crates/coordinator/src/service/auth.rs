@@ -47,6 +47,13 @@ impl Tokens {
         list.iter().fold(false, |found, d| d.matches(token) | found)
     }
 
+    /// Whether `authorization` carries a client token (the role that may watch the farm).
+    pub fn allows_client(&self, authorization: Option<&[u8]>) -> bool {
+        authorization
+            .and_then(bearer_token)
+            .is_some_and(|t| self.holds(&TokenDigest::of(t), Role::Client))
+    }
+
     /// The verdict on a request for `path` carrying `authorization` (if any).
     pub fn check(&self, path: &str, authorization: Option<&[u8]>) -> Result<(), Status> {
         let needed = need(path);

@@ -13,6 +13,7 @@ mod checks;
 mod files;
 mod observe;
 mod rpc;
+mod web;
 
 pub use auth::Tokens;
 use checks::report_status;
@@ -59,6 +60,9 @@ pub struct Farm {
     stopping: watch::Receiver<bool>,
     stop: Arc<watch::Sender<bool>>,
     metrics: Arc<ServiceMetrics>,
+    /// The live view: on once `serve_web` runs; pictures of the last frames written.
+    web_on: Arc<std::sync::atomic::AtomicBool>,
+    recent: Arc<web::RecentFrames>,
 }
 
 fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
@@ -116,6 +120,8 @@ impl Farm {
             stopping,
             stop: Arc::new(stop),
             metrics: Arc::new(ServiceMetrics::default()),
+            web_on: Default::default(),
+            recent: Default::default(),
         })
     }
 
@@ -321,6 +327,9 @@ impl Farm {
         let farm = self.clone();
         tokio::task::spawn_blocking(move || {
             let result = write_frame_files(&farm.config.output_dir, &ready);
+            if farm.web_on.load(std::sync::atomic::Ordering::Relaxed) {
+                farm.keep_picture(&ready);
+            }
             match &result {
                 Ok(p) => tracing::info!(
                     job = ready.job,
@@ -334,6 +343,23 @@ impl Farm {
             farm.state()
                 .frame_written(ready.job, ready.frame_index, result.map(|_| ()), now);
         });
+    }
+
+    /// Keeps a written frame's picture for the live view.
+    fn keep_picture(&self, ready: &FrameReady) {
+        let p = ready.preview.unwrap_or(crate::job::Preview {
+            exposure: 0.0,
+            tonemap: rackfocus_core::scene::format::Tonemap::Clamp,
+        });
+        let bytes = rackfocus_core::output::to_srgb8(&ready.film.rgb(), p.exposure, p.tonemap);
+        match rackfocus_core::output::png_rgb8(ready.film.width, ready.film.height, &bytes) {
+            Ok(png) => self.recent.keep(web::Recent {
+                job: ready.job,
+                frame: ready.number,
+                png: Arc::new(png),
+            }),
+            Err(e) => tracing::warn!(job = ready.job, "no picture for the live view: {e}"),
+        }
     }
 
     fn frame_path(&self, job: u64, frame: u32, ext: &str) -> PathBuf {

@@ -417,7 +417,7 @@ impl State {
         } else {
             self.counters.accepted += 1;
             self.merged_since_checkpoint += 1;
-            let ready = merge(job, unit, film, digest, &mut self.open_bytes);
+            let ready = merge(job, unit, film, digest, worker, &mut self.open_bytes);
             if let Some(o) = job.open.get_mut(&unit) {
                 o.merged_by = Some(worker);
             }
@@ -644,6 +644,7 @@ fn merge(
     unit: u64,
     film: &Film,
     digest: [u8; 16],
+    painter: u64,
     open_bytes: &mut u64,
 ) -> Option<FrameReady> {
     let upf = job.spec.layout.units_per_frame();
@@ -667,10 +668,17 @@ fn merge(
         // Given out before a restart whose checkpoint held no film for this frame.
         *open_bytes += job.open_frame(fi);
     }
+    let tiles = job.spec.layout.tiles();
     let f = &mut job.frames[fi];
     let (acc, bits) = f.merge.as_mut().expect("opened above");
     acc.merge(film);
     bits.set(unit % upf);
+    if f.painters.is_empty() {
+        f.painters = vec![0; tiles as usize];
+    }
+    if let Some(p) = f.painters.get_mut(((unit % upf) % tiles) as usize) {
+        *p = painter;
+    }
     f.merged += 1;
     f.dirty = true;
     advance(job, fi);
@@ -736,6 +744,7 @@ fn seal_if_complete(job: &mut Job, fi: usize) -> Option<FrameReady> {
     }
     f.sealed = true;
     let (film, _) = f.merge.take().expect("present");
+    f.painters = Vec::new();
     Some(FrameReady {
         job: job.id(),
         frame_index: fi as u32,

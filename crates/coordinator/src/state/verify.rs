@@ -256,7 +256,8 @@ impl State {
                         }
                     }
                 }
-                self.conclude(job_id, unit, digest, alone)
+                let painter = backers.first().copied().unwrap_or(0);
+                self.conclude(job_id, unit, digest, alone, painter)
             }
         }
     }
@@ -270,6 +271,7 @@ impl State {
         unit: u64,
         digest: [u8; 16],
         alone: Option<u64>,
+        painter: u64,
     ) -> Option<FrameReady> {
         let job = self.jobs.get_mut(&job_id)?;
         let (fi, _) = job.locate(unit)?;
@@ -298,7 +300,7 @@ impl State {
                 }
                 // What a crash before the next checkpoint would trace again.
                 self.merged_since_checkpoint += 1;
-                merge(job, unit, &film, digest, &mut self.open_bytes)
+                merge(job, unit, &film, digest, painter, &mut self.open_bytes)
             }
             _ => {
                 if o.outstanding == 0 {

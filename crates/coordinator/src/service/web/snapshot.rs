@@ -1,0 +1,134 @@
+//! What the live view shows, read from the state under its lock and shaped here: the farm
+//! as JSON, a frame's merged sums so far as an 8-bit image, and who traced each tile.
+
+use crate::job::Job;
+use crate::state::State;
+use rackfocus_core::scene::format::Tonemap;
+use serde_json::{json, Value};
+
+/// Jobs the view lists: the most recent.
+const JOBS_SHOWN: usize = 20;
+
+/// The frame of a job the view shows: the first one being merged, else the last written.
+pub fn current_frame(job: &Job) -> Option<u32> {
+    let merging = job
+        .frames
+        .iter()
+        .position(|f| f.merge.is_some() && !f.sealed)
+        .map(|fi| job.spec.frames[fi]);
+    merging.or_else(|| job.completed_frames.last().copied())
+}
+
+fn job_json(st: &State, job: &Job, now: u64) -> Value {
+    let p = job.progress(now, st.workers_on(job.id()));
+    let (x, y, w, h) = job.spec.layout.rect;
+    json!({
+        "id": job.id(),
+        "scene": job.spec.scene_name,
+        "state": job.state.name(),
+        "units_done": p.units_done,
+        "units_total": p.units_total,
+        "samples_done": p.samples_done,
+        "samples_total": p.samples_total,
+        "samples_per_second": p.samples_per_second,
+        "eta_seconds": p.eta_seconds,
+        "frames_done": p.frames_done,
+        "frames_total": p.frames_total,
+        "workers": p.workers,
+        "frame": current_frame(job),
+        "rect": [x, y, w, h],
+        "tile": job.spec.layout.tile,
+        "error": p.error,
+    })
+}
+
+/// The farm as the view's JSON: `version` changes whenever a result is merged or a job
+/// or worker comes or goes, so a client can tell when to fetch pictures again.
+pub fn farm_json(st: &State, now: u64, build_id: &str) -> Value {
+    let jobs: Vec<Value> = st
+        .jobs
+        .values()
+        .rev()
+        .take(JOBS_SHOWN)
+        .map(|j| job_json(st, j, now))
+        .collect();
+    let workers: Vec<Value> = st
+        .workers
+        .iter()
+        .filter(|(_, w)| w.lapsed_ms.is_none() || w.quarantined.is_some())
+        .map(|(&id, w)| {
+            json!({
+                "id": id,
+                "name": w.name,
+                "threads": w.threads,
+                "units_in_flight": w.leases.values().filter(|l| l.live).count(),
+                "samples": w.stats.samples,
+                "units_done": w.stats.units_done,
+                "quarantined": w.quarantined.is_some(),
+                "live": w.lapsed_ms.is_none(),
+            })
+        })
+        .collect();
+    let c = st.counters;
+    json!({
+        "build_id": build_id,
+        "run_id": st.run_id,
+        "version": [c.accepted, st.jobs.len(), st.workers.len(), c.leases_expired],
+        "units_merged": c.accepted,
+        "units_in_flight": st.units_in_flight(),
+        "determinism_violations": c.violations,
+        "jobs": jobs,
+        "workers": workers,
+    })
+}
+
+/// A frame being merged: its rectangle's size, the mean of the samples so far per pixel
+/// (0 where none yet), and how to turn it into a picture.
+pub struct Partial {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<f32>,
+    pub exposure: f32,
+    pub tonemap: Tonemap,
+}
+
+pub fn partial(st: &State, job: u64, frame: u32) -> Option<Partial> {
+    let job = st.jobs.get(&job)?;
+    let fi = job.spec.frames.iter().position(|&n| n == frame)?;
+    let (film, _) = job.frames[fi].merge.as_ref()?;
+    let preview = job.spec.preview.unwrap_or(crate::job::Preview {
+        exposure: 0.0,
+        tonemap: Tonemap::Clamp,
+    });
+    Some(Partial {
+        width: film.width,
+        height: film.height,
+        rgb: film.rgb(),
+        exposure: preview.exposure,
+        tonemap: preview.tonemap,
+    })
+}
+
+/// Who traced each tile of a frame being merged (session ids, 0: nobody yet), with the
+/// grid: `None` when the frame is not being merged.
+pub fn tiles_json(st: &State, job: u64, frame: u32) -> Option<Value> {
+    let job = st.jobs.get(&job)?;
+    let fi = job.spec.frames.iter().position(|&n| n == frame)?;
+    let f = &job.frames[fi];
+    f.merge.as_ref()?;
+    let l = job.spec.layout;
+    let tiles = l.tiles() as usize;
+    let painters: Vec<u64> = if f.painters.len() == tiles {
+        f.painters.clone()
+    } else {
+        vec![0; tiles]
+    };
+    Some(json!({
+        "frame": frame,
+        "rect": [l.rect.0, l.rect.1, l.rect.2, l.rect.3],
+        "tile": l.tile,
+        "tiles_x": l.tiles_x(),
+        "tiles_y": l.tiles() / l.tiles_x().max(1),
+        "painters": painters,
+    }))
+}
