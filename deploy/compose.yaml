@@ -23,6 +23,7 @@ services:
       - --tls-key=/run/secrets/coordinator_key
       - --metrics-listen=0.0.0.0:9100
       - --metrics-token-file=/run/secrets/metrics_token
+      - --http=0.0.0.0:8080
       - --log-format=json
     environment:
       # For the image's HEALTHCHECK (`rackfocus health`), run inside this container.
@@ -30,6 +31,8 @@ services:
       RACKFOCUS_TLS_CA: /run/secrets/ca_crt
     ports:
       - "7878:7878"
+      # The live view, over TLS; the page asks for the client token.
+      - "8080:8080"
       # Metrics answer only a scraper that presents the metrics token (Authorization:
       # Bearer); published on the host's loopback only.
       - "127.0.0.1:9100:9100"

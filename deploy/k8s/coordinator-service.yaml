@@ -19,3 +19,7 @@ spec:
     - name: metrics
       port: 9100
       targetPort: metrics
+    # The live view (TLS; the page asks for a client token).
+    - name: http
+      port: 8080
+      targetPort: http

@@ -41,6 +41,7 @@ spec:
             - --tls-key=/secrets/tls/tls.key
             - --metrics-listen=0.0.0.0:9100
             - --metrics-token-file=/secrets/tokens/metrics-token
+            - --http=0.0.0.0:8080
             - --log-format=json
             - --max-memory=3G
           env:
@@ -54,6 +55,8 @@ spec:
               containerPort: 7878
             - name: metrics
               containerPort: 9100
+            - name: http
+              containerPort: 8080
           # Kubernetes' own gRPC probe speaks neither TLS nor tokens: the probes run
           # `rackfocus health`, which does (health itself needs no token).
           readinessProbe:

@@ -337,6 +337,7 @@ fn submit_and_check(
         same_file(&reference, &out),
         "the farm's frame differs from render's"
     );
+    check_view(local, env);
     let addr = format!("127.0.0.1:{metrics}");
     assert_eq!(http_get(&addr, "/metrics", None).0, 401);
     let (code, body) = http_get(&addr, "/metrics", Some(token));
@@ -345,6 +346,38 @@ fn submit_and_check(
         sample(&body, "rackfocus_units_merged_total", "").unwrap() > 0.0,
         "{body}"
     );
+}
+
+/// The live view answers over TLS: the farm's JSON with the client token, 401 without
+/// (through curl, where installed).
+fn check_view(local: &Local, env: &[(String, String)]) {
+    let Some(curl) = tool("curl", "it fetches the live view over TLS") else {
+        return;
+    };
+    let get = |k: &str| {
+        env.iter()
+            .find(|(n, _)| n == k)
+            .map(|(_, v)| local.apply(v))
+            .unwrap()
+    };
+    let (ca, token_file) = (get("RACKFOCUS_TLS_CA"), get("RACKFOCUS_TOKEN_FILE"));
+    let token = std::fs::read_to_string(token_file).unwrap();
+    let url = local.apply("https://localhost:8080/api/farm");
+    let fetch = |auth: Option<&str>| {
+        let mut c = Command::new(&curl);
+        c.args(["-s", "-w", "\n%{http_code}", "--cacert", &ca, &url]);
+        if let Some(t) = auth {
+            c.args(["-H", &format!("Authorization: Bearer {}", t.trim())]);
+        }
+        let o = c.output().unwrap();
+        crate::util::stdout(&o)
+    };
+    let body = fetch(Some(&token));
+    assert!(
+        body.ends_with("\n200") && body.contains("\"jobs\""),
+        "the view: {body}"
+    );
+    assert!(fetch(None).ends_with("\n401"), "the view without a token");
 }
 
 /// Stops a process with SIGTERM and checks it exits cleanly within `grace`.
@@ -411,6 +444,12 @@ fn the_compose_farm_run_as_processes_renders_what_render_renders() {
     local.add(
         "https://coordinator:7878",
         format!("https://localhost:{grpc}"),
+    );
+    let view = free_port();
+    local.add("0.0.0.0:8080", format!("0.0.0.0:{view}"));
+    local.add(
+        "https://localhost:8080",
+        format!("https://localhost:{view}"),
     );
     let mut coord_local = local.clone();
     coord_local.add("0.0.0.0:9100", format!("0.0.0.0:{metrics}"));
@@ -505,6 +544,12 @@ fn the_kubernetes_farm_run_as_processes_renders_what_render_renders() {
     base.add(
         "https://rackfocus-coordinator:7878",
         format!("https://localhost:{grpc}"),
+    );
+    let view = free_port();
+    base.add("0.0.0.0:8080", format!("0.0.0.0:{view}"));
+    base.add(
+        "https://localhost:8080",
+        format!("https://localhost:{view}"),
     );
     let mut cl = base.clone();
     cl.add("0.0.0.0:9100", format!("0.0.0.0:{metrics}"));
