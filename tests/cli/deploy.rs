@@ -9,7 +9,7 @@
 
 use crate::farm::{finish, render_reference, same_file, signal, wait_exit, Proc};
 use crate::ops::{http_get, sample};
-use crate::util::{bin, repo, run, stderr};
+use crate::util::{bin, repo, run, skip, stderr, tool};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -20,26 +20,6 @@ use yaml_rust2::{Yaml, YamlLoader};
 /// field they use as stable (`backoffLimitPerIndex`: 1.33) and the newest the pinned
 /// validator knows.
 const KUBERNETES: [&str; 2] = ["1.33.0", "1.37.0"];
-
-fn skip(why: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr(), "skipped: {why}");
-}
-
-/// A program on PATH, or `None` with a printed reason.
-fn tool(name: &str, why: &str) -> Option<PathBuf> {
-    let found = std::env::var_os("PATH").and_then(|p| {
-        std::env::split_paths(&p)
-            .map(|d| d.join(name))
-            .find(|f| f.is_file())
-    });
-    if found.is_none() {
-        skip(&format!(
-            "{name} is not installed ({why}; .ci/run installs it)"
-        ));
-    }
-    found
-}
 
 fn yaml(path: &Path) -> Vec<Yaml> {
     let text = std::fs::read_to_string(path).unwrap();

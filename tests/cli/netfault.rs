@@ -10,7 +10,7 @@
 //! Needs root and iproute2; prints why it skips otherwise (CI runs it as root).
 
 use crate::farm::*;
-use crate::util::bin;
+use crate::util::{bin, skip};
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::process::{Command, Stdio};
@@ -25,10 +25,6 @@ fn ip(args: &[&str]) -> bool {
         .stderr(Stdio::null())
         .status()
         .is_ok_and(|s| s.success())
-}
-
-fn skip(why: &str) {
-    let _ = writeln!(std::io::stderr(), "skipped: {why}");
 }
 
 /// Namespaces made for the test; deleting one deletes its end of the veth pair.

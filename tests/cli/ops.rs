@@ -3,7 +3,7 @@
 //! `rackfocus health` for probes, and `--log-format json`.
 
 use crate::farm::{self, coordinator, finish, render_reference, same_file, spheres, Proc};
-use crate::util::{bin, repo, run, stderr, stdout};
+use crate::util::{bin, repo, run, stderr, stdout, wait_file};
 use std::io::{Read, Write};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -63,21 +63,6 @@ fn documented() -> Vec<String> {
         .filter_map(|l| l.split('`').next())
         .map(|n| n.split('{').next().unwrap_or(n).to_string())
         .collect()
-}
-
-fn wait_file(p: &Path) -> String {
-    let t = Instant::now();
-    loop {
-        if let Ok(s) = std::fs::read_to_string(p) {
-            return s.trim().to_string();
-        }
-        assert!(
-            t.elapsed() < Duration::from_secs(20),
-            "{} never appeared",
-            p.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 fn worker_with_metrics(url: &str, addr_file: &Path) -> Proc {

@@ -91,3 +91,41 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     std::fs::write(&p, text).expect("write test file");
     p
 }
+
+/// Prints why a test did nothing, where the test output shows it even when it passes.
+pub fn skip(why: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "skipped: {why}");
+}
+
+/// A program on PATH, or `None` with a printed reason (`why` it is needed).
+pub fn tool(name: &str, why: &str) -> Option<PathBuf> {
+    let found = std::env::var_os("PATH").and_then(|p| {
+        std::env::split_paths(&p)
+            .map(|d| d.join(name))
+            .find(|f| f.is_file())
+    });
+    if found.is_none() {
+        skip(&format!(
+            "{name} is not installed ({why}; .ci/run installs it)"
+        ));
+    }
+    found
+}
+
+/// The trimmed contents of a file a process writes once ready (an address file), waiting
+/// up to 20 s for it.
+pub fn wait_file(p: &Path) -> String {
+    let t = std::time::Instant::now();
+    loop {
+        if let Ok(s) = std::fs::read_to_string(p) {
+            return s.trim().to_string();
+        }
+        assert!(
+            t.elapsed() < std::time::Duration::from_secs(20),
+            "{} never appeared",
+            p.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}

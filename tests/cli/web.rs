@@ -6,7 +6,7 @@
 
 use crate::farm::{self, coordinator, finish, render_reference, same_file, signal, spheres, Proc};
 use crate::ops::http_get;
-use crate::util::{bin, repo, run, stderr};
+use crate::util::{bin, repo, run, skip, stderr, tool, wait_file};
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -14,25 +14,6 @@ use std::time::{Duration, Instant};
 
 const CLIENT: &str = "client-token-0123456789abcdef0123456789abcdef";
 const WORKER: &str = "worker-token-0123456789abcdef0123456789abcdef";
-
-fn skip(why: &str) {
-    let _ = writeln!(std::io::stderr(), "skipped: {why}");
-}
-
-fn wait_file(p: &Path) -> String {
-    let t = Instant::now();
-    loop {
-        if let Ok(s) = std::fs::read_to_string(p) {
-            return s.trim().to_string();
-        }
-        assert!(
-            t.elapsed() < Duration::from_secs(20),
-            "{} never appeared",
-            p.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
 
 /// A coordinator with the view on a free loopback port: (process, gRPC URL, view address).
 fn with_view(dir: &Path, extra: &[&str]) -> (Proc, String, String) {
@@ -125,15 +106,7 @@ fn browser() -> Option<(PathBuf, PathBuf)> {
         ));
         return None;
     }
-    let node = std::env::var_os("PATH").and_then(|p| {
-        std::env::split_paths(&p)
-            .map(|d| d.join("node"))
-            .find(|f| f.is_file())
-    });
-    let Some(node) = node else {
-        skip("node is not installed");
-        return None;
-    };
+    let node = tool("node", "it runs the browser script")?;
     if !repo()
         .join("tests/web/node_modules/playwright-core")
         .is_dir()
