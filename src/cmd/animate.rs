@@ -10,7 +10,7 @@ use super::image_args::{load_options, preview, wire_overrides};
 use super::submit::Interrupted;
 use anyhow::{bail, Context, Result};
 use rackfocus_core::output::{
-    read_exr_attribute, render_metadata, settings_hash, write_atomic, write_exr, write_png,
+    read_exr_attribute, render_metadata, settings_hash, write_atomic, write_exr_as, write_png,
 };
 use rackfocus_core::scene::format::Tonemap;
 use rackfocus_core::{render, Overrides, RenderOptions, Scene};
@@ -50,6 +50,9 @@ pub struct AnimateArgs {
     exposure: Option<f32>,
     #[arg(long, value_parser = ["clamp", "filmic"])]
     tonemap: Option<String>,
+    /// The EXRs' lossless compression: none, rle, zips, zip or piz [default: zip].
+    #[arg(long, value_name = "NAME", value_parser = super::image_args::EXR_COMPRESSIONS)]
+    exr_compression: Option<String>,
     #[arg(long, value_parser = ["toml", "pbrt"])]
     format: Option<String>,
     #[arg(long)]
@@ -165,10 +168,11 @@ fn local(
             s1: scene.settings.spp as u64,
         };
         let (film, _) = render(scene, &opts, None, None)?;
-        write_exr(
+        write_exr_as(
             &frame_path(&a.output, k, "exr"),
             &film,
             &render_metadata(name, scene, k),
+            super::image_args::exr_compression(a.exr_compression.as_deref()),
         )?;
         write_png(&frame_path(&a.output, k, "png"), &film, exposure, tonemap)?;
         eprintln!("frame {k} -> {}", frame_path(&a.output, k, "exr").display());
@@ -193,6 +197,7 @@ fn farm(
         png: true,
         exposure: a.exposure.map(|_| exposure),
         tonemap: a.tonemap.clone().unwrap_or_default(),
+        exr_compression: a.exr_compression.clone().unwrap_or_default(),
     };
     let sub = client::Submission {
         bundle: bundle.clone(),

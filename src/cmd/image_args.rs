@@ -37,6 +37,10 @@ pub struct ImageArgs {
     /// PNG preview tone map: `clamp` or `filmic` (overrides `image.tonemap`).
     #[arg(long, value_parser = ["clamp", "filmic"])]
     pub tonemap: Option<String>,
+    /// The EXR's lossless compression: none, rle, zips, zip or piz [default: zip]
+    /// (docs/perf/exr-compression.txt measures them).
+    #[arg(long, value_name = "NAME", value_parser = EXR_COMPRESSIONS)]
+    pub exr_compression: Option<String>,
     /// Animation frame (1-based); part of every sample's address.
     #[arg(long, default_value_t = 1)]
     pub frame: u32,
@@ -52,6 +56,15 @@ pub struct ImageArgs {
     /// error.
     #[arg(long)]
     pub strict: bool,
+}
+
+/// The names `--exr-compression` takes.
+pub const EXR_COMPRESSIONS: [&str; 5] = ["none", "rle", "zips", "zip", "piz"];
+
+/// The compression `--exr-compression` names (clap has checked it is one).
+pub fn exr_compression(name: Option<&str>) -> rackfocus_core::output::ExrCompression {
+    name.and_then(rackfocus_core::output::ExrCompression::from_name)
+        .unwrap_or_default()
 }
 
 /// A focus pull from the command line, replacing the scene's focus tracks.

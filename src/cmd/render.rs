@@ -4,7 +4,7 @@ use super::image_args::ImageArgs;
 use super::usage::{cpu_seconds, peak_rss_bytes};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use rackfocus_core::output::{render_metadata, write_exr, write_png};
+use rackfocus_core::output::{render_metadata, write_exr_as, write_png};
 use rackfocus_core::{load_scene_with, render, RenderOptions};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -96,7 +96,8 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let (film, stats) = result?;
 
     let meta = render_metadata(&a.scene.display().to_string(), &scene, a.image.frame);
-    write_exr(&output, &film, &meta).context("writing the EXR")?;
+    let compression = super::image_args::exr_compression(a.image.exr_compression.as_deref());
+    write_exr_as(&output, &film, &meta, compression).context("writing the EXR")?;
     if let Some(p) = &png {
         let (exposure, tonemap) = a.image.preview(&scene);
         write_png(p, &film, exposure, tonemap).context("writing the PNG")?;

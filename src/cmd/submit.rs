@@ -82,6 +82,7 @@ pub fn prepare(
         png: png.is_some(),
         exposure: image.exposure,
         tonemap: image.tonemap.clone().unwrap_or_default(),
+        exr_compression: image.exr_compression.clone().unwrap_or_default(),
     };
     Ok(Submission {
         bundle,

@@ -497,3 +497,31 @@ fn an_adaptive_cluster_render_is_bit_identical_to_render() {
         );
     }
 }
+
+#[test]
+fn a_farm_writes_the_compression_asked_for_as_render_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let size = [
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--spp",
+        "8",
+        "--exr-compression",
+        "piz",
+    ];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    let out = dir.path().join("piz.exr");
+    let o = out.to_string_lossy().to_string();
+    let mut args = vec!["cluster", "--workers", "2", "--threads", "1", "-o", &o];
+    let scene = spheres();
+    args.push(&scene);
+    args.extend_from_slice(&size);
+    let r = run(&args, dir.path());
+    assert!(r.status.success(), "{}", stderr(&r));
+    assert!(
+        same_file(&reference, &out),
+        "the farm's piz EXR differs from render's"
+    );
+}

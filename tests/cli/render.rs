@@ -219,3 +219,38 @@ fn exposure_and_tonemap_change_only_the_png() {
     let pb = std::fs::read(dir.path().join("b.png")).unwrap();
     assert_ne!(pa, pb, "the PNG follows exposure and tone map");
 }
+
+#[test]
+fn every_exr_compression_is_lossless_and_a_bad_name_is_refused() {
+    let (dir, scene) = minimal_scene();
+    let o = run(&["render", &scene, "-o", "zip.exr"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let zip = std::fs::read(dir.path().join("zip.exr")).unwrap();
+    for c in ["none", "rle", "zips", "zip", "piz"] {
+        let name = format!("{c}.exr");
+        let o = run(
+            &["render", &scene, "-o", &name, "--exr-compression", c],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{c}: {}", stderr(&o));
+        let bytes = std::fs::read(dir.path().join(&name)).unwrap();
+        // zip is the default: the same file; every other one the same pixels.
+        assert_eq!(bytes == zip, c == "zip", "{c}");
+        let d = run(&["diff", "zip.exr", &name], dir.path());
+        assert_eq!(d.status.code(), Some(0), "{c}: {}", stdout(&d));
+        assert!(stdout(&d).contains("bit-identical"), "{c}: {}", stdout(&d));
+    }
+    let o = run(
+        &[
+            "render",
+            &scene,
+            "-o",
+            "x.exr",
+            "--exr-compression",
+            "pxr24",
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("piz"), "{}", stderr(&o));
+}

@@ -141,6 +141,7 @@ pub struct Plan {
     pub tile: u32,
     pub samples_per_unit: u32,
     pub preview: Option<Preview>,
+    pub compression: rackfocus_core::output::ExrCompression,
 }
 
 /// How a frame splits into units: pure arithmetic, no list.
@@ -280,6 +281,9 @@ pub struct JobSpec {
     /// Adaptive sampling's threshold (0: off); the stages are in `layout`.
     #[serde(default)]
     pub noise_threshold: f64,
+    /// The frames' EXR compression by its OpenEXR name ("": the default, zip).
+    #[serde(default)]
+    pub exr_compression: String,
 }
 
 impl JobSpec {
@@ -315,7 +319,13 @@ impl JobSpec {
             metas,
             preview: plan.preview,
             noise_threshold: set.adaptive.map_or(0.0, |a| a.threshold),
+            exr_compression: plan.compression.name().to_string(),
         }
+    }
+
+    /// The frames' EXR compression (an unknown name from a newer build's state: the default).
+    pub fn compression(&self) -> rackfocus_core::output::ExrCompression {
+        rackfocus_core::output::ExrCompression::from_name(&self.exr_compression).unwrap_or_default()
     }
     pub fn units_total(&self) -> u64 {
         self.layout.units_per_frame() * self.frames.len() as u64

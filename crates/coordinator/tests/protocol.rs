@@ -343,6 +343,18 @@ async fn a_scene_that_does_not_load_is_refused_at_submit() {
     );
     let st = status(&mut c).await;
     assert!(st.jobs.is_empty(), "no job was queued");
+    // A compression that is not one of the lossless five is refused, naming the field.
+    let good = upload(&mut c, &bundle(farm.dir.path(), SCENE)).await;
+    let e = c
+        .submit(v1::SubmitRequest {
+            scene_hash: good,
+            exr_compression: "pxr24".into(),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("exr_compression"), "{}", e.message());
     let e = c
         .submit(v1::SubmitRequest {
             scene_hash: "00".into(),

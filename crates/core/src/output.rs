@@ -147,7 +147,72 @@ fn unique() -> u64 {
 /// pixel) and the requested auxiliary layers (`depth.Z`, `normal.X/Y/Z`, `albedo.R/G/B`).
 /// An adaptive render's (its metadata names a `noise_threshold`) also gets `error.Y`, each
 /// pixel's estimated relative standard error ([`crate::adaptive::error2`], square-rooted).
+/// How an EXR's pixels are compressed: OpenEXR's lossless schemes (the lossy ones, PXR24
+/// and B44, would round the exact means). `docs/perf/exr-compression.txt` measures them.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ExrCompression {
+    None,
+    Rle,
+    /// ZIP over single scan lines.
+    Zips,
+    /// ZIP over blocks of 16 scan lines (OpenEXR's usual default).
+    #[default]
+    Zip,
+    Piz,
+}
+
+impl ExrCompression {
+    pub const ALL: [ExrCompression; 5] = [
+        ExrCompression::None,
+        ExrCompression::Rle,
+        ExrCompression::Zips,
+        ExrCompression::Zip,
+        ExrCompression::Piz,
+    ];
+
+    /// The OpenEXR name: `none`, `rle`, `zips`, `zip`, `piz`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ExrCompression::None => "none",
+            ExrCompression::Rle => "rle",
+            ExrCompression::Zips => "zips",
+            ExrCompression::Zip => "zip",
+            ExrCompression::Piz => "piz",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<ExrCompression> {
+        Self::ALL.into_iter().find(|c| c.name() == s)
+    }
+
+    fn encoding(self) -> exr::prelude::Encoding {
+        use exr::prelude::{Blocks, Compression, Encoding, LineOrder};
+        let compression = match self {
+            ExrCompression::None => Compression::Uncompressed,
+            ExrCompression::Rle => Compression::RLE,
+            ExrCompression::Zips => Compression::ZIP1,
+            ExrCompression::Zip => Compression::ZIP16,
+            ExrCompression::Piz => Compression::PIZ,
+        };
+        Encoding {
+            compression,
+            blocks: Blocks::ScanLines,
+            line_order: LineOrder::Increasing,
+        }
+    }
+}
+
 pub fn write_exr(path: &Path, film: &Film, meta: &Metadata) -> Result<(), OutputError> {
+    write_exr_as(path, film, meta, ExrCompression::default())
+}
+
+/// [`write_exr`] with a chosen compression.
+pub fn write_exr_as(
+    path: &Path,
+    film: &Film,
+    meta: &Metadata,
+    compression: ExrCompression,
+) -> Result<(), OutputError> {
     use exr::prelude::*;
     let w = film.width as usize;
     let h = film.height as usize;
@@ -193,14 +258,13 @@ pub fn write_exr(path: &Path, film: &Film, meta: &Metadata) -> Result<(), Output
     let layer = Layer::new(
         (w, h),
         attrs,
-        Encoding::SMALL_LOSSLESS,
+        compression.encoding(),
         AnyChannels::sort(channels.into()),
     );
     let image = Image::from_layer(layer);
     let mut buf = std::io::Cursor::new(Vec::new());
     image
         .write()
-        .non_parallel()
         .to_buffered(&mut buf)
         .map_err(|e| OutputError::Write {
             path: path.to_path_buf(),

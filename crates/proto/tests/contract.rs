@@ -255,6 +255,7 @@ const RELEASED_FIELDS: &[(&str, &str, u32)] = &[
     ("SubmitRequest", "png", 6),
     ("SubmitRequest", "exposure", 7),
     ("SubmitRequest", "tonemap", 8),
+    ("SubmitRequest", "exr_compression", 9),
     ("SubmitResponse", "job_id", 1),
     ("SubmitResponse", "units", 2),
     ("SubmitResponse", "frames", 3),

@@ -162,11 +162,21 @@ pub(super) fn check_submit(
             )));
         }
     }
+    let compression = match r.exr_compression.as_str() {
+        "" => rackfocus_core::output::ExrCompression::default(),
+        name => rackfocus_core::output::ExrCompression::from_name(name).ok_or_else(|| {
+            Status::invalid_argument(format!(
+                "exr_compression {:?} is none of none, rle, zips, zip, piz",
+                bounded(name, 40)
+            ))
+        })?,
+    };
     let plan = Plan {
         frames,
         tile,
         samples_per_unit: spu,
         preview: None,
+        compression,
     };
     Ok((plan, tonemap))
 }

@@ -48,7 +48,8 @@ pub(super) fn write_frame_files(dir: &Path, r: &FrameReady) -> Result<PathBuf, S
         rackfocus_core::output::write_png(&png, &r.film, p.exposure, p.tonemap)
             .map_err(|e| e.to_string())?;
     }
-    rackfocus_core::output::write_exr(&exr, &r.film, &r.meta).map_err(|e| e.to_string())?;
+    rackfocus_core::output::write_exr_as(&exr, &r.film, &r.meta, r.compression)
+        .map_err(|e| e.to_string())?;
     Ok(exr)
 }
 

@@ -66,6 +66,7 @@ pub struct FrameReady {
     pub film: Film,
     pub meta: rackfocus_core::output::Metadata,
     pub preview: Option<crate::job::Preview>,
+    pub compression: rackfocus_core::output::ExrCompression,
 }
 
 /// What the checks before the lock need to know of a unit.
@@ -752,6 +753,7 @@ fn seal_if_complete(job: &mut Job, fi: usize) -> Option<FrameReady> {
         film,
         meta: job.spec.metas[fi].clone(),
         preview: job.spec.preview,
+        compression: job.spec.compression(),
     })
 }
 
