@@ -42,6 +42,32 @@ pub fn powf(x: f32, y: f32) -> f32 {
     libm::powf(x, y)
 }
 
+/// Double-precision forms for scene loading (a camera's field of view, a spot light's
+/// cone, a disk's outline, a black body's spectrum), which decides sample values as much as
+/// the sample path does: a worker rebuilds the scene it traces.
+pub mod f64 {
+    #[inline]
+    pub fn sin(x: f64) -> f64 {
+        libm::sin(x)
+    }
+    #[inline]
+    pub fn cos(x: f64) -> f64 {
+        libm::cos(x)
+    }
+    #[inline]
+    pub fn tan(x: f64) -> f64 {
+        libm::tan(x)
+    }
+    #[inline]
+    pub fn atan(x: f64) -> f64 {
+        libm::atan(x)
+    }
+    #[inline]
+    pub fn exp(x: f64) -> f64 {
+        libm::exp(x)
+    }
+}
+
 /// Sine and cosine of an angle in [-pi/4, pi/4] by minimax polynomials (the cephes
 /// kernels, |error| < 1e-7): plain multiplies and adds, so the bits are the same on every
 /// machine, and several times faster than a general `sincosf`. The warps that need trig
@@ -166,6 +192,8 @@ mod tests {
         assert_eq!(next_float_up(-1.0), -0.99999994);
     }
 
+    // The platform's sin and cos as the reference: they judge the kernels, decide nothing.
+    #[allow(clippy::disallowed_methods)]
     #[test]
     fn quarter_sin_cos_is_accurate() {
         for i in 0..=1000 {

@@ -2,6 +2,8 @@
 //! shape, the uniform-radius centre weighting, sharpness on the focal plane, plane against
 //! sphere focus, and energy through the lens. Tolerances come from the geometry (a pixel
 //! of quantisation) or from the noise of the estimate, not guesses.
+// The formulas use the platform's trigonometry: they judge renders, they decide no sample.
+#![allow(clippy::disallowed_methods)]
 
 use rackfocus_core::Scene;
 

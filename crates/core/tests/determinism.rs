@@ -220,3 +220,100 @@ fn white_furnace() {
         assert!((mean - 1.0).abs() < 0.016, "{sampler}: mean {mean}");
     }
 }
+
+/// A spot light's cone (its cosines are computed at load) in view, falloff edge included.
+const SPOT: &str = r#"
+[camera]
+look_from = [0, 3, 0]
+look_at = [0, 0, 0]
+up = [0, 0, 1]
+vfov = 60
+lens_radius = 0.05
+focus_distance = 3
+[image]
+width = 32
+height = 32
+spp = 8
+[render]
+max_depth = 3
+[materials.m]
+type = "diffuse"
+albedo = [0.6, 0.6, 0.6]
+[[shapes]]
+type = "quad"
+origin = [-5, 0, -5]
+edge_u = [0, 0, 10]
+edge_v = [10, 0, 0]
+material = "m"
+[[lights]]
+type = "spot"
+position = [0, 2, 0]
+target = [0.2, 0, 0.1]
+intensity = [8, 8, 8]
+cone_angle = 20
+cone_delta = 5
+"#;
+
+/// A pbrt-v4 scene whose import does trigonometry and exponentials: a portrait frame
+/// (the field of view is converted from the shorter side: tan and atan), a disk (its
+/// outline: sin and cos) and a black-body spot light (Planck's law: exp).
+const PBRT: &str = r#"
+LookAt 0 1.2 -4  0 0.5 0  0 1 0
+Camera "perspective" "float fov" [35] "float lensradius" [0.03] "float focaldistance" [4]
+Film "rgb" "integer xresolution" [24] "integer yresolution" [40]
+WorldBegin
+LightSource "spot" "blackbody I" [3000] "point3 from" [0 3 0] "point3 to" [0 0 0]
+  "float coneangle" [30] "float conedelta" [5] "float scale" [4]
+AttributeBegin
+  Material "diffuse" "rgb reflectance" [0.5 0.5 0.5]
+  Translate 0 0.5 0
+  Shape "sphere" "float radius" [0.5]
+AttributeEnd
+AttributeBegin
+  Material "diffuse" "rgb reflectance" [0.4 0.4 0.4]
+  Rotate -90 1 0 0
+  Shape "disk" "float radius" [3]
+AttributeEnd
+"#;
+
+fn hex(f: &rackfocus_core::Film) -> String {
+    f.digest().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The pinned bits of the two scenes above: scene loading's maths is portable too
+/// (crates/core/clippy.toml forbids the platform's). Update with a commit that says why.
+#[test]
+fn golden_hashes_of_a_spot_light_and_a_pbrt_import() {
+    let spot = full(&scene(SPOT), 2, 16);
+    assert_eq!(spot.invalid_samples(), 0);
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("golden.pbrt");
+    std::fs::write(&p, PBRT).unwrap();
+    let opts = rackfocus_core::LoadOptions::default();
+    let (pbrt, _warnings) =
+        rackfocus_core::load_scene_with(&p, &rackfocus_core::Overrides::default(), &opts)
+            .expect("the pbrt scene loads");
+    let (w, h) = (pbrt.settings.width, pbrt.settings.height);
+    assert_eq!((w, h), (24, 40), "the portrait frame");
+    let opts = rackfocus_core::RenderOptions {
+        threads: 2,
+        tile: 16,
+        frame: 1,
+        s0: 0,
+        s1: 8,
+    };
+    let imported = rackfocus_core::render(&pbrt, &opts, None, None).unwrap().0;
+    assert_eq!(imported.invalid_samples(), 0);
+    assert!(
+        imported.rgb().iter().any(|&v| v > 0.0),
+        "the spot lights the scene"
+    );
+    assert_eq!(
+        [hex(&spot), hex(&imported)],
+        [GOLDEN_SPOT, GOLDEN_PBRT],
+        "the bits changed"
+    );
+}
+
+const GOLDEN_SPOT: &str = "36f7143143391369cf1e378e899872e8f78ff5f2897a7d790d27ffdc06c4446f";
+const GOLDEN_PBRT: &str = "8bc9e0b922b2218cf740325869d978a0a2787a9055f696eb240b3fceb5a2f19e";

@@ -1,5 +1,7 @@
 //! Scene features checked against what they must do: f-number apertures, autofocus,
 //! point lights against the analytic irradiance, environment maps, the real meshes.
+// Expected values use the platform's maths: they judge results, they decide no sample.
+#![allow(clippy::disallowed_methods)]
 
 use glam::Vec3A;
 use rackfocus_core::film::{Aovs, Film, SampleValue};

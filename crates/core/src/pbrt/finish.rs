@@ -102,9 +102,8 @@ impl Importer<'_> {
         let vfov = if aspect >= 1.0 {
             fov
         } else {
-            2.0 * ((fov.to_radians() * 0.5).tan() / aspect)
-                .atan()
-                .to_degrees()
+            use crate::math::f64::{atan, tan};
+            2.0 * atan(tan(fov.to_radians() * 0.5) / aspect).to_degrees()
         };
         let wfc = camera_from_world.inverse();
         let eye = wfc.transform_point3(DVec3::ZERO);

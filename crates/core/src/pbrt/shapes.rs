@@ -180,7 +180,8 @@ impl Importer<'_> {
                 let mut pos = vec![DVec3::new(0.0, 0.0, h)];
                 for k in 0..N {
                     let a = 2.0 * std::f64::consts::PI * k as f64 / N as f64;
-                    pos.push(DVec3::new(r * a.cos(), r * a.sin(), h));
+                    let (c, s) = (crate::math::f64::cos(a), crate::math::f64::sin(a));
+                    pos.push(DVec3::new(r * c, r * s, h));
                 }
                 let tris: Vec<[u32; 3]> = (0..N).map(|k| [0, 1 + k as u32, 1 + ((k + 1) % N) as u32]).collect();
                 // The fan winds counter-clockwise about +z: its normal is +z, pbrt's disk normal.

@@ -324,8 +324,9 @@ impl Builder<'_> {
                         position: rel(p),
                         direction: (t - p).normalize().as_vec3a(),
                         intensity: c,
-                        cos_total: angle.to_radians().cos() as f32,
-                        cos_falloff_start: (angle - delta).to_radians().cos() as f32,
+                        cos_total: crate::math::f64::cos(angle.to_radians()) as f32,
+                        cos_falloff_start: crate::math::f64::cos((angle - delta).to_radians())
+                            as f32,
                     });
                 }
                 LightDesc::Distant {
