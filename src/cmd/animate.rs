@@ -12,10 +12,11 @@ use anyhow::{bail, Context, Result};
 use rackfocus_core::output::{
     read_exr_attribute, render_metadata, settings_hash, write_atomic, write_exr_as, write_png,
 };
-use rackfocus_core::scene::format::Tonemap;
-use rackfocus_core::{render, Overrides, RenderOptions, Scene};
+use rackfocus_core::scene::Tonemap;
+use rackfocus_core::{render, RenderOptions, Scene};
 use rackfocus_proto::v1::{self, SceneBundle};
 use rackfocus_proto::SceneBundleExt;
+use rackfocus_scene::Overrides;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 

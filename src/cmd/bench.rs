@@ -12,7 +12,8 @@ use anyhow::{bail, Context, Result};
 use rackfocus_core::film::Film;
 use rackfocus_core::output::{read_exr_file, write_atomic, write_exr};
 use rackfocus_core::sampling::SamplerKind;
-use rackfocus_core::{load_scene_with, render, LoadOptions, Overrides, RenderOptions, Scene};
+use rackfocus_core::{render, RenderOptions, Scene};
+use rackfocus_scene::{load_scene_with, LoadOptions, Overrides};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -538,7 +539,7 @@ fn spheres_text(o: f64, k: f64, lens: f64, focus: f64, spp: u32, seed: u64) -> S
 
 fn stress(a: StressArgs) -> Result<()> {
     let build = |text: String| -> Result<Scene> {
-        Ok(rackfocus_core::scene::parse_scene(
+        Ok(rackfocus_scene::parse_scene(
             Path::new("stress.toml"),
             text.as_bytes(),
             &Overrides::default(),

@@ -23,7 +23,7 @@ pub fn run(a: ConvertArgs) -> Result<()> {
         bail!("-o {}: the file name must end in .toml", a.output.display());
     }
     let base = a.scene.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let mut imp = rackfocus_core::pbrt::import_file(&a.scene, a.strict)?;
+    let mut imp = rackfocus_scene::pbrt::import_file(&a.scene, a.strict)?;
     for w in &imp.warnings {
         eprintln!("{w}");
     }

@@ -1,9 +1,10 @@
 //! The flags `render`, `submit` and `cluster` share: they mean the same on each.
 
 use anyhow::{bail, Result};
-use rackfocus_core::scene::format::Tonemap;
-use rackfocus_core::scene::Format;
-use rackfocus_core::{LoadOptions, Overrides, Scene};
+use rackfocus_core::scene::Tonemap;
+use rackfocus_core::Scene;
+use rackfocus_scene::Format;
+use rackfocus_scene::{LoadOptions, Overrides};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Clone, Debug)]

@@ -11,7 +11,7 @@
 
 use rackfocus_core::film::{Aovs, Film, PixelSums};
 use rackfocus_core::output::Metadata;
-use rackfocus_core::scene::format::Tonemap;
+use rackfocus_core::scene::Tonemap;
 use rackfocus_core::{Region, Scene};
 use rackfocus_proto::v1;
 use serde::{Deserialize, Serialize};
@@ -66,8 +66,8 @@ impl JobOverrides {
             min_spp: self.min_spp,
         }
     }
-    pub fn to_core(self) -> rackfocus_core::Overrides {
-        rackfocus_core::Overrides {
+    pub fn to_core(self) -> rackfocus_scene::Overrides {
+        rackfocus_scene::Overrides {
             width: self.width,
             height: self.height,
             spp: self.spp,

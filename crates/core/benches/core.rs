@@ -7,7 +7,7 @@ use glam::{Vec2, Vec3A};
 use rackfocus_core::geometry::{Geometry, PrimInfo, Ray, Sphere, Triangle};
 use rackfocus_core::render::{render_region, Region};
 use rackfocus_core::sampling::{PixelSampler, SamplerKind};
-use rackfocus_core::{load_scene, Overrides};
+use rackfocus_scene::{load_scene, Overrides};
 use std::path::{Path, PathBuf};
 
 fn repo() -> PathBuf {
@@ -86,7 +86,7 @@ fn bunny() -> Option<Geometry> {
             return None;
         }
     };
-    let mesh = rackfocus_core::scene::mesh::load_mesh(&p, &bytes).ok()?;
+    let mesh = rackfocus_scene::mesh::load_mesh(&p, &bytes).ok()?;
     let mut g = Geometry::default();
     for t in &mesh.indices {
         g.triangles.push(Triangle {

@@ -20,7 +20,8 @@
 //! ```
 //! It renders a 4096-spp reference and two 1024-spp renders pixel by pixel, on every core.
 
-use rackfocus_core::{load_scene, render_region, Film, Overrides, Region, Scene};
+use rackfocus_core::{render_region, Film, Region, Scene};
+use rackfocus_scene::{load_scene, Overrides};
 use rayon::prelude::*;
 use std::time::Instant;
 

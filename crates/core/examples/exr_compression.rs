@@ -9,7 +9,8 @@
 //! all alike), and prints each one's median write time and file size.
 
 use rackfocus_core::output::{render_metadata, write_exr_as, ExrCompression};
-use rackfocus_core::{load_scene, render, Overrides, RenderOptions};
+use rackfocus_core::{render, RenderOptions};
+use rackfocus_scene::{load_scene, Overrides};
 use std::time::Instant;
 
 const ROUNDS: usize = 9;

@@ -4,12 +4,12 @@
 //! function of `(seed, frame, pixel, sample index, dimension)` and whose film sums are
 //! exact integers, so a frame split into any tiles and sample ranges, traced on any number
 //! of threads or machines and merged in any order, is bit-identical to a single render.
-//! This crate has no async runtime and no networking; the coordinator and worker crates
-//! build on it.
+//! This crate has no async runtime, no networking and no file formats of scenes: it
+//! renders a [`Scene`], which `rackfocus-scene` reads from files; the coordinator and worker
+//! crates build on both.
 //!
-//! ```no_run
-//! use rackfocus_core::{load_scene, render, Overrides, RenderOptions};
-//! let scene = load_scene("scenes/spheres-dof.toml".as_ref(), &Overrides::default()).unwrap();
+//! ```ignore
+//! let scene = rackfocus_scene::load_scene("scenes/spheres-dof.toml".as_ref(), &Default::default()).unwrap();
 //! let opts = RenderOptions { threads: 0, tile: 16, frame: 1, s0: 0, s1: scene.settings.spp as u64 };
 //! let (film, _stats) = render(&scene, &opts, None, None).unwrap();
 //! println!("{} samples", film.total_samples());
@@ -24,11 +24,10 @@
 //! - `integrator`: the path tracer (NEE, MIS, Russian roulette).
 //! - `filter`: reconstruction filters, applied by importance sampling.
 //! - `film`: exact fixed-point accumulation and merging.
-//! - `scene`: the TOML scene format, mesh loading and validation.
+//! - `scene`: the scene the renderer traces, and its settings.
 //! - `render`: tiles, threads, progress.
 //! - `output`: EXR and PNG writing, atomically.
 //! - `texture`: checkerboard and image textures for diffuse reflectance.
-//! - `pbrt`: reading pbrt-v4 scene files into the native scene.
 //! - `dof`: depth-of-field arithmetic (near/far limits, hyperfocal distance).
 //! - `math`: portable transcendental functions and robust ray offsets.
 
@@ -45,7 +44,6 @@ pub mod limits;
 pub mod material;
 pub mod math;
 pub mod output;
-pub mod pbrt;
 pub mod render;
 pub mod sampling;
 pub mod scene;
@@ -53,7 +51,7 @@ pub mod texture;
 
 pub use film::{Film, PixelSums};
 pub use render::{render, render_region, Region, RenderOptions, RenderStats};
-pub use scene::{load_scene, load_scene_with, LoadOptions, Overrides, Scene, SceneError};
+pub use scene::{Scene, Settings};
 
 /// The build identity recorded in images: the crate version and the git commit the build
 /// came from (set by the build script when git is available).

@@ -3,7 +3,7 @@
 //! never sees half an image and a failed write leaves any earlier file untouched.
 
 use crate::film::Film;
-use crate::scene::format::Tonemap;
+use crate::scene::Tonemap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 

@@ -6,8 +6,8 @@ mod common;
 
 use common::{parse, parse_with};
 use rackfocus_core::render::{render_region, Region};
-use rackfocus_core::scene::parse_scene;
-use rackfocus_core::Overrides;
+use rackfocus_scene::parse_scene;
+use rackfocus_scene::Overrides;
 use std::path::Path;
 
 fn example() -> String {

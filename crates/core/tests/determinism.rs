@@ -289,9 +289,9 @@ fn golden_hashes_of_a_spot_light_and_a_pbrt_import() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("golden.pbrt");
     std::fs::write(&p, PBRT).unwrap();
-    let opts = rackfocus_core::LoadOptions::default();
+    let opts = rackfocus_scene::LoadOptions::default();
     let (pbrt, _warnings) =
-        rackfocus_core::load_scene_with(&p, &rackfocus_core::Overrides::default(), &opts)
+        rackfocus_scene::load_scene_with(&p, &rackfocus_scene::Overrides::default(), &opts)
             .expect("the pbrt scene loads");
     let (w, h) = (pbrt.settings.width, pbrt.settings.height);
     assert_eq!((w, h), (24, 40), "the portrait frame");

@@ -172,7 +172,7 @@ fn bunny_obj_and_binary_ply_agree() {
     let Some(dir) = shared() else { return };
     let load = |name: &str| {
         let p = dir.join(name);
-        rackfocus_core::scene::mesh::load_mesh(&p, &std::fs::read(&p).unwrap()).unwrap()
+        rackfocus_scene::mesh::load_mesh(&p, &std::fs::read(&p).unwrap()).unwrap()
     };
     let obj = load("stanford-bunny.obj");
     let ply = load("bunny.ply");

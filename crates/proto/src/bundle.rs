@@ -4,8 +4,9 @@
 //! the same scene hash) without touching the submitter's disk.
 
 use crate::v1::{Chunk, SceneBundle, SceneFile};
-use rackfocus_core::scene::{build_imported, parse_scene, Format, LoadOptions, Overrides};
-use rackfocus_core::{Scene, SceneError};
+use rackfocus_core::Scene;
+use rackfocus_scene::SceneError;
+use rackfocus_scene::{Format, LoadOptions, Overrides};
 use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -50,31 +51,6 @@ fn format_name(f: Format) -> &'static str {
     }
 }
 
-/// Loads a scene through `read`, in either format.
-fn load_with(
-    name: &Path,
-    format: Format,
-    strict: bool,
-    ov: &Overrides,
-    read: &dyn Fn(&Path) -> std::io::Result<Vec<u8>>,
-) -> Result<(Scene, Vec<String>), SceneError> {
-    let base = name.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let main = read(name).map_err(|source| SceneError::Io {
-        path: name.to_path_buf(),
-        source,
-    })?;
-    // Referenced files are asked for by the path the scene wrote, relative to its folder.
-    let rel = |p: &Path| read(&base.join(p));
-    match format {
-        Format::Toml => Ok((parse_scene(name, &main, ov, &rel, &base)?, Vec::new())),
-        Format::Pbrt => {
-            let imp = rackfocus_core::pbrt::import(name, &main, &rel, strict)?;
-            let scene = build_imported(name, imp.file, &imp.files, ov, &rel, &base)?;
-            Ok((scene, imp.warnings))
-        }
-    }
-}
-
 impl SceneBundleExt for SceneBundle {
     fn collect(
         path: &Path,
@@ -88,7 +64,11 @@ impl SceneBundleExt for SceneBundle {
             seen.borrow_mut().insert(p.to_path_buf(), b.clone());
             Ok(b)
         };
-        let (scene, warnings) = load_with(path, format, opts.strict, ov, &read)?;
+        let opts = LoadOptions {
+            format: Some(format),
+            strict: opts.strict,
+        };
+        let (scene, warnings) = rackfocus_scene::load_from(path, &opts, ov, &read)?;
         let files = seen
             .into_inner()
             .into_iter()
@@ -126,10 +106,13 @@ impl SceneBundleExt for SceneBundle {
                 )
             })
         };
-        Ok(load_with(
+        let opts = LoadOptions {
+            format: Some(format),
+            strict: self.strict,
+        };
+        Ok(rackfocus_scene::load_from(
             Path::new(&self.name),
-            format,
-            self.strict,
+            &opts,
             ov,
             &read,
         )?)

@@ -8,7 +8,7 @@
 use crate::v1::{Chunk, SceneBundle};
 use crate::{decode_film, Assembler, SceneBundleExt};
 use rackfocus_core::film::Aovs;
-use rackfocus_core::scene::{build_imported, mesh, parse_scene, Overrides};
+use rackfocus_scene::{build_imported, mesh, parse_scene, Overrides};
 use std::path::Path;
 
 /// A fuzz target's entry point.
@@ -64,7 +64,7 @@ pub fn pbrt(data: &[u8]) {
     budget();
     let read = reader(data);
     let name = Path::new("fuzz.pbrt");
-    if let Ok(imp) = rackfocus_core::pbrt::import(name, data, &read, false) {
+    if let Ok(imp) = rackfocus_scene::pbrt::import(name, data, &read, false) {
         let _ = build_imported(
             name,
             imp.file,

@@ -64,8 +64,8 @@ pub fn focus_pull(o: &v1::Overrides) -> Option<(f64, f64, rackfocus_core::animat
 
 /// The scene overrides a job's `Overrides` carry, as the loader takes them (the coordinator
 /// and the workers must read them the same way).
-pub fn core_overrides(o: &v1::Overrides) -> rackfocus_core::Overrides {
-    rackfocus_core::Overrides {
+pub fn core_overrides(o: &v1::Overrides) -> rackfocus_scene::Overrides {
+    rackfocus_scene::Overrides {
         width: o.width,
         height: o.height,
         spp: o.spp,

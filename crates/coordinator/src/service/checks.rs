@@ -3,7 +3,7 @@
 use crate::job::{frame_bytes, JobSpec, Plan};
 use crate::state::{bounded, ReportError};
 use crate::Config;
-use rackfocus_core::scene::format::Tonemap;
+use rackfocus_core::scene::Tonemap;
 use rackfocus_proto::v1;
 use rackfocus_proto::{decode_film, MAX_TILE};
 use tonic::Status;

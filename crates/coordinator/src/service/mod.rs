@@ -349,7 +349,7 @@ impl Farm {
     fn keep_picture(&self, ready: &FrameReady) {
         let p = ready.preview.unwrap_or(crate::job::Preview {
             exposure: 0.0,
-            tonemap: rackfocus_core::scene::format::Tonemap::Clamp,
+            tonemap: rackfocus_core::scene::Tonemap::Clamp,
         });
         let bytes = rackfocus_core::output::to_srgb8(&ready.film.rgb(), p.exposure, p.tonemap);
         match rackfocus_core::output::png_rgb8(ready.film.width, ready.film.height, &bytes) {

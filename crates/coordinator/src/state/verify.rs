@@ -505,6 +505,7 @@ mod tests {
             metas: vec![Vec::new()],
             preview: None,
             noise_threshold: 0.0,
+            exr_compression: String::new(),
         };
         st.add_job(Job::new(spec));
         st.dispatch(0);

@@ -261,7 +261,7 @@ pub async fn wait_done(c: &mut Client, job: u64) -> v1::JobProgress {
 
 /// A single-process render of `DIR/scene.toml`, as the EXR bytes a farm must match.
 pub fn reference(dir: &Path) -> Vec<u8> {
-    let scene = rackfocus_core::load_scene(&dir.join("scene.toml"), &Default::default()).unwrap();
+    let scene = rackfocus_scene::load_scene(&dir.join("scene.toml"), &Default::default()).unwrap();
     let opts = rackfocus_core::RenderOptions {
         threads: 1,
         tile: 7,

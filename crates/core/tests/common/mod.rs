@@ -1,8 +1,9 @@
 //! Helpers shared by the core's integration tests: scenes from TOML text, and renders.
 #![allow(dead_code)] // each test binary uses its own subset
 
-use rackfocus_core::scene::{parse_scene, SceneError};
-use rackfocus_core::{render, Film, Overrides, RenderOptions, Scene};
+use rackfocus_core::{render, Film, RenderOptions, Scene};
+use rackfocus_scene::Overrides;
+use rackfocus_scene::{parse_scene, SceneError};
 use std::path::Path;
 
 /// A scene from TOML text; files it names are read relative to `dir`.

@@ -3,7 +3,7 @@
 
 use crate::job::Job;
 use crate::state::State;
-use rackfocus_core::scene::format::Tonemap;
+use rackfocus_core::scene::Tonemap;
 use serde_json::{json, Value};
 
 /// Jobs the view lists: the most recent.

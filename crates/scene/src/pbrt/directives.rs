@@ -452,7 +452,7 @@ fn instance_budget(
     tris: u64,
 ) -> Result<u64, SceneError> {
     let total = so_far + tris;
-    let max = crate::limits::max_triangles();
+    let max = rackfocus_core::limits::max_triangles();
     if total <= max {
         return Ok(total);
     }
@@ -463,8 +463,8 @@ fn instance_budget(
             "ObjectInstance \"{name}\": instances would make {total} triangles ({tris} each), \
              more than the {max} the scene memory budget of {} holds (--max-scene-memory; \
              instances are copied, about {} bytes a triangle)",
-            crate::limits::human(crate::limits::scene_memory()),
-            crate::limits::BYTES_PER_TRIANGLE
+            rackfocus_core::limits::human(rackfocus_core::limits::scene_memory()),
+            rackfocus_core::limits::BYTES_PER_TRIANGLE
         ),
     ))
 }

@@ -1,4 +1,16 @@
-//! Scenes: the runtime description the renderer traces, and loading it from a TOML file.
+//! # rackfocus-scene
+//!
+//! Reading scenes: the native TOML format, OBJ and PLY meshes, image textures and
+//! environment maps, and the pbrt-v4 importer, all producing the
+//! [`rackfocus_core::Scene`] the renderer traces.
+//!
+//! ```no_run
+//! use rackfocus_core::{render, RenderOptions};
+//! let scene = rackfocus_scene::load_scene("scenes/spheres-dof.toml".as_ref(), &Default::default()).unwrap();
+//! let opts = RenderOptions { threads: 0, tile: 16, frame: 1, s0: 0, s1: scene.settings.spp as u64 };
+//! let (film, _stats) = render(&scene, &opts, None, None).unwrap();
+//! println!("{} samples", film.total_samples());
+//! ```
 //!
 //! # Layout
 //! - `format`: the serde structures of the TOML format (unknown fields are errors).
@@ -10,6 +22,7 @@
 //! - `materials`: the builder's textures and materials.
 //! - `shapes`: the builder's shapes and lights (meshes, quads, emission, uv).
 //! - `animate`: the builder's `[animation]`: keyframe tracks to one camera per frame.
+//! - `pbrt`: reading pbrt-v4 scene files into the native scene description.
 //!
 //! The loader reads numbers and composes transforms in f64, subtracts the eye position,
 //! and only then converts to f32: the renderer works relative to the camera, so a scene
@@ -28,98 +41,24 @@ pub mod format;
 mod locate;
 mod materials;
 pub mod mesh;
+pub mod pbrt;
 mod shapes;
 
 pub use error::SceneError;
 
-use crate::camera::{Aperture, Camera, FocusSurface};
-use crate::film::Aovs;
-use crate::filter::Filter;
-use crate::geometry::{Geometry, PrimInfo, Ray, Sphere, Triangle, NO_LIGHT};
-use crate::light::{EnvMap, Environment, Light, Lights};
-use crate::material::Material;
-use crate::sampling::SamplerKind;
 pub use build::focal_length_mm;
 use build::Builder;
 use format::*;
 use glam::{DMat4, DVec3, Vec2, Vec3A};
 use locate::{Locator, Seg};
+use rackfocus_core::camera::{Aperture, Camera, FocusSurface};
+use rackfocus_core::film::Aovs;
+use rackfocus_core::filter::Filter;
+use rackfocus_core::geometry::{Geometry, PrimInfo, Ray, Sphere, Triangle, NO_LIGHT};
+use rackfocus_core::light::{EnvMap, Environment, Light, Lights};
+use rackfocus_core::material::Material;
+pub use rackfocus_core::scene::{Scene, Settings};
 use std::path::{Path, PathBuf};
-
-/// Render settings resolved from the file and the command line.
-#[derive(Clone, Debug)]
-pub struct Settings {
-    pub width: u32,
-    pub height: u32,
-    pub spp: u32,
-    /// Frames of the animation (1 without one), after `--frames`, and their rate.
-    pub frames: u32,
-    pub fps: f64,
-    /// Every frame samples with frame 1's pattern (`[animation] noise = "fixed"`).
-    pub fixed_noise: bool,
-    pub seed: u64,
-    pub sampler: SamplerKind,
-    pub filter: Filter,
-    pub max_depth: u32,
-    /// Russian roulette starts after this many scattering events.
-    pub rr_depth: u32,
-    pub aovs: Aovs,
-    pub exposure: f32,
-    pub tonemap: Tonemap,
-    /// Render only this rectangle (x0, y0, width, height) of the frame.
-    pub crop: Option<(u32, u32, u32, u32)>,
-    /// Pixels stop sampling once their error is below a threshold (`spp` is the maximum).
-    pub adaptive: Option<crate::adaptive::Adaptive>,
-}
-
-/// A scene ready to render.
-#[derive(Clone, Debug)]
-pub struct Scene {
-    pub camera: Camera,
-    pub settings: Settings,
-    pub geometry: Geometry,
-    pub materials: Vec<Material>,
-    pub lights: Lights,
-    pub environment: Option<Environment>,
-    /// Index of the environment in `lights` when next-event estimation samples it.
-    pub env_light_index: Option<usize>,
-    /// The eye in world coordinates (render space is relative to it).
-    pub eye_world: DVec3,
-    /// One camera per frame of an animation (frame K at index K - 1); empty without one.
-    pub frame_cameras: Vec<Camera>,
-    /// SHA-256 of the scene file and every file it references.
-    pub hash: [u8; 32],
-    /// Output file named by the scene, relative paths resolved against the scene's folder.
-    pub output: Option<PathBuf>,
-    /// Textures that `Material::TexturedDiffuse` refers to.
-    pub textures: Vec<crate::texture::Texture>,
-}
-
-impl Settings {
-    /// The frame number that enters the sample addresses of frame `frame`.
-    pub fn sample_frame(&self, frame: u32) -> u32 {
-        if self.fixed_noise {
-            1
-        } else {
-            frame
-        }
-    }
-}
-
-impl Scene {
-    /// The camera of frame `frame` (from 1). Frames past the animation's end hold its last
-    /// camera; a scene without an animation has one camera for every frame.
-    pub fn camera_for(&self, frame: u32) -> &Camera {
-        match self.frame_cameras.len() {
-            0 => &self.camera,
-            n => &self.frame_cameras[(frame.max(1) as usize).min(n) - 1],
-        }
-    }
-
-    pub fn hash_hex(&self) -> String {
-        self.hash.iter().map(|b| format!("{b:02x}")).collect()
-    }
-}
 
 /// Command-line values that replace the file's.
 #[derive(Clone, Debug, Default)]
@@ -132,7 +71,7 @@ pub struct Overrides {
     pub frames: Option<u32>,
     /// A focus pull from the first frame to the last, replacing the scene's focus tracks:
     /// (from, to, interpolation).
-    pub focus_pull: Option<(f64, f64, crate::animation::Interp)>,
+    pub focus_pull: Option<(f64, f64, rackfocus_core::animation::Interp)>,
     /// Adaptive sampling's threshold (0 turns it off) and first samples.
     pub noise_threshold: Option<f64>,
     pub min_spp: Option<u32>,
@@ -140,21 +79,43 @@ pub struct Overrides {
 
 /// Loads a TOML scene from disk, reading referenced files relative to its folder.
 pub fn load_scene(path: &Path, ov: &Overrides) -> Result<Scene, SceneError> {
-    let bytes = crate::limits::read_file(path).map_err(|source| SceneError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    parse_scene(
-        path,
-        &bytes,
-        ov,
-        &|p| crate::limits::read_file(&base.join(p)),
-        &base,
-    )
+    let opts = LoadOptions {
+        format: Some(Format::Toml),
+        strict: false,
+    };
+    load_from(path, &opts, ov, &rackfocus_core::limits::read_file).map(|(s, _)| s)
 }
 
-type ReadFile<'a> = dyn Fn(&Path) -> std::io::Result<Vec<u8>> + 'a;
+/// Reads a file by path: from disk, or from memory (a scene bundle).
+pub type ReadFile<'a> = dyn Fn(&Path) -> std::io::Result<Vec<u8>> + 'a;
+
+/// The one entry point every reader of scenes goes through (the command line, scene
+/// bundles, workers): the scene `name` in either format, every byte read through `read`
+/// (`name` itself, then each referenced file by the path the scene wrote, joined to the
+/// scene's folder). Returns the scene and the import's warnings (the native format has
+/// none).
+pub fn load_from(
+    name: &Path,
+    opts: &LoadOptions,
+    ov: &Overrides,
+    read: &ReadFile,
+) -> Result<(Scene, Vec<String>), SceneError> {
+    let format = opts.format.unwrap_or_else(|| Format::of_path(name));
+    let base = name.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let main = read(name).map_err(|source| SceneError::Io {
+        path: name.to_path_buf(),
+        source,
+    })?;
+    let rel = |p: &Path| read(&base.join(p));
+    match format {
+        Format::Toml => Ok((parse_scene(name, &main, ov, &rel, &base)?, Vec::new())),
+        Format::Pbrt => {
+            let imp = pbrt::import(name, &main, &rel, opts.strict)?;
+            let scene = build_imported(name, imp.file, &imp.files, ov, &rel, &base)?;
+            Ok((scene, imp.warnings))
+        }
+    }
+}
 
 /// Parses scene bytes. `name` is used in messages; `read` fetches a referenced file by the
 /// path written in the scene (so a cluster worker can serve them from memory).
@@ -246,28 +207,14 @@ pub struct LoadOptions {
     pub strict: bool,
 }
 
-/// Loads a scene in either format. Returns the scene and the warnings of the import (each
-/// names its file and line); the native format has none.
+/// Loads a scene in either format from disk. Returns the scene and the warnings of the
+/// import (each names its file and line); the native format has none.
 pub fn load_scene_with(
     path: &Path,
     ov: &Overrides,
     opts: &LoadOptions,
 ) -> Result<(Scene, Vec<String>), SceneError> {
-    let format = opts.format.unwrap_or_else(|| Format::of_path(path));
-    if format == Format::Toml {
-        return load_scene(path, ov).map(|s| (s, Vec::new()));
-    }
-    let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let imp = crate::pbrt::import_file(path, opts.strict)?;
-    let scene = build_imported(
-        path,
-        imp.file,
-        &imp.files,
-        ov,
-        &|p| crate::limits::read_file(&base.join(p)),
-        &base,
-    )?;
-    Ok((scene, imp.warnings))
+    load_from(path, opts, ov, &rackfocus_core::limits::read_file)
 }
 
 /// Builds a scene from an already-parsed [`SceneFile`] (an import from another format).

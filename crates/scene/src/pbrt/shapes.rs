@@ -180,7 +180,7 @@ impl Importer<'_> {
                 let mut pos = vec![DVec3::new(0.0, 0.0, h)];
                 for k in 0..N {
                     let a = 2.0 * std::f64::consts::PI * k as f64 / N as f64;
-                    let (c, s) = (crate::math::f64::cos(a), crate::math::f64::sin(a));
+                    let (c, s) = (rackfocus_core::math::f64::cos(a), rackfocus_core::math::f64::sin(a));
                     pos.push(DVec3::new(r * c, r * s, h));
                 }
                 let tris: Vec<[u32; 3]> = (0..N).map(|k| [0, 1 + k as u32, 1 + ((k + 1) % N) as u32]).collect();
@@ -191,7 +191,7 @@ impl Importer<'_> {
                 let f = ps.string("filename")?.ok_or_else(|| err(path, line, "plymesh needs \"string filename\""))?;
                 let full = self.base.join(&f);
                 let bytes = (self.read)(Path::new(&f)).map_err(|e| err(path, line, format!("plymesh \"{f}\": cannot read {}: {e}", full.display())))?;
-                let m = crate::scene::mesh::load_mesh(&full, &bytes)?;
+                let m = crate::mesh::load_mesh(&full, &bytes)?;
                 self.files.push((full, bytes));
                 if ps.string("displacement")?.is_some() {
                     self.warn(path, line, "plymesh displacement is not supported")?;

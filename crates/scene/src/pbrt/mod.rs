@@ -3,7 +3,7 @@
 //! The importer walks the directives with pbrt-v4's semantics (current transform composed
 //! in f64, attribute stack, named materials, object instances flattened, area lights
 //! attached to the shapes that follow them) and produces the native
-//! [`SceneFile`](crate::scene::format::SceneFile), which the ordinary scene builder then
+//! [`SceneFile`](crate::format::SceneFile), which the ordinary scene builder then
 //! validates and turns into a [`Scene`](crate::Scene). Every directive or parameter it does
 //! not support is reported as a warning naming it and its line (or as an error in strict
 //! mode).
@@ -25,8 +25,8 @@ mod params;
 mod shapes;
 pub mod spectrum;
 
-use crate::scene::format::*;
-use crate::scene::SceneError;
+use crate::format::*;
+use crate::SceneError;
 use glam::{DMat4, DVec3};
 use lexer::{Tok, Token};
 use params::{err, ParamSet};
@@ -38,7 +38,7 @@ impl SceneError {
         err(path, line, msg)
     }
 }
-pub(crate) use crate::scene::SceneError as PbrtError;
+pub(crate) use crate::SceneError as PbrtError;
 
 /// The result of reading a pbrt-v4 file.
 pub struct PbrtImport {
@@ -100,7 +100,7 @@ struct Importer<'a> {
 /// Reads a pbrt-v4 file from disk; included files, meshes and textures are read relative
 /// to its folder.
 pub fn import_file(path: &Path, strict: bool) -> Result<PbrtImport, SceneError> {
-    let bytes = crate::limits::read_file(path).map_err(|source| SceneError::Io {
+    let bytes = rackfocus_core::limits::read_file(path).map_err(|source| SceneError::Io {
         path: path.to_path_buf(),
         source,
     })?;
@@ -108,7 +108,7 @@ pub fn import_file(path: &Path, strict: bool) -> Result<PbrtImport, SceneError> 
     import(
         path,
         &bytes,
-        &|p| crate::limits::read_file(&base.join(p)),
+        &|p| rackfocus_core::limits::read_file(&base.join(p)),
         strict,
     )
 }

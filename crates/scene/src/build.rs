@@ -36,7 +36,7 @@ impl Builder<'_> {
         have: usize,
         more: usize,
     ) -> Result<(), SceneError> {
-        let max = crate::limits::max_triangles();
+        let max = rackfocus_core::limits::max_triangles();
         let total = have as u64 + more as u64;
         if total <= max {
             return Ok(());
@@ -46,8 +46,8 @@ impl Builder<'_> {
             format!(
                 "{more} more triangles would make {total}, more than the {max} the scene \
                  memory budget of {} holds (--max-scene-memory; about {} bytes a triangle)",
-                crate::limits::human(crate::limits::scene_memory()),
-                crate::limits::BYTES_PER_TRIANGLE
+                rackfocus_core::limits::human(rackfocus_core::limits::scene_memory()),
+                rackfocus_core::limits::BYTES_PER_TRIANGLE
             ),
         ))
     }
@@ -261,12 +261,13 @@ impl Builder<'_> {
                         let bytes =
                             self.read_file(p!["environment", "map"], m, "environment map")?;
                         let rot = self.finite(p!["environment", "rotation"], e.rotation)?;
-                        let (w, h, px) = crate::output::read_exr_rgb(&bytes).map_err(|msg| {
-                            SceneError::Image {
-                                path: self.base.join(m),
-                                message: msg,
-                            }
-                        })?;
+                        let (w, h, px) =
+                            rackfocus_core::output::read_exr_rgb(&bytes).map_err(|msg| {
+                                SceneError::Image {
+                                    path: self.base.join(m),
+                                    message: msg,
+                                }
+                            })?;
                         let from_world = match e.matrix {
                             Some(rows) => {
                                 let m = glam::DMat3::from_cols_array_2d(&rows).transpose();
@@ -282,7 +283,7 @@ impl Builder<'_> {
                             // by minus that.
                             None => glam::Mat3A::from_rotation_y(-(rot.to_radians() as f32)),
                         };
-                        if e.layout == crate::light::EnvLayout::Octahedral && w != h {
+                        if e.layout == rackfocus_core::light::EnvLayout::Octahedral && w != h {
                             return Err(self.invalid(
                                 p!["environment", "layout"],
                                 format!("an octahedral map must be square (the image is {w}x{h})"),
@@ -499,7 +500,7 @@ impl Builder<'_> {
         s: &super::format::SamplerDesc,
         ov: &Overrides,
         spp: u32,
-    ) -> Result<Option<crate::adaptive::Adaptive>, SceneError> {
+    ) -> Result<Option<rackfocus_core::adaptive::Adaptive>, SceneError> {
         // The command line's values are checked here too: they may come over the network.
         let t = ov.noise_threshold.or(s.noise_threshold).unwrap_or(0.0);
         if !(t.is_finite() && (0.0..=10.0).contains(&t)) {
@@ -511,12 +512,12 @@ impl Builder<'_> {
         let min_spp = ov
             .min_spp
             .or(s.min_spp)
-            .unwrap_or(crate::adaptive::DEFAULT_MIN_SPP);
+            .unwrap_or(rackfocus_core::adaptive::DEFAULT_MIN_SPP);
         if min_spp == 0 {
             return Err(self.invalid(p!["sampler", "min_spp"], "must be at least 1"));
         }
         let min_spp = min_spp.min(spp);
-        Ok((t > 0.0).then_some(crate::adaptive::Adaptive {
+        Ok((t > 0.0).then_some(rackfocus_core::adaptive::Adaptive {
             threshold: t,
             min_spp,
         }))

@@ -300,7 +300,7 @@ impl Importer<'_> {
                         map: Some(f),
                         scale,
                         rotation: 0.0,
-                        layout: crate::light::EnvLayout::Octahedral,
+                        layout: rackfocus_core::light::EnvLayout::Octahedral,
                         matrix: Some(rows),
                     });
                     if ps.colour("L", true)?.is_some() {
@@ -317,7 +317,7 @@ impl Importer<'_> {
                         map: None,
                         scale,
                         rotation: 0.0,
-                        layout: crate::light::EnvLayout::Equirect,
+                        layout: rackfocus_core::light::EnvLayout::Equirect,
                         matrix: None,
                     });
                 }

@@ -102,7 +102,7 @@ impl Importer<'_> {
         let vfov = if aspect >= 1.0 {
             fov
         } else {
-            use crate::math::f64::{atan, tan};
+            use rackfocus_core::math::f64::{atan, tan};
             2.0 * atan(tan(fov.to_radians() * 0.5) / aspect).to_degrees()
         };
         let wfc = camera_from_world.inverse();
@@ -122,8 +122,8 @@ impl Importer<'_> {
             focus_distance: Some(focus),
             focus_point: None,
             autofocus: None,
-            focus_surface: crate::camera::FocusSurface::Plane,
-            lens_sampling: crate::camera::LensSampling::Concentric,
+            focus_surface: rackfocus_core::camera::FocusSurface::Plane,
+            lens_sampling: rackfocus_core::camera::LensSampling::Concentric,
             blades: 0,
             blade_rotation: 0.0,
             aperture_ratio: 1.0,
@@ -135,9 +135,11 @@ impl Importer<'_> {
         let (sampler, spp) = match self.sampler.take() {
             Some((ty, ps, line)) => {
                 let kind = match ty.as_str() {
-                    "independent" | "stratified" => crate::sampling::SamplerKind::Independent,
+                    "independent" | "stratified" => {
+                        rackfocus_core::sampling::SamplerKind::Independent
+                    }
                     "sobol" | "zsobol" | "paddedsobol" | "halton" | "pmj02bn" => {
-                        crate::sampling::SamplerKind::Sobol
+                        rackfocus_core::sampling::SamplerKind::Sobol
                     }
                     other => {
                         self.warn(
@@ -145,7 +147,7 @@ impl Importer<'_> {
                             line,
                             format!("Sampler \"{other}\" is unknown; Owen-scrambled Sobol is used"),
                         )?;
-                        crate::sampling::SamplerKind::Sobol
+                        rackfocus_core::sampling::SamplerKind::Sobol
                     }
                 };
                 // pbrt-v4's stratified sampler takes xsamples x ysamples per pixel.
@@ -177,7 +179,7 @@ impl Importer<'_> {
                 self.report_unused(&ps.file.clone(), &format!("Sampler \"{ty}\""), &ps)?;
                 (kind, spp as u32)
             }
-            None => (crate::sampling::SamplerKind::Sobol, 16),
+            None => (rackfocus_core::sampling::SamplerKind::Sobol, 16),
         };
         let max_depth = match self.integrator.take() {
             Some((ty, ps, line)) => {

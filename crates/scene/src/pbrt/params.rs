@@ -3,7 +3,7 @@
 
 use super::lexer::{Tok, Token};
 use super::spectrum;
-use crate::scene::SceneError;
+use crate::SceneError;
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
 

@@ -18,7 +18,7 @@
 fn cie_xyz(lambda: f64) -> [f64; 3] {
     let g = |x: f64, mu: f64, s1: f64, s2: f64| {
         let t = (x - mu) / if x < mu { s1 } else { s2 };
-        crate::math::f64::exp(-0.5 * t * t)
+        rackfocus_core::math::f64::exp(-0.5 * t * t)
     };
     let x = 1.056 * g(lambda, 599.8, 37.9, 31.0) + 0.362 * g(lambda, 442.0, 16.0, 26.7)
         - 0.065 * g(lambda, 501.1, 20.4, 26.2);
@@ -32,7 +32,7 @@ fn planck(lambda_nm: f64, t: f64) -> f64 {
     let c = 299_792_458.0;
     let h = 6.626_070_15e-34;
     let kb = 1.380_649e-23;
-    (2.0 * h * c * c) / (l.powi(5) * (crate::math::f64::exp(h * c / (l * kb * t)) - 1.0))
+    (2.0 * h * c * c) / (l.powi(5) * (rackfocus_core::math::f64::exp(h * c / (l * kb * t)) - 1.0))
 }
 
 fn xyz_to_srgb(xyz: [f64; 3]) -> [f64; 3] {

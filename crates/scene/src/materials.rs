@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 /// What `Builder::materials` returns: the textures, the materials, the index of each
 /// material name, and each material's emission (radiance, two-sided) if it is emissive.
 pub(super) type MaterialSet = (
-    Vec<crate::texture::Texture>,
+    Vec<rackfocus_core::texture::Texture>,
     Vec<Material>,
     BTreeMap<String, u32>,
     Vec<Option<(Vec3A, bool)>>,
@@ -27,8 +27,8 @@ impl Builder<'_> {
                            sv: f64,
                            du: f64,
                            dv: f64|
-             -> Result<crate::texture::UvMapping, SceneError> {
-                Ok(crate::texture::UvMapping {
+             -> Result<rackfocus_core::texture::UvMapping, SceneError> {
+                Ok(rackfocus_core::texture::UvMapping {
                     su: b.finite(&at("uscale"), su)? as f32,
                     sv: b.finite(&at("vscale"), sv)? as f32,
                     du: b.finite(&at("udelta"), du)? as f32,
@@ -43,7 +43,7 @@ impl Builder<'_> {
                     vscale,
                     udelta,
                     vdelta,
-                } => crate::texture::Texture::Checkerboard {
+                } => rackfocus_core::texture::Texture::Checkerboard {
                     even: self.colour(&at("tex1"), *tex1, Some(1.0))?,
                     odd: self.colour(&at("tex2"), *tex2, Some(1.0))?,
                     mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
@@ -58,7 +58,7 @@ impl Builder<'_> {
                 } => {
                     let bytes = self.read_file(&at("file"), f, "texture")?;
                     let (w, h, px) =
-                        crate::texture::decode_image(f, &bytes).map_err(|message| {
+                        rackfocus_core::texture::decode_image(f, &bytes).map_err(|message| {
                             SceneError::Image {
                                 path: self.base.join(f),
                                 message,
@@ -74,7 +74,7 @@ impl Builder<'_> {
                     if sc < 0.0 {
                         return Err(self.invalid(&at("scale"), "must be >= 0"));
                     }
-                    crate::texture::Texture::Image {
+                    rackfocus_core::texture::Texture::Image {
                         width: w,
                         height: h,
                         pixels: px,

@@ -79,7 +79,7 @@ fn default_fps() -> f64 {
 pub struct TrackDesc {
     pub param: AnimParam,
     #[serde(default)]
-    pub interpolation: crate::animation::Interp,
+    pub interpolation: rackfocus_core::animation::Interp,
     pub keys: Vec<KeyDesc>,
 }
 
@@ -189,9 +189,9 @@ pub struct CameraDesc {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub autofocus: Option<[f64; 2]>,
     #[serde(default)]
-    pub focus_surface: crate::camera::FocusSurface,
+    pub focus_surface: rackfocus_core::camera::FocusSurface,
     #[serde(default)]
-    pub lens_sampling: crate::camera::LensSampling,
+    pub lens_sampling: rackfocus_core::camera::LensSampling,
     #[serde(default)]
     pub blades: u32,
     #[serde(default)]
@@ -231,15 +231,7 @@ pub enum FilterKind {
     Gaussian,
 }
 
-#[derive(Debug, Deserialize, Serialize, Clone, Copy, PartialEq, Eq, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Tonemap {
-    /// Exposure, then clamp to [0, 1], then the sRGB curve.
-    #[default]
-    Clamp,
-    /// Exposure, then the ACES filmic curve (Narkowicz's fit), then sRGB.
-    Filmic,
-}
+pub use rackfocus_core::scene::Tonemap;
 
 #[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -253,7 +245,7 @@ pub struct ImageDesc {
     #[serde(default)]
     pub seed: u64,
     #[serde(default)]
-    pub sampler: crate::sampling::SamplerKind,
+    pub sampler: rackfocus_core::sampling::SamplerKind,
     #[serde(default)]
     pub filter: FilterKind,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -368,7 +360,7 @@ pub struct EnvironmentDesc {
     pub rotation: f64,
     /// How the map covers the sphere (see `docs/scene-format.md`).
     #[serde(default)]
-    pub layout: crate::light::EnvLayout,
+    pub layout: rackfocus_core::light::EnvLayout,
     /// World-to-map rotation as three rows, replacing `rotation` (what the pbrt-v4 importer
     /// writes for an infinite light's transform).
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -324,9 +324,10 @@ impl Builder<'_> {
                         position: rel(p),
                         direction: (t - p).normalize().as_vec3a(),
                         intensity: c,
-                        cos_total: crate::math::f64::cos(angle.to_radians()) as f32,
-                        cos_falloff_start: crate::math::f64::cos((angle - delta).to_radians())
-                            as f32,
+                        cos_total: rackfocus_core::math::f64::cos(angle.to_radians()) as f32,
+                        cos_falloff_start: rackfocus_core::math::f64::cos(
+                            (angle - delta).to_radians(),
+                        ) as f32,
                     });
                 }
                 LightDesc::Distant {
