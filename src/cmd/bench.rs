@@ -178,12 +178,24 @@ fn error(a: ErrorArgs) -> Result<()> {
     if a.reference_spp == 0 {
         bail!("--reference-spp must be at least 1");
     }
-    let (w, h) = (scene.settings.width, scene.settings.height);
     std::fs::create_dir_all(&a.output)
         .with_context(|| format!("creating {}", a.output.display()))?;
 
-    // --- the reference and its noise
-    let (reference, ref_noise, ref_desc) = match &a.reference {
+    let (reference, ref_noise, ref_desc) = reference_for(&a, &scene)?;
+    let rows = measure(&a, &scene, &samplers, &reference)?;
+    write_report(&a, &scene, &samplers, &rows, ref_noise, &ref_desc)?;
+    eprintln!(
+        "wrote {}/results.csv, error-vs-time.svg, README.md",
+        a.output.display()
+    );
+    Ok(())
+}
+
+/// The reference image (a given EXR, or a cached high-spp render of the scene), its own
+/// noise (for a render: from its two halves) and how the report describes it.
+fn reference_for(a: &ErrorArgs, scene: &Scene) -> Result<(Vec<f32>, Option<f64>, String)> {
+    let (w, h) = (scene.settings.width, scene.settings.height);
+    Ok(match &a.reference {
         Some(p) => {
             let (rw, rh, px) = read_exr_file(p)?;
             if (rw as u32, rh as u32) != (w, h) {
@@ -213,7 +225,7 @@ fn error(a: ErrorArgs) -> Result<()> {
                 a.reference_spp,
                 scene.settings.max_depth
             );
-            let (r, noise) = cached_reference(&scene, &cache, &key, a.reference_spp, a.threads)?;
+            let (r, noise) = cached_reference(scene, &cache, &key, a.reference_spp, a.threads)?;
             (
                 r,
                 Some(noise),
@@ -224,15 +236,23 @@ fn error(a: ErrorArgs) -> Result<()> {
                 ),
             )
         }
-    };
+    })
+}
 
-    let rows = measure(&a, &scene, &samplers, &reference)?;
-
-    // --- the report
+/// Writes results.csv, error-vs-time.svg and README.md into the output folder.
+fn write_report(
+    a: &ErrorArgs,
+    scene: &Scene,
+    samplers: &[(String, SamplerKind)],
+    rows: &[Measured],
+    ref_noise: Option<f64>,
+    ref_desc: &str,
+) -> Result<()> {
+    let (w, h) = (scene.settings.width, scene.settings.height);
     let mut csv = String::from(
         "sampler,spp,seconds,cpu_seconds,rmse,relmse,mae,noise_threshold,mean_spp,mean\n",
     );
-    for r in &rows {
+    for r in rows {
         let _ = writeln!(
             csv,
             "{},{},{:.6},{:.6},{:.8},{:.8},{:.8},{},{:.2},{:.8}",
@@ -249,7 +269,7 @@ fn error(a: ErrorArgs) -> Result<()> {
         );
     }
     write_text(&a.output.join("results.csv"), &csv)?;
-    write_text(&a.output.join("error-vs-time.svg"), &svg(&rows, ref_noise))?;
+    write_text(&a.output.join("error-vs-time.svg"), &svg(rows, ref_noise))?;
     let mut md = format!(
         "# Run time against error: `{}`\n\n{w}x{h}, path depth {}, {} thread(s). Reference: {ref_desc}.\n",
         a.scene.display(),
@@ -260,7 +280,7 @@ fn error(a: ErrorArgs) -> Result<()> {
         let _ = writeln!(md, "The reference's own noise is RMSE {n:.6}: errors near it are the reference's, not the render's.");
     }
     md.push_str("\n![error against CPU time](error-vs-time.svg)\n\n| sampler | spp | threshold | mean spp | seconds | CPU seconds | RMSE | relative MSE | mean abs error | image mean |\n|---|---|---|---|---|---|---|---|---|---|\n");
-    for r in &rows {
+    for r in rows {
         let _ = writeln!(
             md,
             "| {} | {} | {} | {:.1} | {:.3} | {:.3} | {:.6} | {:.6} | {:.6} | {:.6} |",
@@ -276,8 +296,8 @@ fn error(a: ErrorArgs) -> Result<()> {
             r.mean
         );
     }
-    for (name, _) in &samplers {
-        match adaptive_cost(&rows, name, 256) {
+    for (name, _) in samplers {
+        match adaptive_cost(rows, name, 256) {
             Some((ratio, rmse, false)) => {
                 let _ = writeln!(
                     md,
@@ -295,10 +315,6 @@ fn error(a: ErrorArgs) -> Result<()> {
     }
     md.push_str("\nRegenerate with `rackfocus bench error` and the same arguments.\n");
     write_text(&a.output.join("README.md"), &md)?;
-    eprintln!(
-        "wrote {}/results.csv, error-vs-time.svg, README.md",
-        a.output.display()
-    );
     Ok(())
 }
 

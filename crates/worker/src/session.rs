@@ -519,8 +519,19 @@ async fn trace_and_report(
         run_id: unit.run_id,
         scene_hash: unit.scene_hash.clone(),
     };
-    // A report that cannot be delivered is retried briefly; after that the lease lapses
-    // and the unit is traced again elsewhere.
+    deliver(&client, &shared, &unit, result, stats.samples, took).await;
+}
+
+/// Reports a traced unit, retrying briefly when it cannot be delivered (after that the
+/// lease lapses and the unit is traced again elsewhere), and counts it once delivered.
+async fn deliver(
+    client: &FarmClient,
+    shared: &Shared,
+    unit: &v1::WorkUnit,
+    result: v1::UnitResult,
+    samples: u64,
+    took: Duration,
+) {
     let mut wait = Duration::from_millis(100);
     for _ in 0..5 {
         match client.clone().report(result.clone()).await {
@@ -541,8 +552,8 @@ async fn trace_and_report(
                     Outcome::Unspecified => {}
                 }
                 shared.m.units.fetch_add(1, Ordering::Relaxed);
-                shared.m.samples.fetch_add(stats.samples, Ordering::Relaxed);
-                shared.m.rays.fetch_add(stats.rays, Ordering::Relaxed);
+                shared.m.samples.fetch_add(samples, Ordering::Relaxed);
+                shared.m.rays.fetch_add(result.rays, Ordering::Relaxed);
                 shared
                     .m
                     .trace_nanos
