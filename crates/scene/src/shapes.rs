@@ -3,6 +3,37 @@
 use super::*;
 use std::collections::BTreeMap;
 
+/// What the shapes and lights build up: the geometry, the lights (area lights among them)
+/// and whether any triangle has shading normals or texture coordinates.
+#[derive(Default)]
+struct Built {
+    geom: Geometry,
+    lights: Vec<Light>,
+    any_normals: bool,
+    any_uv: bool,
+}
+
+/// The shape being built: its index, the eye (positions are made relative to it), its
+/// material and its emission.
+struct Shaped {
+    i: usize,
+    eye: DVec3,
+    mid: u32,
+    emit: Option<(Vec3A, bool)>,
+}
+
+impl Shaped {
+    fn at(&self, f: &'static str) -> Vec<Seg> {
+        vec![Seg::from("shapes"), Seg::Index(self.i), Seg::from(f)]
+    }
+    fn rel(&self, p: DVec3) -> Vec3A {
+        (p - self.eye).as_vec3a()
+    }
+}
+
+/// A transform's parts as a shape gives them.
+type Xf = (Option<Scale>, Option<V3>, Option<V3>);
+
 impl Builder<'_> {
     pub(super) fn shapes_and_lights(
         &mut self,
@@ -11,92 +42,13 @@ impl Builder<'_> {
         names: &BTreeMap<String, u32>,
         emission: &[Option<(Vec3A, bool)>],
     ) -> Result<(Geometry, Vec<Light>), SceneError> {
-        let rel = |p: DVec3| (p - eye).as_vec3a();
-        // --- shapes, relative to the eye
-        let mut geom = Geometry::default();
-        let mut lights = Vec::new();
-        let mut any_normals = false;
-        let mut any_uv = false;
+        let mut out = Built::default();
         for (i, shape) in file.shapes.iter().enumerate() {
-            let at = |f: &'static str| -> Vec<Seg> {
-                vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)]
-            };
-            let (material_name, shape_emission, shape_two_sided) = match shape {
-                ShapeDesc::Sphere {
-                    material,
-                    emission,
-                    emission_two_sided,
-                    ..
-                }
-                | ShapeDesc::Quad {
-                    material,
-                    emission,
-                    emission_two_sided,
-                    ..
-                }
-                | ShapeDesc::Triangle {
-                    material,
-                    emission,
-                    emission_two_sided,
-                    ..
-                }
-                | ShapeDesc::Mesh {
-                    material,
-                    emission,
-                    emission_two_sided,
-                    ..
-                }
-                | ShapeDesc::TriangleMesh {
-                    material,
-                    emission,
-                    emission_two_sided,
-                    ..
-                } => (material, emission, *emission_two_sided),
-            };
-            let Some(&mid) = names.get(material_name) else {
-                let known: Vec<&str> = names.keys().map(|s| s.as_str()).collect();
-                return Err(self.invalid(
-                    &at("material"),
-                    format!(
-                        "no material named `{material_name}` (defined: {})",
-                        if known.is_empty() {
-                            "none".to_string()
-                        } else {
-                            known.join(", ")
-                        }
-                    ),
-                ));
-            };
-            let emit = match shape_emission {
-                Some(e) => Some((self.colour(&at("emission"), *e, None)?, shape_two_sided)),
-                None => emission[mid as usize],
-            };
+            let (mid, emit) = self.shape_material(i, shape, names, emission)?;
+            let s = Shaped { i, eye, mid, emit };
             match shape {
                 ShapeDesc::Sphere { center, radius, .. } => {
-                    let c = self.vec3(&at("center"), *center)?;
-                    let r = self.finite(&at("radius"), *radius)?;
-                    if r <= 0.0 {
-                        return Err(self.invalid(&at("radius"), format!("must be > 0 (got {r})")));
-                    }
-                    let idx = geom.spheres.len() as u32;
-                    geom.spheres.push(Sphere {
-                        center: rel(c),
-                        radius: r as f32,
-                    });
-                    let light = match emit {
-                        Some((radiance, _)) => {
-                            lights.push(Light::Sphere {
-                                index: idx,
-                                radiance,
-                            });
-                            (lights.len() - 1) as u32
-                        }
-                        None => NO_LIGHT,
-                    };
-                    geom.sphere_info.push(PrimInfo {
-                        material: mid,
-                        light,
-                    });
+                    self.sphere(&s, *center, *radius, &mut out)?
                 }
                 ShapeDesc::Quad {
                     origin,
@@ -106,46 +58,19 @@ impl Builder<'_> {
                     rotate,
                     translate,
                     ..
-                } => {
-                    let xf = self.transform(i, *scale, *rotate, *translate)?;
-                    let o = self.vec3(&at("origin"), *origin)?;
-                    let u = self.vec3(&at("edge_u"), *edge_u)?;
-                    let v = self.vec3(&at("edge_v"), *edge_v)?;
-                    let c = [o, o + u, o + u + v, o + v].map(|p| rel(xf.transform_point3(p)));
-                    for t in [[c[0], c[1], c[2]], [c[0], c[2], c[3]]] {
-                        push_triangle(
-                            &mut geom,
-                            &mut lights,
-                            Triangle { p: t },
-                            None,
-                            None,
-                            mid,
-                            emit,
-                        );
-                    }
-                }
+                } => self.quad(
+                    &s,
+                    [*origin, *edge_u, *edge_v],
+                    (*scale, *rotate, *translate),
+                    &mut out,
+                )?,
                 ShapeDesc::Triangle {
                     vertices,
                     scale,
                     rotate,
                     translate,
                     ..
-                } => {
-                    let xf = self.transform(i, *scale, *rotate, *translate)?;
-                    let mut t = [Vec3A::ZERO; 3];
-                    for (k, v) in vertices.iter().enumerate() {
-                        t[k] = rel(xf.transform_point3(self.vec3(&at("vertices"), *v)?));
-                    }
-                    push_triangle(
-                        &mut geom,
-                        &mut lights,
-                        Triangle { p: t },
-                        None,
-                        None,
-                        mid,
-                        emit,
-                    );
-                }
+                } => self.triangle(&s, vertices, (*scale, *rotate, *translate), &mut out)?,
                 ShapeDesc::Mesh {
                     file: mesh_file,
                     smooth,
@@ -153,46 +78,13 @@ impl Builder<'_> {
                     rotate,
                     translate,
                     ..
-                } => {
-                    let xf = self.transform(i, *scale, *rotate, *translate)?;
-                    let bytes = self.read_file(&at("file"), mesh_file, "mesh")?;
-                    let shown = self.base.join(mesh_file);
-                    let mesh = mesh::load_mesh(&shown, &bytes)?;
-                    self.check_triangles(&at("file"), geom.triangles.len(), mesh.indices.len())?;
-                    let pts: Vec<Vec3A> = mesh
-                        .positions
-                        .iter()
-                        .map(|&p| rel(xf.transform_point3(p)))
-                        .collect();
-                    let nxf = xf.inverse().transpose();
-                    let normals: Option<Vec<Vec3A>> = if *smooth {
-                        mesh.normals.as_ref().map(|ns| {
-                            ns.iter()
-                                .map(|&n| nxf.transform_vector3(n).normalize_or_zero().as_vec3a())
-                                .collect()
-                        })
-                    } else {
-                        None
-                    };
-                    any_normals |= normals.is_some();
-                    if mesh.uvs.is_some() {
-                        any_uv = true;
-                    }
-                    let uv_of = |tri: &[u32; 3]| {
-                        mesh.uvs.as_ref().map(|uv| {
-                            tri.map(|k| {
-                                Vec2::new(uv[k as usize][0] as f32, uv[k as usize][1] as f32)
-                            })
-                        })
-                    };
-                    for tri in &mesh.indices {
-                        let t = Triangle {
-                            p: tri.map(|k| pts[k as usize]),
-                        };
-                        let n = normals.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
-                        push_triangle(&mut geom, &mut lights, t, n, uv_of(tri), mid, emit);
-                    }
-                }
+                } => self.mesh_file(
+                    &s,
+                    mesh_file,
+                    *smooth,
+                    (*scale, *rotate, *translate),
+                    &mut out,
+                )?,
                 ShapeDesc::TriangleMesh {
                     positions,
                     indices,
@@ -202,154 +94,389 @@ impl Builder<'_> {
                     rotate,
                     translate,
                     ..
-                } => {
-                    self.check_triangles(&at("indices"), geom.triangles.len(), indices.len())?;
-                    let xf = self.transform(i, *scale, *rotate, *translate)?;
-                    let mut pts = Vec::with_capacity(positions.len());
-                    for p in positions {
-                        pts.push(rel(xf.transform_point3(self.vec3(&at("positions"), *p)?)));
-                    }
-                    let n = pts.len() as u32;
-                    if indices.is_empty() {
-                        return Err(self.invalid(&at("indices"), "the mesh has no triangles"));
-                    }
-                    if let Some(t) = indices.iter().find(|t| t.iter().any(|&k| k >= n)) {
-                        return Err(self.invalid(
-                            &at("indices"),
-                            format!("triangle {t:?} refers to a vertex beyond the {n} positions"),
-                        ));
-                    }
-                    let nxf = xf.inverse().transpose();
-                    let ns: Option<Vec<Vec3A>> = match normals {
-                        Some(ns) if ns.len() != positions.len() => {
-                            return Err(self.invalid(
-                                &at("normals"),
-                                format!("{} normals for {} positions", ns.len(), positions.len()),
-                            ))
-                        }
-                        Some(ns) => {
-                            let mut out = Vec::with_capacity(ns.len());
-                            for v in ns {
-                                out.push(
-                                    nxf.transform_vector3(self.vec3(&at("normals"), *v)?)
-                                        .normalize_or_zero()
-                                        .as_vec3a(),
-                                );
-                            }
-                            Some(out)
-                        }
-                        None => None,
-                    };
-                    any_normals |= ns.is_some();
-                    if let Some(uv) = uvs {
-                        if uv.len() != positions.len() {
-                            return Err(self.invalid(
-                                &at("uvs"),
-                                format!("{} uvs for {} positions", uv.len(), positions.len()),
-                            ));
-                        }
-                        if uv.iter().flatten().any(|v| !v.is_finite()) {
-                            return Err(self.invalid(&at("uvs"), "every uv must be finite"));
-                        }
-                        any_uv = true;
-                    }
-                    let uv_of = |tri: &[u32; 3]| {
-                        uvs.as_ref().map(|uv| {
-                            tri.map(|k| {
-                                Vec2::new(uv[k as usize][0] as f32, uv[k as usize][1] as f32)
-                            })
-                        })
-                    };
-                    for tri in indices {
-                        let t = Triangle {
-                            p: tri.map(|k| pts[k as usize]),
-                        };
-                        let nn = ns.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
-                        push_triangle(&mut geom, &mut lights, t, nn, uv_of(tri), mid, emit);
-                    }
-                }
+                } => self.triangle_mesh(
+                    &s,
+                    positions,
+                    indices,
+                    uvs,
+                    normals,
+                    (*scale, *rotate, *translate),
+                    &mut out,
+                )?,
             }
         }
-        if !any_normals {
-            geom.tri_normals.clear();
+        if !out.any_normals {
+            out.geom.tri_normals.clear();
         }
-        if !any_uv {
-            geom.tri_uvs.clear();
+        if !out.any_uv {
+            out.geom.tri_uvs.clear();
         }
         for (i, l) in file.lights.iter().enumerate() {
-            match l {
-                LightDesc::Point {
-                    position,
-                    intensity,
-                } => {
-                    let p = self.vec3(p!["lights", Seg::Index(i), "position"], *position)?;
-                    let c =
-                        self.colour(p!["lights", Seg::Index(i), "intensity"], *intensity, None)?;
-                    lights.push(Light::Point {
-                        position: rel(p),
-                        intensity: c,
-                    });
+            let light = self.light(i, l, eye)?;
+            out.lights.push(light);
+        }
+        Ok((out.geom, out.lights))
+    }
+
+    /// A shape's material index and emission (its own, else its material's).
+    fn shape_material(
+        &self,
+        i: usize,
+        shape: &ShapeDesc,
+        names: &BTreeMap<String, u32>,
+        emission: &[Option<(Vec3A, bool)>],
+    ) -> Result<(u32, Option<(Vec3A, bool)>), SceneError> {
+        let (material_name, shape_emission, shape_two_sided) = match shape {
+            ShapeDesc::Sphere {
+                material,
+                emission,
+                emission_two_sided,
+                ..
+            }
+            | ShapeDesc::Quad {
+                material,
+                emission,
+                emission_two_sided,
+                ..
+            }
+            | ShapeDesc::Triangle {
+                material,
+                emission,
+                emission_two_sided,
+                ..
+            }
+            | ShapeDesc::Mesh {
+                material,
+                emission,
+                emission_two_sided,
+                ..
+            }
+            | ShapeDesc::TriangleMesh {
+                material,
+                emission,
+                emission_two_sided,
+                ..
+            } => (material, emission, *emission_two_sided),
+        };
+        let Some(&mid) = names.get(material_name) else {
+            let known: Vec<&str> = names.keys().map(|s| s.as_str()).collect();
+            return Err(self.invalid(
+                p!["shapes", Seg::Index(i), "material"],
+                format!(
+                    "no material named `{material_name}` (defined: {})",
+                    if known.is_empty() {
+                        "none".to_string()
+                    } else {
+                        known.join(", ")
+                    }
+                ),
+            ));
+        };
+        let emit = match shape_emission {
+            Some(e) => Some((
+                self.colour(p!["shapes", Seg::Index(i), "emission"], *e, None)?,
+                shape_two_sided,
+            )),
+            None => emission[mid as usize],
+        };
+        Ok((mid, emit))
+    }
+
+    fn sphere(
+        &self,
+        s: &Shaped,
+        center: [f64; 3],
+        radius: f64,
+        out: &mut Built,
+    ) -> Result<(), SceneError> {
+        let c = self.vec3(&s.at("center"), center)?;
+        let r = self.finite(&s.at("radius"), radius)?;
+        if r <= 0.0 {
+            return Err(self.invalid(&s.at("radius"), format!("must be > 0 (got {r})")));
+        }
+        let idx = out.geom.spheres.len() as u32;
+        out.geom.spheres.push(Sphere {
+            center: s.rel(c),
+            radius: r as f32,
+        });
+        let light = match s.emit {
+            Some((radiance, _)) => {
+                out.lights.push(Light::Sphere {
+                    index: idx,
+                    radiance,
+                });
+                (out.lights.len() - 1) as u32
+            }
+            None => NO_LIGHT,
+        };
+        out.geom.sphere_info.push(PrimInfo {
+            material: s.mid,
+            light,
+        });
+        Ok(())
+    }
+
+    fn quad(
+        &self,
+        s: &Shaped,
+        [origin, edge_u, edge_v]: [[f64; 3]; 3],
+        (scale, rotate, translate): Xf,
+        out: &mut Built,
+    ) -> Result<(), SceneError> {
+        let xf = self.transform(s.i, scale, rotate, translate)?;
+        let o = self.vec3(&s.at("origin"), origin)?;
+        let u = self.vec3(&s.at("edge_u"), edge_u)?;
+        let v = self.vec3(&s.at("edge_v"), edge_v)?;
+        let c = [o, o + u, o + u + v, o + v].map(|p| s.rel(xf.transform_point3(p)));
+        for t in [[c[0], c[1], c[2]], [c[0], c[2], c[3]]] {
+            push_triangle(
+                &mut out.geom,
+                &mut out.lights,
+                Triangle { p: t },
+                None,
+                None,
+                s.mid,
+                s.emit,
+            );
+        }
+        Ok(())
+    }
+
+    fn triangle(
+        &self,
+        s: &Shaped,
+        vertices: &[[f64; 3]; 3],
+        (scale, rotate, translate): Xf,
+        out: &mut Built,
+    ) -> Result<(), SceneError> {
+        let xf = self.transform(s.i, scale, rotate, translate)?;
+        let mut t = [Vec3A::ZERO; 3];
+        for (k, v) in vertices.iter().enumerate() {
+            t[k] = s.rel(xf.transform_point3(self.vec3(&s.at("vertices"), *v)?));
+        }
+        push_triangle(
+            &mut out.geom,
+            &mut out.lights,
+            Triangle { p: t },
+            None,
+            None,
+            s.mid,
+            s.emit,
+        );
+        Ok(())
+    }
+
+    fn mesh_file(
+        &mut self,
+        s: &Shaped,
+        mesh_file: &str,
+        smooth: bool,
+        (scale, rotate, translate): Xf,
+        out: &mut Built,
+    ) -> Result<(), SceneError> {
+        let xf = self.transform(s.i, scale, rotate, translate)?;
+        let bytes = self.read_file(&s.at("file"), mesh_file, "mesh")?;
+        let shown = self.base.join(mesh_file);
+        let mesh = mesh::load_mesh(&shown, &bytes)?;
+        self.check_triangles(&s.at("file"), out.geom.triangles.len(), mesh.indices.len())?;
+        let pts: Vec<Vec3A> = mesh
+            .positions
+            .iter()
+            .map(|&p| s.rel(xf.transform_point3(p)))
+            .collect();
+        let nxf = xf.inverse().transpose();
+        let normals: Option<Vec<Vec3A>> = if smooth {
+            mesh.normals.as_ref().map(|ns| {
+                ns.iter()
+                    .map(|&n| nxf.transform_vector3(n).normalize_or_zero().as_vec3a())
+                    .collect()
+            })
+        } else {
+            None
+        };
+        out.any_normals |= normals.is_some();
+        if mesh.uvs.is_some() {
+            out.any_uv = true;
+        }
+        let uv_of = |tri: &[u32; 3]| {
+            mesh.uvs.as_ref().map(|uv| {
+                tri.map(|k| Vec2::new(uv[k as usize][0] as f32, uv[k as usize][1] as f32))
+            })
+        };
+        for tri in &mesh.indices {
+            let t = Triangle {
+                p: tri.map(|k| pts[k as usize]),
+            };
+            let n = normals.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
+            push_triangle(
+                &mut out.geom,
+                &mut out.lights,
+                t,
+                n,
+                uv_of(tri),
+                s.mid,
+                s.emit,
+            );
+        }
+        Ok(())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn triangle_mesh(
+        &self,
+        s: &Shaped,
+        positions: &[[f64; 3]],
+        indices: &[[u32; 3]],
+        uvs: &Option<Vec<[f64; 2]>>,
+        normals: &Option<Vec<[f64; 3]>>,
+        (scale, rotate, translate): Xf,
+        out: &mut Built,
+    ) -> Result<(), SceneError> {
+        self.check_triangles(&s.at("indices"), out.geom.triangles.len(), indices.len())?;
+        let xf = self.transform(s.i, scale, rotate, translate)?;
+        let mut pts = Vec::with_capacity(positions.len());
+        for p in positions {
+            pts.push(s.rel(xf.transform_point3(self.vec3(&s.at("positions"), *p)?)));
+        }
+        let n = pts.len() as u32;
+        if indices.is_empty() {
+            return Err(self.invalid(&s.at("indices"), "the mesh has no triangles"));
+        }
+        if let Some(t) = indices.iter().find(|t| t.iter().any(|&k| k >= n)) {
+            return Err(self.invalid(
+                &s.at("indices"),
+                format!("triangle {t:?} refers to a vertex beyond the {n} positions"),
+            ));
+        }
+        let nxf = xf.inverse().transpose();
+        let ns: Option<Vec<Vec3A>> = match normals {
+            Some(ns) if ns.len() != positions.len() => {
+                return Err(self.invalid(
+                    &s.at("normals"),
+                    format!("{} normals for {} positions", ns.len(), positions.len()),
+                ))
+            }
+            Some(ns) => {
+                let mut out = Vec::with_capacity(ns.len());
+                for v in ns {
+                    out.push(
+                        nxf.transform_vector3(self.vec3(&s.at("normals"), *v)?)
+                            .normalize_or_zero()
+                            .as_vec3a(),
+                    );
                 }
-                LightDesc::Spot {
-                    position,
-                    target,
-                    intensity,
-                    cone_angle,
-                    cone_delta,
-                } => {
-                    let at = |f: &'static str| -> Vec<Seg> {
-                        vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)]
-                    };
-                    let p = self.vec3(&at("position"), *position)?;
-                    let t = self.vec3(&at("target"), *target)?;
-                    if (t - p).length() == 0.0 {
-                        return Err(self.invalid(&at("target"), "target equals position"));
-                    }
-                    let c = self.colour(&at("intensity"), *intensity, None)?;
-                    let angle = self.finite(&at("cone_angle"), *cone_angle)?;
-                    let delta = self.finite(&at("cone_delta"), *cone_delta)?;
-                    if !(angle > 0.0 && angle <= 180.0) {
-                        return Err(self.invalid(
-                            &at("cone_angle"),
-                            format!("must lie in (0, 180] degrees (got {angle})"),
-                        ));
-                    }
-                    if !(0.0..=angle).contains(&delta) {
-                        return Err(self.invalid(
-                            &at("cone_delta"),
-                            format!("must lie in [0, cone_angle] (got {delta})"),
-                        ));
-                    }
-                    lights.push(Light::Spot {
-                        position: rel(p),
-                        direction: (t - p).normalize().as_vec3a(),
-                        intensity: c,
-                        cos_total: rackfocus_core::math::f64::cos(angle.to_radians()) as f32,
-                        cos_falloff_start: rackfocus_core::math::f64::cos(
-                            (angle - delta).to_radians(),
-                        ) as f32,
-                    });
-                }
-                LightDesc::Distant {
-                    direction,
-                    irradiance,
-                } => {
-                    let at = |f: &'static str| -> Vec<Seg> {
-                        vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)]
-                    };
-                    let d = self.vec3(&at("direction"), *direction)?;
-                    if d.length() == 0.0 {
-                        return Err(self.invalid(&at("direction"), "must not be zero"));
-                    }
-                    let e = self.colour(&at("irradiance"), *irradiance, None)?;
-                    lights.push(Light::Distant {
-                        direction: d.normalize().as_vec3a(),
-                        irradiance: e,
-                    });
+                Some(out)
+            }
+            None => None,
+        };
+        out.any_normals |= ns.is_some();
+        if let Some(uv) = uvs {
+            if uv.len() != positions.len() {
+                return Err(self.invalid(
+                    &s.at("uvs"),
+                    format!("{} uvs for {} positions", uv.len(), positions.len()),
+                ));
+            }
+            if uv.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(self.invalid(&s.at("uvs"), "every uv must be finite"));
+            }
+            out.any_uv = true;
+        }
+        let uv_of = |tri: &[u32; 3]| {
+            uvs.as_ref().map(|uv| {
+                tri.map(|k| Vec2::new(uv[k as usize][0] as f32, uv[k as usize][1] as f32))
+            })
+        };
+        for tri in indices {
+            let t = Triangle {
+                p: tri.map(|k| pts[k as usize]),
+            };
+            let nn = ns.as_ref().map(|ns| tri.map(|k| ns[k as usize]));
+            push_triangle(
+                &mut out.geom,
+                &mut out.lights,
+                t,
+                nn,
+                uv_of(tri),
+                s.mid,
+                s.emit,
+            );
+        }
+        Ok(())
+    }
+
+    /// A light of `[[lights]]`, relative to the eye.
+    fn light(&self, i: usize, l: &LightDesc, eye: DVec3) -> Result<Light, SceneError> {
+        let rel = |p: DVec3| (p - eye).as_vec3a();
+        Ok(match l {
+            LightDesc::Point {
+                position,
+                intensity,
+            } => {
+                let p = self.vec3(p!["lights", Seg::Index(i), "position"], *position)?;
+                let c = self.colour(p!["lights", Seg::Index(i), "intensity"], *intensity, None)?;
+                Light::Point {
+                    position: rel(p),
+                    intensity: c,
                 }
             }
-        }
-        Ok((geom, lights))
+            LightDesc::Spot {
+                position,
+                target,
+                intensity,
+                cone_angle,
+                cone_delta,
+            } => {
+                let at = |f: &'static str| -> Vec<Seg> {
+                    vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)]
+                };
+                let p = self.vec3(&at("position"), *position)?;
+                let t = self.vec3(&at("target"), *target)?;
+                if (t - p).length() == 0.0 {
+                    return Err(self.invalid(&at("target"), "target equals position"));
+                }
+                let c = self.colour(&at("intensity"), *intensity, None)?;
+                let angle = self.finite(&at("cone_angle"), *cone_angle)?;
+                let delta = self.finite(&at("cone_delta"), *cone_delta)?;
+                if !(angle > 0.0 && angle <= 180.0) {
+                    return Err(self.invalid(
+                        &at("cone_angle"),
+                        format!("must lie in (0, 180] degrees (got {angle})"),
+                    ));
+                }
+                if !(0.0..=angle).contains(&delta) {
+                    return Err(self.invalid(
+                        &at("cone_delta"),
+                        format!("must lie in [0, cone_angle] (got {delta})"),
+                    ));
+                }
+                Light::Spot {
+                    position: rel(p),
+                    direction: (t - p).normalize().as_vec3a(),
+                    intensity: c,
+                    cos_total: rackfocus_core::math::f64::cos(angle.to_radians()) as f32,
+                    cos_falloff_start: rackfocus_core::math::f64::cos((angle - delta).to_radians())
+                        as f32,
+                }
+            }
+            LightDesc::Distant {
+                direction,
+                irradiance,
+            } => {
+                let at = |f: &'static str| -> Vec<Seg> {
+                    vec![Seg::from("lights"), Seg::Index(i), Seg::from(f)]
+                };
+                let d = self.vec3(&at("direction"), *direction)?;
+                if d.length() == 0.0 {
+                    return Err(self.invalid(&at("direction"), "must not be zero"));
+                }
+                let e = self.colour(&at("irradiance"), *irradiance, None)?;
+                Light::Distant {
+                    direction: d.normalize().as_vec3a(),
+                    irradiance: e,
+                }
+            }
+        })
     }
 }
 
