@@ -56,7 +56,28 @@ impl Builder<'_> {
             camera.up = true_up.as_vec3a();
         }
         // --- aperture
-        let lens_radius = match (cam.lens_radius, cam.f_number) {
+        let lens_radius = self.lens_radius(cam, vfov, width, height)?;
+        camera.aperture = self.aperture(cam, lens_radius)?;
+        camera.focus_surface = cam.focus_surface;
+        if cam.flip_x {
+            camera.right = -camera.right;
+        }
+        if let Some(w) = cam.screen_window {
+            self.screen_window(w, &mut camera)?;
+        }
+        let focus = self.focus(cam, eye, fwd, target)?;
+        Ok((camera, eye, focus))
+    }
+
+    /// The lens radius from `lens_radius` or from `f_number` (with the sensor's width).
+    fn lens_radius(
+        &self,
+        cam: &CameraDesc,
+        vfov: f64,
+        width: u32,
+        height: u32,
+    ) -> Result<f64, SceneError> {
+        Ok(match (cam.lens_radius, cam.f_number) {
             (Some(_), Some(_)) => {
                 return Err(self.invalid(
                     p!["camera", "f_number"],
@@ -87,7 +108,11 @@ impl Builder<'_> {
                 focal_length_mm(vfov, width, height, sensor) / 1000.0 / (2.0 * n)
             }
             (None, None) => 0.0,
-        };
+        })
+    }
+
+    /// The aperture's shape: blades, their rotation, the anamorphic ratio.
+    fn aperture(&self, cam: &CameraDesc, lens_radius: f64) -> Result<Aperture, SceneError> {
         if cam.blades != 0 && cam.blades < 3 {
             return Err(self.invalid(
                 p!["camera", "blades"],
@@ -98,7 +123,7 @@ impl Builder<'_> {
         if ratio <= 0.0 {
             return Err(self.invalid(p!["camera", "aperture_ratio"], "must be > 0"));
         }
-        camera.aperture = Aperture {
+        Ok(Aperture {
             radius: lens_radius as f32,
             sampling: cam.lens_sampling,
             blades: cam.blades,
@@ -106,25 +131,35 @@ impl Builder<'_> {
                 .finite(p!["camera", "blade_rotation"], cam.blade_rotation)?
                 .to_radians() as f32,
             ratio: ratio as f32,
-        };
-        camera.focus_surface = cam.focus_surface;
-        if cam.flip_x {
-            camera.right = -camera.right;
+        })
+    }
+
+    /// A pbrt-style screen window: the part of the image plane the frame shows.
+    fn screen_window(&self, w: [f64; 4], camera: &mut Camera) -> Result<(), SceneError> {
+        let field = p!["camera", "screen_window"];
+        if w.iter().any(|v| !v.is_finite()) || !(w[0] < w[1] && w[2] < w[3]) {
+            return Err(self.invalid(
+                field,
+                format!("needs finite xmin < xmax and ymin < ymax (got {w:?})"),
+            ));
         }
-        if let Some(w) = cam.screen_window {
-            let field = p!["camera", "screen_window"];
-            if w.iter().any(|v| !v.is_finite()) || !(w[0] < w[1] && w[2] < w[3]) {
-                return Err(self.invalid(
-                    field,
-                    format!("needs finite xmin < xmax and ymin < ymax (got {w:?})"),
-                ));
-            }
-            let t = camera.tan_half_x.min(camera.tan_half_y) as f64;
-            let sx = t / camera.tan_half_x as f64;
-            let sy = t / camera.tan_half_y as f64;
-            camera.screen_min = Vec2::new((w[0] * sx) as f32, (w[2] * sy) as f32);
-            camera.screen_max = Vec2::new((w[1] * sx) as f32, (w[3] * sy) as f32);
-        }
+        let t = camera.tan_half_x.min(camera.tan_half_y) as f64;
+        let sx = t / camera.tan_half_x as f64;
+        let sy = t / camera.tan_half_y as f64;
+        camera.screen_min = Vec2::new((w[0] * sx) as f32, (w[2] * sy) as f32);
+        camera.screen_max = Vec2::new((w[1] * sx) as f32, (w[3] * sy) as f32);
+        Ok(())
+    }
+
+    /// The focus distance from `focus_distance` or `focus_point` (default: the look_at
+    /// point), along the view axis for a focal plane, from the eye for a focal sphere.
+    fn focus(
+        &self,
+        cam: &CameraDesc,
+        eye: DVec3,
+        fwd: DVec3,
+        target: DVec3,
+    ) -> Result<f64, SceneError> {
         let focus_given = [
             cam.focus_distance.is_some(),
             cam.focus_point.is_some(),
@@ -166,6 +201,6 @@ impl Builder<'_> {
             // Default: focus on look_at.
             focus_of_point(target)
         };
-        Ok((camera, eye, focus))
+        Ok(focus)
     }
 }
