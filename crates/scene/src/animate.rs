@@ -24,6 +24,22 @@ impl Builder<'_> {
         eye: DVec3,
         geom: &Geometry,
     ) -> Result<Vec<Camera>, SceneError> {
+        let (frames, fps) = self.frame_count(a, retime)?;
+        let tracks = self.tracks(a, fps)?;
+        let mut cams = Vec::with_capacity(frames as usize);
+        for k in 1..=frames {
+            let c = self.frame_camera(cam, &tracks, (k, frames), (width, height), eye, geom)?;
+            cams.push(c);
+        }
+        Ok(cams)
+    }
+
+    /// The frames to render (the animation's, or `--frames`) and the frame rate.
+    fn frame_count(
+        &self,
+        a: &AnimationDesc,
+        retime: Option<u32>,
+    ) -> Result<(u32, f64), SceneError> {
         if a.frames == 0 || a.frames > MAX_FRAMES {
             return Err(self.invalid(
                 p!["animation", "frames"],
@@ -47,6 +63,15 @@ impl Builder<'_> {
             Some(n) => n,
             None => a.frames,
         };
+        Ok((frames, fps))
+    }
+
+    /// Each animated parameter's tracks (three for a vector), keys at normalised times.
+    fn tracks(
+        &self,
+        a: &AnimationDesc,
+        fps: f64,
+    ) -> Result<Vec<(AnimParam, Vec<Track>)>, SceneError> {
         let norm = |frame: f64| {
             if a.frames == 1 {
                 0.0
@@ -139,61 +164,71 @@ impl Builder<'_> {
                 "animate lens_radius or f_number, not both",
             ));
         }
-        let mut cams = Vec::with_capacity(frames as usize);
-        for k in 1..=frames {
-            let u = if frames == 1 {
-                0.0
-            } else {
-                (k - 1) as f64 / (frames - 1) as f64
-            };
-            let mut d = cam.clone();
-            for (p, t) in &tracks {
-                let s = t[0].eval(u);
-                let v = || [t[0].eval(u), t[1].eval(u), t[2].eval(u)];
-                match p {
-                    AnimParam::FocusDistance => {
-                        (d.focus_distance, d.focus_point, d.autofocus) = (Some(s), None, None)
-                    }
-                    AnimParam::FocusPoint => {
-                        (d.focus_distance, d.focus_point, d.autofocus) = (None, Some(v()), None)
-                    }
-                    AnimParam::LensRadius => (d.lens_radius, d.f_number) = (Some(s), None),
-                    AnimParam::FNumber => (d.lens_radius, d.f_number) = (None, Some(s)),
-                    AnimParam::LookFrom => d.look_from = v(),
-                    AnimParam::LookAt => d.look_at = v(),
-                    AnimParam::Vfov => d.vfov = s,
+        Ok(tracks)
+    }
+
+    /// Frame `k` of `frames`' camera: the camera section with the tracks' values at the
+    /// frame written in, built and checked as a still camera is (errors name the frame).
+    fn frame_camera(
+        &self,
+        cam: &CameraDesc,
+        tracks: &[(AnimParam, Vec<Track>)],
+        (k, frames): (u32, u32),
+        (width, height): (u32, u32),
+        eye: DVec3,
+        geom: &Geometry,
+    ) -> Result<Camera, SceneError> {
+        let u = if frames == 1 {
+            0.0
+        } else {
+            (k - 1) as f64 / (frames - 1) as f64
+        };
+        let mut d = cam.clone();
+        for (p, t) in tracks {
+            let s = t[0].eval(u);
+            let v = || [t[0].eval(u), t[1].eval(u), t[2].eval(u)];
+            match p {
+                AnimParam::FocusDistance => {
+                    (d.focus_distance, d.focus_point, d.autofocus) = (Some(s), None, None)
                 }
+                AnimParam::FocusPoint => {
+                    (d.focus_distance, d.focus_point, d.autofocus) = (None, Some(v()), None)
+                }
+                AnimParam::LensRadius => (d.lens_radius, d.f_number) = (Some(s), None),
+                AnimParam::FNumber => (d.lens_radius, d.f_number) = (None, Some(s)),
+                AnimParam::LookFrom => d.look_from = v(),
+                AnimParam::LookAt => d.look_at = v(),
+                AnimParam::Vfov => d.vfov = s,
             }
-            let in_frame = |e: SceneError| match e {
-                SceneError::Invalid {
-                    path,
-                    line,
-                    field,
-                    message,
-                } => SceneError::Invalid {
-                    path,
-                    line,
-                    field,
-                    message: format!("at animation frame {k}: {message}"),
-                },
-                e => e,
-            };
-            let (mut c, eye_k, mut focus) = self.camera(&d, width, height).map_err(in_frame)?;
-            if let Some(uv) = d.autofocus {
-                focus = self
-                    .autofocus(&d, uv, &c, geom, width, height)
-                    .map_err(in_frame)?;
-            }
-            c.focus_distance = focus as f32;
-            if !(c.focus_distance > 0.0 && c.focus_distance.is_finite()) {
-                return Err(self.invalid(
-                    p!["animation", "tracks"],
-                    format!("at animation frame {k}: the focus distance resolves to {focus}"),
-                ));
-            }
-            c.eye = (eye_k - eye).as_vec3a();
-            cams.push(c);
         }
-        Ok(cams)
+        let in_frame = |e: SceneError| match e {
+            SceneError::Invalid {
+                path,
+                line,
+                field,
+                message,
+            } => SceneError::Invalid {
+                path,
+                line,
+                field,
+                message: format!("at animation frame {k}: {message}"),
+            },
+            e => e,
+        };
+        let (mut c, eye_k, mut focus) = self.camera(&d, width, height).map_err(in_frame)?;
+        if let Some(uv) = d.autofocus {
+            focus = self
+                .autofocus(&d, uv, &c, geom, width, height)
+                .map_err(in_frame)?;
+        }
+        c.focus_distance = focus as f32;
+        if !(c.focus_distance > 0.0 && c.focus_distance.is_finite()) {
+            return Err(self.invalid(
+                p!["animation", "tracks"],
+                format!("at animation frame {k}: the focus distance resolves to {focus}"),
+            ));
+        }
+        c.eye = (eye_k - eye).as_vec3a();
+        Ok(c)
     }
 }
