@@ -7,7 +7,7 @@
 //! values an earlier bounce happened to use.
 
 use crate::film::SampleValue;
-use crate::geometry::{Ray, NO_LIGHT};
+use crate::geometry::{Hit, Ray, SurfacePoint, NO_LIGHT};
 use crate::light::Light;
 use crate::math::{offset_ray_origin, Frame};
 use crate::sampling::{power_heuristic, PixelSampler};
@@ -103,14 +103,7 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         };
         let sp = geom.surface(&ray, &hit);
         if depth == 0 && want_aovs {
-            out.depth = hit.t;
-            out.normal = sp.ns;
-            out.albedo = match &scene.materials[sp.info.material as usize] {
-                crate::material::Material::TexturedDiffuse { texture } => {
-                    scene.textures[*texture as usize].eval(geom.uv(&ray, &hit))
-                }
-                m => m.albedo(),
-            };
+            first_hit_aovs(scene, &ray, &hit, &sp, &mut out);
         }
         // Light emitted by the surface hit.
         if sp.info.light != NO_LIGHT {
@@ -146,27 +139,9 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
 
         // Next-event estimation.
         if !material.is_specular() && !lights.is_empty() {
-            sampler.set_dimension(base + 3);
-            let u_sel = sampler.get_1d();
-            let u_light = sampler.get_2d();
-            if let Some(ls) = lights.sample(geom, env, sp.p, u_sel, u_light) {
-                let wi_local = frame.to_local(ls.wi);
-                let (f, bsdf_pdf) = material.eval(wo, wi_local);
-                let f = f * wi_local.z.abs();
-                if f != Vec3A::ZERO && ls.li != Vec3A::ZERO && ls.pdf > 0.0 {
-                    let o = offset_ray_origin(sp.p, sp.p_error, sp.ng, ls.wi);
-                    stats.rays += 1;
-                    let shadow = Ray { o, d: ls.wi };
-                    if !geom.occluded(&shadow, ls.t_max) {
-                        let w = if ls.delta {
-                            1.0
-                        } else {
-                            power_heuristic(ls.pdf, bsdf_pdf)
-                        };
-                        l += beta * f * ls.li * (w / ls.pdf);
-                    }
-                }
-            }
+            l += direct(
+                scene, sampler, material, &frame, wo, &sp, base, beta, &mut stats,
+            );
         }
 
         // Sample the BSDF for the next direction.
@@ -218,6 +193,65 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
     }
     out.radiance = l;
     (out, stats)
+}
+
+/// Light sampled directly from the lights at a non-specular hit, weighted by multiple
+/// importance sampling against the BSDF, times the path's throughput `beta` (in the order the
+/// golden hashes were taken with: floating-point products do not reassociate).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn direct(
+    scene: &Scene,
+    sampler: &mut PixelSampler,
+    material: &crate::material::Material,
+    frame: &Frame,
+    wo: Vec3A,
+    sp: &SurfacePoint,
+    base: u32,
+    beta: Vec3A,
+    stats: &mut SampleStats,
+) -> Vec3A {
+    let geom = &scene.geometry;
+    sampler.set_dimension(base + 3);
+    let u_sel = sampler.get_1d();
+    let u_light = sampler.get_2d();
+    let Some(ls) = scene
+        .lights
+        .sample(geom, scene.environment.as_ref(), sp.p, u_sel, u_light)
+    else {
+        return Vec3A::ZERO;
+    };
+    let wi_local = frame.to_local(ls.wi);
+    let (f, bsdf_pdf) = material.eval(wo, wi_local);
+    let f = f * wi_local.z.abs();
+    if f == Vec3A::ZERO || ls.li == Vec3A::ZERO || ls.pdf <= 0.0 {
+        return Vec3A::ZERO;
+    }
+    let o = offset_ray_origin(sp.p, sp.p_error, sp.ng, ls.wi);
+    stats.rays += 1;
+    let shadow = Ray { o, d: ls.wi };
+    if geom.occluded(&shadow, ls.t_max) {
+        return Vec3A::ZERO;
+    }
+    let w = if ls.delta {
+        1.0
+    } else {
+        power_heuristic(ls.pdf, bsdf_pdf)
+    };
+    beta * f * ls.li * (w / ls.pdf)
+}
+
+/// Depth, shading normal and albedo of a camera ray's first hit.
+#[inline]
+fn first_hit_aovs(scene: &Scene, ray: &Ray, hit: &Hit, sp: &SurfacePoint, out: &mut SampleValue) {
+    out.depth = hit.t;
+    out.normal = sp.ns;
+    out.albedo = match &scene.materials[sp.info.material as usize] {
+        crate::material::Material::TexturedDiffuse { texture } => {
+            scene.textures[*texture as usize].eval(scene.geometry.uv(ray, hit))
+        }
+        m => m.albedo(),
+    };
 }
 
 #[inline]

@@ -126,115 +126,8 @@ impl Builder<'_> {
         let Some(cam) = &file.camera else {
             return Err(self.invalid(p!["camera"], "the scene needs a [camera] table"));
         };
-        // --- image settings
-        let img = &file.image;
-        let width = ov.width.unwrap_or(img.width);
-        let height = ov.height.unwrap_or(img.height);
-        for (v, f) in [(width, "width"), (height, "height")] {
-            if v == 0 || v > 65536 {
-                return Err(self.invalid(p!["image", f], format!("must be in 1..=65536 (got {v})")));
-            }
-        }
-        // The film keeps 88 bytes of exact sums per pixel: 2^27 pixels is 11 GiB.
-        const MAX_PIXELS: u64 = 1 << 27;
-        if width as u64 * height as u64 > MAX_PIXELS {
-            return Err(self.invalid(
-                p!["image", "width"],
-                format!("{width}x{height} is more than {MAX_PIXELS} pixels (the film would need {} GiB); render it in crops", (width as u64 * height as u64 * 88) >> 30),
-            ));
-        }
-        let spp = ov.spp.unwrap_or(img.spp);
-        if spp == 0 {
-            return Err(self.invalid(p!["image", "spp"], "must be at least 1"));
-        }
-        let radius = match img.filter_radius {
-            Some(r) => {
-                let r = self.finite(p!["image", "filter_radius"], r)?;
-                if !(r > 0.0 && r <= 16.0) {
-                    return Err(self.invalid(
-                        p!["image", "filter_radius"],
-                        format!("must be in (0, 16] pixels (got {r})"),
-                    ));
-                }
-                r as f32
-            }
-            None => match img.filter {
-                FilterKind::Box => 0.5,
-                FilterKind::Tent => 1.0,
-                FilterKind::Gaussian => 1.5,
-            },
-        };
-        let filter = match img.filter {
-            FilterKind::Box => Filter::Box { radius },
-            FilterKind::Tent => Filter::Tent { radius },
-            FilterKind::Gaussian => {
-                let s = self.finite(p!["image", "gaussian_sigma"], img.gaussian_sigma)?;
-                if s <= 0.0 {
-                    return Err(self.invalid(p!["image", "gaussian_sigma"], "must be > 0"));
-                }
-                Filter::gaussian(radius, s as f32)
-            }
-        };
-        let exposure = self.finite(p!["image", "exposure"], img.exposure)? as f32;
-        let mut aovs = Aovs::default();
-        for o in &file.render.outputs {
-            match o {
-                OutputKind::Depth => aovs.depth = true,
-                OutputKind::Normal => aovs.normal = true,
-                OutputKind::Albedo => aovs.albedo = true,
-            }
-        }
-        if file.render.max_depth > 1024 {
-            return Err(self.invalid(p!["render", "max_depth"], "must be at most 1024"));
-        }
-        let adaptive = self.adaptive(&file.sampler, ov, spp)?;
-        let mut settings = Settings {
-            adaptive,
-            width,
-            height,
-            spp,
-            frames: 1,
-            fps: file.animation.as_ref().map_or(24.0, |a| a.fps),
-            fixed_noise: file
-                .animation
-                .as_ref()
-                .is_some_and(|a| a.noise == NoiseMode::Fixed),
-            seed: ov.seed.unwrap_or(img.seed),
-            sampler: img.sampler,
-            filter,
-            max_depth: file.render.max_depth,
-            rr_depth: file.render.rr_depth,
-            aovs,
-            exposure,
-            tonemap: img.tonemap,
-            crop: match img.crop_window {
-                None => None,
-                Some(c) => {
-                    let field = p!["image", "crop_window"];
-                    if c.iter().any(|v| !v.is_finite() || *v < 0.0 || *v > 1.0)
-                        || !(c[0] < c[1] && c[2] < c[3])
-                    {
-                        return Err(self.invalid(
-                            field,
-                            format!("needs 0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1 (got {c:?})"),
-                        ));
-                    }
-                    // pbrt-v4's rounding: pixels from ceil(res * lo) to ceil(res * hi).
-                    let px = |lo: f64, hi: f64, res: u32| {
-                        (
-                            (res as f64 * lo).ceil() as u32,
-                            (res as f64 * hi).ceil() as u32,
-                        )
-                    };
-                    let (x0, x1) = px(c[0], c[1], width);
-                    let (y0, y1) = px(c[2], c[3], height);
-                    if x1 <= x0 || y1 <= y0 {
-                        return Err(self.invalid(field, "covers no pixel"));
-                    }
-                    Some((x0, y0, x1 - x0, y1 - y0))
-                }
-            },
-        };
+        let mut settings = self.settings(&file, ov)?;
+        let (width, height) = (settings.width, settings.height);
 
         // --- camera, aperture and focus (world, f64)
         let (mut camera, eye, mut focus) = self.camera(cam, width, height)?;
@@ -245,71 +138,9 @@ impl Builder<'_> {
         // --- shapes and lights, relative to the eye
         let (mut geom, mut lights) = self.shapes_and_lights(&file, eye, &names, &emission)?;
 
-        // --- environment
         let environment = match &file.environment {
             None => None,
-            Some(e) => {
-                let scale = self.finite(p!["environment", "scale"], e.scale)?;
-                if scale < 0.0 {
-                    return Err(self.invalid(p!["environment", "scale"], "must be >= 0"));
-                }
-                match (&e.radiance, &e.map) {
-                    (Some(r), None) => Some(Environment::Constant(
-                        self.colour(p!["environment", "radiance"], *r, None)? * scale as f32,
-                    )),
-                    (None, Some(m)) => {
-                        let bytes =
-                            self.read_file(p!["environment", "map"], m, "environment map")?;
-                        let rot = self.finite(p!["environment", "rotation"], e.rotation)?;
-                        let (w, h, px) =
-                            rackfocus_core::output::read_exr_rgb(&bytes).map_err(|msg| {
-                                SceneError::Image {
-                                    path: self.base.join(m),
-                                    message: msg,
-                                }
-                            })?;
-                        let from_world = match e.matrix {
-                            Some(rows) => {
-                                let m = glam::DMat3::from_cols_array_2d(&rows).transpose();
-                                if !m.is_finite() || (m.determinant().abs() - 1.0).abs() > 1e-6 {
-                                    return Err(self.invalid(
-                                        p!["environment", "matrix"],
-                                        "must be a rotation (orthonormal, determinant +-1)",
-                                    ));
-                                }
-                                glam::Mat3A::from(m.as_mat3())
-                            }
-                            // Turning the map by `rotation` about +y turns world directions
-                            // by minus that.
-                            None => glam::Mat3A::from_rotation_y(-(rot.to_radians() as f32)),
-                        };
-                        if e.layout == rackfocus_core::light::EnvLayout::Octahedral && w != h {
-                            return Err(self.invalid(
-                                p!["environment", "layout"],
-                                format!("an octahedral map must be square (the image is {w}x{h})"),
-                            ));
-                        }
-                        Some(Environment::Map(EnvMap::new(
-                            w,
-                            h,
-                            px,
-                            scale as f32,
-                            e.layout,
-                            from_world,
-                        )))
-                    }
-                    (Some(_), Some(_)) => {
-                        return Err(self
-                            .invalid(p!["environment", "map"], "give radiance or map, not both"))
-                    }
-                    (None, None) => {
-                        return Err(self.invalid(
-                            p!["environment"],
-                            "needs radiance = [r, g, b] or map = \"file.exr\"",
-                        ))
-                    }
-                }
-            }
+            Some(e) => Some(self.environment(e)?),
         };
 
         if geom.is_empty() && lights.is_empty() && environment.is_none() {
@@ -343,7 +174,232 @@ impl Builder<'_> {
             ));
         }
         // --- animation: one camera per frame, all relative to this eye.
-        let animation = match (&file.animation, ov.focus_pull) {
+        let animation = self.animation(&file, ov)?;
+        let (frames, frame_cameras) = match &animation {
+            Some(a) => {
+                let cams = self.frame_cameras(cam, a, ov.frames, width, height, eye, &geom)?;
+                camera = cams[0].clone();
+                (cams.len() as u32, cams)
+            }
+            None => (1, Vec::new()),
+        };
+        settings.frames = frames;
+
+        let output = file.image.output.as_ref().map(|o| self.base.join(o));
+        let hash = {
+            use sha2::Digest;
+            std::mem::take(&mut self.hasher).finalize().into()
+        };
+        Ok(Scene {
+            camera,
+            settings,
+            geometry: geom,
+            materials,
+            lights,
+            environment,
+            env_light_index,
+            eye_world: eye,
+            frame_cameras,
+            hash,
+            output,
+            textures,
+        })
+    }
+
+    /// The image, sampler and render settings, with the command line's overrides.
+    fn settings(&self, file: &SceneFile, ov: &Overrides) -> Result<Settings, SceneError> {
+        let img = &file.image;
+        let width = ov.width.unwrap_or(img.width);
+        let height = ov.height.unwrap_or(img.height);
+        for (v, f) in [(width, "width"), (height, "height")] {
+            if v == 0 || v > 65536 {
+                return Err(self.invalid(p!["image", f], format!("must be in 1..=65536 (got {v})")));
+            }
+        }
+        // The film keeps 88 bytes of exact sums per pixel: 2^27 pixels is 11 GiB.
+        const MAX_PIXELS: u64 = 1 << 27;
+        if width as u64 * height as u64 > MAX_PIXELS {
+            return Err(self.invalid(
+                p!["image", "width"],
+                format!("{width}x{height} is more than {MAX_PIXELS} pixels (the film would need {} GiB); render it in crops", (width as u64 * height as u64 * 88) >> 30),
+            ));
+        }
+        let spp = ov.spp.unwrap_or(img.spp);
+        if spp == 0 {
+            return Err(self.invalid(p!["image", "spp"], "must be at least 1"));
+        }
+        let filter = self.filter(img)?;
+        let exposure = self.finite(p!["image", "exposure"], img.exposure)? as f32;
+        let mut aovs = Aovs::default();
+        for o in &file.render.outputs {
+            match o {
+                OutputKind::Depth => aovs.depth = true,
+                OutputKind::Normal => aovs.normal = true,
+                OutputKind::Albedo => aovs.albedo = true,
+            }
+        }
+        if file.render.max_depth > 1024 {
+            return Err(self.invalid(p!["render", "max_depth"], "must be at most 1024"));
+        }
+        let adaptive = self.adaptive(&file.sampler, ov, spp)?;
+        Ok(Settings {
+            adaptive,
+            width,
+            height,
+            spp,
+            frames: 1,
+            fps: file.animation.as_ref().map_or(24.0, |a| a.fps),
+            fixed_noise: file
+                .animation
+                .as_ref()
+                .is_some_and(|a| a.noise == NoiseMode::Fixed),
+            seed: ov.seed.unwrap_or(img.seed),
+            sampler: img.sampler,
+            filter,
+            max_depth: file.render.max_depth,
+            rr_depth: file.render.rr_depth,
+            aovs,
+            exposure,
+            tonemap: img.tonemap,
+            crop: self.crop(img.crop_window, width, height)?,
+        })
+    }
+
+    /// The crop window in pixels, rounded as pbrt-v4 rounds it.
+    fn crop(
+        &self,
+        crop: Option<[f64; 4]>,
+        width: u32,
+        height: u32,
+    ) -> Result<Option<(u32, u32, u32, u32)>, SceneError> {
+        Ok(match crop {
+            None => None,
+            Some(c) => {
+                let field = p!["image", "crop_window"];
+                if c.iter().any(|v| !v.is_finite() || *v < 0.0 || *v > 1.0)
+                    || !(c[0] < c[1] && c[2] < c[3])
+                {
+                    return Err(self.invalid(
+                        field,
+                        format!("needs 0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1 (got {c:?})"),
+                    ));
+                }
+                // pbrt-v4's rounding: pixels from ceil(res * lo) to ceil(res * hi).
+                let px = |lo: f64, hi: f64, res: u32| {
+                    (
+                        (res as f64 * lo).ceil() as u32,
+                        (res as f64 * hi).ceil() as u32,
+                    )
+                };
+                let (x0, x1) = px(c[0], c[1], width);
+                let (y0, y1) = px(c[2], c[3], height);
+                if x1 <= x0 || y1 <= y0 {
+                    return Err(self.invalid(field, "covers no pixel"));
+                }
+                Some((x0, y0, x1 - x0, y1 - y0))
+            }
+        })
+    }
+
+    /// The pixel filter, its radius defaulting by kind.
+    fn filter(&self, img: &ImageDesc) -> Result<Filter, SceneError> {
+        let radius = match img.filter_radius {
+            Some(r) => {
+                let r = self.finite(p!["image", "filter_radius"], r)?;
+                if !(r > 0.0 && r <= 16.0) {
+                    return Err(self.invalid(
+                        p!["image", "filter_radius"],
+                        format!("must be in (0, 16] pixels (got {r})"),
+                    ));
+                }
+                r as f32
+            }
+            None => match img.filter {
+                FilterKind::Box => 0.5,
+                FilterKind::Tent => 1.0,
+                FilterKind::Gaussian => 1.5,
+            },
+        };
+        let filter = match img.filter {
+            FilterKind::Box => Filter::Box { radius },
+            FilterKind::Tent => Filter::Tent { radius },
+            FilterKind::Gaussian => {
+                let s = self.finite(p!["image", "gaussian_sigma"], img.gaussian_sigma)?;
+                if s <= 0.0 {
+                    return Err(self.invalid(p!["image", "gaussian_sigma"], "must be > 0"));
+                }
+                Filter::gaussian(radius, s as f32)
+            }
+        };
+        Ok(filter)
+    }
+
+    /// The environment: a constant radiance or a map read from an EXR.
+    fn environment(&mut self, e: &EnvironmentDesc) -> Result<Environment, SceneError> {
+        let scale = self.finite(p!["environment", "scale"], e.scale)?;
+        if scale < 0.0 {
+            return Err(self.invalid(p!["environment", "scale"], "must be >= 0"));
+        }
+        match (&e.radiance, &e.map) {
+            (Some(r), None) => Ok(Environment::Constant(
+                self.colour(p!["environment", "radiance"], *r, None)? * scale as f32,
+            )),
+            (None, Some(m)) => {
+                let bytes = self.read_file(p!["environment", "map"], m, "environment map")?;
+                let rot = self.finite(p!["environment", "rotation"], e.rotation)?;
+                let (w, h, px) = rackfocus_core::output::read_exr_rgb(&bytes).map_err(|msg| {
+                    SceneError::Image {
+                        path: self.base.join(m),
+                        message: msg,
+                    }
+                })?;
+                let from_world = match e.matrix {
+                    Some(rows) => {
+                        let m = glam::DMat3::from_cols_array_2d(&rows).transpose();
+                        if !m.is_finite() || (m.determinant().abs() - 1.0).abs() > 1e-6 {
+                            return Err(self.invalid(
+                                p!["environment", "matrix"],
+                                "must be a rotation (orthonormal, determinant +-1)",
+                            ));
+                        }
+                        glam::Mat3A::from(m.as_mat3())
+                    }
+                    // Turning the map by `rotation` about +y turns world directions
+                    // by minus that.
+                    None => glam::Mat3A::from_rotation_y(-(rot.to_radians() as f32)),
+                };
+                if e.layout == rackfocus_core::light::EnvLayout::Octahedral && w != h {
+                    return Err(self.invalid(
+                        p!["environment", "layout"],
+                        format!("an octahedral map must be square (the image is {w}x{h})"),
+                    ));
+                }
+                Ok(Environment::Map(EnvMap::new(
+                    w,
+                    h,
+                    px,
+                    scale as f32,
+                    e.layout,
+                    from_world,
+                )))
+            }
+            (Some(_), Some(_)) => {
+                Err(self.invalid(p!["environment", "map"], "give radiance or map, not both"))
+            }
+            (None, None) => Err(self.invalid(
+                p!["environment"],
+                "needs radiance = [r, g, b] or map = \"file.exr\"",
+            )),
+        }
+    }
+
+    /// The animation, with a focus pull from the command line replacing any focus track.
+    fn animation(
+        &self,
+        file: &SceneFile,
+        ov: &Overrides,
+    ) -> Result<Option<AnimationDesc>, SceneError> {
+        Ok(match (&file.animation, ov.focus_pull) {
             (a, None) => a.clone(),
             (a, Some((from, to, ease))) => {
                 // The pull replaces any focus track, over the whole animation.
@@ -382,35 +438,6 @@ impl Builder<'_> {
                 });
                 Some(a)
             }
-        };
-        let (frames, frame_cameras) = match &animation {
-            Some(a) => {
-                let cams = self.frame_cameras(cam, a, ov.frames, width, height, eye, &geom)?;
-                camera = cams[0].clone();
-                (cams.len() as u32, cams)
-            }
-            None => (1, Vec::new()),
-        };
-        settings.frames = frames;
-
-        let output = img.output.as_ref().map(|o| self.base.join(o));
-        let hash = {
-            use sha2::Digest;
-            std::mem::take(&mut self.hasher).finalize().into()
-        };
-        Ok(Scene {
-            camera,
-            settings,
-            geometry: geom,
-            materials,
-            lights,
-            environment,
-            env_light_index,
-            eye_world: eye,
-            frame_cameras,
-            hash,
-            output,
-            textures,
         })
     }
 

@@ -14,194 +14,225 @@ pub(super) type MaterialSet = (
 
 impl Builder<'_> {
     pub(super) fn materials(&mut self, file: &SceneFile) -> Result<MaterialSet, SceneError> {
-        // --- materials
-        // --- textures
         let mut textures = Vec::new();
-        let mut texture_names = std::collections::BTreeMap::new();
+        let mut texture_names = BTreeMap::new();
         for (name, t) in &file.textures {
-            let at = |f: &'static str| -> Vec<Seg> {
-                vec![Seg::from("textures"), Seg::Key(name.clone()), Seg::from(f)]
-            };
-            let mapping = |b: &Self,
-                           su: f64,
-                           sv: f64,
-                           du: f64,
-                           dv: f64|
-             -> Result<rackfocus_core::texture::UvMapping, SceneError> {
-                Ok(rackfocus_core::texture::UvMapping {
-                    su: b.finite(&at("uscale"), su)? as f32,
-                    sv: b.finite(&at("vscale"), sv)? as f32,
-                    du: b.finite(&at("udelta"), du)? as f32,
-                    dv: b.finite(&at("vdelta"), dv)? as f32,
-                })
-            };
-            let tex = match t {
-                TextureDesc::Checkerboard {
-                    tex1,
-                    tex2,
-                    uscale,
-                    vscale,
-                    udelta,
-                    vdelta,
-                } => rackfocus_core::texture::Texture::Checkerboard {
-                    even: self.colour(&at("tex1"), *tex1, Some(1.0))?,
-                    odd: self.colour(&at("tex2"), *tex2, Some(1.0))?,
-                    mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
-                },
-                TextureDesc::Image {
-                    file: f,
-                    scale,
-                    uscale,
-                    vscale,
-                    udelta,
-                    vdelta,
-                } => {
-                    let bytes = self.read_file(&at("file"), f, "texture")?;
-                    let (w, h, px) =
-                        rackfocus_core::texture::decode_image(f, &bytes).map_err(|message| {
-                            SceneError::Image {
-                                path: self.base.join(f),
-                                message,
-                            }
-                        })?;
-                    if w == 0 || h == 0 {
-                        return Err(SceneError::Image {
-                            path: self.base.join(f),
-                            message: "the image is empty".into(),
-                        });
-                    }
-                    let sc = self.finite(&at("scale"), *scale)?;
-                    if sc < 0.0 {
-                        return Err(self.invalid(&at("scale"), "must be >= 0"));
-                    }
-                    rackfocus_core::texture::Texture::Image {
-                        width: w,
-                        height: h,
-                        pixels: px,
-                        scale: sc as f32,
-                        mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
-                    }
-                }
-            };
+            let tex = self.texture(name, t)?;
             texture_names.insert(name.clone(), textures.len() as u32);
             textures.push(tex);
         }
         let mut materials = Vec::new();
-        let mut names = std::collections::BTreeMap::new();
+        let mut names = BTreeMap::new();
         let mut emission: Vec<Option<(Vec3A, bool)>> = Vec::new();
         for (name, m) in &file.materials {
-            let base = |f: &'static str| -> Vec<Seg> {
-                vec![Seg::from("materials"), Seg::Key(name.clone()), Seg::from(f)]
-            };
-            let (mat, emit) = match m {
-                MaterialDesc::Diffuse { albedo, texture } => match (albedo, texture) {
-                    (Some(a), None) => (
-                        Material::Diffuse {
-                            albedo: self.colour(&base("albedo"), *a, Some(1.0))?,
-                        },
-                        None,
-                    ),
-                    (None, Some(t)) => match texture_names.get(t) {
-                        Some(&k) => (Material::TexturedDiffuse { texture: k }, None),
-                        None => {
-                            let known: Vec<&str> =
-                                texture_names.keys().map(|s| s.as_str()).collect();
-                            return Err(self.invalid(
-                                &base("texture"),
-                                format!(
-                                    "no texture named `{t}` (defined: {})",
-                                    if known.is_empty() {
-                                        "none".into()
-                                    } else {
-                                        known.join(", ")
-                                    }
-                                ),
-                            ));
-                        }
-                    },
-                    (Some(_), Some(_)) => {
-                        return Err(
-                            self.invalid(&base("texture"), "give albedo or texture, not both")
-                        )
-                    }
-                    (None, None) => {
-                        return Err(self.invalid(
-                            &base("albedo"),
-                            "a diffuse material needs albedo = [r, g, b] or texture = \"name\"",
-                        ))
-                    }
-                },
-                MaterialDesc::Conductor {
-                    albedo,
-                    eta,
-                    k,
-                    roughness,
-                } => {
-                    let r = self.finite(&base("roughness"), *roughness)?;
-                    if !(0.0..=1.0).contains(&r) {
-                        return Err(self
-                            .invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})")));
-                    }
-                    let eta_k = match (eta, k) {
-                        (Some(e), Some(k)) => Some((
-                            self.colour(&base("eta"), *e, None)?,
-                            self.colour(&base("k"), *k, None)?,
-                        )),
-                        (None, None) => None,
-                        _ => {
-                            return Err(
-                                self.invalid(&base("eta"), "give both eta and k, or neither")
-                            )
-                        }
-                    };
-                    let albedo = match albedo {
-                        Some(a) => self.colour(&base("albedo"), *a, Some(1.0))?,
-                        None if eta_k.is_some() => Vec3A::ONE,
-                        None => {
-                            return Err(self.invalid(
-                                &base("albedo"),
-                                "a conductor needs albedo, or eta and k",
-                            ))
-                        }
-                    };
-                    (
-                        Material::Conductor {
-                            albedo,
-                            eta_k,
-                            alpha: (r * r) as f32,
-                        },
-                        None,
-                    )
-                }
-                MaterialDesc::Dielectric { ior, tint } => {
-                    let i = self.finite(&base("ior"), *ior)?;
-                    if i <= 0.0 {
-                        return Err(self.invalid(&base("ior"), format!("must be > 0 (got {i})")));
-                    }
-                    let tint = match tint {
-                        Some(t) => self.colour(&base("tint"), *t, Some(1.0))?,
-                        None => Vec3A::ONE,
-                    };
-                    (
-                        Material::Dielectric {
-                            ior: i as f32,
-                            tint,
-                        },
-                        None,
-                    )
-                }
-                MaterialDesc::Emissive {
-                    radiance,
-                    two_sided,
-                } => {
-                    let r = self.colour(&base("radiance"), *radiance, None)?;
-                    (Material::Emissive, Some((r, *two_sided)))
-                }
-            };
+            let (mat, emit) = self.material(name, m, &texture_names)?;
             names.insert(name.clone(), materials.len() as u32);
             materials.push(mat);
             emission.push(emit);
         }
         Ok((textures, materials, names, emission))
+    }
+
+    /// One texture, `textures.NAME` in errors.
+    fn texture(
+        &mut self,
+        name: &str,
+        t: &TextureDesc,
+    ) -> Result<rackfocus_core::texture::Texture, SceneError> {
+        let at = |f: &'static str| -> Vec<Seg> {
+            vec![
+                Seg::from("textures"),
+                Seg::Key(name.to_string()),
+                Seg::from(f),
+            ]
+        };
+        let mapping = |b: &Self,
+                       su: f64,
+                       sv: f64,
+                       du: f64,
+                       dv: f64|
+         -> Result<rackfocus_core::texture::UvMapping, SceneError> {
+            Ok(rackfocus_core::texture::UvMapping {
+                su: b.finite(&at("uscale"), su)? as f32,
+                sv: b.finite(&at("vscale"), sv)? as f32,
+                du: b.finite(&at("udelta"), du)? as f32,
+                dv: b.finite(&at("vdelta"), dv)? as f32,
+            })
+        };
+        Ok(match t {
+            TextureDesc::Checkerboard {
+                tex1,
+                tex2,
+                uscale,
+                vscale,
+                udelta,
+                vdelta,
+            } => rackfocus_core::texture::Texture::Checkerboard {
+                even: self.colour(&at("tex1"), *tex1, Some(1.0))?,
+                odd: self.colour(&at("tex2"), *tex2, Some(1.0))?,
+                mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
+            },
+            TextureDesc::Image {
+                file: f,
+                scale,
+                uscale,
+                vscale,
+                udelta,
+                vdelta,
+            } => {
+                let bytes = self.read_file(&at("file"), f, "texture")?;
+                let (w, h, px) =
+                    rackfocus_core::texture::decode_image(f, &bytes).map_err(|message| {
+                        SceneError::Image {
+                            path: self.base.join(f),
+                            message,
+                        }
+                    })?;
+                if w == 0 || h == 0 {
+                    return Err(SceneError::Image {
+                        path: self.base.join(f),
+                        message: "the image is empty".into(),
+                    });
+                }
+                let sc = self.finite(&at("scale"), *scale)?;
+                if sc < 0.0 {
+                    return Err(self.invalid(&at("scale"), "must be >= 0"));
+                }
+                rackfocus_core::texture::Texture::Image {
+                    width: w,
+                    height: h,
+                    pixels: px,
+                    scale: sc as f32,
+                    mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
+                }
+            }
+        })
+    }
+
+    /// One material and its emission, `materials.NAME` in errors.
+    fn material(
+        &self,
+        name: &str,
+        m: &MaterialDesc,
+        texture_names: &BTreeMap<String, u32>,
+    ) -> Result<(Material, Option<(Vec3A, bool)>), SceneError> {
+        let base = |f: &'static str| -> Vec<Seg> {
+            vec![
+                Seg::from("materials"),
+                Seg::Key(name.to_string()),
+                Seg::from(f),
+            ]
+        };
+        Ok(match m {
+            MaterialDesc::Diffuse { albedo, texture } => {
+                (self.diffuse(&base, albedo, texture, texture_names)?, None)
+            }
+            MaterialDesc::Conductor {
+                albedo,
+                eta,
+                k,
+                roughness,
+            } => (self.conductor(&base, albedo, eta, k, *roughness)?, None),
+            MaterialDesc::Dielectric { ior, tint } => {
+                let i = self.finite(&base("ior"), *ior)?;
+                if i <= 0.0 {
+                    return Err(self.invalid(&base("ior"), format!("must be > 0 (got {i})")));
+                }
+                let tint = match tint {
+                    Some(t) => self.colour(&base("tint"), *t, Some(1.0))?,
+                    None => Vec3A::ONE,
+                };
+                (
+                    Material::Dielectric {
+                        ior: i as f32,
+                        tint,
+                    },
+                    None,
+                )
+            }
+            MaterialDesc::Emissive {
+                radiance,
+                two_sided,
+            } => {
+                let r = self.colour(&base("radiance"), *radiance, None)?;
+                (Material::Emissive, Some((r, *two_sided)))
+            }
+        })
+    }
+
+    /// A diffuse material: a constant albedo or a texture by name.
+    fn diffuse(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        albedo: &Option<V3>,
+        texture: &Option<String>,
+        texture_names: &BTreeMap<String, u32>,
+    ) -> Result<Material, SceneError> {
+        Ok(match (albedo, texture) {
+            (Some(a), None) => Material::Diffuse {
+                albedo: self.colour(&base("albedo"), *a, Some(1.0))?,
+            },
+            (None, Some(t)) => match texture_names.get(t) {
+                Some(&k) => Material::TexturedDiffuse { texture: k },
+                None => {
+                    let known: Vec<&str> = texture_names.keys().map(|s| s.as_str()).collect();
+                    return Err(self.invalid(
+                        &base("texture"),
+                        format!(
+                            "no texture named `{t}` (defined: {})",
+                            if known.is_empty() {
+                                "none".into()
+                            } else {
+                                known.join(", ")
+                            }
+                        ),
+                    ));
+                }
+            },
+            (Some(_), Some(_)) => {
+                return Err(self.invalid(&base("texture"), "give albedo or texture, not both"))
+            }
+            (None, None) => {
+                return Err(self.invalid(
+                    &base("albedo"),
+                    "a diffuse material needs albedo = [r, g, b] or texture = \"name\"",
+                ))
+            }
+        })
+    }
+
+    /// A conductor: an albedo (Schlick's Fresnel) or complex eta and k, with a roughness.
+    fn conductor(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        albedo: &Option<V3>,
+        eta: &Option<V3>,
+        k: &Option<V3>,
+        roughness: f64,
+    ) -> Result<Material, SceneError> {
+        let r = self.finite(&base("roughness"), roughness)?;
+        if !(0.0..=1.0).contains(&r) {
+            return Err(self.invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})")));
+        }
+        let eta_k = match (eta, k) {
+            (Some(e), Some(k)) => Some((
+                self.colour(&base("eta"), *e, None)?,
+                self.colour(&base("k"), *k, None)?,
+            )),
+            (None, None) => None,
+            _ => return Err(self.invalid(&base("eta"), "give both eta and k, or neither")),
+        };
+        let albedo = match albedo {
+            Some(a) => self.colour(&base("albedo"), *a, Some(1.0))?,
+            None if eta_k.is_some() => Vec3A::ONE,
+            None => {
+                return Err(self.invalid(&base("albedo"), "a conductor needs albedo, or eta and k"))
+            }
+        };
+        Ok(Material::Conductor {
+            albedo,
+            eta_k,
+            alpha: (r * r) as f32,
+        })
     }
 }

@@ -297,6 +297,57 @@ impl<'a> PlyBody<'a> {
 }
 
 fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
+    let PlyHeader {
+        format,
+        elements,
+        body_start,
+        lines: header_lines,
+    } = ply_header(path, bytes)?;
+    let body = &bytes[body_start..];
+    let text = if format == PlyFormat::Ascii {
+        std::str::from_utf8(body)
+            .map_err(|_| mesh_err(path, None, "malformed PLY: ASCII body is not text"))?
+    } else {
+        ""
+    };
+    let mut rd = PlyBody {
+        format,
+        bytes: body,
+        pos: 0,
+        tokens: Vec::new(),
+        tok: 0,
+        line: header_lines + 1,
+        lines: text.lines().peekable(),
+    };
+    let mut sink = PlySink::default();
+    for el in &elements {
+        read_element(&mut rd, el, path, &mut sink)?;
+    }
+    let PlySink {
+        mut out,
+        normals,
+        has_normals,
+        uvs,
+    } = sink;
+    if has_normals {
+        out.normals = Some(normals);
+    }
+    if !uvs.is_empty() && uvs.len() == out.positions.len() {
+        out.uvs = Some(uvs);
+    }
+    Ok(out)
+}
+
+/// What a PLY header says: the body's format, its elements, where the body starts and how
+/// many lines the header took.
+struct PlyHeader {
+    format: PlyFormat,
+    elements: Vec<PlyElement>,
+    body_start: usize,
+    lines: usize,
+}
+
+fn ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, SceneError> {
     // The header is ASCII and ends with "end_header\n".
     let marker = b"end_header";
     let hdr_end = bytes
@@ -368,26 +419,7 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
                         "malformed PLY: property before any element",
                     ));
                 };
-                let bad = || {
-                    mesh_err(
-                        path,
-                        ln,
-                        format!("malformed PLY: bad property line `{line}`"),
-                    )
-                };
-                let prop = if w.get(1) == Some(&"list") {
-                    PlyProperty {
-                        list: Some(w.get(2).and_then(|t| PlyType::parse(t)).ok_or_else(bad)?),
-                        ty: w.get(3).and_then(|t| PlyType::parse(t)).ok_or_else(bad)?,
-                        name: w.get(4).ok_or_else(bad)?.to_string(),
-                    }
-                } else {
-                    PlyProperty {
-                        list: None,
-                        ty: w.get(1).and_then(|t| PlyType::parse(t)).ok_or_else(bad)?,
-                        name: w.get(2).ok_or_else(bad)?.to_string(),
-                    }
-                };
+                let prop = ply_property(path, ln, line, &w)?;
                 el.props.push(prop);
             }
             Some(other) => {
@@ -401,126 +433,154 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
     }
     let format = format
         .ok_or_else(|| mesh_err(path, None, "malformed PLY: no `format` line in the header"))?;
-    let body = &bytes[body_start..];
-    let text = if format == PlyFormat::Ascii {
-        std::str::from_utf8(body)
-            .map_err(|_| mesh_err(path, None, "malformed PLY: ASCII body is not text"))?
-    } else {
-        ""
-    };
-    let mut rd = PlyBody {
+    Ok(PlyHeader {
         format,
-        bytes: body,
-        pos: 0,
-        tokens: Vec::new(),
-        tok: 0,
-        line: header_lines + 1,
-        lines: text.lines().peekable(),
+        elements,
+        body_start,
+        lines: header_lines,
+    })
+}
+
+/// One `property` line of a PLY header: a scalar or a list, its type and name.
+fn ply_property(
+    path: &Path,
+    ln: Option<usize>,
+    line: &str,
+    w: &[&str],
+) -> Result<PlyProperty, SceneError> {
+    let bad = || {
+        mesh_err(
+            path,
+            ln,
+            format!("malformed PLY: bad property line `{line}`"),
+        )
     };
-    let mut out = MeshData::default();
-    let mut normals: Vec<DVec3> = Vec::new();
-    let mut has_normals = false;
-    let mut uvs: Vec<[f64; 2]> = Vec::new();
-    for el in &elements {
-        let is_vertex = el.name == "vertex";
-        let is_face = el.name == "face";
-        let idx = |n: &str| el.props.iter().position(|p| p.name == n);
-        let (ix, iy, iz) = (idx("x"), idx("y"), idx("z"));
-        let (inx, iny, inz) = (idx("nx"), idx("ny"), idx("nz"));
-        let iu = idx("u")
-            .or(idx("s"))
-            .or(idx("texture_u"))
-            .or(idx("texture_s"));
-        let iv = idx("v")
-            .or(idx("t"))
-            .or(idx("texture_v"))
-            .or(idx("texture_t"));
-        let has_uv = is_vertex && iu.is_some() && iv.is_some();
-        if is_vertex {
-            if ix.is_none() || iy.is_none() || iz.is_none() {
-                return Err(mesh_err(
-                    path,
-                    None,
-                    "malformed PLY: vertex element lacks x, y or z",
-                ));
-            }
-            has_normals = inx.is_some() && iny.is_some() && inz.is_some();
-            // A header may claim any count: reserve no more than the bytes could hold.
-            out.positions.reserve(el.count.min(body.len() / 3 + 1));
+    Ok(if w.get(1) == Some(&"list") {
+        PlyProperty {
+            list: Some(w.get(2).and_then(|t| PlyType::parse(t)).ok_or_else(bad)?),
+            ty: w.get(3).and_then(|t| PlyType::parse(t)).ok_or_else(bad)?,
+            name: w.get(4).ok_or_else(bad)?.to_string(),
         }
-        if el.props.is_empty() {
-            // Items of no properties take no bytes: whatever the count claims, there is
-            // nothing to read (a count of 10^18 must not be counted through).
-            continue;
+    } else {
+        PlyProperty {
+            list: None,
+            ty: w.get(1).and_then(|t| PlyType::parse(t)).ok_or_else(bad)?,
+            name: w.get(2).ok_or_else(bad)?.to_string(),
         }
-        let mut vals = vec![0.0f64; el.props.len()];
-        let mut list: Vec<f64> = Vec::new();
-        for item in 0..el.count {
-            for (k, p) in el.props.iter().enumerate() {
-                let what = What(&el.name, item, el.count);
-                match p.list {
-                    None => vals[k] = rd.read(p.ty, path, &what)?,
-                    Some(ct) => {
-                        let n = rd.read(ct, path, &what)?;
-                        if !(0.0..=1024.0).contains(&n) || n.fract() != 0.0 {
+    })
+}
+
+/// What the elements of a PLY body add up to.
+#[derive(Default)]
+struct PlySink {
+    out: MeshData,
+    normals: Vec<DVec3>,
+    has_normals: bool,
+    uvs: Vec<[f64; 2]>,
+}
+
+/// Reads every item of one element: vertices and faces are kept, others read past.
+fn read_element(
+    rd: &mut PlyBody,
+    el: &PlyElement,
+    path: &Path,
+    sink: &mut PlySink,
+) -> Result<(), SceneError> {
+    let format = rd.format;
+    let body_len = rd.bytes.len();
+    let is_vertex = el.name == "vertex";
+    let is_face = el.name == "face";
+    let idx = |n: &str| el.props.iter().position(|p| p.name == n);
+    let (ix, iy, iz) = (idx("x"), idx("y"), idx("z"));
+    let (inx, iny, inz) = (idx("nx"), idx("ny"), idx("nz"));
+    let iu = idx("u")
+        .or(idx("s"))
+        .or(idx("texture_u"))
+        .or(idx("texture_s"));
+    let iv = idx("v")
+        .or(idx("t"))
+        .or(idx("texture_v"))
+        .or(idx("texture_t"));
+    let has_uv = is_vertex && iu.is_some() && iv.is_some();
+    if is_vertex {
+        if ix.is_none() || iy.is_none() || iz.is_none() {
+            return Err(mesh_err(
+                path,
+                None,
+                "malformed PLY: vertex element lacks x, y or z",
+            ));
+        }
+        sink.has_normals = inx.is_some() && iny.is_some() && inz.is_some();
+        // A header may claim any count: reserve no more than the bytes could hold.
+        sink.out.positions.reserve(el.count.min(body_len / 3 + 1));
+    }
+    if el.props.is_empty() {
+        // Items of no properties take no bytes: whatever the count claims, there is
+        // nothing to read (a count of 10^18 must not be counted through).
+        return Ok(());
+    }
+    let mut vals = vec![0.0f64; el.props.len()];
+    let mut list: Vec<f64> = Vec::new();
+    for item in 0..el.count {
+        for (k, p) in el.props.iter().enumerate() {
+            let what = What(&el.name, item, el.count);
+            match p.list {
+                None => vals[k] = rd.read(p.ty, path, &what)?,
+                Some(ct) => {
+                    let n = rd.read(ct, path, &what)?;
+                    if !(0.0..=1024.0).contains(&n) || n.fract() != 0.0 {
+                        return Err(mesh_err(
+                            path,
+                            (format == PlyFormat::Ascii).then_some(rd.line),
+                            format!("malformed PLY: bad list length {n} in {what}"),
+                        ));
+                    }
+                    list.clear();
+                    for _ in 0..n as usize {
+                        list.push(rd.read(p.ty, path, &what)?);
+                    }
+                    if is_face && (p.name == "vertex_indices" || p.name == "vertex_index") {
+                        if list.len() < 3 {
+                            continue;
+                        }
+                        if list.iter().any(|&v| v < 0.0 || v.fract() != 0.0) {
                             return Err(mesh_err(
                                 path,
                                 (format == PlyFormat::Ascii).then_some(rd.line),
-                                format!("malformed PLY: bad list length {n} in {what}"),
+                                format!("malformed PLY: negative vertex index in {what}"),
                             ));
                         }
-                        list.clear();
-                        for _ in 0..n as usize {
-                            list.push(rd.read(p.ty, path, &what)?);
-                        }
-                        if is_face && (p.name == "vertex_indices" || p.name == "vertex_index") {
-                            if list.len() < 3 {
-                                continue;
-                            }
-                            if list.iter().any(|&v| v < 0.0 || v.fract() != 0.0) {
-                                return Err(mesh_err(
-                                    path,
-                                    (format == PlyFormat::Ascii).then_some(rd.line),
-                                    format!("malformed PLY: negative vertex index in {what}"),
-                                ));
-                            }
-                            for j in 1..list.len() - 1 {
-                                out.indices.push([
-                                    list[0] as u32,
-                                    list[j] as u32,
-                                    list[j + 1] as u32,
-                                ]);
-                            }
+                        for j in 1..list.len() - 1 {
+                            sink.out.indices.push([
+                                list[0] as u32,
+                                list[j] as u32,
+                                list[j + 1] as u32,
+                            ]);
                         }
                     }
                 }
             }
-            if is_vertex {
-                out.positions.push(DVec3::new(
-                    vals[ix.unwrap_or(0)],
-                    vals[iy.unwrap_or(0)],
-                    vals[iz.unwrap_or(0)],
+        }
+        if is_vertex {
+            sink.out.positions.push(DVec3::new(
+                vals[ix.unwrap_or(0)],
+                vals[iy.unwrap_or(0)],
+                vals[iz.unwrap_or(0)],
+            ));
+            if has_uv {
+                sink.uvs
+                    .push([vals[iu.unwrap_or(0)], vals[iv.unwrap_or(0)]]);
+            }
+            if sink.has_normals {
+                sink.normals.push(DVec3::new(
+                    vals[inx.unwrap_or(0)],
+                    vals[iny.unwrap_or(0)],
+                    vals[inz.unwrap_or(0)],
                 ));
-                if has_uv {
-                    uvs.push([vals[iu.unwrap_or(0)], vals[iv.unwrap_or(0)]]);
-                }
-                if has_normals {
-                    normals.push(DVec3::new(
-                        vals[inx.unwrap_or(0)],
-                        vals[iny.unwrap_or(0)],
-                        vals[inz.unwrap_or(0)],
-                    ));
-                }
             }
         }
     }
-    if has_normals {
-        out.normals = Some(normals);
-    }
-    if !uvs.is_empty() && uvs.len() == out.positions.len() {
-        out.uvs = Some(uvs);
-    }
-    Ok(out)
+    Ok(())
 }
 
 #[cfg(test)]

@@ -110,6 +110,35 @@ impl Importer<'_> {
         dir: &str,
         line: usize,
     ) -> Result<(), SceneError> {
+        if self.transform(path, toks, i, dir, line)?
+            || self.block(path, toks, i, dir, line)?
+            || self.named(path, toks, i, dir, line)?
+            || self.unsupported(path, toks, i, dir, line)?
+        {
+            return Ok(());
+        }
+        match dir {
+            "Camera" | "Film" | "Sampler" | "Integrator" | "PixelFilter" | "Shape" | "Material"
+            | "LightSource" | "AreaLightSource" | "Accelerator" | "ColorSpace"
+            | "MakeNamedMedium" => {
+                let ty = Self::string_arg(path, toks, i, dir, line)?;
+                let ps = params::parse(path, toks, i)?;
+                self.typed(path, dir, &ty, ps, line)?;
+            }
+            other => return Err(err(path, line, format!("unknown directive `{other}`"))),
+        }
+        Ok(())
+    }
+
+    /// The transform directives: each changes the current transformation matrix or a named one.
+    fn transform(
+        &mut self,
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<bool, SceneError> {
         match dir {
             "Identity" => self.gs.ctm = DMat4::IDENTITY,
             "Translate" => {
@@ -188,6 +217,21 @@ impl Importer<'_> {
                 }
             }
             "ReverseOrientation" => self.gs.reverse_orientation = !self.gs.reverse_orientation,
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// The directives that open or close a block, read another file or place an object.
+    fn block(
+        &mut self,
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<bool, SceneError> {
+        match dir {
             "WorldBegin" => {
                 self.in_world = true;
                 self.named_cs.insert("world".into(), DMat4::IDENTITY);
@@ -261,13 +305,21 @@ impl Importer<'_> {
                     obj.shapes.iter().map(|s| transform_shape(s, &xf)).collect();
                 self.shapes.extend(inst);
             }
-            "Camera" | "Film" | "Sampler" | "Integrator" | "PixelFilter" | "Shape" | "Material"
-            | "LightSource" | "AreaLightSource" | "Accelerator" | "ColorSpace"
-            | "MakeNamedMedium" => {
-                let ty = Self::string_arg(path, toks, i, dir, line)?;
-                let ps = params::parse(path, toks, i)?;
-                self.typed(path, dir, &ty, ps, line)?;
-            }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Named materials and textures.
+    fn named(
+        &mut self,
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<bool, SceneError> {
+        match dir {
             "MakeNamedMaterial" => {
                 let name = Self::string_arg(path, toks, i, dir, line)?;
                 let ps = params::parse(path, toks, i)?;
@@ -304,6 +356,21 @@ impl Importer<'_> {
                 let ps = params::parse(path, toks, i)?;
                 self.texture(path, &name, &ty, &class, &ps, line)?;
             }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Directives read past with a warning: what they set is not supported.
+    fn unsupported(
+        &mut self,
+        path: &Path,
+        toks: &[Token],
+        i: &mut usize,
+        dir: &str,
+        line: usize,
+    ) -> Result<bool, SceneError> {
+        match dir {
             "Attribute" => {
                 let _ = Self::string_arg(path, toks, i, dir, line)?;
                 let _ = params::parse(path, toks, i)?;
@@ -342,9 +409,9 @@ impl Importer<'_> {
                     )?;
                 }
             }
-            other => return Err(err(path, line, format!("unknown directive `{other}`"))),
+            _ => return Ok(false),
         }
-        Ok(())
+        Ok(true)
     }
 
     pub(super) fn typed(

@@ -1,13 +1,57 @@
 //! The camera, film, sampler, integrator and filter, resolved once every directive is read.
 
 use super::*;
+use rackfocus_core::sampling::SamplerKind;
 
 impl Importer<'_> {
     pub(super) fn finish(&mut self, main: &Path) -> Result<SceneFile, SceneError> {
-        let (cam_ps, camera_from_world, cam_path, cam_line) = self
+        let directive = self
             .camera
             .take()
             .ok_or_else(|| err(main, 1, "no Camera directive"))?;
+        let film = self.film()?;
+        let camera = self.camera(directive, film.width as f64 / film.height as f64)?;
+        let (sampler, spp, seed) = self.sampler()?;
+        let max_depth = self.integrator()?;
+        let (filter, filter_radius, sigma) = self.filter()?;
+        let image = ImageDesc {
+            width: film.width,
+            height: film.height,
+            spp,
+            seed,
+            sampler,
+            filter,
+            filter_radius: Some(filter_radius),
+            gaussian_sigma: sigma,
+            exposure: 0.0,
+            tonemap: Tonemap::Clamp,
+            output: film.output,
+            crop_window: film.crop_window,
+        };
+        // rackfocus's Russian roulette default differs from pbrt-v4's (which starts after
+        // the first bounce); both are unbiased.
+        let render = RenderDesc {
+            max_depth,
+            outputs: Vec::new(),
+            environment_nee: EnvNee::Auto,
+            rr_depth: 3,
+        };
+        Ok(SceneFile {
+            camera: Some(camera),
+            image,
+            render,
+            environment: self.environment.take(),
+            materials: std::mem::take(&mut self.materials),
+            shapes: std::mem::take(&mut self.shapes),
+            lights: std::mem::take(&mut self.lights),
+            textures: std::mem::take(&mut self.texture_descs),
+            animation: None,
+            sampler: Default::default(),
+        })
+    }
+
+    /// The film's size, output name and crop window; its sensor parameters are warned of.
+    fn film(&mut self) -> Result<Film, SceneError> {
         let film = self.film.take().unwrap_or_default();
         let width = film.int("xresolution", 1280)?;
         let height = film.int("yresolution", 720)?;
@@ -52,6 +96,20 @@ impl Importer<'_> {
         }
         self.report_unused(&film.file.clone(), "Film", &film)?;
 
+        Ok(Film {
+            width: width as u32,
+            height: height as u32,
+            output,
+            crop_window,
+        })
+    }
+
+    /// The camera, placed by the transform in force at its directive.
+    fn camera(
+        &mut self,
+        (cam_ps, camera_from_world, cam_path, cam_line): (ParamSet, DMat4, PathBuf, usize),
+        aspect: f64,
+    ) -> Result<CameraDesc, SceneError> {
         // Camera: pbrt's camera space looks along +z with +y up and +x to the right of the
         // image; `fov` spans the shorter image axis.
         let cf = |name: &str, default: f64| cam_ps.float(name, default);
@@ -98,7 +156,6 @@ impl Importer<'_> {
             )?;
         }
         self.report_unused(&cam_path, "Camera", &cam_ps)?;
-        let aspect = width as f64 / height as f64;
         let vfov = if aspect >= 1.0 {
             fov
         } else {
@@ -131,23 +188,24 @@ impl Importer<'_> {
             screen_window,
         };
 
+        Ok(camera)
+    }
+
+    /// The sampler's kind, samples per pixel and seed.
+    fn sampler(&mut self) -> Result<(SamplerKind, u32, u64), SceneError> {
         let mut seed = 0u64;
         let (sampler, spp) = match self.sampler.take() {
             Some((ty, ps, line)) => {
                 let kind = match ty.as_str() {
-                    "independent" | "stratified" => {
-                        rackfocus_core::sampling::SamplerKind::Independent
-                    }
-                    "sobol" | "zsobol" | "paddedsobol" | "halton" | "pmj02bn" => {
-                        rackfocus_core::sampling::SamplerKind::Sobol
-                    }
+                    "independent" | "stratified" => SamplerKind::Independent,
+                    "sobol" | "zsobol" | "paddedsobol" | "halton" | "pmj02bn" => SamplerKind::Sobol,
                     other => {
                         self.warn(
                             &ps.file.clone(),
                             line,
                             format!("Sampler \"{other}\" is unknown; Owen-scrambled Sobol is used"),
                         )?;
-                        rackfocus_core::sampling::SamplerKind::Sobol
+                        SamplerKind::Sobol
                     }
                 };
                 // pbrt-v4's stratified sampler takes xsamples x ysamples per pixel.
@@ -179,8 +237,13 @@ impl Importer<'_> {
                 self.report_unused(&ps.file.clone(), &format!("Sampler \"{ty}\""), &ps)?;
                 (kind, spp as u32)
             }
-            None => (rackfocus_core::sampling::SamplerKind::Sobol, 16),
+            None => (SamplerKind::Sobol, 16),
         };
+        Ok((sampler, spp, seed))
+    }
+
+    /// The path depth; other integrators are approximated by a path tracer.
+    fn integrator(&mut self) -> Result<u32, SceneError> {
         let max_depth = match self.integrator.take() {
             Some((ty, ps, line)) => {
                 if ty != "path" && ty != "volpath" {
@@ -221,6 +284,11 @@ impl Importer<'_> {
             }
             None => 5,
         };
+        Ok(max_depth)
+    }
+
+    /// The pixel filter, its radius and (for a Gaussian) its sigma.
+    fn filter(&mut self) -> Result<(FilterKind, f64, f64), SceneError> {
         // pbrt-v4's default filter is a Gaussian of radius 1.5 and sigma 0.5.
         let (filter, filter_radius, sigma) = match self.filter.take() {
             Some((ty, ps, line)) => {
@@ -264,39 +332,14 @@ impl Importer<'_> {
             }
             None => (FilterKind::Gaussian, 1.5, 0.5),
         };
-        let image = ImageDesc {
-            width: width as u32,
-            height: height as u32,
-            spp,
-            seed,
-            sampler,
-            filter,
-            filter_radius: Some(filter_radius),
-            gaussian_sigma: sigma,
-            exposure: 0.0,
-            tonemap: Tonemap::Clamp,
-            output,
-            crop_window,
-        };
-        // rackfocus's Russian roulette default differs from pbrt-v4's (which starts after
-        // the first bounce); both are unbiased.
-        let render = RenderDesc {
-            max_depth,
-            outputs: Vec::new(),
-            environment_nee: EnvNee::Auto,
-            rr_depth: 3,
-        };
-        Ok(SceneFile {
-            camera: Some(camera),
-            image,
-            render,
-            environment: self.environment.take(),
-            materials: std::mem::take(&mut self.materials),
-            shapes: std::mem::take(&mut self.shapes),
-            lights: std::mem::take(&mut self.lights),
-            textures: std::mem::take(&mut self.texture_descs),
-            animation: None,
-            sampler: Default::default(),
-        })
+        Ok((filter, filter_radius, sigma))
     }
+}
+
+/// What the Film directive sets.
+struct Film {
+    width: u32,
+    height: u32,
+    output: Option<String>,
+    crop_window: Option<[f64; 4]>,
 }

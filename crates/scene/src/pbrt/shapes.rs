@@ -2,6 +2,105 @@
 
 use super::*;
 
+/// What the graphics state gives every shape of one Shape directive: where it is placed,
+/// its material and its emission.
+struct Placement {
+    ctm: DMat4,
+    material: String,
+    emission: Option<V3>,
+    two_sided: bool,
+    /// ReverseOrientation, and a transform that swaps handedness, each flip the normals of
+    /// a mesh without shading normals.
+    flip: bool,
+}
+
+impl Placement {
+    /// A triangle mesh given in object space, placed in the world.
+    fn mesh(
+        &self,
+        pos: Vec<DVec3>,
+        idx: Vec<[u32; 3]>,
+        normals: Option<Vec<DVec3>>,
+        uvs: Option<Vec<[f64; 2]>>,
+    ) -> ShapeDesc {
+        let ctm = self.ctm;
+        let nxf = ctm.inverse().transpose();
+        let positions: Vec<V3> = pos
+            .iter()
+            .map(|&p| ctm.transform_point3(p).to_array())
+            .collect();
+        let normals: Option<Vec<V3>> = normals.map(|ns| {
+            ns.iter()
+                .map(|&n| nxf.transform_vector3(n).normalize_or_zero().to_array())
+                .collect()
+        });
+        // Orient each triangle as pbrt-v4 orients its normal: towards the shading normals
+        // when the mesh has them, else flipped by ReverseOrientation and by a transform that
+        // swaps handedness.
+        let indices: Vec<[u32; 3]> = idx
+            .into_iter()
+            .map(|t| {
+                let p = t.map(|k| DVec3::from_array(positions[k as usize]));
+                let ng = (p[1] - p[0]).cross(p[2] - p[0]);
+                let want_flip = match &normals {
+                    Some(ns) => {
+                        let n: DVec3 = t.iter().map(|&k| DVec3::from_array(ns[k as usize])).sum();
+                        ng.dot(n) < 0.0
+                    }
+                    None => self.flip,
+                };
+                if want_flip {
+                    [t[0], t[2], t[1]]
+                } else {
+                    t
+                }
+            })
+            .collect();
+        ShapeDesc::TriangleMesh {
+            positions,
+            uvs,
+            indices,
+            normals,
+            material: self.material.clone(),
+            emission: self.emission,
+            emission_two_sided: self.two_sided,
+            scale: None,
+            rotate: None,
+            translate: None,
+        }
+    }
+}
+
+/// A flat list of vertex indices as triangles, each index checked against the vertices.
+fn triangles(path: &Path, idx: &[i64], n: usize, line: usize) -> Result<Vec<[u32; 3]>, SceneError> {
+    if !idx.len().is_multiple_of(3) {
+        return Err(err(
+            path,
+            line,
+            format!(
+                "\"integer indices\" holds {} values, not a multiple of 3",
+                idx.len()
+            ),
+        ));
+    }
+    if let Some(bad) = idx.iter().find(|&&k| k < 0 || k as usize >= n) {
+        return Err(err(
+            path,
+            line,
+            format!("index {bad} is out of range for {n} vertices"),
+        ));
+    }
+    Ok(idx
+        .chunks(3)
+        .map(|c| [c[0] as u32, c[1] as u32, c[2] as u32])
+        .collect())
+}
+
+/// Points given as a flat list of coordinates.
+fn points(p: &[f64]) -> Vec<DVec3> {
+    p.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()
+}
+
 impl Importer<'_> {
     pub(super) fn shape(
         &mut self,
@@ -10,7 +109,6 @@ impl Importer<'_> {
         ps: &ParamSet,
         line: usize,
     ) -> Result<Vec<ShapeDesc>, SceneError> {
-        let ctm = self.gs.ctm;
         let material = self.gs.material.clone();
         if matches!(self.materials.get(&material), Some(MaterialDesc::Emissive { radiance, .. }) if *radiance == [0.0; 3])
             && self.gs.area_light.is_none()
@@ -25,183 +123,260 @@ impl Importer<'_> {
             Some((l, t)) => (Some(l), t),
             None => (None, false),
         };
-        let swaps = ctm.determinant() < 0.0;
-        let flip = self.gs.reverse_orientation ^ swaps;
-        let mesh = |pos: Vec<DVec3>,
-                    idx: Vec<[u32; 3]>,
-                    normals: Option<Vec<DVec3>>,
-                    uvs: Option<Vec<[f64; 2]>>|
-         -> ShapeDesc {
-            let nxf = ctm.inverse().transpose();
-            let positions: Vec<V3> = pos
-                .iter()
-                .map(|&p| ctm.transform_point3(p).to_array())
-                .collect();
-            let normals: Option<Vec<V3>> = normals.map(|ns| {
-                ns.iter()
-                    .map(|&n| nxf.transform_vector3(n).normalize_or_zero().to_array())
-                    .collect()
-            });
-            // Orient each triangle as pbrt-v4 orients its normal: towards the shading
-            // normals when the mesh has them, else flipped by ReverseOrientation and by a
-            // transform that swaps handedness.
-            let indices: Vec<[u32; 3]> = idx
-                .into_iter()
-                .map(|t| {
-                    let p = t.map(|k| DVec3::from_array(positions[k as usize]));
-                    let ng = (p[1] - p[0]).cross(p[2] - p[0]);
-                    let want_flip = match &normals {
-                        Some(ns) => {
-                            let n: DVec3 =
-                                t.iter().map(|&k| DVec3::from_array(ns[k as usize])).sum();
-                            ng.dot(n) < 0.0
-                        }
-                        None => flip,
-                    };
-                    if want_flip {
-                        [t[0], t[2], t[1]]
-                    } else {
-                        t
-                    }
-                })
-                .collect();
-            ShapeDesc::TriangleMesh {
-                positions,
-                uvs,
-                indices,
-                normals,
-                material: material.clone(),
-                emission,
-                emission_two_sided: two_sided,
-                scale: None,
-                rotate: None,
-                translate: None,
-            }
+        let ctm = self.gs.ctm;
+        let at = Placement {
+            ctm,
+            material,
+            emission,
+            two_sided,
+            flip: self.gs.reverse_orientation ^ (ctm.determinant() < 0.0),
         };
-        let check_indices =
-            |idx: &[i64], n: usize, line: usize| -> Result<Vec<[u32; 3]>, SceneError> {
-                if !idx.len().is_multiple_of(3) {
-                    return Err(err(
-                        path,
-                        line,
-                        format!(
-                            "\"integer indices\" holds {} values, not a multiple of 3",
-                            idx.len()
-                        ),
-                    ));
-                }
-                if let Some(bad) = idx.iter().find(|&&k| k < 0 || k as usize >= n) {
-                    return Err(err(
-                        path,
-                        line,
-                        format!("index {bad} is out of range for {n} vertices"),
-                    ));
-                }
-                Ok(idx
-                    .chunks(3)
-                    .map(|c| [c[0] as u32, c[1] as u32, c[2] as u32])
-                    .collect())
-            };
-        Ok(match ty {
-            "sphere" => {
-                let r = ps.float("radius", 1.0)?;
-                if r <= 0.0 {
-                    return Err(err(path, ps.line_of("radius").unwrap_or(line), format!("sphere radius must be > 0 (got {r})")));
-                }
-                for p in ["zmin", "zmax", "phimax"] {
-                    if ps.float_opt(p)?.is_some() {
-                        self.warn(path, line, format!("sphere \"{p}\": partial spheres are not supported; the full sphere is used"))?;
-                    }
-                }
-                let c = ctm.transform_point3(DVec3::ZERO);
-                let sx = ctm.transform_vector3(DVec3::X).length();
-                let sy = ctm.transform_vector3(DVec3::Y).length();
-                let sz = ctm.transform_vector3(DVec3::Z).length();
-                if (sx - sy).abs() > 1e-6 * sx || (sx - sz).abs() > 1e-6 * sx {
-                    self.warn(path, line, "sphere under a non-uniform scale: the mean scale is used")?;
-                }
-                if self.gs.reverse_orientation && emission.is_some() {
-                    self.warn(path, line, "emissive sphere with ReverseOrientation: it emits outward")?;
-                }
-                vec![ShapeDesc::Sphere { center: c.to_array(), radius: r * (sx + sy + sz) / 3.0, material, emission, emission_two_sided: two_sided }]
+        Ok(vec![match ty {
+            "sphere" => self.sphere(path, ps, line, at)?,
+            "trianglemesh" => triangle_mesh(path, ps, line, &at)?,
+            "bilinearmesh" => self.bilinear_mesh(path, ps, line, &at)?,
+            "disk" => self.disk(path, ps, line, &at)?,
+            "plymesh" => self.ply_mesh(path, ps, line, &at)?,
+            other => {
+                return Err(err(
+                    path,
+                    line,
+                    format!(
+                        "unknown shape \"{other}\" (supported: sphere, trianglemesh, plymesh, \
+                         bilinearmesh, disk)"
+                    ),
+                ))
             }
-            "trianglemesh" => {
-                let p = ps.floats("P", &["point3", "point"], 3)?.ok_or_else(|| err(path, line, "trianglemesh needs \"point3 P\""))?;
-                let n_verts = p.len() / 3;
-                let idx = match ps.ints("indices")? {
-                    Some(v) => check_indices(&v, n_verts, ps.line_of("indices").unwrap_or(line))?,
-                    None if n_verts == 3 => vec![[0, 1, 2]],
-                    None => return Err(err(path, line, "trianglemesh needs \"integer indices\" unless it has exactly 3 vertices")),
-                };
-                let normals = match ps.floats("N", &["normal", "normal3"], 3)? {
-                    Some(n) if n.len() != p.len() => return Err(err(path, ps.line_of("N").unwrap_or(line), format!("\"normal N\" has {} normals for {n_verts} vertices", n.len() / 3))),
-                    Some(n) => Some(n.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()),
-                    None => None,
-                };
-                let uvs = match ps.floats("uv", &["point2"], 2)? {
-                    Some(uv) if uv.len() / 2 == n_verts => Some(uv.chunks(2).map(|c| [c[0], c[1]]).collect()),
-                    Some(uv) => {
-                        return Err(err(path, ps.line_of("uv").unwrap_or(line), format!("\"point2 uv\" has {} values for {n_verts} vertices", uv.len() / 2)))
-                    }
-                    None => None,
-                };
-                let _ = ps.floats("S", &["vector3", "vector"], 3);
-                let _ = ps.ints("faceIndices");
-                vec![mesh(p.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect(), idx, normals, uvs)]
+        }])
+    }
+
+    fn sphere(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+        at: Placement,
+    ) -> Result<ShapeDesc, SceneError> {
+        let r = ps.float("radius", 1.0)?;
+        if r <= 0.0 {
+            return Err(err(
+                path,
+                ps.line_of("radius").unwrap_or(line),
+                format!("sphere radius must be > 0 (got {r})"),
+            ));
+        }
+        for p in ["zmin", "zmax", "phimax"] {
+            if ps.float_opt(p)?.is_some() {
+                self.warn(
+                    path,
+                    line,
+                    format!(
+                        "sphere \"{p}\": partial spheres are not supported; the full sphere is used"
+                    ),
+                )?;
             }
-            "bilinearmesh" => {
-                let p = ps.floats("P", &["point3", "point"], 3)?.ok_or_else(|| err(path, line, "bilinearmesh needs \"point3 P\""))?;
-                let n_verts = p.len() / 3;
-                let quads: Vec<i64> = match ps.ints("indices")? {
-                    Some(v) => v,
-                    None if n_verts == 4 => vec![0, 1, 2, 3],
-                    None => return Err(err(path, line, "bilinearmesh needs \"integer indices\" unless it has exactly 4 vertices")),
-                };
-                if !quads.len().is_multiple_of(4) || quads.iter().any(|&k| k < 0 || k as usize >= n_verts) {
-                    return Err(err(path, ps.line_of("indices").unwrap_or(line), "bilinearmesh indices must come in fours, each within the vertices"));
-                }
-                // Patch vertices are p00, p10, p01, p11: two triangles each.
-                let tris: Vec<[u32; 3]> = quads.chunks(4).flat_map(|q| [[q[0] as u32, q[1] as u32, q[3] as u32], [q[0] as u32, q[3] as u32, q[2] as u32]]).collect();
-                let normals = ps.floats("N", &["normal", "normal3"], 3)?.map(|n| n.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect::<Vec<_>>()).filter(|n: &Vec<DVec3>| n.len() == n_verts);
-                let uvs = ps.floats("uv", &["point2"], 2)?.filter(|uv| uv.len() / 2 == n_verts).map(|uv| uv.chunks(2).map(|c| [c[0], c[1]]).collect());
-                self.warn(path, line, "bilinearmesh: each patch is rendered as two triangles")?;
-                vec![mesh(p.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect(), tris, normals, uvs)]
-            }
-            "disk" => {
-                let r = ps.float("radius", 1.0)?;
-                let h = ps.float("height", 0.0)?;
-                if r <= 0.0 {
-                    return Err(err(path, ps.line_of("radius").unwrap_or(line), format!("disk radius must be > 0 (got {r})")));
-                }
-                if ps.float("innerradius", 0.0)? != 0.0 {
-                    self.warn(path, line, "disk \"innerradius\" is not supported; the full disk is used")?;
-                }
-                const N: usize = 128;
-                let mut pos = vec![DVec3::new(0.0, 0.0, h)];
-                for k in 0..N {
-                    let a = 2.0 * std::f64::consts::PI * k as f64 / N as f64;
-                    let (c, s) = (rackfocus_core::math::f64::cos(a), rackfocus_core::math::f64::sin(a));
-                    pos.push(DVec3::new(r * c, r * s, h));
-                }
-                let tris: Vec<[u32; 3]> = (0..N).map(|k| [0, 1 + k as u32, 1 + ((k + 1) % N) as u32]).collect();
-                // The fan winds counter-clockwise about +z: its normal is +z, pbrt's disk normal.
-                vec![mesh(pos, tris, None, None)]
-            }
-            "plymesh" => {
-                let f = ps.string("filename")?.ok_or_else(|| err(path, line, "plymesh needs \"string filename\""))?;
-                let full = self.base.join(&f);
-                let bytes = (self.read)(Path::new(&f)).map_err(|e| err(path, line, format!("plymesh \"{f}\": cannot read {}: {e}", full.display())))?;
-                let m = crate::mesh::load_mesh(&full, &bytes)?;
-                self.files.push((full, bytes));
-                if ps.string("displacement")?.is_some() {
-                    self.warn(path, line, "plymesh displacement is not supported")?;
-                }
-                let _ = ps.float("edgelength", 1.0);
-                vec![mesh(m.positions, m.indices, m.normals, m.uvs)]
-            }
-            other => return Err(err(path, line, format!("unknown shape \"{other}\" (supported: sphere, trianglemesh, plymesh, bilinearmesh, disk)"))),
+        }
+        let ctm = at.ctm;
+        let c = ctm.transform_point3(DVec3::ZERO);
+        let sx = ctm.transform_vector3(DVec3::X).length();
+        let sy = ctm.transform_vector3(DVec3::Y).length();
+        let sz = ctm.transform_vector3(DVec3::Z).length();
+        if (sx - sy).abs() > 1e-6 * sx || (sx - sz).abs() > 1e-6 * sx {
+            self.warn(
+                path,
+                line,
+                "sphere under a non-uniform scale: the mean scale is used",
+            )?;
+        }
+        if self.gs.reverse_orientation && at.emission.is_some() {
+            self.warn(
+                path,
+                line,
+                "emissive sphere with ReverseOrientation: it emits outward",
+            )?;
+        }
+        Ok(ShapeDesc::Sphere {
+            center: c.to_array(),
+            radius: r * (sx + sy + sz) / 3.0,
+            material: at.material,
+            emission: at.emission,
+            emission_two_sided: at.two_sided,
         })
     }
+
+    fn bilinear_mesh(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+        at: &Placement,
+    ) -> Result<ShapeDesc, SceneError> {
+        let p = ps
+            .floats("P", &["point3", "point"], 3)?
+            .ok_or_else(|| err(path, line, "bilinearmesh needs \"point3 P\""))?;
+        let n_verts = p.len() / 3;
+        let quads: Vec<i64> = match ps.ints("indices")? {
+            Some(v) => v,
+            None if n_verts == 4 => vec![0, 1, 2, 3],
+            None => {
+                return Err(err(
+                    path,
+                    line,
+                    "bilinearmesh needs \"integer indices\" unless it has exactly 4 vertices",
+                ))
+            }
+        };
+        if !quads.len().is_multiple_of(4) || quads.iter().any(|&k| k < 0 || k as usize >= n_verts) {
+            return Err(err(
+                path,
+                ps.line_of("indices").unwrap_or(line),
+                "bilinearmesh indices must come in fours, each within the vertices",
+            ));
+        }
+        // Patch vertices are p00, p10, p01, p11: two triangles each.
+        let tris: Vec<[u32; 3]> = quads
+            .chunks(4)
+            .flat_map(|q| {
+                let q = [q[0] as u32, q[1] as u32, q[2] as u32, q[3] as u32];
+                [[q[0], q[1], q[3]], [q[0], q[3], q[2]]]
+            })
+            .collect();
+        let normals = ps
+            .floats("N", &["normal", "normal3"], 3)?
+            .map(|n| points(&n))
+            .filter(|n| n.len() == n_verts);
+        let uvs = ps
+            .floats("uv", &["point2"], 2)?
+            .filter(|uv| uv.len() / 2 == n_verts)
+            .map(|uv| uv.chunks(2).map(|c| [c[0], c[1]]).collect());
+        self.warn(
+            path,
+            line,
+            "bilinearmesh: each patch is rendered as two triangles",
+        )?;
+        Ok(at.mesh(points(&p), tris, normals, uvs))
+    }
+
+    fn disk(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+        at: &Placement,
+    ) -> Result<ShapeDesc, SceneError> {
+        let r = ps.float("radius", 1.0)?;
+        let h = ps.float("height", 0.0)?;
+        if r <= 0.0 {
+            return Err(err(
+                path,
+                ps.line_of("radius").unwrap_or(line),
+                format!("disk radius must be > 0 (got {r})"),
+            ));
+        }
+        if ps.float("innerradius", 0.0)? != 0.0 {
+            self.warn(
+                path,
+                line,
+                "disk \"innerradius\" is not supported; the full disk is used",
+            )?;
+        }
+        const N: usize = 128;
+        let mut pos = vec![DVec3::new(0.0, 0.0, h)];
+        for k in 0..N {
+            let a = 2.0 * std::f64::consts::PI * k as f64 / N as f64;
+            let (c, s) = (
+                rackfocus_core::math::f64::cos(a),
+                rackfocus_core::math::f64::sin(a),
+            );
+            pos.push(DVec3::new(r * c, r * s, h));
+        }
+        let tris: Vec<[u32; 3]> = (0..N)
+            .map(|k| [0, 1 + k as u32, 1 + ((k + 1) % N) as u32])
+            .collect();
+        // The fan winds counter-clockwise about +z: its normal is +z, pbrt's disk normal.
+        Ok(at.mesh(pos, tris, None, None))
+    }
+
+    fn ply_mesh(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+        at: &Placement,
+    ) -> Result<ShapeDesc, SceneError> {
+        let f = ps
+            .string("filename")?
+            .ok_or_else(|| err(path, line, "plymesh needs \"string filename\""))?;
+        let full = self.base.join(&f);
+        let bytes = (self.read)(Path::new(&f)).map_err(|e| {
+            err(
+                path,
+                line,
+                format!("plymesh \"{f}\": cannot read {}: {e}", full.display()),
+            )
+        })?;
+        let m = crate::mesh::load_mesh(&full, &bytes)?;
+        self.files.push((full, bytes));
+        if ps.string("displacement")?.is_some() {
+            self.warn(path, line, "plymesh displacement is not supported")?;
+        }
+        let _ = ps.float("edgelength", 1.0);
+        Ok(at.mesh(m.positions, m.indices, m.normals, m.uvs))
+    }
+}
+
+fn triangle_mesh(
+    path: &Path,
+    ps: &ParamSet,
+    line: usize,
+    at: &Placement,
+) -> Result<ShapeDesc, SceneError> {
+    let p = ps
+        .floats("P", &["point3", "point"], 3)?
+        .ok_or_else(|| err(path, line, "trianglemesh needs \"point3 P\""))?;
+    let n_verts = p.len() / 3;
+    let idx = match ps.ints("indices")? {
+        Some(v) => triangles(path, &v, n_verts, ps.line_of("indices").unwrap_or(line))?,
+        None if n_verts == 3 => vec![[0, 1, 2]],
+        None => {
+            return Err(err(
+                path,
+                line,
+                "trianglemesh needs \"integer indices\" unless it has exactly 3 vertices",
+            ))
+        }
+    };
+    let normals = match ps.floats("N", &["normal", "normal3"], 3)? {
+        Some(n) if n.len() != p.len() => {
+            return Err(err(
+                path,
+                ps.line_of("N").unwrap_or(line),
+                format!(
+                    "\"normal N\" has {} normals for {n_verts} vertices",
+                    n.len() / 3
+                ),
+            ))
+        }
+        Some(n) => Some(points(&n)),
+        None => None,
+    };
+    let uvs = match ps.floats("uv", &["point2"], 2)? {
+        Some(uv) if uv.len() / 2 == n_verts => Some(uv.chunks(2).map(|c| [c[0], c[1]]).collect()),
+        Some(uv) => {
+            return Err(err(
+                path,
+                ps.line_of("uv").unwrap_or(line),
+                format!(
+                    "\"point2 uv\" has {} values for {n_verts} vertices",
+                    uv.len() / 2
+                ),
+            ))
+        }
+        None => None,
+    };
+    let _ = ps.floats("S", &["vector3", "vector"], 3);
+    let _ = ps.ints("faceIndices");
+    Ok(at.mesh(points(&p), idx, normals, uvs))
 }
 
 /// A shape of an object definition placed by an instance transform.
