@@ -706,3 +706,90 @@ fn sampler_and_filter_parameters_are_read_or_reported() {
         .map(|(_, v)| format!("{v:?}"));
     assert!(seed.unwrap_or_default().contains('5'));
 }
+
+/// A 16x16 map: bright in its top rows, dimmer on the left, in values every format holds
+/// exactly (halves and quarters of small powers of two).
+fn test_map(x: usize, y: usize) -> [f32; 3] {
+    let v = if y < 6 { 2.0 } else { 0.25 };
+    let s = if x < 5 { 0.5 } else { 1.0 };
+    [v * s, v, 0.5 * v]
+}
+
+#[test]
+fn environment_maps_read_the_same_pixels_from_exr_pfm_and_hdr() {
+    let dir = tempfile::tempdir().unwrap();
+    let n = 16;
+    exr::prelude::write_rgb_file(dir.path().join("sky.exr"), n, n, |x, y| {
+        let [r, g, b] = test_map(x, y);
+        (r, g, b)
+    })
+    .unwrap();
+    // PFM: the bottom row first, little-endian (a negative scale).
+    let mut pfm = format!("PF\n{n} {n}\n-1.0\n").into_bytes();
+    for y in (0..n).rev() {
+        for x in 0..n {
+            for c in test_map(x, y) {
+                pfm.extend(c.to_le_bytes());
+            }
+        }
+    }
+    std::fs::write(dir.path().join("sky.pfm"), pfm).unwrap();
+    let hdr: Vec<image::Rgb<f32>> = (0..n * n)
+        .map(|k| image::Rgb(test_map(k % n, k / n)))
+        .collect();
+    let f = std::fs::File::create(dir.path().join("sky.hdr")).unwrap();
+    image::codecs::hdr::HdrEncoder::new(f)
+        .encode(&hdr, n, n)
+        .unwrap();
+    let mut images = Vec::new();
+    for ext in ["exr", "pfm", "hdr"] {
+        let scene = HEAD.replace(
+            "LightSource \"infinite\" \"rgb L\" [ 1 1 1 ]\n",
+            &format!("LightSource \"infinite\" \"string filename\" \"sky.{ext}\"\n"),
+        ) + "Shape \"sphere\" \"float radius\" [ 1 ]\n";
+        let p = write(dir.path(), &format!("{ext}.pbrt"), &scene);
+        let out = format!("{ext}.exr");
+        let o = run(&["render", p.to_str().unwrap(), "-o", &out], dir.path());
+        assert!(o.status.success(), "{ext}: {}", stderr(&o));
+        images.push(read_rgb(&dir.path().join(out)));
+    }
+    assert!(images[0].iter().any(|p| p[0] != p[1]), "the map shows");
+    assert!(images[0] == images[1], "PFM differs from EXR");
+    assert!(images[0] == images[2], "HDR differs from EXR");
+}
+
+#[test]
+fn tga_textures_read_as_png_does_and_bad_images_name_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = image::RgbImage::from_fn(8, 4, |x, y| {
+        image::Rgb([(x * 30) as u8, (y * 60) as u8, 200])
+    });
+    img.save(dir.path().join("t.png")).unwrap();
+    img.save(dir.path().join("t.tga")).unwrap();
+    let quad = "Shape \"trianglemesh\" \"point3 P\" [ -2 -1.5 0  2 -1.5 0  2 1.5 0  -2 1.5 0 ] \"point2 uv\" [ 0 0 1 0 1 1 0 1 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n";
+    let mut images = Vec::new();
+    for ext in ["png", "tga"] {
+        let p = write(
+            dir.path(),
+            &format!("{ext}.pbrt"),
+            &format!("{HEAD}Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"t.{ext}\"\nMaterial \"diffuse\" \"texture reflectance\" \"t\"\n{quad}"),
+        );
+        let out = format!("{ext}.exr");
+        let o = run(&["render", p.to_str().unwrap(), "-o", &out], dir.path());
+        assert!(o.status.success(), "{ext}: {}", stderr(&o));
+        images.push(read_rgb(&dir.path().join(out)));
+    }
+    assert!(images[0] == images[1], "TGA differs from PNG");
+    // A texture that is not an image says it is a texture, and names its file.
+    std::fs::write(dir.path().join("bad.tga"), b"not an image").unwrap();
+    let p = write(
+        dir.path(),
+        "bad.pbrt",
+        &format!("{HEAD}Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"bad.tga\"\nMaterial \"diffuse\" \"texture reflectance\" \"t\"\n{quad}"),
+    );
+    let o = run(&["render", p.to_str().unwrap(), "-o", "bad.exr"], dir.path());
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("bad.tga: cannot read texture:"), "{e}");
+    assert!(!dir.path().join("bad.exr").exists());
+}

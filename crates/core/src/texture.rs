@@ -67,31 +67,6 @@ impl Texture {
     }
 }
 
-/// Decodes an image for a texture: EXR as linear RGB, 8-bit formats (PNG) through the sRGB
-/// curve to linear.
-pub fn decode_image(name: &str, bytes: &[u8]) -> Result<(usize, usize, Vec<Vec3A>), String> {
-    if name.to_ascii_lowercase().ends_with(".exr") {
-        return crate::output::read_exr_rgb(bytes);
-    }
-    let img = image::load_from_memory(bytes)
-        .map_err(|e| e.to_string())?
-        .to_rgb8();
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    let lin = |c: u8| {
-        let v = c as f32 / 255.0;
-        if v <= 0.04045 {
-            v / 12.92
-        } else {
-            crate::math::powf((v + 0.055) / 1.055, 2.4)
-        }
-    };
-    let px = img
-        .pixels()
-        .map(|p| Vec3A::new(lin(p[0]), lin(p[1]), lin(p[2])))
-        .collect();
-    Ok((w, h, px))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

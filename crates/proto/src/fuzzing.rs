@@ -83,11 +83,15 @@ pub fn mesh(data: &[u8]) {
     let _ = mesh::load_mesh(Path::new("fuzz.obj"), data);
 }
 
-/// Texture images: EXR, and every format the image crate is built with (PNG, GIF).
+/// Texture and environment images: every format the scene reader takes (EXR, PFM, HDR,
+/// TGA, PNG, GIF).
 pub fn image(data: &[u8]) {
     budget();
-    let _ = rackfocus_core::texture::decode_image("fuzz.exr", data);
-    let _ = rackfocus_core::texture::decode_image("fuzz.png", data);
+    for name in [
+        "fuzz.exr", "fuzz.pfm", "fuzz.hdr", "fuzz.tga", "fuzz.png", "fuzz.gif",
+    ] {
+        let _ = rackfocus_scene::images::decode(name, data);
+    }
 }
 
 /// A scene bundle as the coordinator receives it: chunks (the first bytes say how the

@@ -347,11 +347,14 @@ impl Builder<'_> {
             (None, Some(m)) => {
                 let bytes = self.read_file(p!["environment", "map"], m, "environment map")?;
                 let rot = self.finite(p!["environment", "rotation"], e.rotation)?;
-                let (w, h, px) = rackfocus_core::output::read_exr_rgb(&bytes).map_err(|msg| {
-                    SceneError::Image {
-                        path: self.base.join(m),
-                        message: msg,
-                    }
+                let crate::images::Image {
+                    width: w,
+                    height: h,
+                    pixels: px,
+                } = crate::images::decode(m, &bytes).map_err(|message| SceneError::Image {
+                    path: self.base.join(m),
+                    what: "environment map",
+                    message,
                 })?;
                 let from_world = match e.matrix {
                     Some(rows) => {

@@ -33,8 +33,12 @@ pub enum SceneError {
         line: Option<usize>,
         message: String,
     },
-    /// An environment map could not be read.
-    Image { path: PathBuf, message: String },
+    /// An image (a texture or an environment map, as `what` says) could not be read.
+    Image {
+        path: PathBuf,
+        what: &'static str,
+        message: String,
+    },
     /// Nothing to render: no shapes and no lights.
     Empty { path: PathBuf },
 }
@@ -79,13 +83,11 @@ impl fmt::Display for SceneError {
                 loc(f, path, line)?;
                 write!(f, ": {message}")
             }
-            SceneError::Image { path, message } => {
-                write!(
-                    f,
-                    "{}: cannot read environment map: {message}",
-                    path.display()
-                )
-            }
+            SceneError::Image {
+                path,
+                what,
+                message,
+            } => write!(f, "{}: cannot read {what}: {message}", path.display()),
             SceneError::Empty { path } => write!(
                 f,
                 "{}: the scene has nothing to see: no shapes and no lights",

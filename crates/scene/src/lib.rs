@@ -38,6 +38,7 @@ mod build;
 mod camera;
 mod error;
 pub mod format;
+pub mod images;
 mod locate;
 mod materials;
 pub mod mesh;

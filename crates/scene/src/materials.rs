@@ -81,19 +81,15 @@ impl Builder<'_> {
                 vdelta,
             } => {
                 let bytes = self.read_file(&at("file"), f, "texture")?;
-                let (w, h, px) =
-                    rackfocus_core::texture::decode_image(f, &bytes).map_err(|message| {
-                        SceneError::Image {
-                            path: self.base.join(f),
-                            message,
-                        }
-                    })?;
-                if w == 0 || h == 0 {
-                    return Err(SceneError::Image {
-                        path: self.base.join(f),
-                        message: "the image is empty".into(),
-                    });
-                }
+                let crate::images::Image {
+                    width: w,
+                    height: h,
+                    pixels: px,
+                } = crate::images::decode(f, &bytes).map_err(|message| SceneError::Image {
+                    path: self.base.join(f),
+                    what: "texture",
+                    message,
+                })?;
                 let sc = self.finite(&at("scale"), *scale)?;
                 if sc < 0.0 {
                     return Err(self.invalid(&at("scale"), "must be >= 0"));
