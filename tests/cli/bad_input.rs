@@ -402,3 +402,26 @@ fn instances_past_the_scene_memory_budget_are_refused_with_the_numbers() {
     assert!(t.elapsed() < std::time::Duration::from_secs(60));
     assert!(!dir.path().join("out.exr").exists());
 }
+
+#[test]
+fn coated_diffuse_fields_are_checked() {
+    let coated = |extra: &str| {
+        replace(
+            "type = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]",
+            &format!("type = \"coated-diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n{extra}"),
+        )
+    };
+    for (extra, needles) in [
+        ("thickness = 0", ["materials.grey.thickness", "must be > 0"]),
+        ("ior = -1", ["materials.grey.ior", "must be > 0"]),
+        ("roughness = 2", ["materials.grey.roughness", "[0, 1]"]),
+        ("max_depth = 0", ["materials.grey.max_depth", "1..=100"]),
+        ("samples = 1000", ["materials.grey.samples", "1..=100"]),
+        (
+            "texture = \"t\"",
+            ["materials.grey.texture", "give albedo or texture"],
+        ),
+    ] {
+        expect_error(&coated(extra), &needles);
+    }
+}

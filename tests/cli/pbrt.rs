@@ -787,9 +787,70 @@ fn tga_textures_read_as_png_does_and_bad_images_name_the_file() {
         "bad.pbrt",
         &format!("{HEAD}Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"bad.tga\"\nMaterial \"diffuse\" \"texture reflectance\" \"t\"\n{quad}"),
     );
-    let o = run(&["render", p.to_str().unwrap(), "-o", "bad.exr"], dir.path());
+    let o = run(
+        &["render", p.to_str().unwrap(), "-o", "bad.exr"],
+        dir.path(),
+    );
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     let e = stderr(&o);
     assert!(e.contains("bad.tga: cannot read texture:"), "{e}");
     assert!(!dir.path().join("bad.exr").exists());
+}
+
+/// Unpolarised Fresnel reflectance of glass (index `eta`) for light at `cos` inside (< 0)
+/// or outside (> 0), written out here so the test does not lean on the renderer's.
+fn fresnel(cos: f64, eta: f64) -> f64 {
+    let (cos, eta) = if cos < 0.0 {
+        (-cos, 1.0 / eta)
+    } else {
+        (cos, eta)
+    };
+    let sin2_t = (1.0 - cos * cos) / (eta * eta);
+    if sin2_t >= 1.0 {
+        return 1.0;
+    }
+    let cos_t = (1.0 - sin2_t).sqrt();
+    let rs = (cos - eta * cos_t) / (cos + eta * cos_t);
+    let rp = (eta * cos - cos_t) / (eta * cos + cos_t);
+    0.5 * (rs * rs + rp * rp)
+}
+
+#[test]
+fn coateddiffuse_is_a_varnished_base_as_the_layer_equations_say() {
+    // A sphere under a uniform white sky shows its directional albedo. Under a smooth coat
+    // (index 1.5) of no thickness over a Lambertian base r, at normal incidence, that is
+    // F0 + (1 - F0) r (1 - Fi) / (1 - r Fi), Fi the cosine-weighted internal reflectance.
+    let n = 100_000;
+    let fi: f64 = (0..n)
+        .map(|k| {
+            let c = (k as f64 + 0.5) / n as f64;
+            fresnel(-c, 1.5) * 2.0 * c / n as f64
+        })
+        .sum();
+    let dir = tempfile::tempdir().unwrap();
+    for r in [0.25, 0.75] {
+        let want = fresnel(1.0, 1.5) + (1.0 - fresnel(1.0, 1.5)) * r * (1.0 - fi) / (1.0 - r * fi);
+        let scene = format!(
+            "{}Material \"coateddiffuse\" \"rgb reflectance\" [ {r} {r} {r} ] \"float thickness\" [ 1e-7 ] \"integer maxdepth\" [ 100 ]\nShape \"sphere\" \"float radius\" [ 1.5 ]\n",
+            HEAD.replace("[ 8 ]", "[ 1024 ]")
+        );
+        let p = write(dir.path(), "c.pbrt", &scene);
+        let o = run(&["render", p.to_str().unwrap(), "-o", "c.exr"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+        let img = read_rgb(&dir.path().join("c.exr"));
+        // 64 pixels within 4 of the centre (the sphere's radius is about 20): cosines
+        // above 0.98, 65,536 samples, a standard error near 0.002.
+        let mut sum = 0.0;
+        for y in 20..28 {
+            for x in 28..36 {
+                sum += px(&img, x, y)[1] as f64;
+            }
+        }
+        let got = sum / 64.0;
+        assert!(
+            (got - want).abs() < 0.008,
+            "reflectance {r}: the sphere's centre shows {got}, the layer equations {want}"
+        );
+    }
 }

@@ -123,11 +123,23 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         }
         let mut material = &scene.materials[sp.info.material as usize];
         let resolved;
-        if let crate::material::Material::TexturedDiffuse { texture } = material {
-            resolved = crate::material::Material::Diffuse {
-                albedo: scene.textures[*texture as usize].eval(geom.uv(&ray, &hit)),
-            };
-            material = &resolved;
+        match material {
+            crate::material::Material::TexturedDiffuse { texture } => {
+                resolved = crate::material::Material::Diffuse {
+                    albedo: scene.textures[*texture as usize].eval(geom.uv(&ray, &hit)),
+                };
+                material = &resolved;
+            }
+            crate::material::Material::CoatedDiffuse(c) if c.texture.is_some() => {
+                let t = c.texture.unwrap_or_default() as usize;
+                resolved = crate::material::Material::CoatedDiffuse(crate::coated::CoatedDiffuse {
+                    reflectance: scene.textures[t].eval(geom.uv(&ray, &hit)),
+                    texture: None,
+                    ..c.clone()
+                });
+                material = &resolved;
+            }
+            _ => {}
         }
         if !material.scatters() {
             break;
@@ -145,8 +157,8 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         }
 
         // Sample the BSDF for the next direction.
-        // Only glass chooses between lobes; the others leave that dimension unread.
-        let u_lobe = if matches!(material, crate::material::Material::Dielectric { .. }) {
+        // Only glass and coats choose between lobes; the others leave that dimension unread.
+        let u_lobe = if material.chooses_lobes() {
             sampler.set_dimension(base + 2);
             sampler.get_1d()
         } else {
@@ -166,7 +178,7 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
             }
         }
         specular_bounce = bs.specular;
-        prev_pdf = bs.pdf;
+        prev_pdf = bs.pdf_mis;
         prev_p = sp.p;
         if !beta.is_finite() || beta == Vec3A::ZERO {
             break;
@@ -250,6 +262,10 @@ fn first_hit_aovs(scene: &Scene, ray: &Ray, hit: &Hit, sp: &SurfacePoint, out: &
         crate::material::Material::TexturedDiffuse { texture } => {
             scene.textures[*texture as usize].eval(scene.geometry.uv(ray, hit))
         }
+        crate::material::Material::CoatedDiffuse(crate::coated::CoatedDiffuse {
+            texture: Some(t),
+            ..
+        }) => scene.textures[*t as usize].eval(scene.geometry.uv(ray, hit)),
         m => m.albedo(),
     };
 }

@@ -34,6 +34,7 @@
 pub mod adaptive;
 pub mod animation;
 pub mod camera;
+pub mod coated;
 pub mod dof;
 pub mod film;
 pub mod filter;

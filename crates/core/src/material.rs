@@ -11,6 +11,7 @@
 //!
 //! Diffuse and conductor surfaces are two-sided, as in pbrt-v4.
 
+pub use crate::coated::CoatedDiffuse;
 use crate::math::{self, safe_sqrt, PI};
 use crate::sampling::cosine_hemisphere;
 use glam::{Vec2, Vec3A};
@@ -36,6 +37,8 @@ pub enum Material {
     TexturedDiffuse {
         texture: u32,
     },
+    /// pbrt-v4's `coateddiffuse`: a dielectric coat over a diffuse base.
+    CoatedDiffuse(CoatedDiffuse),
 }
 
 pub struct BsdfSample {
@@ -45,6 +48,10 @@ pub struct BsdfSample {
     pub pdf: f32,
     /// A delta lobe: no light sampling, no MIS.
     pub specular: bool,
+    /// The density to weigh this direction by in multiple importance sampling: `pdf`, but
+    /// for a layered material (whose `f / pdf` is an unbiased weight of a random walk) the
+    /// estimate `eval` gives.
+    pub pdf_mis: f32,
 }
 
 const SPECULAR_ALPHA: f32 = 1e-3;
@@ -59,7 +66,16 @@ impl Material {
             Material::Dielectric { .. } => true,
             Material::Emissive => true,
             Material::TexturedDiffuse { .. } => false,
+            Material::CoatedDiffuse(_) => false,
         }
+    }
+
+    /// Whether `sample` reads `u_lobe` (a choice between lobes): glass and coats.
+    pub fn chooses_lobes(&self) -> bool {
+        matches!(
+            self,
+            Material::Dielectric { .. } | Material::CoatedDiffuse(_)
+        )
     }
 
     /// Whether this surface scatters at all.
@@ -78,6 +94,7 @@ impl Material {
             Material::Dielectric { tint, .. } => *tint,
             Material::Emissive => Vec3A::ZERO,
             Material::TexturedDiffuse { .. } => Vec3A::splat(0.5),
+            Material::CoatedDiffuse(c) => c.reflectance,
         }
     }
 
@@ -115,6 +132,7 @@ impl Material {
                 let pdf = ggx_g1(wo, *alpha) * d / (4.0 * wo.z);
                 (val, pdf)
             }
+            Material::CoatedDiffuse(c) => c.eval(wo, wi),
             Material::Dielectric { .. } | Material::Emissive | Material::TexturedDiffuse { .. } => {
                 (Vec3A::ZERO, 0.0)
             }
@@ -139,6 +157,7 @@ impl Material {
                     wi,
                     pdf,
                     specular: false,
+                    pdf_mis: pdf,
                 })
             }
             Material::Conductor {
@@ -157,6 +176,7 @@ impl Material {
                         wi,
                         pdf: 1.0,
                         specular: true,
+                        pdf_mis: 1.0,
                     });
                 }
                 let s = wo.z.signum();
@@ -176,6 +196,7 @@ impl Material {
                     wi,
                     pdf,
                     specular: false,
+                    pdf_mis: pdf,
                 })
             }
             Material::Dielectric { ior, tint } => {
@@ -191,6 +212,7 @@ impl Material {
                         wi,
                         pdf: r,
                         specular: true,
+                        pdf_mis: r,
                     })
                 } else {
                     let n = Vec3A::new(0.0, 0.0, cos_o.signum());
@@ -203,9 +225,11 @@ impl Material {
                         wi,
                         pdf: t,
                         specular: true,
+                        pdf_mis: t,
                     })
                 }
             }
+            Material::CoatedDiffuse(c) => c.sample(wo, u_lobe, u),
             Material::Emissive | Material::TexturedDiffuse { .. } => None,
         }
     }

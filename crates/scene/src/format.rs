@@ -398,10 +398,41 @@ pub enum MaterialDesc {
         #[serde(default)]
         two_sided: bool,
     },
+    /// pbrt-v4's `coateddiffuse`: a dielectric coat over a diffuse base.
+    CoatedDiffuse {
+        #[serde(skip_serializing_if = "Option::is_none")]
+        albedo: Option<V3>,
+        /// A texture name instead of `albedo`.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        texture: Option<String>,
+        /// The coat's roughness (alpha = roughness^2, as for conductors).
+        #[serde(default)]
+        roughness: f64,
+        #[serde(default = "default_ior")]
+        ior: f64,
+        #[serde(default = "default_thickness")]
+        thickness: f64,
+        #[serde(default = "default_layer_depth")]
+        max_depth: u32,
+        #[serde(default = "default_layer_samples")]
+        samples: u32,
+    },
 }
 
 fn default_ior() -> f64 {
     1.5
+}
+
+fn default_thickness() -> f64 {
+    0.01
+}
+
+fn default_layer_depth() -> u32 {
+    10
+}
+
+fn default_layer_samples() -> u32 {
+    1
 }
 
 #[derive(Debug, Deserialize, Serialize)]

@@ -153,7 +153,62 @@ impl Builder<'_> {
                 let r = self.colour(&base("radiance"), *radiance, None)?;
                 (Material::Emissive, Some((r, *two_sided)))
             }
+            MaterialDesc::CoatedDiffuse { .. } => (self.coated(&base, m, texture_names)?, None),
         })
+    }
+
+    /// A coated diffuse material: the base as a diffuse one, the coat checked field by field.
+    fn coated(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        m: &MaterialDesc,
+        texture_names: &BTreeMap<String, u32>,
+    ) -> Result<Material, SceneError> {
+        let MaterialDesc::CoatedDiffuse {
+            albedo,
+            texture,
+            roughness,
+            ior,
+            thickness,
+            max_depth,
+            samples,
+        } = m
+        else {
+            return Err(self.invalid(&base("type"), "not a coated-diffuse material"));
+        };
+        let (reflectance, texture) = match self.diffuse(base, albedo, texture, texture_names)? {
+            Material::Diffuse { albedo } => (albedo, None),
+            Material::TexturedDiffuse { texture } => (Vec3A::splat(0.5), Some(texture)),
+            _ => return Err(self.invalid(&base("albedo"), "needs albedo or texture")),
+        };
+        let r = self.finite(&base("roughness"), *roughness)?;
+        if !(0.0..=1.0).contains(&r) {
+            return Err(self.invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})")));
+        }
+        let ior = self.finite(&base("ior"), *ior)?;
+        if ior <= 0.0 {
+            return Err(self.invalid(&base("ior"), format!("must be > 0 (got {ior})")));
+        }
+        let thickness = self.finite(&base("thickness"), *thickness)?;
+        if thickness <= 0.0 {
+            return Err(self.invalid(&base("thickness"), format!("must be > 0 (got {thickness})")));
+        }
+        for (field, v) in [("max_depth", *max_depth), ("samples", *samples)] {
+            if !(1..=100).contains(&v) {
+                return Err(self.invalid(&base(field), format!("must lie in 1..=100 (got {v})")));
+            }
+        }
+        Ok(Material::CoatedDiffuse(
+            rackfocus_core::coated::CoatedDiffuse {
+                reflectance,
+                texture,
+                alpha: (r * r) as f32,
+                eta: ior as f32,
+                thickness: thickness as f32,
+                max_depth: *max_depth,
+                samples: *samples,
+            },
+        ))
     }
 
     /// A diffuse material: a constant albedo or a texture by name.

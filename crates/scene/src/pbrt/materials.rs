@@ -154,11 +154,56 @@ impl Importer<'_> {
             "coateddiffuse" => {
                 let (albedo, texture) =
                     self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
-                let _ = ps.float("roughness", 0.0);
-                let _ = ps.float("thickness", 0.01);
-                let _ = ps.float("eta", 1.5);
-                self.warn(path, line, "coateddiffuse is approximated as diffuse with its reflectance (the varnish layer's gloss is dropped)")?;
-                MaterialDesc::Diffuse { albedo, texture }
+                let (alpha, aniso) = roughness_alpha(ps)?;
+                if aniso {
+                    self.warn(
+                        path,
+                        line,
+                        "coateddiffuse: anisotropic roughness is averaged",
+                    )?;
+                }
+                let ior = ps.float("eta", 1.5)?;
+                let thickness = ps.float("thickness", 0.01)?;
+                let max_depth = ps.int("maxdepth", 10)?;
+                let samples = ps.int("nsamples", 1)?;
+                for (name, ok) in [
+                    ("eta", ior > 0.0),
+                    ("thickness", thickness > 0.0),
+                    ("maxdepth", (1..=100).contains(&max_depth)),
+                    ("nsamples", (1..=100).contains(&samples)),
+                ] {
+                    if !ok {
+                        return Err(err(
+                            path,
+                            ps.line_of(name).unwrap_or(line),
+                            format!(
+                                "coateddiffuse: \"{name}\" must be {}",
+                                match name {
+                                    "eta" | "thickness" => "> 0",
+                                    _ => "in 1..=100",
+                                }
+                            ),
+                        ));
+                    }
+                }
+                if ps.colour("albedo", false)?.is_some_and(|a| a != [0.0; 3]) {
+                    self.warn(
+                        path,
+                        ps.line_of("albedo").unwrap_or(line),
+                        "coateddiffuse: a scattering medium in the coat (\"albedo\") is not \
+                         supported; the coat is clear",
+                    )?;
+                }
+                let _ = ps.float("g", 0.0);
+                MaterialDesc::CoatedDiffuse {
+                    albedo,
+                    texture,
+                    roughness: alpha.sqrt().min(1.0),
+                    ior,
+                    thickness,
+                    max_depth: max_depth as u32,
+                    samples: samples as u32,
+                }
             }
             "conductor" => {
                 let (alpha, aniso) = roughness_alpha(ps)?;

@@ -1,0 +1,759 @@
+//! pbrt-v4's `coateddiffuse`: a dielectric coat (smooth or Trowbridge-Reitz rough) over a
+//! Lambertian base, a slab of `thickness` between them, evaluated as pbrt-v4's
+//! `LayeredBxDF<DielectricBxDF, DiffuseBxDF, twoSided = true>` does: a stochastic random
+//! walk between the two interfaces (Guo et al. 2018, "Position-Free Monte Carlo Simulation
+//! for Arbitrary Layered BSDFs"), with next-event estimation at each bounce.
+//!
+//! The walk's random numbers come from a generator seeded by the bits of its inputs (`wo`
+//! and `wi` for `f` and `pdf`; the sample's own numbers for `sample`), as pbrt-v4 seeds its
+//! RNG, so a value is a function of its arguments: the same on every machine and at any
+//! farm layout. `sample` returns pbrt-v4's `pdfIsProportional` sample: its `f / pdf` is an
+//! unbiased weight, and the density for multiple importance sampling is `pdf()`'s estimate
+//! (`BsdfSample::pdf_mis`).
+
+use crate::material::{fresnel_dielectric, BsdfSample};
+use crate::math::{self, safe_sqrt, PI};
+use crate::sampling::{cosine_hemisphere, mix64, power_heuristic};
+use glam::{Vec2, Vec3A};
+
+/// Below this alpha an interface is a perfect mirror and refractor (pbrt-v4's
+/// `EffectivelySmooth`).
+const SMOOTH_ALPHA: f32 = 1e-3;
+
+/// The coated diffuse material's parameters (pbrt-v4's names and defaults in brackets).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CoatedDiffuse {
+    /// The base's Lambertian reflectance (`reflectance`, 0.5).
+    pub reflectance: Vec3A,
+    /// When set, `reflectance` is read from `Scene::textures[texture]` at each hit.
+    pub texture: Option<u32>,
+    /// The coat's Trowbridge-Reitz alpha (`roughness` 0, remapped by `remaproughness`).
+    pub alpha: f32,
+    /// The coat's index of refraction (`eta`, 1.5).
+    pub eta: f32,
+    /// The slab's optical thickness (`thickness`, 0.01).
+    pub thickness: f32,
+    /// The longest walk (`maxdepth`, 10).
+    pub max_depth: u32,
+    /// Walks averaged per evaluation (`nsamples`, 1).
+    pub samples: u32,
+}
+
+/// Whether light is carried from the lights (radiance) or from the camera (importance):
+/// refraction scales radiance by 1/eta^2 and importance not.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    Radiance,
+    Importance,
+}
+
+/// Which lobes a sample may take.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Lobes {
+    All,
+    Reflection,
+    Transmission,
+}
+
+/// A sample of one interface.
+struct Sample {
+    f: Vec3A,
+    wi: Vec3A,
+    pdf: f32,
+    specular: bool,
+    transmission: bool,
+}
+
+/// A small PCG32 generator, seeded by hashing its inputs' bits.
+struct Rng(u64);
+
+impl Rng {
+    fn new(a: u64, b: u64) -> Rng {
+        Rng(mix64(a ^ mix64(b.wrapping_add(0x9e37_79b9_7f4a_7c15))))
+    }
+
+    fn uniform(&mut self) -> f32 {
+        let old = self.0;
+        self.0 = old
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        let xorshifted = (((old >> 18) ^ old) >> 27) as u32;
+        let rot = (old >> 59) as u32;
+        let x = xorshifted.rotate_right(rot);
+        // 24 bits: exactly representable, below 1.
+        (x >> 8) as f32 * (1.0 / 16_777_216.0)
+    }
+
+    fn uniform_2d(&mut self) -> Vec2 {
+        let x = self.uniform();
+        Vec2::new(x, self.uniform())
+    }
+}
+
+fn bits(v: Vec3A) -> u64 {
+    let [x, y, z] = v.to_array().map(|c| c.to_bits() as u64);
+    mix64(x ^ (y << 21) ^ (z << 42) ^ (z >> 22))
+}
+
+/// pbrt-v4's transmittance through the slab along `w`.
+fn tr(dz: f32, w: Vec3A) -> f32 {
+    if dz.abs() <= f32::MIN_POSITIVE {
+        return 1.0;
+    }
+    math::exp(-(dz / w.z).abs())
+}
+
+// --- the Trowbridge-Reitz (GGX) distribution, isotropic
+
+fn ggx_d(wm: Vec3A, alpha: f32) -> f32 {
+    let a2 = alpha * alpha;
+    let c2 = wm.z * wm.z;
+    let t = c2 * (a2 - 1.0) + 1.0;
+    a2 / (PI * t * t)
+}
+
+fn ggx_lambda(w: Vec3A, alpha: f32) -> f32 {
+    let c2 = w.z * w.z;
+    if c2 == 0.0 {
+        return f32::INFINITY;
+    }
+    let t2 = (1.0 - c2).max(0.0) / c2;
+    ((1.0 + alpha * alpha * t2).sqrt() - 1.0) * 0.5
+}
+
+fn ggx_g(wo: Vec3A, wi: Vec3A, alpha: f32) -> f32 {
+    1.0 / (1.0 + ggx_lambda(wo, alpha) + ggx_lambda(wi, alpha))
+}
+
+/// The density of visible normals seen from `w` (either side).
+fn ggx_pdf(w: Vec3A, wm: Vec3A, alpha: f32) -> f32 {
+    let g1 = 1.0 / (1.0 + ggx_lambda(w, alpha));
+    g1 / w.z.abs() * ggx_d(wm, alpha) * w.dot(wm).abs()
+}
+
+/// Samples a visible normal seen from `w` (Heitz 2018); from below, as seen from `-w`, as
+/// pbrt-v4 does. The normal is always in the upper hemisphere.
+fn ggx_sample_wm(w: Vec3A, alpha: f32, u: Vec2) -> Vec3A {
+    let mut wh = Vec3A::new(alpha * w.x, alpha * w.y, w.z).normalize();
+    if wh.z < 0.0 {
+        wh = -wh;
+    }
+    let t1 = if wh.z < 0.99999 {
+        Vec3A::Z.cross(wh).normalize()
+    } else {
+        Vec3A::X
+    };
+    let t2 = wh.cross(t1);
+    // A uniform disk point, warped towards the visible half.
+    let r = u.x.sqrt();
+    let (s, c) = math::sin_cos(2.0 * PI * u.y);
+    let (px, py) = (r * c, r * s);
+    let h = safe_sqrt(1.0 - px * px);
+    let py = (1.0 - (1.0 + wh.z) * 0.5) * h + (1.0 + wh.z) * 0.5 * py;
+    let pz = safe_sqrt(1.0 - px * px - py * py);
+    let nh = t1 * px + t2 * py + wh * pz;
+    Vec3A::new(alpha * nh.x, alpha * nh.y, nh.z.max(1e-6)).normalize()
+}
+
+fn reflect(wo: Vec3A, n: Vec3A) -> Vec3A {
+    -wo + n * (2.0 * wo.dot(n))
+}
+
+/// Refracts `wi` through a surface of normal `n` and relative index `eta` (pbrt-v4's
+/// `Refract`): the refracted direction and the relative index along it.
+fn refract(wi: Vec3A, n: Vec3A, eta: f32) -> Option<(Vec3A, f32)> {
+    let mut cos_i = n.dot(wi);
+    let (mut eta, mut n) = (eta, n);
+    if cos_i < 0.0 {
+        eta = 1.0 / eta;
+        cos_i = -cos_i;
+        n = -n;
+    }
+    let sin2_i = (1.0 - cos_i * cos_i).max(0.0);
+    let sin2_t = sin2_i / (eta * eta);
+    if sin2_t >= 1.0 {
+        return None;
+    }
+    let cos_t = safe_sqrt(1.0 - sin2_t);
+    Some((-wi / eta + n * (cos_i / eta - cos_t), eta))
+}
+
+/// The coat: pbrt-v4's `DielectricBxDF`.
+struct Coat {
+    eta: f32,
+    alpha: f32,
+}
+
+impl Coat {
+    fn smooth(&self) -> bool {
+        self.eta == 1.0 || self.alpha < SMOOTH_ALPHA
+    }
+
+    fn sample(&self, wo: Vec3A, uc: f32, u: Vec2, mode: Mode, lobes: Lobes) -> Option<Sample> {
+        if self.smooth() {
+            return self.sample_smooth(wo, uc, mode, lobes);
+        }
+        let wm = ggx_sample_wm(wo, self.alpha, u);
+        let r = fresnel_dielectric(wo.dot(wm), self.eta);
+        let pr = if lobes == Lobes::Transmission { 0.0 } else { r };
+        let pt = if lobes == Lobes::Reflection {
+            0.0
+        } else {
+            1.0 - r
+        };
+        if pr == 0.0 && pt == 0.0 {
+            return None;
+        }
+        if uc < pr / (pr + pt) {
+            let wi = reflect(wo, wm);
+            if wo.z * wi.z <= 0.0 {
+                return None;
+            }
+            let pdf = ggx_pdf(wo, wm, self.alpha) / (4.0 * wo.dot(wm).abs()) * pr / (pr + pt);
+            let f =
+                ggx_d(wm, self.alpha) * ggx_g(wo, wi, self.alpha) * r / (4.0 * wi.z * wo.z).abs();
+            return Some(Sample {
+                f: Vec3A::splat(f),
+                wi,
+                pdf,
+                specular: false,
+                transmission: false,
+            });
+        }
+        let (wi, etap) = refract(wo, wm, self.eta)?;
+        let wi = wi.normalize();
+        if wo.z * wi.z >= 0.0 || wi.z == 0.0 {
+            return None;
+        }
+        let denom = (wi.dot(wm) + wo.dot(wm) / etap).powi(2);
+        let dwm_dwi = wi.dot(wm).abs() / denom;
+        let pdf = ggx_pdf(wo, wm, self.alpha) * dwm_dwi * pt / (pr + pt);
+        let mut ft = (1.0 - r)
+            * ggx_d(wm, self.alpha)
+            * ggx_g(wo, wi, self.alpha)
+            * (wi.dot(wm) * wo.dot(wm) / (wi.z * wo.z * denom)).abs();
+        if mode == Mode::Radiance {
+            ft /= etap * etap;
+        }
+        Some(Sample {
+            f: Vec3A::splat(ft),
+            wi,
+            pdf,
+            specular: false,
+            transmission: true,
+        })
+    }
+
+    fn sample_smooth(&self, wo: Vec3A, uc: f32, mode: Mode, lobes: Lobes) -> Option<Sample> {
+        let r = fresnel_dielectric(wo.z, self.eta);
+        let pr = if lobes == Lobes::Transmission { 0.0 } else { r };
+        let pt = if lobes == Lobes::Reflection {
+            0.0
+        } else {
+            1.0 - r
+        };
+        if pr == 0.0 && pt == 0.0 {
+            return None;
+        }
+        if uc < pr / (pr + pt) {
+            let wi = Vec3A::new(-wo.x, -wo.y, wo.z);
+            return Some(Sample {
+                f: Vec3A::splat(r / wi.z.abs()),
+                wi,
+                pdf: pr / (pr + pt),
+                specular: true,
+                transmission: false,
+            });
+        }
+        let (wi, etap) = refract(wo, Vec3A::Z, self.eta)?;
+        let wi = wi.normalize();
+        if wi.z == 0.0 {
+            return None;
+        }
+        let mut ft = (1.0 - r) / wi.z.abs();
+        if mode == Mode::Radiance {
+            ft /= etap * etap;
+        }
+        Some(Sample {
+            f: Vec3A::splat(ft),
+            wi,
+            pdf: pt / (pr + pt),
+            specular: true,
+            transmission: true,
+        })
+    }
+
+    /// The generalised half vector of a pair, facing up, with the relative index; `None`
+    /// for a degenerate pair or a back-facing microfacet.
+    fn half(&self, wo: Vec3A, wi: Vec3A) -> Option<(Vec3A, f32, bool)> {
+        let (co, ci) = (wo.z, wi.z);
+        let reflect = co * ci > 0.0;
+        let etap = match (reflect, co > 0.0) {
+            (true, _) => 1.0,
+            (false, true) => self.eta,
+            (false, false) => 1.0 / self.eta,
+        };
+        let wm = wi * etap + wo;
+        if ci == 0.0 || co == 0.0 || wm.length_squared() == 0.0 {
+            return None;
+        }
+        let wm = wm.normalize();
+        let wm = if wm.z < 0.0 { -wm } else { wm };
+        if wm.dot(wi) * ci < 0.0 || wm.dot(wo) * co < 0.0 {
+            return None;
+        }
+        Some((wm, etap, reflect))
+    }
+
+    fn f(&self, wo: Vec3A, wi: Vec3A, mode: Mode) -> f32 {
+        if self.smooth() {
+            return 0.0;
+        }
+        let Some((wm, etap, reflect)) = self.half(wo, wi) else {
+            return 0.0;
+        };
+        let fr = fresnel_dielectric(wo.dot(wm), self.eta);
+        let dg = ggx_d(wm, self.alpha) * ggx_g(wo, wi, self.alpha);
+        if reflect {
+            return dg * fr / (4.0 * wi.z * wo.z).abs();
+        }
+        let denom = (wi.dot(wm) + wo.dot(wm) / etap).powi(2) * wi.z * wo.z;
+        let mut ft = dg * (1.0 - fr) * (wi.dot(wm) * wo.dot(wm) / denom).abs();
+        if mode == Mode::Radiance {
+            ft /= etap * etap;
+        }
+        ft
+    }
+
+    fn pdf(&self, wo: Vec3A, wi: Vec3A, lobes: Lobes) -> f32 {
+        if self.smooth() {
+            return 0.0;
+        }
+        let Some((wm, etap, reflect)) = self.half(wo, wi) else {
+            return 0.0;
+        };
+        let r = fresnel_dielectric(wo.dot(wm), self.eta);
+        let pr = if lobes == Lobes::Transmission { 0.0 } else { r };
+        let pt = if lobes == Lobes::Reflection {
+            0.0
+        } else {
+            1.0 - r
+        };
+        if pr == 0.0 && pt == 0.0 {
+            return 0.0;
+        }
+        if reflect {
+            ggx_pdf(wo, wm, self.alpha) / (4.0 * wo.dot(wm).abs()) * pr / (pr + pt)
+        } else {
+            let denom = (wi.dot(wm) + wo.dot(wm) / etap).powi(2);
+            let dwm_dwi = wi.dot(wm).abs() / denom;
+            ggx_pdf(wo, wm, self.alpha) * dwm_dwi * pt / (pr + pt)
+        }
+    }
+}
+
+/// The base: Lambertian reflection on either side, no transmission.
+fn base_sample(r: Vec3A, wo: Vec3A, u: Vec2) -> Option<Sample> {
+    let mut wi = cosine_hemisphere(u);
+    if wo.z < 0.0 {
+        wi.z = -wi.z;
+    }
+    let pdf = wi.z.abs() * math::INV_PI;
+    (pdf > 0.0).then_some(Sample {
+        f: r * math::INV_PI,
+        wi,
+        pdf,
+        specular: false,
+        transmission: false,
+    })
+}
+
+fn base_f(r: Vec3A, wo: Vec3A, wi: Vec3A) -> Vec3A {
+    if wo.z * wi.z > 0.0 {
+        r * math::INV_PI
+    } else {
+        Vec3A::ZERO
+    }
+}
+
+fn base_pdf(wo: Vec3A, wi: Vec3A) -> f32 {
+    if wo.z * wi.z > 0.0 {
+        wi.z.abs() * math::INV_PI
+    } else {
+        0.0
+    }
+}
+
+impl CoatedDiffuse {
+    fn coat(&self) -> Coat {
+        Coat {
+            eta: self.eta,
+            alpha: self.alpha,
+        }
+    }
+
+    /// The BSDF (an unbiased estimate) and the density `sample` draws from (an estimate
+    /// too), as pbrt-v4's `LayeredBxDF::f` and `PDF`.
+    pub fn eval(&self, wo: Vec3A, wi: Vec3A) -> (Vec3A, f32) {
+        if wo.z * wi.z <= 0.0 {
+            // The base transmits nothing: light leaves on the side it came from.
+            return (Vec3A::ZERO, 0.0);
+        }
+        let (wo, wi) = if wo.z < 0.0 { (-wo, -wi) } else { (wo, wi) };
+        (self.f(wo, wi), self.pdf(wo, wi))
+    }
+
+    /// `f` for both directions above the coat.
+    fn f(&self, wo: Vec3A, wi: Vec3A) -> Vec3A {
+        let coat = self.coat();
+        let n = self.samples.max(1);
+        let mut f = Vec3A::splat(n as f32 * coat.f(wo, wi, Mode::Radiance));
+        let mut rng = Rng::new(bits(wo), bits(wi));
+        for _ in 0..n {
+            f += self.walk(&coat, wo, wi, &mut rng);
+        }
+        f / n as f32
+    }
+
+    /// One walk of `f`: in through the coat, bouncing between base and coat, with a
+    /// virtual light through the coat towards `wi` at each base bounce.
+    fn walk(&self, coat: &Coat, wo: Vec3A, wi: Vec3A, rng: &mut Rng) -> Vec3A {
+        let mut f = Vec3A::ZERO;
+        let (uc, u) = (rng.uniform(), rng.uniform_2d());
+        let Some(wos) = coat.sample(wo, uc, u, Mode::Radiance, Lobes::Transmission) else {
+            return f;
+        };
+        if wos.pdf == 0.0 || wos.wi.z == 0.0 || wos.f == Vec3A::ZERO {
+            return f;
+        }
+        let (uc, u) = (rng.uniform(), rng.uniform_2d());
+        let Some(wis) = coat.sample(wi, uc, u, Mode::Importance, Lobes::Transmission) else {
+            return f;
+        };
+        if wis.pdf == 0.0 || wis.wi.z == 0.0 || wis.f == Vec3A::ZERO {
+            return f;
+        }
+        let thick = self.thickness;
+        let mut beta = wos.f * wos.wi.z.abs() / wos.pdf;
+        let mut z = thick;
+        let mut w = wos.wi;
+        for depth in 0..self.max_depth {
+            if depth > 3 && beta.max_element() < 0.25 {
+                let q = (1.0 - beta.max_element()).max(0.0);
+                if rng.uniform() < q {
+                    break;
+                }
+                beta /= 1.0 - q;
+            }
+            z = if z == thick { 0.0 } else { thick };
+            beta *= tr(thick, w);
+            if z == thick {
+                // At the coat from inside: reflect back down.
+                let (uc, u) = (rng.uniform(), rng.uniform_2d());
+                let Some(bs) = coat.sample(-w, uc, u, Mode::Radiance, Lobes::Reflection) else {
+                    break;
+                };
+                if bs.pdf == 0.0 || bs.wi.z == 0.0 || bs.f == Vec3A::ZERO {
+                    break;
+                }
+                beta *= bs.f * bs.wi.z.abs() / bs.pdf;
+                w = bs.wi;
+                continue;
+            }
+            // At the base: light through the coat towards wi, weighted against sampling.
+            let wt = if coat.smooth() {
+                1.0
+            } else {
+                power_heuristic(wis.pdf, base_pdf(-w, -wis.wi))
+            };
+            f += beta
+                * base_f(self.reflectance, -w, -wis.wi)
+                * wis.wi.z.abs()
+                * (wt * tr(thick, wis.wi))
+                * wis.f
+                / wis.pdf;
+            let Some(bs) = base_sample(self.reflectance, -w, rng.uniform_2d()) else {
+                break;
+            };
+            beta *= bs.f * bs.wi.z.abs() / bs.pdf;
+            w = bs.wi;
+            if !coat.smooth() {
+                // And the path out through the coat to wi, weighted against the light.
+                let f_exit = coat.f(-w, wi, Mode::Radiance);
+                if f_exit != 0.0 {
+                    // The density the virtual light (sampled from wi) has of this direction.
+                    // pbrt-v4 takes PDF(-w, wi), the reverse, which weighs the two ways out
+                    // to more or less than one: f came out 6% above the albedo sampling
+                    // finds (base 0.8 under alpha 0.2); with this density they agree.
+                    let exit_pdf = coat.pdf(wi, -w, Lobes::Transmission);
+                    let wt = power_heuristic(bs.pdf, exit_pdf);
+                    f += beta * (tr(thick, bs.wi) * f_exit * wt);
+                }
+            }
+        }
+        f
+    }
+
+    /// pbrt-v4's `LayeredBxDF::PDF` for both directions above the coat: the coat's
+    /// reflection, plus an estimate of in-base-out, mixed with a uniform sphere.
+    fn pdf(&self, wo: Vec3A, wi: Vec3A) -> f32 {
+        let coat = self.coat();
+        let n = self.samples.max(1);
+        let mut rng = Rng::new(bits(wi), bits(wo));
+        let mut sum = n as f32 * coat.pdf(wo, wi, Lobes::Reflection);
+        for _ in 0..n {
+            let (uc, u) = (rng.uniform(), rng.uniform_2d());
+            let wos = coat.sample(wo, uc, u, Mode::Radiance, Lobes::Transmission);
+            let (uc, u) = (rng.uniform(), rng.uniform_2d());
+            let wis = coat.sample(wi, uc, u, Mode::Importance, Lobes::Transmission);
+            let (Some(wos), Some(wis)) = (wos, wis) else {
+                continue;
+            };
+            if wos.pdf <= 0.0 || wis.pdf <= 0.0 || wos.f == Vec3A::ZERO || wis.f == Vec3A::ZERO {
+                continue;
+            }
+            if coat.smooth() {
+                sum += base_pdf(-wos.wi, -wis.wi);
+                continue;
+            }
+            let Some(rs) = base_sample(self.reflectance, -wos.wi, rng.uniform_2d()) else {
+                continue;
+            };
+            let r_pdf = base_pdf(-wos.wi, -wis.wi);
+            sum += power_heuristic(wis.pdf, r_pdf) * r_pdf;
+            let t_pdf = coat.pdf(-rs.wi, wi, Lobes::All);
+            sum += power_heuristic(rs.pdf, t_pdf) * t_pdf;
+        }
+        let uniform = 1.0 / (4.0 * PI);
+        0.1 * uniform + 0.9 * (sum / n as f32)
+    }
+
+    /// pbrt-v4's `LayeredBxDF::Sample_f`: the coat's reflection, or a walk in and out.
+    pub fn sample(&self, wo: Vec3A, uc: f32, u: Vec2) -> Option<BsdfSample> {
+        let flip = wo.z < 0.0;
+        let wo = if flip { -wo } else { wo };
+        let coat = self.coat();
+        let bs = coat.sample(wo, uc, u, Mode::Radiance, Lobes::All)?;
+        if bs.pdf == 0.0 || bs.wi.z == 0.0 || bs.f == Vec3A::ZERO {
+            return None;
+        }
+        let out = |f: Vec3A, wi: Vec3A, pdf: f32, specular: bool| {
+            let wi = if flip { -wi } else { wi };
+            let wo_side = if flip { -wo } else { wo };
+            let pdf_mis = if specular {
+                pdf
+            } else {
+                self.eval(wo_side, wi).1
+            };
+            Some(BsdfSample {
+                f,
+                wi,
+                pdf,
+                specular,
+                pdf_mis,
+            })
+        };
+        if !bs.transmission {
+            return out(bs.f, bs.wi, bs.pdf, bs.specular);
+        }
+        let mut w = bs.wi;
+        let mut specular = bs.specular;
+        let mut rng = Rng::new(
+            bits(Vec3A::new(uc, u.x, u.y)),
+            (uc.to_bits() as u64) << 32 | u.x.to_bits() as u64,
+        );
+        let mut f = bs.f * bs.wi.z.abs();
+        let mut pdf = bs.pdf;
+        let thick = self.thickness;
+        let mut z = thick;
+        for depth in 0..self.max_depth {
+            let rr_beta = f.max_element() / pdf;
+            if depth > 3 && rr_beta < 0.25 {
+                let q = (1.0 - rr_beta).max(0.0);
+                if rng.uniform() < q {
+                    return None;
+                }
+                pdf *= 1.0 - q;
+            }
+            if w.z == 0.0 {
+                return None;
+            }
+            z = if z == thick { 0.0 } else { thick };
+            f *= tr(thick, w);
+            let s = if z == 0.0 {
+                base_sample(self.reflectance, -w, rng.uniform_2d())
+            } else {
+                let (uc, u) = (rng.uniform(), rng.uniform_2d());
+                coat.sample(-w, uc, u, Mode::Radiance, Lobes::All)
+            }?;
+            if s.pdf == 0.0 || s.wi.z == 0.0 || s.f == Vec3A::ZERO {
+                return None;
+            }
+            f *= s.f;
+            pdf *= s.pdf;
+            specular &= s.specular;
+            w = s.wi;
+            if s.transmission {
+                // Out through the coat: a reflection of the whole material.
+                return out(f, w, pdf, specular);
+            }
+            f *= s.wi.z.abs();
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampling::{PixelSampler, SamplerKind};
+
+    fn coated(r: f32, alpha: f32) -> CoatedDiffuse {
+        CoatedDiffuse {
+            reflectance: Vec3A::splat(r),
+            texture: None,
+            alpha,
+            eta: 1.5,
+            thickness: 0.01,
+            max_depth: 10,
+            samples: 1,
+        }
+    }
+
+    /// The directional albedo by sampling, and by integrating `eval` over the hemisphere.
+    fn albedos(m: &CoatedDiffuse, wo: Vec3A, n: u64) -> (f32, f32) {
+        let mut sampled = 0.0;
+        let mut integrated = 0.0;
+        for i in 0..n {
+            let mut s = PixelSampler::new(SamplerKind::Independent, 21, 1, 0, 0, i);
+            let uc = s.get_1d();
+            if let Some(bs) = m.sample(wo, uc, s.get_2d()) {
+                assert!(
+                    bs.wi.z * wo.z > 0.0,
+                    "light leaves on the side it came from"
+                );
+                sampled += (bs.f * bs.wi.z.abs() / bs.pdf).x;
+            }
+            let u = s.get_2d();
+            let z = u.x;
+            let r = safe_sqrt(1.0 - z * z);
+            let (sn, c) = math::sin_cos(2.0 * PI * u.y);
+            let wi = Vec3A::new(r * c, r * sn, z);
+            integrated += m.eval(wo, wi).0.x * z * (2.0 * PI);
+        }
+        (sampled / n as f32, integrated / n as f32)
+    }
+
+    /// The albedo of a Lambertian base `r` under a smooth coat of index 1.5 and no
+    /// thickness, at normal incidence: the coat's reflection F0, plus what enters (1 - F0),
+    /// reaches the base and leaves after any number of internal reflections (the
+    /// cosine-weighted internal reflectance `fi`): F0 + (1 - F0) r (1 - fi) / (1 - r fi).
+    fn analytic_albedo(r: f32) -> f32 {
+        let f0 = fresnel_dielectric(1.0, 1.5);
+        let n = 200_000;
+        let fi: f64 = (0..n)
+            .map(|k| {
+                let c = (k as f64 + 0.5) / n as f64;
+                fresnel_dielectric(-(c as f32), 1.5) as f64 * 2.0 * c / n as f64
+            })
+            .sum();
+        let fi = fi as f32;
+        f0 + (1.0 - f0) * r * (1.0 - fi) / (1.0 - r * fi)
+    }
+
+    #[test]
+    fn a_smooth_coat_reflects_what_the_layer_equations_say() {
+        // r = 1 is a white furnace: every path leaves, albedo 1.
+        for r in [0.0, 0.5, 1.0] {
+            let m = CoatedDiffuse {
+                thickness: 1e-7,
+                max_depth: 100,
+                ..coated(r, 0.0)
+            };
+            let want = analytic_albedo(r);
+            let (s, i) = albedos(&m, Vec3A::Z, 100_000);
+            assert!(
+                (s - want).abs() < 0.01,
+                "r {r}: sampled {s}, analytic {want}"
+            );
+            // `eval` leaves out the coat's mirror reflection (a delta lobe).
+            let diffuse = want - fresnel_dielectric(1.0, 1.5);
+            assert!(
+                (i - diffuse).abs() < 0.02,
+                "r {r}: integrated {i}, analytic {diffuse}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_rough_coat_over_white_loses_little_and_creates_nothing() {
+        // Single-scattering microfacets (pbrt-v4's model) lose energy to masking, most where
+        // light leaves the denser side at grazing angles (about 15% of what the coat
+        // transmits from inside at alpha 0.3), and the walk meets the coat from inside
+        // several times: about 0.7 of the light comes back at normal incidence. None is made.
+        let m = CoatedDiffuse {
+            thickness: 1e-7,
+            max_depth: 100,
+            ..coated(1.0, 0.3)
+        };
+        for wo in [Vec3A::Z, Vec3A::new(0.8, 0.0, 0.6)] {
+            let (s, _) = albedos(&m, wo, 100_000);
+            assert!(s > 0.6 && s < 1.005, "wo {wo}: {s}");
+        }
+    }
+
+    #[test]
+    fn sampling_and_evaluation_agree() {
+        for (r, alpha) in [(0.5, 0.0), (0.8, 0.2), (0.2, 0.5)] {
+            let m = coated(r, alpha);
+            for wo in [
+                Vec3A::new(0.0, 0.0, 1.0),
+                Vec3A::new(0.7, 0.1, 0.4).normalize(),
+            ] {
+                let (s, i) = albedos(&m, wo, 300_000);
+                // A smooth coat's mirror reflection is sampled but not in `eval`.
+                let mirror = if alpha == 0.0 {
+                    fresnel_dielectric(wo.z, 1.5)
+                } else {
+                    0.0
+                };
+                assert!(
+                    (s - mirror - i).abs() < 0.015 + 0.03 * s,
+                    "r {r} alpha {alpha} wo {wo}: sampled {s}, integrated {i}"
+                );
+                // Two-sided: from below the same.
+                let (s2, _) = albedos(&m, -wo, 20_000);
+                assert!((s2 - s).abs() < 0.03, "{s2} vs {s}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_black_base_leaves_the_coats_fresnel_reflection() {
+        // Nothing comes back from the base: the albedo is the coat's specular reflectance.
+        let m = coated(0.0, 0.0);
+        for cos in [1.0f32, 0.5, 0.2] {
+            let wo = Vec3A::new(safe_sqrt(1.0 - cos * cos), 0.0, cos);
+            let n = 50_000;
+            let (s, _) = albedos(&m, wo, n);
+            let f = fresnel_dielectric(cos, 1.5);
+            // Each sample reflects (weight 1) with probability F: four standard deviations.
+            let tol = 4.0 * (f * (1.0 - f) / n as f32).sqrt();
+            assert!((s - f).abs() < tol, "cos {cos}: {s} vs Fresnel {f}");
+        }
+    }
+
+    #[test]
+    fn values_are_functions_of_their_arguments() {
+        let m = coated(0.6, 0.25);
+        let (wo, wi) = (Vec3A::new(0.2, 0.3, 0.93), Vec3A::new(-0.5, 0.1, 0.86));
+        assert_eq!(m.eval(wo, wi), m.eval(wo, wi));
+        let a = m
+            .sample(wo, 0.7, Vec2::new(0.3, 0.9))
+            .map(|s| (s.f, s.wi, s.pdf));
+        let b = m
+            .sample(wo, 0.7, Vec2::new(0.3, 0.9))
+            .map(|s| (s.f, s.wi, s.pdf));
+        assert_eq!(a, b);
+    }
+}
