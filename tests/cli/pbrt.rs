@@ -283,6 +283,8 @@ fn every_shared_scene_parses_and_renders() {
         "cornell-box/scene-v4.pbrt",
         "veach-mis/scene-v4.pbrt",
         "cornell-box-original/cornell-box.pbrt",
+        "coffee/scene-v4.pbrt",
+        "killeroos/killeroo-simple.pbrt",
     ] {
         let o = run(
             &[
@@ -301,6 +303,15 @@ fn every_shared_scene_parses_and_renders() {
             dir.path(),
         );
         assert!(o.status.success(), "{s}: {}", stderr(&o));
+        // Film, sensor, integrator and media warnings are fine; none about what is seen.
+        for w in stderr(&o).lines().filter(|l| l.contains("warning")) {
+            assert!(
+                !["material", "texture", "shape", "spectrum", "approximated"]
+                    .iter()
+                    .any(|k| w.to_lowercase().contains(k)),
+                "{s}: {w}"
+            );
+        }
         let v = json(&o);
         assert_eq!(v["invalid_samples"], 0, "{s}");
     }
@@ -853,4 +864,73 @@ fn coateddiffuse_is_a_varnished_base_as_the_layer_equations_say() {
             "reflectance {r}: the sphere's centre shows {got}, the layer equations {want}"
         );
     }
+}
+
+#[test]
+fn loopsubdiv_refines_a_control_mesh_to_its_limit_surface() {
+    // An octahedron of radius 1.2 subdivided 4 times: a smooth, nearly round body, smaller
+    // than its control mesh (the limit lies inside the hull).
+    let octa = "Shape \"loopsubdiv\" \"integer levels\" [ 4 ] \"point3 P\" [ 1.2 0 0  -1.2 0 0  0 1.2 0  0 -1.2 0  0 0 1.2  0 0 -1.2 ] \"integer indices\" [ 0 2 4  2 1 4  1 3 4  3 0 4  2 0 5  1 2 5  3 1 5  0 3 5 ]\n";
+    let img = render_pbrt(&format!("Material \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n{octa}"));
+    let black = |x: usize, y: usize| px(&img, x, y)[1] < 0.05;
+    assert!(black(32, 24), "the centre is the body");
+    // The control mesh reaches 1.2 along x (about 8.5 pixels at this distance); the limit
+    // surface of a regular octahedron's vertex lies near 0.6 of it.
+    let edge = (0..32).find(|&d| !black(32 + d, 24)).unwrap();
+    assert!((3..=7).contains(&edge), "the body ends {edge} pixels right of the centre");
+    for (scene, want) in [
+        (
+            octa.replace("[ 4 ]", "[ 13 ]"),
+            "\"levels\" must lie in 0..=12",
+        ),
+        (
+            octa.replace("0 3 5 ]", "0 5 3 ]"),
+            "loopsubdiv: the edge from vertex",
+        ),
+        (
+            octa.replace("\"integer indices\"", "\"integer indexes\""),
+            "loopsubdiv needs \"integer indices\"",
+        ),
+    ] {
+        expect_pbrt_error(&format!("{HEAD}{scene}"), &["bad.pbrt:7", want]);
+    }
+}
+
+#[test]
+fn spectrum_files_are_read_for_metals_and_bad_ones_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    // Gold's complex index as pbrt-v4's named spectrum has it at 650/550/450 nm.
+    std::fs::write(dir.path().join("eta.spd"), "# eta\n450 1.442\n550 0.374\n650 0.143\n").unwrap();
+    std::fs::write(dir.path().join("k.spd"), "450 1.603 550 2.385 650 3.983\n").unwrap();
+    std::fs::write(dir.path().join("bad.spd"), "450 1.0\n440 2.0\n").unwrap();
+    let sphere = "Shape \"sphere\" \"float radius\" [ 1 ]\n";
+    let metal = |eta: &str, k: &str| {
+        format!("{HEAD}Material \"conductor\" \"spectrum eta\" \"{eta}\" \"spectrum k\" \"{k}\"\n{sphere}")
+    };
+    let mut images = Vec::new();
+    for (name, text) in [
+        ("files", metal("eta.spd", "k.spd")),
+        ("named", metal("metal-Au-eta", "metal-Au-k")),
+    ] {
+        let p = write(dir.path(), &format!("{name}.pbrt"), &text);
+        let out = format!("{name}.exr");
+        let o = run(&["render", p.to_str().unwrap(), "-o", &out], dir.path());
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+        images.push(read_rgb(&dir.path().join(out)));
+    }
+    assert!(images[0] == images[1], "a file's spectrum differs from the named one");
+    let p = write(dir.path(), "bad.pbrt", &metal("bad.spd", "k.spd"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "x.exr"], dir.path());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("bad.pbrt:7: parameter `eta`: spectrum file")
+            && stderr(&o).contains("line 2: wavelength 440 does not increase"),
+        "{}",
+        stderr(&o)
+    );
+    let p = write(dir.path(), "missing.pbrt", &metal("nope.spd", "k.spd"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "x.exr"], dir.path());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("\"nope.spd\" is no named spectrum"), "{}", stderr(&o));
 }

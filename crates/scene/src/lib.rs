@@ -44,6 +44,7 @@ mod materials;
 pub mod mesh;
 pub mod pbrt;
 mod shapes;
+mod subdiv;
 
 pub use error::SceneError;
 

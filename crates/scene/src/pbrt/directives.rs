@@ -1,7 +1,9 @@
 //! Directives: the transform stack, attributes, includes, instances, and the typed
 //! directives dispatched to their readers.
 
+use super::params::Values;
 use super::shapes::transform_shape;
+use super::spectrum;
 use super::*;
 
 impl Importer<'_> {
@@ -122,7 +124,7 @@ impl Importer<'_> {
             | "LightSource" | "AreaLightSource" | "Accelerator" | "ColorSpace"
             | "MakeNamedMedium" => {
                 let ty = Self::string_arg(path, toks, i, dir, line)?;
-                let ps = params::parse(path, toks, i)?;
+                let ps = self.spectrum_files(path, params::parse(path, toks, i)?)?;
                 self.typed(path, dir, &ty, ps, line)?;
             }
             other => return Err(err(path, line, format!("unknown directive `{other}`"))),
@@ -322,7 +324,7 @@ impl Importer<'_> {
         match dir {
             "MakeNamedMaterial" => {
                 let name = Self::string_arg(path, toks, i, dir, line)?;
-                let ps = params::parse(path, toks, i)?;
+                let ps = self.spectrum_files(path, params::parse(path, toks, i)?)?;
                 let ty = ps.string("type")?.ok_or_else(|| {
                     err(
                         path,
@@ -353,7 +355,7 @@ impl Importer<'_> {
                 let name = Self::string_arg(path, toks, i, dir, line)?;
                 let ty = Self::string_arg(path, toks, i, dir, line)?;
                 let class = Self::string_arg(path, toks, i, dir, line)?;
-                let ps = params::parse(path, toks, i)?;
+                let ps = self.spectrum_files(path, params::parse(path, toks, i)?)?;
                 self.texture(path, &name, &ty, &class, &ps, line)?;
             }
             _ => return Ok(false),
@@ -534,4 +536,53 @@ fn instance_budget(
             rackfocus_core::limits::BYTES_PER_TRIANGLE
         ),
     ))
+}
+
+impl Importer<'_> {
+    /// Reads the spectrum files a parameter list names (`"spectrum eta" "spds/Au.eta.spd"`)
+    /// into sampled spectra, so they are read as pbrt-v4's inline ones are. Named spectra
+    /// stay names.
+    pub(super) fn spectrum_files(
+        &mut self,
+        path: &Path,
+        mut ps: ParamSet,
+    ) -> Result<ParamSet, SceneError> {
+        for p in &mut ps.params {
+            let Values::Strs(s) = &p.values else { continue };
+            if p.ty != "spectrum" || s.len() != 1 || spectrum::named_rgb(&s[0]).is_some() {
+                continue;
+            }
+            let f = s[0].clone();
+            let full = self.base.join(&f);
+            let bytes = (self.read)(Path::new(&f)).map_err(|e| {
+                err(
+                    path,
+                    p.line,
+                    format!(
+                        "parameter `{}`: \"{f}\" is no named spectrum, and as a spectrum file \
+                         it cannot be read ({}: {e})",
+                        p.name,
+                        full.display()
+                    ),
+                )
+            })?;
+            let pairs = std::str::from_utf8(&bytes)
+                .map_err(|_| "not text".to_string())
+                .and_then(spectrum::read_spd)
+                .map_err(|e| {
+                    err(
+                        path,
+                        p.line,
+                        format!(
+                            "parameter `{}`: spectrum file {}: {e}",
+                            p.name,
+                            full.display()
+                        ),
+                    )
+                })?;
+            p.values = Values::Nums(pairs.iter().flat_map(|&(l, v)| [l, v]).collect());
+            self.files.push((full, bytes));
+        }
+        Ok(ps)
+    }
 }

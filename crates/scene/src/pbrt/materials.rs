@@ -221,8 +221,8 @@ impl Importer<'_> {
                     }
                 } else {
                     // pbrt-v4's defaults: copper.
-                    let eta = ps.colour("eta", false)?.unwrap_or([0.200, 0.924, 1.102]);
-                    let k = ps.colour("k", false)?.unwrap_or([3.912, 2.452, 2.142]);
+                    let eta = ps.index_rgb("eta")?.unwrap_or([0.200, 0.924, 1.102]);
+                    let k = ps.index_rgb("k")?.unwrap_or([3.912, 2.452, 2.142]);
                     MaterialDesc::Conductor {
                         albedo: None,
                         eta: Some(eta),
@@ -233,7 +233,7 @@ impl Importer<'_> {
             }
             "dielectric" | "thindielectric" => {
                 // A float, or a named glass spectrum (its index at the d line).
-                let ior = ps.colour("eta", false)?.map_or(1.5, |c| c[1]);
+                let ior = ps.index_rgb("eta")?.map_or(1.5, |c| c[1]);
                 if ior <= 0.0 {
                     return Err(err(
                         path,

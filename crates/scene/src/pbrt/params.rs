@@ -393,6 +393,21 @@ impl ParamSet {
         Ok(Some(c))
     }
 
+    /// An index of refraction (eta, k) as RGB: `rgb`, a float, a named spectrum, or a
+    /// sampled one (a file's, read at import) at 650, 550 and 450 nm.
+    pub fn index_rgb(&self, name: &str) -> Result<Option<[f64; 3]>, SceneError> {
+        match self.find(name) {
+            Some(p) if p.ty == "spectrum" => match &p.values {
+                Values::Nums(v) if v.len() >= 2 && v.len() % 2 == 0 => {
+                    let pairs: Vec<(f64, f64)> = v.chunks(2).map(|c| (c[0], c[1])).collect();
+                    Ok(Some(spectrum::index_rgb(&pairs)))
+                }
+                _ => self.colour(name, false),
+            },
+            _ => self.colour(name, false),
+        }
+    }
+
     /// Names of parameters never read: each becomes a warning.
     pub fn unused(&self) -> Vec<(String, usize)> {
         self.params

@@ -137,13 +137,14 @@ impl Importer<'_> {
             "bilinearmesh" => self.bilinear_mesh(path, ps, line, &at)?,
             "disk" => self.disk(path, ps, line, &at)?,
             "plymesh" => self.ply_mesh(path, ps, line, &at)?,
+            "loopsubdiv" => loop_subdiv(path, ps, line, &at)?,
             other => {
                 return Err(err(
                     path,
                     line,
                     format!(
                         "unknown shape \"{other}\" (supported: sphere, trianglemesh, plymesh, \
-                         bilinearmesh, disk)"
+                         bilinearmesh, disk, loopsubdiv)"
                     ),
                 ))
             }
@@ -323,6 +324,59 @@ impl Importer<'_> {
         let _ = ps.float("edgelength", 1.0);
         Ok(at.mesh(m.positions, m.indices, m.normals, m.uvs))
     }
+}
+
+/// pbrt-v4's `loopsubdiv`: a control mesh subdivided `levels` times (3 by default) to its
+/// limit surface, with the limit's normals.
+fn loop_subdiv(
+    path: &Path,
+    ps: &ParamSet,
+    line: usize,
+    at: &Placement,
+) -> Result<ShapeDesc, SceneError> {
+    let p = ps
+        .floats("P", &["point3", "point"], 3)?
+        .ok_or_else(|| err(path, line, "loopsubdiv needs \"point3 P\""))?;
+    let n_verts = p.len() / 3;
+    let idx = match ps.ints("indices")? {
+        Some(v) => triangles(path, &v, n_verts, ps.line_of("indices").unwrap_or(line))?,
+        None => return Err(err(path, line, "loopsubdiv needs \"integer indices\"")),
+    };
+    let levels = ps.int("levels", 3)?;
+    let levels_line = ps.line_of("levels").unwrap_or(line);
+    if !(0..=12).contains(&levels) {
+        return Err(err(
+            path,
+            levels_line,
+            format!("loopsubdiv \"levels\" must lie in 0..=12 (got {levels})"),
+        ));
+    }
+    // Each level makes four triangles of one; check the result against the budget before
+    // building it (about 100 bytes a triangle while subdividing).
+    let triangles_after = (idx.len() as u64).saturating_mul(1u64 << (2 * levels));
+    let need = triangles_after.saturating_mul(100);
+    let budget = rackfocus_core::limits::scene_memory();
+    if need > budget {
+        return Err(err(
+            path,
+            levels_line,
+            format!(
+                "loopsubdiv: {} levels make {triangles_after} triangles, about {}, more than the \
+                 scene memory budget of {} (--max-scene-memory)",
+                levels,
+                rackfocus_core::limits::human(need),
+                rackfocus_core::limits::human(budget)
+            ),
+        ));
+    }
+    let s = crate::subdiv::loop_subdivide(points(&p), idx, levels as u32).map_err(|e| {
+        err(
+            path,
+            ps.line_of("indices").unwrap_or(line),
+            format!("loopsubdiv: {e}"),
+        )
+    })?;
+    Ok(at.mesh(s.positions, s.indices, Some(s.normals), None))
 }
 
 fn triangle_mesh(

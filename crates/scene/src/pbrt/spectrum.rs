@@ -71,7 +71,7 @@ pub fn blackbody_rgb(t: f64) -> [f64; 3] {
 }
 
 /// Linear interpolation of sampled (lambda, value) pairs, constant beyond the ends.
-fn sampled(pairs: &[(f64, f64)], l: f64) -> f64 {
+pub fn sampled(pairs: &[(f64, f64)], l: f64) -> f64 {
     if pairs.is_empty() {
         return 0.0;
     }
@@ -102,6 +102,53 @@ pub fn reflectance_rgb(pairs: &[(f64, f64)]) -> [f64; 3] {
     let c = xyz_to_srgb(xyz.map(|v| v / white[1]));
     // Divide by the illuminant's own RGB so a flat spectrum of 1 maps to (1, 1, 1).
     clamp_rgb([c[0] / w[0], c[1] / w[1], c[2] / w[2]])
+}
+
+/// An index of refraction (a metal's eta or k, a glass's eta) as RGB: sampled at 650, 550
+/// and 450 nm, as the named metals are.
+pub fn index_rgb(pairs: &[(f64, f64)]) -> [f64; 3] {
+    [650.0, 550.0, 450.0].map(|l| sampled(pairs, l))
+}
+
+/// Most (wavelength, value) pairs a spectrum file may hold.
+pub const MAX_SPD_PAIRS: usize = 100_000;
+
+/// A spectrum file (pbrt-v4's `.spd`): whitespace-separated wavelength (nm) and value
+/// pairs, `#` starting a comment; wavelengths increasing.
+pub fn read_spd(text: &str) -> Result<Vec<(f64, f64)>, String> {
+    let mut nums = Vec::new();
+    for (k, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("");
+        for w in line.split_whitespace() {
+            let v: f64 = w
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite())
+                .ok_or_else(|| format!("line {}: `{w}` is not a finite number", k + 1))?;
+            nums.push((v, k + 1));
+            if nums.len() > 2 * MAX_SPD_PAIRS {
+                return Err(format!(
+                    "more than {MAX_SPD_PAIRS} (wavelength, value) pairs"
+                ));
+            }
+        }
+    }
+    if nums.is_empty() || nums.len() % 2 != 0 {
+        return Err(format!(
+            "{} numbers: a spectrum file holds (wavelength, value) pairs",
+            nums.len()
+        ));
+    }
+    let pairs: Vec<(f64, f64)> = nums.chunks(2).map(|c| (c[0].0, c[1].0)).collect();
+    for (w, c) in pairs.windows(2).zip(nums.chunks(2).skip(1)) {
+        if w[1].0 <= w[0].0 {
+            return Err(format!(
+                "line {}: wavelength {} does not increase on {}",
+                c[0].1, w[1].0, w[0].0
+            ));
+        }
+    }
+    Ok(pairs)
 }
 
 /// Named spectra pbrt-v4 ships that scenes use. `None` for an unknown name.
@@ -157,6 +204,22 @@ mod tests {
         let d = blackbody_rgb(6504.0);
         // Near white at D65's temperature.
         assert!((d[0] / d[2] - 1.0).abs() < 0.25, "{d:?}");
+    }
+
+    #[test]
+    fn spectrum_files_are_read_with_their_comments_and_checked() {
+        let p = read_spd("# gold\n400 1.5\n500 1.0 # mid\n600 0.5\n700 0.2\n").unwrap();
+        assert_eq!(p.len(), 4);
+        assert_eq!(index_rgb(&p), [0.35, 0.75, 1.25]);
+        for (text, want) in [
+            ("400 1\n500", "3 numbers"),
+            ("400 1\n400 2\n", "line 2: wavelength 400 does not increase"),
+            ("400 x\n", "line 1: `x`"),
+            ("", "0 numbers"),
+        ] {
+            let e = read_spd(text).err().unwrap();
+            assert!(e.contains(want), "{want:?} not in {e:?}");
+        }
     }
 
     #[test]
