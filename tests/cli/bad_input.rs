@@ -425,3 +425,30 @@ fn coated_diffuse_fields_are_checked() {
         expect_error(&coated(extra), &needles);
     }
 }
+
+#[test]
+fn coated_conductor_fields_are_checked() {
+    let coated = |extra: &str| {
+        replace(
+            "type = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]",
+            &format!("type = \"coated-conductor\"\n{extra}"),
+        )
+    };
+    for (extra, needles) in [
+        ("", ["materials.grey.albedo", "needs albedo, or eta and k"]),
+        (
+            "albedo = [0.9, 0.6, 0.3]\neta = [1, 1, 1]\nk = [2, 2, 2]",
+            ["materials.grey.albedo", "not both"],
+        ),
+        (
+            "albedo = [0.9, 0.6, 0.3]\nmetal_roughness = -1",
+            ["materials.grey.metal_roughness", "[0, 1]"],
+        ),
+        (
+            "albedo = [0.9, 0.6, 0.3]\nthickness = -1",
+            ["materials.grey.thickness", "must be > 0"],
+        ),
+    ] {
+        expect_error(&coated(extra), &needles);
+    }
+}

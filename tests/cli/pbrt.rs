@@ -285,6 +285,8 @@ fn every_shared_scene_parses_and_renders() {
         "cornell-box-original/cornell-box.pbrt",
         "coffee/scene-v4.pbrt",
         "killeroos/killeroo-simple.pbrt",
+        "killeroos/killeroo-gold.pbrt",
+        "killeroos/killeroo-coated-gold.pbrt",
     ] {
         let o = run(
             &[
@@ -871,13 +873,18 @@ fn loopsubdiv_refines_a_control_mesh_to_its_limit_surface() {
     // An octahedron of radius 1.2 subdivided 4 times: a smooth, nearly round body, smaller
     // than its control mesh (the limit lies inside the hull).
     let octa = "Shape \"loopsubdiv\" \"integer levels\" [ 4 ] \"point3 P\" [ 1.2 0 0  -1.2 0 0  0 1.2 0  0 -1.2 0  0 0 1.2  0 0 -1.2 ] \"integer indices\" [ 0 2 4  2 1 4  1 3 4  3 0 4  2 0 5  1 2 5  3 1 5  0 3 5 ]\n";
-    let img = render_pbrt(&format!("Material \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n{octa}"));
+    let img = render_pbrt(&format!(
+        "Material \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n{octa}"
+    ));
     let black = |x: usize, y: usize| px(&img, x, y)[1] < 0.05;
     assert!(black(32, 24), "the centre is the body");
     // The control mesh reaches 1.2 along x (about 8.5 pixels at this distance); the limit
     // surface of a regular octahedron's vertex lies near 0.6 of it.
     let edge = (0..32).find(|&d| !black(32 + d, 24)).unwrap();
-    assert!((3..=7).contains(&edge), "the body ends {edge} pixels right of the centre");
+    assert!(
+        (3..=7).contains(&edge),
+        "the body ends {edge} pixels right of the centre"
+    );
     for (scene, want) in [
         (
             octa.replace("[ 4 ]", "[ 13 ]"),
@@ -900,7 +907,11 @@ fn loopsubdiv_refines_a_control_mesh_to_its_limit_surface() {
 fn spectrum_files_are_read_for_metals_and_bad_ones_are_named() {
     let dir = tempfile::tempdir().unwrap();
     // Gold's complex index as pbrt-v4's named spectrum has it at 650/550/450 nm.
-    std::fs::write(dir.path().join("eta.spd"), "# eta\n450 1.442\n550 0.374\n650 0.143\n").unwrap();
+    std::fs::write(
+        dir.path().join("eta.spd"),
+        "# eta\n450 1.442\n550 0.374\n650 0.143\n",
+    )
+    .unwrap();
     std::fs::write(dir.path().join("k.spd"), "450 1.603 550 2.385 650 3.983\n").unwrap();
     std::fs::write(dir.path().join("bad.spd"), "450 1.0\n440 2.0\n").unwrap();
     let sphere = "Shape \"sphere\" \"float radius\" [ 1 ]\n";
@@ -919,7 +930,10 @@ fn spectrum_files_are_read_for_metals_and_bad_ones_are_named() {
         assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
         images.push(read_rgb(&dir.path().join(out)));
     }
-    assert!(images[0] == images[1], "a file's spectrum differs from the named one");
+    assert!(
+        images[0] == images[1],
+        "a file's spectrum differs from the named one"
+    );
     let p = write(dir.path(), "bad.pbrt", &metal("bad.spd", "k.spd"));
     let o = run(&["render", p.to_str().unwrap(), "-o", "x.exr"], dir.path());
     assert_eq!(o.status.code(), Some(2));
@@ -932,5 +946,32 @@ fn spectrum_files_are_read_for_metals_and_bad_ones_are_named() {
     let p = write(dir.path(), "missing.pbrt", &metal("nope.spd", "k.spd"));
     let o = run(&["render", p.to_str().unwrap(), "-o", "x.exr"], dir.path());
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("\"nope.spd\" is no named spectrum"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("\"nope.spd\" is no named spectrum"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn scale_textures_scale_images_checkerboards_and_colours() {
+    let quad = "Shape \"trianglemesh\" \"point3 P\" [ -2 -1.5 0  2 -1.5 0  2 1.5 0  -2 1.5 0 ] \"point2 uv\" [ 0 0 1 0 1 1 0 1 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n";
+    let checks = "Texture \"c\" \"spectrum\" \"checkerboard\" \"rgb tex1\" [ 0.8 0.8 0.8 ] \"rgb tex2\" [ 0.4 0.4 0.4 ]\n";
+    let plain = render_pbrt(&format!(
+        "{checks}Texture \"half\" \"spectrum\" \"checkerboard\" \"rgb tex1\" [ 0.4 0.4 0.4 ] \"rgb tex2\" [ 0.2 0.2 0.2 ]\nMaterial \"diffuse\" \"texture reflectance\" \"half\"\n{quad}"
+    ));
+    let scaled = render_pbrt(&format!(
+        "{checks}Texture \"s\" \"spectrum\" \"scale\" \"texture tex\" \"c\" \"float scale\" 0.5\nMaterial \"diffuse\" \"texture reflectance\" \"s\"\n{quad}"
+    ));
+    assert!(
+        plain == scaled,
+        "a checkerboard scaled by 0.5 is the half checkerboard"
+    );
+    let colour = render_pbrt(&format!(
+        "Texture \"s\" \"spectrum\" \"scale\" \"rgb tex\" [ 0.8 0.6 0.4 ] \"float scale\" 0.5\nMaterial \"diffuse\" \"texture reflectance\" \"s\"\n{quad}"
+    ));
+    let direct = render_pbrt(&format!(
+        "Material \"diffuse\" \"rgb reflectance\" [ 0.4 0.3 0.2 ]\n{quad}"
+    ));
+    assert!(colour == direct, "a colour scaled by 0.5");
 }

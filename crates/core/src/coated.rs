@@ -11,7 +11,7 @@
 //! unbiased weight, and the density for multiple importance sampling is `pdf()`'s estimate
 //! (`BsdfSample::pdf_mis`).
 
-use crate::material::{fresnel_dielectric, BsdfSample};
+use crate::material::{fresnel_dielectric, BsdfSample, Material};
 use crate::math::{self, safe_sqrt, PI};
 use crate::sampling::{cosine_hemisphere, mix64, power_heuristic};
 use glam::{Vec2, Vec3A};
@@ -20,10 +20,11 @@ use glam::{Vec2, Vec3A};
 /// `EffectivelySmooth`).
 const SMOOTH_ALPHA: f32 = 1e-3;
 
-/// The coated diffuse material's parameters (pbrt-v4's names and defaults in brackets).
+/// A coated material's parameters (pbrt-v4's names and defaults in brackets): its base is
+/// Lambertian (`coateddiffuse`) or, with `metal`, a conductor (`coatedconductor`).
 #[derive(Clone, Debug, PartialEq)]
-pub struct CoatedDiffuse {
-    /// The base's Lambertian reflectance (`reflectance`, 0.5).
+pub struct Coated {
+    /// A diffuse base's Lambertian reflectance (`reflectance`, 0.5).
     pub reflectance: Vec3A,
     /// When set, `reflectance` is read from `Scene::textures[texture]` at each hit.
     pub texture: Option<u32>,
@@ -37,6 +38,59 @@ pub struct CoatedDiffuse {
     pub max_depth: u32,
     /// Walks averaged per evaluation (`nsamples`, 1).
     pub samples: u32,
+    /// A conductor base instead of the diffuse one.
+    pub metal: Option<Metal>,
+}
+
+/// A conductor base: its complex index relative to the coat (pbrt-v4 divides the metal's
+/// eta and k by the coat's), and its Trowbridge-Reitz alpha.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Metal {
+    pub eta: Vec3A,
+    pub k: Vec3A,
+    pub alpha: f32,
+}
+
+/// The layer under the coat.
+enum Base {
+    Lambert(Vec3A),
+    Metal(Material),
+}
+
+impl Base {
+    fn specular(&self) -> bool {
+        match self {
+            Base::Lambert(_) => false,
+            Base::Metal(m) => m.is_specular(),
+        }
+    }
+
+    fn sample(&self, wo: Vec3A, uc: f32, u: Vec2) -> Option<Sample> {
+        match self {
+            Base::Lambert(r) => base_sample(*r, wo, u),
+            Base::Metal(m) => m.sample(wo, uc, u).map(|s| Sample {
+                f: s.f,
+                wi: s.wi,
+                pdf: s.pdf,
+                specular: s.specular,
+                transmission: false,
+            }),
+        }
+    }
+
+    fn f(&self, wo: Vec3A, wi: Vec3A) -> Vec3A {
+        match self {
+            Base::Lambert(r) => base_f(*r, wo, wi),
+            Base::Metal(m) => m.eval(wo, wi).0,
+        }
+    }
+
+    fn pdf(&self, wo: Vec3A, wi: Vec3A) -> f32 {
+        match self {
+            Base::Lambert(_) => base_pdf(wo, wi),
+            Base::Metal(m) => m.eval(wo, wi).1,
+        }
+    }
 }
 
 /// Whether light is carried from the lights (radiance) or from the camera (importance):
@@ -384,12 +438,28 @@ fn base_pdf(wo: Vec3A, wi: Vec3A) -> f32 {
     }
 }
 
-impl CoatedDiffuse {
+impl Coated {
     fn coat(&self) -> Coat {
         Coat {
             eta: self.eta,
             alpha: self.alpha,
         }
+    }
+
+    fn base(&self) -> Base {
+        match self.metal {
+            None => Base::Lambert(self.reflectance),
+            Some(m) => Base::Metal(Material::Conductor {
+                albedo: Vec3A::ONE,
+                eta_k: Some((m.eta, m.k)),
+                alpha: m.alpha,
+            }),
+        }
+    }
+
+    /// Whether every path through the material is a mirror's: both layers smooth.
+    pub fn is_specular(&self) -> bool {
+        self.coat().smooth() && self.base().specular()
     }
 
     /// The BSDF (an unbiased estimate) and the density `sample` draws from (an estimate
@@ -409,15 +479,16 @@ impl CoatedDiffuse {
         let n = self.samples.max(1);
         let mut f = Vec3A::splat(n as f32 * coat.f(wo, wi, Mode::Radiance));
         let mut rng = Rng::new(bits(wo), bits(wi));
+        let base = self.base();
         for _ in 0..n {
-            f += self.walk(&coat, wo, wi, &mut rng);
+            f += self.walk(&coat, &base, wo, wi, &mut rng);
         }
         f / n as f32
     }
 
     /// One walk of `f`: in through the coat, bouncing between base and coat, with a
     /// virtual light through the coat towards `wi` at each base bounce.
-    fn walk(&self, coat: &Coat, wo: Vec3A, wi: Vec3A, rng: &mut Rng) -> Vec3A {
+    fn walk(&self, coat: &Coat, base: &Base, wo: Vec3A, wi: Vec3A, rng: &mut Rng) -> Vec3A {
         let mut f = Vec3A::ZERO;
         let (uc, u) = (rng.uniform(), rng.uniform_2d());
         let Some(wos) = coat.sample(wo, uc, u, Mode::Radiance, Lobes::Transmission) else {
@@ -461,20 +532,22 @@ impl CoatedDiffuse {
                 continue;
             }
             // At the base: light through the coat towards wi, weighted against sampling.
-            let wt = if coat.smooth() {
-                1.0
-            } else {
-                power_heuristic(wis.pdf, base_pdf(-w, -wis.wi))
-            };
-            f += beta
-                * base_f(self.reflectance, -w, -wis.wi)
-                * wis.wi.z.abs()
-                * (wt * tr(thick, wis.wi))
-                * wis.f
-                / wis.pdf;
-            let Some(bs) = base_sample(self.reflectance, -w, rng.uniform_2d()) else {
+            if !base.specular() {
+                let wt = if coat.smooth() {
+                    1.0
+                } else {
+                    power_heuristic(wis.pdf, base.pdf(-w, -wis.wi))
+                };
+                f += beta * base.f(-w, -wis.wi) * wis.wi.z.abs() * (wt * tr(thick, wis.wi)) * wis.f
+                    / wis.pdf;
+            }
+            let (uc, u) = (rng.uniform(), rng.uniform_2d());
+            let Some(bs) = base.sample(-w, uc, u) else {
                 break;
             };
+            if bs.pdf == 0.0 || bs.wi.z == 0.0 || bs.f == Vec3A::ZERO {
+                break;
+            }
             beta *= bs.f * bs.wi.z.abs() / bs.pdf;
             w = bs.wi;
             if !coat.smooth() {
@@ -485,8 +558,11 @@ impl CoatedDiffuse {
                     // pbrt-v4 takes PDF(-w, wi), the reverse, which weighs the two ways out
                     // to more or less than one: f came out 6% above the albedo sampling
                     // finds (base 0.8 under alpha 0.2); with this density they agree.
-                    let exit_pdf = coat.pdf(wi, -w, Lobes::Transmission);
-                    let wt = power_heuristic(bs.pdf, exit_pdf);
+                    let wt = if base.specular() {
+                        1.0
+                    } else {
+                        power_heuristic(bs.pdf, coat.pdf(wi, -w, Lobes::Transmission))
+                    };
                     f += beta * (tr(thick, bs.wi) * f_exit * wt);
                 }
             }
@@ -500,6 +576,7 @@ impl CoatedDiffuse {
         let coat = self.coat();
         let n = self.samples.max(1);
         let mut rng = Rng::new(bits(wi), bits(wo));
+        let base = self.base();
         let mut sum = n as f32 * coat.pdf(wo, wi, Lobes::Reflection);
         for _ in 0..n {
             let (uc, u) = (rng.uniform(), rng.uniform_2d());
@@ -513,13 +590,21 @@ impl CoatedDiffuse {
                 continue;
             }
             if coat.smooth() {
-                sum += base_pdf(-wos.wi, -wis.wi);
+                sum += base.pdf(-wos.wi, -wis.wi);
                 continue;
             }
-            let Some(rs) = base_sample(self.reflectance, -wos.wi, rng.uniform_2d()) else {
+            let (uc, u) = (rng.uniform(), rng.uniform_2d());
+            let Some(rs) = base.sample(-wos.wi, uc, u) else {
                 continue;
             };
-            let r_pdf = base_pdf(-wos.wi, -wis.wi);
+            if rs.pdf <= 0.0 || rs.f == Vec3A::ZERO {
+                continue;
+            }
+            if base.specular() {
+                sum += coat.pdf(-rs.wi, wi, Lobes::All);
+                continue;
+            }
+            let r_pdf = base.pdf(-wos.wi, -wis.wi);
             sum += power_heuristic(wis.pdf, r_pdf) * r_pdf;
             let t_pdf = coat.pdf(-rs.wi, wi, Lobes::All);
             sum += power_heuristic(rs.pdf, t_pdf) * t_pdf;
@@ -533,6 +618,7 @@ impl CoatedDiffuse {
         let flip = wo.z < 0.0;
         let wo = if flip { -wo } else { wo };
         let coat = self.coat();
+        let base = self.base();
         let bs = coat.sample(wo, uc, u, Mode::Radiance, Lobes::All)?;
         if bs.pdf == 0.0 || bs.wi.z == 0.0 || bs.f == Vec3A::ZERO {
             return None;
@@ -580,10 +666,10 @@ impl CoatedDiffuse {
             }
             z = if z == thick { 0.0 } else { thick };
             f *= tr(thick, w);
+            let (uc, u) = (rng.uniform(), rng.uniform_2d());
             let s = if z == 0.0 {
-                base_sample(self.reflectance, -w, rng.uniform_2d())
+                base.sample(-w, uc, u)
             } else {
-                let (uc, u) = (rng.uniform(), rng.uniform_2d());
                 coat.sample(-w, uc, u, Mode::Radiance, Lobes::All)
             }?;
             if s.pdf == 0.0 || s.wi.z == 0.0 || s.f == Vec3A::ZERO {
@@ -608,8 +694,8 @@ mod tests {
     use super::*;
     use crate::sampling::{PixelSampler, SamplerKind};
 
-    fn coated(r: f32, alpha: f32) -> CoatedDiffuse {
-        CoatedDiffuse {
+    fn coated(r: f32, alpha: f32) -> Coated {
+        Coated {
             reflectance: Vec3A::splat(r),
             texture: None,
             alpha,
@@ -617,11 +703,12 @@ mod tests {
             thickness: 0.01,
             max_depth: 10,
             samples: 1,
+            metal: None,
         }
     }
 
     /// The directional albedo by sampling, and by integrating `eval` over the hemisphere.
-    fn albedos(m: &CoatedDiffuse, wo: Vec3A, n: u64) -> (f32, f32) {
+    fn albedos(m: &Coated, wo: Vec3A, n: u64) -> (f32, f32) {
         let mut sampled = 0.0;
         let mut integrated = 0.0;
         for i in 0..n {
@@ -665,7 +752,7 @@ mod tests {
     fn a_smooth_coat_reflects_what_the_layer_equations_say() {
         // r = 1 is a white furnace: every path leaves, albedo 1.
         for r in [0.0, 0.5, 1.0] {
-            let m = CoatedDiffuse {
+            let m = Coated {
                 thickness: 1e-7,
                 max_depth: 100,
                 ..coated(r, 0.0)
@@ -691,7 +778,7 @@ mod tests {
         // light leaves the denser side at grazing angles (about 15% of what the coat
         // transmits from inside at alpha 0.3), and the walk meets the coat from inside
         // several times: about 0.7 of the light comes back at normal incidence. None is made.
-        let m = CoatedDiffuse {
+        let m = Coated {
             thickness: 1e-7,
             max_depth: 100,
             ..coated(1.0, 0.3)
@@ -740,6 +827,55 @@ mod tests {
             // Each sample reflects (weight 1) with probability F: four standard deviations.
             let tol = 4.0 * (f * (1.0 - f) / n as f32).sqrt();
             assert!((s - f).abs() < tol, "cos {cos}: {s} vs Fresnel {f}");
+        }
+    }
+
+    fn over_metal(coat_alpha: f32, metal_alpha: f32, k: f32) -> Coated {
+        Coated {
+            metal: Some(Metal {
+                eta: Vec3A::splat(0.2),
+                k: Vec3A::splat(k),
+                alpha: metal_alpha,
+            }),
+            ..coated(0.0, coat_alpha)
+        }
+    }
+
+    #[test]
+    fn a_clear_coat_over_a_perfect_mirror_returns_everything_as_a_mirror() {
+        // k = 1e4: the metal reflects all; smooth coat, no thickness: every path is
+        // specular and all light leaves.
+        let m = Coated {
+            thickness: 1e-7,
+            max_depth: 100,
+            ..over_metal(0.0, 0.0, 1e4)
+        };
+        assert!(m.is_specular());
+        for wo in [Vec3A::Z, Vec3A::new(0.6, 0.0, 0.8)] {
+            let (s, _) = albedos(&m, wo, 20_000);
+            assert!((s - 1.0).abs() < 0.005, "wo {wo}: {s}");
+        }
+    }
+
+    #[test]
+    fn a_coated_metal_samples_as_it_evaluates() {
+        for (ca, ma) in [(0.2, 0.3), (0.0, 0.3), (0.3, 0.0)] {
+            let m = over_metal(ca, ma, 3.0);
+            assert!(!m.is_specular());
+            let wo = Vec3A::new(0.5, 0.2, 0.84).normalize();
+            let (s, i) = albedos(&m, wo, 300_000);
+            // Mirror paths (a smooth coat's reflection, a smooth metal seen through a smooth
+            // coat) are sampled but not in `eval`: only compare what both see.
+            let mirror = if ca == 0.0 {
+                fresnel_dielectric(wo.z, 1.5)
+            } else {
+                0.0
+            };
+            assert!(
+                (s - mirror - i).abs() < 0.015 + 0.03 * s,
+                "coat {ca} metal {ma}: sampled {s}, integrated {i}"
+            );
+            assert!(s > 0.5 && s < 1.0, "{s}");
         }
     }
 

@@ -130,9 +130,9 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
                 };
                 material = &resolved;
             }
-            crate::material::Material::CoatedDiffuse(c) if c.texture.is_some() => {
+            crate::material::Material::Coated(c) if c.texture.is_some() => {
                 let t = c.texture.unwrap_or_default() as usize;
-                resolved = crate::material::Material::CoatedDiffuse(crate::coated::CoatedDiffuse {
+                resolved = crate::material::Material::Coated(crate::coated::Coated {
                     reflectance: scene.textures[t].eval(geom.uv(&ray, &hit)),
                     texture: None,
                     ..c.clone()
@@ -262,9 +262,8 @@ fn first_hit_aovs(scene: &Scene, ray: &Ray, hit: &Hit, sp: &SurfacePoint, out: &
         crate::material::Material::TexturedDiffuse { texture } => {
             scene.textures[*texture as usize].eval(scene.geometry.uv(ray, hit))
         }
-        crate::material::Material::CoatedDiffuse(crate::coated::CoatedDiffuse {
-            texture: Some(t),
-            ..
+        crate::material::Material::Coated(crate::coated::Coated {
+            texture: Some(t), ..
         }) => scene.textures[*t as usize].eval(scene.geometry.uv(ray, hit)),
         m => m.albedo(),
     };

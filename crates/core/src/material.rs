@@ -11,7 +11,7 @@
 //!
 //! Diffuse and conductor surfaces are two-sided, as in pbrt-v4.
 
-pub use crate::coated::CoatedDiffuse;
+pub use crate::coated::Coated;
 use crate::math::{self, safe_sqrt, PI};
 use crate::sampling::cosine_hemisphere;
 use glam::{Vec2, Vec3A};
@@ -38,7 +38,7 @@ pub enum Material {
         texture: u32,
     },
     /// pbrt-v4's `coateddiffuse`: a dielectric coat over a diffuse base.
-    CoatedDiffuse(CoatedDiffuse),
+    Coated(Coated),
 }
 
 pub struct BsdfSample {
@@ -66,16 +66,13 @@ impl Material {
             Material::Dielectric { .. } => true,
             Material::Emissive => true,
             Material::TexturedDiffuse { .. } => false,
-            Material::CoatedDiffuse(_) => false,
+            Material::Coated(c) => c.is_specular(),
         }
     }
 
     /// Whether `sample` reads `u_lobe` (a choice between lobes): glass and coats.
     pub fn chooses_lobes(&self) -> bool {
-        matches!(
-            self,
-            Material::Dielectric { .. } | Material::CoatedDiffuse(_)
-        )
+        matches!(self, Material::Dielectric { .. } | Material::Coated(_))
     }
 
     /// Whether this surface scatters at all.
@@ -94,7 +91,7 @@ impl Material {
             Material::Dielectric { tint, .. } => *tint,
             Material::Emissive => Vec3A::ZERO,
             Material::TexturedDiffuse { .. } => Vec3A::splat(0.5),
-            Material::CoatedDiffuse(c) => c.reflectance,
+            Material::Coated(c) => c.reflectance,
         }
     }
 
@@ -132,7 +129,7 @@ impl Material {
                 let pdf = ggx_g1(wo, *alpha) * d / (4.0 * wo.z);
                 (val, pdf)
             }
-            Material::CoatedDiffuse(c) => c.eval(wo, wi),
+            Material::Coated(c) => c.eval(wo, wi),
             Material::Dielectric { .. } | Material::Emissive | Material::TexturedDiffuse { .. } => {
                 (Vec3A::ZERO, 0.0)
             }
@@ -229,7 +226,7 @@ impl Material {
                     })
                 }
             }
-            Material::CoatedDiffuse(c) => c.sample(wo, u_lobe, u),
+            Material::Coated(c) => c.sample(wo, u_lobe, u),
             Material::Emissive | Material::TexturedDiffuse { .. } => None,
         }
     }

@@ -135,7 +135,7 @@ pub enum KeyValue {
 }
 
 /// A texture for diffuse reflectance (see `docs/scene-format.md`).
-#[derive(Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum TextureDesc {
     Checkerboard {
@@ -416,6 +416,30 @@ pub enum MaterialDesc {
         max_depth: u32,
         #[serde(default = "default_layer_samples")]
         samples: u32,
+    },
+    /// pbrt-v4's `coatedconductor`: a dielectric coat over a metal.
+    CoatedConductor {
+        /// The coat's roughness (alpha = roughness^2).
+        #[serde(default)]
+        roughness: f64,
+        #[serde(default = "default_ior")]
+        ior: f64,
+        #[serde(default = "default_thickness")]
+        thickness: f64,
+        #[serde(default = "default_layer_depth")]
+        max_depth: u32,
+        #[serde(default = "default_layer_samples")]
+        samples: u32,
+        /// The metal's reflectance at normal incidence in air, or its `eta` and `k`.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        albedo: Option<V3>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        eta: Option<V3>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        k: Option<V3>,
+        /// The metal's roughness (alpha = roughness^2).
+        #[serde(default)]
+        metal_roughness: f64,
     },
 }
 

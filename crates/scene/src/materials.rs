@@ -154,6 +154,7 @@ impl Builder<'_> {
                 (Material::Emissive, Some((r, *two_sided)))
             }
             MaterialDesc::CoatedDiffuse { .. } => (self.coated(&base, m, texture_names)?, None),
+            MaterialDesc::CoatedConductor { .. } => (self.coated_conductor(&base, m)?, None),
         })
     }
 
@@ -181,34 +182,114 @@ impl Builder<'_> {
             Material::TexturedDiffuse { texture } => (Vec3A::splat(0.5), Some(texture)),
             _ => return Err(self.invalid(&base("albedo"), "needs albedo or texture")),
         };
-        let r = self.finite(&base("roughness"), *roughness)?;
+        let (alpha, eta, thickness) =
+            self.coat_fields(base, *roughness, *ior, *thickness, *max_depth, *samples)?;
+        Ok(Material::Coated(rackfocus_core::coated::Coated {
+            reflectance,
+            texture,
+            alpha,
+            eta,
+            thickness,
+            max_depth: *max_depth,
+            samples: *samples,
+            metal: None,
+        }))
+    }
+
+    /// The coat's fields, checked: its alpha, index and thickness.
+    fn coat_fields(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        roughness: f64,
+        ior: f64,
+        thickness: f64,
+        max_depth: u32,
+        samples: u32,
+    ) -> Result<(f32, f32, f32), SceneError> {
+        let r = self.finite(&base("roughness"), roughness)?;
         if !(0.0..=1.0).contains(&r) {
             return Err(self.invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})")));
         }
-        let ior = self.finite(&base("ior"), *ior)?;
+        let ior = self.finite(&base("ior"), ior)?;
         if ior <= 0.0 {
             return Err(self.invalid(&base("ior"), format!("must be > 0 (got {ior})")));
         }
-        let thickness = self.finite(&base("thickness"), *thickness)?;
+        let thickness = self.finite(&base("thickness"), thickness)?;
         if thickness <= 0.0 {
             return Err(self.invalid(&base("thickness"), format!("must be > 0 (got {thickness})")));
         }
-        for (field, v) in [("max_depth", *max_depth), ("samples", *samples)] {
+        for (field, v) in [("max_depth", max_depth), ("samples", samples)] {
             if !(1..=100).contains(&v) {
                 return Err(self.invalid(&base(field), format!("must lie in 1..=100 (got {v})")));
             }
         }
-        Ok(Material::CoatedDiffuse(
-            rackfocus_core::coated::CoatedDiffuse {
-                reflectance,
-                texture,
-                alpha: (r * r) as f32,
-                eta: ior as f32,
-                thickness: thickness as f32,
-                max_depth: *max_depth,
-                samples: *samples,
-            },
-        ))
+        Ok(((r * r) as f32, ior as f32, thickness as f32))
+    }
+
+    /// A coated conductor: the coat as for a coated diffuse material, the metal's index
+    /// relative to the coat (divided by its index, as pbrt-v4 does); a reflectance becomes
+    /// pbrt-v4's eta = 1, k = 2 sqrt(r) / sqrt(1 - r).
+    fn coated_conductor(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        m: &MaterialDesc,
+    ) -> Result<Material, SceneError> {
+        let MaterialDesc::CoatedConductor {
+            roughness,
+            ior,
+            thickness,
+            max_depth,
+            samples,
+            albedo,
+            eta,
+            k,
+            metal_roughness,
+        } = m
+        else {
+            return Err(self.invalid(&base("type"), "not a coated-conductor material"));
+        };
+        let (alpha, coat_eta, thickness) =
+            self.coat_fields(base, *roughness, *ior, *thickness, *max_depth, *samples)?;
+        let (metal_eta, metal_k) = match (albedo, eta, k) {
+            (Some(a), None, None) => {
+                let r = self
+                    .colour(&base("albedo"), *a, Some(1.0))?
+                    .min(Vec3A::splat(0.9999));
+                let k = r.to_array().map(|r| 2.0 * r.sqrt() / (1.0 - r).sqrt());
+                (Vec3A::ONE, Vec3A::from_array(k))
+            }
+            (None, Some(e), Some(k)) => (
+                self.colour(&base("eta"), *e, None)?,
+                self.colour(&base("k"), *k, None)?,
+            ),
+            _ => {
+                return Err(self.invalid(
+                    &base("albedo"),
+                    "a coated conductor needs albedo, or eta and k (not both)",
+                ))
+            }
+        };
+        let mr = self.finite(&base("metal_roughness"), *metal_roughness)?;
+        if !(0.0..=1.0).contains(&mr) {
+            return Err(self.invalid(
+                &base("metal_roughness"),
+                format!("must lie in [0, 1] (got {mr})"),
+            ));
+        }
+        Ok(Material::Coated(rackfocus_core::coated::Coated {
+            reflectance: Vec3A::ZERO,
+            texture: None,
+            alpha,
+            eta: coat_eta,
+            thickness,
+            max_depth: *max_depth,
+            samples: *samples,
+            metal: Some(rackfocus_core::coated::Metal {
+                eta: metal_eta / coat_eta,
+                k: metal_k / coat_eta,
+                alpha: (mr * mr) as f32,
+            }),
+        }))
     }
 
     /// A diffuse material: a constant albedo or a texture by name.

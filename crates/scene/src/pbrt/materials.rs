@@ -110,6 +110,7 @@ impl Importer<'_> {
                     vdelta: dv,
                 }
             }
+            "scale" => return self.scale_texture(path, name, ps, line),
             "constant" => {
                 let (c, _) = self.reflectance(path, ps, "value", [1.0; 3], line)?;
                 self.const_textures
@@ -137,14 +138,7 @@ impl Importer<'_> {
         ps: &ParamSet,
         line: usize,
     ) -> Result<MaterialDesc, SceneError> {
-        let roughness_alpha = |ps: &ParamSet| -> Result<(f64, bool), SceneError> {
-            let r = ps.float("roughness", 0.0)?;
-            let u = ps.float("uroughness", r)?;
-            let v = ps.float("vroughness", r)?;
-            let remap = ps.bool("remaproughness", true)?;
-            let to_alpha = |x: f64| if remap { x.max(0.0).sqrt() } else { x.max(0.0) };
-            Ok(((to_alpha(u) + to_alpha(v)) * 0.5, (u - v).abs() > 1e-9))
-        };
+        let roughness_alpha = |ps: &ParamSet| prefixed_alpha(ps, "");
         Ok(match ty {
             "diffuse" => {
                 let (albedo, texture) =
@@ -205,6 +199,7 @@ impl Importer<'_> {
                     samples: samples as u32,
                 }
             }
+            "coatedconductor" => self.coated_conductor(path, ps, line)?,
             "conductor" => {
                 let (alpha, aniso) = roughness_alpha(ps)?;
                 if aniso {
@@ -378,5 +373,167 @@ impl Importer<'_> {
             }
         }
         self.report_unused(path, &format!("LightSource \"{ty}\""), ps)
+    }
+}
+
+/// A Trowbridge-Reitz alpha from `PREFIXroughness` (or its u and v parts, averaged) with
+/// `remaproughness`; and whether u and v differ.
+fn prefixed_alpha(ps: &ParamSet, prefix: &str) -> Result<(f64, bool), SceneError> {
+    let r = ps.float(&format!("{prefix}roughness"), 0.0)?;
+    let u = ps.float(&format!("{prefix}uroughness"), r)?;
+    let v = ps.float(&format!("{prefix}vroughness"), r)?;
+    let remap = ps.bool("remaproughness", true)?;
+    let to_alpha = |x: f64| if remap { x.max(0.0).sqrt() } else { x.max(0.0) };
+    Ok(((to_alpha(u) + to_alpha(v)) * 0.5, (u - v).abs() > 1e-9))
+}
+
+impl Importer<'_> {
+    /// pbrt-v4's `coatedconductor`: `interface.*` for the coat, `conductor.*` (or
+    /// `reflectance`) for the metal.
+    fn coated_conductor(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<MaterialDesc, SceneError> {
+        let (coat_alpha, coat_aniso) = prefixed_alpha(ps, "interface.")?;
+        let (metal_alpha, metal_aniso) = prefixed_alpha(ps, "conductor.")?;
+        if coat_aniso || metal_aniso {
+            self.warn(
+                path,
+                line,
+                "coatedconductor: anisotropic roughness is averaged",
+            )?;
+        }
+        let ior = ps.index_rgb("interface.eta")?.map_or(1.5, |c| c[1]);
+        let thickness = ps.float("thickness", 0.01)?;
+        let max_depth = ps.int("maxdepth", 10)?;
+        let samples = ps.int("nsamples", 1)?;
+        for (name, ok, want) in [
+            ("interface.eta", ior > 0.0, "> 0"),
+            ("thickness", thickness > 0.0, "> 0"),
+            ("maxdepth", (1..=100).contains(&max_depth), "in 1..=100"),
+            ("nsamples", (1..=100).contains(&samples), "in 1..=100"),
+        ] {
+            if !ok {
+                return Err(err(
+                    path,
+                    ps.line_of(name).unwrap_or(line),
+                    format!("coatedconductor: \"{name}\" must be {want}"),
+                ));
+            }
+        }
+        if ps.colour("albedo", false)?.is_some_and(|a| a != [0.0; 3]) {
+            self.warn(
+                path,
+                ps.line_of("albedo").unwrap_or(line),
+                "coatedconductor: a scattering medium in the coat (\"albedo\") is not \
+                 supported; the coat is clear",
+            )?;
+        }
+        let _ = ps.float("g", 0.0);
+        let (albedo, eta, k) = match ps.colour("reflectance", false)? {
+            Some(r) => (Some(r.map(|v| v.clamp(0.0, 1.0))), None, None),
+            None => (
+                None,
+                // pbrt-v4's defaults: copper.
+                Some(
+                    ps.index_rgb("conductor.eta")?
+                        .unwrap_or([0.200, 0.924, 1.102]),
+                ),
+                Some(
+                    ps.index_rgb("conductor.k")?
+                        .unwrap_or([3.912, 2.452, 2.142]),
+                ),
+            ),
+        };
+        Ok(MaterialDesc::CoatedConductor {
+            roughness: coat_alpha.sqrt().min(1.0),
+            ior,
+            thickness,
+            max_depth: max_depth as u32,
+            samples: samples as u32,
+            albedo,
+            eta,
+            k,
+            metal_roughness: metal_alpha.sqrt().min(1.0),
+        })
+    }
+}
+
+impl Importer<'_> {
+    /// pbrt-v4's `scale` texture, `tex` times `scale`: of an image or checkerboard texture,
+    /// the same texture scaled; of a colour, a constant.
+    fn scale_texture(
+        &mut self,
+        path: &Path,
+        name: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<(), SceneError> {
+        let s = if ps.is_texture("scale") {
+            let _ = ps.string("scale");
+            self.warn(
+                path,
+                ps.line_of("scale").unwrap_or(line),
+                format!(
+                    "Texture \"{name}\": a texture-valued \"scale\" is not supported; 1 is used"
+                ),
+            )?;
+            1.0
+        } else {
+            ps.float("scale", 1.0)?
+        };
+        if !(s >= 0.0 && s.is_finite()) {
+            return Err(err(
+                path,
+                ps.line_of("scale").unwrap_or(line),
+                format!("Texture \"{name}\": \"scale\" must be >= 0 (got {s})"),
+            ));
+        }
+        let (c, key) = self.reflectance(path, ps, "tex", [1.0; 3], line)?;
+        self.report_unused(path, &format!("Texture \"{name}\""), ps)?;
+        let scaled = |c: [f64; 3]| c.map(|v| (v * s).clamp(0.0, 1.0));
+        let Some(base) = key.and_then(|k| self.texture_descs.get(&k).cloned()) else {
+            self.const_textures
+                .insert(name.to_string(), scaled(c.unwrap_or([1.0; 3])));
+            return Ok(());
+        };
+        let desc = match base {
+            TextureDesc::Image {
+                file,
+                scale,
+                uscale,
+                vscale,
+                udelta,
+                vdelta,
+            } => TextureDesc::Image {
+                file,
+                scale: scale * s,
+                uscale,
+                vscale,
+                udelta,
+                vdelta,
+            },
+            TextureDesc::Checkerboard {
+                tex1,
+                tex2,
+                uscale,
+                vscale,
+                udelta,
+                vdelta,
+            } => TextureDesc::Checkerboard {
+                tex1: scaled(tex1),
+                tex2: scaled(tex2),
+                uscale,
+                vscale,
+                udelta,
+                vdelta,
+            },
+        };
+        let key = format!("tex:{name}");
+        self.texture_descs.insert(key.clone(), desc);
+        self.textures.insert(name.to_string(), key);
+        Ok(())
     }
 }
