@@ -975,3 +975,38 @@ fn scale_textures_scale_images_checkerboards_and_colours() {
     ));
     assert!(colour == direct, "a colour scaled by 0.5");
 }
+
+#[test]
+fn pbrt_v4s_block_rules_are_errors_in_its_words_and_its_leniency_loads() {
+    let sphere = "Shape \"sphere\" \"float radius\" [ 1 ]\n";
+    let cases = [
+        (
+            format!("{HEAD}{sphere}Camera \"perspective\"\n"),
+            "bad.pbrt:8: Options cannot be set inside world block; \"Camera\" not allowed.",
+        ),
+        (
+            format!("{HEAD}WorldBegin\n"),
+            "bad.pbrt:7: Options cannot be set inside world block; \"WorldBegin\" not allowed.",
+        ),
+        (
+            HEAD.replace("WorldBegin\n", &format!("{sphere}WorldBegin\n")),
+            "bad.pbrt:5: Scene description must be inside world block; \"Shape\" not allowed.",
+        ),
+        (
+            format!("{HEAD}ObjectBegin \"a\"\n{sphere}ObjectEnd\nObjectBegin \"b\"\nObjectInstance \"a\"\nObjectEnd\n"),
+            "bad.pbrt:11: ObjectInstance can't be called inside instance definition",
+        ),
+        (
+            format!("{HEAD}Scale 1 0 1\n{sphere}"),
+            "bad.pbrt:8: Shape \"sphere\": the current transformation matrix is singular",
+        ),
+    ];
+    for (text, want) in &cases {
+        expect_pbrt_error(text, &[want]);
+    }
+    // A singular matrix over an empty group is accepted, as pbrt-v4 accepts it.
+    let img = render_pbrt(&format!(
+        "AttributeBegin\nConcatTransform [ 0 0 0 0  0 0 0 0  0 0 0 0  0 0 0 1 ]\nAttributeEnd\nMaterial \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n{sphere}"
+    ));
+    assert!(px(&img, 32, 24)[1] < 0.05 && px(&img, 1, 1)[1] > 0.9);
+}

@@ -112,6 +112,7 @@ impl Importer<'_> {
         dir: &str,
         line: usize,
     ) -> Result<(), SceneError> {
+        self.check_block(path, dir, line)?;
         if self.transform(path, toks, i, dir, line)?
             || self.block(path, toks, i, dir, line)?
             || self.named(path, toks, i, dir, line)?
@@ -194,8 +195,10 @@ impl Importer<'_> {
                 let m = Self::nums::<16>(path, toks, i, dir, line)?;
                 // pbrt-v4 transposes the row-major list: the list is column-major.
                 let t = DMat4::from_cols_array(&m);
-                if t.determinant() == 0.0 || !t.is_finite() {
-                    return Err(err(path, line, format!("{dir}: the matrix is singular")));
+                // pbrt-v4 takes a singular matrix (it may sit over an empty group); what is
+                // placed under one is refused where it is placed.
+                if !t.is_finite() {
+                    return Err(err(path, line, format!("{dir}: the matrix is not finite")));
                 }
                 if dir == "Transform" {
                     self.gs.ctm = t;
@@ -288,6 +291,7 @@ impl Importer<'_> {
             }
             "ObjectInstance" => {
                 let n = Self::string_arg(path, toks, i, dir, line)?;
+                self.check_placement(path, "ObjectInstance", line)?;
                 let Some(obj) = self.objects.get(&n) else {
                     return Err(err(
                         path,
@@ -433,6 +437,7 @@ impl Importer<'_> {
                         format!("Camera \"{ty}\" is not supported (only \"perspective\")"),
                     ));
                 }
+                self.check_placement(path, "Camera", line)?;
                 self.named_cs.insert("camera".into(), self.gs.ctm.inverse());
                 self.camera = Some((ps, self.gs.ctm, path.to_path_buf(), line));
             }
@@ -584,5 +589,62 @@ impl Importer<'_> {
             self.files.push((full, bytes));
         }
         Ok(ps)
+    }
+}
+
+impl Importer<'_> {
+    /// pbrt-v4's block rules, in its words: options only before WorldBegin, the scene only
+    /// after it, no instance definitions or uses inside a definition.
+    fn check_block(&self, path: &Path, dir: &str, line: usize) -> Result<(), SceneError> {
+        const OPTIONS: [&str; 7] = [
+            "Camera",
+            "Film",
+            "Sampler",
+            "Integrator",
+            "PixelFilter",
+            "Accelerator",
+            "WorldBegin",
+        ];
+        const WORLD: [&str; 10] = [
+            "Shape",
+            "Material",
+            "MakeNamedMaterial",
+            "NamedMaterial",
+            "LightSource",
+            "AreaLightSource",
+            "Texture",
+            "ObjectBegin",
+            "ObjectEnd",
+            "ObjectInstance",
+        ];
+        let msg = if self.in_world && OPTIONS.contains(&dir) {
+            format!("Options cannot be set inside world block; \"{dir}\" not allowed.")
+        } else if !self.in_world && WORLD.contains(&dir) {
+            format!("Scene description must be inside world block; \"{dir}\" not allowed.")
+        } else if self.current_object.is_some() && dir == "ObjectInstance" {
+            "ObjectInstance can't be called inside instance definition".to_string()
+        } else if self.current_object.is_some() && dir == "ObjectBegin" {
+            "ObjectBegin called inside of instance definition".to_string()
+        } else {
+            return Ok(());
+        };
+        Err(err(path, line, msg))
+    }
+
+    /// Refuses to place a camera, shape or light under a singular transform.
+    pub(super) fn check_placement(
+        &self,
+        path: &Path,
+        what: &str,
+        line: usize,
+    ) -> Result<(), SceneError> {
+        if self.gs.ctm.determinant() == 0.0 {
+            return Err(err(
+                path,
+                line,
+                format!("{what}: the current transformation matrix is singular"),
+            ));
+        }
+        Ok(())
     }
 }

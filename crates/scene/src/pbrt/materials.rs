@@ -277,6 +277,7 @@ impl Importer<'_> {
         ps: &ParamSet,
         line: usize,
     ) -> Result<(), SceneError> {
+        self.check_placement(path, &format!("LightSource \"{ty}\""), line)?;
         let scale = ps.float("scale", 1.0)?;
         if ps.float_opt("power")?.is_some() {
             self.warn(

@@ -109,6 +109,7 @@ impl Importer<'_> {
         ps: &ParamSet,
         line: usize,
     ) -> Result<Vec<ShapeDesc>, SceneError> {
+        self.check_placement(path, &format!("Shape \"{ty}\""), line)?;
         let material = self.gs.material.clone();
         if matches!(self.materials.get(&material), Some(MaterialDesc::Emissive { radiance, .. }) if *radiance == [0.0; 3])
             && self.gs.area_light.is_none()
