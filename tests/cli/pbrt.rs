@@ -1010,3 +1010,33 @@ fn pbrt_v4s_block_rules_are_errors_in_its_words_and_its_leniency_loads() {
     ));
     assert!(px(&img, 32, 24)[1] < 0.05 && px(&img, 1, 1)[1] > 0.9);
 }
+
+#[test]
+fn rough_glass_blurs_what_is_seen_through_it() {
+    // A glass slab in front of a half-black, half-white backdrop: smooth, the edge stays
+    // sharp; rough, it spreads. No warning either way.
+    let scene = |roughness: &str| {
+        format!(
+            "{}Material \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\nShape \"trianglemesh\" \"point3 P\" [ -4 -3 2  0 -3 2  0 3 2  -4 3 2 ] \"integer indices\" [ 0 1 2 0 2 3 ]\nMaterial \"dielectric\" \"float eta\" 1.5 \"float roughness\" {roughness}\nShape \"trianglemesh\" \"point3 P\" [ -2 -2 0  2 -2 0  2 2 0  -2 2 0 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n",
+            HEAD.replace("[ 8 ]", "[ 64 ]")
+        )
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut rows = Vec::new();
+    for r in ["0", "0.5"] {
+        let p = write(dir.path(), "g.pbrt", &scene(r));
+        let o = run(&["render", p.to_str().unwrap(), "-o", "g.exr"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+        let img = read_rgb(&dir.path().join("g.exr"));
+        rows.push((20..44).map(|x| px(&img, x, 24)[1]).collect::<Vec<f32>>());
+    }
+    // Count the pixels between dark and bright along the row through the edge.
+    let mixed = |row: &[f32]| row.iter().filter(|&&v| v > 0.1 && v < 0.6).count();
+    assert!(
+        mixed(&rows[1]) >= mixed(&rows[0]) + 3,
+        "smooth {:?}\nrough {:?}",
+        rows[0],
+        rows[1]
+    );
+}

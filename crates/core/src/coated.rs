@@ -406,6 +406,27 @@ impl Coat {
     }
 }
 
+/// Rough glass on its own (pbrt-v4's `DielectricBxDF` with a Trowbridge-Reitz
+/// distribution): its BSDF and sampling density, radiance transported.
+pub fn rough_glass_eval(ior: f32, alpha: f32, wo: Vec3A, wi: Vec3A) -> (f32, f32) {
+    let c = Coat { eta: ior, alpha };
+    (c.f(wo, wi, Mode::Radiance), c.pdf(wo, wi, Lobes::All))
+}
+
+/// Samples rough glass: `uc` chooses reflection or refraction by Fresnel, `u` the normal.
+/// Returns (f, wi, pdf, transmitted).
+pub fn rough_glass_sample(
+    ior: f32,
+    alpha: f32,
+    wo: Vec3A,
+    uc: f32,
+    u: Vec2,
+) -> Option<(f32, Vec3A, f32, bool)> {
+    let c = Coat { eta: ior, alpha };
+    let s = c.sample(wo, uc, u, Mode::Radiance, Lobes::All)?;
+    (s.pdf > 0.0 && s.f.x > 0.0).then_some((s.f.x, s.wi, s.pdf, s.transmission))
+}
+
 /// The base: Lambertian reflection on either side, no transmission.
 fn base_sample(r: Vec3A, wo: Vec3A, u: Vec2) -> Option<Sample> {
     let mut wi = cosine_hemisphere(u);

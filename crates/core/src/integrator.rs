@@ -172,7 +172,9 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         let wi = frame.to_world(bs.wi);
         beta *= bs.f * (bs.wi.z.abs() / bs.pdf);
         if bs.wi.z * wo.z < 0.0 {
-            if let crate::material::Material::Dielectric { ior, .. } = material {
+            if let crate::material::Material::Dielectric { ior, .. }
+            | crate::material::Material::RoughDielectric { ior, .. } = material
+            {
                 let eta = if wo.z > 0.0 { *ior } else { 1.0 / *ior };
                 eta_scale *= eta * eta;
             }

@@ -31,6 +31,13 @@ pub enum Material {
         ior: f32,
         tint: Vec3A,
     },
+    /// Glass with a Trowbridge-Reitz rough surface (pbrt-v4's rough `dielectric`); `tint`
+    /// colours what it transmits, as for smooth glass.
+    RoughDielectric {
+        ior: f32,
+        tint: Vec3A,
+        alpha: f32,
+    },
     Emissive,
     /// Diffuse with its reflectance from `Scene::textures[texture]` at the hit's (u, v);
     /// the integrator resolves it to `Diffuse` at each hit before shading.
@@ -64,6 +71,7 @@ impl Material {
             Material::Diffuse { .. } => false,
             Material::Conductor { alpha, .. } => *alpha < SPECULAR_ALPHA,
             Material::Dielectric { .. } => true,
+            Material::RoughDielectric { alpha, .. } => *alpha < SPECULAR_ALPHA,
             Material::Emissive => true,
             Material::TexturedDiffuse { .. } => false,
             Material::Coated(c) => c.is_specular(),
@@ -72,7 +80,10 @@ impl Material {
 
     /// Whether `sample` reads `u_lobe` (a choice between lobes): glass and coats.
     pub fn chooses_lobes(&self) -> bool {
-        matches!(self, Material::Dielectric { .. } | Material::Coated(_))
+        matches!(
+            self,
+            Material::Dielectric { .. } | Material::RoughDielectric { .. } | Material::Coated(_)
+        )
     }
 
     /// Whether this surface scatters at all.
@@ -88,7 +99,7 @@ impl Material {
                 Some((eta, k)) => fresnel_complex_rgb(1.0, *eta, *k),
                 None => *albedo,
             },
-            Material::Dielectric { tint, .. } => *tint,
+            Material::Dielectric { tint, .. } | Material::RoughDielectric { tint, .. } => *tint,
             Material::Emissive => Vec3A::ZERO,
             Material::TexturedDiffuse { .. } => Vec3A::splat(0.5),
             Material::Coated(c) => c.reflectance,
@@ -130,6 +141,11 @@ impl Material {
                 (val, pdf)
             }
             Material::Coated(c) => c.eval(wo, wi),
+            Material::RoughDielectric { ior, tint, alpha } => {
+                let (f, pdf) = crate::coated::rough_glass_eval(*ior, *alpha, wo, wi);
+                let tint = if wo.z * wi.z < 0.0 { *tint } else { Vec3A::ONE };
+                (tint * f, pdf)
+            }
             Material::Dielectric { .. } | Material::Emissive | Material::TexturedDiffuse { .. } => {
                 (Vec3A::ZERO, 0.0)
             }
@@ -227,6 +243,18 @@ impl Material {
                 }
             }
             Material::Coated(c) => c.sample(wo, u_lobe, u),
+            Material::RoughDielectric { ior, tint, alpha } => {
+                let (f, wi, pdf, transmitted) =
+                    crate::coated::rough_glass_sample(*ior, *alpha, wo, u_lobe, u)?;
+                let tint = if transmitted { *tint } else { Vec3A::ONE };
+                Some(BsdfSample {
+                    f: tint * f,
+                    wi,
+                    pdf,
+                    specular: false,
+                    pdf_mis: pdf,
+                })
+            }
             Material::Emissive | Material::TexturedDiffuse { .. } => None,
         }
     }
@@ -439,6 +467,78 @@ mod tests {
                 alpha: 0.3,
             },
             Vec3A::new(0.5, 0.0, 0.7).normalize(),
+        );
+    }
+
+    /// Sampled against integrated over the whole sphere (rough glass transmits), split into
+    /// the reflected and the transmitted parts.
+    fn sphere_albedos(m: &Material, wo: Vec3A, n: u64, check: bool) -> [(f32, f32); 2] {
+        let mut out = [(0.0, 0.0); 2];
+        for i in 0..n {
+            let mut s = PixelSampler::new(SamplerKind::Independent, 31, 1, 0, 0, i);
+            let ul = s.get_1d();
+            if let Some(bs) = m.sample(wo, ul, s.get_2d()) {
+                let side = (bs.wi.z * wo.z < 0.0) as usize;
+                out[side].0 += (bs.f * bs.wi.z.abs() / bs.pdf).x;
+                if !check {
+                    continue;
+                }
+                // The half vector is found again from the two directions: f32 rounding
+                // moves the density a little; in a lobe as peaked as alpha 0.01's, by 0.5%.
+                let (f, pdf) = m.eval(wo, bs.wi);
+                assert!(
+                    (pdf - bs.pdf).abs() <= 5e-3 * bs.pdf.max(1.0),
+                    "{pdf} {}",
+                    bs.pdf
+                );
+                assert!((f - bs.f).abs().max_element() <= 5e-3 * bs.f.max_element().max(1.0));
+            }
+            let wi = crate::sampling::uniform_sphere(s.get_2d());
+            let side = (wi.z * wo.z < 0.0) as usize;
+            out[side].1 += m.eval(wo, wi).0.x * wi.z.abs() * 4.0 * PI;
+        }
+        out.map(|(a, b)| (a / n as f32, b / n as f32))
+    }
+
+    #[test]
+    fn rough_glass_samples_as_it_evaluates_and_reflects_by_fresnel() {
+        // (Uniform sphere points integrate a sharper lobe too noisily.)
+        for alpha in [0.3, 0.6] {
+            let m = Material::RoughDielectric {
+                ior: 1.5,
+                tint: Vec3A::ONE,
+                alpha,
+            };
+            for wo in [
+                Vec3A::new(0.3, 0.0, 0.954).normalize(),
+                Vec3A::new(0.4, 0.1, -0.9).normalize(),
+            ] {
+                let [(rs, ri), (ts, ti)] = sphere_albedos(&m, wo, 400_000, true);
+                assert!(
+                    (rs - ri).abs() < 0.01 + 0.05 * rs,
+                    "alpha {alpha} wo {wo}: R {rs} vs {ri}"
+                );
+                assert!(
+                    (ts - ti).abs() < 0.02 + 0.05 * ts,
+                    "alpha {alpha} wo {wo}: T {ts} vs {ti}"
+                );
+            }
+        }
+        // Nearly smooth: the reflected part is Fresnel's, the transmitted radiance scaled by
+        // 1/eta^2 (less what masking loses).
+        let m = Material::RoughDielectric {
+            ior: 1.5,
+            tint: Vec3A::ONE,
+            alpha: 0.01,
+        };
+        let wo = Vec3A::new(0.6, 0.0, 0.8);
+        let [(r, _), (t, _)] = sphere_albedos(&m, wo, 100_000, false);
+        let f = fresnel_dielectric(0.8, 1.5);
+        assert!((r - f).abs() < 0.005, "{r} vs Fresnel {f}");
+        assert!(
+            (t - (1.0 - f) / 2.25).abs() < 0.01,
+            "{t} vs {}",
+            (1.0 - f) / 2.25
         );
     }
 

@@ -392,6 +392,9 @@ pub enum MaterialDesc {
         ior: f64,
         #[serde(skip_serializing_if = "Option::is_none")]
         tint: Option<V3>,
+        /// Surface roughness (alpha = roughness^2); 0, smooth glass, by default.
+        #[serde(default, skip_serializing_if = "is_zero")]
+        roughness: f64,
     },
     Emissive {
         radiance: V3,
@@ -441,6 +444,10 @@ pub enum MaterialDesc {
         #[serde(default)]
         metal_roughness: f64,
     },
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 fn default_ior() -> f64 {

@@ -129,7 +129,11 @@ impl Builder<'_> {
                 k,
                 roughness,
             } => (self.conductor(&base, albedo, eta, k, *roughness)?, None),
-            MaterialDesc::Dielectric { ior, tint } => {
+            MaterialDesc::Dielectric {
+                ior,
+                tint,
+                roughness,
+            } => {
                 let i = self.finite(&base("ior"), *ior)?;
                 if i <= 0.0 {
                     return Err(self.invalid(&base("ior"), format!("must be > 0 (got {i})")));
@@ -138,13 +142,27 @@ impl Builder<'_> {
                     Some(t) => self.colour(&base("tint"), *t, Some(1.0))?,
                     None => Vec3A::ONE,
                 };
-                (
+                let r = self.finite(&base("roughness"), *roughness)?;
+                if !(0.0..=1.0).contains(&r) {
+                    return Err(
+                        self.invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})"))
+                    );
+                }
+                let alpha = (r * r) as f32;
+                // Below the conductor's mirror threshold glass is smooth.
+                let m = if alpha < 1e-3 {
                     Material::Dielectric {
                         ior: i as f32,
                         tint,
-                    },
-                    None,
-                )
+                    }
+                } else {
+                    Material::RoughDielectric {
+                        ior: i as f32,
+                        tint,
+                        alpha,
+                    }
+                };
+                (m, None)
             }
             MaterialDesc::Emissive {
                 radiance,

@@ -236,9 +236,9 @@ impl Importer<'_> {
                         format!("dielectric: eta must be > 0 (got {ior})"),
                     ));
                 }
-                let (alpha, _) = roughness_alpha(ps)?;
-                if alpha > 0.0 {
-                    self.warn(path, line, "dielectric: rough glass is rendered smooth")?;
+                let (alpha, aniso) = roughness_alpha(ps)?;
+                if aniso {
+                    self.warn(path, line, "dielectric: anisotropic roughness is averaged")?;
                 }
                 if ty == "thindielectric" {
                     self.warn(
@@ -247,7 +247,11 @@ impl Importer<'_> {
                         "thindielectric is rendered as a solid dielectric",
                     )?;
                 }
-                MaterialDesc::Dielectric { ior, tint: None }
+                MaterialDesc::Dielectric {
+                    ior,
+                    tint: None,
+                    roughness: alpha.sqrt().min(1.0),
+                }
             }
             "interface" | "" | "none" => MaterialDesc::Emissive {
                 radiance: [0.0; 3],
