@@ -11,9 +11,9 @@
 //! unbiased weight, and the density for multiple importance sampling is `pdf()`'s estimate
 //! (`BsdfSample::pdf_mis`).
 
-use crate::material::{fresnel_dielectric, BsdfSample, Material};
+use crate::material::{fresnel_dielectric, ggx_d, ggx_lambda, reflect, BsdfSample, Material};
 use crate::math::{self, safe_sqrt, PI};
-use crate::sampling::{cosine_hemisphere, mix64, power_heuristic};
+use crate::sampling::{mix64, power_heuristic};
 use glam::{Vec2, Vec3A};
 
 /// Below this alpha an interface is a perfect mirror and refractor (pbrt-v4's
@@ -51,45 +51,30 @@ pub struct Metal {
     pub alpha: f32,
 }
 
-/// The layer under the coat.
-enum Base {
-    Lambert(Vec3A),
-    Metal(Material),
-}
+/// The layer under the coat: a diffuse or conductor material, seen from inside the slab.
+struct Base(Material);
 
 impl Base {
     fn specular(&self) -> bool {
-        match self {
-            Base::Lambert(_) => false,
-            Base::Metal(m) => m.is_specular(),
-        }
+        self.0.is_specular()
     }
 
     fn sample(&self, wo: Vec3A, uc: f32, u: Vec2) -> Option<Sample> {
-        match self {
-            Base::Lambert(r) => base_sample(*r, wo, u),
-            Base::Metal(m) => m.sample(wo, uc, u).map(|s| Sample {
-                f: s.f,
-                wi: s.wi,
-                pdf: s.pdf,
-                specular: s.specular,
-                transmission: false,
-            }),
-        }
+        self.0.sample(wo, uc, u).map(|s| Sample {
+            f: s.f,
+            wi: s.wi,
+            pdf: s.pdf,
+            specular: s.specular,
+            transmission: false,
+        })
     }
 
     fn f(&self, wo: Vec3A, wi: Vec3A) -> Vec3A {
-        match self {
-            Base::Lambert(r) => base_f(*r, wo, wi),
-            Base::Metal(m) => m.eval(wo, wi).0,
-        }
+        self.0.eval(wo, wi).0
     }
 
     fn pdf(&self, wo: Vec3A, wi: Vec3A) -> f32 {
-        match self {
-            Base::Lambert(_) => base_pdf(wo, wi),
-            Base::Metal(m) => m.eval(wo, wi).1,
-        }
+        self.0.eval(wo, wi).1
     }
 }
 
@@ -107,6 +92,18 @@ enum Lobes {
     All,
     Reflection,
     Transmission,
+}
+
+impl Lobes {
+    /// The probabilities of reflecting and of transmitting given Fresnel's `r`, for the
+    /// lobes allowed.
+    fn split(self, r: f32) -> (f32, f32) {
+        match self {
+            Lobes::All => (r, 1.0 - r),
+            Lobes::Reflection => (r, 0.0),
+            Lobes::Transmission => (0.0, 1.0 - r),
+        }
+    }
 }
 
 /// A sample of one interface.
@@ -157,23 +154,7 @@ fn tr(dz: f32, w: Vec3A) -> f32 {
     math::exp(-(dz / w.z).abs())
 }
 
-// --- the Trowbridge-Reitz (GGX) distribution, isotropic
-
-fn ggx_d(wm: Vec3A, alpha: f32) -> f32 {
-    let a2 = alpha * alpha;
-    let c2 = wm.z * wm.z;
-    let t = c2 * (a2 - 1.0) + 1.0;
-    a2 / (PI * t * t)
-}
-
-fn ggx_lambda(w: Vec3A, alpha: f32) -> f32 {
-    let c2 = w.z * w.z;
-    if c2 == 0.0 {
-        return f32::INFINITY;
-    }
-    let t2 = (1.0 - c2).max(0.0) / c2;
-    ((1.0 + alpha * alpha * t2).sqrt() - 1.0) * 0.5
-}
+// --- the Trowbridge-Reitz (GGX) distribution, isotropic (D and Lambda are the conductor's)
 
 fn ggx_g(wo: Vec3A, wi: Vec3A, alpha: f32) -> f32 {
     1.0 / (1.0 + ggx_lambda(wo, alpha) + ggx_lambda(wi, alpha))
@@ -207,10 +188,6 @@ fn ggx_sample_wm(w: Vec3A, alpha: f32, u: Vec2) -> Vec3A {
     let pz = safe_sqrt(1.0 - px * px - py * py);
     let nh = t1 * px + t2 * py + wh * pz;
     Vec3A::new(alpha * nh.x, alpha * nh.y, nh.z.max(1e-6)).normalize()
-}
-
-fn reflect(wo: Vec3A, n: Vec3A) -> Vec3A {
-    -wo + n * (2.0 * wo.dot(n))
 }
 
 /// Refracts `wi` through a surface of normal `n` and relative index `eta` (pbrt-v4's
@@ -249,12 +226,7 @@ impl Coat {
         }
         let wm = ggx_sample_wm(wo, self.alpha, u);
         let r = fresnel_dielectric(wo.dot(wm), self.eta);
-        let pr = if lobes == Lobes::Transmission { 0.0 } else { r };
-        let pt = if lobes == Lobes::Reflection {
-            0.0
-        } else {
-            1.0 - r
-        };
+        let (pr, pt) = lobes.split(r);
         if pr == 0.0 && pt == 0.0 {
             return None;
         }
@@ -300,12 +272,7 @@ impl Coat {
 
     fn sample_smooth(&self, wo: Vec3A, uc: f32, mode: Mode, lobes: Lobes) -> Option<Sample> {
         let r = fresnel_dielectric(wo.z, self.eta);
-        let pr = if lobes == Lobes::Transmission { 0.0 } else { r };
-        let pt = if lobes == Lobes::Reflection {
-            0.0
-        } else {
-            1.0 - r
-        };
+        let (pr, pt) = lobes.split(r);
         if pr == 0.0 && pt == 0.0 {
             return None;
         }
@@ -387,12 +354,7 @@ impl Coat {
             return 0.0;
         };
         let r = fresnel_dielectric(wo.dot(wm), self.eta);
-        let pr = if lobes == Lobes::Transmission { 0.0 } else { r };
-        let pt = if lobes == Lobes::Reflection {
-            0.0
-        } else {
-            1.0 - r
-        };
+        let (pr, pt) = lobes.split(r);
         if pr == 0.0 && pt == 0.0 {
             return 0.0;
         }
@@ -427,38 +389,6 @@ pub fn rough_glass_sample(
     (s.pdf > 0.0 && s.f.x > 0.0).then_some((s.f.x, s.wi, s.pdf, s.transmission))
 }
 
-/// The base: Lambertian reflection on either side, no transmission.
-fn base_sample(r: Vec3A, wo: Vec3A, u: Vec2) -> Option<Sample> {
-    let mut wi = cosine_hemisphere(u);
-    if wo.z < 0.0 {
-        wi.z = -wi.z;
-    }
-    let pdf = wi.z.abs() * math::INV_PI;
-    (pdf > 0.0).then_some(Sample {
-        f: r * math::INV_PI,
-        wi,
-        pdf,
-        specular: false,
-        transmission: false,
-    })
-}
-
-fn base_f(r: Vec3A, wo: Vec3A, wi: Vec3A) -> Vec3A {
-    if wo.z * wi.z > 0.0 {
-        r * math::INV_PI
-    } else {
-        Vec3A::ZERO
-    }
-}
-
-fn base_pdf(wo: Vec3A, wi: Vec3A) -> f32 {
-    if wo.z * wi.z > 0.0 {
-        wi.z.abs() * math::INV_PI
-    } else {
-        0.0
-    }
-}
-
 impl Coated {
     fn coat(&self) -> Coat {
         Coat {
@@ -469,8 +399,10 @@ impl Coated {
 
     fn base(&self) -> Base {
         match self.metal {
-            None => Base::Lambert(self.reflectance),
-            Some(m) => Base::Metal(Material::Conductor {
+            None => Base(Material::Diffuse {
+                albedo: self.reflectance,
+            }),
+            Some(m) => Base(Material::Conductor {
                 albedo: Vec3A::ONE,
                 eta_k: Some((m.eta, m.k)),
                 alpha: m.alpha,
@@ -645,13 +577,10 @@ impl Coated {
             return None;
         }
         let out = |f: Vec3A, wi: Vec3A, pdf: f32, specular: bool| {
+            // wo and wi are on the upper side here: what eval() would flip them to. Only
+            // the density is needed, not another walk for f.
+            let pdf_mis = if specular { pdf } else { self.pdf(wo, wi) };
             let wi = if flip { -wi } else { wi };
-            let wo_side = if flip { -wo } else { wo };
-            let pdf_mis = if specular {
-                pdf
-            } else {
-                self.eval(wo_side, wi).1
-            };
             Some(BsdfSample {
                 f,
                 wi,

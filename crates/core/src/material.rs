@@ -261,7 +261,7 @@ impl Material {
 }
 
 #[inline]
-fn reflect(wo: Vec3A, n: Vec3A) -> Vec3A {
+pub(crate) fn reflect(wo: Vec3A, n: Vec3A) -> Vec3A {
     -wo + n * (2.0 * wo.dot(n))
 }
 
@@ -361,7 +361,7 @@ fn conductor_fresnel(cos_i: f32, f0: Vec3A, eta_k: Option<(Vec3A, Vec3A)>) -> Ve
 }
 
 #[inline]
-fn ggx_d(wm: Vec3A, alpha: f32) -> f32 {
+pub(crate) fn ggx_d(wm: Vec3A, alpha: f32) -> f32 {
     let a2 = alpha * alpha;
     let c2 = wm.z * wm.z;
     let t = c2 * (a2 - 1.0) + 1.0;
@@ -369,7 +369,7 @@ fn ggx_d(wm: Vec3A, alpha: f32) -> f32 {
 }
 
 #[inline]
-fn ggx_lambda(w: Vec3A, alpha: f32) -> f32 {
+pub(crate) fn ggx_lambda(w: Vec3A, alpha: f32) -> f32 {
     let c2 = w.z * w.z;
     if c2 == 0.0 {
         return f32::INFINITY;

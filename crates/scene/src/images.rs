@@ -120,17 +120,16 @@ fn srgb_to_linear(c: u8) -> f32 {
 
 /// The image crate's decoder for one format, within the budget.
 fn decode_with(bytes: &[u8], format: image::ImageFormat) -> Result<Image, String> {
+    use image::ImageDecoder;
     let mut reader = image::ImageReader::with_format(std::io::Cursor::new(bytes), format);
     let mut limits = image::Limits::default();
     limits.max_alloc = Some(rackfocus_core::limits::scene_memory());
     reader.limits(limits);
-    let (w, h) = reader.into_dimensions().map_err(|e| e.to_string())?;
+    // The header is read once: its size is checked before the pixels are decoded.
+    let decoder = reader.into_decoder().map_err(|e| e.to_string())?;
+    let (w, h) = decoder.dimensions();
     check_size(w as u64, h as u64)?;
-    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(bytes), format);
-    let mut limits = image::Limits::default();
-    limits.max_alloc = Some(rackfocus_core::limits::scene_memory());
-    reader.limits(limits);
-    let img = reader.decode().map_err(|e| e.to_string())?;
+    let img = image::DynamicImage::from_decoder(decoder).map_err(|e| e.to_string())?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     let pixels = if format == image::ImageFormat::Hdr {
         img.to_rgb32f()
