@@ -452,3 +452,33 @@ fn coated_conductor_fields_are_checked() {
         expect_error(&coated(extra), &needles);
     }
 }
+
+#[test]
+fn mix_and_diffuse_transmission_fields_are_checked() {
+    let grey = "type = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]";
+    let with = |to: &str| replace(grey, to);
+    for (scene, needles) in [
+        (
+            with("type = \"mix\"\nmaterials = [\"grey\", \"nothing\"]"),
+            ["materials.grey.materials", "no material named `nothing`"],
+        ),
+        (
+            with("type = \"mix\"\nmaterials = [\"grey\", \"grey\"]"),
+            ["materials.grey.materials", "contains itself"],
+        ),
+        (
+            with("type = \"mix\"\nmaterials = [\"a\", \"b\"]\namount = 1.5"),
+            ["materials.grey.amount", "[0, 1]"],
+        ),
+        (
+            with("type = \"mix\"\nmaterials = [\"a\"]"),
+            ["materials", "grey"],
+        ),
+        (
+            with("type = \"diffuse-transmission\"\ntransmittance = [2, 0, 0]"),
+            ["materials.grey.transmittance", ""],
+        ),
+    ] {
+        expect_error(&scene, &needles);
+    }
+}

@@ -1040,3 +1040,70 @@ fn rough_glass_blurs_what_is_seen_through_it() {
         rows[1]
     );
 }
+
+/// The mean green of the 8x8 pixels at the centre of a 1,024 spp, one-bounce render of
+/// `body` under the uniform white sky, and what the renderer printed.
+fn centre_under_sky(dir: &Path, body: &str) -> (f64, String) {
+    let scene = format!(
+        "{}{body}",
+        HEAD.replace("[ 8 ]", "[ 1024 ]").replace(
+            "WorldBegin",
+            "Integrator \"path\" \"integer maxdepth\" [ 1 ]\nWorldBegin"
+        )
+    );
+    let p = write(dir, "m.pbrt", &scene);
+    let o = run(&["render", p.to_str().unwrap(), "-o", "m.exr"], dir);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = read_rgb(&dir.join("m.exr"));
+    let mut sum = 0.0;
+    for y in 20..28 {
+        for x in 28..36 {
+            sum += px(&img, x, y)[1] as f64;
+        }
+    }
+    (sum / 64.0, stderr(&o))
+}
+
+#[test]
+fn mix_and_diffusetransmission_are_pbrt_v4s() {
+    let dir = tempfile::tempdir().unwrap();
+    // One bounce under a uniform sky of 1: a convex diffuse body shows its reflectance. A
+    // mix of 0.8 and black at amount 0.25 picks the black one a quarter of the time.
+    let named = "MakeNamedMaterial \"white\" \"string type\" \"diffuse\" \"rgb reflectance\" [ 0.8 0.8 0.8 ]\nMakeNamedMaterial \"black\" \"string type\" \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n";
+    let sphere = "Shape \"sphere\" \"float radius\" [ 1.5 ]\n";
+    for (amount, want) in [(0.25, 0.6), (0.9, 0.08)] {
+        let (got, err) = centre_under_sky(
+            dir.path(),
+            &format!("{named}Material \"mix\" \"string materials\" [ \"white\" \"black\" ] \"float amount\" [ {amount} ]\n{sphere}"),
+        );
+        assert!(!err.contains("warning"), "{err}");
+        assert!(
+            (got - want).abs() < 0.01,
+            "mix amount {amount}: {got}, want {want}"
+        );
+    }
+    // A disk facing the camera, open to the sky on both sides: R + T.
+    let disk = "Shape \"disk\" \"float radius\" [ 1.5 ]\n";
+    let (got, err) = centre_under_sky(
+        dir.path(),
+        &format!("Material \"diffusetransmission\" \"rgb reflectance\" [ 0.3 0.3 0.3 ] \"rgb transmittance\" [ 0.5 0.5 0.5 ]\n{disk}"),
+    );
+    assert!(!err.contains("warning"), "{err}");
+    assert!((got - 0.8).abs() < 0.01, "diffusetransmission R + T: {got}");
+    // pbrt-v4's defaults, 0.25 each, and its scale.
+    let (got, _) = centre_under_sky(
+        dir.path(),
+        &format!("Material \"diffusetransmission\" \"float scale\" [ 1.5 ]\n{disk}"),
+    );
+    assert!(
+        (got - 0.75).abs() < 0.01,
+        "diffusetransmission defaults: {got}"
+    );
+    // A mix names materials that exist, on its own line.
+    expect_pbrt_error(
+        &format!(
+            "{HEAD}{named}\nMaterial \"mix\" \"string materials\" [ \"white\" \"grey\" ]\n{sphere}"
+        ),
+        &["bad.pbrt:10", "mix: no material named \"grey\""],
+    );
+}

@@ -121,7 +121,7 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         if depth == max_depth {
             break;
         }
-        let mut material = &scene.materials[sp.info.material as usize];
+        let mut material = scene.material_at(sp.info.material, sp.p, -ray.d);
         let resolved;
         match material {
             crate::material::Material::TexturedDiffuse { texture } => {
@@ -260,7 +260,7 @@ fn direct(
 fn first_hit_aovs(scene: &Scene, ray: &Ray, hit: &Hit, sp: &SurfacePoint, out: &mut SampleValue) {
     out.depth = hit.t;
     out.normal = sp.ns;
-    out.albedo = match &scene.materials[sp.info.material as usize] {
+    out.albedo = match scene.material_at(sp.info.material, sp.p, -ray.d) {
         crate::material::Material::TexturedDiffuse { texture } => {
             scene.textures[*texture as usize].eval(scene.geometry.uv(ray, hit))
         }

@@ -46,6 +46,19 @@ pub enum Material {
     },
     /// pbrt-v4's `coateddiffuse`: a dielectric coat over a diffuse base.
     Coated(Coated),
+    /// pbrt-v4's `diffusetransmission`: Lambertian reflection on the side light comes
+    /// from and Lambertian transmission to the other.
+    DiffuseTransmission {
+        reflectance: Vec3A,
+        transmittance: Vec3A,
+    },
+    /// pbrt-v4's `mix`: at each hit, `Scene::materials[materials[1]]` with probability
+    /// `amount`, else `materials[0]`, chosen by a hash of the hit point and the outgoing
+    /// direction (see [`Material::choose`]); the integrator resolves it before shading.
+    Mix {
+        materials: [u32; 2],
+        amount: f32,
+    },
 }
 
 pub struct BsdfSample {
@@ -75,6 +88,8 @@ impl Material {
             Material::Emissive => true,
             Material::TexturedDiffuse { .. } => false,
             Material::Coated(c) => c.is_specular(),
+            Material::DiffuseTransmission { .. } => false,
+            Material::Mix { .. } => false,
         }
     }
 
@@ -82,7 +97,10 @@ impl Material {
     pub fn chooses_lobes(&self) -> bool {
         matches!(
             self,
-            Material::Dielectric { .. } | Material::RoughDielectric { .. } | Material::Coated(_)
+            Material::Dielectric { .. }
+                | Material::RoughDielectric { .. }
+                | Material::Coated(_)
+                | Material::DiffuseTransmission { .. }
         )
     }
 
@@ -103,7 +121,40 @@ impl Material {
             Material::Emissive => Vec3A::ZERO,
             Material::TexturedDiffuse { .. } => Vec3A::splat(0.5),
             Material::Coated(c) => c.reflectance,
+            Material::DiffuseTransmission { reflectance, .. } => *reflectance,
+            Material::Mix { .. } => Vec3A::splat(0.5),
         }
+    }
+
+    /// The material a `Mix` stands for at a hit point `p` seen from direction `wo` (world
+    /// space, both): pbrt-v4's rule, `materials[0]` when a hash of `p`, `wo` and the two
+    /// indices, uniform in [0, 1), exceeds `amount`. `None` for any other material.
+    #[inline]
+    pub fn choose(&self, p: Vec3A, wo: Vec3A) -> Option<u32> {
+        let Material::Mix { materials, amount } = self else {
+            return None;
+        };
+        if *amount <= 0.0 {
+            return Some(materials[0]);
+        }
+        if *amount >= 1.0 {
+            return Some(materials[1]);
+        }
+        let bits = |v: Vec3A| {
+            (u64::from(v.x.to_bits()) << 32 | u64::from(v.y.to_bits()))
+                ^ u64::from(v.z.to_bits()).rotate_left(16)
+        };
+        let h = crate::sampling::hash_words(&[
+            bits(p),
+            bits(wo),
+            u64::from(materials[0]) << 32 | u64::from(materials[1]),
+        ]);
+        let u = (h >> 40) as f32 * (1.0 / (1u64 << 24) as f32);
+        Some(if *amount < u {
+            materials[0]
+        } else {
+            materials[1]
+        })
     }
 
     /// BSDF value and sampling pdf for a pair of directions (zero for delta lobes).
@@ -146,9 +197,22 @@ impl Material {
                 let tint = if wo.z * wi.z < 0.0 { *tint } else { Vec3A::ONE };
                 (tint * f, pdf)
             }
-            Material::Dielectric { .. } | Material::Emissive | Material::TexturedDiffuse { .. } => {
-                (Vec3A::ZERO, 0.0)
+            Material::DiffuseTransmission {
+                reflectance,
+                transmittance,
+            } => {
+                let (pr, pt) = lobe_weights(*reflectance, *transmittance);
+                let (c, p) = if wo.z * wi.z > 0.0 {
+                    (*reflectance, pr)
+                } else {
+                    (*transmittance, pt)
+                };
+                (c * math::INV_PI, p * wi.z.abs() * math::INV_PI)
             }
+            Material::Dielectric { .. }
+            | Material::Emissive
+            | Material::TexturedDiffuse { .. }
+            | Material::Mix { .. } => (Vec3A::ZERO, 0.0),
         }
     }
 
@@ -255,9 +319,50 @@ impl Material {
                     pdf_mis: pdf,
                 })
             }
-            Material::Emissive | Material::TexturedDiffuse { .. } => None,
+            Material::DiffuseTransmission {
+                reflectance,
+                transmittance,
+            } => {
+                let (pr, pt) = lobe_weights(*reflectance, *transmittance);
+                if pr + pt == 0.0 || wo.z == 0.0 {
+                    return None;
+                }
+                let mut wi = cosine_hemisphere(u);
+                // Reflect to wo's side, or transmit to the other.
+                let (c, p) = if u_lobe < pr {
+                    (*reflectance, pr)
+                } else {
+                    (*transmittance, pt)
+                };
+                if (u_lobe < pr) != (wo.z > 0.0) {
+                    wi.z = -wi.z;
+                }
+                let pdf = p * wi.z.abs() * math::INV_PI;
+                if pdf == 0.0 {
+                    return None;
+                }
+                Some(BsdfSample {
+                    f: c * math::INV_PI,
+                    wi,
+                    pdf,
+                    specular: false,
+                    pdf_mis: pdf,
+                })
+            }
+            Material::Emissive | Material::TexturedDiffuse { .. } | Material::Mix { .. } => None,
         }
     }
+}
+
+/// `diffusetransmission`'s lobe probabilities, pbrt-v4's: in proportion to the largest
+/// component of each colour, summing to 1 (both 0 for a black surface).
+#[inline]
+fn lobe_weights(r: Vec3A, t: Vec3A) -> (f32, f32) {
+    let (pr, pt) = (r.max_element(), t.max_element());
+    if pr + pt <= 0.0 {
+        return (0.0, 0.0);
+    }
+    (pr / (pr + pt), pt / (pr + pt))
 }
 
 #[inline]
@@ -498,6 +603,67 @@ mod tests {
             out[side].1 += m.eval(wo, wi).0.x * wi.z.abs() * 4.0 * PI;
         }
         out.map(|(a, b)| (a / n as f32, b / n as f32))
+    }
+
+    #[test]
+    fn diffuse_transmission_reflects_r_and_transmits_t_from_either_side() {
+        // The analytic albedos are R and T themselves (a Lambertian lobe integrates to its
+        // colour); the lobe choice follows the larger components, pbrt-v4's rule.
+        for (r, t) in [(0.6, 0.3), (0.1, 0.9), (0.0, 0.5)] {
+            let m = Material::DiffuseTransmission {
+                reflectance: Vec3A::new(r, 0.2, 0.1),
+                transmittance: Vec3A::new(t, 0.2, 0.1),
+            };
+            assert!(!m.is_specular() && m.chooses_lobes());
+            for wo in [
+                Vec3A::new(0.3, 0.2, 0.9).normalize(),
+                Vec3A::new(-0.5, 0.1, -0.6).normalize(),
+            ] {
+                let [(rs, ri), (ts, ti)] = sphere_albedos(&m, wo, 200_000, true);
+                for (what, sampled, integrated, want) in [("R", rs, ri, r), ("T", ts, ti, t)] {
+                    assert!(
+                        (sampled - want).abs() < 0.005,
+                        "{what} sampled {sampled} vs {want} (wo {wo})"
+                    );
+                    assert!(
+                        (integrated - want).abs() < 0.01,
+                        "{what} integrated {integrated} vs {want} (wo {wo})"
+                    );
+                }
+                // Reciprocal: f(wo, wi) = f(wi, wo).
+                let wi = Vec3A::new(0.1, -0.4, -0.8).normalize();
+                assert_eq!(m.eval(wo, wi).0, m.eval(wi, wo).0);
+            }
+        }
+    }
+
+    #[test]
+    fn a_mix_chooses_its_second_material_with_probability_amount() {
+        for amount in [0.0f32, 0.25, 0.7, 1.0] {
+            let m = Material::Mix {
+                materials: [3, 8],
+                amount,
+            };
+            let n = 100_000;
+            let mut second = 0;
+            for i in 0..n {
+                let mut s = PixelSampler::new(SamplerKind::Independent, 5, 1, 0, 0, i);
+                let p = Vec3A::new(s.get_1d(), s.get_1d(), s.get_1d()) * 10.0;
+                let wo = crate::sampling::uniform_sphere(s.get_2d());
+                let c = m.choose(p, wo).unwrap();
+                assert!(c == 3 || c == 8);
+                // Deterministic: the same point and direction choose the same.
+                assert_eq!(m.choose(p, wo), Some(c));
+                second += (c == 8) as u32;
+            }
+            let f = second as f32 / n as f32;
+            assert!(
+                (f - amount).abs() < 0.006,
+                "amount {amount}: chose the second {f}"
+            );
+        }
+        let d = Material::Diffuse { albedo: Vec3A::ONE };
+        assert_eq!(d.choose(Vec3A::ZERO, Vec3A::Z), None);
     }
 
     #[test]

@@ -94,6 +94,35 @@ impl Scene {
         }
     }
 
+    /// The material that shades a hit on a surface of material `index` at `p` seen from
+    /// `wo`: `Mix` materials resolved to one of theirs.
+    #[inline(always)]
+    pub fn material_at(&self, index: u32, p: glam::Vec3A, wo: glam::Vec3A) -> &Material {
+        let m = &self.materials[index as usize];
+        if let Material::Mix { .. } = m {
+            return self.resolve_mix(m, p, wo);
+        }
+        m
+    }
+
+    /// Follows mixes to a material that is not one (the scene builder refuses cycles, so
+    /// this ends within `materials.len()` steps).
+    #[inline(never)]
+    fn resolve_mix<'a>(
+        &'a self,
+        mut m: &'a Material,
+        p: glam::Vec3A,
+        wo: glam::Vec3A,
+    ) -> &'a Material {
+        for _ in 0..self.materials.len() {
+            match m.choose(p, wo) {
+                Some(i) => m = &self.materials[i as usize],
+                None => break,
+            }
+        }
+        m
+    }
+
     pub fn hash_hex(&self) -> String {
         self.hash.iter().map(|b| format!("{b:02x}")).collect()
     }

@@ -444,6 +444,28 @@ pub enum MaterialDesc {
         #[serde(default)]
         metal_roughness: f64,
     },
+    /// pbrt-v4's `diffusetransmission`: Lambertian reflection and transmission.
+    DiffuseTransmission {
+        #[serde(default = "quarter")]
+        reflectance: V3,
+        #[serde(default = "quarter")]
+        transmittance: V3,
+    },
+    /// pbrt-v4's `mix`: the second material with probability `amount`, else the first,
+    /// chosen at each hit.
+    Mix {
+        materials: [String; 2],
+        #[serde(default = "half")]
+        amount: f64,
+    },
+}
+
+fn quarter() -> V3 {
+    [0.25; 3]
+}
+
+fn half() -> f64 {
+    0.5
 }
 
 fn is_zero(v: &f64) -> bool {

@@ -30,7 +30,79 @@ impl Builder<'_> {
             materials.push(mat);
             emission.push(emit);
         }
+        self.mixes(file, &mut materials, &names, &emission)?;
         Ok((textures, materials, names, emission))
+    }
+
+    /// Resolves each `mix` material's names to indices, refusing unknown names, emissive
+    /// components and cycles.
+    fn mixes(
+        &self,
+        file: &SceneFile,
+        materials: &mut [Material],
+        names: &BTreeMap<String, u32>,
+        emission: &[Option<(Vec3A, bool)>],
+    ) -> Result<(), SceneError> {
+        for (name, m) in &file.materials {
+            let MaterialDesc::Mix {
+                materials: parts, ..
+            } = m
+            else {
+                continue;
+            };
+            let at = vec![
+                Seg::from("materials"),
+                Seg::Key(name.clone()),
+                Seg::from("materials"),
+            ];
+            let mut idx = [0u32; 2];
+            for (k, part) in parts.iter().enumerate() {
+                let Some(&i) = names.get(part) else {
+                    return Err(self.invalid(&at, format!("no material named `{part}`")));
+                };
+                if emission[i as usize].is_some() {
+                    return Err(self.invalid(
+                        &at,
+                        format!("`{part}` is emissive; a mix takes only materials that scatter"),
+                    ));
+                }
+                idx[k] = i;
+            }
+            if let Material::Mix {
+                materials: slot, ..
+            } = &mut materials[names[name] as usize]
+            {
+                *slot = idx;
+            }
+        }
+        // A mix reaching itself would never resolve.
+        for (name, &start) in names {
+            let mut seen = vec![false; materials.len()];
+            let mut stack = vec![start];
+            while let Some(i) = stack.pop() {
+                if let Material::Mix {
+                    materials: parts, ..
+                } = &materials[i as usize]
+                {
+                    for &p in parts {
+                        if p == start {
+                            return Err(self.invalid(
+                                &[
+                                    Seg::from("materials"),
+                                    Seg::Key(name.clone()),
+                                    Seg::from("materials"),
+                                ],
+                                "this mix contains itself (through the materials it mixes)",
+                            ));
+                        }
+                        if !std::mem::replace(&mut seen[p as usize], true) {
+                            stack.push(p);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// One texture, `textures.NAME` in errors.
@@ -173,6 +245,34 @@ impl Builder<'_> {
             }
             MaterialDesc::CoatedDiffuse { .. } => (self.coated(&base, m, texture_names)?, None),
             MaterialDesc::CoatedConductor { .. } => (self.coated_conductor(&base, m)?, None),
+            MaterialDesc::DiffuseTransmission {
+                reflectance,
+                transmittance,
+            } => (
+                Material::DiffuseTransmission {
+                    reflectance: self.colour(&base("reflectance"), *reflectance, Some(1.0))?,
+                    transmittance: self.colour(
+                        &base("transmittance"),
+                        *transmittance,
+                        Some(1.0),
+                    )?,
+                },
+                None,
+            ),
+            MaterialDesc::Mix { amount, .. } => {
+                let a = self.finite(&base("amount"), *amount)?;
+                if !(0.0..=1.0).contains(&a) {
+                    return Err(
+                        self.invalid(&base("amount"), format!("must lie in [0, 1] (got {a})"))
+                    );
+                }
+                // The indices are filled in by `mixes` once every material has one.
+                let m = Material::Mix {
+                    materials: [0, 0],
+                    amount: a as f32,
+                };
+                (m, None)
+            }
         })
     }
 

@@ -200,6 +200,8 @@ impl Importer<'_> {
                 }
             }
             "coatedconductor" => self.coated_conductor(path, ps, line)?,
+            "diffusetransmission" => self.diffuse_transmission(path, ps, line)?,
+            "mix" => self.mix(path, ps, line)?,
             "conductor" => {
                 let (alpha, aniso) = roughness_alpha(ps)?;
                 if aniso {
@@ -467,6 +469,88 @@ impl Importer<'_> {
 }
 
 impl Importer<'_> {
+    /// pbrt-v4's `diffusetransmission`: `reflectance` and `transmittance` (0.25 each) times
+    /// `scale`.
+    fn diffuse_transmission(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<MaterialDesc, SceneError> {
+        let scale = ps.float("scale", 1.0)?;
+        if !(scale >= 0.0 && scale.is_finite()) {
+            return Err(err(
+                path,
+                ps.line_of("scale").unwrap_or(line),
+                format!("diffusetransmission: \"scale\" must be >= 0 (got {scale})"),
+            ));
+        }
+        let colour = |this: &mut Self, name: &str| -> Result<[f64; 3], SceneError> {
+            let (c, key) = this.reflectance(path, ps, name, [0.25; 3], line)?;
+            if key.is_some() {
+                this.warn(
+                    path,
+                    ps.line_of(name).unwrap_or(line),
+                    format!(
+                        "diffusetransmission: an image or checkerboard \"{name}\" is not \
+                         supported; 0.25 is used"
+                    ),
+                )?;
+            }
+            Ok(c.unwrap_or([0.25; 3]).map(|v| (v * scale).clamp(0.0, 1.0)))
+        };
+        Ok(MaterialDesc::DiffuseTransmission {
+            reflectance: colour(self, "reflectance")?,
+            transmittance: colour(self, "transmittance")?,
+        })
+    }
+
+    /// pbrt-v4's `mix` of two named materials; a texture-valued `amount` is read as 0.5.
+    fn mix(&mut self, path: &Path, ps: &ParamSet, line: usize) -> Result<MaterialDesc, SceneError> {
+        let Some((names, names_line)) = ps.strings("materials", 2)? else {
+            return Err(err(
+                path,
+                line,
+                "mix: needs \"string materials\" [ \"a\" \"b\" ]",
+            ));
+        };
+        let mut keys = [String::new(), String::new()];
+        for (k, n) in names.iter().enumerate() {
+            keys[k] = match self.named_materials.get(n) {
+                Some(key) => key.clone(),
+                None => {
+                    return Err(err(
+                        path,
+                        names_line,
+                        format!("mix: no material named \"{n}\""),
+                    ))
+                }
+            };
+        }
+        let amount = if ps.is_texture("amount") {
+            let _ = ps.string("amount");
+            self.warn(
+                path,
+                ps.line_of("amount").unwrap_or(line),
+                "mix: a texture-valued \"amount\" is not supported; 0.5 is used",
+            )?;
+            0.5
+        } else {
+            ps.float("amount", 0.5)?
+        };
+        if !(0.0..=1.0).contains(&amount) {
+            return Err(err(
+                path,
+                ps.line_of("amount").unwrap_or(line),
+                format!("mix: \"amount\" must lie in [0, 1] (got {amount})"),
+            ));
+        }
+        Ok(MaterialDesc::Mix {
+            materials: keys,
+            amount,
+        })
+    }
+
     /// pbrt-v4's `scale` texture, `tex` times `scale`: of an image or checkerboard texture,
     /// the same texture scaled; of a colour, a constant.
     fn scale_texture(

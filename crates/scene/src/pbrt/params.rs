@@ -324,6 +324,25 @@ impl ParamSet {
         }
     }
 
+    /// A `string` parameter of `n` values, and its line.
+    pub fn strings(
+        &self,
+        name: &str,
+        n: usize,
+    ) -> Result<Option<(Vec<String>, usize)>, SceneError> {
+        let Some(p) = self.find(name) else {
+            return Ok(None);
+        };
+        match &p.values {
+            Values::Strs(s) if s.len() == n && p.ty == "string" => Ok(Some((s.clone(), p.line))),
+            _ => Err(err(
+                &self.file,
+                p.line,
+                format!("parameter `{name}` must be {n} strings"),
+            )),
+        }
+    }
+
     pub fn bool(&self, name: &str, default: bool) -> Result<bool, SceneError> {
         let Some(p) = self.find(name) else {
             return Ok(default);
