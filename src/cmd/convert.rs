@@ -1,6 +1,7 @@
 //! `rackfocus convert scene.pbrt -o scene.toml`: writes a pbrt-v4 scene in the native
 //! format, so the mapping is visible and editable. Meshes (including PLY files) are
-//! written inline; an environment map's path is made absolute.
+//! written inline; the paths of images (textures, an environment map) are rewritten
+//! relative to the folder of the TOML written, so it renders from wherever it is put.
 
 use anyhow::{bail, Context, Result};
 use rackfocus_core::output::write_atomic;
@@ -27,13 +28,19 @@ pub fn run(a: ConvertArgs) -> Result<()> {
     for w in &imp.warnings {
         eprintln!("{w}");
     }
-    if let Some(env) = &mut imp.file.environment {
-        if let Some(m) = &mut env.map {
-            let p = base.join(&*m);
-            *m = std::fs::canonicalize(&p)
-                .unwrap_or(p)
-                .to_string_lossy()
-                .to_string();
+    let out_dir = match a.output.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let out_dir = std::fs::canonicalize(&out_dir)
+        .with_context(|| format!("-o {}: its folder", a.output.display()))?;
+    let rebase = |p: &mut String| *p = relative_path(&base.join(&*p), &out_dir);
+    if let Some(m) = imp.file.environment.as_mut().and_then(|e| e.map.as_mut()) {
+        rebase(m);
+    }
+    for t in imp.file.textures.values_mut() {
+        if let rackfocus_scene::format::TextureDesc::Image { file, .. } = t {
+            rebase(file);
         }
     }
     // The output file name is the Film's, relative to where the TOML is written.
@@ -48,4 +55,29 @@ pub fn run(a: ConvertArgs) -> Result<()> {
     })?;
     eprintln!("wrote {}", a.output.display());
     Ok(())
+}
+
+/// `target` as a path relative to the folder `from` (canonical), through `..` where it
+/// must; absolute when it cannot be resolved (a file that is missing) or shares no root.
+fn relative_path(target: &Path, from: &Path) -> String {
+    let Ok(t) = std::fs::canonicalize(target) else {
+        return std::path::absolute(target)
+            .unwrap_or_else(|_| target.to_path_buf())
+            .to_string_lossy()
+            .to_string();
+    };
+    let (tc, fc): (Vec<_>, Vec<_>) = (t.components().collect(), from.components().collect());
+    let common = tc.iter().zip(&fc).take_while(|(a, b)| a == b).count();
+    if common == 0 {
+        return t.to_string_lossy().to_string();
+    }
+    let mut rel = PathBuf::new();
+    for _ in common..fc.len() {
+        rel.push("..");
+    }
+    for c in &tc[common..] {
+        rel.push(c);
+    }
+    // Written with forward slashes: TOML strings, read on any system.
+    rel.to_string_lossy().replace('\\', "/")
 }

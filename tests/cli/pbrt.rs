@@ -218,6 +218,40 @@ fn malformed_files_name_the_file_and_line() {
 }
 
 #[test]
+fn errors_found_after_import_name_the_pbrt_directive_and_parameter() {
+    let sky = |f: &str| {
+        HEAD.replace(
+            "LightSource \"infinite\" \"rgb L\" [ 1 1 1 ]",
+            &format!("LightSource \"infinite\" \"string filename\" \"{f}\""),
+        )
+    };
+    expect_pbrt_error(
+        &format!("{}Shape \"sphere\"\n", sky("nosky.exr")),
+        &[
+            "bad.pbrt:6: LightSource \"infinite\": parameter \"filename\": cannot read environment map",
+            "nosky.exr",
+        ],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}\nTexture \"wood\" \"spectrum\" \"imagemap\" \"string filename\" \"gone.png\"\nMaterial \"diffuse\" \"texture reflectance\" \"wood\"\nShape \"sphere\"\n"),
+        &[
+            "bad.pbrt:8: Texture \"wood\": parameter \"filename\": cannot read texture",
+            "gone.png",
+        ],
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}LightSource \"spot\" \"float coneangle\" [ 200 ]\nShape \"sphere\"\n"),
+        &["bad.pbrt:7: LightSource \"spot\": parameter \"coneangle\": must lie in (0, 180]"],
+    );
+    // The error names no field of the converted scene.
+    let dir = tempfile::tempdir().unwrap();
+    let body = "LightSource \"spot\" \"float coneangle\" [ 200 ]\nShape \"sphere\"\n";
+    let p = write(dir.path(), "s.pbrt", &format!("{HEAD}{body}"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    assert!(!stderr(&o).contains("field `"), "{}", stderr(&o));
+}
+
+#[test]
 fn value_checks_apply_to_pbrt_files() {
     let cam = |params: &str| {
         HEAD.replace(
@@ -451,6 +485,51 @@ fn convert_writes_a_native_scene_that_renders_the_same_bits() {
         v["image_digest"].as_str().unwrap().to_string()
     };
     assert_eq!(digest("c.pbrt"), digest("c.toml"));
+}
+
+#[test]
+fn convert_writes_image_paths_relative_to_the_toml() {
+    // The pbrt scene in a/ refers to a texture in a/tex/ and an environment map beside
+    // it; the TOML is written to b/c/, and renders the same bits from there.
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    std::fs::create_dir_all(a.join("tex")).unwrap();
+    std::fs::create_dir_all(dir.path().join("b/c")).unwrap();
+    let mut png = image::RgbImage::new(4, 4);
+    for (x, y, p) in png.enumerate_pixels_mut() {
+        *p = image::Rgb([(60 * x) as u8, (60 * y) as u8, 128]);
+    }
+    png.save(a.join("tex/t.png")).unwrap();
+    // A 2x2 PFM environment map.
+    let mut pfm = b"PF\n2 2\n-1.0\n".to_vec();
+    for v in [
+        0.2f32, 0.4, 0.6, 0.8, 1.0, 0.5, 0.3, 0.7, 0.9, 0.1, 0.2, 0.3,
+    ] {
+        pfm.extend(v.to_le_bytes());
+    }
+    std::fs::write(a.join("sky.pfm"), pfm).unwrap();
+    let scene = HEAD.replace(
+        "LightSource \"infinite\" \"rgb L\" [ 1 1 1 ]",
+        "LightSource \"infinite\" \"string filename\" \"sky.pfm\"",
+    ) + "Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"tex/t.png\"\nMaterial \"diffuse\" \"texture reflectance\" \"t\"\nShape \"sphere\" \"float radius\" [ 1.5 ]\n";
+    let p = write(&a, "s.pbrt", &scene);
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "b/c/s.toml"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("b/c/s.toml")).unwrap();
+    assert!(text.contains("file = \"../../a/tex/t.png\""), "{text}");
+    assert!(text.contains("map = \"../../a/sky.pfm\""), "{text}");
+    let digest = |scene: &Path| {
+        let o = run(
+            &["render", scene.to_str().unwrap(), "-o", "o.exr", "--json"],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        json(&o)["image_digest"].as_str().unwrap().to_string()
+    };
+    assert_eq!(digest(&p), digest(&dir.path().join("b/c/s.toml")));
 }
 
 #[test]
@@ -806,7 +885,11 @@ fn tga_textures_read_as_png_does_and_bad_images_name_the_file() {
     );
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     let e = stderr(&o);
-    assert!(e.contains("bad.tga: cannot read texture:"), "{e}");
+    assert!(
+        e.contains("bad.pbrt:7: Texture \"t\": parameter \"filename\": cannot read texture")
+            && e.contains("bad.tga"),
+        "{e}"
+    );
     assert!(!dir.path().join("bad.exr").exists());
 }
 
@@ -1106,4 +1189,65 @@ fn mix_and_diffusetransmission_are_pbrt_v4s() {
         ),
         &["bad.pbrt:10", "mix: no material named \"grey\""],
     );
+}
+
+#[test]
+fn gzip_compressed_ply_renders_as_the_plain_file_and_a_bomb_is_refused() {
+    use std::io::Write;
+    let gz = |data: &[u8]| {
+        let mut z = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+        z.write_all(data).unwrap();
+        z.finish().unwrap()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut ply = b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n".to_vec();
+    for v in [-1.0f32, -1.0, 0.0, 1.0, -1.0, 0.0, 0.0, 1.0, 0.0] {
+        ply.extend(v.to_le_bytes());
+    }
+    ply.push(3);
+    for i in [0i32, 1, 2] {
+        ply.extend(i.to_le_bytes());
+    }
+    std::fs::write(dir.path().join("t.ply"), &ply).unwrap();
+    std::fs::write(dir.path().join("t.ply.gz"), gz(&ply)).unwrap();
+    let mut outs = Vec::new();
+    for f in ["t.ply", "t.ply.gz"] {
+        let p = write(
+            dir.path(),
+            "g.pbrt",
+            &format!("{HEAD}Shape \"plymesh\" \"string filename\" \"{f}\"\n"),
+        );
+        let o = run(&["render", p.to_str().unwrap(), "-o", "g.exr"], dir.path());
+        assert!(o.status.success(), "{f}: {}", stderr(&o));
+        assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+        outs.push(read_rgb(&dir.path().join("g.exr")));
+    }
+    assert_eq!(outs[0], outs[1]);
+    assert!(px(&outs[0], 32, 24)[0] < 0.9, "the triangle is there");
+    // 64 MiB of zeros in 64 KiB: refused at the budget, naming the file, without
+    // allocating past it.
+    std::fs::write(dir.path().join("bomb.ply.gz"), gz(&vec![0u8; 64 << 20])).unwrap();
+    let p = write(
+        dir.path(),
+        "b.pbrt",
+        &format!("{HEAD}Shape \"plymesh\" \"string filename\" \"bomb.ply.gz\"\n"),
+    );
+    let o = run(
+        &[
+            "render",
+            p.to_str().unwrap(),
+            "-o",
+            "b.exr",
+            "--max-scene-memory",
+            "16M",
+        ],
+        dir.path(),
+    );
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(
+        e.contains("bomb.ply.gz") && e.contains("decompresses to more than"),
+        "{e}"
+    );
+    assert!(!dir.path().join("b.exr").exists());
 }

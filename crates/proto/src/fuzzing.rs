@@ -16,13 +16,14 @@ pub type Entry = fn(&[u8]);
 
 /// Every name a fuzz input may be given to, in `fuzz/corpus/NAME` and
 /// `fuzz/regressions/NAME`.
-pub const TARGETS: [(&str, Entry); 6] = [
+pub const TARGETS: [(&str, Entry); 7] = [
     ("scene_toml", scene_toml),
     ("pbrt", pbrt),
     ("mesh", mesh),
     ("image", image),
     ("bundle", bundle),
     ("result", result),
+    ("spectrum", spectrum),
 ];
 
 /// A budget small enough that what it admits fits a fuzzer's memory limit (2 GiB).
@@ -76,11 +77,30 @@ pub fn pbrt(data: &[u8]) {
     }
 }
 
-/// PLY (ASCII and binary) and OBJ meshes.
+/// PLY (ASCII and binary) and OBJ meshes, and gzip-compressed PLY.
 pub fn mesh(data: &[u8]) {
     budget();
     let _ = mesh::load_mesh(Path::new("fuzz.ply"), data);
     let _ = mesh::load_mesh(Path::new("fuzz.obj"), data);
+    let _ = mesh::load_mesh(Path::new("fuzz.ply.gz"), data);
+}
+
+/// Spectrum files (`.spd`), and the colours a sampled spectrum becomes.
+pub fn spectrum(data: &[u8]) {
+    use rackfocus_scene::pbrt::spectrum as s;
+    let Ok(pairs) = std::str::from_utf8(data)
+        .map_err(|_| String::new())
+        .and_then(s::read_spd)
+    else {
+        return;
+    };
+    for c in [
+        s::index_rgb(&pairs),
+        s::reflectance_rgb(&pairs),
+        s::emission_rgb(&pairs),
+    ] {
+        assert!(c.iter().all(|v| !v.is_nan()), "{c:?}");
+    }
 }
 
 /// Texture and environment images: every format the scene reader takes (EXR, PFM, HDR,

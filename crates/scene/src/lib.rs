@@ -113,7 +113,8 @@ pub fn load_from(
         Format::Toml => Ok((parse_scene(name, &main, ov, &rel, &base)?, Vec::new())),
         Format::Pbrt => {
             let imp = pbrt::import(name, &main, &rel, opts.strict)?;
-            let scene = build_imported(name, imp.file, &imp.files, ov, &rel, &base)?;
+            let scene = build_imported(name, imp.file, &imp.files, ov, &rel, &base)
+                .map_err(|e| imp.origins.locate(e))?;
             Ok((scene, imp.warnings))
         }
     }

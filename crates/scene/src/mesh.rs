@@ -61,24 +61,64 @@ impl MeshData {
     }
 }
 
-/// Loads a mesh from bytes already read, choosing the format by extension.
+/// Loads a mesh from bytes already read, choosing the format by extension; `NAME.ply.gz`
+/// and `NAME.obj.gz` are gzip-compressed.
 pub fn load_mesh(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase());
-    let mesh = match ext.as_deref() {
-        Some("obj") => load_obj(path, bytes)?,
-        Some("ply") => load_ply(path, bytes)?,
-        _ => {
-            return Err(mesh_err(
+    let ext = |p: &Path| {
+        p.extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase())
+    };
+    let (inner, unzipped);
+    let (format, bytes) = match ext(path).as_deref() {
+        Some("gz") => {
+            inner = Path::new(path.file_stem().unwrap_or_default()).to_path_buf();
+            unzipped = gunzip(path, bytes)?;
+            (ext(&inner), unzipped.as_slice())
+        }
+        e => (e.map(str::to_string), bytes),
+    };
+    let mesh =
+        match format.as_deref() {
+            Some("obj") => load_obj(path, bytes)?,
+            Some("ply") => load_ply(path, bytes)?,
+            _ => return Err(mesh_err(
                 path,
                 None,
-                "unknown mesh format: the file name must end in .obj or .ply",
-            ))
-        }
-    };
+                "unknown mesh format: the file name must end in .obj or .ply (or .ply.gz, .obj.gz)",
+            )),
+        };
     mesh.validate(path)
+}
+
+/// Decompresses a gzip file (all its members), refusing more than the scene's memory
+/// budget of output.
+fn gunzip(path: &Path, bytes: &[u8]) -> Result<Vec<u8>, SceneError> {
+    use std::io::Read;
+    if !bytes.starts_with(&[0x1f, 0x8b]) {
+        return Err(mesh_err(
+            path,
+            None,
+            "not a gzip file (the name ends in .gz but the data does not start as gzip does)",
+        ));
+    }
+    let budget = rackfocus_core::limits::scene_memory();
+    let mut out = Vec::new();
+    flate2::read::MultiGzDecoder::new(bytes)
+        .take(budget.saturating_add(1))
+        .read_to_end(&mut out)
+        .map_err(|e| mesh_err(path, None, format!("corrupt gzip data: {e}")))?;
+    if out.len() as u64 > budget {
+        return Err(mesh_err(
+            path,
+            None,
+            format!(
+                "decompresses to more than the scene memory budget of {} (--max-scene-memory)",
+                rackfocus_core::limits::human(budget)
+            ),
+        ));
+    }
+    Ok(out)
 }
 
 fn load_obj(path: &Path, bytes: &[u8]) -> Result<MeshData, SceneError> {
@@ -611,6 +651,42 @@ mod tests {
         // Truncation is reported, not a panic.
         let e = load_mesh(Path::new("t.ply"), &b[..b.len() - 3]).unwrap_err();
         assert!(e.to_string().contains("truncated PLY"), "{e}");
+    }
+
+    fn gzip(data: &[u8]) -> Vec<u8> {
+        use std::io::Write;
+        let mut z = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+        z.write_all(data).unwrap();
+        z.finish().unwrap()
+    }
+
+    #[test]
+    fn gzip_compressed_meshes_read_as_the_plain_ones() {
+        let plain = load_mesh(Path::new("q.ply"), ASCII.as_bytes()).unwrap();
+        let z = load_mesh(Path::new("q.ply.gz"), &gzip(ASCII.as_bytes())).unwrap();
+        assert_eq!(plain.positions, z.positions);
+        assert_eq!(plain.indices, z.indices);
+        // Two members concatenated are one stream (as gzip -c a b > c makes).
+        let (a, b) = ASCII.split_at(40);
+        let mut two = gzip(a.as_bytes());
+        two.extend(gzip(b.as_bytes()));
+        assert_eq!(
+            load_mesh(Path::new("q.ply.gz"), &two).unwrap().indices,
+            plain.indices
+        );
+        for (bytes, want) in [
+            (ASCII.as_bytes().to_vec(), "not a gzip file"),
+            (gzip(ASCII.as_bytes())[..30].to_vec(), "corrupt gzip data"),
+        ] {
+            let e = load_mesh(Path::new("q.ply.gz"), &bytes)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want) && e.contains("q.ply.gz"), "{e}");
+        }
+        let e = load_mesh(Path::new("q.txt.gz"), &gzip(b"x"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("unknown mesh format"), "{e}");
     }
 
     #[test]

@@ -309,6 +309,11 @@ impl Importer<'_> {
                 let xf = self.gs.ctm;
                 let inst: Vec<ShapeDesc> =
                     obj.shapes.iter().map(|s| transform_shape(s, &xf)).collect();
+                for i in self.shapes.len()..self.shapes.len() + inst.len() {
+                    let (k, w) = (origin::Kind::Shape, format!("ObjectInstance \"{n}\""));
+                    self.origins
+                        .record(format!("shapes[{i}]"), (path, line), w, k, None);
+                }
                 self.shapes.extend(inst);
             }
             _ => return Ok(false),
@@ -339,6 +344,13 @@ impl Importer<'_> {
                 let key = format!("named:{name}");
                 let m = self.material(path, &ty, &ps, line)?;
                 self.report_unused(path, &format!("material \"{name}\""), &ps)?;
+                self.origins.record(
+                    format!("materials.{key}"),
+                    (path, line),
+                    format!("MakeNamedMaterial \"{name}\""),
+                    origin::Kind::Material,
+                    None,
+                );
                 self.materials.insert(key.clone(), m);
                 self.named_materials.insert(name, key);
             }
@@ -440,6 +452,14 @@ impl Importer<'_> {
                 self.check_placement(path, "Camera", line)?;
                 self.named_cs.insert("camera".into(), self.gs.ctm.inverse());
                 self.camera = Some((ps, self.gs.ctm, path.to_path_buf(), line));
+                let what = "Camera \"perspective\"".to_string();
+                self.origins.record(
+                    "camera".into(),
+                    (path, line),
+                    what,
+                    origin::Kind::Camera,
+                    None,
+                );
             }
             "Film" => {
                 if ty != "rgb" {
@@ -462,6 +482,13 @@ impl Importer<'_> {
                 self.report_unused(path, &format!("Material \"{ty}\""), &ps)?;
                 self.anon += 1;
                 let key = format!("m{}", self.anon);
+                self.origins.record(
+                    format!("materials.{key}"),
+                    (path, line),
+                    format!("Material \"{ty}\""),
+                    origin::Kind::Material,
+                    None,
+                );
                 self.materials.insert(key.clone(), m);
                 self.gs.material = key;
             }
@@ -493,13 +520,36 @@ impl Importer<'_> {
                 self.report_unused(path, "AreaLightSource", &ps)?;
                 self.gs.area_light = Some((l.map(|v| v * scale), two));
             }
-            "LightSource" => self.light(path, ty, &ps, line)?,
+            "LightSource" => {
+                let n = self.lights.len();
+                self.light(path, ty, &ps, line)?;
+                let what = format!("LightSource \"{ty}\"");
+                for i in n..self.lights.len() {
+                    let (k, w) = (origin::Kind::Light, what.clone());
+                    self.origins
+                        .record(format!("lights[{i}]"), (path, line), w, k, None);
+                }
+                if ty == "infinite" {
+                    let map = self.environment.as_ref().and_then(|e| e.map.as_ref());
+                    let file = map.map(|m| self.base.join(m));
+                    let k = origin::Kind::Environment;
+                    self.origins
+                        .record("environment".into(), (path, line), what, k, file);
+                }
+            }
             "Shape" => {
                 let shapes = self.shape(path, ty, &ps, line)?;
                 self.report_unused(path, &format!("Shape \"{ty}\""), &ps)?;
                 match &mut self.current_object {
                     Some((_, list)) => list.extend(shapes),
-                    None => self.shapes.extend(shapes),
+                    None => {
+                        for i in self.shapes.len()..self.shapes.len() + shapes.len() {
+                            let (k, w) = (origin::Kind::Shape, format!("Shape \"{ty}\""));
+                            self.origins
+                                .record(format!("shapes[{i}]"), (path, line), w, k, None);
+                        }
+                        self.shapes.extend(shapes);
+                    }
                 }
             }
             _ => unreachable!("typed() is called only for the directives listed"),

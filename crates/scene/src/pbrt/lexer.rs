@@ -75,6 +75,15 @@ pub fn tokenize(path: &Path, text: &str) -> Result<Vec<Token>, PbrtError> {
                             match b[i + 1] {
                                 b'n' => s.push('\n'),
                                 b't' => s.push('\t'),
+                                b'r' => s.push('\r'),
+                                b'b' => s.push('\u{8}'),
+                                b'f' => s.push('\u{c}'),
+                                // An escaped newline continues the string on the next
+                                // line, and is counted as one.
+                                b'\n' => {
+                                    s.push('\n');
+                                    line += 1;
+                                }
                                 o if o.is_ascii() => s.push(o as char),
                                 // An escaped multi-byte character is that character.
                                 o => {
@@ -170,6 +179,24 @@ mod tests {
         assert_eq!(t[1].tok, Tok::Str("sphere".into()));
         assert_eq!(t[2].line, 2);
         assert_eq!(t[4].tok, Tok::Num(2.5));
+    }
+
+    #[test]
+    fn an_escaped_newline_in_a_string_is_counted() {
+        let t = tokenize(
+            Path::new("a.pbrt"),
+            "Shape \"sph\\\nere\" \"a\\tb\\\\\"\n[ 1 ]",
+        )
+        .unwrap();
+        assert_eq!(t[1].tok, Tok::Str("sph\nere".into()));
+        assert_eq!(t[1].line, 1, "a string's line is where it starts");
+        assert_eq!(t[2].tok, Tok::Str("a\tb\\".into()));
+        assert_eq!(t[2].line, 2);
+        assert_eq!(t[3].line, 3);
+        let e = tokenize(Path::new("a.pbrt"), "\"a\\\nb\"\n\nScale 1 2x 1")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("a.pbrt:4:"), "{e}");
     }
 
     #[test]

@@ -126,6 +126,7 @@ impl Importer<'_> {
         };
         self.report_unused(path, &format!("Texture \"{name}\""), ps)?;
         let key = format!("tex:{name}");
+        self.record_texture(&key, name, &desc, (path, line));
         self.texture_descs.insert(key.clone(), desc);
         self.textures.insert(name.to_string(), key);
         Ok(())
@@ -621,8 +622,24 @@ impl Importer<'_> {
             },
         };
         let key = format!("tex:{name}");
+        self.record_texture(&key, name, &desc, (path, line));
         self.texture_descs.insert(key.clone(), desc);
         self.textures.insert(name.to_string(), key);
         Ok(())
+    }
+
+    fn record_texture(&mut self, key: &str, name: &str, desc: &TextureDesc, at: (&Path, usize)) {
+        let file = match desc {
+            TextureDesc::Image { file, .. } => Some(self.base.join(file)),
+            TextureDesc::Checkerboard { .. } => None,
+        };
+        let what = format!("Texture \"{name}\"");
+        self.origins.record(
+            format!("textures.{key}"),
+            at,
+            what,
+            origin::Kind::Texture,
+            file,
+        );
     }
 }

@@ -21,6 +21,7 @@ mod directives;
 mod finish;
 mod lexer;
 mod materials;
+pub mod origin;
 mod params;
 mod shapes;
 pub mod spectrum;
@@ -47,6 +48,9 @@ pub struct PbrtImport {
     pub warnings: Vec<String>,
     /// Every file read (the scene, includes, PLY meshes), for the scene hash.
     pub files: Vec<(PathBuf, Vec<u8>)>,
+    /// Where each texture, material, light and shape came from: `origins.locate` restates
+    /// an error the scene builder finds in them at their pbrt-v4 directive.
+    pub origins: origin::Origins,
 }
 
 type ReadFile<'a> = dyn Fn(&Path) -> std::io::Result<Vec<u8>> + 'a;
@@ -95,6 +99,7 @@ struct Importer<'a> {
     in_world: bool,
     anon: usize,
     depth: usize,
+    origins: origin::Origins,
 }
 
 /// Reads a pbrt-v4 file from disk; included files, meshes and textures are read relative
@@ -155,6 +160,7 @@ pub fn import(
         in_world: false,
         anon: 0,
         depth: 0,
+        origins: origin::Origins::default(),
     };
     // pbrt-v4's default material: diffuse, reflectance 0.5.
     im.materials.insert(
@@ -178,6 +184,7 @@ pub fn import(
         file,
         warnings: im.warnings,
         files: im.files,
+        origins: im.origins,
     })
 }
 
