@@ -347,13 +347,13 @@ fn a_mesh_that_is_a_fifo_or_a_device_is_refused_before_reading() {
     }
 }
 
-#[test]
-fn instances_past_the_scene_memory_budget_are_refused_with_the_numbers() {
-    // 20,000 instances of a 20,000-triangle object once exhausted memory.
-    let dir = tempfile::tempdir().unwrap();
+/// 20,000 instances of a 20,000-triangle grid (spread 200 by 100, each lit or not):
+/// 400 million triangles if copied.
+fn grid_instances(area_light: &str) -> String {
     let mut s = String::from(
-        "LookAt 0 0 5 0 0 0 0 1 0\nCamera \"perspective\"\nWorldBegin\nObjectBegin \"grid\"\n",
+        "LookAt 10000 5000 -40000 10000 5000 0 0 1 0\nCamera \"perspective\" \"float fov\" 40\nFilm \"rgb\" \"integer xresolution\" 64 \"integer yresolution\" 32\nSampler \"independent\" \"integer pixelsamples\" 1\nWorldBegin\nLightSource \"infinite\"\nObjectBegin \"grid\"\n",
     );
+    s.push_str(area_light);
     let (n, tris) = (101usize, 20_000usize);
     s.push_str("Shape \"trianglemesh\" \"point3 P\" [");
     for i in 0..n * n {
@@ -373,10 +373,46 @@ fn instances_past_the_scene_memory_budget_are_refused_with_the_numbers() {
         ));
     }
     s.push_str(" ]\nObjectEnd\n");
-    for _ in 0..20_000 {
-        s.push_str("ObjectInstance \"grid\"\n");
+    for i in 0..20_000 {
+        let (x, y) = (i % 200, i / 200);
+        s.push_str(&format!(
+            "AttributeBegin\nTranslate {} {} 0\nObjectInstance \"grid\"\nAttributeEnd\n",
+            x * 101,
+            y * 101
+        ));
     }
-    let scene = write(dir.path(), "many.pbrt", &s);
+    s
+}
+
+#[test]
+fn instances_share_their_object_within_the_memory_budget() {
+    // They once exhausted memory, then were refused: now the object is built once.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write(dir.path(), "many.pbrt", &grid_instances(""));
+    let o = run(
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "-o",
+            "out.exr",
+            "--max-scene-memory",
+            "256M",
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let peak = json(&o)["peak_rss_bytes"].as_u64().unwrap();
+    assert!(peak < 256 << 20, "peak RSS {peak} bytes");
+}
+
+#[test]
+fn instances_of_an_area_light_past_the_budget_are_refused_with_the_numbers() {
+    // Area lights are not instanced (as in pbrt-v4): such an object is copied, and
+    // 400 million triangles are refused before they are made.
+    let dir = tempfile::tempdir().unwrap();
+    let lit = grid_instances("AreaLightSource \"diffuse\" \"rgb L\" [ 1 1 1 ]\n");
+    let scene = write(dir.path(), "many.pbrt", &lit);
     let t = std::time::Instant::now();
     let o = run(
         &[
@@ -480,5 +516,41 @@ fn mix_and_diffuse_transmission_fields_are_checked() {
         ),
     ] {
         expect_error(&scene, &needles);
+    }
+}
+
+#[test]
+fn objects_and_instances_fields_are_checked() {
+    let object = "\n[[objects.ball.shapes]]\ntype = \"sphere\"\ncenter = [0, 0, 0]\nradius = 0.2\nmaterial = \"grey\"\n";
+    for (extra, needles) in [
+        (
+            "\n[[instances]]\nobject = \"cube\"\n".to_string(),
+            vec!["instances[0].object", "no object named `cube` (defined: ball)"],
+        ),
+        (
+            "\n[[instances]]\nobject = \"ball\"\nmatrix = [[1, 0, 0, 0], [0, 0, 0, 0], [0, 0, 1, 0]]\n"
+                .to_string(),
+            vec!["instances[0].matrix", "singular"],
+        ),
+        (
+            "\n[[instances]]\nobject = \"ball\"\nmatrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n"
+                .to_string(),
+            vec!["bad.toml", "matrix"],
+        ),
+        (
+            format!("{object}emission = [1, 1, 1]\n\n[[instances]]\nobject = \"ball\"\n"),
+            vec!["objects.ball.shapes[0].material", "cannot emit light"],
+        ),
+        (
+            object.replace("radius = 0.2", "radius = -1"),
+            vec!["objects.ball.shapes[0].radius", "must be > 0"],
+        ),
+    ] {
+        let text = if extra.contains("[[objects") {
+            format!("{MINIMAL}{extra}")
+        } else {
+            format!("{MINIMAL}{object}{extra}")
+        };
+        expect_error(&text, &needles);
     }
 }

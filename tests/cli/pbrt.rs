@@ -83,7 +83,7 @@ fn attribute_end_restores_the_transform_and_material() {
 }
 
 #[test]
-fn object_instances_are_flattened_with_their_transforms() {
+fn object_instances_are_placed_by_their_transforms() {
     let img = render_pbrt(
         "ObjectBegin \"ball\"\nShape \"sphere\" \"float radius\" [ 0.3 ]\nObjectEnd\nAttributeBegin\nTranslate -1 0 0\nObjectInstance \"ball\"\nAttributeEnd\nAttributeBegin\nTranslate 1 0 0\nObjectInstance \"ball\"\nAttributeEnd\n",
     );
@@ -1250,4 +1250,100 @@ fn gzip_compressed_ply_renders_as_the_plain_file_and_a_bomb_is_refused() {
         "{e}"
     );
     assert!(!dir.path().join("b.exr").exists());
+}
+
+#[test]
+fn instances_render_as_copies_of_their_object_would() {
+    // A tetrahedron mesh and a sphere in one object, shown three times (turned, scaled
+    // unevenly, moved), against the same shapes written out under the same transforms.
+    let object = "Shape \"trianglemesh\" \"point3 P\" [ 0 0 0  0.6 0 0  0 0.6 0  0 0 0.6 ] \"integer indices\" [ 0 2 1  0 1 3  0 3 2  1 2 3 ]\nTranslate 0 0.5 0\nShape \"sphere\" \"float radius\" [ 0.2 ]\n";
+    let places = [
+        "Translate -1.2 0 0\nRotate 30 0 1 0",
+        "Translate 0 -0.5 0\nScale 1.5 0.6 1",
+        "Translate 1.2 0.3 -1\nRotate -50 1 0 0",
+    ];
+    let mut inst = format!("ObjectBegin \"o\"\n{object}ObjectEnd\n");
+    let mut copies = String::new();
+    for p in places {
+        inst.push_str(&format!(
+            "AttributeBegin\n{p}\nObjectInstance \"o\"\nAttributeEnd\n"
+        ));
+        copies.push_str(&format!("AttributeBegin\n{p}\n{object}AttributeEnd\n"));
+    }
+    let material = "Material \"diffuse\" \"rgb reflectance\" [ 0.7 0.3 0.2 ]\n";
+    let a = render_pbrt(&format!("{material}{inst}"));
+    let b = render_pbrt(&format!("{material}{copies}"));
+    // The same surfaces, up to the rounding of a transformed ray: the images agree to
+    // within the noise of 8 spp, pixel by pixel, and their means closely.
+    let covered = a.iter().filter(|p| p[0] < 0.99).count();
+    assert!(covered > 150, "the instances cover {covered} pixels");
+    let differ = a
+        .iter()
+        .zip(&b)
+        .filter(|(x, y)| (x[0] - y[0]).abs() > 0.25)
+        .count();
+    assert!(differ <= 12, "{differ} pixels differ by more than 0.25");
+    assert!(
+        (mean(&a) - mean(&b)).abs() < 0.003,
+        "{} vs {}",
+        mean(&a),
+        mean(&b)
+    );
+    // convert writes the object once and its instances.
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "i.pbrt", &format!("{HEAD}{material}{inst}"));
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "i.toml"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("i.toml")).unwrap();
+    assert_eq!(text.matches("[[instances]]").count(), 3, "{text}");
+    assert_eq!(text.matches("[[objects.o.shapes]]").count(), 2, "{text}");
+    let digest = |scene: &str| {
+        let o = run(&["render", scene, "-o", "o.exr", "--json"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        json(&o)["image_digest"].as_str().unwrap().to_string()
+    };
+    assert_eq!(digest("i.pbrt"), digest("i.toml"));
+}
+
+#[test]
+fn ten_thousand_bunnies_load_in_the_memory_of_one() {
+    let Some(data) = shared_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(data.join("meshes/bunny.ply"), dir.path().join("bunny.ply")).unwrap();
+    // 10,000 instances of the 69,451-triangle bunny (0.69 billion triangles if copied) on
+    // a 100 x 100 grid, each turned its own way.
+    let mut s = String::from("LookAt 1.2 3 -2.5  1.2 0 1.2  0 1 0\nCamera \"perspective\" \"float fov\" 60\nFilm \"rgb\" \"integer xresolution\" 96 \"integer yresolution\" 64\nSampler \"independent\" \"integer pixelsamples\" 4\nWorldBegin\nLightSource \"infinite\"\nObjectBegin \"bunny\"\nShape \"plymesh\" \"string filename\" \"bunny.ply\"\nObjectEnd\n");
+    for i in 0..10_000 {
+        let (x, z) = (i % 100, i / 100);
+        s.push_str(&format!(
+            "AttributeBegin\nTranslate {} 0 {}\nRotate {} 0 1 0\nObjectInstance \"bunny\"\nAttributeEnd\n",
+            x as f64 * 0.25,
+            z as f64 * 0.25,
+            (i * 37) % 360
+        ));
+    }
+    let p = write(dir.path(), "bunnies.pbrt", &s);
+    let o = run(
+        &["render", p.to_str().unwrap(), "-o", "b.exr", "--json"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let peak = v["peak_rss_bytes"].as_u64().unwrap();
+    eprintln!(
+        "10,000 bunnies: peak RSS {:.1} MiB",
+        peak as f64 / 1048576.0
+    );
+    assert!(peak < 200 << 20, "peak RSS {peak} bytes");
+    // Bunnies fill the lower part of the frame.
+    let img = read_rgb(&dir.path().join("b.exr"));
+    let hit = img.iter().filter(|p| p[0] < 0.99).count();
+    assert!(
+        hit > img.len() / 3,
+        "{hit} of {} pixels show a bunny",
+        img.len()
+    );
 }

@@ -480,14 +480,12 @@ impl Builder<'_> {
 
     pub(super) fn transform(
         &self,
-        i: usize,
+        base: &[Seg],
         scale: Option<Scale>,
         rotate: Option<V3>,
         translate: Option<V3>,
     ) -> Result<DMat4, SceneError> {
-        let at = |f: &'static str| -> Vec<Seg> {
-            vec![Seg::from("shapes"), Seg::Index(i), Seg::from(f)]
-        };
+        let at = |f: &'static str| -> Vec<Seg> { [base, &[Seg::from(f)]].concat() };
         let s = match scale {
             None => DVec3::ONE,
             Some(Scale::Uniform(s)) => DVec3::splat(self.finite(&at("scale"), s)?),

@@ -26,6 +26,37 @@ pub struct SceneFile {
     pub animation: Option<AnimationDesc>,
     #[serde(default, skip_serializing_if = "SamplerDesc::is_default")]
     pub sampler: SamplerDesc,
+    /// Named groups of shapes, each in its own space, that `instances` place: built once
+    /// however many instances show them.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub objects: std::collections::BTreeMap<String, ObjectDesc>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub instances: Vec<InstanceDesc>,
+}
+
+/// `[objects.NAME]`: shapes as in `[[shapes]]`, in the object's space; none may emit.
+#[derive(Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectDesc {
+    pub shapes: Vec<ShapeDesc>,
+}
+
+/// `[[instances]]`: an object placed by the affine `matrix` (three rows of four: world =
+/// matrix * object), the identity by default.
+#[derive(Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct InstanceDesc {
+    pub object: String,
+    #[serde(default = "identity_rows")]
+    pub matrix: [[f64; 4]; 3],
+}
+
+fn identity_rows() -> [[f64; 4]; 3] {
+    [
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ]
 }
 
 /// `[sampler]`: adaptive sampling. Without `noise_threshold` every pixel takes `image.spp`

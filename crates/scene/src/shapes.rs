@@ -13,10 +13,11 @@ struct Built {
     any_uv: bool,
 }
 
-/// The shape being built: its index, the eye (positions are made relative to it), its
-/// material and its emission.
+/// The shape being built: where it is in the file (`shapes[i]`, `objects.NAME.shapes[i]`),
+/// the eye (positions are made relative to it; the origin in an object), its material and
+/// its emission.
 struct Shaped {
-    i: usize,
+    base: Vec<Seg>,
     eye: DVec3,
     mid: u32,
     emit: Option<(Vec3A, bool)>,
@@ -24,7 +25,7 @@ struct Shaped {
 
 impl Shaped {
     fn at(&self, f: &'static str) -> Vec<Seg> {
-        vec![Seg::from("shapes"), Seg::Index(self.i), Seg::from(f)]
+        [&self.base[..], &[Seg::from(f)]].concat()
     }
     fn rel(&self, p: DVec3) -> Vec3A {
         (p - self.eye).as_vec3a()
@@ -44,67 +45,17 @@ impl Builder<'_> {
     ) -> Result<(Geometry, Vec<Light>), SceneError> {
         let mut out = Built::default();
         for (i, shape) in file.shapes.iter().enumerate() {
-            let (mid, emit) = self.shape_material(i, shape, names, emission)?;
-            let s = Shaped { i, eye, mid, emit };
-            match shape {
-                ShapeDesc::Sphere { center, radius, .. } => {
-                    self.sphere(&s, *center, *radius, &mut out)?
-                }
-                ShapeDesc::Quad {
-                    origin,
-                    edge_u,
-                    edge_v,
-                    scale,
-                    rotate,
-                    translate,
-                    ..
-                } => self.quad(
-                    &s,
-                    [*origin, *edge_u, *edge_v],
-                    (*scale, *rotate, *translate),
-                    &mut out,
-                )?,
-                ShapeDesc::Triangle {
-                    vertices,
-                    scale,
-                    rotate,
-                    translate,
-                    ..
-                } => self.triangle(&s, vertices, (*scale, *rotate, *translate), &mut out)?,
-                ShapeDesc::Mesh {
-                    file: mesh_file,
-                    smooth,
-                    scale,
-                    rotate,
-                    translate,
-                    ..
-                } => self.mesh_file(
-                    &s,
-                    mesh_file,
-                    *smooth,
-                    (*scale, *rotate, *translate),
-                    &mut out,
-                )?,
-                ShapeDesc::TriangleMesh {
-                    positions,
-                    indices,
-                    uvs,
-                    normals,
-                    scale,
-                    rotate,
-                    translate,
-                    ..
-                } => self.triangle_mesh(
-                    &s,
-                    positions,
-                    indices,
-                    uvs,
-                    normals,
-                    (*scale, *rotate, *translate),
-                    &mut out,
-                )?,
-            }
+            let base = vec![Seg::from("shapes"), Seg::Index(i)];
+            let (mid, emit) = self.shape_material(&base, shape, names, emission)?;
+            let s = Shaped {
+                base,
+                eye,
+                mid,
+                emit,
+            };
+            self.add_shape(&s, shape, &mut out)?;
         }
+        self.objects_and_instances(file, names, emission, eye, &mut out.geom)?;
         if !out.any_normals {
             out.geom.tri_normals.clear();
         }
@@ -118,10 +69,159 @@ impl Builder<'_> {
         Ok((out.geom, out.lights))
     }
 
+    /// The objects, each built into a geometry of its own (in its own space), and the
+    /// instances that place them.
+    fn objects_and_instances(
+        &mut self,
+        file: &SceneFile,
+        names: &BTreeMap<String, u32>,
+        emission: &[Option<(Vec3A, bool)>],
+        eye: DVec3,
+        geom: &mut Geometry,
+    ) -> Result<(), SceneError> {
+        let mut index = BTreeMap::new();
+        let mut triangles = geom.triangles.len();
+        for (name, obj) in &file.objects {
+            let mut built = Built::default();
+            for (i, shape) in obj.shapes.iter().enumerate() {
+                let base = vec![
+                    Seg::from("objects"),
+                    Seg::Key(name.clone()),
+                    Seg::from("shapes"),
+                    Seg::Index(i),
+                ];
+                let (mid, emit) = self.shape_material(&base, shape, names, emission)?;
+                if emit.is_some() {
+                    return Err(self.invalid(
+                        &[&base[..], p!["material"]].concat(),
+                        "an object's shapes cannot emit light (instances carry no area \
+                         lights, as in pbrt-v4); place the shape by itself",
+                    ));
+                }
+                let s = Shaped {
+                    base,
+                    eye: DVec3::ZERO,
+                    mid,
+                    emit: None,
+                };
+                // Each object's triangles count once against the memory budget.
+                let before = built.geom.triangles.len();
+                self.add_shape(&s, shape, &mut built)?;
+                triangles += built.geom.triangles.len() - before;
+                self.check_triangles(&s.base, triangles, 0)?;
+            }
+            if !built.any_normals {
+                built.geom.tri_normals.clear();
+            }
+            if !built.any_uv {
+                built.geom.tri_uvs.clear();
+            }
+            built.geom.build();
+            index.insert(name.as_str(), geom.objects.len() as u32);
+            geom.objects.push(built.geom);
+        }
+        // An instance costs about as much as a triangle (a transform and a BVH node).
+        self.check_triangles(p!["instances"], triangles, file.instances.len())?;
+        for (k, inst) in file.instances.iter().enumerate() {
+            let at = |f: &'static str| vec![Seg::from("instances"), Seg::Index(k), Seg::from(f)];
+            let Some(&o) = index.get(inst.object.as_str()) else {
+                let known: Vec<&str> = index.keys().copied().collect();
+                return Err(self.invalid(
+                    &at("object"),
+                    format!(
+                        "no object named `{}` (defined: {})",
+                        inst.object,
+                        if known.is_empty() {
+                            "none".to_string()
+                        } else {
+                            known.join(", ")
+                        }
+                    ),
+                ));
+            };
+            let mut rows = [[0.0f64; 4]; 3];
+            for (r, row) in inst.matrix.iter().enumerate() {
+                for (c, v) in row.iter().enumerate() {
+                    rows[r][c] = self.finite(&at("matrix"), *v)?;
+                }
+            }
+            let m = glam::DMat3::from_cols_array_2d(&[
+                [rows[0][0], rows[1][0], rows[2][0]],
+                [rows[0][1], rows[1][1], rows[2][1]],
+                [rows[0][2], rows[1][2], rows[2][2]],
+            ]);
+            let t = DVec3::new(rows[0][3], rows[1][3], rows[2][3]) - eye;
+            let placed = rackfocus_core::geometry::Instance::new(o, m, t)
+                .ok_or_else(|| self.invalid(&at("matrix"), "the matrix is singular"))?;
+            geom.instances.push(placed);
+        }
+        Ok(())
+    }
+
+    /// One shape into `out`.
+    fn add_shape(
+        &mut self,
+        s: &Shaped,
+        shape: &ShapeDesc,
+        out: &mut Built,
+    ) -> Result<(), SceneError> {
+        match shape {
+            ShapeDesc::Sphere { center, radius, .. } => self.sphere(s, *center, *radius, out)?,
+            ShapeDesc::Quad {
+                origin,
+                edge_u,
+                edge_v,
+                scale,
+                rotate,
+                translate,
+                ..
+            } => self.quad(
+                s,
+                [*origin, *edge_u, *edge_v],
+                (*scale, *rotate, *translate),
+                out,
+            )?,
+            ShapeDesc::Triangle {
+                vertices,
+                scale,
+                rotate,
+                translate,
+                ..
+            } => self.triangle(s, vertices, (*scale, *rotate, *translate), out)?,
+            ShapeDesc::Mesh {
+                file: mesh_file,
+                smooth,
+                scale,
+                rotate,
+                translate,
+                ..
+            } => self.mesh_file(s, mesh_file, *smooth, (*scale, *rotate, *translate), out)?,
+            ShapeDesc::TriangleMesh {
+                positions,
+                indices,
+                uvs,
+                normals,
+                scale,
+                rotate,
+                translate,
+                ..
+            } => self.triangle_mesh(
+                s,
+                positions,
+                indices,
+                uvs,
+                normals,
+                (*scale, *rotate, *translate),
+                out,
+            )?,
+        }
+        Ok(())
+    }
+
     /// A shape's material index and emission (its own, else its material's).
     fn shape_material(
         &self,
-        i: usize,
+        base: &[Seg],
         shape: &ShapeDesc,
         names: &BTreeMap<String, u32>,
         emission: &[Option<(Vec3A, bool)>],
@@ -161,7 +261,7 @@ impl Builder<'_> {
         let Some(&mid) = names.get(material_name) else {
             let known: Vec<&str> = names.keys().map(|s| s.as_str()).collect();
             return Err(self.invalid(
-                p!["shapes", Seg::Index(i), "material"],
+                &[base, p!["material"]].concat(),
                 format!(
                     "no material named `{material_name}` (defined: {})",
                     if known.is_empty() {
@@ -174,7 +274,7 @@ impl Builder<'_> {
         };
         let emit = match shape_emission {
             Some(e) => Some((
-                self.colour(p!["shapes", Seg::Index(i), "emission"], *e, None)?,
+                self.colour(&[base, p!["emission"]].concat(), *e, None)?,
                 shape_two_sided,
             )),
             None => emission[mid as usize],
@@ -223,7 +323,7 @@ impl Builder<'_> {
         (scale, rotate, translate): Xf,
         out: &mut Built,
     ) -> Result<(), SceneError> {
-        let xf = self.transform(s.i, scale, rotate, translate)?;
+        let xf = self.transform(&s.base, scale, rotate, translate)?;
         let o = self.vec3(&s.at("origin"), origin)?;
         let u = self.vec3(&s.at("edge_u"), edge_u)?;
         let v = self.vec3(&s.at("edge_v"), edge_v)?;
@@ -249,7 +349,7 @@ impl Builder<'_> {
         (scale, rotate, translate): Xf,
         out: &mut Built,
     ) -> Result<(), SceneError> {
-        let xf = self.transform(s.i, scale, rotate, translate)?;
+        let xf = self.transform(&s.base, scale, rotate, translate)?;
         let mut t = [Vec3A::ZERO; 3];
         for (k, v) in vertices.iter().enumerate() {
             t[k] = s.rel(xf.transform_point3(self.vec3(&s.at("vertices"), *v)?));
@@ -274,7 +374,7 @@ impl Builder<'_> {
         (scale, rotate, translate): Xf,
         out: &mut Built,
     ) -> Result<(), SceneError> {
-        let xf = self.transform(s.i, scale, rotate, translate)?;
+        let xf = self.transform(&s.base, scale, rotate, translate)?;
         let bytes = self.read_file(&s.at("file"), mesh_file, "mesh")?;
         let shown = self.base.join(mesh_file);
         let mesh = mesh::load_mesh(&shown, &bytes)?;
@@ -333,7 +433,7 @@ impl Builder<'_> {
         out: &mut Built,
     ) -> Result<(), SceneError> {
         self.check_triangles(&s.at("indices"), out.geom.triangles.len(), indices.len())?;
-        let xf = self.transform(s.i, scale, rotate, translate)?;
+        let xf = self.transform(&s.base, scale, rotate, translate)?;
         let mut pts = Vec::with_capacity(positions.len());
         for p in positions {
             pts.push(s.rel(xf.transform_point3(self.vec3(&s.at("positions"), *p)?)));

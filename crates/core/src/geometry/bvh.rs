@@ -262,27 +262,56 @@ impl Bvh {
         spheres: &[Sphere],
         tris: &[Triangle],
     ) -> Option<Hit> {
-        if self.nodes.is_empty() {
-            return None;
-        }
         let sh = RayShear::new_if(ray.d, !tris.is_empty());
         let mut best: Option<Hit> = None;
+        self.closest(ray, t_max, |r, t_max| {
+            let (t, b1, b2) = Self::prim_hit(r, ray, &sh, t_max, spheres, tris)?;
+            best = Some(Hit {
+                t,
+                prim: r,
+                b1,
+                b2,
+                inst: super::NO_INSTANCE,
+            });
+            Some(t)
+        });
+        best
+    }
+
+    pub fn occluded(&self, ray: &Ray, t_max: f32, spheres: &[Sphere], tris: &[Triangle]) -> bool {
+        let sh = RayShear::new_if(ray.d, !tris.is_empty());
+        self.any(ray, t_max, |r| {
+            Self::prim_hit(r, ray, &sh, t_max, spheres, tris).is_some()
+        })
+    }
+
+    /// Closest-hit traversal: `leaf(r, t_max)` tests primitive `r` against the ray up to
+    /// `t_max` and returns the distance of a closer hit it found (and recorded).
+    #[inline(always)]
+    pub fn closest(
+        &self,
+        ray: &Ray,
+        t_max: f32,
+        mut leaf: impl FnMut(PrimRef, f32) -> Option<f32>,
+    ) {
+        if self.nodes.is_empty() {
+            return;
+        }
         let mut t_max = t_max;
         // A scene that is a single leaf (a handful of primitives): test them all, no box.
         if self.nodes.len() == 1 {
             let n = &self.nodes[0];
             let s = n.offset as usize;
             for &r in &self.refs[s..s + (n.count_axis >> 2) as usize] {
-                if let Some((t, b1, b2)) = Self::prim_hit(r, ray, &sh, t_max, spheres, tris) {
+                if let Some(t) = leaf(r, t_max) {
                     t_max = t;
-                    best = Some(Hit { t, prim: r, b1, b2 });
                 }
             }
-            return best;
+            return;
         }
         let inv_d = Vec3A::ONE / ray.d;
         if Self::slab_t(&self.nodes[0], ray.o, inv_d, t_max) == f32::INFINITY {
-            return None;
+            return;
         }
         // Both children are tested at an interior node; only those hit are visited,
         // nearest first, and the far one waits on the stack with its entry distance so it
@@ -298,9 +327,8 @@ impl Bvh {
             if count > 0 {
                 let s = n.offset as usize;
                 for &r in &self.refs[s..s + count] {
-                    if let Some((t, b1, b2)) = Self::prim_hit(r, ray, &sh, t_max, spheres, tris) {
+                    if let Some(t) = leaf(r, t_max) {
                         t_max = t;
-                        best = Some(Hit { t, prim: r, b1, b2 });
                     }
                 }
             } else {
@@ -330,7 +358,7 @@ impl Bvh {
             // Pop the next node whose box starts before the closest hit so far.
             loop {
                 if sp == 0 {
-                    return best;
+                    return;
                 }
                 sp -= 1;
                 // SAFETY: entry sp was written when it was pushed (as for `stack`).
@@ -342,17 +370,19 @@ impl Bvh {
         }
     }
 
-    pub fn occluded(&self, ray: &Ray, t_max: f32, spheres: &[Sphere], tris: &[Triangle]) -> bool {
+    /// Any-hit traversal up to `t_max`: whether `leaf(r)` is true for some primitive `r`
+    /// whose box the ray meets.
+    #[inline(always)]
+    pub fn any(&self, ray: &Ray, t_max: f32, mut leaf: impl FnMut(PrimRef) -> bool) -> bool {
         if self.nodes.is_empty() {
             return false;
         }
-        let sh = RayShear::new_if(ray.d, !tris.is_empty());
         if self.nodes.len() == 1 {
             let n = &self.nodes[0];
             let s = n.offset as usize;
             return self.refs[s..s + (n.count_axis >> 2) as usize]
                 .iter()
-                .any(|&r| Self::prim_hit(r, ray, &sh, t_max, spheres, tris).is_some());
+                .any(|&r| leaf(r));
         }
         let inv_d = Vec3A::ONE / ray.d;
         let neg = [inv_d.x < 0.0, inv_d.y < 0.0, inv_d.z < 0.0];
@@ -366,7 +396,7 @@ impl Bvh {
                 if count > 0 {
                     let s = n.offset as usize;
                     for &r in &self.refs[s..s + count] {
-                        if Self::prim_hit(r, ray, &sh, t_max, spheres, tris).is_some() {
+                        if leaf(r) {
                             return true;
                         }
                     }

@@ -6,16 +6,20 @@
 //!   pbrt-v4, with its error bound.
 //! - `bvh`: a binned-SAH bounding-volume hierarchy over both, with closest-hit and any-hit
 //!   traversal.
+//! - `instance`: object instances, each an object's own geometry seen through a transform,
+//!   under a BVH of their own.
 //!
 //! All coordinates here are f32 *relative to the camera*: the scene loader subtracts the
 //! eye position in f64 first, so a scene far from the origin keeps its precision where the
 //! camera looks.
 
 mod bvh;
+mod instance;
 mod sphere;
 mod triangle;
 
 pub use bvh::{Aabb, Bvh};
+pub use instance::Instance;
 pub use sphere::Sphere;
 pub use triangle::{RayShear, Triangle};
 
@@ -40,7 +44,10 @@ pub struct Hit {
     /// Barycentrics of vertices 1 and 2 (triangles only).
     pub b1: f32,
     pub b2: f32,
+    /// The instance hit (`prim` is then its object's), or `NO_INSTANCE`.
+    pub inst: u32,
 }
+pub const NO_INSTANCE: u32 = u32::MAX;
 
 /// Per-primitive attributes the integrator looks up after a hit.
 #[derive(Clone, Copy, Debug)]
@@ -78,6 +85,11 @@ pub struct Geometry {
     /// meshes without them get pbrt-v4's (0,0), (1,0), (1,1).
     pub tri_uvs: Vec<[glam::Vec2; 3]>,
     pub bvh: Bvh,
+    /// The objects instances show, each in its own space with its own BVH (and no
+    /// instances or lights of its own).
+    pub objects: Vec<Geometry>,
+    pub instances: Vec<Instance>,
+    instance_bvh: Bvh,
     /// For scenes of a few spheres and nothing else: the spheres four to a SIMD group, used
     /// as a conservative pre-test before the exact scalar test (so the bits are the same).
     small_spheres: Vec<SphereQuad>,
@@ -108,8 +120,18 @@ impl Geometry {
             refs.push(i as u32);
         }
         self.bvh = Bvh::build(&bounds, refs);
+        let inst_bounds: Vec<Aabb> = self
+            .instances
+            .iter()
+            .map(|i| i.bounds(&self.objects[i.object as usize].bounds()))
+            .collect();
+        self.instance_bvh = Bvh::build(&inst_bounds, (0..inst_bounds.len() as u32).collect());
         self.small_spheres.clear();
-        if self.triangles.is_empty() && !self.spheres.is_empty() && self.spheres.len() <= 8 {
+        if self.triangles.is_empty()
+            && self.instances.is_empty()
+            && !self.spheres.is_empty()
+            && self.spheres.len() <= 8
+        {
             for (q, chunk) in self.spheres.chunks(4).enumerate() {
                 let lane =
                     |k: usize, f: &dyn Fn(&Sphere) -> f32, pad: f32| chunk.get(k).map_or(pad, f);
@@ -163,11 +185,11 @@ impl Geometry {
     }
 
     pub fn is_empty(&self) -> bool {
-        self.spheres.is_empty() && self.triangles.is_empty()
+        self.spheres.is_empty() && self.triangles.is_empty() && self.instances.is_empty()
     }
 
     pub fn bounds(&self) -> Aabb {
-        self.bvh.bounds()
+        self.bvh.bounds().union(&self.instance_bvh.bounds())
     }
 
     /// Closest hit with `t < t_max`.
@@ -191,14 +213,21 @@ impl Geometry {
                             prim: i | SPHERE_BIT,
                             b1: 0.0,
                             b2: 0.0,
+                            inst: NO_INSTANCE,
                         });
                     }
                 }
             }
             return best;
         }
-        self.bvh
-            .intersect(ray, t_max, &self.spheres, &self.triangles)
+        let hit = self
+            .bvh
+            .intersect(ray, t_max, &self.spheres, &self.triangles);
+        if self.instances.is_empty() {
+            return hit;
+        }
+        self.intersect_instances(ray, hit.map_or(t_max, |h| h.t))
+            .or(hit)
     }
 
     /// Whether anything blocks the ray before `t_max`.
@@ -222,11 +251,15 @@ impl Geometry {
         }
         self.bvh
             .occluded(ray, t_max, &self.spheres, &self.triangles)
+            || (!self.instances.is_empty() && self.occluded_instances(ray, t_max))
     }
 
     /// Surface (u, v) at a hit, for textures. Spheres use pbrt-v4's parameterisation about
     /// the world z axis: u = phi / 2 pi, v = 1 - theta / pi.
     pub fn uv(&self, ray: &Ray, hit: &Hit) -> glam::Vec2 {
+        if hit.inst != NO_INSTANCE {
+            return self.instance_uv(ray, hit);
+        }
         if hit.prim & SPHERE_BIT != 0 {
             let s = &self.spheres[(hit.prim & !SPHERE_BIT) as usize];
             let d = (ray.o + ray.d * hit.t - s.center).normalize_or(Vec3A::Z);
@@ -248,6 +281,9 @@ impl Geometry {
     /// Reconstructs the surface at a hit.
     #[inline]
     pub fn surface(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
+        if hit.inst != NO_INSTANCE {
+            return self.instance_surface(ray, hit);
+        }
         if hit.prim & SPHERE_BIT != 0 {
             let i = (hit.prim & !SPHERE_BIT) as usize;
             let (p, p_error, n) = self.spheres[i].surface(ray, hit.t);

@@ -283,9 +283,12 @@ impl Importer<'_> {
                 let Some((n, shapes)) = self.current_object.take() else {
                     return Err(err(path, line, "ObjectEnd without ObjectBegin"));
                 };
-                self.objects.insert(n, ObjectDef { shapes });
                 match self.stack.pop() {
-                    Some((gs, _, _)) => self.gs = gs,
+                    Some((gs, begin_path, begin_line)) => {
+                        self.gs = gs;
+                        let at = (begin_path, begin_line);
+                        self.objects.insert(n, ObjectDef { shapes, at });
+                    }
                     None => return Err(err(path, line, "ObjectEnd without ObjectBegin")),
                 }
             }
@@ -299,6 +302,12 @@ impl Importer<'_> {
                         format!("ObjectInstance: no object named \"{n}\""),
                     ));
                 };
+                if !obj.shapes.iter().any(|s| self.emits(s)) {
+                    self.instance(path, line, &n);
+                    return Ok(true);
+                }
+                // An object with area lights is copied into the scene, as pbrt-v4 does not
+                // instance area lights either.
                 self.instanced_triangles = instance_budget(
                     path,
                     line,
@@ -560,6 +569,65 @@ impl Importer<'_> {
 
 /// Triangles a shape description makes: an inline mesh its indices, anything else one (a
 /// mesh file's triangles are counted when the scene is built and the file is read).
+impl Importer<'_> {
+    /// An instance of object `n` (which has no area light): the object is written once,
+    /// into `objects`, and each instance is its name and the transform.
+    fn instance(&mut self, path: &Path, line: usize, n: &str) {
+        if !self.instanced.contains_key(n) {
+            let obj = &self.objects[n];
+            let shapes = obj
+                .shapes
+                .iter()
+                .map(|s| transform_shape(s, &DMat4::IDENTITY))
+                .collect();
+            let (p, l) = (obj.at.0.clone(), obj.at.1);
+            self.origins.record(
+                format!("objects.{n}"),
+                (&p, l),
+                format!("ObjectBegin \"{n}\""),
+                origin::Kind::Shape,
+                None,
+            );
+            self.instanced.insert(n.to_string(), ObjectDesc { shapes });
+        }
+        let m = self.gs.ctm;
+        let row = |r: usize| [m.x_axis[r], m.y_axis[r], m.z_axis[r], m.w_axis[r]];
+        self.origins.record(
+            format!("instances[{}]", self.instances.len()),
+            (path, line),
+            format!("ObjectInstance \"{n}\""),
+            origin::Kind::Shape,
+            None,
+        );
+        self.instances.push(InstanceDesc {
+            object: n.to_string(),
+            matrix: [row(0), row(1), row(2)],
+        });
+    }
+
+    /// Whether a shape is an area light: its own emission, or an emissive material's.
+    fn emits(&self, s: &ShapeDesc) -> bool {
+        let (ShapeDesc::Sphere {
+            emission, material, ..
+        }
+        | ShapeDesc::Quad {
+            emission, material, ..
+        }
+        | ShapeDesc::Triangle {
+            emission, material, ..
+        }
+        | ShapeDesc::Mesh {
+            emission, material, ..
+        }
+        | ShapeDesc::TriangleMesh {
+            emission, material, ..
+        }) = s;
+        emission.is_some()
+            || matches!(self.materials.get(material),
+                Some(MaterialDesc::Emissive { radiance, .. }) if *radiance != [0.0; 3])
+    }
+}
+
 fn shape_triangles(s: &ShapeDesc) -> u64 {
     match s {
         ShapeDesc::TriangleMesh { indices, .. } => indices.len() as u64,

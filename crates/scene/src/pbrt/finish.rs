@@ -47,6 +47,8 @@ impl Importer<'_> {
             textures: std::mem::take(&mut self.texture_descs),
             animation: None,
             sampler: Default::default(),
+            objects: std::mem::take(&mut self.instanced),
+            instances: std::mem::take(&mut self.instances),
         })
     }
 

@@ -65,6 +65,8 @@ struct GraphicsState {
 
 struct ObjectDef {
     shapes: Vec<ShapeDesc>,
+    /// Where its ObjectBegin is.
+    at: (PathBuf, usize),
 }
 
 struct Importer<'a> {
@@ -100,6 +102,9 @@ struct Importer<'a> {
     anon: usize,
     depth: usize,
     origins: origin::Origins,
+    /// Objects that instances show, as written to the native scene.
+    instanced: BTreeMap<String, ObjectDesc>,
+    instances: Vec<InstanceDesc>,
 }
 
 /// Reads a pbrt-v4 file from disk; included files, meshes and textures are read relative
@@ -161,6 +166,8 @@ pub fn import(
         anon: 0,
         depth: 0,
         origins: origin::Origins::default(),
+        instanced: BTreeMap::new(),
+        instances: Vec::new(),
     };
     // pbrt-v4's default material: diffuse, reflectance 0.5.
     im.materials.insert(

@@ -1,0 +1,227 @@
+//! Object instances: one object's shapes and BVH, built once, seen through many
+//! transforms. A ray is taken into the object's space, tested there, and the hit brought
+//! back, so memory is the object's plus a few words per instance.
+
+use super::{Aabb, Geometry, Hit, Ray, SurfacePoint};
+use crate::math::gamma;
+use glam::{DMat3, DVec3, Mat3A, Vec3A};
+
+/// One placement of an object: render space = `m` * object space + `t`.
+#[derive(Clone, Debug)]
+pub struct Instance {
+    pub object: u32,
+    m: Mat3A,
+    t: Vec3A,
+    inv_m: Mat3A,
+    inv_t: Vec3A,
+    /// The inverse transpose, which carries normals.
+    normal_m: Mat3A,
+    /// `m` with every entry made positive, for error bounds.
+    abs_m: Mat3A,
+}
+
+impl Instance {
+    /// The instance of `object` placed by `m` and `t` (render space, f64), or `None` when
+    /// `m` is singular or not finite.
+    pub fn new(object: u32, m: DMat3, t: DVec3) -> Option<Instance> {
+        let det = m.determinant();
+        if !(det.is_finite() && det != 0.0 && t.is_finite()) {
+            return None;
+        }
+        let inv = m.inverse();
+        let inv_t = -(inv * t);
+        let abs = |a: DMat3| DMat3::from_cols(a.x_axis.abs(), a.y_axis.abs(), a.z_axis.abs());
+        Some(Instance {
+            object,
+            m: Mat3A::from(m.as_mat3()),
+            t: t.as_vec3a(),
+            inv_m: Mat3A::from(inv.as_mat3()),
+            inv_t: inv_t.as_vec3a(),
+            normal_m: Mat3A::from(inv.transpose().as_mat3()),
+            abs_m: Mat3A::from(abs(m).as_mat3()),
+        })
+    }
+
+    /// The ray in object space with a unit direction, and the factor from render-space
+    /// distances to object-space ones.
+    #[inline]
+    pub fn to_object(&self, ray: &Ray) -> (Ray, f32) {
+        let d = self.inv_m * ray.d;
+        let len = d.length();
+        (
+            Ray {
+                o: self.inv_m * ray.o + self.inv_t,
+                d: d / len,
+            },
+            len,
+        )
+    }
+
+    /// Bounds in render space of an object-space box: its eight corners transformed, grown
+    /// by the rounding of that transform.
+    pub fn bounds(&self, b: &Aabb) -> Aabb {
+        let mut out = Aabb::EMPTY;
+        for k in 0..8 {
+            let c = Vec3A::new(
+                if k & 1 == 0 { b.min.x } else { b.max.x },
+                if k & 2 == 0 { b.min.y } else { b.max.y },
+                if k & 4 == 0 { b.min.z } else { b.max.z },
+            );
+            let p = self.m * c + self.t;
+            let e = (self.abs_m * c.abs() + self.t.abs()) * (2.0 * gamma(3));
+            out = out.grow(p - e).grow(p + e);
+        }
+        out
+    }
+
+    /// A surface point found in object space, in render space: pbrt-v4's bound on the
+    /// error of a transformed point, normals by the inverse transpose.
+    #[inline]
+    pub fn surface_to_render(&self, s: SurfacePoint) -> SurfacePoint {
+        let p = self.m * s.p + self.t;
+        let p_error = self.abs_m * s.p_error * (gamma(3) + 1.0)
+            + (self.abs_m * s.p.abs() + self.t.abs()) * gamma(3);
+        let ng = (self.normal_m * s.ng).normalize_or(Vec3A::Z);
+        let ns = (self.normal_m * s.ns).normalize_or(ng);
+        SurfacePoint {
+            p,
+            p_error,
+            ng,
+            ns: if ns.dot(ng) < 0.0 { -ns } else { ns },
+            info: s.info,
+        }
+    }
+}
+
+impl Geometry {
+    /// The closest hit among the instances, before `t_max`.
+    #[inline(never)]
+    pub(super) fn intersect_instances(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        let mut best = None;
+        self.instance_bvh.closest(ray, t_max, |k, t_max| {
+            let inst = &self.instances[k as usize];
+            let (r, len) = inst.to_object(ray);
+            let h = self.objects[inst.object as usize].intersect(&r, t_max * len)?;
+            let t = h.t / len;
+            if t >= t_max {
+                return None;
+            }
+            best = Some(Hit { t, inst: k, ..h });
+            Some(t)
+        });
+        best
+    }
+
+    /// Whether an instance blocks the ray before `t_max`.
+    #[inline(never)]
+    pub(super) fn occluded_instances(&self, ray: &Ray, t_max: f32) -> bool {
+        self.instance_bvh.any(ray, t_max, |k| {
+            let inst = &self.instances[k as usize];
+            let (r, len) = inst.to_object(ray);
+            self.objects[inst.object as usize].occluded(&r, t_max * len)
+        })
+    }
+
+    /// `surface` of an instance hit.
+    #[cold]
+    #[inline(never)]
+    pub(super) fn instance_surface(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
+        let (inst, obj, r, h) = self.in_object(ray, hit);
+        inst.surface_to_render(obj.surface(&r, &h))
+    }
+
+    /// `uv` of an instance hit.
+    #[cold]
+    #[inline(never)]
+    pub(super) fn instance_uv(&self, ray: &Ray, hit: &Hit) -> glam::Vec2 {
+        let (_, obj, r, h) = self.in_object(ray, hit);
+        obj.uv(&r, &h)
+    }
+
+    /// The object, the ray in its space and the hit as it found it, of an instance hit.
+    fn in_object(&self, ray: &Ray, hit: &Hit) -> (&Instance, &Geometry, Ray, Hit) {
+        let inst = &self.instances[hit.inst as usize];
+        let (r, len) = inst.to_object(ray);
+        let h = Hit {
+            t: hit.t * len,
+            inst: super::NO_INSTANCE,
+            ..*hit
+        };
+        (inst, &self.objects[inst.object as usize], r, h)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{PrimInfo, Sphere};
+
+    fn one_sphere() -> Geometry {
+        let mut g = Geometry::default();
+        g.spheres.push(Sphere {
+            center: Vec3A::ZERO,
+            radius: 1.0,
+        });
+        g.sphere_info.push(PrimInfo {
+            material: 7,
+            light: crate::geometry::NO_LIGHT,
+        });
+        g.build();
+        g
+    }
+
+    #[test]
+    fn an_unevenly_scaled_sphere_is_an_ellipsoid() {
+        // The unit sphere scaled (3, 1, 2) and moved to (0, 0, 10).
+        let mut g = Geometry {
+            objects: vec![one_sphere()],
+            ..Default::default()
+        };
+        let m = DMat3::from_diagonal(DVec3::new(3.0, 1.0, 2.0));
+        g.instances
+            .push(Instance::new(0, m, DVec3::new(0.0, 0.0, 10.0)).unwrap());
+        g.build();
+        let along = |o: Vec3A, d: Vec3A| {
+            let ray = Ray { o, d };
+            let h = g.intersect(&ray, f32::INFINITY)?;
+            Some((h.t, g.surface(&ray, &h)))
+        };
+        // Down the z axis: the near pole at z = 10 - 2.
+        let (t, s) = along(Vec3A::ZERO, Vec3A::Z).unwrap();
+        assert!((t - 8.0).abs() < 1e-5, "{t}");
+        assert!((s.ng.dot(Vec3A::Z)).abs() > 0.9999, "{}", s.ng);
+        assert_eq!(s.info.material, 7);
+        assert!(
+            s.p_error.max_element() < 1e-4 && (s.p - Vec3A::new(0.0, 0.0, 8.0)).length() < 1e-5
+        );
+        // Along x from far: the equator's end at x = 3.
+        let (t, s) = along(Vec3A::new(-20.0, 0.0, 10.0), Vec3A::X).unwrap();
+        assert!((t - 17.0).abs() < 1e-4, "{t}");
+        assert!((s.ng.dot(Vec3A::X)).abs() > 0.9999, "{}", s.ng);
+        // On the ellipsoid at 45 degrees in x-z the normal is (x/9, 0, z/4) normalised.
+        let p = Vec3A::new(3.0 * 0.6, 0.0, 10.0 + 2.0 * 0.8);
+        let c = Vec3A::new(0.0, 0.0, 10.0);
+        let o = c + (p - c) * 3.0;
+        let (_, s) = along(o, (c - o).normalize()).unwrap();
+        assert!((s.p - p).length() < 1e-4, "{} vs {p}", s.p);
+        let want = Vec3A::new(0.6 / 3.0, 0.0, 0.8 / 2.0).normalize();
+        assert!(s.ng.dot(want).abs() > 0.9999, "{} vs {want}", s.ng);
+        // Past the side: nothing; and the shadow test agrees with the hit test.
+        assert!(along(Vec3A::new(3.1, 0.0, 0.0), Vec3A::Z).is_none());
+        assert!(g.occluded(
+            &Ray {
+                o: Vec3A::ZERO,
+                d: Vec3A::Z
+            },
+            8.5
+        ));
+        assert!(!g.occluded(
+            &Ray {
+                o: Vec3A::ZERO,
+                d: Vec3A::Z
+            },
+            7.5
+        ));
+        assert!(Instance::new(0, DMat3::ZERO, DVec3::ZERO).is_none());
+    }
+}
