@@ -136,6 +136,38 @@ fn unsupported_parameters_warn_with_their_line_and_strict_refuses() {
 }
 
 #[test]
+fn a_roughness_from_a_float_texture_is_a_warning_not_an_error() {
+    // Float textures are not read: the roughness keeps its default, with a warning on the
+    // parameter's line (it was an error); --strict refuses it.
+    let dir = tempfile::tempdir().unwrap();
+    let body = "Texture \"r\" \"float\" \"constant\" \"float value\" 0.3\nMaterial \"conductor\"\n  \"texture roughness\" \"r\"\nShape \"sphere\"\n";
+    let p = write(dir.path(), "r.pbrt", &format!("{HEAD}{body}"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    let e = stderr(&o);
+    assert!(o.status.success(), "{e}");
+    assert!(
+        e.contains("r.pbrt:9: warning: \"roughness\" from texture \"r\" is not supported"),
+        "{e}"
+    );
+    let o = run(
+        &["render", p.to_str().unwrap(), "-o", "o.exr", "--strict"],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // pbrt-v4's shapes not read here are left out with a warning (a misspelt one is
+    // refused, as pbrt-v4 refuses it).
+    let body = "Shape \"curve\" \"point3 P\" [ 0 0 0 1 0 0 1 1 0 0 1 0 ] \"float width\" 0.1\nShape \"sphere\"\n";
+    let p = write(dir.path(), "c.pbrt", &format!("{HEAD}{body}"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+    let e = stderr(&o);
+    assert!(o.status.success(), "{e}");
+    assert!(
+        e.contains("c.pbrt:7: warning: Shape \"curve\" is not supported and was left out"),
+        "{e}"
+    );
+}
+
+#[test]
 fn command_line_overrides_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "t.pbrt", &format!("{HEAD}Shape \"sphere\"\n"));
@@ -195,7 +227,7 @@ fn malformed_files_name_the_file_and_line() {
         &["bad.pbrt:7", "radius"],
     );
     expect_pbrt_error(
-        &format!("{HEAD}Shape \"cone\"\n"),
+        &format!("{HEAD}Shape \"cnoe\"\n"),
         &["bad.pbrt:7", "unknown shape"],
     );
     expect_pbrt_error(

@@ -139,7 +139,6 @@ impl Importer<'_> {
         ps: &ParamSet,
         line: usize,
     ) -> Result<MaterialDesc, SceneError> {
-        let roughness_alpha = |ps: &ParamSet| prefixed_alpha(ps, "");
         Ok(match ty {
             "diffuse" => {
                 let (albedo, texture) =
@@ -149,7 +148,7 @@ impl Importer<'_> {
             "coateddiffuse" => {
                 let (albedo, texture) =
                     self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
-                let (alpha, aniso) = roughness_alpha(ps)?;
+                let (alpha, aniso) = self.prefixed_alpha(path, ps, "", line)?;
                 if aniso {
                     self.warn(
                         path,
@@ -204,7 +203,7 @@ impl Importer<'_> {
             "diffusetransmission" => self.diffuse_transmission(path, ps, line)?,
             "mix" => self.mix(path, ps, line)?,
             "conductor" => {
-                let (alpha, aniso) = roughness_alpha(ps)?;
+                let (alpha, aniso) = self.prefixed_alpha(path, ps, "", line)?;
                 if aniso {
                     self.warn(path, line, "conductor: anisotropic roughness is averaged")?;
                 }
@@ -239,7 +238,7 @@ impl Importer<'_> {
                         format!("dielectric: eta must be > 0 (got {ior})"),
                     ));
                 }
-                let (alpha, aniso) = roughness_alpha(ps)?;
+                let (alpha, aniso) = self.prefixed_alpha(path, ps, "", line)?;
                 if aniso {
                     self.warn(path, line, "dielectric: anisotropic roughness is averaged")?;
                 }
@@ -384,15 +383,39 @@ impl Importer<'_> {
     }
 }
 
-/// A Trowbridge-Reitz alpha from `PREFIXroughness` (or its u and v parts, averaged) with
-/// `remaproughness`; and whether u and v differ.
-fn prefixed_alpha(ps: &ParamSet, prefix: &str) -> Result<(f64, bool), SceneError> {
-    let r = ps.float(&format!("{prefix}roughness"), 0.0)?;
-    let u = ps.float(&format!("{prefix}uroughness"), r)?;
-    let v = ps.float(&format!("{prefix}vroughness"), r)?;
-    let remap = ps.bool("remaproughness", true)?;
-    let to_alpha = |x: f64| if remap { x.max(0.0).sqrt() } else { x.max(0.0) };
-    Ok(((to_alpha(u) + to_alpha(v)) * 0.5, (u - v).abs() > 1e-9))
+impl Importer<'_> {
+    /// A Trowbridge-Reitz alpha from `PREFIXroughness` (or its u and v parts, averaged)
+    /// with `remaproughness`; and whether u and v differ. A roughness from a (float)
+    /// texture is warned of and left at its default.
+    fn prefixed_alpha(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        prefix: &str,
+        line: usize,
+    ) -> Result<(f64, bool), SceneError> {
+        let value = |this: &mut Self, name: String, default: f64| {
+            if ps.is_texture(&name) {
+                let tex = ps.string(&name)?.unwrap_or_default();
+                this.warn(
+                    path,
+                    ps.line_of(&name).unwrap_or(line),
+                    format!(
+                        "\"{name}\" from texture \"{tex}\" is not supported (float textures \
+                         are not); {default} is used"
+                    ),
+                )?;
+                return Ok(default);
+            }
+            ps.float(&name, default)
+        };
+        let r = value(self, format!("{prefix}roughness"), 0.0)?;
+        let u = value(self, format!("{prefix}uroughness"), r)?;
+        let v = value(self, format!("{prefix}vroughness"), r)?;
+        let remap = ps.bool("remaproughness", true)?;
+        let to_alpha = |x: f64| if remap { x.max(0.0).sqrt() } else { x.max(0.0) };
+        Ok(((to_alpha(u) + to_alpha(v)) * 0.5, (u - v).abs() > 1e-9))
+    }
 }
 
 impl Importer<'_> {
@@ -404,8 +427,8 @@ impl Importer<'_> {
         ps: &ParamSet,
         line: usize,
     ) -> Result<MaterialDesc, SceneError> {
-        let (coat_alpha, coat_aniso) = prefixed_alpha(ps, "interface.")?;
-        let (metal_alpha, metal_aniso) = prefixed_alpha(ps, "conductor.")?;
+        let (coat_alpha, coat_aniso) = self.prefixed_alpha(path, ps, "interface.", line)?;
+        let (metal_alpha, metal_aniso) = self.prefixed_alpha(path, ps, "conductor.", line)?;
         if coat_aniso || metal_aniso {
             self.warn(
                 path,

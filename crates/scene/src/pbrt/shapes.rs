@@ -139,6 +139,18 @@ impl Importer<'_> {
             "disk" => self.disk(path, ps, line, &at)?,
             "plymesh" => self.ply_mesh(path, ps, line, &at)?,
             "loopsubdiv" => loop_subdiv(path, ps, line, &at)?,
+            "curve" | "cylinder" | "cone" | "paraboloid" | "hyperboloid" => {
+                // pbrt-v4's shapes not (yet) read here: the scene renders without them.
+                for p in &ps.params {
+                    p.used.set(true);
+                }
+                self.warn(
+                    path,
+                    line,
+                    format!("Shape \"{ty}\" is not supported and was left out"),
+                )?;
+                return Ok(Vec::new());
+            }
             other => {
                 return Err(err(
                     path,
