@@ -553,4 +553,17 @@ fn objects_and_instances_fields_are_checked() {
         };
         expect_error(&text, &needles);
     }
+    // An emissive material of no radiance (what pbrt-v4's `interface` becomes) may be in
+    // an object: it lights nothing.
+    let dir = tempfile::tempdir().unwrap();
+    let dark = format!(
+        "{MINIMAL}\n[materials.none]\ntype = \"emissive\"\nradiance = [0, 0, 0]\n{}\n[[instances]]\nobject = \"ball\"\n",
+        object.replace("\"grey\"", "\"none\"")
+    );
+    let scene = write(dir.path(), "dark.toml", &dark);
+    let o = run(
+        &["render", scene.to_str().unwrap(), "-o", "o.exr"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
 }

@@ -91,7 +91,8 @@ impl Builder<'_> {
                     Seg::Index(i),
                 ];
                 let (mid, emit) = self.shape_material(&base, shape, names, emission)?;
-                if emit.is_some() {
+                // (pbrt-v4's `interface`, an emissive material of no radiance, may be.)
+                if emit.is_some_and(|(r, _)| r != Vec3A::ZERO) {
                     return Err(self.invalid(
                         &[&base[..], p!["material"]].concat(),
                         "an object's shapes cannot emit light (instances carry no area \
