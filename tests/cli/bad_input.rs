@@ -503,6 +503,14 @@ fn mix_and_diffuse_transmission_fields_are_checked() {
             ["materials.grey.materials", "contains itself"],
         ),
         (
+            // A cycle through another mix.
+            format!(
+                "{}\n[materials.grey2]\ntype = \"mix\"\nmaterials = [\"grey\", \"grey\"]\n",
+                with("type = \"mix\"\nmaterials = [\"grey2\", \"grey\"]")
+            ),
+            ["materials.grey.materials", "contains itself"],
+        ),
+        (
             with("type = \"mix\"\nmaterials = [\"a\", \"b\"]\namount = 1.5"),
             ["materials.grey.amount", "[0, 1]"],
         ),

@@ -75,29 +75,52 @@ impl Builder<'_> {
                 *slot = idx;
             }
         }
-        // A mix reaching itself would never resolve.
-        for (name, &start) in names {
-            let mut seen = vec![false; materials.len()];
-            let mut stack = vec![start];
-            while let Some(i) = stack.pop() {
-                if let Material::Mix {
-                    materials: parts, ..
-                } = &materials[i as usize]
-                {
-                    for &p in parts {
-                        if p == start {
-                            return Err(self.invalid(
-                                &[
-                                    Seg::from("materials"),
-                                    Seg::Key(name.clone()),
-                                    Seg::from("materials"),
-                                ],
-                                "this mix contains itself (through the materials it mixes)",
-                            ));
+        // A mix reaching itself would never resolve: one depth-first walk over the mixes
+        // (linear in their number), a material met again while on the walk's path closes a
+        // cycle through it.
+        let mut name_of = vec![""; materials.len()];
+        for (n, &i) in names {
+            name_of[i as usize] = n.as_str();
+        }
+        let parts = |i: u32| match &materials[i as usize] {
+            Material::Mix { materials: p, .. } => Some(*p),
+            _ => None,
+        };
+        // 0: not seen, 1: on the path, 2: done.
+        let mut state = vec![0u8; materials.len()];
+        for start in 0..materials.len() as u32 {
+            if state[start as usize] != 0 || parts(start).is_none() {
+                continue;
+            }
+            let mut path = vec![(start, 0usize)];
+            state[start as usize] = 1;
+            while let Some((i, k)) = path.last_mut() {
+                let (node, next) = (*i, *k);
+                match parts(node).filter(|_| next < 2) {
+                    Some(p) => {
+                        *k += 1;
+                        let c = p[next];
+                        match state[c as usize] {
+                            0 => {
+                                state[c as usize] = 1;
+                                path.push((c, 0));
+                            }
+                            1 => {
+                                return Err(self.invalid(
+                                    &[
+                                        Seg::from("materials"),
+                                        Seg::Key(name_of[c as usize].to_string()),
+                                        Seg::from("materials"),
+                                    ],
+                                    "this mix contains itself (through the materials it mixes)",
+                                ));
+                            }
+                            _ => {}
                         }
-                        if !std::mem::replace(&mut seen[p as usize], true) {
-                            stack.push(p);
-                        }
+                    }
+                    None => {
+                        state[node as usize] = 2;
+                        path.pop();
                     }
                 }
             }

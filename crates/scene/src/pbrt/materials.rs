@@ -125,10 +125,7 @@ impl Importer<'_> {
             }
         };
         self.report_unused(path, &format!("Texture \"{name}\""), ps)?;
-        let key = format!("tex:{name}");
-        self.record_texture(&key, name, &desc, (path, line));
-        self.texture_descs.insert(key.clone(), desc);
-        self.textures.insert(name.to_string(), key);
+        self.add_texture(name, desc, (path, line));
         Ok(())
     }
 
@@ -157,46 +154,16 @@ impl Importer<'_> {
                     )?;
                 }
                 let ior = ps.float("eta", 1.5)?;
-                let thickness = ps.float("thickness", 0.01)?;
-                let max_depth = ps.int("maxdepth", 10)?;
-                let samples = ps.int("nsamples", 1)?;
-                for (name, ok) in [
-                    ("eta", ior > 0.0),
-                    ("thickness", thickness > 0.0),
-                    ("maxdepth", (1..=100).contains(&max_depth)),
-                    ("nsamples", (1..=100).contains(&samples)),
-                ] {
-                    if !ok {
-                        return Err(err(
-                            path,
-                            ps.line_of(name).unwrap_or(line),
-                            format!(
-                                "coateddiffuse: \"{name}\" must be {}",
-                                match name {
-                                    "eta" | "thickness" => "> 0",
-                                    _ => "in 1..=100",
-                                }
-                            ),
-                        ));
-                    }
-                }
-                if ps.colour("albedo", false)?.is_some_and(|a| a != [0.0; 3]) {
-                    self.warn(
-                        path,
-                        ps.line_of("albedo").unwrap_or(line),
-                        "coateddiffuse: a scattering medium in the coat (\"albedo\") is not \
-                         supported; the coat is clear",
-                    )?;
-                }
-                let _ = ps.float("g", 0.0);
+                let (thickness, max_depth, samples) =
+                    self.coat_layers(path, ps, ty, ("eta", ior), line)?;
                 MaterialDesc::CoatedDiffuse {
                     albedo,
                     texture,
                     roughness: alpha.sqrt().min(1.0),
                     ior,
                     thickness,
-                    max_depth: max_depth as u32,
-                    samples: samples as u32,
+                    max_depth,
+                    samples,
                 }
             }
             "coatedconductor" => self.coated_conductor(path, ps, line)?,
@@ -217,9 +184,8 @@ impl Importer<'_> {
                         roughness,
                     }
                 } else {
-                    // pbrt-v4's defaults: copper.
-                    let eta = ps.index_rgb("eta")?.unwrap_or([0.200, 0.924, 1.102]);
-                    let k = ps.index_rgb("k")?.unwrap_or([3.912, 2.452, 2.142]);
+                    let eta = ps.index_rgb("eta")?.unwrap_or(COPPER_ETA);
+                    let k = ps.index_rgb("k")?.unwrap_or(COPPER_K);
                     MaterialDesc::Conductor {
                         albedo: None,
                         eta: Some(eta),
@@ -383,6 +349,54 @@ impl Importer<'_> {
     }
 }
 
+/// pbrt-v4's default conductor, copper: its eta and k at 650/550/450 nm.
+const COPPER_ETA: [f64; 3] = [0.200, 0.924, 1.102];
+const COPPER_K: [f64; 3] = [3.912, 2.452, 2.142];
+
+impl Importer<'_> {
+    /// The layered walk's parameters of a coated material `what` (`thickness`, `maxdepth`,
+    /// `nsamples`), checked with the coat's index `ior` (read from parameter `eta_name`);
+    /// a coat medium (`albedo`, `g`) is warned of and left out.
+    fn coat_layers(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        what: &str,
+        (eta_name, ior): (&str, f64),
+        line: usize,
+    ) -> Result<(f64, u32, u32), SceneError> {
+        let thickness = ps.float("thickness", 0.01)?;
+        let max_depth = ps.int("maxdepth", 10)?;
+        let samples = ps.int("nsamples", 1)?;
+        for (name, ok, want) in [
+            (eta_name, ior > 0.0, "> 0"),
+            ("thickness", thickness > 0.0, "> 0"),
+            ("maxdepth", (1..=100).contains(&max_depth), "in 1..=100"),
+            ("nsamples", (1..=100).contains(&samples), "in 1..=100"),
+        ] {
+            if !ok {
+                return Err(err(
+                    path,
+                    ps.line_of(name).unwrap_or(line),
+                    format!("{what}: \"{name}\" must be {want}"),
+                ));
+            }
+        }
+        if ps.colour("albedo", false)?.is_some_and(|a| a != [0.0; 3]) {
+            self.warn(
+                path,
+                ps.line_of("albedo").unwrap_or(line),
+                format!(
+                    "{what}: a scattering medium in the coat (\"albedo\") is not supported; \
+                     the coat is clear"
+                ),
+            )?;
+        }
+        let _ = ps.float("g", 0.0);
+        Ok((thickness, max_depth as u32, samples as u32))
+    }
+}
+
 impl Importer<'_> {
     /// A Trowbridge-Reitz alpha from `PREFIXroughness` (or its u and v parts, averaged)
     /// with `remaproughness`; and whether u and v differ. A roughness from a (float)
@@ -437,53 +451,22 @@ impl Importer<'_> {
             )?;
         }
         let ior = ps.index_rgb("interface.eta")?.map_or(1.5, |c| c[1]);
-        let thickness = ps.float("thickness", 0.01)?;
-        let max_depth = ps.int("maxdepth", 10)?;
-        let samples = ps.int("nsamples", 1)?;
-        for (name, ok, want) in [
-            ("interface.eta", ior > 0.0, "> 0"),
-            ("thickness", thickness > 0.0, "> 0"),
-            ("maxdepth", (1..=100).contains(&max_depth), "in 1..=100"),
-            ("nsamples", (1..=100).contains(&samples), "in 1..=100"),
-        ] {
-            if !ok {
-                return Err(err(
-                    path,
-                    ps.line_of(name).unwrap_or(line),
-                    format!("coatedconductor: \"{name}\" must be {want}"),
-                ));
-            }
-        }
-        if ps.colour("albedo", false)?.is_some_and(|a| a != [0.0; 3]) {
-            self.warn(
-                path,
-                ps.line_of("albedo").unwrap_or(line),
-                "coatedconductor: a scattering medium in the coat (\"albedo\") is not \
-                 supported; the coat is clear",
-            )?;
-        }
-        let _ = ps.float("g", 0.0);
+        let (thickness, max_depth, samples) =
+            self.coat_layers(path, ps, "coatedconductor", ("interface.eta", ior), line)?;
         let (albedo, eta, k) = match ps.colour("reflectance", false)? {
             Some(r) => (Some(r.map(|v| v.clamp(0.0, 1.0))), None, None),
             None => (
                 None,
-                // pbrt-v4's defaults: copper.
-                Some(
-                    ps.index_rgb("conductor.eta")?
-                        .unwrap_or([0.200, 0.924, 1.102]),
-                ),
-                Some(
-                    ps.index_rgb("conductor.k")?
-                        .unwrap_or([3.912, 2.452, 2.142]),
-                ),
+                Some(ps.index_rgb("conductor.eta")?.unwrap_or(COPPER_ETA)),
+                Some(ps.index_rgb("conductor.k")?.unwrap_or(COPPER_K)),
             ),
         };
         Ok(MaterialDesc::CoatedConductor {
             roughness: coat_alpha.sqrt().min(1.0),
             ior,
             thickness,
-            max_depth: max_depth as u32,
-            samples: samples as u32,
+            max_depth,
+            samples,
             albedo,
             eta,
             k,
@@ -644,25 +627,22 @@ impl Importer<'_> {
                 vdelta,
             },
         };
-        let key = format!("tex:{name}");
-        self.record_texture(&key, name, &desc, (path, line));
-        self.texture_descs.insert(key.clone(), desc);
-        self.textures.insert(name.to_string(), key);
+        self.add_texture(name, desc, (path, line));
         Ok(())
     }
 
-    fn record_texture(&mut self, key: &str, name: &str, desc: &TextureDesc, at: (&Path, usize)) {
-        let file = match desc {
+    /// The native texture `tex:NAME` a pbrt texture becomes, and where it came from.
+    fn add_texture(&mut self, name: &str, desc: TextureDesc, at: (&Path, usize)) {
+        let key = format!("tex:{name}");
+        let file = match &desc {
             TextureDesc::Image { file, .. } => Some(self.base.join(file)),
             TextureDesc::Checkerboard { .. } => None,
         };
         let what = format!("Texture \"{name}\"");
-        self.origins.record(
-            format!("textures.{key}"),
-            at,
-            what,
-            origin::Kind::Texture,
-            file,
-        );
+        let kind = origin::Kind::Texture;
+        self.origins
+            .record(format!("textures.{key}"), at, what, kind, file);
+        self.texture_descs.insert(key.clone(), desc);
+        self.textures.insert(name.to_string(), key);
     }
 }
