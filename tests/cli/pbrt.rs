@@ -136,17 +136,99 @@ fn unsupported_parameters_warn_with_their_line_and_strict_refuses() {
 }
 
 #[test]
-fn a_roughness_from_a_float_texture_is_a_warning_not_an_error() {
-    // Float textures are not read: the roughness keeps its default, with a warning on the
-    // parameter's line (it was an error); --strict refuses it.
+fn float_textures_give_roughness_mix_amounts_and_alpha_cut_outs() {
     let dir = tempfile::tempdir().unwrap();
-    let body = "Texture \"r\" \"float\" \"constant\" \"float value\" 0.3\nMaterial \"conductor\"\n  \"texture roughness\" \"r\"\nShape \"sphere\"\n";
-    let p = write(dir.path(), "r.pbrt", &format!("{HEAD}{body}"));
+    let quad = "Shape \"trianglemesh\" \"point3 P\" [ -2 -1.5 0  2 -1.5 0  2 1.5 0  -2 1.5 0 ] \"point2 uv\" [ 0 0 1 0 1 1 0 1 ] \"integer indices\" [ 0 1 2 0 2 3 ]";
+    // A leaf: an image whose alpha is 0 on the left and 1 on the right, cutting a black
+    // quad out of the white sky where it is 0.
+    let img = image::RgbaImage::from_fn(2, 1, |x, _| image::Rgba([0, 0, 0, (x * 255) as u8]));
+    img.save(dir.path().join("leaf.png")).unwrap();
+    let body = format!("Texture \"leaf\" \"float\" \"imagemap\" \"string filename\" \"leaf.png\"\nMaterial \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n{quad} \"texture alpha\" \"leaf\"\n");
+    let p = write(dir.path(), "a.pbrt", &format!("{HEAD}{body}"));
+    let o = run(&["render", p.to_str().unwrap(), "-o", "a.exr"], dir.path());
+    assert!(
+        o.status.success() && !stderr(&o).contains("warning"),
+        "{}",
+        stderr(&o)
+    );
+    let a = read_rgb(&dir.path().join("a.exr"));
+    let (l, r) = (px(&a, 32 - 10, 24), px(&a, 32 + 10, 24));
+    assert!(l[1] > 0.99 && r[1] == 0.0, "left {l:?} right {r:?}");
+    // A constant "float alpha" 0 hides the quad entirely.
+    let p = write(
+        dir.path(),
+        "z.pbrt",
+        &format!("{HEAD}Material \"diffuse\"\n{quad} \"float alpha\" 0\n"),
+    );
+    let o = run(&["render", p.to_str().unwrap(), "-o", "z.exr"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read_rgb(&dir.path().join("z.exr"))
+        .iter()
+        .all(|c| c[1] > 0.99));
+    // A mix whose amount is a float checkerboard of 0 and 1: white and black squares, a
+    // flat diffuse quad under the sky of 1 showing its reflectance.
+    let named = "MakeNamedMaterial \"white\" \"string type\" \"diffuse\" \"rgb reflectance\" [ 0.8 0.8 0.8 ]\nMakeNamedMaterial \"black\" \"string type\" \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n";
+    let (_, err) = centre_under_sky(dir.path(), &format!("Texture \"amt\" \"float\" \"checkerboard\" \"float uscale\" 2 \"float vscale\" 2 \"float tex1\" 0 \"float tex2\" 1\n{named}Material \"mix\" \"string materials\" [ \"white\" \"black\" ] \"texture amount\" \"amt\"\n{quad}\n"));
+    assert!(!err.contains("warning"), "{err}");
+    let m = read_rgb(&dir.path().join("m.exr"));
+    let (ll, lr) = (px(&m, 32 - 10, 24 + 8), px(&m, 32 + 10, 24 + 8));
+    assert!((ll[1] - 0.8).abs() < 0.02 && lr[1] == 0.0, "{ll:?} {lr:?}");
+    // Roughness from a float texture: a constant one is its number (the same bits), an
+    // image one is the native format's roughness texture, read through pbrt-v4's remap.
+    let digest = |name: &str, body: &str| {
+        let p = write(dir.path(), name, &format!("{HEAD}{body}"));
+        let o = run(
+            &["render", p.to_str().unwrap(), "-o", "r.exr", "--json"],
+            dir.path(),
+        );
+        assert!(
+            o.status.success() && !stderr(&o).contains("warning"),
+            "{}",
+            stderr(&o)
+        );
+        json(&o)["image_digest"].as_str().unwrap().to_string()
+    };
+    let tex = "Texture \"r\" \"float\" \"constant\" \"float value\" 0.3\n";
+    assert_eq!(
+        digest(
+            "r1.pbrt",
+            &format!("{tex}Material \"conductor\" \"texture roughness\" \"r\"\nShape \"sphere\"\n")
+        ),
+        digest(
+            "r2.pbrt",
+            "Material \"conductor\" \"float roughness\" 0.3\nShape \"sphere\"\n"
+        ),
+    );
+    let body = "Texture \"g\" \"float\" \"imagemap\" \"string filename\" \"leaf.png\" \"float scale\" 0.5\nTexture \"h\" \"float\" \"scale\" \"texture tex\" \"g\" \"float scale\" 0.5\nMaterial \"coatedconductor\" \"texture conductor.roughness\" \"h\" \"bool remaproughness\" false\nShape \"sphere\"\n";
+    let p = write(dir.path(), "g.pbrt", &format!("{HEAD}{body}"));
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "g.toml"],
+        dir.path(),
+    );
+    assert!(
+        o.status.success() && !stderr(&o).contains("warning"),
+        "{}",
+        stderr(&o)
+    );
+    let text = std::fs::read_to_string(dir.path().join("g.toml")).unwrap();
+    for want in [
+        "metal_roughness_texture = \"ftex:h\"",
+        "roughness_map = \"identity\"",
+        "scale = 0.25",
+    ] {
+        assert!(text.contains(want), "{want} not in {text}");
+    }
+    // A float texture of a class not read is warned of; --strict refuses it.
+    let body = "Texture \"w\" \"float\" \"wrinkled\"\nMaterial \"conductor\" \"texture roughness\" \"w\"\nShape \"sphere\"\n";
+    let p = write(dir.path(), "w.pbrt", &format!("{HEAD}{body}"));
     let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
     let e = stderr(&o);
     assert!(o.status.success(), "{e}");
     assert!(
-        e.contains("r.pbrt:9: warning: \"roughness\" from texture \"r\" is not supported"),
+        e.contains("w.pbrt:7: warning: float Texture class \"wrinkled\" is not supported")
+            && e.contains(
+                "w.pbrt:8: warning: no supported float texture named \"w\" for \"roughness\""
+            ),
         "{e}"
     );
     let o = run(

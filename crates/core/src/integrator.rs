@@ -121,26 +121,13 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         if depth == max_depth {
             break;
         }
-        let mut material = scene.material_at(sp.info.material, sp.p, -ray.d);
-        let resolved;
-        match material {
-            crate::material::Material::TexturedDiffuse { texture } => {
-                resolved = crate::material::Material::Diffuse {
-                    albedo: scene.textures[*texture as usize].eval(geom.uv(&ray, &hit)),
-                };
-                material = &resolved;
-            }
-            crate::material::Material::Coated(c) if c.texture.is_some() => {
-                let t = c.texture.unwrap_or_default() as usize;
-                resolved = crate::material::Material::Coated(crate::coated::Coated {
-                    reflectance: scene.textures[t].eval(geom.uv(&ray, &hit)),
-                    texture: None,
-                    ..c.clone()
-                });
-                material = &resolved;
-            }
-            _ => {}
-        }
+        let mut slot = crate::material::Material::Emissive;
+        let material = scene.shading_material(
+            sp.info.material,
+            (sp.p, -ray.d),
+            &|| geom.uv(&ray, &hit),
+            &mut slot,
+        );
         if !material.scatters() {
             break;
         }
@@ -260,15 +247,11 @@ fn direct(
 fn first_hit_aovs(scene: &Scene, ray: &Ray, hit: &Hit, sp: &SurfacePoint, out: &mut SampleValue) {
     out.depth = hit.t;
     out.normal = sp.ns;
-    out.albedo = match scene.material_at(sp.info.material, sp.p, -ray.d) {
-        crate::material::Material::TexturedDiffuse { texture } => {
-            scene.textures[*texture as usize].eval(scene.geometry.uv(ray, hit))
-        }
-        crate::material::Material::Coated(crate::coated::Coated {
-            texture: Some(t), ..
-        }) => scene.textures[*t as usize].eval(scene.geometry.uv(ray, hit)),
-        m => m.albedo(),
-    };
+    let mut slot = crate::material::Material::Emissive;
+    let uv = || scene.geometry.uv(ray, hit);
+    out.albedo = scene
+        .shading_material(sp.info.material, (sp.p, -ray.d), &uv, &mut slot)
+        .albedo();
 }
 
 #[inline]

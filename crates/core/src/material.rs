@@ -58,7 +58,49 @@ pub enum Material {
     Mix {
         materials: [u32; 2],
         amount: f32,
+        /// `Scene::textures[amount_texture]` as a number gives the amount at each hit
+        /// instead, unless `NO_TEXTURE`.
+        amount_texture: u32,
     },
+    /// A material whose roughness comes from textures read as numbers at each hit:
+    /// `Scene::materials[base]` (a conductor, rough glass or coated material) with its
+    /// alpha from `roughness` (the coat's, for coated ones) and a coated conductor's metal
+    /// alpha from `metal_roughness` (`NO_TEXTURE`: the base's own), each through `map`.
+    /// The integrator resolves it before shading.
+    Textured {
+        base: u32,
+        roughness: u32,
+        metal_roughness: u32,
+        map: RoughnessMap,
+    },
+}
+
+/// No texture: a `Mix` amount or a `Textured` roughness that is the material's own.
+pub const NO_TEXTURE: u32 = u32::MAX;
+
+/// How a roughness texture's value v (clamped to [0, 1]) becomes a Trowbridge-Reitz alpha.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RoughnessMap {
+    /// alpha = v^2: v is a roughness, as the native format's `roughness`.
+    #[default]
+    Square,
+    /// alpha = v: pbrt-v4 with `remaproughness` false.
+    Identity,
+    /// alpha = sqrt(v): pbrt-v4's `remaproughness` (its default).
+    Sqrt,
+}
+
+impl RoughnessMap {
+    #[inline]
+    pub fn alpha(self, v: f32) -> f32 {
+        let v = if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
+        match self {
+            RoughnessMap::Square => v * v,
+            RoughnessMap::Identity => v,
+            RoughnessMap::Sqrt => v.sqrt(),
+        }
+    }
 }
 
 pub struct BsdfSample {
@@ -89,7 +131,7 @@ impl Material {
             Material::TexturedDiffuse { .. } => false,
             Material::Coated(c) => c.is_specular(),
             Material::DiffuseTransmission { .. } => false,
-            Material::Mix { .. } => false,
+            Material::Mix { .. } | Material::Textured { .. } => false,
         }
     }
 
@@ -122,7 +164,42 @@ impl Material {
             Material::TexturedDiffuse { .. } => Vec3A::splat(0.5),
             Material::Coated(c) => c.reflectance,
             Material::DiffuseTransmission { reflectance, .. } => *reflectance,
-            Material::Mix { .. } => Vec3A::splat(0.5),
+            Material::Mix { .. } | Material::Textured { .. } => Vec3A::splat(0.5),
+        }
+    }
+
+    /// Whether the integrator must resolve this material at a hit before shading with it
+    /// (`Scene::shading_material`): a mix, or a texture to look up.
+    #[inline(always)]
+    pub fn resolves(&self) -> bool {
+        match self {
+            Material::TexturedDiffuse { .. } | Material::Mix { .. } | Material::Textured { .. } => {
+                true
+            }
+            Material::Coated(c) => c.texture.is_some(),
+            _ => false,
+        }
+    }
+
+    /// The material with its Trowbridge-Reitz alpha set to `alpha` (a coated material's
+    /// coat) and a coated conductor's metal alpha to `metal` when given. Materials
+    /// without a roughness are unchanged.
+    pub fn set_alphas(&mut self, alpha: Option<f32>, metal: Option<f32>) {
+        match self {
+            Material::Conductor { alpha: a, .. } | Material::RoughDielectric { alpha: a, .. } => {
+                if let Some(v) = alpha {
+                    *a = v;
+                }
+            }
+            Material::Coated(c) => {
+                if let Some(v) = alpha {
+                    c.alpha = v;
+                }
+                if let (Some(v), Some(m)) = (metal, c.metal.as_mut()) {
+                    m.alpha = v;
+                }
+            }
+            _ => {}
         }
     }
 
@@ -131,14 +208,23 @@ impl Material {
     /// indices, uniform in [0, 1), exceeds `amount`. `None` for any other material.
     #[inline]
     pub fn choose(&self, p: Vec3A, wo: Vec3A) -> Option<u32> {
-        let Material::Mix { materials, amount } = self else {
+        let Material::Mix {
+            materials, amount, ..
+        } = self
+        else {
             return None;
         };
-        if *amount <= 0.0 {
-            return Some(materials[0]);
+        Some(Self::mix_choice(*materials, *amount, p, wo))
+    }
+
+    /// `choose`'s rule for a mix of `materials` with `amount`.
+    #[inline]
+    pub fn mix_choice(materials: [u32; 2], amount: f32, p: Vec3A, wo: Vec3A) -> u32 {
+        if amount <= 0.0 {
+            return materials[0];
         }
-        if *amount >= 1.0 {
-            return Some(materials[1]);
+        if amount >= 1.0 {
+            return materials[1];
         }
         let bits = |v: Vec3A| {
             (u64::from(v.x.to_bits()) << 32 | u64::from(v.y.to_bits()))
@@ -150,11 +236,11 @@ impl Material {
             u64::from(materials[0]) << 32 | u64::from(materials[1]),
         ]);
         let u = (h >> 40) as f32 * (1.0 / (1u64 << 24) as f32);
-        Some(if *amount < u {
+        if amount < u {
             materials[0]
         } else {
             materials[1]
-        })
+        }
     }
 
     /// BSDF value and sampling pdf for a pair of directions (zero for delta lobes).
@@ -212,7 +298,8 @@ impl Material {
             Material::Dielectric { .. }
             | Material::Emissive
             | Material::TexturedDiffuse { .. }
-            | Material::Mix { .. } => (Vec3A::ZERO, 0.0),
+            | Material::Mix { .. }
+            | Material::Textured { .. } => (Vec3A::ZERO, 0.0),
         }
     }
 
@@ -349,7 +436,10 @@ impl Material {
                     pdf_mis: pdf,
                 })
             }
-            Material::Emissive | Material::TexturedDiffuse { .. } | Material::Mix { .. } => None,
+            Material::Emissive
+            | Material::TexturedDiffuse { .. }
+            | Material::Mix { .. }
+            | Material::Textured { .. } => None,
         }
     }
 }
@@ -643,6 +733,7 @@ mod tests {
             let m = Material::Mix {
                 materials: [3, 8],
                 amount,
+                amount_texture: NO_TEXTURE,
             };
             let n = 100_000;
             let mut second = 0;

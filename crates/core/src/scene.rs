@@ -69,8 +69,8 @@ pub struct Scene {
     pub hash: [u8; 32],
     /// Output file named by the scene, relative paths resolved against the scene's folder.
     pub output: Option<PathBuf>,
-    /// Textures that `Material::TexturedDiffuse` refers to.
-    pub textures: Vec<crate::texture::Texture>,
+    /// Textures that materials (`TexturedDiffuse`, `Coated`, `Mix`, `Textured`) refer to.
+    pub textures: Vec<std::sync::Arc<crate::texture::Texture>>,
 }
 
 impl Settings {
@@ -95,32 +95,88 @@ impl Scene {
     }
 
     /// The material that shades a hit on a surface of material `index` at `p` seen from
-    /// `wo`: `Mix` materials resolved to one of theirs.
+    /// `wo`, with surface coordinates `uv()`: mixes resolved to one of theirs and textures
+    /// looked up, into `slot` when the material is made for this hit.
     #[inline(always)]
-    pub fn material_at(&self, index: u32, p: glam::Vec3A, wo: glam::Vec3A) -> &Material {
+    pub fn shading_material<'a>(
+        &'a self,
+        index: u32,
+        (p, wo): (glam::Vec3A, glam::Vec3A),
+        uv: &dyn Fn() -> glam::Vec2,
+        slot: &'a mut Material,
+    ) -> &'a Material {
         let m = &self.materials[index as usize];
-        if let Material::Mix { .. } = m {
-            return self.resolve_mix(m, p, wo);
+        if !m.resolves() {
+            return m;
         }
-        m
+        self.resolve(m, (p, wo), uv, slot)
     }
 
-    /// Follows mixes to a material that is not one (the scene builder refuses cycles, so
-    /// this ends within `materials.len()` steps).
+    /// `shading_material`'s work for the materials that need it. Mixes are followed to a
+    /// material that is not one (the scene builder refuses cycles, so this ends within
+    /// `materials.len()` steps); a textured material's base is a plain one.
     #[inline(never)]
-    fn resolve_mix<'a>(
+    fn resolve<'a>(
         &'a self,
         mut m: &'a Material,
-        p: glam::Vec3A,
-        wo: glam::Vec3A,
+        (p, wo): (glam::Vec3A, glam::Vec3A),
+        uv: &dyn Fn() -> glam::Vec2,
+        slot: &'a mut Material,
     ) -> &'a Material {
+        let uv_once = std::cell::OnceCell::new();
+        let uv = || *uv_once.get_or_init(uv);
+        let number = |t: u32| self.textures[t as usize].eval_float(uv());
         for _ in 0..self.materials.len() {
-            match m.choose(p, wo) {
-                Some(i) => m = &self.materials[i as usize],
-                None => break,
-            }
+            let Material::Mix {
+                materials,
+                amount,
+                amount_texture,
+            } = m
+            else {
+                break;
+            };
+            let a = match *amount_texture {
+                crate::material::NO_TEXTURE => *amount,
+                t => number(t).clamp(0.0, 1.0),
+            };
+            m = &self.materials[Material::mix_choice(*materials, a, p, wo) as usize];
         }
-        m
+        let (base, alphas) = match m {
+            Material::Textured {
+                base,
+                roughness,
+                metal_roughness,
+                map,
+            } => {
+                let alpha =
+                    |t: u32| (t != crate::material::NO_TEXTURE).then(|| map.alpha(number(t)));
+                (
+                    &self.materials[*base as usize],
+                    Some((alpha(*roughness), alpha(*metal_roughness))),
+                )
+            }
+            _ => (m, None),
+        };
+        let made = match base {
+            Material::TexturedDiffuse { texture } => Material::Diffuse {
+                albedo: self.textures[*texture as usize].eval(uv()),
+            },
+            Material::Coated(c) if c.texture.is_some() => {
+                let t = c.texture.unwrap_or_default() as usize;
+                Material::Coated(crate::coated::Coated {
+                    reflectance: self.textures[t].eval(uv()),
+                    texture: None,
+                    ..c.clone()
+                })
+            }
+            _ if alphas.is_some() => base.clone(),
+            _ => return base,
+        };
+        *slot = made;
+        if let Some((alpha, metal)) = alphas {
+            slot.set_alphas(alpha, metal);
+        }
+        slot
     }
 
     pub fn hash_hex(&self) -> String {

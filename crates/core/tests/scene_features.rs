@@ -201,3 +201,178 @@ fn distant_and_spot_lights_match_the_analytic_irradiance() {
     let away = s.replace("target = [0, 0, 0]", "target = [3, 0, 0]");
     assert!(mean_rgb(&parse(&away)).iter().all(|&v| v == 0.0));
 }
+
+/// A scene with a checkerboard `c` of 0.2 and 0.8 (4 x 4 squares over the unit square),
+/// and `body` after it (with a shape in it, as a scene must have).
+fn with_board(body: &str) -> String {
+    format!(
+        "[camera]\nlook_from = [0, 0, 0]\nlook_at = [0, 0, 1]\n[image]\nwidth = 4\nheight = 4\nspp = 1\n\
+         [textures.c]\ntype = \"checkerboard\"\ntex1 = [0.2, 0.2, 0.2]\ntex2 = [0.8, 0.8, 0.8]\n\
+         uscale = 4\nvscale = 4\n{body}{}",
+        if body.contains("[[shapes]]") {
+            ""
+        } else {
+            "[[shapes]]\ntype = \"sphere\"\ncenter = [0, 0, 5]\nradius = 1\nmaterial = \"a\"\n"
+        }
+    )
+}
+
+/// The material that shades material `name` of `s` at surface coordinates `uv`.
+fn shaded(s: &Scene, index: u32, uv: glam::Vec2) -> rackfocus_core::material::Material {
+    let mut slot = rackfocus_core::material::Material::Emissive;
+    s.shading_material(
+        index,
+        (Vec3A::new(0.1, 0.2, 3.0), -Vec3A::Z),
+        &|| uv,
+        &mut slot,
+    )
+    .clone()
+}
+
+#[test]
+fn roughness_textures_set_each_hits_alpha_through_their_map() {
+    use rackfocus_core::material::Material;
+    let s = parse(&with_board(
+        "[materials.a]\ntype = \"conductor\"\nalbedo = [0.9, 0.9, 0.9]\nroughness_texture = \"c\"\n\
+         [materials.b]\ntype = \"dielectric\"\nroughness_texture = \"c\"\nroughness_map = \"sqrt\"\n\
+         [materials.c]\ntype = \"coated-conductor\"\nalbedo = [0.9, 0.5, 0.2]\nroughness = 0.5\n\
+         metal_roughness_texture = \"c\"\nroughness_map = \"identity\"\n\
+         [materials.d]\ntype = \"coated-diffuse\"\nalbedo = [0.5, 0.5, 0.5]\nroughness_texture = \"c\"\n",
+    ));
+    // Squares alternate at u = 0.25: (0.1, 0.1) reads 0.2, (0.35, 0.1) reads 0.8.
+    let (even, odd) = (glam::Vec2::new(0.1, 0.1), glam::Vec2::new(0.35, 0.1));
+    let close = |a: f32, b: f32| (a - b).abs() < 1e-6;
+    for (uv, v) in [(even, 0.2f32), (odd, 0.8)] {
+        match shaded(&s, 0, uv) {
+            Material::Conductor { alpha, .. } => assert!(close(alpha, v * v), "{alpha}"),
+            m => panic!("{m:?}"),
+        }
+        // Smooth glass with a texture is rough glass of the texture's alpha.
+        match shaded(&s, 1, uv) {
+            Material::RoughDielectric { alpha, ior, .. } => {
+                assert!(close(alpha, v.sqrt()) && ior == 1.5, "{alpha}")
+            }
+            m => panic!("{m:?}"),
+        }
+        match shaded(&s, 2, uv) {
+            Material::Coated(c) => {
+                // The coat keeps its roughness 0.5 (alpha 0.25); the metal's is the texture.
+                assert!(close(c.alpha, 0.25), "{}", c.alpha);
+                assert!(close(c.metal.unwrap().alpha, v), "{:?}", c.metal);
+            }
+            m => panic!("{m:?}"),
+        }
+        match shaded(&s, 3, uv) {
+            Material::Coated(c) => assert!(close(c.alpha, v * v) && c.metal.is_none()),
+            m => panic!("{m:?}"),
+        }
+    }
+    // A roughness and a texture for it, or a texture not defined, are refused by field.
+    let both = with_board(
+        "[materials.a]\ntype = \"conductor\"\nalbedo = [1, 1, 1]\nroughness = 0.1\nroughness_texture = \"c\"\n",
+    );
+    let e = parse_with(&both, Path::new(".")).err().unwrap().to_string();
+    assert!(
+        e.contains("materials.a.roughness_texture") && e.contains("not both"),
+        "{e}"
+    );
+    let unknown = with_board(
+        "[materials.a]\ntype = \"conductor\"\nalbedo = [1, 1, 1]\nroughness_texture = \"nope\"\n",
+    );
+    let e = parse_with(&unknown, Path::new("."))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("no texture named `nope` (defined: c)"), "{e}");
+}
+
+#[test]
+fn a_mix_amount_texture_chooses_by_the_texture_at_each_hit() {
+    use rackfocus_core::material::Material;
+    // Amount 0 on one square, 1 on the other: the choice follows the board exactly.
+    let s = parse(
+        &with_board(
+            "[materials.a]\ntype = \"diffuse\"\nalbedo = [1, 1, 1]\n\
+             [materials.k]\ntype = \"diffuse\"\nalbedo = [0, 0, 0]\n\
+             [materials.m]\ntype = \"mix\"\nmaterials = [\"a\", \"k\"]\namount_texture = \"c\"\n",
+        )
+        .replace("[0.2, 0.2, 0.2]", "[0, 0, 0]")
+        .replace("[0.8, 0.8, 0.8]", "[1, 1, 1]"),
+    );
+    for u in 0..4 {
+        let uv = glam::Vec2::new(0.1 + u as f32 * 0.25, 0.1);
+        let want = if u % 2 == 0 { Vec3A::ONE } else { Vec3A::ZERO };
+        // Materials are indexed by name: a, k, m.
+        match shaded(&s, 2, uv) {
+            Material::Diffuse { albedo } => assert_eq!(albedo, want, "u {}", uv.x),
+            m => panic!("{m:?}"),
+        }
+    }
+}
+
+#[test]
+fn alpha_masks_cut_shapes_where_the_texture_says_and_halve_at_one_half() {
+    use rackfocus_core::geometry::Ray;
+    let quad = |extra: &str| {
+        format!(
+            "[materials.m]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n[[shapes]]\ntype = \"quad\"\n\
+             origin = [-1, -1, 2]\nedge_u = [2, 0, 0]\nedge_v = [0, 2, 0]\nmaterial = \"m\"\n{extra}\
+             [[shapes]]\ntype = \"sphere\"\ncenter = [0, 0, 10]\nradius = 1\nmaterial = \"m\"\n"
+        )
+    };
+    // A ray through the quad's point (x, y) hits it (t = 2) or, behind it, the sphere.
+    let through = |s: &Scene, x: f32, y: f32| {
+        let ray = Ray {
+            o: Vec3A::ZERO,
+            d: Vec3A::new(x, y, 2.0).normalize(),
+        };
+        let hit = s.geometry.intersect(&ray, f32::INFINITY).map(|h| h.t);
+        // Shadow rays see what camera rays see.
+        assert_eq!(s.geometry.occluded(&ray, 5.0), hit.is_some_and(|t| t < 5.0));
+        hit.is_some_and(|t| t < 5.0)
+    };
+    let opaque = parse(&with_board(&quad("")));
+    assert!(through(&opaque, 0.1, 0.1));
+    let cut = parse(&with_board(&quad("alpha = 0\n")));
+    assert!(!through(&cut, 0.1, 0.1) && !through(&cut, -0.7, 0.4));
+    // A 0/1 board: the quad is there on every other square of its (u, v).
+    let board = with_board(&quad("alpha_texture = \"c\"\n"))
+        .replace("[0.2, 0.2, 0.2]", "[0, 0, 0]")
+        .replace("[0.8, 0.8, 0.8]", "[1, 1, 1]");
+    let masked = parse(&board);
+    for k in 0..8 {
+        // u runs along x from -1: squares of width 0.5 alternate, starting with a hole.
+        let x = -0.875 + 0.25 * k as f32;
+        let there = ((x + 1.0) / 0.5).floor() as i32 % 2 == 1;
+        assert_eq!(through(&masked, x, -0.8), there, "x {x}");
+    }
+    // Alpha 0.5: about half the rays stop, each the same way every time.
+    let half = parse(&with_board(&quad("alpha = 0.5\n")));
+    let n = 4000;
+    let stopped = (0..n)
+        .filter(|i| {
+            let (x, y) = ((i % 63) as f32 / 63.0 - 0.5, (i / 63) as f32 / 64.0 - 0.5);
+            let first = through(&half, x, y);
+            assert_eq!(first, through(&half, x, y));
+            first
+        })
+        .count();
+    let f = stopped as f64 / n as f64;
+    assert!((f - 0.5).abs() < 0.03, "alpha 0.5 stopped {f}");
+    // Out of range, both forms, or on an emitter: refused by field.
+    for (extra, want) in [
+        ("alpha = 1.5\n", "`shapes[0].alpha`: must lie in [0, 1]"),
+        ("alpha = 0.5\nalpha_texture = \"c\"\n", "not both"),
+        ("alpha_texture = \"x\"\n", "no texture named `x`"),
+        (
+            "alpha = 0.5\nemission = [1, 1, 1]\n",
+            "cannot have an alpha mask",
+        ),
+    ] {
+        let e = parse_with(&with_board(&quad(extra)), Path::new("."))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains(want), "{extra}: {e}");
+    }
+}

@@ -136,7 +136,9 @@ impl Builder<'_> {
         let (textures, materials, names, emission) = self.materials(&file)?;
 
         // --- shapes and lights, relative to the eye
-        let (mut geom, mut lights) = self.shapes_and_lights(&file, eye, &names, &emission)?;
+        let (mut geom, mut lights) =
+            self.shapes_and_lights(&file, eye, (&names, &emission), &textures)?;
+        let textures = textures.0;
 
         let environment = match &file.environment {
             None => None,
@@ -351,6 +353,7 @@ impl Builder<'_> {
                     width: w,
                     height: h,
                     pixels: px,
+                    ..
                 } = crate::images::decode(m, &bytes).map_err(|message| SceneError::Image {
                     path: self.base.join(m),
                     what: "environment map",

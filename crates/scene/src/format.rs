@@ -165,7 +165,8 @@ pub enum KeyValue {
     Vector(V3),
 }
 
-/// A texture for diffuse reflectance (see `docs/scene-format.md`).
+/// A texture: a reflectance, or a number (a roughness, a mix amount, an alpha mask) where
+/// a `*_texture` field names it (see `docs/scene-format.md`).
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum TextureDesc {
@@ -185,6 +186,9 @@ pub enum TextureDesc {
         file: String,
         #[serde(default = "one")]
         scale: f64,
+        /// pbrt-v4's `invert`: 1 - scale v (clamped at zero) instead of scale v.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        invert: bool,
         #[serde(default = "one")]
         uscale: f64,
         #[serde(default = "one")]
@@ -417,6 +421,12 @@ pub enum MaterialDesc {
         k: Option<V3>,
         #[serde(default)]
         roughness: f64,
+        /// A texture giving the roughness at each hit instead (read through
+        /// `roughness_map`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        roughness_texture: Option<String>,
+        #[serde(default, skip_serializing_if = "is_square")]
+        roughness_map: RoughnessMap,
     },
     Dielectric {
         #[serde(default = "default_ior")]
@@ -426,6 +436,12 @@ pub enum MaterialDesc {
         /// Surface roughness (alpha = roughness^2); 0, smooth glass, by default.
         #[serde(default, skip_serializing_if = "is_zero")]
         roughness: f64,
+        /// A texture giving the roughness at each hit instead (read through
+        /// `roughness_map`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        roughness_texture: Option<String>,
+        #[serde(default, skip_serializing_if = "is_square")]
+        roughness_map: RoughnessMap,
     },
     Emissive {
         radiance: V3,
@@ -450,6 +466,12 @@ pub enum MaterialDesc {
         max_depth: u32,
         #[serde(default = "default_layer_samples")]
         samples: u32,
+        /// A texture giving the roughness at each hit instead (read through
+        /// `roughness_map`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        roughness_texture: Option<String>,
+        #[serde(default, skip_serializing_if = "is_square")]
+        roughness_map: RoughnessMap,
     },
     /// pbrt-v4's `coatedconductor`: a dielectric coat over a metal.
     CoatedConductor {
@@ -474,6 +496,15 @@ pub enum MaterialDesc {
         /// The metal's roughness (alpha = roughness^2).
         #[serde(default)]
         metal_roughness: f64,
+        /// A texture giving the roughness at each hit instead (read through
+        /// `roughness_map`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        roughness_texture: Option<String>,
+        #[serde(default, skip_serializing_if = "is_square")]
+        roughness_map: RoughnessMap,
+        /// A texture giving the metal's roughness instead (through `roughness_map`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        metal_roughness_texture: Option<String>,
     },
     /// pbrt-v4's `diffusetransmission`: Lambertian reflection and transmission.
     DiffuseTransmission {
@@ -488,6 +519,9 @@ pub enum MaterialDesc {
         materials: [String; 2],
         #[serde(default = "half")]
         amount: f64,
+        /// A texture giving the amount at each hit instead.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        amount_texture: Option<String>,
     },
 }
 
@@ -498,6 +532,12 @@ fn quarter() -> V3 {
 fn half() -> f64 {
     0.5
 }
+
+fn is_square(m: &RoughnessMap) -> bool {
+    *m == RoughnessMap::Square
+}
+
+pub use rackfocus_core::material::RoughnessMap;
 
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
@@ -532,6 +572,12 @@ pub enum ShapeDesc {
         emission: Option<V3>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
+        /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha: Option<f64>,
+        /// A texture giving the alpha at each hit instead.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha_texture: Option<String>,
     },
     /// A parallelogram `origin + s edge_u + t edge_v`, s, t in [0, 1].
     Quad {
@@ -545,6 +591,12 @@ pub enum ShapeDesc {
         emission: Option<V3>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
+        /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha: Option<f64>,
+        /// A texture giving the alpha at each hit instead.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha_texture: Option<String>,
         #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -561,6 +613,12 @@ pub enum ShapeDesc {
         emission: Option<V3>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
+        /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha: Option<f64>,
+        /// A texture giving the alpha at each hit instead.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha_texture: Option<String>,
         #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -577,6 +635,12 @@ pub enum ShapeDesc {
         emission: Option<V3>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
+        /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha: Option<f64>,
+        /// A texture giving the alpha at each hit instead.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha_texture: Option<String>,
         #[serde(default = "yes")]
         smooth: bool,
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -601,6 +665,12 @@ pub enum ShapeDesc {
         emission: Option<V3>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
+        /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha: Option<f64>,
+        /// A texture giving the alpha at each hit instead.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha_texture: Option<String>,
         #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -608,6 +678,70 @@ pub enum ShapeDesc {
         #[serde(skip_serializing_if = "Option::is_none")]
         translate: Option<V3>,
     },
+}
+
+impl ShapeDesc {
+    /// The shape's `alpha` and `alpha_texture`.
+    pub fn alpha_mut(&mut self) -> (&mut Option<f64>, &mut Option<String>) {
+        match self {
+            ShapeDesc::Sphere {
+                alpha,
+                alpha_texture,
+                ..
+            }
+            | ShapeDesc::Quad {
+                alpha,
+                alpha_texture,
+                ..
+            }
+            | ShapeDesc::Triangle {
+                alpha,
+                alpha_texture,
+                ..
+            }
+            | ShapeDesc::Mesh {
+                alpha,
+                alpha_texture,
+                ..
+            }
+            | ShapeDesc::TriangleMesh {
+                alpha,
+                alpha_texture,
+                ..
+            } => (alpha, alpha_texture),
+        }
+    }
+
+    /// The shape's `alpha` and `alpha_texture`.
+    pub fn alpha(&self) -> (Option<f64>, Option<&str>) {
+        match self {
+            ShapeDesc::Sphere {
+                alpha,
+                alpha_texture,
+                ..
+            }
+            | ShapeDesc::Quad {
+                alpha,
+                alpha_texture,
+                ..
+            }
+            | ShapeDesc::Triangle {
+                alpha,
+                alpha_texture,
+                ..
+            }
+            | ShapeDesc::Mesh {
+                alpha,
+                alpha_texture,
+                ..
+            }
+            | ShapeDesc::TriangleMesh {
+                alpha,
+                alpha_texture,
+                ..
+            } => (*alpha, alpha_texture.as_deref()),
+        }
+    }
 }
 
 fn yes() -> bool {

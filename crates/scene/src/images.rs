@@ -8,11 +8,13 @@
 
 use glam::Vec3A;
 
-/// An image's pixels in linear RGB, row 0 at the top.
+/// An image's pixels in linear RGB, row 0 at the top, and its alpha channel (empty when it
+/// has none, or only ones).
 pub struct Image {
     pub width: usize,
     pub height: usize,
     pub pixels: Vec<Vec3A>,
+    pub alpha: Vec<f32>,
 }
 
 /// The formats read, by file extension.
@@ -75,6 +77,7 @@ pub fn decode(name: &str, bytes: &[u8]) -> Result<Image, String> {
                 width,
                 height,
                 pixels,
+                alpha: Vec::new(),
             }
         }
         Format::Pfm => read_pfm(bytes)?,
@@ -144,10 +147,23 @@ fn decode_with(bytes: &[u8], format: image::ImageFormat) -> Result<Image, String
             .map(|p| Vec3A::new(lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize]))
             .collect()
     };
+    // Alpha is linear coverage, not sRGB-encoded; all ones is no alpha (as pbrt-v4 drops it).
+    let mut alpha = Vec::new();
+    if img.color().has_alpha() && format != image::ImageFormat::Hdr {
+        alpha = img
+            .to_rgba8()
+            .pixels()
+            .map(|p| p[3] as f32 / 255.0)
+            .collect();
+        if alpha.iter().all(|&a| a == 1.0) {
+            alpha = Vec::new();
+        }
+    }
     Ok(Image {
         width,
         height,
         pixels,
+        alpha,
     })
 }
 
@@ -245,6 +261,7 @@ fn read_pfm(bytes: &[u8]) -> Result<Image, String> {
         width: w,
         height: h,
         pixels,
+        alpha: Vec::new(),
     })
 }
 
@@ -316,6 +333,26 @@ mod tests {
         })
         .unwrap();
         assert!((mid.pixels[0].x - 0.2158605).abs() < 1e-6);
+    }
+
+    #[test]
+    fn an_alpha_channel_is_kept_linear_unless_it_is_all_ones() {
+        let png = |a: [u8; 2]| {
+            let img =
+                image::RgbaImage::from_fn(2, 1, |x, _| image::Rgba([255, 0, 0, a[x as usize]]));
+            let mut bytes = Vec::new();
+            img.write_to(
+                &mut std::io::Cursor::new(&mut bytes),
+                image::ImageFormat::Png,
+            )
+            .unwrap();
+            decode("leaf.png", &bytes).unwrap()
+        };
+        let leaf = png([0, 51]);
+        assert_eq!(leaf.alpha, vec![0.0, 0.2]);
+        // The colour is decoded from sRGB as ever; alpha is not.
+        assert_eq!(leaf.pixels[1], Vec3A::new(1.0, 0.0, 0.0));
+        assert!(png([255, 255]).alpha.is_empty());
     }
 
     #[test]

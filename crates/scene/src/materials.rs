@@ -1,15 +1,22 @@
 //! Textures and materials of a scene, by name.
 
 use super::*;
+use rackfocus_core::material::{RoughnessMap, NO_TEXTURE};
 use std::collections::BTreeMap;
 
 /// What `Builder::materials` returns: the textures, the materials, the index of each
 /// material name, and each material's emission (radiance, two-sided) if it is emissive.
 pub(super) type MaterialSet = (
-    Vec<rackfocus_core::texture::Texture>,
+    Textures,
     Vec<Material>,
     BTreeMap<String, u32>,
     Vec<Option<(Vec3A, bool)>>,
+);
+
+/// The scene's textures and the index of each texture name.
+pub(super) type Textures = (
+    Vec<std::sync::Arc<rackfocus_core::texture::Texture>>,
+    BTreeMap<String, u32>,
 );
 
 impl Builder<'_> {
@@ -19,7 +26,7 @@ impl Builder<'_> {
         for (name, t) in &file.textures {
             let tex = self.texture(name, t)?;
             texture_names.insert(name.clone(), textures.len() as u32);
-            textures.push(tex);
+            textures.push(std::sync::Arc::new(tex));
         }
         let mut materials = Vec::new();
         let mut names = BTreeMap::new();
@@ -30,8 +37,136 @@ impl Builder<'_> {
             materials.push(mat);
             emission.push(emit);
         }
+        // A material with a roughness texture shades as its plain self (a base of its own,
+        // after the named materials) with the texture's alpha at each hit.
+        for (name, m) in &file.materials {
+            let Some((roughness, metal_roughness, map)) =
+                self.roughness_textures(name, m, &texture_names)?
+            else {
+                continue;
+            };
+            let i = names[name] as usize;
+            let base = match std::mem::replace(&mut materials[i], Material::Emissive) {
+                // Smooth glass is rough glass of the texture's alpha (smooth below 1e-3).
+                Material::Dielectric { ior, tint } => Material::RoughDielectric {
+                    ior,
+                    tint,
+                    alpha: 0.0,
+                },
+                other => other,
+            };
+            materials[i] = Material::Textured {
+                base: materials.len() as u32,
+                roughness,
+                metal_roughness,
+                map,
+            };
+            materials.push(base);
+            emission.push(None);
+        }
         self.mixes(file, &mut materials, &names, &emission)?;
-        Ok((textures, materials, names, emission))
+        Ok(((textures, texture_names), materials, names, emission))
+    }
+
+    /// The roughness textures of material `name`, if it has any: the coat's (or the
+    /// material's own) and a coated conductor's metal's, each `NO_TEXTURE` where absent,
+    /// and how their values become alphas.
+    fn roughness_textures(
+        &self,
+        name: &str,
+        m: &MaterialDesc,
+        texture_names: &BTreeMap<String, u32>,
+    ) -> Result<Option<(u32, u32, RoughnessMap)>, SceneError> {
+        let (roughness, texture, metal, map) = match m {
+            MaterialDesc::Conductor {
+                roughness,
+                roughness_texture,
+                roughness_map,
+                ..
+            }
+            | MaterialDesc::Dielectric {
+                roughness,
+                roughness_texture,
+                roughness_map,
+                ..
+            }
+            | MaterialDesc::CoatedDiffuse {
+                roughness,
+                roughness_texture,
+                roughness_map,
+                ..
+            } => (*roughness, roughness_texture, &None, *roughness_map),
+            MaterialDesc::CoatedConductor {
+                roughness,
+                roughness_texture,
+                roughness_map,
+                metal_roughness_texture,
+                ..
+            } => (
+                *roughness,
+                roughness_texture,
+                metal_roughness_texture,
+                *roughness_map,
+            ),
+            _ => return Ok(None),
+        };
+        if texture.is_none() && metal.is_none() {
+            return Ok(None);
+        }
+        let at =
+            |f: &'static str| vec![Seg::from("materials"), Seg::Key(name.into()), Seg::from(f)];
+        if texture.is_some() && roughness != 0.0 {
+            return Err(self.invalid(
+                &at("roughness_texture"),
+                "give roughness or roughness_texture, not both",
+            ));
+        }
+        if let MaterialDesc::CoatedConductor {
+            metal_roughness, ..
+        } = m
+        {
+            if metal.is_some() && *metal_roughness != 0.0 {
+                return Err(self.invalid(
+                    &at("metal_roughness_texture"),
+                    "give metal_roughness or metal_roughness_texture, not both",
+                ));
+            }
+        }
+        let index = |field: &'static str, t: &Option<String>| match t {
+            Some(t) => self.texture_index(&at(field), t, texture_names),
+            None => Ok(NO_TEXTURE),
+        };
+        Ok(Some((
+            index("roughness_texture", texture)?,
+            index("metal_roughness_texture", metal)?,
+            map,
+        )))
+    }
+
+    /// The index of texture `t`, named at `at` in errors.
+    pub(super) fn texture_index(
+        &self,
+        at: &[Seg],
+        t: &str,
+        texture_names: &BTreeMap<String, u32>,
+    ) -> Result<u32, SceneError> {
+        match texture_names.get(t) {
+            Some(&k) => Ok(k),
+            None => {
+                let known: Vec<&str> = texture_names.keys().map(|s| s.as_str()).collect();
+                Err(self.invalid(
+                    at,
+                    format!(
+                        "no texture named `{t}` (defined: {})",
+                        if known.is_empty() {
+                            "none".into()
+                        } else {
+                            known.join(", ")
+                        }
+                    ),
+                ))
+            }
+        }
     }
 
     /// Resolves each `mix` material's names to indices, refusing unknown names, emissive
@@ -170,6 +305,7 @@ impl Builder<'_> {
             TextureDesc::Image {
                 file: f,
                 scale,
+                invert,
                 uscale,
                 vscale,
                 udelta,
@@ -180,6 +316,7 @@ impl Builder<'_> {
                     width: w,
                     height: h,
                     pixels: px,
+                    alpha,
                 } = crate::images::decode(f, &bytes).map_err(|message| SceneError::Image {
                     path: self.base.join(f),
                     what: "texture",
@@ -193,7 +330,9 @@ impl Builder<'_> {
                     width: w,
                     height: h,
                     pixels: px,
+                    alpha,
                     scale: sc as f32,
+                    invert: *invert,
                     mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
                 }
             }
@@ -223,11 +362,13 @@ impl Builder<'_> {
                 eta,
                 k,
                 roughness,
+                ..
             } => (self.conductor(&base, albedo, eta, k, *roughness)?, None),
             MaterialDesc::Dielectric {
                 ior,
                 tint,
                 roughness,
+                ..
             } => {
                 let i = self.finite(&base("ior"), *ior)?;
                 if i <= 0.0 {
@@ -282,7 +423,11 @@ impl Builder<'_> {
                 },
                 None,
             ),
-            MaterialDesc::Mix { amount, .. } => {
+            MaterialDesc::Mix {
+                amount,
+                amount_texture,
+                ..
+            } => {
                 let a = self.finite(&base("amount"), *amount)?;
                 if !(0.0..=1.0).contains(&a) {
                     return Err(
@@ -290,9 +435,14 @@ impl Builder<'_> {
                     );
                 }
                 // The indices are filled in by `mixes` once every material has one.
+                let amount_texture = match amount_texture {
+                    Some(t) => self.texture_index(&base("amount_texture"), t, texture_names)?,
+                    None => NO_TEXTURE,
+                };
                 let m = Material::Mix {
                     materials: [0, 0],
                     amount: a as f32,
+                    amount_texture,
                 };
                 (m, None)
             }
@@ -314,6 +464,7 @@ impl Builder<'_> {
             thickness,
             max_depth,
             samples,
+            ..
         } = m
         else {
             return Err(self.invalid(&base("type"), "not a coated-diffuse material"));
@@ -385,6 +536,7 @@ impl Builder<'_> {
             eta,
             k,
             metal_roughness,
+            ..
         } = m
         else {
             return Err(self.invalid(&base("type"), "not a coated-conductor material"));
@@ -445,22 +597,8 @@ impl Builder<'_> {
             (Some(a), None) => Material::Diffuse {
                 albedo: self.colour(&base("albedo"), *a, Some(1.0))?,
             },
-            (None, Some(t)) => match texture_names.get(t) {
-                Some(&k) => Material::TexturedDiffuse { texture: k },
-                None => {
-                    let known: Vec<&str> = texture_names.keys().map(|s| s.as_str()).collect();
-                    return Err(self.invalid(
-                        &base("texture"),
-                        format!(
-                            "no texture named `{t}` (defined: {})",
-                            if known.is_empty() {
-                                "none".into()
-                            } else {
-                                known.join(", ")
-                            }
-                        ),
-                    ));
-                }
+            (None, Some(t)) => Material::TexturedDiffuse {
+                texture: self.texture_index(&base("texture"), t, texture_names)?,
             },
             (Some(_), Some(_)) => {
                 return Err(self.invalid(&base("texture"), "give albedo or texture, not both"))

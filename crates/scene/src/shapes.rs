@@ -1,6 +1,7 @@
 //! Shapes and lights of a scene, relative to the eye, with their area lights.
 
 use super::*;
+use rackfocus_core::geometry::{AlphaMask, NO_ALPHA};
 use std::collections::BTreeMap;
 
 /// What the shapes and lights build up: the geometry, the lights (area lights among them)
@@ -32,6 +33,9 @@ impl Shaped {
     }
 }
 
+/// Each material name's index, and each material's emission (see `Builder::materials`).
+type MaterialNames<'a> = (&'a BTreeMap<String, u32>, &'a [Option<(Vec3A, bool)>]);
+
 /// A transform's parts as a shape gives them.
 type Xf = (Option<Scale>, Option<V3>, Option<V3>);
 
@@ -40,8 +44,8 @@ impl Builder<'_> {
         &mut self,
         file: &SceneFile,
         eye: DVec3,
-        names: &BTreeMap<String, u32>,
-        emission: &[Option<(Vec3A, bool)>],
+        (names, emission): MaterialNames,
+        textures: &super::materials::Textures,
     ) -> Result<(Geometry, Vec<Light>), SceneError> {
         let mut out = Built::default();
         for (i, shape) in file.shapes.iter().enumerate() {
@@ -53,9 +57,11 @@ impl Builder<'_> {
                 mid,
                 emit,
             };
+            let first = (out.geom.spheres.len(), out.geom.triangles.len());
             self.add_shape(&s, shape, &mut out)?;
+            self.alpha_mask(&s, shape, textures, &mut out.geom, first)?;
         }
-        self.objects_and_instances(file, names, emission, eye, &mut out.geom)?;
+        self.objects_and_instances(file, (names, emission), textures, eye, &mut out.geom)?;
         if !out.any_normals {
             out.geom.tri_normals.clear();
         }
@@ -74,8 +80,8 @@ impl Builder<'_> {
     fn objects_and_instances(
         &mut self,
         file: &SceneFile,
-        names: &BTreeMap<String, u32>,
-        emission: &[Option<(Vec3A, bool)>],
+        (names, emission): MaterialNames,
+        textures: &super::materials::Textures,
         eye: DVec3,
         geom: &mut Geometry,
     ) -> Result<(), SceneError> {
@@ -107,7 +113,9 @@ impl Builder<'_> {
                 };
                 // Each object's triangles count once against the memory budget.
                 let before = built.geom.triangles.len();
+                let first = (built.geom.spheres.len(), before);
                 self.add_shape(&s, shape, &mut built)?;
+                self.alpha_mask(&s, shape, textures, &mut built.geom, first)?;
                 triangles += built.geom.triangles.len() - before;
                 self.check_triangles(&s.base, triangles, 0)?;
             }
@@ -216,6 +224,68 @@ impl Builder<'_> {
                 out,
             )?,
         }
+        Ok(())
+    }
+
+    /// The alpha mask of a shape whose primitives are the spheres and triangles from
+    /// `first` (counts before it was added) on, if it has one; a shape that emits light
+    /// cannot.
+    fn alpha_mask(
+        &self,
+        s: &Shaped,
+        shape: &ShapeDesc,
+        (textures, texture_names): &super::materials::Textures,
+        geom: &mut Geometry,
+        first: (usize, usize),
+    ) -> Result<(), SceneError> {
+        let (value, texture) = shape.alpha();
+        let value = match value {
+            Some(v) => {
+                let v = self.finite(&s.at("alpha"), v)?;
+                if !(0.0..=1.0).contains(&v) {
+                    return Err(
+                        self.invalid(&s.at("alpha"), format!("must lie in [0, 1] (got {v})"))
+                    );
+                }
+                v as f32
+            }
+            None => 1.0,
+        };
+        let texture = match texture {
+            Some(_) if value != 1.0 => {
+                return Err(self.invalid(
+                    &s.at("alpha_texture"),
+                    "give alpha or alpha_texture, not both",
+                ))
+            }
+            Some(t) => {
+                let k = self.texture_index(&s.at("alpha_texture"), t, texture_names)?;
+                Some(textures[k as usize].clone())
+            }
+            None => None,
+        };
+        if value == 1.0 && texture.is_none() {
+            return Ok(());
+        }
+        if s.emit.is_some_and(|(r, _)| r != Vec3A::ZERO) {
+            let field = if texture.is_some() {
+                "alpha_texture"
+            } else {
+                "alpha"
+            };
+            return Err(self.invalid(
+                &s.at(field),
+                "a shape that emits light cannot have an alpha mask",
+            ));
+        }
+        let k = geom.alphas.len() as u32;
+        geom.alphas.push(AlphaMask { value, texture });
+        // Shapes before this one without a mask read NO_ALPHA.
+        let (spheres, triangles) = (geom.spheres.len(), geom.triangles.len());
+        geom.sphere_alpha.resize(first.0, NO_ALPHA);
+        geom.sphere_alpha.resize(spheres, k);
+        geom.tri_alpha.resize(first.1, NO_ALPHA);
+        geom.tri_alpha.resize(triangles, k);
         Ok(())
     }
 

@@ -238,7 +238,7 @@ impl Bvh {
     }
 
     #[inline(always)]
-    fn prim_hit(
+    pub(super) fn prim_hit(
         r: PrimRef,
         ray: &Ray,
         sh: &RayShear,

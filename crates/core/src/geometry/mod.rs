@@ -6,6 +6,7 @@
 //!   pbrt-v4, with its error bound.
 //! - `bvh`: a binned-SAH bounding-volume hierarchy over both, with closest-hit and any-hit
 //!   traversal.
+//! - `alpha`: alpha cut-outs, shapes hit only where their mask lets a ray stop.
 //! - `instance`: object instances, each an object's own geometry seen through a transform,
 //!   under a BVH of their own.
 //!
@@ -13,11 +14,13 @@
 //! eye position in f64 first, so a scene far from the origin keeps its precision where the
 //! camera looks.
 
+mod alpha;
 mod bvh;
 mod instance;
 mod sphere;
 mod triangle;
 
+pub use alpha::{AlphaMask, NO_ALPHA};
 pub use bvh::{Aabb, Bvh};
 pub use instance::Instance;
 pub use sphere::Sphere;
@@ -84,6 +87,11 @@ pub struct Geometry {
     /// Texture coordinates per triangle, or empty when no shape has any; triangles of
     /// meshes without them get pbrt-v4's (0,0), (1,0), (1,1).
     pub tri_uvs: Vec<[glam::Vec2; 3]>,
+    /// Alpha masks, and per sphere and per triangle the index of its mask or `NO_ALPHA`
+    /// (both lists empty, or shorter than the shapes, where no shape has one).
+    pub alphas: Vec<AlphaMask>,
+    pub sphere_alpha: Vec<u32>,
+    pub tri_alpha: Vec<u32>,
     pub bvh: Bvh,
     /// The objects instances show, each in its own space with its own BVH (and no
     /// instances or lights of its own).
@@ -129,6 +137,7 @@ impl Geometry {
         self.small_spheres.clear();
         if self.triangles.is_empty()
             && self.instances.is_empty()
+            && self.alphas.is_empty()
             && !self.spheres.is_empty()
             && self.spheres.len() <= 8
         {
@@ -220,9 +229,12 @@ impl Geometry {
             }
             return best;
         }
-        let hit = self
-            .bvh
-            .intersect(ray, t_max, &self.spheres, &self.triangles);
+        let hit = if self.alphas.is_empty() {
+            self.bvh
+                .intersect(ray, t_max, &self.spheres, &self.triangles)
+        } else {
+            self.intersect_masked(ray, t_max)
+        };
         if self.instances.is_empty() {
             return hit;
         }
@@ -249,9 +261,13 @@ impl Geometry {
                 false
             });
         }
-        self.bvh
-            .occluded(ray, t_max, &self.spheres, &self.triangles)
-            || (!self.instances.is_empty() && self.occluded_instances(ray, t_max))
+        let shapes = if self.alphas.is_empty() {
+            self.bvh
+                .occluded(ray, t_max, &self.spheres, &self.triangles)
+        } else {
+            self.occluded_masked(ray, t_max)
+        };
+        shapes || (!self.instances.is_empty() && self.occluded_instances(ray, t_max))
     }
 
     /// Surface (u, v) at a hit, for textures. Spheres use pbrt-v4's parameterisation about

@@ -36,7 +36,8 @@ impl Importer<'_> {
         ))
     }
 
-    /// `Texture "name" "spectrum" "checkerboard" | "imagemap" | "constant"`.
+    /// `Texture "name" "spectrum" "checkerboard" | "imagemap" | "constant" | "scale"`, and
+    /// float textures (`floats.rs`).
     pub(super) fn texture(
         &mut self,
         path: &Path,
@@ -47,31 +48,11 @@ impl Importer<'_> {
         line: usize,
     ) -> Result<(), SceneError> {
         if ty == "float" {
-            for p in &ps.params {
-                p.used.set(true);
-            }
-            return self.warn(
-                path,
-                line,
-                format!("float Texture \"{name}\" is not supported (only reflectance textures)"),
-            );
+            return self.float_texture(path, name, class, ps, line);
         }
-        let mapping = ps.string("mapping")?.unwrap_or_else(|| "uv".into());
-        if mapping != "uv" {
-            self.warn(
-                path,
-                line,
-                format!("Texture \"{name}\": mapping \"{mapping}\" is read as \"uv\""),
-            )?;
-        }
-        let (su, sv, du, dv) = (
-            ps.float("uscale", 1.0)?,
-            ps.float("vscale", 1.0)?,
-            ps.float("udelta", 0.0)?,
-            ps.float("vdelta", 0.0)?,
-        );
         let desc = match class {
             "checkerboard" => {
+                let (su, sv, du, dv) = self.uv_mapping(path, name, ps, line)?;
                 if ps.int("dimension", 2)? != 2 {
                     self.warn(path, line, "checkerboard \"dimension\" 3 is read as 2")?;
                 }
@@ -87,28 +68,8 @@ impl Importer<'_> {
                 }
             }
             "imagemap" => {
-                let f = ps.string("filename")?.ok_or_else(|| {
-                    err(
-                        path,
-                        line,
-                        format!("Texture \"{name}\": imagemap needs \"string filename\""),
-                    )
-                })?;
-                let scale = ps.float("scale", 1.0)?;
-                if ps.bool("invert", false)? {
-                    self.warn(path, line, "imagemap \"invert\" is not supported")?;
-                }
-                let _ = ps.string("filter");
-                let _ = ps.string("wrap");
-                let _ = ps.string("encoding");
-                TextureDesc::Image {
-                    file: f,
-                    scale,
-                    uscale: su,
-                    vscale: sv,
-                    udelta: du,
-                    vdelta: dv,
-                }
+                let mapping = self.uv_mapping(path, name, ps, line)?;
+                self.image_desc(path, name, ps, line, mapping)?
             }
             "scale" => return self.scale_texture(path, name, ps, line),
             "constant" => {
@@ -125,8 +86,66 @@ impl Importer<'_> {
             }
         };
         self.report_unused(path, &format!("Texture \"{name}\""), ps)?;
-        self.add_texture(name, desc, (path, line));
+        self.add_texture(name, desc, (path, line), false);
         Ok(())
+    }
+
+    /// A texture's (u, v) mapping: `uscale`, `vscale`, `udelta`, `vdelta` (another mapping
+    /// is warned of and read as "uv").
+    pub(super) fn uv_mapping(
+        &mut self,
+        path: &Path,
+        name: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<(f64, f64, f64, f64), SceneError> {
+        let mapping = ps.string("mapping")?.unwrap_or_else(|| "uv".into());
+        if mapping != "uv" {
+            self.warn(
+                path,
+                line,
+                format!("Texture \"{name}\": mapping \"{mapping}\" is read as \"uv\""),
+            )?;
+        }
+        Ok((
+            ps.float("uscale", 1.0)?,
+            ps.float("vscale", 1.0)?,
+            ps.float("udelta", 0.0)?,
+            ps.float("vdelta", 0.0)?,
+        ))
+    }
+
+    /// An `imagemap` texture: `filename`, `scale`, `invert` (filtering, wrapping and the
+    /// encoding are pbrt-v4's defaults).
+    pub(super) fn image_desc(
+        &mut self,
+        path: &Path,
+        name: &str,
+        ps: &ParamSet,
+        line: usize,
+        (su, sv, du, dv): (f64, f64, f64, f64),
+    ) -> Result<TextureDesc, SceneError> {
+        let f = ps.string("filename")?.ok_or_else(|| {
+            err(
+                path,
+                line,
+                format!("Texture \"{name}\": imagemap needs \"string filename\""),
+            )
+        })?;
+        let scale = ps.float("scale", 1.0)?;
+        let invert = ps.bool("invert", false)?;
+        let _ = ps.string("filter");
+        let _ = ps.string("wrap");
+        let _ = ps.string("encoding");
+        Ok(TextureDesc::Image {
+            file: f,
+            scale,
+            invert,
+            uscale: su,
+            vscale: sv,
+            udelta: du,
+            vdelta: dv,
+        })
     }
 
     pub(super) fn material(
@@ -145,43 +164,37 @@ impl Importer<'_> {
             "coateddiffuse" => {
                 let (albedo, texture) =
                     self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
-                let (alpha, aniso) = self.prefixed_alpha(path, ps, "", line)?;
-                if aniso {
-                    self.warn(
-                        path,
-                        line,
-                        "coateddiffuse: anisotropic roughness is averaged",
-                    )?;
-                }
+                let rough = self.prefixed_alpha(path, ps, ("coateddiffuse", ""), line)?;
                 let ior = ps.float("eta", 1.5)?;
                 let (thickness, max_depth, samples) =
                     self.coat_layers(path, ps, ty, ("eta", ior), line)?;
                 MaterialDesc::CoatedDiffuse {
                     albedo,
                     texture,
-                    roughness: alpha.sqrt().min(1.0),
+                    roughness: rough.native(),
                     ior,
                     thickness,
                     max_depth,
                     samples,
+                    roughness_texture: rough.texture,
+                    roughness_map: rough.map,
                 }
             }
             "coatedconductor" => self.coated_conductor(path, ps, line)?,
             "diffusetransmission" => self.diffuse_transmission(path, ps, line)?,
             "mix" => self.mix(path, ps, line)?,
             "conductor" => {
-                let (alpha, aniso) = self.prefixed_alpha(path, ps, "", line)?;
-                if aniso {
-                    self.warn(path, line, "conductor: anisotropic roughness is averaged")?;
-                }
+                let rough = self.prefixed_alpha(path, ps, ("conductor", ""), line)?;
                 // Our roughness r has alpha = r^2.
-                let roughness = alpha.sqrt().min(1.0);
+                let roughness = rough.native();
                 if let Some(a) = ps.colour("reflectance", false)? {
                     MaterialDesc::Conductor {
                         albedo: Some(a.map(|v| v.clamp(0.0, 1.0))),
                         eta: None,
                         k: None,
                         roughness,
+                        roughness_texture: rough.texture,
+                        roughness_map: rough.map,
                     }
                 } else {
                     let eta = ps.index_rgb("eta")?.unwrap_or(COPPER_ETA);
@@ -191,6 +204,8 @@ impl Importer<'_> {
                         eta: Some(eta),
                         k: Some(k),
                         roughness,
+                        roughness_texture: rough.texture,
+                        roughness_map: rough.map,
                     }
                 }
             }
@@ -204,10 +219,7 @@ impl Importer<'_> {
                         format!("dielectric: eta must be > 0 (got {ior})"),
                     ));
                 }
-                let (alpha, aniso) = self.prefixed_alpha(path, ps, "", line)?;
-                if aniso {
-                    self.warn(path, line, "dielectric: anisotropic roughness is averaged")?;
-                }
+                let rough = self.prefixed_alpha(path, ps, ("dielectric", ""), line)?;
                 if ty == "thindielectric" {
                     self.warn(
                         path,
@@ -218,7 +230,9 @@ impl Importer<'_> {
                 MaterialDesc::Dielectric {
                     ior,
                     tint: None,
-                    roughness: alpha.sqrt().min(1.0),
+                    roughness: rough.native(),
+                    roughness_texture: rough.texture,
+                    roughness_map: rough.map,
                 }
             }
             "interface" | "" | "none" => MaterialDesc::Emissive {
@@ -397,38 +411,75 @@ impl Importer<'_> {
     }
 }
 
+/// A material's roughness as pbrt-v4 gives it: a Trowbridge-Reitz alpha, or the float
+/// texture that gives the roughness at each hit and how its value becomes an alpha.
+pub(super) struct Roughness {
+    pub alpha: f64,
+    pub texture: Option<String>,
+    pub map: RoughnessMap,
+}
+
+impl Roughness {
+    /// The native format's roughness (alpha = roughness^2; 0 when a texture gives it).
+    fn native(&self) -> f64 {
+        self.alpha.sqrt().min(1.0)
+    }
+}
+
 impl Importer<'_> {
-    /// A Trowbridge-Reitz alpha from `PREFIXroughness` (or its u and v parts, averaged)
-    /// with `remaproughness`; and whether u and v differ. A roughness from a (float)
-    /// texture is warned of and left at its default.
+    /// The roughness from `PREFIXroughness` (or its u and v parts, averaged) with
+    /// `remaproughness`. `what` names the material in the warning that anisotropic
+    /// roughness is averaged (and, for textures, that u's is used).
     fn prefixed_alpha(
         &mut self,
         path: &Path,
         ps: &ParamSet,
-        prefix: &str,
+        (what, prefix): (&str, &str),
         line: usize,
-    ) -> Result<(f64, bool), SceneError> {
-        let value = |this: &mut Self, name: String, default: f64| {
-            if ps.is_texture(&name) {
-                let tex = ps.string(&name)?.unwrap_or_default();
-                this.warn(
-                    path,
-                    ps.line_of(&name).unwrap_or(line),
-                    format!(
-                        "\"{name}\" from texture \"{tex}\" is not supported (float textures \
-                         are not); {default} is used"
-                    ),
-                )?;
-                return Ok(default);
-            }
-            ps.float(&name, default)
+    ) -> Result<Roughness, SceneError> {
+        use super::floats::Float;
+        let r = self.float_or_texture(path, ps, &format!("{prefix}roughness"), 0.0, line)?;
+        let part = |this: &mut Self, n: String| match ps.line_of(&n) {
+            Some(_) => this.float_or_texture(path, ps, &n, 0.0, line),
+            None => Ok(r.clone()),
         };
-        let r = value(self, format!("{prefix}roughness"), 0.0)?;
-        let u = value(self, format!("{prefix}uroughness"), r)?;
-        let v = value(self, format!("{prefix}vroughness"), r)?;
+        let u = part(self, format!("{prefix}uroughness"))?;
+        let v = part(self, format!("{prefix}vroughness"))?;
         let remap = ps.bool("remaproughness", true)?;
+        let map = if remap {
+            RoughnessMap::Sqrt
+        } else {
+            RoughnessMap::Identity
+        };
         let to_alpha = |x: f64| if remap { x.max(0.0).sqrt() } else { x.max(0.0) };
-        Ok(((to_alpha(u) + to_alpha(v)) * 0.5, (u - v).abs() > 1e-9))
+        let aniso = match (&u, &v) {
+            (Float::Value(a), Float::Value(b)) => (a - b).abs() > 1e-9,
+            (a, b) => a != b,
+        };
+        if aniso {
+            let how = if matches!((&u, &v), (Float::Value(_), Float::Value(_))) {
+                "averaged"
+            } else {
+                "read from the u roughness"
+            };
+            self.warn(
+                path,
+                line,
+                format!("{what}: anisotropic roughness is {how}"),
+            )?;
+        }
+        Ok(match (u, v) {
+            (Float::Value(a), Float::Value(b)) => Roughness {
+                alpha: (to_alpha(a) + to_alpha(b)) * 0.5,
+                texture: None,
+                map,
+            },
+            (Float::Texture(k), _) | (Float::Value(_), Float::Texture(k)) => Roughness {
+                alpha: 0.0,
+                texture: Some(k),
+                map,
+            },
+        })
     }
 }
 
@@ -441,15 +492,9 @@ impl Importer<'_> {
         ps: &ParamSet,
         line: usize,
     ) -> Result<MaterialDesc, SceneError> {
-        let (coat_alpha, coat_aniso) = self.prefixed_alpha(path, ps, "interface.", line)?;
-        let (metal_alpha, metal_aniso) = self.prefixed_alpha(path, ps, "conductor.", line)?;
-        if coat_aniso || metal_aniso {
-            self.warn(
-                path,
-                line,
-                "coatedconductor: anisotropic roughness is averaged",
-            )?;
-        }
+        let what = "coatedconductor";
+        let coat = self.prefixed_alpha(path, ps, (what, "interface."), line)?;
+        let metal = self.prefixed_alpha(path, ps, (what, "conductor."), line)?;
         let ior = ps.index_rgb("interface.eta")?.map_or(1.5, |c| c[1]);
         let (thickness, max_depth, samples) =
             self.coat_layers(path, ps, "coatedconductor", ("interface.eta", ior), line)?;
@@ -462,7 +507,7 @@ impl Importer<'_> {
             ),
         };
         Ok(MaterialDesc::CoatedConductor {
-            roughness: coat_alpha.sqrt().min(1.0),
+            roughness: coat.native(),
             ior,
             thickness,
             max_depth,
@@ -470,7 +515,10 @@ impl Importer<'_> {
             albedo,
             eta,
             k,
-            metal_roughness: metal_alpha.sqrt().min(1.0),
+            metal_roughness: metal.native(),
+            roughness_texture: coat.texture,
+            roughness_map: coat.map,
+            metal_roughness_texture: metal.texture,
         })
     }
 }
@@ -512,7 +560,7 @@ impl Importer<'_> {
         })
     }
 
-    /// pbrt-v4's `mix` of two named materials; a texture-valued `amount` is read as 0.5.
+    /// pbrt-v4's `mix` of two named materials, by a number or a float texture.
     fn mix(&mut self, path: &Path, ps: &ParamSet, line: usize) -> Result<MaterialDesc, SceneError> {
         let Some((names, names_line)) = ps.strings("materials", 2)? else {
             return Err(err(
@@ -534,16 +582,9 @@ impl Importer<'_> {
                 }
             };
         }
-        let amount = if ps.is_texture("amount") {
-            let _ = ps.string("amount");
-            self.warn(
-                path,
-                ps.line_of("amount").unwrap_or(line),
-                "mix: a texture-valued \"amount\" is not supported; 0.5 is used",
-            )?;
-            0.5
-        } else {
-            ps.float("amount", 0.5)?
+        let (amount, amount_texture) = match self.float_or_texture(path, ps, "amount", 0.5, line)? {
+            super::floats::Float::Value(a) => (a, None),
+            super::floats::Float::Texture(k) => (0.5, Some(k)),
         };
         if !(0.0..=1.0).contains(&amount) {
             return Err(err(
@@ -555,6 +596,7 @@ impl Importer<'_> {
         Ok(MaterialDesc::Mix {
             materials: keys,
             amount,
+            amount_texture,
         })
     }
 
@@ -589,51 +631,26 @@ impl Importer<'_> {
         }
         let (c, key) = self.reflectance(path, ps, "tex", [1.0; 3], line)?;
         self.report_unused(path, &format!("Texture \"{name}\""), ps)?;
-        let scaled = |c: [f64; 3]| c.map(|v| (v * s).clamp(0.0, 1.0));
         let Some(base) = key.and_then(|k| self.texture_descs.get(&k).cloned()) else {
-            self.const_textures
-                .insert(name.to_string(), scaled(c.unwrap_or([1.0; 3])));
+            let c = c.unwrap_or([1.0; 3]).map(|v| (v * s).clamp(0.0, 1.0));
+            self.const_textures.insert(name.to_string(), c);
             return Ok(());
         };
-        let desc = match base {
-            TextureDesc::Image {
-                file,
-                scale,
-                uscale,
-                vscale,
-                udelta,
-                vdelta,
-            } => TextureDesc::Image {
-                file,
-                scale: scale * s,
-                uscale,
-                vscale,
-                udelta,
-                vdelta,
-            },
-            TextureDesc::Checkerboard {
-                tex1,
-                tex2,
-                uscale,
-                vscale,
-                udelta,
-                vdelta,
-            } => TextureDesc::Checkerboard {
-                tex1: scaled(tex1),
-                tex2: scaled(tex2),
-                uscale,
-                vscale,
-                udelta,
-                vdelta,
-            },
-        };
-        self.add_texture(name, desc, (path, line));
+        let desc = self.scaled(path, name, base, s, line)?;
+        self.add_texture(name, desc, (path, line), false);
         Ok(())
     }
 
-    /// The native texture `tex:NAME` a pbrt texture becomes, and where it came from.
-    fn add_texture(&mut self, name: &str, desc: TextureDesc, at: (&Path, usize)) {
-        let key = format!("tex:{name}");
+    /// The native texture `tex:NAME` (`ftex:NAME` for a float texture) a pbrt texture
+    /// becomes, and where it came from.
+    pub(super) fn add_texture(
+        &mut self,
+        name: &str,
+        desc: TextureDesc,
+        at: (&Path, usize),
+        float: bool,
+    ) {
+        let key = format!("{}:{name}", if float { "ftex" } else { "tex" });
         let file = match &desc {
             TextureDesc::Image { file, .. } => Some(self.base.join(file)),
             TextureDesc::Checkerboard { .. } => None,
@@ -643,6 +660,10 @@ impl Importer<'_> {
         self.origins
             .record(format!("textures.{key}"), at, what, kind, file);
         self.texture_descs.insert(key.clone(), desc);
-        self.textures.insert(name.to_string(), key);
+        if float {
+            self.float_textures.insert(name.to_string(), key);
+        } else {
+            self.textures.insert(name.to_string(), key);
+        }
     }
 }

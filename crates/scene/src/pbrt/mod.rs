@@ -19,6 +19,7 @@
 
 mod directives;
 mod finish;
+mod floats;
 mod lexer;
 mod materials;
 pub mod origin;
@@ -97,6 +98,9 @@ struct Importer<'a> {
     textures: HashMap<String, String>,
     texture_descs: BTreeMap<String, TextureDesc>,
     const_textures: HashMap<String, [f64; 3]>,
+    /// pbrt float texture name to native texture key, and float constants by name.
+    float_textures: HashMap<String, String>,
+    const_floats: HashMap<String, f64>,
     current_object: Option<(String, Vec<ShapeDesc>)>,
     in_world: bool,
     anon: usize,
@@ -161,6 +165,8 @@ pub fn import(
         textures: HashMap::new(),
         texture_descs: BTreeMap::new(),
         const_textures: HashMap::new(),
+        float_textures: HashMap::new(),
+        const_floats: HashMap::new(),
         current_object: None,
         in_world: false,
         anon: 0,

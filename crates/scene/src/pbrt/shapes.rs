@@ -64,6 +64,8 @@ impl Placement {
             material: self.material.clone(),
             emission: self.emission,
             emission_two_sided: self.two_sided,
+            alpha: None,
+            alpha_texture: None,
             scale: None,
             rotate: None,
             translate: None,
@@ -124,6 +126,7 @@ impl Importer<'_> {
             Some((l, t)) => (Some(l), t),
             None => (None, false),
         };
+        let alpha = self.shape_alpha(path, ps, emission.is_some(), line)?;
         let ctm = self.gs.ctm;
         let at = Placement {
             ctm,
@@ -132,7 +135,7 @@ impl Importer<'_> {
             two_sided,
             flip: self.gs.reverse_orientation ^ (ctm.determinant() < 0.0),
         };
-        Ok(vec![match ty {
+        let mut shape = match ty {
             "sphere" => self.sphere(path, ps, line, at)?,
             "trianglemesh" => triangle_mesh(path, ps, line, &at)?,
             "bilinearmesh" => self.bilinear_mesh(path, ps, line, &at)?,
@@ -161,7 +164,35 @@ impl Importer<'_> {
                     ),
                 ))
             }
-        }])
+        };
+        let (value, texture) = shape.alpha_mut();
+        (*value, *texture) = alpha;
+        Ok(vec![shape])
+    }
+
+    /// A shape's `alpha`, a number or a float texture (1, or none, is no mask). On a shape
+    /// that emits light it is warned of and left out: pbrt-v4 would mask the light too.
+    fn shape_alpha(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        emits: bool,
+        line: usize,
+    ) -> Result<(Option<f64>, Option<String>), SceneError> {
+        let alpha = match self.float_or_texture(path, ps, "alpha", 1.0, line)? {
+            super::floats::Float::Value(a) if a >= 1.0 => return Ok((None, None)),
+            super::floats::Float::Value(a) => (Some(a.max(0.0)), None),
+            super::floats::Float::Texture(k) => (None, Some(k)),
+        };
+        if emits {
+            self.warn(
+                path,
+                ps.line_of("alpha").unwrap_or(line),
+                "an alpha mask on an area light is not supported; the shape is left whole",
+            )?;
+            return Ok((None, None));
+        }
+        Ok(alpha)
     }
 
     fn sphere(
@@ -215,6 +246,8 @@ impl Importer<'_> {
             material: at.material,
             emission: at.emission,
             emission_two_sided: at.two_sided,
+            alpha: None,
+            alpha_texture: None,
         })
     }
 
@@ -458,6 +491,8 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
             material,
             emission,
             emission_two_sided,
+            alpha,
+            alpha_texture,
             ..
         } => {
             let nxf = xf.inverse().transpose();
@@ -482,6 +517,8 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
                 material: material.clone(),
                 emission: *emission,
                 emission_two_sided: *emission_two_sided,
+                alpha: *alpha,
+                alpha_texture: alpha_texture.clone(),
                 scale: None,
                 rotate: None,
                 translate: None,
@@ -493,6 +530,8 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
             material,
             emission,
             emission_two_sided,
+            alpha,
+            alpha_texture,
         } => {
             let s = (xf.transform_vector3(DVec3::X).length()
                 + xf.transform_vector3(DVec3::Y).length()
@@ -504,6 +543,8 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
                 material: material.clone(),
                 emission: *emission,
                 emission_two_sided: *emission_two_sided,
+                alpha: *alpha,
+                alpha_texture: alpha_texture.clone(),
             }
         }
         other => unreachable!("the importer only makes spheres and triangle meshes, not {other:?}"),
