@@ -346,6 +346,25 @@ fn alpha_masks_cut_shapes_where_the_texture_says_and_halve_at_one_half() {
         let there = ((x + 1.0) / 0.5).floor() as i32 % 2 == 1;
         assert_eq!(through(&masked, x, -0.8), there, "x {x}");
     }
+    // An object's masks hold in each of its instances.
+    let object = with_board(
+        "[materials.m]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n\
+         [[objects.o.shapes]]\ntype = \"quad\"\norigin = [-1, -1, 0]\nedge_u = [2, 0, 0]\n\
+         edge_v = [0, 2, 0]\nmaterial = \"m\"\nalpha_texture = \"c\"\n\
+         [[instances]]\nobject = \"o\"\nmatrix = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 2]]\n\
+         [[shapes]]\ntype = \"sphere\"\ncenter = [0, 0, 10]\nradius = 1\nmaterial = \"m\"\n",
+    )
+    .replace("[0.2, 0.2, 0.2]", "[0, 0, 0]")
+    .replace("[0.8, 0.8, 0.8]", "[1, 1, 1]");
+    let instanced = parse(&object);
+    for k in 0..8 {
+        let x = -0.875 + 0.25 * k as f32;
+        assert_eq!(
+            through(&instanced, x, -0.8),
+            through(&masked, x, -0.8),
+            "x {x}"
+        );
+    }
     // Alpha 0.5: about half the rays stop, each the same way every time.
     let half = parse(&with_board(&quad("alpha = 0.5\n")));
     let n = 4000;

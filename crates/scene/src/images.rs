@@ -9,7 +9,7 @@
 use glam::Vec3A;
 
 /// An image's pixels in linear RGB, row 0 at the top, and its alpha channel (empty when it
-/// has none, or only ones).
+/// has none, or only ones, or is not a PNG file: pbrt-v4 reads alpha from PNG files only).
 pub struct Image {
     pub width: usize,
     pub height: usize,
@@ -147,9 +147,10 @@ fn decode_with(bytes: &[u8], format: image::ImageFormat) -> Result<Image, String
             .map(|p| Vec3A::new(lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize]))
             .collect()
     };
-    // Alpha is linear coverage, not sRGB-encoded; all ones is no alpha (as pbrt-v4 drops it).
+    // Alpha is linear coverage, not sRGB-encoded. pbrt-v4 keeps it from PNG files only (it
+    // drops it from TGA and GIF) and drops it where it is all ones; so does this.
     let mut alpha = Vec::new();
-    if img.color().has_alpha() && format != image::ImageFormat::Hdr {
+    if img.color().has_alpha() && format == image::ImageFormat::Png {
         alpha = img
             .to_rgba8()
             .pixels()
@@ -353,6 +354,12 @@ mod tests {
         // The colour is decoded from sRGB as ever; alpha is not.
         assert_eq!(leaf.pixels[1], Vec3A::new(1.0, 0.0, 0.0));
         assert!(png([255, 255]).alpha.is_empty());
+        // pbrt-v4 drops a TGA file's alpha.
+        let img = image::RgbaImage::from_fn(2, 1, |x, _| image::Rgba([255, 0, 0, x as u8]));
+        let mut bytes = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Tga)
+            .unwrap();
+        assert!(decode("leaf.tga", &bytes).unwrap().alpha.is_empty());
     }
 
     #[test]
