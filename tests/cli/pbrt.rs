@@ -561,17 +561,40 @@ fn veach_mis_lights_and_geometry_match_the_tungsten_reference() {
     };
     let (a, b) = (region(&ours), region(&reference));
     assert!((a / b - 1.0).abs() < 0.10, "wall {a} vs {b}");
-    // Known difference, kept visible: the copper plates reflect F * L with the file's
-    // eta and k (checked: next-event estimation with MIS agrees with BSDF sampling alone,
-    // and F at normal incidence equals ((n-1)^2 + k^2) / ((n+1)^2 + k^2)), while the
-    // Tungsten reference's reflections of the same lights are about 0.3 of that: the
-    // pbrt-v4 conversion of this scene does not carry Tungsten's conductor albedo.
-    let refl = |img: &[[f32; 3]]| img[310 * 1280 + 830][0];
-    let ratio = refl(&ours) / refl(&reference);
-    assert!(
-        ratio > 2.0,
-        "the plate reflection ratio changed ({ratio}): update README and this test"
-    );
+    // The copper plates: the smoothest one (alpha 0.01) reflects the big light (L 7.6)
+    // as a near mirror, F L with the file's eta and k (F at normal incidence is
+    // ((n-1)^2 + k^2) / ((n+1)^2 + k^2), written out here). The reference reflects 0.30
+    // of that in each of red, green and blue alike: its colour is copper's Fresnel colour,
+    // so the only difference is a grey factor of 0.3, which the Fresnel equations cannot
+    // give a conductor of this eta and k (its reflectance is above 0.5 in every channel at
+    // every angle). The Tungsten scene's plates carry an albedo of 0.3 that the pbrt-v4
+    // file does not (pbrt-v4's conductor has no albedo): the reference is not a render of
+    // this file there, and the test checks that explanation, not a pinned ratio.
+    let eta = [0.200438f64, 0.924033, 1.102212];
+    let k = [3.912949f64, 2.452848, 2.142188];
+    let mean_over = |img: &[[f32; 3]], c: usize| -> f64 {
+        let mut s = 0.0;
+        for y in 280..330 {
+            for x in 790..880 {
+                s += img[y * 1280 + x][c] as f64;
+            }
+        }
+        s / (50.0 * 90.0)
+    };
+    for c in 0..3 {
+        let f0 = ((eta[c] - 1.0).powi(2) + k[c] * k[c]) / ((eta[c] + 1.0).powi(2) + k[c] * k[c]);
+        let (a, b) = (mean_over(&ours, c), mean_over(&reference, c));
+        assert!(
+            (a / (f0 * 7.599088) - 1.0).abs() < 0.03,
+            "channel {c}: ours {a} vs F L {}",
+            f0 * 7.599088
+        );
+        assert!(
+            (b / a - 0.30).abs() < 0.01,
+            "channel {c}: reference / ours {} (expected Tungsten's 0.3 albedo)",
+            b / a
+        );
+    }
 }
 
 #[test]

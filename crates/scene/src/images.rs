@@ -357,8 +357,11 @@ mod tests {
         // pbrt-v4 drops a TGA file's alpha.
         let img = image::RgbaImage::from_fn(2, 1, |x, _| image::Rgba([255, 0, 0, x as u8]));
         let mut bytes = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Tga)
-            .unwrap();
+        img.write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Tga,
+        )
+        .unwrap();
         assert!(decode("leaf.tga", &bytes).unwrap().alpha.is_empty());
     }
 

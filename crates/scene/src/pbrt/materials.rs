@@ -472,7 +472,8 @@ impl Importer<'_> {
             (Float::Value(a), Float::Value(b)) => Roughness {
                 alpha: (to_alpha(a) + to_alpha(b)) * 0.5,
                 texture: None,
-                map,
+                // No texture to map: the native default, which convert leaves out.
+                map: RoughnessMap::Square,
             },
             (Float::Texture(k), _) | (Float::Value(_), Float::Texture(k)) => Roughness {
                 alpha: 0.0,
