@@ -139,9 +139,12 @@ fn unsupported_parameters_warn_with_their_line_and_strict_refuses() {
 fn float_textures_give_roughness_mix_amounts_and_alpha_cut_outs() {
     let dir = tempfile::tempdir().unwrap();
     let quad = "Shape \"trianglemesh\" \"point3 P\" [ -2 -1.5 0  2 -1.5 0  2 1.5 0  -2 1.5 0 ] \"point2 uv\" [ 0 0 1 0 1 1 0 1 ] \"integer indices\" [ 0 1 2 0 2 3 ]";
-    // A leaf: an image whose alpha is 0 on the left and 1 on the right, cutting a black
-    // quad out of the white sky where it is 0.
-    let img = image::RgbaImage::from_fn(2, 1, |x, _| image::Rgba([0, 0, 0, (x * 255) as u8]));
+    // A leaf: an image whose alpha is 0 on the left half and 1 on the right, cutting a
+    // black quad out of the white sky where it is 0 (8 texels: the bilinear lookup blends
+    // only next to the middle and the wrapped-around edge).
+    let img = image::RgbaImage::from_fn(8, 1, |x, _| {
+        image::Rgba([0, 0, 0, if x < 4 { 0 } else { 255 }])
+    });
     img.save(dir.path().join("leaf.png")).unwrap();
     let body = format!("Texture \"leaf\" \"float\" \"imagemap\" \"string filename\" \"leaf.png\"\nMaterial \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n{quad} \"texture alpha\" \"leaf\"\n");
     let p = write(dir.path(), "a.pbrt", &format!("{HEAD}{body}"));
@@ -218,6 +221,18 @@ fn float_textures_give_roughness_mix_amounts_and_alpha_cut_outs() {
     ] {
         assert!(text.contains(want), "{want} not in {text}");
     }
+    // A bump map: "displacement" from a float texture tilts the shading normals (the
+    // image changes) with no warning, and converts to the native displacement_texture.
+    // (A light from one side, so that the normal shows; the sky alone is the same from
+    // every direction.)
+    let sun = "LightSource \"distant\" \"point3 from\" [ 3 0 -1 ] \"point3 to\" [ 0 0 0 ] \"rgb L\" [ 2 2 2 ]\n";
+    let bump = format!("{sun}Texture \"g\" \"float\" \"imagemap\" \"string filename\" \"leaf.png\" \"float scale\" 0.05\nMaterial \"diffuse\" \"texture displacement\" \"g\"\n{quad}\n");
+    let flat = digest("flat.pbrt", &format!("{sun}Material \"diffuse\"\n{quad}\n"));
+    assert_ne!(digest("bump.pbrt", &bump), flat);
+    let o = run(&["convert", "bump.pbrt", "-o", "bump.toml"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("bump.toml")).unwrap();
+    assert!(text.contains("displacement_texture = \"ftex:g\""), "{text}");
     // A float texture of a class not read is warned of; --strict refuses it.
     let body = "Texture \"w\" \"float\" \"wrinkled\"\nMaterial \"conductor\" \"texture roughness\" \"w\"\nShape \"sphere\"\n";
     let p = write(dir.path(), "w.pbrt", &format!("{HEAD}{body}"));

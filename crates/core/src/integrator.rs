@@ -101,7 +101,10 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
             }
             break;
         };
-        let sp = geom.surface(&ray, &hit);
+        let mut sp = geom.surface(&ray, &hit);
+        if !scene.displacement.is_empty() {
+            scene.bump(&ray, &hit, &mut sp);
+        }
         if depth == 0 && want_aovs {
             first_hit_aovs(scene, &ray, &hit, &sp, &mut out);
         }

@@ -71,6 +71,9 @@ pub struct Scene {
     pub output: Option<PathBuf>,
     /// Textures that materials (`TexturedDiffuse`, `Coated`, `Mix`, `Textured`) refer to.
     pub textures: Vec<std::sync::Arc<crate::texture::Texture>>,
+    /// Per material, the texture that bump-maps it (pbrt-v4's `displacement`) or
+    /// `NO_TEXTURE`; empty when no material has one.
+    pub displacement: Vec<u32>,
 }
 
 impl Settings {
@@ -177,6 +180,37 @@ impl Scene {
             slot.set_alphas(alpha, metal);
         }
         slot
+    }
+
+    /// Bump-maps the shading normal of a hit `sp` on a material with a displacement
+    /// texture (see `Texture::bump`); other hits are left as they are.
+    #[inline]
+    pub fn bump(
+        &self,
+        ray: &crate::geometry::Ray,
+        hit: &crate::geometry::Hit,
+        sp: &mut crate::geometry::SurfacePoint,
+    ) {
+        let Some(&t) = self.displacement.get(sp.info.material as usize) else {
+            return;
+        };
+        if t != crate::material::NO_TEXTURE {
+            self.bump_with(t, ray, hit, sp);
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn bump_with(
+        &self,
+        t: u32,
+        ray: &crate::geometry::Ray,
+        hit: &crate::geometry::Hit,
+        sp: &mut crate::geometry::SurfacePoint,
+    ) {
+        let tangents = self.geometry.tangents(ray, hit, sp.ns);
+        let uv = self.geometry.uv(ray, hit);
+        sp.ns = self.textures[t as usize].bump(uv, &tangents, sp.ns, sp.ng);
     }
 
     pub fn hash_hex(&self) -> String {

@@ -3,9 +3,10 @@
 //! looked up at (s, 1 - t) as pbrt-v4 does (row 0 at the top), and use the nearest texel.
 //!
 //! A texture gives a colour (`eval`, for reflectances) or a number (`eval_float`, for
-//! roughness, mix amounts and alpha cut-outs). As a number, an image is its alpha channel
-//! when it has one that is not all ones, else the mean of its red, green and blue, as
-//! pbrt-v4's bilinear float lookup reads it; a checkerboard is the mean of its colour.
+//! roughness, mix amounts, alpha cut-outs and bump maps). As a number, an image is its alpha
+//! channel when it has one that is not all ones, else the mean of its red, green and blue,
+//! interpolated bilinearly between texel centres (wrapping around) as pbrt-v4's default
+//! filter does; a checkerboard is the mean of its colour.
 
 use glam::{Vec2, Vec3A};
 
@@ -79,20 +80,55 @@ impl Texture {
         match self {
             Texture::Checkerboard { .. } => mean(self.eval(uv)),
             Texture::Image {
+                width,
+                height,
                 pixels,
                 alpha,
                 scale,
                 invert,
-                ..
+                mapping,
             } => {
-                let i = self.texel(uv);
-                let v = *scale * alpha.get(i).copied().unwrap_or_else(|| mean(pixels[i]));
+                let at = |i: usize| alpha.get(i).copied().unwrap_or_else(|| mean(pixels[i]));
+                let st = mapping.map(uv);
+                // Texel centres at (i + 0.5) / width; t = 1 - st.y puts row 0 at the top.
+                let x = st.x * *width as f32 - 0.5;
+                let y = (1.0 - st.y) * *height as f32 - 0.5;
+                let (x0, y0) = (x.floor(), y.floor());
+                let (dx, dy) = (x - x0, y - y0);
+                let wrap = |k: f32, n: usize| (k as i64).rem_euclid(n as i64) as usize;
+                let (xa, xb) = (wrap(x0, *width), wrap(x0 + 1.0, *width));
+                let (ya, yb) = (wrap(y0, *height), wrap(y0 + 1.0, *height));
+                let row = |y: usize| at(y * width + xa) * (1.0 - dx) + at(y * width + xb) * dx;
+                let v = *scale * (row(ya) * (1.0 - dy) + row(yb) * dy);
                 if *invert {
                     (1.0 - v).max(0.0)
                 } else {
                     v
                 }
             }
+        }
+    }
+
+    /// pbrt-v4's bump mapping: the shading normal `ns` (on the side of the geometric normal
+    /// `ng`) of a surface with derivatives `t`, displaced along `ns` by this texture read
+    /// as a number; the texture's derivatives are differences over 0.0005 in u and in v.
+    pub fn bump(&self, uv: Vec2, t: &crate::geometry::Tangents, ns: Vec3A, ng: Vec3A) -> Vec3A {
+        const D: f32 = 0.0005;
+        let d = self.eval_float(uv);
+        let du = (self.eval_float(uv + Vec2::new(D, 0.0)) - d) / D;
+        let dv = (self.eval_float(uv + Vec2::new(0.0, D)) - d) / D;
+        let dpdu = t.dpdu + ns * du + t.dndu * d;
+        let dpdv = t.dpdv + ns * dv + t.dndv * d;
+        let n = dpdu.cross(dpdv);
+        let len = n.length();
+        if !(len > 0.0 && len.is_finite()) {
+            return ns;
+        }
+        let n = n / len;
+        if n.dot(ng) < 0.0 {
+            -n
+        } else {
+            n
         }
     }
 
@@ -178,6 +214,7 @@ mod tests {
 
     #[test]
     fn as_a_number_an_image_is_its_alpha_or_its_mean_scaled_and_maybe_inverted() {
+        // At texel centres the bilinear lookup is the texel.
         let (left, right) = (Vec2::new(0.25, 0.5), Vec2::new(0.75, 0.5));
         let plain = two_texels(Vec::new(), false);
         assert!((plain.eval_float(left) - 1.2).abs() < 1e-6);
@@ -204,5 +241,51 @@ mod tests {
             },
         };
         assert!((board.eval_float(left) - 0.3).abs() < 1e-6);
+        // Halfway between the centres, the mean of the two; past the last, wrapping to the
+        // first.
+        let mid = plain.eval_float(Vec2::new(0.5, 0.5));
+        assert!((mid - 0.85).abs() < 1e-6, "{mid}");
+        let edge = plain.eval_float(Vec2::new(0.0, 0.5));
+        assert!((edge - 0.85).abs() < 1e-6, "{edge}");
+    }
+
+    #[test]
+    fn a_bump_tilts_the_normal_by_the_displacements_slope() {
+        // A ramp d = 0.4 u (8 texels, linear between their centres) on the plane z = 0
+        // with dp/du = 2 x, dp/dv = 2 y: the bumped dp/du is 2 x + 0.4 z, so the normal is
+        // (-0.4, 0, 2), normalized.
+        let n = 8;
+        let ramp = Texture::Image {
+            width: n,
+            height: 1,
+            pixels: (0..n)
+                .map(|i| Vec3A::splat(0.4 * (i as f32 + 0.5) / n as f32))
+                .collect(),
+            alpha: Vec::new(),
+            scale: 1.0,
+            invert: false,
+            mapping: UvMapping {
+                su: 1.0,
+                sv: 1.0,
+                du: 0.0,
+                dv: 0.0,
+            },
+        };
+        let t = crate::geometry::Tangents {
+            dpdu: Vec3A::X * 2.0,
+            dpdv: Vec3A::Y * 2.0,
+            dndu: Vec3A::ZERO,
+            dndv: Vec3A::ZERO,
+        };
+        let got = ramp.bump(Vec2::new(0.4, 0.5), &t, Vec3A::Z, Vec3A::Z);
+        let want = Vec3A::new(-0.4, 0.0, 2.0).normalize();
+        assert!((got - want).abs().max_element() < 1e-3, "{got} vs {want}");
+        // Facing the geometric normal's side whichever way the tangents turn.
+        let flipped = crate::geometry::Tangents { dpdv: -t.dpdv, ..t };
+        let got = ramp.bump(Vec2::new(0.4, 0.5), &flipped, Vec3A::Z, Vec3A::Z);
+        assert!(
+            got.z > 0.0 && (got - want).abs().max_element() < 1e-3,
+            "{got}"
+        );
     }
 }

@@ -395,3 +395,56 @@ fn alpha_masks_cut_shapes_where_the_texture_says_and_halve_at_one_half() {
         assert!(e.contains(want), "{extra}: {e}");
     }
 }
+
+#[test]
+fn a_displacement_texture_bump_maps_the_shading_normal_by_its_slope() {
+    use rackfocus_core::geometry::Ray;
+    // A ramp d = 0.4 u as a PFM (8 texels, linear between their centres) on a quad with
+    // dp/du = (2, 0, 0) and dp/dv = (0, 2, 0) facing +z: the bumped dp/du is
+    // (2, 0, 0.4), and the normal (-0.8, 0, 4), normalized.
+    let dir = tempfile::tempdir().unwrap();
+    let mut pfm = b"Pf\n8 1\n-1\n".to_vec();
+    for i in 0..8 {
+        pfm.extend((0.4f32 * (i as f32 + 0.5) / 8.0).to_le_bytes());
+    }
+    std::fs::write(dir.path().join("ramp.pfm"), pfm).unwrap();
+    let scene = |bump: &str| {
+        format!(
+            "[camera]\nlook_from = [0, 0, 0]\nlook_at = [0, 0, 1]\n[image]\nwidth = 4\nheight = 4\n\
+             [textures.ramp]\ntype = \"image\"\nfile = \"ramp.pfm\"\n\
+             [materials.m]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n{bump}\
+             [[shapes]]\ntype = \"quad\"\norigin = [-1, -1, 2]\nedge_u = [2, 0, 0]\n\
+             edge_v = [0, 2, 0]\nmaterial = \"m\"\n"
+        )
+    };
+    let normal_at = |s: &Scene, x: f32| {
+        let ray = Ray {
+            o: Vec3A::ZERO,
+            d: Vec3A::new(x, 0.1, 2.0).normalize(),
+        };
+        let hit = s.geometry.intersect(&ray, f32::INFINITY).unwrap();
+        let mut sp = s.geometry.surface(&ray, &hit);
+        s.bump(&ray, &hit, &mut sp);
+        (sp.ns, sp.ng)
+    };
+    let plain = parse_with(&scene(""), dir.path()).unwrap();
+    let bumped = parse_with(&scene("displacement_texture = \"ramp\"\n"), dir.path()).unwrap();
+    for x in [-0.3f32, 0.2] {
+        let (ns, ng) = normal_at(&plain, x);
+        assert_eq!(ns, ng, "no bump map, no change");
+        let (ns, ng) = normal_at(&bumped, x);
+        let want = Vec3A::new(-0.8, 0.0, 4.0).normalize() * ng.z.signum();
+        assert!(
+            (ns - want).abs().max_element() < 1e-3,
+            "x {x}: {ns} vs {want}"
+        );
+    }
+    let e = parse_with(&scene("displacement_texture = \"bumps\"\n"), dir.path())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("materials.m.displacement_texture") && e.contains("no texture named `bumps`"),
+        "{e}"
+    );
+}

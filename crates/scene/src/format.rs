@@ -411,6 +411,9 @@ pub enum MaterialDesc {
         /// A texture name instead of `albedo`.
         #[serde(skip_serializing_if = "Option::is_none")]
         texture: Option<String>,
+        /// A texture that bump-maps the surface (pbrt-v4's `displacement`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        displacement_texture: Option<String>,
     },
     Conductor {
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -427,6 +430,9 @@ pub enum MaterialDesc {
         roughness_texture: Option<String>,
         #[serde(default, skip_serializing_if = "is_square")]
         roughness_map: RoughnessMap,
+        /// A texture that bump-maps the surface (pbrt-v4's `displacement`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        displacement_texture: Option<String>,
     },
     Dielectric {
         #[serde(default = "default_ior")]
@@ -442,6 +448,9 @@ pub enum MaterialDesc {
         roughness_texture: Option<String>,
         #[serde(default, skip_serializing_if = "is_square")]
         roughness_map: RoughnessMap,
+        /// A texture that bump-maps the surface (pbrt-v4's `displacement`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        displacement_texture: Option<String>,
     },
     Emissive {
         radiance: V3,
@@ -472,6 +481,9 @@ pub enum MaterialDesc {
         roughness_texture: Option<String>,
         #[serde(default, skip_serializing_if = "is_square")]
         roughness_map: RoughnessMap,
+        /// A texture that bump-maps the surface (pbrt-v4's `displacement`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        displacement_texture: Option<String>,
     },
     /// pbrt-v4's `coatedconductor`: a dielectric coat over a metal.
     CoatedConductor {
@@ -505,6 +517,9 @@ pub enum MaterialDesc {
         /// A texture giving the metal's roughness instead (through `roughness_map`).
         #[serde(skip_serializing_if = "Option::is_none")]
         metal_roughness_texture: Option<String>,
+        /// A texture that bump-maps the surface (pbrt-v4's `displacement`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        displacement_texture: Option<String>,
     },
     /// pbrt-v4's `diffusetransmission`: Lambertian reflection and transmission.
     DiffuseTransmission {
@@ -512,6 +527,9 @@ pub enum MaterialDesc {
         reflectance: V3,
         #[serde(default = "quarter")]
         transmittance: V3,
+        /// A texture that bump-maps the surface (pbrt-v4's `displacement`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        displacement_texture: Option<String>,
     },
     /// pbrt-v4's `mix`: the second material with probability `amount`, else the first,
     /// chosen at each hit.
@@ -523,6 +541,70 @@ pub enum MaterialDesc {
         #[serde(skip_serializing_if = "Option::is_none")]
         amount_texture: Option<String>,
     },
+}
+
+impl MaterialDesc {
+    /// The material's `displacement_texture`, if it has one.
+    pub fn displacement(&self) -> Option<&str> {
+        match self {
+            MaterialDesc::Diffuse {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::Conductor {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::Dielectric {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::CoatedDiffuse {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::CoatedConductor {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::DiffuseTransmission {
+                displacement_texture,
+                ..
+            } => displacement_texture.as_deref(),
+            MaterialDesc::Emissive { .. } | MaterialDesc::Mix { .. } => None,
+        }
+    }
+
+    /// The material's `displacement_texture`, for the importer to set.
+    pub fn displacement_mut(&mut self) -> Option<&mut Option<String>> {
+        match self {
+            MaterialDesc::Diffuse {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::Conductor {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::Dielectric {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::CoatedDiffuse {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::CoatedConductor {
+                displacement_texture,
+                ..
+            }
+            | MaterialDesc::DiffuseTransmission {
+                displacement_texture,
+                ..
+            } => Some(displacement_texture),
+            MaterialDesc::Emissive { .. } | MaterialDesc::Mix { .. } => None,
+        }
+    }
 }
 
 fn quarter() -> V3 {

@@ -68,6 +68,34 @@ impl Builder<'_> {
         Ok(((textures, texture_names), materials, names, emission))
     }
 
+    /// Per material index, the texture that bump-maps it or `NO_TEXTURE` (empty when no
+    /// material has one).
+    pub(super) fn displacements(
+        &self,
+        file: &SceneFile,
+        names: &BTreeMap<String, u32>,
+        texture_names: &BTreeMap<String, u32>,
+    ) -> Result<Vec<u32>, SceneError> {
+        let mut out = Vec::new();
+        for (name, m) in &file.materials {
+            let Some(t) = m.displacement() else {
+                continue;
+            };
+            let at = [
+                Seg::from("materials"),
+                Seg::Key(name.clone()),
+                Seg::from("displacement_texture"),
+            ];
+            let k = self.texture_index(&at, t, texture_names)?;
+            let i = names[name] as usize;
+            if out.len() <= i {
+                out.resize(names.len(), NO_TEXTURE);
+            }
+            out[i] = k;
+        }
+        Ok(out)
+    }
+
     /// The roughness textures of material `name`, if it has any: the coat's (or the
     /// material's own) and a coated conductor's metal's, each `NO_TEXTURE` where absent,
     /// and how their values become alphas.
@@ -354,9 +382,9 @@ impl Builder<'_> {
             ]
         };
         Ok(match m {
-            MaterialDesc::Diffuse { albedo, texture } => {
-                (self.diffuse(&base, albedo, texture, texture_names)?, None)
-            }
+            MaterialDesc::Diffuse {
+                albedo, texture, ..
+            } => (self.diffuse(&base, albedo, texture, texture_names)?, None),
             MaterialDesc::Conductor {
                 albedo,
                 eta,
@@ -412,6 +440,7 @@ impl Builder<'_> {
             MaterialDesc::DiffuseTransmission {
                 reflectance,
                 transmittance,
+                ..
             } => (
                 Material::DiffuseTransmission {
                     reflectance: self.colour(&base("reflectance"), *reflectance, Some(1.0))?,

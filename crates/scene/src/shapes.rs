@@ -399,17 +399,20 @@ impl Builder<'_> {
         let u = self.vec3(&s.at("edge_u"), edge_u)?;
         let v = self.vec3(&s.at("edge_v"), edge_v)?;
         let c = [o, o + u, o + u + v, o + v].map(|p| s.rel(xf.transform_point3(p)));
-        for t in [[c[0], c[1], c[2]], [c[0], c[2], c[3]]] {
+        // (s, t) of `origin + s edge_u + t edge_v` are the quad's (u, v).
+        let st = [Vec2::ZERO, Vec2::X, Vec2::ONE, Vec2::Y];
+        for k in [[0, 1, 2], [0, 2, 3]] {
             push_triangle(
                 &mut out.geom,
                 &mut out.lights,
-                Triangle { p: t },
+                Triangle { p: k.map(|i| c[i]) },
                 None,
-                None,
+                Some(k.map(|i| st[i])),
                 s.mid,
                 s.emit,
             );
         }
+        out.any_uv = true;
         Ok(())
     }
 

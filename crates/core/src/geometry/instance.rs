@@ -130,6 +130,27 @@ impl Geometry {
         inst.surface_to_render(obj.surface(&r, &h))
     }
 
+    /// `tangents` of an instance hit: the object's, carried to render space.
+    #[cold]
+    #[inline(never)]
+    pub(super) fn instance_tangents(
+        &self,
+        ray: &Ray,
+        hit: &Hit,
+        ns: Vec3A,
+    ) -> super::tangents::Tangents {
+        let (inst, obj, r, h) = self.in_object(ray, hit);
+        // The object-space shading normal is the render-space one carried back.
+        let ns_obj = (inst.m.transpose() * ns).normalize_or(Vec3A::Z);
+        let t = obj.tangents(&r, &h, ns_obj);
+        super::tangents::Tangents {
+            dpdu: inst.m * t.dpdu,
+            dpdv: inst.m * t.dpdv,
+            dndu: inst.normal_m * t.dndu,
+            dndv: inst.normal_m * t.dndv,
+        }
+    }
+
     /// `uv` of an instance hit.
     #[cold]
     #[inline(never)]

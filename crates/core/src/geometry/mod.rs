@@ -7,6 +7,7 @@
 //! - `bvh`: a binned-SAH bounding-volume hierarchy over both, with closest-hit and any-hit
 //!   traversal.
 //! - `alpha`: alpha cut-outs, shapes hit only where their mask lets a ray stop.
+//! - `tangents`: the surface's derivatives over (u, v) at a hit, for bump mapping.
 //! - `instance`: object instances, each an object's own geometry seen through a transform,
 //!   under a BVH of their own.
 //!
@@ -18,12 +19,14 @@ mod alpha;
 mod bvh;
 mod instance;
 mod sphere;
+mod tangents;
 mod triangle;
 
 pub use alpha::{AlphaMask, NO_ALPHA};
 pub use bvh::{Aabb, Bvh};
 pub use instance::Instance;
 pub use sphere::Sphere;
+pub use tangents::Tangents;
 pub use triangle::{RayShear, Triangle};
 
 use glam::Vec3A;

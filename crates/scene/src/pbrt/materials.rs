@@ -155,11 +155,57 @@ impl Importer<'_> {
         ps: &ParamSet,
         line: usize,
     ) -> Result<MaterialDesc, SceneError> {
+        let displacement = self.displacement(path, ps, line)?;
+        let mut desc = self.material_of(path, ty, ps, line)?;
+        match (desc.displacement_mut(), displacement) {
+            (Some(slot), d) => *slot = d,
+            (None, Some(_)) => self.warn(
+                path,
+                ps.line_of("displacement").unwrap_or(line),
+                format!(
+                    "material \"{ty}\": \"displacement\" is not supported here and was ignored"
+                ),
+            )?,
+            (None, None) => {}
+        }
+        Ok(desc)
+    }
+
+    /// A material's pbrt-v4 `displacement`: the float texture that bump-maps it (a number
+    /// displaces nothing a bump map can show).
+    fn displacement(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<Option<String>, SceneError> {
+        if ps.line_of("displacement").is_none() {
+            return Ok(None);
+        }
+        Ok(
+            match self.float_or_texture(path, ps, "displacement", 0.0, line)? {
+                super::floats::Float::Texture(k) => Some(k),
+                super::floats::Float::Value(_) => None,
+            },
+        )
+    }
+
+    fn material_of(
+        &mut self,
+        path: &Path,
+        ty: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<MaterialDesc, SceneError> {
         Ok(match ty {
             "diffuse" => {
                 let (albedo, texture) =
                     self.reflectance(path, ps, "reflectance", [0.5; 3], line)?;
-                MaterialDesc::Diffuse { albedo, texture }
+                MaterialDesc::Diffuse {
+                    albedo,
+                    texture,
+                    displacement_texture: None,
+                }
             }
             "coateddiffuse" => {
                 let (albedo, texture) =
@@ -169,6 +215,7 @@ impl Importer<'_> {
                 let (thickness, max_depth, samples) =
                     self.coat_layers(path, ps, ty, ("eta", ior), line)?;
                 MaterialDesc::CoatedDiffuse {
+                    displacement_texture: None,
                     albedo,
                     texture,
                     roughness: rough.native(),
@@ -189,6 +236,7 @@ impl Importer<'_> {
                 let roughness = rough.native();
                 if let Some(a) = ps.colour("reflectance", false)? {
                     MaterialDesc::Conductor {
+                        displacement_texture: None,
                         albedo: Some(a.map(|v| v.clamp(0.0, 1.0))),
                         eta: None,
                         k: None,
@@ -200,6 +248,7 @@ impl Importer<'_> {
                     let eta = ps.index_rgb("eta")?.unwrap_or(COPPER_ETA);
                     let k = ps.index_rgb("k")?.unwrap_or(COPPER_K);
                     MaterialDesc::Conductor {
+                        displacement_texture: None,
                         albedo: None,
                         eta: Some(eta),
                         k: Some(k),
@@ -228,6 +277,7 @@ impl Importer<'_> {
                     )?;
                 }
                 MaterialDesc::Dielectric {
+                    displacement_texture: None,
                     ior,
                     tint: None,
                     roughness: rough.native(),
@@ -249,6 +299,7 @@ impl Importer<'_> {
                     p.used.set(true);
                 }
                 MaterialDesc::Diffuse {
+                    displacement_texture: None,
                     albedo: Some([0.5; 3]),
                     texture: None,
                 }
@@ -508,6 +559,7 @@ impl Importer<'_> {
             ),
         };
         Ok(MaterialDesc::CoatedConductor {
+            displacement_texture: None,
             roughness: coat.native(),
             ior,
             thickness,
@@ -517,8 +569,13 @@ impl Importer<'_> {
             eta,
             k,
             metal_roughness: metal.native(),
+            // One `remaproughness` maps both (its Square when neither has a texture).
+            roughness_map: if coat.texture.is_some() {
+                coat.map
+            } else {
+                metal.map
+            },
             roughness_texture: coat.texture,
-            roughness_map: coat.map,
             metal_roughness_texture: metal.texture,
         })
     }
@@ -556,6 +613,7 @@ impl Importer<'_> {
             Ok(c.unwrap_or([0.25; 3]).map(|v| (v * scale).clamp(0.0, 1.0)))
         };
         Ok(MaterialDesc::DiffuseTransmission {
+            displacement_texture: None,
             reflectance: colour(self, "reflectance")?,
             transmittance: colour(self, "transmittance")?,
         })
@@ -582,6 +640,17 @@ impl Importer<'_> {
                     ))
                 }
             };
+        }
+        if keys.iter().any(|k| {
+            self.materials
+                .get(k)
+                .is_some_and(|m| m.displacement().is_some())
+        }) {
+            self.warn(
+                path,
+                line,
+                "mix: the bump maps (\"displacement\") of the materials it mixes are not applied",
+            )?;
         }
         let (amount, amount_texture) = match self.float_or_texture(path, ps, "amount", 0.5, line)? {
             super::floats::Float::Value(a) => (a, None),

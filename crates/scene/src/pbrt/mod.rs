@@ -179,6 +179,7 @@ pub fn import(
     im.materials.insert(
         "default".into(),
         MaterialDesc::Diffuse {
+            displacement_texture: None,
             albedo: Some([0.5; 3]),
             texture: None,
         },
