@@ -1499,3 +1499,108 @@ fn ten_thousand_bunnies_load_in_the_memory_of_one() {
         img.len()
     );
 }
+
+#[test]
+fn curves_of_every_basis_and_type_render_and_bad_ones_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let black = "Material \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n";
+    let render = |name: &str, body: &str| {
+        let p = write(dir.path(), name, &format!("{HEAD}{black}{body}"));
+        let o = run(&["render", p.to_str().unwrap(), "-o", "c.exr"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        (read_rgb(&dir.path().join("c.exr")), stderr(&o))
+    };
+    // A black cubic Bezier across the middle, 0.6 wide (about 8 pixels), before the sky.
+    let (img, err) = render(
+        "a.pbrt",
+        "Shape \"curve\" \"point3 P\" [ -3 0 0  -1 0 0  1 0 0  3 0 0 ] \"float width\" 0.6\n",
+    );
+    assert!(!err.contains("warning"), "{err}");
+    assert_eq!(px(&img, 32, 24)[1], 0.0);
+    assert!(px(&img, 32, 10)[1] > 0.99 && px(&img, 32, 38)[1] > 0.99);
+    // A quadratic B-spline of three points runs between the midpoints of its two legs.
+    let (img, err) = render(
+        "b.pbrt",
+        "Shape \"curve\" \"string basis\" \"bspline\" \"integer degree\" 2 \"point3 P\" [ -2 0 0  0 0 0  2 0 0 ] \"float width\" 0.6 \"string type\" \"cylinder\"\n",
+    );
+    assert!(!err.contains("warning"), "{err}");
+    for x in [23, 41] {
+        assert_eq!(px(&img, x, 24)[1], 0.0, "x {x}");
+    }
+    for x in [13, 51] {
+        assert!(px(&img, x, 24)[1] > 0.99, "x {x}");
+    }
+    // A ribbon facing the camera is seen; one edge-on is not.
+    let ribbon = |n: &str| {
+        format!("Shape \"curve\" \"point3 P\" [ -3 0 0  -1 0 0  1 0 0  3 0 0 ] \"float width\" 0.6 \"string type\" \"ribbon\" \"normal N\" [ {n} {n} ]\n")
+    };
+    let (img, _) = render("c.pbrt", &ribbon("0 0 -1"));
+    assert_eq!(px(&img, 32, 24)[1], 0.0);
+    let (img, _) = render("d.pbrt", &ribbon("0 1 0"));
+    assert!(img.iter().all(|c| c[1] > 0.99));
+    // Normals on a flat curve and an area light on a curve are warned of.
+    let (_, err) = render(
+        "e.pbrt",
+        "AttributeBegin\nAreaLightSource \"diffuse\" \"rgb L\" [ 1 1 1 ]\nShape \"curve\" \"point3 P\" [ -3 0 0  -1 0 0  1 0 0  3 0 0 ] \"normal N\" [ 0 0 1 0 0 1 ]\nAttributeEnd\n",
+    );
+    assert!(
+        err.contains("e.pbrt:10: warning: an area light on a curve")
+            && err.contains("e.pbrt:10: warning: Curve normals are only used"),
+        "{err}"
+    );
+    // convert writes the cubic Bezier segments it rendered: the same bits.
+    let two = "Shape \"curve\" \"string basis\" \"bspline\" \"point3 P\" [ -3 0 0  -1 1 0  1 -1 0  3 0 0  3 2 0 ] \"float width0\" 0.4 \"float width1\" 0.1\n";
+    let p = write(dir.path(), "f.pbrt", &format!("{HEAD}{black}{two}"));
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "f.toml"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("f.toml")).unwrap();
+    assert!(text.contains("type = \"curve\""), "{text}");
+    let digest = |scene: &str| {
+        let o = run(&["render", scene, "-o", "o.exr", "--json"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        json(&o)["image_digest"].as_str().unwrap().to_string()
+    };
+    assert_eq!(digest("f.pbrt"), digest("f.toml"));
+    // What pbrt-v4 refuses, in its words, with the line.
+    let p4 = "\"point3 P\" [ -3 0 0  -1 0 0  1 0 0  3 0 0 ]";
+    for (shape, want) in [
+        (format!("\"integer degree\" 4 {p4}"), "Invalid degree 4"),
+        (
+            "\"point3 P\" [ 0 0 0  1 0 0  2 0 0  3 0 0  4 0 0 ]".to_string(),
+            "Invalid number of control points 5: for the degree 3 Bezier basis 4 + n * 3",
+        ),
+        (
+            "\"string basis\" \"bspline\" \"point3 P\" [ 0 0 0  1 0 0  2 0 0 ]".to_string(),
+            "Invalid number of control points 3: for the degree 3 b-spline basis, must have >= 4",
+        ),
+        (
+            format!("\"string basis\" \"catmull\" {p4}"),
+            "Invalid basis \"catmull\"",
+        ),
+        (
+            format!("\"string type\" \"wavy\" {p4}"),
+            "Unknown curve type \"wavy\"",
+        ),
+        (
+            format!("\"string type\" \"ribbon\" {p4}"),
+            "Must provide normals \"N\"",
+        ),
+        (
+            format!("\"string type\" \"ribbon\" \"normal N\" [ 0 0 1 ] {p4}"),
+            "Invalid number of normals 1: must provide 2 normals",
+        ),
+        (
+            format!("\"integer splitdepth\" 11 {p4}"),
+            "\"splitdepth\" must lie in 0..=10",
+        ),
+        ("\"float width\" 1".to_string(), "curve needs \"point3 P\""),
+    ] {
+        expect_pbrt_error(
+            &format!("{HEAD}Shape \"curve\" {shape}\n"),
+            &["bad.pbrt:7:", want],
+        );
+    }
+}

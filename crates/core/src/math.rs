@@ -66,6 +66,10 @@ pub mod f64 {
     pub fn exp(x: f64) -> f64 {
         libm::exp(x)
     }
+    #[inline]
+    pub fn cbrt(x: f64) -> f64 {
+        libm::cbrt(x)
+    }
 }
 
 /// Sine and cosine of an angle in [-pi/4, pi/4] by minimax polynomials (the cephes

@@ -448,3 +448,134 @@ fn a_displacement_texture_bump_maps_the_shading_normal_by_its_slope() {
         "{e}"
     );
 }
+
+/// A scene of a curve shape (`curve` holds its fields) seen from the origin down +z, with
+/// a sphere behind it at z = 10.
+fn curve_scene(curve: &str) -> String {
+    format!(
+        "[camera]\nlook_from = [0, 0, 0]\nlook_at = [0, 0, 1]\n[image]\nwidth = 4\nheight = 4\nspp = 1\n\
+         [materials.m]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n\
+         [[shapes]]\ntype = \"curve\"\nmaterial = \"m\"\n{curve}\
+         [[shapes]]\ntype = \"sphere\"\ncenter = [0, 0, 10]\nradius = 1\nmaterial = \"m\"\n"
+    )
+}
+
+#[test]
+fn curves_are_hit_within_their_width_face_the_ray_and_are_checked() {
+    use rackfocus_core::geometry::Ray;
+    const LINE: &str = "points = [[-1, 0, 2], [-0.3, 0, 2], [0.3, 0, 2], [1, 0, 2]]\n";
+    // What a ray through (x, y, 2) hits first: (t, the surface's normal . d, u).
+    let through = |s: &Scene, x: f32, y: f32| {
+        let ray = Ray {
+            o: Vec3A::ZERO,
+            d: Vec3A::new(x, y, 2.0).normalize(),
+        };
+        let hit = s.geometry.intersect(&ray, f32::INFINITY)?;
+        assert_eq!(s.geometry.occluded(&ray, 5.0), hit.t < 5.0);
+        let sp = s.geometry.surface(&ray, &hit);
+        let uv = s.geometry.uv(&ray, &hit);
+        (hit.t < 5.0).then_some((hit.t, sp.ns.dot(ray.d).abs(), uv.x))
+    };
+    let flat = parse(&curve_scene(&format!("{LINE}width = 0.1\n")));
+    let (t, facing, u) = through(&flat, 0.5, 0.04).expect("hit inside the width");
+    assert!(
+        (t - Vec3A::new(0.5, 0.04, 2.0).length()).abs() < 1e-3,
+        "t {t}"
+    );
+    // It faces the ray as far as its tangent lets it: |n . d| = sin(d, tangent).
+    let along = Vec3A::new(0.5, 0.04, 2.0).normalize().x;
+    let want = (1.0 - along * along).sqrt();
+    assert!(
+        (facing - want).abs() < 0.01,
+        "a flat curve faces the ray: {facing} vs {want}"
+    );
+    assert!((u - 0.75).abs() < 0.03, "u {u}");
+    assert!(through(&flat, 0.5, 0.06).is_none());
+    assert!(through(&flat, 1.1, 0.0).is_none());
+    // A cylinder turns its normal away from the ray toward its edges.
+    let tube = parse(&curve_scene(&format!(
+        "{LINE}width = 0.1\ncurve_type = \"cylinder\"\n"
+    )));
+    let (_, centre, _) = through(&tube, 0.0, 0.0).unwrap();
+    let (_, edge, _) = through(&tube, 0.0, 0.048).unwrap();
+    assert!(centre > 0.99 && edge < 0.4, "centre {centre}, edge {edge}");
+    // Tapered from 0.2 to 0: wide at the start, thin at the end.
+    let taper = parse(&curve_scene(&format!("{LINE}width0 = 0.2\nwidth1 = 0\n")));
+    assert!(through(&taper, -0.9, 0.08).is_some());
+    assert!(through(&taper, 0.9, 0.08).is_none());
+    // Two segments sharing a point bend through all seven control points' curve.
+    let bent = parse(&curve_scene(
+        "points = [[-1, 0, 2], [-0.7, 0.5, 2], [-0.3, 0.5, 2], [0, 0.5, 2], [0.3, 0.5, 2], \
+         [0.7, 0, 2], [1, 0, 2]]\nwidth = 0.05\n",
+    ));
+    assert!(through(&bent, 0.0, 0.5).is_some() && through(&bent, 0.0, 0.0).is_none());
+    // Scaled by 2, the width doubles with the curve.
+    let scaled = parse(&curve_scene(&format!(
+        "{}width = 0.1\nscale = 2\n",
+        LINE.replace(", 2]", ", 1]")
+    )));
+    assert!(through(&scaled, 1.0, 0.09).is_some() && through(&scaled, 1.0, 0.11).is_none());
+    // A mask cuts it away; an instanced object's curve is hit as the curve itself is.
+    let cut = parse(&curve_scene(&format!("{LINE}width = 0.1\nalpha = 0\n")));
+    assert!(through(&cut, 0.5, 0.0).is_none());
+    let object = format!(
+        "[camera]\nlook_from = [0, 0, 0]\nlook_at = [0, 0, 1]\n\
+         [materials.m]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n\
+         [[objects.o.shapes]]\ntype = \"curve\"\nmaterial = \"m\"\nwidth = 0.1\n{LINE}\
+         [[instances]]\nobject = \"o\"\nmatrix = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]\n\
+         [[shapes]]\ntype = \"sphere\"\ncenter = [0, 0, 10]\nradius = 1\nmaterial = \"m\"\n"
+    );
+    let instanced = parse(&object);
+    for (x, y) in [(0.5, 0.04), (0.5, 0.06), (-0.2, 0.0)] {
+        let a = through(&instanced, x, y).map(|h| h.0);
+        let b = through(&flat, x, y).map(|h| h.0);
+        assert_eq!(a.is_some(), b.is_some(), "({x}, {y})");
+    }
+    // Refused by field.
+    for (curve, want) in [
+        (
+            "points = [[0, 0, 2], [1, 0, 2], [2, 0, 2]]\n",
+            "3 control points: a cubic Bezier curve needs 3n + 1",
+        ),
+        (
+            &format!("{LINE}split_depth = 11\n"),
+            "`shapes[0].split_depth`: must lie in 0..=10",
+        ),
+        (
+            &format!("{LINE}curve_type = \"ribbon\"\n"),
+            "a ribbon curve needs `normals`",
+        ),
+        (
+            &format!("{LINE}normals = [[0, 0, 1], [0, 0, 1]]\n"),
+            "only a ribbon curve takes normals",
+        ),
+        (
+            &format!("{LINE}curve_type = \"ribbon\"\nnormals = [[0, 0, 1]]\n"),
+            "1 normals for 1 segments: a ribbon needs 2",
+        ),
+        (
+            &format!("{LINE}width = -1\n"),
+            "`shapes[0].width`: must be >= 0",
+        ),
+        (&format!("{LINE}width = 0\n"), "a width > 0 at one end"),
+        (
+            &format!("{LINE}emission = [1, 1, 1]\n"),
+            "unknown field `emission`",
+        ),
+    ] {
+        let e = parse_with(&curve_scene(curve), Path::new("."))
+            .err()
+            .unwrap_or_else(|| panic!("{curve}: accepted"))
+            .to_string();
+        assert!(e.contains(want), "{curve}: {e}");
+    }
+    let glowing = curve_scene(LINE).replace(
+        "type = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n",
+        "type = \"emissive\"\nradiance = [1, 1, 1]\n",
+    );
+    let e = parse_with(&glowing, Path::new("."))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("a curve cannot emit light"), "{e}");
+}

@@ -732,6 +732,41 @@ pub enum ShapeDesc {
         #[serde(skip_serializing_if = "Option::is_none")]
         translate: Option<V3>,
     },
+    /// pbrt-v4's `curve`: cubic Bezier segments given by 3n + 1 control points (each
+    /// segment shares its first point with the one before), for hair, fur and grass.
+    Curve {
+        points: Vec<V3>,
+        /// The width all along (default 1), or `width0` at the start and `width1` at the
+        /// end, linear between.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        width: Option<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        width0: Option<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        width1: Option<f64>,
+        #[serde(default)]
+        curve_type: CurveType,
+        /// A ribbon's normals, one per segment end (n + 1).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        normals: Option<Vec<V3>>,
+        /// Each segment is cut into 2^split_depth pieces for the BVH (pbrt-v4's
+        /// `splitdepth`).
+        #[serde(default = "default_split_depth")]
+        split_depth: u32,
+        material: String,
+        /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha: Option<f64>,
+        /// A texture giving the alpha at each hit instead.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha_texture: Option<String>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        scale: Option<Scale>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        rotate: Option<V3>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        translate: Option<V3>,
+    },
     /// A mesh given inline (what pbrt-v4's `trianglemesh` becomes).
     TriangleMesh {
         positions: Vec<V3>,
@@ -786,6 +821,11 @@ impl ShapeDesc {
                 alpha_texture,
                 ..
             }
+            | ShapeDesc::Curve {
+                alpha,
+                alpha_texture,
+                ..
+            }
             | ShapeDesc::TriangleMesh {
                 alpha,
                 alpha_texture,
@@ -817,6 +857,11 @@ impl ShapeDesc {
                 alpha_texture,
                 ..
             }
+            | ShapeDesc::Curve {
+                alpha,
+                alpha_texture,
+                ..
+            }
             | ShapeDesc::TriangleMesh {
                 alpha,
                 alpha_texture,
@@ -828,6 +873,21 @@ impl ShapeDesc {
 
 fn yes() -> bool {
     true
+}
+
+fn default_split_depth() -> u32 {
+    3
+}
+
+/// pbrt-v4's curve types: `flat` and `cylinder` face the ray (a cylinder shades as a
+/// tube), a `ribbon` turns as its normals do.
+#[derive(Debug, Deserialize, Serialize, Clone, Copy, Default, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum CurveType {
+    #[default]
+    Flat,
+    Cylinder,
+    Ribbon,
 }
 
 /// `scale`: one factor or one per axis. Shape transforms apply scale, then `rotate`

@@ -2,6 +2,8 @@
 
 use super::*;
 use rackfocus_core::geometry::{AlphaMask, NO_ALPHA};
+
+mod curves;
 use std::collections::BTreeMap;
 
 /// What the shapes and lights build up: the geometry, the lights (area lights among them)
@@ -36,6 +38,11 @@ impl Shaped {
 /// Each material name's index, and each material's emission (see `Builder::materials`).
 type MaterialNames<'a> = (&'a BTreeMap<String, u32>, &'a [Option<(Vec3A, bool)>]);
 
+/// How many spheres, triangles and curve segments a geometry holds.
+fn counts(g: &Geometry) -> (usize, usize, usize) {
+    (g.spheres.len(), g.triangles.len(), g.curves.len())
+}
+
 /// A transform's parts as a shape gives them.
 type Xf = (Option<Scale>, Option<V3>, Option<V3>);
 
@@ -57,7 +64,7 @@ impl Builder<'_> {
                 mid,
                 emit,
             };
-            let first = (out.geom.spheres.len(), out.geom.triangles.len());
+            let first = counts(&out.geom);
             self.add_shape(&s, shape, &mut out)?;
             self.alpha_mask(&s, shape, textures, &mut out.geom, first)?;
         }
@@ -112,11 +119,11 @@ impl Builder<'_> {
                     emit: None,
                 };
                 // Each object's triangles count once against the memory budget.
-                let before = built.geom.triangles.len();
-                let first = (built.geom.spheres.len(), before);
+                let first = counts(&built.geom);
+                let before = built.geom.triangles.len() + built.geom.curve_pieces.len();
                 self.add_shape(&s, shape, &mut built)?;
                 self.alpha_mask(&s, shape, textures, &mut built.geom, first)?;
-                triangles += built.geom.triangles.len() - before;
+                triangles += built.geom.triangles.len() + built.geom.curve_pieces.len() - before;
                 self.check_triangles(&s.base, triangles, 0)?;
             }
             if !built.any_normals {
@@ -205,6 +212,28 @@ impl Builder<'_> {
                 translate,
                 ..
             } => self.mesh_file(s, mesh_file, *smooth, (*scale, *rotate, *translate), out)?,
+            ShapeDesc::Curve {
+                points,
+                width,
+                width0,
+                width1,
+                curve_type,
+                normals,
+                split_depth,
+                scale,
+                rotate,
+                translate,
+                ..
+            } => {
+                let parts = curves::CurveParts {
+                    points,
+                    widths: (*width, *width0, *width1),
+                    kind: *curve_type,
+                    normals: normals.as_deref(),
+                    split_depth: *split_depth,
+                };
+                self.curve(s, &parts, (*scale, *rotate, *translate), out)?
+            }
             ShapeDesc::TriangleMesh {
                 positions,
                 indices,
@@ -227,16 +256,16 @@ impl Builder<'_> {
         Ok(())
     }
 
-    /// The alpha mask of a shape whose primitives are the spheres and triangles from
-    /// `first` (counts before it was added) on, if it has one; a shape that emits light
-    /// cannot.
+    /// The alpha mask of a shape whose primitives are the spheres, triangles and curves
+    /// from `first` (counts before it was added) on, if it has one; a shape that emits
+    /// light cannot.
     fn alpha_mask(
         &self,
         s: &Shaped,
         shape: &ShapeDesc,
         (textures, texture_names): &super::materials::Textures,
         geom: &mut Geometry,
-        first: (usize, usize),
+        first: (usize, usize, usize),
     ) -> Result<(), SceneError> {
         let (value, texture) = shape.alpha();
         let value = match value {
@@ -281,11 +310,13 @@ impl Builder<'_> {
         let k = geom.alphas.len() as u32;
         geom.alphas.push(AlphaMask { value, texture });
         // Shapes before this one without a mask read NO_ALPHA.
-        let (spheres, triangles) = (geom.spheres.len(), geom.triangles.len());
+        let (spheres, triangles, curves) = counts(geom);
         geom.sphere_alpha.resize(first.0, NO_ALPHA);
         geom.sphere_alpha.resize(spheres, k);
         geom.tri_alpha.resize(first.1, NO_ALPHA);
         geom.tri_alpha.resize(triangles, k);
+        geom.curve_alpha.resize(first.2, NO_ALPHA);
+        geom.curve_alpha.resize(curves, k);
         Ok(())
     }
 
@@ -328,6 +359,7 @@ impl Builder<'_> {
                 emission_two_sided,
                 ..
             } => (material, emission, *emission_two_sided),
+            ShapeDesc::Curve { material, .. } => (material, &None, false),
         };
         let Some(&mid) = names.get(material_name) else {
             let known: Vec<&str> = names.keys().map(|s| s.as_str()).collect();

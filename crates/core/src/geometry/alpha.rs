@@ -7,7 +7,7 @@
 //! Scenes without masks never come here: `Geometry::intersect` and `occluded` take the
 //! masked traversal only when `alphas` is not empty.
 
-use super::{bvh::Bvh, Geometry, Hit, PrimRef, Ray, RayShear, NO_INSTANCE, SPHERE_BIT};
+use super::{bvh::Bvh, Geometry, Hit, PrimRef, Ray, RayShear, CURVE_BIT, NO_INSTANCE, SPHERE_BIT};
 use crate::texture::Texture;
 use glam::Vec3A;
 use std::sync::Arc;
@@ -19,22 +19,22 @@ pub struct AlphaMask {
     pub texture: Option<Arc<Texture>>,
 }
 
-/// A primitive without a mask (in `Geometry::sphere_alpha` and `tri_alpha`).
+/// A primitive without a mask (in `Geometry::sphere_alpha`, `tri_alpha`, `curve_alpha`).
 pub const NO_ALPHA: u32 = u32::MAX;
 
 impl Geometry {
     /// Whether a candidate hit `(t, b1, b2)` on primitive `r` stays, after its mask.
     #[inline]
-    fn alpha_keeps(&self, ray: &Ray, r: PrimRef, (t, b1, b2): (f32, f32, f32)) -> bool {
-        let masks = if r & SPHERE_BIT != 0 {
-            &self.sphere_alpha
+    pub(super) fn alpha_keeps(&self, ray: &Ray, r: PrimRef, (t, b1, b2): (f32, f32, f32)) -> bool {
+        let k = if r & SPHERE_BIT != 0 {
+            self.sphere_alpha.get((r & !SPHERE_BIT) as usize)
+        } else if r & CURVE_BIT != 0 {
+            let piece = self.curve_pieces[(r & !CURVE_BIT) as usize];
+            self.curve_alpha.get(piece.curve as usize)
         } else {
-            &self.tri_alpha
+            self.tri_alpha.get(r as usize)
         };
-        let k = masks
-            .get((r & !SPHERE_BIT) as usize)
-            .copied()
-            .unwrap_or(NO_ALPHA);
+        let k = k.copied().unwrap_or(NO_ALPHA);
         if k == NO_ALPHA {
             return true;
         }
@@ -47,7 +47,7 @@ impl Geometry {
                     prim: r,
                     b1,
                     b2,
-                    inst: NO_INSTANCE,
+                    inst: super::own_hit(r),
                 };
                 tex.eval_float(self.uv(ray, &hit))
             }

@@ -165,7 +165,7 @@ impl Geometry {
         let (r, len) = inst.to_object(ray);
         let h = Hit {
             t: hit.t * len,
-            inst: super::NO_INSTANCE,
+            inst: super::own_hit(hit.prim),
             ..*hit
         };
         (inst, &self.objects[inst.object as usize], r, h)

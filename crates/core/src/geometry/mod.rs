@@ -6,6 +6,7 @@
 //!   pbrt-v4, with its error bound.
 //! - `bvh`: a binned-SAH bounding-volume hierarchy over both, with closest-hit and any-hit
 //!   traversal.
+//! - `curve`: pbrt-v4's curves (flat, cylinder, ribbon), under a BVH of their own.
 //! - `alpha`: alpha cut-outs, shapes hit only where their mask lets a ray stop.
 //! - `tangents`: the surface's derivatives over (u, v) at a hit, for bump mapping.
 //! - `instance`: object instances, each an object's own geometry seen through a transform,
@@ -17,6 +18,7 @@
 
 mod alpha;
 mod bvh;
+mod curve;
 mod instance;
 mod sphere;
 mod tangents;
@@ -24,6 +26,7 @@ mod triangle;
 
 pub use alpha::{AlphaMask, NO_ALPHA};
 pub use bvh::{Aabb, Bvh};
+pub use curve::{Curve, CurveKind, CurvePiece, CURVE_BIT};
 pub use instance::Instance;
 pub use sphere::Sphere;
 pub use tangents::Tangents;
@@ -38,7 +41,8 @@ pub struct Ray {
     pub d: Vec3A,
 }
 
-/// A primitive reference: bit 31 set for a sphere, clear for a triangle.
+/// A primitive reference: bit 31 set for a sphere, clear for a triangle; in a hit, bit 30
+/// (`CURVE_BIT`) marks a curve piece.
 pub type PrimRef = u32;
 pub const SPHERE_BIT: u32 = 1 << 31;
 
@@ -50,10 +54,22 @@ pub struct Hit {
     /// Barycentrics of vertices 1 and 2 (triangles only).
     pub b1: f32,
     pub b2: f32,
-    /// The instance hit (`prim` is then its object's), or `NO_INSTANCE`.
+    /// The instance hit (`prim` is then its object's), `CURVE_HIT` for a curve of this
+    /// geometry (`prim` its piece with `CURVE_BIT`, `b1`, `b2` its u and v), or
+    /// `NO_INSTANCE`: the common case, spheres and triangles, is the one test away.
     pub inst: u32,
 }
 pub const NO_INSTANCE: u32 = u32::MAX;
+pub const CURVE_HIT: u32 = u32::MAX - 1;
+
+/// The `inst` of a hit on primitive `r` of a geometry (not through an instance).
+pub(super) fn own_hit(r: PrimRef) -> u32 {
+    if r & (SPHERE_BIT | CURVE_BIT) == CURVE_BIT {
+        CURVE_HIT
+    } else {
+        NO_INSTANCE
+    }
+}
 
 /// Per-primitive attributes the integrator looks up after a hit.
 #[derive(Clone, Copy, Debug)]
@@ -101,6 +117,15 @@ pub struct Geometry {
     pub objects: Vec<Geometry>,
     pub instances: Vec<Instance>,
     instance_bvh: Bvh,
+    /// Curve segments, with their attributes and masks (`curve_alpha` as `tri_alpha`), and
+    /// the pieces they are cut into, under a BVH of their own.
+    pub curves: Vec<Curve>,
+    pub curve_info: Vec<PrimInfo>,
+    pub curve_alpha: Vec<u32>,
+    pub curve_pieces: Vec<CurvePiece>,
+    curve_bvh: Bvh,
+    /// Whether there are instances or curves (set by `build`): one test on the hot path.
+    others: bool,
     /// For scenes of a few spheres and nothing else: the spheres four to a SIMD group, used
     /// as a conservative pre-test before the exact scalar test (so the bits are the same).
     small_spheres: Vec<SphereQuad>,
@@ -137,9 +162,17 @@ impl Geometry {
             .map(|i| i.bounds(&self.objects[i.object as usize].bounds()))
             .collect();
         self.instance_bvh = Bvh::build(&inst_bounds, (0..inst_bounds.len() as u32).collect());
+        let curve_bounds = self.curve_bounds();
+        self.curve_bvh = Bvh::build(&curve_bounds, (0..curve_bounds.len() as u32).collect());
+        assert!(
+            self.triangles.len() < CURVE_BIT as usize
+                && self.curve_pieces.len() < CURVE_BIT as usize,
+            "more than 2^30 triangles or curve pieces"
+        );
+        self.others = !self.instances.is_empty() || !self.curves.is_empty();
         self.small_spheres.clear();
         if self.triangles.is_empty()
-            && self.instances.is_empty()
+            && !self.others
             && self.alphas.is_empty()
             && !self.spheres.is_empty()
             && self.spheres.len() <= 8
@@ -197,11 +230,17 @@ impl Geometry {
     }
 
     pub fn is_empty(&self) -> bool {
-        self.spheres.is_empty() && self.triangles.is_empty() && self.instances.is_empty()
+        self.spheres.is_empty()
+            && self.triangles.is_empty()
+            && self.instances.is_empty()
+            && self.curves.is_empty()
     }
 
     pub fn bounds(&self) -> Aabb {
-        self.bvh.bounds().union(&self.instance_bvh.bounds())
+        self.bvh
+            .bounds()
+            .union(&self.instance_bvh.bounds())
+            .union(&self.curve_bvh.bounds())
     }
 
     /// Closest hit with `t < t_max`.
@@ -238,6 +277,20 @@ impl Geometry {
         } else {
             self.intersect_masked(ray, t_max)
         };
+        if !self.others {
+            return hit;
+        }
+        self.intersect_others(ray, t_max, hit)
+    }
+
+    /// `intersect` of the curves and instances, given the shapes' closest hit.
+    #[inline(never)]
+    fn intersect_others(&self, ray: &Ray, t_max: f32, mut hit: Option<Hit>) -> Option<Hit> {
+        if !self.curves.is_empty() {
+            hit = self
+                .intersect_curves(ray, hit.map_or(t_max, |h| h.t))
+                .or(hit);
+        }
         if self.instances.is_empty() {
             return hit;
         }
@@ -270,12 +323,18 @@ impl Geometry {
         } else {
             self.occluded_masked(ray, t_max)
         };
-        shapes || (!self.instances.is_empty() && self.occluded_instances(ray, t_max))
+        shapes
+            || (self.others
+                && ((!self.curves.is_empty() && self.occluded_curves(ray, t_max))
+                    || (!self.instances.is_empty() && self.occluded_instances(ray, t_max))))
     }
 
     /// Surface (u, v) at a hit, for textures. Spheres use pbrt-v4's parameterisation about
     /// the world z axis: u = phi / 2 pi, v = 1 - theta / pi.
     pub fn uv(&self, ray: &Ray, hit: &Hit) -> glam::Vec2 {
+        if hit.inst == CURVE_HIT {
+            return glam::Vec2::new(hit.b1, hit.b2);
+        }
         if hit.inst != NO_INSTANCE {
             return self.instance_uv(ray, hit);
         }
@@ -297,11 +356,22 @@ impl Geometry {
         }
     }
 
+    /// `surface` of a curve or an instance hit.
+    #[cold]
+    #[inline(never)]
+    fn other_surface(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
+        if hit.inst == CURVE_HIT {
+            self.curve_surface(ray, hit)
+        } else {
+            self.instance_surface(ray, hit)
+        }
+    }
+
     /// Reconstructs the surface at a hit.
     #[inline]
     pub fn surface(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
         if hit.inst != NO_INSTANCE {
-            return self.instance_surface(ray, hit);
+            return self.other_surface(ray, hit);
         }
         if hit.prim & SPHERE_BIT != 0 {
             let i = (hit.prim & !SPHERE_BIT) as usize;

@@ -7,9 +7,10 @@
 //!   dn/dv from the normals; without, the geometric tangents and no change of normal.
 //! - Spheres: the derivatives of pbrt-v4's (phi, theta) parameterisation about the z axis,
 //!   u = phi / 2 pi, v = 1 - theta / pi; the normal changes as the point does, over r.
+//! - Curves: pbrt-v4's dp/du along and dp/dv across (see `curve`), the normal unchanged.
 //! - Instances: the object's, carried to render space by the instance's transform.
 
-use super::{Geometry, Hit, Ray, NO_INSTANCE, SPHERE_BIT};
+use super::{Geometry, Hit, Ray, CURVE_HIT, NO_INSTANCE, SPHERE_BIT};
 use glam::{Vec2, Vec3A};
 
 /// dp/du, dp/dv of the shading geometry and dn/du, dn/dv of its normal.
@@ -53,6 +54,9 @@ impl Geometry {
     #[cold]
     #[inline(never)]
     pub fn tangents(&self, ray: &Ray, hit: &Hit, ns: Vec3A) -> Tangents {
+        if hit.inst == CURVE_HIT {
+            return self.curve_tangents(ray, hit);
+        }
         if hit.inst != NO_INSTANCE {
             return self.instance_tangents(ray, hit, ns);
         }

@@ -607,6 +607,15 @@ impl Importer<'_> {
 
     /// Whether a shape is an area light: its own emission, or an emissive material's.
     fn emits(&self, s: &ShapeDesc) -> bool {
+        let ShapeDesc::Curve { material, .. } = s else {
+            return self.emits_light(s);
+        };
+        matches!(self.materials.get(material),
+            Some(MaterialDesc::Emissive { radiance, .. }) if *radiance != [0.0; 3])
+    }
+
+    /// `emits` of a shape that can carry an emission of its own.
+    fn emits_light(&self, s: &ShapeDesc) -> bool {
         let (ShapeDesc::Sphere {
             emission, material, ..
         }
@@ -621,7 +630,10 @@ impl Importer<'_> {
         }
         | ShapeDesc::TriangleMesh {
             emission, material, ..
-        }) = s;
+        }) = s
+        else {
+            return false;
+        };
         emission.is_some()
             || matches!(self.materials.get(material),
                 Some(MaterialDesc::Emissive { radiance, .. }) if *radiance != [0.0; 3])
@@ -631,6 +643,12 @@ impl Importer<'_> {
 fn shape_triangles(s: &ShapeDesc) -> u64 {
     match s {
         ShapeDesc::TriangleMesh { indices, .. } => indices.len() as u64,
+        // Each segment is 2^split_depth pieces, each about a triangle's cost.
+        ShapeDesc::Curve {
+            points,
+            split_depth,
+            ..
+        } => (points.len().saturating_sub(1) / 3) as u64 * (1u64 << (*split_depth).min(10)),
         _ => 1,
     }
 }

@@ -17,6 +17,7 @@
 //! - `shapes`: shapes and object instances.
 //! - `finish`: camera, film, sampler, integrator and filter, resolved at the end.
 
+mod curves;
 mod directives;
 mod finish;
 mod floats;

@@ -99,7 +99,7 @@ fn triangles(path: &Path, idx: &[i64], n: usize, line: usize) -> Result<Vec<[u32
 }
 
 /// Points given as a flat list of coordinates.
-fn points(p: &[f64]) -> Vec<DVec3> {
+pub(super) fn points(p: &[f64]) -> Vec<DVec3> {
     p.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()
 }
 
@@ -122,10 +122,18 @@ impl Importer<'_> {
             }
             return Ok(Vec::new());
         }
-        let (emission, two_sided) = match self.gs.area_light {
+        let (mut emission, two_sided) = match self.gs.area_light {
             Some((l, t)) => (Some(l), t),
             None => (None, false),
         };
+        if ty == "curve" && emission.is_some() {
+            self.warn(
+                path,
+                line,
+                "an area light on a curve is not supported (pbrt-v4 cannot sample one); the curve does not emit",
+            )?;
+            emission = None;
+        }
         let alpha = self.shape_alpha(path, ps, emission.is_some(), line)?;
         let ctm = self.gs.ctm;
         let at = Placement {
@@ -142,7 +150,8 @@ impl Importer<'_> {
             "disk" => self.disk(path, ps, line, &at)?,
             "plymesh" => self.ply_mesh(path, ps, line, &at)?,
             "loopsubdiv" => loop_subdiv(path, ps, line, &at)?,
-            "curve" | "cylinder" | "cone" | "paraboloid" | "hyperboloid" => {
+            "curve" => self.curve(path, ps, line, ctm, at.material.clone())?,
+            "cylinder" | "cone" | "paraboloid" | "hyperboloid" => {
                 // pbrt-v4's shapes not (yet) read here: the scene renders without them.
                 for p in &ps.params {
                     p.used.set(true);
@@ -160,7 +169,7 @@ impl Importer<'_> {
                     line,
                     format!(
                         "unknown shape \"{other}\" (supported: sphere, trianglemesh, plymesh, \
-                         bilinearmesh, disk, loopsubdiv)"
+                         bilinearmesh, disk, loopsubdiv, curve)"
                     ),
                 ))
             }
