@@ -253,13 +253,13 @@ fn float_textures_give_roughness_mix_amounts_and_alpha_cut_outs() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     // pbrt-v4's shapes not read here are left out with a warning (a misspelt one is
     // refused, as pbrt-v4 refuses it).
-    let body = "Shape \"curve\" \"point3 P\" [ 0 0 0 1 0 0 1 1 0 0 1 0 ] \"float width\" 0.1\nShape \"sphere\"\n";
+    let body = "Shape \"cone\" \"float radius\" 0.5\nShape \"sphere\"\n";
     let p = write(dir.path(), "c.pbrt", &format!("{HEAD}{body}"));
     let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
     let e = stderr(&o);
     assert!(o.status.success(), "{e}");
     assert!(
-        e.contains("c.pbrt:7: warning: Shape \"curve\" is not supported and was left out"),
+        e.contains("c.pbrt:7: warning: Shape \"cone\" is not supported and was left out"),
         "{e}"
     );
 }
