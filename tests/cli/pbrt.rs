@@ -821,10 +821,11 @@ fn checkerboard_and_image_textures_colour_the_reflectance() {
         lower_left[0] > 0.8 && lower_right[2] > 3.0 * lower_right[0],
         "{lower_left:?} {lower_right:?}"
     );
-    // An image map: a 2x1 EXR, red on the left, green on the right.
+    // An image map: an 8x1 EXR, red on the left half, green on the right (looked up
+    // bilinearly, it blends only near the middle and the wrapped-around edge).
     let dir = tempfile::tempdir().unwrap();
-    exr::prelude::write_rgb_file(dir.path().join("t.exr"), 2, 1, |x, _| {
-        if x == 0 {
+    exr::prelude::write_rgb_file(dir.path().join("t.exr"), 8, 1, |x, _| {
+        if x < 4 {
             (0.8f32, 0.0f32, 0.0f32)
         } else {
             (0.0, 0.8, 0.0)
@@ -1603,4 +1604,29 @@ fn curves_of_every_basis_and_type_render_and_bad_ones_are_refused() {
             &["bad.pbrt:7:", want],
         );
     }
+}
+
+#[test]
+fn image_wrap_and_encoding_other_than_pbrt_v4s_defaults_are_warned_of() {
+    let dir = tempfile::tempdir().unwrap();
+    image::RgbImage::from_pixel(2, 2, image::Rgb([200, 100, 50]))
+        .save(dir.path().join("t.png"))
+        .unwrap();
+    let warnings = |params: &str| {
+        let body = format!("Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"t.png\" {params}\nMaterial \"diffuse\" \"texture reflectance\" \"t\"\nShape \"sphere\"\n");
+        let p = write(dir.path(), "w.pbrt", &format!("{HEAD}{body}"));
+        let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        stderr(&o)
+    };
+    let quiet = warnings(
+        "\"string wrap\" \"repeat\" \"string encoding\" \"sRGB\" \"string filter\" \"trilinear\"",
+    );
+    assert!(!quiet.contains("warning"), "{quiet}");
+    let e = warnings("\"string wrap\" \"clamp\" \"string encoding\" \"linear\"");
+    assert!(
+        e.contains("w.pbrt:7: warning: Texture \"t\": \"wrap\" \"clamp\" is not supported")
+            && e.contains("\"encoding\" \"linear\" is not supported; `t.png` is decoded as sRGB"),
+        "{e}"
+    );
 }

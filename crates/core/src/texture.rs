@@ -1,12 +1,12 @@
 //! Textures: a checkerboard and image maps, looked up by surface (u, v) through pbrt-v4's
 //! uv mapping `s = uscale u + udelta`, `t = vscale v + vdelta`. Image maps repeat, are
-//! looked up at (s, 1 - t) as pbrt-v4 does (row 0 at the top), and use the nearest texel.
+//! looked up at (s, 1 - t) as pbrt-v4 does (row 0 at the top), interpolated bilinearly
+//! between texel centres (wrapping around) as pbrt-v4's default filter does.
 //!
 //! A texture gives a colour (`eval`, for reflectances) or a number (`eval_float`, for
 //! roughness, mix amounts, alpha cut-outs and bump maps). As a number, an image is its alpha
-//! channel when it has one that is not all ones, else the mean of its red, green and blue,
-//! interpolated bilinearly between texel centres (wrapping around) as pbrt-v4's default
-//! filter does; a checkerboard is the mean of its colour.
+//! channel when it has one that is not all ones, else the mean of its red, green and blue;
+//! a checkerboard is the mean of its colour.
 
 use glam::{Vec2, Vec3A};
 
@@ -64,7 +64,7 @@ impl Texture {
                 invert,
                 ..
             } => {
-                let v = pixels[self.texel(uv)] * *scale;
+                let v = self.bilinear(uv, |i| pixels[i]) * *scale;
                 if *invert {
                     (Vec3A::ONE - v).max(Vec3A::ZERO)
                 } else {
@@ -80,26 +80,14 @@ impl Texture {
         match self {
             Texture::Checkerboard { .. } => mean(self.eval(uv)),
             Texture::Image {
-                width,
-                height,
                 pixels,
                 alpha,
                 scale,
                 invert,
-                mapping,
+                ..
             } => {
                 let at = |i: usize| alpha.get(i).copied().unwrap_or_else(|| mean(pixels[i]));
-                let st = mapping.map(uv);
-                // Texel centres at (i + 0.5) / width; t = 1 - st.y puts row 0 at the top.
-                let x = st.x * *width as f32 - 0.5;
-                let y = (1.0 - st.y) * *height as f32 - 0.5;
-                let (x0, y0) = (x.floor(), y.floor());
-                let (dx, dy) = (x - x0, y - y0);
-                let wrap = |k: f32, n: usize| (k as i64).rem_euclid(n as i64) as usize;
-                let (xa, xb) = (wrap(x0, *width), wrap(x0 + 1.0, *width));
-                let (ya, yb) = (wrap(y0, *height), wrap(y0 + 1.0, *height));
-                let row = |y: usize| at(y * width + xa) * (1.0 - dx) + at(y * width + xb) * dx;
-                let v = *scale * (row(ya) * (1.0 - dy) + row(yb) * dy);
+                let v = *scale * self.bilinear(uv, at);
                 if *invert {
                     (1.0 - v).max(0.0)
                 } else {
@@ -132,9 +120,14 @@ impl Texture {
         }
     }
 
-    /// The index of an image's texel at `uv` (0 for a checkerboard).
+    /// An image's value at `uv` from its texels' values `at(index)`, interpolated
+    /// bilinearly between texel centres (at (i + 0.5) / width) and wrapping around, as
+    /// pbrt-v4's default filter does; t = 1 - st.y puts row 0 at the top.
     #[inline]
-    fn texel(&self, uv: Vec2) -> usize {
+    fn bilinear<T>(&self, uv: Vec2, at: impl Fn(usize) -> T) -> T
+    where
+        T: Copy + std::ops::Mul<f32, Output = T> + std::ops::Add<Output = T>,
+    {
         let Texture::Image {
             width,
             height,
@@ -142,14 +135,22 @@ impl Texture {
             ..
         } = self
         else {
-            return 0;
+            return at(0);
         };
         let st = mapping.map(uv);
-        let s = st.x.rem_euclid(1.0);
-        let t = (1.0 - st.y).rem_euclid(1.0);
-        let x = ((s * *width as f32) as usize).min(width - 1);
-        let y = ((t * *height as f32) as usize).min(height - 1);
-        y * width + x
+        let x = st.x * *width as f32 - 0.5;
+        let y = (1.0 - st.y) * *height as f32 - 0.5;
+        let (x0, y0) = (x.floor(), y.floor());
+        let (dx, dy) = (x - x0, y - y0);
+        // Far outside, or NaN, the texel is still one of the image's.
+        let wrap = |k: f32, n: usize| {
+            let k = if k.is_finite() { k % n as f32 } else { 0.0 };
+            (k as i64).rem_euclid(n as i64) as usize
+        };
+        let (xa, xb) = (wrap(x0, *width), wrap(x0 + 1.0, *width));
+        let (ya, yb) = (wrap(y0, *height), wrap(y0 + 1.0, *height));
+        let row = |y: usize| at(y * width + xa) * (1.0 - dx) + at(y * width + xb) * dx;
+        row(ya) * (1.0 - dy) + row(yb) * dy
     }
 }
 
@@ -190,9 +191,23 @@ mod tests {
                 dv: 0.0,
             },
         };
-        // v near 1 is the top row.
-        assert_eq!(t.eval(Vec2::new(0.5, 0.9)), Vec3A::X);
-        assert_eq!(t.eval(Vec2::new(0.5, 0.1)), Vec3A::Y);
+        // v = 0.75, the top row's centre, is the top row; v = 0.25 the bottom one's.
+        assert_eq!(t.eval(Vec2::new(0.5, 0.75)), Vec3A::X);
+        assert_eq!(t.eval(Vec2::new(0.5, 0.25)), Vec3A::Y);
+        // Colours are bilinear between texel centres, as numbers are: halfway at v = 0.5,
+        // and wrapping around at v = 0 (between the bottom row and the top one).
+        for v in [0.5, 0.0] {
+            let c = t.eval(Vec2::new(0.5, v));
+            assert!(
+                (c - Vec3A::new(0.5, 0.5, 0.0)).abs().max_element() < 1e-6,
+                "{c}"
+            );
+        }
+        let c = t.eval(Vec2::new(0.5, 0.625));
+        assert!(
+            (c - Vec3A::new(0.75, 0.25, 0.0)).abs().max_element() < 1e-6,
+            "{c}"
+        );
     }
 
     fn two_texels(alpha: Vec<f32>, invert: bool) -> Texture {

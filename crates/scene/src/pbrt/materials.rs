@@ -115,8 +115,38 @@ impl Importer<'_> {
         ))
     }
 
-    /// An `imagemap` texture: `filename`, `scale`, `invert` (filtering, wrapping and the
-    /// encoding are pbrt-v4's defaults).
+    /// An image texture's `encoding`: files are read in pbrt-v4's default one (sRGB for
+    /// 8-bit files, linear for floating-point ones); another is warned of.
+    fn image_encoding(
+        &mut self,
+        path: &Path,
+        name: &str,
+        file: &str,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<(), SceneError> {
+        let Some(encoding) = ps.string("encoding")? else {
+            return Ok(());
+        };
+        let lower = file.to_ascii_lowercase();
+        let float = [".exr", ".pfm", ".hdr"].iter().any(|e| lower.ends_with(e));
+        let default = if float { "linear" } else { "sRGB" };
+        if encoding == default || float {
+            // pbrt-v4 ignores the encoding of a floating-point image.
+            return Ok(());
+        }
+        self.warn(
+            path,
+            ps.line_of("encoding").unwrap_or(line),
+            format!(
+                "Texture \"{name}\": \"encoding\" \"{encoding}\" is not supported; `{file}` is \
+                 decoded as {default}"
+            ),
+        )
+    }
+
+    /// An `imagemap` texture: `filename`, `scale`, `invert`, pbrt-v4's default filter
+    /// (bilinear) and wrapping (repeat); another wrapping or encoding is warned of.
     pub(super) fn image_desc(
         &mut self,
         path: &Path,
@@ -134,9 +164,21 @@ impl Importer<'_> {
         })?;
         let scale = ps.float("scale", 1.0)?;
         let invert = ps.bool("invert", false)?;
+        // pbrt-v4's trilinear and EWA filters differ from its bilinear default only where
+        // a texel is smaller than a pixel (MIP levels): bilinear is used for all of them.
         let _ = ps.string("filter");
-        let _ = ps.string("wrap");
-        let _ = ps.string("encoding");
+        if let Some(wrap) = ps.string("wrap")? {
+            if wrap != "repeat" {
+                self.warn(
+                    path,
+                    ps.line_of("wrap").unwrap_or(line),
+                    format!(
+                        "Texture \"{name}\": \"wrap\" \"{wrap}\" is not supported; the image repeats"
+                    ),
+                )?;
+            }
+        }
+        self.image_encoding(path, name, &f, ps, line)?;
         Ok(TextureDesc::Image {
             file: f,
             scale,
