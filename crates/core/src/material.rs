@@ -77,6 +77,9 @@ pub enum Material {
 
 /// No texture: a `Mix` amount or a `Textured` roughness that is the material's own.
 pub const NO_TEXTURE: u32 = u32::MAX;
+/// In `Scene::displacement`: a mix that may choose a bump-mapped material (the chosen
+/// one's bump map applies).
+pub const MIX_DISPLACED: u32 = u32::MAX - 1;
 
 /// How a roughness texture's value v (clamped to [0, 1]) becomes a Trowbridge-Reitz alpha.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -121,6 +124,7 @@ const SPECULAR_ALPHA: f32 = 1e-3;
 impl Material {
     /// True when every lobe is a delta (mirror, smooth glass) or there is none: light
     /// sampling is useless there.
+    #[inline]
     pub fn is_specular(&self) -> bool {
         match self {
             Material::Diffuse { .. } => false,

@@ -71,8 +71,9 @@ pub struct Scene {
     pub output: Option<PathBuf>,
     /// Textures that materials (`TexturedDiffuse`, `Coated`, `Mix`, `Textured`) refer to.
     pub textures: Vec<std::sync::Arc<crate::texture::Texture>>,
-    /// Per material, the texture that bump-maps it (pbrt-v4's `displacement`) or
-    /// `NO_TEXTURE`; empty when no material has one.
+    /// Per material, the texture that bump-maps it (pbrt-v4's `displacement`), `NO_TEXTURE`,
+    /// or for a mix that may choose a bump-mapped material `MIX_DISPLACED`; empty when no
+    /// material has one.
     pub displacement: Vec<u32>,
 }
 
@@ -112,29 +113,26 @@ impl Scene {
         if !m.resolves() {
             return m;
         }
-        self.resolve(m, (p, wo), uv, slot)
+        self.resolve(index, (p, wo), uv, slot)
     }
 
-    /// `shading_material`'s work for the materials that need it. Mixes are followed to a
-    /// material that is not one (the scene builder refuses cycles, so this ends within
-    /// `materials.len()` steps); a textured material's base is a plain one.
+    /// The material a hit on material `index` at `p` seen from `wo` is shaded by when
+    /// mixes are followed (`index` itself when it is not a mix): the scene builder refuses
+    /// cycles, so this ends within `materials.len()` steps. `number(t)` is texture `t` at
+    /// the hit, as a number.
     #[inline(never)]
-    fn resolve<'a>(
-        &'a self,
-        mut m: &'a Material,
+    fn mix_target(
+        &self,
+        mut index: u32,
         (p, wo): (glam::Vec3A, glam::Vec3A),
-        uv: &dyn Fn() -> glam::Vec2,
-        slot: &'a mut Material,
-    ) -> &'a Material {
-        let uv_once = std::cell::OnceCell::new();
-        let uv = || *uv_once.get_or_init(uv);
-        let number = |t: u32| self.textures[t as usize].eval_float(uv());
+        number: &dyn Fn(u32) -> f32,
+    ) -> u32 {
         for _ in 0..self.materials.len() {
             let Material::Mix {
                 materials,
                 amount,
                 amount_texture,
-            } = m
+            } = &self.materials[index as usize]
             else {
                 break;
             };
@@ -142,8 +140,25 @@ impl Scene {
                 crate::material::NO_TEXTURE => *amount,
                 t => number(t).clamp(0.0, 1.0),
             };
-            m = &self.materials[Material::mix_choice(*materials, a, p, wo) as usize];
+            index = Material::mix_choice(*materials, a, p, wo);
         }
+        index
+    }
+
+    /// `shading_material`'s work for the materials that need it. Mixes are followed to a
+    /// material that is not one (`mix_target`); a textured material's base is a plain one.
+    #[inline(never)]
+    fn resolve<'a>(
+        &'a self,
+        index: u32,
+        (p, wo): (glam::Vec3A, glam::Vec3A),
+        uv: &dyn Fn() -> glam::Vec2,
+        slot: &'a mut Material,
+    ) -> &'a Material {
+        let uv_once = std::cell::OnceCell::new();
+        let uv = || *uv_once.get_or_init(uv);
+        let number = |t: u32| self.textures[t as usize].eval_float(uv());
+        let m = &self.materials[self.mix_target(index, (p, wo), &number) as usize];
         let (base, alphas) = match m {
             Material::Textured {
                 base,
@@ -208,8 +223,18 @@ impl Scene {
         hit: &crate::geometry::Hit,
         sp: &mut crate::geometry::SurfacePoint,
     ) {
-        let tangents = self.geometry.tangents(ray, hit, sp.ns);
         let uv = self.geometry.uv(ray, hit);
+        let mut t = t;
+        if t == crate::material::MIX_DISPLACED {
+            // The bump map of the material the mix chooses here, as shading will choose.
+            let number = |k: u32| self.textures[k as usize].eval_float(uv);
+            let m = self.mix_target(sp.info.material, (sp.p, -ray.d), &number);
+            match self.displacement.get(m as usize) {
+                Some(&k) if k != crate::material::NO_TEXTURE => t = k,
+                _ => return,
+            }
+        }
+        let tangents = self.geometry.tangents(ray, hit, sp.ns);
         sp.ns = self.textures[t as usize].bump(uv, &tangents, sp.ns, sp.ng);
     }
 

@@ -439,6 +439,27 @@ fn a_displacement_texture_bump_maps_the_shading_normal_by_its_slope() {
             "x {x}: {ns} vs {want}"
         );
     }
+    // A mix applies the bump map of the material it chooses: always the bumped one at
+    // amount 1 (through a second mix too), never at amount 0.
+    let mixed = |amount: &str| {
+        scene(&format!(
+            "[materials.b]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n\
+             displacement_texture = \"ramp\"\n\
+             [materials.inner]\ntype = \"mix\"\nmaterials = [\"f\", \"b\"]\namount = {amount}\n\
+             [materials.f]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n"
+        ))
+        .replace(
+            "[materials.m]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n",
+            &format!("[materials.m]\ntype = \"mix\"\nmaterials = [\"f\", \"inner\"]\namount = {amount}\n"),
+        )
+    };
+    let always = parse_with(&mixed("1"), dir.path()).unwrap();
+    let never = parse_with(&mixed("0"), dir.path()).unwrap();
+    for x in [-0.3f32, 0.2] {
+        assert_eq!(normal_at(&always, x), normal_at(&bumped, x), "x {x}");
+        let (ns, ng) = normal_at(&never, x);
+        assert_eq!(ns, ng, "x {x}");
+    }
     let e = parse_with(&scene("displacement_texture = \"bumps\"\n"), dir.path())
         .err()
         .unwrap()

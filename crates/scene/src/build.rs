@@ -138,7 +138,7 @@ impl Builder<'_> {
         // --- shapes and lights, relative to the eye
         let (mut geom, mut lights) =
             self.shapes_and_lights(&file, eye, (&names, &emission), &textures)?;
-        let displacement = self.displacements(&file, &names, &textures.1)?;
+        let displacement = self.displacements(&file, (&materials, &names), &textures.1)?;
         let textures = textures.0;
 
         let environment = match &file.environment {

@@ -73,7 +73,7 @@ impl Builder<'_> {
     pub(super) fn displacements(
         &self,
         file: &SceneFile,
-        names: &BTreeMap<String, u32>,
+        (materials, names): (&[Material], &BTreeMap<String, u32>),
         texture_names: &BTreeMap<String, u32>,
     ) -> Result<Vec<u32>, SceneError> {
         let mut out = Vec::new();
@@ -88,10 +88,11 @@ impl Builder<'_> {
             ];
             let k = self.texture_index(&at, t, texture_names)?;
             let i = names[name] as usize;
-            if out.len() <= i {
-                out.resize(names.len(), NO_TEXTURE);
-            }
+            out.resize(materials.len(), NO_TEXTURE);
             out[i] = k;
+        }
+        if !out.is_empty() {
+            mark_displaced_mixes(materials, &mut out);
         }
         Ok(out)
     }
@@ -674,5 +675,37 @@ impl Builder<'_> {
             eta_k,
             alpha: (r * r) as f32,
         })
+    }
+}
+
+/// Marks each mix that may choose a bump-mapped material (through other mixes too) with
+/// `MIX_DISPLACED`: a depth-first walk, each mix finished after the materials it mixes
+/// (the mixes are acyclic, checked before), linear in their number.
+fn mark_displaced_mixes(materials: &[Material], out: &mut [u32]) {
+    let parts = |i: usize| match &materials[i] {
+        Material::Mix { materials: p, .. } => Some(*p),
+        _ => None,
+    };
+    let mut done = vec![false; materials.len()];
+    for start in 0..materials.len() {
+        let mut stack = vec![(start, false)];
+        while let Some((i, expanded)) = stack.pop() {
+            if done[i] {
+                continue;
+            }
+            match parts(i) {
+                None => done[i] = true,
+                Some(p) if !expanded => {
+                    stack.push((i, true));
+                    stack.extend(p.iter().map(|&c| (c as usize, false)));
+                }
+                Some(p) => {
+                    if out[i] == NO_TEXTURE && p.iter().any(|&c| out[c as usize] != NO_TEXTURE) {
+                        out[i] = rackfocus_core::material::MIX_DISPLACED;
+                    }
+                    done[i] = true;
+                }
+            }
+        }
     }
 }

@@ -683,17 +683,6 @@ impl Importer<'_> {
                 }
             };
         }
-        if keys.iter().any(|k| {
-            self.materials
-                .get(k)
-                .is_some_and(|m| m.displacement().is_some())
-        }) {
-            self.warn(
-                path,
-                line,
-                "mix: the bump maps (\"displacement\") of the materials it mixes are not applied",
-            )?;
-        }
         let (amount, amount_texture) = match self.float_or_texture(path, ps, "amount", 0.5, line)? {
             super::floats::Float::Value(a) => (a, None),
             super::floats::Float::Texture(k) => (0.5, Some(k)),
