@@ -1630,3 +1630,48 @@ fn image_wrap_and_encoding_other_than_pbrt_v4s_defaults_are_warned_of() {
         "{e}"
     );
 }
+
+#[test]
+fn mix_textures_blend_as_pbrt_v4s_and_convert_keeps_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let quad = "Shape \"trianglemesh\" \"point3 P\" [ -2 -1.5 0  2 -1.5 0  2 1.5 0  -2 1.5 0 ] \"point2 uv\" [ 0 0 1 0 1 1 0 1 ] \"integer indices\" [ 0 1 2 0 2 3 ]";
+    // A spectrum mix of 0.8 and black by a float checkerboard of 0 and 1: a flat quad
+    // under a sky of 1, one bounce, shows 0.8 where the amount is 0 and black where it is 1;
+    // a float mix of 0.25 and 0.75 by the same board reads as roughness without a warning.
+    let textures = "Texture \"amt\" \"float\" \"checkerboard\" \"float uscale\" 2 \"float vscale\" 2 \"float tex1\" 0 \"float tex2\" 1\n\
+         Texture \"col\" \"spectrum\" \"mix\" \"rgb tex1\" [ 0.8 0.8 0.8 ] \"rgb tex2\" [ 0 0 0 ] \"texture amount\" \"amt\"\n\
+         Texture \"rough\" \"float\" \"mix\" \"float tex1\" 0.25 \"float tex2\" 0.75 \"texture amount\" \"amt\"\n";
+    let (_, err) = centre_under_sky(
+        dir.path(),
+        &format!("{textures}Material \"diffuse\" \"texture reflectance\" \"col\"\n{quad}\n"),
+    );
+    assert!(!err.contains("warning"), "{err}");
+    let m = read_rgb(&dir.path().join("m.exr"));
+    let (ll, lr) = (px(&m, 32 - 10, 24 + 8), px(&m, 32 + 10, 24 + 8));
+    let (dark, light) = if ll[1] < lr[1] { (ll, lr) } else { (lr, ll) };
+    assert!(
+        (light[1] - 0.8).abs() < 0.02 && dark[1] == 0.0,
+        "{ll:?} {lr:?}"
+    );
+    let body = format!(
+        "{textures}Material \"conductor\" \"texture roughness\" \"rough\"\nShape \"sphere\"\n"
+    );
+    let p = write(dir.path(), "r.pbrt", &format!("{HEAD}{body}"));
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "r.toml"],
+        dir.path(),
+    );
+    assert!(
+        o.status.success() && !stderr(&o).contains("warning"),
+        "{}",
+        stderr(&o)
+    );
+    let text = std::fs::read_to_string(dir.path().join("r.toml")).unwrap();
+    assert!(text.contains("type = \"mix\""), "{text}");
+    let digest = |scene: &str| {
+        let o = run(&["render", scene, "-o", "o.exr", "--json"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        json(&o)["image_digest"].as_str().unwrap().to_string()
+    };
+    assert_eq!(digest("r.pbrt"), digest("r.toml"));
+}

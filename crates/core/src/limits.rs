@@ -40,7 +40,8 @@ fn machine_memory() -> Option<u64> {
 
 /// Most triangles a scene may make within the budget.
 pub fn max_triangles() -> u64 {
-    scene_memory() / BYTES_PER_TRIANGLE
+    // A geometry indexes its triangles and curve pieces below `CURVE_BIT` (2^30).
+    (scene_memory() / BYTES_PER_TRIANGLE).min(u64::from(crate::geometry::CURVE_BIT) - 1)
 }
 
 /// A human size: "3.2 GiB".

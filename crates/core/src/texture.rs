@@ -3,6 +3,9 @@
 //! looked up at (s, 1 - t) as pbrt-v4 does (row 0 at the top), interpolated bilinearly
 //! between texel centres (wrapping around) as pbrt-v4's default filter does.
 //!
+//! A `mix` blends two inputs (constants or textures) by an amount (a constant or a
+//! texture read as a number), as pbrt-v4's mix texture does.
+//!
 //! A texture gives a colour (`eval`, for reflectances) or a number (`eval_float`, for
 //! roughness, mix amounts, alpha cut-outs and bump maps). As a number, an image is its alpha
 //! channel when it has one that is not all ones, else the mean of its red, green and blue;
@@ -25,6 +28,29 @@ impl UvMapping {
     }
 }
 
+/// One input of a mix texture: a constant (a colour; as a number, its mean) or a texture.
+#[derive(Clone, Debug)]
+pub enum MixInput {
+    Constant(Vec3A),
+    Texture(std::sync::Arc<Texture>),
+}
+
+impl MixInput {
+    fn eval(&self, uv: Vec2) -> Vec3A {
+        match self {
+            MixInput::Constant(c) => *c,
+            MixInput::Texture(t) => t.eval(uv),
+        }
+    }
+
+    fn eval_float(&self, uv: Vec2) -> f32 {
+        match self {
+            MixInput::Constant(c) => (c.x + c.y + c.z) * (1.0 / 3.0),
+            MixInput::Texture(t) => t.eval_float(uv),
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub enum Texture {
     Checkerboard {
@@ -42,6 +68,13 @@ pub enum Texture {
         /// pbrt-v4's `invert`: 1 - scale v, clamped at zero.
         invert: bool,
         mapping: UvMapping,
+    },
+    /// pbrt-v4's `mix`: (1 - amount) tex1 + amount tex2, `amount` read as a number (not
+    /// clamped, as pbrt-v4 does not clamp it); each input is looked up through its own
+    /// mapping.
+    Mix {
+        inputs: Box<[MixInput; 2]>,
+        amount: MixInput,
     },
 }
 
@@ -71,6 +104,21 @@ impl Texture {
                     v
                 }
             }
+            Texture::Mix { inputs, amount } => {
+                let a = amount.eval_float(uv);
+                // pbrt-v4 skips the input whose weight is zero.
+                let t1 = if a != 1.0 {
+                    inputs[0].eval(uv)
+                } else {
+                    Vec3A::ZERO
+                };
+                let t2 = if a != 0.0 {
+                    inputs[1].eval(uv)
+                } else {
+                    Vec3A::ZERO
+                };
+                t1 * (1.0 - a) + t2 * a
+            }
         }
     }
 
@@ -79,6 +127,20 @@ impl Texture {
         let mean = |c: Vec3A| (c.x + c.y + c.z) * (1.0 / 3.0);
         match self {
             Texture::Checkerboard { .. } => mean(self.eval(uv)),
+            Texture::Mix { inputs, amount } => {
+                let a = amount.eval_float(uv);
+                let t1 = if a != 1.0 {
+                    inputs[0].eval_float(uv)
+                } else {
+                    0.0
+                };
+                let t2 = if a != 0.0 {
+                    inputs[1].eval_float(uv)
+                } else {
+                    0.0
+                };
+                (1.0 - a) * t1 + a * t2
+            }
             Texture::Image {
                 pixels,
                 alpha,
@@ -301,6 +363,48 @@ mod tests {
         assert!(
             got.z > 0.0 && (got - want).abs().max_element() < 1e-3,
             "{got}"
+        );
+    }
+
+    #[test]
+    fn a_mix_blends_its_inputs_by_the_amount_as_pbrt_v4s_mix_texture() {
+        let board = std::sync::Arc::new(Texture::Checkerboard {
+            even: Vec3A::new(1.0, 0.0, 0.0),
+            odd: Vec3A::new(0.0, 0.0, 1.0),
+            mapping: UvMapping {
+                su: 2.0,
+                sv: 2.0,
+                du: 0.0,
+                dv: 0.0,
+            },
+        });
+        let mix = |amount: MixInput| Texture::Mix {
+            inputs: Box::new([
+                MixInput::Constant(Vec3A::splat(0.2)),
+                MixInput::Texture(board.clone()),
+            ]),
+            amount,
+        };
+        let quarter = mix(MixInput::Constant(Vec3A::splat(0.25)));
+        let (even, odd) = (Vec2::new(0.1, 0.1), Vec2::new(0.6, 0.1));
+        let want = Vec3A::splat(0.2) * 0.75 + Vec3A::new(1.0, 0.0, 0.0) * 0.25;
+        assert!((quarter.eval(even) - want).abs().max_element() < 1e-6);
+        // As a number: the same blend of the inputs' numbers.
+        let n = 0.75 * 0.2 + 0.25 * (1.0 / 3.0);
+        assert!((quarter.eval_float(odd) - n).abs() < 1e-6);
+        // The amount from a texture: the board's mean, 1/3, everywhere.
+        let by_board = mix(MixInput::Texture(board.clone()));
+        let a = 1.0 / 3.0;
+        let want = Vec3A::splat(0.2) * (1.0 - a) + Vec3A::new(0.0, 0.0, 1.0) * a;
+        assert!((by_board.eval(odd) - want).abs().max_element() < 1e-6);
+        // At amounts 0 and 1, only one input is seen.
+        assert_eq!(
+            mix(MixInput::Constant(Vec3A::ZERO)).eval(even),
+            Vec3A::splat(0.2)
+        );
+        assert_eq!(
+            mix(MixInput::Constant(Vec3A::ONE)).eval(odd),
+            Vec3A::new(0.0, 0.0, 1.0)
         );
     }
 }

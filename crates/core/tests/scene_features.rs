@@ -600,3 +600,46 @@ fn curves_are_hit_within_their_width_face_the_ray_and_are_checked() {
         .to_string();
     assert!(e.contains("a curve cannot emit light"), "{e}");
 }
+
+#[test]
+fn mix_textures_blend_constants_and_textures_and_bad_ones_are_named() {
+    let s = parse(&with_board(
+        "[textures.half]\ntype = \"mix\"\ntex1 = [0, 0, 0]\ntex2 = \"c\"\namount = 0.5\n\
+         [textures.outer]\ntype = \"mix\"\ntex1 = \"half\"\ntex2 = 1\namount = \"c\"\n\
+         [materials.a]\ntype = \"diffuse\"\ntexture = \"outer\"\n\
+         [materials.r]\ntype = \"conductor\"\nalbedo = [0.9, 0.9, 0.9]\nroughness_texture = \"half\"\n",
+    ));
+    use rackfocus_core::material::Material;
+    // On a 0.2 square: half = 0.1, outer = 0.8 half + 0.2 = 0.28; on a 0.8 one: half = 0.4,
+    // outer = 0.2 half + 0.8 = 0.88.
+    for (uv, want) in [
+        (glam::Vec2::new(0.1, 0.1), 0.28f32),
+        (glam::Vec2::new(0.3, 0.1), 0.88),
+    ] {
+        let Material::Diffuse { albedo } = shaded(&s, 0, uv) else {
+            panic!("a textured diffuse material shades as a diffuse one");
+        };
+        assert!(
+            (albedo - Vec3A::splat(want)).abs().max_element() < 1e-5,
+            "{uv}: {albedo}"
+        );
+    }
+    for (body, want) in [
+        (
+            "[textures.m]\ntype = \"mix\"\ntex1 = \"nope\"\n",
+            "`textures.m.tex1`: no texture named `nope`",
+        ),
+        (
+            "[textures.m]\ntype = \"mix\"\ntex1 = \"n\"\n[textures.n]\ntype = \"mix\"\ntex2 = \"m\"\n",
+            "mix textures nest more than 32 deep (or a mix contains itself)",
+        ),
+        (
+            "[textures.m]\ntype = \"mix\"\ntex2 = [1, -1, 0]\n",
+            "`textures.m.tex2`: components must be >= 0",
+        ),
+    ] {
+        let text = with_board(&format!("{body}[materials.a]\ntype = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]\n"));
+        let e = parse_with(&text, Path::new(".")).err().unwrap().to_string();
+        assert!(e.contains(want), "{body}: {e}");
+    }
+}

@@ -198,6 +198,36 @@ pub enum TextureDesc {
         #[serde(default)]
         vdelta: f64,
     },
+    /// pbrt-v4's `mix`: (1 - amount) tex1 + amount tex2.
+    Mix {
+        #[serde(default = "mix_zero")]
+        tex1: MixValue,
+        #[serde(default = "mix_one")]
+        tex2: MixValue,
+        #[serde(default = "mix_half")]
+        amount: MixValue,
+    },
+}
+
+/// A mix texture's input: a number, a colour or another texture's name.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(untagged)]
+pub enum MixValue {
+    Number(f64),
+    Colour(V3),
+    Texture(String),
+}
+
+fn mix_zero() -> MixValue {
+    MixValue::Number(0.0)
+}
+
+fn mix_one() -> MixValue {
+    MixValue::Number(1.0)
+}
+
+fn mix_half() -> MixValue {
+    MixValue::Number(0.5)
 }
 
 pub type V3 = [f64; 3];

@@ -2,7 +2,9 @@
 
 use super::*;
 use rackfocus_core::material::{RoughnessMap, NO_TEXTURE};
+use rackfocus_core::texture::{MixInput, Texture};
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 /// What `Builder::materials` returns: the textures, the materials, the index of each
 /// material name, and each material's emission (radiance, two-sided) if it is emissive.
@@ -24,9 +26,18 @@ impl Builder<'_> {
         let mut textures = Vec::new();
         let mut texture_names = BTreeMap::new();
         for (name, t) in &file.textures {
+            if matches!(t, TextureDesc::Mix { .. }) {
+                continue;
+            }
             let tex = self.texture(name, t)?;
             texture_names.insert(name.clone(), textures.len() as u32);
             textures.push(std::sync::Arc::new(tex));
+        }
+        // Mixes after the textures they mix (each once, however many mixes use it).
+        for (name, t) in &file.textures {
+            if matches!(t, TextureDesc::Mix { .. }) {
+                self.mix_texture(file, name, (&mut textures, &mut texture_names), 0)?;
+            }
         }
         let mut materials = Vec::new();
         let mut names = BTreeMap::new();
@@ -292,6 +303,68 @@ impl Builder<'_> {
         Ok(())
     }
 
+    /// Mix texture `name` (and the mixes it takes, first), if not built yet: its index.
+    fn mix_texture(
+        &mut self,
+        file: &SceneFile,
+        name: &str,
+        (textures, names): (&mut Vec<Arc<Texture>>, &mut BTreeMap<String, u32>),
+        depth: usize,
+    ) -> Result<u32, SceneError> {
+        const DEEPEST: usize = 32;
+        if let Some(&k) = names.get(name) {
+            return Ok(k);
+        }
+        let Some(TextureDesc::Mix { tex1, tex2, amount }) = file.textures.get(name) else {
+            unreachable!("mix_texture is called for mixes only");
+        };
+        let at = |f: &'static str| vec![Seg::from("textures"), Seg::Key(name.into()), Seg::from(f)];
+        if depth >= DEEPEST {
+            return Err(self.invalid(
+                &at("type"),
+                format!("mix textures nest more than {DEEPEST} deep (or a mix contains itself)"),
+            ));
+        }
+        let mut inputs = Vec::with_capacity(3);
+        for (field, v) in [("tex1", tex1), ("tex2", tex2), ("amount", amount)] {
+            let input = match v {
+                MixValue::Number(x) => {
+                    let x = self.finite(&at(field), *x)? as f32;
+                    MixInput::Constant(Vec3A::splat(x))
+                }
+                MixValue::Colour(c) => MixInput::Constant(self.colour(&at(field), *c, None)?),
+                MixValue::Texture(t) => {
+                    let k = match file.textures.get(t) {
+                        None => {
+                            let known: Vec<&str> =
+                                file.textures.keys().map(|k| k.as_str()).collect();
+                            return Err(self.invalid(
+                                &at(field),
+                                format!("no texture named `{t}` (defined: {})", known.join(", ")),
+                            ));
+                        }
+                        Some(TextureDesc::Mix { .. }) => {
+                            self.mix_texture(file, t, (&mut *textures, &mut *names), depth + 1)?
+                        }
+                        Some(_) => names[t.as_str()],
+                    };
+                    MixInput::Texture(textures[k as usize].clone())
+                }
+            };
+            inputs.push(input);
+        }
+        let amount = inputs.pop().expect("three inputs");
+        let tex2 = inputs.pop().expect("three inputs");
+        let tex1 = inputs.pop().expect("three inputs");
+        let k = textures.len() as u32;
+        textures.push(Arc::new(Texture::Mix {
+            inputs: Box::new([tex1, tex2]),
+            amount,
+        }));
+        names.insert(name.to_string(), k);
+        Ok(k)
+    }
+
     /// One texture, `textures.NAME` in errors.
     fn texture(
         &mut self,
@@ -365,6 +438,7 @@ impl Builder<'_> {
                     mapping: mapping(self, *uscale, *vscale, *udelta, *vdelta)?,
                 }
             }
+            TextureDesc::Mix { .. } => unreachable!("mixes are built by mix_texture"),
         })
     }
 

@@ -43,7 +43,7 @@ impl Importer<'_> {
         Ok(Float::Value(default))
     }
 
-    /// `Texture "name" "float" "imagemap" | "checkerboard" | "constant" | "scale"`.
+    /// `Texture "name" "float" "imagemap" | "checkerboard" | "constant" | "scale" | "mix"`.
     pub(super) fn float_texture(
         &mut self,
         path: &Path,
@@ -94,6 +94,21 @@ impl Importer<'_> {
                 }
             }
             "scale" => return self.float_scale(path, name, ps, line),
+            "mix" => {
+                let number = |this: &mut Self, p: &str, default: f64| {
+                    Ok::<_, SceneError>(
+                        match this.float_or_texture(path, ps, p, default, line)? {
+                            Float::Value(v) => MixValue::Number(v),
+                            Float::Texture(k) => MixValue::Texture(k),
+                        },
+                    )
+                };
+                TextureDesc::Mix {
+                    tex1: number(self, "tex1", 0.0)?,
+                    tex2: number(self, "tex2", 1.0)?,
+                    amount: self.mix_amount(path, ps, line)?,
+                }
+            }
             other => {
                 for p in &ps.params {
                     p.used.set(true);
@@ -111,6 +126,21 @@ impl Importer<'_> {
         self.report_unused(path, &format!("Texture \"{name}\""), ps)?;
         self.add_texture(name, desc, (path, line), true);
         Ok(())
+    }
+
+    /// A mix texture's `amount`: a number (0.5) or a float texture.
+    pub(super) fn mix_amount(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<MixValue, SceneError> {
+        Ok(
+            match self.float_or_texture(path, ps, "amount", 0.5, line)? {
+                Float::Value(v) => MixValue::Number(v),
+                Float::Texture(k) => MixValue::Texture(k),
+            },
+        )
     }
 
     /// pbrt-v4's float `scale` texture, `tex` times `scale`, where at most one is a texture.
@@ -213,6 +243,30 @@ impl Importer<'_> {
                     vscale,
                     udelta,
                     vdelta,
+                }
+            }
+            // A mix of two constants scales as they do; one of textures is left unscaled.
+            TextureDesc::Mix { tex1, tex2, amount } => {
+                let times = |v: &MixValue| match v {
+                    MixValue::Number(x) => Some(MixValue::Number(x * s)),
+                    MixValue::Colour(c) => Some(MixValue::Colour(c.map(|x| x * s))),
+                    MixValue::Texture(_) => None,
+                };
+                match (times(&tex1), times(&tex2)) {
+                    (Some(tex1), Some(tex2)) => TextureDesc::Mix { tex1, tex2, amount },
+                    _ => {
+                        if s != 1.0 {
+                            self.warn(
+                                path,
+                                line,
+                                format!(
+                                    "Texture \"{name}\": scaling a mix of textures is not \
+                                     supported; it is used unscaled"
+                                ),
+                            )?;
+                        }
+                        TextureDesc::Mix { tex1, tex2, amount }
+                    }
                 }
             }
         })

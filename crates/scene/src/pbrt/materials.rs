@@ -36,8 +36,8 @@ impl Importer<'_> {
         ))
     }
 
-    /// `Texture "name" "spectrum" "checkerboard" | "imagemap" | "constant" | "scale"`, and
-    /// float textures (`floats.rs`).
+    /// `Texture "name" "spectrum" "checkerboard" | "imagemap" | "constant" | "scale" |
+    /// "mix"`, and float textures (`floats.rs`).
     pub(super) fn texture(
         &mut self,
         path: &Path,
@@ -72,6 +72,21 @@ impl Importer<'_> {
                 self.image_desc(path, name, ps, line, mapping)?
             }
             "scale" => return self.scale_texture(path, name, ps, line),
+            "mix" => {
+                let colour = |this: &mut Self, p: &str, default: f64| {
+                    Ok::<_, SceneError>(
+                        match this.reflectance(path, ps, p, [default; 3], line)? {
+                            (_, Some(key)) => MixValue::Texture(key),
+                            (c, None) => MixValue::Colour(c.unwrap_or([default; 3])),
+                        },
+                    )
+                };
+                TextureDesc::Mix {
+                    tex1: colour(self, "tex1", 0.0)?,
+                    tex2: colour(self, "tex2", 1.0)?,
+                    amount: self.mix_amount(path, ps, line)?,
+                }
+            }
             "constant" => {
                 let (c, _) = self.reflectance(path, ps, "value", [1.0; 3], line)?;
                 self.const_textures
@@ -754,7 +769,7 @@ impl Importer<'_> {
         let key = format!("{}:{name}", if float { "ftex" } else { "tex" });
         let file = match &desc {
             TextureDesc::Image { file, .. } => Some(self.base.join(file)),
-            TextureDesc::Checkerboard { .. } => None,
+            TextureDesc::Checkerboard { .. } | TextureDesc::Mix { .. } => None,
         };
         let what = format!("Texture \"{name}\"");
         let kind = origin::Kind::Texture;
