@@ -630,12 +630,7 @@ fn convert_writes_a_native_scene_that_renders_the_same_bits() {
         text.contains("type = \"conductor\"") && text.contains("type = \"triangle-mesh\""),
         "{text}"
     );
-    let digest = |scene: &str| {
-        let o = run(&["render", scene, "-o", "o.exr", "--json"], dir.path());
-        assert!(o.status.success(), "{}", stderr(&o));
-        let v = json(&o);
-        v["image_digest"].as_str().unwrap().to_string()
-    };
+    let digest = |scene: &str| image_digest(dir.path(), scene);
     assert_eq!(digest("c.pbrt"), digest("c.toml"));
 }
 
@@ -1453,11 +1448,7 @@ fn instances_render_as_copies_of_their_object_would() {
     let text = std::fs::read_to_string(dir.path().join("i.toml")).unwrap();
     assert_eq!(text.matches("[[instances]]").count(), 3, "{text}");
     assert_eq!(text.matches("[[objects.o.shapes]]").count(), 2, "{text}");
-    let digest = |scene: &str| {
-        let o = run(&["render", scene, "-o", "o.exr", "--json"], dir.path());
-        assert!(o.status.success(), "{}", stderr(&o));
-        json(&o)["image_digest"].as_str().unwrap().to_string()
-    };
+    let digest = |scene: &str| image_digest(dir.path(), scene);
     assert_eq!(digest("i.pbrt"), digest("i.toml"));
 }
 
@@ -1559,11 +1550,7 @@ fn curves_of_every_basis_and_type_render_and_bad_ones_are_refused() {
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(dir.path().join("f.toml")).unwrap();
     assert!(text.contains("type = \"curve\""), "{text}");
-    let digest = |scene: &str| {
-        let o = run(&["render", scene, "-o", "o.exr", "--json"], dir.path());
-        assert!(o.status.success(), "{}", stderr(&o));
-        json(&o)["image_digest"].as_str().unwrap().to_string()
-    };
+    let digest = |scene: &str| image_digest(dir.path(), scene);
     assert_eq!(digest("f.pbrt"), digest("f.toml"));
     // What pbrt-v4 refuses, in its words, with the line.
     let p4 = "\"point3 P\" [ -3 0 0  -1 0 0  1 0 0  3 0 0 ]";
@@ -1668,10 +1655,13 @@ fn mix_textures_blend_as_pbrt_v4s_and_convert_keeps_them() {
     );
     let text = std::fs::read_to_string(dir.path().join("r.toml")).unwrap();
     assert!(text.contains("type = \"mix\""), "{text}");
-    let digest = |scene: &str| {
-        let o = run(&["render", scene, "-o", "o.exr", "--json"], dir.path());
-        assert!(o.status.success(), "{}", stderr(&o));
-        json(&o)["image_digest"].as_str().unwrap().to_string()
-    };
+    let digest = |scene: &str| image_digest(dir.path(), scene);
     assert_eq!(digest("r.pbrt"), digest("r.toml"));
+}
+
+/// The image digest `render --json` reports for `scene` (relative to `dir`).
+fn image_digest(dir: &Path, scene: &str) -> String {
+    let o = run(&["render", scene, "-o", "o.exr", "--json"], dir);
+    assert!(o.status.success(), "{}", stderr(&o));
+    json(&o)["image_digest"].as_str().unwrap().to_string()
 }
