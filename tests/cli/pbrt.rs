@@ -1594,27 +1594,44 @@ fn curves_of_every_basis_and_type_render_and_bad_ones_are_refused() {
 }
 
 #[test]
-fn image_wrap_and_encoding_other_than_pbrt_v4s_defaults_are_warned_of() {
+fn image_encodings_decode_8_bit_files_and_other_wraps_are_warned_of() {
     let dir = tempfile::tempdir().unwrap();
-    image::RgbImage::from_pixel(2, 2, image::Rgb([200, 100, 50]))
+    image::RgbImage::from_pixel(2, 2, image::Rgb([100, 100, 100]))
         .save(dir.path().join("t.png"))
         .unwrap();
-    let warnings = |params: &str| {
-        let body = format!("Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"t.png\" {params}\nMaterial \"diffuse\" \"texture reflectance\" \"t\"\nShape \"sphere\"\n");
-        let p = write(dir.path(), "w.pbrt", &format!("{HEAD}{body}"));
-        let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
-        assert!(o.status.success(), "{}", stderr(&o));
-        stderr(&o)
+    let quad = "Shape \"trianglemesh\" \"point3 P\" [ -2 -1.5 0  2 -1.5 0  2 1.5 0  -2 1.5 0 ] \"point2 uv\" [ 0 0 1 0 1 1 0 1 ] \"integer indices\" [ 0 1 2 0 2 3 ]";
+    // One bounce under a sky of 1: the flat quad shows its reflectance, the file's 100
+    // decoded by the encoding (sRGB by default, as pbrt-v4).
+    let centre = |params: &str| {
+        let body = format!("Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"t.png\" {params}\nMaterial \"diffuse\" \"texture reflectance\" \"t\"\n{quad}\n");
+        centre_under_sky(dir.path(), &body)
     };
-    let quiet = warnings(
-        "\"string wrap\" \"repeat\" \"string encoding\" \"sRGB\" \"string filter\" \"trilinear\"",
-    );
-    assert!(!quiet.contains("warning"), "{quiet}");
-    let e = warnings("\"string wrap\" \"clamp\" \"string encoding\" \"linear\"");
+    let v = 100.0f64 / 255.0;
+    let srgb = ((v + 0.055) / 1.055).powf(2.4);
+    for (params, want) in [
+        (
+            "\"string filter\" \"trilinear\" \"string wrap\" \"repeat\"",
+            srgb,
+        ),
+        ("\"string encoding\" \"sRGB\"", srgb),
+        ("\"string encoding\" \"linear\"", v),
+        ("\"string encoding\" \"gamma 1.8\"", v.powf(1.8)),
+    ] {
+        let (got, err) = centre(params);
+        assert!(!err.contains("warning"), "{params}: {err}");
+        assert!(
+            (got - want).abs() < 0.01 * want,
+            "{params}: {got} vs {want}"
+        );
+    }
+    let (_, err) = centre("\"string wrap\" \"clamp\"");
     assert!(
-        e.contains("w.pbrt:7: warning: Texture \"t\": \"wrap\" \"clamp\" is not supported")
-            && e.contains("\"encoding\" \"linear\" is not supported; `t.png` is decoded as sRGB"),
-        "{e}"
+        err.contains("m.pbrt:8: warning: Texture \"t\": \"wrap\" \"clamp\" is not supported"),
+        "{err}"
+    );
+    expect_pbrt_error(
+        &format!("{HEAD}Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"t.png\" \"string encoding\" \"log\"\n"),
+        &["bad.pbrt:7:", "log: unknown color encoding"],
     );
 }
 

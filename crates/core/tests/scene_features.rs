@@ -643,3 +643,36 @@ fn mix_textures_blend_constants_and_textures_and_bad_ones_are_named() {
         assert!(e.contains(want), "{body}: {e}");
     }
 }
+
+#[test]
+fn an_image_textures_encoding_decodes_its_8_bit_values() {
+    let dir = tempfile::tempdir().unwrap();
+    image::RgbImage::from_pixel(2, 2, image::Rgb([100, 100, 100]))
+        .save(dir.path().join("t.png"))
+        .unwrap();
+    let scene = |encoding: &str| {
+        with_board(&format!(
+            "[textures.t]\ntype = \"image\"\nfile = \"t.png\"\n{encoding}\
+             [materials.a]\ntype = \"diffuse\"\ntexture = \"t\"\n"
+        ))
+    };
+    let albedo = |encoding: &str| {
+        let s = parse_with(&scene(encoding), dir.path()).unwrap();
+        match shaded(&s, 0, glam::Vec2::new(0.3, 0.3)) {
+            rackfocus_core::material::Material::Diffuse { albedo } => albedo.x,
+            other => panic!("{other:?}"),
+        }
+    };
+    let v = 100.0f32 / 255.0;
+    assert!((albedo("") - ((v + 0.055) / 1.055).powf(2.4)).abs() < 1e-4);
+    assert!((albedo("encoding = \"linear\"\n") - v).abs() < 1e-6);
+    assert!((albedo("encoding = \"gamma 2\"\n") - v * v).abs() < 1e-5);
+    let e = parse_with(&scene("encoding = \"gamma -1\"\n"), dir.path())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("textures.t.encoding") && e.contains("is not an encoding"),
+        "{e}"
+    );
+}

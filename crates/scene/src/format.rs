@@ -189,6 +189,10 @@ pub enum TextureDesc {
         /// pbrt-v4's `invert`: 1 - scale v (clamped at zero) instead of scale v.
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         invert: bool,
+        /// How an 8-bit file's values are encoded: "sRGB" (the default), "linear" or
+        /// "gamma G" (pbrt-v4's `encoding`); floating-point files are linear.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        encoding: Option<String>,
         #[serde(default = "one")]
         uscale: f64,
         #[serde(default = "one")]

@@ -61,9 +61,45 @@ impl Format {
     }
 }
 
+/// How an 8-bit file's values map to linear ones (pbrt-v4's `ColorEncoding`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Encoding {
+    Srgb,
+    Linear,
+    Gamma(f32),
+}
+
+impl Encoding {
+    /// pbrt-v4's names: "sRGB", "linear", "gamma G" (G finite and > 0).
+    pub fn parse(s: &str) -> Option<Encoding> {
+        match s {
+            "sRGB" | "srgb" => Some(Encoding::Srgb),
+            "linear" => Some(Encoding::Linear),
+            _ => {
+                let g: f32 = s.strip_prefix("gamma ")?.trim().parse().ok()?;
+                (g.is_finite() && g > 0.0).then_some(Encoding::Gamma(g))
+            }
+        }
+    }
+
+    /// An 8-bit value as linear.
+    fn to_linear(self, c: u8) -> f32 {
+        match self {
+            Encoding::Srgb => srgb_to_linear(c),
+            Encoding::Linear => c as f32 / 255.0,
+            Encoding::Gamma(g) => rackfocus_core::math::powf(c as f32 / 255.0, g),
+        }
+    }
+}
+
 /// Decodes an image by its file name's extension (TGA has no signature to go by), or for
-/// another extension by its first bytes.
+/// another extension by its first bytes; 8-bit files as sRGB.
 pub fn decode(name: &str, bytes: &[u8]) -> Result<Image, String> {
+    decode_encoded(name, bytes, Encoding::Srgb)
+}
+
+/// `decode` with 8-bit files in `encoding` (floating-point files are linear).
+pub fn decode_encoded(name: &str, bytes: &[u8], encoding: Encoding) -> Result<Image, String> {
     let format = Format::of(name)
         .or_else(|| Format::sniff(bytes))
         .ok_or_else(|| {
@@ -81,10 +117,10 @@ pub fn decode(name: &str, bytes: &[u8]) -> Result<Image, String> {
             }
         }
         Format::Pfm => read_pfm(bytes)?,
-        Format::Hdr => decode_with(bytes, image::ImageFormat::Hdr)?,
-        Format::Tga => decode_with(bytes, image::ImageFormat::Tga)?,
-        Format::Png => decode_with(bytes, image::ImageFormat::Png)?,
-        Format::Gif => decode_with(bytes, image::ImageFormat::Gif)?,
+        Format::Hdr => decode_with(bytes, image::ImageFormat::Hdr, Encoding::Linear)?,
+        Format::Tga => decode_with(bytes, image::ImageFormat::Tga, encoding)?,
+        Format::Png => decode_with(bytes, image::ImageFormat::Png, encoding)?,
+        Format::Gif => decode_with(bytes, image::ImageFormat::Gif, encoding)?,
     };
     if image.width == 0 || image.height == 0 {
         return Err("the image is empty".into());
@@ -121,8 +157,13 @@ fn srgb_to_linear(c: u8) -> f32 {
     }
 }
 
-/// The image crate's decoder for one format, within the budget.
-fn decode_with(bytes: &[u8], format: image::ImageFormat) -> Result<Image, String> {
+/// The image crate's decoder for one format, within the budget; 8-bit values decoded
+/// from `encoding`.
+fn decode_with(
+    bytes: &[u8],
+    format: image::ImageFormat,
+    encoding: Encoding,
+) -> Result<Image, String> {
     use image::ImageDecoder;
     let mut reader = image::ImageReader::with_format(std::io::Cursor::new(bytes), format);
     let mut limits = image::Limits::default();
@@ -141,7 +182,7 @@ fn decode_with(bytes: &[u8], format: image::ImageFormat) -> Result<Image, String
             .collect()
     } else {
         // Only 256 values: decode each once.
-        let lut: Vec<f32> = (0..=255u8).map(srgb_to_linear).collect();
+        let lut: Vec<f32> = (0..=255u8).map(|c| encoding.to_linear(c)).collect();
         img.to_rgb8()
             .pixels()
             .map(|p| Vec3A::new(lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize]))

@@ -408,21 +408,33 @@ impl Builder<'_> {
                 file: f,
                 scale,
                 invert,
+                encoding,
                 uscale,
                 vscale,
                 udelta,
                 vdelta,
             } => {
+                let encoding = match encoding {
+                    None => crate::images::Encoding::Srgb,
+                    Some(e) => crate::images::Encoding::parse(e).ok_or_else(|| {
+                        self.invalid(
+                            &at("encoding"),
+                            format!("`{e}` is not an encoding (\"sRGB\", \"linear\" or \"gamma G\", G > 0)"),
+                        )
+                    })?,
+                };
                 let bytes = self.read_file(&at("file"), f, "texture")?;
                 let crate::images::Image {
                     width: w,
                     height: h,
                     pixels: px,
                     alpha,
-                } = crate::images::decode(f, &bytes).map_err(|message| SceneError::Image {
-                    path: self.base.join(f),
-                    what: "texture",
-                    message,
+                } = crate::images::decode_encoded(f, &bytes, encoding).map_err(|message| {
+                    SceneError::Image {
+                        path: self.base.join(f),
+                        what: "texture",
+                        message,
+                    }
                 })?;
                 let sc = self.finite(&at("scale"), *scale)?;
                 if sc < 0.0 {

@@ -130,8 +130,9 @@ impl Importer<'_> {
         ))
     }
 
-    /// An image texture's `encoding`: files are read in pbrt-v4's default one (sRGB for
-    /// 8-bit files, linear for floating-point ones); another is warned of.
+    /// An image texture's `encoding`, pbrt-v4's "sRGB", "linear" or "gamma G", for the
+    /// native format (`None`: the default; a floating-point file ignores it, as pbrt-v4
+    /// does); another is refused, as pbrt-v4 refuses it.
     fn image_encoding(
         &mut self,
         path: &Path,
@@ -139,29 +140,27 @@ impl Importer<'_> {
         file: &str,
         ps: &ParamSet,
         line: usize,
-    ) -> Result<(), SceneError> {
+    ) -> Result<Option<String>, SceneError> {
         let Some(encoding) = ps.string("encoding")? else {
-            return Ok(());
+            return Ok(None);
         };
+        if crate::images::Encoding::parse(&encoding).is_none() {
+            return Err(err(
+                path,
+                ps.line_of("encoding").unwrap_or(line),
+                format!(
+                    "Texture \"{name}\": {encoding}: unknown color encoding (\"sRGB\", \"linear\" \
+                     or \"gamma <value>\")"
+                ),
+            ));
+        }
         let lower = file.to_ascii_lowercase();
         let float = [".exr", ".pfm", ".hdr"].iter().any(|e| lower.ends_with(e));
-        let default = if float { "linear" } else { "sRGB" };
-        if encoding == default || float {
-            // pbrt-v4 ignores the encoding of a floating-point image.
-            return Ok(());
-        }
-        self.warn(
-            path,
-            ps.line_of("encoding").unwrap_or(line),
-            format!(
-                "Texture \"{name}\": \"encoding\" \"{encoding}\" is not supported; `{file}` is \
-                 decoded as {default}"
-            ),
-        )
+        Ok((!float && encoding != "sRGB").then_some(encoding))
     }
 
-    /// An `imagemap` texture: `filename`, `scale`, `invert`, pbrt-v4's default filter
-    /// (bilinear) and wrapping (repeat); another wrapping or encoding is warned of.
+    /// An `imagemap` texture: `filename`, `scale`, `invert`, `encoding`, pbrt-v4's default
+    /// filter (bilinear) and wrapping (repeat); another wrapping is warned of.
     pub(super) fn image_desc(
         &mut self,
         path: &Path,
@@ -193,11 +192,12 @@ impl Importer<'_> {
                 )?;
             }
         }
-        self.image_encoding(path, name, &f, ps, line)?;
+        let encoding = self.image_encoding(path, name, &f, ps, line)?;
         Ok(TextureDesc::Image {
             file: f,
             scale,
             invert,
+            encoding,
             uscale: su,
             vscale: sv,
             udelta: du,
