@@ -1682,3 +1682,58 @@ fn image_digest(dir: &Path, scene: &str) -> String {
     assert!(o.status.success(), "{}", stderr(&o));
     json(&o)["image_digest"].as_str().unwrap().to_string()
 }
+
+#[test]
+fn thindielectric_reflects_its_panes_inner_bounces_and_passes_the_rest_straight() {
+    let dir = tempfile::tempdir().unwrap();
+    // A pane before a black wall under a sky of 1: the camera sees the sky reflected, R;
+    // what passes ends on the wall. A thin pane of eta 1.5 reflects r + t^2 r / (1 - r^2)
+    // with r = 0.04 at normal incidence (0.0769); one glass surface reflects r.
+    let scene = |ty: &str| {
+        format!(
+            "Material \"{ty}\" \"float eta\" 1.5\n\
+             Shape \"trianglemesh\" \"point3 P\" [ -2 -2 0  2 -2 0  2 2 0  -2 2 0 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n\
+             Material \"diffuse\" \"rgb reflectance\" [ 0 0 0 ]\n\
+             Shape \"trianglemesh\" \"point3 P\" [ -9 -9 2  9 -9 2  9 9 2  -9 9 2 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n"
+        )
+    };
+    let (thin, err) = centre_under_sky(dir.path(), &scene("thindielectric"));
+    assert!(!err.contains("warning"), "{err}");
+    let (r, t) = (0.04f64, 0.96f64);
+    let want = r + t * t * r / (1.0 - r * r);
+    assert!((thin - want).abs() < 0.005, "thin {thin} vs {want}");
+    let (solid, _) = centre_under_sky(dir.path(), &scene("dielectric"));
+    assert!((solid - r).abs() < 0.005, "solid {solid} vs {r}");
+    // Seen against the sky alone, a thin pane passes what it does not reflect: 1.
+    let (open, _) = centre_under_sky(
+        dir.path(),
+        "Material \"thindielectric\"\nShape \"trianglemesh\" \"point3 P\" [ -2 -2 0  2 -2 0  2 2 0  -2 2 0 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n",
+    );
+    assert!((open - 1.0).abs() < 1e-3, "{open}");
+    // The native format: thin = true, smooth only.
+    let p = write(
+        dir.path(),
+        "t.pbrt",
+        &format!("{HEAD}{}", scene("thindielectric")),
+    );
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "t.toml"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("t.toml")).unwrap();
+    assert!(text.contains("thin = true"), "{text}");
+    assert_eq!(
+        image_digest(dir.path(), "t.pbrt"),
+        image_digest(dir.path(), "t.toml")
+    );
+    let rough = text.replace("thin = true", "thin = true\nroughness = 0.3");
+    std::fs::write(dir.path().join("r.toml"), rough).unwrap();
+    let o = run(&["render", "r.toml", "-o", "o.exr"], dir.path());
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("a thin dielectric is smooth"),
+        "{}",
+        stderr(&o)
+    );
+}

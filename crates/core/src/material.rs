@@ -7,6 +7,8 @@
 //!   sampled by visible normals (Heitz 2018); `alpha = roughness^2`, and below 1e-3 the metal
 //!   is a perfect mirror.
 //! - `Dielectric`: smooth glass with exact Fresnel reflection and refraction.
+//! - `ThinDielectric`: a thin pane (pbrt-v4's `thindielectric`): reflection or straight
+//!   through.
 //! - `Emissive`: black; the light it sends is an area light on the shape.
 //!
 //! Diffuse and conductor surfaces are two-sided, as in pbrt-v4.
@@ -37,6 +39,14 @@ pub enum Material {
         ior: f32,
         tint: Vec3A,
         alpha: f32,
+    },
+    /// pbrt-v4's `thindielectric`: a thin pane of glass, both faces smooth and parallel.
+    /// Light reflects with the pane's total reflectance R + T^2 R / (1 - R^2) (every
+    /// inner bounce summed) or passes straight through, undeviated, with the rest; `tint`
+    /// colours what passes.
+    ThinDielectric {
+        ior: f32,
+        tint: Vec3A,
     },
     Emissive,
     /// Diffuse with its reflectance from `Scene::textures[texture]` at the hit's (u, v);
@@ -129,7 +139,7 @@ impl Material {
         match self {
             Material::Diffuse { .. } => false,
             Material::Conductor { alpha, .. } => *alpha < SPECULAR_ALPHA,
-            Material::Dielectric { .. } => true,
+            Material::Dielectric { .. } | Material::ThinDielectric { .. } => true,
             Material::RoughDielectric { alpha, .. } => *alpha < SPECULAR_ALPHA,
             Material::Emissive => true,
             Material::TexturedDiffuse { .. } => false,
@@ -144,6 +154,7 @@ impl Material {
         matches!(
             self,
             Material::Dielectric { .. }
+                | Material::ThinDielectric { .. }
                 | Material::RoughDielectric { .. }
                 | Material::Coated(_)
                 | Material::DiffuseTransmission { .. }
@@ -163,7 +174,9 @@ impl Material {
                 Some((eta, k)) => fresnel_complex_rgb(1.0, *eta, *k),
                 None => *albedo,
             },
-            Material::Dielectric { tint, .. } | Material::RoughDielectric { tint, .. } => *tint,
+            Material::Dielectric { tint, .. }
+            | Material::ThinDielectric { tint, .. }
+            | Material::RoughDielectric { tint, .. } => *tint,
             Material::Emissive => Vec3A::ZERO,
             Material::TexturedDiffuse { .. } => Vec3A::splat(0.5),
             Material::Coated(c) => c.reflectance,
@@ -300,6 +313,7 @@ impl Material {
                 (c * math::INV_PI, p * wi.z.abs() * math::INV_PI)
             }
             Material::Dielectric { .. }
+            | Material::ThinDielectric { .. }
             | Material::Emissive
             | Material::TexturedDiffuse { .. }
             | Material::Mix { .. }
@@ -397,6 +411,7 @@ impl Material {
                     })
                 }
             }
+            Material::ThinDielectric { ior, tint } => Some(sample_thin(wo, *ior, *tint, u_lobe)),
             Material::Coated(c) => c.sample(wo, u_lobe, u),
             Material::RoughDielectric { ior, tint, alpha } => {
                 let (f, wi, pdf, transmitted) =
@@ -475,6 +490,29 @@ fn refract(wi: Vec3A, n: Vec3A, eta: f32) -> Option<Vec3A> {
     }
     let cos_t = safe_sqrt(1.0 - sin2_t);
     Some((-wi / eta + n * (cos_i / eta - cos_t)).normalize())
+}
+
+/// pbrt-v4's thin dielectric: reflection with the pane's total reflectance (its inner
+/// bounces summed) or straight through with the rest, chosen by `u_lobe`.
+#[inline]
+fn sample_thin(wo: Vec3A, ior: f32, tint: Vec3A, u_lobe: f32) -> BsdfSample {
+    let mut r = fresnel_dielectric(wo.z.abs(), ior);
+    if r < 1.0 {
+        r += (1.0 - r) * (1.0 - r) * r / (1.0 - r * r);
+    }
+    let t = 1.0 - r;
+    let (wi, f, pdf) = if u_lobe < r {
+        (Vec3A::new(-wo.x, -wo.y, wo.z), Vec3A::splat(r), r)
+    } else {
+        (-wo, tint * t, t)
+    };
+    BsdfSample {
+        f: f / wi.z.abs(),
+        wi,
+        pdf,
+        specular: true,
+        pdf_mis: pdf,
+    }
 }
 
 /// Unpolarised Fresnel reflectance of a dielectric interface; `cos_i` signed (negative from

@@ -473,6 +473,10 @@ pub enum MaterialDesc {
         ior: f64,
         #[serde(skip_serializing_if = "Option::is_none")]
         tint: Option<V3>,
+        /// A thin pane (pbrt-v4's `thindielectric`): smooth, reflecting or passing light
+        /// straight through.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        thin: bool,
         /// Surface roughness (alpha = roughness^2); 0, smooth glass, by default.
         #[serde(default, skip_serializing_if = "is_zero")]
         roughness: f64,

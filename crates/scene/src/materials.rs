@@ -482,7 +482,9 @@ impl Builder<'_> {
             MaterialDesc::Dielectric {
                 ior,
                 tint,
+                thin,
                 roughness,
+                roughness_texture,
                 ..
             } => {
                 let i = self.finite(&base("ior"), *ior)?;
@@ -493,6 +495,21 @@ impl Builder<'_> {
                     Some(t) => self.colour(&base("tint"), *t, Some(1.0))?,
                     None => Vec3A::ONE,
                 };
+                if *thin {
+                    if *roughness != 0.0 || roughness_texture.is_some() {
+                        let field = if *roughness != 0.0 {
+                            "roughness"
+                        } else {
+                            "roughness_texture"
+                        };
+                        return Err(self.invalid(&base(field), "a thin dielectric is smooth"));
+                    }
+                    let m = Material::ThinDielectric {
+                        ior: i as f32,
+                        tint,
+                    };
+                    return Ok((m, None));
+                }
                 let r = self.finite(&base("roughness"), *roughness)?;
                 if !(0.0..=1.0).contains(&r) {
                     return Err(

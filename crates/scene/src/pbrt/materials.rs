@@ -325,18 +325,22 @@ impl Importer<'_> {
                         format!("dielectric: eta must be > 0 (got {ior})"),
                     ));
                 }
-                let rough = self.prefixed_alpha(path, ps, ("dielectric", ""), line)?;
-                if ty == "thindielectric" {
-                    self.warn(
-                        path,
-                        line,
-                        "thindielectric is rendered as a solid dielectric",
-                    )?;
-                }
+                let thin = ty == "thindielectric";
+                // pbrt-v4's thin dielectric is smooth: it reads no roughness.
+                let rough = if thin {
+                    Roughness {
+                        alpha: 0.0,
+                        texture: None,
+                        map: RoughnessMap::default(),
+                    }
+                } else {
+                    self.prefixed_alpha(path, ps, ("dielectric", ""), line)?
+                };
                 MaterialDesc::Dielectric {
                     displacement_texture: None,
                     ior,
                     tint: None,
+                    thin,
                     roughness: rough.native(),
                     roughness_texture: rough.texture,
                     roughness_map: rough.map,
