@@ -86,8 +86,16 @@ impl Encoding {
     fn to_linear(self, c: u8) -> f32 {
         match self {
             Encoding::Srgb => srgb_to_linear(c),
-            Encoding::Linear => c as f32 / 255.0,
-            Encoding::Gamma(g) => rackfocus_core::math::powf(c as f32 / 255.0, g),
+            _ => self.unit_to_linear(c as f32 / 255.0),
+        }
+    }
+
+    /// An encoded value in [0, 1] (a 16-bit one over 65535) as linear.
+    fn unit_to_linear(self, v: f32) -> f32 {
+        match self {
+            Encoding::Srgb => srgb_unit_to_linear(v),
+            Encoding::Linear => v,
+            Encoding::Gamma(g) => rackfocus_core::math::powf(v, g),
         }
     }
 }
@@ -149,7 +157,11 @@ fn check_size(width: u64, height: u64) -> Result<(), String> {
 
 /// An 8-bit sRGB value as linear.
 fn srgb_to_linear(c: u8) -> f32 {
-    let v = c as f32 / 255.0;
+    srgb_unit_to_linear(c as f32 / 255.0)
+}
+
+/// An sRGB-encoded value in [0, 1] as linear.
+fn srgb_unit_to_linear(v: f32) -> f32 {
     if v <= 0.04045 {
         v / 12.92
     } else {
@@ -180,6 +192,16 @@ fn decode_with(
             .pixels()
             .map(|p| Vec3A::new(p[0], p[1], p[2]))
             .collect()
+    } else if img.color().bytes_per_pixel() / img.color().channel_count() >= 2 {
+        // 16 bits a channel (PNG height and roughness maps): all of them kept, as pbrt-v4
+        // keeps them, each of the 65536 values decoded once.
+        let lut: Vec<f32> = (0..=u16::MAX)
+            .map(|c| encoding.unit_to_linear(c as f32 / 65535.0))
+            .collect();
+        img.to_rgb16()
+            .pixels()
+            .map(|p| Vec3A::new(lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize]))
+            .collect()
     } else {
         // Only 256 values: decode each once.
         let lut: Vec<f32> = (0..=255u8).map(|c| encoding.to_linear(c)).collect();
@@ -193,9 +215,9 @@ fn decode_with(
     let mut alpha = Vec::new();
     if img.color().has_alpha() && format == image::ImageFormat::Png {
         alpha = img
-            .to_rgba8()
+            .to_rgba16()
             .pixels()
-            .map(|p| p[3] as f32 / 255.0)
+            .map(|p| p[3] as f32 / 65535.0)
             .collect();
         if alpha.iter().all(|&a| a == 1.0) {
             alpha = Vec::new();
@@ -375,6 +397,32 @@ mod tests {
         })
         .unwrap();
         assert!((mid.pixels[0].x - 0.2158605).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_16_bit_png_keeps_its_16_bits_in_every_encoding() {
+        // 30000 and 30100 are one 8-bit value (117) apart by less than a step.
+        let img = image::ImageBuffer::<image::Rgb<u16>, _>::from_fn(2, 1, |x, _| {
+            image::Rgb([30000 + 100 * x as u16, 0, 65535])
+        });
+        let mut bytes = Vec::new();
+        img.write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
+        .unwrap();
+        for encoding in [Encoding::Srgb, Encoding::Linear, Encoding::Gamma(2.2)] {
+            let d = decode_encoded("height.png", &bytes, encoding).unwrap();
+            for (x, v) in [(0, 30000.0f32), (1, 30100.0)] {
+                let want = encoding.unit_to_linear(v / 65535.0);
+                assert_eq!(d.pixels[x].x, want, "{encoding:?}");
+                assert_eq!(d.pixels[x].z, 1.0);
+            }
+            assert!(d.pixels[1].x > d.pixels[0].x);
+        }
+        // Linear is the value over 65535.
+        let d = decode_encoded("height.png", &bytes, Encoding::Linear).unwrap();
+        assert!((d.pixels[0].x - 30000.0 / 65535.0).abs() < 1e-7);
     }
 
     #[test]
