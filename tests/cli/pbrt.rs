@@ -1737,3 +1737,26 @@ fn thindielectric_reflects_its_panes_inner_bounces_and_passes_the_rest_straight(
         stderr(&o)
     );
 }
+
+#[test]
+fn cylinders_are_tessellated_tubes_that_shade_as_convex_surfaces() {
+    let dir = tempfile::tempdir().unwrap();
+    // A tube of radius 1 along y (z turned to y), seen side on: black inside its outline,
+    // sky outside it; under one bounce of a white sky its outside shows its reflectance.
+    let tube = "Material \"diffuse\" \"rgb reflectance\" [ 0.5 0.5 0.5 ]\nAttributeBegin\nRotate 90 1 0 0\nShape \"cylinder\" \"float radius\" 1 \"float zmin\" -1 \"float zmax\" 1\nAttributeEnd\n";
+    let (centre, err) = centre_under_sky(dir.path(), tube);
+    assert!(!err.contains("warning"), "{err}");
+    assert!((centre - 0.5).abs() < 0.01, "{centre}");
+    let img = read_rgb(&dir.path().join("m.exr"));
+    for (x, y) in [(32 + 10, 24), (32 - 10, 24), (32, 24 + 10), (32, 24 - 10)] {
+        assert!((px(&img, x, y)[1] - 0.5).abs() < 0.05, "({x}, {y})");
+    }
+    // The tube's near rim is 16.5 pixels above and below the centre; its sides 13.5.
+    for (x, y) in [(32 + 17, 24), (32 - 17, 24), (32, 24 + 20), (32, 24 - 20)] {
+        assert!(px(&img, x, y)[1] > 0.99, "({x}, {y})");
+    }
+    expect_pbrt_error(
+        &format!("{HEAD}Shape \"cylinder\" \"float zmin\" 1 \"float zmax\" 1\n"),
+        &["bad.pbrt:7:", "cylinder needs a radius > 0, zmin != zmax"],
+    );
+}

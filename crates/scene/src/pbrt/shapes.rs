@@ -98,6 +98,14 @@ fn triangles(path: &Path, idx: &[i64], n: usize, line: usize) -> Result<Vec<[u32
         .collect())
 }
 
+/// The cosine and sine of `a` (radians), portable across machines.
+fn cos_sin(a: f64) -> (f64, f64) {
+    (
+        rackfocus_core::math::f64::cos(a),
+        rackfocus_core::math::f64::sin(a),
+    )
+}
+
 /// Points given as a flat list of coordinates.
 pub(super) fn points(p: &[f64]) -> Vec<DVec3> {
     p.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()
@@ -151,7 +159,8 @@ impl Importer<'_> {
             "plymesh" => self.ply_mesh(path, ps, line, &at)?,
             "loopsubdiv" => loop_subdiv(path, ps, line, &at)?,
             "curve" => self.curve(path, ps, line, ctm, at.material.clone())?,
-            "cylinder" | "cone" | "paraboloid" | "hyperboloid" => {
+            "cylinder" => self.cylinder(path, ps, line, &at)?,
+            "cone" | "paraboloid" | "hyperboloid" => {
                 // pbrt-v4's shapes not (yet) read here: the scene renders without them.
                 for p in &ps.params {
                     p.used.set(true);
@@ -169,7 +178,7 @@ impl Importer<'_> {
                     line,
                     format!(
                         "unknown shape \"{other}\" (supported: sphere, trianglemesh, plymesh, \
-                         bilinearmesh, disk, loopsubdiv, curve)"
+                         bilinearmesh, disk, cylinder, loopsubdiv, curve)"
                     ),
                 ))
             }
@@ -340,10 +349,7 @@ impl Importer<'_> {
         let mut pos = vec![DVec3::new(0.0, 0.0, h)];
         for k in 0..N {
             let a = 2.0 * std::f64::consts::PI * k as f64 / N as f64;
-            let (c, s) = (
-                rackfocus_core::math::f64::cos(a),
-                rackfocus_core::math::f64::sin(a),
-            );
+            let (c, s) = cos_sin(a);
             pos.push(DVec3::new(r * c, r * s, h));
         }
         let tris: Vec<[u32; 3]> = (0..N)
@@ -351,6 +357,52 @@ impl Importer<'_> {
             .collect();
         // The fan winds counter-clockwise about +z: its normal is +z, pbrt's disk normal.
         Ok(at.mesh(pos, tris, None, None))
+    }
+
+    /// pbrt-v4's `cylinder` (`radius`, `zmin`, `zmax`, `phimax`) as a mesh of up to 128
+    /// panels around, with its radial normals and pbrt-v4's (u, v) = (phi / phimax,
+    /// (z - zmin) / (zmax - zmin)); ReverseOrientation turns the normals inward.
+    fn cylinder(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+        at: &Placement,
+    ) -> Result<ShapeDesc, SceneError> {
+        let r = ps.float("radius", 1.0)?;
+        let (z0, z1) = (ps.float("zmin", -1.0)?, ps.float("zmax", 1.0)?);
+        let (z0, z1) = (z0.min(z1), z0.max(z1));
+        let phi_max = ps.float("phimax", 360.0)?.clamp(0.0, 360.0);
+        if r <= 0.0 || z0 == z1 || phi_max == 0.0 {
+            return Err(err(
+                path,
+                line,
+                format!(
+                    "cylinder needs a radius > 0, zmin != zmax and phimax > 0 (got radius \
+                     {r}, z {z0}..{z1}, phimax {phi_max})"
+                ),
+            ));
+        }
+        let n = ((128.0 * phi_max / 360.0).ceil() as usize).max(1);
+        let sign = if at.flip { -1.0 } else { 1.0 };
+        let (mut pos, mut normals, mut uvs) = (Vec::new(), Vec::new(), Vec::new());
+        for k in 0..=n {
+            let u = k as f64 / n as f64;
+            let a = (phi_max * u).to_radians();
+            let (c, s) = cos_sin(a);
+            for (z, v) in [(z0, 0.0), (z1, 1.0)] {
+                pos.push(DVec3::new(r * c, r * s, z));
+                normals.push(DVec3::new(c, s, 0.0) * sign);
+                uvs.push([u, v]);
+            }
+        }
+        let tris: Vec<[u32; 3]> = (0..n as u32)
+            .flat_map(|k| {
+                let (a, b) = (2 * k, 2 * k + 2);
+                [[a, b, b + 1], [a, b + 1, a + 1]]
+            })
+            .collect();
+        Ok(at.mesh(pos, tris, Some(normals), Some(uvs)))
     }
 
     fn ply_mesh(
