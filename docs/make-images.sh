@@ -39,8 +39,4 @@ $rf render "$tmp/bokeh2.toml" -o "$tmp/f.exr" --png docs/images/bokeh-uniform-ra
 sed 's/focus_distance = 1/focus_distance = 1\nblades = 6\nblade_rotation = 15/' "$tmp/bokeh.toml" > "$tmp/bokeh3.toml"
 $rf render "$tmp/bokeh3.toml" -o "$tmp/g.exr" --png docs/images/bokeh-hexagon.png
 
-# Run time against error on spheres-dof (README: Accuracy). The reference is cached in
-# target/rackfocus-cache.
-$rf bench error scenes/spheres-dof.toml --spp 1,4,16,64,256 --reference-spp 4096 -o docs/accuracy
-echo "wrote docs/images/*.png and docs/accuracy/"
-$rf bench stress -o docs/accuracy/stress.md
+echo "wrote docs/images/*.png (the accuracy figures are docs/make-figures.sh's)"

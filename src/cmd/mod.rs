@@ -3,6 +3,7 @@ pub mod access;
 pub mod animate;
 pub mod bench;
 pub mod bench_cluster;
+pub mod bench_speed;
 pub mod client;
 pub mod cluster;
 pub mod convert;

@@ -1,4 +1,4 @@
-//! `rackfocus bench error` and `rackfocus diff`.
+//! `rackfocus bench error`, `bench stress`, `bench speed` and `rackfocus diff`.
 
 use crate::util::*;
 
@@ -160,5 +160,72 @@ fn bench_stress_reports_no_invalid_samples() {
         md.contains("| moved by 1e7 | 0 |")
             && md.contains("Invalid (NaN or infinite) samples in all: 0."),
         "{md}"
+    );
+}
+
+/// Whole `render --json` processes per thread count, with the median and range of each
+/// figure, and the same image from every run.
+#[test]
+fn bench_speed_reports_each_thread_count_with_its_spread() {
+    let (dir, scene) = minimal_scene();
+    let args = [
+        "bench",
+        "speed",
+        &scene,
+        "--runs",
+        "3",
+        "--threads",
+        "1,2",
+        "--spp",
+        "2",
+        "--width",
+        "24",
+        "--height",
+        "16",
+        "-o",
+        "speed.md",
+    ];
+    let o = run(&args, dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(dir.path().join("speed.md")).unwrap();
+    assert!(
+        md.contains("at 24x16, 2 spp") && md.contains("3 runs of each"),
+        "{md}"
+    );
+    let rows: Vec<Vec<&str>> = md
+        .lines()
+        .filter(|l| l.starts_with("| 1 |") || l.starts_with("| 2 |"))
+        .map(|l| l.split('|').map(str::trim).collect())
+        .collect();
+    assert_eq!(rows.len(), 2, "{md}");
+    for r in &rows {
+        // "0.4 M (0.3-0.5)": a median within its range.
+        let nums: Vec<f64> = r[2]
+            .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .filter_map(|s| s.parse().ok())
+            .collect();
+        assert!(
+            nums.len() == 3 && nums[1] <= nums[0] && nums[0] <= nums[2],
+            "{r:?}"
+        );
+        assert!(r[4].parse::<f64>().unwrap() > 1.0, "rays per sample: {r:?}");
+        assert!(r[5].ends_with(')') && r[5].contains(" MiB ("), "{r:?}");
+    }
+    assert_eq!(stdout(&o), md);
+    for (bad, why) in [("--runs", "0"), ("--threads", "0")] {
+        let o = run(&["bench", "speed", &scene, bad, why], dir.path());
+        assert!(!o.status.success());
+        assert!(
+            stderr(&o).contains("--runs must be at least 1"),
+            "{}",
+            stderr(&o)
+        );
+    }
+    let o = run(&["bench", "speed", "missing.toml"], dir.path());
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("missing.toml: cannot open the scene"),
+        "{}",
+        stderr(&o)
     );
 }

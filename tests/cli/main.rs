@@ -8,6 +8,7 @@ mod deploy;
 mod dof;
 mod farm;
 mod farm_restart;
+mod figures;
 mod netfault;
 mod ops;
 mod pbrt;

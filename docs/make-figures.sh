@@ -1,0 +1,149 @@
+#!/usr/bin/env bash
+# Regenerates every performance and accuracy figure the README quotes, into files under docs/
+# (the README quotes those files verbatim; tests/cli/figures.rs checks that it does):
+#
+#   docs/perf/speed.md           render --json on spheres-dof and bunny-dof: samples per
+#                                CPU-second, samples per second, rays per sample, peak
+#                                memory; 9 interleaved runs, median and range
+#   docs/perf/instructions.txt   instructions per sample (callgrind; docs/perf/instructions.sh)
+#   docs/perf/criterion.md       cargo bench -p rackfocus-core, one run
+#   docs/perf/ablations.md       the defaults' measurements: Russian roulette depth, next-event
+#                                estimation of a constant sky, pinhole against thin lens
+#   docs/perf/exr-compression.txt  EXR compressions, time and size (docs/perf/exr-compression.sh)
+#   docs/perf/peers.md           the peers' published figures and the targets, with sources
+#   docs/accuracy/               run time against error (bench error) and stress.md
+#   docs/cluster/                cluster overhead, capacity, animate (docs/cluster/make-figures.sh)
+#
+# Usage: bash docs/make-figures.sh [PART...]   (from anywhere; builds in release mode)
+# PARTs: accuracy speed ablations peers instructions exr criterion cluster; all of them
+# when none is given (about 30 minutes on 2 cores). The others' files are kept.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+parts="${*:-accuracy speed ablations peers instructions exr criterion cluster}"
+for p in $parts; do
+  case " accuracy speed ablations peers instructions exr criterion cluster " in
+    *" $p "*) ;;
+    *) echo "make-figures.sh: unknown part '$p'" >&2; exit 2 ;;
+  esac
+done
+want() { case " $parts " in *" $1 "*) return 0 ;; *) return 1 ;; esac; }
+command -v jq >/dev/null || { echo "make-figures.sh: jq is not installed" >&2; exit 2; }
+cargo build -q --release
+R=target/release/rackfocus
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+
+# Run time against error on spheres-dof (README: Accuracy), and numerical stability. The
+# 4096-spp reference is cached in target/rackfocus-cache.
+if want accuracy; then
+  $R bench error scenes/spheres-dof.toml --spp 1,4,16,64,256 --reference-spp 4096 -o docs/accuracy
+  $R bench stress -o docs/accuracy/stress.md
+fi
+
+# Render speed, whole processes, one and two threads interleaved.
+if want speed; then
+  $R bench speed scenes/spheres-dof.toml --runs 9 --threads 1,2 -o "$tmp/spheres.md"
+  $R bench speed scenes/bunny-dof.toml --runs 5 --threads 1 -o "$tmp/bunny.md"
+  { cat "$tmp/spheres.md"; echo; sed 1,2d "$tmp/bunny.md"; } > docs/perf/speed.md
+fi
+
+# Ablations at 64 spp against the same reference as docs/accuracy (these variants change the
+# estimator, not the image it converges to); the pinhole has a reference of its own.
+if want ablations; then
+  ref=$(sed -n 's/.*cached as `\([^`]*\)`.*/\1/p' docs/accuracy/README.md)
+  [ -f "$ref" ] || { echo "make-figures.sh: no reference at '$ref'" >&2; exit 1; }
+  variant() { # name, sed expression on spheres-dof.toml
+    sed "$2" scenes/spheres-dof.toml > "$tmp/$1.toml"
+  }
+  variant rr1 's/^max_depth = 5/max_depth = 5\nrr_depth = 1/'
+  variant rr3 's/^max_depth = 5/max_depth = 5\nrr_depth = 3/'
+  variant rr_never 's/^max_depth = 5/max_depth = 5\nrr_depth = 5/'
+  variant nee_on 's/^max_depth = 5/max_depth = 5\nenvironment_nee = "on"/'
+  variant pinhole 's/^lens_radius = 0.1/lens_radius = 0/'
+  rmse() { # scene, sampler, extra bench error arguments -> RMSE at 64 spp
+    $R bench error "$1" --spp 64 --sampler "$2" -o "$tmp/err" "${@:3}" >/dev/null 2>&1
+    awk -F, 'NR == 2 { printf "%.4f", $5 }' "$tmp/err/results.csv"
+  }
+  rays() { # scene -> rays per sample at 64 spp
+    $R render "$1" --spp 64 --json -o "$tmp/x.exr" | jq -r '.rays / .samples'
+  }
+  base_rays=$(rays "$tmp/rr3.toml")
+  row() { # label, scene, rmse
+    local r
+    r=$(rays "$2")
+    echo "| $1 | $3 | $(awk -v a="$r" -v b="$base_rays" 'BEGIN { printf "%.3f (%+.1f%%)", a, 100 * (a / b - 1) }') |"
+  }
+  {
+    echo "# Ablations: spheres-dof, 320x240, 64 spp, Sobol"
+    echo
+    echo "RMSE against the 4096-spp reference of docs/accuracy (\`$ref\`); the pinhole against"
+    echo "a 4096-spp reference of its own. Rays per sample against the default's."
+    echo
+    echo "| variant | RMSE | rays per sample (vs default) |"
+    echo "|---|---|---|"
+    row "Russian roulette after the first scattering event (rr_depth = 1, pbrt-v4's)" "$tmp/rr1.toml" "$(rmse "$tmp/rr1.toml" sobol --reference "$ref")"
+    row "Russian roulette after the third (rr_depth = 3, the default)" "$tmp/rr3.toml" "$(rmse "$tmp/rr3.toml" sobol --reference "$ref")"
+    row "no Russian roulette (rr_depth = max_depth = 5)" "$tmp/rr_never.toml" "$(rmse "$tmp/rr_never.toml" sobol --reference "$ref")"
+    row "next-event estimation of the constant sky (environment_nee = \"on\")" "$tmp/nee_on.toml" "$(rmse "$tmp/nee_on.toml" sobol --reference "$ref")"
+    row "independent sampler instead of Sobol" scenes/spheres-dof.toml "$(rmse scenes/spheres-dof.toml independent --reference "$ref")"
+    row "pinhole (lens_radius = 0)" "$tmp/pinhole.toml" "$(rmse "$tmp/pinhole.toml" sobol --reference-spp 4096)"
+  } > docs/perf/ablations.md
+  cat docs/perf/ablations.md
+fi
+
+# The peers' figures were measured by others or in earlier sessions (they cannot all be
+# built here); they are written down with their source, beside the targets.
+want peers && cat > docs/perf/peers.md <<'EOF'
+# Peers' figures and targets
+
+Not measured by this script: where each figure comes from is given beside it.
+
+| | Ray Tracing in One Weekend as published | RTIOW with a fast random generator | pbrt-v4 | source |
+|---|---|---|---|---|
+| samples per CPU-second, spheres-dof, one thread | 5.3 M | 9.6 M | 0.37 M | issue 14 (RTIOW built from its public source and run side by side); the project's brief (pbrt-v4) |
+| instructions per sample | ~1,790 (29% in `rand()`) | ~1,340 | | issue 14 (callgrind) |
+| RMSE at about 1 CPU-second (vs pbrt-v4 4096 spp) | 0.0148 | 0.0113 | 0.0176 | issue 14; the project's brief (pbrt-v4) |
+| peak memory | 4 MiB | 4 MiB | | issue 14 |
+| RMSE growth of spheres-dof moved by 1e6 | | | 3.4% | the project's brief |
+
+rackfocus in issue 14's side-by-side run with RTIOW: 4.8 M samples per CPU-second, ~1,610
+instructions per sample, RMSE 0.0086 at about 1 CPU-second, 18 MiB at peak.
+
+| target | | source |
+|---|---|---|
+| spheres-dof, one thread | at least 8 M samples per CPU-second, and 1.5x RTIOW as published side by side | issue 14 |
+| bunny-dof, one thread | 3x the samples per CPU-second of the 2026-12 main | issue 14 |
+| RMSE at 64 and 256 spp | no worse than 0.0086 / 0.0044 | issue 14 |
+| peak memory of spheres-dof | under 12 MiB | issue 14 |
+| converged image mean against pbrt-v4's | within 0.3% (not checked: pbrt-v4 cannot be built here) | the project's first brief |
+| cluster --workers 2 against render --threads 2 | 1.10x the wall time | the cluster's issue |
+| coordinator capacity | 5,000 results merged per second | the farm's capacity issue |
+EOF
+
+want instructions && bash docs/perf/instructions.sh "$R"
+want exr && bash docs/perf/exr-compression.sh
+if want criterion; then
+  rm -rf target/criterion
+  cargo bench -q -p rackfocus-core --bench core >/dev/null 2>&1
+  {
+    echo "# cargo bench -p rackfocus-core (criterion), one run"
+    echo
+    echo "Mean time per iteration; throughput in millions of elements (rays, tests, samples) per second."
+    echo
+    echo "| benchmark | time | throughput |"
+    echo "|---|---|---|"
+    for e in target/criterion/*/*/new/estimates.json; do
+      d=$(dirname "$e")
+      name=$(jq -r '.group_id + "/" + .function_id' "$d/benchmark.json")
+      ns=$(jq -r '.mean.point_estimate' "$e")
+      n=$(jq -r '.throughput.Elements // 0' "$d/benchmark.json")
+      awk -v name="$name" -v ns="$ns" -v n="$n" 'BEGIN {
+        t = ns >= 1e6 ? sprintf("%.3g ms", ns / 1e6) : ns >= 1e3 ? sprintf("%.3g us", ns / 1e3) : sprintf("%.3g ns", ns)
+        th = n > 0 ? sprintf("%.3g M/s", n / ns * 1e3) : "-"
+        printf "| %s | %s | %s |\n", name, t, th }'
+    done
+  } > docs/perf/criterion.md
+  cat docs/perf/criterion.md
+fi
+want cluster && bash docs/cluster/make-figures.sh
+echo "wrote docs/perf, docs/accuracy and docs/cluster"
