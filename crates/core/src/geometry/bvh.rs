@@ -3,12 +3,12 @@
 //! Written here rather than taken from a crate so that traversal works directly on our
 //! primitive references (spheres and watertight triangles in one tree) with no per-ray
 //! allocation or dynamic dispatch. Build: 16 SAH bins per axis over centroid bounds,
-//! leaves of at most 4 primitives unless splitting is not worth it; the benchmark
-//! `bvh_build_bunny` measures it.
+//! leaves of at most 4 primitives unless splitting is not worth it; then collapsed into the
+//! four-wide tree rays traverse (`wide.rs`). The benchmark `bvh_build_bunny` measures both.
 
 use super::triangle::RayShear;
+use super::wide::{self, Node4, Ray4};
 use super::{Hit, PrimRef, Ray, Sphere, Triangle, SPHERE_BIT};
-use crate::math::gamma;
 use glam::Vec3A;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -54,24 +54,29 @@ impl Aabb {
 /// A leaf (`count > 0`) holds `refs[offset..offset + count]`.
 #[derive(Clone, Copy, Debug)]
 #[repr(C)]
-struct Node {
-    min: [f32; 3],
-    offset: u32,
-    max: [f32; 3],
+pub(super) struct Node {
+    pub(super) min: [f32; 3],
+    pub(super) offset: u32,
+    pub(super) max: [f32; 3],
     /// `count << 2 | axis`: the primitive count of a leaf (0 for an interior node) and the
     /// split axis of an interior node.
-    count_axis: u32,
+    pub(super) count_axis: u32,
 }
 
+/// Built as a binary tree, traversed as a four-wide one (`wide`): once collapsed, only the
+/// binary root is kept (for the bounds, and as the single leaf of a small scene).
 #[derive(Clone, Debug, Default)]
 pub struct Bvh {
     nodes: Vec<Node>,
+    wide: Vec<Node4>,
     refs: Vec<PrimRef>,
+    binary_nodes: usize,
 }
 
 const BINS: usize = 16;
 const MAX_LEAF: usize = 4;
-const STACK: usize = 64;
+/// The deepest a leaf may be (the four-wide traversal's stack is sized by it).
+pub(super) const MAX_DEPTH: usize = 62;
 /// Scenes with at most this many primitives get a single leaf.
 const SMALL_SCENE: usize = 8;
 
@@ -97,10 +102,18 @@ impl Bvh {
             .collect();
         let mut bvh = Bvh {
             nodes: Vec::with_capacity(2 * prims.len() / MAX_LEAF + 1),
+            wide: Vec::new(),
             refs: Vec::with_capacity(prims.len()),
+            binary_nodes: 0,
         };
         if !prims.is_empty() {
             bvh.build_node(&mut prims, 0);
+        }
+        bvh.binary_nodes = bvh.nodes.len();
+        if bvh.nodes.len() > 1 {
+            bvh.wide = wide::collapse(&bvh.nodes);
+            bvh.nodes.truncate(1);
+            bvh.nodes.shrink_to_fit();
         }
         bvh
     }
@@ -115,8 +128,9 @@ impl Bvh {
         }
     }
 
+    /// Nodes of the binary tree the builder made (before the four-wide collapse).
     pub fn node_count(&self) -> usize {
-        self.nodes.len()
+        self.binary_nodes
     }
 
     fn push_leaf(&mut self, prims: &[BuildPrim], b: Aabb) {
@@ -134,7 +148,7 @@ impl Bvh {
         let b = prims.iter().fold(Aabb::EMPTY, |a, p| a.union(&p.bounds));
         let n = prims.len();
         // A handful of primitives is tested faster in one list than through a tree.
-        if n <= 1 || depth >= STACK - 2 || (depth == 0 && n <= SMALL_SCENE) {
+        if n <= 1 || depth >= MAX_DEPTH || (depth == 0 && n <= SMALL_SCENE) {
             self.push_leaf(prims, b);
             return;
         }
@@ -219,24 +233,6 @@ impl Bvh {
         self.build_node(r, depth + 1);
     }
 
-    /// Entry distance of the ray into the node's box, or infinity on a miss. The far bound
-    /// is widened by the rounding error of the test (pbrt-v4); plain comparisons rather than
-    /// f32::max/min, whose NaN handling lengthens the hottest chain of a traversal.
-    #[inline(always)]
-    fn slab_t(n: &Node, o: Vec3A, inv_d: Vec3A, t_max: f32) -> f32 {
-        let t0 = (Vec3A::from_array(n.min) - o) * inv_d;
-        let t1 = (Vec3A::from_array(n.max) - o) * inv_d;
-        let a = t0.min(t1).max_element();
-        let t_near = if a > 0.0 { a } else { 0.0 };
-        let b = t0.max(t1).min_element();
-        let t_far = if b < t_max { b } else { t_max } * (1.0 + 2.0 * gamma(3));
-        if t_near <= t_far {
-            t_near
-        } else {
-            f32::INFINITY
-        }
-    }
-
     #[inline(always)]
     pub(super) fn prim_hit(
         r: PrimRef,
@@ -294,78 +290,20 @@ impl Bvh {
         t_max: f32,
         mut leaf: impl FnMut(PrimRef, f32) -> Option<f32>,
     ) {
-        if self.nodes.is_empty() {
-            return;
+        if !self.wide.is_empty() {
+            return wide::closest(
+                &self.wide,
+                &self.refs,
+                &Ray4::new(ray.o, ray.d),
+                t_max,
+                leaf,
+            );
         }
-        let mut t_max = t_max;
         // A scene that is a single leaf (a handful of primitives): test them all, no box.
-        if self.nodes.len() == 1 {
-            let n = &self.nodes[0];
-            let s = n.offset as usize;
-            for &r in &self.refs[s..s + (n.count_axis >> 2) as usize] {
-                if let Some(t) = leaf(r, t_max) {
-                    t_max = t;
-                }
-            }
-            return;
-        }
-        let inv_d = Vec3A::ONE / ray.d;
-        if Self::slab_t(&self.nodes[0], ray.o, inv_d, t_max) == f32::INFINITY {
-            return;
-        }
-        // Both children are tested at an interior node; only those hit are visited,
-        // nearest first, and the far one waits on the stack with its entry distance so it
-        // is skipped if a closer hit has been found meanwhile.
-        let mut stack = Stack::new();
-        // Entry distances of the stacked nodes; uninitialised like the stack itself.
-        let mut stack_t = [std::mem::MaybeUninit::<f32>::uninit(); STACK];
-        let mut sp = 0usize;
-        let mut i = 0usize;
-        loop {
-            let n = &self.nodes[i];
-            let count = (n.count_axis >> 2) as usize;
-            if count > 0 {
-                let s = n.offset as usize;
-                for &r in &self.refs[s..s + count] {
-                    if let Some(t) = leaf(r, t_max) {
-                        t_max = t;
-                    }
-                }
-            } else {
-                let (l, r) = (i + 1, n.offset as usize);
-                let tl = Self::slab_t(&self.nodes[l], ray.o, inv_d, t_max);
-                let tr = Self::slab_t(&self.nodes[r], ray.o, inv_d, t_max);
-                match (tl < f32::INFINITY, tr < f32::INFINITY) {
-                    (true, true) => {
-                        let (near, far, t_far) = if tl <= tr { (l, r, tr) } else { (r, l, tl) };
-                        stack.push(sp, far as u32);
-                        stack_t[sp].write(t_far);
-                        sp += 1;
-                        i = near;
-                        continue;
-                    }
-                    (true, false) => {
-                        i = l;
-                        continue;
-                    }
-                    (false, true) => {
-                        i = r;
-                        continue;
-                    }
-                    (false, false) => {}
-                }
-            }
-            // Pop the next node whose box starts before the closest hit so far.
-            loop {
-                if sp == 0 {
-                    return;
-                }
-                sp -= 1;
-                // SAFETY: entry sp was written when it was pushed (as for `stack`).
-                if unsafe { stack_t[sp].assume_init() } <= t_max {
-                    i = stack.get(sp) as usize;
-                    break;
-                }
+        let mut t_max = t_max;
+        for &r in self.single_leaf() {
+            if let Some(t) = leaf(r, t_max) {
+                t_max = t;
             }
         }
     }
@@ -374,71 +312,33 @@ impl Bvh {
     /// whose box the ray meets.
     #[inline(always)]
     pub fn any(&self, ray: &Ray, t_max: f32, mut leaf: impl FnMut(PrimRef) -> bool) -> bool {
-        if self.nodes.is_empty() {
-            return false;
+        if !self.wide.is_empty() {
+            return wide::any(
+                &self.wide,
+                &self.refs,
+                &Ray4::new(ray.o, ray.d),
+                t_max,
+                leaf,
+            );
         }
-        if self.nodes.len() == 1 {
-            let n = &self.nodes[0];
-            let s = n.offset as usize;
-            return self.refs[s..s + (n.count_axis >> 2) as usize]
-                .iter()
-                .any(|&r| leaf(r));
-        }
-        let inv_d = Vec3A::ONE / ray.d;
-        let neg = [inv_d.x < 0.0, inv_d.y < 0.0, inv_d.z < 0.0];
-        let mut stack = Stack::new();
-        let mut sp = 0usize;
-        let mut i = 0usize;
-        loop {
-            let n = &self.nodes[i];
-            if Self::slab_t(n, ray.o, inv_d, t_max) < f32::INFINITY {
-                let count = (n.count_axis >> 2) as usize;
-                if count > 0 {
-                    let s = n.offset as usize;
-                    for &r in &self.refs[s..s + count] {
-                        if leaf(r) {
-                            return true;
-                        }
-                    }
-                } else {
-                    let (first, second) = if neg[(n.count_axis & 3) as usize] {
-                        (n.offset as usize, i + 1)
-                    } else {
-                        (i + 1, n.offset as usize)
-                    };
-                    stack.push(sp, second as u32);
-                    sp += 1;
-                    i = first;
-                    continue;
-                }
-            }
-            if sp == 0 {
-                return false;
-            }
-            sp -= 1;
-            i = stack.get(sp) as usize;
-        }
+        self.single_leaf().iter().any(|&r| leaf(r))
     }
-}
 
-/// The traversal stack, left uninitialised: zeroing 256 bytes per ray cost more than
-/// many slab tests in small scenes.
-struct Stack([std::mem::MaybeUninit<u32>; STACK]);
+    #[cfg(test)]
+    pub(super) fn wide_parts(&self) -> (&[Node4], &[PrimRef]) {
+        (&self.wide, &self.refs)
+    }
 
-impl Stack {
+    /// The primitives of a tree that is one leaf (none for an empty tree).
     #[inline(always)]
-    fn new() -> Self {
-        Stack([std::mem::MaybeUninit::uninit(); STACK])
-    }
-    #[inline(always)]
-    fn push(&mut self, i: usize, v: u32) {
-        self.0[i].write(v);
-    }
-    #[inline(always)]
-    fn get(&self, i: usize) -> u32 {
-        // SAFETY: traversal reads entry i only after pushing it (sp counts pushes), and
-        // the tree depth is capped at STACK - 2 by the builder.
-        unsafe { self.0[i].assume_init() }
+    fn single_leaf(&self) -> &[PrimRef] {
+        match self.nodes.first() {
+            Some(n) => {
+                let s = n.offset as usize;
+                &self.refs[s..s + (n.count_axis >> 2) as usize]
+            }
+            None => &[],
+        }
     }
 }
 

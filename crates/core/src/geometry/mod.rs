@@ -23,6 +23,7 @@ mod instance;
 mod sphere;
 mod tangents;
 mod triangle;
+mod wide;
 
 pub use alpha::{AlphaMask, NO_ALPHA};
 pub use bvh::{Aabb, Bvh};

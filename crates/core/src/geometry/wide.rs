@@ -1,0 +1,361 @@
+//! The four-wide BVH that rays traverse: the binary SAH tree collapsed so each node holds
+//! up to four children's boxes side by side, one SSE2 register per plane (SSE2 is part of
+//! baseline x86-64: no run-time CPU dispatch; glam falls back to scalar code elsewhere).
+//! One visit tests four boxes at once; the children hit are visited nearest first and the
+//! others wait on the stack with their entry distances, as in the binary traversal.
+//!
+//! The tree only orders and skips work: every box test is conservative (pbrt-v4's widened
+//! far bound), so the closest hit is the binary tree's, and the leaves keep their
+//! primitives in the same order.
+
+use super::bvh::Node;
+use super::PrimRef;
+use crate::math::gamma;
+use glam::{Vec3A, Vec4};
+
+/// Up to four children: their boxes as planes of four lanes, and what each child is.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(16))]
+pub(super) struct Node4 {
+    /// `lo[axis]` and `hi[axis]`: the children's box bounds along that axis. An empty lane
+    /// has lo = +inf and hi = -inf, which no ray meets.
+    lo: [Vec4; 3],
+    hi: [Vec4; 3],
+    /// An interior child: the index of its node; a leaf: its first reference.
+    child: [u32; 4],
+    /// A leaf's primitive count; 0 for an interior child or an empty lane.
+    count: [u32; 4],
+}
+
+/// Stack entries: a visit pushes at most four and pops one, and no path has more interior
+/// nodes than the binary tree's depth cap.
+const STACK: usize = 4 * super::bvh::MAX_DEPTH;
+
+/// Collapses the binary tree rooted at node 0 (interior; a leaf's count is
+/// `count_axis >> 2`, an interior node's first child follows it and `offset` is its
+/// second) into four-wide nodes.
+pub(super) fn collapse(bin: &[Node]) -> Vec<Node4> {
+    let mut out = Vec::with_capacity(bin.len() / 3 + 1);
+    collapse_node(bin, 0, &mut out);
+    out.shrink_to_fit();
+    out
+}
+
+fn count(n: &Node) -> u32 {
+    n.count_axis >> 2
+}
+
+fn area(n: &Node) -> f32 {
+    let d = (Vec3A::from_array(n.max) - Vec3A::from_array(n.min)).max(Vec3A::ZERO);
+    d.x * d.y + d.y * d.z + d.z * d.x
+}
+
+/// Writes the node for binary interior node `i` and its subtree; returns its index.
+fn collapse_node(bin: &[Node], i: usize, out: &mut Vec<Node4>) -> u32 {
+    // Open the largest interior child until there are four (or only leaves). The two
+    // children take the opened one's place, in order, so the leaves keep the binary tree's
+    // left-to-right order.
+    let mut kids = [i + 1, bin[i].offset as usize, 0, 0];
+    let mut len = 2;
+    while len < 4 {
+        let open = (0..len)
+            .filter(|&slot| count(&bin[kids[slot]]) == 0)
+            .max_by(|&a, &b| area(&bin[kids[a]]).total_cmp(&area(&bin[kids[b]])));
+        let Some(slot) = open else { break };
+        let k = kids[slot];
+        kids.copy_within(slot + 1..len, slot + 2);
+        kids[slot] = k + 1;
+        kids[slot + 1] = bin[k].offset as usize;
+        len += 1;
+    }
+    let me = out.len();
+    out.push(Node4 {
+        lo: [Vec4::INFINITY; 3],
+        hi: [Vec4::NEG_INFINITY; 3],
+        child: [0; 4],
+        count: [0; 4],
+    });
+    for (lane, &k) in kids[..len].iter().enumerate() {
+        let n = &bin[k];
+        let child = if count(n) > 0 {
+            n.offset
+        } else {
+            collapse_node(bin, k, out)
+        };
+        let node = &mut out[me];
+        for axis in 0..3 {
+            node.lo[axis][lane] = n.min[axis];
+            node.hi[axis][lane] = n.max[axis];
+        }
+        node.child[lane] = child;
+        node.count[lane] = count(n);
+    }
+    me as u32
+}
+
+/// A ray as the four-lane box test wants it: origin and reciprocal direction splatted, and
+/// which plane of each axis it meets first.
+pub(super) struct Ray4 {
+    o: [Vec4; 3],
+    inv_d: [Vec4; 3],
+    neg: [bool; 3],
+}
+
+impl Ray4 {
+    #[inline(always)]
+    pub fn new(o: Vec3A, d: Vec3A) -> Ray4 {
+        let inv_d = Vec3A::ONE / d;
+        Ray4 {
+            o: [Vec4::splat(o.x), Vec4::splat(o.y), Vec4::splat(o.z)],
+            inv_d: [
+                Vec4::splat(inv_d.x),
+                Vec4::splat(inv_d.y),
+                Vec4::splat(inv_d.z),
+            ],
+            neg: [inv_d.x < 0.0, inv_d.y < 0.0, inv_d.z < 0.0],
+        }
+    }
+}
+
+/// Entry distances of the ray into the four boxes (clamped at 0) and the lanes it meets
+/// before `t_max`. `cand.max(acc)` is SSE's maxps, which returns `acc` when `cand` is NaN
+/// (a ray lying in a box's plane): such a plane then bounds nothing, so the test stays
+/// conservative.
+#[inline(always)]
+fn slab4(n: &Node4, r: &Ray4, t_max: f32) -> (Vec4, u32) {
+    let mut near = Vec4::ZERO;
+    let mut far = Vec4::splat(t_max);
+    for axis in 0..3 {
+        let (a, b) = if r.neg[axis] {
+            (n.hi[axis], n.lo[axis])
+        } else {
+            (n.lo[axis], n.hi[axis])
+        };
+        near = ((a - r.o[axis]) * r.inv_d[axis]).max(near);
+        far = ((b - r.o[axis]) * r.inv_d[axis]).min(far);
+    }
+    let far = far * (1.0 + 2.0 * gamma(3));
+    (near, near.cmple(far).bitmask())
+}
+
+/// The node's lanes hit, nearest first: (entry distance, lane), and how many.
+#[inline(always)]
+fn ordered(t: Vec4, mut mask: u32) -> ([(f32, u32); 4], usize) {
+    let t = t.to_array();
+    let mut hits = [(0.0f32, 0u32); 4];
+    let mut n = 0;
+    while mask != 0 {
+        let lane = mask.trailing_zeros();
+        mask &= mask - 1;
+        let e = (t[lane as usize], lane);
+        // Insertion by distance; equal distances keep the lanes' order.
+        let mut j = n;
+        while j > 0 && hits[j - 1].0 > e.0 {
+            hits[j] = hits[j - 1];
+            j -= 1;
+        }
+        hits[j] = e;
+        n += 1;
+    }
+    (hits, n)
+}
+
+/// Closest-hit traversal from the root: `leaf(r, t_max)` tests primitive `r` up to
+/// `t_max` and returns the distance of a closer hit it found (and recorded).
+#[inline(always)]
+pub(super) fn closest(
+    nodes: &[Node4],
+    refs: &[PrimRef],
+    ray: &Ray4,
+    mut t_max: f32,
+    mut leaf: impl FnMut(PrimRef, f32) -> Option<f32>,
+) {
+    // Stacked lanes as node << 2 | lane, with their entry distances; uninitialised (a
+    // traversal reads only what it pushed).
+    let mut stack = [std::mem::MaybeUninit::<(u32, f32)>::uninit(); STACK];
+    let mut sp = 0usize;
+    let mut node = 0usize;
+    loop {
+        let n = &nodes[node];
+        let (t, mask) = slab4(n, ray, t_max);
+        let (hits, count) = ordered(t, mask);
+        // Push the hit lanes farthest first, so the nearest is popped next.
+        for &(th, lane) in hits[..count].iter().rev() {
+            stack[sp].write(((node as u32) << 2 | lane, th));
+            sp += 1;
+        }
+        // Pop lanes until an interior one is due; leaves are tested as they come.
+        loop {
+            if sp == 0 {
+                return;
+            }
+            sp -= 1;
+            // SAFETY: entry sp was written when it was pushed (sp counts pushes).
+            let (e, th) = unsafe { stack[sp].assume_init() };
+            if th > t_max {
+                continue;
+            }
+            let (p, lane) = ((e >> 2) as usize, (e & 3) as usize);
+            let (child, count) = (nodes[p].child[lane], nodes[p].count[lane]);
+            if count == 0 {
+                node = child as usize;
+                break;
+            }
+            let s = child as usize;
+            for &r in &refs[s..s + count as usize] {
+                if let Some(t) = leaf(r, t_max) {
+                    t_max = t;
+                }
+            }
+        }
+    }
+}
+
+/// Any-hit traversal up to `t_max`: whether `leaf(r)` is true for some primitive `r`
+/// whose box the ray meets.
+#[inline(always)]
+pub(super) fn any(
+    nodes: &[Node4],
+    refs: &[PrimRef],
+    ray: &Ray4,
+    t_max: f32,
+    mut leaf: impl FnMut(PrimRef) -> bool,
+) -> bool {
+    let mut stack = [std::mem::MaybeUninit::<u32>::uninit(); STACK];
+    let mut sp = 0usize;
+    let mut node = 0usize;
+    loop {
+        let n = &nodes[node];
+        let (_, mut mask) = slab4(n, ray, t_max);
+        while mask != 0 {
+            let lane = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            let count = n.count[lane];
+            if count == 0 {
+                stack[sp].write(n.child[lane]);
+                sp += 1;
+                continue;
+            }
+            let s = n.child[lane] as usize;
+            if refs[s..s + count as usize].iter().any(|&r| leaf(r)) {
+                return true;
+            }
+        }
+        if sp == 0 {
+            return false;
+        }
+        sp -= 1;
+        // SAFETY: entry sp was written when it was pushed.
+        node = unsafe { stack[sp].assume_init() } as usize;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::bvh::{Aabb, Bvh};
+    use super::*;
+
+    fn node(boxes: &[(Vec3A, Vec3A)]) -> Node4 {
+        let mut n = Node4 {
+            lo: [Vec4::INFINITY; 3],
+            hi: [Vec4::NEG_INFINITY; 3],
+            child: [0; 4],
+            count: [0; 4],
+        };
+        for (lane, (lo, hi)) in boxes.iter().enumerate() {
+            for axis in 0..3 {
+                n.lo[axis][lane] = lo[axis];
+                n.hi[axis][lane] = hi[axis];
+            }
+        }
+        n
+    }
+
+    #[test]
+    fn four_boxes_are_tested_at_once_conservatively() {
+        let unit = (Vec3A::ZERO, Vec3A::ONE);
+        let behind = (Vec3A::new(-3.0, 0.0, 0.0), Vec3A::new(-2.0, 1.0, 1.0));
+        let far = (Vec3A::new(5.0, 0.0, 0.0), Vec3A::new(6.0, 1.0, 1.0));
+        let n = node(&[unit, behind, far]);
+        // Along +x from x = -1 at the boxes' mid height: the unit box from t = 1, the far
+        // one from t = 6, nothing behind, and the empty fourth lane never.
+        let r = Ray4::new(Vec3A::new(-1.0, 0.5, 0.5), Vec3A::X);
+        let (t, mask) = slab4(&n, &r, f32::INFINITY);
+        assert_eq!(mask, 0b101);
+        assert_eq!((t.x, t.z), (1.0, 6.0));
+        // t_max cuts the far box off.
+        assert_eq!(slab4(&n, &r, 3.0).1, 0b001);
+        // From inside the unit box the entry distance is 0.
+        let inside = Ray4::new(Vec3A::splat(0.5), -Vec3A::Y);
+        assert_eq!(
+            slab4(&n, &inside, f32::INFINITY),
+            (slab4(&n, &inside, 9.0).0, 0b001)
+        );
+        assert_eq!(slab4(&n, &inside, f32::INFINITY).0.x, 0.0);
+        // A ray lying in the unit box's z = 0 face, parallel to it: 0 * inf is NaN there,
+        // and the plane then bounds nothing, so the box is still met.
+        let in_plane = Ray4::new(Vec3A::new(-1.0, 0.5, 0.0), Vec3A::X);
+        assert_eq!(slab4(&n, &in_plane, f32::INFINITY).1 & 1, 1);
+        // Directions with negative and zero components pick the other planes.
+        let back = Ray4::new(Vec3A::new(7.0, 0.5, 0.5), -Vec3A::X);
+        let (t, mask) = slab4(&n, &back, f32::INFINITY);
+        assert_eq!(mask, 0b111);
+        assert_eq!((t.x, t.y, t.z), (6.0, 9.0, 1.0));
+    }
+
+    #[test]
+    fn lanes_hit_come_nearest_first_and_ties_keep_their_order() {
+        let (hits, n) = ordered(Vec4::new(3.0, 1.0, 9.0, 1.0), 0b1011);
+        assert_eq!(n, 3);
+        assert_eq!(&hits[..3], &[(1.0, 1), (1.0, 3), (3.0, 0)]);
+        assert_eq!(ordered(Vec4::ZERO, 0).1, 0);
+    }
+
+    /// Every primitive of a collapsed tree is in exactly one leaf lane, every node but the
+    /// root is one lane's child, and every lane's box holds what is under it.
+    #[test]
+    fn the_collapse_keeps_every_primitive_once_under_boxes_that_hold_it() {
+        let mut bounds = Vec::new();
+        let mut rng = 7u64;
+        for _ in 0..5000 {
+            rng = crate::sampling::mix64(rng);
+            let c = Vec3A::new(
+                (rng % 1000) as f32,
+                ((rng >> 20) % 1000) as f32,
+                ((rng >> 40) % 1000) as f32,
+            );
+            bounds.push(Aabb {
+                min: c,
+                max: c + Vec3A::splat(1.0 + (rng >> 60) as f32),
+            });
+        }
+        let bvh = Bvh::build(&bounds, (0..bounds.len() as u32).collect());
+        let (nodes, refs) = bvh.wide_parts();
+        assert!(nodes.len() > 1 && nodes.len() < bvh.node_count() / 2);
+        let mut seen = vec![0u32; bounds.len()];
+        let mut parents = vec![0u32; nodes.len()];
+        for n in nodes {
+            for lane in 0..4 {
+                let lo = Vec3A::new(n.lo[0][lane], n.lo[1][lane], n.lo[2][lane]);
+                let hi = Vec3A::new(n.hi[0][lane], n.hi[1][lane], n.hi[2][lane]);
+                if lo.x > hi.x {
+                    assert_eq!(n.count[lane], 0, "an empty lane is no leaf");
+                    continue;
+                }
+                if n.count[lane] == 0 {
+                    parents[n.child[lane] as usize] += 1;
+                    continue;
+                }
+                let s = n.child[lane] as usize;
+                for &r in &refs[s..s + n.count[lane] as usize] {
+                    seen[r as usize] += 1;
+                    let b = bounds[r as usize];
+                    assert!(b.min.cmpge(lo).all() && b.max.cmple(hi).all());
+                }
+            }
+        }
+        assert!(seen.iter().all(|&k| k == 1));
+        assert_eq!(parents[0], 0);
+        assert!(parents[1..].iter().all(|&k| k == 1));
+    }
+}
