@@ -29,7 +29,7 @@ pub enum BenchCommand {
     /// against the worker count.
     Cluster(super::bench_cluster::ClusterBenchArgs),
     /// A focus pull on a local farm: frames per second, and what each worker loaded.
-    Animate(super::bench_cluster::AnimateBenchArgs),
+    Animate(super::bench_animate::AnimateBenchArgs),
     /// Render speed: samples per CPU-second, rays per sample and peak memory of whole
     /// `render` processes, several interleaved runs per thread count, with their spread.
     Speed(super::bench_speed::SpeedBenchArgs),
@@ -97,7 +97,7 @@ pub fn run(c: BenchCommand) -> Result<()> {
         BenchCommand::Error(a) => error(a),
         BenchCommand::Stress(a) => stress(a),
         BenchCommand::Cluster(a) => super::bench_cluster::run(a),
-        BenchCommand::Animate(a) => super::bench_cluster::animate(a),
+        BenchCommand::Animate(a) => super::bench_animate::run(a),
         BenchCommand::Speed(a) => super::bench_speed::run(a),
     }
 }

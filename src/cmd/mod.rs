@@ -2,6 +2,7 @@
 pub mod access;
 pub mod animate;
 pub mod bench;
+pub mod bench_animate;
 pub mod bench_cluster;
 pub mod bench_speed;
 pub mod client;

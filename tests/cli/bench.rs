@@ -229,3 +229,44 @@ fn bench_speed_reports_each_thread_count_with_its_spread() {
         stderr(&o)
     );
 }
+
+/// A focus pull on a local farm against the same frames rendered here: both timed, the
+/// frames compared file by file, and each worker's loads reported.
+#[test]
+fn bench_animate_checks_the_farms_frames_against_the_local_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = repo().join("scenes/focus-pull.toml");
+    let args = [
+        "bench",
+        "animate",
+        scene.to_str().unwrap(),
+        "--frames",
+        "2",
+        "--width",
+        "32",
+        "--height",
+        "18",
+        "--workers",
+        "2",
+    ];
+    let o = run(&args, dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(
+        out.starts_with("2 frames of ") && out.contains("at 32x18: farm of 2 workers"),
+        "{out}"
+    );
+    assert!(out.contains("frames identical"), "{out}");
+    assert_eq!(
+        out.lines().filter(|l| l.starts_with("  worker:")).count(),
+        2,
+        "{out}"
+    );
+    let o = run(&["bench", "animate", "missing.toml"], dir.path());
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("missing.toml: cannot open the scene"),
+        "{}",
+        stderr(&o)
+    );
+}
