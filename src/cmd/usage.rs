@@ -7,9 +7,25 @@ pub fn cpu_seconds() -> f64 {
     u.map_or(0.0, |u| t(u.ru_utime) + t(u.ru_stime))
 }
 
-/// Peak resident set size in bytes.
+/// Peak resident set size in bytes: Linux's VmHWM, this program's own high-water mark.
+/// getrusage's ru_maxrss is the fallback: on Linux it also counts the pages of the process
+/// that forked this one as they were before exec, so a render started by a large parent
+/// (a test harness) reported the parent's size.
 pub fn peak_rss_bytes() -> u64 {
-    rusage().map_or(0, |u| u.ru_maxrss as u64 * 1024)
+    vm_hwm().unwrap_or_else(|| rusage().map_or(0, |u| u.ru_maxrss as u64 * 1024))
+}
+
+/// "VmHWM:   12345 kB" of /proc/self/status, in bytes.
+fn vm_hwm() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line["VmHWM:".len()..]
+        .trim()
+        .strip_suffix("kB")?
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kb * 1024)
 }
 
 fn rusage() -> Option<libc::rusage> {
