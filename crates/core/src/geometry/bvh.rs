@@ -58,9 +58,8 @@ pub(super) struct Node {
     pub(super) min: [f32; 3],
     pub(super) offset: u32,
     pub(super) max: [f32; 3],
-    /// `count << 2 | axis`: the primitive count of a leaf (0 for an interior node) and the
-    /// split axis of an interior node.
-    pub(super) count_axis: u32,
+    /// The primitive count of a leaf; 0 for an interior node.
+    pub(super) count: u32,
 }
 
 /// Built as a binary tree, traversed as a four-wide one (`wide`): once collapsed, only the
@@ -140,7 +139,7 @@ impl Bvh {
             min: b.min.to_array(),
             offset,
             max: b.max.to_array(),
-            count_axis: (prims.len() as u32) << 2,
+            count: prims.len() as u32,
         });
     }
 
@@ -225,7 +224,7 @@ impl Bvh {
             min: b.min.to_array(),
             offset: 0,
             max: b.max.to_array(),
-            count_axis: axis as u32,
+            count: 0,
         });
         let (l, r) = prims.split_at_mut(mid);
         self.build_node(l, depth + 1);
@@ -335,7 +334,7 @@ impl Bvh {
         match self.nodes.first() {
             Some(n) => {
                 let s = n.offset as usize;
-                &self.refs[s..s + (n.count_axis >> 2) as usize]
+                &self.refs[s..s + n.count as usize]
             }
             None => &[],
         }

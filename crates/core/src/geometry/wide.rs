@@ -31,18 +31,13 @@ pub(super) struct Node4 {
 /// nodes than the binary tree's depth cap.
 const STACK: usize = 4 * super::bvh::MAX_DEPTH;
 
-/// Collapses the binary tree rooted at node 0 (interior; a leaf's count is
-/// `count_axis >> 2`, an interior node's first child follows it and `offset` is its
-/// second) into four-wide nodes.
+/// Collapses the binary tree rooted at node 0 (interior; an interior node's first child
+/// follows it and `offset` is its second) into four-wide nodes.
 pub(super) fn collapse(bin: &[Node]) -> Vec<Node4> {
     let mut out = Vec::with_capacity(bin.len() / 3 + 1);
     collapse_node(bin, 0, &mut out);
     out.shrink_to_fit();
     out
-}
-
-fn count(n: &Node) -> u32 {
-    n.count_axis >> 2
 }
 
 fn area(n: &Node) -> f32 {
@@ -59,7 +54,7 @@ fn collapse_node(bin: &[Node], i: usize, out: &mut Vec<Node4>) -> u32 {
     let mut len = 2;
     while len < 4 {
         let open = (0..len)
-            .filter(|&slot| count(&bin[kids[slot]]) == 0)
+            .filter(|&slot| bin[kids[slot]].count == 0)
             .max_by(|&a, &b| area(&bin[kids[a]]).total_cmp(&area(&bin[kids[b]])));
         let Some(slot) = open else { break };
         let k = kids[slot];
@@ -77,7 +72,7 @@ fn collapse_node(bin: &[Node], i: usize, out: &mut Vec<Node4>) -> u32 {
     });
     for (lane, &k) in kids[..len].iter().enumerate() {
         let n = &bin[k];
-        let child = if count(n) > 0 {
+        let child = if n.count > 0 {
             n.offset
         } else {
             collapse_node(bin, k, out)
@@ -88,7 +83,7 @@ fn collapse_node(bin: &[Node], i: usize, out: &mut Vec<Node4>) -> u32 {
             node.hi[axis][lane] = n.max[axis];
         }
         node.child[lane] = child;
-        node.count[lane] = count(n);
+        node.count[lane] = n.count;
     }
     me as u32
 }
