@@ -17,14 +17,39 @@ use glam::{Vec3A, Vec4};
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(16))]
 pub(super) struct Node4 {
-    /// `lo[axis]` and `hi[axis]`: the children's box bounds along that axis. An empty lane
-    /// has lo = +inf and hi = -inf, which no ray meets.
-    lo: [Vec4; 3],
-    hi: [Vec4; 3],
+    /// The children's box bounds, one plane of four lanes each: `planes[axis]` the low
+    /// bounds along that axis, `planes[3 + axis]` the high ones. An empty lane has low
+    /// bounds +inf and high ones -inf, which no ray meets.
+    planes: [Vec4; 6],
     /// An interior child: the index of its node; a leaf: its first reference.
     child: [u32; 4],
     /// A leaf's primitive count; 0 for an interior child or an empty lane.
     count: [u32; 4],
+}
+
+impl Node4 {
+    const EMPTY: Node4 = Node4 {
+        planes: [
+            Vec4::INFINITY,
+            Vec4::INFINITY,
+            Vec4::INFINITY,
+            Vec4::NEG_INFINITY,
+            Vec4::NEG_INFINITY,
+            Vec4::NEG_INFINITY,
+        ],
+        child: [0; 4],
+        count: [0; 4],
+    };
+
+    /// Lane `lane`'s box.
+    #[cfg(test)]
+    fn lane_box(&self, lane: usize) -> (Vec3A, Vec3A) {
+        let p = &self.planes;
+        (
+            Vec3A::new(p[0][lane], p[1][lane], p[2][lane]),
+            Vec3A::new(p[3][lane], p[4][lane], p[5][lane]),
+        )
+    }
 }
 
 /// Stack entries: a visit pushes at most four and pops one, and no path has more interior
@@ -64,12 +89,7 @@ fn collapse_node(bin: &[Node], i: usize, out: &mut Vec<Node4>) -> u32 {
         len += 1;
     }
     let me = out.len();
-    out.push(Node4 {
-        lo: [Vec4::INFINITY; 3],
-        hi: [Vec4::NEG_INFINITY; 3],
-        child: [0; 4],
-        count: [0; 4],
-    });
+    out.push(Node4::EMPTY);
     for (lane, &k) in kids[..len].iter().enumerate() {
         let n = &bin[k];
         let child = if n.count > 0 {
@@ -79,8 +99,8 @@ fn collapse_node(bin: &[Node], i: usize, out: &mut Vec<Node4>) -> u32 {
         };
         let node = &mut out[me];
         for axis in 0..3 {
-            node.lo[axis][lane] = n.min[axis];
-            node.hi[axis][lane] = n.max[axis];
+            node.planes[axis][lane] = n.min[axis];
+            node.planes[3 + axis][lane] = n.max[axis];
         }
         node.child[lane] = child;
         node.count[lane] = n.count;
@@ -89,17 +109,21 @@ fn collapse_node(bin: &[Node], i: usize, out: &mut Vec<Node4>) -> u32 {
 }
 
 /// A ray as the four-lane box test wants it: origin and reciprocal direction splatted, and
-/// which plane of each axis it meets first.
+/// which plane of each axis it meets first (`near[axis]`, an index into `Node4::planes`)
+/// and last (`far[axis]`), chosen once per ray rather than at every node.
 pub(super) struct Ray4 {
     o: [Vec4; 3],
     inv_d: [Vec4; 3],
-    neg: [bool; 3],
+    near: [usize; 3],
+    far: [usize; 3],
 }
 
 impl Ray4 {
     #[inline(always)]
     pub fn new(o: Vec3A, d: Vec3A) -> Ray4 {
         let inv_d = Vec3A::ONE / d;
+        let neg = [inv_d.x < 0.0, inv_d.y < 0.0, inv_d.z < 0.0];
+        let plane = |axis: usize, high: bool| axis + 3 * high as usize;
         Ray4 {
             o: [Vec4::splat(o.x), Vec4::splat(o.y), Vec4::splat(o.z)],
             inv_d: [
@@ -107,7 +131,8 @@ impl Ray4 {
                 Vec4::splat(inv_d.y),
                 Vec4::splat(inv_d.z),
             ],
-            neg: [inv_d.x < 0.0, inv_d.y < 0.0, inv_d.z < 0.0],
+            near: [0, 1, 2].map(|a| plane(a, neg[a])),
+            far: [0, 1, 2].map(|a| plane(a, !neg[a])),
         }
     }
 }
@@ -121,10 +146,13 @@ fn slab4(n: &Node4, r: &Ray4, t_max: f32) -> (Vec4, u32) {
     let mut near = Vec4::ZERO;
     let mut far = Vec4::splat(t_max);
     for axis in 0..3 {
-        let (a, b) = if r.neg[axis] {
-            (n.hi[axis], n.lo[axis])
-        } else {
-            (n.lo[axis], n.hi[axis])
+        debug_assert!(r.near[axis] < 6 && r.far[axis] < 6);
+        // SAFETY: Ray4::new makes every plane index axis or 3 + axis, below 6.
+        let (a, b) = unsafe {
+            (
+                *n.planes.get_unchecked(r.near[axis]),
+                *n.planes.get_unchecked(r.far[axis]),
+            )
         };
         near = ((a - r.o[axis]) * r.inv_d[axis]).max(near);
         far = ((b - r.o[axis]) * r.inv_d[axis]).min(far);
@@ -155,8 +183,20 @@ fn ordered(t: Vec4, mut mask: u32) -> ([(f32, u32); 4], usize) {
     (hits, n)
 }
 
+/// A lane waiting to be visited: its child and count (as in `Node4`) and entry distance.
+#[derive(Clone, Copy)]
+struct Pending {
+    child: u32,
+    count: u32,
+    t: f32,
+}
+
 /// Closest-hit traversal from the root: `leaf(r, t_max)` tests primitive `r` up to
 /// `t_max` and returns the distance of a closer hit it found (and recorded).
+///
+/// The lanes a node's test meets are visited nearest first, depth first: the nearest at
+/// once, the others from the stack. A lane whose entry lies beyond the closest hit found
+/// by the time it is due is skipped.
 #[inline(always)]
 pub(super) fn closest(
     nodes: &[Node4],
@@ -165,39 +205,53 @@ pub(super) fn closest(
     mut t_max: f32,
     mut leaf: impl FnMut(PrimRef, f32) -> Option<f32>,
 ) {
-    // Stacked lanes as node << 2 | lane, with their entry distances; uninitialised (a
-    // traversal reads only what it pushed).
-    let mut stack = [std::mem::MaybeUninit::<(u32, f32)>::uninit(); STACK];
+    // Uninitialised: a traversal reads only what it pushed.
+    let mut stack = [std::mem::MaybeUninit::<Pending>::uninit(); STACK];
     let mut sp = 0usize;
     let mut node = 0usize;
     loop {
         let n = &nodes[node];
         let (t, mask) = slab4(n, ray, t_max);
-        let (hits, count) = ordered(t, mask);
-        // Push the hit lanes farthest first, so the nearest is popped next.
-        for &(th, lane) in hits[..count].iter().rev() {
-            stack[sp].write(((node as u32) << 2 | lane, th));
-            sp += 1;
-        }
-        // Pop lanes until an interior one is due; leaves are tested as they come.
-        loop {
-            if sp == 0 {
-                return;
+        let lane_of = |lane: u32, t: f32| Pending {
+            child: n.child[lane as usize],
+            count: n.count[lane as usize],
+            t,
+        };
+        // The lane due next: the nearest one met, or the top of the stack.
+        let mut due = if mask == 0 {
+            None
+        } else if mask & (mask - 1) == 0 {
+            let lane = mask.trailing_zeros();
+            Some(lane_of(lane, t[lane as usize]))
+        } else {
+            let (hits, count) = ordered(t, mask);
+            // The others wait farthest first, so the nearer are popped sooner.
+            for &(th, lane) in hits[1..count].iter().rev() {
+                stack[sp].write(lane_of(lane, th));
+                sp += 1;
             }
-            sp -= 1;
-            // SAFETY: entry sp was written when it was pushed (sp counts pushes).
-            let (e, th) = unsafe { stack[sp].assume_init() };
-            if th > t_max {
+            Some(lane_of(hits[0].1, hits[0].0))
+        };
+        // Leaves are tested as they come due, until an interior lane is.
+        loop {
+            let p = match due.take() {
+                Some(p) => p,
+                None if sp == 0 => return,
+                None => {
+                    sp -= 1;
+                    // SAFETY: entry sp was written when it was pushed (sp counts pushes).
+                    unsafe { stack[sp].assume_init() }
+                }
+            };
+            if p.t > t_max {
                 continue;
             }
-            let (p, lane) = ((e >> 2) as usize, (e & 3) as usize);
-            let (child, count) = (nodes[p].child[lane], nodes[p].count[lane]);
-            if count == 0 {
-                node = child as usize;
+            if p.count == 0 {
+                node = p.child as usize;
                 break;
             }
-            let s = child as usize;
-            for &r in &refs[s..s + count as usize] {
+            let s = p.child as usize;
+            for &r in &refs[s..s + p.count as usize] {
                 if let Some(t) = leaf(r, t_max) {
                     t_max = t;
                 }
@@ -251,16 +305,11 @@ mod tests {
     use super::*;
 
     fn node(boxes: &[(Vec3A, Vec3A)]) -> Node4 {
-        let mut n = Node4 {
-            lo: [Vec4::INFINITY; 3],
-            hi: [Vec4::NEG_INFINITY; 3],
-            child: [0; 4],
-            count: [0; 4],
-        };
+        let mut n = Node4::EMPTY;
         for (lane, (lo, hi)) in boxes.iter().enumerate() {
             for axis in 0..3 {
-                n.lo[axis][lane] = lo[axis];
-                n.hi[axis][lane] = hi[axis];
+                n.planes[axis][lane] = lo[axis];
+                n.planes[3 + axis][lane] = hi[axis];
             }
         }
         n
@@ -331,8 +380,7 @@ mod tests {
         let mut parents = vec![0u32; nodes.len()];
         for n in nodes {
             for lane in 0..4 {
-                let lo = Vec3A::new(n.lo[0][lane], n.lo[1][lane], n.lo[2][lane]);
-                let hi = Vec3A::new(n.hi[0][lane], n.hi[1][lane], n.hi[2][lane]);
+                let (lo, hi) = n.lane_box(lane);
                 if lo.x > hi.x {
                     assert_eq!(n.count[lane], 0, "an empty lane is no leaf");
                     continue;
