@@ -178,32 +178,44 @@ fn shuffled_index_rev(index_rev: u32, block: u64, seed: u64) -> (u32, u32) {
     (owen_scramble_rev(index_rev, s_index), seed as u32)
 }
 
-/// Generator matrix of Sobol dimension 1, applied a byte at a time, with its output
-/// bit-reversed.
-const SOBOL1_TABLE: [[u32; 256]; 4] = {
-    let mut cols = [0u32; 32];
+/// Column `k` of the generator matrix of Sobol dimension 1: the direction number that bit
+/// `k` of the index (counted from the least significant) contributes to the value.
+const fn sobol1_column(k: usize) -> u32 {
     let mut v = 1u32 << 31;
-    let mut k = 0;
-    while k < 32 {
-        cols[k] = v;
+    let mut j = 0;
+    while j < k {
         v ^= v >> 1;
-        k += 1;
+        j += 1;
     }
-    let mut t = [[0u32; 256]; 4];
+    v
+}
+
+/// Both values of the (0,2)-sequence's pair, bit-reversed, read straight off the
+/// bit-reversed index a byte at a time: entry `[byte][b]` is what bits `b` of byte `byte`
+/// of the reversed index contribute. The high word is dimension 0's reversed value (the
+/// index in natural order: those bits moved back into place); the low word is dimension
+/// 1's (its matrix applied to those bits, then reversed). One pass over four bytes does
+/// what a bit reversal of the index and then a lookup of dimension 1 did.
+const SOBOL_PAIR_TABLE: [[u64; 256]; 4] = {
+    let mut t = [[0u64; 256]; 4];
     let mut byte = 0;
     while byte < 4 {
         let mut b = 0;
         while b < 256 {
-            let mut acc = 0u32;
+            let mut x_rev = 0u32;
+            let mut y = 0u32;
             let mut bit = 0;
             while bit < 8 {
                 if b & (1 << bit) != 0 {
-                    acc ^= cols[byte * 8 + bit];
+                    // Bit `r` of the reversed index is bit `31 - r` of the index.
+                    let k = 31 - (byte * 8 + bit);
+                    x_rev |= 1 << k;
+                    y ^= sobol1_column(k);
                 }
                 bit += 1;
             }
             // Stored bit-reversed: the scramble works on reversed values.
-            t[byte][b] = acc.reverse_bits();
+            t[byte][b] = ((x_rev as u64) << 32) | y.reverse_bits() as u64;
             b += 1;
         }
         byte += 1;
@@ -211,23 +223,24 @@ const SOBOL1_TABLE: [[u32; 256]; 4] = {
     t
 };
 
-/// Bit-reversed value of Sobol dimension 1 at (natural-order) index `i`.
+/// Bit-reversed values of Sobol dimensions 0 and 1 (high and low word) at the index
+/// whose bit reversal is `i_rev`.
 #[inline]
-fn sobol1_rev(i: u32) -> u32 {
-    SOBOL1_TABLE[0][(i & 0xff) as usize]
-        ^ SOBOL1_TABLE[1][((i >> 8) & 0xff) as usize]
-        ^ SOBOL1_TABLE[2][((i >> 16) & 0xff) as usize]
-        ^ SOBOL1_TABLE[3][(i >> 24) as usize]
+fn sobol_pair_rev(i_rev: u32) -> u64 {
+    let t = &SOBOL_PAIR_TABLE;
+    t[0][(i_rev & 0xff) as usize]
+        ^ t[1][((i_rev >> 8) & 0xff) as usize]
+        ^ t[2][((i_rev >> 16) & 0xff) as usize]
+        ^ t[3][(i_rev >> 24) as usize]
 }
 
 #[inline]
 fn sobol_2d(index_rev: u32, block: u64, seed: u64) -> Vec2 {
     let (i_rev, s) = shuffled_index_rev(index_rev, block, seed);
-    // Dimension 0 is the van der Corput sequence, the bit-reversed index.
-    // Its value, bit-reversed, is the (shuffled) index in natural bit order.
-    let i = i_rev.reverse_bits();
-    let x_rev = i;
-    let y_rev = sobol1_rev(i);
+    // Dimension 0 is the van der Corput sequence, the bit-reversed index: its value,
+    // bit-reversed, is the (shuffled) index in natural bit order.
+    let pair = sobol_pair_rev(i_rev);
+    let (x_rev, y_rev) = ((pair >> 32) as u32, pair as u32);
     let s1 = s.wrapping_mul(0x9e37_79b9) ^ 0x68bc_21eb;
     let s2 = s.wrapping_mul(0x85eb_ca6b) ^ 0x02e5_be93;
     // x86-64 has no bit-reverse instruction; reversing both words in one u64 costs little
@@ -472,6 +485,30 @@ mod tests {
         let corr = cov / ((sxx / nf - (sx / nf).powi(2)) * (syy / nf - (sy / nf).powi(2))).sqrt();
         // 5 sigma for independent values is 5/sqrt(n) = 0.078.
         assert!(corr.abs() < 0.078, "correlation {corr}");
+    }
+
+    #[test]
+    fn the_pair_table_is_the_reversal_and_the_matrix_of_dimension_1() {
+        // Dimension 1 bit by bit: the columns of the index's set bits, xored.
+        let direct = |i: u32| -> (u32, u32) {
+            let y = (0..32)
+                .filter(|k| i >> k & 1 != 0)
+                .fold(0u32, |acc, k| acc ^ sobol1_column(k));
+            (i, y.reverse_bits())
+        };
+        let mut i = 0x9e37_79b9u32;
+        for _ in 0..1000 {
+            i = (mix64(i as u64) >> 32) as u32;
+            let pair = sobol_pair_rev(i.reverse_bits());
+            assert_eq!(
+                ((pair >> 32) as u32, pair as u32),
+                direct(i),
+                "index {i:#x}"
+            );
+        }
+        // Dimension 1's first values: 1/2, 3/4, 1/4 (index 1, 2, 3).
+        let y = |i: u32| (sobol_pair_rev(i.reverse_bits()) as u32).reverse_bits();
+        assert_eq!([y(1), y(2), y(3)], [1 << 31, 3 << 30, 1 << 30]);
     }
 
     #[test]
