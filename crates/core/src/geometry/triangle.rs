@@ -86,9 +86,27 @@ impl Triangle {
     /// hit at least one of the triangles that share it. Returns `(t, b1, b2)`.
     #[inline]
     pub fn intersect(&self, ray: &Ray, sh: &RayShear, t_max: f32) -> Option<(f32, f32, f32)> {
+        // One copy of the test per permutation, so the axes are picked by fixed shuffles
+        // rather than by indexing each vertex in memory; the arithmetic is the same.
+        match sh.kz {
+            0 => self.intersect_permuted::<1, 2, 0>(ray, sh, t_max),
+            1 => self.intersect_permuted::<2, 0, 1>(ray, sh, t_max),
+            _ => self.intersect_permuted::<0, 1, 2>(ray, sh, t_max),
+        }
+    }
+
+    /// `intersect` with the ray's permutation `(KX, KY, KZ)` (that of `sh`) fixed.
+    #[inline(always)]
+    fn intersect_permuted<const KX: usize, const KY: usize, const KZ: usize>(
+        &self,
+        ray: &Ray,
+        sh: &RayShear,
+        t_max: f32,
+    ) -> Option<(f32, f32, f32)> {
+        debug_assert_eq!((sh.kx, sh.ky, sh.kz), (KX, KY, KZ));
         let perm = |v: Vec3A| {
-            let a = (v - ray.o).to_array();
-            [a[sh.kx], a[sh.ky], a[sh.kz]]
+            let a = v - ray.o;
+            [a[KX], a[KY], a[KZ]]
         };
         let mut p0 = perm(self.p[0]);
         let mut p1 = perm(self.p[1]);
