@@ -4,8 +4,10 @@ use super::image_args::ImageArgs;
 use super::usage::{cpu_seconds, peak_rss_bytes};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use rackfocus_core::output::{render_metadata, write_exr_as, write_png};
-use rackfocus_core::{render, RenderOptions};
+use rackfocus_core::output::{
+    preview_rgb8, render_metadata, write_exr_as, write_exr_means, write_png, write_png_rgb8,
+};
+use rackfocus_core::{render, render_bands, Film, FrameMeans, RenderOptions, Scene};
 use rackfocus_scene::load_scene_with;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -88,28 +90,40 @@ pub fn run(a: RenderArgs) -> Result<()> {
     };
     let cpu0 = cpu_seconds();
     let t0 = Instant::now();
-    let result = render(&scene, &opts, Some(&progress), None);
+    let result = render_frame(&scene, &opts, &progress, a.png_spp.is_some());
     let seconds = t0.elapsed().as_secs_f64();
     let cpu = cpu_seconds() - cpu0;
     done.store(true, Ordering::Relaxed);
     let _ = watcher.join();
     bar.finish_and_clear();
-    let (film, stats) = result?;
+    let (frame, stats) = result?;
+    let (digest, invalid, saturated, pixels) = frame.summary();
 
     let meta = render_metadata(&a.scene.display().to_string(), &scene, a.image.frame);
     let compression = super::image_args::exr_compression(a.image.exr_compression.as_deref());
-    write_exr_as(&output, &film, &meta, compression).context("writing the EXR")?;
-    if let Some(p) = &png {
-        let (exposure, tonemap) = a.image.preview(&scene);
-        write_png(p, &film, exposure, tonemap).context("writing the PNG")?;
+    let preview = png.as_ref().map(|p| (p.as_path(), a.image.preview(&scene)));
+    match frame {
+        Frame::Whole(film) => {
+            write_exr_as(&output, &film, &meta, compression).context("writing the EXR")?;
+            if let Some((p, (exposure, tonemap))) = preview {
+                write_png(p, &film, exposure, tonemap).context("writing the PNG")?;
+            }
+            if let Some(p) = &a.png_spp {
+                let min = set.adaptive.map_or(set.spp, |ad| ad.min_spp) as u64;
+                let map = rackfocus_core::output::sample_map_rgb8(&film, min, set.spp as u64);
+                write_png_rgb8(p, film.width, film.height, &map)
+                    .context("writing the sample map")?;
+            }
+        }
+        Frame::Means(means) => {
+            let (w, h) = (means.width, means.height);
+            let bytes = preview.map(|(p, (e, t))| (p, preview_rgb8(&means, e, t)));
+            write_exr_means(&output, means, &meta, compression).context("writing the EXR")?;
+            if let Some((p, bytes)) = bytes {
+                write_png_rgb8(p, w, h, &bytes).context("writing the PNG")?;
+            }
+        }
     }
-    if let Some(p) = &a.png_spp {
-        let min = set.adaptive.map_or(set.spp, |ad| ad.min_spp) as u64;
-        let map = rackfocus_core::output::sample_map_rgb8(&film, min, set.spp as u64);
-        rackfocus_core::output::write_png_rgb8(p, film.width, film.height, &map)
-            .context("writing the sample map")?;
-    }
-    let invalid = film.invalid_samples();
     if a.json {
         let v = serde_json::json!({
             "scene": a.scene.display().to_string(),
@@ -117,7 +131,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
             "seconds": seconds,
             "cpu_seconds": cpu,
             "spp": set.spp,
-            "mean_spp": stats.samples as f64 / film.pixels.len().max(1) as f64,
+            "mean_spp": stats.samples as f64 / pixels.max(1) as f64,
             "noise_threshold": set.adaptive.map_or(0.0, |ad| ad.threshold),
             "width": set.width,
             "height": set.height,
@@ -128,10 +142,10 @@ pub fn run(a: RenderArgs) -> Result<()> {
             "samples_per_cpu_second": stats.samples as f64 / cpu.max(1e-9),
             "rays_per_second": stats.rays as f64 / seconds,
             "invalid_samples": invalid,
-            "saturated_samples": film.saturated_samples(),
+            "saturated_samples": saturated,
             "peak_rss_bytes": peak_rss_bytes(),
             "scene_hash": scene.hash_hex(),
-            "image_digest": film.digest().iter().map(|b| format!("{b:02x}")).collect::<String>(),
+            "image_digest": digest.iter().map(|b| format!("{b:02x}")).collect::<String>(),
         });
         println!("{v}");
     } else {
@@ -149,6 +163,53 @@ pub fn run(a: RenderArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// A rendered frame: the whole film where something needs its sums (adaptive sampling's
+/// error channel, the auxiliary outputs, the sample map), else only its means, put together
+/// band by band so the sums of the whole frame (96 bytes a pixel) are never held at once.
+enum Frame {
+    Whole(Film),
+    Means(FrameMeans),
+}
+
+impl Frame {
+    /// The film's digest, its invalid and saturated samples, and its pixels.
+    fn summary(&self) -> ([u8; 32], u64, u64, usize) {
+        match self {
+            Frame::Whole(f) => (
+                f.digest(),
+                f.invalid_samples(),
+                f.saturated_samples(),
+                f.pixels.len(),
+            ),
+            Frame::Means(m) => (
+                m.digest(),
+                m.invalid_samples(),
+                m.saturated_samples(),
+                m.spp.len(),
+            ),
+        }
+    }
+}
+
+fn render_frame(
+    scene: &Scene,
+    opts: &RenderOptions,
+    progress: &AtomicU64,
+    sample_map: bool,
+) -> Result<(Frame, rackfocus_core::RenderStats)> {
+    let set = &scene.settings;
+    if set.adaptive.is_some() || set.aovs.any() || sample_map {
+        let (film, stats) = render(scene, opts, Some(progress), None)?;
+        return Ok((Frame::Whole(film), stats));
+    }
+    let (cx, cy, cw, ch) = set.crop.unwrap_or((0, 0, set.width, set.height));
+    let mut means = FrameMeans::new(cx, cy, cw, ch);
+    let stats = render_bands(scene, opts, Some(progress), None, &mut |band| {
+        means.add_band(&band)
+    })?;
+    Ok((Frame::Means(means), stats))
 }
 
 fn debug_sample(scene: &rackfocus_core::Scene, frame: u32, spec: &str) -> Result<()> {

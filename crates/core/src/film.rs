@@ -279,26 +279,129 @@ impl Film {
 
     /// A stable digest of every sum: equal digests mean bit-identical films.
     pub fn digest(&self) -> [u8; 32] {
-        use sha2::{Digest, Sha256};
-        let mut h = Sha256::new();
-        for v in [self.x0, self.y0, self.width, self.height] {
-            h.update(v.to_le_bytes());
-        }
-        for p in &self.pixels {
-            for s in p.sum {
-                h.update(s.to_le_bytes());
-            }
-            for s in p.sum_sq {
-                h.update(s.to_le_bytes());
-            }
-            h.update(p.count.to_le_bytes());
-            h.update(p.invalid.to_le_bytes());
-            h.update(p.saturated.to_le_bytes());
-        }
+        use sha2::Digest;
+        let mut h = digest_header(self.x0, self.y0, self.width, self.height);
+        hash_pixels(&mut h, &self.pixels);
         for s in &self.aov_sums {
             h.update(s.to_le_bytes());
         }
         h.finalize().into()
+    }
+}
+
+fn digest_header(x0: u32, y0: u32, width: u32, height: u32) -> sha2::Sha256 {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    for v in [x0, y0, width, height] {
+        h.update(v.to_le_bytes());
+    }
+    h
+}
+
+fn hash_pixels(h: &mut sha2::Sha256, pixels: &[PixelSums]) {
+    use sha2::Digest;
+    for p in pixels {
+        for s in p.sum {
+            h.update(s.to_le_bytes());
+        }
+        for s in p.sum_sq {
+            h.update(s.to_le_bytes());
+        }
+        h.update(p.count.to_le_bytes());
+        h.update(p.invalid.to_le_bytes());
+        h.update(p.saturated.to_le_bytes());
+    }
+}
+
+/// A frame put together from bands of whole rows, top to bottom, that keeps only what its
+/// image needs: each pixel's mean radiance and sample count, 16 bytes where the sums take
+/// 96. Its digest is the [`Film::digest`] of the frame the bands make up, so a frame
+/// rendered band by band is checked as one rendered whole (radiance only: the auxiliary
+/// sums are hashed after every pixel, so a frame with them is kept whole).
+#[derive(Clone, Debug)]
+pub struct FrameMeans {
+    pub x0: u32,
+    pub y0: u32,
+    pub width: u32,
+    pub height: u32,
+    /// Mean radiance per channel, one plane each, row by row.
+    pub rgb: [Vec<f32>; 3],
+    /// Samples each pixel took.
+    pub spp: Vec<f32>,
+    rows: u32,
+    invalid: u64,
+    saturated: u64,
+    hasher: sha2::Sha256,
+}
+
+impl FrameMeans {
+    pub fn new(x0: u32, y0: u32, width: u32, height: u32) -> Self {
+        let n = width as usize * height as usize;
+        let plane = || Vec::with_capacity(n);
+        FrameMeans {
+            x0,
+            y0,
+            width,
+            height,
+            rgb: [plane(), plane(), plane()],
+            spp: plane(),
+            rows: 0,
+            invalid: 0,
+            saturated: 0,
+            hasher: digest_header(x0, y0, width, height),
+        }
+    }
+
+    /// Appends the next band: whole rows, right below the last, without auxiliary outputs.
+    pub fn add_band(&mut self, band: &Film) {
+        assert!(
+            band.x0 == self.x0
+                && band.width == self.width
+                && band.y0 == self.y0 + self.rows
+                && self.rows + band.height <= self.height
+                && !band.aovs.any(),
+            "a band must be the next whole rows of the frame, without auxiliary outputs"
+        );
+        hash_pixels(&mut self.hasher, &band.pixels);
+        for p in &band.pixels {
+            let m = p.mean();
+            for (plane, v) in self.rgb.iter_mut().zip(m) {
+                plane.push(v);
+            }
+            self.spp.push(p.count as f32);
+            self.invalid += p.invalid;
+            self.saturated += p.saturated;
+        }
+        self.rows += band.height;
+    }
+
+    /// Whether every row has been added.
+    pub fn is_complete(&self) -> bool {
+        self.rows == self.height
+    }
+
+    /// The digest of the frame's sums, as [`Film::digest`] of the whole frame.
+    pub fn digest(&self) -> [u8; 32] {
+        use sha2::Digest;
+        assert!(self.is_complete(), "digest of a frame with rows missing");
+        self.hasher.clone().finalize().into()
+    }
+
+    /// Mean radiance as interleaved RGB, as [`Film::rgb`].
+    pub fn rgb_interleaved(&self) -> Vec<f32> {
+        let [r, g, b] = &self.rgb;
+        r.iter()
+            .zip(g)
+            .zip(b)
+            .flat_map(|((&r, &g), &b)| [r, g, b])
+            .collect()
+    }
+
+    pub fn invalid_samples(&self) -> u64 {
+        self.invalid
+    }
+    pub fn saturated_samples(&self) -> u64 {
+        self.saturated
     }
 }
 

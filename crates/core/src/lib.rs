@@ -50,8 +50,8 @@ pub mod sampling;
 pub mod scene;
 pub mod texture;
 
-pub use film::{Film, PixelSums};
-pub use render::{render, render_region, Region, RenderOptions, RenderStats};
+pub use film::{Film, FrameMeans, PixelSums};
+pub use render::{render, render_bands, render_region, Region, RenderOptions, RenderStats};
 pub use scene::{Scene, Settings};
 
 /// The build identity recorded in images: the crate version and the git commit the build

@@ -213,27 +213,24 @@ pub fn write_exr_as(
     meta: &Metadata,
     compression: ExrCompression,
 ) -> Result<(), OutputError> {
-    use exr::prelude::*;
-    let w = film.width as usize;
-    let h = film.height as usize;
     let rgb = film.rgb();
     let chan = |c: usize| -> Vec<f32> { rgb.iter().skip(c).step_by(3).copied().collect() };
-    let mut channels: Vec<AnyChannel<FlatSamples>> = vec![
-        AnyChannel::new("R", FlatSamples::F32(chan(0))),
-        AnyChannel::new("G", FlatSamples::F32(chan(1))),
-        AnyChannel::new("B", FlatSamples::F32(chan(2))),
-        AnyChannel::new("A", FlatSamples::F32(vec![1.0; w * h])),
-        AnyChannel::new(
+    let mut channels = vec![
+        ("R", chan(0)),
+        ("G", chan(1)),
+        ("B", chan(2)),
+        (
             "spp.Y",
-            FlatSamples::F32(film.pixels.iter().map(|p| p.count as f32).collect()),
+            film.pixels.iter().map(|p| p.count as f32).collect(),
         ),
     ];
+    drop(rgb);
     if meta.iter().any(|(k, _)| k == "noise_threshold") {
         let e = film
             .pixels
             .iter()
             .map(|p| crate::adaptive::error2(p).sqrt() as f32);
-        channels.push(AnyChannel::new("error.Y", FlatSamples::F32(e.collect())));
+        channels.push(("error.Y", e.collect()));
     }
     let mut names = Vec::new();
     if film.aovs.depth {
@@ -246,7 +243,44 @@ pub fn write_exr_as(
         names.extend(["albedo.R", "albedo.G", "albedo.B"]);
     }
     for (k, n) in names.into_iter().enumerate() {
-        channels.push(AnyChannel::new(n, FlatSamples::F32(film.aov_channel(k))));
+        channels.push((n, film.aov_channel(k)));
+    }
+    write_exr_channels(path, (film.width, film.height), channels, meta, compression)
+}
+
+/// [`write_exr_as`] of a frame kept as its means: the same file as of the film whose means
+/// they are (a frame without auxiliary outputs or adaptive sampling's error channel). The
+/// planes move into the encoder rather than being copied.
+pub fn write_exr_means(
+    path: &Path,
+    frame: crate::film::FrameMeans,
+    meta: &Metadata,
+    compression: ExrCompression,
+) -> Result<(), OutputError> {
+    assert!(
+        !meta.iter().any(|(k, _)| k == "noise_threshold"),
+        "an adaptive frame's error channel needs its sums"
+    );
+    let size = (frame.width, frame.height);
+    let [r, g, b] = frame.rgb;
+    let channels = vec![("R", r), ("G", g), ("B", b), ("spp.Y", frame.spp)];
+    write_exr_channels(path, size, channels, meta, compression)
+}
+
+/// Writes named channels of `size` pixels each (an alpha channel of 1 is added).
+fn write_exr_channels(
+    path: &Path,
+    (w, h): (u32, u32),
+    channels: Vec<(&str, Vec<f32>)>,
+    meta: &Metadata,
+    compression: ExrCompression,
+) -> Result<(), OutputError> {
+    use exr::prelude::*;
+    let (w, h) = (w as usize, h as usize);
+    let mut list: Vec<AnyChannel<FlatSamples>> =
+        vec![AnyChannel::new("A", FlatSamples::F32(vec![1.0; w * h]))];
+    for (name, values) in channels {
+        list.push(AnyChannel::new(name, FlatSamples::F32(values)));
     }
     let mut attrs = LayerAttributes::default();
     for (k, v) in meta {
@@ -259,7 +293,7 @@ pub fn write_exr_as(
         (w, h),
         attrs,
         compression.encoding(),
-        AnyChannels::sort(channels.into()),
+        AnyChannels::sort(list.into()),
     );
     let image = Image::from_layer(layer);
     let mut buf = std::io::Cursor::new(Vec::new());
@@ -270,6 +304,7 @@ pub fn write_exr_as(
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
+    drop(image);
     let mut bytes = buf.into_inner();
     sort_header_attributes(&mut bytes);
     write_atomic(path, |tmp| {
@@ -426,6 +461,11 @@ pub fn write_png(
 ) -> Result<(), OutputError> {
     let bytes = to_srgb8(&film.rgb(), exposure, tonemap);
     write_png_rgb8(path, film.width, film.height, &bytes)
+}
+
+/// The 8-bit sRGB preview [`write_png`] writes, of a frame kept as its means.
+pub fn preview_rgb8(frame: &crate::film::FrameMeans, exposure: f32, tonemap: Tonemap) -> Vec<u8> {
+    to_srgb8(&frame.rgb_interleaved(), exposure, tonemap)
 }
 
 /// The samples each pixel took as a heat map, for adaptive renders: black for none, then

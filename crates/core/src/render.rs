@@ -10,7 +10,8 @@ use crate::integrator::trace_pixel_sample;
 use crate::sampling::PixelSampler;
 use crate::scene::Scene;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 /// A rectangle of the frame and a range of sample indices: the unit of work.
@@ -129,6 +130,17 @@ pub fn tiles(width: u32, height: u32, tile: u32, s0: u64, s1: u64) -> Vec<Region
     out
 }
 
+fn pool(threads: usize) -> Result<rayon::ThreadPool, RenderError> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("rackfocus-render-{i}"))
+        .build()
+        .map_err(|e| RenderError::Threads {
+            threads,
+            message: e.to_string(),
+        })
+}
+
 /// Renders the whole frame. `progress` counts samples done; `cancel` stops early.
 pub fn render(
     scene: &Scene,
@@ -137,14 +149,7 @@ pub fn render(
     cancel: Option<&AtomicBool>,
 ) -> Result<(Film, RenderStats), RenderError> {
     let set = &scene.settings;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.threads)
-        .thread_name(|i| format!("rackfocus-render-{i}"))
-        .build()
-        .map_err(|e| RenderError::Threads {
-            threads: opts.threads,
-            message: e.to_string(),
-        })?;
+    let pool = pool(opts.threads)?;
     // A crop window renders its pixels with their full-frame addresses, so they are the
     // same bits as in a full render.
     let (cx, cy, cw, ch) = set.crop.unwrap_or((0, 0, set.width, set.height));
@@ -198,4 +203,88 @@ pub fn render(
         frame.into_inner().unwrap_or_else(|e| e.into_inner()),
         stats.into_inner().unwrap_or_else(|e| e.into_inner()),
     ))
+}
+
+/// Bands finished out of order, waiting for the ones above them.
+struct Bands<'a> {
+    pending: BTreeMap<usize, (Film, usize)>,
+    next: usize,
+    sink: &'a mut (dyn FnMut(Film) + Send),
+    stats: RenderStats,
+}
+
+impl Bands<'_> {
+    /// Adds tile film `tile` of band `b` (made of `tiles` tiles, rows `rows` of the frame);
+    /// hands on every band that is then complete with all those above it.
+    fn add(&mut self, b: usize, tiles: usize, frame: &Film, rows: (u32, u32), tile: &Film) {
+        let (band, left) = self.pending.entry(b).or_insert_with(|| {
+            let f = Film::new(frame.x0, rows.0, frame.width, rows.1, frame.aovs);
+            (f, tiles)
+        });
+        band.merge(tile);
+        *left -= 1;
+        while self
+            .pending
+            .get(&self.next)
+            .is_some_and(|(_, left)| *left == 0)
+        {
+            let (band, _) = self.pending.remove(&self.next).expect("checked above");
+            (self.sink)(band);
+            self.next += 1;
+        }
+    }
+}
+
+/// Renders the whole frame as [`render`] does, but hands it to `sink` in bands of whole
+/// rows (one tile high), top to bottom, as each is finished: the frame's sums (96 bytes a
+/// pixel) are never all held at once. The bands are the rows of the film [`render`] would
+/// return, bit for bit. Tiles are taken in row order by every thread, so only the bands
+/// being rendered are held. With adaptive sampling, which decides on the whole frame's
+/// sums, the frame is rendered by [`render`] and handed on as one band.
+pub fn render_bands(
+    scene: &Scene,
+    opts: &RenderOptions,
+    progress: Option<&AtomicU64>,
+    cancel: Option<&AtomicBool>,
+    sink: &mut (dyn FnMut(Film) + Send),
+) -> Result<RenderStats, RenderError> {
+    let set = &scene.settings;
+    if set.adaptive.is_some() {
+        let (film, stats) = render(scene, opts, progress, cancel)?;
+        sink(film);
+        return Ok(stats);
+    }
+    let pool = pool(opts.threads)?;
+    let (cx, cy, cw, ch) = set.crop.unwrap_or((0, 0, set.width, set.height));
+    let frame = Film::new(cx, cy, cw, 0, set.aovs);
+    let regions = tiles(cw, ch, opts.tile, opts.s0, opts.s1);
+    let per_band = cw.div_ceil(opts.tile.max(1)) as usize;
+    let next = AtomicUsize::new(0);
+    let bands = Mutex::new(Bands {
+        pending: BTreeMap::new(),
+        next: 0,
+        sink,
+        stats: RenderStats::default(),
+    });
+    pool.broadcast(|_| loop {
+        let i = next.fetch_add(1, Ordering::Relaxed);
+        if i >= regions.len() || cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            return;
+        }
+        let r = Region {
+            x0: regions[i].x0 + cx,
+            y0: regions[i].y0 + cy,
+            ..regions[i]
+        };
+        let (tile, st) = render_region_masked(scene, opts.frame, &r, None, progress);
+        let mut b = bands.lock().unwrap_or_else(|e| e.into_inner());
+        b.stats.add(&st);
+        b.add(i / per_band, per_band, &frame, (r.y0, r.height), &tile);
+    });
+    if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+        return Err(RenderError::Cancelled);
+    }
+    let b = bands.into_inner().unwrap_or_else(|e| e.into_inner());
+    debug_assert!(b.pending.is_empty());
+    Ok(b.stats)
 }

@@ -95,6 +95,67 @@ fn thread_counts_and_tile_sizes_give_the_same_bits() {
     }
 }
 
+/// The frame in bands, as `render_bands` hands it on.
+fn bands(s: &Scene, threads: usize, tile: u32) -> Vec<Film> {
+    let opts = rackfocus_core::RenderOptions {
+        threads,
+        tile,
+        frame: 1,
+        s0: 0,
+        s1: s.settings.spp as u64,
+    };
+    let mut out = Vec::new();
+    rackfocus_core::render_bands(s, &opts, None, None, &mut |b| out.push(b)).expect("render");
+    out
+}
+
+#[test]
+fn bands_come_top_to_bottom_and_are_the_rows_of_the_film() {
+    let s = scene(SCENE);
+    let reference = full(&s, 1, 16);
+    for (threads, tile) in [(1, 16), (2, 7), (3, 1), (2, 64)] {
+        let got = bands(&s, threads, tile);
+        let mut y = 0;
+        let mut whole = Film::new(0, 0, reference.width, reference.height, reference.aovs);
+        for b in &got {
+            assert_eq!((b.x0, b.y0, b.width), (0, y, reference.width));
+            assert_eq!(
+                b.height,
+                tile.min(reference.height - y),
+                "{threads} threads"
+            );
+            y += b.height;
+            whole.merge(b);
+        }
+        assert_eq!(y, reference.height);
+        assert_eq!(whole, reference, "{threads} threads, tile {tile}");
+    }
+    // Kept as means, band by band: the same digest, means and counts as the whole film.
+    let s = scene(&SCENE.replace("outputs = [\"depth\", \"normal\", \"albedo\"]", ""));
+    assert!(!s.settings.aovs.any());
+    let reference = full(&s, 2, 16);
+    let mut means = rackfocus_core::FrameMeans::new(0, 0, reference.width, reference.height);
+    for b in bands(&s, 2, 8) {
+        assert!(!means.is_complete());
+        means.add_band(&b);
+    }
+    assert!(means.is_complete());
+    assert_eq!(means.digest(), reference.digest());
+    assert_eq!(means.rgb_interleaved(), reference.rgb());
+    let counts: Vec<f32> = reference.pixels.iter().map(|p| p.count as f32).collect();
+    assert_eq!(means.spp, counts);
+    assert_eq!(means.invalid_samples(), reference.invalid_samples());
+}
+
+#[test]
+#[should_panic(expected = "next whole rows")]
+fn a_band_out_of_order_is_refused() {
+    let s = scene(&SCENE.replace("outputs = [\"depth\", \"normal\", \"albedo\"]", ""));
+    let got = bands(&s, 1, 8);
+    let mut means = rackfocus_core::FrameMeans::new(0, 0, s.settings.width, s.settings.height);
+    means.add_band(&got[1]);
+}
+
 #[test]
 fn random_partitions_merged_in_random_orders_give_the_same_bits() {
     let s = scene(SCENE);
