@@ -132,7 +132,75 @@ pub fn offset_ray_origin(p: Vec3A, p_error: Vec3A, n: Vec3A, w: Vec3A) -> Vec3A 
     if w.dot(n) < 0.0 {
         offset = -offset;
     }
-    let po = p + offset;
+    nudge_away(p + offset, offset)
+}
+
+/// Each component of `po` moved one float up where `off` is positive and one down where
+/// it is negative (`next_float_up` / `next_float_down`), with no branch on the signs,
+/// which follow the surface's normal and are no better than a coin toss to predict.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn nudge_away(po: Vec3A, off: Vec3A) -> Vec3A {
+    // SAFETY: SSE2 is part of baseline x86-64, which every build targets (no run-time
+    // dispatch: the instructions are fixed at compile time).
+    unsafe { nudge_away_sse2(po, off) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+#[inline]
+fn nudge_away_sse2(po: Vec3A, off: Vec3A) -> Vec3A {
+    use std::arch::x86_64::*;
+    let (v, o): (__m128, __m128) = (po.into(), off.into());
+    let zero = _mm_setzero_ps();
+    let sign = _mm_set1_ps(-0.0);
+    let one = _mm_set1_epi32(1);
+    let zero_sign = _mm_and_ps(_mm_cmpeq_ps(v, zero), sign);
+    // Up: a zero of either sign is +0, then one step away from zero if the value is not
+    // negative (a NaN is not), else one towards it; +inf stays.
+    let v_up = _mm_andnot_ps(zero_sign, v);
+    let ge = _mm_castps_si128(_mm_cmpge_ps(v_up, zero));
+    let step_up = _mm_or_si128(
+        _mm_and_si128(ge, one),
+        _mm_andnot_si128(ge, _mm_set1_epi32(-1)),
+    );
+    let up = _mm_add_epi32(_mm_castps_si128(v_up), step_up);
+    let up_lanes = _mm_andnot_ps(
+        _mm_cmpeq_ps(v, _mm_set1_ps(f32::INFINITY)),
+        _mm_cmpgt_ps(o, zero),
+    );
+    // Down: a zero is -0, then one step towards zero if the value is positive, else one
+    // away from it (a NaN too); -inf stays.
+    let v_down = _mm_or_ps(v, zero_sign);
+    let gt = _mm_castps_si128(_mm_cmpgt_ps(v_down, zero));
+    let step_down = _mm_or_si128(
+        _mm_and_si128(gt, _mm_set1_epi32(-1)),
+        _mm_andnot_si128(gt, one),
+    );
+    let down = _mm_add_epi32(_mm_castps_si128(v_down), step_down);
+    let down_lanes = _mm_andnot_ps(
+        _mm_cmpeq_ps(v, _mm_set1_ps(f32::NEG_INFINITY)),
+        _mm_cmplt_ps(o, zero),
+    );
+    let select =
+        |mask: __m128, a: __m128, b: __m128| _mm_or_ps(_mm_and_ps(mask, a), _mm_andnot_ps(mask, b));
+    let r = select(
+        up_lanes,
+        _mm_castsi128_ps(up),
+        select(down_lanes, _mm_castsi128_ps(down), v),
+    );
+    Vec3A::from(r)
+}
+
+/// `nudge_away` one component at a time, where SSE2 is not the baseline.
+#[cfg(not(target_arch = "x86_64"))]
+#[inline]
+fn nudge_away(po: Vec3A, off: Vec3A) -> Vec3A {
+    nudge_away_scalar(po, off)
+}
+
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+fn nudge_away_scalar(po: Vec3A, off: Vec3A) -> Vec3A {
     let round = |po: f32, off: f32| {
         if off > 0.0 {
             next_float_up(po)
@@ -142,11 +210,7 @@ pub fn offset_ray_origin(p: Vec3A, p_error: Vec3A, n: Vec3A, w: Vec3A) -> Vec3A 
             po
         }
     };
-    Vec3A::new(
-        round(po.x, offset.x),
-        round(po.y, offset.y),
-        round(po.z, offset.z),
-    )
+    Vec3A::new(round(po.x, off.x), round(po.y, off.y), round(po.z, off.z))
 }
 
 /// An orthonormal basis around a unit normal (Duff et al. 2017, branchless).
@@ -186,6 +250,42 @@ pub fn luminance(c: Vec3A) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_branchless_nudge_moves_as_next_float_up_and_down_do() {
+        let specials = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            1e-45,
+            -1e-45,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        let offs = [1.0, -1.0, 0.0, -0.0, 1e-30, -1e-30];
+        let mut values: Vec<f32> = specials.to_vec();
+        let mut h = 1u64;
+        for _ in 0..3000 {
+            h = crate::sampling::mix64(h);
+            values.push(f32::from_bits(h as u32));
+        }
+        for (i, &v) in values.iter().enumerate() {
+            for (j, &o) in offs.iter().enumerate() {
+                let po = Vec3A::new(v, values[(i + 1) % values.len()], -v);
+                let off = Vec3A::new(o, offs[(j + 1) % offs.len()], offs[(j + 2) % offs.len()]);
+                let (a, b) = (nudge_away(po, off), nudge_away_scalar(po, off));
+                let bits = |x: Vec3A| x.to_array().map(f32::to_bits);
+                assert_eq!(bits(a), bits(b), "{po:?} nudged by the signs of {off:?}");
+            }
+        }
+    }
 
     #[test]
     fn next_float_moves_one_ulp() {
