@@ -6,10 +6,12 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rackfocus_core::output::{
     preview_rgb8, render_metadata, write_exr_as, write_exr_means, write_png, write_png_rgb8,
+    ExrCompression, Metadata,
 };
+use rackfocus_core::scene::Tonemap;
 use rackfocus_core::{render, render_bands, Film, FrameMeans, RenderOptions, Scene};
 use rackfocus_scene::load_scene_with;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -102,28 +104,15 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let meta = render_metadata(&a.scene.display().to_string(), &scene, a.image.frame);
     let compression = super::image_args::exr_compression(a.image.exr_compression.as_deref());
     let preview = png.as_ref().map(|p| (p.as_path(), a.image.preview(&scene)));
-    match frame {
-        Frame::Whole(film) => {
-            write_exr_as(&output, &film, &meta, compression).context("writing the EXR")?;
-            if let Some((p, (exposure, tonemap))) = preview {
-                write_png(p, &film, exposure, tonemap).context("writing the PNG")?;
-            }
-            if let Some(p) = &a.png_spp {
-                let min = set.adaptive.map_or(set.spp, |ad| ad.min_spp) as u64;
-                let map = rackfocus_core::output::sample_map_rgb8(&film, min, set.spp as u64);
-                write_png_rgb8(p, film.width, film.height, &map)
-                    .context("writing the sample map")?;
-            }
-        }
-        Frame::Means(means) => {
-            let (w, h) = (means.width, means.height);
-            let bytes = preview.map(|(p, (e, t))| (p, preview_rgb8(&means, e, t)));
-            write_exr_means(&output, means, &meta, compression).context("writing the EXR")?;
-            if let Some((p, bytes)) = bytes {
-                write_png_rgb8(p, w, h, &bytes).context("writing the PNG")?;
-            }
-        }
-    }
+    // The EXR is compressed on as many threads as the frame was rendered on.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads)
+        .build()
+        .context("starting the threads that write the EXR")?;
+    let min_spp = set.adaptive.map_or(set.spp, |ad| ad.min_spp) as u64;
+    let sample_map = a.png_spp.as_deref().map(|p| (p, min_spp, set.spp as u64));
+    let exr = (output.as_path(), &meta, compression);
+    pool.install(|| write_outputs(frame, exr, preview, sample_map))?;
     if a.json {
         let v = serde_json::json!({
             "scene": a.scene.display().to_string(),
@@ -160,6 +149,38 @@ pub fn run(a: RenderArgs) -> Result<()> {
         );
         if invalid > 0 {
             eprintln!("warning: {invalid} samples were NaN or infinite and counted as black");
+        }
+    }
+    Ok(())
+}
+
+/// Writes the EXR (path, metadata, compression), the PNG preview (path, exposure and tone
+/// map) and the sample map (path, least and most samples a pixel takes) a render asked for.
+fn write_outputs(
+    frame: Frame,
+    (output, meta, compression): (&Path, &Metadata, ExrCompression),
+    preview: Option<(&Path, (f32, Tonemap))>,
+    sample_map: Option<(&Path, u64, u64)>,
+) -> Result<()> {
+    match frame {
+        Frame::Whole(film) => {
+            write_exr_as(output, &film, meta, compression).context("writing the EXR")?;
+            if let Some((p, (exposure, tonemap))) = preview {
+                write_png(p, &film, exposure, tonemap).context("writing the PNG")?;
+            }
+            if let Some((p, min, max)) = sample_map {
+                let map = rackfocus_core::output::sample_map_rgb8(&film, min, max);
+                write_png_rgb8(p, film.width, film.height, &map)
+                    .context("writing the sample map")?;
+            }
+        }
+        Frame::Means(means) => {
+            let (w, h) = (means.width, means.height);
+            let bytes = preview.map(|(p, (e, t))| (p, preview_rgb8(&means, e, t)));
+            write_exr_means(output, means, meta, compression).context("writing the EXR")?;
+            if let Some((p, bytes)) = bytes {
+                write_png_rgb8(p, w, h, &bytes).context("writing the PNG")?;
+            }
         }
     }
     Ok(())

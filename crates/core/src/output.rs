@@ -297,8 +297,15 @@ fn write_exr_channels(
     );
     let image = Image::from_layer(layer);
     let mut buf = std::io::Cursor::new(Vec::new());
-    image
-        .write()
+    // Blocks are compressed on the calling rayon pool's threads; on one thread, without
+    // a pool at all (the same bytes either way).
+    let write = image.write();
+    let write = if rayon::current_num_threads() == 1 {
+        write.non_parallel()
+    } else {
+        write
+    };
+    write
         .to_buffered(&mut buf)
         .map_err(|e| OutputError::Write {
             path: path.to_path_buf(),
