@@ -109,6 +109,12 @@ Not measured by this script: where each figure comes from is given beside it.
 rackfocus in issue 14's side-by-side run with RTIOW: 4.8 M samples per CPU-second, ~1,610
 instructions per sample, RMSE 0.0086 at about 1 CPU-second, 18 MiB at peak.
 
+Again on 2026-12-21 (rackfocus 6818e45; RTIOW as published, its world and camera set to
+spheres-dof's and its sky to white, g++ -O3, built in a temporary folder): whole processes,
+one thread, pinned, 9 pairs of `farm-bench`: rackfocus took 1.22x RTIOW's CPU time (1.311 s
+against 1.079 s, medians: 3.75 M against 4.55 M samples per CPU-second, RTIOW's PPM writing
+included).
+
 | target | | source |
 |---|---|---|
 | spheres-dof, one thread | at least 8 M samples per CPU-second, and 1.5x RTIOW as published side by side | issue 14 |
