@@ -9,11 +9,9 @@ use super::cluster::LocalFarm;
 use super::image_args::{load_options, preview, wire_overrides};
 use super::submit::Interrupted;
 use anyhow::{bail, Context, Result};
-use rackfocus_core::output::{
-    read_exr_attribute, render_metadata, settings_hash, write_atomic, write_exr_as, write_png,
-};
+use rackfocus_core::output::{read_exr_attribute, render_metadata, settings_hash, write_atomic};
 use rackfocus_core::scene::Tonemap;
-use rackfocus_core::{render, RenderOptions, Scene};
+use rackfocus_core::{RenderOptions, Scene};
 use rackfocus_proto::v1::{self, SceneBundle};
 use rackfocus_proto::SceneBundleExt;
 use rackfocus_scene::Overrides;
@@ -160,6 +158,8 @@ fn local(
     exposure: f32,
     tonemap: Tonemap,
 ) -> Result<()> {
+    let pool = super::render::writer_pool(a.threads)?;
+    let compression = super::image_args::exr_compression(a.exr_compression.as_deref());
     for &k in todo {
         let opts = RenderOptions {
             threads: a.threads,
@@ -168,15 +168,22 @@ fn local(
             s0: 0,
             s1: scene.settings.spp as u64,
         };
-        let (film, _) = render(scene, &opts, None, None)?;
-        write_exr_as(
-            &frame_path(&a.output, k, "exr"),
-            &film,
-            &render_metadata(name, scene, k),
-            super::image_args::exr_compression(a.exr_compression.as_deref()),
-        )?;
-        write_png(&frame_path(&a.output, k, "png"), &film, exposure, tonemap)?;
-        eprintln!("frame {k} -> {}", frame_path(&a.output, k, "exr").display());
+        let progress = std::sync::atomic::AtomicU64::new(0);
+        let (frame, _) = super::render::render_frame(scene, &opts, &progress, false)?;
+        let (exr, png) = (
+            frame_path(&a.output, k, "exr"),
+            frame_path(&a.output, k, "png"),
+        );
+        let meta = render_metadata(name, scene, k);
+        pool.install(|| {
+            super::render::write_outputs(
+                frame,
+                (exr.as_path(), &meta, compression),
+                Some((png.as_path(), (exposure, tonemap))),
+                None,
+            )
+        })?;
+        eprintln!("frame {k} -> {}", exr.display());
     }
     Ok(())
 }

@@ -104,11 +104,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let meta = render_metadata(&a.scene.display().to_string(), &scene, a.image.frame);
     let compression = super::image_args::exr_compression(a.image.exr_compression.as_deref());
     let preview = png.as_ref().map(|p| (p.as_path(), a.image.preview(&scene)));
-    // The EXR is compressed on as many threads as the frame was rendered on.
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(a.threads)
-        .build()
-        .context("starting the threads that write the EXR")?;
+    let pool = writer_pool(a.threads)?;
     let min_spp = set.adaptive.map_or(set.spp, |ad| ad.min_spp) as u64;
     let sample_map = a.png_spp.as_deref().map(|p| (p, min_spp, set.spp as u64));
     let exr = (output.as_path(), &meta, compression);
@@ -154,9 +150,17 @@ pub fn run(a: RenderArgs) -> Result<()> {
     Ok(())
 }
 
+/// The threads an EXR is compressed on: as many as the frame was rendered on.
+pub(super) fn writer_pool(threads: usize) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("starting the threads that write the EXR")
+}
+
 /// Writes the EXR (path, metadata, compression), the PNG preview (path, exposure and tone
 /// map) and the sample map (path, least and most samples a pixel takes) a render asked for.
-fn write_outputs(
+pub(super) fn write_outputs(
     frame: Frame,
     (output, meta, compression): (&Path, &Metadata, ExrCompression),
     preview: Option<(&Path, (f32, Tonemap))>,
@@ -189,7 +193,7 @@ fn write_outputs(
 /// A rendered frame: the whole film where something needs its sums (adaptive sampling's
 /// error channel, the auxiliary outputs, the sample map), else only its means, put together
 /// band by band so the sums of the whole frame (96 bytes a pixel) are never held at once.
-enum Frame {
+pub(super) enum Frame {
     Whole(Film),
     Means(FrameMeans),
 }
@@ -214,7 +218,7 @@ impl Frame {
     }
 }
 
-fn render_frame(
+pub(super) fn render_frame(
     scene: &Scene,
     opts: &RenderOptions,
     progress: &AtomicU64,
