@@ -296,55 +296,75 @@ fn write_exr_channels(
         AnyChannels::sort(list.into()),
     );
     let image = Image::from_layer(layer);
-    let mut buf = std::io::Cursor::new(Vec::new());
-    // Blocks are compressed on the calling rayon pool's threads; on one thread, without
-    // a pool at all (the same bytes either way).
-    let write = image.write();
-    let write = if rayon::current_num_threads() == 1 {
-        write.non_parallel()
-    } else {
-        write
-    };
-    write
-        .to_buffered(&mut buf)
-        .map_err(|e| OutputError::Write {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-    drop(image);
-    let mut bytes = buf.into_inner();
-    sort_header_attributes(&mut bytes);
+    // Written straight to the file (the compressed image is never held whole), then the
+    // header sorted in place.
     write_atomic(path, |tmp| {
-        std::fs::write(tmp, &bytes).map_err(|e| e.to_string())
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(tmp)
+            .map_err(|e| e.to_string())?;
+        let mut out = std::io::BufWriter::new(file);
+        // Blocks are compressed on the calling rayon pool's threads; on one thread,
+        // without a pool at all (the same bytes either way).
+        let write = image.write();
+        let write = if rayon::current_num_threads() == 1 {
+            write.non_parallel()
+        } else {
+            write
+        };
+        write.to_buffered(&mut out).map_err(|e| e.to_string())?;
+        let mut file = out.into_inner().map_err(|e| e.to_string())?;
+        sort_header_in_file(&mut file).map_err(|e| e.to_string())
     })
+}
+
+/// [`sort_header_attributes`] on the header at the start of `file`.
+fn sort_header_in_file(file: &mut std::fs::File) -> std::io::Result<()> {
+    use std::io::{Read, Seek, SeekFrom};
+    let len = file.seek(SeekFrom::End(0))?;
+    // A header is a few hundred bytes; read more only if it is not complete in the first
+    // 64 KiB.
+    for want in [len.min(64 << 10), len] {
+        file.seek(SeekFrom::Start(0))?;
+        let mut head = vec![0; want as usize];
+        file.read_exact(&mut head)?;
+        if let Some(end) = sort_header_attributes(&mut head) {
+            file.seek(SeekFrom::Start(0))?;
+            return file.write_all(&head[..end]);
+        }
+    }
+    Ok(())
 }
 
 /// Puts a single-part EXR's header attributes in name order. The exr crate keeps custom
 /// attributes in a hash map, so their order (and the file's bytes) would otherwise change
 /// from run to run; sorting keeps the header's length, so the offset table stays valid, and
 /// the same frame is the same file whoever renders it. Anything unexpected is left as is.
-fn sort_header_attributes(bytes: &mut [u8]) {
+/// Returns how many leading bytes were rewritten (0 when the file is left as is), or `None`
+/// when `bytes` end before the header does.
+fn sort_header_attributes(bytes: &mut [u8]) -> Option<usize> {
     const MULTIPART: u32 = 0x1000;
     if bytes.len() < 8 || bytes[..4] != [0x76, 0x2f, 0x31, 0x01] {
-        return;
+        return Some(0);
     }
     let flags = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]);
     if flags & MULTIPART != 0 {
-        return;
+        return Some(0);
     }
     let cstr_end = |from: usize| bytes[from..].iter().position(|&b| b == 0).map(|p| from + p);
     let mut spans = Vec::new();
     let mut at = 8;
     loop {
-        let Some(name_end) = cstr_end(at) else { return };
+        let name_end = cstr_end(at)?;
         if name_end == at {
             break; // the header's terminating null byte
         }
-        let Some(type_end) = cstr_end(name_end + 1) else {
-            return;
-        };
+        let type_end = cstr_end(name_end + 1)?;
         if type_end + 5 > bytes.len() {
-            return;
+            return None;
         }
         let size = i32::from_le_bytes([
             bytes[type_end + 1],
@@ -353,11 +373,11 @@ fn sort_header_attributes(bytes: &mut [u8]) {
             bytes[type_end + 4],
         ]);
         let Ok(size) = usize::try_from(size) else {
-            return;
+            return Some(0);
         };
         let end = type_end + 5 + size;
         if end > bytes.len() {
-            return;
+            return None;
         }
         spans.push((at, name_end, end));
         at = end;
@@ -370,6 +390,7 @@ fn sort_header_attributes(bytes: &mut [u8]) {
         out.extend_from_slice(&region[s - 8..e - 8]);
     }
     bytes[8..at].copy_from_slice(&out);
+    Some(at)
 }
 
 /// Reads the RGB of an EXR's first layer (for environment maps and comparisons).
@@ -557,6 +578,34 @@ mod tests {
         }
         // No temporary file is left behind.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn the_header_is_sorted_so_the_same_frame_is_the_same_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let film = Film::new(0, 0, 40, 30, Aovs::default());
+        let meta: Metadata = (0..40)
+            .map(|i| (format!("key{:02}", (i * 7) % 40), "v".repeat(i)))
+            .collect();
+        let (a, b) = (dir.path().join("a.exr"), dir.path().join("b.exr"));
+        write_exr(&a, &film, &meta).unwrap();
+        write_exr(&b, &film, &meta).unwrap();
+        let bytes = std::fs::read(&a).unwrap();
+        assert_eq!(bytes, std::fs::read(&b).unwrap());
+        // The custom attributes come in name order.
+        let text = String::from_utf8_lossy(&bytes);
+        let at: Vec<usize> = (0..40)
+            .map(|k| {
+                text.find(&format!("rackfocus:key{k:02}\0"))
+                    .expect("attribute")
+            })
+            .collect();
+        assert!(at.windows(2).all(|w| w[0] < w[1]), "{at:?}");
+        assert_eq!(
+            read_exr_attribute(&a, "key39").as_deref(),
+            Some("v".repeat(17).as_str())
+        );
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
     }
 
     #[test]
