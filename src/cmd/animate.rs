@@ -168,8 +168,7 @@ fn local(
             s0: 0,
             s1: scene.settings.spp as u64,
         };
-        let progress = std::sync::atomic::AtomicU64::new(0);
-        let (frame, _) = super::render::render_frame(scene, &opts, &progress, false)?;
+        let (frame, _) = super::render::render_frame(scene, &opts, None, false)?;
         let (exr, png) = (
             frame_path(&a.output, k, "exr"),
             frame_path(&a.output, k, "png"),

@@ -92,14 +92,16 @@ pub fn run(a: RenderArgs) -> Result<()> {
     };
     let cpu0 = cpu_seconds();
     let t0 = Instant::now();
-    let result = render_frame(&scene, &opts, &progress, a.png_spp.is_some());
+    let result = render_frame(&scene, &opts, Some(&progress), a.png_spp.is_some());
     let seconds = t0.elapsed().as_secs_f64();
     let cpu = cpu_seconds() - cpu0;
     done.store(true, Ordering::Relaxed);
     let _ = watcher.join();
     bar.finish_and_clear();
     let (frame, stats) = result?;
-    let (digest, invalid, saturated, pixels) = frame.summary();
+    let (invalid, saturated, pixels) = frame.counts();
+    // Hashing a whole film's sums is work only --json asks for.
+    let digest = a.json.then(|| frame.digest());
 
     let meta = render_metadata(&a.scene.display().to_string(), &scene, a.image.frame);
     let compression = super::image_args::exr_compression(a.image.exr_compression.as_deref());
@@ -130,7 +132,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
             "saturated_samples": saturated,
             "peak_rss_bytes": peak_rss_bytes(),
             "scene_hash": scene.hash_hex(),
-            "image_digest": digest.iter().map(|b| format!("{b:02x}")).collect::<String>(),
+            "image_digest": digest.unwrap_or_default().iter().map(|b| format!("{b:02x}")).collect::<String>(),
         });
         println!("{v}");
     } else {
@@ -199,21 +201,19 @@ pub(super) enum Frame {
 }
 
 impl Frame {
-    /// The film's digest, its invalid and saturated samples, and its pixels.
-    fn summary(&self) -> ([u8; 32], u64, u64, usize) {
+    /// The frame's invalid and saturated samples, and its pixels.
+    fn counts(&self) -> (u64, u64, usize) {
         match self {
-            Frame::Whole(f) => (
-                f.digest(),
-                f.invalid_samples(),
-                f.saturated_samples(),
-                f.pixels.len(),
-            ),
-            Frame::Means(m) => (
-                m.digest(),
-                m.invalid_samples(),
-                m.saturated_samples(),
-                m.spp.len(),
-            ),
+            Frame::Whole(f) => (f.invalid_samples(), f.saturated_samples(), f.pixels.len()),
+            Frame::Means(m) => (m.invalid_samples(), m.saturated_samples(), m.spp.len()),
+        }
+    }
+
+    /// The digest of the frame's sums (`Film::digest`, however the frame was kept).
+    fn digest(&self) -> [u8; 32] {
+        match self {
+            Frame::Whole(f) => f.digest(),
+            Frame::Means(m) => m.digest(),
         }
     }
 }
@@ -221,17 +221,17 @@ impl Frame {
 pub(super) fn render_frame(
     scene: &Scene,
     opts: &RenderOptions,
-    progress: &AtomicU64,
+    progress: Option<&AtomicU64>,
     sample_map: bool,
 ) -> Result<(Frame, rackfocus_core::RenderStats)> {
     let set = &scene.settings;
     if set.adaptive.is_some() || set.aovs.any() || sample_map {
-        let (film, stats) = render(scene, opts, Some(progress), None)?;
+        let (film, stats) = render(scene, opts, progress, None)?;
         return Ok((Frame::Whole(film), stats));
     }
     let (cx, cy, cw, ch) = set.crop.unwrap_or((0, 0, set.width, set.height));
     let mut means = FrameMeans::new(cx, cy, cw, ch);
-    let stats = render_bands(scene, opts, Some(progress), None, &mut |band| {
+    let stats = render_bands(scene, opts, progress, None, &mut |band| {
         means.add_band(&band)
     })?;
     Ok((Frame::Means(means), stats))

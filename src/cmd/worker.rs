@@ -75,10 +75,13 @@ pub fn run(a: WorkerArgs) -> Result<()> {
             })
         );
     } else {
-        eprintln!(
-            "worker: {} units, {} samples in {:.2} s of tracing; {} scene fetches, {} builds",
+        // One write for the whole line: eprintln! writes it in pieces, and workers that share
+        // a stderr (a local farm's) would interleave them mid-line.
+        let line = format!(
+            "worker: {} units, {} samples in {:.2} s of tracing; {} scene fetches, {} builds\n",
             s.units_done, s.samples, s.trace_seconds, s.scenes_fetched, s.scenes_built
         );
+        let _ = std::io::Write::write_all(&mut std::io::stderr(), line.as_bytes());
     }
     Ok(())
 }

@@ -205,8 +205,13 @@ pub fn render(
     ))
 }
 
-/// Bands finished out of order, waiting for the ones above them.
+/// Bands finished out of order, waiting for the ones above them. Every band spans the
+/// frame's columns `x0..x0 + width` and is made of `tiles` tiles.
 struct Bands<'a> {
+    x0: u32,
+    width: u32,
+    tiles: usize,
+    aovs: crate::film::Aovs,
     pending: BTreeMap<usize, (Film, usize)>,
     next: usize,
     sink: &'a mut (dyn FnMut(Film) + Send),
@@ -214,13 +219,14 @@ struct Bands<'a> {
 }
 
 impl Bands<'_> {
-    /// Adds tile film `tile` of band `b` (made of `tiles` tiles, rows `rows` of the frame);
-    /// hands on every band that is then complete with all those above it.
-    fn add(&mut self, b: usize, tiles: usize, frame: &Film, rows: (u32, u32), tile: &Film) {
-        let (band, left) = self.pending.entry(b).or_insert_with(|| {
-            let f = Film::new(frame.x0, rows.0, frame.width, rows.1, frame.aovs);
-            (f, tiles)
-        });
+    /// Adds `tile` to band `b`; hands on every band that is then complete with all those
+    /// above it.
+    fn add(&mut self, b: usize, tile: &Film) {
+        let (x0, width, aovs, tiles) = (self.x0, self.width, self.aovs, self.tiles);
+        let (band, left) = self
+            .pending
+            .entry(b)
+            .or_insert_with(|| (Film::new(x0, tile.y0, width, tile.height, aovs), tiles));
         band.merge(tile);
         *left -= 1;
         while self
@@ -256,11 +262,14 @@ pub fn render_bands(
     }
     let pool = pool(opts.threads)?;
     let (cx, cy, cw, ch) = set.crop.unwrap_or((0, 0, set.width, set.height));
-    let frame = Film::new(cx, cy, cw, 0, set.aovs);
     let regions = tiles(cw, ch, opts.tile, opts.s0, opts.s1);
     let per_band = cw.div_ceil(opts.tile.max(1)) as usize;
     let next = AtomicUsize::new(0);
     let bands = Mutex::new(Bands {
+        x0: cx,
+        width: cw,
+        tiles: per_band,
+        aovs: set.aovs,
         pending: BTreeMap::new(),
         next: 0,
         sink,
@@ -279,7 +288,7 @@ pub fn render_bands(
         let (tile, st) = render_region_masked(scene, opts.frame, &r, None, progress);
         let mut b = bands.lock().unwrap_or_else(|e| e.into_inner());
         b.stats.add(&st);
-        b.add(i / per_band, per_band, &frame, (r.y0, r.height), &tile);
+        b.add(i / per_band, &tile);
     });
     if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
         return Err(RenderError::Cancelled);
