@@ -52,6 +52,37 @@ pub fn trace_pixel_sample(
     y: u32,
     index: u64,
 ) -> (SampleValue, SampleStats) {
+    let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index);
+    li(scene, ray, &mut sampler)
+}
+
+/// `trace_pixel_sample` of samples `index` to `index + N - 1`, their paths traced in turn
+/// (see [`li_many`]): the same values as `N` calls.
+#[inline]
+pub fn trace_pixel_samples<const N: usize>(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    x: u32,
+    y: u32,
+    index: u64,
+) -> [(SampleValue, SampleStats); N] {
+    let starts: [(Ray, PixelSampler); N] =
+        std::array::from_fn(|k| camera_sample(scene, camera, pixel_seed, x, y, index + k as u64));
+    let rays = std::array::from_fn(|k| starts[k].0);
+    li_many(scene, rays, &mut starts.map(|(_, sampler)| sampler))
+}
+
+/// Sample `index`'s camera ray through frame pixel `(x, y)`, and its sampler.
+#[inline(always)]
+fn camera_sample(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    x: u32,
+    y: u32,
+    index: u64,
+) -> (Ray, PixelSampler) {
     let set = &scene.settings;
     let mut sampler = PixelSampler::with_pixel_seed(set.sampler, pixel_seed, index);
     sampler.set_dimension(DIM_FILM);
@@ -63,86 +94,161 @@ pub fn trace_pixel_sample(
         sampler.set_dimension(DIM_LENS);
         camera.generate_ray(film, sampler.get_2d())
     };
-    li(scene, ray, &mut sampler)
+    (ray, sampler)
 }
 
 /// Radiance along a camera ray (and the auxiliary values of its first hit).
-pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
-    let geom = &scene.geometry;
-    let lights = &scene.lights;
-    let env = scene.environment.as_ref();
-    let env_light = scene.env_light_index;
-    let max_depth = scene.settings.max_depth;
-    let want_aovs = scene.settings.aovs.any();
-    let rr_depth = scene.settings.rr_depth;
-    let mut out = SampleValue::default();
-    let mut stats = SampleStats::default();
-    let mut l = Vec3A::ZERO;
-    let mut beta = Vec3A::ONE;
-    let mut eta_scale = 1.0f32;
-    let mut depth = 0u32;
-    let mut specular_bounce = false;
-    let mut prev_pdf = 0.0f32;
-    let mut prev_p = ray.o;
+pub fn li(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
+    let mut path = Path::new(ray);
+    while path.bounce(scene, sampler) {}
+    path.finish()
+}
 
-    loop {
-        stats.rays += 1;
-        let hit = geom.intersect(&ray, f32::INFINITY);
+/// `li` of `N` camera rays, each with its own sampler, traced a bounce of each in turn:
+/// the paths' dependency chains are independent, so the processor overlaps one path's
+/// bounce with the next one's (one path alone leaves it waiting on each result in turn).
+/// Each path's arithmetic is exactly `li`'s.
+#[inline]
+pub fn li_many<const N: usize>(
+    scene: &Scene,
+    rays: [Ray; N],
+    samplers: &mut [PixelSampler; N],
+) -> [(SampleValue, SampleStats); N] {
+    let mut paths = rays.map(Path::new);
+    let mut on = [true; N];
+    let mut left = N;
+    while left > 0 {
+        for k in 0..N {
+            if on[k] && !paths[k].bounce(scene, &mut samplers[k]) {
+                on[k] = false;
+                left -= 1;
+            }
+        }
+    }
+    paths.map(Path::finish)
+}
+
+/// A path between bounces: its next ray, radiance gathered, throughput and what MIS and
+/// Russian roulette remember of the last scattering.
+struct Path {
+    ray: Ray,
+    out: SampleValue,
+    stats: SampleStats,
+    l: Vec3A,
+    beta: Vec3A,
+    eta_scale: f32,
+    depth: u32,
+    specular_bounce: bool,
+    prev_pdf: f32,
+    prev_p: Vec3A,
+}
+
+impl Path {
+    #[inline(always)]
+    fn new(ray: Ray) -> Path {
+        Path {
+            ray,
+            out: SampleValue::default(),
+            stats: SampleStats::default(),
+            l: Vec3A::ZERO,
+            beta: Vec3A::ONE,
+            eta_scale: 1.0,
+            depth: 0,
+            specular_bounce: false,
+            prev_pdf: 0.0,
+            prev_p: ray.o,
+        }
+    }
+
+    #[inline(always)]
+    fn finish(mut self) -> (SampleValue, SampleStats) {
+        self.out.radiance = self.l;
+        (self.out, self.stats)
+    }
+
+    /// Traces the path's ray and scatters once: whether the path goes on.
+    #[inline(always)]
+    fn bounce(&mut self, scene: &Scene, sampler: &mut PixelSampler) -> bool {
+        let geom = &scene.geometry;
+        let lights = &scene.lights;
+        let env = scene.environment.as_ref();
+        let rr_depth = scene.settings.rr_depth;
+        let env_light = scene.env_light_index;
+        let max_depth = scene.settings.max_depth;
+        let want_aovs = scene.settings.aovs.any();
+        self.stats.rays += 1;
+        let hit = geom.intersect(&self.ray, f32::INFINITY);
         let Some(hit) = hit else {
             if let Some(env) = env {
-                let le = env.radiance(ray.d);
+                let le = env.radiance(self.ray.d);
                 match env_light {
-                    Some(i) if depth > 0 && !specular_bounce => {
-                        let lp = lights.pdf(geom, Some(env), i, prev_p, ray.d, 0.0, Vec3A::ZERO);
-                        l += beta * le * power_heuristic(prev_pdf, lp);
+                    Some(i) if self.depth > 0 && !self.specular_bounce => {
+                        let lp = lights.pdf(
+                            geom,
+                            Some(env),
+                            i,
+                            self.prev_p,
+                            self.ray.d,
+                            0.0,
+                            Vec3A::ZERO,
+                        );
+                        self.l += self.beta * le * power_heuristic(self.prev_pdf, lp);
                     }
-                    _ => l += beta * le,
+                    _ => self.l += self.beta * le,
                 }
             }
-            break;
+            return false;
         };
-        let mut sp = geom.surface(&ray, &hit);
+        let mut sp = geom.surface(&self.ray, &hit);
         if !scene.displacement.is_empty() {
-            scene.bump(&ray, &hit, &mut sp);
+            scene.bump(&self.ray, &hit, &mut sp);
         }
-        if depth == 0 && want_aovs {
-            first_hit_aovs(scene, &ray, &hit, &sp, &mut out);
+        if self.depth == 0 && want_aovs {
+            first_hit_aovs(scene, &self.ray, &hit, &sp, &mut self.out);
         }
         // Light emitted by the surface hit.
         if sp.info.light != NO_LIGHT {
             let li = sp.info.light as usize;
-            let le = emitted(&lights.lights[li], sp.ng, ray.d);
+            let le = emitted(&lights.lights[li], sp.ng, self.ray.d);
             if le != Vec3A::ZERO {
-                if depth == 0 || specular_bounce {
-                    l += beta * le;
+                if self.depth == 0 || self.specular_bounce {
+                    self.l += self.beta * le;
                 } else {
-                    let lp = lights.pdf(geom, env, li, prev_p, ray.d, hit.t, sp.ng);
-                    l += beta * le * power_heuristic(prev_pdf, lp);
+                    let lp = lights.pdf(geom, env, li, self.prev_p, self.ray.d, hit.t, sp.ng);
+                    self.l += self.beta * le * power_heuristic(self.prev_pdf, lp);
                 }
             }
         }
-        if depth == max_depth {
-            break;
+        if self.depth == max_depth {
+            return false;
         }
         let mut slot = crate::material::Material::Emissive;
         let material = scene.shading_material(
             sp.info.material,
-            (sp.p, -ray.d),
-            &|| geom.uv(&ray, &hit),
+            (sp.p, -self.ray.d),
+            &|| geom.uv(&self.ray, &hit),
             &mut slot,
         );
         if !material.scatters() {
-            break;
+            return false;
         }
-        let base = DIM_BOUNCE0 + depth * DIMS_PER_BOUNCE;
-        depth += 1;
+        let base = DIM_BOUNCE0 + self.depth * DIMS_PER_BOUNCE;
+        self.depth += 1;
         let frame = Frame::from_normal(sp.ns);
-        let wo = frame.to_local(-ray.d);
+        let wo = frame.to_local(-self.ray.d);
 
         // Next-event estimation.
         if !material.is_specular() && !lights.is_empty() {
-            l += direct(
-                scene, sampler, material, &frame, wo, &sp, base, beta, &mut stats,
+            self.l += direct(
+                scene,
+                sampler,
+                material,
+                &frame,
+                wo,
+                &sp,
+                base,
+                self.beta,
+                &mut self.stats,
             );
         }
 
@@ -157,25 +263,25 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         sampler.set_dimension(base);
         let u = sampler.get_2d();
         let Some(bs) = material.sample(wo, u_lobe, u) else {
-            break;
+            return false;
         };
         let wi = frame.to_world(bs.wi);
-        beta *= bs.f * (bs.wi.z.abs() / bs.pdf);
+        self.beta *= bs.f * (bs.wi.z.abs() / bs.pdf);
         if bs.wi.z * wo.z < 0.0 {
             if let crate::material::Material::Dielectric { ior, .. }
             | crate::material::Material::RoughDielectric { ior, .. } = material
             {
                 let eta = if wo.z > 0.0 { *ior } else { 1.0 / *ior };
-                eta_scale *= eta * eta;
+                self.eta_scale *= eta * eta;
             }
         }
-        specular_bounce = bs.specular;
-        prev_pdf = bs.pdf_mis;
-        prev_p = sp.p;
-        if !beta.is_finite() || beta == Vec3A::ZERO {
-            break;
+        self.specular_bounce = bs.specular;
+        self.prev_pdf = bs.pdf_mis;
+        self.prev_p = sp.p;
+        if !self.beta.is_finite() || self.beta == Vec3A::ZERO {
+            return false;
         }
-        ray = Ray {
+        self.ray = Ray {
             o: offset_ray_origin(sp.p, sp.p_error, sp.ng, wi),
             d: wi,
         };
@@ -185,18 +291,17 @@ pub fn li(scene: &Scene, mut ray: Ray, sampler: &mut PixelSampler) -> (SampleVal
         // event; at the shallow depths of most scenes that adds much more variance than it
         // saves time (spheres-dof at 64 spp: RMSE 0.0162 starting after 1, 0.0085 after 3,
         // for 11% more rays), so the default here is 3.
-        let rr_beta = (beta * eta_scale).max_element();
-        if rr_beta < 1.0 && depth > rr_depth {
+        let rr_beta = (self.beta * self.eta_scale).max_element();
+        if rr_beta < 1.0 && self.depth > rr_depth {
             let q = (1.0 - rr_beta).max(0.0);
             sampler.set_dimension(base + 6);
             if sampler.get_1d() < q {
-                break;
+                return false;
             }
-            beta /= 1.0 - q;
+            self.beta /= 1.0 - q;
         }
+        true
     }
-    out.radiance = l;
-    (out, stats)
 }
 
 /// Light sampled directly from the lights at a non-specular hit, weighted by multiple

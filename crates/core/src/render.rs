@@ -6,7 +6,7 @@
 
 use crate::adaptive::Mask;
 use crate::film::Film;
-use crate::integrator::trace_pixel_sample;
+use crate::integrator::{trace_pixel_sample, trace_pixel_samples};
 use crate::sampling::PixelSampler;
 use crate::scene::Scene;
 use rayon::prelude::*;
@@ -49,6 +49,12 @@ pub fn render_region(
     render_region_masked(scene, frame, r, None, progress)
 }
 
+/// Samples of a pixel traced together, their paths' bounces taken in turn (see
+/// [`crate::integrator::li_many`]). Two gave spheres-dof 0.91x the CPU time of one, where
+/// four and eight gave 0.92x and 0.93x; scenes whose bounces are long (a BVH, shadow rays)
+/// gain little, as each bounce alone fills the processor's window.
+const LANES: u64 = 2;
+
 /// Traces the pixels of a region that `mask` (the region's size; `None`: all) selects; the
 /// others keep zero samples.
 pub fn render_region_masked(
@@ -75,10 +81,22 @@ pub fn render_region_masked(
                 x,
                 y,
             );
-            for s in r.s0..r.s1 {
+            // LANES samples at a time, then the rest one by one; each is added to the film
+            // in sample order, as when they were traced one by one.
+            let mut s = r.s0;
+            while s + LANES <= r.s1 {
+                for (v, st) in trace_pixel_samples::<{ LANES as usize }>(scene, camera, ps, x, y, s)
+                {
+                    film.add(x, y, &v);
+                    stats.rays += st.rays;
+                }
+                s += LANES;
+            }
+            while s < r.s1 {
                 let (v, st) = trace_pixel_sample(scene, camera, ps, x, y, s);
                 film.add(x, y, &v);
                 stats.rays += st.rays;
+                s += 1;
             }
         }
         if let Some(p) = progress {

@@ -211,6 +211,46 @@ fn the_frame_is_part_of_every_sample_address() {
     assert_ne!(a.digest(), b.digest());
 }
 
+/// Samples traced together, their paths' bounces taken in turn, give exactly what each
+/// traced alone gives: radiance, auxiliary values and rays, for every material and light of
+/// the scene, whichever path ends first.
+#[test]
+fn paths_traced_together_are_each_traced_alone() {
+    use rackfocus_core::integrator::{trace_pixel_sample, trace_pixel_samples};
+    let s = scene(SCENE);
+    let camera = s.camera_for(0);
+    let bits = |(v, st): (
+        rackfocus_core::film::SampleValue,
+        rackfocus_core::integrator::SampleStats,
+    )| {
+        let v3 = |a: glam::Vec3A| a.to_array().map(f32::to_bits);
+        (
+            v3(v.radiance),
+            v.depth.to_bits(),
+            v3(v.normal),
+            v3(v.albedo),
+            st.rays,
+        )
+    };
+    let mut rays = 0;
+    for (x, y) in [(3, 2), (20, 15), (31, 8), (12, 27), (39, 29)] {
+        let seed = rackfocus_core::sampling::PixelSampler::pixel_seed(s.settings.seed, 0, x, y);
+        let alone = |i: u64| bits(trace_pixel_sample(&s, camera, seed, x, y, i));
+        for i in [0u64, 5, 1 << 20] {
+            let two = trace_pixel_samples::<2>(&s, camera, seed, x, y, i);
+            let three = trace_pixel_samples::<3>(&s, camera, seed, x, y, i);
+            let lanes = two.iter().zip(0u64..).chain(three.iter().zip(0u64..));
+            for (&got, k) in lanes {
+                let want = alone(i + k);
+                assert_eq!(bits(got), want, "pixel ({x}, {y}) sample {i}+{k}");
+                rays += got.1.rays;
+            }
+        }
+    }
+    // 75 samples, some of whose paths go on past their first hit.
+    assert!(rays > 5 * 3 * 5);
+}
+
 /// The pinned bits of a small render. If an intended change to sampling, geometry or
 /// shading alters them, update the constant in the same commit and say why.
 #[test]
