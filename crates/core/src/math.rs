@@ -135,6 +135,23 @@ pub fn offset_ray_origin(p: Vec3A, p_error: Vec3A, n: Vec3A, w: Vec3A) -> Vec3A 
     nudge_away(p + offset, offset)
 }
 
+/// The square roots of four lanes, each as `f32::sqrt` gives it (SSE's `sqrtps` on x86-64,
+/// part of its baseline: no run-time dispatch).
+#[inline(always)]
+pub fn sqrt4(v: glam::Vec4) -> glam::Vec4 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: SSE is part of baseline x86-64, which every build targets.
+        #[allow(unused_unsafe)]
+        let r = unsafe { std::arch::x86_64::_mm_sqrt_ps(v.into()) };
+        r.into()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        glam::Vec4::from_array(v.to_array().map(f32::sqrt))
+    }
+}
+
 /// Each component of `po` moved one float up where `off` is positive and one down where
 /// it is negative (`next_float_up` / `next_float_down`), with no branch on the signs,
 /// which follow the surface's normal and are no better than a coin toss to predict.

@@ -201,33 +201,55 @@ impl Geometry {
         }
     }
 
-    /// Lanes of a quad whose discriminant might be >= 0: a pre-test with a relative margin,
-    /// so a sphere the exact test would hit is never skipped.
+    /// `Sphere::intersect` of the quad's four spheres at once: each lane's distance (+inf
+    /// where it is missed) and the lanes hit before `t_max`. Every lane does the scalar
+    /// test's operations in its order (SSE's lanes round as its scalar operations do, and
+    /// glam's `dot` adds x, y, then z), so each distance is the scalar test's, bit for bit.
     #[inline(always)]
-    fn quad_candidates(q: &SphereQuad, ray: &Ray) -> u32 {
+    fn quad_hits(q: &SphereQuad, ray: &Ray, t_max: f32) -> (glam::Vec4, u32) {
         use glam::Vec4;
-        let (ox, oy, oz) = (
-            Vec4::splat(ray.o.x),
-            Vec4::splat(ray.o.y),
-            Vec4::splat(ray.o.z),
+        let (fx, fy, fz) = (
+            Vec4::splat(ray.o.x) - q.cx,
+            Vec4::splat(ray.o.y) - q.cy,
+            Vec4::splat(ray.o.z) - q.cz,
         );
         let (dx, dy, dz) = (
             Vec4::splat(ray.d.x),
             Vec4::splat(ray.d.y),
             Vec4::splat(ray.d.z),
         );
-        let fx = ox - q.cx;
-        let fy = oy - q.cy;
-        let fz = oz - q.cz;
         let b = -(fx * dx + fy * dy + fz * dz);
-        let lx = fx + dx * b;
-        let ly = fy + dy * b;
-        let lz = fz + dz * b;
-        let l2 = lx * lx + ly * ly + lz * lz;
-        let disc = q.r2 - l2;
-        // Rounding of this and of the scalar test differ by a few ulps of l2 and r2.
-        let margin = (q.r2.abs() + l2) * 1e-5;
-        (disc + margin).cmpge(Vec4::ZERO).bitmask() & ((1u32 << q.count) - 1)
+        let (lx, ly, lz) = (fx + dx * b, fy + dy * b, fz + dz * b);
+        let disc = q.r2 - (lx * lx + ly * ly + lz * lz);
+        let live = disc.cmpge(Vec4::ZERO).bitmask() & ((1u32 << q.count) - 1);
+        if live == 0 {
+            return (Vec4::INFINITY, 0);
+        }
+        let c = (fx * fx + fy * fy + fz * fz) - q.r2;
+        let qq = b + crate::math::sqrt4(disc).copysign(b);
+        let a = c / qq;
+        let a_first = a.cmplt(qq);
+        let on_q = qq.cmpeq(Vec4::ZERO);
+        let t0 = Vec4::select(on_q, Vec4::ZERO, Vec4::select(a_first, a, qq));
+        let t1 = Vec4::select(on_q, Vec4::ZERO, Vec4::select(a_first, qq, a));
+        let tm = Vec4::splat(t_max);
+        let ok0 = t0.cmpgt(Vec4::ZERO) & t0.cmplt(tm);
+        let ok1 = t1.cmpgt(Vec4::ZERO) & t1.cmplt(tm);
+        let t = Vec4::select(ok0, t0, Vec4::select(ok1, t1, Vec4::INFINITY));
+        (t, (ok0 | ok1).bitmask() & live)
+    }
+
+    /// The quad's nearest hit before `t_max`: its distance and lane, the first lane of
+    /// equal distances (as testing the lanes in turn, each against the nearest so far).
+    #[inline(always)]
+    fn quad_nearest(q: &SphereQuad, ray: &Ray, t_max: f32) -> Option<(f32, u32)> {
+        let (t, hit) = Self::quad_hits(q, ray, t_max);
+        if hit == 0 {
+            return None;
+        }
+        let nearest = t.min_element();
+        let lane = (t.cmpeq(glam::Vec4::splat(nearest)).bitmask() & hit).trailing_zeros();
+        Some((nearest, lane))
     }
 
     pub fn is_empty(&self) -> bool {
@@ -253,21 +275,15 @@ impl Geometry {
             let mut best = None;
             let mut t_max = t_max;
             for q in &self.small_spheres {
-                let mut m = Self::quad_candidates(q, ray);
-                while m != 0 {
-                    let k = m.trailing_zeros();
-                    m &= m - 1;
-                    let i = q.first + k;
-                    if let Some(t) = self.spheres[i as usize].intersect(ray, t_max) {
-                        t_max = t;
-                        best = Some(Hit {
-                            t,
-                            prim: i | SPHERE_BIT,
-                            b1: 0.0,
-                            b2: 0.0,
-                            inst: NO_INSTANCE,
-                        });
-                    }
+                if let Some((t, k)) = Self::quad_nearest(q, ray, t_max) {
+                    t_max = t;
+                    best = Some(Hit {
+                        t,
+                        prim: (q.first + k) | SPHERE_BIT,
+                        b1: 0.0,
+                        b2: 0.0,
+                        inst: NO_INSTANCE,
+                    });
                 }
             }
             return best;
@@ -303,20 +319,10 @@ impl Geometry {
     #[inline]
     pub fn occluded(&self, ray: &Ray, t_max: f32) -> bool {
         if !self.small_spheres.is_empty() {
-            return self.small_spheres.iter().any(|q| {
-                let mut m = Self::quad_candidates(q, ray);
-                while m != 0 {
-                    let k = m.trailing_zeros();
-                    m &= m - 1;
-                    if self.spheres[(q.first + k) as usize]
-                        .intersect(ray, t_max)
-                        .is_some()
-                    {
-                        return true;
-                    }
-                }
-                false
-            });
+            return self
+                .small_spheres
+                .iter()
+                .any(|q| Self::quad_hits(q, ray, t_max).1 != 0);
         }
         let shapes = if self.alphas.is_empty() {
             self.bvh
@@ -415,6 +421,81 @@ impl Geometry {
                 ns,
                 info: self.tri_info[i],
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The four-lane test of a few spheres gives the scalar tests' nearest hit, bit for bit
+    /// and on ties the first sphere, and blocks exactly the rays they block: rays from
+    /// outside, inside and on spheres large and small, some grazing, some cut short.
+    #[test]
+    fn spheres_four_at_a_time_hit_as_one_at_a_time() {
+        let mut rng = 11u64;
+        let mut unit = || {
+            rng = crate::sampling::mix64(rng);
+            (rng >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for (scene, count) in (0..40).map(|k| (k, 1 + k % 8)) {
+            let mut g = Geometry::default();
+            g.spheres.push(Sphere {
+                center: Vec3A::new(0.0, -1000.0, 0.0),
+                radius: 1000.0,
+            });
+            for _ in 1..count {
+                let c = Vec3A::new(unit() * 8.0 - 4.0, unit() * 3.0, unit() * 12.0);
+                g.spheres.push(Sphere {
+                    center: c,
+                    radius: 0.01 + unit() * 1.5,
+                });
+            }
+            if scene % 5 == 0 && count > 2 {
+                // Two spheres the same: equal distances, the first must win.
+                g.spheres[count as usize - 1] = g.spheres[1];
+            }
+            g.build();
+            assert!(!g.small_spheres.is_empty());
+            let mut hits = 0;
+            for i in 0..2000 {
+                let o = if i % 4 == 0 {
+                    // On or inside a sphere.
+                    let s = g.spheres[i % g.spheres.len()];
+                    s.center + Vec3A::new(0.0, s.radius * unit(), 0.0)
+                } else {
+                    Vec3A::new(unit() * 10.0 - 5.0, unit() * 4.0, unit() * 4.0 - 6.0)
+                };
+                let to = g.spheres[i % g.spheres.len()].center
+                    + Vec3A::new(unit() - 0.5, unit() - 0.5, unit() - 0.5) * 2.0;
+                let ray = Ray {
+                    o,
+                    d: (to - o).normalize_or(Vec3A::Z),
+                };
+                let t_max = if i % 3 == 0 {
+                    2.0 + unit() * 8.0
+                } else {
+                    f32::INFINITY
+                };
+                let mut want = None;
+                let mut tm = t_max;
+                for (k, s) in g.spheres.iter().enumerate() {
+                    if let Some(t) = s.intersect(&ray, tm) {
+                        tm = t;
+                        want = Some((t.to_bits(), k as u32 | SPHERE_BIT));
+                    }
+                }
+                let got = g.intersect(&ray, t_max).map(|h| (h.t.to_bits(), h.prim));
+                assert_eq!(got, want, "scene {scene} ray {i}");
+                assert_eq!(
+                    g.occluded(&ray, t_max),
+                    want.is_some(),
+                    "scene {scene} ray {i}"
+                );
+                hits += want.is_some() as u32;
+            }
+            assert!(hits > 200 && hits < 1990, "scene {scene}: {hits} hits");
         }
     }
 }
