@@ -115,6 +115,11 @@ one thread, pinned, 9 pairs of `farm-bench`: rackfocus took 1.22x RTIOW's CPU ti
 against 1.079 s, medians: 3.75 M against 4.55 M samples per CPU-second, RTIOW's PPM writing
 included).
 
+Again on 2026-12-22 (rackfocus 5730e5e, the same RTIOW build), in a noisy hour: two calls of
+`farm-bench`, pinned, gave rackfocus 0.98x and 0.92x RTIOW's CPU time (medians of 9 and 15
+pairs: 1.158 s against 1.196 s, and 1.196 s against 1.314 s; the pairs' ratios ranged
+0.83-1.10 and 0.68-1.10). About even, where the target is 1.5x faster.
+
 | target | | source |
 |---|---|---|
 | spheres-dof, one thread | at least 8 M samples per CPU-second, and 1.5x RTIOW as published side by side | issue 14 |
