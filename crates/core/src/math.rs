@@ -269,6 +269,27 @@ mod tests {
     use super::*;
 
     #[test]
+    fn four_lane_square_roots_are_each_lanes_f32_sqrt() {
+        let mut lanes = vec![0.0, -0.0, 1.0, 2.0, f32::MIN_POSITIVE, 1e-45, f32::MAX];
+        lanes.extend([f32::INFINITY, -1.0, f32::NAN, 0.5]);
+        let mut x = 5u64;
+        for _ in 0..4000 {
+            x = crate::sampling::mix64(x);
+            lanes.push(f32::from_bits(x as u32 & 0x7fff_ffff));
+        }
+        for c in lanes.chunks(4).filter(|c| c.len() == 4) {
+            let got = sqrt4(glam::Vec4::from_slice(c)).to_array();
+            for (g, v) in got.iter().zip(c) {
+                let want = v.sqrt();
+                assert!(
+                    g.to_bits() == want.to_bits() || (g.is_nan() && want.is_nan()),
+                    "{v}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn the_branchless_nudge_moves_as_next_float_up_and_down_do() {
         let specials = [
             0.0,

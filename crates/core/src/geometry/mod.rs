@@ -127,12 +127,12 @@ pub struct Geometry {
     curve_bvh: Bvh,
     /// Whether there are instances or curves (set by `build`): one test on the hot path.
     others: bool,
-    /// For scenes of a few spheres and nothing else: the spheres four to a SIMD group, used
-    /// as a conservative pre-test before the exact scalar test (so the bits are the same).
+    /// For scenes of a few spheres and nothing else: the spheres four to a SIMD group, whose
+    /// four lanes run the exact sphere test at once (each as the scalar test, bit for bit).
     small_spheres: Vec<SphereQuad>,
 }
 
-/// Four spheres in structure-of-arrays form; unused lanes can never pass the pre-test.
+/// Four spheres in structure-of-arrays form; unused lanes are never hit (radius^2 -1).
 #[derive(Clone, Debug)]
 struct SphereQuad {
     cx: glam::Vec4,
@@ -270,8 +270,8 @@ impl Geometry {
     #[inline]
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         if !self.small_spheres.is_empty() {
-            // Same spheres, same order, same exact test as the BVH's single leaf: only the
-            // SIMD pre-test skips the spheres that cannot be hit.
+            // Same spheres, same order, same exact test as the BVH's single leaf, four
+            // lanes at a time: a quad's nearest hit is what testing its lanes in turn finds.
             let mut best = None;
             let mut t_max = t_max;
             for q in &self.small_spheres {
