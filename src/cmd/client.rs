@@ -127,6 +127,25 @@ struct Outage<'a> {
     wait: Duration,
 }
 
+/// `why`, with a hint where a TLS connection made without a client certificate dropped.
+/// Under TLS 1.3 a coordinator that requires client certificates (--client-ca) refuses the
+/// caller after the handshake; its alert can be lost to a write that races it, and the
+/// caller then sees only a broken pipe or a cancelled stream.
+fn client_cert_hint(reach: &Reach, why: &str) -> String {
+    let lower = why.to_ascii_lowercase();
+    let dropped = ["broken pipe", "connection reset", "operation was canceled"]
+        .iter()
+        .any(|s| lower.contains(s));
+    if reach.url.starts_with("https://") && reach.access.identity.is_none() && dropped {
+        format!(
+            "{why}; if the coordinator requires client certificates (--client-ca), give \
+             --tls-cert and --tls-key"
+        )
+    } else {
+        why.to_string()
+    }
+}
+
 impl<'a> Outage<'a> {
     fn new(reach: &'a Reach) -> Self {
         Outage {
@@ -144,6 +163,7 @@ impl<'a> Outage<'a> {
     /// Waits, then replaces `client` with a fresh connection if one can be had; an error
     /// once the coordinator has been away for longer than the patience.
     async fn lost(&mut self, client: &mut Client, why: &str) -> Result<()> {
+        let why = &client_cert_hint(self.reach, why);
         if access::is_tls_verdict(why) {
             bail!(
                 "the coordinator at {} refused the connection: {why}",
@@ -438,4 +458,35 @@ pub fn init_logging_as(level: &str, format: LogFormat) {
             .with_current_span(false)
             .try_init(),
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_dropped_tls_connection_without_a_client_certificate_names_the_flags() {
+        let reach = |url: &str, identity: bool| Reach {
+            url: url.to_string(),
+            patience: Duration::from_secs(1),
+            access: ClientAccess {
+                identity: identity.then(|| (b"cert".to_vec(), b"key".to_vec())),
+                ..ClientAccess::default()
+            },
+        };
+        let pipe = "transport error: stream closed because of a broken pipe";
+        let hinted = client_cert_hint(&reach("https://farm:7000", false), pipe);
+        assert!(hinted.starts_with(pipe) && hinted.contains("--tls-cert and --tls-key"));
+        let cancelled =
+            client_cert_hint(&reach("https://farm:7000", false), "operation was canceled");
+        assert!(cancelled.contains("--client-ca"));
+        // With a certificate given, over plaintext, or for other failures: as it was.
+        for (url, identity, why) in [
+            ("https://farm:7000", true, pipe),
+            ("http://farm:7000", false, pipe),
+            ("https://farm:7000", false, "connection refused"),
+        ] {
+            assert_eq!(client_cert_hint(&reach(url, identity), why), why);
+        }
+    }
 }
