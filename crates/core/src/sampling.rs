@@ -259,15 +259,14 @@ pub fn concentric_disk(u: Vec2) -> Vec2 {
     if o.x == 0.0 && o.y == 0.0 {
         return Vec2::ZERO;
     }
-    if o.x.abs() > o.y.abs() {
-        // theta = pi/4 (y/x)
-        let (s, c) = math::sin_cos_quarter((PI / 4.0) * (o.y / o.x));
-        Vec2::new(c, s) * o.x
-    } else {
-        // theta = pi/2 - pi/4 (x/y): cos(theta) = sin(a), sin(theta) = cos(a)
-        let (s, c) = math::sin_cos_quarter((PI / 4.0) * (o.x / o.y));
-        Vec2::new(s, c) * o.y
-    }
+    // |x| > |y|: theta = pi/4 (y/x). Else theta = pi/2 - pi/4 (x/y), so cos(theta) =
+    // sin(a) and sin(theta) = cos(a). The octant is picked by selects, not a branch: it is
+    // a coin toss for the predictor.
+    let wide = o.x.abs() > o.y.abs();
+    let (num, den) = if wide { (o.y, o.x) } else { (o.x, o.y) };
+    let (s, c) = math::sin_cos_quarter((PI / 4.0) * (num / den));
+    let (a, b) = if wide { (c, s) } else { (s, c) };
+    Vec2::new(a, b) * den
 }
 
 /// The derivation's literal lens sample: a radius uniform in [0, 1] and a uniform angle.
