@@ -82,14 +82,12 @@ impl PixelSums {
             self.invalid += 1;
             return;
         }
-        let mut sat = false;
-        for (c, &x) in [v.x, v.y, v.z].iter().enumerate() {
-            let x = if x >= MAX_RADIANCE {
-                sat = true;
-                MAX_RADIANCE
-            } else {
-                x.max(0.0)
-            };
+        // Clamped to [0, MAX_RADIANCE] on all three lanes at once (v is finite, so maxps
+        // and minps give f32::max's and f32::min's values; a -0 becomes 0 either way).
+        let top = Vec3A::splat(MAX_RADIANCE);
+        let mut sat = v.cmpge(top).any();
+        let clamped = v.max(Vec3A::ZERO).min(top);
+        for (c, &x) in [clamped.x, clamped.y, clamped.z].iter().enumerate() {
             // x * 2^24 is exact in f64 and so is adding 0.5 (at most 41 significant bits):
             // truncation then rounds half up, with no call into a rounding function.
             // In [0, 2^40]: the signed conversion is one instruction and gives the same value.
@@ -197,9 +195,25 @@ impl Film {
     pub fn add(&mut self, x: u32, y: u32, s: &SampleValue) {
         let i = self.local_index(x, y);
         self.pixels[i].add_sample(s.radiance);
+        self.add_aovs(x, y, s);
+    }
+
+    /// Adds pixel `(x, y)`'s sums of samples taken elsewhere (as [`PixelSums::merge`]).
+    /// A pixel's samples summed on their own and then added here give the same sums as
+    /// [`Film::add`] of each: the sums are integers.
+    #[inline]
+    pub fn add_pixel(&mut self, x: u32, y: u32, sums: &PixelSums) {
+        let i = self.local_index(x, y);
+        self.pixels[i].merge(sums);
+    }
+
+    /// The auxiliary-output part of [`Film::add`]: adds the sample's kept channels to
+    /// pixel `(x, y)`, and nothing when none is kept.
+    #[inline]
+    pub fn add_aovs(&mut self, x: u32, y: u32, s: &SampleValue) {
         if self.aovs.any() {
             let nc = self.aovs.channels();
-            let base = i * nc;
+            let base = self.local_index(x, y) * nc;
             let mut k = base;
             let mut push = |v: f32, k: &mut usize| {
                 self.aov_sums[*k] += aov_fixed(v) as i128;
@@ -427,6 +441,97 @@ mod tests {
         assert_eq!(p.saturated, 1);
         assert_eq!(p.mean()[0], MAX_RADIANCE);
         assert_eq!(p.mean()[1], 0.5);
+    }
+
+    /// Radiance values at and around the edges of the fixed-point range.
+    fn edge_values() -> Vec<f32> {
+        let mut v = vec![
+            0.0,
+            -0.0,
+            f32::MIN_POSITIVE,
+            1e-45,
+            -1e-45,
+            -1.0,
+            0.5,
+            1.0 / 3.0,
+            1.0,
+            MAX_RADIANCE,
+            f32::from_bits(MAX_RADIANCE.to_bits() - 1),
+            f32::from_bits(MAX_RADIANCE.to_bits() + 1),
+            1e30,
+            f32::MAX,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ];
+        let mut x = 0x2545_f491u32;
+        for _ in 0..200 {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            v.push(f32::from_bits(x));
+        }
+        v
+    }
+
+    #[test]
+    fn the_clamp_is_the_scalar_clamp() {
+        // The reference: each channel clamped and quantised on its own, as written out.
+        let reference = |x: f32| -> (u64, bool) {
+            let (x, sat) = if x >= MAX_RADIANCE {
+                (MAX_RADIANCE, true)
+            } else {
+                (x.max(0.0), false)
+            };
+            ((x as f64 * FIXED_ONE + 0.5) as i64 as u64, sat)
+        };
+        let vals = edge_values();
+        for (i, &a) in vals.iter().enumerate() {
+            let v = Vec3A::new(
+                a,
+                vals[(i * 7 + 3) % vals.len()],
+                vals[(i * 13 + 5) % vals.len()],
+            );
+            let mut p = PixelSums::default();
+            p.add_sample(v);
+            if !v.is_finite() {
+                assert_eq!((p.invalid, p.sum, p.saturated), (1, [0; 3], 0), "{v}");
+                continue;
+            }
+            let q = [v.x, v.y, v.z].map(reference);
+            assert_eq!(p.sum, q.map(|(q, _)| q), "{v}");
+            assert_eq!(p.sum_sq, q.map(|(q, _)| q as u128 * q as u128), "{v}");
+            assert_eq!(p.saturated, q.iter().any(|&(_, s)| s) as u64, "{v}");
+        }
+    }
+
+    #[test]
+    fn a_pixel_summed_apart_then_added_is_each_sample_added() {
+        let aovs = Aovs {
+            depth: true,
+            normal: true,
+            albedo: true,
+        };
+        let vals = edge_values();
+        let sample = |i: usize| SampleValue {
+            radiance: Vec3A::new(vals[i % vals.len()], vals[(i * 5 + 1) % vals.len()], 0.25),
+            depth: vals[(i * 3 + 2) % vals.len()],
+            normal: Vec3A::new(0.0, -1.0, vals[(i * 11) % vals.len()]),
+            albedo: Vec3A::splat(0.5),
+        };
+        let (mut each, mut apart) = (Film::new(2, 3, 2, 1, aovs), Film::new(2, 3, 2, 1, aovs));
+        for x in [2, 3] {
+            let mut sums = PixelSums::default();
+            for i in 0..3 * vals.len() {
+                let s = sample(i + x as usize);
+                each.add(x, 3, &s);
+                sums.add_sample(s.radiance);
+                apart.add_aovs(x, 3, &s);
+            }
+            apart.add_pixel(x, 3, &sums);
+        }
+        assert_eq!(each, apart);
+        assert!(each.pixels.iter().all(|p| p.saturated > 0 && p.invalid > 0));
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! the order in which tiles finish.
 
 use crate::adaptive::Mask;
-use crate::film::Film;
+use crate::film::{Film, PixelSums};
 use crate::integrator::{trace_pixel_sample, trace_pixel_samples};
 use crate::sampling::PixelSampler;
 use crate::scene::Scene;
@@ -67,6 +67,7 @@ pub fn render_region_masked(
     let mut film = Film::new(r.x0, r.y0, r.width, r.height, scene.settings.aovs);
     let mut stats = RenderStats::default();
     let camera = scene.camera_for(frame);
+    let aovs = scene.settings.aovs.any();
     let mut pixels = 0;
     for y in r.y0..r.y0 + r.height {
         let row = pixels;
@@ -81,23 +82,33 @@ pub fn render_region_masked(
                 x,
                 y,
             );
-            // LANES samples at a time, then the rest one by one; each is added to the film
-            // in sample order, as when they were traced one by one.
+            // LANES samples at a time, then the rest one by one; each is added in sample
+            // order, as when they were traced one by one. The pixel's radiance is summed
+            // here and added to the film once: the same integers as adding each sample to
+            // it (the film's pixel is untouched until then), without a film access each.
+            let mut sums = PixelSums::default();
             let mut s = r.s0;
             while s + LANES <= r.s1 {
                 for (v, st) in trace_pixel_samples::<{ LANES as usize }>(scene, camera, ps, x, y, s)
                 {
-                    film.add(x, y, &v);
+                    sums.add_sample(v.radiance);
+                    if aovs {
+                        film.add_aovs(x, y, &v);
+                    }
                     stats.rays += st.rays;
                 }
                 s += LANES;
             }
             while s < r.s1 {
                 let (v, st) = trace_pixel_sample(scene, camera, ps, x, y, s);
-                film.add(x, y, &v);
+                sums.add_sample(v.radiance);
+                if aovs {
+                    film.add_aovs(x, y, &v);
+                }
                 stats.rays += st.rays;
                 s += 1;
             }
+            film.add_pixel(x, y, &sums);
         }
         if let Some(p) = progress {
             p.fetch_add((pixels - row) * (r.s1 - r.s0), Ordering::Relaxed);
