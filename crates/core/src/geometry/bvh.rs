@@ -7,6 +7,7 @@
 //! four-wide tree rays traverse (`wide.rs`). The benchmark `bvh_build_bunny` measures both.
 
 use super::triangle::RayShear;
+use super::triangle4::{QuadHit, TriQuad};
 use super::wide::{self, Node4, Ray4};
 use super::{Hit, PrimRef, Ray, Sphere, Triangle, SPHERE_BIT};
 use glam::Vec3A;
@@ -70,6 +71,12 @@ pub struct Bvh {
     wide: Vec<Node4>,
     refs: Vec<PrimRef>,
     binary_nodes: usize,
+    /// Whether leaves of triangles are to be packed (see `build_packed`): the builder then
+    /// weighs them at a quad test's cost.
+    quad_leaves: bool,
+    /// The triangles of leaves of two to four triangles, four to a SIMD group (see
+    /// `pack_triangles`); the leaves' lanes in `wide` name them.
+    quads: Vec<TriQuad>,
 }
 
 const BINS: usize = 16;
@@ -87,6 +94,21 @@ struct BuildPrim {
 
 impl Bvh {
     pub fn build(bounds: &[Aabb], refs: Vec<PrimRef>) -> Bvh {
+        Self::build_weighted(bounds, refs, false)
+    }
+
+    /// [`Bvh::build`] over spheres (`SPHERE_BIT` references) and triangles (the others,
+    /// indices into `tris`), whose leaves of two to four triangles are then tested four at
+    /// a time (`TriQuad`). The builder weighs such a leaf at two triangle tests, so it keeps
+    /// more of them whole: on bunny-dof that gave leaves of mostly three and four triangles
+    /// where it had mostly one and two (0.96x the CPU time; 0.97x on cornell-dof).
+    pub fn build_packed(bounds: &[Aabb], refs: Vec<PrimRef>, tris: &[Triangle]) -> Bvh {
+        let mut bvh = Self::build_weighted(bounds, refs, true);
+        bvh.pack_triangles(tris);
+        bvh
+    }
+
+    fn build_weighted(bounds: &[Aabb], refs: Vec<PrimRef>, quad_leaves: bool) -> Bvh {
         let mut prims: Vec<BuildPrim> = bounds
             .iter()
             .zip(refs)
@@ -104,6 +126,8 @@ impl Bvh {
             wide: Vec::new(),
             refs: Vec::with_capacity(prims.len()),
             binary_nodes: 0,
+            quad_leaves,
+            quads: Vec::new(),
         };
         if !prims.is_empty() {
             bvh.build_node(&mut prims, 0);
@@ -141,6 +165,18 @@ impl Bvh {
             max: b.max.to_array(),
             count: prims.len() as u32,
         });
+    }
+
+    /// A leaf's cost in triangle tests, as the surface-area heuristic weighs it.
+    fn leaf_cost(&self, prims: &[BuildPrim]) -> f32 {
+        let n = prims.len() as f32;
+        if self.quad_leaves && prims.len() >= 2 && prims.iter().all(|p| p.r & SPHERE_BIT == 0) {
+            // Packed, two to four triangles are one four-lane test, measured to cost about
+            // two triangles' tests (see `build_packed`).
+            n.min(2.0)
+        } else {
+            n
+        }
     }
 
     fn build_node(&mut self, prims: &mut [BuildPrim], depth: usize) {
@@ -212,7 +248,7 @@ impl Bvh {
             }
             // Leaf cost against split cost (traversal step 0.5, one intersection 1).
             let split_cost = 0.5 + best.0 / b.area().max(f32::MIN_POSITIVE);
-            if n <= MAX_LEAF && (n as f32) <= split_cost {
+            if n <= MAX_LEAF && self.leaf_cost(prims) <= split_cost {
                 self.push_leaf(prims, b);
                 return;
             }
@@ -250,6 +286,25 @@ impl Bvh {
         }
     }
 
+    /// Packs the triangles of every leaf of two to four triangles (and no sphere) into a
+    /// `TriQuad`, which tests them four at a time: the same hits as testing them in turn.
+    /// `tris` are the triangles this tree's references name.
+    fn pack_triangles(&mut self, tris: &[Triangle]) {
+        let (refs, quads) = (&self.refs, &mut self.quads);
+        quads.clear();
+        wide::set_quads(&mut self.wide, |first, len| {
+            let leaf = &refs[first as usize..first as usize + len];
+            // The lanes' count words hold the index in 28 bits.
+            if len < 2 || leaf.iter().any(|&r| r & SPHERE_BIT != 0) || quads.len() >= 1 << 28 {
+                return None;
+            }
+            let t: Vec<&Triangle> = leaf.iter().map(|&r| &tris[r as usize]).collect();
+            quads.push(TriQuad::new(&t));
+            Some(quads.len() as u32 - 1)
+        });
+        self.quads.shrink_to_fit();
+    }
+
     pub fn intersect(
         &self,
         ray: &Ray,
@@ -259,24 +314,61 @@ impl Bvh {
     ) -> Option<Hit> {
         let sh = RayShear::new_if(ray.d, !tris.is_empty());
         let mut best: Option<Hit> = None;
-        self.closest(ray, t_max, |r, t_max| {
-            let (t, b1, b2) = Self::prim_hit(r, ray, &sh, t_max, spheres, tris)?;
+        let mut keep = |prim: PrimRef, (t, b1, b2): (f32, f32, f32)| {
             best = Some(Hit {
                 t,
-                prim: r,
+                prim,
                 b1,
                 b2,
                 inst: super::NO_INSTANCE,
             });
             Some(t)
+        };
+        if self.quads.is_empty() {
+            self.closest(ray, t_max, |r, t_max| {
+                keep(r, Self::prim_hit(r, ray, &sh, t_max, spheres, tris)?)
+            });
+            return best;
+        }
+        let ray4 = Ray4::new(ray.o, ray.d);
+        wide::closest(&self.wide, &ray4, t_max, |first, count, mut t_max| {
+            let leaf = &self.refs[first as usize..first as usize + wide::leaf_len(count)];
+            if let Some(q) = wide::leaf_quad(count) {
+                match self.quads[q].intersect(ray, &sh, t_max, leaf.len()) {
+                    QuadHit::Miss => return None,
+                    QuadHit::Hit(t, b1, b2, lane) => return keep(leaf[lane as usize], (t, b1, b2)),
+                    QuadHit::Scalar => {}
+                }
+            }
+            let mut found = None;
+            for &r in leaf {
+                if let Some(hit) = Self::prim_hit(r, ray, &sh, t_max, spheres, tris) {
+                    t_max = hit.0;
+                    found = keep(r, hit);
+                }
+            }
+            found
         });
         best
     }
 
     pub fn occluded(&self, ray: &Ray, t_max: f32, spheres: &[Sphere], tris: &[Triangle]) -> bool {
         let sh = RayShear::new_if(ray.d, !tris.is_empty());
-        self.any(ray, t_max, |r| {
-            Self::prim_hit(r, ray, &sh, t_max, spheres, tris).is_some()
+        let test = |r: PrimRef| Self::prim_hit(r, ray, &sh, t_max, spheres, tris).is_some();
+        if self.quads.is_empty() {
+            return self.any(ray, t_max, test);
+        }
+        let ray4 = Ray4::new(ray.o, ray.d);
+        wide::any(&self.wide, &ray4, t_max, |first, count| {
+            let leaf = &self.refs[first as usize..first as usize + wide::leaf_len(count)];
+            if let Some(q) = wide::leaf_quad(count) {
+                match self.quads[q].intersect(ray, &sh, t_max, leaf.len()) {
+                    QuadHit::Miss => return false,
+                    QuadHit::Hit(..) => return true,
+                    QuadHit::Scalar => {}
+                }
+            }
+            leaf.iter().any(|&r| test(r))
         })
     }
 
@@ -290,13 +382,18 @@ impl Bvh {
         mut leaf: impl FnMut(PrimRef, f32) -> Option<f32>,
     ) {
         if !self.wide.is_empty() {
-            return wide::closest(
-                &self.wide,
-                &self.refs,
-                &Ray4::new(ray.o, ray.d),
-                t_max,
-                leaf,
-            );
+            let refs = &self.refs;
+            let ray4 = Ray4::new(ray.o, ray.d);
+            return wide::closest(&self.wide, &ray4, t_max, |first, count, mut t_max| {
+                let mut found = None;
+                let s = first as usize;
+                for &r in &refs[s..s + wide::leaf_len(count)] {
+                    if let Some(t) = leaf(r, t_max) {
+                        (t_max, found) = (t, Some(t));
+                    }
+                }
+                found
+            });
         }
         // A scene that is a single leaf (a handful of primitives): test them all, no box.
         let mut t_max = t_max;
@@ -312,13 +409,12 @@ impl Bvh {
     #[inline(always)]
     pub fn any(&self, ray: &Ray, t_max: f32, mut leaf: impl FnMut(PrimRef) -> bool) -> bool {
         if !self.wide.is_empty() {
-            return wide::any(
-                &self.wide,
-                &self.refs,
-                &Ray4::new(ray.o, ray.d),
-                t_max,
-                leaf,
-            );
+            let refs = &self.refs;
+            let ray4 = Ray4::new(ray.o, ray.d);
+            return wide::any(&self.wide, &ray4, t_max, |first, count| {
+                let s = first as usize;
+                refs[s..s + wide::leaf_len(count)].iter().any(|&r| leaf(r))
+            });
         }
         self.single_leaf().iter().any(|&r| leaf(r))
     }
@@ -379,33 +475,43 @@ mod tests {
         let mut refs: Vec<u32> = (0..spheres.len() as u32).map(|i| i | SPHERE_BIT).collect();
         bounds.extend(tris.iter().map(|t| t.bounds()));
         refs.extend(0..tris.len() as u32);
-        let bvh = Bvh::build(&bounds, refs.clone());
+        let plain = Bvh::build(&bounds, refs.clone());
+        let packed = Bvh::build_packed(&bounds, refs.clone(), &tris);
+        assert!(plain.quads.is_empty() && packed.quads.len() > 20);
         let mut rng = 1u64;
-        for _ in 0..2000 {
-            rng = crate::sampling::mix64(rng);
-            let x = (rng % 2000) as f32 / 100.0;
-            let y = ((rng >> 20) % 2000) as f32 / 100.0;
-            let target = Vec3A::new(x, y, 12.0);
-            let o = Vec3A::new(10.0, 10.0, -5.0);
-            let ray = Ray {
-                o,
-                d: (target - o).normalize(),
-            };
-            let sh = RayShear::new(ray.d);
-            let mut brute = f32::INFINITY;
-            for &r in &refs {
-                if let Some((t, _, _)) = Bvh::prim_hit(r, &ray, &sh, brute, &spheres, &tris) {
-                    brute = t;
+        for bvh in [plain, packed] {
+            for _ in 0..2000 {
+                rng = crate::sampling::mix64(rng);
+                let x = (rng % 2000) as f32 / 100.0;
+                let y = ((rng >> 20) % 2000) as f32 / 100.0;
+                let target = Vec3A::new(x, y, 12.0);
+                let o = Vec3A::new(10.0, 10.0, -5.0);
+                let ray = Ray {
+                    o,
+                    d: (target - o).normalize(),
+                };
+                let sh = RayShear::new(ray.d);
+                let mut brute = f32::INFINITY;
+                for &r in &refs {
+                    if let Some((t, _, _)) = Bvh::prim_hit(r, &ray, &sh, brute, &spheres, &tris) {
+                        brute = t;
+                    }
+                }
+                let got = bvh
+                    .intersect(&ray, f32::INFINITY, &spheres, &tris)
+                    .map(|h| h.t);
+                assert_eq!(got.unwrap_or(f32::INFINITY), brute);
+                assert_eq!(
+                    bvh.occluded(&ray, f32::INFINITY, &spheres, &tris),
+                    brute.is_finite()
+                );
+                // Cut short just before and just after the nearest hit.
+                if brute.is_finite() {
+                    for (cut, hit) in [(brute, false), (brute.next_up(), true)] {
+                        assert_eq!(bvh.occluded(&ray, cut, &spheres, &tris), hit);
+                    }
                 }
             }
-            let got = bvh
-                .intersect(&ray, f32::INFINITY, &spheres, &tris)
-                .map(|h| h.t);
-            assert_eq!(got.unwrap_or(f32::INFINITY), brute);
-            assert_eq!(
-                bvh.occluded(&ray, f32::INFINITY, &spheres, &tris),
-                brute.is_finite()
-            );
         }
     }
 }

@@ -23,6 +23,7 @@ mod instance;
 mod sphere;
 mod tangents;
 mod triangle;
+mod triangle4;
 mod wide;
 
 pub use alpha::{AlphaMask, NO_ALPHA};
@@ -156,7 +157,7 @@ impl Geometry {
             bounds.push(t.bounds());
             refs.push(i as u32);
         }
-        self.bvh = Bvh::build(&bounds, refs);
+        self.bvh = Bvh::build_packed(&bounds, refs, &self.triangles);
         let inst_bounds: Vec<Aabb> = self
             .instances
             .iter()

@@ -9,7 +9,6 @@
 //! primitives in the same order.
 
 use super::bvh::Node;
-use super::PrimRef;
 use crate::math::gamma;
 use glam::{Vec3A, Vec4};
 
@@ -23,7 +22,9 @@ pub(super) struct Node4 {
     planes: [Vec4; 6],
     /// An interior child: the index of its node; a leaf: its first reference.
     child: [u32; 4],
-    /// A leaf's primitive count; 0 for an interior child or an empty lane.
+    /// A leaf's primitive count (1 to 4, the low three bits) and, above them, one more
+    /// than the index of its triangles' `TriQuad` (0: none); 0 for an interior child or an
+    /// empty lane.
     count: [u32; 4],
 }
 
@@ -191,8 +192,38 @@ struct Pending {
     t: f32,
 }
 
-/// Closest-hit traversal from the root: `leaf(r, t_max)` tests primitive `r` up to
-/// `t_max` and returns the distance of a closer hit it found (and recorded).
+/// A leaf lane's primitive count, from its `count` word.
+#[inline(always)]
+pub(super) fn leaf_len(count: u32) -> usize {
+    (count & 7) as usize
+}
+
+/// A leaf lane's `TriQuad` index, from its `count` word, if it has one.
+#[inline(always)]
+pub(super) fn leaf_quad(count: u32) -> Option<usize> {
+    (count >> 3).checked_sub(1).map(|q| q as usize)
+}
+
+/// Gives each leaf lane the quad `quad(first, len)` returns for it, if any.
+pub(super) fn set_quads(nodes: &mut [Node4], mut quad: impl FnMut(u32, usize) -> Option<u32>) {
+    for n in nodes {
+        for lane in 0..4 {
+            let count = n.count[lane];
+            if count == 0 {
+                continue;
+            }
+            let len = leaf_len(count);
+            n.count[lane] = len as u32;
+            if let Some(q) = quad(n.child[lane], len) {
+                n.count[lane] |= (q + 1) << 3;
+            }
+        }
+    }
+}
+
+/// Closest-hit traversal from the root: `leaf(first, count, t_max)` tests a leaf (its
+/// `child` and `count` words, as in `Node4`) up to `t_max` and returns the distance of a
+/// closer hit it found (and recorded).
 ///
 /// The lanes a node's test meets are visited nearest first, depth first: the nearest at
 /// once, the others from the stack. A lane whose entry lies beyond the closest hit found
@@ -200,10 +231,9 @@ struct Pending {
 #[inline(always)]
 pub(super) fn closest(
     nodes: &[Node4],
-    refs: &[PrimRef],
     ray: &Ray4,
     mut t_max: f32,
-    mut leaf: impl FnMut(PrimRef, f32) -> Option<f32>,
+    mut leaf: impl FnMut(u32, u32, f32) -> Option<f32>,
 ) {
     // Uninitialised: a traversal reads only what it pushed.
     let mut stack = [std::mem::MaybeUninit::<Pending>::uninit(); STACK];
@@ -250,25 +280,21 @@ pub(super) fn closest(
                 node = p.child as usize;
                 break;
             }
-            let s = p.child as usize;
-            for &r in &refs[s..s + p.count as usize] {
-                if let Some(t) = leaf(r, t_max) {
-                    t_max = t;
-                }
+            if let Some(t) = leaf(p.child, p.count, t_max) {
+                t_max = t;
             }
         }
     }
 }
 
-/// Any-hit traversal up to `t_max`: whether `leaf(r)` is true for some primitive `r`
-/// whose box the ray meets.
+/// Any-hit traversal up to `t_max`: whether `leaf(first, count)` is true for some leaf
+/// (its `child` and `count` words) whose box the ray meets.
 #[inline(always)]
 pub(super) fn any(
     nodes: &[Node4],
-    refs: &[PrimRef],
     ray: &Ray4,
     t_max: f32,
-    mut leaf: impl FnMut(PrimRef) -> bool,
+    mut leaf: impl FnMut(u32, u32) -> bool,
 ) -> bool {
     let mut stack = [std::mem::MaybeUninit::<u32>::uninit(); STACK];
     let mut sp = 0usize;
@@ -285,8 +311,7 @@ pub(super) fn any(
                 sp += 1;
                 continue;
             }
-            let s = n.child[lane] as usize;
-            if refs[s..s + count as usize].iter().any(|&r| leaf(r)) {
+            if leaf(n.child[lane], count) {
                 return true;
             }
         }
@@ -390,7 +415,7 @@ mod tests {
                     continue;
                 }
                 let s = n.child[lane] as usize;
-                for &r in &refs[s..s + n.count[lane] as usize] {
+                for &r in &refs[s..s + leaf_len(n.count[lane])] {
                     seen[r as usize] += 1;
                     let b = bounds[r as usize];
                     assert!(b.min.cmpge(lo).all() && b.max.cmple(hi).all());
