@@ -294,12 +294,14 @@ impl Bvh {
         quads.clear();
         wide::set_quads(&mut self.wide, |first, len| {
             let leaf = &refs[first as usize..first as usize + len];
-            // The lanes' count words hold the index in 28 bits.
-            if len < 2 || leaf.iter().any(|&r| r & SPHERE_BIT != 0) || quads.len() >= 1 << 28 {
+            if leaf.iter().any(|&r| r & SPHERE_BIT != 0) || quads.len() >= wide::MAX_QUADS {
                 return None;
             }
-            let t: Vec<&Triangle> = leaf.iter().map(|&r| &tris[r as usize]).collect();
-            quads.push(TriQuad::new(&t));
+            let mut t = [&tris[leaf[0] as usize]; 4];
+            for (slot, &r) in t.iter_mut().zip(leaf) {
+                *slot = &tris[r as usize];
+            }
+            quads.push(TriQuad::new(&t[..len]));
             Some(quads.len() as u32 - 1)
         });
         self.quads.shrink_to_fit();
@@ -475,11 +477,28 @@ mod tests {
         let mut refs: Vec<u32> = (0..spheres.len() as u32).map(|i| i | SPHERE_BIT).collect();
         bounds.extend(tris.iter().map(|t| t.bounds()));
         refs.extend(0..tris.len() as u32);
+        // Twelve triangles about one centre, each tilted its own way: their boxes' centres
+        // coincide, so they make one leaf of more than four (not packed), and which is
+        // nearest depends on where the ray crosses them.
+        let c = Vec3A::new(9.5, 9.5, 6.0);
+        for k in 0..12 {
+            let z = (0.1 + k as f32 * 0.15) * if k % 2 == 0 { 1.0 } else { -1.0 };
+            tris.push(Triangle {
+                p: [
+                    c + Vec3A::new(-1.0, -1.0, z),
+                    c + Vec3A::new(1.0, -1.0, -z),
+                    c + Vec3A::new(0.0, 1.0, 0.0),
+                ],
+            });
+        }
+        bounds.extend(tris[400..].iter().map(|t| t.bounds()));
+        refs.extend(400..tris.len() as u32);
         let plain = Bvh::build(&bounds, refs.clone());
         let packed = Bvh::build_packed(&bounds, refs.clone(), &tris);
         assert!(plain.quads.is_empty() && packed.quads.len() > 20);
         let mut rng = 1u64;
         for bvh in [plain, packed] {
+            let mut fan_hits = 0;
             for _ in 0..2000 {
                 rng = crate::sampling::mix64(rng);
                 let x = (rng % 2000) as f32 / 100.0;
@@ -497,10 +516,9 @@ mod tests {
                         brute = t;
                     }
                 }
-                let got = bvh
-                    .intersect(&ray, f32::INFINITY, &spheres, &tris)
-                    .map(|h| h.t);
-                assert_eq!(got.unwrap_or(f32::INFINITY), brute);
+                let hit = bvh.intersect(&ray, f32::INFINITY, &spheres, &tris);
+                fan_hits += hit.is_some_and(|h| h.prim >= 400) as u32;
+                assert_eq!(hit.map_or(f32::INFINITY, |h| h.t), brute);
                 assert_eq!(
                     bvh.occluded(&ray, f32::INFINITY, &spheres, &tris),
                     brute.is_finite()
@@ -512,6 +530,7 @@ mod tests {
                     }
                 }
             }
+            assert!(fan_hits > 10, "{fan_hits} rays hit the leaf of twelve");
         }
     }
 }

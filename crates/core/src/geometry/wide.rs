@@ -22,9 +22,9 @@ pub(super) struct Node4 {
     planes: [Vec4; 6],
     /// An interior child: the index of its node; a leaf: its first reference.
     child: [u32; 4],
-    /// A leaf's primitive count (1 to 4, the low three bits) and, above them, one more
-    /// than the index of its triangles' `TriQuad` (0: none); 0 for an interior child or an
-    /// empty lane.
+    /// A leaf's primitive count; 0 for an interior child or an empty lane. A leaf whose
+    /// triangles are packed (see `set_quads`) has `QUAD_BIT` set, its count (2 to 4) in the
+    /// low three bits and its `TriQuad`'s index above them.
     count: [u32; 4],
 }
 
@@ -192,30 +192,37 @@ struct Pending {
     t: f32,
 }
 
+/// Marks a packed leaf's `count` word. A leaf's count is below 2^31 (the primitives are).
+const QUAD_BIT: u32 = 1 << 31;
+/// Quads a tree's count words can name.
+pub(super) const MAX_QUADS: usize = 1 << 28;
+
 /// A leaf lane's primitive count, from its `count` word.
 #[inline(always)]
 pub(super) fn leaf_len(count: u32) -> usize {
-    (count & 7) as usize
+    // Without a branch: all ones for a packed leaf, whose count is its low three bits.
+    let packed = 0u32.wrapping_sub(count >> 31);
+    (count & (!packed | 7)) as usize
 }
 
 /// A leaf lane's `TriQuad` index, from its `count` word, if it has one.
 #[inline(always)]
 pub(super) fn leaf_quad(count: u32) -> Option<usize> {
-    (count >> 3).checked_sub(1).map(|q| q as usize)
+    (count & QUAD_BIT != 0).then_some(((count & !QUAD_BIT) >> 3) as usize)
 }
 
-/// Gives each leaf lane the quad `quad(first, len)` returns for it, if any.
+/// Gives each leaf lane of two to four primitives the quad `quad(first, len)` returns for
+/// it, if any (below `MAX_QUADS`).
 pub(super) fn set_quads(nodes: &mut [Node4], mut quad: impl FnMut(u32, usize) -> Option<u32>) {
     for n in nodes {
         for lane in 0..4 {
             let count = n.count[lane];
-            if count == 0 {
+            if count & QUAD_BIT != 0 || !(2..=4).contains(&count) {
                 continue;
             }
-            let len = leaf_len(count);
-            n.count[lane] = len as u32;
-            if let Some(q) = quad(n.child[lane], len) {
-                n.count[lane] |= (q + 1) << 3;
+            if let Some(q) = quad(n.child[lane], count as usize) {
+                assert!((q as usize) < MAX_QUADS, "quad index {q} out of range");
+                n.count[lane] = QUAD_BIT | q << 3 | count;
             }
         }
     }
