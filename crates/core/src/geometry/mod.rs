@@ -4,6 +4,8 @@
 //! - `sphere`: robust ray-sphere intersection and its error bound.
 //! - `triangle`: the watertight ray-triangle test of Woop, Benthin and Wald (2013), as in
 //!   pbrt-v4, with its error bound.
+//! - `triangle4`: the same test on a BVH leaf's two to four triangles at once, in SSE2 lanes,
+//!   each lane's result the scalar test's bit for bit.
 //! - `bvh`: a binned-SAH bounding-volume hierarchy over both, with closest-hit and any-hit
 //!   traversal.
 //! - `curve`: pbrt-v4's curves (flat, cylinder, ribbon), under a BVH of their own.
