@@ -326,51 +326,33 @@ impl Bvh {
             });
             Some(t)
         };
-        if self.quads.is_empty() {
-            self.closest(ray, t_max, |r, t_max| {
-                keep(r, Self::prim_hit(r, ray, &sh, t_max, spheres, tris)?)
-            });
-            return best;
-        }
-        let ray4 = Ray4::new(ray.o, ray.d);
-        wide::closest(&self.wide, &ray4, t_max, |first, count, mut t_max| {
-            let leaf = &self.refs[first as usize..first as usize + wide::leaf_len(count)];
-            if let Some(q) = wide::leaf_quad(count) {
-                match self.quads[q].intersect(ray, &sh, t_max, leaf.len()) {
+        self.closest_leaves(ray, t_max, |leaf, quad, t_max| {
+            if let Some(q) = quad {
+                match q.intersect(ray, &sh, t_max, leaf.len()) {
                     QuadHit::Miss => return None,
                     QuadHit::Hit(t, b1, b2, lane) => return keep(leaf[lane as usize], (t, b1, b2)),
                     QuadHit::Scalar => {}
                 }
             }
-            let mut found = None;
-            for &r in leaf {
-                if let Some(hit) = Self::prim_hit(r, ray, &sh, t_max, spheres, tris) {
-                    t_max = hit.0;
-                    found = keep(r, hit);
-                }
-            }
-            found
+            in_turn(leaf, t_max, |r, t_max| {
+                keep(r, Self::prim_hit(r, ray, &sh, t_max, spheres, tris)?)
+            })
         });
         best
     }
 
     pub fn occluded(&self, ray: &Ray, t_max: f32, spheres: &[Sphere], tris: &[Triangle]) -> bool {
         let sh = RayShear::new_if(ray.d, !tris.is_empty());
-        let test = |r: PrimRef| Self::prim_hit(r, ray, &sh, t_max, spheres, tris).is_some();
-        if self.quads.is_empty() {
-            return self.any(ray, t_max, test);
-        }
-        let ray4 = Ray4::new(ray.o, ray.d);
-        wide::any(&self.wide, &ray4, t_max, |first, count| {
-            let leaf = &self.refs[first as usize..first as usize + wide::leaf_len(count)];
-            if let Some(q) = wide::leaf_quad(count) {
-                match self.quads[q].intersect(ray, &sh, t_max, leaf.len()) {
+        self.any_leaves(ray, t_max, |leaf, quad| {
+            if let Some(q) = quad {
+                match q.intersect(ray, &sh, t_max, leaf.len()) {
                     QuadHit::Miss => return false,
                     QuadHit::Hit(..) => return true,
                     QuadHit::Scalar => {}
                 }
             }
-            leaf.iter().any(|&r| test(r))
+            leaf.iter()
+                .any(|&r| Self::prim_hit(r, ray, &sh, t_max, spheres, tris).is_some())
         })
     }
 
@@ -383,42 +365,63 @@ impl Bvh {
         t_max: f32,
         mut leaf: impl FnMut(PrimRef, f32) -> Option<f32>,
     ) {
-        if !self.wide.is_empty() {
-            let refs = &self.refs;
-            let ray4 = Ray4::new(ray.o, ray.d);
-            return wide::closest(&self.wide, &ray4, t_max, |first, count, mut t_max| {
-                let mut found = None;
-                let s = first as usize;
-                for &r in &refs[s..s + wide::leaf_len(count)] {
-                    if let Some(t) = leaf(r, t_max) {
-                        (t_max, found) = (t, Some(t));
-                    }
-                }
-                found
-            });
-        }
-        // A scene that is a single leaf (a handful of primitives): test them all, no box.
-        let mut t_max = t_max;
-        for &r in self.single_leaf() {
-            if let Some(t) = leaf(r, t_max) {
-                t_max = t;
-            }
-        }
+        self.closest_leaves(ray, t_max, |refs, _, t_max| in_turn(refs, t_max, &mut leaf));
     }
 
     /// Any-hit traversal up to `t_max`: whether `leaf(r)` is true for some primitive `r`
     /// whose box the ray meets.
     #[inline(always)]
     pub fn any(&self, ray: &Ray, t_max: f32, mut leaf: impl FnMut(PrimRef) -> bool) -> bool {
-        if !self.wide.is_empty() {
-            let refs = &self.refs;
-            let ray4 = Ray4::new(ray.o, ray.d);
-            return wide::any(&self.wide, &ray4, t_max, |first, count| {
-                let s = first as usize;
-                refs[s..s + wide::leaf_len(count)].iter().any(|&r| leaf(r))
-            });
+        self.any_leaves(ray, t_max, |refs, _| refs.iter().any(|&r| leaf(r)))
+    }
+
+    /// Closest-hit traversal a leaf at a time: `leaf(refs, quad, t_max)` tests a leaf's
+    /// references (and its `TriQuad`, where it is packed) up to `t_max` and returns the
+    /// distance of a closer hit it found (and recorded).
+    #[inline(always)]
+    fn closest_leaves(
+        &self,
+        ray: &Ray,
+        t_max: f32,
+        mut leaf: impl FnMut(&[PrimRef], Option<&TriQuad>, f32) -> Option<f32>,
+    ) {
+        if self.wide.is_empty() {
+            // A scene that is a single leaf (a handful of primitives): no box.
+            leaf(self.single_leaf(), None, t_max);
+            return;
         }
-        self.single_leaf().iter().any(|&r| leaf(r))
+        let ray4 = Ray4::new(ray.o, ray.d);
+        wide::closest(&self.wide, &ray4, t_max, |first, count, t_max| {
+            let (refs, quad) = self.leaf(first, count);
+            leaf(refs, quad, t_max)
+        });
+    }
+
+    /// Any-hit traversal a leaf at a time: whether `leaf(refs, quad)` is true for some leaf
+    /// whose box the ray meets.
+    #[inline(always)]
+    fn any_leaves(
+        &self,
+        ray: &Ray,
+        t_max: f32,
+        mut leaf: impl FnMut(&[PrimRef], Option<&TriQuad>) -> bool,
+    ) -> bool {
+        if self.wide.is_empty() {
+            return leaf(self.single_leaf(), None);
+        }
+        let ray4 = Ray4::new(ray.o, ray.d);
+        wide::any(&self.wide, &ray4, t_max, |first, count| {
+            let (refs, quad) = self.leaf(first, count);
+            leaf(refs, quad)
+        })
+    }
+
+    /// A leaf lane's references and quad, from its `child` and `count` words.
+    #[inline(always)]
+    fn leaf(&self, first: u32, count: u32) -> (&[PrimRef], Option<&TriQuad>) {
+        let s = first as usize;
+        let quad = wide::leaf_quad(count).map(|q| &self.quads[q]);
+        (&self.refs[s..s + wide::leaf_len(count)], quad)
     }
 
     #[cfg(test)]
@@ -437,6 +440,23 @@ impl Bvh {
             None => &[],
         }
     }
+}
+
+/// Tests `refs` in turn, each up to the nearest hit found before it: the distance of the
+/// last (nearest) hit `test` found, if any.
+#[inline(always)]
+fn in_turn(
+    refs: &[PrimRef],
+    mut t_max: f32,
+    mut test: impl FnMut(PrimRef, f32) -> Option<f32>,
+) -> Option<f32> {
+    let mut found = None;
+    for &r in refs {
+        if let Some(t) = test(r, t_max) {
+            (t_max, found) = (t, Some(t));
+        }
+    }
+    found
 }
 
 /// Stable-enough in-place partition; returns the number of elements for which `pred` holds.
