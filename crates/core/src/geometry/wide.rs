@@ -163,25 +163,34 @@ fn slab4(n: &Node4, r: &Ray4, t_max: f32) -> (Vec4, u32) {
 }
 
 /// The node's lanes hit, nearest first: (entry distance, lane), and how many.
+///
+/// Sorted without a branch on the distances (which way a comparison goes is a coin toss for
+/// the predictor): each lane's key is its distance's bits above its lane number, the four
+/// keys go through a sorting network, and a lane not hit sorts last. An entry distance is
+/// at least 0 and never NaN (see `slab4`), so its bits order as it does, and equal
+/// distances keep the lanes' order.
 #[inline(always)]
-fn ordered(t: Vec4, mut mask: u32) -> ([(f32, u32); 4], usize) {
+fn ordered(t: Vec4, mask: u32) -> ([(f32, u32); 4], usize) {
     let t = t.to_array();
-    let mut hits = [(0.0f32, 0u32); 4];
-    let mut n = 0;
-    while mask != 0 {
-        let lane = mask.trailing_zeros();
-        mask &= mask - 1;
-        let e = (t[lane as usize], lane);
-        // Insertion by distance; equal distances keep the lanes' order.
-        let mut j = n;
-        while j > 0 && hits[j - 1].0 > e.0 {
-            hits[j] = hits[j - 1];
-            j -= 1;
+    let mut k: [u64; 4] = std::array::from_fn(|lane| {
+        if mask >> lane & 1 != 0 {
+            u64::from(t[lane].to_bits()) << 2 | lane as u64
+        } else {
+            u64::MAX
         }
-        hits[j] = e;
-        n += 1;
-    }
-    (hits, n)
+    });
+    let mut swap = |a: usize, b: usize| {
+        let (lo, hi) = (k[a].min(k[b]), k[a].max(k[b]));
+        k[a] = lo;
+        k[b] = hi;
+    };
+    swap(0, 1);
+    swap(2, 3);
+    swap(0, 2);
+    swap(1, 3);
+    swap(1, 2);
+    let hits = k.map(|key| (f32::from_bits((key >> 2) as u32), (key & 3) as u32));
+    (hits, mask.count_ones() as usize)
 }
 
 /// A lane waiting to be visited: its child and count (as in `Node4`) and entry distance.
@@ -385,6 +394,44 @@ mod tests {
         assert_eq!(n, 3);
         assert_eq!(&hits[..3], &[(1.0, 1), (1.0, 3), (3.0, 0)]);
         assert_eq!(ordered(Vec4::ZERO, 0).1, 0);
+    }
+
+    /// The sorting network gives what sorting the lanes hit by distance, stably, gives: for
+    /// every mask, over distances with ties, zeros, subnormals, infinity and random values.
+    #[test]
+    fn the_network_sorts_as_a_stable_sort_of_the_lanes_hit() {
+        let special = [
+            0.0,
+            f32::from_bits(1),
+            1.0,
+            1.0,
+            2.5,
+            f32::MAX,
+            f32::INFINITY,
+        ];
+        let mut rng = 11u64;
+        for round in 0..3000 {
+            let t: [f32; 4] = std::array::from_fn(|_| {
+                rng = crate::sampling::mix64(rng);
+                if round % 2 == 0 {
+                    special[(rng % special.len() as u64) as usize]
+                } else {
+                    f32::from_bits((rng >> 40) as u32 | 0x3f00_0000)
+                }
+            });
+            for mask in 0..16u32 {
+                let mut want: Vec<(f32, u32)> = (0..4)
+                    .filter(|&l| mask >> l & 1 != 0)
+                    .map(|l| (t[l as usize], l))
+                    .collect();
+                want.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let (hits, n) = ordered(Vec4::from_array(t), mask);
+                assert_eq!(n, want.len());
+                let got: Vec<(u32, u32)> = hits[..n].iter().map(|h| (h.0.to_bits(), h.1)).collect();
+                let want: Vec<(u32, u32)> = want.iter().map(|h| (h.0.to_bits(), h.1)).collect();
+                assert_eq!(got, want, "distances {t:?}, mask {mask:#06b}");
+            }
+        }
     }
 
     /// Every primitive of a collapsed tree is in exactly one leaf lane, every node but the
