@@ -189,16 +189,7 @@ impl Bvh {
         }
         let cb = prims.iter().fold(Aabb::EMPTY, |a, p| a.grow(p.centroid));
         let extent = cb.max - cb.min;
-        let axis = if extent.x > extent.y && extent.x > extent.z {
-            0
-        } else if extent.y > extent.z {
-            1
-        } else {
-            2
-        };
-        let lo = cb.min[axis];
-        let ext = extent[axis];
-        let mid = if ext <= 0.0 {
+        let mid = if extent.max_element() <= 0.0 {
             // All centroids coincide: no split separates them.
             if n <= 64 {
                 self.push_leaf(prims, b);
@@ -206,54 +197,22 @@ impl Bvh {
             }
             n / 2
         } else if depth > 40 {
-            // A pathological distribution: median splits bound the depth.
+            // A pathological distribution: median splits along the widest axis bound the
+            // depth.
+            let axis = extent.max_position();
             prims.select_nth_unstable_by(n / 2, |a, b| {
                 a.centroid[axis].total_cmp(&b.centroid[axis])
             });
             n / 2
         } else {
-            let scale = BINS as f32 / ext;
-            let bin_of = |c: f32| (((c - lo) * scale) as usize).min(BINS - 1);
-            let mut bin_b = [Aabb::EMPTY; BINS];
-            let mut bin_n = [0usize; BINS];
-            for p in prims.iter() {
-                let i = bin_of(p.centroid[axis]);
-                bin_b[i] = bin_b[i].union(&p.bounds);
-                bin_n[i] += 1;
-            }
-            // Suffix areas and counts from the right, then sweep from the left.
-            let mut right_area = [0.0f32; BINS];
-            let mut right_n = [0usize; BINS];
-            let mut acc = Aabb::EMPTY;
-            let mut cnt = 0;
-            for i in (1..BINS).rev() {
-                acc = acc.union(&bin_b[i]);
-                cnt += bin_n[i];
-                right_area[i] = acc.area();
-                right_n[i] = cnt;
-            }
-            let mut best = (f32::INFINITY, 0usize);
-            let mut acc = Aabb::EMPTY;
-            let mut cnt = 0;
-            for i in 0..BINS - 1 {
-                acc = acc.union(&bin_b[i]);
-                cnt += bin_n[i];
-                if cnt == 0 || right_n[i + 1] == 0 {
-                    continue;
-                }
-                let cost = cnt as f32 * acc.area() + right_n[i + 1] as f32 * right_area[i + 1];
-                if cost < best.0 {
-                    best = (cost, i);
-                }
-            }
+            let split = best_split(prims, &cb);
             // Leaf cost against split cost (traversal step 0.5, one intersection 1).
-            let split_cost = 0.5 + best.0 / b.area().max(f32::MIN_POSITIVE);
+            let split_cost = 0.5 + split.cost / b.area().max(f32::MIN_POSITIVE);
             if n <= MAX_LEAF && self.leaf_cost(prims) <= split_cost {
                 self.push_leaf(prims, b);
                 return;
             }
-            let split = best.1;
-            partition(prims, |p| bin_of(p.centroid[axis]) <= split)
+            partition(prims, |p| split.left(p.centroid))
         };
         let me = self.nodes.len();
         self.nodes.push(Node {
@@ -459,6 +418,92 @@ fn in_turn(
     found
 }
 
+/// A split of a node's primitives by centroid: those in bins `..=bin` along `axis` go left.
+#[derive(Clone, Copy)]
+struct Split {
+    cost: f32,
+    axis: usize,
+    bin: usize,
+    lo: f32,
+    scale: f32,
+}
+
+impl Split {
+    #[inline]
+    fn bin_of(&self, c: f32) -> usize {
+        // max before min: a NaN (an infinite scale times 0) goes to bin 0, as `as` sends it.
+        let k = ((c - self.lo) * self.scale).max(0.0).min((BINS - 1) as f32);
+        // SAFETY: k is a finite value in [0, BINS - 1] (f32::max returns its other operand
+        // for a NaN), which u32 holds.
+        unsafe { k.to_int_unchecked::<u32>() as usize }
+    }
+
+    #[inline]
+    fn left(&self, centroid: Vec3A) -> bool {
+        self.bin_of(centroid[self.axis]) <= self.bin
+    }
+}
+
+/// The binned surface-area heuristic's best split of `prims` (whose centroids `cb` bounds,
+/// with some extent) over every axis along which the centroids spread: the cost is the two
+/// sides' primitive counts times their box areas. Ties keep the lower axis and bin.
+fn best_split(prims: &[BuildPrim], cb: &Aabb) -> Split {
+    let extent = cb.max - cb.min;
+    let axes: [Split; 3] = std::array::from_fn(|axis| Split {
+        cost: f32::INFINITY,
+        axis,
+        bin: 0,
+        lo: cb.min[axis],
+        // An axis without extent has every centroid in bin 0, and so no split.
+        scale: if extent[axis] > 0.0 {
+            BINS as f32 / extent[axis]
+        } else {
+            0.0
+        },
+    });
+    // One pass over the primitives bins them along the three axes.
+    let mut bin_b = [[Aabb::EMPTY; BINS]; 3];
+    let mut bin_n = [[0usize; BINS]; 3];
+    for p in prims {
+        for (axis, at) in axes.iter().enumerate() {
+            let i = at.bin_of(p.centroid[axis]);
+            bin_b[axis][i] = bin_b[axis][i].union(&p.bounds);
+            bin_n[axis][i] += 1;
+        }
+    }
+    let mut best = axes[extent.max_position()];
+    for (mut at, (bin_b, bin_n)) in axes.into_iter().zip(bin_b.iter().zip(&bin_n)) {
+        // Suffix areas and counts from the right, then sweep from the left.
+        let mut right_area = [0.0f32; BINS];
+        let mut right_n = [0usize; BINS];
+        let mut acc = Aabb::EMPTY;
+        let mut cnt = 0;
+        for i in (1..BINS).rev() {
+            acc = acc.union(&bin_b[i]);
+            cnt += bin_n[i];
+            right_area[i] = acc.area();
+            right_n[i] = cnt;
+        }
+        let mut acc = Aabb::EMPTY;
+        let mut cnt = 0;
+        for i in 0..BINS - 1 {
+            acc = acc.union(&bin_b[i]);
+            cnt += bin_n[i];
+            if cnt == 0 || right_n[i + 1] == 0 {
+                continue;
+            }
+            let cost = cnt as f32 * acc.area() + right_n[i + 1] as f32 * right_area[i + 1];
+            if cost < at.cost {
+                (at.cost, at.bin) = (cost, i);
+            }
+        }
+        if at.cost < best.cost {
+            best = at;
+        }
+    }
+    best
+}
+
 /// Stable-enough in-place partition; returns the number of elements for which `pred` holds.
 fn partition<T>(v: &mut [T], pred: impl Fn(&T) -> bool) -> usize {
     let mut i = 0;
@@ -474,6 +519,40 @@ fn partition<T>(v: &mut [T], pred: impl Fn(&T) -> bool) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two rows of rods, long along x and 10 apart along y: the split between the rows
+    /// (along y, the narrower spread of centroids) leaves two slim boxes, where any split
+    /// along x, the widest, leaves two that each span both rows. The split is searched on
+    /// every axis, so it is the one along y, between the rows.
+    #[test]
+    fn the_split_is_searched_along_every_axis() {
+        let mut prims = Vec::new();
+        for row in 0..2 {
+            for k in 0..100 {
+                let min = Vec3A::new(k as f32, 10.0 * row as f32, 0.0);
+                let bounds = Aabb {
+                    min,
+                    max: min + Vec3A::new(8.0, 0.5, 0.5),
+                };
+                prims.push(BuildPrim {
+                    bounds,
+                    centroid: bounds.centroid(),
+                    r: prims.len() as u32,
+                });
+            }
+        }
+        let cb = prims.iter().fold(Aabb::EMPTY, |a, p| a.grow(p.centroid));
+        assert!(cb.max.x - cb.min.x > cb.max.y - cb.min.y);
+        let split = best_split(&prims, &cb);
+        assert_eq!(split.axis, 1);
+        let left: Vec<bool> = prims.iter().map(|p| split.left(p.centroid)).collect();
+        assert!(left[..100].iter().all(|&l| l) && !left[100..].iter().any(|&l| l));
+        // A box's area counts once per primitive in it: two slim boxes of 100 each.
+        let slim = prims[..100]
+            .iter()
+            .fold(Aabb::EMPTY, |a, p| a.union(&p.bounds));
+        assert_eq!(split.cost, 2.0 * 100.0 * slim.area());
+    }
 
     #[test]
     fn bvh_finds_the_same_hit_as_brute_force() {
