@@ -120,6 +120,14 @@ Again on 2026-12-22 (rackfocus 5730e5e, the same RTIOW build), in a noisy hour: 
 pairs: 1.158 s against 1.196 s, and 1.196 s against 1.314 s; the pairs' ratios ranged
 0.83-1.10 and 0.68-1.10). About even, where the target is 1.5x faster.
 
+Again on 2026-12-22, later (rackfocus 9345391; RTIOW rebuilt the same way): 11 pinned pairs,
+rackfocus took 0.97x RTIOW's CPU time (1.095 s against 1.130 s, medians; the pairs' ratios
+ranged 0.80-1.16). The same hour, against issue 14's main (574fc3b, built beside it):
+bunny-dof at 64 spp took 0.71x its CPU time (4.061 s against 5.687 s, 7 pairs, 0.65-0.78),
+1.40x its samples per CPU-second where the target is 3x; spheres-dof (rackfocus 65d98e8,
+whose spheres path is 9345391's) 0.78x (9 pairs, 0.73-0.81), 1.28x its samples per
+CPU-second.
+
 | target | | source |
 |---|---|---|
 | spheres-dof, one thread | at least 8 M samples per CPU-second, and 1.5x RTIOW as published side by side | issue 14 |
