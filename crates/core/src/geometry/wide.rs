@@ -174,6 +174,8 @@ fn ordered(t: Vec4, mask: u32) -> ([(f32, u32); 4], usize) {
     let t = t.to_array();
     let mut k: [u64; 4] = std::array::from_fn(|lane| {
         if mask >> lane & 1 != 0 {
+            // A NaN, a negative or a -0.0 would sort by its bits, not as a distance.
+            debug_assert!(t[lane].to_bits() <= f32::INFINITY.to_bits(), "{}", t[lane]);
             u64::from(t[lane].to_bits()) << 2 | lane as u64
         } else {
             u64::MAX
