@@ -195,6 +195,22 @@ fn ordered(t: Vec4, mask: u32) -> ([(f32, u32); 4], usize) {
     (hits, mask.count_ones() as usize)
 }
 
+/// The two lanes of a mask with two bits set, nearest first, as `ordered` puts them, with
+/// one comparison: the higher lane comes first only if its distance's bits are below the
+/// lower one's, so a tie keeps the lanes' order. Two lanes met is the commonest case after
+/// one, and the network's keys cost more than this.
+#[inline(always)]
+fn ordered_pair(t: &[f32; 4], mask: u32) -> [(f32, u32); 2] {
+    debug_assert_eq!(mask.count_ones(), 2);
+    let (a, b) = (mask.trailing_zeros(), 31 - mask.leading_zeros());
+    let (ta, tb) = (t[a as usize], t[b as usize]);
+    if tb.to_bits() < ta.to_bits() {
+        [(tb, b), (ta, a)]
+    } else {
+        [(ta, a), (tb, b)]
+    }
+}
+
 /// A lane waiting to be visited: its child and count (as in `Node4`) and entry distance.
 #[derive(Clone, Copy)]
 struct Pending {
@@ -257,23 +273,32 @@ pub(super) fn closest(
     let mut stack = [std::mem::MaybeUninit::<Pending>::uninit(); STACK];
     let mut sp = 0usize;
     let mut node = 0usize;
-    loop {
+    'visit: loop {
         let n = &nodes[node];
-        let (t, mask) = slab4(n, ray, t_max);
+        let (t4, mask) = slab4(n, ray, t_max);
+        // Read from memory by lane: indexing the register picks a shuffle by a jump table.
+        let t = t4.to_array();
         let lane_of = |lane: u32, t: f32| Pending {
             child: n.child[lane as usize],
             count: n.count[lane as usize],
             t,
         };
-        // The lane due next: the nearest one met, or the top of the stack.
-        let mut due = if mask == 0 {
-            None
-        } else if mask & (mask - 1) == 0 {
-            let lane = mask.trailing_zeros();
-            Some(lane_of(lane, t[lane as usize]))
+        // The lane due next: the nearest one met, or (none met) the top of the stack. The
+        // others met wait on the stack farthest first, so the nearer are popped sooner.
+        let mut due = if mask & (mask.wrapping_sub(1)) == 0 {
+            if mask == 0 {
+                None
+            } else {
+                let lane = mask.trailing_zeros();
+                Some(lane_of(lane, t[lane as usize]))
+            }
+        } else if mask.count_ones() == 2 {
+            let [near, far] = ordered_pair(&t, mask);
+            stack[sp].write(lane_of(far.1, far.0));
+            sp += 1;
+            Some(lane_of(near.1, near.0))
         } else {
-            let (hits, count) = ordered(t, mask);
-            // The others wait farthest first, so the nearer are popped sooner.
+            let (hits, count) = ordered(t4, mask);
             for &(th, lane) in hits[1..count].iter().rev() {
                 stack[sp].write(lane_of(lane, th));
                 sp += 1;
@@ -296,7 +321,7 @@ pub(super) fn closest(
             }
             if p.count == 0 {
                 node = p.child as usize;
-                break;
+                continue 'visit;
             }
             if let Some(t) = leaf(p.child, p.count, t_max) {
                 t_max = t;
@@ -432,6 +457,34 @@ mod tests {
                 let got: Vec<(u32, u32)> = hits[..n].iter().map(|h| (h.0.to_bits(), h.1)).collect();
                 let want: Vec<(u32, u32)> = want.iter().map(|h| (h.0.to_bits(), h.1)).collect();
                 assert_eq!(got, want, "distances {t:?}, mask {mask:#06b}");
+            }
+        }
+    }
+
+    /// For every mask of two lanes, the pair comes out as the network orders it.
+    #[test]
+    fn a_pair_of_lanes_comes_out_as_the_network_orders_it() {
+        let special = [0.0, f32::from_bits(1), 1.0, 2.5, f32::MAX, f32::INFINITY];
+        let mut rng = 5u64;
+        for round in 0..3000 {
+            let t: [f32; 4] = std::array::from_fn(|_| {
+                rng = crate::sampling::mix64(rng);
+                if round % 2 == 0 {
+                    special[(rng % special.len() as u64) as usize]
+                } else {
+                    f32::from_bits((rng >> 40) as u32 | 0x3f00_0000)
+                }
+            });
+            for mask in (0..16u32).filter(|m| m.count_ones() == 2) {
+                let (hits, n) = ordered(Vec4::from_array(t), mask);
+                assert_eq!(n, 2);
+                let bits =
+                    |h: &[(f32, u32)]| h.iter().map(|h| (h.0.to_bits(), h.1)).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&ordered_pair(&t, mask)),
+                    bits(&hits[..2]),
+                    "distances {t:?}, mask {mask:#06b}"
+                );
             }
         }
     }
