@@ -344,19 +344,28 @@ pub(super) fn any(
     let mut node = 0usize;
     loop {
         let n = &nodes[node];
-        let (_, mut mask) = slab4(n, ray, t_max);
-        while mask != 0 {
-            let lane = mask.trailing_zeros() as usize;
-            mask &= mask - 1;
-            let count = n.count[lane];
-            if count == 0 {
-                stack[sp].write(n.child[lane]);
-                sp += 1;
-                continue;
-            }
-            if leaf(n.child[lane], count) {
+        let (_, mask) = slab4(n, ray, t_max);
+        // Whether there is a hit does not depend on the order the lanes are visited in:
+        // the leaves met are tested first, then the interior lanes met wait on the stack.
+        let interior = n
+            .count
+            .iter()
+            .enumerate()
+            .fold(0u32, |m, (lane, &c)| m | u32::from(c == 0) << lane);
+        let mut leaves = mask & !interior;
+        while leaves != 0 {
+            let lane = leaves.trailing_zeros() as usize;
+            leaves &= leaves - 1;
+            if leaf(n.child[lane], n.count[lane]) {
                 return true;
             }
+        }
+        let mut inner = mask & interior;
+        while inner != 0 {
+            let lane = inner.trailing_zeros() as usize;
+            inner &= inner - 1;
+            stack[sp].write(n.child[lane]);
+            sp += 1;
         }
         if sp == 0 {
             return false;
