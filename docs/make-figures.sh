@@ -128,6 +128,23 @@ bunny-dof at 64 spp took 0.71x its CPU time (4.061 s against 5.687 s, 7 pairs, 0
 whose spheres path is 9345391's) 0.78x (9 pairs, 0.73-0.81), 1.28x its samples per
 CPU-second.
 
+Again on 2026-12-22, in a later session (rackfocus 0e64e59, the closest-hit traversal's
+two-lane order and the branch-free any-hit and tent-filter changes; RTIOW rebuilt the same
+way): 11 pinned pairs, rackfocus took 0.96x RTIOW's CPU time on spheres-dof (1.002 s against
+1.045 s, medians; pairs 0.88-0.99). Against issue 14's main (574fc3b, built beside it),
+bunny-dof at 64 spp took 0.66x its CPU time (3.461 s against 5.258 s, 9 pairs, 0.64-0.68):
+1.51x its samples per CPU-second, where the target is 3x.
+
+Where the instructions go, per sample of spheres-dof (80x60, 16 spp, one thread,
+callgrind, the render loop only; rackfocus built with its closest-hit query kept out of
+line to be counted, RTIOW as above with -O3 -g): rackfocus 1413 instructions, of which 373
+in intersection (1.86 rays a sample, 200 a ray, six spheres tested four at a time with
+pbrt-v4's error bounds) and 1040 outside it; RTIOW 1850, of which 928 in
+`hittable_list::hit` (1.89 rays a sample, 491 a ray, in double precision) and 922 outside
+it, 508 of those in glibc's `rand()` (9.8 calls a sample). Outside intersection rackfocus
+does 1.13x the work of RTIOW as published and 2.5x that of RTIOW without its `rand()`
+(414), where issue 14 asks for at most twice RTIOW's.
+
 | target | | source |
 |---|---|---|
 | spheres-dof, one thread | at least 8 M samples per CPU-second, and 1.5x RTIOW as published side by side | issue 14 |
