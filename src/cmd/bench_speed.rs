@@ -186,7 +186,7 @@ fn report(a: &SpeedBenchArgs, runs: &[Vec<Run>]) -> String {
         let mib = |b: f64| b / (1024.0 * 1024.0);
         let _ = writeln!(
             md,
-            "| {t} | {} | {} | {:.3} | {:.0} MiB ({:.0}-{:.0}) |",
+            "| {t} | {} | {} | {:.3} | {:.1} MiB ({:.1}-{:.1}) |",
             millions(&pick(|r| r.samples_per_cpu_second)),
             millions(&pick(|r| r.samples_per_second)),
             spread(&pick(|r| r.rays_per_sample)).0,
