@@ -58,6 +58,9 @@ fn main() -> ExitCode {
     if let Some(m) = cli.max_scene_memory {
         rackfocus_core::limits::set_scene_memory(m);
     }
+    if matches!(cli.command, Command::Render(_) | Command::Animate(_)) {
+        cmd::usage::share_one_malloc_arena();
+    }
     let result = match cli.command {
         Command::Render(a) => cmd::render::run(a).map(|()| ExitCode::SUCCESS),
         Command::Dof(a) => cmd::dof::run(a).map(|()| ExitCode::SUCCESS),

@@ -33,3 +33,20 @@ fn rusage() -> Option<libc::rusage> {
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };
     (unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } == 0).then_some(u)
 }
+
+/// Lets every thread of this process allocate from one malloc arena (glibc's `M_ARENA_MAX`),
+/// unless the user's environment sets `MALLOC_ARENA_MAX`. For the local rendering commands:
+/// once tracing starts their threads allocate little (a band's buffers), and the arena glibc
+/// would give each thread only keeps what it freed resident (spheres-dof's peak, one thread:
+/// about 12.4 -> 11.7 MiB). Not for the farm's services, whose async tasks allocate on every
+/// thread. Call it before any thread is spawned.
+pub fn share_one_malloc_arena() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    if std::env::var_os("MALLOC_ARENA_MAX").is_none() {
+        // SAFETY: mallopt sets an allocator parameter and touches no memory of ours; no
+        // other thread exists yet to be allocating.
+        unsafe {
+            libc::mallopt(libc::M_ARENA_MAX, 1);
+        }
+    }
+}
