@@ -58,7 +58,13 @@ fn main() -> ExitCode {
     if let Some(m) = cli.max_scene_memory {
         rackfocus_core::limits::set_scene_memory(m);
     }
-    if matches!(cli.command, Command::Render(_) | Command::Animate(_)) {
+    // A render here, not a farm: `animate --workers` runs a coordinator in this process.
+    let renders_here = match &cli.command {
+        Command::Render(_) => true,
+        Command::Animate(a) => a.renders_here(),
+        _ => false,
+    };
+    if renders_here {
         cmd::usage::share_one_malloc_arena();
     }
     let result = match cli.command {

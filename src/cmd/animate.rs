@@ -81,6 +81,13 @@ pub struct AnimateArgs {
     no_preview: bool,
 }
 
+impl AnimateArgs {
+    /// Whether the frames are rendered in this process (no farm named or started here).
+    pub fn renders_here(&self) -> bool {
+        self.workers.is_none() && self.coordinator.is_none()
+    }
+}
+
 fn frame_path(dir: &Path, k: u32, ext: &str) -> PathBuf {
     dir.join(format!("frame_{k:04}.{ext}"))
 }
@@ -132,9 +139,10 @@ pub fn run(a: AnimateArgs) -> Result<()> {
         a.output.display()
     );
     if !todo.is_empty() {
-        match (&a.workers, &a.coordinator) {
-            (None, None) => local(&a, &scene, &name, &todo, exposure, tonemap)?,
-            _ => farm(&a, &bundle, &ov, &todo, exposure)?,
+        if a.renders_here() {
+            local(&a, &scene, &name, &todo, exposure, tonemap)?;
+        } else {
+            farm(&a, &bundle, &ov, &todo, exposure)?;
         }
     }
     if !a.no_preview {

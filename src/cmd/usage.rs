@@ -35,11 +35,12 @@ fn rusage() -> Option<libc::rusage> {
 }
 
 /// Lets every thread of this process allocate from one malloc arena (glibc's `M_ARENA_MAX`),
-/// unless the user's environment sets `MALLOC_ARENA_MAX`. For the local rendering commands:
-/// once tracing starts their threads allocate little (a band's buffers), and the arena glibc
-/// would give each thread only keeps what it freed resident (spheres-dof's peak, one thread:
-/// about 12.4 -> 11.7 MiB). Not for the farm's services, whose async tasks allocate on every
-/// thread. Call it before any thread is spawned.
+/// unless the user's environment sets `MALLOC_ARENA_MAX`. For rendering in this process
+/// (`render`, `animate` without a farm): once tracing starts its threads allocate little (a
+/// band's buffers), and the arena glibc would give each thread only keeps what it freed
+/// resident (spheres-dof's peak, one thread: 11.8-12.0 -> 11.2-11.3 MiB). Not for the farm's
+/// services, whose async tasks allocate on every thread. Call it before any thread is
+/// spawned.
 pub fn share_one_malloc_arena() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     if std::env::var_os("MALLOC_ARENA_MAX").is_none() {
