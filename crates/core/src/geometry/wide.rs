@@ -434,8 +434,9 @@ mod tests {
 
     /// The sorting network gives what sorting the lanes hit by distance, stably, gives: for
     /// every mask, over distances with ties, zeros, subnormals, infinity and random values.
-    #[test]
-    fn the_network_sorts_as_a_stable_sort_of_the_lanes_hit() {
+    /// 3000 sets of four entry distances from `seed`: every other set drawn from ties,
+    /// zeros, a subnormal, f32::MAX and infinity, the others random in [0.5, 1).
+    fn distance_sets(seed: u64) -> impl Iterator<Item = [f32; 4]> {
         let special = [
             0.0,
             f32::from_bits(1),
@@ -445,16 +446,22 @@ mod tests {
             f32::MAX,
             f32::INFINITY,
         ];
-        let mut rng = 11u64;
-        for round in 0..3000 {
-            let t: [f32; 4] = std::array::from_fn(|_| {
+        let mut rng = seed;
+        (0..3000).map(move |round| {
+            std::array::from_fn(|_| {
                 rng = crate::sampling::mix64(rng);
                 if round % 2 == 0 {
                     special[(rng % special.len() as u64) as usize]
                 } else {
                     f32::from_bits((rng >> 40) as u32 | 0x3f00_0000)
                 }
-            });
+            })
+        })
+    }
+
+    #[test]
+    fn the_network_sorts_as_a_stable_sort_of_the_lanes_hit() {
+        for t in distance_sets(11) {
             for mask in 0..16u32 {
                 let mut want: Vec<(f32, u32)> = (0..4)
                     .filter(|&l| mask >> l & 1 != 0)
@@ -473,17 +480,7 @@ mod tests {
     /// For every mask of two lanes, the pair comes out as the network orders it.
     #[test]
     fn a_pair_of_lanes_comes_out_as_the_network_orders_it() {
-        let special = [0.0, f32::from_bits(1), 1.0, 2.5, f32::MAX, f32::INFINITY];
-        let mut rng = 5u64;
-        for round in 0..3000 {
-            let t: [f32; 4] = std::array::from_fn(|_| {
-                rng = crate::sampling::mix64(rng);
-                if round % 2 == 0 {
-                    special[(rng % special.len() as u64) as usize]
-                } else {
-                    f32::from_bits((rng >> 40) as u32 | 0x3f00_0000)
-                }
-            });
+        for t in distance_sets(5) {
             for mask in (0..16u32).filter(|m| m.count_ones() == 2) {
                 let (hits, n) = ordered(Vec4::from_array(t), mask);
                 assert_eq!(n, 2);
