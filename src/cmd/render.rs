@@ -12,7 +12,8 @@ use rackfocus_core::scene::Tonemap;
 use rackfocus_core::{render, render_bands, Film, FrameMeans, RenderOptions, Scene};
 use rackfocus_scene::load_scene_with;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::RecvTimeoutError;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -71,18 +72,21 @@ pub fn run(a: RenderArgs) -> Result<()> {
         s1: set.spp as u64,
     };
     let progress = Arc::new(AtomicU64::new(0));
-    let done = Arc::new(AtomicBool::new(false));
+    // The watcher redraws the bar every 100 ms and stops as soon as the render ends (the
+    // sender is dropped), not at its next tick: a short render does not wait for it.
+    let (done, ticks) = std::sync::mpsc::channel::<()>();
     let bar = ProgressBar::new(total);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {percent:>3}% {msg} ETA {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let watcher = {
-        let (progress, done, bar) = (progress.clone(), done.clone(), bar.clone());
+        let (progress, bar) = (progress.clone(), bar.clone());
         std::thread::spawn(move || {
             let start = Instant::now();
-            while !done.load(Ordering::Relaxed) {
-                std::thread::sleep(Duration::from_millis(100));
+            while let Err(RecvTimeoutError::Timeout) =
+                ticks.recv_timeout(Duration::from_millis(100))
+            {
                 let n = progress.load(Ordering::Relaxed);
                 bar.set_position(n);
                 let rate = n as f64 / start.elapsed().as_secs_f64().max(1e-9);
@@ -95,7 +99,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let result = render_frame(&scene, &opts, Some(&progress), a.png_spp.is_some());
     let seconds = t0.elapsed().as_secs_f64();
     let cpu = cpu_seconds() - cpu0;
-    done.store(true, Ordering::Relaxed);
+    drop(done);
     let _ = watcher.join();
     bar.finish_and_clear();
     let (frame, stats) = result?;
