@@ -176,7 +176,7 @@ fn local(
             s0: 0,
             s1: scene.settings.spp as u64,
         };
-        let (frame, _) = super::render::render_frame(scene, &opts, None, false)?;
+        let (frame, _) = super::render::render_frame(scene, &opts, None, false, false)?;
         let (exr, png) = (
             frame_path(&a.output, k, "exr"),
             frame_path(&a.output, k, "png"),

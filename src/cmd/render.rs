@@ -96,7 +96,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
     };
     let cpu0 = cpu_seconds();
     let t0 = Instant::now();
-    let result = render_frame(&scene, &opts, Some(&progress), a.png_spp.is_some());
+    let result = render_frame(&scene, &opts, Some(&progress), a.png_spp.is_some(), a.json);
     let seconds = t0.elapsed().as_secs_f64();
     let cpu = cpu_seconds() - cpu0;
     drop(done);
@@ -213,7 +213,8 @@ impl Frame {
         }
     }
 
-    /// The digest of the frame's sums (`Film::digest`, however the frame was kept).
+    /// The digest of the frame's sums (`Film::digest`, however the frame was kept); for a
+    /// frame that [`render_frame`] was asked to digest.
     fn digest(&self) -> [u8; 32] {
         match self {
             Frame::Whole(f) => f.digest(),
@@ -227,6 +228,7 @@ pub(super) fn render_frame(
     opts: &RenderOptions,
     progress: Option<&AtomicU64>,
     sample_map: bool,
+    digest: bool,
 ) -> Result<(Frame, rackfocus_core::RenderStats)> {
     let set = &scene.settings;
     if set.adaptive.is_some() || set.aovs.any() || sample_map {
@@ -234,7 +236,11 @@ pub(super) fn render_frame(
         return Ok((Frame::Whole(film), stats));
     }
     let (cx, cy, cw, ch) = set.crop.unwrap_or((0, 0, set.width, set.height));
-    let mut means = FrameMeans::new(cx, cy, cw, ch);
+    let mut means = if digest {
+        FrameMeans::new(cx, cy, cw, ch)
+    } else {
+        FrameMeans::without_digest(cx, cy, cw, ch)
+    };
     let stats = render_bands(scene, opts, progress, None, &mut |band| {
         means.add_band(&band)
     })?;

@@ -314,16 +314,25 @@ fn digest_header(x0: u32, y0: u32, width: u32, height: u32) -> sha2::Sha256 {
 
 fn hash_pixels(h: &mut sha2::Sha256, pixels: &[PixelSums]) {
     use sha2::Digest;
-    for p in pixels {
-        for s in p.sum {
-            h.update(s.to_le_bytes());
+    // A pixel's bytes, little-endian, in the order of its fields, gathered a few pixels at
+    // a time and handed to the hasher at once: the same bytes as an update per field,
+    // without the hasher's bookkeeping for each.
+    const PIXEL: usize = 3 * 8 + 3 * 16 + 3 * 8;
+    let mut buf = [0u8; PIXEL * 32];
+    for chunk in pixels.chunks(32) {
+        let mut at = 0;
+        for p in chunk {
+            let mut put = |b: &[u8]| {
+                buf[at..at + b.len()].copy_from_slice(b);
+                at += b.len();
+            };
+            p.sum.iter().for_each(|s| put(&s.to_le_bytes()));
+            p.sum_sq.iter().for_each(|s| put(&s.to_le_bytes()));
+            [p.count, p.invalid, p.saturated]
+                .iter()
+                .for_each(|s| put(&s.to_le_bytes()));
         }
-        for s in p.sum_sq {
-            h.update(s.to_le_bytes());
-        }
-        h.update(p.count.to_le_bytes());
-        h.update(p.invalid.to_le_bytes());
-        h.update(p.saturated.to_le_bytes());
+        h.update(&buf[..at]);
     }
 }
 
@@ -345,7 +354,8 @@ pub struct FrameMeans {
     rows: u32,
     invalid: u64,
     saturated: u64,
-    hasher: sha2::Sha256,
+    /// `None` for a frame made without its digest ([`FrameMeans::without_digest`]).
+    hasher: Option<sha2::Sha256>,
 }
 
 impl FrameMeans {
@@ -362,7 +372,16 @@ impl FrameMeans {
             rows: 0,
             invalid: 0,
             saturated: 0,
-            hasher: digest_header(x0, y0, width, height),
+            hasher: Some(digest_header(x0, y0, width, height)),
+        }
+    }
+
+    /// As [`FrameMeans::new`], for a frame whose digest will not be asked for: the bands'
+    /// sums are not hashed (a few milliseconds a megapixel).
+    pub fn without_digest(x0: u32, y0: u32, width: u32, height: u32) -> Self {
+        FrameMeans {
+            hasher: None,
+            ..FrameMeans::new(x0, y0, width, height)
         }
     }
 
@@ -376,7 +395,9 @@ impl FrameMeans {
                 && !band.aovs.any(),
             "a band must be the next whole rows of the frame, without auxiliary outputs"
         );
-        hash_pixels(&mut self.hasher, &band.pixels);
+        if let Some(h) = &mut self.hasher {
+            hash_pixels(h, &band.pixels);
+        }
         for p in &band.pixels {
             let m = p.mean();
             for (plane, v) in self.rgb.iter_mut().zip(m) {
@@ -398,7 +419,10 @@ impl FrameMeans {
     pub fn digest(&self) -> [u8; 32] {
         use sha2::Digest;
         assert!(self.is_complete(), "digest of a frame with rows missing");
-        self.hasher.clone().finalize().into()
+        let h = self.hasher.clone();
+        h.expect("digest of a frame made without_digest")
+            .finalize()
+            .into()
     }
 
     /// Mean radiance as interleaved RGB, as [`Film::rgb`].
@@ -422,6 +446,22 @@ impl FrameMeans {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frame_made_without_its_digest_has_the_same_means() {
+        let mut band = Film::new(2, 1, 3, 2, Aovs::default());
+        for (i, p) in band.pixels.iter_mut().enumerate() {
+            p.add_sample(Vec3A::new(i as f32, 0.5, 2.0));
+            p.add_sample(Vec3A::splat(i as f32 * 0.25));
+        }
+        let mut with = FrameMeans::new(2, 1, 3, 2);
+        let mut without = FrameMeans::without_digest(2, 1, 3, 2);
+        with.add_band(&band);
+        without.add_band(&band);
+        assert_eq!(with.rgb, without.rgb);
+        assert_eq!(with.spp, without.spp);
+        assert_eq!(with.digest(), band.digest());
+    }
 
     #[test]
     fn nan_and_inf_count_as_zero_and_as_samples() {
