@@ -177,6 +177,11 @@ impl Path {
         let max_depth = scene.settings.max_depth;
         let want_aovs = scene.settings.aovs.any();
         self.stats.rays += 1;
+        // The BSDF's sample for a scattering here depends on nothing the ray finds: drawn
+        // before the intersection, it is not redone after a mispredicted branch in it.
+        let base = DIM_BOUNCE0 + self.depth * DIMS_PER_BOUNCE;
+        sampler.set_dimension(base);
+        let u_bsdf = sampler.get_2d();
         let hit = geom.intersect(&self.ray, f32::INFINITY);
         let Some(hit) = hit else {
             if let Some(env) = env {
@@ -232,7 +237,6 @@ impl Path {
         if !material.scatters() {
             return false;
         }
-        let base = DIM_BOUNCE0 + self.depth * DIMS_PER_BOUNCE;
         self.depth += 1;
         let frame = Frame::from_normal(sp.ns);
         let wo = frame.to_local(-self.ray.d);
@@ -260,9 +264,7 @@ impl Path {
         } else {
             0.0
         };
-        sampler.set_dimension(base);
-        let u = sampler.get_2d();
-        let Some(bs) = material.sample(wo, u_lobe, u) else {
+        let Some(bs) = material.sample(wo, u_lobe, u_bsdf) else {
             return false;
         };
         let wi = frame.to_world(bs.wi);
