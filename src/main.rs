@@ -65,7 +65,7 @@ fn main() -> ExitCode {
         _ => false,
     };
     if renders_here {
-        cmd::usage::share_one_malloc_arena();
+        cmd::resources::share_one_malloc_arena();
     }
     let result = match cli.command {
         Command::Render(a) => cmd::render::run(a).map(|()| ExitCode::SUCCESS),

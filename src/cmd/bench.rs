@@ -7,7 +7,7 @@
 //! difference of the halves estimates the reference's own noise, which the report states so
 //! nobody reads it as error.
 
-use super::usage::cpu_seconds;
+use super::resources::cpu_seconds;
 use anyhow::{bail, Context, Result};
 use rackfocus_core::film::Film;
 use rackfocus_core::output::{read_exr_file, write_atomic, write_exr};

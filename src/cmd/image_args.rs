@@ -83,8 +83,8 @@ pub struct PullArgs {
 }
 
 impl PullArgs {
-    pub fn focus_pull(&self) -> Option<(f64, f64, rackfocus_core::animation::Interp)> {
-        let ease = rackfocus_core::animation::Interp::parse(&self.ease)?;
+    pub fn focus_pull(&self) -> Option<(f64, f64, rackfocus_core::track::Interp)> {
+        let ease = rackfocus_core::track::Interp::parse(&self.ease)?;
         Some((self.focus_from?, self.focus_to?, ease))
     }
 }

@@ -147,7 +147,7 @@ impl prometheus_client::collector::Collector for Process {
         use prometheus_client::encoding::EncodeMetric;
         use prometheus_client::metrics::counter::ConstCounter;
         use prometheus_client::metrics::gauge::ConstGauge;
-        let cpu = ConstCounter::new(super::usage::cpu_seconds());
+        let cpu = ConstCounter::new(super::resources::cpu_seconds());
         cpu.encode(e.encode_descriptor(
             "process_cpu_seconds",
             "User and system CPU time of the process",

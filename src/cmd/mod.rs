@@ -15,7 +15,7 @@ pub mod health;
 pub mod image_args;
 pub mod metrics;
 pub mod render;
+pub mod resources;
 pub mod status;
 pub mod submit;
-pub mod usage;
 pub mod worker;

@@ -1,7 +1,7 @@
 //! `rackfocus render`: one process, all cores, one frame.
 
 use super::image_args::ImageArgs;
-use super::usage::{cpu_seconds, peak_rss_bytes};
+use super::resources::{cpu_seconds, peak_rss_bytes};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rackfocus_core::output::{

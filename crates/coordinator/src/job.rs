@@ -25,7 +25,7 @@ pub struct JobOverrides {
     pub spp: Option<u32>,
     pub seed: Option<u64>,
     pub frames: Option<u32>,
-    pub focus_pull: Option<(f64, f64, rackfocus_core::animation::Interp)>,
+    pub focus_pull: Option<(f64, f64, rackfocus_core::track::Interp)>,
     #[serde(default)]
     pub noise_threshold: Option<f64>,
     #[serde(default)]
@@ -80,8 +80,8 @@ impl JobOverrides {
     }
 }
 
-fn ease_name(i: rackfocus_core::animation::Interp) -> &'static str {
-    use rackfocus_core::animation::Interp;
+fn ease_name(i: rackfocus_core::track::Interp) -> &'static str {
+    use rackfocus_core::track::Interp;
     match i {
         Interp::Step => "step",
         Interp::Linear => "linear",

@@ -29,10 +29,10 @@
 //! - `output`: EXR and PNG writing, atomically.
 //! - `texture`: checkerboard and image textures for diffuse reflectance.
 //! - `dof`: depth-of-field arithmetic (near/far limits, hyperfocal distance).
+//! - `track`: keyframed values and their interpolations (focus pulls, camera tracks).
 //! - `math`: portable transcendental functions and robust ray offsets.
 
 pub mod adaptive;
-pub mod animation;
 pub mod camera;
 pub mod coated;
 pub mod dof;
@@ -49,6 +49,7 @@ pub mod render;
 pub mod sampling;
 pub mod scene;
 pub mod texture;
+pub mod track;
 
 pub use film::{Film, FrameMeans, PixelSums};
 pub use render::{render, render_bands, render_region, Region, RenderOptions, RenderStats};

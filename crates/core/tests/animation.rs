@@ -217,7 +217,7 @@ fn each_subject_is_sharpest_where_the_focus_reaches_it() {
 fn a_focus_pull_from_the_command_line_replaces_the_focus_track() {
     let ov = Overrides {
         frames: Some(5),
-        focus_pull: Some((8.0, 2.0, rackfocus_core::animation::Interp::Linear)),
+        focus_pull: Some((8.0, 2.0, rackfocus_core::track::Interp::Linear)),
         ..Default::default()
     };
     let s = with_overrides(&example(), &ov);

@@ -55,11 +55,11 @@ pub const MAX_TILE: u32 = 256;
 
 /// The focus pull an `Overrides` asks for: both ends given, and a known `ease` (empty is
 /// smooth). `None` when absent or malformed (the coordinator checks at submit).
-pub fn focus_pull(o: &v1::Overrides) -> Option<(f64, f64, rackfocus_core::animation::Interp)> {
+pub fn focus_pull(o: &v1::Overrides) -> Option<(f64, f64, rackfocus_core::track::Interp)> {
     let ease = if o.ease.is_empty() {
-        rackfocus_core::animation::Interp::Smooth
+        rackfocus_core::track::Interp::Smooth
     } else {
-        rackfocus_core::animation::Interp::parse(&o.ease)?
+        rackfocus_core::track::Interp::parse(&o.ease)?
     };
     Some((o.focus_from?, o.focus_to?, ease))
 }

@@ -110,7 +110,7 @@ fn default_fps() -> f64 {
 pub struct TrackDesc {
     pub param: AnimParam,
     #[serde(default)]
-    pub interpolation: rackfocus_core::animation::Interp,
+    pub interpolation: rackfocus_core::track::Interp,
     pub keys: Vec<KeyDesc>,
 }
 

@@ -33,7 +33,7 @@ macro_rules! p {
     ($($e:expr),*) => { &[$(Seg::from($e)),*] };
 }
 
-mod animate;
+mod animation;
 mod build;
 mod camera;
 mod error;
@@ -73,7 +73,7 @@ pub struct Overrides {
     pub frames: Option<u32>,
     /// A focus pull from the first frame to the last, replacing the scene's focus tracks:
     /// (from, to, interpolation).
-    pub focus_pull: Option<(f64, f64, rackfocus_core::animation::Interp)>,
+    pub focus_pull: Option<(f64, f64, rackfocus_core::track::Interp)>,
     /// Adaptive sampling's threshold (0 turns it off) and first samples.
     pub noise_threshold: Option<f64>,
     pub min_spp: Option<u32>,

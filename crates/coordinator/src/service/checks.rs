@@ -155,7 +155,7 @@ pub(super) fn check_submit(
                 "overrides: a focus pull needs both focus_from and focus_to",
             ));
         }
-        if !o.ease.is_empty() && rackfocus_core::animation::Interp::parse(&o.ease).is_none() {
+        if !o.ease.is_empty() && rackfocus_core::track::Interp::parse(&o.ease).is_none() {
             return Err(Status::invalid_argument(format!(
                 "overrides: ease {:?} is none of step, linear, smooth, monotone",
                 bounded(&o.ease, 40)

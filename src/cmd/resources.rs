@@ -1,4 +1,5 @@
-//! Resource use of this process, for the JSON summaries and the benchmarks.
+//! Resources of this process: the CPU time and peak memory that the JSON summaries and the
+//! benchmarks report, and how a render asks glibc to share its memory between threads.
 
 /// User plus system CPU seconds of the whole process (every thread).
 pub fn cpu_seconds() -> f64 {

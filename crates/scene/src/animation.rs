@@ -7,7 +7,7 @@
 //! the still camera's eye; a moving eye is an offset of the camera's origin.
 
 use super::*;
-use rackfocus_core::animation::Track;
+use rackfocus_core::track::Track;
 
 /// Upper bound of an animation's length (the cameras are kept in memory, ~150 bytes each).
 const MAX_FRAMES: u32 = 1_000_000;
