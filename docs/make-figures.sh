@@ -135,6 +135,20 @@ way): 11 pinned pairs, rackfocus took 0.96x RTIOW's CPU time on spheres-dof (1.0
 bunny-dof at 64 spp took 0.66x its CPU time (3.461 s against 5.258 s, 9 pairs, 0.64-0.68):
 1.51x its samples per CPU-second, where the target is 3x.
 
+Again on 2026-12-22, in a later session (rackfocus bba87bc: a bounce's BSDF sample drawn
+before its ray is traced, the frame hashed only for --json; the same RTIOW build): 11 pinned
+pairs, rackfocus took 0.95x RTIOW's CPU time on spheres-dof (0.979 s against 1.033 s,
+medians; pairs 0.89-1.06), 1.05x its speed where the target is 1.5x. Against the session's
+start (14a16a4), 15 pairs: 0.98x the CPU time (0.981 s against 0.999 s; pairs 0.94-1.02).
+
+How far a cheaper sampler could go on spheres-dof (scratch builds of 14a16a4, not
+committed; `render --json`, one thread, three runs each, interleaved): with the scene's
+`sampler = "independent"` (three hashes a 2D value) 5.6-5.8 M samples per CPU-second against
+4.9-5.0 M with Sobol; with that sampler's values replaced by one multiply-and-shift of the
+address (no sampler work to speak of, and no use as a sampler) 6.0-6.1 M. Without any
+sampler work the render would run at about 1.2x: 8 M needs the rest of the path about 1.3x
+faster again.
+
 Where the instructions go, per sample of spheres-dof (80x60, 16 spp, one thread,
 callgrind, the render loop only; rackfocus built with its closest-hit query kept out of
 line to be counted, RTIOW as above with -O3 -g): rackfocus 1413 instructions, of which 373
