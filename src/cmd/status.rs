@@ -70,61 +70,71 @@ pub fn run(a: StatusArgs) -> Result<()> {
         .await
     })??;
     if a.json {
-        let workers: Vec<_> = st
-            .workers
-            .iter()
-            .map(|w| {
-                let s = w.stats.unwrap_or_default();
-                serde_json::json!({
-                    "id": w.worker_id, "name": w.name, "threads": w.threads,
-                    "build": w.build_id, "units_in_flight": w.units_in_flight,
-                    "units_done": s.units_done, "samples": s.samples,
-                    "scenes_fetched": s.scenes_fetched, "scenes_built": s.scenes_built,
-                    "seconds_since_heartbeat": w.seconds_since_heartbeat,
-                    "quarantined": w.quarantined,
-                    "quarantine": w.quarantine.as_ref().map(quarantine_json),
-                })
-            })
-            .collect();
-        let jobs: Vec<_> = st
-            .jobs
-            .iter()
-            .map(|j| {
-                let p = j.progress.clone().unwrap_or_default();
-                serde_json::json!({
-                    "id": p.job_id, "scene": j.scene, "state": state_name(p.state),
-                    "units_done": p.units_done, "units_total": p.units_total,
-                    "units_in_flight": j.units_in_flight, "frames_done": p.frames_done,
-                    "frames_total": p.frames_total, "error": p.error,
-                    "reproducible": p.reproducible,
-                })
-            })
-            .collect();
-        println!(
-            "{}",
-            serde_json::json!({
-                "build": st.build_id, "protocol_version": st.protocol_version,
-                "workers": workers, "jobs": jobs, "units_in_flight": st.units_in_flight,
-                "results_accepted": st.results_accepted,
-                "results_duplicate": st.results_duplicate,
-                "results_rejected": st.results_rejected,
-                "determinism_violations": st.determinism_violations,
-                "leases_expired": st.leases_expired,
-                "jobs_total": st.jobs_total,
-                "jobs_next_before": st.jobs_next_before,
-                "run_id": st.run_id,
-                "results_refused": st.results_refused,
-                "backup_leases": st.backup_leases,
-                "units_not_checkpointed": st.units_not_checkpointed,
-                "verify_fraction": st.verify_fraction,
-                "checks_passed": st.checks_passed,
-                "checks_failed": st.checks_failed,
-                "checks_pending": st.checks_pending,
-                "units_retraced": st.units_retraced,
-            })
-        );
-        return Ok(());
+        print_json(&st);
+    } else {
+        print_text(&st);
     }
+    Ok(())
+}
+
+fn print_json(st: &v1::StatusResponse) {
+    let workers: Vec<_> = st
+        .workers
+        .iter()
+        .map(|w| {
+            let s = w.stats.unwrap_or_default();
+            serde_json::json!({
+                "id": w.worker_id, "name": w.name, "threads": w.threads,
+                "build": w.build_id, "units_in_flight": w.units_in_flight,
+                "units_done": s.units_done, "samples": s.samples,
+                "scenes_fetched": s.scenes_fetched, "scenes_built": s.scenes_built,
+                "seconds_since_heartbeat": w.seconds_since_heartbeat,
+                "quarantined": w.quarantined,
+                "quarantine": w.quarantine.as_ref().map(quarantine_json),
+            })
+        })
+        .collect();
+    let jobs: Vec<_> = st
+        .jobs
+        .iter()
+        .map(|j| {
+            let p = j.progress.clone().unwrap_or_default();
+            serde_json::json!({
+                "id": p.job_id, "scene": j.scene, "state": state_name(p.state),
+                "units_done": p.units_done, "units_total": p.units_total,
+                "units_in_flight": j.units_in_flight, "frames_done": p.frames_done,
+                "frames_total": p.frames_total, "error": p.error,
+                "reproducible": p.reproducible,
+                "output_blocked": p.output_blocked, "output_error": p.output_error,
+            })
+        })
+        .collect();
+    println!(
+        "{}",
+        serde_json::json!({
+            "build": st.build_id, "protocol_version": st.protocol_version,
+            "workers": workers, "jobs": jobs, "units_in_flight": st.units_in_flight,
+            "results_accepted": st.results_accepted,
+            "results_duplicate": st.results_duplicate,
+            "results_rejected": st.results_rejected,
+            "determinism_violations": st.determinism_violations,
+            "leases_expired": st.leases_expired,
+            "jobs_total": st.jobs_total,
+            "jobs_next_before": st.jobs_next_before,
+            "run_id": st.run_id,
+            "results_refused": st.results_refused,
+            "backup_leases": st.backup_leases,
+            "units_not_checkpointed": st.units_not_checkpointed,
+            "verify_fraction": st.verify_fraction,
+            "checks_passed": st.checks_passed,
+            "checks_failed": st.checks_failed,
+            "checks_pending": st.checks_pending,
+            "units_retraced": st.units_retraced,
+        })
+    );
+}
+
+fn print_text(st: &v1::StatusResponse) {
     println!(
         "coordinator build {} (protocol {}): {} workers, {} units in flight",
         st.build_id,
@@ -146,11 +156,14 @@ pub fn run(a: StatusArgs) -> Result<()> {
         "checks (fraction {}): {} passed, {} failed, {} pending; {} units traced again after a quarantine",
         st.verify_fraction, st.checks_passed, st.checks_failed, st.checks_pending, st.units_retraced
     );
+    // What the coordinator relays from its peers is printed as data (a name cannot add a
+    // line or drive the terminal).
+    let show = |s: &str| rackfocus_proto::text::printable(s, 4096);
     for w in &st.workers {
         let s = w.stats.unwrap_or_default();
         println!(
             "  worker {} {:<24} {} threads, {} in flight, {} units done, {} scene fetches, {} builds{}",
-            w.worker_id, w.name, w.threads, w.units_in_flight, s.units_done, s.scenes_fetched, s.scenes_built,
+            w.worker_id, show(&w.name), w.threads, w.units_in_flight, s.units_done, s.scenes_fetched, s.scenes_built,
             if w.quarantined { ", quarantined" } else { "" }
         );
         if let Some(q) = w.quarantine.as_ref().filter(|_| w.quarantined) {
@@ -179,18 +192,26 @@ pub fn run(a: StatusArgs) -> Result<()> {
     for j in &st.jobs {
         let p = j.progress.clone().unwrap_or_default();
         println!(
-            "  job {} {:<9} {}/{} units, frames {}/{}  {}{}",
+            "  job {} {:<9} {}/{} units, frames {}/{}  {}{}{}",
             p.job_id,
             state_name(p.state),
             p.units_done,
             p.units_total,
             p.frames_done,
             p.frames_total,
-            j.scene,
+            show(&j.scene),
             if p.error.is_empty() {
                 String::new()
             } else {
-                format!(" ({})", p.error)
+                format!(" ({})", show(&p.error))
+            },
+            if p.output_blocked {
+                format!(
+                    "; output blocked, the frame is kept and tried again: {}",
+                    show(&p.output_error)
+                )
+            } else {
+                String::new()
             }
         );
     }
@@ -200,5 +221,4 @@ pub fn run(a: StatusArgs) -> Result<()> {
             st.jobs_total, st.jobs_next_before
         );
     }
-    Ok(())
 }

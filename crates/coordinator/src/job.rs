@@ -343,6 +343,14 @@ impl Bits {
     pub fn new(n: u64) -> Bits {
         Bits(vec![0; n.div_ceil(64) as usize])
     }
+    /// Every one of `n` units set.
+    pub fn full(n: u64) -> Bits {
+        let mut b = Bits(vec![u64::MAX; n.div_ceil(64) as usize]);
+        if let Some(last) = b.0.last_mut().filter(|_| !n.is_multiple_of(64)) {
+            *last = (1 << (n % 64)) - 1;
+        }
+        b
+    }
     pub fn get(&self, i: u64) -> bool {
         self.0[(i / 64) as usize] >> (i % 64) & 1 == 1
     }
@@ -383,6 +391,9 @@ pub struct Frame {
     pub merge: Option<(Film, Bits)>,
     /// Units merged (the bits set).
     pub merged: u64,
+    /// Units its row in the store holds, as of the last committed checkpoint (0: no row).
+    /// A crash now traces the others again.
+    pub stored: u64,
     /// Every unit is merged and the film went to be written: nothing more is merged.
     pub sealed: bool,
     pub written: bool,
@@ -398,6 +409,19 @@ pub struct Frame {
     /// For the live view: the session whose result was merged last into each tile (0:
     /// none yet), while the film is open. Not checkpointed.
     pub painters: Vec<u64>,
+    /// The frame is complete but its file could not be written: why, since when, and how
+    /// often it was tried. Its film stays (in `merge`, or with the writer while a retry
+    /// runs) until the file is on disk.
+    pub blocked: Option<Blocked>,
+}
+
+/// A complete frame whose file could not be written yet (a full or read-only output
+/// folder, no descriptors left): it waits and is tried again, it never fails its job.
+#[derive(Clone, Debug)]
+pub struct Blocked {
+    pub error: String,
+    pub since_ms: u64,
+    pub attempts: u32,
 }
 
 /// A unit that was given out and is not settled: how often, to whom it went wrong.
@@ -552,13 +576,22 @@ impl Job {
         let lo = fi as u64 * upf;
         self.cursor = self.cursor.min(lo);
         let frame = lo..lo + upf;
-        for (_, o) in self.open.iter_mut().filter(|(u, _)| frame.contains(u)) {
+        // The cursor skips units with a record: those nobody is tracing now (answered and
+        // kept for a late result, or waiting in a check) are queued instead.
+        let mut queue = Vec::new();
+        for (&u, o) in self.open.iter_mut().filter(|(u, _)| frame.contains(u)) {
             o.done = None;
             o.merged_by = None;
             if let Some(c) = o.check.as_mut() {
                 c.merged = None;
             }
+            if o.holders == 0 && !o.queued {
+                o.queued = true;
+                queue.push(u);
+            }
         }
+        queue.sort_unstable();
+        self.retry.extend(queue);
         undone
     }
 
@@ -593,6 +626,7 @@ impl Job {
         let mut freed = 0;
         for f in &mut self.frames {
             f.painters = Vec::new();
+            f.blocked = None;
             if f.merge.take().is_some() {
                 freed += frame_bytes(&self.spec.layout, self.spec.aovs);
             }
@@ -650,7 +684,20 @@ impl Job {
             completed_frames: self.completed_frames.clone(),
             error: self.error.clone().unwrap_or_default(),
             reproducible: self.reproducible,
+            output_blocked: self.blocked().is_some(),
+            output_error: self
+                .blocked()
+                .map(|(n, b)| format!("frame {n}: {}", b.error))
+                .unwrap_or_default(),
         }
+    }
+
+    /// The first frame waiting for its file to be written, by number, and why.
+    pub fn blocked(&self) -> Option<(u32, &Blocked)> {
+        self.frames
+            .iter()
+            .zip(&self.spec.frames)
+            .find_map(|(f, &n)| f.blocked.as_ref().map(|b| (n, b)))
     }
 
     /// The pixels a unit traces, as the wire carries them: `None` for all of them.
@@ -762,5 +809,11 @@ mod tests {
         bad[15] |= 0x80;
         assert_eq!(Bits::from_bytes(&bad, 70), None);
         assert_eq!(Bits::from_bytes(&bytes[..8], 70), None);
+        for n in [1, 63, 64, 65, 128, 130] {
+            let full = Bits::full(n);
+            assert_eq!(full.count(), n, "{n}");
+            assert!((0..n).all(|i| full.get(i)), "{n}");
+            assert_eq!(Bits::from_bytes(&full.to_bytes(), n), Some(full), "{n}");
+        }
     }
 }

@@ -25,8 +25,10 @@
 //!   sessions, their leases, lapses and backups.
 //! - `store`: the durable state (SQLite): job ids, jobs, finished frames, checkpoints.
 //! - `scenes`: scene bundles on disk by content hash, and their expiry.
-//! - `checkpoint`: the periodic snapshot of the state into the store, and eviction of
-//!   old finished jobs.
+//! - `checkpoint`: the periodic snapshot of the state into the store, what takes effect once
+//!   it is committed (quarantines), and eviction of old finished jobs.
+//! - `model`: the crash-anywhere model: a farm played on the state and the store alone,
+//!   with crashes after any event (for its test and the `model` bench).
 //! - `metrics`: the Prometheus metrics: the state's counters read at scrape time, the
 //!   service's RPC latency, bytes and store writes.
 //! - `service`: the tonic service, where errors become `tonic::Status` (`rpc` the handlers,
@@ -35,6 +37,8 @@
 mod checkpoint;
 mod job;
 mod metrics;
+#[doc(hidden)]
+pub mod model;
 mod scenes;
 mod service;
 mod state;

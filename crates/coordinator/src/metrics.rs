@@ -106,17 +106,42 @@ struct Reading {
     units_leased: i64,
     units_not_checkpointed: i64,
     checks_pending: i64,
+    frames_output_blocked: i64,
     counters: crate::state::Counters,
     workers: Vec<WorkerReading>,
 }
 
 /// A live session, labelled by its name and id (names need not be unique).
 struct WorkerReading {
-    labels: [(&'static str, String); 2],
+    labels: [(&'static str, LabelText); 2],
     samples: u64,
     units_done: u64,
     in_flight: i64,
     since_heartbeat: f64,
+}
+
+/// A label value from a client (a worker's name), escaped as the text exposition formats
+/// require (`\\`, `\"`, `\n`): prometheus-client writes label values as given, and a
+/// name holding a quote could otherwise close the label and add series of its own.
+#[derive(Clone, Debug, Hash, PartialEq, Eq)]
+struct LabelText(String);
+
+impl prometheus_client::encoding::EncodeLabelValue for LabelText {
+    fn encode(
+        &self,
+        e: &mut prometheus_client::encoding::LabelValueEncoder,
+    ) -> Result<(), std::fmt::Error> {
+        use std::fmt::Write;
+        for c in self.0.chars() {
+            match c {
+                '\\' => e.write_str("\\\\")?,
+                '"' => e.write_str("\\\"")?,
+                '\n' => e.write_str("\\n")?,
+                c => e.write_char(c)?,
+            }
+        }
+        Ok(())
+    }
 }
 
 fn state_name(s: JobState) -> usize {
@@ -152,12 +177,16 @@ impl StateCollector {
             }
         }
         r.units_leased = st.units_in_flight() as i64;
-        r.units_not_checkpointed = (st.merged_since_checkpoint + st.merged_in_checkpoint) as i64;
+        r.units_not_checkpointed = st.units_not_checkpointed() as i64;
         r.checks_pending = st.checks_pending() as i64;
+        r.frames_output_blocked = st.frames_blocked() as i64;
         r.counters = st.counters;
         for (id, w) in st.workers.iter().filter(|(_, w)| w.lapsed_ms.is_none()) {
             r.workers.push(WorkerReading {
-                labels: [("worker", w.name.clone()), ("worker_id", id.to_string())],
+                labels: [
+                    ("worker", LabelText(w.name.clone())),
+                    ("worker_id", LabelText(id.to_string())),
+                ],
                 samples: w.stats.samples,
                 units_done: w.stats.units_done,
                 in_flight: w.leases.values().filter(|l| l.live).count() as i64,
@@ -209,6 +238,12 @@ impl prometheus_client::collector::Collector for StateCollector {
             "checks_pending",
             "Checked units waiting for their second result",
             r.checks_pending,
+        )?;
+        gauge(
+            &mut e,
+            "frames_output_blocked",
+            "Finished frames whose file could not be written yet (kept, and tried again)",
+            r.frames_output_blocked,
         )?;
         gauge(
             &mut e,
@@ -348,5 +383,24 @@ mod tests {
         assert_eq!(method_label("/evil.Service/Report"), "other");
         assert_eq!(method_label(""), "other");
         assert_eq!(method_label(&format!("/{}", "x".repeat(10_000))), "other");
+    }
+
+    #[test]
+    fn label_values_are_escaped() {
+        use prometheus_client::encoding::text::encode;
+        use prometheus_client::metrics::family::Family;
+        use prometheus_client::metrics::gauge::Gauge;
+        let f = Family::<[(&'static str, LabelText); 1], Gauge>::default();
+        let labels = [("worker", LabelText("a\"} 1\nforged{x=\"\\".into()))];
+        f.get_or_create(&labels).set(3);
+        let mut r = prometheus_client::registry::Registry::default();
+        r.register("g", "g", f);
+        let mut out = String::new();
+        encode(&mut out, &r).unwrap();
+        assert!(
+            out.contains(r#"g{worker="a\"} 1\nforged{x=\"\\"} 3"#),
+            "{out}"
+        );
+        assert!(!out.lines().any(|l| l.starts_with("forged")), "{out}");
     }
 }

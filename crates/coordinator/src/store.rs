@@ -48,6 +48,19 @@ CREATE TABLE IF NOT EXISTS frames (
     active BLOB,
     PRIMARY KEY (job, idx)
 );
+CREATE TABLE IF NOT EXISTS quarantines (
+    run INTEGER NOT NULL,
+    worker INTEGER NOT NULL,
+    name TEXT NOT NULL,
+    job INTEGER NOT NULL,
+    unit INTEGER NOT NULL,
+    digest BLOB NOT NULL,
+    agreed BLOB NOT NULL,
+    units_retraced INTEGER NOT NULL,
+    frames_at_risk TEXT NOT NULL,
+    unix INTEGER NOT NULL,
+    PRIMARY KEY (run, worker)
+);
 ";
 
 #[derive(Debug, thiserror::Error)]
@@ -89,11 +102,38 @@ pub struct Snapshot {
     pub frames: Vec<FrameRow>,
     /// Jobs forgotten (`--keep-finished`): their rows go.
     pub evicted: Vec<u64>,
+    /// Quarantines decided since the last checkpoint: recorded with the frame resets they
+    /// caused, in the same transaction.
+    pub quarantines: Vec<QuarantineRow>,
 }
 
 impl Snapshot {
     pub fn is_empty(&self) -> bool {
-        self.jobs.is_empty() && self.frames.is_empty() && self.evicted.is_empty()
+        self.jobs.is_empty()
+            && self.frames.is_empty()
+            && self.evicted.is_empty()
+            && self.quarantines.is_empty()
+    }
+}
+
+/// A quarantined session, as the `quarantines` table keeps it (for the record: sessions
+/// end with their run, so a restart does not read it back).
+#[derive(Debug, Clone)]
+pub struct QuarantineRow {
+    pub run: u64,
+    pub worker: u64,
+    pub name: String,
+    pub evidence: crate::state::Evidence,
+}
+
+impl QuarantineRow {
+    pub fn new(run: u64, q: &crate::state::Quarantined) -> Self {
+        QuarantineRow {
+            run,
+            worker: q.worker,
+            name: q.name.clone(),
+            evidence: q.evidence.clone(),
+        }
     }
 }
 
@@ -388,6 +428,29 @@ impl Store {
             }
             .map_err(|e| self.write_err(e))?;
         }
+        for q in &snap.quarantines {
+            let ev = &q.evidence;
+            let at_risk =
+                serde_json::to_string(&ev.frames_at_risk).map_err(|e| self.write_err(e))?;
+            tx.execute(
+                "INSERT OR REPLACE INTO quarantines (run, worker, name, job, unit, digest, \
+                 agreed, units_retraced, frames_at_risk, unix) \
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+                params![
+                    q.run as i64,
+                    q.worker as i64,
+                    q.name,
+                    ev.job as i64,
+                    ev.unit as i64,
+                    ev.digest.as_slice(),
+                    ev.agreed.as_slice(),
+                    ev.units_retraced as i64,
+                    at_risk,
+                    crate::job::unix_now() as i64
+                ],
+            )
+            .map_err(|e| self.write_err(e))?;
+        }
         for id in &snap.evicted {
             tx.execute("DELETE FROM frames WHERE job = ?1", [*id as i64])
                 .map_err(|e| self.write_err(e))?;
@@ -629,6 +692,7 @@ pub fn restore_job(stored: StoredJob, on_disk: impl Fn(u32) -> bool) -> Job {
                 fr.stage = stage;
                 fr.active = active;
                 fr.merged = bits.count();
+                fr.stored = fr.merged;
                 job.units_done += fr.merged;
                 job.samples_done += film.pixels.iter().map(|p| p.count).sum::<u64>();
                 fr.merge = Some((film, bits));

@@ -17,12 +17,14 @@
 //! - `sums`: partial sums to and from the `UnitResult` byte fields, with validation.
 //! - `access`: tokens and their roles, TLS on the client side, URL rules.
 //! - `bundle`: scenes as content-addressed bytes, and the chunking of large payloads.
+//! - `text`: a peer's strings made printable (control characters escaped, length cut).
 
 pub mod access;
 mod bundle;
 #[doc(hidden)]
 pub mod fuzzing;
 mod sums;
+pub mod text;
 
 pub use bundle::{chunks, hash_hex, Assembler, BundleError, SceneBundleExt, CHUNK_BYTES};
 pub use sums::{

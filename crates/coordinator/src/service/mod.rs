@@ -40,6 +40,9 @@ use tonic::Status;
 
 type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 
+/// Longest wait between two tries of a frame that could not be written.
+const WRITE_RETRY_MAX: Duration = Duration::from_secs(10);
+
 /// Jobs a `Status` answer lists unless asked for fewer, and at most.
 const STATUS_JOBS: usize = 100;
 const STATUS_JOBS_MAX: usize = 1000;
@@ -63,6 +66,12 @@ pub struct Farm {
     /// The live view: on once `serve_web` runs; pictures of the last frames written.
     web_on: Arc<std::sync::atomic::AtomicBool>,
     recent: Arc<web::RecentFrames>,
+    /// Held by the one store write in progress, from taking its snapshot to acting on its
+    /// commit: writes reach the store in the order their snapshots were taken.
+    writing: Arc<Mutex<()>>,
+    /// Wakes the checkpointer before its interval: a quarantine waits for its commit, and
+    /// a frame that could not be written is stored whole.
+    urgent: Arc<tokio::sync::Notify>,
 }
 
 fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
@@ -122,6 +131,8 @@ impl Farm {
             metrics: Arc::new(ServiceMetrics::default()),
             web_on: Default::default(),
             recent: Default::default(),
+            writing: Default::default(),
+            urgent: Default::default(),
         })
     }
 
@@ -156,23 +167,25 @@ impl Farm {
         }));
     }
 
-    /// Writes `snap` to the state store on a blocking thread, timing it.
-    async fn write_store(
-        &self,
-        snap: crate::store::Snapshot,
-    ) -> (crate::store::Snapshot, Result<(), crate::StoreError>) {
-        let store = self.store.clone();
-        let metrics = self.metrics.clone();
+    /// Writes `snap` to the state store on a blocking thread, timing it, in turn with the
+    /// checkpoints (for the state changes written at once: cancel).
+    async fn write_store(&self, snap: crate::store::Snapshot) -> Result<(), crate::StoreError> {
+        let farm = self.clone();
         tokio::task::spawn_blocking(move || {
-            let t0 = Instant::now();
-            let r = store.write(&snap);
-            metrics
-                .store_write_seconds
-                .observe(t0.elapsed().as_secs_f64());
-            (snap, r)
+            let _turn = farm.writing.lock().unwrap_or_else(|e| e.into_inner());
+            farm.timed_write(&snap)
         })
         .await
         .expect("the store write task does not panic")
+    }
+
+    fn timed_write(&self, snap: &crate::store::Snapshot) -> Result<(), crate::StoreError> {
+        let t0 = Instant::now();
+        let r = self.store.write(snap);
+        self.metrics
+            .store_write_seconds
+            .observe(t0.elapsed().as_secs_f64());
+        r
     }
 
     fn now(&self) -> u64 {
@@ -193,22 +206,34 @@ impl Farm {
         let in_use = self.state().scenes_in_use();
         let scenes = self.scenes.clone();
         let _ = tokio::task::spawn_blocking(move || scenes.expire(&in_use)).await;
-        let snap = checkpoint::take(&mut self.state(), self.config.keep_finished);
-        if snap.is_empty() {
-            self.state().merged_in_checkpoint = 0;
-            return Duration::ZERO;
-        }
-        let t0 = Instant::now();
-        let (snap, r) = self.write_store(snap).await;
-        let mut st = self.state();
-        match r {
-            Ok(()) => st.merged_in_checkpoint = 0,
-            Err(e) => {
-                tracing::error!("checkpoint failed (retried at the next one): {e}");
-                checkpoint::unwrite(&mut st, &snap);
+        self.checkpoint_only().await
+    }
+
+    /// A checkpoint, whole on one blocking thread: from the snapshot to acting on its
+    /// commit, so a task that stops waiting cannot leave a commit unacted on.
+    async fn checkpoint_only(&self) -> Duration {
+        let farm = self.clone();
+        tokio::task::spawn_blocking(move || {
+            let _turn = farm.writing.lock().unwrap_or_else(|e| e.into_inner());
+            let snap = checkpoint::take(&mut farm.state(), farm.config.keep_finished);
+            if snap.is_empty() {
+                return Duration::ZERO;
             }
-        }
-        t0.elapsed()
+            let t0 = Instant::now();
+            let r = farm.timed_write(&snap);
+            let now = farm.now();
+            let mut st = farm.state();
+            match r {
+                Ok(()) => checkpoint::committed(&mut st, &snap, now),
+                Err(e) => {
+                    tracing::error!("checkpoint failed (retried at the next one): {e}");
+                    checkpoint::unwrite(&mut st, &snap);
+                }
+            }
+            t0.elapsed()
+        })
+        .await
+        .unwrap_or_default()
     }
 
     /// Serves on `listener` until `shutdown`, with gRPC health checking.
@@ -226,6 +251,11 @@ impl Farm {
         reporter.set_serving::<RenderFarmServer<Farm>>().await;
         let reaper = self.spawn_reaper();
         let checkpointer = self.spawn_checkpointer();
+        // Frames every unit of which was merged before a restart: written now.
+        let complete = self.state().complete_restored();
+        for ready in complete {
+            self.write_frame(ready);
+        }
         let svc = RenderFarmServer::new(self.clone())
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
@@ -310,39 +340,114 @@ impl Farm {
     }
 
     /// Checkpoints every interval, or ten times the last write's duration if longer (so
-    /// writing never takes more than a tenth of the time).
+    /// writing never takes more than a tenth of the time), and at once when woken.
     fn spawn_checkpointer(&self) -> tokio::task::JoinHandle<()> {
         let farm = self.clone();
         tokio::spawn(async move {
             let mut wait = farm.config.checkpoint_interval;
             loop {
-                tokio::time::sleep(wait).await;
-                let took = farm.checkpoint().await;
+                let took = tokio::select! {
+                    _ = tokio::time::sleep(wait) => farm.checkpoint().await,
+                    _ = farm.urgent.notified() => farm.checkpoint_only().await,
+                };
                 wait = farm.config.checkpoint_interval.max(took * 10);
             }
         })
     }
 
+    /// Wakes the checkpointer when the state has decided something that waits for the
+    /// store (a quarantine).
+    fn commit_soon(&self, st: &State) {
+        if !st.quarantines_pending.is_empty() {
+            self.urgent.notify_one();
+        }
+    }
+
+    /// Writes a complete frame's files, off the async threads. A write that fails does
+    /// not fail the job: the film goes back to the state (and, whole, to the store at the
+    /// next checkpoint) and the write is tried again, from a quarter second up to every
+    /// [`WRITE_RETRY_MAX`], until it succeeds or the job is cancelled.
     fn write_frame(&self, ready: FrameReady) {
         let farm = self.clone();
-        tokio::task::spawn_blocking(move || {
-            let result = write_frame_files(&farm.config.output_dir, &ready);
-            if farm.web_on.load(std::sync::atomic::Ordering::Relaxed) {
-                farm.keep_picture(&ready);
+        tokio::spawn(async move { farm.write_until_done(ready).await });
+    }
+
+    async fn write_until_done(&self, mut ready: FrameReady) {
+        let (job, fi, number) = (ready.job, ready.frame_index, ready.number);
+        let mut wait = Duration::from_millis(250);
+        let mut stopping = self.stopping.clone();
+        let mut last_error = String::new();
+        loop {
+            let farm = self.clone();
+            let (back, result) = tokio::task::spawn_blocking(move || {
+                let r = write_frame_files(&farm.config.output_dir, &ready);
+                if r.is_ok() && farm.web_on.load(std::sync::atomic::Ordering::Relaxed) {
+                    farm.keep_picture(&ready);
+                }
+                (ready, r)
+            })
+            .await
+            .expect("the frame writer does not panic");
+            let now = self.now();
+            let e = match result {
+                Ok(p) => {
+                    let mut st = self.state();
+                    match st
+                        .jobs
+                        .get(&job)
+                        .and_then(|j| j.frames[fi as usize].blocked.clone())
+                    {
+                        Some(b) => tracing::info!(
+                            job,
+                            frame = number,
+                            "wrote {} (the output was blocked for {:.0} s, {} failed tries)",
+                            p.display(),
+                            now.saturating_sub(b.since_ms) as f64 / 1000.0,
+                            b.attempts
+                        ),
+                        None => tracing::info!(job, frame = number, "wrote {}", p.display()),
+                    }
+                    st.frame_written(job, fi, now);
+                    return;
+                }
+                Err(e) => e,
+            };
+            let attempts = {
+                let mut st = self.state();
+                if !st.frame_blocked(back, e.clone(), now) {
+                    return;
+                }
+                st.jobs[&job].frames[fi as usize]
+                    .blocked
+                    .as_ref()
+                    .map_or(1, |b| b.attempts)
+            };
+            self.urgent.notify_one();
+            if e != last_error {
+                tracing::error!(
+                    job,
+                    frame = number,
+                    "{e}; the frame is kept and tried again until it can be written"
+                );
+                last_error = e;
+            } else if attempts % 30 == 0 {
+                tracing::warn!(
+                    job,
+                    frame = number,
+                    attempts,
+                    "still cannot write the frame: {e}"
+                );
             }
-            match &result {
-                Ok(p) => tracing::info!(
-                    job = ready.job,
-                    frame = ready.number,
-                    "wrote {}",
-                    p.display()
-                ),
-                Err(e) => tracing::error!(job = ready.job, frame = ready.number, "{e}"),
+            tokio::select! {
+                _ = tokio::time::sleep(wait) => {}
+                _ = stopping.changed() => return,
             }
-            let now = farm.now();
-            farm.state()
-                .frame_written(ready.job, ready.frame_index, result.map(|_| ()), now);
-        });
+            wait = (wait * 2).min(WRITE_RETRY_MAX);
+            match self.state().take_blocked(job, fi) {
+                Some(r) => ready = r,
+                None => return,
+            }
+        }
     }
 
     /// Keeps a written frame's picture for the live view.

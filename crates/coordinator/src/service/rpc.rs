@@ -6,7 +6,7 @@ use super::{BoxStream, Farm, WorkStream, STATUS_JOBS, STATUS_JOBS_MAX};
 use crate::checkpoint;
 use crate::job::{Job, JobOverrides, JobSpec, Preview};
 use crate::scenes::valid_hash;
-use crate::state::{bounded, ReportError, MAX_NAME_BYTES, MAX_SESSIONS};
+use crate::state::{bounded, check_name, ReportError, MAX_SESSIONS};
 use rackfocus_proto::v1::render_farm_server::RenderFarm;
 use rackfocus_proto::v1::{self, report_response::Outcome};
 use rackfocus_proto::{unit_digest, Assembler, SceneBundleExt, PROTOCOL_VERSION};
@@ -29,11 +29,9 @@ impl RenderFarm for Farm {
                 r.protocol_version
             )));
         }
-        if r.name.len() > MAX_NAME_BYTES || r.build_id.len() > MAX_NAME_BYTES {
-            return Err(Status::invalid_argument(format!(
-                "name and build_id may have at most {MAX_NAME_BYTES} bytes"
-            )));
-        }
+        check_name("name", &r.name)
+            .and_then(|_| check_name("build_id", &r.build_id))
+            .map_err(Status::invalid_argument)?;
         let same_build = r.build_id == self.config.build_id;
         if !same_build && !self.config.allow_mixed_builds {
             return Err(Status::failed_precondition(format!(
@@ -144,9 +142,12 @@ impl RenderFarm for Farm {
         };
         let digest = unit_digest(&r.pixel_sums, &r.aov_sums);
         let now = self.now();
-        let accepted = self
-            .state()
-            .accept(worker, r.job_id, r.unit_id, r.attempt, &film, digest, now);
+        let accepted = {
+            let mut st = self.state();
+            let a = st.accept(worker, r.job_id, r.unit_id, r.attempt, &film, digest, now);
+            self.commit_soon(&st);
+            a
+        };
         let (outcome, ready) = accepted.map_err(|e| self.refuse(e, &r))?;
         if let Some(ready) = ready {
             self.write_frame(ready);
@@ -430,7 +431,6 @@ impl RenderFarm for Farm {
             };
             self.write_store(snap)
                 .await
-                .1
                 .map_err(|e| Status::internal(e.to_string()))?;
         }
         Ok(Response::new(v1::CancelResponse {}))
@@ -521,7 +521,7 @@ impl RenderFarm for Farm {
             run_id: st.run_id,
             results_refused: c.refused,
             backup_leases: c.backups,
-            units_not_checkpointed: st.merged_since_checkpoint + st.merged_in_checkpoint,
+            units_not_checkpointed: st.units_not_checkpointed(),
             verify_fraction: st.rules.verify_fraction,
             checks_passed: c.checks_passed,
             checks_failed: c.checks_failed,

@@ -13,6 +13,30 @@
 //! back to the queue, but its results still count (a late result of a lapsed lease is
 //! merged if the unit is open, else compared with the merged one), until it is forgotten
 //! after [`LAPSED_SESSION_LEASES`] lease timeouts.
+//!
+//! # What a crash keeps
+//!
+//! The state is plain data; `checkpoint` copies what changed into the store (`store`) in
+//! one transaction, one checkpoint at a time and in the order taken. Each transition is
+//! durable at once, at the next checkpoint, or never, and a crash between a transition and
+//! its commit cannot make a frame wrong:
+//!
+//! | transition | durable | a crash before that |
+//! |---|---|---|
+//! | submit | at once, before the answer | the job was never accepted |
+//! | register, heartbeat, lease, backup, lapse, expire, forget | never | sessions and leases belong to a run: a restart refuses every old token and lease, workers register again, units leased then are given out again |
+//! | accept, merge | next checkpoint: the frame's film and bitset in one row | the row pairs a film with exactly the units it holds; the units merged since are traced again, to the same bits (at most `units_not_checkpointed`) |
+//! | verify vote, held results | never | the unit was not merged: it is traced (and checked) again |
+//! | adaptive stage decided | next checkpoint, with the frame's row (stage, pixels, bitset) | the stage is decided again from the same sums |
+//! | quarantine: frames reset, session banned, units to re-trace | at once: its frame resets and its row in `quarantines` in one transaction, before any unit is leased again (`quarantines_pending` holds `dispatch` back); the log line comes after | the store is as it was just before the quarantine, as if the liar were not caught yet: nothing was leased on its account |
+//! | seal (every unit merged) | the film goes to the writer; the frame's last row stands | that row is restored and the rest traced again |
+//! | frame written | its file, renamed into place, is the record; its row at the next checkpoint | a restore takes a frame whose EXR exists as written and never redoes it |
+//! | frame blocked (its file could not be written) | next checkpoint, woken at once: the whole film | the restore finds the frame complete and writes it |
+//! | cancel | at once, before the answer | the job was not cancelled |
+//! | finish (done, failed), evict | next checkpoint | a done job's frames are on disk; a failed job not yet recorded resumes, its frames as exact as ever |
+//!
+//! `model` plays random sequences of all of these with a crash after any event and checks
+//! every frame (see docs/cluster/farm.md for its seed count).
 
 use crate::job::{Job, JobState};
 use rackfocus_core::adaptive::Mask;
@@ -25,7 +49,7 @@ mod sessions;
 mod verify;
 
 pub use sessions::{Lease, Worker};
-pub use verify::{Check, Evidence};
+pub use verify::{Check, Evidence, Quarantined};
 
 /// The sending half of a worker's `Work` stream.
 pub type UnitSender = mpsc::Sender<Result<v1::WorkUnit, tonic::Status>>;
@@ -146,10 +170,6 @@ pub struct State {
     pub rules: Rules,
     /// Bytes of the films (and bitsets) of frames being merged.
     pub open_bytes: u64,
-    /// Units merged since the last checkpoint was taken, and those of the checkpoint being
-    /// written: together, what a crash now would have traced again.
-    pub merged_since_checkpoint: u64,
-    pub merged_in_checkpoint: u64,
     next_worker: u64,
     next_stream: u64,
     pub shutting_down: bool,
@@ -157,18 +177,30 @@ pub struct State {
     pub check_key: u64,
     /// Bytes of results held for checks.
     pub held_bytes: u64,
+    /// Quarantines decided and not yet in the store, oldest first: while any is, nothing
+    /// is leased (a checkpoint commits them, see the module doc and `checkpoint`).
+    pub quarantines_pending: Vec<Quarantined>,
 }
 
-/// Cuts a client's string to `max` bytes on a character boundary.
-pub fn bounded(s: &str, max: usize) -> String {
-    if s.len() <= max {
-        return s.to_string();
+/// A client's string as it may be printed: control characters escaped, cut to about
+/// `max` bytes (see `rackfocus_proto::text`).
+pub use rackfocus_proto::text::printable as bounded;
+use rackfocus_proto::text::unprintable;
+
+/// Why a worker's name or build id is refused, if it is: too long, or holding a
+/// character that would be markup where it is printed.
+pub fn check_name(field: &str, s: &str) -> Result<(), String> {
+    if s.len() > MAX_NAME_BYTES {
+        return Err(format!("{field} may have at most {MAX_NAME_BYTES} bytes"));
     }
-    let mut end = max;
-    while !s.is_char_boundary(end) {
-        end -= 1;
+    match s.char_indices().find(|&(_, c)| unprintable(c)) {
+        Some((i, c)) => Err(format!(
+            "{field} holds the control character U+{:04X} at byte {i}; names are printed in \
+             logs, status and metrics, and may hold none",
+            c as u32
+        )),
+        None => Ok(()),
     }
-    format!("{}…", &s[..end])
 }
 
 impl State {
@@ -199,7 +231,9 @@ impl State {
 
     /// Gives queued units to every live session with room, oldest job first.
     pub fn dispatch(&mut self, now: u64) {
-        if self.shutting_down {
+        // A quarantine not yet durable holds every lease back: a crash now must find the
+        // store as it was before the quarantine, with nothing leased on its account.
+        if self.shutting_down || !self.quarantines_pending.is_empty() {
             return;
         }
         let ids: Vec<u64> = self.workers.keys().copied().collect();
@@ -293,9 +327,13 @@ impl State {
             let mut i = 0;
             while i < job.retry.len() {
                 let u = job.retry[i];
-                let stale = job.is_merged(u)
-                    || job.stage_ahead(u)
-                    || job.open.get(&u).is_none_or(|o| !o.queued);
+                // A merged unit is given out again only for its open check (a backup
+                // disagreed with the merged result).
+                let stale = job.stage_ahead(u)
+                    || job
+                        .open
+                        .get(&u)
+                        .is_none_or(|o| !o.queued || (o.check.is_none() && job.is_merged(u)));
                 if stale {
                     if let Some(o) = job.open.get_mut(&u) {
                         o.queued = false;
@@ -376,7 +414,10 @@ impl State {
         let merged = job.is_merged(unit);
         // A result for an adaptive stage the frame went back before (a reset frame).
         let terminal = job.state.is_terminal() || (!merged && job.stage_ahead(unit));
+        // Read before `settle`, which may forget the unit's record: the merged result's
+        // digest and worker, for a check a disagreeing result opens.
         let done = job.open.get(&unit).and_then(|o| o.done);
+        let merged_by = job.open.get(&unit).and_then(|o| o.merged_by);
         // `wants_check` reads the state as a whole: the job is looked up again after it.
         let check_it = !merged && self.wants_check(worker, job_id, unit);
         let job = self.jobs.get_mut(&job_id).expect("looked up above");
@@ -396,15 +437,25 @@ impl State {
         } else if checking && !sealed {
             // Counted in the unit's check; merged once two results agree.
             self.counters.accepted += 1;
-            let ready = self.vote(worker, job_id, unit, film, digest, done, now);
+            let prior = done.map(|d| (d, merged_by));
+            let ready = self.vote(worker, job_id, unit, film, digest, prior, now);
             (Outcome::Accepted, ready)
         } else if merged {
             match done {
                 Some(d) if d == digest => (self.compare(d, digest, job_id, unit, worker), None),
+                // A backup disagrees with the merged result, which two sessions agreed on:
+                // it is outvoted.
+                Some(d) if !sealed && self.rules.verify_fraction > 0.0 && merged_by.is_none() => {
+                    self.counters.violations += 1;
+                    self.counters.checks_failed += 1;
+                    self.quarantine(worker, verify::evidence(job_id, unit, digest, d), now);
+                    (Outcome::Conflict, None)
+                }
                 // A backup disagrees with an unchecked merged result: a third breaks the tie.
                 Some(d) if !sealed && self.rules.verify_fraction > 0.0 => {
                     self.counters.violations += 1;
-                    let ready = self.vote(worker, job_id, unit, film, digest, Some(d), now);
+                    let prior = Some((d, merged_by));
+                    let ready = self.vote(worker, job_id, unit, film, digest, prior, now);
                     (Outcome::Conflict, ready)
                 }
                 Some(d) => (self.compare(d, digest, job_id, unit, worker), None),
@@ -417,7 +468,6 @@ impl State {
             (Outcome::Accepted, ready)
         } else {
             self.counters.accepted += 1;
-            self.merged_since_checkpoint += 1;
             let ready = merge(job, unit, film, digest, worker, &mut self.open_bytes);
             if let Some(o) = job.open.get_mut(&unit) {
                 o.merged_by = Some(worker);
@@ -517,34 +567,114 @@ impl State {
         Ok(())
     }
 
-    /// Records that a frame was written (or could not be).
-    pub fn frame_written(
-        &mut self,
-        job_id: u64,
-        frame_index: u32,
-        result: Result<(), String>,
-        now: u64,
-    ) {
+    /// Records that a frame's file is on disk: its film and unit records go.
+    pub fn frame_written(&mut self, job_id: u64, frame_index: u32, now: u64) {
         let Some(job) = self.jobs.get_mut(&job_id) else {
             return;
         };
-        match result {
-            Ok(()) => {
-                let f = &mut job.frames[frame_index as usize];
-                f.written = true;
-                f.dirty = true;
-                job.completed_frames
-                    .push(job.spec.frames[frame_index as usize]);
-                job.dirty = true;
-                let upf = job.spec.layout.units_per_frame();
-                let lo = frame_index as u64 * upf;
-                job.open.retain(|&u, _| u < lo || u >= lo + upf);
-                if job.frames.iter().all(|f| f.written) {
-                    self.finish_job(job_id, JobState::Done, None, now);
+        let f = &mut job.frames[frame_index as usize];
+        if f.written {
+            return;
+        }
+        f.written = true;
+        f.blocked = None;
+        f.dirty = true;
+        job.completed_frames
+            .push(job.spec.frames[frame_index as usize]);
+        job.dirty = true;
+        let upf = job.spec.layout.units_per_frame();
+        let lo = frame_index as u64 * upf;
+        job.open.retain(|&u, _| u < lo || u >= lo + upf);
+        if job.frames.iter().all(|f| f.written) {
+            self.finish_job(job_id, JobState::Done, None, now);
+        }
+    }
+
+    /// A complete frame's file could not be written: its film comes back to the frame
+    /// (the next checkpoint stores it whole) and waits to be tried again. The job goes on;
+    /// nothing of it fails. Returns false when the job ended meanwhile (a cancel): the
+    /// film is dropped.
+    pub fn frame_blocked(&mut self, ready: FrameReady, error: String, now: u64) -> bool {
+        let Some(job) = self.jobs.get_mut(&ready.job) else {
+            return false;
+        };
+        if job.state.is_terminal() {
+            return false;
+        }
+        let upf = job.spec.layout.units_per_frame();
+        let bytes = crate::job::frame_bytes(&job.spec.layout, job.spec.aovs);
+        let f = &mut job.frames[ready.frame_index as usize];
+        if f.written || f.merge.is_some() {
+            return false;
+        }
+        let b = f.blocked.get_or_insert(crate::job::Blocked {
+            error: String::new(),
+            since_ms: now,
+            attempts: 0,
+        });
+        b.error = error;
+        b.attempts += 1;
+        f.merge = Some((ready.film, crate::job::Bits::full(upf)));
+        f.dirty = true;
+        self.open_bytes += bytes;
+        true
+    }
+
+    /// A blocked frame's film, to try its write again (`None` once the job ended or the
+    /// frame is not waiting).
+    pub fn take_blocked(&mut self, job_id: u64, frame_index: u32) -> Option<FrameReady> {
+        let job = self.jobs.get_mut(&job_id)?;
+        if job.state.is_terminal() {
+            return None;
+        }
+        let fi = frame_index as usize;
+        let f = &mut job.frames[fi];
+        if f.blocked.is_none() || f.written {
+            return None;
+        }
+        let (film, _) = f.merge.take()?;
+        let bytes = crate::job::frame_bytes(&job.spec.layout, job.spec.aovs);
+        self.open_bytes = self.open_bytes.saturating_sub(bytes);
+        Some(ready_frame(job, fi, film))
+    }
+
+    /// Frames restored complete (every unit merged before the crash, the file not
+    /// written): sealed, their films taken out to be written.
+    pub fn complete_restored(&mut self) -> Vec<FrameReady> {
+        let mut out = Vec::new();
+        for job in self.jobs.values_mut().filter(|j| !j.state.is_terminal()) {
+            for fi in 0..job.frames.len() {
+                if let Some(r) = seal_if_complete(job, fi) {
+                    let bytes = crate::job::frame_bytes(&job.spec.layout, job.spec.aovs);
+                    self.open_bytes = self.open_bytes.saturating_sub(bytes);
+                    out.push(r);
                 }
             }
-            Err(e) => self.finish_job(job_id, JobState::Failed, Some(e), now),
         }
+        out
+    }
+
+    /// Merged units the store does not hold yet: what a crash now would trace again. Per
+    /// frame being merged (or sealed and not written), its merged units beyond those of
+    /// its row as of the last committed checkpoint.
+    pub fn units_not_checkpointed(&self) -> u64 {
+        let mut n = 0;
+        for job in self.jobs.values().filter(|j| !j.state.is_terminal()) {
+            let upf = job.spec.layout.units_per_frame();
+            for f in job.frames.iter().filter(|f| !f.written) {
+                let merged = if f.sealed { upf } else { f.merged };
+                n += merged.saturating_sub(f.stored);
+            }
+        }
+        n
+    }
+
+    /// Frames waiting for their file, over every job.
+    pub fn frames_blocked(&self) -> u64 {
+        self.jobs
+            .values()
+            .map(|j| j.frames.iter().filter(|f| f.blocked.is_some()).count() as u64)
+            .sum()
     }
 
     pub fn cancel(&mut self, job_id: u64, now: u64) -> bool {
@@ -746,7 +876,12 @@ fn seal_if_complete(job: &mut Job, fi: usize) -> Option<FrameReady> {
     f.sealed = true;
     let (film, _) = f.merge.take().expect("present");
     f.painters = Vec::new();
-    Some(FrameReady {
+    Some(ready_frame(job, fi, film))
+}
+
+/// A frame's film with what its file needs.
+fn ready_frame(job: &Job, fi: usize, film: Film) -> FrameReady {
+    FrameReady {
         job: job.id(),
         frame_index: fi as u32,
         number: job.spec.frames[fi],
@@ -754,7 +889,7 @@ fn seal_if_complete(job: &mut Job, fi: usize) -> Option<FrameReady> {
         meta: job.spec.metas[fi].clone(),
         preview: job.spec.preview,
         compression: job.spec.compression(),
-    })
+    }
 }
 
 /// One lease of the unit is answered (or will never be): forget the unit's record once it

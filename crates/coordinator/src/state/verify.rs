@@ -18,8 +18,10 @@
 //! - Quarantine: the worker gets no more units and its leases and votes are dropped. Its
 //!   unchecked results cannot be subtracted (their sums are not kept: that would cost a
 //!   frame's worth of memory per sample range), so every frame not yet written that it
-//!   contributed to starts again from zero and is traced again. Frames already written
-//!   are listed in its evidence as at risk.
+//!   contributed to starts again from zero and is traced again (a complete frame whose
+//!   file could not be written too). Frames already written, or being written at that
+//!   moment, are listed in its evidence as at risk. None of it takes effect before it is
+//!   in the store: nothing is leased until then (see `State::quarantines_pending`).
 
 use super::*;
 
@@ -53,6 +55,15 @@ pub struct Evidence {
     pub frames_at_risk: Vec<(u64, u32)>,
     /// Units of unwritten frames taken out because it had contributed to them.
     pub units_retraced: u64,
+}
+
+/// A quarantine decided and not yet in the store. Nothing is leased while one is pending;
+/// the log line `worker quarantined` is written once it is committed.
+#[derive(Clone, Debug)]
+pub struct Quarantined {
+    pub worker: u64,
+    pub name: String,
+    pub evidence: Evidence,
 }
 
 enum Verdict {
@@ -170,16 +181,23 @@ impl State {
         unit: u64,
         film: &Film,
         digest: [u8; 16],
-        merged: Option<[u8; 16]>,
+        merged: Option<([u8; 16], Option<u64>)>,
         now: u64,
     ) -> Option<FrameReady> {
         let job = self.jobs.get_mut(&job_id)?;
         let (fi, _) = job.locate(unit)?;
-        let o = job.open.entry(unit).or_default();
+        // A record forgotten once the unit was merged comes back with the run's highest
+        // attempt, so no later lease reuses a number a session already answered.
+        let floor = job.max_attempt;
+        let o = job.open.entry(unit).or_insert_with(|| crate::job::Open {
+            attempts: floor,
+            ..Default::default()
+        });
         if o.check.is_none() {
             job.frames[fi].checks += 1;
             let mut c = Box::<Check>::default();
-            if let (Some(m), Some(by)) = (merged, o.merged_by) {
+            // The merged result counts as its worker's vote.
+            if let Some((m, Some(by))) = merged {
                 c.votes.push((by, m));
                 c.merged = Some(m);
             }
@@ -256,8 +274,7 @@ impl State {
                         }
                     }
                 }
-                let painter = backers.first().copied().unwrap_or(0);
-                self.conclude(job_id, unit, digest, alone, painter)
+                self.conclude(job_id, unit, digest, &backers)
             }
         }
     }
@@ -270,9 +287,10 @@ impl State {
         job_id: u64,
         unit: u64,
         digest: [u8; 16],
-        alone: Option<u64>,
-        painter: u64,
+        backers: &BTreeSet<u64>,
     ) -> Option<FrameReady> {
+        let alone = (backers.len() == 1).then(|| *backers.first().expect("one"));
+        let painter = backers.first().copied().unwrap_or(0);
         let job = self.jobs.get_mut(&job_id)?;
         let (fi, _) = job.locate(unit)?;
         let merged = job.is_merged(unit);
@@ -295,11 +313,13 @@ impl State {
         f.checks = f.checks.saturating_sub(1);
         match film {
             Some(film) if !merged && !ahead => {
-                if let Some(w) = alone.and_then(|w| self.workers.get_mut(&w)) {
-                    w.contributed.insert((job_id, fi));
+                // Every backer answers for the result: sessions that agree may be one liar
+                // registered twice, so its frame starts again if any of them is caught.
+                for b in backers {
+                    if let Some(w) = self.workers.get_mut(b) {
+                        w.contributed.insert((job_id, fi));
+                    }
                 }
-                // What a crash before the next checkpoint would trace again.
-                self.merged_since_checkpoint += 1;
                 merge(job, unit, &film, digest, painter, &mut self.open_bytes)
             }
             _ => {
@@ -345,13 +365,7 @@ impl State {
         if w.quarantined.is_some() {
             return;
         }
-        tracing::error!(
-            worker,
-            name = %w.name,
-            job = ev.job,
-            unit = ev.unit,
-            "worker quarantined: its result disagrees with the one two others agree on"
-        );
+        let name = w.name.clone();
         let leases = std::mem::take(&mut w.leases);
         let contributed = std::mem::take(&mut w.contributed);
         w.quarantined = Some(ev.clone());
@@ -366,21 +380,32 @@ impl State {
             let Some(job) = self.jobs.get_mut(&j) else {
                 continue;
             };
-            let f = &job.frames[fi];
-            if f.written || f.sealed || job.state == JobState::Done {
+            let f = &mut job.frames[fi];
+            // Its file is on disk, or its film is with the writer now: too late to take
+            // its results out.
+            let too_late = f.written || (f.sealed && f.merge.is_none());
+            if too_late || job.state == JobState::Done {
                 if ev.frames_at_risk.len() < MAX_FRAMES_AT_RISK {
                     ev.frames_at_risk.push((j, job.spec.frames[fi]));
                 }
             } else if !job.state.is_terminal() {
+                // A complete frame waiting for its file (the output is blocked) is traced
+                // again like any other.
+                f.sealed = false;
+                f.blocked = None;
                 let n = job.reset_frame(fi);
                 ev.units_retraced += n;
                 self.counters.units_retraced += n;
-                self.merged_since_checkpoint = self.merged_since_checkpoint.saturating_sub(n);
             }
         }
         if let Some(w) = self.workers.get_mut(&worker) {
-            w.quarantined = Some(ev);
+            w.quarantined = Some(ev.clone());
         }
+        self.quarantines_pending.push(Quarantined {
+            worker,
+            name,
+            evidence: ev,
+        });
     }
 
     /// Takes a quarantined worker's results out of every open check.
@@ -435,7 +460,7 @@ impl State {
     }
 }
 
-fn evidence(job: u64, unit: u64, digest: [u8; 16], agreed: [u8; 16]) -> Evidence {
+pub(super) fn evidence(job: u64, unit: u64, digest: [u8; 16], agreed: [u8; 16]) -> Evidence {
     Evidence {
         job,
         unit,
@@ -539,6 +564,11 @@ mod tests {
             let Ok((_, ready)) = st.accept(*wid, 1, u.unit_id, u.attempt, &film, digest, 0) else {
                 continue;
             };
+            // What the service does when a quarantine waits: a checkpoint commits it.
+            if !st.quarantines_pending.is_empty() {
+                let snap = crate::checkpoint::take(&mut st, 100);
+                crate::checkpoint::committed(&mut st, &snap, 0);
+            }
             if let Some(f) = ready {
                 let caught = st.workers[&1].quarantined.is_some();
                 return Ok((f.film, told > truthful, caught));
