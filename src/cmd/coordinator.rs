@@ -64,6 +64,18 @@ pub struct CoordinatorArgs {
     /// Seconds an uploaded scene that no job uses is kept.
     #[arg(long, default_value_t = 3600.0)]
     upload_ttl: f64,
+    /// Bytes of uploaded scenes no job uses yet, in all, e.g. 4G: an upload past it is
+    /// refused (RESOURCE_EXHAUSTED) until jobs use them or they expire (--upload-ttl).
+    #[arg(long, default_value = "4G", value_parser = parse_size)]
+    max_pending_uploads: u64,
+    /// The same, for one client (its token; its address on a farm without tokens).
+    #[arg(long, default_value = "2G", value_parser = parse_size)]
+    max_pending_uploads_per_client: u64,
+    /// gRPC connections kept open at once; at the cap a new one is still accepted and the
+    /// one least worth keeping is closed (one that sent nothing, else an idle one)
+    /// [default: the descriptor limit less 256].
+    #[arg(long, value_name = "N")]
+    max_connections: Option<usize>,
     /// A lease past this multiple of its job's median lease-to-result time (and past
     /// --lease-timeout) is also given to another worker; the first result wins, the second
     /// is compared with it.
@@ -138,8 +150,14 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
         tls: a.access.tls()?,
         insecure: a.access.insecure,
         verify_fraction: a.verify_fraction,
+        max_pending_uploads: a.max_pending_uploads,
+        max_pending_uploads_per_client: a.max_pending_uploads_per_client,
+        max_connections: a.max_connections.unwrap_or(0),
         ..Config::default()
     };
+    if a.max_connections == Some(0) {
+        anyhow::bail!("--max-connections must be at least 1");
+    }
     if config.tile == 0 || config.tile > rackfocus_proto::MAX_TILE {
         anyhow::bail!("--tile must be 1..={}", rackfocus_proto::MAX_TILE);
     }

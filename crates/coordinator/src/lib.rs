@@ -46,7 +46,7 @@ mod store;
 
 pub use job::{frame_bytes, Job, JobOverrides, JobSpec, JobState, Layout, Plan, Preview};
 pub use service::{Farm, Tokens};
-pub use state::{Counters, Rules, State};
+pub use state::{Counters, Rules, State, MAX_SESSIONS};
 pub use store::StoreError;
 
 use std::future::Future;
@@ -97,6 +97,11 @@ pub struct Config {
     pub allow_mixed_builds: bool,
     /// Largest scene bundle accepted.
     pub max_scene_bytes: u64,
+    /// Bytes of uploaded scenes that no kept job uses, in all and from one client (its
+    /// token, or its address without tokens): an upload past either is refused
+    /// (RESOURCE_EXHAUSTED) until jobs use them or they expire (`upload_ttl`).
+    pub max_pending_uploads: u64,
+    pub max_pending_uploads_per_client: u64,
     /// The build this coordinator (and every worker it admits) runs.
     pub build_id: String,
     /// Tokens every request must carry (by role); `None`: anyone who can connect may call.
@@ -108,6 +113,9 @@ pub struct Config {
     /// Fraction of units traced twice on different workers and compared (besides every
     /// new worker's first units); 0 turns checking off, 1 checks every unit.
     pub verify_fraction: f64,
+    /// Connections the gRPC listener keeps open at once; at the cap the one least worth
+    /// keeping is closed (see docs/security.md). 0: from the descriptor limit.
+    pub max_connections: usize,
 }
 
 /// The coordinator's certificate and key, and (for mutual TLS) the CA its callers'
@@ -150,11 +158,14 @@ impl Default for Config {
             backup_factor: 4.0,
             allow_mixed_builds: false,
             max_scene_bytes: 1 << 30,
+            max_pending_uploads: 4 << 30,
+            max_pending_uploads_per_client: 2 << 30,
             build_id: rackfocus_core::build_id().to_string(),
             tokens: None,
             tls: None,
             insecure: false,
             verify_fraction: DEFAULT_VERIFY_FRACTION,
+            max_connections: 0,
         }
     }
 }

@@ -2,6 +2,10 @@
 //! a coordinator's memory does not grow with the scenes it was sent and a restart finds
 //! them again. A bundle that no kept job uses is deleted once it has gone unused for the
 //! upload time-to-live (an upload that is never submitted expires).
+//!
+//! Bundles no kept job uses are *pending*: their bytes are capped in all and per client
+//! (`--max-pending-uploads`, `--max-pending-uploads-per-client`), so uploads that are never
+//! submitted cannot fill the disk the frames are written to.
 
 use std::collections::{BTreeSet, HashMap};
 use std::path::PathBuf;
@@ -10,9 +14,24 @@ use std::time::{Duration, Instant};
 
 pub struct Scenes {
     dir: PathBuf,
-    /// When each bundle was last uploaded or used; guards the expiry of unused ones.
-    touched: Mutex<HashMap<String, Instant>>,
+    /// Every bundle here: when it was last uploaded or used (guards the expiry of unused
+    /// ones), its size and who uploaded it (for the caps on pending ones).
+    touched: Mutex<HashMap<String, Kept>>,
     ttl: Duration,
+}
+
+struct Kept {
+    at: Instant,
+    bytes: u64,
+    /// The client that uploaded it ("" for a bundle found at start).
+    owner: String,
+}
+
+/// Pending bytes (bundles no kept job uses): in all, and of one client.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Pending {
+    pub total: u64,
+    pub client: u64,
 }
 
 /// A scene hash as the coordinator writes them: 64 lowercase hex digits. Checked before a
@@ -34,7 +53,16 @@ impl Scenes {
             let name = e.file_name().to_string_lossy().to_string();
             if let Some(h) = name.strip_suffix(".bundle") {
                 if valid_hash(h) {
-                    touched.insert(h.to_string(), now);
+                    let bytes = e.metadata().map_or(0, |m| m.len());
+                    let owner = String::new();
+                    touched.insert(
+                        h.to_string(),
+                        Kept {
+                            at: now,
+                            bytes,
+                            owner,
+                        },
+                    );
                 }
             } else if name.starts_with('.') {
                 // A bundle whose write was interrupted.
@@ -52,13 +80,30 @@ impl Scenes {
         self.dir.join(format!("{hash}.bundle"))
     }
 
-    fn touched(&self) -> std::sync::MutexGuard<'_, HashMap<String, Instant>> {
+    fn touched(&self) -> std::sync::MutexGuard<'_, HashMap<String, Kept>> {
         self.touched.lock().unwrap_or_else(|e| e.into_inner())
     }
 
+    /// Whether a bundle of these bytes is here already (an upload of it stores nothing).
+    pub fn has(&self, hash: &str) -> bool {
+        self.touched().contains_key(hash)
+    }
+
+    /// Bytes of bundles that no job in `in_use` needs: in all, and uploaded by `client`.
+    pub fn pending(&self, in_use: &BTreeSet<String>, client: &str) -> Pending {
+        let mut p = Pending::default();
+        for (_, k) in self.touched().iter().filter(|(h, _)| !in_use.contains(*h)) {
+            p.total += k.bytes;
+            if k.owner == client {
+                p.client += k.bytes;
+            }
+        }
+        p
+    }
+
     /// Stores canonical bundle bytes under their hash (atomically; a bundle already there is
-    /// the same bytes).
-    pub fn put(&self, hash: &str, bytes: &[u8]) -> Result<(), String> {
+    /// the same bytes), as uploaded by `client`.
+    pub fn put(&self, hash: &str, bytes: &[u8], client: &str) -> Result<(), String> {
         let path = self.path(hash);
         if !path.exists() {
             rackfocus_core::output::write_atomic(&path, |tmp| {
@@ -66,7 +111,13 @@ impl Scenes {
             })
             .map_err(|e| e.to_string())?;
         }
-        self.touched().insert(hash.to_string(), Instant::now());
+        let mut t = self.touched();
+        let k = t.entry(hash.to_string()).or_insert(Kept {
+            at: Instant::now(),
+            bytes: bytes.len() as u64,
+            owner: client.to_string(),
+        });
+        k.at = Instant::now();
         Ok(())
     }
 
@@ -76,7 +127,9 @@ impl Scenes {
             return None;
         }
         let bytes = std::fs::read(self.path(hash)).ok()?;
-        self.touched().insert(hash.to_string(), Instant::now());
+        if let Some(k) = self.touched().get_mut(hash) {
+            k.at = Instant::now();
+        }
         Some(bytes)
     }
 
@@ -94,11 +147,11 @@ impl Scenes {
             let mut t = self.touched();
             for h in in_use {
                 if let Some(x) = t.get_mut(h) {
-                    *x = now;
+                    x.at = now;
                 }
             }
-            t.retain(|h, at| {
-                let keep = in_use.contains(h) || now.duration_since(*at) < self.ttl;
+            t.retain(|h, k| {
+                let keep = in_use.contains(h) || now.duration_since(k.at) < self.ttl;
                 if !keep {
                     gone.push(h.clone());
                 }

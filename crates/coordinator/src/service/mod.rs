@@ -5,14 +5,20 @@
 //! - `rpc`: the `RenderFarm` handlers.
 //! - `auth`: the tower layer that checks every request's token and role.
 //! - `checks`: what a result or a submit must satisfy before the state sees it.
+//! - `conns`: every accepted connection, its greeting, the cap on them and who is closed
+//!   at it; each request as its connection's activity; the cap on health watches.
+//! - `tls`: the TLS acceptor both listeners use.
 //! - `files`: frame files, job folders, files streamed in chunks.
 //! - `observe`: RPC latency and bytes on the wire, for the metrics.
+//! - `web`: the live view.
 
 mod auth;
 mod checks;
+mod conns;
 mod files;
 mod observe;
 mod rpc;
+mod tls;
 mod web;
 
 pub use auth::Tokens;
@@ -39,6 +45,10 @@ use tokio_stream::Stream;
 use tonic::Status;
 
 type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
+
+/// HTTP/2 streams one connection may have open at once (a worker needs a handful; more
+/// wait on the client's side).
+const MAX_STREAMS_PER_CONNECTION: u32 = 100;
 
 /// Longest wait between two tries of a frame that could not be written.
 const WRITE_RETRY_MAX: Duration = Duration::from_secs(10);
@@ -72,6 +82,9 @@ pub struct Farm {
     /// Wakes the checkpointer before its interval: a quarantine waits for its commit, and
     /// a frame that could not be written is stored whole.
     urgent: Arc<tokio::sync::Notify>,
+    /// The gRPC listener's connections, and the health watches open.
+    conns: Arc<conns::Conns>,
+    health_watches: Arc<std::sync::atomic::AtomicUsize>,
 }
 
 fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
@@ -118,6 +131,10 @@ impl Farm {
             state.add_job(job);
         }
         let (stop, stopping) = watch::channel(false);
+        let max_connections = match config.max_connections {
+            0 => conns::default_max_connections(),
+            n => n,
+        };
         Ok(Farm {
             state: Arc::new(Mutex::new(state)),
             store: Arc::new(store),
@@ -133,6 +150,8 @@ impl Farm {
             recent: Default::default(),
             writing: Default::default(),
             urgent: Default::default(),
+            conns: conns::Conns::new(max_connections),
+            health_watches: Default::default(),
         })
     }
 
@@ -165,6 +184,7 @@ impl Farm {
             state: self.state.clone(),
             clock: self.clock,
         }));
+        registry.register_collector(Box::new(conns::ConnCollector(self.conns.clone())));
     }
 
     /// Writes `snap` to the state store on a blocking thread, timing it, in turn with the
@@ -259,39 +279,45 @@ impl Farm {
         let svc = RenderFarmServer::new(self.clone())
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
-        // Small answers go out at once: with Nagle's algorithm an answer can wait ~40 ms
-        // for the client's delayed acknowledgement of the previous one.
-        let metrics = self.metrics.clone();
-        let incoming = tokio_stream::StreamExt::map(
-            tokio_stream::wrappers::TcpListenerStream::new(listener),
-            move |s| {
-                s.inspect(|s| {
-                    let _ = s.set_nodelay(true);
-                })
-                .map(|s| observe::Counted::new(s, metrics.clone()))
+        let listen = Arc::new(conns::Listen {
+            conns: self.conns.clone(),
+            tls: match &self.config.tls {
+                Some(t) => Some(tls::acceptor(t, b"h2", "TLS")?),
+                None => None,
             },
+            greeting: conns::Greeting::Http2,
+            metrics: self.metrics.clone(),
+        });
+        // Greeted connections, handed to tonic as they come.
+        let (ready_tx, ready_rx) = tokio::sync::mpsc::unbounded_channel::<conns::Conn>();
+        let acceptor = tokio::spawn(conns::accept_loop(
+            listener,
+            listen,
+            move |c| {
+                let _ = ready_tx.send(c);
+            },
+            self.stopping.clone(),
+        ));
+        let incoming = tokio_stream::StreamExt::map(
+            tokio_stream::wrappers::UnboundedReceiverStream::new(ready_rx),
+            Ok::<_, std::io::Error>,
         );
         let (graceful_tx, graceful_rx) = tokio::sync::oneshot::channel::<()>();
-        let mut builder = tonic::transport::Server::builder();
-        if let Some(tls) = &self.config.tls {
-            let mut cfg = tonic::transport::ServerTlsConfig::new().identity(
-                tonic::transport::Identity::from_pem(&tls.cert_pem, &tls.key_pem),
-            );
-            if let Some(ca) = &tls.client_ca_pem {
-                cfg = cfg.client_ca_root(tonic::transport::Certificate::from_pem(ca));
-            }
-            builder = builder
-                .tls_config(cfg)
-                .map_err(|e| CoordinatorError::Tls(rackfocus_proto::error_chain(&e)))?;
-        }
         let tokens = self.config.tokens.clone();
-        let server = builder
+        let activity = conns::ActivityLayer {
+            conns: self.conns.clone(),
+            watches: self.health_watches.clone(),
+        };
+        let server = tonic::transport::Server::builder()
             .http2_keepalive_interval(Some(Duration::from_secs(5)))
             .http2_keepalive_timeout(Some(Duration::from_secs(10)))
+            .max_concurrent_streams(Some(MAX_STREAMS_PER_CONNECTION))
+            .http2_max_header_list_size(Some(64 << 10))
             .layer(observe::TimingLayer(self.metrics.clone()))
             .layer(tower::util::option_layer(
                 tokens.map(|t| auth::AuthLayer(Arc::new(t))),
             ))
+            .layer(activity)
             .add_service(health)
             .add_service(svc)
             .serve_with_incoming_shutdown(incoming, async {
@@ -314,6 +340,7 @@ impl Farm {
         };
         reaper.abort();
         checkpointer.abort();
+        acceptor.abort();
         // The last checkpoint: a restart resumes from exactly here.
         self.checkpoint().await;
         self.store.close();

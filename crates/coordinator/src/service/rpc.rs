@@ -47,9 +47,10 @@ impl RenderFarm for Farm {
             .map_err(|e| Status::internal(format!("the system's random source: {e}")))?;
         let now = self.now();
         let mut st = self.state();
-        if st.workers.len() >= MAX_SESSIONS {
+        if st.workers.len() >= MAX_SESSIONS && !st.make_room() {
             return Err(Status::resource_exhausted(format!(
-                "the coordinator already keeps {MAX_SESSIONS} worker sessions"
+                "the coordinator already keeps {MAX_SESSIONS} worker sessions, all of them \
+                 working or quarantined"
             )));
         }
         let (id, token, cap) = st.register(&r, same_build, secret, now);
@@ -226,6 +227,7 @@ impl RenderFarm for Farm {
             .acquire()
             .await
             .map_err(|_| Status::unavailable("the coordinator is shutting down"))?;
+        let client = client_key(&req);
         let mut stream = req.into_inner();
         let mut asm = Assembler::new("scene bundle", self.config.max_scene_bytes);
         while let Some(c) = stream.message().await? {
@@ -235,7 +237,7 @@ impl RenderFarm for Farm {
         let bytes = asm
             .finish()
             .map_err(|e| Status::invalid_argument(e.to_string()))?;
-        let scenes = self.scenes.clone();
+        let farm = self.clone();
         let hash = tokio::task::spawn_blocking(move || {
             let bundle: v1::SceneBundle = prost::Message::decode(bytes.as_slice())
                 .map_err(|e| Status::invalid_argument(format!("scene bundle: {e}")))?;
@@ -243,8 +245,12 @@ impl RenderFarm for Farm {
             // Stored in canonical form, so the hash is the same whoever encoded it.
             let canonical = bundle.encode();
             let hash = rackfocus_proto::hash_hex(&canonical);
-            scenes
-                .put(&hash, &canonical)
+            // Checked once the hash is known: the same bytes again store nothing.
+            if !farm.scenes.has(&hash) {
+                farm.upload_room(&client, canonical.len() as u64)?;
+            }
+            farm.scenes
+                .put(&hash, &canonical, &client)
                 .map_err(|e| Status::internal(format!("storing the scene: {e}")))?;
             Ok::<_, Status>(hash)
         })
@@ -528,6 +534,61 @@ impl RenderFarm for Farm {
             checks_pending: st.checks_pending(),
             units_retraced: c.units_retraced,
         }))
+    }
+}
+
+/// Who an upload counts against: its bearer token (by a hash of it) when the farm has
+/// tokens, else its address.
+fn client_key<T>(req: &Request<T>) -> String {
+    let token = req
+        .metadata()
+        .get("authorization")
+        .and_then(|v| rackfocus_proto::access::bearer_token(v.as_bytes()));
+    if let Some(t) = token {
+        return format!("token {:016x}", xxhash_rust::xxh3::xxh3_64(t.as_bytes()));
+    }
+    match req
+        .extensions()
+        .get::<super::conns::ConnInfo>()
+        .and_then(|c| c.remote)
+    {
+        Some(a) => format!("address {}", a.ip()),
+        None => "unknown".to_string(),
+    }
+}
+
+impl Farm {
+    /// Refuses an upload of `incoming` bytes that would take the pending uploads (bundles
+    /// no kept job uses) over their caps, in all or for this client.
+    fn upload_room(&self, client: &str, incoming: u64) -> Result<(), Status> {
+        let in_use = self.state().scenes_in_use();
+        let p = self.scenes.pending(&in_use, client);
+        let c = &self.config;
+        let over = |have: u64, cap: u64, flag: &str, whose: &str| {
+            Status::resource_exhausted(format!(
+                "uploads no job uses yet take {have} bytes{whose}, and {incoming} more would pass \
+                 {flag} {cap}; submit jobs with the scenes uploaded, or wait: unused uploads \
+                 are deleted after --upload-ttl ({} s)",
+                c.upload_ttl.as_secs()
+            ))
+        };
+        if p.client + incoming > c.max_pending_uploads_per_client {
+            return Err(over(
+                p.client,
+                c.max_pending_uploads_per_client,
+                "--max-pending-uploads-per-client",
+                " from this client",
+            ));
+        }
+        if p.total + incoming > c.max_pending_uploads {
+            return Err(over(
+                p.total,
+                c.max_pending_uploads,
+                "--max-pending-uploads",
+                "",
+            ));
+        }
+        Ok(())
     }
 }
 

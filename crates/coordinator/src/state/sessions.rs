@@ -57,6 +57,9 @@ impl Worker {
     }
 }
 
+/// Quarantined sessions kept (with their evidence, for `status`) when sessions are short.
+const QUARANTINED_KEPT: usize = 256;
+
 /// Results remembered per session for recognising a retried report.
 const ANSWERED_KEPT: usize = 64;
 
@@ -197,6 +200,48 @@ impl State {
         for (job, unit) in live {
             self.release(job, unit, now);
         }
+    }
+
+    /// Forgets one session to let a new one in at [`MAX_SESSIONS`]: the one lapsed longest
+    /// (not quarantined: its evidence stays for `status`), else the oldest that never
+    /// opened a work stream and holds nothing (a registration flood's). False when there
+    /// is none: every session is working, or quarantined.
+    pub fn make_room(&mut self) -> bool {
+        let lapsed = self
+            .workers
+            .iter()
+            .filter(|(_, w)| w.quarantined.is_none())
+            .filter_map(|(&id, w)| w.lapsed_ms.map(|t| (t, id)))
+            .min()
+            .map(|(_, id)| id);
+        let idle = || {
+            self.workers
+                .iter()
+                .find(|(_, w)| {
+                    w.quarantined.is_none()
+                        && w.stream.is_none()
+                        && w.leases.is_empty()
+                        && w.delivered == 0
+                })
+                .map(|(&id, _)| id)
+        };
+        // Quarantined sessions past the ones kept for `status`: the oldest.
+        let old_quarantined = || {
+            let q: Vec<u64> = self
+                .workers
+                .iter()
+                .filter(|(_, w)| w.quarantined.is_some())
+                .map(|(&id, _)| id)
+                .collect();
+            (q.len() > QUARANTINED_KEPT).then(|| q[0])
+        };
+        let Some(id) = lapsed.or_else(idle).or_else(old_quarantined) else {
+            return false;
+        };
+        if let Some(w) = self.workers.remove(&id) {
+            self.forget_leases(w.leases.keys());
+        }
+        true
     }
 
     /// A worker leaves cleanly: it is forgotten and its remaining units are queued again.

@@ -74,7 +74,16 @@ struct View {
     tokens: Option<Arc<Tokens>>,
     streams: Arc<Semaphore>,
     pictures: Arc<Semaphore>,
+    /// The last picture of a frame being merged, and when it was made: viewers polling
+    /// the same frame share one picture a [`PICTURE_AGE`].
+    last_picture: Arc<std::sync::Mutex<Option<Picture>>>,
 }
+
+/// A frame's picture: (job, frame, when made, the PNG).
+type Picture = (u64, u32, std::time::Instant, Arc<Vec<u8>>);
+
+/// How long a frame's picture is served again before it is made anew.
+const PICTURE_AGE: Duration = Duration::from_millis(1000);
 
 fn text(code: StatusCode, msg: impl Into<String>) -> Response {
     (
@@ -112,6 +121,18 @@ impl View {
             )
                 .into_response(),
         )
+    }
+
+    fn cached(&self, job: u64, frame: u32) -> Option<Arc<Vec<u8>>> {
+        let c = self.last_picture.lock().unwrap_or_else(|e| e.into_inner());
+        c.as_ref()
+            .filter(|(j, f, at, _)| (*j, *f) == (job, frame) && at.elapsed() < PICTURE_AGE)
+            .map(|(.., png)| png.clone())
+    }
+
+    fn cache(&self, job: u64, frame: u32, png: Arc<Vec<u8>>) {
+        let mut c = self.last_picture.lock().unwrap_or_else(|e| e.into_inner());
+        *c = Some((job, frame, std::time::Instant::now(), png));
     }
 
     fn farm_json(&self) -> String {
@@ -189,21 +210,32 @@ async fn preview(
     let Ok(_permit) = v.pictures.acquire().await else {
         return text(StatusCode::SERVICE_UNAVAILABLE, "stopping\n");
     };
-    let partial = snapshot::partial(&v.farm.state(), job, frame);
-    let png = match partial {
-        Some(p) => {
-            let made = tokio::task::spawn_blocking(move || {
-                let bytes = rackfocus_core::output::to_srgb8(&p.rgb, p.exposure, p.tonemap);
-                rackfocus_core::output::png_rgb8(p.width, p.height, &bytes)
-            })
-            .await;
-            match made {
-                Ok(Ok(png)) => Arc::new(png),
-                Ok(Err(e)) => return text(StatusCode::INTERNAL_SERVER_ERROR, e),
-                Err(e) => return text(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
+    if let Some(png) = v.cached(job, frame) {
+        return png_response(png);
+    }
+    let farm = v.farm.clone();
+    // Read band by band (never the whole film under the lock), tone-mapped after.
+    let made = tokio::task::spawn_blocking(move || {
+        let mut p = snapshot::partial_shape(&farm.state(), job, frame)?;
+        let n = p.width as usize * p.height as usize;
+        for start in (0..n).step_by(snapshot::BAND_PIXELS) {
+            if !snapshot::partial_band(&farm.state(), job, frame, start, &mut p) {
+                return None;
             }
         }
-        None => match v.farm.recent.get(job, frame) {
+        let bytes = rackfocus_core::output::to_srgb8(&p.rgb, p.exposure, p.tonemap);
+        Some(rackfocus_core::output::png_rgb8(p.width, p.height, &bytes))
+    })
+    .await;
+    let png = match made {
+        Ok(Some(Ok(png))) => {
+            let png = Arc::new(png);
+            v.cache(job, frame, png.clone());
+            png
+        }
+        Ok(Some(Err(e))) => return text(StatusCode::INTERNAL_SERVER_ERROR, e),
+        Err(e) => return text(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
+        Ok(None) => match v.farm.recent.get(job, frame) {
             Some(png) => png,
             None => {
                 return text(
@@ -213,6 +245,10 @@ async fn preview(
             }
         },
     };
+    png_response(png)
+}
+
+fn png_response(png: Arc<Vec<u8>>) -> Response {
     (
         [
             (header::CONTENT_TYPE, "image/png"),
@@ -252,7 +288,7 @@ impl Farm {
         })?;
         self.config.check_exposure(addr)?;
         let acceptor = match &self.config.tls {
-            Some(t) => Some(tls::acceptor(t)?),
+            Some(t) => Some(super::tls::acceptor(t, b"http/1.1", "the live view's TLS")?),
             None => None,
         };
         self.web_on
@@ -262,6 +298,7 @@ impl Farm {
             tokens: self.config.tokens.clone().map(Arc::new),
             streams: Arc::new(Semaphore::new(STREAMS)),
             pictures: Arc::new(Semaphore::new(PICTURES)),
+            last_picture: Default::default(),
         };
         let app = axum::Router::new()
             .route(
@@ -287,9 +324,12 @@ impl Farm {
                 axum::routing::get(tiles),
             )
             .with_state(view);
-        tls::serve(listener, acceptor, app, self.stopping.clone(), CONNECTIONS).await;
+        // Its own byte counters: the farm's count gRPC connections only.
+        let metrics = Arc::new(crate::metrics::ServiceMetrics::default());
+        let stopping = self.stopping.clone();
+        http1::serve(listener, acceptor, app, stopping, CONNECTIONS, metrics).await;
         Ok(())
     }
 }
 
-mod tls;
+mod http1;

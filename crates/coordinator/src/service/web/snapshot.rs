@@ -92,10 +92,24 @@ pub struct Partial {
     pub tonemap: Tonemap,
 }
 
-pub fn partial(st: &State, job: u64, frame: u32) -> Option<Partial> {
+/// Pixels whose means are read under one holding of the state's lock: a 4K frame is read
+/// in a few hundred short holdings, never one long one, so merges and `Status` go on.
+pub const BAND_PIXELS: usize = 1 << 15;
+
+/// The frame's film, if it is being merged.
+fn film_of(
+    st: &State,
+    job: u64,
+    frame: u32,
+) -> Option<(&rackfocus_core::film::Film, &crate::job::Job)> {
     let job = st.jobs.get(&job)?;
     let fi = job.spec.frames.iter().position(|&n| n == frame)?;
-    let (film, _) = job.frames[fi].merge.as_ref()?;
+    job.frames[fi].merge.as_ref().map(|(f, _)| (f, job))
+}
+
+/// The frame's picture settings and size, with no pixel read yet.
+pub fn partial_shape(st: &State, job: u64, frame: u32) -> Option<Partial> {
+    let (film, job) = film_of(st, job, frame)?;
     let preview = job.spec.preview.unwrap_or(crate::job::Preview {
         exposure: 0.0,
         tonemap: Tonemap::Clamp,
@@ -103,10 +117,28 @@ pub fn partial(st: &State, job: u64, frame: u32) -> Option<Partial> {
     Some(Partial {
         width: film.width,
         height: film.height,
-        rgb: film.rgb(),
+        rgb: Vec::with_capacity(film.pixels.len() * 3),
         exposure: preview.exposure,
         tonemap: preview.tonemap,
     })
+}
+
+/// Appends the means of pixels `start..start + BAND_PIXELS` to `p`; false once the frame
+/// is no longer being merged (or changed size).
+pub fn partial_band(st: &State, job: u64, frame: u32, start: usize, p: &mut Partial) -> bool {
+    let Some((film, _)) = film_of(st, job, frame) else {
+        return false;
+    };
+    if (film.width, film.height) != (p.width, p.height) {
+        return false;
+    }
+    let end = (start + BAND_PIXELS).min(film.pixels.len());
+    p.rgb.extend(
+        film.pixels[start.min(end)..end]
+            .iter()
+            .flat_map(|px| px.mean()),
+    );
+    true
 }
 
 /// Who traced each tile of a frame being merged (session ids, 0: nobody yet), with the
