@@ -102,9 +102,12 @@ spec:
         - name: tokens
           secret:
             secretName: rackfocus-tokens
+            # Owner-read only (256 is 0400 in octal); fsGroup adds the pod's own group.
+            defaultMode: 256
         - name: tls
           secret:
             secretName: rackfocus-tls
+            defaultMode: 256
   volumeClaimTemplates:
     - metadata:
         name: data

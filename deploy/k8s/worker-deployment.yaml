@@ -22,6 +22,8 @@ spec:
         runAsNonRoot: true
         runAsUser: 10001
         runAsGroup: 10001
+        # The secrets below are group-owned by it, so this user can read them at 0400.
+        fsGroup: 10001
         seccompProfile:
           type: RuntimeDefault
       containers:
@@ -67,6 +69,8 @@ spec:
         - name: tokens
           secret:
             secretName: rackfocus-tokens
+            # Owner-read only (256 is 0400 in octal); fsGroup adds the pod's own group.
+            defaultMode: 256
             items:
               - key: worker-token
                 path: worker-token
@@ -75,6 +79,7 @@ spec:
         - name: tls
           secret:
             secretName: rackfocus-tls
+            defaultMode: 256
             items:
               - key: ca.crt
                 path: ca.crt

@@ -40,7 +40,7 @@ impl AccessArgs {
     pub fn load(&self) -> Result<ClientAccess> {
         let token = match &self.token_file {
             Some(f) => {
-                let tokens = access::read_token_file(f).context("--token-file")?;
+                let tokens = read_tokens(f, "--token-file")?;
                 Some(tokens[0].clone())
             }
             None => match std::env::var(TOKEN_ENV) {
@@ -101,8 +101,8 @@ impl ServerAccessArgs {
     pub fn tokens(&self) -> Result<Option<Tokens>> {
         match (&self.worker_token_file, &self.client_token_file) {
             (Some(w), Some(c)) => {
-                let worker = access::read_token_file(w).context("--worker-token-file")?;
-                let client = access::read_token_file(c).context("--client-token-file")?;
+                let worker = read_tokens(w, "--worker-token-file")?;
+                let client = read_tokens(c, "--client-token-file")?;
                 Ok(Some(Tokens::new(&worker, &client)))
             }
             (None, None) => Ok(None),
@@ -139,4 +139,44 @@ pub struct TokenArgs {}
 pub fn run_token(_: TokenArgs) -> Result<()> {
     println!("{}", new_token()?);
     Ok(())
+}
+
+/// A token file's tokens; a file others can read is warned of (not refused).
+pub fn read_tokens(path: &std::path::Path, flag: &str) -> Result<Vec<String>> {
+    let tokens = access::read_token_file(path).context(flag.to_string())?;
+    if let Some(w) = exposure_warning(path) {
+        eprintln!("rackfocus: warning: {flag} {w}");
+    }
+    Ok(tokens)
+}
+
+/// Why a secret file is worth a warning: readable by others, or by a group this process
+/// is not in (whoever can read it holds its tokens). Not refused: Kubernetes mounts secrets
+/// 0644 unless the volume's `defaultMode` says otherwise, and with `fsGroup` a secret is
+/// readable by the pod's own group, which is not warned of.
+pub fn exposure_warning(path: &std::path::Path) -> Option<String> {
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(path).ok()?;
+    let mode = meta.mode() & 0o777;
+    let others = mode & 0o004 != 0;
+    let group = mode & 0o040 != 0 && !in_own_groups(meta.gid());
+    (others || group).then(|| {
+        format!(
+            "{} is readable by {} (mode {mode:04o}): whoever can read it holds its tokens; \
+             chmod 600 it (in Kubernetes, give the secret volume defaultMode: 0400)",
+            path.display(),
+            if others { "others" } else { "its group" }
+        )
+    })
+}
+
+/// Whether `gid` is this process's group or one of its supplementary groups.
+fn in_own_groups(gid: u32) -> bool {
+    // SAFETY: getegid has no preconditions; getgroups writes at most `n` ids.
+    if unsafe { libc::getegid() } == gid {
+        return true;
+    }
+    let mut groups = vec![0 as libc::gid_t; 256];
+    let n = unsafe { libc::getgroups(groups.len() as i32, groups.as_mut_ptr()) };
+    n > 0 && groups[..n as usize].contains(&gid)
 }

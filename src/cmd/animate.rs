@@ -246,7 +246,7 @@ fn farm(
         };
         let result = async {
             let mut c = client::connect(&reach, reach.patience).await?;
-            let job = client::submit(&mut c, &sub).await?;
+            let job = client::submit(&mut c, &reach, &sub).await?;
             tokio::select! {
                 r = follow(&mut c, &reach, job.job_id, &a.output) => r,
                 _ = interrupted() => {

@@ -28,7 +28,7 @@ pub async fn connect(reach: &Reach, patience: Duration) -> Result<Client> {
             Ok(ch) => return Ok(reach.access.client(ch)),
             Err(e) => {
                 let chain = rackfocus_proto::error_chain(&e);
-                let why = access::explain_connect_error(url, &chain);
+                let why = access::explain_connect_error(url, &chain, reach.access.ca_pem.is_some());
                 if access::is_tls_verdict(&chain) {
                     bail!("cannot connect to the coordinator at {url}: {why}");
                 }
@@ -54,11 +54,26 @@ pub fn status_error(what: &str, s: tonic::Status) -> anyhow::Error {
     anyhow!("{what}: {}", explain_status(&s))
 }
 
+/// A failed call's error, as [`status_error`]; a failure the transport may have caused
+/// (a cancelled or reset stream, whatever its wording) at an `http://` URL is first told
+/// apart from a TLS coordinator, which answers plaintext with a TLS alert.
+pub async fn call_error(reach: &Reach, what: &str, s: tonic::Status) -> anyhow::Error {
+    use tonic::Code::*;
+    let transport = matches!(
+        s.code(),
+        Unknown | Unavailable | Cancelled | Internal | DeadlineExceeded | Aborted
+    );
+    if transport && access::speaks_tls(&reach.url).await {
+        return anyhow!("{what}: {}: {}", reach.url, access::PLAINTEXT_TO_TLS);
+    }
+    status_error(what, s)
+}
+
 /// A refusal's message, with what a transport failure may mean (a TLS coordinator
 /// reached over http://, say).
 pub fn explain_status(s: &tonic::Status) -> String {
     if s.code() == tonic::Code::Unknown || s.code() == tonic::Code::Unavailable {
-        return access::explain_connect_error("", &access::status_chain(s));
+        return access::explain_connect_error("", &access::status_chain(s), false);
     }
     s.message().to_string()
 }
@@ -72,20 +87,25 @@ pub struct Submission {
 }
 
 /// Uploads the bundle and submits the job; returns the coordinator's answer.
-pub async fn submit(client: &mut Client, s: &Submission) -> Result<v1::SubmitResponse> {
+pub async fn submit(
+    client: &mut Client,
+    reach: &Reach,
+    s: &Submission,
+) -> Result<v1::SubmitResponse> {
     let bytes = s.bundle.encode();
-    let up = client
+    let up = match client
         .upload_scene(tokio_stream::iter(chunks(&bytes)))
         .await
-        .map_err(|e| status_error("uploading the scene", e))?
-        .into_inner();
+    {
+        Ok(r) => r.into_inner(),
+        Err(e) => return Err(call_error(reach, "uploading the scene", e).await),
+    };
     let mut req = s.request.clone();
     req.scene_hash = up.scene_hash;
-    let r = client
-        .submit(req)
-        .await
-        .map_err(|e| status_error("the coordinator refused the job", e))?
-        .into_inner();
+    let r = match client.submit(req).await {
+        Ok(r) => r.into_inner(),
+        Err(e) => return Err(call_error(reach, "the coordinator refused the job", e).await),
+    };
     for w in &r.warnings {
         eprintln!("{w}");
     }
@@ -389,7 +409,7 @@ where
         match call(client.clone()).await {
             Ok(t) => return Ok(t),
             Err(s) if transient(&s) => outage.lost(client, &explain_status(&s)).await?,
-            Err(s) => return Err(status_error(what, s)),
+            Err(s) => return Err(call_error(reach, what, s).await),
         }
     }
 }

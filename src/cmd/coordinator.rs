@@ -47,6 +47,11 @@ pub struct CoordinatorArgs {
     /// merged since the last one are traced again.
     #[arg(long, default_value_t = 2.0)]
     checkpoint_interval: f64,
+    /// Start a new state although the state database is missing or empty while the output
+    /// folder holds job folders (their frames stay; new jobs get higher ids). Without it
+    /// such a start is refused, nothing touched.
+    #[arg(long)]
+    fresh_state: bool,
     /// Finished, failed and cancelled jobs to keep (the most recent); older ones are
     /// forgotten, their frames stay in the output folder.
     #[arg(long, default_value_t = 100)]
@@ -153,6 +158,7 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
         max_pending_uploads: a.max_pending_uploads,
         max_pending_uploads_per_client: a.max_pending_uploads_per_client,
         max_connections: a.max_connections.unwrap_or(0),
+        fresh_state: a.fresh_state,
         ..Config::default()
     };
     if a.max_connections == Some(0) {

@@ -42,13 +42,14 @@ pub fn run(a: HealthArgs) -> Result<ExitCode> {
         .endpoint(&a.coordinator)?
         .connect_timeout(Duration::from_secs_f64(a.timeout));
     let url = a.coordinator.clone();
+    let ca_given = access.ca_pem.is_some();
     let service = a.service.clone();
     // Health checking needs no token, but a token given is sent (as every command does).
     let bearer = access.bearer();
     let asked = async move {
         let channel = endpoint.connect().await.map_err(|e| {
             let chain = rackfocus_proto::error_chain(&e);
-            rackfocus_proto::access::explain_connect_error(&url, &chain)
+            rackfocus_proto::access::explain_connect_error(&url, &chain, ca_given)
         })?;
         let answer = HealthClient::with_interceptor(channel, bearer)
             .check(HealthCheckRequest { service })

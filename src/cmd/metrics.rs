@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::IntoResponse;
 use prometheus_client::registry::Registry;
-use rackfocus_proto::access::{self, bearer_token, TokenDigest};
+use rackfocus_proto::access::{bearer_token, TokenDigest};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -53,7 +53,7 @@ impl MetricsArgs {
         };
         let tokens = match &self.metrics_token_file {
             Some(f) => {
-                let t = access::read_token_file(f).context("--metrics-token-file")?;
+                let t = super::access::read_tokens(f, "--metrics-token-file")?;
                 Some(t.iter().map(|t| TokenDigest::of(t)).collect())
             }
             None => None,

@@ -103,7 +103,7 @@ pub async fn drive(
     extra: serde_json::Value,
 ) -> Result<()> {
     let t0 = Instant::now();
-    let job = client::submit(client, s).await?;
+    let job = client::submit(client, reach, s).await?;
     if detach {
         println!("{}", job.job_id);
         return Ok(());

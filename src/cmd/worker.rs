@@ -43,6 +43,16 @@ pub fn run(a: WorkerArgs) -> Result<()> {
     config.capacity = a.capacity;
     config.access = a.access.load()?;
     if let Some(n) = &a.name {
+        if let Some((i, c)) = n
+            .char_indices()
+            .find(|&(_, c)| rackfocus_proto::text::unprintable(c))
+        {
+            anyhow::bail!(
+                "--name holds the control character U+{:04X} at byte {i}: names are printed in \
+                 logs, status and metrics, and may hold none",
+                c as u32
+            );
+        }
         config.name = n.clone();
     }
     let metrics = a.metrics.clone();

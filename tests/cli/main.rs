@@ -6,6 +6,7 @@ mod bench;
 mod cluster;
 mod deploy;
 mod dof;
+mod edges;
 mod farm;
 mod farm_restart;
 mod figures;

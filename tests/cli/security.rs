@@ -37,6 +37,10 @@ fn token_files(dir: &Path) -> Files {
     let client = dir.join("client.tokens");
     std::fs::write(&worker, format!("# workers\n{WORKER_TOKEN}\n")).unwrap();
     std::fs::write(&client, format!("{CLIENT_TOKEN}\n")).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    for f in [&worker, &client] {
+        std::fs::set_permissions(f, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
     Files { worker, client }
 }
 
@@ -519,4 +523,50 @@ fn a_worker_with_a_valid_token_returning_wrong_sums_is_quarantined_and_named() {
     assert_ne!(w["quarantine"]["digest"], w["quarantine"]["agreed_digest"]);
     assert!(st["checks_failed"].as_u64().unwrap() >= 1);
     drop(honest);
+}
+
+/// Issue 28, case 7: an `http://` URL against a TLS coordinator is named as such whatever
+/// the failure looks like (a submit's upload saw only "operation was canceled"), and an
+/// `https://` URL without `--tls-ca` is not blamed on a CA never given.
+#[test]
+fn tls_mistakes_are_named_whatever_the_failure() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = token_files(dir.path());
+    let server = pki(dir.path(), "server", &["localhost", "127.0.0.1"]);
+    let tls = [
+        "--tls-cert",
+        path(&server.cert),
+        "--tls-key",
+        path(&server.key),
+    ];
+    let (_c, url) = coordinator_on(
+        dir.path(),
+        "127.0.0.1:0",
+        &[&t.flags()[..], &tls[..]].concat(),
+    );
+    let o = Command::new(bin())
+        .args(["submit", &spheres(), "--coordinator", &url, "-o"])
+        .arg(dir.path().join("x.exr"))
+        .args([
+            "--width",
+            "16",
+            "--height",
+            "16",
+            "--spp",
+            "1",
+            "--connect-timeout",
+            "2",
+        ])
+        .env("RACKFOCUS_TOKEN", CLIENT_TOKEN)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("use https://"), "{}", stderr(&o));
+    let https = url.replace("http://127.0.0.1:", "https://localhost:");
+    let o = status_with(&https, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("not signed by a CA this system trusts"), "{e}");
+    assert!(!e.contains("the CA given"), "{e}");
 }

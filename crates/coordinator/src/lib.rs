@@ -116,6 +116,10 @@ pub struct Config {
     /// Connections the gRPC listener keeps open at once; at the cap the one least worth
     /// keeping is closed (see docs/security.md). 0: from the descriptor limit.
     pub max_connections: usize,
+    /// Start a new state although the state database is missing or empty and the output
+    /// folder holds job folders (their frames stay; new jobs get higher ids). Without it
+    /// such a start is refused: the jobs' state was lost, or the folder is the wrong one.
+    pub fresh_state: bool,
 }
 
 /// The coordinator's certificate and key, and (for mutual TLS) the CA its callers'
@@ -166,6 +170,7 @@ impl Default for Config {
             insecure: false,
             verify_fraction: DEFAULT_VERIFY_FRACTION,
             max_connections: 0,
+            fresh_state: false,
         }
     }
 }
@@ -207,12 +212,13 @@ impl Config {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum CoordinatorError {
-    #[error("output folder {path}: {source}")]
+    #[error("output folder {path}: {error}")]
     OutputDir {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
-    #[error("{0}")]
+    /// Printed as the store's own message, once (its source is not repeated).
+    #[error(transparent)]
     Store(#[from] StoreError),
     #[error(
         "refusing to listen on {addr}: it is not a loopback address and this coordinator has no {missing}; \
@@ -226,7 +232,13 @@ pub enum CoordinatorError {
     #[error("TLS: {0}")]
     Tls(String),
     #[error("gRPC server: {0}")]
-    Transport(#[from] tonic::transport::Error),
+    Transport(tonic::transport::Error),
+}
+
+impl From<tonic::transport::Error> for CoordinatorError {
+    fn from(e: tonic::transport::Error) -> Self {
+        CoordinatorError::Transport(e)
+    }
 }
 
 /// Opens the state (resuming every unfinished job), serves the farm on `listener` until

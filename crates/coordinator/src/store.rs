@@ -93,6 +93,37 @@ pub enum StoreError {
     NewerSchema { path: PathBuf, version: i64 },
     #[error("state database {path}: {message}")]
     Write { path: PathBuf, message: String },
+    #[error(
+        "--state-dir {path}: the state database is {what}, but the output folder {output} \
+         holds job folders (up to job-{highest}): their state would be lost. Restore \
+         state.sqlite3 (with its -wal file), give the --state-dir that holds it, or pass \
+         --fresh-state to start a new state (the job folders and frames stay; new jobs get \
+         higher ids)"
+    )]
+    Missing {
+        path: PathBuf,
+        what: &'static str,
+        output: PathBuf,
+        highest: u64,
+    },
+}
+
+/// Refuses to start over a state database that is missing or empty (with an empty or no
+/// write-ahead log) when the output folder holds job folders: that state was lost or is
+/// elsewhere, and an empty one would start as if no job had ever run.
+pub fn expect_state(dir: &Path, output: &Path, highest: u64) -> Result<(), StoreError> {
+    let size = |name: &str| std::fs::metadata(dir.join(name)).map(|m| m.len()).ok();
+    let what = match (size("state.sqlite3"), size("state.sqlite3-wal")) {
+        (None, None | Some(0)) => "missing",
+        (Some(0), None | Some(0)) => "empty (0 bytes)",
+        _ => return Ok(()),
+    };
+    Err(StoreError::Missing {
+        path: dir.to_path_buf(),
+        what,
+        output: output.to_path_buf(),
+        highest,
+    })
 }
 
 /// What changed since the last checkpoint, copied out under the state lock.

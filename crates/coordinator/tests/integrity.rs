@@ -177,9 +177,22 @@ async fn job_ids_are_never_reused_and_finished_frames_never_overwritten() {
     );
     farm.stop().await;
 
-    // A fresh state folder over the same output folder: ids start above job-2's folder.
+    // A fresh state folder over the same output folder is refused, untouched, unless
+    // asked for (the jobs' state would be lost)...
     let fresh = dir.path().join("fresh-state");
-    let farm = Farm::start_in(dir.clone(), |c| c.state_dir = Some(fresh.clone())).await;
+    let mut cfg = config(dir.path());
+    cfg.state_dir = Some(fresh.clone());
+    let e = rackfocus_coordinator::Farm::open(cfg)
+        .err()
+        .expect("refused");
+    assert!(e.to_string().contains("--fresh-state"), "{e}");
+    assert!(!fresh.exists(), "nothing is created");
+    // ... and when asked for, ids start above job-2's folder.
+    let farm = Farm::start_in(dir.clone(), |c| {
+        c.state_dir = Some(fresh.clone());
+        c.fresh_state = true;
+    })
+    .await;
     let mut c = farm.client().await;
     let hash = upload(&mut c, &b).await;
     let workers = Workers::start(&farm.url, 1);

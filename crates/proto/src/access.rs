@@ -332,12 +332,18 @@ pub type FarmChannel = InterceptedService<Channel, Bearer>;
 /// The farm's client as workers and clients hold it.
 pub type FarmClient = RenderFarmClient<FarmChannel>;
 
-/// A connection failure as a user reads it, with what to try when it is a TLS mismatch.
-pub fn explain_connect_error(url: &str, chain: &str) -> String {
+/// A connection failure as a user reads it, with what to try when it is a TLS mismatch;
+/// `ca_given`: whether the caller trusts a CA of its own (`--tls-ca`) or the system's.
+pub fn explain_connect_error(url: &str, chain: &str, ca_given: bool) -> String {
     let lower = chain.to_ascii_lowercase();
     let hint = if url.starts_with("https://") {
-        if lower.contains("unknownissuer") {
+        if lower.contains("unknownissuer") && ca_given {
             Some("the coordinator's certificate is not signed by the CA given (--tls-ca)")
+        } else if lower.contains("unknownissuer") {
+            Some(
+                "the coordinator's certificate is not signed by a CA this system trusts: give \
+                 the CA that signed it with --tls-ca",
+            )
         } else if lower.contains("notvalidforname") || lower.contains("not valid for name") {
             Some("the coordinator's certificate does not name this host")
         } else if lower.contains("invalid peer certificate") {

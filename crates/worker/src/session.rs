@@ -168,7 +168,8 @@ pub async fn run(
             Ok(c) => c,
             Err(e) => {
                 let chain = rackfocus_proto::error_chain(&e);
-                let why = access::explain_connect_error(&config.coordinator, &chain);
+                let ca = config.access.ca_pem.is_some();
+                let why = access::explain_connect_error(&config.coordinator, &chain, ca);
                 if access::is_tls_verdict(&chain) {
                     return Err(WorkerError::Connect {
                         url: config.coordinator.clone(),
@@ -266,12 +267,19 @@ async fn session(
         })
         .await
         .map_err(|s| match s.code() {
-            Code::FailedPrecondition | Code::Unauthenticated | Code::PermissionDenied => {
-                SessionEnd::Refused(s.message().to_string())
-            }
+            // Asking again would be refused again (a name the coordinator will not print
+            // is one).
+            Code::FailedPrecondition
+            | Code::Unauthenticated
+            | Code::PermissionDenied
+            | Code::InvalidArgument => SessionEnd::Refused(s.message().to_string()),
             _ => SessionEnd::Lost(format!(
                 "registering failed: {}",
-                access::explain_connect_error(&config.coordinator, &access::status_chain(&s))
+                access::explain_connect_error(
+                    &config.coordinator,
+                    &access::status_chain(&s),
+                    config.access.ca_pem.is_some()
+                )
             )),
         })?
         .into_inner();

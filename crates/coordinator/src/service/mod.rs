@@ -95,13 +95,16 @@ impl Farm {
     /// Opens the state folder and the output folder, and restores every kept job.
     pub fn open(config: Config) -> Result<Farm, CoordinatorError> {
         let out = &config.output_dir;
-        let out_err = |source| CoordinatorError::OutputDir {
+        let out_err = |error| CoordinatorError::OutputDir {
             path: out.clone(),
-            source,
+            error,
         };
         std::fs::create_dir_all(out).map_err(out_err)?;
         let floor = highest_job_dir(out).map_err(out_err)? + 1;
         let state_dir = config.state_dir();
+        if floor > 1 && !config.fresh_state {
+            crate::store::expect_state(&state_dir, out, floor - 1)?;
+        }
         let (store, run_id) = Store::open(&state_dir, &config.build_id)?;
         let scenes = Scenes::open(state_dir.join("scenes"), config.upload_ttl).map_err(|e| {
             crate::StoreError::Dir {
