@@ -12,7 +12,8 @@
 #   docs/perf/exr-compression.txt  EXR compressions, time and size (docs/perf/exr-compression.sh)
 #   docs/perf/peers.md           the peers' published figures and the targets, with sources
 #   docs/accuracy/               run time against error (bench error) and stress.md
-#   docs/cluster/                cluster overhead, capacity, animate (docs/cluster/make-figures.sh)
+#   docs/cluster/                cluster overhead, capacity, animate, the crash-anywhere model
+#                                and the soak (docs/cluster/make-figures.sh)
 #
 # Usage: bash docs/make-figures.sh [PART...]   (from anywhere; builds in release mode)
 # PARTs: accuracy speed ablations peers instructions exr criterion cluster; all of them

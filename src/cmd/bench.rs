@@ -33,6 +33,10 @@ pub enum BenchCommand {
     /// Render speed: samples per CPU-second, rays per sample and peak memory of whole
     /// `render` processes, several interleaved runs per thread count, with their spread.
     Speed(super::bench_speed::SpeedBenchArgs),
+    /// A farm left running with its edges hit on purpose: kill -9 of the coordinator
+    /// every few minutes, a liar, a full output disk, connection and registration floods;
+    /// every frame compared with `render`, memory and descriptors read.
+    Soak(super::bench_soak::SoakArgs),
 }
 
 #[derive(clap::Args)]
@@ -99,6 +103,7 @@ pub fn run(c: BenchCommand) -> Result<()> {
         BenchCommand::Cluster(a) => super::bench_cluster::run(a),
         BenchCommand::Animate(a) => super::bench_animate::run(a),
         BenchCommand::Speed(a) => super::bench_speed::run(a),
+        BenchCommand::Soak(a) => super::bench_soak::run(a),
     }
 }
 

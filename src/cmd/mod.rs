@@ -4,6 +4,7 @@ pub mod animate;
 pub mod bench;
 pub mod bench_animate;
 pub mod bench_cluster;
+pub mod bench_soak;
 pub mod bench_speed;
 pub mod client;
 pub mod cluster;

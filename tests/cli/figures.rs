@@ -22,6 +22,8 @@ const FIGURE_FILES: &[&str] = &[
     "docs/cluster/overhead.md",
     "docs/cluster/capacity.txt",
     "docs/cluster/animate.txt",
+    "docs/cluster/model.txt",
+    "docs/cluster/soak.md",
 ];
 
 /// The README's sections whose figures must come from those files: (heading, level).

@@ -344,3 +344,37 @@ async fn uploads_no_job_uses_are_capped_per_client_and_in_all() {
     upload_as(&mut b, &padded(dir, mb / 2, 6)).await.unwrap();
     farm.stop().await;
 }
+
+/// Case 7: half-sent request heads at the live view's cap do not make real requests wait
+/// (accepting never waits for a slot: the silent ones are closed to make room).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn half_sent_requests_cannot_hold_the_live_view() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let dir = tempfile::tempdir().unwrap();
+    let farm = rackfocus_coordinator::Farm::open(config(dir.path())).unwrap();
+    let web = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = web.local_addr().unwrap();
+    let view = farm.clone();
+    tokio::spawn(async move { view.serve_web(web).await });
+    let mut heads = Vec::new();
+    for _ in 0..200 {
+        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+        s.write_all(b"GET /api/farm HTTP/1.1\r\nHost: x\r\n")
+            .await
+            .unwrap();
+        heads.push(s);
+    }
+    let t0 = Instant::now();
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    s.write_all(b"GET /api/farm HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        .await
+        .unwrap();
+    let mut answer = String::new();
+    tokio::time::timeout(Duration::from_secs(5), s.read_to_string(&mut answer))
+        .await
+        .expect("answered while 200 heads hang")
+        .unwrap();
+    assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+    eprintln!("answered in {:.3} s", t0.elapsed().as_secs_f64());
+    drop(heads);
+}

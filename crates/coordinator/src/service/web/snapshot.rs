@@ -164,3 +164,54 @@ pub fn tiles_json(st: &State, job: u64, frame: u32) -> Option<Value> {
         "painters": painters,
     }))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::job::{Job, JobSpec, Layout};
+    use rackfocus_core::film::Aovs;
+
+    /// A picture read band by band is the whole film's, pixel for pixel.
+    #[test]
+    fn a_picture_read_in_bands_is_the_films() {
+        let layout = Layout {
+            rect: (3, 2, 301, 227),
+            tile: 64,
+            spp: 4,
+            samples_per_unit: 4,
+            min_spp: 0,
+        };
+        let spec = JobSpec {
+            id: 1,
+            scene_hash: "0".repeat(64),
+            scene_name: "s".into(),
+            overrides: Default::default(),
+            layout,
+            aovs: Aovs::default(),
+            frames: vec![1],
+            metas: vec![Vec::new()],
+            preview: None,
+            noise_threshold: 0.0,
+            exr_compression: String::new(),
+        };
+        let mut job = Job::new(spec);
+        job.open_frame(0);
+        let (film, _) = job.frames[0].merge.as_mut().unwrap();
+        for (i, p) in film.pixels.iter_mut().enumerate() {
+            p.count = 1 + i as u64 % 5;
+            p.sum = [i as u64 * 977, i as u64 * 13, 7];
+        }
+        let want = film.rgb();
+        let mut st = State::default();
+        st.add_job(job);
+        let mut p = partial_shape(&st, 1, 1).unwrap();
+        assert!(p.rgb.is_empty());
+        let n = 301 * 227;
+        assert!(n > 2 * BAND_PIXELS, "the test spans several bands");
+        for start in (0..n).step_by(BAND_PIXELS) {
+            assert!(partial_band(&st, 1, 1, start, &mut p));
+        }
+        assert_eq!(p.rgb, want);
+        assert!(partial_shape(&st, 1, 2).is_none() && partial_shape(&st, 2, 1).is_none());
+    }
+}
