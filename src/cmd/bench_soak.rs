@@ -28,7 +28,7 @@ pub struct SoakArgs {
     width: u32,
     #[arg(long, default_value_t = 360)]
     height: u32,
-    #[arg(long, default_value_t = 1024)]
+    #[arg(long, default_value_t = 512)]
     spp: u32,
     /// Seed of the fault schedule (default: from the clock; the report names it).
     #[arg(long)]

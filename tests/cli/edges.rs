@@ -69,16 +69,19 @@ fn honest_workers(url: &str, n: usize) -> Vec<Proc> {
         .collect()
 }
 
-const LIE_SIZE: [&str; 6] = ["--width", "96", "--height", "64", "--spp", "16"];
+const LIE_SIZE: [&str; 6] = ["--width", "160", "--height", "120", "--spp", "1024"];
 
-/// A worker that traces its first `honest` units for real (to pass its probation), then
-/// zeroes the radiance of every unit it is given, keeping the sample counts.
+/// A worker that traces its first `honest` units, and all of its first 2 s, for real (to
+/// pass its probation), then zeroes the radiance of every fifth unit it is given, keeping
+/// the sample counts (as the liar did: lying on every unit, it is caught before a
+/// checkpoint holds any lie).
 async fn liar(url: String, honest: usize) {
+    let started = Instant::now();
     use rackfocus_proto::v1::render_farm_client::RenderFarmClient;
     let ov = rackfocus_scene::Overrides {
-        width: Some(96),
-        height: Some(64),
-        spp: Some(16),
+        width: Some(160),
+        height: Some(120),
+        spp: Some(1024),
         ..Default::default()
     };
     let scene = rackfocus_scene::load_scene(Path::new(&spheres()), &ov).unwrap();
@@ -116,7 +119,7 @@ async fn liar(url: String, honest: usize) {
             s1: u.s1,
         };
         let (mut film, _) = rackfocus_core::render::render_region(&scene, u.frame, &r, None);
-        if sent >= honest {
+        if sent >= honest && started.elapsed() > Duration::from_secs(2) && sent % 5 == 0 {
             for p in &mut film.pixels {
                 p.sum = [0; 3];
                 p.sum_sq = [0; 3];
@@ -157,16 +160,19 @@ async fn liar(url: String, honest: usize) {
 /// had units traced again and a kill -9 right after it; `None` when the liar was caught
 /// before any of its lies was merged (the run proves nothing).
 fn kill_after_quarantine(dir: &Path, reference: &[u8]) -> Option<bool> {
-    let flags = ["--checkpoint-interval", "0.3", "--verify-fraction", "0.05"];
+    let flags = ["--checkpoint-interval", "0.05", "--verify-fraction", "0.02"];
     let (mut coord, url) = logged_coordinator(dir, "127.0.0.1:0", &flags);
     let listen = url.trim_start_matches("http://").to_string();
     let rt = tokio::runtime::Runtime::new().unwrap();
-    let liar = rt.spawn(liar(url.clone(), 6));
+    // Honest long enough to end its probation (a result of it agreed with another
+    // worker's), so that most of its lies are merged unchecked, and checkpointed, before a
+    // random check catches one.
+    let liar = rt.spawn(liar(url.clone(), 30));
     std::thread::sleep(Duration::from_millis(300));
     let workers = honest_workers(&url, 2);
     std::thread::sleep(Duration::from_millis(300));
     let out = dir.join("frame.exr");
-    let mut args = vec!["--tile", "8", "--samples-per-unit", "4"];
+    let mut args = vec!["--tile", "16", "--samples-per-unit", "32"];
     args.extend_from_slice(&LIE_SIZE);
     let job = crate::farm::submit(dir, &url, &spheres(), &out, &args);
     // The log line comes once the quarantine is in the store; kill at once.
@@ -178,18 +184,24 @@ fn kill_after_quarantine(dir: &Path, reference: &[u8]) -> Option<bool> {
     rt.block_on(async {
         let _ = tokio::time::timeout(Duration::from_secs(10), liar).await;
     });
+    // A build whose line does not say how many units were taken out is judged on the
+    // frame alone.
     let retraced = line
         .split("units_retraced=")
         .nth(1)
         .and_then(|s| s.split_whitespace().next())
-        .and_then(|s| s.parse::<u64>().ok())
-        .unwrap_or(0);
-    eprintln!("quarantined with {retraced} units to trace again: {line}");
+        .and_then(|s| s.parse::<u64>().ok());
+    eprintln!("quarantined with {retraced:?} units to trace again: {line}");
     let (_coord, url2) = logged_coordinator(dir, &listen, &flags);
     assert_eq!(url, url2);
+    let restored = &status(&url)["jobs"][0];
+    eprintln!(
+        "restored {} of {} units",
+        restored["units_done"], restored["units_total"]
+    );
     let err = finish(job, Duration::from_secs(300));
     drop(workers);
-    if retraced == 0 {
+    if retraced == Some(0) {
         return None;
     }
     let exact = same_file(reference, &out);
@@ -556,15 +568,21 @@ fn a_lost_state_database_next_to_job_folders_is_refused() {
     let job = frames.join("job-7");
     std::fs::create_dir_all(&job).unwrap();
     std::fs::write(job.join("frame_0001.exr"), b"a finished frame").unwrap();
+    // A coordinator that starts anyway is stopped after 10 s and fails the test.
     let start = |extra: &[&str]| {
         let mut args = vec!["coordinator", "--listen", "127.0.0.1:0", "--output-dir"];
         args.push(frames.to_str().unwrap());
         args.extend_from_slice(extra);
-        Command::new(bin())
+        let mut child = Command::new(bin())
             .args(&args)
             .stdin(Stdio::null())
-            .output()
-            .unwrap()
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        if crate::farm::wait_exit(&mut child, Duration::from_secs(10)).is_none() {
+            let _ = child.kill();
+        }
+        child.wait_with_output().unwrap()
     };
     let o = start(&[]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));

@@ -24,6 +24,7 @@ const FIGURE_FILES: &[&str] = &[
     "docs/cluster/animate.txt",
     "docs/cluster/model.txt",
     "docs/cluster/soak.md",
+    "docs/cluster/soak-fraction-0.02.md",
 ];
 
 /// The README's sections whose figures must come from those files: (heading, level).

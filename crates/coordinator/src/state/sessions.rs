@@ -42,7 +42,9 @@ pub struct Worker {
     pub answered: std::collections::VecDeque<((u64, u64), u32, [u8; 16])>,
     /// Results delivered by this session (its first ones are always checked).
     pub delivered: u64,
-    /// Frames (job, frame index) holding unchecked results of this session.
+    /// Frames (job, frame index) holding results of this session merged unchecked, or
+    /// agreed on with another session (which may be the same liar registered twice):
+    /// those not written yet start again if it is quarantined.
     pub contributed: BTreeSet<(u64, usize)>,
     /// Set when it disagreed with two others: it gets no more units.
     pub quarantined: Option<super::Evidence>,

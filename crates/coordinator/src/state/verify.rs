@@ -16,9 +16,10 @@
 //! - A backup's result that differs from an unchecked merged one opens a check the same
 //!   way; a frame is not written while any of its units' checks is open.
 //! - Quarantine: the worker gets no more units and its leases and votes are dropped. Its
-//!   unchecked results cannot be subtracted (their sums are not kept: that would cost a
-//!   frame's worth of memory per sample range), so every frame not yet written that it
-//!   contributed to starts again from zero and is traced again (a complete frame whose
+//!   results cannot be subtracted (their sums are not kept: that would cost a frame's
+//!   worth of memory per sample range), so every frame not yet written that holds one of
+//!   them, unchecked or agreed on with another session (one liar may hold two sessions),
+//!   starts again from zero and is traced again (a complete frame whose
 //!   file could not be written too). Frames already written, or being written at that
 //!   moment, are listed in its evidence as at risk. None of it takes effect before it is
 //!   in the store: nothing is leased until then (see `State::quarantines_pending`).
