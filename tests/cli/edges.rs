@@ -54,6 +54,32 @@ fn wait_log(dir: &Path, what: &str, limit: Duration) -> Option<String> {
     None
 }
 
+/// `status --json`, stopped (and the test failed) if it has not answered in 30 s: a
+/// coordinator that never accepts would otherwise hang the test.
+fn status_within(url: &str) -> serde_json::Value {
+    let mut child = Command::new(bin())
+        .args([
+            "status",
+            "--coordinator",
+            url,
+            "--json",
+            "--connect-timeout",
+            "20",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let done = crate::farm::wait_exit(&mut child, Duration::from_secs(30));
+    if done.is_none() {
+        let _ = child.kill();
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(done.is_some(), "status did not answer in 30 s");
+    assert!(o.status.success(), "{}", stderr(&o));
+    crate::util::json(&o)
+}
+
 fn honest_workers(url: &str, n: usize) -> Vec<Proc> {
     (0..n)
         .map(|i| {
@@ -363,7 +389,7 @@ fn a_connection_flood_under_a_low_descriptor_limit_leaves_room_for_work() {
     std::thread::sleep(Duration::from_secs(2));
     let spun = cpu_seconds(pid) - cpu0;
     let open = fds(pid);
-    let st = status(&url);
+    let st = status_within(&url);
     assert!(st["build"].is_string());
     let out = dir.path().join("frame.exr");
     let size = ["--width", "64", "--height", "48", "--spp", "4"];
@@ -413,18 +439,7 @@ fn accepting_out_of_descriptors_backs_off_instead_of_spinning() {
     let spun = cpu_seconds(pid) - cpu0;
     assert!(spun < 0.5, "accepting spun: {spun:.2} CPU seconds in 2 s");
     drop(flood);
-    let o = run(
-        &[
-            "status",
-            "--coordinator",
-            &url,
-            "--json",
-            "--connect-timeout",
-            "20",
-        ],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(status_within(&url)["build"].is_string());
     drop(coord);
 }
 

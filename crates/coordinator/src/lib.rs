@@ -32,7 +32,9 @@
 //! - `metrics`: the Prometheus metrics: the state's counters read at scrape time, the
 //!   service's RPC latency, bytes and store writes.
 //! - `service`: the tonic service, where errors become `tonic::Status` (`rpc` the handlers,
-//!   `checks` what results and submits must satisfy, `files` frame files and chunked reads).
+//!   `checks` what results and submits must satisfy, `files` frame files and chunked reads,
+//!   `conns` every accepted connection and the caps that keep strangers from exhausting
+//!   them, `tls` the listeners' TLS, `web` the live view).
 
 mod checkpoint;
 mod job;

@@ -14,6 +14,8 @@
 //! - `GET /api/events`: the same JSON as an event each time it changes (`text/event-stream`).
 //! - `GET /api/jobs/{id}/frames/{n}/preview`: the frame so far as a PNG.
 //! - `GET /api/jobs/{id}/frames/{n}/tiles`: who traced each tile, as JSON.
+//!
+//! `snapshot` shapes what the view shows from the state; `http1` serves its connections.
 
 mod snapshot;
 
