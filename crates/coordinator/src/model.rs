@@ -915,4 +915,15 @@ mod tests {
             assert!(total.jobs_done > n, "{total:?}");
         }
     }
+
+    /// Seeds beyond the first 2,000 that once found a fault, run every time.
+    #[test]
+    fn the_seeds_that_found_faults_pass() {
+        // 49382: a tie-break trace of a merged unit whose worker reported a failure was
+        // never queued again (`fail_unit` requeued unmerged units only), and its job waited.
+        for seed in [49382] {
+            let dir = tempfile::tempdir().unwrap();
+            super::run(dir.path(), seed).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
 }

@@ -532,11 +532,14 @@ impl State {
             .jobs
             .get_mut(&job_id)
             .ok_or(ReportError::UnknownJob(job_id))?;
-        let merged = job.state.is_terminal() || job.is_merged(unit);
+        let terminal = job.state.is_terminal();
+        let merged = job.is_merged(unit);
         settle(job, unit);
         let Some(o) = job.open.get_mut(&unit) else {
             return Ok(());
         };
+        // A merged unit is traced again only for its open check (a tie-break that failed).
+        let wanted = !terminal && (!merged || o.check.is_some());
         if lease.live {
             o.holders = o.holders.saturating_sub(1);
         }
@@ -550,7 +553,7 @@ impl State {
             failures,
             "unit failed: {message}"
         );
-        if !merged && o.holders == 0 && !o.queued {
+        if wanted && o.holders == 0 && !o.queued {
             o.queued = true;
             job.retry.push_front(unit);
             self.counters.retried += 1;

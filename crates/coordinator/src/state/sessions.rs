@@ -269,12 +269,15 @@ impl State {
         let Some(job) = self.jobs.get_mut(&job_id) else {
             return;
         };
-        let merged = job.state.is_terminal() || job.is_merged(unit);
+        let terminal = job.state.is_terminal();
+        let merged = job.is_merged(unit);
         let Some(o) = job.open.get_mut(&unit) else {
             return;
         };
         o.holders = o.holders.saturating_sub(1);
-        if o.holders > 0 || merged || o.done.is_some() {
+        // A merged unit is traced again only for its open check (a backup disagreed with
+        // the merged result and the one tracing the tie-break is gone).
+        if o.holders > 0 || terminal || ((merged || o.done.is_some()) && o.check.is_none()) {
             return;
         }
         o.losses += 1;
