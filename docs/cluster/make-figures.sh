@@ -8,7 +8,7 @@
 #   docs/cluster/model.txt     the crash-anywhere model over 100,000 seeds
 #   docs/cluster/soak.md       half an hour of a farm with every fault at once (needs root
 #                              for the full-disk episode; skip it with SKIP_SOAK=1), and
-#                              soak-fraction-0.02.md, ten minutes of it at the default
+#                              soak-fraction-0.02.md, five minutes of it at the default
 #                              verify fraction
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -19,8 +19,8 @@ cargo bench -p rackfocus-coordinator --bench capacity 2>/dev/null | tee docs/clu
 cargo bench -p rackfocus-coordinator --bench model -- 100000 2>/dev/null | tee docs/cluster/model.txt
 if [ "${SKIP_SOAK:-0}" != 1 ]; then
   ./target/release/rackfocus bench soak -o docs/cluster/soak.md
-  # The same faults at the default fraction, for ten minutes: it fails by design (lies on
+  # The same faults at the default fraction, for five minutes: it fails by design (lies on
   # units never traced again are merged), and the report says how many frames differ.
-  ./target/release/rackfocus bench soak --minutes 10 --jobs 6 --verify-fraction 0.02 \
+  ./target/release/rackfocus bench soak --minutes 5 --jobs 6 --verify-fraction 0.02 \
     -o docs/cluster/soak-fraction-0.02.md || true
 fi

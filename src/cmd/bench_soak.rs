@@ -466,6 +466,9 @@ struct Observed {
     registrations: (usize, usize, f64),
     full_disk_seconds: f64,
     full_disk: bool,
+    /// Jobs whose submit had ended when the faults did, and the seconds the rest took.
+    finished_in_faults: usize,
+    finish_seconds: f64,
 }
 
 pub fn run(a: SoakArgs) -> Result<()> {
@@ -517,14 +520,21 @@ pub fn run(a: SoakArgs) -> Result<()> {
         full_disk: tmpfs.is_some(),
         ..Default::default()
     };
-    let submits = drive(&a, &mut soak, &sched, &rt, &scene_s, seed, &mut obs)?;
+    let mut submits = drive(&a, &mut soak, &sched, &rt, &scene_s, seed, &mut obs)?;
     eprintln!(
         "faults over after {:.0} s; letting the last jobs finish",
         sched.total
     );
-    let results = finish_submits(submits);
+    // The liar is a fault too: it stops with the others, and the jobs it held back finish.
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let _ = rt.block_on(async { tokio::time::timeout(Duration::from_secs(15), liar_task).await });
+    obs.finished_in_faults = submits
+        .iter_mut()
+        .filter_map(|(p, _)| p.0.try_wait().ok().flatten())
+        .count();
+    let t_end = Instant::now();
+    let results = finish_submits(submits);
+    obs.finish_seconds = t_end.elapsed().as_secs_f64();
     soak.close_run();
     drop(workers);
     let report = report(&a, &soak, &obs, seed, &references, &results)?;
@@ -666,24 +676,22 @@ fn fill_disk(soak: &mut Soak, hold: f64) -> Result<f64> {
 }
 
 /// Waits for every submit (15 minutes at most each); the frame file, or why not.
+/// Waits for every submit, 15 minutes at most in all.
 fn finish_submits(submits: Vec<(Proc, PathBuf)>) -> Vec<Result<PathBuf, String>> {
+    let t0 = Instant::now();
     submits
         .into_iter()
-        .map(|(mut p, out)| {
-            let t0 = Instant::now();
-            loop {
-                match p.0.try_wait() {
-                    Ok(Some(s)) if s.success() => return Ok(out),
-                    Ok(Some(s)) => {
-                        let e =
-                            std::fs::read_to_string(out.with_extension("log")).unwrap_or_default();
-                        return Err(format!("submit {s}: {}", e.trim()));
-                    }
-                    _ if t0.elapsed() > Duration::from_secs(900) => {
-                        return Err("not finished after 15 minutes".into())
-                    }
-                    _ => std::thread::sleep(Duration::from_millis(200)),
+        .map(|(mut p, out)| loop {
+            match p.0.try_wait() {
+                Ok(Some(s)) if s.success() => return Ok(out),
+                Ok(Some(s)) => {
+                    let e = std::fs::read_to_string(out.with_extension("log")).unwrap_or_default();
+                    return Err(format!("submit {s}: {}", e.trim()));
                 }
+                _ if t0.elapsed() > Duration::from_secs(900) => {
+                    return Err("not finished 15 minutes after the faults".into())
+                }
+                _ => std::thread::sleep(Duration::from_millis(200)),
             }
         })
         .collect()
@@ -753,6 +761,11 @@ fn report(
     )?;
     writeln!(s, "| what | measured |\n|---|---|")?;
     writeln!(s, "| jobs finished | {finished} of {} |", a.jobs)?;
+    writeln!(
+        s,
+        "| of them while the faults ran | {} (the rest in the {:.0} s after the faults and the liar stopped) |",
+        obs.finished_in_faults, obs.finish_seconds
+    )?;
     writeln!(
         s,
         "| frames bit-identical to `render` | {exact} of {} |",
