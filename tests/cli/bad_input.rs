@@ -145,6 +145,21 @@ fn out_of_range_values() {
         &["bad.toml:10", "image.width"],
     );
     expect_error(
+        &replace("width = 24", "width = 24\niso = -3"),
+        &["bad.toml:11", "image.iso", "> 0"],
+    );
+    expect_error(
+        &replace("width = 24", "width = 24\nmax_component_value = 0"),
+        &["bad.toml:11", "image.max_component_value", "> 0"],
+    );
+    expect_error(
+        &replace(
+            "width = 24",
+            "width = 24\niso = 1e300\nexposure_time = 1e300",
+        ),
+        &["image.iso", "[1e-9, 1e9]"],
+    );
+    expect_error(
         &replace("radius = 0.5", "radius = -1"),
         &["shapes[0].radius", "> 0"],
     );

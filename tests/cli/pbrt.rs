@@ -1760,3 +1760,81 @@ fn cylinders_are_tessellated_tubes_that_shade_as_convex_surfaces() {
         &["bad.pbrt:7:", "cylinder needs a radius > 0, zmin != zmax"],
     );
 }
+
+#[test]
+fn iso_shutter_and_maxcomponentvalue_expose_the_film_as_pbrt_v4_does() {
+    let body = "Material \"diffuse\" \"rgb reflectance\" [ 0.5 0.4 0.3 ]\nShape \"sphere\" \"float radius\" [ 1 ]\n";
+    let render = |film: &str, camera: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        let head = HEAD
+            .replace(
+                "\"float fov\" [ 40 ]",
+                &format!("\"float fov\" [ 40 ] {camera}"),
+            )
+            .replace("[ 48 ]", &format!("[ 48 ] {film}"));
+        let p = write(dir.path(), "t.pbrt", &format!("{head}{body}"));
+        let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        (read_rgb(&dir.path().join("o.exr")), stderr(&o))
+    };
+    let (base, _) = render("", "");
+    // pbrt-v4's imaging ratio: (shutterclose - shutteropen) * iso / 100 = 0.5 * 300 / 100.
+    let (lit, warned) = render(
+        "\"float iso\" [ 300 ] \"string sensor\" \"cie1931\"",
+        "\"float shutteropen\" [ 0.25 ] \"float shutterclose\" [ 0.75 ]",
+    );
+    assert!(!warned.contains("warning"), "{warned}");
+    for (a, b) in base.iter().zip(&lit) {
+        for c in 0..3 {
+            assert!(
+                (b[c] - 1.5 * a[c]).abs() <= 1e-6 * (1.0 + a[c]),
+                "{a:?} {b:?}"
+            );
+        }
+    }
+    // The clamp bounds each sample's largest XYZ component: the sky (1, 1, 1) has Z = 1.089.
+    let (clamped, _) = render("\"float maxcomponentvalue\" [ 0.5 ]", "");
+    let z = |p: &[f32; 3]| 0.019_333_9 * p[0] + 0.119_192 * p[1] + 0.950_304_1 * p[2];
+    let sky = clamped[0];
+    assert!((z(&sky) - 0.5).abs() < 1e-5, "{sky:?}");
+    assert!(clamped.iter().all(|p| z(p) <= 0.5 + 1e-5));
+    // A camera's sensor is named in a warning; white balance other than 6500 K too.
+    let (_, warned) = render(
+        "\"string sensor\" \"canon_eos_5d_mkiv\" \"float whitebalance\" [ 4000 ]",
+        "",
+    );
+    assert!(
+        warned.contains("\"canon_eos_5d_mkiv\"") && warned.contains("CIE 1931"),
+        "{warned}"
+    );
+    assert!(
+        warned.contains("\"whitebalance\" (4000 K) is not supported"),
+        "{warned}"
+    );
+    // A shutter that never opens, and a negative ISO, are refused with their line.
+    let dir = tempfile::tempdir().unwrap();
+    for (bad, what) in [
+        (
+            "\"float shutteropen\" [ 1 ] \"float shutterclose\" [ 1 ]",
+            "shutter would never open",
+        ),
+        ("", "Film parameter \"iso\" must be a finite number > 0"),
+    ] {
+        let film = if bad.is_empty() {
+            "\"float iso\" [ -5 ]"
+        } else {
+            ""
+        };
+        let head = HEAD
+            .replace(
+                "\"float fov\" [ 40 ]",
+                &format!("\"float fov\" [ 40 ] {bad}"),
+            )
+            .replace("[ 48 ]", &format!("[ 48 ] {film}"));
+        let p = write(dir.path(), "bad.pbrt", &format!("{head}{body}"));
+        let o = run(&["render", p.to_str().unwrap(), "-o", "o.exr"], dir.path());
+        assert!(!o.status.success());
+        let e = stderr(&o);
+        assert!(e.contains(what) && e.contains("bad.pbrt:"), "{e}");
+    }
+}

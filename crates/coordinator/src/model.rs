@@ -921,7 +921,8 @@ mod tests {
     fn the_seeds_that_found_faults_pass() {
         // 49382: a tie-break trace of a merged unit whose worker reported a failure was
         // never queued again (`fail_unit` requeued unmerged units only), and its job waited.
-        for seed in [49382] {
+        const FOUND: &[u64] = &[49382];
+        for &seed in FOUND {
             let dir = tempfile::tempdir().unwrap();
             super::run(dir.path(), seed).unwrap_or_else(|e| panic!("{e}"));
         }

@@ -53,7 +53,18 @@ pub fn trace_pixel_sample(
     index: u64,
 ) -> (SampleValue, SampleStats) {
     let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index);
-    li(scene, ray, &mut sampler)
+    let (mut v, st) = li(scene, ray, &mut sampler);
+    expose(scene, &mut v);
+    (v, st)
+}
+
+/// The film's sensor applied to a sample's radiance (nothing, by default).
+#[inline(always)]
+fn expose(scene: &Scene, v: &mut SampleValue) {
+    let sensor = &scene.settings.sensor;
+    if !sensor.is_identity() {
+        v.radiance = sensor.expose(v.radiance);
+    }
 }
 
 /// `trace_pixel_sample` of samples `index` to `index + N - 1`, their paths traced in turn
@@ -70,7 +81,14 @@ pub fn trace_pixel_samples<const N: usize>(
     let starts: [(Ray, PixelSampler); N] =
         std::array::from_fn(|k| camera_sample(scene, camera, pixel_seed, x, y, index + k as u64));
     let rays = std::array::from_fn(|k| starts[k].0);
-    li_many(scene, rays, &mut starts.map(|(_, sampler)| sampler))
+    let mut out = li_many(scene, rays, &mut starts.map(|(_, sampler)| sampler));
+    let sensor = &scene.settings.sensor;
+    if !sensor.is_identity() {
+        for (v, _) in &mut out {
+            v.radiance = sensor.expose(v.radiance);
+        }
+    }
+    out
 }
 
 /// Sample `index`'s camera ray through frame pixel `(x, y)`, and its sampler.

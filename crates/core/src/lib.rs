@@ -24,6 +24,7 @@
 //! - `integrator`: the path tracer (NEE, MIS, Russian roulette).
 //! - `filter`: reconstruction filters, applied by importance sampling.
 //! - `film`: exact fixed-point accumulation and merging.
+//! - `sensor`: the film's sensor (pbrt-v4's imaging ratio and per-sample clamp).
 //! - `scene`: the scene the renderer traces, and its settings.
 //! - `render`: tiles, threads, progress.
 //! - `output`: EXR and PNG writing, atomically.
@@ -48,6 +49,7 @@ pub mod output;
 pub mod render;
 pub mod sampling;
 pub mod scene;
+pub mod sensor;
 pub mod texture;
 pub mod track;
 

@@ -44,6 +44,9 @@ pub struct Settings {
     pub aovs: Aovs,
     pub exposure: f32,
     pub tonemap: Tonemap,
+    /// What the film's sensor does to each sample before the film (ISO, exposure time,
+    /// the clamp); the default changes nothing.
+    pub sensor: crate::sensor::Sensor,
     /// Render only this rectangle (x0, y0, width, height) of the frame.
     pub crop: Option<(u32, u32, u32, u32)>,
     /// Pixels stop sampling once their error is below a threshold (`spp` is the maximum).

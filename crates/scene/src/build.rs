@@ -246,6 +246,7 @@ impl Builder<'_> {
             return Err(self.invalid(p!["render", "max_depth"], "must be at most 1024"));
         }
         let adaptive = self.adaptive(&file.sampler, ov, spp)?;
+        let sensor = self.sensor(img)?;
         Ok(Settings {
             adaptive,
             width,
@@ -265,7 +266,38 @@ impl Builder<'_> {
             aovs,
             exposure,
             tonemap: img.tonemap,
+            sensor,
             crop: self.crop(img.crop_window, width, height)?,
+        })
+    }
+
+    /// The film's sensor: the imaging ratio `exposure_time * iso / 100` and the clamp.
+    fn sensor(&self, img: &ImageDesc) -> Result<rackfocus_core::sensor::Sensor, SceneError> {
+        let positive = |field: &'static str, v: Option<f64>, default: f64| match v {
+            None => Ok(default),
+            Some(v) if v.is_finite() && v > 0.0 => Ok(v),
+            Some(v) => Err(self.invalid(
+                p!["image", field],
+                format!("must be a finite number > 0 (got {v})"),
+            )),
+        };
+        let iso = positive("iso", img.iso, 100.0)?;
+        let time = positive("exposure_time", img.exposure_time, 1.0)?;
+        let scale = time * iso / 100.0;
+        if !(1e-9..=1e9).contains(&scale) {
+            return Err(self.invalid(
+                p!["image", "iso"],
+                format!("exposure_time * iso / 100 must lie in [1e-9, 1e9] (got {scale})"),
+            ));
+        }
+        let max_component = match img.max_component_value {
+            None => f32::INFINITY,
+            Some(v) if v == f64::INFINITY => f32::INFINITY,
+            Some(v) => positive("max_component_value", Some(v), 0.0)? as f32,
+        };
+        Ok(rackfocus_core::sensor::Sensor {
+            scale: scale as f32,
+            max_component,
         })
     }
 

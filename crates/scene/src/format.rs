@@ -331,6 +331,17 @@ pub struct ImageDesc {
     /// `cropwindow`); pixels keep their full-frame sample addresses.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub crop_window: Option<[f64; 4]>,
+    /// The film's sensitivity, as pbrt-v4's `iso` (100 by default): each sample's radiance
+    /// is scaled by `exposure_time * iso / 100` before the film.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iso: Option<f64>,
+    /// Seconds the shutter is open (1 by default; pbrt-v4's `shutterclose - shutteropen`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exposure_time: Option<f64>,
+    /// A sample whose largest XYZ component (after the exposure) exceeds this is scaled
+    /// down to it, as pbrt-v4's `maxcomponentvalue`; none by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_component_value: Option<f64>,
 }
 
 fn default_width() -> u32 {
@@ -361,6 +372,9 @@ impl Default for ImageDesc {
             tonemap: Tonemap::Clamp,
             output: None,
             crop_window: None,
+            iso: None,
+            exposure_time: None,
+            max_component_value: None,
         }
     }
 }

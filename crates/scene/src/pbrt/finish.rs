@@ -10,6 +10,7 @@ impl Importer<'_> {
             .take()
             .ok_or_else(|| err(main, 1, "no Camera directive"))?;
         let film = self.film()?;
+        let exposure_time = exposure_time(&directive)?;
         let camera = self.camera(directive, film.width as f64 / film.height as f64)?;
         let (sampler, spp, seed) = self.sampler()?;
         let max_depth = self.integrator()?;
@@ -27,6 +28,9 @@ impl Importer<'_> {
             tonemap: Tonemap::Clamp,
             output: film.output,
             crop_window: film.crop_window,
+            iso: film.iso,
+            exposure_time: (exposure_time != 1.0).then_some(exposure_time),
+            max_component_value: film.max_component,
         };
         // rackfocus's Russian roulette default differs from pbrt-v4's (which starts after
         // the first bounce); both are unbiased.
@@ -75,20 +79,16 @@ impl Importer<'_> {
             Some(c) => Some([c[0], c[1], c[2], c[3]]),
             None => None,
         };
-        for p in [
-            "iso",
-            "exposuretime",
-            "whitebalance",
-            "sensor",
-            "savefp16",
-            "maxcomponentvalue",
-            "diagonal",
+        let (iso, max_component) = self.sensor(&film)?;
+        for (p, why) in [
+            ("savefp16", "rackfocus writes 32-bit floats"),
+            ("diagonal", "it matters only to pbrt-v4's realistic camera"),
         ] {
-            if film.params.iter().any(|q| q.name == p) {
+            if let Some(line) = film.line_of(p) {
                 self.warn(
                     &film.file,
-                    film.line_of(p).unwrap_or(1),
-                    format!("Film \"{p}\" is not supported (the default exposure, 1, is used)"),
+                    line,
+                    format!("Film parameter \"{p}\" is ignored: {why}"),
                 )?;
                 film.params
                     .iter()
@@ -103,7 +103,63 @@ impl Importer<'_> {
             height: height as u32,
             output,
             crop_window,
+            iso,
+            max_component,
         })
+    }
+
+    /// The film's sensor parameters as pbrt-v4 reads them (`PixelSensor::Create`,
+    /// `RGBFilm::Create`): `iso` and `maxcomponentvalue` are kept; a camera's `sensor` is the
+    /// CIE 1931 observer here, which gives it the same brightness (pbrt-v4 fits the camera's
+    /// response to XYZ), and its default white balance, 6500 K, is D65 to within 2e-4 in xy;
+    /// any other `whitebalance` is warned of.
+    fn sensor(&mut self, film: &ParamSet) -> Result<(Option<f64>, Option<f64>), SceneError> {
+        let positive = |name: &str| -> Result<Option<f64>, SceneError> {
+            match film.float_opt(name)? {
+                Some((v, _)) if v.is_finite() && v > 0.0 => Ok(Some(v)),
+                Some((v, line)) => Err(err(
+                    &film.file,
+                    line,
+                    format!("Film parameter \"{name}\" must be a finite number > 0 (got {v})"),
+                )),
+                None => Ok(None),
+            }
+        };
+        let iso = positive("iso")?;
+        let max_component = match film.float_opt("maxcomponentvalue")? {
+            Some((v, _)) if v == f64::INFINITY => None,
+            _ => positive("maxcomponentvalue")?,
+        };
+        let sensor = film.string("sensor")?;
+        let balance = film.float_opt("whitebalance")?;
+        let named = sensor.as_deref().filter(|s| *s != "cie1931");
+        if let Some(name) = named {
+            self.warn(
+                &film.file,
+                film.line_of("sensor").unwrap_or(1),
+                format!(
+                    "Film \"sensor\" \"{name}\": a camera's spectral response is approximated \
+                     by the CIE 1931 observer (the same brightness; colours may differ slightly)"
+                ),
+            )?;
+        }
+        // pbrt-v4: 0 means none for the CIE 1931 sensor and 6500 K for a camera's.
+        let kelvin = match balance {
+            Some((t, _)) if t != 0.0 => Some(t),
+            _ => named.map(|_| 6500.0),
+        };
+        if let Some(t) = kelvin.filter(|t| (t - 6500.0).abs() > 1.0) {
+            let line = balance.map_or(1, |b| b.1);
+            self.warn(
+                &film.file,
+                line,
+                format!(
+                    "Film parameter \"whitebalance\" ({t} K) is not supported: the image is \
+                     not white-balanced"
+                ),
+            )?;
+        }
+        Ok((iso, max_component))
     }
 
     /// The camera, placed by the transform in force at its directive.
@@ -154,7 +210,7 @@ impl Importer<'_> {
             self.warn(
                 &cam_path,
                 l,
-                "Camera \"frameaspectratio\" is not supported; the film's aspect is used",
+                "Camera parameter \"frameaspectratio\" is not supported; the film's aspect is used",
             )?;
         }
         self.report_unused(&cam_path, "Camera", &cam_ps)?;
@@ -260,14 +316,14 @@ impl Importer<'_> {
                     return Err(err(
                         &ps.file,
                         ps.line_of("maxdepth").unwrap_or(line),
-                        "Integrator \"maxdepth\" must be >= 0",
+                        "Integrator parameter \"maxdepth\" must be >= 0",
                     ));
                 }
                 if ps.bool("regularize", false)? {
                     self.warn(
                         &ps.file.clone(),
                         ps.line_of("regularize").unwrap_or(line),
-                        "Integrator \"regularize\" is not supported",
+                        "Integrator parameter \"regularize\" is not supported: paths are not regularized",
                     )?;
                 }
                 if let Some(ls) = ps.string("lightsampler")? {
@@ -344,4 +400,29 @@ struct Film {
     height: u32,
     output: Option<String>,
     crop_window: Option<[f64; 4]>,
+    iso: Option<f64>,
+    max_component: Option<f64>,
+}
+
+/// The camera's exposure time, `shutterclose - shutteropen`, which pbrt-v4's imaging ratio
+/// multiplies (moving cameras and shapes are not supported; the times serve only this).
+fn exposure_time(
+    (ps, _, path, line): &(ParamSet, DMat4, PathBuf, usize),
+) -> Result<f64, SceneError> {
+    let open = ps.float("shutteropen", 0.0)?;
+    let close = ps.float("shutterclose", 1.0)?;
+    let t = close - open;
+    if !(t.is_finite() && t > 0.0) {
+        return Err(err(
+            path,
+            ps.line_of("shutterclose")
+                .or(ps.line_of("shutteropen"))
+                .unwrap_or(*line),
+            format!(
+                "Camera \"shutterclose\" ({close}) must be later than \"shutteropen\" \
+                 ({open}): the shutter would never open"
+            ),
+        ));
+    }
+    Ok(t)
 }
