@@ -3,7 +3,7 @@
 //! long they took.
 //!
 //! `cargo bench -p rackfocus-coordinator --bench model -- [SEEDS] [FIRST]` (default
-//! 100,000 from 0). The state store of each seed lives in /dev/shm where there is one.
+//! 100,000 from 0; 20 under `cargo test`). The state store of each seed lives in /dev/shm where there is one.
 
 use std::time::Instant;
 
@@ -13,7 +13,13 @@ fn main() {
         .skip(1)
         .filter_map(|a| a.parse().ok())
         .collect();
-    let seeds = nums.first().copied().unwrap_or(100_000);
+    // `cargo test --all-targets` runs this too, without `--bench`: then 20 seeds check
+    // that it works (the unit test runs 2,000).
+    let full = std::env::args().any(|a| a == "--bench");
+    let seeds = nums
+        .first()
+        .copied()
+        .unwrap_or(if full { 100_000 } else { 20 });
     let first = nums.get(1).copied().unwrap_or(0);
     let base = if std::path::Path::new("/dev/shm").is_dir() {
         tempfile::tempdir_in("/dev/shm")
