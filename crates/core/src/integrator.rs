@@ -53,18 +53,7 @@ pub fn trace_pixel_sample(
     index: u64,
 ) -> (SampleValue, SampleStats) {
     let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index);
-    let (mut v, st) = li(scene, ray, &mut sampler);
-    expose(scene, &mut v);
-    (v, st)
-}
-
-/// The film's sensor applied to a sample's radiance (nothing, by default).
-#[inline(always)]
-fn expose(scene: &Scene, v: &mut SampleValue) {
-    let sensor = &scene.settings.sensor;
-    if !sensor.is_identity() {
-        v.radiance = sensor.expose(v.radiance);
-    }
+    li(scene, ray, &mut sampler)
 }
 
 /// `trace_pixel_sample` of samples `index` to `index + N - 1`, their paths traced in turn
@@ -81,14 +70,7 @@ pub fn trace_pixel_samples<const N: usize>(
     let starts: [(Ray, PixelSampler); N] =
         std::array::from_fn(|k| camera_sample(scene, camera, pixel_seed, x, y, index + k as u64));
     let rays = std::array::from_fn(|k| starts[k].0);
-    let mut out = li_many(scene, rays, &mut starts.map(|(_, sampler)| sampler));
-    let sensor = &scene.settings.sensor;
-    if !sensor.is_identity() {
-        for (v, _) in &mut out {
-            v.radiance = sensor.expose(v.radiance);
-        }
-    }
-    out
+    li_many(scene, rays, &mut starts.map(|(_, sampler)| sampler))
 }
 
 /// Sample `index`'s camera ray through frame pixel `(x, y)`, and its sampler.
@@ -115,11 +97,12 @@ fn camera_sample(
     (ray, sampler)
 }
 
-/// Radiance along a camera ray (and the auxiliary values of its first hit).
+/// Radiance along a camera ray through the film's sensor (and the auxiliary values of its
+/// first hit).
 pub fn li(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
     let mut path = Path::new(ray);
     while path.bounce(scene, sampler) {}
-    path.finish()
+    path.finish(&scene.settings.sensor)
 }
 
 /// `li` of `N` camera rays, each with its own sampler, traced a bounce of each in turn:
@@ -143,7 +126,8 @@ pub fn li_many<const N: usize>(
             }
         }
     }
-    paths.map(Path::finish)
+    let sensor = &scene.settings.sensor;
+    paths.map(|p| p.finish(sensor))
 }
 
 /// A path between bounces: its next ray, radiance gathered, throughput and what MIS and
@@ -179,8 +163,14 @@ impl Path {
     }
 
     #[inline(always)]
-    fn finish(mut self) -> (SampleValue, SampleStats) {
-        self.out.radiance = self.l;
+    /// The sample as the film receives it: its radiance through the film's sensor
+    /// (unchanged by default).
+    fn finish(mut self, sensor: &crate::sensor::Sensor) -> (SampleValue, SampleStats) {
+        self.out.radiance = if sensor.is_identity() {
+            self.l
+        } else {
+            sensor.expose(self.l)
+        };
         (self.out, self.stats)
     }
 
