@@ -537,22 +537,12 @@ pub fn run(a: SoakArgs) -> Result<()> {
     obs.finish_seconds = t_end.elapsed().as_secs_f64();
     soak.close_run();
     drop(workers);
-    let report = report(&a, &soak, &obs, seed, &references, &results)?;
+    let exact = exact_frames(&references, &results);
+    let report = report(&a, &soak, &obs, seed, exact, &results)?;
     std::fs::write(&a.output, &report).with_context(|| a.output.display().to_string())?;
     print!("{report}");
     drop(soak.coordinator.take());
     drop(tmpfs);
-    let exact = results
-        .iter()
-        .enumerate()
-        .filter(|(i, r)| {
-            r.as_ref()
-                .ok()
-                .and_then(|p| std::fs::read(p).ok())
-                .as_deref()
-                == Some(&references[*i % references.len()][..])
-        })
-        .count();
     if exact != a.jobs {
         bail!(
             "{} of {} frames differ from `render` or are missing (kept in {})",
@@ -715,17 +705,9 @@ fn log_lines(dir: &Path, what: &str, key: &str) -> (usize, u64) {
     (lines.len(), sum)
 }
 
-fn report(
-    a: &SoakArgs,
-    soak: &Soak,
-    obs: &Observed,
-    seed: u64,
-    references: &[Vec<u8>],
-    results: &[Result<PathBuf, String>],
-) -> Result<String> {
-    use std::fmt::Write;
-    let mut s = String::new();
-    let exact = results
+/// How many of the frames are byte for byte the reference of their image.
+fn exact_frames(references: &[Vec<u8>], results: &[Result<PathBuf, String>]) -> usize {
+    results
         .iter()
         .enumerate()
         .filter(|(i, r)| {
@@ -735,7 +717,19 @@ fn report(
                 .as_deref()
                 == Some(&references[*i % references.len()][..])
         })
-        .count();
+        .count()
+}
+
+fn report(
+    a: &SoakArgs,
+    soak: &Soak,
+    obs: &Observed,
+    seed: u64,
+    exact: usize,
+    results: &[Result<PathBuf, String>],
+) -> Result<String> {
+    use std::fmt::Write;
+    let mut s = String::new();
     let finished = results.iter().filter(|r| r.is_ok()).count();
     let (quarantines, retraced) = log_lines(&soak.dir, "worker quarantined", "units_retraced");
     let (blocked, _) = log_lines(&soak.dir, "the output was blocked for", "");
