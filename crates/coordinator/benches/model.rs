@@ -57,6 +57,11 @@ fn main() {
         t.frames_written, t.failed_writes, t.lies, t.lies_kept, t.units_lost
     );
     println!(
+        "  {} merged units restored in question (a quarantine's check of them was open at the \
+         crash) and checked again",
+        t.restored_in_question
+    );
+    println!(
         "  jobs: {} done, {} cancelled, {} failed (a unit failed three times or lost its worker ten)",
         t.jobs_done, t.jobs_cancelled, t.jobs_failed
     );

@@ -44,7 +44,14 @@ pub fn take(state: &mut State, keep: usize) -> Snapshot {
             job.dirty = false;
         }
         let terminal = job.state.is_terminal();
-        for (i, f) in job.frames.iter_mut().enumerate() {
+        for i in 0..job.frames.len() {
+            // Units in question, written beside the film that holds them.
+            let suspects = if terminal || !job.frames[i].dirty {
+                Vec::new()
+            } else {
+                job.suspects(i)
+            };
+            let f = &mut job.frames[i];
             // A sealed frame whose film is with the writer: its row changes once the file is
             // on disk or the film comes back (until then the last checkpoint's row stands,
             // should the write never happen).
@@ -66,6 +73,7 @@ pub fn take(state: &mut State, keep: usize) -> Snapshot {
                 },
                 stage: f.stage,
                 active: f.active.clone(),
+                suspects,
             });
         }
     }

@@ -15,7 +15,7 @@ use rackfocus_core::scene::Tonemap;
 use rackfocus_core::{Region, Scene};
 use rackfocus_proto::v1;
 use serde::{Deserialize, Serialize};
-use std::collections::{HashMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 
 /// Command-line values that replace the scene file's (the wire's `Overrides`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -413,6 +413,18 @@ pub struct Frame {
     /// often it was tried. Its film stays (in `merge`, or with the writer while a retry
     /// runs) until the file is on disk.
     pub blocked: Option<Blocked>,
+    /// While the frame is open: each merged unit's digest and the sessions that answer for
+    /// it (one for an unchecked result, the agreeing ones for a checked one), so that a
+    /// quarantine checks again only the units its session answered for. Not checkpointed:
+    /// sessions end with the run (units restored from the store are answered for by none).
+    pub backed: BTreeMap<u64, Backing>,
+}
+
+/// A merged unit's digest and the sessions whose results it is.
+#[derive(Clone, Debug)]
+pub struct Backing {
+    pub digest: [u8; 16],
+    pub by: Vec<u64>,
 }
 
 /// A complete frame whose file could not be written yet (a full or read-only output
@@ -566,6 +578,7 @@ impl Job {
         *film = Film::new(x, y, w, h, self.spec.aovs);
         *bits = Bits::new(upf);
         f.painters.iter_mut().for_each(|p| *p = 0);
+        f.backed.clear();
         f.stage = 0;
         f.active = None;
         let undone = std::mem::take(&mut f.merged);
@@ -593,6 +606,69 @@ impl Job {
         queue.sort_unstable();
         self.retry.extend(queue);
         undone
+    }
+
+    /// Records who answers for a unit just merged into its open frame.
+    pub fn back(&mut self, unit: u64, digest: [u8; 16], by: Vec<u64>) {
+        if let Some((fi, _)) = self.locate(unit) {
+            let f = &mut self.frames[fi];
+            if !f.written && !by.is_empty() {
+                f.backed.insert(unit, Backing { digest, by });
+            }
+        }
+    }
+
+    /// Merged units of frame `fi` whose result is in question (a check open on them, with
+    /// the digest merged): the store keeps them with the frame's row, so a restore checks
+    /// them again rather than trusting them.
+    pub fn suspects(&self, fi: usize) -> Vec<(u64, [u8; 16])> {
+        let upf = self.spec.layout.units_per_frame();
+        let f = &self.frames[fi];
+        let Some((_, bits)) = f.merge.as_ref() else {
+            return Vec::new();
+        };
+        if f.checks == 0 {
+            return Vec::new();
+        }
+        let lo = fi as u64 * upf;
+        let mut out: Vec<(u64, [u8; 16])> = self
+            .open
+            .iter()
+            .filter(|(&u, _)| u >= lo && u < lo + upf && bits.get(u - lo))
+            .filter_map(|(&u, o)| Some((u, o.check.as_ref()?.merged?)))
+            .collect();
+        out.sort_unstable();
+        out
+    }
+
+    /// After a restore: the stored suspects of frame `fi` that its restored bitset holds
+    /// are checked again, as if their sessions had just been caught.
+    pub fn reopen_suspects(&mut self, fi: usize, suspects: &[(u64, [u8; 16])]) {
+        let upf = self.spec.layout.units_per_frame();
+        let lo = fi as u64 * upf;
+        for &(u, d) in suspects {
+            if u < lo || u >= lo + upf || self.open.contains_key(&u) {
+                continue;
+            }
+            let f = &mut self.frames[fi];
+            if !f.merge.as_ref().is_some_and(|(_, b)| b.get(u - lo)) {
+                continue;
+            }
+            f.checks += 1;
+            self.open.insert(
+                u,
+                Open {
+                    queued: true,
+                    done: Some(d),
+                    check: Some(Box::new(crate::state::Check {
+                        merged: Some(d),
+                        ..Default::default()
+                    })),
+                    ..Default::default()
+                },
+            );
+            self.retry.push_back(u);
+        }
     }
 
     /// Allocates a frame's film and bitset if it has none; returns the bytes allocated.
@@ -627,6 +703,7 @@ impl Job {
         for f in &mut self.frames {
             f.painters = Vec::new();
             f.blocked = None;
+            f.backed.clear();
             if f.merge.take().is_some() {
                 freed += frame_bytes(&self.spec.layout, self.spec.aovs);
             }

@@ -56,6 +56,9 @@ pub struct Tally {
     /// Lies found in frames where they were allowed (the liar was not caught in time).
     pub lies_kept: u64,
     pub units_lost: u64,
+    /// Merged units a restore found in question (a quarantine's check was open) and
+    /// checked again.
+    pub restored_in_question: u64,
     pub jobs_done: u64,
     pub jobs_cancelled: u64,
     pub jobs_failed: u64,
@@ -73,6 +76,7 @@ impl std::ops::AddAssign for Tally {
         self.lies += o.lies;
         self.lies_kept += o.lies_kept;
         self.units_lost += o.units_lost;
+        self.restored_in_question += o.restored_in_question;
         self.jobs_done += o.jobs_done;
         self.jobs_cancelled += o.jobs_cancelled;
         self.jobs_failed += o.jobs_failed;
@@ -635,6 +639,20 @@ impl Model<'_> {
             return Ok(());
         }
         self.store().write(&snap).map_err(|e| e.to_string())?;
+        if self.trace {
+            for f in &snap.frames {
+                eprintln!(
+                    "  stored frame {} of job {}: {:?} units, in question {:?}",
+                    f.idx,
+                    f.job,
+                    f.merge.as_ref().map(|m| m.1.count()),
+                    f.suspects
+                );
+            }
+            for q in &snap.quarantines {
+                eprintln!("  stored quarantine of session {}", q.worker);
+            }
+        }
         self.tally.checkpoints += 1;
         let run = self.st.run_id;
         for q in &snap.quarantines {
@@ -781,6 +799,10 @@ impl Model<'_> {
             ));
         }
         self.tally.units_lost += lost;
+        for j in self.st.jobs.values() {
+            let open = j.open.values().filter_map(|o| o.check.as_ref());
+            self.tally.restored_in_question += open.filter(|c| c.merged.is_some()).count() as u64;
+        }
         self.check_restored()?;
         for ready in self.st.complete_restored() {
             self.sealed(ready, true)?;
@@ -868,7 +890,14 @@ impl Model<'_> {
                 }
                 let unit = fi as u64 * upf + range * l.tiles() + t;
                 let by = self.lies.get(&(job.id(), unit));
-                let allowed = by.is_some_and(|s| s.iter().any(|s| !caught(s)));
+                // A restored frame may still hold a caught lie the restore checks again.
+                let in_question = restored
+                    && job
+                        .open
+                        .get(&unit)
+                        .and_then(|o| o.check.as_ref())
+                        .is_some_and(|c| c.merged.is_some());
+                let allowed = in_question || by.is_some_and(|s| s.iter().any(|s| !caught(s)));
                 if !allowed || (self.random_lies && self.rules.verify_fraction >= 1.0) {
                     return Err(format!(
                         "unit {unit} holds a lie of {by:?}, caught: {:?}",
@@ -912,6 +941,7 @@ mod tests {
         if !one {
             // The model exercised what it is for.
             assert!(total.crashes > n && total.quarantines > 0 && total.failed_writes > 0);
+            assert!(total.restored_in_question > 0, "{total:?}");
             assert!(total.jobs_done > n, "{total:?}");
         }
     }

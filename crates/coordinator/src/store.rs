@@ -10,7 +10,9 @@
 //! What is kept: the job-id sequence (never reused), the run counter (each start is a new
 //! run), every job's specification, state and finished frames, and for each frame being
 //! merged its exact partial sums and the bitset of units they hold, as of the last
-//! checkpoint. What is not: leases and sessions (workers register again after a restart)
+//! checkpoint, with the merged units whose result is in question (`suspects`: a
+//! quarantined session answered for them and their check is open; written in the same
+//! transaction as the row). What is not: leases and sessions (workers register again after a restart)
 //! and units merged since the last checkpoint, which are traced again. The scene bundles
 //! live beside the database, one file per content hash (see `scenes`).
 //!
@@ -47,6 +49,13 @@ CREATE TABLE IF NOT EXISTS frames (
     stage INTEGER NOT NULL DEFAULT 0,
     active BLOB,
     PRIMARY KEY (job, idx)
+);
+CREATE TABLE IF NOT EXISTS suspects (
+    job INTEGER NOT NULL,
+    idx INTEGER NOT NULL,
+    unit INTEGER NOT NULL,
+    digest BLOB NOT NULL,
+    PRIMARY KEY (job, idx, unit)
 );
 CREATE TABLE IF NOT EXISTS quarantines (
     run INTEGER NOT NULL,
@@ -187,6 +196,9 @@ pub struct FrameRow {
     /// Adaptive sampling's stage and pixels (`Frame::stage`, `Frame::active`).
     pub stage: u32,
     pub active: Option<Mask>,
+    /// Merged units whose result is in question (a check was open on them, against the
+    /// digest merged): a restore checks them again. Kept only with a film.
+    pub suspects: Vec<(u64, [u8; 16])>,
 }
 
 /// A job as the database held it.
@@ -442,6 +454,7 @@ impl Store {
             .map_err(|e| self.write_err(e))?;
         }
         for f in &snap.frames {
+            write_suspects(&tx, f).map_err(|e| self.write_err(e))?;
             match (&f.merge, f.written) {
                 (Some((film, bits)), false) => {
                     write_film(&tx, f, film, bits).map_err(|e| self.write_err(e))?;
@@ -483,6 +496,8 @@ impl Store {
             .map_err(|e| self.write_err(e))?;
         }
         for id in &snap.evicted {
+            tx.execute("DELETE FROM suspects WHERE job = ?1", [*id as i64])
+                .map_err(|e| self.write_err(e))?;
             tx.execute("DELETE FROM frames WHERE job = ?1", [*id as i64])
                 .map_err(|e| self.write_err(e))?;
             tx.execute("DELETE FROM jobs WHERE id = ?1", [*id as i64])
@@ -615,6 +630,11 @@ impl Store {
                 }
                 _ => None,
             };
+            let suspects = if merge.is_some() {
+                self.load_suspects(c, spec, idx)?
+            } else {
+                Vec::new()
+            };
             out.push(FrameRow {
                 job: spec.id,
                 idx,
@@ -622,10 +642,61 @@ impl Store {
                 merge,
                 stage,
                 active,
+                suspects,
             });
         }
         Ok(out)
     }
+
+    fn load_suspects(
+        &self,
+        c: &Connection,
+        spec: &JobSpec,
+        idx: u32,
+    ) -> Result<Vec<(u64, [u8; 16])>, StoreError> {
+        let bad = |m: String| StoreError::Corrupt {
+            path: self.path.clone(),
+            message: format!("job {}, frame {idx}: {m}", spec.id),
+        };
+        let mut stmt = c
+            .prepare("SELECT unit, digest FROM suspects WHERE job = ?1 AND idx = ?2 ORDER BY unit")
+            .map_err(|e| bad(e.to_string()))?;
+        let rows: Vec<(i64, Vec<u8>)> = stmt
+            .query_map(params![spec.id as i64, idx], |r| Ok((r.get(0)?, r.get(1)?)))
+            .and_then(|it| it.collect())
+            .map_err(|e| bad(e.to_string()))?;
+        let upf = spec.layout.units_per_frame();
+        let frame = idx as u64 * upf..(idx as u64 + 1) * upf;
+        rows.into_iter()
+            .map(|(unit, d)| {
+                let unit = u64::try_from(unit).ok().filter(|u| frame.contains(u));
+                let unit =
+                    unit.ok_or_else(|| bad("a unit in question outside the frame".into()))?;
+                let digest: [u8; 16] = d
+                    .try_into()
+                    .map_err(|_| bad(format!("unit {unit}: a digest of the wrong size")))?;
+                Ok((unit, digest))
+            })
+            .collect()
+    }
+}
+
+/// Replaces a frame's suspects with the row's (none unless it keeps a film).
+fn write_suspects(tx: &rusqlite::Transaction<'_>, f: &FrameRow) -> rusqlite::Result<()> {
+    tx.execute(
+        "DELETE FROM suspects WHERE job = ?1 AND idx = ?2",
+        params![f.job as i64, f.idx],
+    )?;
+    if f.merge.is_none() || f.written {
+        return Ok(());
+    }
+    for (unit, digest) in &f.suspects {
+        tx.execute(
+            "INSERT INTO suspects (job, idx, unit, digest) VALUES (?1, ?2, ?3, ?4)",
+            params![f.job as i64, f.idx, *unit as i64, digest.as_slice()],
+        )?;
+    }
+    Ok(())
 }
 
 /// Pixels encoded at a time into a frame's blob: the film is never encoded whole.
@@ -716,6 +787,7 @@ pub fn restore_job(stored: StoredJob, on_disk: impl Fn(u32) -> bool) -> Job {
             merge: Some((film, bits)),
             stage,
             active,
+            suspects,
             ..
         }) = row
         {
@@ -727,6 +799,7 @@ pub fn restore_job(stored: StoredJob, on_disk: impl Fn(u32) -> bool) -> Job {
                 job.units_done += fr.merged;
                 job.samples_done += film.pixels.iter().map(|p| p.count).sum::<u64>();
                 fr.merge = Some((film, bits));
+                job.reopen_suspects(i, &suspects);
             }
         }
     }

@@ -28,7 +28,8 @@
 //! | accept, merge | next checkpoint: the frame's film and bitset in one row | the row pairs a film with exactly the units it holds; the units merged since are traced again, to the same bits (at most `units_not_checkpointed`) |
 //! | verify vote, held results | never | the unit was not merged: it is traced (and checked) again |
 //! | adaptive stage decided | next checkpoint, with the frame's row (stage, pixels, bitset) | the stage is decided again from the same sums |
-//! | quarantine: frames reset, session banned, units to re-trace | at once: its frame resets and its row in `quarantines` in one transaction, before any unit is leased again (`quarantines_pending` holds `dispatch` back); the log line comes after | the store is as it was just before the quarantine, as if the liar were not caught yet: nothing was leased on its account |
+//! | quarantine: session banned, the units it answered for in question | at once: the frames' rows with those units listed in `suspects` and its row in `quarantines`, in one transaction, before any unit is leased again (`quarantines_pending` holds `dispatch` back); the log line comes after | the store is as it was just before the quarantine, as if the liar were not caught yet: nothing was leased on its account |
+//! | check of a unit in question settled | next checkpoint: the frame's row and its suspects, in one transaction (agreed with the merged digest: no longer listed; outvoted it: the frame reset) | the restore finds the unit still listed and checks it again: the frame is never trusted with a result in question |
 //! | seal (every unit merged) | the film goes to the writer; the frame's last row stands | that row is restored and the rest traced again |
 //! | frame written | its file, renamed into place, is the record; its row at the next checkpoint | a restore takes a frame whose EXR exists as written and never redoes it |
 //! | frame blocked (its file could not be written) | next checkpoint, woken at once: the whole film | the restore finds the frame complete and writes it |
@@ -468,6 +469,7 @@ impl State {
             (Outcome::Accepted, ready)
         } else {
             self.counters.accepted += 1;
+            job.back(unit, digest, vec![worker]);
             let ready = merge(job, unit, film, digest, worker, &mut self.open_bytes);
             if let Some(o) = job.open.get_mut(&unit) {
                 o.merged_by = Some(worker);
@@ -581,6 +583,7 @@ impl State {
         }
         f.written = true;
         f.blocked = None;
+        f.backed.clear();
         f.dirty = true;
         job.completed_frames
             .push(job.spec.frames[frame_index as usize]);

@@ -44,7 +44,7 @@ pub struct Worker {
     pub delivered: u64,
     /// Frames (job, frame index) holding results of this session merged unchecked, or
     /// agreed on with another session (which may be the same liar registered twice):
-    /// those not written yet start again if it is quarantined.
+    /// where to look for the units it answered for if it is quarantined.
     pub contributed: BTreeSet<(u64, usize)>,
     /// Set when it disagreed with two others: it gets no more units.
     pub quarantined: Option<super::Evidence>,

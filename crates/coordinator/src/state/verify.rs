@@ -15,14 +15,19 @@
 //!   such a result counts as unchecked.
 //! - A backup's result that differs from an unchecked merged one opens a check the same
 //!   way; a frame is not written while any of its units' checks is open.
-//! - Quarantine: the worker gets no more units and its leases and votes are dropped. Its
-//!   results cannot be subtracted (their sums are not kept: that would cost a frame's
-//!   worth of memory per sample range), so every frame not yet written that holds one of
-//!   them, unchecked or agreed on with another session (one liar may hold two sessions),
-//!   starts again from zero and is traced again (a complete frame whose
-//!   file could not be written too). Frames already written, or being written at that
-//!   moment, are listed in its evidence as at risk. None of it takes effect before it is
-//!   in the store: nothing is leased until then (see `State::quarantines_pending`).
+//! - Quarantine: the worker gets no more units and its leases and votes are dropped. Every
+//!   unit it answered for in a frame not yet written (merged unchecked, or agreed on with
+//!   other sessions, which may be the same liar registered twice: `Frame::backed`) is
+//!   checked again, as if its result had just come in: the other sessions that agreed keep
+//!   their votes and other workers trace it. Agreeing with the merged digest leaves the
+//!   frame as it is; outvoting it resets the frame, since a merged result cannot be
+//!   subtracted (its sums are not kept: that would cost a frame's worth of memory per
+//!   sample range). So a liar honest on the units it was checked on, caught on its first
+//!   lie, costs a trace of those units, not of their frames. A complete frame whose file
+//!   could not be written waits for the checks. Frames already written, or being written
+//!   at that moment, are listed in its evidence as at risk. None of it takes effect before
+//!   it is in the store, the units in question with their frames' rows: nothing is leased
+//!   until then (see `State::quarantines_pending`), and a restore checks them again.
 
 use super::*;
 
@@ -54,7 +59,8 @@ pub struct Evidence {
     pub agreed: [u8; 16],
     /// Written frames (job, frame number) that hold unchecked units of it.
     pub frames_at_risk: Vec<(u64, u32)>,
-    /// Units of unwritten frames taken out because it had contributed to them.
+    /// Units of unwritten frames it answered for, checked again (the units of frames a
+    /// check then resets are counted in `Counters::units_retraced`).
     pub units_retraced: u64,
 }
 
@@ -294,7 +300,22 @@ impl State {
         let painter = backers.first().copied().unwrap_or(0);
         let job = self.jobs.get_mut(&job_id)?;
         let (fi, _) = job.locate(unit)?;
-        let merged = job.is_merged(unit);
+        let mut merged = job.is_merged(unit);
+        let merged_digest = job.open.get(&unit)?.check.as_ref()?.merged;
+        if merged && merged_digest.is_some_and(|m| m != digest) {
+            // The frame holds a result the check outvoted: it starts again, and the agreed
+            // result is merged into it below.
+            let n = job.reset_frame(fi);
+            self.counters.units_retraced += n;
+            merged = job.is_merged(unit);
+            tracing::warn!(
+                job = job_id,
+                unit,
+                frame = job.spec.frames[fi],
+                units_retraced = n,
+                "a merged result was outvoted: its frame starts again"
+            );
+        }
         // A check of an adaptive stage its frame went back before (a reset): nothing merges.
         let ahead = job.stage_ahead(unit);
         let o = job.open.get_mut(&unit)?;
@@ -312,6 +333,8 @@ impl State {
         o.merged_by = alone;
         let f = &mut job.frames[fi];
         f.checks = f.checks.saturating_sub(1);
+        // Its row in the store no longer lists the unit as in question.
+        f.dirty = true;
         match film {
             Some(film) if !merged && !ahead => {
                 // Every backer answers for the result: sessions that agree may be one liar
@@ -321,11 +344,31 @@ impl State {
                         w.contributed.insert((job_id, fi));
                     }
                 }
+                job.back(unit, digest, backers.iter().copied().collect());
                 merge(job, unit, &film, digest, painter, &mut self.open_bytes)
             }
             _ => {
                 if o.outstanding == 0 {
                     job.open.remove(&unit);
+                }
+                // The merged result, confirmed: whoever agreed with it answers for it too.
+                // (A unit restored from the store has no entry yet.)
+                let f = &mut job.frames[fi];
+                if merged && !f.written {
+                    let b = f.backed.entry(unit).or_insert(crate::job::Backing {
+                        digest,
+                        by: Vec::new(),
+                    });
+                    if b.digest == digest {
+                        for w in backers {
+                            if !b.by.contains(w) {
+                                b.by.push(*w);
+                            }
+                            if let Some(s) = self.workers.get_mut(w) {
+                                s.contributed.insert((job_id, fi));
+                            }
+                        }
+                    }
                 }
                 seal_if_complete(job, fi)
             }
@@ -357,8 +400,8 @@ impl State {
             .is_some_and(|c| c.votes.iter().any(|v| v.0 == worker) && !(solo && c.votes.len() == 1))
     }
 
-    /// The worker gets no more units; its leases and votes are dropped, and the unwritten
-    /// frames it contributed unchecked units to start again.
+    /// The worker gets no more units; its leases and votes are dropped, and the units it
+    /// answered for in unwritten frames are checked again (`recheck`).
     pub(super) fn quarantine(&mut self, worker: u64, mut ev: Evidence, now: u64) {
         let Some(w) = self.workers.get_mut(&worker) else {
             return;
@@ -390,11 +433,7 @@ impl State {
                     ev.frames_at_risk.push((j, job.spec.frames[fi]));
                 }
             } else if !job.state.is_terminal() {
-                // A complete frame waiting for its file (the output is blocked) is traced
-                // again like any other.
-                f.sealed = false;
-                f.blocked = None;
-                let n = job.reset_frame(fi);
+                let n = self.recheck(j, fi, worker);
                 ev.units_retraced += n;
                 self.counters.units_retraced += n;
             }
@@ -407,6 +446,54 @@ impl State {
             name,
             evidence: ev,
         });
+    }
+
+    /// Opens a check on every unit of frame `fi` the caught `worker` answered for, as if
+    /// its result had just come in: the other sessions that agreed with it keep their
+    /// votes, and the unit is traced again by others. A check that agrees with the merged
+    /// digest leaves the frame as it is; one that does not resets the frame (`conclude`).
+    /// A complete frame waiting for its file (the output is blocked) waits for the checks.
+    /// Returns the units to trace again.
+    fn recheck(&mut self, job_id: u64, fi: usize, worker: u64) -> u64 {
+        let Some(job) = self.jobs.get_mut(&job_id) else {
+            return 0;
+        };
+        let units: Vec<(u64, crate::job::Backing)> = job.frames[fi]
+            .backed
+            .iter()
+            .filter(|(_, b)| b.by.contains(&worker))
+            .map(|(&u, b)| (u, b.clone()))
+            .collect();
+        if units.is_empty() {
+            return 0;
+        }
+        let floor = job.max_attempt;
+        let f = &mut job.frames[fi];
+        if f.sealed {
+            f.sealed = false;
+            f.blocked = None;
+        }
+        f.dirty = true;
+        for (u, b) in &units {
+            let o = job.open.entry(*u).or_insert_with(|| crate::job::Open {
+                attempts: floor,
+                ..Default::default()
+            });
+            if o.check.is_none() {
+                let votes = b.by.iter().filter(|&&w| w != worker);
+                o.check = Some(Box::new(Check {
+                    votes: votes.map(|&w| (w, b.digest)).collect(),
+                    held: Vec::new(),
+                    merged: Some(b.digest),
+                }));
+                o.done = Some(b.digest);
+                job.frames[fi].checks += 1;
+            }
+        }
+        for (u, _) in &units {
+            self.want_trace(job_id, *u);
+        }
+        units.len() as u64
     }
 
     /// Takes a quarantined worker's results out of every open check.
@@ -500,8 +587,8 @@ mod tests {
     /// A farm played on the state alone: workers 1 to 3 answer the units sent to them in an
     /// order drawn from `seed`; worker 1 returns zero sums after its first `truthful`
     /// results. Returns the written frame's film, whether the liar lied and whether it was
-    /// caught, or why the farm stalled.
-    fn play(seed: u64, truthful: u64, fraction: f64) -> Result<(Film, bool, bool), String> {
+    /// caught, and the units traced again on its account; or why the farm stalled.
+    fn play(seed: u64, truthful: u64, fraction: f64) -> Result<(Film, bool, bool, u64), String> {
         let rules = Rules {
             verify_fraction: fraction,
             ..Rules::default()
@@ -572,7 +659,8 @@ mod tests {
             }
             if let Some(f) = ready {
                 let caught = st.workers[&1].quarantined.is_some();
-                return Ok((f.film, told > truthful, caught));
+                let retraced = st.counters.units_retraced;
+                return Ok((f.film, told > truthful, caught, retraced));
             }
         }
         Err("no frame after 10,000 results".into())
@@ -593,8 +681,16 @@ mod tests {
             for truthful in [0, 2, 5] {
                 for fraction in [0.3, 1.0] {
                     let case = format!("seed {seed}, liar truthful for {truthful}, {fraction}");
-                    let (got, lied, caught) =
+                    let (got, lied, caught, retraced) =
                         play(seed, truthful, fraction).unwrap_or_else(|e| panic!("{case}: {e}"));
+                    // Every result checked: no lie was merged, so the quarantine traces
+                    // again only the honest units the liar answered for, and resets nothing.
+                    if fraction == 1.0 {
+                        assert!(
+                            retraced <= truthful,
+                            "{case}: {retraced} units traced again"
+                        );
+                    }
                     // Every result is checked at 1, and all of a session's until it agreed
                     // with another; a random fraction may miss a later lie. A liar caught
                     // before the frame is written leaves no trace in it.
