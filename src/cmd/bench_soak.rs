@@ -732,6 +732,8 @@ fn report(
     let mut s = String::new();
     let finished = results.iter().filter(|r| r.is_ok()).count();
     let (quarantines, retraced) = log_lines(&soak.dir, "worker quarantined", "units_retraced");
+    let (resets, reset_units) =
+        log_lines(&soak.dir, "a merged result was outvoted", "units_retraced");
     let (blocked, _) = log_lines(&soak.dir, "the output was blocked for", "");
     let (ckpt_failed, _) = log_lines(&soak.dir, "checkpoint failed", "");
     writeln!(
@@ -770,7 +772,8 @@ fn report(
         "| coordinator kills (SIGKILL, restarted on the same address) | {} |",
         soak.kills
     )?;
-    writeln!(s, "| liar sessions quarantined (log lines after the commit) | {quarantines}, {retraced} units traced again |")?;
+    writeln!(s, "| liar sessions quarantined (log lines after the commit) | {quarantines}, {retraced} units they answered for checked again |")?;
+    writeln!(s, "| frames started again (a merged result outvoted) | {resets}, {reset_units} units traced again |")?;
     let disk = if obs.full_disk {
         format!(
             "{:.0} s full; {blocked} frames written after being blocked",
