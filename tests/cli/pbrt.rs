@@ -634,6 +634,56 @@ fn convert_writes_a_native_scene_that_renders_the_same_bits() {
     assert_eq!(digest("c.pbrt"), digest("c.toml"));
 }
 
+/// A pbrt-v4 `coateddiffuse` takes pbrt-v4's exit weight (docs/accuracy/layered.md); `convert`
+/// keeps it, and `mis = "balanced"` in the native scene selects the unbiased one, which makes
+/// the rough coat's image darker where light sampling lights it.
+#[test]
+fn a_pbrt_coated_material_keeps_pbrt_v4s_exit_weight_through_convert() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(
+        dir.path(),
+        "c.pbrt",
+        &format!("{}Material \"coateddiffuse\" \"rgb reflectance\" [ 0.8 0.8 0.8 ] \"float roughness\" 0.45 \"bool remaproughness\" false\nShape \"sphere\" \"float radius\" 1.2\nAttributeBegin\nAreaLightSource \"diffuse\" \"rgb L\" [ 40 40 40 ]\nTranslate 0 1 -3\nShape \"sphere\" \"float radius\" 0.1\nAttributeEnd\n", HEAD.replace("LightSource \"infinite\" \"rgb L\" [ 1 1 1 ]\n", "")),
+    );
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "c.toml"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("c.toml")).unwrap();
+    assert!(text.contains("mis = \"pbrt-v4\""), "{text}");
+    assert_eq!(
+        image_digest(dir.path(), "c.pbrt"),
+        image_digest(dir.path(), "c.toml")
+    );
+    let mean = |scene: &str| {
+        let o = run(&["render", scene, "-o", "m.exr", "--spp", "64"], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        let (_, _, px) = rackfocus_core::output::read_exr_file(&dir.path().join("m.exr")).unwrap();
+        px.iter().map(|p| (p.x + p.y + p.z) as f64).sum::<f64>() / px.len() as f64
+    };
+    let balanced = text.replace("mis = \"pbrt-v4\"", "mis = \"balanced\"");
+    write(dir.path(), "b.toml", &balanced);
+    let (pbrt, ours) = (mean("c.toml"), mean("b.toml"));
+    eprintln!("pbrt-v4 weight {pbrt}, balanced {ours}");
+    assert!(
+        pbrt > ours * 1.002,
+        "pbrt-v4's weight {pbrt}, balanced {ours}"
+    );
+    write(
+        dir.path(),
+        "x.toml",
+        &text.replace("mis = \"pbrt-v4\"", "mis = \"both\""),
+    );
+    let o = run(&["render", "x.toml", "-o", "x.exr"], dir.path());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("expected `balanced` or `pbrt-v4`"),
+        "{}",
+        stderr(&o)
+    );
+}
+
 #[test]
 fn convert_writes_image_paths_relative_to_the_toml() {
     // The pbrt scene in a/ refers to a texture in a/tex/ and an environment map beside

@@ -254,3 +254,49 @@ fn every_exr_compression_is_lossless_and_a_bad_name_is_refused() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("piz"), "{}", stderr(&o));
 }
+
+#[test]
+fn diff_reports_each_channels_mean_its_blocks_and_a_difference_picture() {
+    let (dir, scene) = minimal_scene();
+    for (name, seed) in [("a.exr", "1"), ("b.exr", "2")] {
+        let o = run(&["render", &scene, "-o", name, "--seed", seed], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let o = run(
+        &[
+            "diff",
+            "a.exr",
+            "b.exr",
+            "--json",
+            "--diff-png",
+            "d.png",
+            "--png-a",
+            "pa.png",
+            "--png-b",
+            "pb.png",
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let d = json(&o);
+    let means: Vec<f64> = d["means_a"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(means.len(), 3);
+    let all = d["mean_a"].as_f64().unwrap();
+    assert!((means.iter().sum::<f64>() / 3.0 - all).abs() < 1e-9 * all.max(1.0));
+    let blocks = d["blocks_within_5pct"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&blocks), "{blocks}");
+    for name in ["d.png", "pa.png", "pb.png"] {
+        let png = std::fs::read(dir.path().join(name)).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{name}");
+    }
+    // An image against itself: every block within 5%, the same means.
+    let o = run(&["diff", "a.exr", "a.exr", "--json"], dir.path());
+    let d = json(&o);
+    assert_eq!(d["blocks_within_5pct"].as_f64(), Some(1.0));
+    assert_eq!(d["means_a"], d["means_b"]);
+}

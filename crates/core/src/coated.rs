@@ -40,6 +40,22 @@ pub struct Coated {
     pub samples: u32,
     /// A conductor base instead of the diffuse one.
     pub metal: Option<Metal>,
+    /// How the walk weighs its two ways out of the slab.
+    pub mis: LayeredMis,
+}
+
+/// The multiple-importance weight of `f`'s exit through a rough coat after a base bounce,
+/// against the virtual light sampled from `wi` (see docs/accuracy/layered.md).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LayeredMis {
+    /// The density the virtual light has of the exit direction, `PDF(wi, -w)`: the two
+    /// weights of a path sum to one and `f` integrates to the albedo sampling finds.
+    #[default]
+    Balanced,
+    /// pbrt-v4's `PDF(-w, wi)`, the density of the reverse sample: its images, with `f`
+    /// up to a few per cent above the albedo at medium roughness.
+    PbrtV4,
 }
 
 /// A conductor base: its complex index relative to the coat (pbrt-v4 divides the metal's
@@ -507,14 +523,16 @@ impl Coated {
                 // And the path out through the coat to wi, weighted against the light.
                 let f_exit = coat.f(-w, wi, Mode::Radiance);
                 if f_exit != 0.0 {
-                    // The density the virtual light (sampled from wi) has of this direction.
-                    // pbrt-v4 takes PDF(-w, wi), the reverse, which weighs the two ways out
-                    // to more or less than one: f came out 6% above the albedo sampling
-                    // finds (base 0.8 under alpha 0.2); with this density they agree.
+                    // The density the virtual light (sampled from wi) has of this direction,
+                    // or pbrt-v4's density of the reverse sample (`LayeredMis`).
+                    let light_pdf = match self.mis {
+                        LayeredMis::Balanced => coat.pdf(wi, -w, Lobes::Transmission),
+                        LayeredMis::PbrtV4 => coat.pdf(-w, wi, Lobes::Transmission),
+                    };
                     let wt = if base.specular() {
                         1.0
                     } else {
-                        power_heuristic(bs.pdf, coat.pdf(wi, -w, Lobes::Transmission))
+                        power_heuristic(bs.pdf, light_pdf)
                     };
                     f += beta * (tr(thick, bs.wi) * f_exit * wt);
                 }
@@ -654,6 +672,7 @@ mod tests {
             max_depth: 10,
             samples: 1,
             metal: None,
+            mis: LayeredMis::Balanced,
         }
     }
 
@@ -763,6 +782,26 @@ mod tests {
                 assert!((s2 - s).abs() < 0.03, "{s2} vs {s}");
             }
         }
+    }
+
+    /// pbrt-v4's exit weight (`LayeredMis::PbrtV4`) weighs a path's two ways out to more
+    /// than one at medium roughness: `f` integrates above the albedo that sampling, which
+    /// has no weights, finds. The balanced weight agrees with sampling.
+    #[test]
+    fn pbrt_v4s_exit_weight_integrates_above_the_sampled_albedo() {
+        let wo = Vec3A::Z;
+        let n = 300_000;
+        let balanced = coated(0.8, 0.2);
+        let pbrt = Coated {
+            mis: LayeredMis::PbrtV4,
+            ..balanced.clone()
+        };
+        let (s, i) = albedos(&balanced, wo, n);
+        let (s2, i2) = albedos(&pbrt, wo, n);
+        eprintln!("balanced: sampled {s} integrated {i}; pbrt-v4: sampled {s2} integrated {i2}");
+        assert_eq!(s, s2, "sampling does not weigh");
+        assert!((i - s).abs() < 0.01, "balanced: {i} against {s}");
+        assert!(i2 - s > 0.02, "pbrt-v4: {i2} against {s}");
     }
 
     #[test]

@@ -527,6 +527,10 @@ pub enum MaterialDesc {
         max_depth: u32,
         #[serde(default = "default_layer_samples")]
         samples: u32,
+        /// The walk's exit weight: "balanced" (the default) or "pbrt-v4" (pbrt-v4's
+        /// images; what the pbrt-v4 reader sets).
+        #[serde(default, skip_serializing_if = "is_balanced")]
+        mis: LayeredMis,
         /// A texture giving the roughness at each hit instead (read through
         /// `roughness_map`).
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -550,6 +554,9 @@ pub enum MaterialDesc {
         max_depth: u32,
         #[serde(default = "default_layer_samples")]
         samples: u32,
+        /// The walk's exit weight, as for `CoatedDiffuse`.
+        #[serde(default, skip_serializing_if = "is_balanced")]
+        mis: LayeredMis,
         /// The metal's reflectance at normal incidence in air, or its `eta` and `k`.
         #[serde(skip_serializing_if = "Option::is_none")]
         albedo: Option<V3>,
@@ -670,6 +677,12 @@ fn half() -> f64 {
 fn is_square(m: &RoughnessMap) -> bool {
     *m == RoughnessMap::Square
 }
+
+fn is_balanced(m: &LayeredMis) -> bool {
+    *m == LayeredMis::Balanced
+}
+
+pub use rackfocus_core::coated::LayeredMis;
 
 pub use rackfocus_core::material::RoughnessMap;
 

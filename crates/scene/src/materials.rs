@@ -597,6 +597,7 @@ impl Builder<'_> {
             thickness,
             max_depth,
             samples,
+            mis,
             ..
         } = m
         else {
@@ -618,6 +619,7 @@ impl Builder<'_> {
             max_depth: *max_depth,
             samples: *samples,
             metal: None,
+            mis: *mis,
         }))
     }
 
@@ -669,6 +671,7 @@ impl Builder<'_> {
             eta,
             k,
             metal_roughness,
+            mis,
             ..
         } = m
         else {
@@ -715,6 +718,7 @@ impl Builder<'_> {
                 k: metal_k / coat_eta,
                 alpha: (mr * mr) as f32,
             }),
+            mis: *mis,
         }))
     }
 

@@ -1,6 +1,7 @@
 //! Materials, textures and lights.
 
 use super::*;
+use crate::format::LayeredMis;
 
 impl Importer<'_> {
     /// A reflectance: a colour, or the native texture a pbrt texture became.
@@ -280,6 +281,7 @@ impl Importer<'_> {
                     thickness,
                     max_depth,
                     samples,
+                    mis: LayeredMis::PbrtV4,
                     roughness_texture: rough.texture,
                     roughness_map: rough.map,
                 }
@@ -626,6 +628,7 @@ impl Importer<'_> {
             thickness,
             max_depth,
             samples,
+            mis: LayeredMis::PbrtV4,
             albedo,
             eta,
             k,

@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# rackfocus against pbrt-v4's own renders (../shared/data/scenes/*/pbrt-v4/, pbrt-v4 5f7a606):
+# each scene file as shipped, at the reference's size and spp (from its file name), in RGB.
+#
+#   bash docs/accuracy/pbrt-v4.sh [BINARY]   (default: a fresh target/release/rackfocus)
+#
+# Writes docs/accuracy/pbrt-v4/: SCENE-rackfocus.png and SCENE-pbrt-v4.png (mapped alike),
+# SCENE-diff.png (red: rackfocus brighter, blue: darker, full at 25%), SCENE-diff.json
+# (`rackfocus diff --json`: a = rackfocus, b = pbrt-v4), SCENE-render.json and README.md,
+# the table of means per channel (rackfocus / pbrt-v4) and of 12x12 blocks within 5%.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+if [ $# -ge 1 ]; then R="$1"; else cargo build -q --release; R=target/release/rackfocus; fi
+data=../shared/data/scenes
+[ -d "$data" ] || { echo "pbrt-v4.sh: $data is absent" >&2; exit 2; }
+out=docs/accuracy/pbrt-v4
+mkdir -p "$out"
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+# name, scene file, reference
+scenes=(
+  "coffee coffee/scene-v4.pbrt coffee/pbrt-v4/coffee-200x250-256spp.exr"
+  "classroom classroom/scene-v4.pbrt classroom/pbrt-v4/classroom-256x144-256spp.exr"
+  "cornell-box cornell-box/scene-v4.pbrt cornell-box/pbrt-v4/cornell-box-256x256-256spp.exr"
+  "killeroo-simple killeroos/killeroo-simple.pbrt killeroos/pbrt-v4/killeroo-simple-350x350-256spp.exr"
+)
+for s in "${scenes[@]}"; do
+  read -r name file ref <<< "$s"
+  size=$(basename "$ref" .exr | sed -E 's/.*-([0-9]+)x([0-9]+)-([0-9]+)spp/\1 \2 \3/')
+  read -r w h spp <<< "$size"
+  "$R" render "$data/$file" --width "$w" --height "$h" --spp "$spp" -o "$tmp/$name.exr" \
+    --json > "$out/$name-render.json" 2> "$tmp/$name.err" \
+    || { cat "$tmp/$name.err" >&2; exit 1; }
+  rc=0
+  "$R" diff --json "$tmp/$name.exr" "$data/$ref" --png-a "$out/$name-rackfocus.png" \
+    --png-b "$out/$name-pbrt-v4.png" --diff-png "$out/$name-diff.png" \
+    > "$out/$name-diff.json" || rc=$?
+  [ "$rc" -le 1 ] || exit "$rc"
+done
+python3 - "$out" "$("$R" --version)" > "$out/README.md" <<'PY'
+import json, sys
+out, version = sys.argv[1], sys.argv[2]
+names = ["coffee", "classroom", "cornell-box", "killeroo-simple"]
+print("# rackfocus against pbrt-v4's own renders\n")
+print(f"{version}, RGB, each scene file as shipped at the reference's size and spp; "
+      "pbrt-v4 5f7a606 rendered the references (spectral). Written by "
+      "`docs/accuracy/pbrt-v4.sh`.\n")
+print("| scene | size, spp | R | G | B | all | 12x12 blocks within 5% | CPU s |")
+print("|---|---|---|---|---|---|---|---|")
+for n in names:
+    d = json.load(open(f"{out}/{n}-diff.json"))
+    r = json.load(open(f"{out}/{n}-render.json"))
+    ratios = [a / b for a, b in zip(d["means_a"], d["means_b"])]
+    cells = " | ".join(f"{x:.3f}" for x in ratios)
+    print(f"| {n} | {r['width']}x{r['height']}, {r['spp']} | {cells} | "
+          f"{d['mean_a'] / d['mean_b']:.3f} | {100 * d['blocks_within_5pct']:.0f}% | "
+          f"{r['cpu_seconds']:.0f} |")
+print("\nMeans are rackfocus / pbrt-v4 per channel. Left rackfocus, middle pbrt-v4, right "
+      "where rackfocus is brighter (red) or darker (blue), full at 25%:\n")
+for n in names:
+    print(f"{n}: ![rackfocus]({n}-rackfocus.png) ![pbrt-v4]({n}-pbrt-v4.png) "
+          f"![difference]({n}-diff.png)\n")
+PY
+cat "$out/README.md"
