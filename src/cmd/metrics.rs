@@ -6,6 +6,11 @@
 //! accident: it needs `--metrics-token-file` (the tokens a scraper presents as
 //! `Authorization: Bearer TOKEN`, Prometheus' `authorization.credentials_file`) or an
 //! explicit `--metrics-insecure`.
+//!
+//! Nobody can hold the port: at most [`MAX_CONNECTIONS`] are open (a new one closes the
+//! oldest), a connection that sends nothing for [`FIRST_BYTE`] is closed, and none lives
+//! longer than [`LIFETIME`] (a scraper connects again); accept errors wait before the next
+//! try (axum's listener sleeps a second on a descriptor shortage).
 
 use anyhow::{bail, Context, Result};
 use axum::http::{header, HeaderMap, StatusCode};
@@ -13,7 +18,19 @@ use axum::response::IntoResponse;
 use prometheus_client::registry::Registry;
 use rackfocus_proto::access::{bearer_token, TokenDigest};
 use std::path::PathBuf;
+use std::pin::Pin;
 use std::sync::Arc;
+use std::task::{Context as TaskContext, Poll};
+use std::time::Duration;
+use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
+use tokio::sync::oneshot;
+
+/// Metrics connections open at once; the oldest goes when a new one comes at the cap.
+pub const MAX_CONNECTIONS: usize = 32;
+/// A connection that has sent no byte by then is closed.
+pub const FIRST_BYTE: Duration = Duration::from_secs(5);
+/// No connection lives longer (keep-alive between scrapes included).
+pub const LIFETIME: Duration = Duration::from_secs(120);
 
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct MetricsArgs {
@@ -94,8 +111,12 @@ impl Metrics {
                 async move { page.answer(&h) }
             }),
         );
+        let listener = Capped {
+            inner: self.listener,
+            live: std::collections::VecDeque::new(),
+        };
         tokio::spawn(async move {
-            if let Err(e) = axum::serve(self.listener, app).await {
+            if let Err(e) = axum::serve(listener, app).await {
                 tracing::error!("the metrics server stopped: {e}");
             }
         });
@@ -179,4 +200,118 @@ fn resident_bytes() -> u64 {
 /// Adds the process's memory and CPU time to `registry`.
 pub fn register_process(registry: &mut Registry) {
     registry.register_collector(Box::new(Process));
+}
+
+/// The metrics port's listener: accepted connections carry a switch the listener keeps, so
+/// the oldest can be closed when the cap is reached.
+struct Capped {
+    inner: tokio::net::TcpListener,
+    live: std::collections::VecDeque<oneshot::Sender<()>>,
+}
+
+impl axum::serve::Listener for Capped {
+    type Io = Bounded;
+    type Addr = std::net::SocketAddr;
+
+    async fn accept(&mut self) -> (Bounded, std::net::SocketAddr) {
+        let (stream, addr) = axum::serve::Listener::accept(&mut self.inner).await;
+        self.live.retain(|s| !s.is_closed());
+        while self.live.len() >= MAX_CONNECTIONS {
+            if let Some(oldest) = self.live.pop_front() {
+                let _ = oldest.send(());
+            }
+        }
+        let (tx, rx) = oneshot::channel();
+        self.live.push_back(tx);
+        let io = Bounded {
+            stream,
+            closed: rx,
+            ended: None,
+            first_byte: Some(Box::pin(tokio::time::sleep(FIRST_BYTE))),
+            lifetime: Box::pin(tokio::time::sleep(LIFETIME)),
+        };
+        (io, addr)
+    }
+
+    fn local_addr(&self) -> std::io::Result<std::net::SocketAddr> {
+        self.inner.local_addr()
+    }
+}
+
+/// A metrics connection that ends when the listener closes it, when it sent nothing by
+/// [`FIRST_BYTE`], or at [`LIFETIME`].
+struct Bounded {
+    stream: tokio::net::TcpStream,
+    closed: oneshot::Receiver<()>,
+    /// Why it ended, once it has (the receiver is not polled again).
+    ended: Option<(std::io::ErrorKind, &'static str)>,
+    /// Until its first byte.
+    first_byte: Option<Pin<Box<tokio::time::Sleep>>>,
+    lifetime: Pin<Box<tokio::time::Sleep>>,
+}
+
+impl Bounded {
+    /// Why the connection must end now, if it must.
+    fn ended(&mut self, cx: &mut TaskContext<'_>) -> Option<std::io::Error> {
+        use std::future::Future;
+        use std::io::ErrorKind;
+        if self.ended.is_none() {
+            self.ended = if Pin::new(&mut self.closed).poll(cx).is_ready() {
+                Some((ErrorKind::ConnectionAborted, "closed for a newer one"))
+            } else if self.lifetime.as_mut().poll(cx).is_ready() {
+                Some((ErrorKind::TimedOut, "connection lifetime reached"))
+            } else if self
+                .first_byte
+                .as_mut()
+                .is_some_and(|t| t.as_mut().poll(cx).is_ready())
+            {
+                Some((ErrorKind::TimedOut, "nothing sent"))
+            } else {
+                None
+            };
+        }
+        self.ended.map(|(kind, why)| std::io::Error::new(kind, why))
+    }
+}
+
+impl AsyncRead for Bounded {
+    fn poll_read(
+        mut self: Pin<&mut Self>,
+        cx: &mut TaskContext<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<std::io::Result<()>> {
+        if let Some(e) = self.ended(cx) {
+            return Poll::Ready(Err(e));
+        }
+        let before = buf.filled().len();
+        let r = Pin::new(&mut self.stream).poll_read(cx, buf);
+        if buf.filled().len() > before {
+            self.first_byte = None;
+        }
+        r
+    }
+}
+
+impl AsyncWrite for Bounded {
+    fn poll_write(
+        mut self: Pin<&mut Self>,
+        cx: &mut TaskContext<'_>,
+        buf: &[u8],
+    ) -> Poll<std::io::Result<usize>> {
+        if let Some(e) = self.ended(cx) {
+            return Poll::Ready(Err(e));
+        }
+        Pin::new(&mut self.stream).poll_write(cx, buf)
+    }
+
+    fn poll_flush(mut self: Pin<&mut Self>, cx: &mut TaskContext<'_>) -> Poll<std::io::Result<()>> {
+        Pin::new(&mut self.stream).poll_flush(cx)
+    }
+
+    fn poll_shutdown(
+        mut self: Pin<&mut Self>,
+        cx: &mut TaskContext<'_>,
+    ) -> Poll<std::io::Result<()>> {
+        Pin::new(&mut self.stream).poll_shutdown(cx)
+    }
 }

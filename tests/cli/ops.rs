@@ -328,3 +328,66 @@ fn json_logs_are_one_object_a_line() {
         assert!(v["message"].is_string(), "{l}");
     }
 }
+
+/// Descriptors the process holds now.
+fn descriptors(pid: u32) -> usize {
+    std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count())
+}
+
+/// Nobody can hold the metrics port: 200 connections that send nothing do not keep a
+/// scrape out, the process holds no more than the cap of them, and they are closed after
+/// the first-byte timeout.
+#[test]
+fn silent_connections_cannot_hold_the_metrics_port() {
+    let dir = tempfile::tempdir().unwrap();
+    let maddr = dir.path().join("metrics.addr");
+    let m = maddr.to_str().unwrap();
+    let (c, _url) = coordinator(
+        dir.path(),
+        &[
+            "--metrics-listen",
+            "127.0.0.1:0",
+            "--metrics-address-file",
+            m,
+        ],
+    );
+    let addr = wait_file(&maddr);
+    let before = descriptors(c.0.id());
+    let mut held: Vec<std::net::TcpStream> = (0..200)
+        .filter_map(|_| std::net::TcpStream::connect(&addr).ok())
+        .collect();
+    assert!(held.len() >= 100, "only {} connections opened", held.len());
+    let t = Instant::now();
+    let (code, body) = http_get(&addr, "/metrics", None);
+    assert_eq!(code, 200, "{body}");
+    assert!(
+        t.elapsed() < Duration::from_secs(5),
+        "the scrape took {:?}",
+        t.elapsed()
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let during = descriptors(c.0.id());
+    assert!(
+        during <= before + 32 + 4,
+        "{during} descriptors with 200 silent connections ({before} before)"
+    );
+    // Those still open are closed once they have sent nothing for 5 s.
+    std::thread::sleep(Duration::from_secs(6));
+    for s in &mut held {
+        s.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        let mut b = [0u8; 1];
+        let r = s.read(&mut b);
+        assert!(
+            matches!(r, Ok(0) | Err(_)),
+            "a silent connection is still open: {r:?}"
+        );
+        if let Err(e) = r {
+            assert!(
+                e.kind() != std::io::ErrorKind::WouldBlock
+                    && e.kind() != std::io::ErrorKind::TimedOut,
+                "a silent connection is still open: {e}"
+            );
+        }
+    }
+    assert!(descriptors(c.0.id()) <= before + 2);
+}
