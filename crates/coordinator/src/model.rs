@@ -951,7 +951,10 @@ mod tests {
     fn the_seeds_that_found_faults_pass() {
         // 49382: a tie-break trace of a merged unit whose worker reported a failure was
         // never queued again (`fail_unit` requeued unmerged units only), and its job waited.
-        const FOUND: &[u64] = &[49382];
+        // 10604: a check opened again on a quarantine counted the votes of sessions caught
+        // before (they had answered for the unit too): two caught liars outvoted an honest
+        // result, and the lie stayed in a restored frame.
+        const FOUND: &[u64] = &[49382, 10604];
         for &seed in FOUND {
             let dir = tempfile::tempdir().unwrap();
             super::run(dir.path(), seed).unwrap_or_else(|e| panic!("{e}"));

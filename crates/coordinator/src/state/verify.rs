@@ -467,6 +467,13 @@ impl State {
         if units.is_empty() {
             return 0;
         }
+        // Sessions whose vote still counts: not caught (this one or before), not forgotten.
+        let trusted: BTreeSet<u64> = units
+            .iter()
+            .flat_map(|(_, b)| b.by.iter().copied())
+            .filter(|w| self.workers.get(w).is_some_and(|s| s.quarantined.is_none()))
+            .collect();
+        let job = self.jobs.get_mut(&job_id).expect("looked up above");
         let floor = job.max_attempt;
         let f = &mut job.frames[fi];
         if f.sealed {
@@ -480,7 +487,9 @@ impl State {
                 ..Default::default()
             });
             if o.check.is_none() {
-                let votes = b.by.iter().filter(|&&w| w != worker);
+                let votes =
+                    b.by.iter()
+                        .filter(|&&w| w != worker && trusted.contains(&w));
                 o.check = Some(Box::new(Check {
                     votes: votes.map(|&w| (w, b.digest)).collect(),
                     held: Vec::new(),
