@@ -14,15 +14,17 @@
 #   docs/accuracy/               run time against error (bench error) and stress.md
 #   docs/cluster/                cluster overhead, capacity, animate, the crash-anywhere model
 #                                and the soak (docs/cluster/make-figures.sh)
+#   docs/accuracy/pbrt-v4/       the pbrt-v4 scenes against pbrt-v4's own renders
+#                                (docs/accuracy/pbrt-v4.sh; needs ../shared/data)
 #
 # Usage: bash docs/make-figures.sh [PART...]   (from anywhere; builds in release mode)
-# PARTs: accuracy speed ablations peers instructions exr criterion cluster; all of them
+# PARTs: accuracy speed ablations peers instructions exr criterion cluster pbrt; all of them
 # when none is given (about 30 minutes on 2 cores). The others' files are kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-parts="${*:-accuracy speed ablations peers instructions exr criterion cluster}"
+parts="${*:-accuracy speed ablations peers instructions exr criterion cluster pbrt}"
 for p in $parts; do
-  case " accuracy speed ablations peers instructions exr criterion cluster " in
+  case " accuracy speed ablations peers instructions exr criterion cluster pbrt " in
     *" $p "*) ;;
     *) echo "make-figures.sh: unknown part '$p'" >&2; exit 2 ;;
   esac
@@ -197,4 +199,5 @@ if want criterion; then
   cat docs/perf/criterion.md
 fi
 want cluster && bash docs/cluster/make-figures.sh
+want pbrt && bash docs/accuracy/pbrt-v4.sh "$R"
 echo "wrote docs/perf, docs/accuracy and docs/cluster"

@@ -19,6 +19,8 @@ const FIGURE_FILES: &[&str] = &[
     "docs/perf/peers.md",
     "docs/accuracy/README.md",
     "docs/accuracy/stress.md",
+    "docs/accuracy/pbrt-v4/README.md",
+    "docs/accuracy/spectral-albedo.txt",
     "docs/cluster/overhead.md",
     "docs/cluster/capacity.txt",
     "docs/cluster/animate.txt",
