@@ -1888,3 +1888,76 @@ fn iso_shutter_and_maxcomponentvalue_expose_the_film_as_pbrt_v4_does() {
         assert!(e.contains(what) && e.contains("bad.pbrt:"), "{e}");
     }
 }
+
+/// Each channel's image mean against pbrt-v4's own render of the file as shipped (at its
+/// size, 16 spp here: the means sit within half a per cent of 256 spp's), in RGB. The
+/// issue's target is 2%; the two channels that miss it are pinned to today's gap, which is
+/// the spectral render's (docs/accuracy/layered.md): coffee's red (an RGB 1 reflectance
+/// under a coat) and the Cornell box's blue. docs/accuracy/pbrt-v4/README.md has the 256-spp
+/// figures.
+#[test]
+fn each_channels_mean_is_near_pbrt_v4s_own_render() {
+    let Some(data) = shared_data() else { return };
+    let scenes = data.join("scenes");
+    // (scene, file, reference, size, the bands of R, G, B: rackfocus / pbrt-v4)
+    let target = (0.98, 1.02);
+    let cases = [
+        (
+            "coffee/scene-v4.pbrt",
+            "coffee/pbrt-v4/coffee-200x250-256spp.exr",
+            ("200", "250"),
+            [(1.05, 1.12), target, target],
+        ),
+        (
+            "classroom/scene-v4.pbrt",
+            "classroom/pbrt-v4/classroom-256x144-256spp.exr",
+            ("256", "144"),
+            [target, target, target],
+        ),
+        (
+            "cornell-box/scene-v4.pbrt",
+            "cornell-box/pbrt-v4/cornell-box-256x256-256spp.exr",
+            ("256", "256"),
+            [target, target, (1.02, 1.06)],
+        ),
+        (
+            "killeroos/killeroo-simple.pbrt",
+            "killeroos/pbrt-v4/killeroo-simple-350x350-256spp.exr",
+            ("350", "350"),
+            [target, target, target],
+        ),
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    for (file, reference, (w, h), bands) in cases {
+        let scene = scenes.join(file);
+        let o = run(
+            &[
+                "render",
+                scene.to_str().unwrap(),
+                "--width",
+                w,
+                "--height",
+                h,
+                "--spp",
+                "16",
+                "-o",
+                "o.exr",
+            ],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{file}: {}", stderr(&o));
+        let reference = scenes.join(reference);
+        let d = run(
+            &["diff", "--json", "o.exr", reference.to_str().unwrap()],
+            dir.path(),
+        );
+        let d = json(&d);
+        for (c, (lo, hi)) in bands.iter().enumerate() {
+            let ratio = d["means_a"][c].as_f64().unwrap() / d["means_b"][c].as_f64().unwrap();
+            assert!(
+                (*lo..=*hi).contains(&ratio),
+                "{file}, channel {c}: rackfocus / pbrt-v4 = {ratio:.4}, outside [{lo}, {hi}]"
+            );
+        }
+    }
+}
