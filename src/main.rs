@@ -48,7 +48,8 @@ enum Command {
     /// Whether a coordinator is serving (gRPC health; for container and Kubernetes probes):
     /// exit 0 when it is, 1 when not or unreachable.
     Health(cmd::health::HealthArgs),
-    /// Measurements: `bench error` (run time against error).
+    /// Measurements: `bench error` (run time against error), `stress`, `speed`, `cluster`,
+    /// `animate`, `soak`.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
 }

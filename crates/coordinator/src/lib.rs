@@ -22,7 +22,8 @@
 //! - `job`: a job's frames and how they split into units (arithmetic, never a list), its
 //!   merge progress (plain data).
 //! - `state`: the state machine: dispatch, merging, failures; `state::sessions`: worker
-//!   sessions, their leases, lapses and backups.
+//!   sessions, their leases, lapses and backups; `state::verify`: results checked against
+//!   other workers', quarantines and the units they put in question.
 //! - `store`: the durable state (SQLite): job ids, jobs, finished frames, checkpoints.
 //! - `scenes`: scene bundles on disk by content hash, and their expiry.
 //! - `checkpoint`: the periodic snapshot of the state into the store, what takes effect once
@@ -34,7 +35,8 @@
 //! - `service`: the tonic service, where errors become `tonic::Status` (`rpc` the handlers,
 //!   `checks` what results and submits must satisfy, `files` frame files and chunked reads,
 //!   `conns` every accepted connection and the caps that keep strangers from exhausting
-//!   them, `tls` the listeners' TLS, `web` the live view).
+//!   them, `tls` the listeners' TLS, `auth` tokens and roles, `observe` RPC latency and bytes
+//!   and logs, `web` the live view).
 
 mod checkpoint;
 mod job;

@@ -19,7 +19,11 @@
 //! - `camera`: the thin lens (focal point, lens point, secondary ray), plane or sphere focus.
 //! - `sampling`: the deterministic samplers (Owen-scrambled Sobol, independent) and warps.
 //! - `geometry`: spheres, watertight triangles, the binned-SAH BVH.
-//! - `material`: diffuse, conductor, dielectric and emissive BSDFs.
+//! - `material`: the BSDFs: diffuse (plain or textured), conductor, smooth, rough and thin
+//!   dielectric, diffuse transmission, emissive, and pbrt-v4's mix.
+//! - `coated`: pbrt-v4's layered `coateddiffuse` and `coatedconductor` (a stochastic walk
+//!   between coat and base; see docs/accuracy/layered.md).
+//! - `adaptive`: deterministic adaptive sampling (stages, the per-pixel error estimate).
 //! - `light`: area, point and environment lights with their sampling pdfs.
 //! - `integrator`: the path tracer (NEE, MIS, Russian roulette).
 //! - `filter`: reconstruction filters, applied by importance sampling.
@@ -32,6 +36,7 @@
 //! - `dof`: depth-of-field arithmetic (near/far limits, hyperfocal distance).
 //! - `track`: keyframed values and their interpolations (focus pulls, camera tracks).
 //! - `math`: portable transcendental functions and robust ray offsets.
+//! - `limits`: what loading a scene may take (bounded reads, the scene memory budget).
 
 pub mod adaptive;
 pub mod camera;

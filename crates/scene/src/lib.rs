@@ -21,7 +21,9 @@
 //! - `camera`: the builder's camera, aperture and focus.
 //! - `materials`: the builder's textures and materials.
 //! - `shapes`: the builder's shapes and lights (meshes, quads, emission, uv).
-//! - `animate`: the builder's `[animation]`: keyframe tracks to one camera per frame.
+//! - `animation`: the builder's `[animation]`: keyframe tracks to one camera per frame.
+//! - `images`: reading texture and environment images (EXR, PFM, HDR, TGA, PNG, GIF).
+//! - `subdiv`: pbrt-v4's Loop subdivision (`loopsubdiv`) to limit positions and normals.
 //! - `pbrt`: reading pbrt-v4 scene files into the native scene description.
 //!
 //! The loader reads numbers and composes transforms in f64, subtracts the eye position,
