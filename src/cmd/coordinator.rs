@@ -133,9 +133,10 @@ fn seconds(flag: &str, s: f64) -> Result<Duration> {
     Ok(Duration::from_secs_f64(s))
 }
 
-pub fn run(a: CoordinatorArgs) -> Result<()> {
-    init_logging_as(&a.log, a.log_format);
-    let config = Config {
+/// The coordinator's configuration as the flags give it (the flags' defaults are
+/// `Config::default()`'s; a test holds the two together).
+fn config(a: &CoordinatorArgs) -> Result<Config> {
+    Ok(Config {
         lease_timeout: seconds("--lease-timeout", a.lease_timeout)?,
         heartbeat_interval: seconds("--heartbeat-interval", a.heartbeat_interval)?,
         tile: a.tile,
@@ -160,7 +161,12 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
         max_connections: a.max_connections.unwrap_or(0),
         fresh_state: a.fresh_state,
         ..Config::default()
-    };
+    })
+}
+
+pub fn run(a: CoordinatorArgs) -> Result<()> {
+    init_logging_as(&a.log, a.log_format);
+    let config = config(&a)?;
     if a.max_connections == Some(0) {
         anyhow::bail!("--max-connections must be at least 1");
     }
@@ -250,4 +256,49 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
         farm.serve(listener, interrupted()).await?;
         Ok(())
     })?
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: CoordinatorArgs,
+    }
+
+    /// The flags' defaults are written beside the flags and in `Config::default()`: a
+    /// coordinator started with no flags must get the library's defaults.
+    #[test]
+    fn the_flags_defaults_are_configs_defaults() {
+        let got = config(&Cli::parse_from(["coordinator"]).a).unwrap();
+        let want = Config::default();
+        assert_eq!(got.lease_timeout, want.lease_timeout);
+        assert_eq!(got.heartbeat_interval, want.heartbeat_interval);
+        assert_eq!(got.tile, want.tile);
+        assert_eq!(got.samples_per_unit, want.samples_per_unit);
+        assert_eq!(got.max_unit_failures, want.max_unit_failures);
+        assert_eq!(got.output_dir, want.output_dir);
+        assert_eq!(got.state_dir, want.state_dir);
+        assert_eq!(got.checkpoint_interval, want.checkpoint_interval);
+        assert_eq!(got.keep_finished, want.keep_finished);
+        assert_eq!(got.max_job_units, want.max_job_units);
+        assert_eq!(got.max_job_frames, want.max_job_frames);
+        assert_eq!(got.max_memory, want.max_memory);
+        assert_eq!(got.upload_ttl, want.upload_ttl);
+        assert_eq!(got.backup_factor, want.backup_factor);
+        assert_eq!(got.allow_mixed_builds, want.allow_mixed_builds);
+        assert_eq!(got.insecure, want.insecure);
+        assert_eq!(got.verify_fraction, want.verify_fraction);
+        assert_eq!(got.max_pending_uploads, want.max_pending_uploads);
+        assert_eq!(
+            got.max_pending_uploads_per_client,
+            want.max_pending_uploads_per_client
+        );
+        assert_eq!(got.max_connections, want.max_connections);
+        assert_eq!(got.fresh_state, want.fresh_state);
+        assert!(got.tokens.is_none() && got.tls.is_none());
+    }
 }
