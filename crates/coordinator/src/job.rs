@@ -608,16 +608,6 @@ impl Job {
         undone
     }
 
-    /// Records who answers for a unit just merged into its open frame.
-    pub fn back(&mut self, unit: u64, digest: [u8; 16], by: Vec<u64>) {
-        if let Some((fi, _)) = self.locate(unit) {
-            let f = &mut self.frames[fi];
-            if !f.written && !by.is_empty() {
-                f.backed.insert(unit, Backing { digest, by });
-            }
-        }
-    }
-
     /// Merged units of frame `fi` whose result is in question (a check open on them, with
     /// the digest merged): the store keeps them with the frame's row, so a restore checks
     /// them again rather than trusting them.

@@ -469,13 +469,14 @@ impl State {
             (Outcome::Accepted, ready)
         } else {
             self.counters.accepted += 1;
-            job.back(unit, digest, vec![worker]);
+            // Without checks no session is ever quarantined: nothing to answer for.
+            if self.rules.verify_fraction > 0.0 {
+                let by = BTreeSet::from([worker]);
+                Self::answer_for(&mut self.workers, job, unit, digest, &by);
+            }
             let ready = merge(job, unit, film, digest, worker, &mut self.open_bytes);
             if let Some(o) = job.open.get_mut(&unit) {
                 o.merged_by = Some(worker);
-            }
-            if let (Some(w), Some((fi, _))) = (self.workers.get_mut(&worker), job.locate(unit)) {
-                w.contributed.insert((job_id, fi));
             }
             (Outcome::Accepted, ready)
         };

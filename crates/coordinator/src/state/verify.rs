@@ -338,13 +338,8 @@ impl State {
         match film {
             Some(film) if !merged && !ahead => {
                 // Every backer answers for the result: sessions that agree may be one liar
-                // registered twice, so its frame starts again if any of them is caught.
-                for b in backers {
-                    if let Some(w) = self.workers.get_mut(b) {
-                        w.contributed.insert((job_id, fi));
-                    }
-                }
-                job.back(unit, digest, backers.iter().copied().collect());
+                // registered twice, so the unit is checked again if any of them is caught.
+                Self::answer_for(&mut self.workers, job, unit, digest, backers);
                 merge(job, unit, &film, digest, painter, &mut self.open_bytes)
             }
             _ => {
@@ -352,23 +347,8 @@ impl State {
                     job.open.remove(&unit);
                 }
                 // The merged result, confirmed: whoever agreed with it answers for it too.
-                // (A unit restored from the store has no entry yet.)
-                let f = &mut job.frames[fi];
-                if merged && !f.written {
-                    let b = f.backed.entry(unit).or_insert(crate::job::Backing {
-                        digest,
-                        by: Vec::new(),
-                    });
-                    if b.digest == digest {
-                        for w in backers {
-                            if !b.by.contains(w) {
-                                b.by.push(*w);
-                            }
-                            if let Some(s) = self.workers.get_mut(w) {
-                                s.contributed.insert((job_id, fi));
-                            }
-                        }
-                    }
+                if merged {
+                    Self::answer_for(&mut self.workers, job, unit, digest, backers);
                 }
                 seal_if_complete(job, fi)
             }
@@ -448,6 +428,43 @@ impl State {
         });
     }
 
+    /// Records that the sessions `by` answer for the result `digest` of `unit` in its
+    /// frame (`Frame::backed`, joining those already there for that digest), and that they
+    /// hold results in the frame: a quarantine of any of them checks the unit again.
+    pub(super) fn answer_for(
+        workers: &mut BTreeMap<u64, Worker>,
+        job: &mut Job,
+        unit: u64,
+        digest: [u8; 16],
+        by: &BTreeSet<u64>,
+    ) {
+        let Some((fi, _)) = job.locate(unit) else {
+            return;
+        };
+        let job_id = job.id();
+        let f = &mut job.frames[fi];
+        if f.written || by.is_empty() {
+            return;
+        }
+        // A unit restored from the store has no entry yet; one merged anew has none since
+        // its frame was reset.
+        let b = f.backed.entry(unit).or_insert(crate::job::Backing {
+            digest,
+            by: Vec::new(),
+        });
+        if b.digest != digest {
+            return;
+        }
+        for w in by {
+            if !b.by.contains(w) {
+                b.by.push(*w);
+            }
+            if let Some(s) = workers.get_mut(w) {
+                s.contributed.insert((job_id, fi));
+            }
+        }
+    }
+
     /// Opens a check on every unit of frame `fi` the caught `worker` answered for, as if
     /// its result had just come in: the other sessions that agreed with it keep their
     /// votes, and the unit is traced again by others. A check that agrees with the merged
@@ -455,7 +472,7 @@ impl State {
     /// A complete frame waiting for its file (the output is blocked) waits for the checks.
     /// Returns the units to trace again.
     fn recheck(&mut self, job_id: u64, fi: usize, worker: u64) -> u64 {
-        let Some(job) = self.jobs.get_mut(&job_id) else {
+        let Some(job) = self.jobs.get(&job_id) else {
             return 0;
         };
         let units: Vec<(u64, crate::job::Backing)> = job.frames[fi]
