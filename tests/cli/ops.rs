@@ -89,18 +89,7 @@ fn metrics_move_during_a_job_and_every_name_is_documented() {
     let dir = tempfile::tempdir().unwrap();
     let size = ["--width", "320", "--height", "240", "--spp", "512"];
     let reference = render_reference(dir.path(), &spheres(), &size);
-    let maddr = dir.path().join("metrics.addr");
-    let m = maddr.to_str().unwrap();
-    let (_c, url) = coordinator(
-        dir.path(),
-        &[
-            "--metrics-listen",
-            "127.0.0.1:0",
-            "--metrics-address-file",
-            m,
-        ],
-    );
-    let coord = wait_file(&maddr);
+    let (_c, url, coord) = coordinator_with_metrics(dir.path());
     let waddr = dir.path().join("worker-metrics.addr");
     let _w = worker_with_metrics(&url, &waddr);
     let worker = wait_file(&waddr);
@@ -329,6 +318,20 @@ fn json_logs_are_one_object_a_line() {
     }
 }
 
+/// A coordinator with metrics on a loopback port: it, its URL and the metrics address.
+fn coordinator_with_metrics(dir: &Path) -> (Proc, String, String) {
+    let maddr = dir.join("metrics.addr");
+    let m = maddr.to_str().unwrap();
+    let args = [
+        "--metrics-listen",
+        "127.0.0.1:0",
+        "--metrics-address-file",
+        m,
+    ];
+    let (c, url) = coordinator(dir, &args);
+    (c, url, wait_file(&maddr))
+}
+
 /// Descriptors the process holds now.
 fn descriptors(pid: u32) -> usize {
     std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count())
@@ -340,18 +343,7 @@ fn descriptors(pid: u32) -> usize {
 #[test]
 fn silent_connections_cannot_hold_the_metrics_port() {
     let dir = tempfile::tempdir().unwrap();
-    let maddr = dir.path().join("metrics.addr");
-    let m = maddr.to_str().unwrap();
-    let (c, _url) = coordinator(
-        dir.path(),
-        &[
-            "--metrics-listen",
-            "127.0.0.1:0",
-            "--metrics-address-file",
-            m,
-        ],
-    );
-    let addr = wait_file(&maddr);
+    let (c, _url, addr) = coordinator_with_metrics(dir.path());
     let before = descriptors(c.0.id());
     let mut held: Vec<std::net::TcpStream> = (0..200)
         .filter_map(|_| std::net::TcpStream::connect(&addr).ok())

@@ -620,12 +620,7 @@ fn convert_writes_a_native_scene_that_renders_the_same_bits() {
         "c.pbrt",
         &format!("{HEAD}MakeNamedMaterial \"m\" \"string type\" \"conductor\" \"spectrum eta\" \"metal-Au-eta\" \"spectrum k\" \"metal-Au-k\" \"float roughness\" 0.2\nNamedMaterial \"m\"\nShape \"sphere\" \"float radius\" 0.7\nAttributeBegin\nAreaLightSource \"diffuse\" \"blackbody L\" [ 3000 ] \"float scale\" 4\nTranslate 0 2 0\nShape \"disk\" \"float radius\" 0.5\nAttributeEnd\n"),
     );
-    let o = run(
-        &["convert", p.to_str().unwrap(), "-o", "c.toml"],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(dir.path().join("c.toml")).unwrap();
+    let text = convert(dir.path(), &p, "c.toml");
     assert!(
         text.contains("type = \"conductor\"") && text.contains("type = \"triangle-mesh\""),
         "{text}"
@@ -645,26 +640,20 @@ fn a_pbrt_coated_material_keeps_pbrt_v4s_exit_weight_through_convert() {
         "c.pbrt",
         &format!("{}Material \"coateddiffuse\" \"rgb reflectance\" [ 0.8 0.8 0.8 ] \"float roughness\" 0.45 \"bool remaproughness\" false\nShape \"sphere\" \"float radius\" 1.2\nAttributeBegin\nAreaLightSource \"diffuse\" \"rgb L\" [ 40 40 40 ]\nTranslate 0 1 -3\nShape \"sphere\" \"float radius\" 0.1\nAttributeEnd\n", HEAD.replace("LightSource \"infinite\" \"rgb L\" [ 1 1 1 ]\n", "")),
     );
-    let o = run(
-        &["convert", p.to_str().unwrap(), "-o", "c.toml"],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(dir.path().join("c.toml")).unwrap();
+    let text = convert(dir.path(), &p, "c.toml");
     assert!(text.contains("mis = \"pbrt-v4\""), "{text}");
     assert_eq!(
         image_digest(dir.path(), "c.pbrt"),
         image_digest(dir.path(), "c.toml")
     );
-    let mean = |scene: &str| {
+    let mean_of = |scene: &str| {
         let o = run(&["render", scene, "-o", "m.exr", "--spp", "64"], dir.path());
         assert!(o.status.success(), "{}", stderr(&o));
-        let (_, _, px) = rackfocus_core::output::read_exr_file(&dir.path().join("m.exr")).unwrap();
-        px.iter().map(|p| (p.x + p.y + p.z) as f64).sum::<f64>() / px.len() as f64
+        mean(&read_rgb(&dir.path().join("m.exr")))
     };
     let balanced = text.replace("mis = \"pbrt-v4\"", "mis = \"balanced\"");
     write(dir.path(), "b.toml", &balanced);
-    let (pbrt, ours) = (mean("c.toml"), mean("b.toml"));
+    let (pbrt, ours) = (mean_of("c.toml"), mean_of("b.toml"));
     eprintln!("pbrt-v4 weight {pbrt}, balanced {ours}");
     assert!(
         pbrt > ours * 1.002,
@@ -710,12 +699,7 @@ fn convert_writes_image_paths_relative_to_the_toml() {
         "LightSource \"infinite\" \"string filename\" \"sky.pfm\"",
     ) + "Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"tex/t.png\"\nMaterial \"diffuse\" \"texture reflectance\" \"t\"\nShape \"sphere\" \"float radius\" [ 1.5 ]\n";
     let p = write(&a, "s.pbrt", &scene);
-    let o = run(
-        &["convert", p.to_str().unwrap(), "-o", "b/c/s.toml"],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(dir.path().join("b/c/s.toml")).unwrap();
+    let text = convert(dir.path(), &p, "b/c/s.toml");
     assert!(text.contains("file = \"../../a/tex/t.png\""), "{text}");
     assert!(text.contains("map = \"../../a/sky.pfm\""), "{text}");
     let digest = |scene: &Path| {
@@ -1490,12 +1474,7 @@ fn instances_render_as_copies_of_their_object_would() {
     // convert writes the object once and its instances.
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "i.pbrt", &format!("{HEAD}{material}{inst}"));
-    let o = run(
-        &["convert", p.to_str().unwrap(), "-o", "i.toml"],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(dir.path().join("i.toml")).unwrap();
+    let text = convert(dir.path(), &p, "i.toml");
     assert_eq!(text.matches("[[instances]]").count(), 3, "{text}");
     assert_eq!(text.matches("[[objects.o.shapes]]").count(), 2, "{text}");
     let digest = |scene: &str| image_digest(dir.path(), scene);
@@ -1593,12 +1572,7 @@ fn curves_of_every_basis_and_type_render_and_bad_ones_are_refused() {
     // convert writes the cubic Bezier segments it rendered: the same bits.
     let two = "Shape \"curve\" \"string basis\" \"bspline\" \"point3 P\" [ -3 0 0  -1 1 0  1 -1 0  3 0 0  3 2 0 ] \"float width0\" 0.4 \"float width1\" 0.1\n";
     let p = write(dir.path(), "f.pbrt", &format!("{HEAD}{black}{two}"));
-    let o = run(
-        &["convert", p.to_str().unwrap(), "-o", "f.toml"],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(dir.path().join("f.toml")).unwrap();
+    let text = convert(dir.path(), &p, "f.toml");
     assert!(text.contains("type = \"curve\""), "{text}");
     let digest = |scene: &str| image_digest(dir.path(), scene);
     assert_eq!(digest("f.pbrt"), digest("f.toml"));
@@ -1727,6 +1701,13 @@ fn mix_textures_blend_as_pbrt_v4s_and_convert_keeps_them() {
 }
 
 /// The image digest `render --json` reports for `scene` (relative to `dir`).
+/// `rackfocus convert PBRT -o OUT` in `dir`: the native scene's text.
+fn convert(dir: &Path, pbrt: &Path, out: &str) -> String {
+    let o = run(&["convert", pbrt.to_str().unwrap(), "-o", out], dir);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::read_to_string(dir.join(out)).unwrap()
+}
+
 fn image_digest(dir: &Path, scene: &str) -> String {
     let o = run(&["render", scene, "-o", "o.exr", "--json"], dir);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -1766,12 +1747,7 @@ fn thindielectric_reflects_its_panes_inner_bounces_and_passes_the_rest_straight(
         "t.pbrt",
         &format!("{HEAD}{}", scene("thindielectric")),
     );
-    let o = run(
-        &["convert", p.to_str().unwrap(), "-o", "t.toml"],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(dir.path().join("t.toml")).unwrap();
+    let text = convert(dir.path(), &p, "t.toml");
     assert!(text.contains("thin = true"), "{text}");
     assert_eq!(
         image_digest(dir.path(), "t.pbrt"),
@@ -1891,10 +1867,10 @@ fn iso_shutter_and_maxcomponentvalue_expose_the_film_as_pbrt_v4_does() {
 
 /// Each channel's image mean against pbrt-v4's own render of the file as shipped (at its
 /// size, 16 spp here: the means sit within half a per cent of 256 spp's), in RGB. The
-/// issue's target is 2%; the two channels that miss it are pinned to today's gap, which is
-/// the spectral render's (docs/accuracy/layered.md): coffee's red (an RGB 1 reflectance
-/// under a coat) and the Cornell box's blue. docs/accuracy/pbrt-v4/README.md has the 256-spp
-/// figures.
+/// issue's target is 2%; the two channels that miss it are pinned to today's gap: coffee's
+/// red (an RGB 1 reflectance under a coat, the spectral render's difference:
+/// docs/accuracy/layered.md) and the Cornell box's blue (not explained yet).
+/// docs/accuracy/pbrt-v4/README.md has the 256-spp figures.
 #[test]
 fn each_channels_mean_is_near_pbrt_v4s_own_render() {
     let Some(data) = shared_data() else { return };
