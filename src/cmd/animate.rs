@@ -38,6 +38,9 @@ pub struct AnimateArgs {
     /// Samples every pixel takes before adaptive sampling's first decision (default 32).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     min_spp: Option<u32>,
+    /// Trace light at sampled wavelengths instead of as RGB (overrides `[render] spectral`).
+    #[arg(long)]
+    spectral: bool,
     #[arg(long)]
     seed: Option<u64>,
     #[arg(long)]
@@ -102,6 +105,7 @@ pub fn run(a: AnimateArgs) -> Result<()> {
         focus_pull: a.pull.focus_pull(),
         noise_threshold: a.noise_threshold,
         min_spp: a.min_spp,
+        spectral: a.spectral.then_some(true),
     };
     let opts = load_options(a.format.as_deref(), a.strict);
     let (bundle, scene, warnings) = SceneBundle::collect(&a.scene, &ov, &opts)?;

@@ -28,6 +28,10 @@ pub struct ImageArgs {
     /// Samples every pixel takes before adaptive sampling's first decision (default 32).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub min_spp: Option<u32>,
+    /// Trace light at sampled wavelengths, as pbrt-v4 does, instead of as RGB (overrides
+    /// `[render] spectral`; RGB is the default and the faster).
+    #[arg(long)]
+    pub spectral: bool,
     #[arg(long)]
     pub width: Option<u32>,
     #[arg(long)]
@@ -99,6 +103,7 @@ pub fn wire_overrides(ov: &Overrides, pull: &PullArgs) -> rackfocus_proto::v1::O
         frames: ov.frames,
         noise_threshold: ov.noise_threshold,
         min_spp: ov.min_spp,
+        spectral: ov.spectral,
         ..Default::default()
     };
     if let Some((a, b, _)) = ov.focus_pull {
@@ -144,6 +149,7 @@ impl ImageArgs {
             focus_pull: self.pull.focus_pull(),
             noise_threshold: self.noise_threshold,
             min_spp: self.min_spp,
+            spectral: self.spectral.then_some(true),
         }
     }
 

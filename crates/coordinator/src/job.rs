@@ -30,6 +30,8 @@ pub struct JobOverrides {
     pub noise_threshold: Option<f64>,
     #[serde(default)]
     pub min_spp: Option<u32>,
+    #[serde(default)]
+    pub spectral: Option<bool>,
 }
 
 impl JobOverrides {
@@ -45,6 +47,7 @@ impl JobOverrides {
                 focus_pull: c.focus_pull,
                 noise_threshold: c.noise_threshold,
                 min_spp: c.min_spp,
+                spectral: c.spectral,
             }
         })
         .unwrap_or_default()
@@ -64,6 +67,7 @@ impl JobOverrides {
                 .unwrap_or_default(),
             noise_threshold: self.noise_threshold,
             min_spp: self.min_spp,
+            spectral: self.spectral,
         }
     }
     pub fn to_core(self) -> rackfocus_scene::Overrides {
@@ -76,6 +80,7 @@ impl JobOverrides {
             focus_pull: self.focus_pull,
             noise_threshold: self.noise_threshold,
             min_spp: self.min_spp,
+            spectral: self.spectral,
         }
     }
 }

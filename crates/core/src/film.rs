@@ -28,15 +28,31 @@ const AOV_ONE: f64 = 4294967296.0;
 /// Auxiliary values are clamped to +-2^30 (about 1.07e9 scene units of depth).
 const AOV_MAX: f64 = 1073741824.0;
 
-/// The outputs besides radiance that a render may keep.
+/// The outputs besides radiance that a render may keep, and what its radiance sums are.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Aovs {
     pub depth: bool,
     pub normal: bool,
     pub albedo: bool,
+    /// The radiance sums are CIE XYZ (the spectral mode), converted to linear sRGB when
+    /// read: a spectral sample's sRGB can be negative, its XYZ never is, and the film's
+    /// fixed-point sums hold no negatives. Not an output of its own.
+    #[serde(default)]
+    pub xyz: bool,
 }
 
 impl Aovs {
+    /// A pixel's mean radiance in linear sRGB.
+    #[inline]
+    pub fn rgb(&self, p: &PixelSums) -> [f32; 3] {
+        let m = p.mean();
+        if self.xyz {
+            crate::spectrum::srgb_from_xyz(m)
+        } else {
+            m
+        }
+    }
+
     pub fn any(&self) -> bool {
         self.depth || self.normal || self.albedo
     }
@@ -262,7 +278,7 @@ impl Film {
 
     /// Mean radiance as interleaved RGB.
     pub fn rgb(&self) -> Vec<f32> {
-        self.pixels.iter().flat_map(|p| p.mean()).collect()
+        self.pixels.iter().flat_map(|p| self.aovs.rgb(p)).collect()
     }
 
     /// Mean of auxiliary channel `c` (index into the kept channels) of every pixel.
@@ -399,7 +415,7 @@ impl FrameMeans {
             hash_pixels(h, &band.pixels);
         }
         for p in &band.pixels {
-            let m = p.mean();
+            let m = band.aovs.rgb(p);
             for (plane, v) in self.rgb.iter_mut().zip(m) {
                 plane.push(v);
             }
@@ -551,6 +567,7 @@ mod tests {
             depth: true,
             normal: true,
             albedo: true,
+            ..Aovs::default()
         };
         let vals = edge_values();
         let sample = |i: usize| SampleValue {
@@ -599,6 +616,7 @@ mod tests {
                 depth: true,
                 normal: false,
                 albedo: false,
+                ..Aovs::default()
             },
         );
         f.add(

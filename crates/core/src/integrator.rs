@@ -4,7 +4,8 @@
 //!
 //! Each sample's dimensions are laid out at fixed offsets (film 0-1, lens 2-3, then
 //! [`DIMS_PER_BOUNCE`] per bounce) so the value a bounce draws never depends on how many
-//! values an earlier bounce happened to use.
+//! values an earlier bounce happened to use. The spectral mode draws its wavelengths from
+//! the first bounce's spare dimension, which the RGB path never reads.
 
 use crate::film::SampleValue;
 use crate::geometry::{Hit, Ray, SurfacePoint, NO_LIGHT};
@@ -12,14 +13,16 @@ use crate::light::Light;
 use crate::math::{offset_ray_origin, Frame};
 use crate::sampling::{power_heuristic, PixelSampler};
 use crate::scene::Scene;
+use crate::spectrum::Wavelengths;
 use glam::{Vec2, Vec3A};
 
 const DIM_FILM: u32 = 0;
 const DIM_LENS: u32 = 2;
 const DIM_BOUNCE0: u32 = 4;
 // Within a bounce: +0, +1 BSDF direction; +2 lobe choice; +3 light choice; +4, +5 light
-// point; +6 Russian roulette; +7 spare.
+// point; +6 Russian roulette; +7 spare (the first bounce's: the spectral mode's wavelengths).
 pub const DIMS_PER_BOUNCE: u32 = 8;
+const DIM_WAVELENGTHS: u32 = DIM_BOUNCE0 + 7;
 
 /// Counters of one sample.
 #[derive(Clone, Copy, Debug, Default)]
@@ -100,7 +103,7 @@ fn camera_sample(
 /// Radiance along a camera ray through the film's sensor (and the auxiliary values of its
 /// first hit).
 pub fn li(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
-    let mut path = Path::new(ray);
+    let mut path = Path::new(ray, scene, sampler);
     while path.bounce(scene, sampler) {}
     path.finish(&scene.settings.sensor)
 }
@@ -115,7 +118,11 @@ pub fn li_many<const N: usize>(
     rays: [Ray; N],
     samplers: &mut [PixelSampler; N],
 ) -> [(SampleValue, SampleStats); N] {
-    let mut paths = rays.map(Path::new);
+    let mut k = 0;
+    let mut paths = rays.map(|ray| {
+        k += 1;
+        Path::new(ray, scene, &mut samplers[k - 1])
+    });
     let mut on = [true; N];
     let mut left = N;
     while left > 0 {
@@ -143,12 +150,21 @@ struct Path {
     specular_bounce: bool,
     prev_pdf: f32,
     prev_p: Vec3A,
+    /// The wavelengths a spectral path carries in `l` and `beta`'s lanes.
+    lambda: Option<Wavelengths>,
 }
 
 impl Path {
     #[inline(always)]
-    fn new(ray: Ray) -> Path {
+    fn new(ray: Ray, scene: &Scene, sampler: &mut PixelSampler) -> Path {
+        let lambda = if scene.settings.spectral {
+            sampler.set_dimension(DIM_WAVELENGTHS);
+            Some(Wavelengths::sample(sampler.get_1d()))
+        } else {
+            None
+        };
         Path {
+            lambda,
             ray,
             out: SampleValue::default(),
             stats: SampleStats::default(),
@@ -166,6 +182,16 @@ impl Path {
     /// The sample as the film receives it: its radiance through the film's sensor
     /// (unchanged by default).
     fn finish(mut self, sensor: &crate::sensor::Sensor) -> (SampleValue, SampleStats) {
+        if let Some(w) = &self.lambda {
+            // The film sums XYZ in the spectral mode (see `Aovs::xyz`).
+            let xyz = w.to_xyz(self.l);
+            self.out.radiance = if sensor.is_identity() {
+                xyz
+            } else {
+                sensor.expose_xyz(xyz)
+            };
+            return (self.out, self.stats);
+        }
         self.out.radiance = if sensor.is_identity() {
             self.l
         } else {
@@ -193,7 +219,7 @@ impl Path {
         let hit = geom.intersect(&self.ray, f32::INFINITY);
         let Some(hit) = hit else {
             if let Some(env) = env {
-                let le = env.radiance(self.ray.d);
+                let le = lit(&self.lambda, env.radiance(self.ray.d));
                 match env_light {
                     Some(i) if self.depth > 0 && !self.specular_bounce => {
                         let lp = lights.pdf(
@@ -222,7 +248,7 @@ impl Path {
         // Light emitted by the surface hit.
         if sp.info.light != NO_LIGHT {
             let li = sp.info.light as usize;
-            let le = emitted(&lights.lights[li], sp.ng, self.ray.d);
+            let le = lit(&self.lambda, emitted(&lights.lights[li], sp.ng, self.ray.d));
             if le != Vec3A::ZERO {
                 if self.depth == 0 || self.specular_bounce {
                     self.l += self.beta * le;
@@ -236,12 +262,17 @@ impl Path {
             return false;
         }
         let mut slot = crate::material::Material::Emissive;
-        let material = scene.shading_material(
+        let mut material = scene.shading_material(
             sp.info.material,
             (sp.p, -self.ray.d),
             &|| geom.uv(&self.ray, &hit),
             &mut slot,
         );
+        let lifted;
+        if let Some(w) = &self.lambda {
+            lifted = material.at_wavelengths(w);
+            material = &lifted;
+        }
         if !material.scatters() {
             return false;
         }
@@ -259,7 +290,7 @@ impl Path {
                 wo,
                 &sp,
                 base,
-                self.beta,
+                (self.beta, &self.lambda),
                 &mut self.stats,
             );
         }
@@ -327,7 +358,7 @@ fn direct(
     wo: Vec3A,
     sp: &SurfacePoint,
     base: u32,
-    beta: Vec3A,
+    (beta, lambda): (Vec3A, &Option<Wavelengths>),
     stats: &mut SampleStats,
 ) -> Vec3A {
     let geom = &scene.geometry;
@@ -357,7 +388,17 @@ fn direct(
     } else {
         power_heuristic(ls.pdf, bsdf_pdf)
     };
-    beta * f * ls.li * (w / ls.pdf)
+    beta * f * lit(lambda, ls.li) * (w / ls.pdf)
+}
+
+/// A light's RGB radiance as the path carries it: itself, or its spectrum at the path's
+/// wavelengths.
+#[inline(always)]
+fn lit(lambda: &Option<Wavelengths>, rgb: Vec3A) -> Vec3A {
+    match lambda {
+        None => rgb,
+        Some(w) => w.illuminant(rgb),
+    }
 }
 
 /// Depth, shading normal and albedo of a camera ray's first hit.

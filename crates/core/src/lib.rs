@@ -29,6 +29,8 @@
 //! - `filter`: reconstruction filters, applied by importance sampling.
 //! - `film`: exact fixed-point accumulation and merging.
 //! - `sensor`: the film's sensor (pbrt-v4's imaging ratio and per-sample clamp).
+//! - `spectrum`: the spectral mode: sampled wavelengths, RGB lifted to spectra by a table
+//!   fitted here (`spectrum::fit`), the CIE tables (`spectrum::cie`), XYZ on the film.
 //! - `scene`: the scene the renderer traces, and its settings.
 //! - `render`: tiles, threads, progress.
 //! - `output`: EXR and PNG writing, atomically.
@@ -55,6 +57,7 @@ pub mod render;
 pub mod sampling;
 pub mod scene;
 pub mod sensor;
+pub mod spectrum;
 pub mod texture;
 pub mod track;
 

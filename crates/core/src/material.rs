@@ -185,6 +185,44 @@ impl Material {
         }
     }
 
+    /// This material as a spectral path sees it: each colour replaced by its spectrum at
+    /// the path's wavelengths, reflectances as reflectances (clamped to [0, 1]) and indices
+    /// and tints as unbounded values (see `spectrum`). A material still to be resolved is
+    /// returned as it is.
+    pub fn at_wavelengths(&self, w: &crate::spectrum::Wavelengths) -> Material {
+        let mut m = self.clone();
+        match &mut m {
+            Material::Diffuse { albedo } => *albedo = w.albedo(*albedo),
+            Material::Conductor { albedo, eta_k, .. } => {
+                *albedo = w.albedo(*albedo);
+                if let Some((eta, k)) = eta_k {
+                    (*eta, *k) = (w.unbounded(*eta), w.unbounded(*k));
+                }
+            }
+            Material::Dielectric { tint, .. }
+            | Material::RoughDielectric { tint, .. }
+            | Material::ThinDielectric { tint, .. } => *tint = w.unbounded(*tint),
+            Material::Coated(c) => {
+                c.reflectance = w.albedo(c.reflectance);
+                if let Some(metal) = &mut c.metal {
+                    (metal.eta, metal.k) = (w.unbounded(metal.eta), w.unbounded(metal.k));
+                }
+            }
+            Material::DiffuseTransmission {
+                reflectance,
+                transmittance,
+            } => {
+                *reflectance = w.albedo(*reflectance);
+                *transmittance = w.albedo(*transmittance);
+            }
+            Material::Emissive
+            | Material::TexturedDiffuse { .. }
+            | Material::Mix { .. }
+            | Material::Textured { .. } => {}
+        }
+        m
+    }
+
     /// Whether the integrator must resolve this material at a hit before shading with it
     /// (`Scene::shading_material`): a mix, or a texture to look up.
     #[inline(always)]

@@ -51,6 +51,8 @@ pub struct Settings {
     pub crop: Option<(u32, u32, u32, u32)>,
     /// Pixels stop sampling once their error is below a threshold (`spp` is the maximum).
     pub adaptive: Option<crate::adaptive::Adaptive>,
+    /// Paths carry light at sampled wavelengths instead of as RGB (see `spectrum`).
+    pub spectral: bool,
 }
 
 /// A scene ready to render.

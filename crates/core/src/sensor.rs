@@ -70,6 +70,20 @@ impl Sensor {
     }
 }
 
+impl Sensor {
+    /// The sample `xyz` (CIE XYZ, the spectral mode's) as the film receives it.
+    #[inline]
+    pub fn expose_xyz(&self, xyz: Vec3A) -> Vec3A {
+        let v = xyz * self.scale;
+        let m = v.max_element();
+        if m > self.max_component {
+            v * (self.max_component / m)
+        } else {
+            v
+        }
+    }
+}
+
 /// The largest of X, Y and Z of linear sRGB `v`; each a fixed sum of products, left to
 /// right, so every machine computes the same bits.
 fn largest_xyz(v: Vec3A) -> f32 {

@@ -216,8 +216,13 @@ fn the_frame_is_part_of_every_sample_address() {
 /// the scene, whichever path ends first.
 #[test]
 fn paths_traced_together_are_each_traced_alone() {
+    for s in [scene(SCENE), scene(&spectral(SCENE))] {
+        paths_traced_together_are_each_traced_alone_in(&s);
+    }
+}
+
+fn paths_traced_together_are_each_traced_alone_in(s: &Scene) {
     use rackfocus_core::integrator::{trace_pixel_sample, trace_pixel_samples};
-    let s = scene(SCENE);
     let camera = s.camera_for(0);
     let bits = |(v, st): (
         rackfocus_core::film::SampleValue,
@@ -235,10 +240,10 @@ fn paths_traced_together_are_each_traced_alone() {
     let mut rays = 0;
     for (x, y) in [(3, 2), (20, 15), (31, 8), (12, 27), (39, 29)] {
         let seed = rackfocus_core::sampling::PixelSampler::pixel_seed(s.settings.seed, 0, x, y);
-        let alone = |i: u64| bits(trace_pixel_sample(&s, camera, seed, x, y, i));
+        let alone = |i: u64| bits(trace_pixel_sample(s, camera, seed, x, y, i));
         for i in [0u64, 5, 1 << 20] {
-            let two = trace_pixel_samples::<2>(&s, camera, seed, x, y, i);
-            let three = trace_pixel_samples::<3>(&s, camera, seed, x, y, i);
+            let two = trace_pixel_samples::<2>(s, camera, seed, x, y, i);
+            let three = trace_pixel_samples::<3>(s, camera, seed, x, y, i);
             let lanes = two.iter().zip(0u64..).chain(three.iter().zip(0u64..));
             for (&got, k) in lanes {
                 let want = alone(i + k);
@@ -263,6 +268,36 @@ fn golden_render_hash() {
 }
 
 const GOLDEN: &str = "4a038b925b1acf7feb5e91d00bdf81ed4661eaeef5aaa147544312aea19d1aec";
+
+/// `scene` with the spectral mode on.
+fn spectral(scene: &str) -> String {
+    scene.replacen("[render]\n", "[render]\nspectral = true\n", 1)
+}
+
+/// The spectral mode keeps every promise the RGB path does: any threads and tiles give the
+/// same bits, and its bits are pinned (a change says why in its commit).
+#[test]
+fn golden_hash_of_the_spectral_mode() {
+    let s = scene(&spectral(SCENE));
+    assert!(s.settings.spectral && s.settings.aovs.xyz);
+    let (one, two) = (full(&s, 1, 8), full(&s, 2, 16));
+    assert_eq!(one.digest(), two.digest());
+    assert_eq!(one.invalid_samples(), 0);
+    let rgb = full(&scene(SCENE), 2, 16);
+    let mean = |f: &Film| f.rgb().iter().map(|&v| v as f64).sum::<f64>();
+    let (m_spectral, m_rgb) = (mean(&one), mean(&rgb));
+    assert!(
+        (m_spectral / m_rgb - 1.0).abs() < 0.1,
+        "the same scene, near the same brightness: {m_spectral} against {m_rgb}"
+    );
+    assert_eq!(
+        hex(&one),
+        GOLDEN_SPECTRAL,
+        "the spectral mode's bits changed"
+    );
+}
+
+const GOLDEN_SPECTRAL: &str = "0015a7e10e5bd3c5ebd4c91aae6995b9f83965c977121427880fa3ba7fcfd050";
 
 fn furnace(albedo: f32, nee: &str, sampler: &str) -> (f64, f64) {
     let text = format!(

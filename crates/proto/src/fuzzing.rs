@@ -154,6 +154,7 @@ pub fn result(data: &[u8]) {
         depth: a & 1 != 0,
         normal: a & 2 != 0,
         albedo: a & 4 != 0,
+        xyz: false,
     };
     let split = (rest.len() * usize::from(a >> 3)) / 32;
     let (sums, aux) = rest.split_at(split.min(rest.len()));

@@ -78,6 +78,7 @@ pub fn core_overrides(o: &v1::Overrides) -> rackfocus_scene::Overrides {
         focus_pull: focus_pull(o),
         noise_threshold: o.noise_threshold,
         min_spp: o.min_spp,
+        spectral: o.spectral,
     }
 }
 

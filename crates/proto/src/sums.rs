@@ -174,6 +174,7 @@ mod tests {
             depth: true,
             normal: false,
             albedo: true,
+            ..Aovs::default()
         };
         let mut f = Film::new(3, 5, 4, 2, aovs);
         for (k, (x, y)) in [(3, 5), (6, 6), (4, 5), (3, 5)].into_iter().enumerate() {

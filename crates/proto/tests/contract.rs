@@ -198,6 +198,7 @@ const RELEASED_FIELDS: &[(&str, &str, u32)] = &[
     ("Overrides", "ease", 8),
     ("Overrides", "noise_threshold", 9),
     ("Overrides", "min_spp", 10),
+    ("Overrides", "spectral", 11),
     ("WorkUnit", "job_id", 1),
     ("WorkUnit", "unit_id", 2),
     ("WorkUnit", "attempt", 3),

@@ -234,7 +234,11 @@ impl Builder<'_> {
         }
         let filter = self.filter(img)?;
         let exposure = self.finite(p!["image", "exposure"], img.exposure)? as f32;
-        let mut aovs = Aovs::default();
+        let spectral = ov.spectral.unwrap_or(file.render.spectral);
+        let mut aovs = Aovs {
+            xyz: spectral,
+            ..Aovs::default()
+        };
         for o in &file.render.outputs {
             match o {
                 OutputKind::Depth => aovs.depth = true,
@@ -268,6 +272,7 @@ impl Builder<'_> {
             tonemap: img.tonemap,
             sensor,
             crop: self.crop(img.crop_window, width, height)?,
+            spectral,
         })
     }
 

@@ -409,6 +409,9 @@ pub struct RenderDesc {
     pub environment_nee: EnvNee,
     #[serde(default = "default_rr")]
     pub rr_depth: u32,
+    /// Trace light at sampled wavelengths instead of as RGB (see core's `spectrum`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub spectral: bool,
 }
 
 fn default_rr() -> u32 {
@@ -426,6 +429,7 @@ impl Default for RenderDesc {
             outputs: Vec::new(),
             environment_nee: EnvNee::Auto,
             rr_depth: default_rr(),
+            spectral: false,
         }
     }
 }

@@ -79,6 +79,8 @@ pub struct Overrides {
     /// Adaptive sampling's threshold (0 turns it off) and first samples.
     pub noise_threshold: Option<f64>,
     pub min_spp: Option<u32>,
+    /// The spectral mode on or off (`[render] spectral`).
+    pub spectral: Option<bool>,
 }
 
 /// Loads a TOML scene from disk, reading referenced files relative to its folder.

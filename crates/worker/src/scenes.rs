@@ -11,7 +11,7 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use tokio::sync::OnceCell;
 
-type Key = (String, [Option<u64>; 7], Option<(u64, u64, String)>);
+type Key = (String, [Option<u64>; 8], Option<(u64, u64, String)>);
 
 /// A scene that could not be loaded: the worker reports the message, it is not retried.
 pub type Loaded = Result<Arc<Scene>, String>;
@@ -38,6 +38,7 @@ fn key(hash: &str, o: &v1::Overrides) -> Key {
             o.frames.map(u64::from),
             o.noise_threshold.map(f64::to_bits),
             o.min_spp.map(u64::from),
+            o.spectral.map(u64::from),
         ],
         o.focus_from
             .zip(o.focus_to)

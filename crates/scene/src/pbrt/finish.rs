@@ -39,6 +39,8 @@ impl Importer<'_> {
             outputs: Vec::new(),
             environment_nee: EnvNee::Auto,
             rr_depth: 3,
+            // pbrt-v4 is spectral; its files render in RGB unless asked (`--spectral`).
+            spectral: false,
         };
         Ok(SceneFile {
             camera: Some(camera),

@@ -136,7 +136,7 @@ pub fn partial_band(st: &State, job: u64, frame: u32, start: usize, p: &mut Part
     p.rgb.extend(
         film.pixels[start.min(end)..end]
             .iter()
-            .flat_map(|px| px.mean()),
+            .flat_map(|px| film.aovs.rgb(px)),
     );
     true
 }

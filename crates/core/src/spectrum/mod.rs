@@ -1,0 +1,349 @@
+//! The spectral mode: light carried at sampled wavelengths instead of as RGB.
+//!
+//! A spectral path carries its radiance at three wavelengths at once, in the three lanes
+//! the RGB path uses for red, green and blue, so every BSDF, Fresnel term and light works
+//! on them unchanged: what differs is what goes in and what comes out.
+//!
+//! - **Wavelengths** (hero-wavelength sampling, Wilkie et al. 2014, as pbrt-v4 does): one
+//!   number `u` places the first; the others are `u + 1/3` and `u + 2/3` (wrapped), each
+//!   through pbrt-v4's importance density of the visible range,
+//!   `p(lambda) = 0.0039398042 / cosh^2(0.0072 (lambda - 538))` on [360, 830] nm, which
+//!   follows the observer's sensitivity. pbrt-v4 carries four; three keep the RGB path's
+//!   lanes and code, and change the noise of colour, not its mean.
+//! - **In**: an RGB reflectance becomes the smooth spectrum of the fitted table
+//!   ([`fit`], Jakob and Hanika 2019, at pbrt-v4's resolution of 64) of the colour clamped to [0, 1] (pbrt-v4's
+//!   `RGBAlbedoSpectrum`); an unbounded value (a metal's eta and k, a tint) is twice its
+//!   largest component times the table's spectrum of the colour divided by that
+//!   (`RGBUnboundedSpectrum`); an RGB light is that times D65, normalised to luminance 1 as
+//!   pbrt-v4 normalises its lights (`RGBIlluminantSpectrum` and `SpectrumToPhotometric`).
+//! - **Out**: the film's CIE 1931 sensor (pbrt-v4's `PixelSensor` for `cie1931`): XYZ is
+//!   the average over the wavelengths of the observer's functions times the radiance over
+//!   the wavelength's density. The film sums XYZ (never negative, where a sample's sRGB can
+//!   be) and its means are converted to linear sRGB when read (`Aovs::xyz`).
+//!
+//! Each step is plain f32 arithmetic and `libm`, so a spectral sample has the same bits on
+//! every machine, as an RGB one does.
+
+pub mod cie;
+pub mod fit;
+
+use glam::Vec3A;
+use std::sync::{LazyLock, OnceLock};
+
+/// The fitted table's resolution, pbrt-v4's.
+const RES: usize = 64;
+
+/// The table's `z` grid.
+static Z: LazyLock<Vec<f32>> =
+    LazyLock::new(|| fit::z_grid(RES).iter().map(|&v| v as f32).collect());
+
+/// The table's chains (see [`fit`]), each fitted when first read.
+static CHAINS: LazyLock<Vec<OnceLock<Vec<[f32; 3]>>>> =
+    LazyLock::new(|| (0..3 * RES * RES).map(|_| OnceLock::new()).collect());
+
+/// The fitted coefficients of chain `(l, x i, y j)` at `z` index `k`.
+#[inline]
+fn cell(l: usize, k: usize, j: usize, i: usize) -> [f32; 3] {
+    static GRID: LazyLock<Vec<f64>> = LazyLock::new(|| fit::z_grid(RES));
+    CHAINS[(l * RES + j) * RES + i].get_or_init(|| fit::fit_chain(&GRID, l, i, j))[k]
+}
+
+/// Per nm from 360 to 830: the observer's x, y, z and D65 over D65's luminance sum.
+static OBSERVER: LazyLock<Vec<[f32; 4]>> = LazyLock::new(|| {
+    let d65: Vec<f64> = (0..cie::CMF_1931.len())
+        .map(|i| d65_nm(cie::CMF_FIRST + i as u32))
+        .collect();
+    let y: f64 = cie::CMF_1931.iter().zip(&d65).map(|(c, d)| c[1] * d).sum();
+    cie::CMF_1931
+        .iter()
+        .zip(&d65)
+        .map(|(c, d)| [c[0] as f32, c[1] as f32, c[2] as f32, (d / y) as f32])
+        .collect()
+});
+
+/// D65 at a multiple of 5 nm in [300, 830]: the CIE's table to 780 nm, the D series'
+/// formula for 6504 K beyond (the table the CIE gives to 830 nm is that formula).
+pub(crate) fn d65_5nm(lambda: u32) -> f64 {
+    let i = ((lambda - 300) / 5) as usize;
+    match cie::D65_5NM.get(i) {
+        Some(&v) => v,
+        None => d_series(6504.0, i),
+    }
+}
+
+/// D65 at a whole nm in [360, 830], linear between the 5 nm values.
+fn d65_nm(lambda: u32) -> f64 {
+    let lo = lambda - lambda % 5;
+    if lo == lambda {
+        return d65_5nm(lo);
+    }
+    let t = (lambda - lo) as f64 / 5.0;
+    (1.0 - t) * d65_5nm(lo) + t * d65_5nm(lo + 5)
+}
+
+/// The CIE daylight spectrum of correlated colour temperature `t` kelvin (4000-25000) at
+/// the `i`-th 5 nm step from 300 nm: S0 + M1 S1 + M2 S2, its chromaticity from the CIE's
+/// formula (CIE 015:2018, 4.1.2).
+pub fn d_series(t: f64, i: usize) -> f64 {
+    let (t2, t3) = (t * t, t * t * t);
+    let x = if t <= 7000.0 {
+        -4.6070e9 / t3 + 2.9678e6 / t2 + 0.09911e3 / t + 0.244063
+    } else {
+        -2.0064e9 / t3 + 1.9018e6 / t2 + 0.24748e3 / t + 0.237040
+    };
+    let y = -3.0 * x * x + 2.87 * x - 0.275;
+    let m = 0.0241 + 0.2562 * x - 0.7341 * y;
+    let m1 = (-1.3515 - 1.7703 * x + 5.9114 * y) / m;
+    let m2 = (0.0300 - 31.4424 * x + 30.0717 * y) / m;
+    cie::S0_5NM[i] + m1 * cie::S1_5NM[i] + m2 * cie::S2_5NM[i]
+}
+
+/// Three wavelengths a path carries (nm) and their densities.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Wavelengths {
+    pub lambda: Vec3A,
+    pub pdf: Vec3A,
+}
+
+impl Wavelengths {
+    /// The hero wavelength from `u` in [0, 1) and its two companions, a third apart in
+    /// the visible density's measure.
+    #[inline]
+    pub fn sample(u: f32) -> Wavelengths {
+        let wrap = |v: f32| if v >= 1.0 { v - 1.0 } else { v };
+        let us = [u, wrap(u + 1.0 / 3.0), wrap(u + 2.0 / 3.0)];
+        let lambda = us.map(sample_visible);
+        Wavelengths {
+            lambda: Vec3A::from_array(lambda),
+            pdf: Vec3A::from_array(lambda.map(visible_pdf)),
+        }
+    }
+
+    /// The observer's x, y, z and the normalised D65 at each wavelength (nearest nm).
+    #[inline]
+    fn observer(&self) -> [[f32; 4]; 3] {
+        let table = &*OBSERVER;
+        self.lambda.to_array().map(|l| {
+            let i = ((l + 0.5).floor() as i64 - cie::CMF_FIRST as i64).clamp(0, 470) as usize;
+            table[i]
+        })
+    }
+
+    /// Radiance at these wavelengths as the CIE 1931 sensor sees it: XYZ.
+    #[inline]
+    pub fn to_xyz(&self, l: Vec3A) -> Vec3A {
+        let obs = self.observer();
+        let v = (l / self.pdf).to_array();
+        let mut xyz = [0.0f32; 3];
+        for (o, v) in obs.iter().zip(v) {
+            // A zero density (never drawn) or an infinite value would poison the sum.
+            let v = if v.is_finite() { v } else { 0.0 };
+            for k in 0..3 {
+                xyz[k] += o[k] * v;
+            }
+        }
+        Vec3A::from_array(xyz) / 3.0
+    }
+
+    /// A reflectance (clamped to [0, 1]) at these wavelengths.
+    #[inline]
+    pub fn albedo(&self, rgb: Vec3A) -> Vec3A {
+        let c = coefficients(rgb.clamp(Vec3A::ZERO, Vec3A::ONE).to_array());
+        self.sigmoid(c)
+    }
+
+    /// An unbounded non-negative value (an index, a tint) at these wavelengths.
+    #[inline]
+    pub fn unbounded(&self, rgb: Vec3A) -> Vec3A {
+        let rgb = rgb.max(Vec3A::ZERO);
+        let m = rgb.max_element();
+        if m == 0.0 || !m.is_finite() {
+            return Vec3A::splat(if m.is_finite() { 0.0 } else { m });
+        }
+        let scale = 2.0 * m;
+        self.sigmoid(coefficients((rgb / scale).to_array())) * scale
+    }
+
+    /// An RGB light's radiance at these wavelengths.
+    #[inline]
+    pub fn illuminant(&self, rgb: Vec3A) -> Vec3A {
+        if rgb == Vec3A::ZERO {
+            return Vec3A::ZERO;
+        }
+        let obs = self.observer();
+        self.unbounded(rgb) * Vec3A::new(obs[0][3], obs[1][3], obs[2][3])
+    }
+
+    #[inline]
+    fn sigmoid(&self, c: [f32; 3]) -> Vec3A {
+        let l = self.lambda;
+        let x = (Vec3A::splat(c[0]) * l + Vec3A::splat(c[1])) * l + Vec3A::splat(c[2]);
+        let q = Vec3A::ONE + x * x;
+        let root = Vec3A::new(q.x.sqrt(), q.y.sqrt(), q.z.sqrt());
+        let s = Vec3A::splat(0.5) + x / (2.0 * root);
+        // x infinite (a colour of 0 or 1 in every channel) makes s NaN: its limit is 0 or 1.
+        Vec3A::select(
+            x.cmpeq(Vec3A::INFINITY),
+            Vec3A::ONE,
+            Vec3A::select(x.cmpeq(Vec3A::NEG_INFINITY), Vec3A::ZERO, s),
+        )
+    }
+}
+
+/// Linear sRGB of `xyz`: each a fixed sum of products, left to right.
+#[inline]
+pub fn srgb_from_xyz(xyz: [f32; 3]) -> [f32; 3] {
+    SRGB_FROM_XYZ.map(|r| r[0] * xyz[0] + r[1] * xyz[1] + r[2] * xyz[2])
+}
+
+/// Linear sRGB from XYZ (the inverse of [`fit::XYZ_FROM_SRGB`]).
+const SRGB_FROM_XYZ: [[f32; 3]; 3] = [
+    [3.240_454_2, -1.537_138_5, -0.498_531_4],
+    [-0.969_266, 1.876_010_8, 0.041_556],
+    [0.055_643_4, -0.204_025_9, 1.057_225_2],
+];
+
+/// pbrt-v4's importance sampling of the visible range: the inverse of the density's CDF.
+#[inline]
+fn sample_visible(u: f32) -> f32 {
+    538.0 - 138.888_89 * libm::atanhf(0.856_910_6 - 1.827_502 * u)
+}
+
+#[inline]
+fn visible_pdf(lambda: f32) -> f32 {
+    if !(360.0..=830.0).contains(&lambda) {
+        return 0.0;
+    }
+    let c = libm::coshf(0.0072 * (lambda - 538.0));
+    0.003_939_804 / (c * c)
+}
+
+/// The sigmoid quadratic's coefficients (in nm) for a colour in [0, 1]^3: the fitted table
+/// interpolated trilinearly, as pbrt-v4's `RGBToSpectrumTable` reads it.
+pub fn coefficients(rgb: [f32; 3]) -> [f32; 3] {
+    if rgb[0] == rgb[1] && rgb[1] == rgb[2] {
+        let r = rgb[0];
+        return [0.0, 0.0, (r - 0.5) / (r * (1.0 - r)).sqrt()];
+    }
+    let (res, znodes) = (RES, &*Z);
+    let l = if rgb[0] > rgb[1] {
+        if rgb[0] > rgb[2] {
+            0
+        } else {
+            2
+        }
+    } else if rgb[1] > rgb[2] {
+        1
+    } else {
+        2
+    };
+    let z = rgb[l];
+    let scale = (res - 1) as f32 / z;
+    let x = rgb[(l + 1) % 3] * scale;
+    let y = rgb[(l + 2) % 3] * scale;
+    let xi = (x as usize).min(res - 2);
+    let yi = (y as usize).min(res - 2);
+    // The last z node below z (the nodes increase from 0 to 1).
+    let zi = znodes[..res - 1]
+        .partition_point(|&n| n <= z)
+        .saturating_sub(1);
+    let (dx, dy) = (x - xi as f32, y - yi as f32);
+    let dz = (z - znodes[zi]) / (znodes[zi + 1] - znodes[zi]);
+    let at = |k: usize, j: usize, i: usize| cell(l, k, j, i);
+    let lerp = |t: f32, a: [f32; 3], b: [f32; 3]| [0, 1, 2].map(|c| (1.0 - t) * a[c] + t * b[c]);
+    let plane = |k: usize| {
+        lerp(
+            dy,
+            lerp(dx, at(k, yi, xi), at(k, yi, xi + 1)),
+            lerp(dx, at(k, yi + 1, xi), at(k, yi + 1, xi + 1)),
+        )
+    };
+    lerp(dz, plane(zi), plane(zi + 1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The linear sRGB colour of the table's spectrum for `rgb` under D65, integrated at
+    /// every nm (in f64, apart from the lift itself).
+    fn round_trip(rgb: [f32; 3]) -> [f64; 3] {
+        let c = coefficients(rgb);
+        let mut xyz = [0.0f64; 3];
+        for (i, o) in OBSERVER.iter().enumerate() {
+            let l = (cie::CMF_FIRST + i as u32) as f32;
+            let w = Wavelengths {
+                lambda: Vec3A::splat(l),
+                pdf: Vec3A::ONE,
+            };
+            let s = w.sigmoid(c).x as f64;
+            for k in 0..3 {
+                xyz[k] += o[k] as f64 * o[3] as f64 * s;
+            }
+        }
+        let m = SRGB_FROM_XYZ;
+        [0, 1, 2].map(|r| (0..3).map(|k| m[r][k] as f64 * xyz[k]).sum())
+    }
+
+    #[test]
+    fn a_colour_lifted_to_a_spectrum_comes_back_as_itself() {
+        let mut worst = (0.0f64, [0.0f32; 3]);
+        let steps = [0.0f32, 0.1, 0.25, 0.4, 0.5, 0.63, 0.8, 0.9, 0.97, 1.0];
+        for r in steps {
+            for g in steps {
+                for b in steps {
+                    let rgb = [r, g, b];
+                    let back = round_trip(rgb);
+                    let err = fit::delta_e(back, rgb.map(f64::from));
+                    if err > worst.0 {
+                        worst = (err, rgb);
+                    }
+                }
+            }
+        }
+        // Within a just noticeable difference (a CIELAB distance of about 2.3); the worst
+        // are the brightest near-whites (1.93 at (1, 1, 0.97)), where a sigmoid must stay
+        // near 1 over most of the range and the fit bounds its coefficients, as pbrt-v4's
+        // does. Saturated colours darker than 0.1 are left out: a sigmoid's band cannot
+        // narrow and dim at once (the pure green 0.02 is 4.3 away).
+        assert!(worst.0 < 2.0, "worst round trip {worst:?}");
+    }
+
+    #[test]
+    fn a_grey_is_the_same_at_every_wavelength() {
+        for r in [0.0f32, 0.18, 0.5, 0.9, 1.0] {
+            let w = Wavelengths::sample(0.37);
+            assert_eq!(w.albedo(Vec3A::splat(r)), Vec3A::splat(r), "grey {r}");
+        }
+    }
+
+    #[test]
+    fn a_white_light_seen_at_sampled_wavelengths_is_white_on_average() {
+        let n = 200_000;
+        let mut sum = [0.0f64; 3];
+        for k in 0..n {
+            let w = Wavelengths::sample((k as f32 + 0.5) / n as f32);
+            let rgb = srgb_from_xyz(w.to_xyz(w.illuminant(Vec3A::ONE)).to_array());
+            for c in 0..3 {
+                sum[c] += rgb[c] as f64;
+            }
+        }
+        for (c, s) in sum.iter().enumerate() {
+            let mean = s / n as f64;
+            assert!((mean - 1.0).abs() < 2e-3, "channel {c}: {mean}");
+        }
+    }
+
+    #[test]
+    fn the_visible_density_integrates_to_one_and_its_samples_follow_it() {
+        let total: f64 = (0..47_000)
+            .map(|k| visible_pdf(360.0 + (k as f32 + 0.5) * 0.01) as f64 * 0.01)
+            .sum();
+        assert!((total - 1.0).abs() < 1e-3, "{total}");
+        for u in [0.0f32, 0.25, 0.5, 0.999_999] {
+            let l = sample_visible(u);
+            assert!((360.0..=830.0).contains(&l), "u {u}: {l} nm");
+        }
+        assert!(sample_visible(0.2) < sample_visible(0.8));
+    }
+}
