@@ -11,6 +11,8 @@
 #                                estimation of a constant sky, pinhole against thin lens
 #   docs/perf/exr-compression.txt  EXR compressions, time and size (docs/perf/exr-compression.sh)
 #   docs/perf/peers.md           the peers' published figures and the targets, with sources
+#   docs/perf/spectral.md        the spectral mode against RGB, samples per CPU-second
+#                                (docs/perf/spectral.sh; coffee needs ../shared/data)
 #   docs/accuracy/               run time against error (bench error) and stress.md
 #   docs/cluster/                cluster overhead, capacity, animate, the crash-anywhere model
 #                                and the soak (docs/cluster/make-figures.sh)
@@ -18,13 +20,13 @@
 #                                (docs/accuracy/pbrt-v4.sh; needs ../shared/data)
 #
 # Usage: bash docs/make-figures.sh [PART...]   (from anywhere; builds in release mode)
-# PARTs: accuracy speed ablations peers instructions exr criterion cluster pbrt; all of them
-# when none is given (about 30 minutes on 2 cores). The others' files are kept.
+# PARTs: accuracy speed ablations peers instructions exr criterion cluster pbrt spectral; all
+# of them when none is given (about 40 minutes on 2 cores). The others' files are kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-parts="${*:-accuracy speed ablations peers instructions exr criterion cluster pbrt}"
+parts="${*:-accuracy speed ablations peers instructions exr criterion cluster pbrt spectral}"
 for p in $parts; do
-  case " accuracy speed ablations peers instructions exr criterion cluster pbrt " in
+  case " accuracy speed ablations peers instructions exr criterion cluster pbrt spectral " in
     *" $p "*) ;;
     *) echo "make-figures.sh: unknown part '$p'" >&2; exit 2 ;;
   esac
@@ -200,4 +202,5 @@ if want criterion; then
 fi
 want cluster && bash docs/cluster/make-figures.sh
 want pbrt && bash docs/accuracy/pbrt-v4.sh "$R"
+want spectral && bash docs/perf/spectral.sh "$R"
 echo "wrote docs/perf, docs/accuracy and docs/cluster"

@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # rackfocus against pbrt-v4's own renders (../shared/data/scenes/*/pbrt-v4/, pbrt-v4 5f7a606):
-# each scene file as shipped, at the reference's size and spp (from its file name), in RGB.
+# each scene file as shipped, at the reference's size and spp (from its file name), in RGB
+# and in the spectral mode (--spectral).
 #
 #   bash docs/accuracy/pbrt-v4.sh [BINARY]   (default: a fresh target/release/rackfocus)
 #
-# Writes docs/accuracy/pbrt-v4/: SCENE-rackfocus.png and SCENE-pbrt-v4.png (mapped alike),
-# SCENE-diff.png (red: rackfocus brighter, blue: darker, full at 25%), SCENE-diff.json
-# (`rackfocus diff --json`: a = rackfocus, b = pbrt-v4), SCENE-render.json and README.md,
+# Writes docs/accuracy/pbrt-v4/: SCENE-rackfocus.png (RGB), SCENE-spectral.png and
+# SCENE-pbrt-v4.png (mapped alike), SCENE-diff.png and SCENE-spectral-diff.png (red:
+# rackfocus brighter, blue: darker, full at 25%), SCENE[-spectral]-diff.json (`rackfocus
+# diff --json`: a = rackfocus, b = pbrt-v4), SCENE[-spectral]-render.json and README.md,
 # the table of means per channel (rackfocus / pbrt-v4) and of 12x12 blocks within 5%.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -28,37 +30,44 @@ for s in "${scenes[@]}"; do
   read -r name file ref <<< "$s"
   size=$(basename "$ref" .exr | sed -E 's/.*-([0-9]+)x([0-9]+)-([0-9]+)spp/\1 \2 \3/')
   read -r w h spp <<< "$size"
-  "$R" render "$data/$file" --width "$w" --height "$h" --spp "$spp" -o "$tmp/$name.exr" \
-    --json > "$out/$name-render.json" 2> "$tmp/$name.err" \
-    || { cat "$tmp/$name.err" >&2; exit 1; }
-  rc=0
-  "$R" diff --json "$tmp/$name.exr" "$data/$ref" --png-a "$out/$name-rackfocus.png" \
-    --png-b "$out/$name-pbrt-v4.png" --diff-png "$out/$name-diff.png" \
-    > "$out/$name-diff.json" || rc=$?
-  [ "$rc" -le 1 ] || exit "$rc"
+  for mode in rgb spectral; do
+    if [ "$mode" = rgb ]; then tag=""; flag=(); png="$name-rackfocus.png"
+    else tag="-spectral"; flag=(--spectral); png="$name-spectral.png"; fi
+    "$R" render "$data/$file" --width "$w" --height "$h" --spp "$spp" -o "$tmp/$name.exr" \
+      "${flag[@]}" --json > "$out/$name$tag-render.json" 2> "$tmp/$name.err" \
+      || { cat "$tmp/$name.err" >&2; exit 1; }
+    rc=0
+    "$R" diff --json "$tmp/$name.exr" "$data/$ref" --png-a "$out/$png" \
+      --png-b "$out/$name-pbrt-v4.png" --diff-png "$out/$name$tag-diff.png" \
+      > "$out/$name$tag-diff.json" || rc=$?
+    [ "$rc" -le 1 ] || exit "$rc"
+  done
 done
 python3 - "$out" "$("$R" --version)" > "$out/README.md" <<'PY'
 import json, sys
 out, version = sys.argv[1], sys.argv[2]
 names = ["coffee", "classroom", "cornell-box", "killeroo-simple"]
 print("# rackfocus against pbrt-v4's own renders\n")
-print(f"{version}, RGB, each scene file as shipped at the reference's size and spp; "
-      "pbrt-v4 5f7a606 rendered the references (spectral). Written by "
-      "`docs/accuracy/pbrt-v4.sh`.\n")
-print("| scene | size, spp | R | G | B | all | 12x12 blocks within 5% | CPU s |")
-print("|---|---|---|---|---|---|---|---|")
+print(f"{version}, in RGB and in the spectral mode (`--spectral`), each scene file as "
+      "shipped at the reference's size and spp; pbrt-v4 5f7a606 rendered the references "
+      "(spectral). Written by `docs/accuracy/pbrt-v4.sh`.\n")
+print("| scene | size, spp | mode | R | G | B | all | 12x12 blocks within 5% | CPU s |")
+print("|---|---|---|---|---|---|---|---|---|")
 for n in names:
-    d = json.load(open(f"{out}/{n}-diff.json"))
-    r = json.load(open(f"{out}/{n}-render.json"))
-    ratios = [a / b for a, b in zip(d["means_a"], d["means_b"])]
-    cells = " | ".join(f"{x:.3f}" for x in ratios)
-    print(f"| {n} | {r['width']}x{r['height']}, {r['spp']} | {cells} | "
-          f"{d['mean_a'] / d['mean_b']:.3f} | {100 * d['blocks_within_5pct']:.0f}% | "
-          f"{r['cpu_seconds']:.0f} |")
-print("\nMeans are rackfocus / pbrt-v4 per channel. Left rackfocus, middle pbrt-v4, right "
-      "where rackfocus is brighter (red) or darker (blue), full at 25%:\n")
+    for mode, tag in (("RGB", ""), ("spectral", "-spectral")):
+        d = json.load(open(f"{out}/{n}{tag}-diff.json"))
+        r = json.load(open(f"{out}/{n}{tag}-render.json"))
+        ratios = [a / b for a, b in zip(d["means_a"], d["means_b"])]
+        cells = " | ".join(f"{x:.3f}" for x in ratios)
+        print(f"| {n} | {r['width']}x{r['height']}, {r['spp']} | {mode} | {cells} | "
+              f"{d['mean_a'] / d['mean_b']:.3f} | {100 * d['blocks_within_5pct']:.0f}% | "
+              f"{r['cpu_seconds']:.0f} |")
+print("\nMeans are rackfocus / pbrt-v4 per channel. Left rackfocus in RGB, then in the "
+      "spectral mode, then pbrt-v4; then where rackfocus is brighter (red) or darker "
+      "(blue), full at 25%, in RGB and spectral:\n")
 for n in names:
-    print(f"{n}: ![rackfocus]({n}-rackfocus.png) ![pbrt-v4]({n}-pbrt-v4.png) "
-          f"![difference]({n}-diff.png)\n")
+    print(f"{n}: ![rackfocus]({n}-rackfocus.png) ![rackfocus, spectral]({n}-spectral.png) "
+          f"![pbrt-v4]({n}-pbrt-v4.png) ![difference]({n}-diff.png) "
+          f"![difference, spectral]({n}-spectral-diff.png)\n")
 PY
 cat "$out/README.md"

@@ -525,3 +525,49 @@ fn a_farm_writes_the_compression_asked_for_as_render_does() {
         "the farm's piz EXR differs from render's"
     );
 }
+
+/// The spectral mode on a farm: `--spectral` reaches the coordinator and every worker in
+/// the job's overrides, and the frame is `render --spectral`'s, bit for bit (and not the
+/// RGB frame).
+#[test]
+fn a_spectral_cluster_render_is_bit_identical_to_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let size = [
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--spp",
+        "24",
+        "--spectral",
+    ];
+    let reference = render_reference(dir.path(), &spheres(), &size);
+    let rgb = render_reference(dir.path(), &spheres(), &size[..6]);
+    assert_ne!(reference, rgb, "--spectral changed nothing");
+    for (w, tile, spu) in [("2", "16", "5"), ("1", "64", "24")] {
+        let out = dir.path().join(format!("s-{w}-{tile}-{spu}.exr"));
+        let o = out.to_string_lossy().to_string();
+        let s = spheres();
+        let mut args = vec![
+            "cluster",
+            &s,
+            "--workers",
+            w,
+            "--threads",
+            "1",
+            "--tile",
+            tile,
+            "--samples-per-unit",
+            spu,
+            "-o",
+            &o,
+        ];
+        args.extend_from_slice(&size);
+        let r = run(&args, dir.path());
+        assert!(r.status.success(), "{args:?}: {}", stderr(&r));
+        assert!(
+            same_file(&reference, &out),
+            "{args:?} differs from `render`"
+        );
+    }
+}

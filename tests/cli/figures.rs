@@ -21,6 +21,7 @@ const FIGURE_FILES: &[&str] = &[
     "docs/accuracy/stress.md",
     "docs/accuracy/pbrt-v4/README.md",
     "docs/accuracy/spectral-albedo.txt",
+    "docs/perf/spectral.md",
     "docs/cluster/overhead.md",
     "docs/cluster/capacity.txt",
     "docs/cluster/animate.txt",

@@ -1824,18 +1824,23 @@ fn iso_shutter_and_maxcomponentvalue_expose_the_film_as_pbrt_v4_does() {
     let sky = clamped[0];
     assert!((z(&sky) - 0.5).abs() < 1e-5, "{sky:?}");
     assert!(clamped.iter().all(|p| z(p) <= 0.5 + 1e-5));
-    // A camera's sensor is named in a warning; white balance other than 6500 K too.
-    let (_, warned) = render(
-        "\"string sensor\" \"canon_eos_5d_mkiv\" \"float whitebalance\" [ 4000 ]",
-        "",
-    );
+    // A camera's sensor is named in a warning (it is the CIE 1931 observer here).
+    let (_, warned) = render("\"string sensor\" \"canon_eos_5d_mkiv\"", "");
     assert!(
         warned.contains("\"canon_eos_5d_mkiv\"") && warned.contains("CIE 1931"),
         "{warned}"
     );
+    // White balance as pbrt-v4's: from a 4000 K white to D65, so the D65-white sky turns
+    // blue; at 6500 K (D65 itself) it stays white.
+    let (warm, warned) = render("\"float whitebalance\" [ 4000 ]", "");
+    assert!(!warned.contains("warning"), "{warned}");
+    let sky = warm[0];
+    assert!(sky[2] > 1.2 * sky[0], "{sky:?}");
+    let (neutral, _) = render("\"float whitebalance\" [ 6500 ]", "");
     assert!(
-        warned.contains("\"whitebalance\" (4000 K) is not supported"),
-        "{warned}"
+        neutral[0].iter().all(|&c| (c - 1.0).abs() < 0.01),
+        "{:?}",
+        neutral[0]
     );
     // A shutter that never opens, and a negative ISO, are refused with their line.
     let dir = tempfile::tempdir().unwrap();
@@ -1845,11 +1850,15 @@ fn iso_shutter_and_maxcomponentvalue_expose_the_film_as_pbrt_v4_does() {
             "shutter would never open",
         ),
         ("", "Film parameter \"iso\" must be a finite number > 0"),
+        (
+            "",
+            "Film parameter \"whitebalance\" must be a colour temperature",
+        ),
     ] {
-        let film = if bad.is_empty() {
-            "\"float iso\" [ -5 ]"
-        } else {
-            ""
+        let film = match what {
+            _ if !bad.is_empty() => "",
+            w if w.contains("iso") => "\"float iso\" [ -5 ]",
+            _ => "\"float whitebalance\" [ -5 ]",
         };
         let head = HEAD
             .replace(
@@ -1866,10 +1875,12 @@ fn iso_shutter_and_maxcomponentvalue_expose_the_film_as_pbrt_v4_does() {
 }
 
 /// Each channel's image mean against pbrt-v4's own render of the file as shipped (at its
-/// size, 16 spp here: the means sit within half a per cent of 256 spp's), in RGB. The
-/// issue's target is 2%; the two channels that miss it are pinned to today's gap: coffee's
-/// red (an RGB 1 reflectance under a coat, the spectral render's difference:
-/// docs/accuracy/layered.md) and the Cornell box's blue (not explained yet).
+/// size, 16 spp here: the means sit within half a per cent of 256 spp's), in RGB and in
+/// the spectral mode. The spectral mode meets the 1% on every channel. In RGB the
+/// target is 2%, and the two channels that miss it are pinned to today's gap, both the
+/// difference between an RGB product and a spectrum (the spectral mode closes both):
+/// coffee's red (a saturated orange under a coat, docs/accuracy/spectral-albedo.txt) and
+/// the Cornell box's blue (an orange light on coloured walls, 65 bounces deep).
 /// docs/accuracy/pbrt-v4/README.md has the 256-spp figures.
 #[test]
 fn each_channels_mean_is_near_pbrt_v4s_own_render() {
@@ -1904,23 +1915,31 @@ fn each_channels_mean_is_near_pbrt_v4s_own_render() {
         ),
     ];
     let dir = tempfile::tempdir().unwrap();
-    for (file, reference, (w, h), bands) in cases {
-        let scene = scenes.join(file);
-        let o = run(
-            &[
-                "render",
-                scene.to_str().unwrap(),
-                "--width",
-                w,
-                "--height",
-                h,
-                "--spp",
-                "16",
-                "-o",
-                "o.exr",
-            ],
-            dir.path(),
+    let spectral = [(0.99, 1.01); 3];
+    let runs = cases
+        .iter()
+        .map(|&(f, r, s, bands)| (f, r, s, bands, None))
+        .chain(
+            cases
+                .iter()
+                .map(|&(f, r, s, _)| (f, r, s, spectral, Some("--spectral"))),
         );
+    for (file, reference, (w, h), bands, mode) in runs {
+        let scene = scenes.join(file);
+        let mut args = vec![
+            "render",
+            scene.to_str().unwrap(),
+            "--width",
+            w,
+            "--height",
+            h,
+            "--spp",
+            "16",
+            "-o",
+            "o.exr",
+        ];
+        args.extend(mode);
+        let o = run(&args, dir.path());
         assert!(o.status.success(), "{file}: {}", stderr(&o));
         let reference = scenes.join(reference);
         let d = run(
@@ -1932,7 +1951,7 @@ fn each_channels_mean_is_near_pbrt_v4s_own_render() {
             let ratio = d["means_a"][c].as_f64().unwrap() / d["means_b"][c].as_f64().unwrap();
             assert!(
                 (*lo..=*hi).contains(&ratio),
-                "{file}, channel {c}: rackfocus / pbrt-v4 = {ratio:.4}, outside [{lo}, {hi}]"
+                "{file} {mode:?}, channel {c}: rackfocus / pbrt-v4 = {ratio:.4}, outside [{lo}, {hi}]"
             );
         }
     }

@@ -70,10 +70,38 @@ pub fn trace_pixel_samples<const N: usize>(
     y: u32,
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
+    if scene.settings.spectral {
+        return spectral_samples::<N>(scene, camera, pixel_seed, (x, y), index);
+    }
+    samples_as::<Rgb, N>(scene, camera, pixel_seed, (x, y), index)
+}
+
+/// `trace_pixel_samples` in the spectral mode, kept out of line: inlined beside the RGB
+/// path it makes the render loop too big for the compiler to keep the RGB path's calls
+/// inlined (spheres-dof: 22 instructions a sample more, 1.4%, by callgrind).
+#[inline(never)]
+fn spectral_samples<const N: usize>(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    xy: (u32, u32),
+    index: u64,
+) -> [(SampleValue, SampleStats); N] {
+    samples_as::<Wavelengths, N>(scene, camera, pixel_seed, xy, index)
+}
+
+#[inline(always)]
+fn samples_as<C: Carrier, const N: usize>(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    (x, y): (u32, u32),
+    index: u64,
+) -> [(SampleValue, SampleStats); N] {
     let starts: [(Ray, PixelSampler); N] =
         std::array::from_fn(|k| camera_sample(scene, camera, pixel_seed, x, y, index + k as u64));
     let rays = std::array::from_fn(|k| starts[k].0);
-    li_many(scene, rays, &mut starts.map(|(_, sampler)| sampler))
+    li_many_as::<C, N>(scene, rays, &mut starts.map(|(_, sampler)| sampler))
 }
 
 /// Sample `index`'s camera ray through frame pixel `(x, y)`, and its sampler.
@@ -103,7 +131,27 @@ fn camera_sample(
 /// Radiance along a camera ray through the film's sensor (and the auxiliary values of its
 /// first hit).
 pub fn li(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
-    let mut path = Path::new(ray, scene, sampler);
+    if scene.settings.spectral {
+        return li_spectral(scene, ray, sampler);
+    }
+    li_as::<Rgb>(scene, ray, sampler)
+}
+
+/// `li` in the spectral mode, out of line (see `li_many_spectral`).
+#[inline(never)]
+fn li_spectral(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
+    li_as::<Wavelengths>(scene, ray, sampler)
+}
+
+/// `li` with light carried as `C`: the RGB path is compiled apart from the spectral one,
+/// so it pays nothing for it.
+#[inline(always)]
+fn li_as<C: Carrier>(
+    scene: &Scene,
+    ray: Ray,
+    sampler: &mut PixelSampler,
+) -> (SampleValue, SampleStats) {
+    let mut path = Path::new(ray, C::start(sampler));
     while path.bounce(scene, sampler) {}
     path.finish(&scene.settings.sensor)
 }
@@ -118,11 +166,25 @@ pub fn li_many<const N: usize>(
     rays: [Ray; N],
     samplers: &mut [PixelSampler; N],
 ) -> [(SampleValue, SampleStats); N] {
-    let mut k = 0;
-    let mut paths = rays.map(|ray| {
-        k += 1;
-        Path::new(ray, scene, &mut samplers[k - 1])
-    });
+    if scene.settings.spectral {
+        li_many_as::<Wavelengths, N>(scene, rays, samplers)
+    } else {
+        li_many_as::<Rgb, N>(scene, rays, samplers)
+    }
+}
+
+#[inline(always)]
+fn li_many_as<C: Carrier, const N: usize>(
+    scene: &Scene,
+    rays: [Ray; N],
+    samplers: &mut [PixelSampler; N],
+) -> [(SampleValue, SampleStats); N] {
+    let mut paths = rays.map(|ray| Path::new(ray, C::UNDRAWN));
+    if C::DRAWN {
+        for (p, s) in paths.iter_mut().zip(samplers.iter_mut()) {
+            p.carrier = C::start(s);
+        }
+    }
     let mut on = [true; N];
     let mut left = N;
     while left > 0 {
@@ -137,9 +199,100 @@ pub fn li_many<const N: usize>(
     paths.map(|p| p.finish(sensor))
 }
 
+/// How a path carries light: as RGB ([`Rgb`], nothing to carry) or at three sampled
+/// wavelengths ([`Wavelengths`], the spectral mode): what goes in (lights, materials) and
+/// what comes out (the sensor's value).
+trait Carrier: Copy {
+    /// Whether a path's carrier is drawn from its sampler (`start`), else `UNDRAWN`.
+    const DRAWN: bool;
+    /// A carrier not drawn yet.
+    const UNDRAWN: Self;
+    /// The carrier of a new path, drawn from `sampler` if it needs to be.
+    fn start(sampler: &mut PixelSampler) -> Self;
+    /// A light's RGB radiance as the path carries it.
+    fn light(&self, rgb: Vec3A) -> Vec3A;
+    /// The material as the path sees it: `m` itself, or its version written to `slot`.
+    fn material<'a>(
+        &self,
+        m: &'a crate::material::Material,
+        slot: &'a mut crate::material::Material,
+    ) -> &'a crate::material::Material;
+    /// The radiance gathered as the film receives it.
+    fn expose(&self, l: Vec3A, sensor: &crate::sensor::Sensor) -> Vec3A;
+}
+
+/// Light as RGB: what the scene says, unchanged.
+#[derive(Clone, Copy)]
+struct Rgb;
+
+impl Carrier for Rgb {
+    const DRAWN: bool = false;
+    const UNDRAWN: Self = Rgb;
+    #[inline(always)]
+    fn start(_: &mut PixelSampler) -> Self {
+        Rgb
+    }
+    #[inline(always)]
+    fn light(&self, rgb: Vec3A) -> Vec3A {
+        rgb
+    }
+    #[inline(always)]
+    fn material<'a>(
+        &self,
+        m: &'a crate::material::Material,
+        _: &'a mut crate::material::Material,
+    ) -> &'a crate::material::Material {
+        m
+    }
+    #[inline(always)]
+    fn expose(&self, l: Vec3A, sensor: &crate::sensor::Sensor) -> Vec3A {
+        if sensor.is_identity() {
+            l
+        } else {
+            sensor.expose(l)
+        }
+    }
+}
+
+impl Carrier for Wavelengths {
+    const DRAWN: bool = true;
+    const UNDRAWN: Self = Wavelengths {
+        lambda: Vec3A::ZERO,
+        pdf: Vec3A::ZERO,
+    };
+    #[inline(always)]
+    fn start(sampler: &mut PixelSampler) -> Self {
+        sampler.set_dimension(DIM_WAVELENGTHS);
+        Wavelengths::sample(sampler.get_1d())
+    }
+    #[inline(always)]
+    fn light(&self, rgb: Vec3A) -> Vec3A {
+        self.illuminant(rgb)
+    }
+    #[inline(always)]
+    fn material<'a>(
+        &self,
+        m: &'a crate::material::Material,
+        slot: &'a mut crate::material::Material,
+    ) -> &'a crate::material::Material {
+        *slot = m.at_wavelengths(self);
+        slot
+    }
+    /// XYZ: the film sums XYZ in the spectral mode (see `Aovs::xyz`).
+    #[inline(always)]
+    fn expose(&self, l: Vec3A, sensor: &crate::sensor::Sensor) -> Vec3A {
+        let xyz = self.to_xyz(l);
+        if sensor.is_identity() {
+            xyz
+        } else {
+            sensor.expose_xyz(xyz)
+        }
+    }
+}
+
 /// A path between bounces: its next ray, radiance gathered, throughput and what MIS and
 /// Russian roulette remember of the last scattering.
-struct Path {
+struct Path<C> {
     ray: Ray,
     out: SampleValue,
     stats: SampleStats,
@@ -150,21 +303,15 @@ struct Path {
     specular_bounce: bool,
     prev_pdf: f32,
     prev_p: Vec3A,
-    /// The wavelengths a spectral path carries in `l` and `beta`'s lanes.
-    lambda: Option<Wavelengths>,
+    /// How `l` and `beta` carry light (for a spectral path, their lanes' wavelengths).
+    carrier: C,
 }
 
-impl Path {
+impl<C: Carrier> Path<C> {
     #[inline(always)]
-    fn new(ray: Ray, scene: &Scene, sampler: &mut PixelSampler) -> Path {
-        let lambda = if scene.settings.spectral {
-            sampler.set_dimension(DIM_WAVELENGTHS);
-            Some(Wavelengths::sample(sampler.get_1d()))
-        } else {
-            None
-        };
+    fn new(ray: Ray, carrier: C) -> Path<C> {
         Path {
-            lambda,
+            carrier,
             ray,
             out: SampleValue::default(),
             stats: SampleStats::default(),
@@ -182,21 +329,7 @@ impl Path {
     /// The sample as the film receives it: its radiance through the film's sensor
     /// (unchanged by default).
     fn finish(mut self, sensor: &crate::sensor::Sensor) -> (SampleValue, SampleStats) {
-        if let Some(w) = &self.lambda {
-            // The film sums XYZ in the spectral mode (see `Aovs::xyz`).
-            let xyz = w.to_xyz(self.l);
-            self.out.radiance = if sensor.is_identity() {
-                xyz
-            } else {
-                sensor.expose_xyz(xyz)
-            };
-            return (self.out, self.stats);
-        }
-        self.out.radiance = if sensor.is_identity() {
-            self.l
-        } else {
-            sensor.expose(self.l)
-        };
+        self.out.radiance = self.carrier.expose(self.l, sensor);
         (self.out, self.stats)
     }
 
@@ -219,7 +352,7 @@ impl Path {
         let hit = geom.intersect(&self.ray, f32::INFINITY);
         let Some(hit) = hit else {
             if let Some(env) = env {
-                let le = lit(&self.lambda, env.radiance(self.ray.d));
+                let le = self.carrier.light(env.radiance(self.ray.d));
                 match env_light {
                     Some(i) if self.depth > 0 && !self.specular_bounce => {
                         let lp = lights.pdf(
@@ -248,7 +381,9 @@ impl Path {
         // Light emitted by the surface hit.
         if sp.info.light != NO_LIGHT {
             let li = sp.info.light as usize;
-            let le = lit(&self.lambda, emitted(&lights.lights[li], sp.ng, self.ray.d));
+            let le = self
+                .carrier
+                .light(emitted(&lights.lights[li], sp.ng, self.ray.d));
             if le != Vec3A::ZERO {
                 if self.depth == 0 || self.specular_bounce {
                     self.l += self.beta * le;
@@ -262,17 +397,14 @@ impl Path {
             return false;
         }
         let mut slot = crate::material::Material::Emissive;
-        let mut material = scene.shading_material(
+        let material = scene.shading_material(
             sp.info.material,
             (sp.p, -self.ray.d),
             &|| geom.uv(&self.ray, &hit),
             &mut slot,
         );
-        let lifted;
-        if let Some(w) = &self.lambda {
-            lifted = material.at_wavelengths(w);
-            material = &lifted;
-        }
+        let mut lifted = crate::material::Material::Emissive;
+        let material = self.carrier.material(material, &mut lifted);
         if !material.scatters() {
             return false;
         }
@@ -290,7 +422,7 @@ impl Path {
                 wo,
                 &sp,
                 base,
-                (self.beta, &self.lambda),
+                (self.beta, &self.carrier),
                 &mut self.stats,
             );
         }
@@ -350,7 +482,7 @@ impl Path {
 /// golden hashes were taken with: floating-point products do not reassociate).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn direct(
+fn direct<C: Carrier>(
     scene: &Scene,
     sampler: &mut PixelSampler,
     material: &crate::material::Material,
@@ -358,7 +490,7 @@ fn direct(
     wo: Vec3A,
     sp: &SurfacePoint,
     base: u32,
-    (beta, lambda): (Vec3A, &Option<Wavelengths>),
+    (beta, carrier): (Vec3A, &C),
     stats: &mut SampleStats,
 ) -> Vec3A {
     let geom = &scene.geometry;
@@ -388,17 +520,7 @@ fn direct(
     } else {
         power_heuristic(ls.pdf, bsdf_pdf)
     };
-    beta * f * lit(lambda, ls.li) * (w / ls.pdf)
-}
-
-/// A light's RGB radiance as the path carries it: itself, or its spectrum at the path's
-/// wavelengths.
-#[inline(always)]
-fn lit(lambda: &Option<Wavelengths>, rgb: Vec3A) -> Vec3A {
-    match lambda {
-        None => rgb,
-        Some(w) => w.illuminant(rgb),
-    }
+    beta * f * carrier.light(ls.li) * (w / ls.pdf)
 }
 
 /// Depth, shading normal and albedo of a camera ray's first hit.

@@ -34,6 +34,8 @@ pub struct Sensor {
     /// The largest XYZ component a sample may have after `scale`; a brighter sample is
     /// scaled down to it. Infinite: no clamp.
     pub max_component: f32,
+    /// pbrt-v4's `whitebalance`: a matrix on XYZ after the clamp (`spectrum::white_balance`).
+    pub white_balance: Option<[[f32; 3]; 3]>,
 }
 
 impl Default for Sensor {
@@ -41,6 +43,7 @@ impl Default for Sensor {
         Sensor {
             scale: 1.0,
             max_component: f32::INFINITY,
+            white_balance: None,
         }
     }
 }
@@ -49,25 +52,40 @@ impl Sensor {
     /// True when the sensor changes nothing (the default).
     #[inline]
     pub fn is_identity(&self) -> bool {
-        self.scale == 1.0 && self.max_component == f32::INFINITY
+        self.scale == 1.0 && self.max_component == f32::INFINITY && self.white_balance.is_none()
     }
 
     /// The sample `rgb` (linear sRGB radiance) as the film receives it.
     #[inline]
     pub fn expose(&self, rgb: Vec3A) -> Vec3A {
         let v = rgb * self.scale;
-        if self.max_component == f32::INFINITY {
+        if self.max_component == f32::INFINITY && self.white_balance.is_none() {
             return v;
         }
-        let m = largest_xyz(v);
+        let xyz = mul(XYZ_FROM_RGB, v);
+        let m = xyz.max_element();
         // `m > max` is false for NaN: an invalid sample reaches the film as it is and is
         // counted there.
-        if m > self.max_component {
+        let v = if m > self.max_component {
             v * (self.max_component / m)
         } else {
             v
+        };
+        match &self.white_balance {
+            None => v,
+            Some(w) => {
+                let xyz = mul(*w, mul(XYZ_FROM_RGB, v));
+                Vec3A::from_array(crate::spectrum::srgb_from_xyz(xyz.to_array()))
+            }
         }
     }
+}
+
+/// `m v`, each row a fixed sum of products, left to right.
+#[inline]
+fn mul(m: [[f32; 3]; 3], v: Vec3A) -> Vec3A {
+    let row = |r: [f32; 3]| r[0] * v.x + r[1] * v.y + r[2] * v.z;
+    Vec3A::from_array(m.map(row))
 }
 
 impl Sensor {
@@ -76,20 +94,23 @@ impl Sensor {
     pub fn expose_xyz(&self, xyz: Vec3A) -> Vec3A {
         let v = xyz * self.scale;
         let m = v.max_element();
-        if m > self.max_component {
+        let v = if m > self.max_component {
             v * (self.max_component / m)
         } else {
             v
+        };
+        match &self.white_balance {
+            None => v,
+            Some(w) => mul(*w, v),
         }
     }
 }
 
 /// The largest of X, Y and Z of linear sRGB `v`; each a fixed sum of products, left to
 /// right, so every machine computes the same bits.
+#[cfg(test)]
 fn largest_xyz(v: Vec3A) -> f32 {
-    let row = |r: [f32; 3]| r[0] * v.x + r[1] * v.y + r[2] * v.z;
-    let [x, y, z] = XYZ_FROM_RGB.map(row);
-    x.max(y).max(z)
+    mul(XYZ_FROM_RGB, v).max_element()
 }
 
 #[cfg(test)]
@@ -117,15 +138,15 @@ mod tests {
     fn the_imaging_ratio_scales_and_the_clamp_bounds_the_largest_xyz_component() {
         let s = Sensor {
             scale: 1.5,
-            max_component: f32::INFINITY,
+            ..Sensor::default()
         };
         assert_eq!(
             s.expose(Vec3A::new(1.0, 2.0, 4.0)),
             Vec3A::new(1.5, 3.0, 6.0)
         );
         let s = Sensor {
-            scale: 1.0,
             max_component: 2.0,
+            ..Sensor::default()
         };
         // White: X, Y and Z of (10, 10, 10) are 9.505, 10.0 and 10.89; Z is the largest.
         let e = s.expose(Vec3A::splat(10.0));

@@ -300,9 +300,22 @@ impl Builder<'_> {
             Some(v) if v == f64::INFINITY => f32::INFINITY,
             Some(v) => positive("max_component_value", Some(v), 0.0)? as f32,
         };
+        let white_balance = match img.white_balance {
+            None => None,
+            Some(t) if t.is_finite() && (1000.0..=40_000.0).contains(&t) => {
+                Some(rackfocus_core::spectrum::white_balance(t))
+            }
+            Some(t) => {
+                return Err(self.invalid(
+                    p!["image", "white_balance"],
+                    format!("must be a colour temperature from 1000 to 40000 K (got {t})"),
+                ))
+            }
+        };
         Ok(rackfocus_core::sensor::Sensor {
             scale: scale as f32,
             max_component,
+            white_balance,
         })
     }
 

@@ -342,6 +342,10 @@ pub struct ImageDesc {
     /// down to it, as pbrt-v4's `maxcomponentvalue`; none by default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_component_value: Option<f64>,
+    /// White-balance from a daylight (below 4000 K, a black-body) illuminant of this many
+    /// kelvin to D65, as pbrt-v4's `whitebalance`; none by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub white_balance: Option<f64>,
 }
 
 fn default_width() -> u32 {
@@ -375,6 +379,7 @@ impl Default for ImageDesc {
             iso: None,
             exposure_time: None,
             max_component_value: None,
+            white_balance: None,
         }
     }
 }

@@ -98,6 +98,95 @@ pub fn d_series(t: f64, i: usize) -> f64 {
     cie::S0_5NM[i] + m1 * cie::S1_5NM[i] + m2 * cie::S2_5NM[i]
 }
 
+/// The daylight (or, below 4000 K, black-body) spectrum pbrt-v4 white-balances from,
+/// `Spectra::D(T)`, at each whole nm from 360 to 830: the temperature corrected for the
+/// revised second radiation constant (x 1.4388 / 1.4380), the 5 nm values joined linearly.
+fn illuminant_of(kelvin: f64) -> Vec<f64> {
+    let cct = kelvin * 1.4388 / 1.4380;
+    (360..=830u32)
+        .map(|l| {
+            if cct < 4000.0 {
+                return planck(l as f64, cct);
+            }
+            let at = |l: u32| d_series(cct, ((l - 300) / 5) as usize);
+            let lo = l - l % 5;
+            if lo == l {
+                return at(l);
+            }
+            let t = (l - lo) as f64 / 5.0;
+            (1.0 - t) * at(lo) + t * at(lo + 5)
+        })
+        .collect()
+}
+
+/// Planck's law at `lambda` nm and `t` kelvin (W sr^-1 m^-3).
+pub fn planck(lambda: f64, t: f64) -> f64 {
+    const C: f64 = 299_792_458.0;
+    const H: f64 = 6.626_070_15e-34;
+    const KB: f64 = 1.380_649e-23;
+    let l = lambda * 1e-9;
+    (2.0 * H * C * C) / (l.powi(5) * (crate::math::f64::exp(H * C / (l * KB * t)) - 1.0))
+}
+
+/// The chromaticity (x, y) of a spectrum given at each nm from 360 to 830.
+fn chromaticity(s: &[f64]) -> [f64; 2] {
+    let mut xyz = [0.0; 3];
+    for (c, v) in cie::CMF_1931.iter().zip(s) {
+        for k in 0..3 {
+            xyz[k] += c[k] * v;
+        }
+    }
+    let sum = xyz[0] + xyz[1] + xyz[2];
+    [xyz[0] / sum, xyz[1] / sum]
+}
+
+/// pbrt-v4's white balance (`WhiteBalance`, a von Kries adaptation in Bradford's cone
+/// space) from the white of an illuminant of `kelvin` to sRGB's D65, as a matrix on XYZ.
+pub fn white_balance(kelvin: f64) -> [[f32; 3]; 3] {
+    const LMS_FROM_XYZ: [[f64; 3]; 3] = [
+        [0.8951, 0.2664, -0.1614],
+        [-0.7502, 1.7135, 0.0367],
+        [0.0389, -0.0685, 1.0296],
+    ];
+    let xyz_from_lms = inverse3(LMS_FROM_XYZ);
+    let d65: Vec<f64> = (360..=830).map(d65_nm).collect();
+    let lms = |xy: [f64; 2]| {
+        let xyz = [xy[0] / xy[1], 1.0, (1.0 - xy[0] - xy[1]) / xy[1]];
+        LMS_FROM_XYZ.map(|r| r[0] * xyz[0] + r[1] * xyz[1] + r[2] * xyz[2])
+    };
+    let (src, dst) = (
+        lms(chromaticity(&illuminant_of(kelvin))),
+        lms(chromaticity(&d65)),
+    );
+    let mut m = [[0.0f32; 3]; 3];
+    for (i, row) in m.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            let s: f64 = (0..3)
+                .map(|k| xyz_from_lms[i][k] * (dst[k] / src[k]) * LMS_FROM_XYZ[k][j])
+                .sum();
+            *v = s as f32;
+        }
+    }
+    m
+}
+
+/// The inverse of `m` (by its adjugate; `m` is well conditioned).
+fn inverse3(m: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let c = |i: usize, j: usize| {
+        let (r0, r1) = ((i + 1) % 3, (i + 2) % 3);
+        let (c0, c1) = ((j + 1) % 3, (j + 2) % 3);
+        m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0]
+    };
+    let det = m[0][0] * c(0, 0) + m[0][1] * c(0, 1) + m[0][2] * c(0, 2);
+    let mut out = [[0.0; 3]; 3];
+    for (i, row) in out.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = c(j, i) / det;
+        }
+    }
+    out
+}
+
 /// Three wavelengths a path carries (nm) and their densities.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Wavelengths {
@@ -307,6 +396,35 @@ mod tests {
         // does. Saturated colours darker than 0.1 are left out: a sigmoid's band cannot
         // narrow and dim at once (the pure green 0.02 is 4.3 away).
         assert!(worst.0 < 2.0, "worst round trip {worst:?}");
+    }
+
+    #[test]
+    fn white_balance_maps_the_illuminants_white_to_d65s_and_is_near_identity_at_6500_k() {
+        // 6500 K (6504 K after the constant's revision) is D65 itself.
+        let m = white_balance(6500.0);
+        for (i, row) in m.iter().enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((v - want).abs() < 2e-3, "[{i}][{j}] = {v}");
+            }
+        }
+        // A 3000 K white comes out with D65's chromaticity.
+        let warm = illuminant_of(3000.0);
+        let mut xyz = [0.0f64; 3];
+        for (c, v) in cie::CMF_1931.iter().zip(&warm) {
+            for k in 0..3 {
+                xyz[k] += c[k] * v;
+            }
+        }
+        let m = white_balance(3000.0);
+        let out: Vec<f64> = m
+            .iter()
+            .map(|r| (0..3).map(|k| r[k] as f64 * xyz[k]).sum())
+            .collect();
+        let sum: f64 = out.iter().sum();
+        let d65: Vec<f64> = (360..=830).map(d65_nm).collect();
+        let want = chromaticity(&d65);
+        assert!((out[0] / sum - want[0]).abs() < 1e-4 && (out[1] / sum - want[1]).abs() < 1e-4);
     }
 
     #[test]

@@ -31,6 +31,7 @@ impl Importer<'_> {
             iso: film.iso,
             exposure_time: (exposure_time != 1.0).then_some(exposure_time),
             max_component_value: film.max_component,
+            white_balance: film.white_balance,
         };
         // rackfocus's Russian roulette default differs from pbrt-v4's (which starts after
         // the first bounce); both are unbiased.
@@ -81,7 +82,7 @@ impl Importer<'_> {
             Some(c) => Some([c[0], c[1], c[2], c[3]]),
             None => None,
         };
-        let (iso, max_component) = self.sensor(&film)?;
+        let (iso, max_component, white_balance) = self.sensor(&film)?;
         for (p, why) in [
             ("savefp16", "rackfocus writes 32-bit floats"),
             ("diagonal", "it matters only to pbrt-v4's realistic camera"),
@@ -107,15 +108,16 @@ impl Importer<'_> {
             crop_window,
             iso,
             max_component,
+            white_balance,
         })
     }
 
     /// The film's sensor parameters as pbrt-v4 reads them (`PixelSensor::Create`,
-    /// `RGBFilm::Create`): `iso` and `maxcomponentvalue` are kept; a camera's `sensor` is the
-    /// CIE 1931 observer here, which gives it the same brightness (pbrt-v4 fits the camera's
-    /// response to XYZ), and its default white balance, 6500 K, is D65 to within 2e-4 in xy;
-    /// any other `whitebalance` is warned of.
-    fn sensor(&mut self, film: &ParamSet) -> Result<(Option<f64>, Option<f64>), SceneError> {
+    /// `RGBFilm::Create`): `iso`, `maxcomponentvalue` and `whitebalance` are kept; a camera's
+    /// `sensor` is the CIE 1931 observer here, which gives it the same brightness (pbrt-v4
+    /// fits the camera's response to XYZ), white-balanced as pbrt-v4 balances it (6500 K
+    /// unless `whitebalance` says otherwise).
+    fn sensor(&mut self, film: &ParamSet) -> Result<SensorParams, SceneError> {
         let positive = |name: &str| -> Result<Option<f64>, SceneError> {
             match film.float_opt(name)? {
                 Some((v, _)) if v.is_finite() && v > 0.0 => Ok(Some(v)),
@@ -150,18 +152,19 @@ impl Importer<'_> {
             Some((t, _)) if t != 0.0 => Some(t),
             _ => named.map(|_| 6500.0),
         };
-        if let Some(t) = kelvin.filter(|t| (t - 6500.0).abs() > 1.0) {
-            let line = balance.map_or(1, |b| b.1);
-            self.warn(
-                &film.file,
-                line,
-                format!(
-                    "Film parameter \"whitebalance\" ({t} K) is not supported: the image is \
-                     not white-balanced"
-                ),
-            )?;
+        if let (Some(t), Some((_, line))) = (kelvin, balance) {
+            if !(t.is_finite() && (1000.0..=40_000.0).contains(&t)) {
+                return Err(err(
+                    &film.file,
+                    line,
+                    format!(
+                        "Film parameter \"whitebalance\" must be a colour temperature from \
+                         1000 to 40000 K, or 0 for none (got {t})"
+                    ),
+                ));
+            }
         }
-        Ok((iso, max_component))
+        Ok((iso, max_component, kelvin))
     }
 
     /// The camera, placed by the transform in force at its directive.
@@ -404,7 +407,11 @@ struct Film {
     crop_window: Option<[f64; 4]>,
     iso: Option<f64>,
     max_component: Option<f64>,
+    white_balance: Option<f64>,
 }
+
+/// The film's `iso`, `maxcomponentvalue` and white balance in kelvin.
+type SensorParams = (Option<f64>, Option<f64>, Option<f64>);
 
 /// The camera's exposure time, `shutterclose - shutteropen`, which pbrt-v4's imaging ratio
 /// multiplies (moving cameras and shapes are not supported; the times serve only this).
