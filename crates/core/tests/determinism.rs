@@ -297,7 +297,7 @@ fn golden_hash_of_the_spectral_mode() {
     );
 }
 
-const GOLDEN_SPECTRAL: &str = "0015a7e10e5bd3c5ebd4c91aae6995b9f83965c977121427880fa3ba7fcfd050";
+const GOLDEN_SPECTRAL: &str = "21ba606a64e9fa876183275168215e2248ddfd76c16781cf2796de79803091db";
 
 fn furnace(albedo: f32, nee: &str, sampler: &str) -> (f64, f64) {
     let text = format!(

@@ -41,11 +41,11 @@ static Z: LazyLock<Vec<f32>> =
 static CHAINS: LazyLock<Vec<OnceLock<Vec<[f32; 3]>>>> =
     LazyLock::new(|| (0..3 * RES * RES).map(|_| OnceLock::new()).collect());
 
-/// The fitted coefficients of chain `(l, x i, y j)` at `z` index `k`.
+/// The fitted coefficients of chain `(l, x i, y j)`, by `z` index.
 #[inline]
-fn cell(l: usize, k: usize, j: usize, i: usize) -> [f32; 3] {
+fn chain(l: usize, j: usize, i: usize) -> &'static [[f32; 3]] {
     static GRID: LazyLock<Vec<f64>> = LazyLock::new(|| fit::z_grid(RES));
-    CHAINS[(l * RES + j) * RES + i].get_or_init(|| fit::fit_chain(&GRID, l, i, j))[k]
+    CHAINS[(l * RES + j) * RES + i].get_or_init(|| fit::fit_chain(&GRID, l, i, j))
 }
 
 /// Per nm from 360 to 830: the observer's x, y, z and D65 over D65's luminance sum.
@@ -201,10 +201,10 @@ impl Wavelengths {
     pub fn sample(u: f32) -> Wavelengths {
         let wrap = |v: f32| if v >= 1.0 { v - 1.0 } else { v };
         let us = [u, wrap(u + 1.0 / 3.0), wrap(u + 2.0 / 3.0)];
-        let lambda = us.map(sample_visible);
+        let drawn = us.map(sample_visible);
         Wavelengths {
-            lambda: Vec3A::from_array(lambda),
-            pdf: Vec3A::from_array(lambda.map(visible_pdf)),
+            lambda: Vec3A::from_array(drawn.map(|d| d.0)),
+            pdf: Vec3A::from_array(drawn.map(|d| d.1)),
         }
     }
 
@@ -292,13 +292,21 @@ const SRGB_FROM_XYZ: [[f32; 3]; 3] = [
     [0.055_643_4, -0.204_025_9, 1.057_225_2],
 ];
 
-/// pbrt-v4's importance sampling of the visible range: the inverse of the density's CDF.
+/// pbrt-v4's importance sampling of the visible range, the inverse of the density's CDF,
+/// `lambda = 538 - 138.888889 atanh(t)` with `t = 0.85691062 - 1.82750197 u`, and the
+/// density there. As 0.0072 x 138.888889 = 1, `cosh^2(0.0072 (lambda - 538))` is
+/// `cosh^2(atanh t) = 1 / (1 - t^2)`: the density is `0.0039398042 (1 - t^2)`, with no
+/// second transcendental function.
 #[inline]
-fn sample_visible(u: f32) -> f32 {
-    538.0 - 138.888_89 * libm::atanhf(0.856_910_6 - 1.827_502 * u)
+fn sample_visible(u: f32) -> (f32, f32) {
+    let t = 0.856_910_6 - 1.827_502 * u;
+    (
+        538.0 - 138.888_89 * libm::atanhf(t),
+        0.003_939_804 * (1.0 - t * t),
+    )
 }
 
-#[inline]
+#[cfg(test)]
 fn visible_pdf(lambda: f32) -> f32 {
     if !(360.0..=830.0).contains(&lambda) {
         return 0.0;
@@ -338,16 +346,11 @@ pub fn coefficients(rgb: [f32; 3]) -> [f32; 3] {
         .saturating_sub(1);
     let (dx, dy) = (x - xi as f32, y - yi as f32);
     let dz = (z - znodes[zi]) / (znodes[zi + 1] - znodes[zi]);
-    let at = |k: usize, j: usize, i: usize| cell(l, k, j, i);
+    let [c00, c01, c10, c11] = [(yi, xi), (yi, xi + 1), (yi + 1, xi), (yi + 1, xi + 1)]
+        .map(|(j, i)| &chain(l, j, i)[zi..zi + 2]);
     let lerp = |t: f32, a: [f32; 3], b: [f32; 3]| [0, 1, 2].map(|c| (1.0 - t) * a[c] + t * b[c]);
-    let plane = |k: usize| {
-        lerp(
-            dy,
-            lerp(dx, at(k, yi, xi), at(k, yi, xi + 1)),
-            lerp(dx, at(k, yi + 1, xi), at(k, yi + 1, xi + 1)),
-        )
-    };
-    lerp(dz, plane(zi), plane(zi + 1))
+    let plane = |k: usize| lerp(dy, lerp(dx, c00[k], c01[k]), lerp(dx, c10[k], c11[k]));
+    lerp(dz, plane(0), plane(1))
 }
 
 #[cfg(test)]
@@ -458,10 +461,16 @@ mod tests {
             .map(|k| visible_pdf(360.0 + (k as f32 + 0.5) * 0.01) as f64 * 0.01)
             .sum();
         assert!((total - 1.0).abs() < 1e-3, "{total}");
-        for u in [0.0f32, 0.25, 0.5, 0.999_999] {
-            let l = sample_visible(u);
+        for u in [0.0f32, 0.1, 0.25, 0.5, 0.77, 0.999_999] {
+            let (l, pdf) = sample_visible(u);
             assert!((360.0..=830.0).contains(&l), "u {u}: {l} nm");
+            // The density without a cosh is the density.
+            let want = visible_pdf(l);
+            assert!(
+                (pdf / want - 1.0).abs() < 1e-4,
+                "u {u}: {pdf} against {want}"
+            );
         }
-        assert!(sample_visible(0.2) < sample_visible(0.8));
+        assert!(sample_visible(0.2).0 < sample_visible(0.8).0);
     }
 }
