@@ -1,5 +1,6 @@
-//! Spectra to RGB. pbrt-v4 is spectral and rackfocus is RGB, so every spectral value is
-//! converted once at import:
+//! Spectra to RGB. pbrt-v4 is spectral and the native scene holds RGB, so every spectral
+//! value is converted once at import (the spectral mode lifts these RGB values back to
+//! smooth spectra; a spectrum file's own shape is not kept):
 //!
 //! - `rgb` values are used as they are (pbrt-v4's RGB illuminant and albedo spectra
 //!   reproduce the given RGB on an sRGB film).
