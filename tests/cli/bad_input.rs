@@ -505,6 +505,41 @@ fn coated_conductor_fields_are_checked() {
 }
 
 #[test]
+fn conductor_spectra_are_checked() {
+    let metal = |extra: &str| {
+        replace(
+            "type = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]",
+            &format!("type = \"conductor\"\n{extra}"),
+        )
+    };
+    let ek = "eta = [0.2, 0.4, 1.4]\nk = [3, 2, 1.6]";
+    for (extra, needles) in [
+        (
+            format!("{ek}\neta_spectrum = [[400, 0.2], [700, 0.3]]"),
+            [
+                "materials.grey.eta_spectrum",
+                "both eta_spectrum and k_spectrum",
+            ],
+        ),
+        (
+            format!("{ek}\neta_spectrum = [[400, 0.2], [300, 0.3]]\nk_spectrum = [[400, 3]]"),
+            ["materials.grey.eta_spectrum", "wavelengths must increase"],
+        ),
+        (
+            format!("{ek}\neta_spectrum = [[400, 0.2]]\nk_spectrum = [[400, -3]]"),
+            ["materials.grey.k_spectrum", "value >= 0"],
+        ),
+        (
+            "albedo = [0.9, 0.6, 0.3]\neta_spectrum = [[400, 0.2]]\nk_spectrum = [[400, 3]]"
+                .to_string(),
+            ["materials.grey.eta_spectrum", "need eta and k"],
+        ),
+    ] {
+        expect_error(&metal(&extra), &needles);
+    }
+}
+
+#[test]
 fn mix_and_diffuse_transmission_fields_are_checked() {
     let grey = "type = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]";
     let with = |to: &str| replace(grey, to);

@@ -1956,3 +1956,103 @@ fn each_channels_mean_is_near_pbrt_v4s_own_render() {
         }
     }
 }
+
+/// A conductor whose eta and k are sampled spectra keeps them whole in the spectral mode:
+/// a smooth sphere under a white sky reflects, at normal incidence, F0(lambda) of its
+/// spectra lit by D65, and the centre of the image is that colour (computed here at every
+/// nm from the file's pairs). In RGB the spectra are reduced to three values, and the
+/// colour parts from it.
+#[test]
+fn a_conductors_sampled_spectra_are_used_whole_in_the_spectral_mode() {
+    let eta = [
+        (380.0, 0.3),
+        (450.0, 1.6),
+        (520.0, 0.4),
+        (600.0, 0.2),
+        (700.0, 0.9),
+        (780.0, 0.3),
+    ];
+    let k = [
+        (380.0, 1.5),
+        (480.0, 2.5),
+        (560.0, 3.5),
+        (650.0, 2.0),
+        (780.0, 4.0),
+    ];
+    let list = |p: &[(f64, f64)]| {
+        p.iter()
+            .map(|(l, v)| format!("{l} {v}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let body = format!(
+        "Material \"conductor\" \"spectrum eta\" [ {} ] \"spectrum k\" [ {} ]\nShape \"sphere\" \"float radius\" [ 1 ]\n",
+        list(&eta),
+        list(&k)
+    );
+    let lerp = |p: &[(f64, f64)], l: f64| -> f64 {
+        if l <= p[0].0 {
+            return p[0].1;
+        }
+        if l >= p[p.len() - 1].0 {
+            return p[p.len() - 1].1;
+        }
+        let i = p.iter().position(|q| q.0 >= l).unwrap().max(1);
+        let t = (l - p[i - 1].0) / (p[i].0 - p[i - 1].0);
+        (1.0 - t) * p[i - 1].1 + t * p[i].1
+    };
+    use rackfocus_core::spectrum::{cie, d65_nm, srgb_from_xyz};
+    let (mut xyz, mut y_white) = ([0.0f64; 3], 0.0);
+    for (i, c) in cie::CMF_1931.iter().enumerate() {
+        let l = 360 + i as u32;
+        let (n, kk) = (lerp(&eta, l as f64), lerp(&k, l as f64));
+        let f0 = ((n - 1.0) * (n - 1.0) + kk * kk) / ((n + 1.0) * (n + 1.0) + kk * kk);
+        let d = d65_nm(l);
+        for c3 in 0..3 {
+            xyz[c3] += c[c3] * f0 * d;
+        }
+        y_white += c[1] * d;
+    }
+    let want = srgb_from_xyz(xyz.map(|v| (v / y_white) as f32));
+    let dir = tempfile::tempdir().unwrap();
+    let scene = format!(
+        "{}{body}",
+        HEAD.replace("[ 8 ]", "[ 1024 ]").replace(
+            "WorldBegin",
+            "Integrator \"path\" \"integer maxdepth\" [ 1 ]\nWorldBegin"
+        )
+    );
+    let p = write(dir.path(), "m.pbrt", &scene);
+    let centre = |mode: Option<&str>| {
+        let mut args = vec!["render", p.to_str().unwrap(), "-o", "m.exr"];
+        args.extend(mode);
+        let o = run(&args, dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        let img = read_rgb(&dir.path().join("m.exr"));
+        let mut sum = [0.0f64; 3];
+        for y in 22..26 {
+            for x in 30..34 {
+                for (s, v) in sum.iter_mut().zip(px(&img, x, y)) {
+                    *s += v as f64 / 16.0;
+                }
+            }
+        }
+        sum
+    };
+    let spectral = centre(Some("--spectral"));
+    for c in 0..3 {
+        let r = spectral[c] / want[c] as f64;
+        assert!(
+            (r - 1.0).abs() < 0.01,
+            "channel {c}: {spectral:?} against {want:?}"
+        );
+    }
+    let rgb = centre(None);
+    let apart = (0..3)
+        .map(|c| (rgb[c] / want[c] as f64 - 1.0).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        apart > 0.02,
+        "RGB {rgb:?} is as close as spectral to {want:?}"
+    );
+}

@@ -28,6 +28,9 @@ pub enum Material {
         albedo: Vec3A,
         eta_k: Option<(Vec3A, Vec3A)>,
         alpha: f32,
+        /// The complex index as spectra (a pbrt-v4 spectrum file's, kept whole), which the
+        /// spectral mode uses instead of lifting `eta_k`; RGB renders use `eta_k`.
+        spectra: Option<std::sync::Arc<crate::spectrum::IndexSpectra>>,
     },
     Dielectric {
         ior: f32,
@@ -193,10 +196,17 @@ impl Material {
         let mut m = self.clone();
         match &mut m {
             Material::Diffuse { albedo } => *albedo = w.albedo(*albedo),
-            Material::Conductor { albedo, eta_k, .. } => {
+            Material::Conductor {
+                albedo,
+                eta_k,
+                spectra,
+                ..
+            } => {
                 *albedo = w.albedo(*albedo);
-                if let Some((eta, k)) = eta_k {
-                    (*eta, *k) = (w.unbounded(*eta), w.unbounded(*k));
+                match (eta_k.as_mut(), spectra) {
+                    (Some((eta, k)), Some(s)) => (*eta, *k) = (s.eta.at(w), s.k.at(w)),
+                    (Some((eta, k)), None) => (*eta, *k) = (w.unbounded(*eta), w.unbounded(*k)),
+                    (None, _) => {}
                 }
             }
             Material::Dielectric { tint, .. }
@@ -312,6 +322,7 @@ impl Material {
                 albedo,
                 eta_k,
                 alpha,
+                ..
             } => {
                 if *alpha < SPECULAR_ALPHA || wo.z * wi.z <= 0.0 {
                     return (Vec3A::ZERO, 0.0);
@@ -384,6 +395,7 @@ impl Material {
                 albedo,
                 eta_k,
                 alpha,
+                ..
             } => {
                 if wo.z == 0.0 {
                     return None;

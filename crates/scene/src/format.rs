@@ -479,6 +479,12 @@ pub enum MaterialDesc {
         eta: Option<V3>,
         #[serde(skip_serializing_if = "Option::is_none")]
         k: Option<V3>,
+        /// `eta` and `k` as sampled spectra, `[[nm, value], ...]` (a pbrt-v4 spectrum
+        /// file's), which the spectral mode uses whole; RGB renders use `eta` and `k`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        eta_spectrum: Option<Vec<[f64; 2]>>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        k_spectrum: Option<Vec<[f64; 2]>>,
         #[serde(default)]
         roughness: f64,
         /// A texture giving the roughness at each hit instead (read through

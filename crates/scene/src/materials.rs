@@ -476,9 +476,28 @@ impl Builder<'_> {
                 albedo,
                 eta,
                 k,
+                eta_spectrum,
+                k_spectrum,
                 roughness,
                 ..
-            } => (self.conductor(&base, albedo, eta, k, *roughness)?, None),
+            } => {
+                let spectra = self.index_spectra(&base, eta_spectrum, k_spectrum)?;
+                let mut m = self.conductor(&base, albedo, eta, k, *roughness)?;
+                if let Material::Conductor {
+                    eta_k: Some(_),
+                    spectra: s,
+                    ..
+                } = &mut m
+                {
+                    *s = spectra;
+                } else if spectra.is_some() {
+                    return Err(self.invalid(
+                        &base("eta_spectrum"),
+                        "spectra need eta and k (their RGB) beside them",
+                    ));
+                }
+                (m, None)
+            }
             MaterialDesc::Dielectric {
                 ior,
                 tint,
@@ -781,7 +800,56 @@ impl Builder<'_> {
             albedo,
             eta_k,
             alpha: (r * r) as f32,
+            spectra: None,
         })
+    }
+
+    /// A conductor's `eta_spectrum` and `k_spectrum`: both or neither, each (nm, value)
+    /// pairs, wavelengths increasing, values finite and >= 0.
+    fn index_spectra(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        eta: &Option<Vec<[f64; 2]>>,
+        k: &Option<Vec<[f64; 2]>>,
+    ) -> Result<Option<std::sync::Arc<rackfocus_core::spectrum::IndexSpectra>>, SceneError> {
+        let dense = |field: &'static str, pairs: &[[f64; 2]]| {
+            let bad = |why: String| Err(self.invalid(&base(field), why));
+            if pairs.is_empty() || pairs.len() > crate::pbrt::spectrum::MAX_SPD_PAIRS {
+                return bad(format!(
+                    "needs 1 to {} [nm, value] pairs (got {})",
+                    crate::pbrt::spectrum::MAX_SPD_PAIRS,
+                    pairs.len()
+                ));
+            }
+            for (i, p) in pairs.iter().enumerate() {
+                if !(p[0].is_finite() && p[1].is_finite() && p[1] >= 0.0) {
+                    return bad(format!(
+                        "pair {i} must be finite, its value >= 0 (got {p:?})"
+                    ));
+                }
+                if i > 0 && p[0] <= pairs[i - 1][0] {
+                    return bad(format!(
+                        "pair {i}: wavelengths must increase (got {})",
+                        p[0]
+                    ));
+                }
+            }
+            let pairs: Vec<(f64, f64)> = pairs.iter().map(|p| (p[0], p[1])).collect();
+            Ok(rackfocus_core::spectrum::Dense::from_pairs(&pairs))
+        };
+        match (eta, k) {
+            (None, None) => Ok(None),
+            (Some(e), Some(k)) => Ok(Some(std::sync::Arc::new(
+                rackfocus_core::spectrum::IndexSpectra {
+                    eta: dense("eta_spectrum", e)?,
+                    k: dense("k_spectrum", k)?,
+                },
+            ))),
+            _ => Err(self.invalid(
+                &base("eta_spectrum"),
+                "give both eta_spectrum and k_spectrum, or neither",
+            )),
+        }
     }
 }
 

@@ -72,7 +72,7 @@ pub(crate) fn d65_5nm(lambda: u32) -> f64 {
 }
 
 /// D65 at a whole nm in [360, 830], linear between the 5 nm values.
-fn d65_nm(lambda: u32) -> f64 {
+pub fn d65_nm(lambda: u32) -> f64 {
     let lo = lambda - lambda % 5;
     if lo == lambda {
         return d65_5nm(lo);
@@ -187,6 +187,59 @@ fn inverse3(m: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
     out
 }
 
+/// A spectrum given at each nm from 360 to 830 (pbrt-v4's `DenselySampledSpectrum`), read
+/// at a wavelength's nearest nm.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dense(Box<[f32]>);
+
+impl Dense {
+    /// Linear between (wavelength nm, value) `pairs` (wavelengths increasing), as pbrt-v4's
+    /// `PiecewiseLinearSpectrum`, and the end values beyond them, where pbrt-v4 gives 0: for
+    /// an index of refraction 0 is no material at all (its Fresnel term divides by zero).
+    pub fn from_pairs(pairs: &[(f64, f64)]) -> Dense {
+        let at = |l: f64| -> f64 {
+            let (Some(first), Some(last)) = (pairs.first(), pairs.last()) else {
+                return 0.0;
+            };
+            if l <= first.0 {
+                return first.1;
+            }
+            if l >= last.0 {
+                return last.1;
+            }
+            let i = pairs
+                .partition_point(|p| p.0 <= l)
+                .clamp(1, pairs.len() - 1);
+            let (a, b) = (pairs[i - 1], pairs[i]);
+            if b.0 == a.0 {
+                return a.1;
+            }
+            let t = (l - a.0) / (b.0 - a.0);
+            (1.0 - t) * a.1 + t * b.1
+        };
+        Dense((360..=830).map(|l| at(l as f64) as f32).collect())
+    }
+
+    /// The spectrum at the wavelengths.
+    #[inline]
+    pub fn at(&self, w: &Wavelengths) -> Vec3A {
+        Vec3A::from_array(w.lambda.to_array().map(|l| self.0[nm_index(l)]))
+    }
+}
+
+/// A complex index of refraction as spectra (a conductor's eta and k).
+#[derive(Clone, Debug, PartialEq)]
+pub struct IndexSpectra {
+    pub eta: Dense,
+    pub k: Dense,
+}
+
+/// The index of wavelength `l`'s nearest nm in tables from 360 to 830 nm.
+#[inline]
+fn nm_index(l: f32) -> usize {
+    ((l + 0.5).floor() as i64 - cie::CMF_FIRST as i64).clamp(0, 470) as usize
+}
+
 /// Three wavelengths a path carries (nm) and their densities.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Wavelengths {
@@ -212,10 +265,7 @@ impl Wavelengths {
     #[inline]
     fn observer(&self) -> [[f32; 4]; 3] {
         let table = &*OBSERVER;
-        self.lambda.to_array().map(|l| {
-            let i = ((l + 0.5).floor() as i64 - cie::CMF_FIRST as i64).clamp(0, 470) as usize;
-            table[i]
-        })
+        self.lambda.to_array().map(|l| table[nm_index(l)])
     }
 
     /// Radiance at these wavelengths as the CIE 1931 sensor sees it: XYZ.

@@ -299,6 +299,8 @@ impl Importer<'_> {
                         albedo: Some(a.map(|v| v.clamp(0.0, 1.0))),
                         eta: None,
                         k: None,
+                        eta_spectrum: None,
+                        k_spectrum: None,
                         roughness,
                         roughness_texture: rough.texture,
                         roughness_map: rough.map,
@@ -306,11 +308,18 @@ impl Importer<'_> {
                 } else {
                     let eta = ps.index_rgb("eta")?.unwrap_or(COPPER_ETA);
                     let k = ps.index_rgb("k")?.unwrap_or(COPPER_K);
+                    // Sampled spectra are kept whole for the spectral mode, both or neither.
+                    let (eta_spectrum, k_spectrum) = match (ps.sampled("eta"), ps.sampled("k")) {
+                        (Some(e), Some(k)) => (Some(e), Some(k)),
+                        _ => (None, None),
+                    };
                     MaterialDesc::Conductor {
                         displacement_texture: None,
                         albedo: None,
                         eta: Some(eta),
                         k: Some(k),
+                        eta_spectrum,
+                        k_spectrum,
                         roughness,
                         roughness_texture: rough.texture,
                         roughness_map: rough.map,

@@ -412,6 +412,20 @@ impl ParamSet {
         Ok(Some(c))
     }
 
+    /// A parameter given as a sampled spectrum (inline pairs or a spectrum file's), as
+    /// `[nm, value]` pairs; `None` for any other form.
+    pub fn sampled(&self, name: &str) -> Option<Vec<[f64; 2]>> {
+        match self.find(name) {
+            Some(p) if p.ty == "spectrum" => match &p.values {
+                Values::Nums(v) if v.len() >= 2 && v.len() % 2 == 0 => {
+                    Some(v.chunks(2).map(|c| [c[0], c[1]]).collect())
+                }
+                _ => None,
+            },
+            _ => None,
+        }
+    }
+
     /// An index of refraction (eta, k) as RGB: `rgb`, a float, a named spectrum, or a
     /// sampled one (a file's, read at import) at 650, 550 and 450 nm.
     pub fn index_rgb(&self, name: &str) -> Result<Option<[f64; 3]>, SceneError> {
