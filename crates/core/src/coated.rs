@@ -422,7 +422,7 @@ impl Coated {
                 albedo: Vec3A::ONE,
                 eta_k: Some((m.eta, m.k)),
                 alpha: m.alpha,
-                spectra: None,
+                spectra: crate::material::NO_SPECTRA,
             }),
         }
     }

@@ -216,6 +216,7 @@ trait Carrier: Copy {
         &self,
         m: &'a crate::material::Material,
         slot: &'a mut crate::material::Material,
+        scene: &Scene,
     ) -> &'a crate::material::Material;
     /// The radiance gathered as the film receives it.
     fn expose(&self, l: Vec3A, sensor: &crate::sensor::Sensor) -> Vec3A;
@@ -241,6 +242,7 @@ impl Carrier for Rgb {
         &self,
         m: &'a crate::material::Material,
         _: &'a mut crate::material::Material,
+        _: &Scene,
     ) -> &'a crate::material::Material {
         m
     }
@@ -274,8 +276,9 @@ impl Carrier for Wavelengths {
         &self,
         m: &'a crate::material::Material,
         slot: &'a mut crate::material::Material,
+        scene: &Scene,
     ) -> &'a crate::material::Material {
-        *slot = m.at_wavelengths(self);
+        *slot = m.at_wavelengths(self, &scene.spectra);
         slot
     }
     /// XYZ: the film sums XYZ in the spectral mode (see `Aovs::xyz`).
@@ -404,7 +407,7 @@ impl<C: Carrier> Path<C> {
             &mut slot,
         );
         let mut lifted = crate::material::Material::Emissive;
-        let material = self.carrier.material(material, &mut lifted);
+        let material = self.carrier.material(material, &mut lifted, scene);
         if !material.scatters() {
             return false;
         }

@@ -28,9 +28,10 @@ pub enum Material {
         albedo: Vec3A,
         eta_k: Option<(Vec3A, Vec3A)>,
         alpha: f32,
-        /// The complex index as spectra (a pbrt-v4 spectrum file's, kept whole), which the
-        /// spectral mode uses instead of lifting `eta_k`; RGB renders use `eta_k`.
-        spectra: Option<std::sync::Arc<crate::spectrum::IndexSpectra>>,
+        /// The complex index as spectra, `Scene::spectra[spectra]` (a pbrt-v4 spectrum
+        /// file's, kept whole), which the spectral mode uses instead of lifting `eta_k`;
+        /// `NO_SPECTRA` for none. RGB renders use `eta_k`.
+        spectra: u32,
     },
     Dielectric {
         ior: f32,
@@ -87,6 +88,9 @@ pub enum Material {
         map: RoughnessMap,
     },
 }
+
+/// No spectra: a conductor whose `eta_k` is all there is.
+pub const NO_SPECTRA: u32 = u32::MAX;
 
 /// No texture: a `Mix` amount or a `Textured` roughness that is the material's own.
 pub const NO_TEXTURE: u32 = u32::MAX;
@@ -192,18 +196,22 @@ impl Material {
     /// the path's wavelengths, reflectances as reflectances (clamped to [0, 1]) and indices
     /// and tints as unbounded values (see `spectrum`). A material still to be resolved is
     /// returned as it is.
-    pub fn at_wavelengths(&self, w: &crate::spectrum::Wavelengths) -> Material {
+    pub fn at_wavelengths(
+        &self,
+        w: &crate::spectrum::Wavelengths,
+        spectra: &[crate::spectrum::IndexSpectra],
+    ) -> Material {
         let mut m = self.clone();
         match &mut m {
             Material::Diffuse { albedo } => *albedo = w.albedo(*albedo),
             Material::Conductor {
                 albedo,
                 eta_k,
-                spectra,
+                spectra: index,
                 ..
             } => {
                 *albedo = w.albedo(*albedo);
-                match (eta_k.as_mut(), spectra) {
+                match (eta_k.as_mut(), spectra.get(*index as usize)) {
                     (Some((eta, k)), Some(s)) => (*eta, *k) = (s.eta.at(w), s.k.at(w)),
                     (Some((eta, k)), None) => (*eta, *k) = (w.unbounded(*eta), w.unbounded(*k)),
                     (None, _) => {}

@@ -80,6 +80,9 @@ pub struct Scene {
     /// or for a mix that may choose a bump-mapped material `MIX_DISPLACED`; empty when no
     /// material has one.
     pub displacement: Vec<u32>,
+    /// Conductors' complex indices as spectra (`Material::Conductor::spectra`), which the
+    /// spectral mode reads.
+    pub spectra: Vec<crate::spectrum::IndexSpectra>,
 }
 
 impl Settings {

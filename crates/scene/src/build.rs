@@ -10,6 +10,8 @@ pub(super) struct Builder<'a> {
     pub(super) read: &'a ReadFile<'a>,
     pub(super) base: &'a Path,
     pub(super) hasher: sha2::Sha256,
+    /// Conductors' spectra as the materials are built (`Scene::spectra`).
+    pub(super) spectra: std::cell::RefCell<Vec<rackfocus_core::spectrum::IndexSpectra>>,
 }
 
 fn field_name(path: &[Seg]) -> String {
@@ -207,6 +209,7 @@ impl Builder<'_> {
             output,
             textures,
             displacement,
+            spectra: self.spectra.take(),
         })
     }
 

@@ -182,6 +182,7 @@ pub fn parse_scene(
             h.update(bytes);
             h
         },
+        spectra: Default::default(),
     };
     b.build(file, ov)
 }
@@ -247,6 +248,7 @@ pub fn build_imported(
         read,
         base,
         hasher: h,
+        spectra: Default::default(),
     };
     b.build(file, ov)
 }

@@ -483,18 +483,26 @@ impl Builder<'_> {
             } => {
                 let spectra = self.index_spectra(&base, eta_spectrum, k_spectrum)?;
                 let mut m = self.conductor(&base, albedo, eta, k, *roughness)?;
-                if let Material::Conductor {
-                    eta_k: Some(_),
-                    spectra: s,
-                    ..
-                } = &mut m
-                {
-                    *s = spectra;
-                } else if spectra.is_some() {
-                    return Err(self.invalid(
-                        &base("eta_spectrum"),
-                        "spectra need eta and k (their RGB) beside them",
-                    ));
+                match (&mut m, spectra) {
+                    (
+                        Material::Conductor {
+                            eta_k: Some(_),
+                            spectra: s,
+                            ..
+                        },
+                        Some(spectra),
+                    ) => {
+                        let mut all = self.spectra.borrow_mut();
+                        *s = all.len() as u32;
+                        all.push(spectra);
+                    }
+                    (_, Some(_)) => {
+                        return Err(self.invalid(
+                            &base("eta_spectrum"),
+                            "spectra need eta and k (their RGB) beside them",
+                        ))
+                    }
+                    (_, None) => {}
                 }
                 (m, None)
             }
@@ -800,7 +808,7 @@ impl Builder<'_> {
             albedo,
             eta_k,
             alpha: (r * r) as f32,
-            spectra: None,
+            spectra: rackfocus_core::material::NO_SPECTRA,
         })
     }
 
@@ -811,7 +819,7 @@ impl Builder<'_> {
         base: &dyn Fn(&'static str) -> Vec<Seg>,
         eta: &Option<Vec<[f64; 2]>>,
         k: &Option<Vec<[f64; 2]>>,
-    ) -> Result<Option<std::sync::Arc<rackfocus_core::spectrum::IndexSpectra>>, SceneError> {
+    ) -> Result<Option<rackfocus_core::spectrum::IndexSpectra>, SceneError> {
         let dense = |field: &'static str, pairs: &[[f64; 2]]| {
             let bad = |why: String| Err(self.invalid(&base(field), why));
             if pairs.is_empty() || pairs.len() > crate::pbrt::spectrum::MAX_SPD_PAIRS {
@@ -839,12 +847,10 @@ impl Builder<'_> {
         };
         match (eta, k) {
             (None, None) => Ok(None),
-            (Some(e), Some(k)) => Ok(Some(std::sync::Arc::new(
-                rackfocus_core::spectrum::IndexSpectra {
-                    eta: dense("eta_spectrum", e)?,
-                    k: dense("k_spectrum", k)?,
-                },
-            ))),
+            (Some(e), Some(k)) => Ok(Some(rackfocus_core::spectrum::IndexSpectra {
+                eta: dense("eta_spectrum", e)?,
+                k: dense("k_spectrum", k)?,
+            })),
             _ => Err(self.invalid(
                 &base("eta_spectrum"),
                 "give both eta_spectrum and k_spectrum, or neither",
