@@ -760,6 +760,7 @@ mod tests {
                 albedo: Vec3A::new(0.9, 0.6, 0.3),
                 eta_k: None,
                 alpha: 0.3,
+                spectra: NO_SPECTRA,
             },
             Vec3A::new(0.5, 0.0, 0.7).normalize(),
         );
