@@ -1,0 +1,199 @@
+//! How far any per-pixel choice of sample counts can go on a scene: the CPU time an oracle
+//! allocation needs to reach the RMSE of uniform 256 spp, as a fraction of uniform's.
+//!
+//! Adaptive sampling only chooses how many samples each pixel gets. Given each pixel's
+//! cost per sample `c` and its error at each stage's sample count, the allocation with the
+//! least total cost for a given mean squared error picks, for some multiplier `lam`, the
+//! stage minimising `error + lam * c * n` in every pixel (a Lagrangian relaxation; exact
+//! for this separable problem up to the stage quantisation). Two oracles, both honest (no
+//! hindsight on the realisation being scored):
+//!
+//! - *variance*: the expected error `var / n` from each pixel's sample variance at 1024 spp;
+//! - *error curves*: each pixel's measured error at every stage in an independent render
+//!   (another seed), averaged over its 3x3 neighbourhood, scored on the default seed.
+//!
+//! A threshold rule on an error estimate can do no better than an oracle that knows the
+//! errors: if the fraction printed is above a target, no estimator reaches it.
+//!
+//! ```text
+//! cargo run --release -p rackfocus-core --example allocation_bound -- scenes/spheres-dof.toml
+//! ```
+//! It renders a 4096-spp reference and two 1024-spp renders pixel by pixel, on every core.
+
+use rackfocus_core::{render_region, Film, Region, Scene};
+use rackfocus_scene::{load_scene, Overrides};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// The stages of the default adaptive schedule up to 1024 spp.
+const STAGES: [u64; 6] = [32, 64, 128, 256, 512, 1024];
+const UNIFORM: usize = 3; // 256 spp
+const REFERENCE_SPP: u64 = 4096;
+
+struct Pixel {
+    /// Squared error (summed over channels) against the reference at each stage.
+    err: [f64; 6],
+    /// The same for the independent render.
+    err_other: [f64; 6],
+    /// Sample variance summed over channels at 1024 spp.
+    var: f64,
+    /// Seconds per sample.
+    cost: f64,
+}
+
+fn one_pixel(x: u32, y: u32, r: u64) -> Region {
+    Region {
+        x0: x,
+        y0: y,
+        width: 1,
+        height: 1,
+        s0: 0,
+        s1: r,
+    }
+}
+
+/// The pixel's squared error at every stage of `scene` against `reference`, and its film.
+fn stage_errors(scene: &Scene, x: u32, y: u32, reference: [f32; 3]) -> ([f64; 6], Film) {
+    let mut film: Option<Film> = None;
+    let mut err = [0.0; 6];
+    let mut s0 = 0;
+    for (k, &n) in STAGES.iter().enumerate() {
+        let region = Region {
+            s0,
+            ..one_pixel(x, y, n)
+        };
+        let (f, _) = render_region(scene, 0, &region, None);
+        let film = match film.as_mut() {
+            Some(g) => {
+                g.merge(&f);
+                g
+            }
+            None => film.insert(f),
+        };
+        s0 = n;
+        let m = film.pixels[0].mean();
+        err[k] = (0..3).map(|c| ((m[c] - reference[c]) as f64).powi(2)).sum();
+    }
+    (err, film.expect("six stages"))
+}
+
+fn measure(scenes: &[Scene; 3], x: u32, y: u32) -> Pixel {
+    let [scene, other, reference] = scenes;
+    let (rf, _) = render_region(reference, 0, &one_pixel(x, y, REFERENCE_SPP), None);
+    let rm = rf.pixels[0].mean();
+    let t = Instant::now();
+    let (err, film) = stage_errors(scene, x, y, rm);
+    let cost = t.elapsed().as_secs_f64() / STAGES[5] as f64;
+    let (err_other, _) = stage_errors(other, x, y, rm);
+    Pixel {
+        err,
+        err_other,
+        var: film.pixels[0].variance().iter().sum(),
+        cost,
+    }
+}
+
+/// The cheapest allocation whose mean squared error is at most `target`, choosing each
+/// pixel's stage by `predicted` and scoring it by the pixel's real errors: its cost.
+fn cheapest(px: &[Pixel], predicted: &[[f64; 6]], target: f64) -> f64 {
+    let pick = |lam: f64| {
+        let (mut mse, mut cost) = (0.0, 0.0);
+        for (p, e) in px.iter().zip(predicted) {
+            let score = |k: usize| e[k] + lam * p.cost * STAGES[k] as f64;
+            let k = (0..STAGES.len())
+                .min_by(|&a, &b| score(a).total_cmp(&score(b)))
+                .unwrap_or(0);
+            mse += p.err[k];
+            cost += p.cost * STAGES[k] as f64;
+        }
+        (mse / px.len() as f64, cost)
+    };
+    // The error falls as lam does; bisect on a log scale for the largest lam that meets
+    // the target.
+    let (mut lo, mut hi) = (1e-12f64, 1e9f64);
+    for _ in 0..200 {
+        let mid = (lo * hi).sqrt();
+        if pick(mid).0 > target {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    pick(lo).1
+}
+
+/// Each pixel's stage errors averaged over its 3x3 neighbourhood inside the image.
+fn smoothed(px: &[Pixel], w: usize, h: usize) -> Vec<[f64; 6]> {
+    let mut out = vec![[0.0; 6]; px.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let mut n = 0.0;
+            for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                    n += 1.0;
+                    let o = &mut out[y * w + x];
+                    for (e, p) in o.iter_mut().zip(&px[yy * w + xx].err_other) {
+                        *e += p;
+                    }
+                }
+            }
+            out[y * w + x].iter_mut().for_each(|e| *e /= n);
+        }
+    }
+    out
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let path = std::env::args()
+        .nth(1)
+        .ok_or("usage: allocation_bound SCENE.toml")?;
+    let path = std::path::Path::new(&path);
+    let with_seed = |seed| {
+        let ov = Overrides {
+            seed,
+            ..Default::default()
+        };
+        load_scene(path, &ov)
+    };
+    let scenes = [
+        with_seed(None)?,
+        with_seed(Some(0x5eed_0001))?,
+        with_seed(Some(0x5eed_0002))?,
+    ];
+    let (w, h) = (scenes[0].settings.width, scenes[0].settings.height);
+    let px: Vec<Pixel> = (0..w * h)
+        .into_par_iter()
+        .map(|i| measure(&scenes, i % w, i / w))
+        .collect();
+    let n = px.len() as f64;
+    let target = px.iter().map(|p| p.err[UNIFORM]).sum::<f64>() / n;
+    let uniform = px.iter().map(|p| p.cost).sum::<f64>() * STAGES[UNIFORM] as f64;
+    let flat = px.iter().filter(|p| p.var == 0.0).count();
+    let sky_cost = px
+        .iter()
+        .filter(|p| p.var == 0.0)
+        .map(|p| p.cost)
+        .sum::<f64>();
+    let by_var: Vec<[f64; 6]> = px
+        .iter()
+        .map(|p| STAGES.map(|s| p.var / s as f64))
+        .collect();
+    let by_curve = smoothed(&px, w as usize, h as usize);
+    println!("scene: {}", path.display());
+    println!("pixels: {w}x{h}, reference {REFERENCE_SPP} spp, stages {STAGES:?}");
+    println!(
+        "pixels without variance: {:.1}%, their share of uniform CPU time: {:.1}%",
+        100.0 * flat as f64 / n,
+        100.0 * sky_cost * STAGES[UNIFORM] as f64 / uniform
+    );
+    println!("uniform 256 spp RMSE: {:.6}", (target / 3.0).sqrt());
+    println!(
+        "variance oracle: {:.3} of uniform's CPU time",
+        cheapest(&px, &by_var, target) / uniform
+    );
+    println!(
+        "error-curve oracle: {:.3} of uniform's CPU time",
+        cheapest(&px, &by_curve, target) / uniform
+    );
+    Ok(())
+}
