@@ -25,40 +25,36 @@ fn cluster_is_bit_identical_to_render_for_any_layout() {
         (3, 32, 7, 2),
         (5, 61, 7, 2),
     ];
+    each_layout_is_render(dir.path(), &reference, &layouts, &size);
+}
+
+/// Runs `cluster` on spheres-dof with each layout (workers, tile, samples per unit, threads
+/// per worker) and `flags`, and requires each frame to be `render`'s bytes, `reference`.
+fn each_layout_is_render(
+    dir: &Path,
+    reference: &[u8],
+    layouts: &[(u32, u32, u32, u32)],
+    flags: &[&str],
+) {
     for (w, tile, spu, t) in layouts {
-        let out = dir.path().join(format!("c-{w}-{tile}-{spu}-{t}.exr"));
-        let (w, tile, spu, t) = (
-            w.to_string(),
-            tile.to_string(),
-            spu.to_string(),
-            t.to_string(),
-        );
-        let o = out.to_string_lossy().to_string();
-        let mut args = vec![
-            "cluster",
-            &spheres(),
-            "--workers",
-            &w,
-            "--threads",
-            &t,
-            "--tile",
-            &tile,
-            "--samples-per-unit",
-            &spu,
-            "-o",
-            &o,
-        ]
-        .into_iter()
-        .map(String::from)
-        .collect::<Vec<_>>();
-        args.extend(size.iter().map(|s| s.to_string()));
+        let out = dir.join(format!("c-{w}-{tile}-{spu}-{t}.exr"));
+        let mut args: Vec<String> = ["cluster", &spheres(), "--workers", &w.to_string()]
+            .into_iter()
+            .map(String::from)
+            .collect();
+        for (flag, v) in [
+            ("--threads", t),
+            ("--tile", tile),
+            ("--samples-per-unit", spu),
+        ] {
+            args.extend([flag.to_string(), v.to_string()]);
+        }
+        args.extend(["-o".to_string(), out.to_string_lossy().to_string()]);
+        args.extend(flags.iter().map(|s| s.to_string()));
         let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-        let r = run(&args, dir.path());
+        let r = run(&args, dir);
         assert!(r.status.success(), "{args:?}: {}", stderr(&r));
-        assert!(
-            same_file(&reference, &out),
-            "{args:?} differs from `render`"
-        );
+        assert!(same_file(reference, &out), "{args:?} differs from `render`");
     }
 }
 
@@ -470,32 +466,8 @@ fn an_adaptive_cluster_render_is_bit_identical_to_render() {
         "8",
     ];
     let reference = render_reference(dir.path(), &spheres(), &size);
-    for (w, tile, spu) in [("3", "16", "7"), ("2", "61", "1"), ("1", "32", "64")] {
-        let out = dir.path().join(format!("a-{w}-{tile}-{spu}.exr"));
-        let o = out.to_string_lossy().to_string();
-        let mut args = vec![
-            "cluster",
-            "--workers",
-            w,
-            "--threads",
-            "1",
-            "--tile",
-            tile,
-            "--samples-per-unit",
-            spu,
-            "-o",
-            &o,
-        ];
-        let s = spheres();
-        args.insert(1, &s);
-        args.extend_from_slice(&size);
-        let r = run(&args, dir.path());
-        assert!(r.status.success(), "{args:?}: {}", stderr(&r));
-        assert!(
-            same_file(&reference, &out),
-            "{args:?} differs from `render`"
-        );
-    }
+    let layouts = [(3, 16, 7, 1), (2, 61, 1, 1), (1, 32, 64, 1)];
+    each_layout_is_render(dir.path(), &reference, &layouts, &size);
 }
 
 #[test]
@@ -544,30 +516,10 @@ fn a_spectral_cluster_render_is_bit_identical_to_render() {
     let reference = render_reference(dir.path(), &spheres(), &size);
     let rgb = render_reference(dir.path(), &spheres(), &size[..6]);
     assert_ne!(reference, rgb, "--spectral changed nothing");
-    for (w, tile, spu) in [("2", "16", "5"), ("1", "64", "24")] {
-        let out = dir.path().join(format!("s-{w}-{tile}-{spu}.exr"));
-        let o = out.to_string_lossy().to_string();
-        let s = spheres();
-        let mut args = vec![
-            "cluster",
-            &s,
-            "--workers",
-            w,
-            "--threads",
-            "1",
-            "--tile",
-            tile,
-            "--samples-per-unit",
-            spu,
-            "-o",
-            &o,
-        ];
-        args.extend_from_slice(&size);
-        let r = run(&args, dir.path());
-        assert!(r.status.success(), "{args:?}: {}", stderr(&r));
-        assert!(
-            same_file(&reference, &out),
-            "{args:?} differs from `render`"
-        );
-    }
+    each_layout_is_render(
+        dir.path(),
+        &reference,
+        &[(2, 16, 5, 1), (1, 64, 24, 1)],
+        &size,
+    );
 }
