@@ -60,7 +60,7 @@ pub fn trace_pixel_sample(
 }
 
 /// `trace_pixel_sample` of samples `index` to `index + N - 1`, their paths traced in turn
-/// (see [`li_many`]): the same values as `N` calls.
+/// (see `li_many`): the same values as `N` calls.
 #[inline]
 pub fn trace_pixel_samples<const N: usize>(
     scene: &Scene,
@@ -101,7 +101,7 @@ fn samples_as<C: Carrier, const N: usize>(
     let starts: [(Ray, PixelSampler); N] =
         std::array::from_fn(|k| camera_sample(scene, camera, pixel_seed, x, y, index + k as u64));
     let rays = std::array::from_fn(|k| starts[k].0);
-    li_many_as::<C, N>(scene, rays, &mut starts.map(|(_, sampler)| sampler))
+    li_many::<C, N>(scene, rays, &mut starts.map(|(_, sampler)| sampler))
 }
 
 /// Sample `index`'s camera ray through frame pixel `(x, y)`, and its sampler.
@@ -137,7 +137,7 @@ pub fn li(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, 
     li_as::<Rgb>(scene, ray, sampler)
 }
 
-/// `li` in the spectral mode, out of line (see `li_many_spectral`).
+/// `li` in the spectral mode, out of line (see `spectral_samples`).
 #[inline(never)]
 fn li_spectral(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
     li_as::<Wavelengths>(scene, ray, sampler)
@@ -160,31 +160,14 @@ fn li_as<C: Carrier>(
 /// the paths' dependency chains are independent, so the processor overlaps one path's
 /// bounce with the next one's (one path alone leaves it waiting on each result in turn).
 /// Each path's arithmetic is exactly `li`'s.
-#[inline]
-pub fn li_many<const N: usize>(
-    scene: &Scene,
-    rays: [Ray; N],
-    samplers: &mut [PixelSampler; N],
-) -> [(SampleValue, SampleStats); N] {
-    if scene.settings.spectral {
-        li_many_as::<Wavelengths, N>(scene, rays, samplers)
-    } else {
-        li_many_as::<Rgb, N>(scene, rays, samplers)
-    }
-}
-
 #[inline(always)]
-fn li_many_as<C: Carrier, const N: usize>(
+fn li_many<C: Carrier, const N: usize>(
     scene: &Scene,
     rays: [Ray; N],
     samplers: &mut [PixelSampler; N],
 ) -> [(SampleValue, SampleStats); N] {
-    let mut paths = rays.map(|ray| Path::new(ray, C::UNDRAWN));
-    if C::DRAWN {
-        for (p, s) in paths.iter_mut().zip(samplers.iter_mut()) {
-            p.carrier = C::start(s);
-        }
-    }
+    let mut paths: [Path<C>; N] =
+        std::array::from_fn(|k| Path::new(rays[k], C::start(&mut samplers[k])));
     let mut on = [true; N];
     let mut left = N;
     while left > 0 {
@@ -203,10 +186,6 @@ fn li_many_as<C: Carrier, const N: usize>(
 /// wavelengths ([`Wavelengths`], the spectral mode): what goes in (lights, materials) and
 /// what comes out (the sensor's value).
 trait Carrier: Copy {
-    /// Whether a path's carrier is drawn from its sampler (`start`), else `UNDRAWN`.
-    const DRAWN: bool;
-    /// A carrier not drawn yet.
-    const UNDRAWN: Self;
     /// The carrier of a new path, drawn from `sampler` if it needs to be.
     fn start(sampler: &mut PixelSampler) -> Self;
     /// A light's RGB radiance as the path carries it.
@@ -227,8 +206,6 @@ trait Carrier: Copy {
 struct Rgb;
 
 impl Carrier for Rgb {
-    const DRAWN: bool = false;
-    const UNDRAWN: Self = Rgb;
     #[inline(always)]
     fn start(_: &mut PixelSampler) -> Self {
         Rgb
@@ -257,11 +234,6 @@ impl Carrier for Rgb {
 }
 
 impl Carrier for Wavelengths {
-    const DRAWN: bool = true;
-    const UNDRAWN: Self = Wavelengths {
-        lambda: Vec3A::ZERO,
-        pdf: Vec3A::ZERO,
-    };
     #[inline(always)]
     fn start(sampler: &mut PixelSampler) -> Self {
         sampler.set_dimension(DIM_WAVELENGTHS);

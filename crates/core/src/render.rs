@@ -50,7 +50,7 @@ pub fn render_region(
 }
 
 /// Samples of a pixel traced together, their paths' bounces taken in turn (see
-/// [`crate::integrator::li_many`]). Two gave spheres-dof 0.91x the CPU time of one, where
+/// `integrator::li_many`). Two gave spheres-dof 0.91x the CPU time of one, where
 /// four and eight gave 0.92x and 0.93x; scenes whose bounces are long (a BVH, shadow rays)
 /// gain little, as each bounce alone fills the processor's window.
 const LANES: u64 = 2;
