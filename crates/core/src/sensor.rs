@@ -19,12 +19,7 @@
 
 use glam::Vec3A;
 
-/// Linear sRGB (Rec. 709 primaries, D65 white) to CIE XYZ, the rows of the standard matrix.
-const XYZ_FROM_RGB: [[f32; 3]; 3] = [
-    [0.412_456_4, 0.357_576_1, 0.180_437_5],
-    [0.212_672_9, 0.715_152_2, 0.072_175],
-    [0.019_333_9, 0.119_192, 0.950_304_1],
-];
+use crate::spectrum::XYZ_FROM_SRGB as XYZ_FROM_RGB;
 
 /// What the film's sensor does to each sample.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -62,21 +57,37 @@ impl Sensor {
         if self.max_component == f32::INFINITY && self.white_balance.is_none() {
             return v;
         }
-        let xyz = mul(XYZ_FROM_RGB, v);
-        let m = xyz.max_element();
-        // `m > max` is false for NaN: an invalid sample reaches the film as it is and is
-        // counted there.
-        let v = if m > self.max_component {
-            v * (self.max_component / m)
-        } else {
-            v
-        };
+        let v = v * self.clamp(mul(XYZ_FROM_RGB, v));
         match &self.white_balance {
             None => v,
             Some(w) => {
                 let xyz = mul(*w, mul(XYZ_FROM_RGB, v));
                 Vec3A::from_array(crate::spectrum::srgb_from_xyz(xyz.to_array()))
             }
+        }
+    }
+
+    /// The sample `xyz` (CIE XYZ, the spectral mode's) as the film receives it.
+    #[inline]
+    pub fn expose_xyz(&self, xyz: Vec3A) -> Vec3A {
+        let v = xyz * self.scale;
+        let v = v * self.clamp(v);
+        match &self.white_balance {
+            None => v,
+            Some(w) => mul(*w, v),
+        }
+    }
+
+    /// What the clamp scales a sample of XYZ `xyz` by: `max / m` when its largest
+    /// component `m` is above `max`, else 1. `m > max` is false for NaN: an invalid sample
+    /// reaches the film as it is and is counted there.
+    #[inline]
+    fn clamp(&self, xyz: Vec3A) -> f32 {
+        let m = xyz.max_element();
+        if m > self.max_component {
+            self.max_component / m
+        } else {
+            1.0
         }
     }
 }
@@ -86,24 +97,6 @@ impl Sensor {
 fn mul(m: [[f32; 3]; 3], v: Vec3A) -> Vec3A {
     let row = |r: [f32; 3]| r[0] * v.x + r[1] * v.y + r[2] * v.z;
     Vec3A::from_array(m.map(row))
-}
-
-impl Sensor {
-    /// The sample `xyz` (CIE XYZ, the spectral mode's) as the film receives it.
-    #[inline]
-    pub fn expose_xyz(&self, xyz: Vec3A) -> Vec3A {
-        let v = xyz * self.scale;
-        let m = v.max_element();
-        let v = if m > self.max_component {
-            v * (self.max_component / m)
-        } else {
-            v
-        };
-        match &self.white_balance {
-            None => v,
-            Some(w) => mul(*w, v),
-        }
-    }
 }
 
 /// The largest of X, Y and Z of linear sRGB `v`; each a fixed sum of products, left to

@@ -42,6 +42,11 @@ pub const XYZ_FROM_SRGB: [[f64; 3]; 3] = [
     [0.019_333_9, 0.119_192, 0.950_304_1],
 ];
 
+/// XYZ of a linear sRGB colour.
+fn xyz_of(rgb: [f64; 3]) -> [f64; 3] {
+    XYZ_FROM_SRGB.map(|r| r[0] * rgb[0] + r[1] * rgb[1] + r[2] * rgb[2])
+}
+
 /// What every residual needs: the integration weights of D65 times each observer
 /// function, normalised so D65 has Y = 1, at each fitting wavelength, and D65's XYZ.
 struct Integrand {
@@ -115,8 +120,7 @@ impl Integrand {
     /// Gauss-Newton from `c` towards the colour `rgb` (linear sRGB): at most 15 steps, the
     /// Jacobian by central differences.
     fn solve(&self, rgb: [f64; 3], mut c: [f64; 3]) -> [f64; 3] {
-        let xyz = [0, 1, 2].map(|r| (0..3).map(|k| XYZ_FROM_SRGB[r][k] * rgb[k]).sum::<f64>());
-        let target = self.lab(xyz);
+        let target = self.lab(xyz_of(rgb));
         for _ in 0..15 {
             let r = self.residual(c, target);
             if r.iter().map(|v| v * v).sum::<f64>() < 1e-12 {
@@ -154,9 +158,7 @@ impl Integrand {
 #[cfg(test)]
 pub fn delta_e(a: [f64; 3], b: [f64; 3]) -> f64 {
     let integrand = Integrand::new();
-    let lab = |rgb: [f64; 3]| {
-        integrand.lab([0, 1, 2].map(|r| (0..3).map(|k| XYZ_FROM_SRGB[r][k] * rgb[k]).sum::<f64>()))
-    };
+    let lab = |rgb: [f64; 3]| integrand.lab(xyz_of(rgb));
     let (p, q) = (lab(a), lab(b));
     (0..3)
         .map(|k| (p[k] - q[k]) * (p[k] - q[k]))

@@ -33,9 +33,9 @@ use std::sync::{LazyLock, OnceLock};
 /// The fitted table's resolution, pbrt-v4's.
 const RES: usize = 64;
 
-/// The table's `z` grid.
-static Z: LazyLock<Vec<f32>> =
-    LazyLock::new(|| fit::z_grid(RES).iter().map(|&v| v as f32).collect());
+/// The table's `z` grid, as the fit uses it and as the lookup does.
+static GRID: LazyLock<Vec<f64>> = LazyLock::new(|| fit::z_grid(RES));
+static Z: LazyLock<Vec<f32>> = LazyLock::new(|| GRID.iter().map(|&v| v as f32).collect());
 
 /// The table's chains (see [`fit`]), each fitted when first read.
 static CHAINS: LazyLock<Vec<OnceLock<Vec<[f32; 3]>>>> =
@@ -44,7 +44,6 @@ static CHAINS: LazyLock<Vec<OnceLock<Vec<[f32; 3]>>>> =
 /// The fitted coefficients of chain `(l, x i, y j)`, by `z` index.
 #[inline]
 fn chain(l: usize, j: usize, i: usize) -> &'static [[f32; 3]] {
-    static GRID: LazyLock<Vec<f64>> = LazyLock::new(|| fit::z_grid(RES));
     CHAINS[(l * RES + j) * RES + i].get_or_init(|| fit::fit_chain(&GRID, l, i, j))
 }
 
@@ -73,12 +72,17 @@ pub(crate) fn d65_5nm(lambda: u32) -> f64 {
 
 /// D65 at a whole nm in [360, 830], linear between the 5 nm values.
 pub fn d65_nm(lambda: u32) -> f64 {
+    between_5nm(&d65_5nm, lambda)
+}
+
+/// A spectrum given at multiples of 5 nm (`at`), at the whole nm `lambda`: linear between.
+fn between_5nm(at: &dyn Fn(u32) -> f64, lambda: u32) -> f64 {
     let lo = lambda - lambda % 5;
     if lo == lambda {
-        return d65_5nm(lo);
+        return at(lo);
     }
     let t = (lambda - lo) as f64 / 5.0;
-    (1.0 - t) * d65_5nm(lo) + t * d65_5nm(lo + 5)
+    (1.0 - t) * at(lo) + t * at(lo + 5)
 }
 
 /// The CIE daylight spectrum of correlated colour temperature `t` kelvin (4000-25000) at
@@ -108,13 +112,7 @@ fn illuminant_of(kelvin: f64) -> Vec<f64> {
             if cct < 4000.0 {
                 return planck(l as f64, cct);
             }
-            let at = |l: u32| d_series(cct, ((l - 300) / 5) as usize);
-            let lo = l - l % 5;
-            if lo == l {
-                return at(l);
-            }
-            let t = (l - lo) as f64 / 5.0;
-            (1.0 - t) * at(lo) + t * at(lo + 5)
+            between_5nm(&|l| d_series(cct, ((l - 300) / 5) as usize), l)
         })
         .collect()
 }
@@ -196,26 +194,23 @@ impl Dense {
     /// Linear between (wavelength nm, value) `pairs` (wavelengths increasing), as pbrt-v4's
     /// `PiecewiseLinearSpectrum`, and the end values beyond them, where pbrt-v4 gives 0: for
     /// an index of refraction 0 is no material at all (its Fresnel term divides by zero).
+    /// [`sampled`] at each nm, in one pass over the pairs (wavelengths increasing, which
+    /// the scene builder checks): a spectrum file may hold 100,000 of them.
     pub fn from_pairs(pairs: &[(f64, f64)]) -> Dense {
-        let at = |l: f64| -> f64 {
-            let (Some(first), Some(last)) = (pairs.first(), pairs.last()) else {
-                return 0.0;
-            };
-            if l <= first.0 {
-                return first.1;
+        let mut i = 0; // the first pair at or beyond the wavelength
+        let mut at = |l: f64| {
+            while i < pairs.len() && pairs[i].0 < l {
+                i += 1;
             }
-            if l >= last.0 {
-                return last.1;
+            match pairs.get(i) {
+                _ if i == 0 => pairs.first().map_or(0.0, |p| p.1),
+                None => pairs[pairs.len() - 1].1,
+                Some(&(l1, v1)) => {
+                    let (l0, v0) = pairs[i - 1];
+                    let t = (l - l0) / (l1 - l0).max(1e-12);
+                    v0 + t * (v1 - v0)
+                }
             }
-            let i = pairs
-                .partition_point(|p| p.0 <= l)
-                .clamp(1, pairs.len() - 1);
-            let (a, b) = (pairs[i - 1], pairs[i]);
-            if b.0 == a.0 {
-                return a.1;
-            }
-            let t = (l - a.0) / (b.0 - a.0);
-            (1.0 - t) * a.1 + t * b.1
         };
         Dense((360..=830).map(|l| at(l as f64) as f32).collect())
     }
@@ -225,6 +220,25 @@ impl Dense {
     pub fn at(&self, w: &Wavelengths) -> Vec3A {
         Vec3A::from_array(w.lambda.to_array().map(|l| self.0[nm_index(l)]))
     }
+}
+
+/// A sampled spectrum's value at `l` nm: linear between its (wavelength, value) `pairs`
+/// (the first pair at or beyond `l` and the one before), the end values beyond them; 0
+/// for no pairs. The importer's RGB of a spectrum and the spectral mode's read it alike.
+pub fn sampled(pairs: &[(f64, f64)], l: f64) -> f64 {
+    let (Some(first), Some(last)) = (pairs.first(), pairs.last()) else {
+        return 0.0;
+    };
+    if l <= first.0 {
+        return first.1;
+    }
+    for w in pairs.windows(2) {
+        if l <= w[1].0 {
+            let t = (l - w[0].0) / (w[1].0 - w[0].0).max(1e-12);
+            return w[0].1 + t * (w[1].1 - w[0].1);
+        }
+    }
+    last.1
 }
 
 /// A complex index of refraction as spectra (a conductor's eta and k).
@@ -328,6 +342,19 @@ impl Wavelengths {
         )
     }
 }
+
+/// Linear sRGB to XYZ in f32: [`fit::XYZ_FROM_SRGB`] rounded (each element the f32 its
+/// decimal gives).
+pub const XYZ_FROM_SRGB: [[f32; 3]; 3] = {
+    let m = fit::XYZ_FROM_SRGB;
+    let mut out = [[0.0f32; 3]; 3];
+    let mut i = 0;
+    while i < 9 {
+        out[i / 3][i % 3] = m[i / 3][i % 3] as f32;
+        i += 1;
+    }
+    out
+};
 
 /// Linear sRGB of `xyz`: each a fixed sum of products, left to right.
 #[inline]
@@ -478,6 +505,42 @@ mod tests {
         let d65: Vec<f64> = (360..=830).map(d65_nm).collect();
         let want = chromaticity(&d65);
         assert!((out[0] / sum - want[0]).abs() < 1e-4 && (out[1] / sum - want[1]).abs() < 1e-4);
+    }
+
+    #[test]
+    fn the_f32_srgb_matrix_is_each_decimal_as_an_f32() {
+        let want: [[f32; 3]; 3] = [
+            [0.412_456_4, 0.357_576_1, 0.180_437_5],
+            [0.212_672_9, 0.715_152_2, 0.072_175],
+            [0.019_333_9, 0.119_192, 0.950_304_1],
+        ];
+        assert_eq!(
+            XYZ_FROM_SRGB.map(|r| r.map(f32::to_bits)),
+            want.map(|r| r.map(f32::to_bits))
+        );
+    }
+
+    #[test]
+    fn a_dense_spectrum_is_the_sampled_one_at_every_nm() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = crate::sampling::mix64(seed.wrapping_add(1));
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for n in [0usize, 1, 2, 5, 40, 900] {
+            let mut l = 300.0 + 100.0 * next();
+            let pairs: Vec<(f64, f64)> = (0..n)
+                .map(|_| {
+                    l += 0.01 + 20.0 * next() * next();
+                    (l, 3.0 * next())
+                })
+                .collect();
+            let d = Dense::from_pairs(&pairs);
+            for (k, v) in d.0.iter().enumerate() {
+                let want = sampled(&pairs, 360.0 + k as f64) as f32;
+                assert_eq!(v.to_bits(), want.to_bits(), "{n} pairs, {} nm", 360 + k);
+            }
+        }
     }
 
     #[test]

@@ -15,6 +15,8 @@
 //!   their index at the sodium d line; standard illuminants as white (D65), or as a black body
 //!   (A: 2856 K).
 
+use rackfocus_core::spectrum::{planck, sampled};
+
 /// CIE 1931 colour matching functions, analytic multi-lobe fit (Wyman et al. 2013).
 fn cie_xyz(lambda: f64) -> [f64; 3] {
     let g = |x: f64, mu: f64, s1: f64, s2: f64| {
@@ -26,14 +28,6 @@ fn cie_xyz(lambda: f64) -> [f64; 3] {
     let y = 0.821 * g(lambda, 568.8, 46.9, 40.5) + 0.286 * g(lambda, 530.9, 16.3, 31.1);
     let z = 1.217 * g(lambda, 437.0, 11.8, 36.0) + 0.681 * g(lambda, 459.0, 26.0, 13.8);
     [x, y, z]
-}
-
-fn planck(lambda_nm: f64, t: f64) -> f64 {
-    let l = lambda_nm * 1e-9;
-    let c = 299_792_458.0;
-    let h = 6.626_070_15e-34;
-    let kb = 1.380_649e-23;
-    (2.0 * h * c * c) / (l.powi(5) * (rackfocus_core::math::f64::exp(h * c / (l * kb * t)) - 1.0))
 }
 
 fn xyz_to_srgb(xyz: [f64; 3]) -> [f64; 3] {
@@ -69,23 +63,6 @@ pub fn blackbody_rgb(t: f64) -> [f64; 3] {
     let xyz = integrate(|l| planck(l, t));
     let y = xyz[1].max(1e-300);
     clamp_rgb(xyz_to_srgb(xyz.map(|v| v / y)))
-}
-
-/// Linear interpolation of sampled (lambda, value) pairs, constant beyond the ends.
-pub fn sampled(pairs: &[(f64, f64)], l: f64) -> f64 {
-    if pairs.is_empty() {
-        return 0.0;
-    }
-    if l <= pairs[0].0 {
-        return pairs[0].1;
-    }
-    for w in pairs.windows(2) {
-        if l <= w[1].0 {
-            let t = (l - w[0].0) / (w[1].0 - w[0].0).max(1e-12);
-            return w[0].1 + t * (w[1].1 - w[0].1);
-        }
-    }
-    pairs[pairs.len() - 1].1
 }
 
 /// RGB of a sampled emission spectrum, luminance 1.
