@@ -12,6 +12,17 @@ WorldBegin
 LightSource "infinite" "rgb L" [ 1 1 1 ]
 "#;
 
+/// `body` after HEAD at 1024 spp and one bounce: what a surface shows of the white sky.
+fn under_sky(body: &str) -> String {
+    format!(
+        "{}{body}",
+        HEAD.replace("[ 8 ]", "[ 1024 ]").replace(
+            "WorldBegin",
+            "Integrator \"path\" \"integer maxdepth\" [ 1 ]\nWorldBegin"
+        )
+    )
+}
+
 /// Renders `body` after HEAD and returns the RGB pixels (64x48).
 fn render_pbrt(body: &str) -> Vec<[f32; 3]> {
     let dir = tempfile::tempdir().unwrap();
@@ -1309,14 +1320,7 @@ fn rough_glass_blurs_what_is_seen_through_it() {
 /// The mean green of the 8x8 pixels at the centre of a 1,024 spp, one-bounce render of
 /// `body` under the uniform white sky, and what the renderer printed.
 fn centre_under_sky(dir: &Path, body: &str) -> (f64, String) {
-    let scene = format!(
-        "{}{body}",
-        HEAD.replace("[ 8 ]", "[ 1024 ]").replace(
-            "WorldBegin",
-            "Integrator \"path\" \"integer maxdepth\" [ 1 ]\nWorldBegin"
-        )
-    );
-    let p = write(dir, "m.pbrt", &scene);
+    let p = write(dir, "m.pbrt", &under_sky(body));
     let o = run(&["render", p.to_str().unwrap(), "-o", "m.exr"], dir);
     assert!(o.status.success(), "{}", stderr(&o));
     let img = read_rgb(&dir.join("m.exr"));
@@ -2015,14 +2019,7 @@ fn a_conductors_sampled_spectra_are_used_whole_in_the_spectral_mode() {
     }
     let want = srgb_from_xyz(xyz.map(|v| (v / y_white) as f32));
     let dir = tempfile::tempdir().unwrap();
-    let scene = format!(
-        "{}{body}",
-        HEAD.replace("[ 8 ]", "[ 1024 ]").replace(
-            "WorldBegin",
-            "Integrator \"path\" \"integer maxdepth\" [ 1 ]\nWorldBegin"
-        )
-    );
-    let p = write(dir.path(), "m.pbrt", &scene);
+    let p = write(dir.path(), "m.pbrt", &under_sky(&body));
     let centre = |mode: Option<&str>| {
         let mut args = vec!["render", p.to_str().unwrap(), "-o", "m.exr"];
         args.extend(mode);

@@ -70,7 +70,7 @@ pub fn trace_pixel_samples<const N: usize>(
     y: u32,
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
-    if scene.settings.spectral {
+    if scene.settings.spectral() {
         return spectral_samples::<N>(scene, camera, pixel_seed, (x, y), index);
     }
     samples_as::<Rgb, N>(scene, camera, pixel_seed, (x, y), index)
@@ -131,7 +131,7 @@ fn camera_sample(
 /// Radiance along a camera ray through the film's sensor (and the auxiliary values of its
 /// first hit).
 pub fn li(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
-    if scene.settings.spectral {
+    if scene.settings.spectral() {
         return li_spectral(scene, ray, sampler);
     }
     li_as::<Rgb>(scene, ray, sampler)

@@ -51,8 +51,6 @@ pub struct Settings {
     pub crop: Option<(u32, u32, u32, u32)>,
     /// Pixels stop sampling once their error is below a threshold (`spp` is the maximum).
     pub adaptive: Option<crate::adaptive::Adaptive>,
-    /// Paths carry light at sampled wavelengths instead of as RGB (see `spectrum`).
-    pub spectral: bool,
 }
 
 /// A scene ready to render.
@@ -86,6 +84,13 @@ pub struct Scene {
 }
 
 impl Settings {
+    /// Whether paths carry light at sampled wavelengths instead of as RGB (see `spectrum`):
+    /// exactly when the film sums XYZ.
+    #[inline]
+    pub fn spectral(&self) -> bool {
+        self.aovs.xyz
+    }
+
     /// The frame number that enters the sample addresses of frame `frame`.
     pub fn sample_frame(&self, frame: u32) -> u32 {
         if self.fixed_noise {

@@ -279,7 +279,7 @@ fn spectral(scene: &str) -> String {
 #[test]
 fn golden_hash_of_the_spectral_mode() {
     let s = scene(&spectral(SCENE));
-    assert!(s.settings.spectral && s.settings.aovs.xyz);
+    assert!(s.settings.spectral());
     let (one, two) = (full(&s, 1, 8), full(&s, 2, 16));
     assert_eq!(one.digest(), two.digest());
     assert_eq!(one.invalid_samples(), 0);

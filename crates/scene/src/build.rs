@@ -237,9 +237,9 @@ impl Builder<'_> {
         }
         let filter = self.filter(img)?;
         let exposure = self.finite(p!["image", "exposure"], img.exposure)? as f32;
-        let spectral = ov.spectral.unwrap_or(file.render.spectral);
+        // The spectral mode's film sums XYZ (`Settings::spectral` reads it from there).
         let mut aovs = Aovs {
-            xyz: spectral,
+            xyz: ov.spectral.unwrap_or(file.render.spectral),
             ..Aovs::default()
         };
         for o in &file.render.outputs {
@@ -275,7 +275,6 @@ impl Builder<'_> {
             tonemap: img.tonemap,
             sensor,
             crop: self.crop(img.crop_window, width, height)?,
-            spectral,
         })
     }
 
@@ -305,7 +304,7 @@ impl Builder<'_> {
         };
         let white_balance = match img.white_balance {
             None => None,
-            Some(t) if t.is_finite() && (1000.0..=40_000.0).contains(&t) => {
+            Some(t) if rackfocus_core::spectrum::WHITE_BALANCE_KELVIN.contains(&t) => {
                 Some(rackfocus_core::spectrum::white_balance(t))
             }
             Some(t) => {

@@ -138,6 +138,9 @@ fn chromaticity(s: &[f64]) -> [f64; 2] {
     [xyz[0] / sum, xyz[1] / sum]
 }
 
+/// The colour temperatures `white_balance` takes, kelvin.
+pub const WHITE_BALANCE_KELVIN: std::ops::RangeInclusive<f64> = 1000.0..=40_000.0;
+
 /// pbrt-v4's white balance (`WhiteBalance`, a von Kries adaptation in Bradford's cone
 /// space) from the white of an illuminant of `kelvin` to sRGB's D65, as a matrix on XYZ.
 pub fn white_balance(kelvin: f64) -> [[f32; 3]; 3] {

@@ -153,7 +153,7 @@ impl Importer<'_> {
             _ => named.map(|_| 6500.0),
         };
         if let (Some(t), Some((_, line))) = (kelvin, balance) {
-            if !(t.is_finite() && (1000.0..=40_000.0).contains(&t)) {
+            if !rackfocus_core::spectrum::WHITE_BALANCE_KELVIN.contains(&t) {
                 return Err(err(
                     &film.file,
                     line,
