@@ -505,7 +505,7 @@ fn coated_conductor_fields_are_checked() {
 }
 
 #[test]
-fn conductor_spectra_are_checked() {
+fn conductor_and_glass_spectra_are_checked() {
     let metal = |extra: &str| {
         replace(
             "type = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]",
@@ -536,6 +536,33 @@ fn conductor_spectra_are_checked() {
         ),
     ] {
         expect_error(&metal(&extra), &needles);
+    }
+    // A glass's index spectrum: its values are indices, > 0.
+    let glass = |extra: &str| {
+        replace(
+            "type = \"diffuse\"\nalbedo = [0.5, 0.5, 0.5]",
+            &format!("type = \"dielectric\"\n{extra}"),
+        )
+    };
+    for (extra, needles) in [
+        (
+            "ior_spectrum = [[400, 1.5], [700, 0]]",
+            ["materials.grey.ior_spectrum", "pair 1", "value > 0"],
+        ),
+        (
+            "ior_spectrum = [[400, 1.5], [400, 1.6]]",
+            [
+                "materials.grey.ior_spectrum",
+                "pair 1",
+                "wavelengths must increase",
+            ],
+        ),
+        (
+            "ior_spectrum = []",
+            ["materials.grey.ior_spectrum", "needs 1 to", "(got 0)"],
+        ),
+    ] {
+        expect_error(&glass(extra), &needles);
     }
 }
 

@@ -339,6 +339,10 @@ fn malformed_files_name_the_file_and_line() {
         &["bad.pbrt:7", "unknown shape"],
     );
     expect_pbrt_error(
+        &format!("{HEAD}\nMaterial \"dielectric\" \"spectrum eta\" [ 400 1.5 700 0 ]\n"),
+        &["bad.pbrt:8", "eta must be > 0 (got 0 at 700 nm)"],
+    );
+    expect_pbrt_error(
         &format!("{HEAD}Include \"missing.pbrt\"\n"),
         &["bad.pbrt:7", "missing.pbrt"],
     );
@@ -2052,4 +2056,84 @@ fn a_conductors_sampled_spectra_are_used_whole_in_the_spectral_mode() {
         apart > 0.02,
         "RGB {rgb:?} is as close as spectral to {want:?}"
     );
+}
+
+/// A glass whose index is a spectrum disperses in the spectral mode: each path reads the
+/// index at its hero wavelength and carries that wavelength alone (pbrt-v4's
+/// `TerminateSecondary`). Seen at normal incidence under a white sky, with one bounce, a
+/// smooth sphere of such glass reflects R(lambda) = ((n - 1) / (n + 1))^2 of D65 at each
+/// wavelength; the image, which the sphere fills, is that colour (computed here at every
+/// nm), for a sampled index and for pbrt-v4's named SF11 glass. An RGB render reads one
+/// index, and its reflection is grey.
+#[test]
+fn a_glass_with_an_index_spectrum_disperses_in_the_spectral_mode() {
+    let eta = [(380.0, 1.3), (500.0, 1.5), (620.0, 2.4), (780.0, 2.6)];
+    let list = eta
+        .iter()
+        .map(|(l, v)| format!("{l} {v}"))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let f11: Vec<(f64, f64)> = rackfocus_scene::pbrt::spectrum::glass_index_spectrum("glass-F11")
+        .unwrap()
+        .iter()
+        .map(|p| (p[0], p[1]))
+        .collect();
+    for (eta_param, eta) in [
+        (format!("[ {list} ]"), eta.to_vec()),
+        ("\"glass-F11\"".into(), f11),
+    ] {
+        let body = format!(
+            "Material \"dielectric\" \"spectrum eta\" {eta_param}\nShape \"sphere\" \"float radius\" [ 1 ]\n"
+        );
+        let (spectral, rgb, want) = glass_reflection(&body, &eta);
+        for c in 0..3 {
+            let r = spectral[c] / want[c] as f64;
+            assert!(
+                (r - 1.0).abs() < 0.01,
+                "{eta_param}, channel {c}: {spectral:?} against {want:?}"
+            );
+        }
+        assert!(
+            (rgb[0] - rgb[2]).abs() < 1e-3 * rgb[1] && (want[0] - want[2]).abs() > 0.05 * want[1],
+            "{eta_param}: RGB {rgb:?} should be grey, the spectral colour {want:?} not"
+        );
+    }
+}
+
+/// `body` (a glass sphere) under a white sky in a narrow view, the sphere filling the
+/// image and every ray within 13 degrees of normal incidence (where Fresnel's reflectance
+/// is within 0.3% of its normal value): the image's mean in the spectral mode and in RGB,
+/// and the sRGB of D65 reflected at normal incidence by a glass of index `eta` (nm, n).
+fn glass_reflection(body: &str, eta: &[(f64, f64)]) -> ([f64; 3], [f64; 3], [f32; 3]) {
+    use rackfocus_core::spectrum::{cie, d65_nm, sampled, srgb_from_xyz};
+    let (mut xyz, mut y_white) = ([0.0f64; 3], 0.0);
+    for (i, c) in cie::CMF_1931.iter().enumerate() {
+        let l = 360 + i as u32;
+        let n = sampled(eta, l as f64);
+        let r = ((n - 1.0) / (n + 1.0)).powi(2);
+        let d = d65_nm(l);
+        for c3 in 0..3 {
+            xyz[c3] += c[c3] * r * d;
+        }
+        y_white += c[1] * d;
+    }
+    let want = srgb_from_xyz(xyz.map(|v| (v / y_white) as f32));
+    let dir = tempfile::tempdir().unwrap();
+    let scene = under_sky(body).replace("\"float fov\" [ 40 ]", "\"float fov\" [ 5 ]");
+    let p = write(dir.path(), "g.pbrt", &scene);
+    let mean = |mode: Option<&str>| {
+        let mut args = vec!["render", p.to_str().unwrap(), "-o", "g.exr"];
+        args.extend(mode);
+        let o = run(&args, dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        let img = read_rgb(&dir.path().join("g.exr"));
+        let mut sum = [0.0f64; 3];
+        for p in &img {
+            for (s, v) in sum.iter_mut().zip(p) {
+                *s += *v as f64 / img.len() as f64;
+            }
+        }
+        sum
+    };
+    (mean(Some("--spectral")), mean(None), want)
 }

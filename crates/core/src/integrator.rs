@@ -190,9 +190,10 @@ trait Carrier: Copy {
     fn start(sampler: &mut PixelSampler) -> Self;
     /// A light's RGB radiance as the path carries it.
     fn light(&self, rgb: Vec3A) -> Vec3A;
-    /// The material as the path sees it: `m` itself, or its version written to `slot`.
+    /// The material as the path sees it: `m` itself, or its version written to `slot`
+    /// (which may narrow what the path carries: see `Wavelengths::terminate_secondary`).
     fn material<'a>(
-        &self,
+        &mut self,
         m: &'a crate::material::Material,
         slot: &'a mut crate::material::Material,
         scene: &Scene,
@@ -216,7 +217,7 @@ impl Carrier for Rgb {
     }
     #[inline(always)]
     fn material<'a>(
-        &self,
+        &mut self,
         m: &'a crate::material::Material,
         _: &'a mut crate::material::Material,
         _: &Scene,
@@ -245,12 +246,15 @@ impl Carrier for Wavelengths {
     }
     #[inline(always)]
     fn material<'a>(
-        &self,
+        &mut self,
         m: &'a crate::material::Material,
         slot: &'a mut crate::material::Material,
         scene: &Scene,
     ) -> &'a crate::material::Material {
         *slot = m.at_wavelengths(self, &scene.spectra);
+        if slot.disperses() {
+            self.terminate_secondary();
+        }
         slot
     }
     /// XYZ: the film sums XYZ in the spectral mode (see `Aovs::xyz`).

@@ -36,6 +36,10 @@ pub enum Material {
     Dielectric {
         ior: f32,
         tint: Vec3A,
+        /// The index as a spectrum, `Scene::spectra[spectra]` (its `eta`; `k` is zero),
+        /// which the spectral mode reads at the hero wavelength (dispersion); `NO_SPECTRA`
+        /// for none. RGB renders use `ior`. The same for the other dielectrics.
+        spectra: u32,
     },
     /// Glass with a Trowbridge-Reitz rough surface (pbrt-v4's rough `dielectric`); `tint`
     /// colours what it transmits, as for smooth glass.
@@ -43,6 +47,7 @@ pub enum Material {
         ior: f32,
         tint: Vec3A,
         alpha: f32,
+        spectra: u32,
     },
     /// pbrt-v4's `thindielectric`: a thin pane of glass, both faces smooth and parallel.
     /// Light reflects with the pane's total reflectance R + T^2 R / (1 - R^2) (every
@@ -51,6 +56,7 @@ pub enum Material {
     ThinDielectric {
         ior: f32,
         tint: Vec3A,
+        spectra: u32,
     },
     Emissive,
     /// Diffuse with its reflectance from `Scene::textures[texture]` at the hit's (u, v);
@@ -89,7 +95,7 @@ pub enum Material {
     },
 }
 
-/// No spectra: a conductor whose `eta_k` is all there is.
+/// No spectra: a conductor whose `eta_k` is all there is, a dielectric of one `ior`.
 pub const NO_SPECTRA: u32 = u32::MAX;
 
 /// No texture: a `Mix` amount or a `Textured` roughness that is the material's own.
@@ -168,6 +174,18 @@ impl Material {
         )
     }
 
+    /// Whether the spectral mode reads this material's index at one wavelength only
+    /// (a dielectric with an index spectrum: light of each wavelength bends its own way).
+    #[inline]
+    pub fn disperses(&self) -> bool {
+        match self {
+            Material::Dielectric { spectra, .. }
+            | Material::RoughDielectric { spectra, .. }
+            | Material::ThinDielectric { spectra, .. } => *spectra != NO_SPECTRA,
+            _ => false,
+        }
+    }
+
     /// Whether this surface scatters at all.
     pub fn scatters(&self) -> bool {
         !matches!(self, Material::Emissive)
@@ -217,9 +235,29 @@ impl Material {
                     (None, _) => {}
                 }
             }
-            Material::Dielectric { tint, .. }
-            | Material::RoughDielectric { tint, .. }
-            | Material::ThinDielectric { tint, .. } => *tint = w.unbounded(*tint),
+            Material::Dielectric {
+                ior,
+                tint,
+                spectra: index,
+            }
+            | Material::RoughDielectric {
+                ior,
+                tint,
+                spectra: index,
+                ..
+            }
+            | Material::ThinDielectric {
+                ior,
+                tint,
+                spectra: index,
+            } => {
+                *tint = w.unbounded(*tint);
+                // Dispersion: the index at the hero wavelength (the path then carries only
+                // that one, `Wavelengths::terminate_secondary`).
+                if let Some(s) = spectra.get(*index as usize) {
+                    *ior = s.eta.at(w).x;
+                }
+            }
             Material::Coated(c) => {
                 c.reflectance = w.albedo(c.reflectance);
                 if let Some(metal) = &mut c.metal {
@@ -352,7 +390,9 @@ impl Material {
                 (val, pdf)
             }
             Material::Coated(c) => c.eval(wo, wi),
-            Material::RoughDielectric { ior, tint, alpha } => {
+            Material::RoughDielectric {
+                ior, tint, alpha, ..
+            } => {
                 let (f, pdf) = crate::coated::rough_glass_eval(*ior, *alpha, wo, wi);
                 let tint = if wo.z * wi.z < 0.0 { *tint } else { Vec3A::ONE };
                 (tint * f, pdf)
@@ -439,7 +479,7 @@ impl Material {
                     pdf_mis: pdf,
                 })
             }
-            Material::Dielectric { ior, tint } => {
+            Material::Dielectric { ior, tint, .. } => {
                 let cos_o = wo.z;
                 // eta is the relative index of the side the light refracts into.
                 let eta = if cos_o > 0.0 { *ior } else { 1.0 / *ior };
@@ -469,9 +509,13 @@ impl Material {
                     })
                 }
             }
-            Material::ThinDielectric { ior, tint } => Some(sample_thin(wo, *ior, *tint, u_lobe)),
+            Material::ThinDielectric { ior, tint, .. } => {
+                Some(sample_thin(wo, *ior, *tint, u_lobe))
+            }
             Material::Coated(c) => c.sample(wo, u_lobe, u),
-            Material::RoughDielectric { ior, tint, alpha } => {
+            Material::RoughDielectric {
+                ior, tint, alpha, ..
+            } => {
                 let (f, wi, pdf, transmitted) =
                     crate::coated::rough_glass_sample(*ior, *alpha, wo, u_lobe, u)?;
                 let tint = if transmitted { *tint } else { Vec3A::ONE };
@@ -866,6 +910,7 @@ mod tests {
                 ior: 1.5,
                 tint: Vec3A::ONE,
                 alpha,
+                spectra: NO_SPECTRA,
             };
             for wo in [
                 Vec3A::new(0.3, 0.0, 0.954).normalize(),
@@ -888,6 +933,7 @@ mod tests {
             ior: 1.5,
             tint: Vec3A::ONE,
             alpha: 0.01,
+            spectra: NO_SPECTRA,
         };
         let wo = Vec3A::new(0.6, 0.0, 0.8);
         let [(r, _), (t, _)] = sphere_albedos(&m, wo, 100_000, false);
@@ -905,6 +951,7 @@ mod tests {
         let m = Material::Dielectric {
             ior: 1.5,
             tint: Vec3A::ONE,
+            spectra: NO_SPECTRA,
         };
         let r = fresnel_dielectric(1.0, 1.5);
         assert!((r - 0.04).abs() < 1e-4);

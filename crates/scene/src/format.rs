@@ -500,6 +500,10 @@ pub enum MaterialDesc {
     Dielectric {
         #[serde(default = "default_ior")]
         ior: f64,
+        /// The index as a sampled spectrum, `[[nm, value], ...]`, which the spectral mode
+        /// uses whole: each wavelength bends its own way (dispersion). RGB renders use `ior`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        ior_spectrum: Option<Vec<[f64; 2]>>,
         #[serde(skip_serializing_if = "Option::is_none")]
         tint: Option<V3>,
         /// A thin pane (pbrt-v4's `thindielectric`): smooth, reflecting or passing light

@@ -59,10 +59,11 @@ impl Builder<'_> {
             let i = names[name] as usize;
             let base = match std::mem::replace(&mut materials[i], Material::Emissive) {
                 // Smooth glass is rough glass of the texture's alpha (smooth below 1e-3).
-                Material::Dielectric { ior, tint } => Material::RoughDielectric {
+                Material::Dielectric { ior, tint, spectra } => Material::RoughDielectric {
                     ior,
                     tint,
                     alpha: 0.0,
+                    spectra,
                 },
                 other => other,
             };
@@ -506,59 +507,7 @@ impl Builder<'_> {
                 }
                 (m, None)
             }
-            MaterialDesc::Dielectric {
-                ior,
-                tint,
-                thin,
-                roughness,
-                roughness_texture,
-                ..
-            } => {
-                let i = self.finite(&base("ior"), *ior)?;
-                if i <= 0.0 {
-                    return Err(self.invalid(&base("ior"), format!("must be > 0 (got {i})")));
-                }
-                let tint = match tint {
-                    Some(t) => self.colour(&base("tint"), *t, Some(1.0))?,
-                    None => Vec3A::ONE,
-                };
-                if *thin {
-                    if *roughness != 0.0 || roughness_texture.is_some() {
-                        let field = if *roughness != 0.0 {
-                            "roughness"
-                        } else {
-                            "roughness_texture"
-                        };
-                        return Err(self.invalid(&base(field), "a thin dielectric is smooth"));
-                    }
-                    let m = Material::ThinDielectric {
-                        ior: i as f32,
-                        tint,
-                    };
-                    return Ok((m, None));
-                }
-                let r = self.finite(&base("roughness"), *roughness)?;
-                if !(0.0..=1.0).contains(&r) {
-                    return Err(
-                        self.invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})"))
-                    );
-                }
-                let alpha = (r * r) as f32;
-                // Below the conductor's mirror threshold glass is smooth.
-                let m = if alpha < 1e-3 {
-                    Material::Dielectric {
-                        ior: i as f32,
-                        tint,
-                    }
-                } else {
-                    Material::RoughDielectric {
-                        ior: i as f32,
-                        tint,
-                        alpha,
-                    }
-                };
-                (m, None)
-            }
+            MaterialDesc::Dielectric { .. } => (self.dielectric(&base, m)?, None),
             MaterialDesc::Emissive {
                 radiance,
                 two_sided,
@@ -812,6 +761,80 @@ impl Builder<'_> {
         })
     }
 
+    /// A `dielectric`: smooth, rough or thin glass, its index one number or a spectrum.
+    fn dielectric(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        m: &MaterialDesc,
+    ) -> Result<Material, SceneError> {
+        let MaterialDesc::Dielectric {
+            ior,
+            ior_spectrum,
+            tint,
+            thin,
+            roughness,
+            roughness_texture,
+            ..
+        } = m
+        else {
+            return Err(self.invalid(&base("type"), "not a dielectric material"));
+        };
+        let i = self.finite(&base("ior"), *ior)?;
+        if i <= 0.0 {
+            return Err(self.invalid(&base("ior"), format!("must be > 0 (got {i})")));
+        }
+        let spectra = match ior_spectrum {
+            Some(pairs) => {
+                let eta = self.dense_spectrum(base, "ior_spectrum", pairs, true)?;
+                let k = rackfocus_core::spectrum::Dense::from_pairs(&[(0.0, 0.0)]);
+                let mut all = self.spectra.borrow_mut();
+                all.push(rackfocus_core::spectrum::IndexSpectra { eta, k });
+                all.len() as u32 - 1
+            }
+            None => rackfocus_core::material::NO_SPECTRA,
+        };
+        let tint = match tint {
+            Some(t) => self.colour(&base("tint"), *t, Some(1.0))?,
+            None => Vec3A::ONE,
+        };
+        if *thin {
+            if *roughness != 0.0 || roughness_texture.is_some() {
+                let field = if *roughness != 0.0 {
+                    "roughness"
+                } else {
+                    "roughness_texture"
+                };
+                return Err(self.invalid(&base(field), "a thin dielectric is smooth"));
+            }
+            return Ok(Material::ThinDielectric {
+                ior: i as f32,
+                tint,
+                spectra,
+            });
+        }
+        let r = self.finite(&base("roughness"), *roughness)?;
+        if !(0.0..=1.0).contains(&r) {
+            return Err(self.invalid(&base("roughness"), format!("must lie in [0, 1] (got {r})")));
+        }
+        let alpha = (r * r) as f32;
+        // Below the conductor's mirror threshold glass is smooth.
+        let m = if alpha < 1e-3 {
+            Material::Dielectric {
+                ior: i as f32,
+                tint,
+                spectra,
+            }
+        } else {
+            Material::RoughDielectric {
+                ior: i as f32,
+                tint,
+                alpha,
+                spectra,
+            }
+        };
+        Ok(m)
+    }
+
     /// A conductor's `eta_spectrum` and `k_spectrum`: both or neither, each (nm, value)
     /// pairs, wavelengths increasing, values finite and >= 0.
     fn index_spectra(
@@ -820,42 +843,52 @@ impl Builder<'_> {
         eta: &Option<Vec<[f64; 2]>>,
         k: &Option<Vec<[f64; 2]>>,
     ) -> Result<Option<rackfocus_core::spectrum::IndexSpectra>, SceneError> {
-        let dense = |field: &'static str, pairs: &[[f64; 2]]| {
-            let bad = |why: String| Err(self.invalid(&base(field), why));
-            if pairs.is_empty() || pairs.len() > crate::pbrt::spectrum::MAX_SPD_PAIRS {
-                return bad(format!(
-                    "needs 1 to {} [nm, value] pairs (got {})",
-                    crate::pbrt::spectrum::MAX_SPD_PAIRS,
-                    pairs.len()
-                ));
-            }
-            for (i, p) in pairs.iter().enumerate() {
-                if !(p[0].is_finite() && p[1].is_finite() && p[1] >= 0.0) {
-                    return bad(format!(
-                        "pair {i} must be finite, its value >= 0 (got {p:?})"
-                    ));
-                }
-                if i > 0 && p[0] <= pairs[i - 1][0] {
-                    return bad(format!(
-                        "pair {i}: wavelengths must increase (got {})",
-                        p[0]
-                    ));
-                }
-            }
-            let pairs: Vec<(f64, f64)> = pairs.iter().map(|p| (p[0], p[1])).collect();
-            Ok(rackfocus_core::spectrum::Dense::from_pairs(&pairs))
-        };
         match (eta, k) {
             (None, None) => Ok(None),
             (Some(e), Some(k)) => Ok(Some(rackfocus_core::spectrum::IndexSpectra {
-                eta: dense("eta_spectrum", e)?,
-                k: dense("k_spectrum", k)?,
+                eta: self.dense_spectrum(base, "eta_spectrum", e, false)?,
+                k: self.dense_spectrum(base, "k_spectrum", k, false)?,
             })),
             _ => Err(self.invalid(
                 &base("eta_spectrum"),
                 "give both eta_spectrum and k_spectrum, or neither",
             )),
         }
+    }
+
+    /// A sampled spectrum, `field` of the material at `base`: 1 to `MAX_SPD_PAIRS`
+    /// (nm, value) pairs, wavelengths increasing, values finite and >= 0 (> 0 if `positive`).
+    fn dense_spectrum(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        field: &'static str,
+        pairs: &[[f64; 2]],
+        positive: bool,
+    ) -> Result<rackfocus_core::spectrum::Dense, SceneError> {
+        let bad = |why: String| Err(self.invalid(&base(field), why));
+        if pairs.is_empty() || pairs.len() > crate::pbrt::spectrum::MAX_SPD_PAIRS {
+            return bad(format!(
+                "needs 1 to {} [nm, value] pairs (got {})",
+                crate::pbrt::spectrum::MAX_SPD_PAIRS,
+                pairs.len()
+            ));
+        }
+        let least = if positive { "> 0" } else { ">= 0" };
+        for (i, p) in pairs.iter().enumerate() {
+            if !(p[0].is_finite() && p[1].is_finite() && (p[1] > 0.0 || !positive && p[1] == 0.0)) {
+                return bad(format!(
+                    "pair {i} must be finite, its value {least} (got {p:?})"
+                ));
+            }
+            if i > 0 && p[0] <= pairs[i - 1][0] {
+                return bad(format!(
+                    "pair {i}: wavelengths must increase (got {})",
+                    p[0]
+                ));
+            }
+        }
+        let pairs: Vec<(f64, f64)> = pairs.iter().map(|p| (p[0], p[1])).collect();
+        Ok(rackfocus_core::spectrum::Dense::from_pairs(&pairs))
     }
 }
 

@@ -16,6 +16,9 @@
 //!   largest component times the table's spectrum of the colour divided by that
 //!   (`RGBUnboundedSpectrum`); an RGB light is that times D65, normalised to luminance 1 as
 //!   pbrt-v4 normalises its lights (`RGBIlluminantSpectrum` and `SpectrumToPhotometric`).
+//!   Indices given as spectra ([`IndexSpectra`]) are read at the wavelengths instead; a
+//!   glass's at the hero wavelength alone, which the path then carries alone
+//!   ([`Wavelengths::terminate_secondary`]): dispersion.
 //! - **Out**: the film's CIE 1931 sensor (pbrt-v4's `PixelSensor` for `cie1931`): XYZ is
 //!   the average over the wavelengths of the observer's functions times the radiance over
 //!   the wavelength's density. The film sums XYZ (never negative, where a sample's sRGB can
@@ -276,6 +279,19 @@ impl Wavelengths {
             lambda: Vec3A::from_array(drawn.map(|d| d.0)),
             pdf: Vec3A::from_array(drawn.map(|d| d.1)),
         }
+    }
+
+    /// Carries the hero wavelength alone from here on, as pbrt-v4's `TerminateSecondary`
+    /// does where a dispersive surface sends each wavelength its own way: the companions'
+    /// densities become 0 (what they gathered, before and after, is dropped by `to_xyz`)
+    /// and the hero's is divided by three, so its radiance counts for all three lanes.
+    /// Unbiased, since each lane alone is a sample of the visible density. Once only.
+    #[inline]
+    pub fn terminate_secondary(&mut self) {
+        if self.pdf.y == 0.0 {
+            return;
+        }
+        self.pdf = Vec3A::new(self.pdf.x / 3.0, 0.0, 0.0);
     }
 
     /// The observer's x, y, z and the normalised D65 at each wavelength (nearest nm).
@@ -561,6 +577,33 @@ mod tests {
         for k in 0..n {
             let w = Wavelengths::sample((k as f32 + 0.5) / n as f32);
             let rgb = srgb_from_xyz(w.to_xyz(w.illuminant(Vec3A::ONE)).to_array());
+            for c in 0..3 {
+                sum[c] += rgb[c] as f64;
+            }
+        }
+        for (c, s) in sum.iter().enumerate() {
+            let mean = s / n as f64;
+            assert!((mean - 1.0).abs() < 2e-3, "channel {c}: {mean}");
+        }
+    }
+
+    #[test]
+    fn a_path_that_carries_its_hero_wavelength_alone_still_sees_white_as_white() {
+        // Stratified in u, as above: the hero lane alone is a sample of the visible
+        // density, and counts for all three lanes; what the others carry is dropped.
+        let n = 200_000;
+        let mut sum = [0.0f64; 3];
+        for k in 0..n {
+            let mut w = Wavelengths::sample((k as f32 + 0.5) / n as f32);
+            let l = w.illuminant(Vec3A::ONE);
+            let hero = w.to_xyz(l * Vec3A::X);
+            w.terminate_secondary();
+            let once = w;
+            w.terminate_secondary();
+            assert_eq!(w, once, "terminated twice");
+            let xyz = w.to_xyz(l);
+            assert!((xyz - 3.0 * hero).abs().max_element() <= 1e-6 * xyz.abs().max_element());
+            let rgb = srgb_from_xyz(xyz.to_array());
             for c in 0..3 {
                 sum[c] += rgb[c] as f64;
             }

@@ -336,6 +336,23 @@ impl Importer<'_> {
                         format!("dielectric: eta must be > 0 (got {ior})"),
                     ));
                 }
+                // The index as a spectrum, for the spectral mode to disperse light by: a
+                // named glass's or a sampled one that varies (pbrt-v4 disperses by any
+                // spectrum but a constant; a flat one bends every wavelength alike).
+                let ior_spectrum = ps
+                    .sampled("eta")
+                    .or_else(|| {
+                        ps.spectrum_name("eta")
+                            .and_then(spectrum::glass_index_spectrum)
+                    })
+                    .filter(|p| p.iter().any(|q| q[1] != p[0][1]));
+                if let Some(q) = ior_spectrum.iter().flatten().find(|q| q[1] <= 0.0) {
+                    return Err(err(
+                        path,
+                        ps.line_of("eta").unwrap_or(line),
+                        format!("dielectric: eta must be > 0 (got {} at {} nm)", q[1], q[0]),
+                    ));
+                }
                 let thin = ty == "thindielectric";
                 // pbrt-v4's thin dielectric is smooth: it reads no roughness.
                 let rough = if thin {
@@ -350,6 +367,7 @@ impl Importer<'_> {
                 MaterialDesc::Dielectric {
                     displacement_texture: None,
                     ior,
+                    ior_spectrum,
                     tint: None,
                     thin,
                     roughness: rough.native(),

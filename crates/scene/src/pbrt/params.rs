@@ -426,6 +426,17 @@ impl ParamSet {
         }
     }
 
+    /// The name a `spectrum` parameter gives (one of pbrt-v4's named spectra), if any.
+    pub fn spectrum_name(&self, name: &str) -> Option<&str> {
+        match self.find(name) {
+            Some(p) if p.ty == "spectrum" => match &p.values {
+                Values::Strs(s) if s.len() == 1 => Some(&s[0]),
+                _ => None,
+            },
+            _ => None,
+        }
+    }
+
     /// An index of refraction (eta, k) as RGB: `rgb`, a float, a named spectrum, or a
     /// sampled one (a file's, read at import) at 650, 550 and 450 nm.
     pub fn index_rgb(&self, name: &str) -> Result<Option<[f64; 3]>, SceneError> {

@@ -1,6 +1,6 @@
 //! Spectra to RGB. pbrt-v4 is spectral and the native scene holds RGB, so every spectral
 //! value is converted once at import (the spectral mode lifts these RGB values back to
-//! smooth spectra; a spectrum file's own shape is not kept):
+//! smooth spectra, but for the indices kept whole, below):
 //!
 //! - `rgb` values are used as they are (pbrt-v4's RGB illuminant and albedo spectra
 //!   reproduce the given RGB on an sRGB film).
@@ -14,6 +14,8 @@
 //!   650, 550 and 450 nm (the values rendering practice uses for these metals); glasses by
 //!   their index at the sodium d line; standard illuminants as white (D65), or as a black body
 //!   (A: 2856 K).
+//! - Kept whole for the spectral mode besides: a conductor's sampled eta and k, and a glass's
+//!   index spectrum (a named glass's from its Sellmeier coefficients), which disperses.
 
 use rackfocus_core::spectrum::{planck, sampled};
 
@@ -155,19 +157,80 @@ pub fn named_rgb(name: &str) -> Option<[f64; 3]> {
     })
 }
 
-/// Refractive index of pbrt-v4's named glasses at 587.6 nm.
+/// Refractive index of pbrt-v4's named glasses at 587.6 nm (the d line): what an RGB
+/// render uses. pbrt-v4's `glass-F5`, `-F10` and `-F11` are Schott's SF5, SF10 and SF11.
 pub fn glass_ior(name: &str) -> Option<f64> {
     Some(match name {
         "glass-BK7" => 1.5168,
         "glass-BAF10" => 1.6700,
         "glass-FK51A" => 1.4866,
         "glass-LASF9" => 1.8503,
-        "glass-F5" | "glass-SF5" => 1.6034,
+        "glass-F5" | "glass-SF5" => 1.6727,
         "glass-F10" | "glass-SF10" => 1.7283,
         "glass-F11" | "glass-SF11" => 1.7847,
         "fused-silica" | "glass-fused-silica" => 1.4585,
         _ => return None,
     })
+}
+
+/// Sellmeier's coefficients of a named glass, `n^2 = 1 + sum B_i l^2 / (l^2 - C_i)` with
+/// `l` in micrometres: Schott's catalogue for its glasses, Malitson (1965) for fused
+/// silica. (pbrt-v4's tables of these glasses agree with them to 5e-4.)
+fn sellmeier(name: &str) -> Option<([f64; 3], [f64; 3])> {
+    Some(match name {
+        "glass-BK7" => (
+            [1.03961212, 0.231792344, 1.01046945],
+            [0.00600069867, 0.0200179144, 103.560653],
+        ),
+        "glass-BAF10" => (
+            [1.5851495, 0.143559385, 1.08521269],
+            [0.00926681282, 0.0424489805, 105.613573],
+        ),
+        "glass-FK51A" => (
+            [0.971247817, 0.216901417, 0.904651666],
+            [0.00472301995, 0.0153575612, 168.68133],
+        ),
+        "glass-LASF9" => (
+            [2.00029547, 0.298926886, 1.80691843],
+            [0.0121426017, 0.0538736236, 156.530829],
+        ),
+        "glass-F5" | "glass-SF5" => (
+            [1.52481889, 0.187085527, 1.42729015],
+            [0.011254756, 0.0588995392, 129.141675],
+        ),
+        "glass-F10" | "glass-SF10" => (
+            [1.62153902, 0.256287842, 1.64447552],
+            [0.0122241457, 0.0595736775, 147.468793],
+        ),
+        "glass-F11" | "glass-SF11" => (
+            [1.73759695, 0.313747346, 1.89878101],
+            [0.013188707, 0.0623068142, 155.23629],
+        ),
+        "fused-silica" | "glass-fused-silica" => (
+            [0.6961663, 0.4079426, 0.8974794],
+            [
+                0.0684043 * 0.0684043,
+                0.1162414 * 0.1162414,
+                9.896161 * 9.896161,
+            ],
+        ),
+        _ => return None,
+    })
+}
+
+/// A named glass's index at each nm from 360 to 830, as (nm, index) pairs: the spectrum
+/// the spectral mode disperses light by. `None` for a name that is not a glass.
+pub fn glass_index_spectrum(name: &str) -> Option<Vec<[f64; 2]>> {
+    let (b, c) = sellmeier(name)?;
+    Some(
+        (360..=830)
+            .map(|nm| {
+                let l2 = (nm as f64 / 1000.0).powi(2);
+                let n2 = 1.0 + (0..3).map(|i| b[i] * l2 / (l2 - c[i])).sum::<f64>();
+                [nm as f64, n2.sqrt()]
+            })
+            .collect(),
+    )
 }
 
 #[cfg(test)]
@@ -182,6 +245,37 @@ mod tests {
         let d = blackbody_rgb(6504.0);
         // Near white at D65's temperature.
         assert!((d[0] / d[2] - 1.0).abs() < 0.25, "{d:?}");
+    }
+
+    #[test]
+    fn named_glasses_disperse_and_their_rgb_index_is_the_d_lines() {
+        for name in [
+            "glass-BK7",
+            "glass-BAF10",
+            "glass-FK51A",
+            "glass-LASF9",
+            "glass-F5",
+            "glass-F10",
+            "glass-F11",
+            "fused-silica",
+        ] {
+            let n = glass_index_spectrum(name).unwrap();
+            let at = |nm: f64| sampled(&n.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(), nm);
+            let d = glass_ior(name).unwrap();
+            assert!(
+                (at(587.56) - d).abs() < 2e-4,
+                "{name}: {} vs {d}",
+                at(587.56)
+            );
+            // Normal dispersion: blue bends more than red, by an Abbe-number-like amount.
+            let spread = at(450.0) - at(650.0);
+            assert!(spread > 0.004 && spread < 0.06, "{name}: {spread}");
+        }
+        // Schott's catalogue values of BK7 (n_F at 486.1 nm, n_C at 656.3 nm).
+        let bk7 = glass_index_spectrum("glass-BK7").unwrap();
+        let at = |nm: f64| sampled(&bk7.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(), nm);
+        assert!((at(486.13) - 1.52238).abs() < 1e-4 && (at(656.27) - 1.51432).abs() < 1e-4);
+        assert!(glass_index_spectrum("metal-Au-eta").is_none());
     }
 
     #[test]
