@@ -55,8 +55,41 @@ pub fn trace_pixel_sample(
     y: u32,
     index: u64,
 ) -> (SampleValue, SampleStats) {
+    if scene.settings.spectral() {
+        return spectral_sample(scene, camera, pixel_seed, (x, y), index);
+    }
+    trace_pixel_sample_in::<false>(scene, camera, pixel_seed, (x, y), index)
+}
+
+/// `trace_pixel_sample` in the spectral mode, out of line (see `spectral_samples`).
+#[inline(never)]
+fn spectral_sample(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    xy: (u32, u32),
+    index: u64,
+) -> (SampleValue, SampleStats) {
+    trace_pixel_sample_in::<true>(scene, camera, pixel_seed, xy, index)
+}
+
+/// `trace_pixel_sample` in the mode `SPECTRAL` says the scene is in, chosen when compiled:
+/// for a loop over many samples that decides once (the render loop).
+#[inline]
+pub fn trace_pixel_sample_in<const SPECTRAL: bool>(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    (x, y): (u32, u32),
+    index: u64,
+) -> (SampleValue, SampleStats) {
+    debug_assert_eq!(SPECTRAL, scene.settings.spectral());
     let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index);
-    li(scene, ray, &mut sampler)
+    if SPECTRAL {
+        li_as::<Wavelengths>(scene, ray, &mut sampler)
+    } else {
+        li_as::<Rgb>(scene, ray, &mut sampler)
+    }
 }
 
 /// `trace_pixel_sample` of samples `index` to `index + N - 1`, their paths traced in turn
@@ -73,7 +106,7 @@ pub fn trace_pixel_samples<const N: usize>(
     if scene.settings.spectral() {
         return spectral_samples::<N>(scene, camera, pixel_seed, (x, y), index);
     }
-    samples_as::<Rgb, N>(scene, camera, pixel_seed, (x, y), index)
+    trace_pixel_samples_in::<false, N>(scene, camera, pixel_seed, (x, y), index)
 }
 
 /// `trace_pixel_samples` in the spectral mode, kept out of line: inlined beside the RGB
@@ -87,7 +120,25 @@ fn spectral_samples<const N: usize>(
     xy: (u32, u32),
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
-    samples_as::<Wavelengths, N>(scene, camera, pixel_seed, xy, index)
+    trace_pixel_samples_in::<true, N>(scene, camera, pixel_seed, xy, index)
+}
+
+/// `trace_pixel_samples` in the mode `SPECTRAL` says, chosen when compiled (see
+/// `trace_pixel_sample_in`).
+#[inline]
+pub fn trace_pixel_samples_in<const SPECTRAL: bool, const N: usize>(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    xy: (u32, u32),
+    index: u64,
+) -> [(SampleValue, SampleStats); N] {
+    debug_assert_eq!(SPECTRAL, scene.settings.spectral());
+    if SPECTRAL {
+        samples_as::<Wavelengths, N>(scene, camera, pixel_seed, xy, index)
+    } else {
+        samples_as::<Rgb, N>(scene, camera, pixel_seed, xy, index)
+    }
 }
 
 #[inline(always)]
@@ -166,8 +217,15 @@ fn li_many<C: Carrier, const N: usize>(
     rays: [Ray; N],
     samplers: &mut [PixelSampler; N],
 ) -> [(SampleValue, SampleStats); N] {
-    let mut paths: [Path<C>; N] =
-        std::array::from_fn(|k| Path::new(rays[k], C::start(&mut samplers[k])));
+    // `map`, not `from_fn` with an index: the RGB path's carrier draws nothing, and this
+    // form leaves it the code it had before carriers (spheres-dof: 8 instructions a sample
+    // fewer by callgrind).
+    let mut k = 0;
+    let mut paths = rays.map(|ray| {
+        let path = Path::new(ray, C::start(&mut samplers[k]));
+        k += 1;
+        path
+    });
     let mut on = [true; N];
     let mut left = N;
     while left > 0 {

@@ -6,7 +6,7 @@
 
 use crate::adaptive::Mask;
 use crate::film::{Film, PixelSums};
-use crate::integrator::{trace_pixel_sample, trace_pixel_samples};
+use crate::integrator::{trace_pixel_sample_in, trace_pixel_samples_in};
 use crate::sampling::PixelSampler;
 use crate::scene::Scene;
 use rayon::prelude::*;
@@ -64,6 +64,35 @@ pub fn render_region_masked(
     mask: Option<&Mask>,
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
+    if scene.settings.spectral() {
+        return spectral_region(scene, frame, r, mask, progress);
+    }
+    region_in::<false>(scene, frame, r, mask, progress)
+}
+
+/// `render_region_masked` in the spectral mode, out of line, the mode decided once a
+/// region: deciding it at each sample cost the RGB loop 17 instructions a sample on
+/// spheres-dof (1545 against 1528, by callgrind; 1527 before there was a spectral mode).
+#[inline(never)]
+fn spectral_region(
+    scene: &Scene,
+    frame: u32,
+    r: &Region,
+    mask: Option<&Mask>,
+    progress: Option<&AtomicU64>,
+) -> (Film, RenderStats) {
+    region_in::<true>(scene, frame, r, mask, progress)
+}
+
+/// `render_region_masked` with the scene's mode (`SPECTRAL`) chosen when compiled.
+#[inline(always)]
+fn region_in<const SPECTRAL: bool>(
+    scene: &Scene,
+    frame: u32,
+    r: &Region,
+    mask: Option<&Mask>,
+    progress: Option<&AtomicU64>,
+) -> (Film, RenderStats) {
     let mut film = Film::new(r.x0, r.y0, r.width, r.height, scene.settings.aovs);
     let mut stats = RenderStats::default();
     let camera = scene.camera_for(frame);
@@ -89,8 +118,8 @@ pub fn render_region_masked(
             let mut sums = PixelSums::default();
             let mut s = r.s0;
             while s + LANES <= r.s1 {
-                for (v, st) in trace_pixel_samples::<{ LANES as usize }>(scene, camera, ps, x, y, s)
-                {
+                let many = trace_pixel_samples_in::<SPECTRAL, { LANES as usize }>;
+                for (v, st) in many(scene, camera, ps, (x, y), s) {
                     sums.add_sample(v.radiance);
                     if aovs {
                         film.add_aovs(x, y, &v);
@@ -100,7 +129,7 @@ pub fn render_region_masked(
                 s += LANES;
             }
             while s < r.s1 {
-                let (v, st) = trace_pixel_sample(scene, camera, ps, x, y, s);
+                let (v, st) = trace_pixel_sample_in::<SPECTRAL>(scene, camera, ps, (x, y), s);
                 sums.add_sample(v.radiance);
                 if aovs {
                     film.add_aovs(x, y, &v);
