@@ -652,3 +652,66 @@ fn objects_and_instances_fields_are_checked() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+#[test]
+fn emission_spectra_are_checked() {
+    let shape = |emission: &str| {
+        replace(
+            "material = \"grey\"",
+            &format!("material = \"grey\"\nemission = {emission}"),
+        )
+    };
+    for (emission, needles) in [
+        (
+            "{ blackbody = 0 }",
+            vec!["shapes[0].emission.blackbody", "kelvin in [1, 1e6]"],
+        ),
+        (
+            "{ blackbody = 3000, spectrum = [[400, 1]] }",
+            vec![
+                "shapes[0].emission",
+                "`blackbody` or `spectrum`, one of them",
+            ],
+        ),
+        (
+            "{ luminance = 2 }",
+            vec!["shapes[0].emission", "one of them"],
+        ),
+        (
+            "{ spectrum = [[400, 0], [700, 0]] }",
+            vec!["shapes[0].emission", "no light between 360 and 830 nm"],
+        ),
+        (
+            "{ spectrum = [[400, 1], [300, 1]] }",
+            vec![
+                "shapes[0].emission.spectrum",
+                "pair 1",
+                "wavelengths must increase",
+            ],
+        ),
+        (
+            "{ spectrum = [[400, -1]] }",
+            vec!["shapes[0].emission.spectrum", "value >= 0"],
+        ),
+        (
+            "{ blackbody = 3000, luminance = -1 }",
+            vec!["shapes[0].emission.luminance", "must be >= 0"],
+        ),
+        (
+            "{ blackbody = 3000, colour = 1 }",
+            vec!["bad.toml:21", "unknown field `colour`"],
+        ),
+        ("[1, 1]", vec!["bad.toml:21", "3"]),
+        (
+            "\"warm\"",
+            vec!["bad.toml:21", "an RGB colour [r, g, b] or a table"],
+        ),
+    ] {
+        expect_error(&shape(emission), &needles);
+    }
+    // A light's intensity is an emission too.
+    let light = format!(
+        "{MINIMAL}\n[[lights]]\ntype = \"point\"\nposition = [0, 2, 0]\nintensity = {{ blackbody = -5 }}\n"
+    );
+    expect_error(&light, &["lights[0].intensity.blackbody", "kelvin"]);
+}

@@ -2137,3 +2137,114 @@ fn glass_reflection(body: &str, eta: &[(f64, f64)]) -> ([f64; 3], [f64; 3], [f32
     };
     (mean(Some("--spectral")), mean(None), want)
 }
+
+/// A light's black-body or sampled spectrum is used whole in the spectral mode. The same
+/// glass sphere as above (its index a spectrum, so its reflectance R(lambda) is known at
+/// every nm) fills the view and reflects, near normal incidence, a two-sided area light
+/// behind the camera: the image is the light's spectrum times R, through the observer.
+/// The same light given as its RGB, lifted to a smooth spectrum, gives another colour.
+#[test]
+fn a_lights_spectrum_is_used_whole_in_the_spectral_mode() {
+    let eta = [(380.0, 1.3), (500.0, 1.5), (620.0, 2.4), (780.0, 2.6)];
+    let n_list = eta
+        .iter()
+        .map(|(l, v)| format!("{l} {v}"))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let glow = [
+        (380.0, 0.0),
+        (450.0, 3.0),
+        (520.0, 0.2),
+        (600.0, 0.1),
+        (680.0, 2.0),
+        (780.0, 0.5),
+    ];
+    let glow_list = glow
+        .iter()
+        .map(|(l, v)| format!("{l} {v}"))
+        .collect::<Vec<_>>()
+        .join(" ");
+    use rackfocus_core::spectrum::{cie, planck, sampled, srgb_from_xyz};
+    let expect = |e: &dyn Fn(f64) -> f64, luminance: f64| {
+        let (mut xyz, mut y) = ([0.0f64; 3], 0.0);
+        for (i, c) in cie::CMF_1931.iter().enumerate() {
+            let l = 360.0 + i as f64;
+            let n = sampled(&eta, l);
+            let r = ((n - 1.0) / (n + 1.0)).powi(2);
+            for k in 0..3 {
+                xyz[k] += c[k] * r * e(l);
+            }
+            y += c[1] * e(l);
+        }
+        srgb_from_xyz(xyz.map(|v| (v / y * luminance) as f32))
+    };
+    let dir = tempfile::tempdir().unwrap();
+    for (name, l_param, luminance, want) in [
+        (
+            "blackbody",
+            "\"blackbody L\" [ 2000 ]".to_string(),
+            3.0,
+            expect(&|l| planck(l, 2000.0), 3.0),
+        ),
+        (
+            "sampled",
+            format!("\"spectrum L\" [ {glow_list} ]"),
+            3.0,
+            expect(&|l| sampled(&glow, l), 3.0),
+        ),
+    ] {
+        let scene = |light: &str| {
+            format!(
+                "LookAt 0 0 -5  0 0 0  0 1 0\nCamera \"perspective\" \"float fov\" [ 5 ]\n\
+                 Film \"rgb\" \"integer xresolution\" [ 64 ] \"integer yresolution\" [ 48 ]\n\
+                 Sampler \"independent\" \"integer pixelsamples\" [ 1024 ]\n\
+                 Integrator \"path\" \"integer maxdepth\" [ 1 ]\nWorldBegin\n\
+                 AttributeBegin\nAreaLightSource \"diffuse\" {light} \"float scale\" [ {luminance} ] \"bool twosided\" true\n\
+                 Shape \"trianglemesh\" \"point3 P\" [ -8 -8 -5.5  8 -8 -5.5  8 8 -5.5  -8 8 -5.5 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n\
+                 AttributeEnd\n\
+                 Material \"dielectric\" \"spectrum eta\" [ {n_list} ]\nShape \"sphere\" \"float radius\" [ 1 ]\n"
+            )
+        };
+        let mean = |text: &str, file: &str| {
+            let p = write(dir.path(), file, text);
+            let o = run(
+                &["render", p.to_str().unwrap(), "--spectral", "-o", "l.exr"],
+                dir.path(),
+            );
+            assert!(o.status.success(), "{}", stderr(&o));
+            assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+            let img = read_rgb(&dir.path().join("l.exr"));
+            let mut sum = [0.0f64; 3];
+            for p in &img {
+                for (s, v) in sum.iter_mut().zip(p) {
+                    *s += *v as f64 / img.len() as f64;
+                }
+            }
+            sum
+        };
+        let whole = mean(&scene(&l_param), "whole.pbrt");
+        for c in 0..3 {
+            let r = whole[c] / want[c] as f64;
+            assert!(
+                (r - 1.0).abs() < 0.01,
+                "{name}, channel {c}: {whole:?} against {want:?}"
+            );
+        }
+        // The light as its RGB (what an RGB render uses), lifted.
+        let rgb = match name {
+            "blackbody" => rackfocus_scene::pbrt::spectrum::blackbody_rgb(2000.0),
+            _ => rackfocus_scene::pbrt::spectrum::emission_rgb(&glow),
+        };
+        let lifted = mean(
+            &scene(&format!("\"rgb L\" [ {} {} {} ]", rgb[0], rgb[1], rgb[2])),
+            "lifted.pbrt",
+        );
+        let apart = (0..3)
+            .map(|c| (lifted[c] / want[c] as f64 - 1.0).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            apart > 0.03,
+            "{name}: the lifted RGB {lifted:?} is as close to {want:?}"
+        );
+    }
+}

@@ -246,8 +246,9 @@ fn li_many<C: Carrier, const N: usize>(
 trait Carrier: Copy {
     /// The carrier of a new path, drawn from `sampler` if it needs to be.
     fn start(sampler: &mut PixelSampler) -> Self;
-    /// A light's RGB radiance as the path carries it.
-    fn light(&self, rgb: Vec3A) -> Vec3A;
+    /// Light `i`'s RGB radiance `rgb` as the path carries it (`i` past the end for a
+    /// light not in `lights`).
+    fn light(&self, rgb: Vec3A, lights: &crate::light::Lights, i: usize) -> Vec3A;
     /// The material as the path sees it: `m` itself, or its version written to `slot`
     /// (which may narrow what the path carries: see `Wavelengths::terminate_secondary`).
     fn material<'a>(
@@ -270,7 +271,7 @@ impl Carrier for Rgb {
         Rgb
     }
     #[inline(always)]
-    fn light(&self, rgb: Vec3A) -> Vec3A {
+    fn light(&self, rgb: Vec3A, _: &crate::light::Lights, _: usize) -> Vec3A {
         rgb
     }
     #[inline(always)]
@@ -298,9 +299,14 @@ impl Carrier for Wavelengths {
         sampler.set_dimension(DIM_WAVELENGTHS);
         Wavelengths::sample(sampler.get_1d())
     }
+    /// Its emission spectrum if it has one (scaled per unit luminance of its RGB), else
+    /// its RGB lifted.
     #[inline(always)]
-    fn light(&self, rgb: Vec3A) -> Vec3A {
-        self.illuminant(rgb)
+    fn light(&self, rgb: Vec3A, lights: &crate::light::Lights, i: usize) -> Vec3A {
+        match lights.spectrum(i) {
+            Some(s) => s.at(self) * crate::math::luminance(rgb),
+            None => self.illuminant(rgb),
+        }
     }
     #[inline(always)]
     fn material<'a>(
@@ -389,7 +395,11 @@ impl<C: Carrier> Path<C> {
         let hit = geom.intersect(&self.ray, f32::INFINITY);
         let Some(hit) = hit else {
             if let Some(env) = env {
-                let le = self.carrier.light(env.radiance(self.ray.d));
+                let le = self.carrier.light(
+                    env.radiance(self.ray.d),
+                    lights,
+                    env_light.unwrap_or(usize::MAX),
+                );
                 match env_light {
                     Some(i) if self.depth > 0 && !self.specular_bounce => {
                         let lp = lights.pdf(
@@ -420,7 +430,7 @@ impl<C: Carrier> Path<C> {
             let li = sp.info.light as usize;
             let le = self
                 .carrier
-                .light(emitted(&lights.lights[li], sp.ng, self.ray.d));
+                .light(emitted(&lights.lights[li], sp.ng, self.ray.d), lights, li);
             if le != Vec3A::ZERO {
                 if self.depth == 0 || self.specular_bounce {
                     self.l += self.beta * le;
@@ -534,9 +544,10 @@ fn direct<C: Carrier>(
     sampler.set_dimension(base + 3);
     let u_sel = sampler.get_1d();
     let u_light = sampler.get_2d();
-    let Some(ls) = scene
-        .lights
-        .sample(geom, scene.environment.as_ref(), sp.p, u_sel, u_light)
+    let Some((ls, light)) =
+        scene
+            .lights
+            .sample(geom, scene.environment.as_ref(), sp.p, u_sel, u_light)
     else {
         return Vec3A::ZERO;
     };
@@ -557,7 +568,7 @@ fn direct<C: Carrier>(
     } else {
         power_heuristic(ls.pdf, bsdf_pdf)
     };
-    beta * f * carrier.light(ls.li) * (w / ls.pdf)
+    beta * f * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
 }
 
 /// Depth, shading normal and albedo of a camera ray's first hit.

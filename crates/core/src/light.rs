@@ -282,9 +282,37 @@ pub struct LightSample {
 pub struct Lights {
     pub lights: Vec<Light>,
     select: Option<Distribution1D>,
+    /// Each light's emission spectrum as an index into `spectra` (`NO_SPECTRUM`: none);
+    /// empty when no light has one. See [`Lights::with_spectra`].
+    spectrum_of: Vec<u32>,
+    spectra: Vec<crate::spectrum::Dense>,
 }
 
+/// No emission spectrum: the light's RGB is all there is.
+pub const NO_SPECTRUM: u32 = u32::MAX;
+
 impl Lights {
+    /// The lights with emission spectra, which the spectral mode uses whole instead of
+    /// lifting their RGB: light `i`'s is `spectra[spectrum_of[i]]` (none for
+    /// `NO_SPECTRUM` or past the end), scaled per unit luminance of the light's RGB, so
+    /// that a light's radiance `rgb` in a direction is `spectrum * luminance(rgb)` there.
+    pub fn with_spectra(
+        mut self,
+        spectrum_of: Vec<u32>,
+        spectra: Vec<crate::spectrum::Dense>,
+    ) -> Lights {
+        self.spectrum_of = spectrum_of;
+        self.spectra = spectra;
+        self
+    }
+
+    /// Light `i`'s emission spectrum, if it has one (see `with_spectra`).
+    #[inline]
+    pub fn spectrum(&self, i: usize) -> Option<&crate::spectrum::Dense> {
+        let s = *self.spectrum_of.get(i)?;
+        self.spectra.get(s as usize)
+    }
+
     pub fn new(lights: Vec<Light>, geom: &Geometry, env: Option<&Environment>) -> Lights {
         let radius = {
             let b = geom.bounds();
@@ -334,7 +362,11 @@ impl Lights {
         } else {
             None
         };
-        Lights { lights, select }
+        Lights {
+            lights,
+            select,
+            ..Lights::default()
+        }
     }
 
     /// No light can be sampled: next-event estimation is skipped entirely.
@@ -347,7 +379,7 @@ impl Lights {
         self.select.as_ref().map_or(0.0, |d| d.discrete_pdf(i))
     }
 
-    /// Samples one light at point `p`.
+    /// Samples one light at point `p`: the sample and which light it is.
     #[inline]
     pub fn sample(
         &self,
@@ -356,7 +388,7 @@ impl Lights {
         p: Vec3A,
         u_select: f32,
         u: Vec2,
-    ) -> Option<LightSample> {
+    ) -> Option<(LightSample, usize)> {
         let select = self.select.as_ref()?;
         let (i, p_sel) = select.sample_discrete(u_select);
         if p_sel == 0.0 {
@@ -430,7 +462,7 @@ impl Lights {
             },
         };
         s.pdf *= p_sel;
-        Some(s)
+        Some((s, i))
     }
 
     /// Solid-angle pdf that `sample` would produce direction `wi` from `p` towards light

@@ -138,7 +138,7 @@ impl Builder<'_> {
         let (textures, materials, names, emission) = self.materials(&file)?;
 
         // --- shapes and lights, relative to the eye
-        let (mut geom, mut lights) =
+        let (mut geom, mut lights, (spectrum_of, light_spectra)) =
             self.shapes_and_lights(&file, eye, (&names, &emission), &textures)?;
         let displacement = self.displacements(&file, (&materials, &names), &textures.1)?;
         let textures = textures.0;
@@ -164,7 +164,8 @@ impl Builder<'_> {
         if env_nee {
             lights.push(Light::Environment);
         }
-        let lights = Lights::new(lights, &geom, environment.as_ref());
+        let lights = Lights::new(lights, &geom, environment.as_ref())
+            .with_spectra(spectrum_of, light_spectra);
         let env_light_index = lights.environment_index();
 
         // --- autofocus: trace the pinhole ray through the image position.

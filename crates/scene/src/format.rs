@@ -735,7 +735,7 @@ pub enum ShapeDesc {
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
         #[serde(skip_serializing_if = "Option::is_none")]
-        emission: Option<V3>,
+        emission: Option<Emission>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
         /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
@@ -754,7 +754,7 @@ pub enum ShapeDesc {
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
         #[serde(skip_serializing_if = "Option::is_none")]
-        emission: Option<V3>,
+        emission: Option<Emission>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
         /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
@@ -776,7 +776,7 @@ pub enum ShapeDesc {
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
         #[serde(skip_serializing_if = "Option::is_none")]
-        emission: Option<V3>,
+        emission: Option<Emission>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
         /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
@@ -798,7 +798,7 @@ pub enum ShapeDesc {
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
         #[serde(skip_serializing_if = "Option::is_none")]
-        emission: Option<V3>,
+        emission: Option<Emission>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
         /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
@@ -863,7 +863,7 @@ pub enum ShapeDesc {
         /// Makes the shape an area light that also keeps its material (pbrt-v4's
         /// `AreaLightSource` on a shape): radiance leaving the front side.
         #[serde(skip_serializing_if = "Option::is_none")]
-        emission: Option<V3>,
+        emission: Option<Emission>,
         #[serde(default, skip_serializing_if = "std::ops::Not::not")]
         emission_two_sided: bool,
         /// pbrt-v4's `alpha`: the shape is there with this probability (0: cut away).
@@ -983,19 +983,75 @@ pub enum Scale {
     PerAxis(V3),
 }
 
+/// Light given off (a shape's `emission`, a light's `intensity` or `irradiance`): an RGB
+/// colour `[r, g, b]`, or a table `{ blackbody = K }` or `{ spectrum = [[nm, value], ...] }`
+/// with an optional `luminance` (1 by default): the spectrum scaled to that luminance, as
+/// pbrt-v4 normalises light spectra. The spectral mode uses a spectrum whole; RGB renders
+/// its colour through the CIE 1931 observer.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Emission {
+    Rgb(V3),
+    Spectrum(EmissionSpectrum),
+}
+
+/// An emission spectrum (see [`Emission`]): `blackbody` or `spectrum`, one of them.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EmissionSpectrum {
+    /// A black body's temperature in kelvin (Planck's law).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub blackbody: Option<f64>,
+    /// A sampled spectrum's (wavelength nm, value) pairs, wavelengths increasing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spectrum: Option<Vec<[f64; 2]>>,
+    #[serde(default = "one")]
+    pub luminance: f64,
+}
+
+impl From<V3> for Emission {
+    fn from(c: V3) -> Emission {
+        Emission::Rgb(c)
+    }
+}
+
+/// By hand rather than `untagged`, so a malformed value says what it should be.
+impl<'de> Deserialize<'de> for Emission {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Emission, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = Emission;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an RGB colour [r, g, b] or a table { blackbody = K } or { spectrum = [[nm, value], ...] }")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> Result<Emission, A::Error> {
+                let c = V3::deserialize(serde::de::value::SeqAccessDeserializer::new(seq))?;
+                Ok(Emission::Rgb(c))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<Emission, A::Error> {
+                let s = EmissionSpectrum::deserialize(
+                    serde::de::value::MapAccessDeserializer::new(map),
+                )?;
+                Ok(Emission::Spectrum(s))
+            }
+        }
+        d.deserialize_any(Visit)
+    }
+}
+
 #[derive(Debug, Deserialize, Serialize)]
 #[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum LightDesc {
     Point {
         position: V3,
-        intensity: V3,
+        intensity: Emission,
     },
     /// A spot light at `position` pointing at `target`: full intensity inside
     /// `cone_angle - cone_delta`, falling smoothly to zero at `cone_angle` (degrees).
     Spot {
         position: V3,
         target: V3,
-        intensity: V3,
+        intensity: Emission,
         #[serde(default = "default_cone")]
         cone_angle: f64,
         #[serde(default = "default_cone_delta")]
@@ -1005,7 +1061,7 @@ pub enum LightDesc {
     /// `irradiance` on a surface facing it.
     Distant {
         direction: V3,
-        irradiance: V3,
+        irradiance: Emission,
     },
 }
 

@@ -785,7 +785,7 @@ impl Builder<'_> {
         }
         let spectra = match ior_spectrum {
             Some(pairs) => {
-                let eta = self.dense_spectrum(base, "ior_spectrum", pairs, true)?;
+                let eta = self.sampled_spectrum(&base("ior_spectrum"), pairs, true)?;
                 let k = rackfocus_core::spectrum::Dense::from_pairs(&[(0.0, 0.0)]);
                 let mut all = self.spectra.borrow_mut();
                 all.push(rackfocus_core::spectrum::IndexSpectra { eta, k });
@@ -846,8 +846,8 @@ impl Builder<'_> {
         match (eta, k) {
             (None, None) => Ok(None),
             (Some(e), Some(k)) => Ok(Some(rackfocus_core::spectrum::IndexSpectra {
-                eta: self.dense_spectrum(base, "eta_spectrum", e, false)?,
-                k: self.dense_spectrum(base, "k_spectrum", k, false)?,
+                eta: self.sampled_spectrum(&base("eta_spectrum"), e, false)?,
+                k: self.sampled_spectrum(&base("k_spectrum"), k, false)?,
             })),
             _ => Err(self.invalid(
                 &base("eta_spectrum"),
@@ -856,16 +856,15 @@ impl Builder<'_> {
         }
     }
 
-    /// A sampled spectrum, `field` of the material at `base`: 1 to `MAX_SPD_PAIRS`
-    /// (nm, value) pairs, wavelengths increasing, values finite and >= 0 (> 0 if `positive`).
-    fn dense_spectrum(
+    /// A sampled spectrum at `path`: 1 to `MAX_SPD_PAIRS` (nm, value) pairs, wavelengths
+    /// increasing, values finite and >= 0 (> 0 if `positive`).
+    pub(super) fn sampled_spectrum(
         &self,
-        base: &dyn Fn(&'static str) -> Vec<Seg>,
-        field: &'static str,
+        path: &[Seg],
         pairs: &[[f64; 2]],
         positive: bool,
     ) -> Result<rackfocus_core::spectrum::Dense, SceneError> {
-        let bad = |why: String| Err(self.invalid(&base(field), why));
+        let bad = |why: String| Err(self.invalid(path, why));
         if pairs.is_empty() || pairs.len() > crate::pbrt::spectrum::MAX_SPD_PAIRS {
             return bad(format!(
                 "needs 1 to {} [nm, value] pairs (got {})",

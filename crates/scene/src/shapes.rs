@@ -2,6 +2,8 @@
 
 use super::*;
 use rackfocus_core::geometry::{AlphaMask, NO_ALPHA};
+use rackfocus_core::light::NO_SPECTRUM;
+use rackfocus_core::spectrum::Dense;
 
 mod curves;
 use std::collections::BTreeMap;
@@ -12,8 +14,26 @@ use std::collections::BTreeMap;
 struct Built {
     geom: Geometry,
     lights: Vec<Light>,
+    /// The lights' emission spectra (see `Lights::with_spectra`).
+    spectra: LightSpectra,
     any_normals: bool,
     any_uv: bool,
+}
+
+/// Each light's emission spectrum's index (`NO_SPECTRUM` for none; empty when no light has
+/// one) and the spectra.
+pub(super) type LightSpectra = (Vec<u32>, Vec<Dense>);
+
+impl Built {
+    /// Gives the lights from `first` on, the ones a shape or light description just made,
+    /// the emission spectrum `spectrum`, if any.
+    fn light_spectrum(&mut self, first: usize, spectrum: Option<Dense>) {
+        let Some(d) = spectrum else { return };
+        let (of, spectra) = &mut self.spectra;
+        spectra.push(d);
+        of.resize(first, NO_SPECTRUM);
+        of.resize(self.lights.len(), spectra.len() as u32 - 1);
+    }
 }
 
 /// The shape being built: where it is in the file (`shapes[i]`, `objects.NAME.shapes[i]`),
@@ -38,6 +58,9 @@ impl Shaped {
 /// Each material name's index, and each material's emission (see `Builder::materials`).
 type MaterialNames<'a> = (&'a BTreeMap<String, u32>, &'a [Option<(Vec3A, bool)>]);
 
+/// An emission as the shapes are built: its RGB radiance and whether both sides emit.
+type Emit = Option<(Vec3A, bool)>;
+
 /// How many spheres, triangles and curve segments a geometry holds.
 fn counts(g: &Geometry) -> (usize, usize, usize) {
     (g.spheres.len(), g.triangles.len(), g.curves.len())
@@ -53,11 +76,11 @@ impl Builder<'_> {
         eye: DVec3,
         (names, emission): MaterialNames,
         textures: &super::materials::Textures,
-    ) -> Result<(Geometry, Vec<Light>), SceneError> {
+    ) -> Result<(Geometry, Vec<Light>, LightSpectra), SceneError> {
         let mut out = Built::default();
         for (i, shape) in file.shapes.iter().enumerate() {
             let base = vec![Seg::from("shapes"), Seg::Index(i)];
-            let (mid, emit) = self.shape_material(&base, shape, names, emission)?;
+            let (mid, emit, spectrum) = self.shape_material(&base, shape, names, emission)?;
             let s = Shaped {
                 base,
                 eye,
@@ -65,8 +88,10 @@ impl Builder<'_> {
                 emit,
             };
             let first = counts(&out.geom);
+            let first_light = out.lights.len();
             self.add_shape(&s, shape, &mut out)?;
             self.alpha_mask(&s, shape, textures, &mut out.geom, first)?;
+            out.light_spectrum(first_light, spectrum);
         }
         self.objects_and_instances(file, (names, emission), textures, eye, &mut out.geom)?;
         if !out.any_normals {
@@ -76,10 +101,11 @@ impl Builder<'_> {
             out.geom.tri_uvs.clear();
         }
         for (i, l) in file.lights.iter().enumerate() {
-            let light = self.light(i, l, eye)?;
+            let (light, spectrum) = self.light(i, l, eye)?;
             out.lights.push(light);
+            out.light_spectrum(out.lights.len() - 1, spectrum);
         }
-        Ok((out.geom, out.lights))
+        Ok((out.geom, out.lights, out.spectra))
     }
 
     /// The objects, each built into a geometry of its own (in its own space), and the
@@ -103,7 +129,7 @@ impl Builder<'_> {
                     Seg::from("shapes"),
                     Seg::Index(i),
                 ];
-                let (mid, emit) = self.shape_material(&base, shape, names, emission)?;
+                let (mid, emit, _) = self.shape_material(&base, shape, names, emission)?;
                 // (pbrt-v4's `interface`, an emissive material of no radiance, may be.)
                 if emit.is_some_and(|(r, _)| r != Vec3A::ZERO) {
                     return Err(self.invalid(
@@ -320,14 +346,15 @@ impl Builder<'_> {
         Ok(())
     }
 
-    /// A shape's material index and emission (its own, else its material's).
+    /// A shape's material index and emission (its own, else its material's), and its own
+    /// emission's spectrum.
     fn shape_material(
         &self,
         base: &[Seg],
         shape: &ShapeDesc,
         names: &BTreeMap<String, u32>,
         emission: &[Option<(Vec3A, bool)>],
-    ) -> Result<(u32, Option<(Vec3A, bool)>), SceneError> {
+    ) -> Result<(u32, Emit, Option<Dense>), SceneError> {
         let (material_name, shape_emission, shape_two_sided) = match shape {
             ShapeDesc::Sphere {
                 material,
@@ -375,14 +402,60 @@ impl Builder<'_> {
                 ),
             ));
         };
-        let emit = match shape_emission {
-            Some(e) => Some((
-                self.colour(&[base, p!["emission"]].concat(), *e, None)?,
-                shape_two_sided,
-            )),
-            None => emission[mid as usize],
+        Ok(match shape_emission {
+            Some(e) => {
+                let (rgb, spectrum) = self.emission(&[base, p!["emission"]].concat(), e)?;
+                (mid, Some((rgb, shape_two_sided)), spectrum)
+            }
+            None => (mid, emission[mid as usize], None),
+        })
+    }
+
+    /// An emission at `path`: its RGB and, for a spectrum, the spectrum the spectral mode
+    /// uses, scaled per unit luminance of that RGB (see `Lights::with_spectra`).
+    fn emission(&self, path: &[Seg], e: &Emission) -> Result<(Vec3A, Option<Dense>), SceneError> {
+        let s = match e {
+            Emission::Rgb(c) => return Ok((self.colour(path, *c, None)?, None)),
+            Emission::Spectrum(s) => s,
         };
-        Ok((mid, emit))
+        let at = |f: &'static str| [path, p![f]].concat();
+        let lum = self.finite(&at("luminance"), s.luminance)?;
+        if lum < 0.0 {
+            return Err(self.invalid(&at("luminance"), format!("must be >= 0 (got {lum})")));
+        }
+        let (rgb, dense) = match (s.blackbody, &s.spectrum) {
+            (Some(t), None) => {
+                let t = self.finite(&at("blackbody"), t)?;
+                if !(1.0..=1e6).contains(&t) {
+                    return Err(self.invalid(
+                        &at("blackbody"),
+                        format!("a temperature in kelvin in [1, 1e6] (got {t})"),
+                    ));
+                }
+                let d = Dense::from_fn(|l| rackfocus_core::spectrum::planck(l, t));
+                (crate::pbrt::spectrum::blackbody_rgb(t), d)
+            }
+            (None, Some(pairs)) => {
+                let d = self.sampled_spectrum(&at("spectrum"), pairs, false)?;
+                let pairs: Vec<(f64, f64)> = pairs.iter().map(|p| (p[0], p[1])).collect();
+                (crate::pbrt::spectrum::emission_rgb(&pairs), d)
+            }
+            _ => {
+                return Err(self.invalid(path, "give `blackbody` or `spectrum`, one of them"));
+            }
+        };
+        let y = dense.luminance();
+        if !(y > 0.0 && y.is_finite()) {
+            return Err(self.invalid(
+                path,
+                "the spectrum gives no light between 360 and 830 nm (its luminance is 0)",
+            ));
+        }
+        let rgb = self.colour(path, rgb.map(|v| v * lum), None)?;
+        let per = rackfocus_core::math::luminance(rgb) as f64;
+        // A light too dim for its RGB to have a luminance is black in both modes.
+        let k = if per > 0.0 { lum / (y * per) } else { 0.0 };
+        Ok((rgb, Some(dense.scaled(k))))
     }
 
     fn sphere(
@@ -611,16 +684,23 @@ impl Builder<'_> {
         Ok(())
     }
 
-    /// A light of `[[lights]]`, relative to the eye.
-    fn light(&self, i: usize, l: &LightDesc, eye: DVec3) -> Result<Light, SceneError> {
+    /// A light of `[[lights]]`, relative to the eye, and its emission spectrum.
+    fn light(
+        &self,
+        i: usize,
+        l: &LightDesc,
+        eye: DVec3,
+    ) -> Result<(Light, Option<Dense>), SceneError> {
         let rel = |p: DVec3| (p - eye).as_vec3a();
-        Ok(match l {
+        let spectrum;
+        let light = match l {
             LightDesc::Point {
                 position,
                 intensity,
             } => {
                 let p = self.vec3(p!["lights", Seg::Index(i), "position"], *position)?;
-                let c = self.colour(p!["lights", Seg::Index(i), "intensity"], *intensity, None)?;
+                let (c, sd) = self.emission(p!["lights", Seg::Index(i), "intensity"], intensity)?;
+                spectrum = sd;
                 Light::Point {
                     position: rel(p),
                     intensity: c,
@@ -641,7 +721,8 @@ impl Builder<'_> {
                 if (t - p).length() == 0.0 {
                     return Err(self.invalid(&at("target"), "target equals position"));
                 }
-                let c = self.colour(&at("intensity"), *intensity, None)?;
+                let (c, sd) = self.emission(&at("intensity"), intensity)?;
+                spectrum = sd;
                 let angle = self.finite(&at("cone_angle"), *cone_angle)?;
                 let delta = self.finite(&at("cone_delta"), *cone_delta)?;
                 if !(angle > 0.0 && angle <= 180.0) {
@@ -676,13 +757,15 @@ impl Builder<'_> {
                 if d.length() == 0.0 {
                     return Err(self.invalid(&at("direction"), "must not be zero"));
                 }
-                let e = self.colour(&at("irradiance"), *irradiance, None)?;
+                let (e, sd) = self.emission(&at("irradiance"), irradiance)?;
+                spectrum = sd;
                 Light::Distant {
                     direction: d.normalize().as_vec3a(),
                     irradiance: e,
                 }
             }
-        })
+        };
+        Ok((light, spectrum))
     }
 }
 

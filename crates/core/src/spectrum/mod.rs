@@ -221,6 +221,27 @@ impl Dense {
         Dense((360..=830).map(|l| at(l as f64) as f32).collect())
     }
 
+    /// `f` at each nm from 360 to 830.
+    pub fn from_fn(f: impl Fn(f64) -> f64) -> Dense {
+        Dense((360..=830).map(|l| f(l as f64) as f32).collect())
+    }
+
+    /// Its luminance as the film's CIE 1931 sensor sees it: the sum over each nm of the
+    /// observer's y times the value (an RGB light lifted by `Wavelengths::illuminant`
+    /// has the luminance of its RGB).
+    pub fn luminance(&self) -> f64 {
+        cie::CMF_1931
+            .iter()
+            .zip(self.0.iter())
+            .map(|(c, &v)| c[1] * v as f64)
+            .sum()
+    }
+
+    /// Each value times `k`.
+    pub fn scaled(&self, k: f64) -> Dense {
+        Dense(self.0.iter().map(|&v| (v as f64 * k) as f32).collect())
+    }
+
     /// The spectrum at the wavelengths.
     #[inline]
     pub fn at(&self, w: &Wavelengths) -> Vec3A {

@@ -509,7 +509,6 @@ impl Importer<'_> {
                         format!("AreaLightSource \"{ty}\" is not supported (only \"diffuse\")"),
                     ));
                 }
-                let l = ps.colour("L", true)?.unwrap_or([1.0; 3]);
                 let scale = ps.float("scale", 1.0)?;
                 let two = ps.bool("twosided", false)?;
                 if scale < 0.0 {
@@ -526,8 +525,11 @@ impl Importer<'_> {
                         "AreaLightSource: \"float power\" is not supported; L and scale are used",
                     )?;
                 }
+                let l = ps
+                    .emission("L", scale)?
+                    .unwrap_or(Emission::Rgb([scale; 3]));
                 self.report_unused(path, "AreaLightSource", &ps)?;
-                self.gs.area_light = Some((l.map(|v| v * scale), two));
+                self.gs.area_light = Some((l, two));
             }
             "LightSource" => {
                 let n = self.lights.len();

@@ -416,7 +416,9 @@ impl Importer<'_> {
         let ctm = self.gs.ctm;
         match ty {
             "point" => {
-                let i = ps.colour("I", true)?.unwrap_or([1.0; 3]).map(|v| v * scale);
+                let i = ps
+                    .emission("I", scale)?
+                    .unwrap_or(Emission::Rgb([scale; 3]));
                 let from = DVec3::from_array(ps.point3("from", [0.0; 3])?);
                 self.lights.push(LightDesc::Point {
                     position: ctm.transform_point3(from).to_array(),
@@ -424,7 +426,9 @@ impl Importer<'_> {
                 });
             }
             "spot" => {
-                let i = ps.colour("I", true)?.unwrap_or([1.0; 3]).map(|v| v * scale);
+                let i = ps
+                    .emission("I", scale)?
+                    .unwrap_or(Emission::Rgb([scale; 3]));
                 let from = ctm.transform_point3(DVec3::from_array(ps.point3("from", [0.0; 3])?));
                 let to = ctm.transform_point3(DVec3::from_array(ps.point3("to", [0.0, 0.0, 1.0])?));
                 let angle = ps.float("coneangle", 30.0)?;
@@ -438,7 +442,9 @@ impl Importer<'_> {
                 });
             }
             "distant" => {
-                let l = ps.colour("L", true)?.unwrap_or([1.0; 3]).map(|v| v * scale);
+                let l = ps
+                    .emission("L", scale)?
+                    .unwrap_or(Emission::Rgb([scale; 3]));
                 let from = DVec3::from_array(ps.point3("from", [0.0; 3])?);
                 let to = DVec3::from_array(ps.point3("to", [0.0, 0.0, 1.0])?);
                 let d = ctm.transform_vector3(to - from);

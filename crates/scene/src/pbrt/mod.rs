@@ -62,7 +62,7 @@ struct GraphicsState {
     ctm: DMat4,
     reverse_orientation: bool,
     material: String,
-    area_light: Option<([f64; 3], bool)>,
+    area_light: Option<(Emission, bool)>,
 }
 
 struct ObjectDef {

@@ -3,6 +3,7 @@
 
 use super::lexer::{Tok, Token};
 use super::spectrum;
+use crate::format::{Emission, EmissionSpectrum};
 use crate::SceneError;
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
@@ -410,6 +411,32 @@ impl ParamSet {
             (ty, _) => return Err(bad(&format!("type {ty} is not a colour"))),
         };
         Ok(Some(c))
+    }
+
+    /// A light's emission `name` times `scale`: a black body or a sampled spectrum kept as
+    /// such (the spectral mode uses it whole), any other colour as RGB (see `colour`).
+    pub fn emission(&self, name: &str, scale: f64) -> Result<Option<Emission>, SceneError> {
+        if let Some(p) = self.find(name) {
+            if let ("blackbody", Values::Nums(v)) = (&p.ty[..], &p.values) {
+                if v.len() == 1 && v[0] > 0.0 {
+                    return Ok(Some(Emission::Spectrum(EmissionSpectrum {
+                        blackbody: Some(v[0]),
+                        spectrum: None,
+                        luminance: scale,
+                    })));
+                }
+            }
+        }
+        if let Some(pairs) = self.sampled(name) {
+            return Ok(Some(Emission::Spectrum(EmissionSpectrum {
+                blackbody: None,
+                spectrum: Some(pairs),
+                luminance: scale,
+            })));
+        }
+        Ok(self
+            .colour(name, true)?
+            .map(|c| Emission::Rgb(c.map(|v| v * scale))))
     }
 
     /// A parameter given as a sampled spectrum (inline pairs or a spectrum file's), as

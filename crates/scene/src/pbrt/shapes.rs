@@ -7,7 +7,7 @@ use super::*;
 struct Placement {
     ctm: DMat4,
     material: String,
-    emission: Option<V3>,
+    emission: Option<Emission>,
     two_sided: bool,
     /// ReverseOrientation, and a transform that swaps handedness, each flip the normals of
     /// a mesh without shading normals.
@@ -62,7 +62,7 @@ impl Placement {
             indices,
             normals,
             material: self.material.clone(),
-            emission: self.emission,
+            emission: self.emission.clone(),
             emission_two_sided: self.two_sided,
             alpha: None,
             alpha_texture: None,
@@ -130,7 +130,7 @@ impl Importer<'_> {
             }
             return Ok(Vec::new());
         }
-        let (mut emission, two_sided) = match self.gs.area_light {
+        let (mut emission, two_sided) = match self.gs.area_light.clone() {
             Some((l, t)) => (Some(l), t),
             None => (None, false),
         };
@@ -576,7 +576,7 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
                         .collect()
                 }),
                 material: material.clone(),
-                emission: *emission,
+                emission: emission.clone(),
                 emission_two_sided: *emission_two_sided,
                 alpha: *alpha,
                 alpha_texture: alpha_texture.clone(),
@@ -602,7 +602,7 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
                 center: tp(center),
                 radius: radius * s,
                 material: material.clone(),
-                emission: *emission,
+                emission: emission.clone(),
                 emission_two_sided: *emission_two_sided,
                 alpha: *alpha,
                 alpha_texture: alpha_texture.clone(),

@@ -14,8 +14,9 @@
 //!   650, 550 and 450 nm (the values rendering practice uses for these metals); glasses by
 //!   their index at the sodium d line; standard illuminants as white (D65), or as a black body
 //!   (A: 2856 K).
-//! - Kept whole for the spectral mode besides: a conductor's sampled eta and k, and a glass's
-//!   index spectrum (a named glass's from its Sellmeier coefficients), which disperses.
+//! - Kept whole for the spectral mode besides: a conductor's sampled eta and k, a glass's
+//!   index spectrum (a named glass's from its Sellmeier coefficients), which disperses, and
+//!   a light's `blackbody` or sampled `L` or `I` (the native format's emission spectra).
 
 use rackfocus_core::spectrum::{planck, sampled};
 
