@@ -10,6 +10,7 @@ mod edges;
 mod farm;
 mod farm_restart;
 mod figures;
+mod house;
 mod netfault;
 mod ops;
 mod pbrt;

@@ -18,6 +18,8 @@
 //! - `access`: tokens and their roles, TLS on the client side, URL rules.
 //! - `bundle`: scenes as content-addressed bytes, and the chunking of large payloads.
 //! - `text`: a peer's strings made printable (control characters escaped, length cut).
+//! - `fuzzing`: the fuzz targets' entry points (hidden from the docs): the readers a peer's
+//!   bytes reach, each to return without panicking, hanging or unbounded allocation.
 
 pub mod access;
 mod bundle;
