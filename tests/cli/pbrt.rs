@@ -2141,7 +2141,8 @@ fn glass_reflection(body: &str, eta: &[(f64, f64)]) -> ([f64; 3], [f64; 3], [f32
 /// A light's black-body or sampled spectrum is used whole in the spectral mode. The same
 /// glass sphere as above (its index a spectrum, so its reflectance R(lambda) is known at
 /// every nm) fills the view and reflects, near normal incidence, a two-sided area light
-/// behind the camera: the image is the light's spectrum times R, through the observer.
+/// behind the camera, or the sky: the image is the light's spectrum times R, through the
+/// observer.
 /// The same light given as its RGB, lifted to a smooth spectrum, gives another colour.
 #[test]
 fn a_lights_spectrum_is_used_whole_in_the_spectral_mode() {
@@ -2179,30 +2180,45 @@ fn a_lights_spectrum_is_used_whole_in_the_spectral_mode() {
         srgb_from_xyz(xyz.map(|v| (v / y * luminance) as f32))
     };
     let dir = tempfile::tempdir().unwrap();
-    for (name, l_param, luminance, want) in [
+    let area = |l: &str| {
+        format!(
+            "AttributeBegin\nAreaLightSource \"diffuse\" {l} \"float scale\" [ 3 ] \"bool twosided\" true\n\
+             Shape \"trianglemesh\" \"point3 P\" [ -8 -8 -5.5  8 -8 -5.5  8 8 -5.5  -8 8 -5.5 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n\
+             AttributeEnd\n"
+        )
+    };
+    let sky = |l: &str| format!("LightSource \"infinite\" {l} \"float scale\" [ 3 ]\n");
+    let black_body = "\"blackbody L\" [ 2000 ]".to_string();
+    type Place<'a> = &'a dyn Fn(&str) -> String;
+    let cases: [(&str, Place, String, [f32; 3]); 3] = [
         (
-            "blackbody",
-            "\"blackbody L\" [ 2000 ]".to_string(),
-            3.0,
+            "area, blackbody",
+            &area,
+            black_body.clone(),
             expect(&|l| planck(l, 2000.0), 3.0),
         ),
         (
-            "sampled",
+            "area, sampled",
+            &area,
             format!("\"spectrum L\" [ {glow_list} ]"),
-            3.0,
             expect(&|l| sampled(&glow, l), 3.0),
         ),
-    ] {
-        let scene = |light: &str| {
+        (
+            "sky, blackbody",
+            &sky,
+            black_body,
+            expect(&|l| planck(l, 2000.0), 3.0),
+        ),
+    ];
+    for (name, light, l_param, want) in cases {
+        let scene = |l: &str| {
             format!(
                 "LookAt 0 0 -5  0 0 0  0 1 0\nCamera \"perspective\" \"float fov\" [ 5 ]\n\
                  Film \"rgb\" \"integer xresolution\" [ 64 ] \"integer yresolution\" [ 48 ]\n\
                  Sampler \"independent\" \"integer pixelsamples\" [ 1024 ]\n\
-                 Integrator \"path\" \"integer maxdepth\" [ 1 ]\nWorldBegin\n\
-                 AttributeBegin\nAreaLightSource \"diffuse\" {light} \"float scale\" [ {luminance} ] \"bool twosided\" true\n\
-                 Shape \"trianglemesh\" \"point3 P\" [ -8 -8 -5.5  8 -8 -5.5  8 8 -5.5  -8 8 -5.5 ] \"integer indices\" [ 0 1 2 0 2 3 ]\n\
-                 AttributeEnd\n\
-                 Material \"dielectric\" \"spectrum eta\" [ {n_list} ]\nShape \"sphere\" \"float radius\" [ 1 ]\n"
+                 Integrator \"path\" \"integer maxdepth\" [ 1 ]\nWorldBegin\n{}\
+                 Material \"dielectric\" \"spectrum eta\" [ {n_list} ]\nShape \"sphere\" \"float radius\" [ 1 ]\n",
+                light(l)
             )
         };
         let mean = |text: &str, file: &str| {
@@ -2232,8 +2248,8 @@ fn a_lights_spectrum_is_used_whole_in_the_spectral_mode() {
         }
         // The light as its RGB (what an RGB render uses), lifted.
         let rgb = match name {
-            "blackbody" => rackfocus_scene::pbrt::spectrum::blackbody_rgb(2000.0),
-            _ => rackfocus_scene::pbrt::spectrum::emission_rgb(&glow),
+            "area, sampled" => rackfocus_scene::pbrt::spectrum::emission_rgb(&glow),
+            _ => rackfocus_scene::pbrt::spectrum::blackbody_rgb(2000.0),
         };
         let lifted = mean(
             &scene(&format!("\"rgb L\" [ {} {} {} ]", rgb[0], rgb[1], rgb[2])),

@@ -246,8 +246,8 @@ fn li_many<C: Carrier, const N: usize>(
 trait Carrier: Copy {
     /// The carrier of a new path, drawn from `sampler` if it needs to be.
     fn start(sampler: &mut PixelSampler) -> Self;
-    /// Light `i`'s RGB radiance `rgb` as the path carries it (`i` past the end for a
-    /// light not in `lights`).
+    /// Light `i`'s RGB radiance `rgb` as the path carries it (`i` is
+    /// `light::ENVIRONMENT` for the environment).
     fn light(&self, rgb: Vec3A, lights: &crate::light::Lights, i: usize) -> Vec3A;
     /// The material as the path sees it: `m` itself, or its version written to `slot`
     /// (which may narrow what the path carries: see `Wavelengths::terminate_secondary`).
@@ -395,11 +395,9 @@ impl<C: Carrier> Path<C> {
         let hit = geom.intersect(&self.ray, f32::INFINITY);
         let Some(hit) = hit else {
             if let Some(env) = env {
-                let le = self.carrier.light(
-                    env.radiance(self.ray.d),
-                    lights,
-                    env_light.unwrap_or(usize::MAX),
-                );
+                let le =
+                    self.carrier
+                        .light(env.radiance(self.ray.d), lights, crate::light::ENVIRONMENT);
                 match env_light {
                     Some(i) if self.depth > 0 && !self.specular_bounce => {
                         let lp = lights.pdf(

@@ -286,10 +286,16 @@ pub struct Lights {
     /// empty when no light has one. See [`Lights::with_spectra`].
     spectrum_of: Vec<u32>,
     spectra: Vec<crate::spectrum::Dense>,
+    /// A constant environment's emission spectrum, alike.
+    environment_spectrum: Option<crate::spectrum::Dense>,
 }
 
 /// No emission spectrum: the light's RGB is all there is.
 pub const NO_SPECTRUM: u32 = u32::MAX;
+
+/// The light index that stands for the environment, whether or not next-event
+/// estimation samples it (see [`Lights::spectrum`]).
+pub const ENVIRONMENT: usize = usize::MAX;
 
 impl Lights {
     /// The lights with emission spectra, which the spectral mode uses whole instead of
@@ -306,9 +312,19 @@ impl Lights {
         self
     }
 
-    /// Light `i`'s emission spectrum, if it has one (see `with_spectra`).
+    /// The constant environment's emission spectrum (see `with_spectra`).
+    pub fn with_environment_spectrum(mut self, s: Option<crate::spectrum::Dense>) -> Lights {
+        self.environment_spectrum = s;
+        self
+    }
+
+    /// Light `i`'s emission spectrum, if it has one (see `with_spectra`); the
+    /// environment's for `ENVIRONMENT` or the environment's entry.
     #[inline]
     pub fn spectrum(&self, i: usize) -> Option<&crate::spectrum::Dense> {
+        if i == ENVIRONMENT || matches!(self.lights.get(i), Some(Light::Environment)) {
+            return self.environment_spectrum.as_ref();
+        }
         let s = *self.spectrum_of.get(i)?;
         self.spectra.get(s as usize)
     }

@@ -143,9 +143,12 @@ impl Builder<'_> {
         let displacement = self.displacements(&file, (&materials, &names), &textures.1)?;
         let textures = textures.0;
 
-        let environment = match &file.environment {
-            None => None,
-            Some(e) => Some(self.environment(e)?),
+        let (environment, environment_spectrum) = match &file.environment {
+            None => (None, None),
+            Some(e) => {
+                let (env, spectrum) = self.environment(e)?;
+                (Some(env), spectrum)
+            }
         };
 
         if geom.is_empty() && lights.is_empty() && environment.is_none() {
@@ -165,7 +168,8 @@ impl Builder<'_> {
             lights.push(Light::Environment);
         }
         let lights = Lights::new(lights, &geom, environment.as_ref())
-            .with_spectra(spectrum_of, light_spectra);
+            .with_spectra(spectrum_of, light_spectra)
+            .with_environment_spectrum(environment_spectrum);
         let env_light_index = lights.environment_index();
 
         // --- autofocus: trace the pinhole ray through the image position.
@@ -392,15 +396,20 @@ impl Builder<'_> {
     }
 
     /// The environment: a constant radiance or a map read from an EXR.
-    fn environment(&mut self, e: &EnvironmentDesc) -> Result<Environment, SceneError> {
+    /// The environment, and a constant one's emission spectrum.
+    fn environment(
+        &mut self,
+        e: &EnvironmentDesc,
+    ) -> Result<(Environment, Option<rackfocus_core::spectrum::Dense>), SceneError> {
         let scale = self.finite(p!["environment", "scale"], e.scale)?;
         if scale < 0.0 {
             return Err(self.invalid(p!["environment", "scale"], "must be >= 0"));
         }
         match (&e.radiance, &e.map) {
-            (Some(r), None) => Ok(Environment::Constant(
-                self.colour(p!["environment", "radiance"], *r, None)? * scale as f32,
-            )),
+            (Some(r), None) => {
+                let (rgb, spectrum) = self.emission(p!["environment", "radiance"], r)?;
+                Ok((Environment::Constant(rgb * scale as f32), spectrum))
+            }
             (None, Some(m)) => {
                 let bytes = self.read_file(p!["environment", "map"], m, "environment map")?;
                 let rot = self.finite(p!["environment", "rotation"], e.rotation)?;
@@ -435,14 +444,8 @@ impl Builder<'_> {
                         format!("an octahedral map must be square (the image is {w}x{h})"),
                     ));
                 }
-                Ok(Environment::Map(EnvMap::new(
-                    w,
-                    h,
-                    px,
-                    scale as f32,
-                    e.layout,
-                    from_world,
-                )))
+                let map = EnvMap::new(w, h, px, scale as f32, e.layout, from_world);
+                Ok((Environment::Map(map), None))
             }
             (Some(_), Some(_)) => {
                 Err(self.invalid(p!["environment", "map"], "give radiance or map, not both"))

@@ -442,8 +442,9 @@ impl Default for RenderDesc {
 #[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EnvironmentDesc {
+    /// A constant sky: an RGB colour or a spectrum (see [`Emission`]).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub radiance: Option<V3>,
+    pub radiance: Option<Emission>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub map: Option<String>,
     #[serde(default = "one")]

@@ -413,7 +413,11 @@ impl Builder<'_> {
 
     /// An emission at `path`: its RGB and, for a spectrum, the spectrum the spectral mode
     /// uses, scaled per unit luminance of that RGB (see `Lights::with_spectra`).
-    fn emission(&self, path: &[Seg], e: &Emission) -> Result<(Vec3A, Option<Dense>), SceneError> {
+    pub(super) fn emission(
+        &self,
+        path: &[Seg],
+        e: &Emission,
+    ) -> Result<(Vec3A, Option<Dense>), SceneError> {
         let s = match e {
             Emission::Rgb(c) => return Ok((self.colour(path, *c, None)?, None)),
             Emission::Spectrum(s) => s,

@@ -485,7 +485,7 @@ impl Importer<'_> {
                         )?;
                     }
                 } else {
-                    let l = ps.colour("L", true)?.unwrap_or([1.0; 3]);
+                    let l = ps.emission("L", 1.0)?.unwrap_or(Emission::Rgb([1.0; 3]));
                     self.environment = Some(EnvironmentDesc {
                         radiance: Some(l),
                         map: None,
