@@ -2067,19 +2067,14 @@ fn a_conductors_sampled_spectra_are_used_whole_in_the_spectral_mode() {
 /// index, and its reflection is grey.
 #[test]
 fn a_glass_with_an_index_spectrum_disperses_in_the_spectral_mode() {
-    let eta = [(380.0, 1.3), (500.0, 1.5), (620.0, 2.4), (780.0, 2.6)];
-    let list = eta
-        .iter()
-        .map(|(l, v)| format!("{l} {v}"))
-        .collect::<Vec<_>>()
-        .join(" ");
+    let list = pairs_text(&DISPERSIVE);
     let f11: Vec<(f64, f64)> = rackfocus_scene::pbrt::spectrum::glass_index_spectrum("glass-F11")
         .unwrap()
         .iter()
         .map(|p| (p[0], p[1]))
         .collect();
     for (eta_param, eta) in [
-        (format!("[ {list} ]"), eta.to_vec()),
+        (format!("[ {list} ]"), DISPERSIVE.to_vec()),
         ("\"glass-F11\"".into(), f11),
     ] {
         let body = format!(
@@ -2100,24 +2095,41 @@ fn a_glass_with_an_index_spectrum_disperses_in_the_spectral_mode() {
     }
 }
 
+/// A made-up glass index spectrum, far more dispersive than any glass.
+const DISPERSIVE: [(f64, f64); 4] = [(380.0, 1.3), (500.0, 1.5), (620.0, 2.4), (780.0, 2.6)];
+
+/// (nm, value) pairs as a pbrt-v4 spectrum's numbers.
+fn pairs_text(p: &[(f64, f64)]) -> String {
+    p.iter()
+        .map(|(l, v)| format!("{l} {v}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The sRGB of light of spectrum `e` (scaled to luminance 1) reflected at normal incidence
+/// by a glass of index `eta` (nm, n): R(lambda) = ((n - 1) / (n + 1))^2, summed at every
+/// nm through the CIE 1931 observer.
+fn reflected(eta: &[(f64, f64)], e: &dyn Fn(f64) -> f64) -> [f32; 3] {
+    use rackfocus_core::spectrum::{cie, sampled, srgb_from_xyz};
+    let (mut xyz, mut y) = ([0.0f64; 3], 0.0);
+    for (i, c) in cie::CMF_1931.iter().enumerate() {
+        let l = 360.0 + i as f64;
+        let n = sampled(eta, l);
+        let r = ((n - 1.0) / (n + 1.0)).powi(2);
+        for k in 0..3 {
+            xyz[k] += c[k] * r * e(l);
+        }
+        y += c[1] * e(l);
+    }
+    srgb_from_xyz(xyz.map(|v| (v / y) as f32))
+}
+
 /// `body` (a glass sphere) under a white sky in a narrow view, the sphere filling the
 /// image and every ray within 13 degrees of normal incidence (where Fresnel's reflectance
 /// is within 0.3% of its normal value): the image's mean in the spectral mode and in RGB,
 /// and the sRGB of D65 reflected at normal incidence by a glass of index `eta` (nm, n).
 fn glass_reflection(body: &str, eta: &[(f64, f64)]) -> ([f64; 3], [f64; 3], [f32; 3]) {
-    use rackfocus_core::spectrum::{cie, d65_nm, sampled, srgb_from_xyz};
-    let (mut xyz, mut y_white) = ([0.0f64; 3], 0.0);
-    for (i, c) in cie::CMF_1931.iter().enumerate() {
-        let l = 360 + i as u32;
-        let n = sampled(eta, l as f64);
-        let r = ((n - 1.0) / (n + 1.0)).powi(2);
-        let d = d65_nm(l);
-        for c3 in 0..3 {
-            xyz[c3] += c[c3] * r * d;
-        }
-        y_white += c[1] * d;
-    }
-    let want = srgb_from_xyz(xyz.map(|v| (v / y_white) as f32));
+    let want = reflected(eta, &|l| rackfocus_core::spectrum::d65_nm(l as u32));
     let dir = tempfile::tempdir().unwrap();
     let scene = under_sky(body).replace("\"float fov\" [ 40 ]", "\"float fov\" [ 5 ]");
     let p = write(dir.path(), "g.pbrt", &scene);
@@ -2146,12 +2158,7 @@ fn glass_reflection(body: &str, eta: &[(f64, f64)]) -> ([f64; 3], [f64; 3], [f32
 /// The same light given as its RGB, lifted to a smooth spectrum, gives another colour.
 #[test]
 fn a_lights_spectrum_is_used_whole_in_the_spectral_mode() {
-    let eta = [(380.0, 1.3), (500.0, 1.5), (620.0, 2.4), (780.0, 2.6)];
-    let n_list = eta
-        .iter()
-        .map(|(l, v)| format!("{l} {v}"))
-        .collect::<Vec<_>>()
-        .join(" ");
+    let n_list = pairs_text(&DISPERSIVE);
     let glow = [
         (380.0, 0.0),
         (450.0, 3.0),
@@ -2160,25 +2167,10 @@ fn a_lights_spectrum_is_used_whole_in_the_spectral_mode() {
         (680.0, 2.0),
         (780.0, 0.5),
     ];
-    let glow_list = glow
-        .iter()
-        .map(|(l, v)| format!("{l} {v}"))
-        .collect::<Vec<_>>()
-        .join(" ");
-    use rackfocus_core::spectrum::{cie, planck, sampled, srgb_from_xyz};
-    let expect = |e: &dyn Fn(f64) -> f64, luminance: f64| {
-        let (mut xyz, mut y) = ([0.0f64; 3], 0.0);
-        for (i, c) in cie::CMF_1931.iter().enumerate() {
-            let l = 360.0 + i as f64;
-            let n = sampled(&eta, l);
-            let r = ((n - 1.0) / (n + 1.0)).powi(2);
-            for k in 0..3 {
-                xyz[k] += c[k] * r * e(l);
-            }
-            y += c[1] * e(l);
-        }
-        srgb_from_xyz(xyz.map(|v| (v / y * luminance) as f32))
-    };
+    let glow_list = pairs_text(&glow);
+    use rackfocus_core::spectrum::{planck, sampled};
+    let expect =
+        |e: &dyn Fn(f64) -> f64, luminance: f32| reflected(&DISPERSIVE, e).map(|v| v * luminance);
     let dir = tempfile::tempdir().unwrap();
     let area = |l: &str| {
         format!(
