@@ -180,22 +180,8 @@ fn camera_sample(
 }
 
 /// Radiance along a camera ray through the film's sensor (and the auxiliary values of its
-/// first hit).
-pub fn li(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
-    if scene.settings.spectral() {
-        return li_spectral(scene, ray, sampler);
-    }
-    li_as::<Rgb>(scene, ray, sampler)
-}
-
-/// `li` in the spectral mode, out of line (see `spectral_samples`).
-#[inline(never)]
-fn li_spectral(scene: &Scene, ray: Ray, sampler: &mut PixelSampler) -> (SampleValue, SampleStats) {
-    li_as::<Wavelengths>(scene, ray, sampler)
-}
-
-/// `li` with light carried as `C`: the RGB path is compiled apart from the spectral one,
-/// so it pays nothing for it.
+/// first hit), with light carried as `C`: the RGB path is compiled apart from the spectral
+/// one, so it pays nothing for it.
 #[inline(always)]
 fn li_as<C: Carrier>(
     scene: &Scene,
@@ -207,25 +193,18 @@ fn li_as<C: Carrier>(
     path.finish(&scene.settings.sensor)
 }
 
-/// `li` of `N` camera rays, each with its own sampler, traced a bounce of each in turn:
+/// `li_as` of `N` camera rays, each with its own sampler, traced a bounce of each in turn:
 /// the paths' dependency chains are independent, so the processor overlaps one path's
 /// bounce with the next one's (one path alone leaves it waiting on each result in turn).
-/// Each path's arithmetic is exactly `li`'s.
+/// Each path's arithmetic is exactly `li_as`'s.
 #[inline(always)]
 fn li_many<C: Carrier, const N: usize>(
     scene: &Scene,
     rays: [Ray; N],
     samplers: &mut [PixelSampler; N],
 ) -> [(SampleValue, SampleStats); N] {
-    // `map`, not `from_fn` with an index: the RGB path's carrier draws nothing, and this
-    // form leaves it the code it had before carriers (spheres-dof: 8 instructions a sample
-    // fewer by callgrind).
-    let mut k = 0;
-    let mut paths = rays.map(|ray| {
-        let path = Path::new(ray, C::start(&mut samplers[k]));
-        k += 1;
-        path
-    });
+    let mut paths: [Path<C>; N] =
+        std::array::from_fn(|k| Path::new(rays[k], C::start(&mut samplers[k])));
     let mut on = [true; N];
     let mut left = N;
     while left > 0 {
