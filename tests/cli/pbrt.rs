@@ -2256,3 +2256,32 @@ fn a_lights_spectrum_is_used_whole_in_the_spectral_mode() {
         );
     }
 }
+
+/// A long emission spectrum is kept at each whole nm from 360 to 830 (what both modes read
+/// of it), so an area light over many shapes copies 471 pairs to each, not the file's all.
+#[test]
+fn a_long_light_spectrum_is_kept_at_each_nm_only() {
+    let pairs: Vec<(f64, f64)> = (0..2000)
+        .map(|i| (300.0 + i as f64 * 0.3, 1.0 + (i % 7) as f64))
+        .collect();
+    let body = format!(
+        "AttributeBegin\nAreaLightSource \"diffuse\" \"spectrum L\" [ {} ]\n{}AttributeEnd\n",
+        pairs_text(&pairs),
+        "Shape \"sphere\" \"float radius\" [ 0.2 ]\n".repeat(3)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "long.pbrt", &format!("{HEAD}{body}"));
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "long.toml"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("long.toml")).unwrap();
+    let file: toml::Table = text.parse().unwrap();
+    let shapes = file["shapes"].as_array().unwrap();
+    assert_eq!(shapes.len(), 3);
+    for s in shapes {
+        let spectrum = s["emission"]["spectrum"].as_array().unwrap();
+        assert_eq!(spectrum.len(), 471, "{s:?}");
+    }
+}

@@ -440,17 +440,33 @@ impl ParamSet {
     }
 
     /// A parameter given as a sampled spectrum (inline pairs or a spectrum file's), as
-    /// `[nm, value]` pairs; `None` for any other form.
+    /// `[nm, value]` pairs; `None` for any other form. More pairs than the 471 whole nm
+    /// from 360 to 830 (in increasing order) come back as the spectrum at each of those,
+    /// which is what both modes read of it: what each shape or material carries is bounded
+    /// however long the file (an area light's spectrum is copied to each of its shapes).
+    /// Others come back as given (the builder refuses pairs out of order).
     pub fn sampled(&self, name: &str) -> Option<Vec<[f64; 2]>> {
-        match self.find(name) {
+        let v = match self.find(name) {
             Some(p) if p.ty == "spectrum" => match &p.values {
-                Values::Nums(v) if v.len() >= 2 && v.len() % 2 == 0 => {
-                    Some(v.chunks(2).map(|c| [c[0], c[1]]).collect())
-                }
-                _ => None,
+                Values::Nums(v) if v.len() >= 2 && v.len() % 2 == 0 => v,
+                _ => return None,
             },
-            _ => None,
+            _ => return None,
+        };
+        let pairs: Vec<(f64, f64)> = v.chunks(2).map(|c| (c[0], c[1])).collect();
+        if pairs.len() <= 471 || !pairs.windows(2).all(|w| w[0].0 < w[1].0) {
+            return Some(pairs.iter().map(|&(l, x)| [l, x]).collect());
         }
+        Some(
+            (360..=830)
+                .map(|l| {
+                    [
+                        l as f64,
+                        rackfocus_core::spectrum::sampled(&pairs, l as f64),
+                    ]
+                })
+                .collect(),
+        )
     }
 
     /// The name a `spectrum` parameter gives (one of pbrt-v4's named spectra), if any.
