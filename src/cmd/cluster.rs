@@ -197,6 +197,7 @@ pub fn run(a: ClusterArgs) -> Result<()> {
     let lease_timeout = Duration::from_secs_f64(a.lease_timeout);
     let extra = serde_json::json!({ "workers": a.workers, "threads_per_worker": threads });
     block_on(async move {
+        let stop = interrupted();
         let farm = LocalFarm::start(a.workers, threads, lease_timeout, a.verify_fraction).await?;
         let result = async {
             let reach = client::Reach {
@@ -207,7 +208,7 @@ pub fn run(a: ClusterArgs) -> Result<()> {
             let mut c = client::connect(&reach, reach.patience).await?;
             tokio::select! {
                 r = drive(&mut c, &reach, &s, &a.split, false, extra) => r,
-                _ = interrupted() => Err(Interrupted.into()),
+                _ = stop => Err(Interrupted.into()),
             }
         }
         .await;

@@ -197,6 +197,7 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
     }
     // The state is opened before the port: a bad state folder fails fast, exit 2, untouched.
     block_on(async move {
+        let stop = interrupted();
         let farm = rackfocus_coordinator::Farm::open(config.clone())?;
         if let Some(m) = a.metrics.bind().await? {
             let mut registry = prometheus_client::registry::Registry::with_prefix("rackfocus");
@@ -253,7 +254,7 @@ pub fn run(a: CoordinatorArgs) -> Result<()> {
             },
             config.output_dir.display()
         );
-        farm.serve(listener, interrupted()).await?;
+        farm.serve(listener, stop).await?;
         Ok(())
     })?
 }

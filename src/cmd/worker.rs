@@ -57,6 +57,7 @@ pub fn run(a: WorkerArgs) -> Result<()> {
     }
     let metrics = a.metrics.clone();
     let s = block_on(async move {
+        let stop = interrupted();
         if let Some(m) = metrics.bind().await? {
             let mut registry =
                 prometheus_client::registry::Registry::with_prefix("rackfocus_worker");
@@ -64,7 +65,7 @@ pub fn run(a: WorkerArgs) -> Result<()> {
             super::metrics::register_process(&mut registry);
             m.serve(registry);
         }
-        rackfocus_worker::run(config, interrupted())
+        rackfocus_worker::run(config, stop)
             .await
             .map_err(anyhow::Error::from)
     })??;

@@ -318,6 +318,54 @@ fn json_logs_are_one_object_a_line() {
     }
 }
 
+/// Waits for a file with no pause between looks, so a test acts the moment it appears.
+fn the_moment_it_appears(p: &Path) {
+    let t = Instant::now();
+    while std::fs::metadata(p).map_or(true, |m| m.len() == 0) {
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "{} never appeared",
+            p.display()
+        );
+        std::thread::yield_now();
+    }
+}
+
+/// A service that has written its address has its signal handlers: SIGTERM sent the
+/// moment the file appears ends it cleanly (exit 0), not by the default action. The
+/// handlers used to be installed on the serving loop's first poll, after the file: 30
+/// tries of the shell's equivalent of this test all died of the signal.
+#[test]
+fn a_sigterm_the_moment_the_address_is_written_stops_the_service_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_c, url) = coordinator(dir.path(), &[]);
+    for i in 0..5 {
+        let addr = dir.path().join(format!("addr{i}"));
+        let mut c = Command::new(bin())
+            .args(["coordinator", "--listen", "127.0.0.1:0", "--log", "warn"])
+            .arg("--address-file")
+            .arg(&addr)
+            .arg("--output-dir")
+            .arg(dir.path().join(format!("frames{i}")))
+            .arg("--state-dir")
+            .arg(dir.path().join(format!("state{i}")))
+            .stdin(Stdio::null())
+            .spawn()
+            .unwrap();
+        the_moment_it_appears(&addr);
+        farm::signal(&c, libc::SIGTERM);
+        let status = farm::wait_exit(&mut c, Duration::from_secs(20)).expect("stops");
+        assert!(status.success(), "coordinator {i}: {status}");
+
+        let maddr = dir.path().join(format!("worker{i}.addr"));
+        let mut w = worker_with_metrics(&url, &maddr);
+        the_moment_it_appears(&maddr);
+        farm::signal(&w.0, libc::SIGTERM);
+        let status = farm::wait_exit(&mut w.0, Duration::from_secs(20)).expect("stops");
+        assert!(status.success(), "worker {i}: {status}");
+    }
+}
+
 /// A coordinator with metrics on a loopback port: it, its URL and the metrics address.
 fn coordinator_with_metrics(dir: &Path) -> (Proc, String, String) {
     let maddr = dir.join("metrics.addr");
