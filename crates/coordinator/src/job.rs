@@ -164,23 +164,10 @@ pub struct Layout {
 }
 
 impl Layout {
-    /// The sample counts where stages end, after 0 (`[spp]` without adaptive sampling).
-    fn bounds(&self) -> impl Iterator<Item = u64> + '_ {
-        let mut next = if self.min_spp == 0 {
-            self.spp
-        } else {
-            self.min_spp.min(self.spp)
-        };
-        let mut done = false;
-        std::iter::from_fn(move || {
-            if done {
-                return None;
-            }
-            let b = next;
-            done = b >= self.spp;
-            next = b.saturating_mul(2).min(self.spp);
-            Some(b)
-        })
+    /// The sample counts where stages end, after 0 (`[spp]` without adaptive sampling):
+    /// core's schedule, the one `render` follows.
+    fn bounds(&self) -> impl Iterator<Item = u64> {
+        rackfocus_core::adaptive::stage_ends(self.min_spp, self.spp)
     }
     /// Stages of a frame (1 without adaptive sampling).
     pub fn stages(&self) -> u32 {
@@ -867,6 +854,32 @@ mod tests {
         assert_eq!(l.stage_units(3).end, l.units_per_frame());
         let uniform = Layout { min_spp: 0, ..l };
         assert_eq!((uniform.stages(), uniform.ranges()), (1, 15));
+    }
+
+    /// A farm's stages are `render`'s: the units of each stage cover exactly the samples
+    /// between two of core's decision points, for every minimum including 0 (off).
+    #[test]
+    fn a_layouts_stages_are_cores_schedule() {
+        for spp in 1..=70 {
+            for min_spp in 0..=80 {
+                let l = Layout {
+                    rect: (0, 0, 3, 2),
+                    tile: 2,
+                    spp,
+                    samples_per_unit: 3,
+                    min_spp,
+                };
+                let core = rackfocus_core::adaptive::stages(min_spp, spp);
+                assert_eq!(l.stages() as usize, core.len() - 1, "{min_spp}, {spp}");
+                for k in 0..l.stages() {
+                    let units = l.stage_units(k);
+                    let lo = units.clone().map(|u| l.unit(u).s0).min().unwrap();
+                    let hi = units.map(|u| l.unit(u).s1).max().unwrap();
+                    let want = (core[k as usize], core[k as usize + 1]);
+                    assert_eq!((lo, hi), want, "stage {k} of {min_spp}, {spp}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -47,16 +47,19 @@ pub struct Adaptive {
 }
 
 /// The sample counts at which decisions are taken, from 0 to `spp`: `0, m, 2m, 4m, ...,
-/// spp`. With `min_spp >= spp` there is one stage, `0..spp`.
+/// spp`. With `min_spp >= spp` there is one stage, `0..spp`; `min_spp = 0` means adaptive
+/// sampling is off, one stage too.
 pub fn stages(min_spp: u64, spp: u64) -> Vec<u64> {
-    let mut out = vec![0];
-    let mut n = min_spp.max(1);
-    while n < spp {
-        out.push(n);
-        n = n.saturating_mul(2);
-    }
-    out.push(spp);
-    out
+    std::iter::once(0).chain(stage_ends(min_spp, spp)).collect()
+}
+
+/// The stages' ends (`stages` after its 0), without a list: the coordinator cuts its
+/// units at them, so a frame's stages are the same on a farm as in `render`.
+pub fn stage_ends(min_spp: u64, spp: u64) -> impl Iterator<Item = u64> {
+    let first = if min_spp == 0 { spp } else { min_spp.min(spp) };
+    std::iter::successors(Some(first), move |&b| {
+        (b < spp).then(|| b.saturating_mul(2).min(spp))
+    })
 }
 
 /// The pixel's squared relative error (see the module documentation); 0 with fewer than
@@ -216,7 +219,9 @@ mod tests {
         assert_eq!(stages(16, 100), vec![0, 16, 32, 64, 100]);
         assert_eq!(stages(16, 16), vec![0, 16]);
         assert_eq!(stages(64, 16), vec![0, 16]);
-        assert_eq!(stages(0, 4), vec![0, 1, 2, 4]);
+        assert_eq!(stages(0, 4), vec![0, 4], "0 is off");
+        assert_eq!(stages(1, 5), vec![0, 1, 2, 4, 5]);
+        assert_eq!(stages(3, 0), vec![0, 0]);
     }
 
     #[test]
