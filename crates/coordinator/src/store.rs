@@ -808,3 +808,130 @@ pub fn restore_job(stored: StoredJob, on_disk: impl Fn(u32) -> bool) -> Job {
     }
     job
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::state::fixture::{job, report, session, state, UNITS};
+
+    #[test]
+    fn each_start_is_a_new_run_and_no_job_id_is_given_twice() {
+        let dir = tempfile::tempdir().unwrap();
+        let (s, run) = Store::open(dir.path(), "b1").unwrap();
+        assert_eq!(run, 1);
+        assert_eq!(s.next_job_id(0).unwrap(), 1);
+        assert_eq!(s.next_job_id(0).unwrap(), 2);
+        assert_eq!(
+            s.next_job_id(10).unwrap(),
+            10,
+            "a floor from job folders on disk"
+        );
+        s.close();
+        let (s, run) = Store::open(dir.path(), "b1").unwrap();
+        assert_eq!(run, 2);
+        assert_eq!(s.next_job_id(3).unwrap(), 11);
+    }
+
+    #[test]
+    fn one_coordinator_holds_a_state_folder_and_another_build_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let (s, _) = Store::open(dir.path(), "b1").unwrap();
+        assert!(matches!(
+            Store::open(dir.path(), "b1"),
+            Err(StoreError::Locked { .. })
+        ));
+        s.close();
+        let e = Store::open(dir.path(), "b2").err().expect("another build");
+        assert!(matches!(&e, StoreError::OtherBuild { theirs, ours, .. }
+            if theirs == "b1" && ours == "b2"));
+        // Refused and left as it is: the first build still opens it, at its next run.
+        assert_eq!(Store::open(dir.path(), "b1").unwrap().1, 2);
+    }
+
+    #[test]
+    fn a_lost_database_beside_job_folders_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("frames");
+        let e = expect_state(dir.path(), &out, 4).unwrap_err();
+        assert!(matches!(
+            e,
+            StoreError::Missing {
+                what: "missing",
+                highest: 4,
+                ..
+            }
+        ));
+        std::fs::write(dir.path().join("state.sqlite3"), b"").unwrap();
+        let e = expect_state(dir.path(), &out, 4).unwrap_err();
+        assert!(e.to_string().contains("empty (0 bytes)"), "{e}");
+        Store::open(dir.path(), "b").unwrap().0.close();
+        assert!(expect_state(dir.path(), &out, 4).is_ok());
+    }
+
+    #[test]
+    fn a_database_that_is_not_one_is_named_and_left_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let garbage = b"not a database, whatever its name".repeat(200);
+        std::fs::write(dir.path().join("state.sqlite3"), &garbage).unwrap();
+        let e = Store::open(dir.path(), "b").err().expect("refused");
+        assert!(matches!(e, StoreError::Corrupt { .. }), "{e}");
+        let kept = std::fs::read(dir.path().join("state.sqlite3")).unwrap();
+        assert_eq!(kept, garbage);
+    }
+
+    /// A checkpoint of a frame half merged reads back as the same sums and bitset, and a
+    /// job restored from it resumes with exactly those units merged.
+    #[test]
+    fn a_checkpoint_restores_a_frames_exact_sums_and_the_units_they_hold() {
+        let dir = tempfile::tempdir().unwrap();
+        let (s, _) = Store::open(dir.path(), "b").unwrap();
+        let mut st = state();
+        let j = job(1, 2);
+        s.insert_job(&j.spec).unwrap();
+        st.add_job(j);
+        let mut a = session(&mut st, UNITS as u32, 32, 0);
+        let units = a.sent();
+        for &u in units.iter().filter(|u| u.0 % 3 == 0) {
+            report(&mut st, a.id, u, 1).unwrap();
+        }
+        let snap = crate::checkpoint::take(&mut st, 10);
+        s.write(&snap).unwrap();
+        let (film, bits) = st.jobs[&1].frames[0].merge.clone().unwrap();
+        s.close();
+
+        let (s, _) = Store::open(dir.path(), "b").unwrap();
+        let mut stored = s.load().unwrap();
+        assert_eq!(stored.len(), 1);
+        let row = &stored[0];
+        assert_eq!((row.spec.id, row.row.state), (1, JobState::Running));
+        let f = row.frames.iter().find(|f| f.idx == 0).unwrap();
+        let (got, got_bits) = f.merge.as_ref().unwrap();
+        assert_eq!(got.pixels, film.pixels);
+        assert_eq!(got_bits, &bits);
+        let restored = restore_job(stored.remove(0), |_| false);
+        assert_eq!(restored.frames[0].merged, bits.count());
+        assert!((0..UNITS).all(|u| restored.is_merged(u) == (u % 3 == 0)));
+        assert!(!restored.frames[1].written);
+    }
+
+    #[test]
+    fn an_evicted_job_leaves_no_rows_and_a_written_frame_is_never_redone() {
+        let dir = tempfile::tempdir().unwrap();
+        let (s, _) = Store::open(dir.path(), "b").unwrap();
+        let mut st = state();
+        for id in [1, 2] {
+            let j = job(id, 2);
+            s.insert_job(&j.spec).unwrap();
+            st.add_job(j);
+        }
+        st.cancel(1, 0);
+        s.write(&crate::checkpoint::take(&mut st, 0)).unwrap();
+        let stored = s.load().unwrap();
+        assert_eq!(stored.iter().map(|j| j.spec.id).collect::<Vec<_>>(), [2]);
+        // Frame 2's file is on disk although no checkpoint recorded it.
+        let job2 = restore_job(stored.into_iter().next().unwrap(), |n| n == 2);
+        assert!(job2.frames[1].written && !job2.frames[0].written);
+        assert_eq!(job2.completed_frames, [2]);
+        assert!(job2.dirty, "recorded at the next checkpoint");
+    }
+}

@@ -920,3 +920,379 @@ fn unit_message(job: &Job, unit: u64, what: &str) -> String {
         None => format!("unit {unit} {what}"),
     }
 }
+
+/// What the unit tests of the state share: a small job, sessions with streams, results.
+#[cfg(test)]
+pub(crate) mod fixture {
+    use super::*;
+    use crate::job::{JobSpec, Layout};
+    use rackfocus_core::film::Aovs;
+
+    /// Four 2x2 tiles, two samples a pixel, one sample a unit: 8 units a frame.
+    pub const LAYOUT: Layout = Layout {
+        rect: (0, 0, 4, 4),
+        tile: 2,
+        spp: 2,
+        samples_per_unit: 1,
+        min_spp: 0,
+    };
+    pub const UNITS: u64 = 8;
+    /// Lease timeout of the tests' rules, in ms.
+    pub const TIMEOUT: u64 = 1000;
+
+    /// No checks (so results merge at once), a 1 s lease timeout, 3 lost leases allowed.
+    pub fn state() -> State {
+        let rules = Rules {
+            max_lease_losses: 3,
+            lease_timeout_ms: TIMEOUT,
+            backup_factor: 4.0,
+            frame_budget: 1 << 30,
+            verify_fraction: 0.0,
+        };
+        State::new(rules, 7)
+    }
+
+    pub fn job(id: u64, frames: usize) -> Job {
+        Job::new(JobSpec {
+            id,
+            scene_hash: "h".into(),
+            scene_name: "s".into(),
+            overrides: Default::default(),
+            layout: LAYOUT,
+            aovs: Aovs::default(),
+            frames: (1..=frames as u32).collect(),
+            metas: vec![Vec::new(); frames],
+            preview: None,
+            noise_threshold: 0.0,
+            exr_compression: String::new(),
+        })
+    }
+
+    /// A registered session with an open stream of `depth` messages.
+    pub struct Session {
+        pub id: u64,
+        pub token: String,
+        pub stream: u64,
+        pub rx: mpsc::Receiver<Result<v1::WorkUnit, tonic::Status>>,
+    }
+
+    impl Session {
+        /// The units sent to it since the last look, as (unit, attempt).
+        pub fn sent(&mut self) -> Vec<(u64, u32)> {
+            let mut out = Vec::new();
+            while let Ok(Ok(u)) = self.rx.try_recv() {
+                out.push((u.unit_id, u.attempt));
+            }
+            out
+        }
+    }
+
+    pub fn session(st: &mut State, capacity: u32, depth: usize, now: u64) -> Session {
+        let req = v1::RegisterRequest {
+            threads: 4,
+            capacity,
+            ..Default::default()
+        };
+        let secret = [st.workers.len() as u8 + 1; 32];
+        let (id, token, _) = st.register(&req, true, secret, now);
+        let (tx, rx) = mpsc::channel(depth);
+        let stream = st.attach(id, tx, now).expect("registered");
+        Session {
+            id,
+            token,
+            stream,
+            rx,
+        }
+    }
+
+    /// A unit's result as an honest worker returns it: the same bits every time.
+    pub fn result(unit: u64) -> ([u8; 16], Film) {
+        let r = LAYOUT.unit(unit % UNITS);
+        let mut f = Film::new(r.x0, r.y0, r.width, r.height, Aovs::default());
+        for (i, p) in f.pixels.iter_mut().enumerate() {
+            p.count = r.s1 - r.s0;
+            p.sum = [100 * (unit + 1) + i as u64, 5, 1];
+        }
+        ([unit as u8 + 1; 16], f)
+    }
+
+    /// Reports an honest result for a lease.
+    pub fn report(
+        st: &mut State,
+        worker: u64,
+        (unit, attempt): (u64, u32),
+        now: u64,
+    ) -> Result<(v1::report_response::Outcome, Option<FrameReady>), ReportError> {
+        let (digest, film) = result(unit);
+        st.accept(worker, 1, unit, attempt, &film, digest, now)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fixture::*;
+    use super::*;
+    use v1::report_response::Outcome;
+
+    #[test]
+    fn dispatch_fills_each_session_to_its_cap_and_waits_for_a_pending_quarantine() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 3, 16, 0);
+        let mut b = session(&mut st, 2, 16, 0);
+        assert_eq!(a.sent(), [(0, 1), (1, 1), (2, 1)]);
+        assert_eq!(b.sent(), [(3, 1), (4, 1)]);
+        assert_eq!(st.units_in_flight(), 5);
+        assert_eq!(st.jobs[&1].state, JobState::Running);
+        // While a quarantine is not yet durable, a freed slot is not filled.
+        st.quarantines_pending.push(Quarantined {
+            worker: 99,
+            name: String::new(),
+            evidence: verify::evidence(1, 0, [0; 16], [1; 16]),
+        });
+        report(&mut st, a.id, (0, 1), 10).unwrap();
+        assert!(a.sent().is_empty());
+        st.quarantines_pending.clear();
+        st.dispatch(11);
+        assert_eq!(a.sent(), [(5, 1)]);
+        // Nor once the coordinator is stopping: results still merge, nothing goes out.
+        st.shut_down();
+        assert_eq!(
+            report(&mut st, b.id, (3, 1), 12).unwrap().0,
+            Outcome::Accepted
+        );
+        assert!(b.sent().is_empty() && st.workers[&b.id].stream.is_none());
+    }
+
+    #[test]
+    fn a_full_stream_gives_its_unit_back_and_stops_feeding_that_worker() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 3, 1, 0);
+        // One message fits; the second unit is undone and the stream dropped.
+        assert_eq!(a.sent(), [(0, 1)]);
+        assert!(st.workers[&a.id].stream.is_none());
+        assert_eq!(st.workers[&a.id].leases.len(), 1);
+        let j = &st.jobs[&1];
+        assert_eq!(j.retry, [1]);
+        assert_eq!((j.open[&1].attempts, j.open[&1].holders), (0, 0));
+        // Another session gets that unit first, at attempt 1.
+        let mut b = session(&mut st, 1, 4, 1);
+        assert_eq!(b.sent(), [(1, 1)]);
+    }
+
+    #[test]
+    fn the_last_result_seals_the_frame_and_its_file_ends_the_job() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 8, 16, 0);
+        let units = a.sent();
+        assert_eq!(units.len() as u64, UNITS);
+        let bytes = crate::job::frame_bytes(&LAYOUT, Default::default());
+        assert_eq!(st.open_bytes, bytes);
+        let mut want = Film::new(0, 0, 4, 4, Default::default());
+        let mut ready = None;
+        for (i, &u) in units.iter().enumerate() {
+            want.merge(&result(u.0).1);
+            let (outcome, r) = report(&mut st, a.id, u, 5).unwrap();
+            assert_eq!(outcome, Outcome::Accepted);
+            assert_eq!(r.is_some(), i + 1 == units.len(), "unit {u:?}");
+            ready = ready.or(r);
+        }
+        let ready = ready.unwrap();
+        assert_eq!((ready.job, ready.frame_index, ready.number), (1, 0, 1));
+        assert_eq!(ready.film.pixels, want.pixels);
+        assert_eq!(st.open_bytes, 0, "a sealed frame's film left the budget");
+        assert_eq!(st.counters.accepted, UNITS);
+        assert_eq!(st.jobs[&1].state, JobState::Running);
+        st.frame_written(1, 0, 6);
+        let j = &st.jobs[&1];
+        assert_eq!(
+            (j.state, j.completed_frames.as_slice()),
+            (JobState::Done, &[1][..])
+        );
+        assert!(j.open.is_empty());
+    }
+
+    #[test]
+    fn a_report_sent_again_is_a_duplicate_and_other_bits_are_a_violation() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 2, 16, 0);
+        let u = a.sent()[0];
+        let (d, film) = result(u.0);
+        assert_eq!(
+            st.accept(a.id, 1, u.0, u.1, &film, d, 1).unwrap().0,
+            Outcome::Accepted
+        );
+        // The answer was lost and the worker sends the same report again.
+        assert_eq!(
+            st.accept(a.id, 1, u.0, u.1, &film, d, 2).unwrap().0,
+            Outcome::Duplicate
+        );
+        // The same lease answered with other bits: the first is kept, nobody blamed.
+        let other = [0xab; 16];
+        let o = st.accept(a.id, 1, u.0, u.1, &film, other, 3).unwrap().0;
+        assert_eq!(o, Outcome::Conflict);
+        assert_eq!((st.counters.duplicate, st.counters.violations), (1, 1));
+        assert_eq!(st.jobs[&1].frames[0].merged, 1);
+        assert!(st.workers[&a.id].quarantined.is_none());
+    }
+
+    #[test]
+    fn a_result_needs_the_lease_and_attempt_its_session_holds() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 1, 16, 0);
+        let b = session(&mut st, 1, 16, 0);
+        let u = a.sent()[0];
+        let (d, film) = result(u.0);
+        let no_lease = |r: Result<_, ReportError>| matches!(r, Err(ReportError::NoLease(_)));
+        assert!(
+            no_lease(st.accept(b.id, 1, u.0, u.1, &film, d, 1)),
+            "another's lease"
+        );
+        assert!(
+            no_lease(st.accept(a.id, 1, u.0, u.1 + 1, &film, d, 1)),
+            "another attempt"
+        );
+        assert!(
+            no_lease(st.accept(a.id, 1, 7, 1, &film, d, 1)),
+            "a unit never leased"
+        );
+        assert!(matches!(
+            st.accept(42, 1, u.0, u.1, &film, d, 1),
+            Err(ReportError::NoSession(_))
+        ));
+        assert_eq!(st.counters.accepted, 0);
+        // The refusals took nothing: the right report still merges.
+        assert_eq!(
+            st.accept(a.id, 1, u.0, u.1, &film, d, 2).unwrap().0,
+            Outcome::Accepted
+        );
+        assert!(matches!(
+            st.unit_shape(2, 0),
+            Err(ReportError::UnknownJob(2))
+        ));
+        assert!(matches!(
+            st.unit_shape(1, UNITS),
+            Err(ReportError::UnknownUnit {
+                job: 1,
+                unit: UNITS
+            })
+        ));
+    }
+
+    #[test]
+    fn a_failed_unit_is_traced_again_until_its_failures_fail_the_job() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 1, 16, 0);
+        let mut u = a.sent()[0];
+        for n in 1..3 {
+            st.fail_unit(a.id, 1, u.0, u.1, "out of memory", 3, n)
+                .unwrap();
+            let again = a.sent();
+            assert_eq!(
+                again,
+                [(u.0, u.1 + 1)],
+                "failure {n}: the unit again, next attempt"
+            );
+            u = again[0];
+            assert_eq!(st.jobs[&1].state, JobState::Running);
+        }
+        st.fail_unit(a.id, 1, u.0, u.1, "out of memory", 3, 9)
+            .unwrap();
+        let j = &st.jobs[&1];
+        assert_eq!(j.state, JobState::Failed);
+        let msg = j.error.as_deref().unwrap();
+        assert!(
+            msg.contains("failed 3 times") && msg.contains("out of memory"),
+            "{msg}"
+        );
+        // Each failure queued the unit again, the last one too (before the job failed).
+        assert_eq!(st.counters.retried, 3);
+        assert!(a.sent().is_empty(), "nothing of a failed job is given out");
+    }
+
+    #[test]
+    fn a_cancelled_job_drops_late_results_and_frees_its_films_budget() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 2, 16, 0);
+        let units = a.sent();
+        assert!(st.open_bytes > 0);
+        assert!(st.cancel(1, 1));
+        assert!(!st.cancel(5, 1), "an unknown job");
+        assert_eq!(st.open_bytes, 0);
+        assert_eq!(st.jobs[&1].state, JobState::Cancelled);
+        let (outcome, ready) = report(&mut st, a.id, units[0], 2).unwrap();
+        assert_eq!((outcome, ready.is_none()), (Outcome::Dropped, true));
+        assert_eq!(st.jobs[&1].units_done, 0);
+    }
+
+    #[test]
+    fn a_frame_that_cannot_be_written_keeps_its_film_until_a_retry_writes_it() {
+        let mut st = state();
+        st.add_job(job(1, 2));
+        let mut a = session(&mut st, 8, 32, 0);
+        let mut ready = None;
+        for u in a.sent().into_iter().filter(|u| u.0 < UNITS) {
+            ready = ready.or(report(&mut st, a.id, u, 1).unwrap().1);
+        }
+        let ready = ready.expect("frame 1 complete");
+        let pixels = ready.film.pixels.clone();
+        let before = st.open_bytes;
+        assert!(st.frame_blocked(ready, "disk full".into(), 2));
+        assert_eq!(st.frames_blocked(), 1);
+        assert!(st.open_bytes > before, "the film is held again");
+        let j = &st.jobs[&1];
+        let b = j.frames[0].blocked.as_ref().unwrap();
+        assert_eq!(
+            (b.error.as_str(), b.since_ms, b.attempts),
+            ("disk full", 2, 1)
+        );
+        let again = st.take_blocked(1, 0).expect("waiting");
+        assert_eq!(again.film.pixels, pixels, "the same sums");
+        assert!(st.take_blocked(1, 0).is_none(), "taken once");
+        assert!(st.frame_blocked(again, "still full".into(), 5));
+        assert_eq!(st.jobs[&1].frames[0].blocked.as_ref().unwrap().attempts, 2);
+        let last = st.take_blocked(1, 0).unwrap();
+        drop(last);
+        st.frame_written(1, 0, 9);
+        assert_eq!(st.frames_blocked(), 0);
+        assert_eq!(
+            st.jobs[&1].state,
+            JobState::Running,
+            "frame 2 is not written"
+        );
+    }
+
+    #[test]
+    fn units_merged_since_the_last_committed_checkpoint_are_counted() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 8, 16, 0);
+        let units = a.sent();
+        for &u in &units[..3] {
+            report(&mut st, a.id, u, 1).unwrap();
+        }
+        assert_eq!(st.units_not_checkpointed(), 3);
+        let snap = crate::checkpoint::take(&mut st, 10);
+        assert_eq!(snap.frames.len(), 1);
+        // Merged between the copy and its commit: still counted after it.
+        report(&mut st, a.id, units[3], 2).unwrap();
+        crate::checkpoint::committed(&mut st, &snap, 3);
+        assert_eq!(st.units_not_checkpointed(), 1);
+        assert!(crate::checkpoint::take(&mut st, 10).frames.len() == 1);
+    }
+
+    #[test]
+    fn names_with_control_characters_or_too_long_are_refused() {
+        assert!(check_name("--name", "render-07").is_ok());
+        let long = "x".repeat(MAX_NAME_BYTES + 1);
+        assert!(check_name("--name", &long).unwrap_err().contains("at most"));
+        let e = check_name("--name", "a\u{1b}[31m").unwrap_err();
+        assert!(e.contains("U+001B at byte 1"), "{e}");
+    }
+}

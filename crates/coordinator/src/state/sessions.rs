@@ -436,3 +436,252 @@ impl State {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::fixture::*;
+    use super::*;
+    use v1::report_response::Outcome;
+
+    #[test]
+    fn a_token_names_one_session_of_this_run() {
+        let mut st = state();
+        let a = session(&mut st, 1, 4, 0);
+        let b = session(&mut st, 1, 4, 0);
+        assert_eq!(st.session(&a.token, true), Ok(a.id));
+        assert_eq!(st.session(&b.token, true), Ok(b.id));
+        let refused = |t: &str| match st.session(t, false) {
+            Err(ReportError::NoSession(m)) => m,
+            other => panic!("{t}: {other:?}"),
+        };
+        assert!(refused("").contains("register first"));
+        assert!(refused("7.1").contains("malformed"));
+        let (run, rest) = a.token.split_once('.').unwrap();
+        assert_eq!(run, "7");
+        assert!(refused(&format!("8.{rest}")).contains("earlier coordinator run"));
+        // b's secret under a's id, and a's token for a forgotten id.
+        let b_secret = b.token.rsplit('.').next().unwrap();
+        assert!(refused(&format!("7.{}.{b_secret}", a.id)).contains("unknown session"));
+        let a_secret = a.token.rsplit('.').next().unwrap();
+        assert!(refused(&format!("7.99.{a_secret}")).contains("unknown session"));
+        assert!(refused(&format!("7.{}.{}", a.id, &a_secret[1..])).contains("malformed"));
+    }
+
+    #[test]
+    fn registration_bounds_threads_and_capacity() {
+        let mut st = state();
+        let mut reg = |threads, capacity| {
+            let req = v1::RegisterRequest {
+                threads,
+                capacity,
+                ..Default::default()
+            };
+            let (id, _, cap) = st.register(&req, true, [1; 32], 0);
+            (st.workers[&id].threads, cap)
+        };
+        assert_eq!(reg(0, 0), (1, 1));
+        assert_eq!(reg(4, 100), (4, 8), "at most two units a thread");
+        assert_eq!(reg(u32::MAX, u32::MAX), (1024, 2048));
+    }
+
+    #[test]
+    fn a_silent_worker_lapses_its_units_go_elsewhere_and_its_late_result_counts() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 2, 16, 0);
+        let units = a.sent();
+        let mut b = session(&mut st, 2, 16, 0);
+        assert_eq!(b.sent(), [(2, 1), (3, 1)]);
+        // b heartbeats, a does not: past the timeout a lapses.
+        st.heartbeat(b.id, None, TIMEOUT);
+        st.expire(TIMEOUT);
+        assert!(
+            st.workers[&a.id].lapsed_ms.is_none(),
+            "not past the timeout yet"
+        );
+        st.expire(TIMEOUT + 2);
+        let w = &st.workers[&a.id];
+        assert_eq!(w.lapsed_ms, Some(TIMEOUT + 2));
+        assert!(w.leases.values().all(|l| !l.live) && w.stream.is_none());
+        assert_eq!(st.counters.leases_expired, 2);
+        assert!(matches!(
+            st.session(&a.token, true),
+            Err(ReportError::NoSession(_))
+        ));
+        assert_eq!(
+            st.session(&a.token, false),
+            Ok(a.id),
+            "its results still count"
+        );
+        // Its units wait for b, which has room once it reports.
+        report(&mut st, b.id, (2, 1), TIMEOUT + 3).unwrap();
+        let again = b.sent();
+        assert_eq!(again.len(), 1);
+        let late = *units
+            .iter()
+            .find(|u| u.0 == again[0].0)
+            .expect("one of a's");
+        assert_eq!(again[0].1, 2, "the next attempt");
+        // a's late result merges (the unit is still open); b's of the same bits is then
+        // a duplicate.
+        assert_eq!(
+            report(&mut st, a.id, late, TIMEOUT + 4).unwrap().0,
+            Outcome::Accepted
+        );
+        assert_eq!(
+            report(&mut st, b.id, again[0], TIMEOUT + 5).unwrap().0,
+            Outcome::Duplicate
+        );
+        assert_eq!(st.jobs[&1].frames[0].merged, 2);
+    }
+
+    #[test]
+    fn a_lapsed_session_is_forgotten_after_its_grace() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let a = session(&mut st, 1, 4, 0);
+        let b = session(&mut st, 1, 4, 0);
+        st.detach(a.id, a.stream, 10);
+        assert_eq!(st.workers[&a.id].lapsed_ms, Some(10));
+        let grace = TIMEOUT * LAPSED_SESSION_LEASES;
+        st.heartbeat(b.id, None, 10 + grace);
+        st.expire(10 + grace);
+        assert!(st.workers.contains_key(&a.id));
+        st.expire(11 + grace);
+        assert!(!st.workers.contains_key(&a.id));
+        assert!(st.workers.contains_key(&b.id), "b heartbeats");
+        assert!(matches!(
+            st.session(&a.token, false),
+            Err(ReportError::NoSession(_))
+        ));
+    }
+
+    #[test]
+    fn an_old_stream_closing_leaves_the_new_streams_leases_alone() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let a = session(&mut st, 2, 4, 0);
+        let (tx, mut rx) = mpsc::channel(4);
+        let newer = st.attach(a.id, tx, 1).unwrap();
+        st.detach(a.id, a.stream, 2);
+        let w = &st.workers[&a.id];
+        assert!(w.lapsed_ms.is_none() && w.stream.is_some());
+        assert_eq!(w.leases.values().filter(|l| l.live).count(), 2);
+        st.detach(a.id, newer, 3);
+        assert_eq!(st.workers[&a.id].lapsed_ms, Some(3));
+        assert_eq!(
+            st.jobs[&1].retry.len(),
+            2,
+            "both units wait for another worker"
+        );
+        assert!(
+            rx.try_recv().is_err(),
+            "the newer stream got nothing: a held both"
+        );
+    }
+
+    #[test]
+    fn an_overdue_lease_gets_one_backup_and_a_unit_at_most_two() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 1, 4, 0);
+        let u = a.sent()[0];
+        // The job's median lease-to-result time is 400 ms: the deadline is 1600 ms.
+        for _ in 0..5 {
+            st.jobs.get_mut(&1).unwrap().record_latency(400);
+        }
+        let mut b = session(&mut st, 1, 4, 0);
+        let mut c = session(&mut st, 1, 4, 0);
+        let (b0, c0) = (b.sent()[0], c.sent()[0]);
+        let ids = [a.id, b.id, c.id];
+        let beat = move |st: &mut State, now| {
+            for id in ids {
+                st.heartbeat(id, None, now);
+            }
+        };
+        beat(&mut st, 1600);
+        st.expire(1600);
+        assert_eq!(st.counters.backups, 0, "not past the deadline");
+        // Everyone's lease is past it; b and c report theirs and take the backups.
+        beat(&mut st, 1601);
+        st.expire(1601);
+        assert_eq!(st.counters.backups, 3);
+        report(&mut st, b.id, b0, 1602).unwrap();
+        report(&mut st, c.id, c0, 1602).unwrap();
+        let (b1, c1) = (b.sent(), c.sent());
+        assert!(
+            b1.contains(&(u.0, 2)) || c1.contains(&(u.0, 2)),
+            "{b1:?} {c1:?}"
+        );
+        // Each lease asks once: nothing more however late it gets.
+        beat(&mut st, 5000);
+        st.expire(5000);
+        let backups = st.jobs[&1].open[&u.0].backups;
+        assert!((1..=MAX_BACKUPS).contains(&backups), "{backups}");
+        // The first result merges; the backup's is a duplicate.
+        assert_eq!(report(&mut st, a.id, u, 5001).unwrap().0, Outcome::Accepted);
+        let holder = if b1.contains(&(u.0, 2)) { b.id } else { c.id };
+        assert_eq!(
+            report(&mut st, holder, (u.0, 2), 5002).unwrap().0,
+            Outcome::Duplicate
+        );
+    }
+
+    #[test]
+    fn a_unit_that_loses_its_worker_too_often_fails_the_job() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        for n in 0..=3 {
+            let mut w = session(&mut st, 1, 4, n);
+            assert_eq!(w.sent(), [(0, n as u32 + 1)], "loss {n}");
+            st.detach(w.id, w.stream, n);
+        }
+        let j = &st.jobs[&1];
+        assert_eq!(j.state, JobState::Failed);
+        let msg = j.error.as_deref().unwrap();
+        assert!(msg.contains("lost its worker 4 times"), "{msg}");
+    }
+
+    #[test]
+    fn room_is_made_from_the_longest_lapsed_then_an_idle_session_never_a_working_one() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let busy = session(&mut st, 1, 4, 0);
+        let req = v1::RegisterRequest::default();
+        let (idle, _, _) = st.register(&req, true, [9; 32], 0);
+        let early = session(&mut st, 1, 4, 0);
+        let late = session(&mut st, 1, 4, 0);
+        st.detach(late.id, late.stream, 5);
+        st.detach(early.id, early.stream, 3);
+        assert!(st.make_room());
+        assert!(!st.workers.contains_key(&early.id), "lapsed longest");
+        assert!(st.make_room());
+        assert!(!st.workers.contains_key(&late.id));
+        assert!(st.make_room());
+        assert!(
+            !st.workers.contains_key(&idle),
+            "never streamed, holds nothing"
+        );
+        assert!(!st.make_room(), "the working session stays");
+        assert!(st.workers.contains_key(&busy.id));
+    }
+
+    #[test]
+    fn a_worker_that_leaves_gives_its_units_back_at_once() {
+        let mut st = state();
+        st.add_job(job(1, 1));
+        let mut a = session(&mut st, 2, 4, 0);
+        let units = a.sent();
+        st.remove_worker(a.id, 1);
+        assert!(!st.workers.contains_key(&a.id));
+        assert_eq!(st.units_in_flight(), 0);
+        let mut b = session(&mut st, 2, 4, 2);
+        let mut got: Vec<u64> = b.sent().iter().map(|u| u.0).collect();
+        got.sort();
+        assert_eq!(got, units.iter().map(|u| u.0).collect::<Vec<_>>());
+        assert!(matches!(
+            report(&mut st, a.id, units[0], 3),
+            Err(ReportError::NoSession(_))
+        ));
+    }
+}
