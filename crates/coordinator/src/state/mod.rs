@@ -183,6 +183,73 @@ pub struct State {
     pub quarantines_pending: Vec<Quarantined>,
 }
 
+/// What the state knows of a unit when a result for it arrives (see `State::accept`).
+#[derive(Clone, Copy, Debug)]
+struct Standing {
+    /// The result no longer matters: its job ended, or its stage was undone.
+    terminal: bool,
+    /// A result of the unit is merged already.
+    merged: bool,
+    /// The unit's check is open: results are held until two agree.
+    checking: bool,
+    /// Its frame is complete (with the writer, or written).
+    sealed: bool,
+    /// This result is one of those picked for a check.
+    check_it: bool,
+    /// The merged result's digest, kept while another lease is out.
+    done: Option<[u8; 16]>,
+    /// The session whose unchecked result was merged (`None` when two agreed).
+    merged_by: Option<u64>,
+}
+
+/// What is done with a result: its outcome follows from it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Verdict {
+    /// Too late to matter (Dropped).
+    Drop,
+    /// A second result for a merged unit, compared with the kept digest (Duplicate or
+    /// Conflict, nobody blamed).
+    Compare([u8; 16]),
+    /// Counted in the unit's check, with the merged result's digest and session if it
+    /// was merged; merged once two agree (Accepted).
+    Vote(Option<([u8; 16], Option<u64>)>),
+    /// It disagrees with a merged result two sessions agreed on: its session is
+    /// quarantined (Conflict).
+    Outvoted([u8; 16]),
+    /// It disagrees with an unchecked merged result: a check opens and a third result
+    /// breaks the tie (Conflict).
+    TieBreak(([u8; 16], Option<u64>)),
+    /// Merged unchecked (Accepted).
+    Merge,
+}
+
+impl Standing {
+    /// The verdict on a result with `digest`; `checks` when the farm checks results.
+    fn verdict(&self, digest: [u8; 16], checks: bool) -> Verdict {
+        let prior = self.done.map(|d| (d, self.merged_by));
+        if self.terminal {
+            return Verdict::Drop;
+        }
+        if self.checking && !self.sealed {
+            return Verdict::Vote(prior);
+        }
+        if !self.merged {
+            return if self.check_it {
+                Verdict::Vote(None)
+            } else {
+                Verdict::Merge
+            };
+        }
+        match self.done {
+            // The frame is already written and its digests released.
+            None => Verdict::Drop,
+            Some(d) if d == digest || self.sealed || !checks => Verdict::Compare(d),
+            Some(d) if self.merged_by.is_none() => Verdict::Outvoted(d),
+            Some(d) => Verdict::TieBreak((d, self.merged_by)),
+        }
+    }
+}
+
 /// A client's string as it may be printed: control characters escaped, cut to about
 /// `max` bytes (see `rackfocus_proto::text`).
 pub use rackfocus_proto::text::printable as bounded;
@@ -383,6 +450,12 @@ impl State {
 
     /// Merges a checked result from the session of `worker`. Returns the outcome and, when
     /// the result completed a frame, the frame to write.
+    ///
+    /// In four steps: the lease the result answers is taken (a report sent again gets its
+    /// first answer's outcome); the unit's standing is read before anything changes; the
+    /// lease's share of the unit is given back; the standing and the digest decide what is
+    /// done with the result ([`Verdict`]), which is then done. Nothing is recorded of a
+    /// result refused in the first step.
     #[allow(clippy::too_many_arguments)]
     pub fn accept(
         &mut self,
@@ -394,92 +467,29 @@ impl State {
         digest: [u8; 16],
         now: u64,
     ) -> Result<(v1::report_response::Outcome, Option<FrameReady>), ReportError> {
-        use v1::report_response::Outcome;
         if let Some(d) = self.answered_before(worker, job_id, unit, attempt) {
             // The same report again: its answer was lost on the way back.
             return Ok((self.compare(d, digest, job_id, unit, worker), None));
         }
+        // Taken even when the job is gone (evicted): the lease would hold the worker's
+        // room for ever.
         let lease = self.take_lease(worker, job_id, unit, attempt)?;
-        self.remember_answer(worker, job_id, unit, attempt, digest);
-        let w = self.workers.get_mut(&worker).expect("take_lease found it");
-        if w.lapsed_ms.is_none() {
-            // A worker delivering results is alive: a report counts as a heartbeat.
-            w.last_heartbeat_ms = now;
+        if !self.jobs.contains_key(&job_id) {
+            return Err(ReportError::UnknownJob(job_id));
         }
-        w.delivered += 1;
-        let job = self
-            .jobs
-            .get_mut(&job_id)
-            .ok_or(ReportError::UnknownJob(job_id))?;
-        job.record_latency(now.saturating_sub(lease.granted_ms));
-        let merged = job.is_merged(unit);
-        // A result for an adaptive stage the frame went back before (a reset frame).
-        let terminal = job.state.is_terminal() || (!merged && job.stage_ahead(unit));
-        // Read before `settle`, which may forget the unit's record: the merged result's
-        // digest and worker, for a check a disagreeing result opens.
-        let done = job.open.get(&unit).and_then(|o| o.done);
-        let merged_by = job.open.get(&unit).and_then(|o| o.merged_by);
-        // `wants_check` reads the state as a whole: the job is looked up again after it.
-        let check_it = !merged && self.wants_check(worker, job_id, unit);
+        self.remember_answer(worker, job_id, unit, attempt, digest);
+        self.delivered(worker, now);
+        let standing = self.standing(worker, job_id, unit);
         let job = self.jobs.get_mut(&job_id).expect("looked up above");
-        let checking = job.open.get(&unit).is_some_and(|o| o.check.is_some());
-        let sealed = job.locate(unit).is_some_and(|(fi, _)| {
-            let f = &job.frames[fi];
-            f.sealed || f.written
-        });
+        job.record_latency(now.saturating_sub(lease.granted_ms));
         if lease.live {
             if let Some(o) = job.open.get_mut(&unit) {
                 o.holders = o.holders.saturating_sub(1);
             }
         }
         settle(job, unit);
-        let (outcome, ready) = if terminal {
-            (Outcome::Dropped, None)
-        } else if checking && !sealed {
-            // Counted in the unit's check; merged once two results agree.
-            self.counters.accepted += 1;
-            let prior = done.map(|d| (d, merged_by));
-            let ready = self.vote(worker, job_id, unit, film, digest, prior, now);
-            (Outcome::Accepted, ready)
-        } else if merged {
-            match done {
-                Some(d) if d == digest => (self.compare(d, digest, job_id, unit, worker), None),
-                // A backup disagrees with the merged result, which two sessions agreed on:
-                // it is outvoted.
-                Some(d) if !sealed && self.rules.verify_fraction > 0.0 && merged_by.is_none() => {
-                    self.counters.violations += 1;
-                    self.counters.checks_failed += 1;
-                    self.quarantine(worker, verify::evidence(job_id, unit, digest, d), now);
-                    (Outcome::Conflict, None)
-                }
-                // A backup disagrees with an unchecked merged result: a third breaks the tie.
-                Some(d) if !sealed && self.rules.verify_fraction > 0.0 => {
-                    self.counters.violations += 1;
-                    let prior = Some((d, merged_by));
-                    let ready = self.vote(worker, job_id, unit, film, digest, prior, now);
-                    (Outcome::Conflict, ready)
-                }
-                Some(d) => (self.compare(d, digest, job_id, unit, worker), None),
-                // The frame is already written and its digests released.
-                None => (Outcome::Dropped, None),
-            }
-        } else if check_it {
-            self.counters.accepted += 1;
-            let ready = self.vote(worker, job_id, unit, film, digest, None, now);
-            (Outcome::Accepted, ready)
-        } else {
-            self.counters.accepted += 1;
-            // Without checks no session is ever quarantined: nothing to answer for.
-            if self.rules.verify_fraction > 0.0 {
-                let by = BTreeSet::from([worker]);
-                Self::answer_for(&mut self.workers, job, unit, digest, &by);
-            }
-            let ready = merge(job, unit, film, digest, worker, &mut self.open_bytes);
-            if let Some(o) = job.open.get_mut(&unit) {
-                o.merged_by = Some(worker);
-            }
-            (Outcome::Accepted, ready)
-        };
+        let verdict = standing.verdict(digest, self.rules.verify_fraction > 0.0);
+        let (outcome, ready) = self.act(verdict, worker, job_id, unit, film, digest, now);
         if let Some(r) = &ready {
             let job = &self.jobs[&r.job];
             self.open_bytes = self
@@ -488,6 +498,87 @@ impl State {
         }
         self.dispatch(now);
         Ok((outcome, ready))
+    }
+
+    /// A session delivering results is alive: a report counts as a heartbeat.
+    fn delivered(&mut self, worker: u64, now: u64) {
+        let w = self.workers.get_mut(&worker).expect("take_lease found it");
+        if w.lapsed_ms.is_none() {
+            w.last_heartbeat_ms = now;
+        }
+        w.delivered += 1;
+    }
+
+    /// The unit's standing as a result for it arrives, read before the result changes
+    /// anything (`settle` may forget the unit's record).
+    fn standing(&self, worker: u64, job_id: u64, unit: u64) -> Standing {
+        let job = &self.jobs[&job_id];
+        let merged = job.is_merged(unit);
+        let open = job.open.get(&unit);
+        Standing {
+            // The job ended, or the result is of an adaptive stage its frame went back
+            // before (a reset frame).
+            terminal: job.state.is_terminal() || (!merged && job.stage_ahead(unit)),
+            merged,
+            checking: open.is_some_and(|o| o.check.is_some()),
+            sealed: job.locate(unit).is_some_and(|(fi, _)| {
+                let f = &job.frames[fi];
+                f.sealed || f.written
+            }),
+            check_it: !merged && self.wants_check(worker, job_id, unit),
+            done: open.and_then(|o| o.done),
+            merged_by: open.and_then(|o| o.merged_by),
+        }
+    }
+
+    /// Does what the verdict says with a result whose lease is settled.
+    #[allow(clippy::too_many_arguments)]
+    fn act(
+        &mut self,
+        verdict: Verdict,
+        worker: u64,
+        job_id: u64,
+        unit: u64,
+        film: &Film,
+        digest: [u8; 16],
+        now: u64,
+    ) -> (v1::report_response::Outcome, Option<FrameReady>) {
+        use v1::report_response::Outcome;
+        match verdict {
+            Verdict::Drop => (Outcome::Dropped, None),
+            Verdict::Compare(kept) => (self.compare(kept, digest, job_id, unit, worker), None),
+            Verdict::Vote(prior) => {
+                self.counters.accepted += 1;
+                let ready = self.vote(worker, job_id, unit, film, digest, prior, now);
+                (Outcome::Accepted, ready)
+            }
+            Verdict::Outvoted(kept) => {
+                self.counters.violations += 1;
+                self.counters.checks_failed += 1;
+                let ev = verify::evidence(job_id, unit, digest, kept);
+                self.quarantine(worker, ev, now);
+                (Outcome::Conflict, None)
+            }
+            Verdict::TieBreak(prior) => {
+                self.counters.violations += 1;
+                let ready = self.vote(worker, job_id, unit, film, digest, Some(prior), now);
+                (Outcome::Conflict, ready)
+            }
+            Verdict::Merge => {
+                self.counters.accepted += 1;
+                let job = self.jobs.get_mut(&job_id).expect("looked up by accept");
+                // Without checks no session is ever quarantined: nothing to answer for.
+                if self.rules.verify_fraction > 0.0 {
+                    let by = BTreeSet::from([worker]);
+                    Self::answer_for(&mut self.workers, job, unit, digest, &by);
+                }
+                let ready = merge(job, unit, film, digest, worker, &mut self.open_bytes);
+                if let Some(o) = job.open.get_mut(&unit) {
+                    o.merged_by = Some(worker);
+                }
+                (Outcome::Accepted, ready)
+            }
+        }
     }
 
     /// A second result for a merged unit: the same bits are a duplicate, other bits a
