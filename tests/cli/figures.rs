@@ -1,16 +1,22 @@
-//! The README's performance and accuracy figures are the ones `docs/make-figures.sh` writes:
-//! every figure in those sections must appear, verbatim, in one of the files it writes.
+//! The README's figures are the ones `docs/make-figures.sh` and the scripts beside it write:
+//! every figure in any section of the README must appear, verbatim, in one of those files.
 //!
 //! A figure is a number with a decimal point or thousands separators (0.0085, 1,690, 5.2),
 //! or any number given as a percentage, a ratio or in a unit of memory, time or millions
 //! (28%, 3x, 21 MiB, 9.2 ms, 4.8 M). Plain integers (64 spp, 320x240, 9 runs, 2 cores) are
 //! settings, and so is anything in a code span (`--verify-fraction 0.02`); a number right
-//! after "within " is a test's tolerance, not a measurement.
+//! after "within " is a test's tolerance, not a measurement, and a licence's version
+//! (Apache-2.0, CC-BY 3.0) is part of its name.
 
 use crate::util::repo;
 
-/// The files docs/make-figures.sh writes (directly or through the scripts it runs).
+/// The files docs/make-figures.sh writes (directly or through the scripts it runs), and
+/// docs/accuracy/adaptive.sh's reports.
 const FIGURE_FILES: &[&str] = &[
+    "docs/accuracy/adaptive/spheres/README.md",
+    "docs/accuracy/adaptive/spheres/bound.txt",
+    "docs/accuracy/adaptive/cornell/README.md",
+    "docs/accuracy/adaptive/bunny/README.md",
     "docs/perf/speed.md",
     "docs/perf/instructions.txt",
     "docs/perf/criterion.md",
@@ -28,13 +34,6 @@ const FIGURE_FILES: &[&str] = &[
     "docs/cluster/model.txt",
     "docs/cluster/soak.md",
     "docs/cluster/soak-fraction-0.02.md",
-];
-
-/// The README's sections whose figures must come from those files: (heading, level).
-const SECTIONS: &[&str] = &[
-    "## Performance and accuracy",
-    "## Accuracy",
-    "### Cluster performance",
 ];
 
 const UNITS: &[&str] = &["%", "x", " MiB", " KiB", " GiB", " ms", " M", " G"];
@@ -67,7 +66,8 @@ fn numbers(text: &str) -> Vec<(&str, &str, &str)> {
 }
 
 fn is_figure(before: &str, tok: &str, after: &str) -> bool {
-    if before.ends_with("within ") {
+    const NAMES: &[&str] = &["within ", "Apache-", "CC-BY ", "licenses/by/"];
+    if NAMES.iter().any(|n| before.ends_with(n)) {
         return false;
     }
     let interior = |c: char| tok.trim_end_matches(c).contains(c);
@@ -109,9 +109,14 @@ fn section<'a>(readme: &'a str, heading: &str) -> String {
         .join(" ")
 }
 
+/// Every section of the README: its `##` headings (a `###` is inside one).
+fn sections(readme: &str) -> Vec<&str> {
+    readme.lines().filter(|l| l.starts_with("## ")).collect()
+}
+
 fn readme_figures(readme: &str) -> Vec<String> {
     let mut figures = Vec::new();
-    for h in SECTIONS {
+    for h in sections(readme) {
         let text = section(readme, h);
         for (before, tok, after) in numbers(&text) {
             if is_figure(before, tok, after) && !figures.iter().any(|f| f == tok) {
@@ -124,7 +129,7 @@ fn readme_figures(readme: &str) -> Vec<String> {
 
 #[test]
 fn the_figure_rule_tells_figures_from_settings() {
-    let text = "64 spp at 320x240: 4.8 M samples, 1,690 a sample, 28% less, 1.184x, 3x, 21 MiB, 9 runs, 2 cores, 9.2 ms, 1e7, within 1.5 px";
+    let text = "64 spp at 320x240: 4.8 M samples, 1,690 a sample, 28% less, 1.184x, 3x, 21 MiB, 9 runs, 2 cores, 9.2 ms, 1e7, within 1.5 px, Apache-2.0, CC-BY 3.0";
     let figs: Vec<&str> = numbers(text)
         .into_iter()
         .filter(|(b, t, a)| is_figure(b, t, a))
@@ -132,16 +137,11 @@ fn the_figure_rule_tells_figures_from_settings() {
         .collect();
     assert_eq!(figs, ["4.8", "1,690", "28", "1.184", "3", "21", "9.2"]);
     let readme = "# x\n## Accuracy\nRMSE 0.0085 with `--spp 0.5`.\n### Sub\n1.5x\n## Next\n7.25\n";
-    assert_eq!(
-        readme_figures(&format!(
-            "## Performance and accuracy\n{readme}### Cluster performance\n"
-        )),
-        ["0.0085", "1.5"]
-    );
+    assert_eq!(readme_figures(readme), ["0.0085", "1.5", "7.25"]);
 }
 
 #[test]
-fn every_performance_and_accuracy_figure_in_the_readme_is_in_a_file_make_figures_writes() {
+fn every_figure_in_the_readme_is_in_a_file_a_figure_script_writes() {
     let root = repo();
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
     let mut files = String::new();

@@ -135,3 +135,19 @@ fn no_package_declares_a_dependency_its_code_never_names() {
         }
     }
 }
+
+/// The README is a newcomer's front door: at most 400 lines, the architecture within its
+/// first 150 (measurements beyond the current figures live in docs/).
+#[test]
+fn the_readme_is_short_and_shows_the_architecture_early() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let lines: Vec<&str> = readme.lines().collect();
+    assert!(lines.len() <= 400, "README.md has {} lines", lines.len());
+    let at = lines
+        .iter()
+        .position(|l| l.starts_with("## ") && (l.contains("Architecture") || l.contains("Layout")));
+    assert!(
+        at.is_some_and(|i| i < 150),
+        "README.md: no Architecture or Layout heading in its first 150 lines"
+    );
+}
