@@ -6,7 +6,7 @@
 
 use super::client::{self, block_on, interrupted};
 use super::cluster::LocalFarm;
-use super::image_args::{load_options, preview, wire_overrides};
+use super::image_args::{load_options, preview};
 use super::submit::Interrupted;
 use anyhow::{bail, Context, Result};
 use rackfocus_core::output::{read_exr_attribute, render_metadata, settings_hash, write_atomic};
@@ -209,7 +209,7 @@ fn farm(
 ) -> Result<()> {
     let request = v1::SubmitRequest {
         scene_hash: String::new(),
-        overrides: Some(wire_overrides(ov, &a.pull)),
+        overrides: Some(rackfocus_proto::overrides_to_wire(ov)),
         frames: todo.to_vec(),
         tile: a.tile,
         samples_per_unit: a.samples_per_unit,

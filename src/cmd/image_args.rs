@@ -93,27 +93,6 @@ impl PullArgs {
     }
 }
 
-/// Command-line overrides as the wire carries them to the coordinator and the workers.
-pub fn wire_overrides(ov: &Overrides, pull: &PullArgs) -> rackfocus_proto::v1::Overrides {
-    let mut o = rackfocus_proto::v1::Overrides {
-        width: ov.width,
-        height: ov.height,
-        spp: ov.spp,
-        seed: ov.seed,
-        frames: ov.frames,
-        noise_threshold: ov.noise_threshold,
-        min_spp: ov.min_spp,
-        spectral: ov.spectral,
-        ..Default::default()
-    };
-    if let Some((a, b, _)) = ov.focus_pull {
-        o.focus_from = Some(a);
-        o.focus_to = Some(b);
-        o.ease = pull.ease.clone();
-    }
-    o
-}
-
 /// `--format` and `--strict` as loader options.
 pub fn load_options(format: Option<&str>, strict: bool) -> LoadOptions {
     LoadOptions {

@@ -1,7 +1,7 @@
 //! `rackfocus submit`: send a scene to a coordinator, follow the job, write the frame here.
 
 use super::client::{self, block_on, interrupted, Client, Submission};
-use super::image_args::{wire_overrides, ImageArgs};
+use super::image_args::ImageArgs;
 use anyhow::{bail, Result};
 use rackfocus_proto::v1::{self, SceneBundle};
 use rackfocus_proto::{SceneBundleExt, MAX_TILE};
@@ -75,7 +75,7 @@ pub fn prepare(
     let (output, png) = image.outputs(scene, &loaded)?;
     let request = v1::SubmitRequest {
         scene_hash: String::new(),
-        overrides: Some(wire_overrides(&image.overrides(), &image.pull)),
+        overrides: Some(rackfocus_proto::overrides_to_wire(&image.overrides())),
         frames: vec![image.frame],
         tile: split.tile,
         samples_per_unit: split.samples_per_unit,

@@ -14,86 +14,9 @@ use rackfocus_core::output::Metadata;
 use rackfocus_core::scene::Tonemap;
 use rackfocus_core::{Region, Scene};
 use rackfocus_proto::v1;
+use rackfocus_scene::Overrides;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap, VecDeque};
-
-/// Command-line values that replace the scene file's (the wire's `Overrides`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct JobOverrides {
-    pub width: Option<u32>,
-    pub height: Option<u32>,
-    pub spp: Option<u32>,
-    pub seed: Option<u64>,
-    pub frames: Option<u32>,
-    pub focus_pull: Option<(f64, f64, rackfocus_core::track::Interp)>,
-    #[serde(default)]
-    pub noise_threshold: Option<f64>,
-    #[serde(default)]
-    pub min_spp: Option<u32>,
-    #[serde(default)]
-    pub spectral: Option<bool>,
-}
-
-impl JobOverrides {
-    pub fn from_wire(o: Option<&v1::Overrides>) -> Self {
-        o.map(|o| {
-            let c = rackfocus_proto::core_overrides(o);
-            JobOverrides {
-                width: c.width,
-                height: c.height,
-                spp: c.spp,
-                seed: c.seed,
-                frames: c.frames,
-                focus_pull: c.focus_pull,
-                noise_threshold: c.noise_threshold,
-                min_spp: c.min_spp,
-                spectral: c.spectral,
-            }
-        })
-        .unwrap_or_default()
-    }
-    pub fn to_wire(self) -> v1::Overrides {
-        v1::Overrides {
-            width: self.width,
-            height: self.height,
-            spp: self.spp,
-            seed: self.seed,
-            frames: self.frames,
-            focus_from: self.focus_pull.map(|p| p.0),
-            focus_to: self.focus_pull.map(|p| p.1),
-            ease: self
-                .focus_pull
-                .map(|p| ease_name(p.2).to_string())
-                .unwrap_or_default(),
-            noise_threshold: self.noise_threshold,
-            min_spp: self.min_spp,
-            spectral: self.spectral,
-        }
-    }
-    pub fn to_core(self) -> rackfocus_scene::Overrides {
-        rackfocus_scene::Overrides {
-            width: self.width,
-            height: self.height,
-            spp: self.spp,
-            seed: self.seed,
-            frames: self.frames,
-            focus_pull: self.focus_pull,
-            noise_threshold: self.noise_threshold,
-            min_spp: self.min_spp,
-            spectral: self.spectral,
-        }
-    }
-}
-
-fn ease_name(i: rackfocus_core::track::Interp) -> &'static str {
-    use rackfocus_core::track::Interp;
-    match i {
-        Interp::Step => "step",
-        Interp::Linear => "linear",
-        Interp::Smooth => "smooth",
-        Interp::Monotone => "monotone",
-    }
-}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum JobState {
@@ -263,7 +186,7 @@ pub struct JobSpec {
     pub id: u64,
     pub scene_hash: String,
     pub scene_name: String,
-    pub overrides: JobOverrides,
+    pub overrides: Overrides,
     pub layout: Layout,
     pub aovs: Aovs,
     /// Animation frame numbers (from 1), in the order they are traced.
@@ -283,7 +206,7 @@ impl JobSpec {
         id: u64,
         scene_hash: String,
         scene_name: String,
-        overrides: JobOverrides,
+        overrides: Overrides,
         scene: &Scene,
         plan: &Plan,
     ) -> Self {
@@ -786,7 +709,7 @@ impl Job {
             s0: r.s0,
             s1: r.s1,
             scene_hash: self.spec.scene_hash.clone(),
-            overrides: Some(self.spec.overrides.to_wire()),
+            overrides: Some(rackfocus_proto::overrides_to_wire(&self.spec.overrides)),
             run_id,
             pixel_mask: self.unit_mask(fi, &r).unwrap_or_default(),
         }
@@ -854,6 +777,38 @@ mod tests {
         assert_eq!(l.stage_units(3).end, l.units_per_frame());
         let uniform = Layout { min_spp: 0, ..l };
         assert_eq!((uniform.stages(), uniform.ranges()), (1, 15));
+    }
+
+    /// Jobs stored by earlier builds keep their overrides: the record JobOverrides wrote
+    /// (before adaptive sampling and the spectral mode had fields) reads as the same
+    /// values, and every field survives the wire both ways.
+    #[test]
+    fn stored_and_wire_overrides_read_back_the_same() {
+        use rackfocus_core::track::Interp;
+        let old = r#"{"width":64,"height":null,"spp":4,"seed":9,"frames":null,"focus_pull":[1.5,6.0,"monotone"]}"#;
+        let o: Overrides = serde_json::from_str(old).unwrap();
+        let want = Overrides {
+            width: Some(64),
+            spp: Some(4),
+            seed: Some(9),
+            focus_pull: Some((1.5, 6.0, Interp::Monotone)),
+            ..Overrides::default()
+        };
+        assert_eq!(o, want);
+        let full = Overrides {
+            height: Some(7),
+            frames: Some(3),
+            noise_threshold: Some(0.02),
+            min_spp: Some(8),
+            spectral: Some(true),
+            ..want
+        };
+        let text = serde_json::to_string(&full).unwrap();
+        assert_eq!(serde_json::from_str::<Overrides>(&text).unwrap(), full);
+        for ov in [Overrides::default(), want, full] {
+            let wire = rackfocus_proto::overrides_to_wire(&ov);
+            assert_eq!(rackfocus_proto::overrides_from_wire(&wire), ov);
+        }
     }
 
     /// A farm's stages are `render`'s: the units of each stage cover exactly the samples

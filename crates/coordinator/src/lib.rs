@@ -48,7 +48,7 @@ mod service;
 mod state;
 mod store;
 
-pub use job::{frame_bytes, Job, JobOverrides, JobSpec, JobState, Layout, Plan, Preview};
+pub use job::{frame_bytes, Job, JobSpec, JobState, Layout, Plan, Preview};
 pub use service::{Farm, Tokens};
 pub use state::{Counters, Rules, State, MAX_SESSIONS};
 pub use store::StoreError;

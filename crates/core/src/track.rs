@@ -32,6 +32,16 @@ impl Interp {
             _ => None,
         }
     }
+
+    /// The name `parse` reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            Interp::Step => "step",
+            Interp::Linear => "linear",
+            Interp::Smooth => "smooth",
+            Interp::Monotone => "monotone",
+        }
+    }
 }
 
 /// A scalar track: keys `(t, value)` with strictly increasing `t`.

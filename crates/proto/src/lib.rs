@@ -68,9 +68,9 @@ pub fn focus_pull(o: &v1::Overrides) -> Option<(f64, f64, rackfocus_core::track:
     Some((o.focus_from?, o.focus_to?, ease))
 }
 
-/// The scene overrides a job's `Overrides` carry, as the loader takes them (the coordinator
-/// and the workers must read them the same way).
-pub fn core_overrides(o: &v1::Overrides) -> rackfocus_scene::Overrides {
+/// The scene overrides a job's wire `Overrides` carry, as the loader takes them (the
+/// coordinator and the workers must read them the same way).
+pub fn overrides_from_wire(o: &v1::Overrides) -> rackfocus_scene::Overrides {
     rackfocus_scene::Overrides {
         width: o.width,
         height: o.height,
@@ -78,6 +78,26 @@ pub fn core_overrides(o: &v1::Overrides) -> rackfocus_scene::Overrides {
         seed: o.seed,
         frames: o.frames,
         focus_pull: focus_pull(o),
+        noise_threshold: o.noise_threshold,
+        min_spp: o.min_spp,
+        spectral: o.spectral,
+    }
+}
+
+/// Scene overrides as the wire carries them (`overrides_from_wire` reads them back the same).
+pub fn overrides_to_wire(o: &rackfocus_scene::Overrides) -> v1::Overrides {
+    v1::Overrides {
+        width: o.width,
+        height: o.height,
+        spp: o.spp,
+        seed: o.seed,
+        frames: o.frames,
+        focus_from: o.focus_pull.map(|p| p.0),
+        focus_to: o.focus_pull.map(|p| p.1),
+        ease: o
+            .focus_pull
+            .map(|p| p.2.name().to_string())
+            .unwrap_or_default(),
         noise_threshold: o.noise_threshold,
         min_spp: o.min_spp,
         spectral: o.spectral,

@@ -64,8 +64,12 @@ use rackfocus_core::material::Material;
 pub use rackfocus_core::scene::{Scene, Settings};
 use std::path::{Path, PathBuf};
 
-/// Command-line values that replace the file's.
-#[derive(Clone, Debug, Default)]
+/// Command-line values that replace the file's: the one overrides type. The command line
+/// builds it (`ImageArgs::overrides`), the wire carries it (`rackfocus_proto`'s
+/// `overrides_to_wire` and `overrides_from_wire`), and the coordinator keeps it in each
+/// job's stored specification as JSON (every field may be absent there).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct Overrides {
     pub width: Option<u32>,
     pub height: Option<u32>,

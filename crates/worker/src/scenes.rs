@@ -80,7 +80,7 @@ impl Scenes {
         };
         cell.get_or_try_init(|| async {
             let bundle = self.bundle(client, hash, token).await?;
-            let core_ov = rackfocus_proto::core_overrides(ov);
+            let core_ov = rackfocus_proto::overrides_from_wire(ov);
             let built = tokio::task::spawn_blocking(move || {
                 bundle
                     .load(&core_ov)

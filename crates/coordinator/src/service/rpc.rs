@@ -4,7 +4,7 @@ use super::checks::{check_result, check_size, check_submit, report_status};
 use super::files::file_chunks;
 use super::{BoxStream, Farm, WorkStream, STATUS_JOBS, STATUS_JOBS_MAX};
 use crate::checkpoint;
-use crate::job::{Job, JobOverrides, JobSpec, Preview};
+use crate::job::{Job, JobSpec, Preview};
 use crate::scenes::valid_hash;
 use crate::state::{bounded, check_name, ReportError, MAX_SESSIONS};
 use rackfocus_proto::v1::render_farm_server::RenderFarm;
@@ -275,7 +275,11 @@ impl RenderFarm for Farm {
             .acquire()
             .await
             .map_err(|_| Status::unavailable("the coordinator is shutting down"))?;
-        let ov = JobOverrides::from_wire(r.overrides.as_ref());
+        let ov = r
+            .overrides
+            .as_ref()
+            .map(rackfocus_proto::overrides_from_wire)
+            .unwrap_or_default();
         let scenes = self.scenes.clone();
         let hash = r.scene_hash.clone();
         // Loading builds the BVH: off the async threads.
@@ -289,7 +293,7 @@ impl RenderFarm for Farm {
             let bundle: v1::SceneBundle = prost::Message::decode(bytes.as_slice())
                 .map_err(|e| Status::invalid_argument(format!("scene bundle: {e}")))?;
             let (scene, warnings) = bundle
-                .load(&ov.to_core())
+                .load(&ov)
                 .map_err(|e| Status::invalid_argument(e.to_string()))?;
             Ok::<_, Status>((bounded(&bundle.name, 4096), scene, cap_warnings(warnings)))
         })
