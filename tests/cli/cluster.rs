@@ -4,7 +4,7 @@
 //! get clear messages; Ctrl-C leaves no process behind.
 
 use crate::farm::*;
-use crate::util::{bin, repo, run, stderr, write};
+use crate::util::{bin, eventually, repo, run, stderr, write};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -111,14 +111,26 @@ fn a_worker_paused_past_its_lease_corrupts_nothing() {
     let mut args = vec!["--samples-per-unit", "16"];
     args.extend_from_slice(&size);
     let job = submit(dir.path(), &url, &spheres(), &out, &args);
-    std::thread::sleep(Duration::from_millis(400));
+    // Paused while it holds units (once both workers do); resumed once they have lapsed.
+    let holding = |st: &serde_json::Value| {
+        st["workers"].as_array().is_some_and(|ws| {
+            ws.len() == 2 && ws.iter().all(|w| w["units_in_flight"].as_u64() > Some(0))
+        })
+    };
+    eventually(
+        Duration::from_secs(60),
+        "the workers never both held units",
+        || holding(&status(&url)).then_some(()),
+    );
     signal(&a.0, libc::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(2000));
-    let expired = status(&url)["leases_expired"].as_u64().unwrap();
+    eventually(
+        Duration::from_secs(30),
+        "the paused worker's leases never lapsed",
+        || (status(&url)["leases_expired"].as_u64() >= Some(1)).then_some(()),
+    );
     signal(&a.0, libc::SIGCONT);
     finish(job, Duration::from_secs(120));
     assert!(same_file(&reference, &out));
-    assert!(expired >= 1, "the paused worker's leases lapsed");
     assert_eq!(status(&url)["determinism_violations"], 0);
 }
 
@@ -279,12 +291,30 @@ fn an_unreachable_coordinator_is_reported_and_retried() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // Its stderr read as it comes: SIGTERM once it says it is retrying.
+    let said = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let reader = {
+        let said = said.clone();
+        let mut err = w.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            use std::io::Read;
+            let mut buf = [0u8; 4096];
+            while let Ok(n @ 1..) = err.read(&mut buf) {
+                said.lock()
+                    .unwrap()
+                    .push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        })
+    };
+    eventually(
+        Duration::from_secs(20),
+        "the worker never said it retries",
+        || said.lock().unwrap().contains("retrying").then_some(()),
+    );
     signal(&w, libc::SIGTERM);
     let s = wait_exit(&mut w, Duration::from_secs(10)).expect("the worker stops on SIGTERM");
-    let mut e = String::new();
-    use std::io::Read;
-    w.stderr.take().unwrap().read_to_string(&mut e).unwrap();
+    reader.join().unwrap();
+    let e = said.lock().unwrap().clone();
     assert!(s.success(), "{e}");
     assert!(
         e.contains("cannot reach the coordinator") && e.contains("retrying"),
@@ -356,7 +386,6 @@ fn ctrl_c_tears_the_local_cluster_down() {
         assert!(t.elapsed() < Duration::from_secs(20), "no workers started");
         std::thread::sleep(Duration::from_millis(50));
     };
-    std::thread::sleep(Duration::from_millis(500));
     signal(&c, libc::SIGINT);
     let s = wait_exit(&mut c, Duration::from_secs(20)).expect("cluster stops on Ctrl-C");
     assert_eq!(s.code(), Some(130));

@@ -4,7 +4,7 @@
 //! everything; bad state folders are refused with exit 2 and left alone.
 
 use crate::farm::*;
-use crate::util::{run, stderr};
+use crate::util::{eventually, run, stderr};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -155,7 +155,11 @@ fn an_adaptive_job_resumes_its_stages_after_a_kill() {
     for w in &workers {
         signal(&w.0, libc::SIGSTOP);
     }
-    std::thread::sleep(Duration::from_millis(2500));
+    eventually(
+        Duration::from_secs(30),
+        "no checkpoint took what is merged",
+        || (status(&url)["units_not_checkpointed"].as_u64() == Some(0)).then_some(()),
+    );
     signal(&coord.0, libc::SIGKILL);
     let _ = coord.0.wait();
     drop(coord);

@@ -3,7 +3,7 @@
 //! `rackfocus health` for probes, and `--log-format json`.
 
 use crate::farm::{self, coordinator, finish, render_reference, same_file, spheres, Proc};
-use crate::util::{bin, repo, run, stderr, stdout, wait_file};
+use crate::util::{bin, eventually, repo, run, stderr, stdout, wait_file};
 use std::io::{Read, Write};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -110,13 +110,11 @@ fn metrics_move_during_a_job_and_every_name_is_documented() {
         );
         std::thread::sleep(Duration::from_millis(50));
     };
-    std::thread::sleep(Duration::from_millis(700));
-    let (_, second) = http_get(&coord, "/metrics", None);
     let merged = |b: &str| sample(b, "rackfocus_units_merged_total", "").unwrap();
-    assert!(
-        merged(&second) > merged(&first),
-        "merged did not move:\n{second}"
-    );
+    let second = eventually(Duration::from_secs(60), "merged did not move", || {
+        let (_, b) = http_get(&coord, "/metrics", None);
+        (merged(&b) > merged(&first)).then_some(b)
+    });
     assert_eq!(
         sample(&first, "rackfocus_jobs", "state=\"running\""),
         Some(1.0),
@@ -152,12 +150,14 @@ fn metrics_move_during_a_job_and_every_name_is_documented() {
         Some(1.0),
         "{w1}"
     );
-    std::thread::sleep(Duration::from_millis(500));
-    let (_, w2) = http_get(&worker, "/metrics", None);
     let traced = |b: &str| sample(b, "rackfocus_worker_samples_total", "").unwrap();
-    assert!(
-        traced(&w2) > traced(&w1),
-        "worker samples did not move:\n{w2}"
+    let w2 = eventually(
+        Duration::from_secs(60),
+        "worker samples did not move",
+        || {
+            let (_, w2) = http_get(&worker, "/metrics", None);
+            (traced(&w2) > traced(&w1)).then_some(w2)
+        },
     );
 
     finish(sub, Duration::from_secs(300));
@@ -405,16 +405,16 @@ fn silent_connections_cannot_hold_the_metrics_port() {
         "the scrape took {:?}",
         t.elapsed()
     );
-    std::thread::sleep(Duration::from_millis(500));
-    let during = descriptors(c.0.id());
-    assert!(
-        during <= before + 32 + 4,
-        "{during} descriptors with 200 silent connections ({before} before)"
+    // The excess is closed at once, not left to pile up.
+    eventually(
+        Duration::from_secs(2),
+        "silent connections hold descriptors",
+        || (descriptors(c.0.id()) <= before + 32 + 4).then_some(()),
     );
-    // Those still open are closed once they have sent nothing for 5 s.
-    std::thread::sleep(Duration::from_secs(6));
+    // Those still open are closed once they have sent nothing for 5 s: each read returns
+    // when its connection closes (the timeout only bounds a failure).
     for s in &mut held {
-        s.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
         let mut b = [0u8; 1];
         let r = s.read(&mut b);
         assert!(

@@ -129,3 +129,20 @@ pub fn wait_file(p: &Path) -> String {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
 }
+
+/// Polls `f` every 20 ms until it gives a value, and fails naming `what` after `limit`:
+/// tests wait for the event they check, never for a fixed time.
+pub fn eventually<T>(
+    limit: std::time::Duration,
+    what: &str,
+    mut f: impl FnMut() -> Option<T>,
+) -> T {
+    let t = std::time::Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(t.elapsed() < limit, "after {limit:?}: {what}");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}

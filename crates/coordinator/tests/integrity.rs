@@ -360,8 +360,15 @@ async fn names_are_bounded_and_unused_uploads_expire() {
         1,
         "kept on disk"
     );
-    tokio::time::sleep(Duration::from_millis(1200)).await;
-    assert_eq!(std::fs::read_dir(&bundles).unwrap().count(), 0, "expired");
+    // Gone within a few checkpoints of its time to live (each looks at the uploads).
+    let t = std::time::Instant::now();
+    while std::fs::read_dir(&bundles).unwrap().count() > 0 {
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "the upload never expired"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     let e = c
         .submit(v1::SubmitRequest {
             scene_hash: hash,
@@ -391,11 +398,19 @@ async fn old_finished_jobs_are_forgotten_and_status_pages() {
             .await
             .unwrap();
     }
-    tokio::time::sleep(Duration::from_millis(500)).await;
     let page = |max_jobs, jobs_before| v1::StatusRequest {
         max_jobs,
         jobs_before,
     };
+    // The next checkpoints forget the two oldest.
+    let t = std::time::Instant::now();
+    while c.status(page(0, 0)).await.unwrap().into_inner().jobs_total > 3 {
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "old jobs never forgotten"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     let st = c.status(page(2, 0)).await.unwrap().into_inner();
     assert_eq!(st.jobs_total, 3);
     let ids: Vec<u64> = st
