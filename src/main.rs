@@ -1,6 +1,7 @@
-//! The `rackfocus` command line: `render` a scene, `dof` arithmetic, `diff` two images,
-//! `convert` pbrt-v4 scenes, and the render farm: `coordinator`, `worker`, `submit`,
-//! `status`, and `cluster` (a local farm in one command).
+//! The `rackfocus` command line: `render` a scene, `animate` its frames, `dof` arithmetic,
+//! `diff` two images, `convert` pbrt-v4 scenes, `bench` (error, stress, speed, cluster,
+//! animate, soak), and the render farm: `coordinator`, `worker`, `submit`, `status`,
+//! `health`, `token`, and `cluster` (a local farm in one command).
 //!
 //! `main` only parses flags and maps errors to exit codes: 2 for bad input or a failed job
 //! (with the message on stderr), 130 when interrupted, 0 on success.

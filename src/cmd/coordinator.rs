@@ -2,7 +2,7 @@
 
 use super::client::{block_on, init_logging_as, interrupted, LogFormat};
 use anyhow::{Context, Result};
-use rackfocus_coordinator::Config;
+use rackfocus_coordinator::{defaults, Config};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -22,22 +22,22 @@ pub struct CoordinatorArgs {
     #[arg(long, value_name = "FILE", requires = "http")]
     http_address_file: Option<PathBuf>,
     /// Where finished frames are written: DIR/job-N/frame_0001.exr.
-    #[arg(long, default_value = "rackfocus-jobs")]
+    #[arg(long, default_value = defaults::OUTPUT_DIR)]
     output_dir: PathBuf,
     /// Seconds without a heartbeat after which a worker's leases lapse.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = defaults::LEASE_TIMEOUT_SECS)]
     lease_timeout: f64,
     /// Seconds between a worker's heartbeats.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = defaults::HEARTBEAT_INTERVAL_SECS)]
     heartbeat_interval: f64,
     /// Default tile edge in pixels of jobs that do not choose.
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = defaults::TILE)]
     tile: u32,
     /// Default samples per unit of jobs that do not choose.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = defaults::SAMPLES_PER_UNIT)]
     samples_per_unit: u32,
     /// Failures a unit may report before its job fails.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = defaults::MAX_UNIT_FAILURES)]
     max_unit_failures: u32,
     /// Where the coordinator keeps its durable state (jobs, job ids, merge progress, scene
     /// bundles), so a restart resumes every unfinished job [default: OUTPUT_DIR/.rackfocus-state].
@@ -45,7 +45,7 @@ pub struct CoordinatorArgs {
     state_dir: Option<PathBuf>,
     /// Seconds between checkpoints of merge progress: after a crash, at most the units
     /// merged since the last one are traced again.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = defaults::CHECKPOINT_INTERVAL_SECS)]
     checkpoint_interval: f64,
     /// Start a new state although the state database is missing or empty while the output
     /// folder holds job folders (their frames stay; new jobs get higher ids). Without it
@@ -54,20 +54,20 @@ pub struct CoordinatorArgs {
     fresh_state: bool,
     /// Finished, failed and cancelled jobs to keep (the most recent); older ones are
     /// forgotten, their frames stay in the output folder.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = defaults::KEEP_FINISHED)]
     keep_finished: usize,
     /// Refuse jobs of more units than this (tiles x sample ranges x frames).
-    #[arg(long, default_value_t = 100_000_000)]
+    #[arg(long, default_value_t = defaults::MAX_JOB_UNITS)]
     max_job_units: u64,
     /// Refuse jobs of more frames than this.
-    #[arg(long, default_value_t = 100_000)]
+    #[arg(long, default_value_t = defaults::MAX_JOB_FRAMES)]
     max_job_frames: usize,
     /// Memory the coordinator plans for, e.g. 4G or 512M: the films of frames being merged
     /// take at most a third of it, and a job whose one frame would not fit is refused.
     #[arg(long, default_value = "4G", value_parser = parse_size)]
     max_memory: u64,
     /// Seconds an uploaded scene that no job uses is kept.
-    #[arg(long, default_value_t = 3600.0)]
+    #[arg(long, default_value_t = defaults::UPLOAD_TTL_SECS)]
     upload_ttl: f64,
     /// Bytes of uploaded scenes no job uses yet, in all, e.g. 4G: an upload past it is
     /// refused (RESOURCE_EXHAUSTED) until jobs use them or they expire (--upload-ttl).
@@ -84,12 +84,12 @@ pub struct CoordinatorArgs {
     /// A lease past this multiple of its job's median lease-to-result time (and past
     /// --lease-timeout) is also given to another worker; the first result wins, the second
     /// is compared with it.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = defaults::BACKUP_FACTOR)]
     backup_factor: f64,
     /// Fraction of units traced a second time on another worker and compared bit for bit
     /// (every new worker's first units are checked too); a worker that disagrees with two
     /// others is quarantined. 0 turns checks off, 1 checks every unit.
-    #[arg(long, default_value_t = rackfocus_coordinator::DEFAULT_VERIFY_FRACTION)]
+    #[arg(long, default_value_t = defaults::VERIFY_FRACTION)]
     verify_fraction: f64,
     /// Accept workers of another build; the jobs they work on are marked not reproducible.
     #[arg(long)]

@@ -1,8 +1,9 @@
-//! The subcommands: one module each (`bench`'s measurements in `bench_*` beside it), and
-//! what several share: `access` (the security flags: tokens and TLS files), `client` (the
-//! farm's client side: reaching a coordinator, uploading, submitting, fetching frames),
-//! `image_args` (the image flags render, submit and cluster share), `metrics` (the metrics
-//! port), `resources` (CPU time and memory of the process).
+//! The subcommands: one module each (`token` lives in `access`, `bench`'s measurements in
+//! `bench_*` beside it), and what several share: `access` (the security flags: tokens and
+//! TLS files), `client` (the farm's client side: reaching a coordinator, uploading,
+//! submitting, fetching frames), `image_args` (the image flags render, submit, cluster and
+//! animate share), `metrics` (the metrics port), `resources` (CPU time and memory of the
+//! process).
 pub mod access;
 pub mod animate;
 pub mod bench;

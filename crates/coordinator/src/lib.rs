@@ -19,6 +19,7 @@
 //! ```
 //!
 //! # Layout
+//! - `defaults` (here): the configuration's defaults, which the binary's flags read too.
 //! - `job`: a job's frames and how they split into units (arithmetic, never a list), its
 //!   merge progress (plain data).
 //! - `state`: the state machine: dispatch, merging, failures; `state::sessions`: worker
@@ -59,6 +60,26 @@ use std::time::Duration;
 
 /// The default `verify_fraction` (see docs/security.md for the measurement behind it).
 pub const DEFAULT_VERIFY_FRACTION: f64 = 0.02;
+
+/// The configuration's defaults, written once: `Config::default()` and the
+/// `rackfocus coordinator` flags both read them. (The byte sizes are written as the flags
+/// show them, "4G", beside `Config::default()`'s values; a test of the binary holds the
+/// two together.)
+pub mod defaults {
+    pub const LEASE_TIMEOUT_SECS: f64 = 10.0;
+    pub const HEARTBEAT_INTERVAL_SECS: f64 = 1.0;
+    pub const TILE: u32 = 32;
+    pub const SAMPLES_PER_UNIT: u32 = 64;
+    pub const MAX_UNIT_FAILURES: u32 = 3;
+    pub const OUTPUT_DIR: &str = "rackfocus-jobs";
+    pub const CHECKPOINT_INTERVAL_SECS: f64 = 2.0;
+    pub const KEEP_FINISHED: usize = 100;
+    pub const MAX_JOB_UNITS: u64 = 100_000_000;
+    pub const MAX_JOB_FRAMES: usize = 100_000;
+    pub const UPLOAD_TTL_SECS: f64 = 3600.0;
+    pub const BACKUP_FACTOR: f64 = 4.0;
+    pub const VERIFY_FRACTION: f64 = super::DEFAULT_VERIFY_FRACTION;
+}
 
 /// How the coordinator runs. Every listener and limit is configurable.
 #[derive(Clone, Debug)]
@@ -148,22 +169,23 @@ impl std::fmt::Debug for ServerTls {
 
 impl Default for Config {
     fn default() -> Self {
+        use defaults as d;
         Config {
-            lease_timeout: Duration::from_secs(10),
-            heartbeat_interval: Duration::from_secs(1),
-            tile: 32,
-            samples_per_unit: 64,
-            max_unit_failures: 3,
+            lease_timeout: Duration::from_secs_f64(d::LEASE_TIMEOUT_SECS),
+            heartbeat_interval: Duration::from_secs_f64(d::HEARTBEAT_INTERVAL_SECS),
+            tile: d::TILE,
+            samples_per_unit: d::SAMPLES_PER_UNIT,
+            max_unit_failures: d::MAX_UNIT_FAILURES,
             max_lease_losses: 10,
-            output_dir: PathBuf::from("rackfocus-jobs"),
+            output_dir: PathBuf::from(d::OUTPUT_DIR),
             state_dir: None,
-            checkpoint_interval: Duration::from_secs(2),
-            keep_finished: 100,
-            max_job_units: 100_000_000,
-            max_job_frames: 100_000,
+            checkpoint_interval: Duration::from_secs_f64(d::CHECKPOINT_INTERVAL_SECS),
+            keep_finished: d::KEEP_FINISHED,
+            max_job_units: d::MAX_JOB_UNITS,
+            max_job_frames: d::MAX_JOB_FRAMES,
             max_memory: 4 << 30,
-            upload_ttl: Duration::from_secs(3600),
-            backup_factor: 4.0,
+            upload_ttl: Duration::from_secs_f64(d::UPLOAD_TTL_SECS),
+            backup_factor: d::BACKUP_FACTOR,
             allow_mixed_builds: false,
             max_scene_bytes: 1 << 30,
             max_pending_uploads: 4 << 30,
@@ -172,7 +194,7 @@ impl Default for Config {
             tokens: None,
             tls: None,
             insecure: false,
-            verify_fraction: DEFAULT_VERIFY_FRACTION,
+            verify_fraction: d::VERIFY_FRACTION,
             max_connections: 0,
             fresh_state: false,
         }

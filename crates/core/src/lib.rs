@@ -21,6 +21,8 @@
 //! - `geometry`: spheres, watertight triangles, the binned-SAH BVH.
 //! - `material`: the BSDFs: diffuse (plain or textured), conductor, smooth, rough and thin
 //!   dielectric, diffuse transmission, emissive, and pbrt-v4's mix.
+//! - `dielectric`: pbrt-v4's `DielectricBxDF`, smooth or Trowbridge-Reitz rough: rough
+//!   glass on its own and the coat of the layered materials.
 //! - `coated`: pbrt-v4's layered `coateddiffuse` and `coatedconductor` (a stochastic walk
 //!   between coat and base; see docs/accuracy/layered.md).
 //! - `adaptive`: deterministic adaptive sampling (stages, the per-pixel error estimate).
@@ -43,6 +45,7 @@
 pub mod adaptive;
 pub mod camera;
 pub mod coated;
+pub mod dielectric;
 pub mod dof;
 pub mod film;
 pub mod filter;

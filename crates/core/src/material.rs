@@ -393,7 +393,7 @@ impl Material {
             Material::RoughDielectric {
                 ior, tint, alpha, ..
             } => {
-                let (f, pdf) = crate::coated::rough_glass_eval(*ior, *alpha, wo, wi);
+                let (f, pdf) = crate::dielectric::rough_glass_eval(*ior, *alpha, wo, wi);
                 let tint = if wo.z * wi.z < 0.0 { *tint } else { Vec3A::ONE };
                 (tint * f, pdf)
             }
@@ -517,7 +517,7 @@ impl Material {
                 ior, tint, alpha, ..
             } => {
                 let (f, wi, pdf, transmitted) =
-                    crate::coated::rough_glass_sample(*ior, *alpha, wo, u_lobe, u)?;
+                    crate::dielectric::rough_glass_sample(*ior, *alpha, wo, u_lobe, u)?;
                 let tint = if transmitted { *tint } else { Vec3A::ONE };
                 Some(BsdfSample {
                     f: tint * f,
