@@ -1,2 +1,2 @@
 #![no_main]
-libfuzzer_sys::fuzz_target!(|data: &[u8]| rackfocus_proto::fuzzing::bundle(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| rackfocus_bundle::fuzzing::bundle(data));

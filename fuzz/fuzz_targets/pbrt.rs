@@ -1,2 +1,2 @@
 #![no_main]
-libfuzzer_sys::fuzz_target!(|data: &[u8]| rackfocus_proto::fuzzing::pbrt(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| rackfocus_bundle::fuzzing::pbrt(data));

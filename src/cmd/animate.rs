@@ -9,11 +9,11 @@ use super::cluster::LocalFarm;
 use super::image_args::{load_options, preview};
 use super::submit::Interrupted;
 use anyhow::{bail, Context, Result};
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_core::output::{read_exr_attribute, render_metadata, settings_hash, write_atomic};
 use rackfocus_core::scene::Tonemap;
 use rackfocus_core::{RenderOptions, Scene};
 use rackfocus_proto::v1::{self, SceneBundle};
-use rackfocus_proto::SceneBundleExt;
 use rackfocus_scene::Overrides;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -209,7 +209,7 @@ fn farm(
 ) -> Result<()> {
     let request = v1::SubmitRequest {
         scene_hash: String::new(),
-        overrides: Some(rackfocus_proto::overrides_to_wire(ov)),
+        overrides: Some(rackfocus_bundle::overrides_to_wire(ov)),
         frames: todo.to_vec(),
         tile: a.tile,
         samples_per_unit: a.samples_per_unit,

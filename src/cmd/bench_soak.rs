@@ -290,7 +290,7 @@ async fn liar(url: String, scene: PathBuf, stop: std::sync::Arc<std::sync::atomi
             let ov = u
                 .overrides
                 .as_ref()
-                .map(rackfocus_proto::overrides_from_wire)
+                .map(rackfocus_bundle::overrides_from_wire)
                 .unwrap_or_default();
             let key = (ov.width, ov.height, ov.spp, ov.seed);
             if let std::collections::hash_map::Entry::Vacant(e) = scenes.entry(key) {

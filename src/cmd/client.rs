@@ -4,10 +4,11 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_core::output::write_atomic;
 use rackfocus_proto::access::{self, ClientAccess, FarmClient};
 use rackfocus_proto::v1::{self, fetch_frame_request::Kind, SceneBundle};
-use rackfocus_proto::{chunks, Assembler, SceneBundleExt};
+use rackfocus_proto::{chunks, Assembler};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 

@@ -3,8 +3,9 @@
 use super::client::{self, block_on, interrupted, Client, Submission};
 use super::image_args::ImageArgs;
 use anyhow::{bail, Result};
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_proto::v1::{self, SceneBundle};
-use rackfocus_proto::{SceneBundleExt, MAX_TILE};
+use rackfocus_proto::MAX_TILE;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -75,7 +76,7 @@ pub fn prepare(
     let (output, png) = image.outputs(scene, &loaded)?;
     let request = v1::SubmitRequest {
         scene_hash: String::new(),
-        overrides: Some(rackfocus_proto::overrides_to_wire(&image.overrides())),
+        overrides: Some(rackfocus_bundle::overrides_to_wire(&image.overrides())),
         frames: vec![image.frame],
         tile: split.tile,
         samples_per_unit: split.samples_per_unit,

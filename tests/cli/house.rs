@@ -151,3 +151,46 @@ fn the_readme_is_short_and_shows_the_architecture_early() {
         "README.md: no Architecture or Layout heading in its first 150 lines"
     );
 }
+
+/// The layers: the core knows no other rackfocus crate, the scene reader and the protocol
+/// only the core, the bundle crate is where protocol and scenes meet, and the coordinator
+/// and the worker meet only over the protocol (neither names the other). Dev-dependencies
+/// (tests) are free.
+#[test]
+fn each_crate_depends_only_on_the_layers_below_it() {
+    let allowed: &[(&str, &[&str])] = &[
+        ("core", &[]),
+        ("scene", &["rackfocus-core"]),
+        ("proto", &["rackfocus-core"]),
+        (
+            "bundle",
+            &["rackfocus-core", "rackfocus-scene", "rackfocus-proto"],
+        ),
+        (
+            "coordinator",
+            &[
+                "rackfocus-core",
+                "rackfocus-scene",
+                "rackfocus-proto",
+                "rackfocus-bundle",
+            ],
+        ),
+        (
+            "worker",
+            &["rackfocus-core", "rackfocus-proto", "rackfocus-bundle"],
+        ),
+    ];
+    for (dir, ok) in allowed {
+        let path = root().join("crates").join(dir).join("Cargo.toml");
+        let manifest = std::fs::read_to_string(&path).unwrap();
+        for (section, name) in declared(&manifest) {
+            if section == "dev-dependencies" || !name.starts_with("rackfocus") {
+                continue;
+            }
+            assert!(
+                ok.contains(&name.as_str()),
+                "crates/{dir} depends on {name}, which is not a layer below it"
+            );
+        }
+    }
+}

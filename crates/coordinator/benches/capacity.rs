@@ -11,10 +11,11 @@
 //! `status` answer (it must stay under 1 MiB) and the slowest `status` and `submit` calls.
 //! `docs/cluster/make-figures.sh` writes the report to `docs/cluster/capacity.txt`.
 
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_core::film::{Aovs, Film};
 use rackfocus_proto::v1::render_farm_client::RenderFarmClient;
 use rackfocus_proto::v1::{self, SceneBundle};
-use rackfocus_proto::{chunks, encode_film, SceneBundleExt, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
+use rackfocus_proto::{chunks, encode_film, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
 use std::time::{Duration, Instant};
 
 const WORKERS: usize = 64;

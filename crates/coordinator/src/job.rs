@@ -709,7 +709,7 @@ impl Job {
             s0: r.s0,
             s1: r.s1,
             scene_hash: self.spec.scene_hash.clone(),
-            overrides: Some(rackfocus_proto::overrides_to_wire(&self.spec.overrides)),
+            overrides: Some(rackfocus_bundle::overrides_to_wire(&self.spec.overrides)),
             run_id,
             pixel_mask: self.unit_mask(fi, &r).unwrap_or_default(),
         }
@@ -806,8 +806,8 @@ mod tests {
         let text = serde_json::to_string(&full).unwrap();
         assert_eq!(serde_json::from_str::<Overrides>(&text).unwrap(), full);
         for ov in [Overrides::default(), want, full] {
-            let wire = rackfocus_proto::overrides_to_wire(&ov);
-            assert_eq!(rackfocus_proto::overrides_from_wire(&wire), ov);
+            let wire = rackfocus_bundle::overrides_to_wire(&ov);
+            assert_eq!(rackfocus_bundle::overrides_from_wire(&wire), ov);
         }
     }
 

@@ -283,7 +283,7 @@ fn padded(dir: &std::path::Path, pad: usize, seed: u8) -> v1::SceneBundle {
 }
 
 async fn upload_as(c: &mut TokenClient, b: &v1::SceneBundle) -> Result<String, tonic::Status> {
-    use rackfocus_proto::SceneBundleExt;
+    use rackfocus_bundle::SceneBundleExt;
     let bytes = b.encode();
     c.upload_scene(tokio_stream::iter(rackfocus_proto::chunks(&bytes)))
         .await

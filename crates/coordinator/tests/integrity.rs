@@ -7,8 +7,8 @@
 mod common;
 
 use common::*;
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_proto::v1;
-use rackfocus_proto::SceneBundleExt;
 use std::sync::Arc;
 use std::time::Duration;
 use tonic::Code;

@@ -5,8 +5,9 @@
 mod common;
 
 use common::*;
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_proto::v1::{self, report_response::Outcome};
-use rackfocus_proto::{SceneBundleExt, PROTOCOL_VERSION};
+use rackfocus_proto::PROTOCOL_VERSION;
 use std::time::Duration;
 use tonic::Code;
 

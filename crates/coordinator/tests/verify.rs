@@ -6,8 +6,8 @@
 mod common;
 
 use common::*;
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_proto::v1;
-use rackfocus_proto::SceneBundleExt;
 use std::time::Duration;
 
 /// A worker that traces its units for real and then, after `honest` results, zeroes the

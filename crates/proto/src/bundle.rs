@@ -1,15 +1,8 @@
-//! Scenes as content-addressed bytes. The submitter loads its scene once with a reader
-//! that records every file the loader asks for; the bundle holds those bytes under the
-//! paths the scene wrote, so the coordinator and the workers rebuild the same scene (and
-//! the same scene hash) without touching the submitter's disk.
+//! Scene bundles as bytes: their canonical encoding and content hash, and the chunking of
+//! large payloads (bundles and frames) into bounded messages and back. What a bundle holds
+//! and how a scene is loaded from one is `rackfocus-bundle`'s.
 
-use crate::v1::{Chunk, SceneBundle, SceneFile};
-use rackfocus_core::Scene;
-use rackfocus_scene::SceneError;
-use rackfocus_scene::{Format, LoadOptions, Overrides};
-use std::cell::RefCell;
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use crate::v1::{Chunk, SceneBundle};
 
 /// Payload bytes per [`Chunk`].
 pub const CHUNK_BYTES: usize = 1 << 20;
@@ -17,8 +10,6 @@ pub const CHUNK_BYTES: usize = 1 << 20;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum BundleError {
-    #[error(transparent)]
-    Scene(#[from] SceneError),
     #[error("scene bundle: {0}")]
     Malformed(String),
     #[error("{what} is {got} bytes, more than the limit of {limit}")]
@@ -27,106 +18,11 @@ pub enum BundleError {
     OutOfOrder { got: u64, want: u64 },
 }
 
-/// Loading scenes to and from bundles.
-pub trait SceneBundleExt: Sized {
-    /// Loads the scene at `path` from disk and returns it with the bundle of every file it
-    /// read and the import's warnings.
-    fn collect(
-        path: &Path,
-        ov: &Overrides,
-        opts: &LoadOptions,
-    ) -> Result<(Self, Scene, Vec<String>), SceneError>;
-    /// Builds the scene from the bundle's bytes alone.
-    fn load(&self, ov: &Overrides) -> Result<(Scene, Vec<String>), BundleError>;
-    /// The bundle's canonical encoding (files sorted by path).
-    fn encode(&self) -> Vec<u8>;
-    /// SHA-256 of [`SceneBundleExt::encode`], in hex: the scene's address in the farm.
-    fn hash_hex(&self) -> String;
-}
-
-fn format_name(f: Format) -> &'static str {
-    match f {
-        Format::Toml => "toml",
-        Format::Pbrt => "pbrt",
-    }
-}
-
-impl SceneBundleExt for SceneBundle {
-    fn collect(
-        path: &Path,
-        ov: &Overrides,
-        opts: &LoadOptions,
-    ) -> Result<(Self, Scene, Vec<String>), SceneError> {
-        let format = opts.format.unwrap_or_else(|| Format::of_path(path));
-        let seen: RefCell<BTreeMap<PathBuf, Vec<u8>>> = RefCell::new(BTreeMap::new());
-        let read = |p: &Path| -> std::io::Result<Vec<u8>> {
-            let b = rackfocus_core::limits::read_file(p)?;
-            seen.borrow_mut().insert(p.to_path_buf(), b.clone());
-            Ok(b)
-        };
-        let opts = LoadOptions {
-            format: Some(format),
-            strict: opts.strict,
-        };
-        let (scene, warnings) = rackfocus_scene::load_from(path, &opts, ov, &read)?;
-        let files = seen
-            .into_inner()
-            .into_iter()
-            .map(|(p, data)| SceneFile {
-                path: p.to_string_lossy().into_owned(),
-                data,
-            })
-            .collect();
-        let bundle = SceneBundle {
-            name: path.to_string_lossy().into_owned(),
-            format: format_name(format).into(),
-            strict: opts.strict,
-            files,
-        };
-        Ok((bundle, scene, warnings))
-    }
-
-    fn load(&self, ov: &Overrides) -> Result<(Scene, Vec<String>), BundleError> {
-        let format = match self.format.as_str() {
-            "toml" => Format::Toml,
-            "pbrt" => Format::Pbrt,
-            f => return Err(BundleError::Malformed(format!("unknown format {f:?}"))),
-        };
-        let files: BTreeMap<&str, &[u8]> = self
-            .files
-            .iter()
-            .map(|f| (f.path.as_str(), f.data.as_slice()))
-            .collect();
-        let read = |p: &Path| -> std::io::Result<Vec<u8>> {
-            let key = p.to_string_lossy();
-            files.get(key.as_ref()).map(|b| b.to_vec()).ok_or_else(|| {
-                std::io::Error::new(
-                    std::io::ErrorKind::NotFound,
-                    "not in the scene bundle the submitter sent",
-                )
-            })
-        };
-        let opts = LoadOptions {
-            format: Some(format),
-            strict: self.strict,
-        };
-        Ok(rackfocus_scene::load_from(
-            Path::new(&self.name),
-            &opts,
-            ov,
-            &read,
-        )?)
-    }
-
-    fn encode(&self) -> Vec<u8> {
-        let mut b = self.clone();
-        b.files.sort_by(|x, y| x.path.cmp(&y.path));
-        prost::Message::encode_to_vec(&b)
-    }
-
-    fn hash_hex(&self) -> String {
-        hash_hex(&self.encode())
-    }
+/// A bundle's canonical encoding (files sorted by path): what its hash is taken of.
+pub fn encode_bundle(b: &SceneBundle) -> Vec<u8> {
+    let mut b = b.clone();
+    b.files.sort_by(|x, y| x.path.cmp(&y.path));
+    prost::Message::encode_to_vec(&b)
 }
 
 /// SHA-256 of `bytes` in lowercase hex.

@@ -16,19 +16,15 @@
 //! - `v1`: the generated messages, `render_farm_client` and `render_farm_server`.
 //! - `sums`: partial sums to and from the `UnitResult` byte fields, with validation.
 //! - `access`: tokens and their roles, TLS on the client side, URL rules.
-//! - `bundle`: scenes as content-addressed bytes, and the chunking of large payloads.
+//! - `bundle`: scene bundles' canonical bytes and hash, and the chunking of large payloads.
 //! - `text`: a peer's strings made printable (control characters escaped, length cut).
-//! - `fuzzing`: the fuzz targets' entry points (hidden from the docs): the readers a peer's
-//!   bytes reach, each to return without panicking, hanging or unbounded allocation.
 
 pub mod access;
 mod bundle;
-#[doc(hidden)]
-pub mod fuzzing;
 mod sums;
 pub mod text;
 
-pub use bundle::{chunks, hash_hex, Assembler, BundleError, SceneBundleExt, CHUNK_BYTES};
+pub use bundle::{chunks, encode_bundle, hash_hex, Assembler, BundleError, CHUNK_BYTES};
 pub use sums::{
     decode_film, encode_aovs, encode_film, encode_pixels, unit_digest, SumsError, AOV_BYTES,
     PIXEL_BYTES,
@@ -66,42 +62,6 @@ pub fn focus_pull(o: &v1::Overrides) -> Option<(f64, f64, rackfocus_core::track:
         rackfocus_core::track::Interp::parse(&o.ease)?
     };
     Some((o.focus_from?, o.focus_to?, ease))
-}
-
-/// The scene overrides a job's wire `Overrides` carry, as the loader takes them (the
-/// coordinator and the workers must read them the same way).
-pub fn overrides_from_wire(o: &v1::Overrides) -> rackfocus_scene::Overrides {
-    rackfocus_scene::Overrides {
-        width: o.width,
-        height: o.height,
-        spp: o.spp,
-        seed: o.seed,
-        frames: o.frames,
-        focus_pull: focus_pull(o),
-        noise_threshold: o.noise_threshold,
-        min_spp: o.min_spp,
-        spectral: o.spectral,
-    }
-}
-
-/// Scene overrides as the wire carries them (`overrides_from_wire` reads them back the same).
-pub fn overrides_to_wire(o: &rackfocus_scene::Overrides) -> v1::Overrides {
-    v1::Overrides {
-        width: o.width,
-        height: o.height,
-        spp: o.spp,
-        seed: o.seed,
-        frames: o.frames,
-        focus_from: o.focus_pull.map(|p| p.0),
-        focus_to: o.focus_pull.map(|p| p.1),
-        ease: o
-            .focus_pull
-            .map(|p| p.2.name().to_string())
-            .unwrap_or_default(),
-        noise_threshold: o.noise_threshold,
-        min_spp: o.min_spp,
-        spectral: o.spectral,
-    }
 }
 
 /// Bytes in lowercase hex.

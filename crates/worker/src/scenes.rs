@@ -2,10 +2,11 @@
 //! (hash, overrides); concurrent units of a new scene wait for the one fetch and build.
 
 use crate::metrics::Metrics;
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_core::Scene;
 use rackfocus_proto::access::FarmClient;
 use rackfocus_proto::v1::{self, SceneBundle};
-use rackfocus_proto::{Assembler, SceneBundleExt};
+use rackfocus_proto::Assembler;
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
@@ -80,7 +81,7 @@ impl Scenes {
         };
         cell.get_or_try_init(|| async {
             let bundle = self.bundle(client, hash, token).await?;
-            let core_ov = rackfocus_proto::overrides_from_wire(ov);
+            let core_ov = rackfocus_bundle::overrides_from_wire(ov);
             let built = tokio::task::spawn_blocking(move || {
                 bundle
                     .load(&core_ov)

@@ -7,9 +7,10 @@ use crate::checkpoint;
 use crate::job::{Job, JobSpec, Preview};
 use crate::scenes::valid_hash;
 use crate::state::{bounded, check_name, ReportError, MAX_SESSIONS};
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_proto::v1::render_farm_server::RenderFarm;
 use rackfocus_proto::v1::{self, report_response::Outcome};
-use rackfocus_proto::{unit_digest, Assembler, SceneBundleExt, PROTOCOL_VERSION};
+use rackfocus_proto::{unit_digest, Assembler, PROTOCOL_VERSION};
 use std::path::Path;
 use std::time::Duration;
 use tokio::sync::mpsc;
@@ -278,7 +279,7 @@ impl RenderFarm for Farm {
         let ov = r
             .overrides
             .as_ref()
-            .map(rackfocus_proto::overrides_from_wire)
+            .map(rackfocus_bundle::overrides_from_wire)
             .unwrap_or_default();
         let scenes = self.scenes.clone();
         let hash = r.scene_hash.clone();

@@ -4,12 +4,13 @@
 
 #![allow(dead_code)]
 
+use rackfocus_bundle::SceneBundleExt;
 use rackfocus_coordinator::Config;
 use rackfocus_core::render::render_region;
 use rackfocus_core::Region;
 use rackfocus_proto::v1::render_farm_client::RenderFarmClient;
 use rackfocus_proto::v1::{self, SceneBundle};
-use rackfocus_proto::{chunks, encode_film, SceneBundleExt, PROTOCOL_VERSION};
+use rackfocus_proto::{chunks, encode_film, PROTOCOL_VERSION};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use tonic::transport::Channel;

@@ -13,7 +13,7 @@ fn fuzz_dir() -> PathBuf {
 #[test]
 fn every_kept_fuzz_input_returns_quickly_without_panicking() {
     let mut ran = 0;
-    for (name, entry) in rackfocus_proto::fuzzing::TARGETS {
+    for (name, entry) in rackfocus_bundle::fuzzing::TARGETS {
         for kind in ["corpus", "regressions"] {
             let dir = fuzz_dir().join(kind).join(name);
             let Ok(files) = std::fs::read_dir(&dir) else {

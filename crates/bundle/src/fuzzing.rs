@@ -5,9 +5,10 @@
 //! upload reaches on the coordinator and the workers, scene-bundle assembly, and the
 //! decoding of a worker's result.
 
-use crate::v1::{Chunk, SceneBundle};
-use crate::{decode_film, Assembler, SceneBundleExt};
+use crate::SceneBundleExt;
 use rackfocus_core::film::Aovs;
+use rackfocus_proto::v1::{Chunk, SceneBundle};
+use rackfocus_proto::{decode_film, Assembler};
 use rackfocus_scene::{build_imported, mesh, parse_scene, Overrides};
 use std::path::Path;
 
