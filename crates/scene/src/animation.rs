@@ -6,7 +6,13 @@
 //! values written in, so every check applies to every frame. The geometry stays relative to
 //! the still camera's eye; a moving eye is an offset of the camera's origin.
 
-use super::*;
+use crate::build::Builder;
+use crate::format::{AnimParam, AnimationDesc, CameraDesc, KeyValue};
+use crate::locate::Seg;
+use crate::SceneError;
+use glam::DVec3;
+use rackfocus_core::camera::Camera;
+use rackfocus_core::geometry::Geometry;
 use rackfocus_core::track::Track;
 
 /// Upper bound of an animation's length (the cameras are kept in memory, ~150 bytes each).

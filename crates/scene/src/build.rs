@@ -2,8 +2,20 @@
 //! the file, line and field) and turns it into the [`Scene`] the renderer traces, in f64
 //! relative to the eye before converting to f32.
 
-use super::*;
-
+use crate::format::{
+    AnimParam, AnimationDesc, CameraDesc, EnvNee, EnvironmentDesc, FilterKind, ImageDesc, KeyDesc,
+    KeyValue, NoiseMode, OutputKind, Scale, SceneFile, TrackDesc, V3,
+};
+use crate::locate::{Locator, Seg};
+use crate::{Overrides, ReadFile, SceneError};
+use glam::{DMat4, DVec3, Vec2, Vec3A};
+use rackfocus_core::camera::{Camera, FocusSurface};
+use rackfocus_core::film::Aovs;
+use rackfocus_core::filter::Filter;
+use rackfocus_core::geometry::{Geometry, Ray};
+use rackfocus_core::light::{EnvMap, Environment, Light, Lights};
+use rackfocus_core::scene::{Scene, Settings};
+use std::path::Path;
 pub(super) struct Builder<'a> {
     pub(super) name: &'a Path,
     pub(super) loc: Locator<'a>,

@@ -1,7 +1,10 @@
 //! The camera: its frame in f64, the aperture and the focus.
 
-use super::*;
-
+use crate::build::{focal_length_mm, Builder};
+use crate::format::CameraDesc;
+use crate::SceneError;
+use glam::{DVec3, Vec2, Vec3A};
+use rackfocus_core::camera::{Aperture, Camera, FocusSurface};
 impl Builder<'_> {
     /// Returns the camera (relative to the eye), the eye in world space, and the focus
     /// distance before autofocus (which needs the geometry) is applied.

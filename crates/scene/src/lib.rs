@@ -32,7 +32,7 @@
 
 /// A field path such as `shapes[3].radius`, for errors: `p!["shapes", Seg::Index(3), "radius"]`.
 macro_rules! p {
-    ($($e:expr),*) => { &[$(Seg::from($e)),*] };
+    ($($e:expr),*) => { &[$($crate::locate::Seg::from($e)),*] };
 }
 
 mod animation;
@@ -53,14 +53,7 @@ pub use error::SceneError;
 pub use build::focal_length_mm;
 use build::Builder;
 use format::*;
-use glam::{DMat4, DVec3, Vec2, Vec3A};
-use locate::{Locator, Seg};
-use rackfocus_core::camera::{Aperture, Camera, FocusSurface};
-use rackfocus_core::film::Aovs;
-use rackfocus_core::filter::Filter;
-use rackfocus_core::geometry::{Geometry, PrimInfo, Ray, Sphere, Triangle, NO_LIGHT};
-use rackfocus_core::light::{EnvMap, Environment, Light, Lights};
-use rackfocus_core::material::Material;
+use locate::Locator;
 pub use rackfocus_core::scene::{Scene, Settings};
 use std::path::{Path, PathBuf};
 

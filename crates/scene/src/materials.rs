@@ -1,6 +1,11 @@
 //! Textures and materials of a scene, by name.
 
-use super::*;
+use crate::build::Builder;
+use crate::format::{MaterialDesc, MixValue, SceneFile, TextureDesc, V3};
+use crate::locate::Seg;
+use crate::SceneError;
+use glam::Vec3A;
+use rackfocus_core::material::Material;
 use rackfocus_core::material::{RoughnessMap, NO_TEXTURE};
 use rackfocus_core::texture::{MixInput, Texture};
 use std::collections::BTreeMap;

@@ -1,7 +1,14 @@
 //! Shapes and lights of a scene, relative to the eye, with their area lights.
 
-use super::*;
+use crate::build::Builder;
+use crate::format::{Emission, LightDesc, Scale, SceneFile, ShapeDesc, V3};
+use crate::locate::Seg;
+use crate::mesh;
+use crate::SceneError;
+use glam::{DVec3, Vec2, Vec3A};
 use rackfocus_core::geometry::{AlphaMask, NO_ALPHA};
+use rackfocus_core::geometry::{Geometry, PrimInfo, Sphere, Triangle, NO_LIGHT};
+use rackfocus_core::light::Light;
 use rackfocus_core::light::NO_SPECTRUM;
 use rackfocus_core::spectrum::Dense;
 

@@ -1,7 +1,12 @@
 //! Worker sessions: registration and tokens, heartbeats, streams, lapses, the leases a
 //! session holds, and the backups of leases past their deadline.
 
-use super::*;
+use super::{
+    settle, unit_message, ReportError, State, UnitSender, LAPSED_SESSION_LEASES, MAX_BACKUPS,
+};
+use crate::job::JobState;
+use rackfocus_proto::v1;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// One unit given to one session.
 #[derive(Clone, Copy, Debug)]
@@ -441,6 +446,7 @@ impl State {
 mod tests {
     use super::super::fixture::*;
     use super::*;
+    use tokio::sync::mpsc;
     use v1::report_response::Outcome;
 
     #[test]

@@ -29,7 +29,10 @@
 //!   it is in the store, the units in question with their frames' rows: nothing is leased
 //!   until then (see `State::quarantines_pending`), and a restore checks them again.
 
-use super::*;
+use super::{merge, seal_if_complete, unit_message, FrameReady, State, Worker};
+use crate::job::{Job, JobState};
+use rackfocus_core::film::Film;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// Results of a new session that are always checked.
 pub const PROBATION_UNITS: u64 = 2;
@@ -587,9 +590,12 @@ pub(super) fn evidence(job: u64, unit: u64, digest: [u8; 16], agreed: [u8; 16]) 
 
 #[cfg(test)]
 mod tests {
+    use super::super::Rules;
     use super::*;
     use crate::job::{JobSpec, Layout};
     use rackfocus_core::film::Aovs;
+    use rackfocus_proto::v1;
+    use tokio::sync::mpsc;
 
     const LAYOUT: Layout = Layout {
         rect: (0, 0, 4, 4),

@@ -1,7 +1,11 @@
 //! `curve` shapes: pbrt-v4's cubic Bezier curves, checked and placed relative to the eye.
 
-use super::*;
-use rackfocus_core::geometry::{Curve, CurveKind};
+use super::{Built, Shaped, Xf};
+use crate::build::Builder;
+use crate::format::{CurveType, V3};
+use crate::SceneError;
+use glam::{DMat4, Vec3A};
+use rackfocus_core::geometry::{Curve, CurveKind, PrimInfo, NO_LIGHT};
 
 /// What a curve shape gives, as read from the file.
 pub(super) struct CurveParts<'a> {
