@@ -34,7 +34,8 @@
 //! - `metrics`: the Prometheus metrics: the state's counters read at scrape time, the
 //!   service's RPC latency, bytes and store writes.
 //! - `service`: the tonic service, where errors become `tonic::Status` (`rpc` the handlers,
-//!   `checks` what results and submits must satisfy, `files` frame files and chunked reads,
+//!   `validate` what results and submits must satisfy (before anything is merged: not the
+//!   re-tracing checks of `state::verify`), `files` frame files and chunked reads,
 //!   `conns` every accepted connection and the caps that keep strangers from exhausting
 //!   them, `tls` the listeners' TLS, `auth` tokens and roles, `observe` RPC latency and bytes
 //!   and logs, `web` the live view).

@@ -10,7 +10,7 @@
 use crate::film::SampleValue;
 use crate::geometry::{Hit, Ray, SurfacePoint, NO_LIGHT};
 use crate::light::Light;
-use crate::math::{offset_ray_origin, Frame};
+use crate::math::{offset_ray_origin, Basis};
 use crate::sampling::{power_heuristic, PixelSampler};
 use crate::scene::Scene;
 use crate::spectrum::Wavelengths;
@@ -433,8 +433,8 @@ impl<C: Carrier> Path<C> {
             return false;
         }
         self.depth += 1;
-        let frame = Frame::from_normal(sp.ns);
-        let wo = frame.to_local(-self.ray.d);
+        let basis = Basis::from_normal(sp.ns);
+        let wo = basis.to_local(-self.ray.d);
 
         // Next-event estimation.
         if !material.is_specular() && !lights.is_empty() {
@@ -442,7 +442,7 @@ impl<C: Carrier> Path<C> {
                 scene,
                 sampler,
                 material,
-                &frame,
+                &basis,
                 wo,
                 &sp,
                 base,
@@ -462,7 +462,7 @@ impl<C: Carrier> Path<C> {
         let Some(bs) = material.sample(wo, u_lobe, u_bsdf) else {
             return false;
         };
-        let wi = frame.to_world(bs.wi);
+        let wi = basis.to_world(bs.wi);
         self.beta *= bs.f * (bs.wi.z.abs() / bs.pdf);
         if bs.wi.z * wo.z < 0.0 {
             if let crate::material::Material::Dielectric { ior, .. }
@@ -510,7 +510,7 @@ fn direct<C: Carrier>(
     scene: &Scene,
     sampler: &mut PixelSampler,
     material: &crate::material::Material,
-    frame: &Frame,
+    basis: &Basis,
     wo: Vec3A,
     sp: &SurfacePoint,
     base: u32,
@@ -528,7 +528,7 @@ fn direct<C: Carrier>(
     else {
         return Vec3A::ZERO;
     };
-    let wi_local = frame.to_local(ls.wi);
+    let wi_local = basis.to_local(ls.wi);
     let (f, bsdf_pdf) = material.eval(wo, wi_local);
     let f = f * wi_local.z.abs();
     if f == Vec3A::ZERO || ls.li == Vec3A::ZERO || ls.pdf <= 0.0 {

@@ -232,13 +232,13 @@ fn nudge_away_scalar(po: Vec3A, off: Vec3A) -> Vec3A {
 
 /// An orthonormal basis around a unit normal (Duff et al. 2017, branchless).
 #[derive(Clone, Copy, Debug)]
-pub struct Frame {
+pub struct Basis {
     pub s: Vec3A,
     pub t: Vec3A,
     pub n: Vec3A,
 }
 
-impl Frame {
+impl Basis {
     #[inline]
     pub fn from_normal(n: Vec3A) -> Self {
         let sign = 1.0f32.copysign(n.z);
@@ -246,7 +246,7 @@ impl Frame {
         let b = n.x * n.y * a;
         let s = Vec3A::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x);
         let t = Vec3A::new(b, sign + n.y * n.y * a, -n.y);
-        Frame { s, t, n }
+        Basis { s, t, n }
     }
     #[inline]
     pub fn to_local(&self, v: Vec3A) -> Vec3A {
@@ -354,7 +354,7 @@ mod tests {
             Vec3A::X,
             Vec3A::new(0.3, -0.5, 0.8).normalize(),
         ] {
-            let f = Frame::from_normal(n);
+            let f = Basis::from_normal(n);
             assert!((f.s.length() - 1.0).abs() < 1e-5);
             assert!(f.s.dot(f.t).abs() < 1e-5 && f.s.dot(n).abs() < 1e-5);
             let v = Vec3A::new(0.1, 0.2, 0.9);

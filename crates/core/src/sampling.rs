@@ -4,7 +4,7 @@
 //! nothing comes from entropy, time or the thread that happens to run the pixel, so any
 //! partition of a frame into tiles and sample ranges reproduces the same bits.
 
-use crate::math::{self, Frame, PI};
+use crate::math::{self, Basis, PI};
 use glam::{Vec2, Vec3A};
 
 /// Which low-discrepancy or random sequence feeds the sample dimensions.
@@ -319,7 +319,7 @@ pub fn uniform_cone(u: Vec2, cos_max: f32, axis: Vec3A) -> Vec3A {
     let cos_t = 1.0 - u.x * (1.0 - cos_max);
     let sin_t = math::safe_sqrt(1.0 - cos_t * cos_t);
     let (s, c) = math::sin_cos(2.0 * PI * u.y);
-    Frame::from_normal(axis).to_world(Vec3A::new(c * sin_t, s * sin_t, cos_t))
+    Basis::from_normal(axis).to_world(Vec3A::new(c * sin_t, s * sin_t, cos_t))
 }
 
 /// Barycentrics of a uniform point on a triangle (the square-root parameterisation).

@@ -13,17 +13,17 @@
 //! - `web`: the live view.
 
 mod auth;
-mod checks;
 mod conns;
 mod files;
 mod observe;
 mod rpc;
 mod tls;
+mod validate;
 mod web;
 
 pub use auth::Tokens;
-use checks::report_status;
 use files::{frame_path, highest_job_dir, write_frame_files};
+use validate::report_status;
 
 use crate::metrics::{ServiceMetrics, StateCollector};
 use crate::scenes::Scenes;

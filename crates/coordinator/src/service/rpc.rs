@@ -1,7 +1,7 @@
 //! The `RenderFarm` handlers: workers' calls, then clients'.
 
-use super::checks::{check_result, check_size, check_submit, report_status};
 use super::files::file_chunks;
+use super::validate::{report_status, validate_result, validate_size, validate_submit};
 use super::{BoxStream, Farm, WorkStream, STATUS_JOBS, STATUS_JOBS_MAX};
 use crate::checkpoint;
 use crate::job::{Job, JobSpec, Preview};
@@ -137,7 +137,7 @@ impl RenderFarm for Farm {
             return Err(self.refuse(e, &r));
         }
         let shape = self.state().unit_shape(r.job_id, r.unit_id);
-        let checked = shape.and_then(|s| check_result(&r, &s));
+        let checked = shape.and_then(|s| validate_result(&r, &s));
         let film = match checked {
             Ok(f) => f,
             Err(e) => return Err(self.refuse(e, &r)),
@@ -265,7 +265,7 @@ impl RenderFarm for Farm {
         req: Request<v1::SubmitRequest>,
     ) -> Result<Response<v1::SubmitResponse>, Status> {
         let r = req.into_inner();
-        let (mut plan, tonemap) = check_submit(&r, &self.config)?;
+        let (mut plan, tonemap) = validate_submit(&r, &self.config)?;
         if !valid_hash(&r.scene_hash) {
             return Err(Status::invalid_argument(
                 "scene_hash: not the SHA-256 hex digest UploadScene answers",
@@ -308,7 +308,7 @@ impl RenderFarm for Farm {
         });
         let mut spec = JobSpec::new(0, r.scene_hash.clone(), name, ov, &scene, &plan);
         drop(scene);
-        check_size(&spec, &self.config)?;
+        validate_size(&spec, &self.config)?;
         // The id, its folder and the job's row: disk and database work, off the async threads.
         let farm = self.clone();
         let spec = tokio::task::spawn_blocking(move || {

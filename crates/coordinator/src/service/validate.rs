@@ -20,7 +20,7 @@ pub(super) fn report_status(e: ReportError) -> Status {
 }
 
 /// Checks a result against its unit and decodes its sums; nothing is merged yet.
-pub(super) fn check_result(
+pub(super) fn validate_result(
     r: &v1::UnitResult,
     shape: &crate::state::UnitShape,
 ) -> Result<rackfocus_core::Film, ReportError> {
@@ -96,7 +96,7 @@ pub(super) fn check_result(
 }
 
 /// The submit request's own fields, checked (the scene is checked by loading it).
-pub(super) fn check_submit(
+pub(super) fn validate_submit(
     r: &v1::SubmitRequest,
     config: &Config,
 ) -> Result<(Plan, Option<Tonemap>), Status> {
@@ -182,7 +182,7 @@ pub(super) fn check_submit(
 }
 
 /// Refuses a job that would pass the coordinator's limits, naming the flag that raises it.
-pub(super) fn check_size(spec: &JobSpec, config: &Config) -> Result<(), Status> {
+pub(super) fn validate_size(spec: &JobSpec, config: &Config) -> Result<(), Status> {
     let l = &spec.layout;
     let units = l.units_per_frame() as u128 * spec.frames.len() as u128;
     if units > config.max_job_units as u128 {
