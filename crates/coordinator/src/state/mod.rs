@@ -3,8 +3,13 @@
 //!
 //! All of it sits behind one mutex in the service and is synchronous: each operation is a
 //! short bookkeeping step (a result's bytes are decoded and checked before the lock is
-//! taken; nothing here is O(units)). Time is passed in as milliseconds of the coordinator's
-//! monotonic clock, so the rules can be tested without waiting.
+//! taken; no operation walks a job's units). Two steps are not short, and run under the
+//! lock all the same: the merge that completes an adaptive stage decides the next one
+//! (`advance`: O(pixels) for the decision, and O(units of the next stage) to mark the tiles
+//! whose pixels all stopped), once per stage of a frame; and a checkpoint copies out every
+//! dirty frame's film (`checkpoint::take`, 96 bytes a pixel). An RPC that arrives meanwhile
+//! waits for them. Time is passed in as milliseconds of the coordinator's monotonic clock,
+//! so the rules can be tested without waiting.
 //!
 //! Who may report what: a worker registers and gets a session (an id and an unguessable
 //! secret, for this coordinator run). Every lease is recorded in the session that got it,
