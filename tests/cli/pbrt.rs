@@ -2168,7 +2168,7 @@ fn a_lights_spectrum_is_used_whole_in_the_spectral_mode() {
         (780.0, 0.5),
     ];
     let glow_list = pairs_text(&glow);
-    use rackfocus_core::spectrum::{planck, sampled};
+    use rackfocus_core::spectrum::{planck, sampled_beyond, Beyond};
     let expect =
         |e: &dyn Fn(f64) -> f64, luminance: f32| reflected(&DISPERSIVE, e).map(|v| v * luminance);
     let dir = tempfile::tempdir().unwrap();
@@ -2193,7 +2193,8 @@ fn a_lights_spectrum_is_used_whole_in_the_spectral_mode() {
             "area, sampled",
             &area,
             format!("\"spectrum L\" [ {glow_list} ]"),
-            expect(&|l| sampled(&glow, l), 3.0),
+            // 0 beyond 780 nm, as pbrt-v4 reads it (its end value would add 0.5 there).
+            expect(&|l| sampled_beyond(&glow, l, Beyond::Zero), 3.0),
         ),
         (
             "sky, blackbody",
@@ -2282,6 +2283,12 @@ fn a_long_light_spectrum_is_kept_at_each_nm_only() {
     assert_eq!(shapes.len(), 3);
     for s in shapes {
         let spectrum = s["emission"]["spectrum"].as_array().unwrap();
-        assert_eq!(spectrum.len(), 471, "{s:?}");
+        // Its first and last pairs, and the 471 whole nm from 360 to 830 between them.
+        assert_eq!(spectrum.len(), 473, "{s:?}");
+        let nm = |i: usize| spectrum[i][0].as_float().unwrap();
+        assert_eq!(
+            (nm(0), nm(1), nm(471), nm(472)),
+            (300.0, 360.0, 830.0, 300.0 + 1999.0 * 0.3)
+        );
     }
 }

@@ -7,6 +7,7 @@ use crate::SceneError;
 use glam::Vec3A;
 use rackfocus_core::material::Material;
 use rackfocus_core::material::{RoughnessMap, NO_TEXTURE};
+use rackfocus_core::spectrum::Beyond;
 use rackfocus_core::texture::{MixInput, Texture};
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -790,7 +791,8 @@ impl Builder<'_> {
         }
         let spectra = match ior_spectrum {
             Some(pairs) => {
-                let eta = self.sampled_spectrum(&base("ior_spectrum"), pairs, true)?;
+                let eta =
+                    self.sampled_spectrum(&base("ior_spectrum"), pairs, true, Beyond::Ends)?;
                 let k = rackfocus_core::spectrum::Dense::from_pairs(&[(0.0, 0.0)]);
                 let mut all = self.spectra.borrow_mut();
                 all.push(rackfocus_core::spectrum::IndexSpectra { eta, k });
@@ -851,8 +853,8 @@ impl Builder<'_> {
         match (eta, k) {
             (None, None) => Ok(None),
             (Some(e), Some(k)) => Ok(Some(rackfocus_core::spectrum::IndexSpectra {
-                eta: self.sampled_spectrum(&base("eta_spectrum"), e, false)?,
-                k: self.sampled_spectrum(&base("k_spectrum"), k, false)?,
+                eta: self.sampled_spectrum(&base("eta_spectrum"), e, false, Beyond::Ends)?,
+                k: self.sampled_spectrum(&base("k_spectrum"), k, false, Beyond::Ends)?,
             })),
             _ => Err(self.invalid(
                 &base("eta_spectrum"),
@@ -862,12 +864,13 @@ impl Builder<'_> {
     }
 
     /// A sampled spectrum at `path`: 1 to `MAX_SPD_PAIRS` (nm, value) pairs, wavelengths
-    /// increasing, values finite and >= 0 (> 0 if `positive`).
+    /// increasing, values finite and >= 0 (> 0 if `positive`), `beyond` them as it says.
     pub(super) fn sampled_spectrum(
         &self,
         path: &[Seg],
         pairs: &[[f64; 2]],
         positive: bool,
+        beyond: Beyond,
     ) -> Result<rackfocus_core::spectrum::Dense, SceneError> {
         let bad = |why: String| Err(self.invalid(path, why));
         if pairs.is_empty() || pairs.len() > crate::pbrt::spectrum::MAX_SPD_PAIRS {
@@ -892,7 +895,9 @@ impl Builder<'_> {
             }
         }
         let pairs: Vec<(f64, f64)> = pairs.iter().map(|p| (p[0], p[1])).collect();
-        Ok(rackfocus_core::spectrum::Dense::from_pairs(&pairs))
+        Ok(rackfocus_core::spectrum::Dense::from_pairs_beyond(
+            &pairs, beyond,
+        ))
     }
 }
 

@@ -10,6 +10,7 @@ use rackfocus_core::geometry::{AlphaMask, NO_ALPHA};
 use rackfocus_core::geometry::{Geometry, PrimInfo, Sphere, Triangle, NO_LIGHT};
 use rackfocus_core::light::Light;
 use rackfocus_core::light::NO_SPECTRUM;
+use rackfocus_core::spectrum::Beyond;
 use rackfocus_core::spectrum::Dense;
 
 mod curves;
@@ -447,7 +448,8 @@ impl Builder<'_> {
                 (crate::pbrt::spectrum::blackbody_rgb(t), d)
             }
             (None, Some(pairs)) => {
-                let d = self.sampled_spectrum(&at("spectrum"), pairs, false)?;
+                // pbrt-v4's light spectra are 0 beyond their wavelengths.
+                let d = self.sampled_spectrum(&at("spectrum"), pairs, false, Beyond::Zero)?;
                 let pairs: Vec<(f64, f64)> = pairs.iter().map(|p| (p[0], p[1])).collect();
                 (crate::pbrt::spectrum::emission_rgb(&pairs), d)
             }

@@ -203,13 +203,25 @@ impl Dense {
     /// [`sampled`] at each nm, in one pass over the pairs (wavelengths increasing, which
     /// the scene builder checks): a spectrum file may hold 100,000 of them.
     pub fn from_pairs(pairs: &[(f64, f64)]) -> Dense {
+        Dense::from_pairs_beyond(pairs, Beyond::Ends)
+    }
+
+    /// As [`Dense::from_pairs`], with `beyond` saying what lies outside the pairs.
+    pub fn from_pairs_beyond(pairs: &[(f64, f64)], beyond: Beyond) -> Dense {
         let mut i = 0; // the first pair at or beyond the wavelength
+        let (lo, hi) = match (pairs.first(), pairs.last()) {
+            (Some(a), Some(b)) => (a.0, b.0),
+            _ => return Dense::from_fn(|_| 0.0),
+        };
         let mut at = |l: f64| {
+            if beyond == Beyond::Zero && !(lo..=hi).contains(&l) {
+                return 0.0;
+            }
             while i < pairs.len() && pairs[i].0 < l {
                 i += 1;
             }
             match pairs.get(i) {
-                _ if i == 0 => pairs.first().map_or(0.0, |p| p.1),
+                _ if i == 0 => pairs[0].1,
                 None => pairs[pairs.len() - 1].1,
                 Some(&(l1, v1)) => {
                     let (l0, v0) = pairs[i - 1];
@@ -249,13 +261,30 @@ impl Dense {
     }
 }
 
+/// What a sampled spectrum is beyond its first and last wavelengths.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Beyond {
+    /// The end values: for an index of refraction, where 0 would be no material.
+    Ends,
+    /// 0, as pbrt-v4's `PiecewiseLinearSpectrum`: for light and reflectance spectra.
+    Zero,
+}
+
 /// A sampled spectrum's value at `l` nm: linear between its (wavelength, value) `pairs`
 /// (the first pair at or beyond `l` and the one before), the end values beyond them; 0
 /// for no pairs. The importer's RGB of a spectrum and the spectral mode's read it alike.
 pub fn sampled(pairs: &[(f64, f64)], l: f64) -> f64 {
+    sampled_beyond(pairs, l, Beyond::Ends)
+}
+
+/// As [`sampled`], with `beyond` saying what lies outside the pairs.
+pub fn sampled_beyond(pairs: &[(f64, f64)], l: f64, beyond: Beyond) -> f64 {
     let (Some(first), Some(last)) = (pairs.first(), pairs.last()) else {
         return 0.0;
     };
+    if beyond == Beyond::Zero && !(first.0..=last.0).contains(&l) {
+        return 0.0;
+    }
     if l <= first.0 {
         return first.1;
     }
@@ -575,11 +604,23 @@ mod tests {
                     (l, 3.0 * next())
                 })
                 .collect();
-            let d = Dense::from_pairs(&pairs);
-            for (k, v) in d.0.iter().enumerate() {
-                let want = sampled(&pairs, 360.0 + k as f64) as f32;
-                assert_eq!(v.to_bits(), want.to_bits(), "{n} pairs, {} nm", 360 + k);
+            for beyond in [Beyond::Ends, Beyond::Zero] {
+                let d = Dense::from_pairs_beyond(&pairs, beyond);
+                for (k, v) in d.0.iter().enumerate() {
+                    let l = 360.0 + k as f64;
+                    let want = sampled_beyond(&pairs, l, beyond) as f32;
+                    assert_eq!(v.to_bits(), want.to_bits(), "{n} pairs, {l} nm, {beyond:?}");
+                    let outside = pairs.first().is_none_or(|f| l < f.0)
+                        || pairs.last().is_none_or(|f| l > f.0);
+                    if beyond == Beyond::Zero && outside {
+                        assert_eq!(*v, 0.0, "{n} pairs, {l} nm: 0 beyond them");
+                    }
+                }
             }
+            assert_eq!(
+                Dense::from_pairs(&pairs),
+                Dense::from_pairs_beyond(&pairs, Beyond::Ends)
+            );
         }
     }
 

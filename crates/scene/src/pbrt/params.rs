@@ -441,8 +441,8 @@ impl ParamSet {
 
     /// A parameter given as a sampled spectrum (inline pairs or a spectrum file's), as
     /// `[nm, value]` pairs; `None` for any other form. More pairs than the 471 whole nm
-    /// from 360 to 830 (in increasing order) come back as the spectrum at each of those,
-    /// which is what both modes read of it: what each shape or material carries is bounded
+    /// from 360 to 830 (in increasing order) come back as the first and last pairs and the
+    /// spectrum at each of those between them, which is what both modes read of it: what each shape or material carries is bounded
     /// however long the file (an area light's spectrum is copied to each of its shapes).
     /// Others come back as given (the builder refuses pairs out of order).
     pub fn sampled(&self, name: &str) -> Option<Vec<[f64; 2]>> {
@@ -457,14 +457,18 @@ impl ParamSet {
         if pairs.len() <= 471 || !pairs.windows(2).all(|w| w[0].0 < w[1].0) {
             return Some(pairs.iter().map(|&(l, x)| [l, x]).collect());
         }
+        // The first and last pairs, and each whole nm from 360 to 830 between them: the same
+        // values at every nm whether the spectrum is read with its end values beyond it (an
+        // index) or 0 (a light).
+        let (first, last) = (pairs[0], pairs[pairs.len() - 1]);
+        let inside = (360..=830)
+            .map(f64::from)
+            .filter(|&l| first.0 < l && l < last.0)
+            .map(|l| [l, rackfocus_core::spectrum::sampled(&pairs, l)]);
         Some(
-            (360..=830)
-                .map(|l| {
-                    [
-                        l as f64,
-                        rackfocus_core::spectrum::sampled(&pairs, l as f64),
-                    ]
-                })
+            std::iter::once([first.0, first.1])
+                .chain(inside)
+                .chain(std::iter::once([last.0, last.1]))
                 .collect(),
         )
     }

@@ -18,7 +18,7 @@
 //!   index spectrum (a named glass's from its Sellmeier coefficients), which disperses, and
 //!   a light's `blackbody` or sampled `L` or `I` (the native format's emission spectra).
 
-use rackfocus_core::spectrum::{planck, sampled};
+use rackfocus_core::spectrum::{planck, sampled, sampled_beyond, Beyond};
 
 /// CIE 1931 colour matching functions, analytic multi-lobe fit (Wyman et al. 2013).
 fn cie_xyz(lambda: f64) -> [f64; 3] {
@@ -68,17 +68,18 @@ pub fn blackbody_rgb(t: f64) -> [f64; 3] {
     clamp_rgb(xyz_to_srgb(xyz.map(|v| v / y)))
 }
 
-/// RGB of a sampled emission spectrum, luminance 1.
+/// RGB of a sampled emission spectrum, luminance 1 (0 beyond its wavelengths, as pbrt-v4).
 pub fn emission_rgb(pairs: &[(f64, f64)]) -> [f64; 3] {
-    let xyz = integrate(|l| sampled(pairs, l));
+    let xyz = integrate(|l| sampled_beyond(pairs, l, Beyond::Zero));
     let y = xyz[1].max(1e-300);
     clamp_rgb(xyz_to_srgb(xyz.map(|v| v / y)))
 }
 
-/// RGB of a sampled reflectance spectrum under a D65-like illuminant.
+/// RGB of a sampled reflectance spectrum under a D65-like illuminant (0 beyond its
+/// wavelengths, as pbrt-v4).
 pub fn reflectance_rgb(pairs: &[(f64, f64)]) -> [f64; 3] {
     let white = integrate(|l| planck(l, 6504.0));
-    let xyz = integrate(|l| sampled(pairs, l) * planck(l, 6504.0));
+    let xyz = integrate(|l| sampled_beyond(pairs, l, Beyond::Zero) * planck(l, 6504.0));
     let w = xyz_to_srgb(white.map(|v| v / white[1]));
     let c = xyz_to_srgb(xyz.map(|v| v / white[1]));
     // Divide by the illuminant's own RGB so a flat spectrum of 1 maps to (1, 1, 1).
@@ -297,9 +298,16 @@ mod tests {
 
     #[test]
     fn flat_reflectance_is_grey() {
-        let c = reflectance_rgb(&[(400.0, 0.5), (700.0, 0.5)]);
+        let c = reflectance_rgb(&[(360.0, 0.5), (830.0, 0.5)]);
         for v in c {
             assert!((v - 0.5).abs() < 1e-6, "{c:?}");
         }
+        // Flat from 400 to 700 nm only: 0 beyond, as pbrt-v4 reads it, so its blue loses
+        // the violet below 400 nm (where end values would have kept it grey).
+        let c = reflectance_rgb(&[(400.0, 0.5), (700.0, 0.5)]);
+        assert!(
+            c[2] < 0.499 && c.iter().all(|&v| (v - 0.5).abs() < 0.01),
+            "{c:?}"
+        );
     }
 }
