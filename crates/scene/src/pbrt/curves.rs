@@ -1,8 +1,13 @@
 //! pbrt-v4's `Shape "curve"`: Bezier or uniform B-spline curves of degree 2 or 3, turned
 //! into the cubic Bezier segments the native `curve` shape holds, as pbrt-v4 turns them.
 
+use super::params::{err, ParamSet};
 use super::shapes::points;
-use super::*;
+use super::Importer;
+use crate::format::{CurveType, ShapeDesc};
+use crate::SceneError;
+use glam::{DMat4, DVec3};
+use std::path::Path;
 
 /// pbrt-v4's linear interpolation, (1 - t) a + t b.
 fn lerp(t: f64, a: DVec3, b: DVec3) -> DVec3 {

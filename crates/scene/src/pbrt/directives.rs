@@ -1,10 +1,16 @@
 //! Directives: the transform stack, attributes, includes, instances, and the typed
 //! directives dispatched to their readers.
 
+use super::lexer::{Tok, Token};
 use super::params::Values;
+use super::params::{err, ParamSet};
 use super::shapes::transform_shape;
 use super::spectrum;
-use super::*;
+use super::{lexer, origin, params, word, Importer, ObjectDef};
+use crate::format::{Emission, InstanceDesc, MaterialDesc, ObjectDesc, ShapeDesc};
+use crate::SceneError;
+use glam::{DMat4, DVec3};
+use std::path::Path;
 
 impl Importer<'_> {
     pub(super) fn run_file(&mut self, path: &Path, bytes: &[u8]) -> Result<(), SceneError> {

@@ -1,7 +1,12 @@
 //! The camera, film, sampler, integrator and filter, resolved once every directive is read.
 
-use super::*;
+use super::params::{err, ParamSet};
+use super::Importer;
+use crate::format::{CameraDesc, EnvNee, FilterKind, ImageDesc, RenderDesc, SceneFile, Tonemap};
+use crate::SceneError;
+use glam::{DMat4, DVec3};
 use rackfocus_core::sampling::SamplerKind;
+use std::path::{Path, PathBuf};
 
 impl Importer<'_> {
     pub(super) fn finish(&mut self, main: &Path) -> Result<SceneFile, SceneError> {

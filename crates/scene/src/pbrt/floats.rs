@@ -5,8 +5,11 @@
 //! texture may share one); here a float texture `NAME` becomes the native texture
 //! `ftex:NAME`, a spectrum one `tex:NAME`.
 
-use super::*;
-
+use super::params::{err, ParamSet};
+use super::Importer;
+use crate::format::{MixValue, TextureDesc};
+use crate::SceneError;
+use std::path::Path;
 /// A float parameter's value: a number, or the native key of the texture that gives it.
 #[derive(Clone, Debug, PartialEq)]
 pub(super) enum Float {

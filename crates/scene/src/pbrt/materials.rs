@@ -1,7 +1,14 @@
 //! Materials, textures and lights.
 
-use super::*;
+use super::params::{err, ParamSet};
+use super::{origin, spectrum, Importer};
 use crate::format::LayeredMis;
+use crate::format::{
+    Emission, EnvironmentDesc, LightDesc, MaterialDesc, MixValue, RoughnessMap, TextureDesc,
+};
+use crate::SceneError;
+use glam::DVec3;
+use std::path::Path;
 
 impl Importer<'_> {
     /// A reflectance: a colour, or the native texture a pbrt texture became.

@@ -30,7 +30,7 @@ pub mod spectrum;
 
 use crate::format::*;
 use crate::SceneError;
-use glam::{DMat4, DVec3};
+use glam::DMat4;
 use lexer::{Tok, Token};
 use params::{err, ParamSet};
 use std::collections::{BTreeMap, HashMap};

@@ -1,7 +1,11 @@
 //! Shapes, oriented as pbrt-v4 orients their normals.
 
-use super::*;
-
+use super::params::{err, ParamSet};
+use super::Importer;
+use crate::format::{Emission, MaterialDesc, ShapeDesc, V3};
+use crate::SceneError;
+use glam::{DMat4, DVec3};
+use std::path::Path;
 /// What the graphics state gives every shape of one Shape directive: where it is placed,
 /// its material and its emission.
 struct Placement {
