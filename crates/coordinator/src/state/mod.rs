@@ -1383,6 +1383,113 @@ mod tests {
         assert!(crate::checkpoint::take(&mut st, 10).frames.len() == 1);
     }
 
+    /// `accept`'s decision, fact by fact: what each standing of a unit makes of a result.
+    #[test]
+    fn a_results_verdict_follows_from_its_units_standing() {
+        let (d, other) = ([1u8; 16], [2u8; 16]);
+        let fresh = Standing {
+            terminal: false,
+            merged: false,
+            checking: false,
+            sealed: false,
+            check_it: false,
+            done: None,
+            merged_by: None,
+        };
+        let merged = |by: Option<u64>| Standing {
+            merged: true,
+            done: Some(d),
+            merged_by: by,
+            ..fresh
+        };
+        let cases = [
+            ("a fresh unit merges", fresh, d, true, Verdict::Merge),
+            (
+                "one picked for a check is voted on",
+                Standing {
+                    check_it: true,
+                    ..fresh
+                },
+                d,
+                true,
+                Verdict::Vote(None),
+            ),
+            (
+                "a late result of an ended job is dropped, whatever else",
+                Standing {
+                    terminal: true,
+                    checking: true,
+                    ..merged(None)
+                },
+                other,
+                true,
+                Verdict::Drop,
+            ),
+            (
+                "an open check counts it, with the merged result",
+                Standing {
+                    checking: true,
+                    ..merged(Some(4))
+                },
+                other,
+                true,
+                Verdict::Vote(Some((d, Some(4)))),
+            ),
+            (
+                "the same bits again are compared (a duplicate)",
+                merged(Some(4)),
+                d,
+                true,
+                Verdict::Compare(d),
+            ),
+            (
+                "other bits than an unchecked merge open a tie-break",
+                merged(Some(4)),
+                other,
+                true,
+                Verdict::TieBreak((d, Some(4))),
+            ),
+            (
+                "other bits than two sessions agreed on are outvoted",
+                merged(None),
+                other,
+                true,
+                Verdict::Outvoted(d),
+            ),
+            (
+                "without checks other bits are only compared",
+                merged(None),
+                other,
+                false,
+                Verdict::Compare(d),
+            ),
+            (
+                "once the frame is sealed other bits are only compared",
+                Standing {
+                    sealed: true,
+                    checking: true,
+                    ..merged(None)
+                },
+                other,
+                true,
+                Verdict::Compare(d),
+            ),
+            (
+                "a merged unit whose digest is released is dropped",
+                Standing {
+                    done: None,
+                    ..merged(None)
+                },
+                other,
+                true,
+                Verdict::Drop,
+            ),
+        ];
+        for (what, standing, digest, checks, want) in cases {
+            assert_eq!(standing.verdict(digest, checks), want, "{what}");
+        }
+    }
+
     #[test]
     fn names_with_control_characters_or_too_long_are_refused() {
         assert!(check_name("--name", "render-07").is_ok());
