@@ -232,7 +232,7 @@ fn farm(
                     (*n).max(1),
                     0,
                     Duration::from_secs(10),
-                    rackfocus_coordinator::DEFAULT_VERIFY_FRACTION,
+                    rackfocus_coordinator::defaults::VERIFY_FRACTION,
                 )
                 .await?,
             ),

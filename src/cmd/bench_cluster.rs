@@ -162,7 +162,7 @@ pub fn run(a: ClusterBenchArgs) -> Result<()> {
          workers only adds overhead; the table shows the overhead, not a speed-up.\n\n\
          | workers | wall time (s) | vs `render --threads 2` | image identical |\n|---|---|---|---|\n",
         a.scene.display(), a.width, a.height, a.spp, a.rounds, cm / rm, cm / um, all / um,
-        frac = rackfocus_coordinator::DEFAULT_VERIFY_FRACTION
+        frac = rackfocus_coordinator::defaults::VERIFY_FRACTION
     );
     for (w, s, same) in rows {
         md.push_str(&format!(

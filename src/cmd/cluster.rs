@@ -26,10 +26,10 @@ pub struct ClusterArgs {
     #[arg(long, default_value_t = 0)]
     threads: usize,
     /// Seconds without a heartbeat after which a worker's leases lapse.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = rackfocus_coordinator::defaults::LEASE_TIMEOUT_SECS)]
     lease_timeout: f64,
     /// Fraction of units traced twice and compared (see `coordinator --verify-fraction`).
-    #[arg(long, default_value_t = rackfocus_coordinator::DEFAULT_VERIFY_FRACTION)]
+    #[arg(long, default_value_t = rackfocus_coordinator::defaults::VERIFY_FRACTION)]
     verify_fraction: f64,
 }
 

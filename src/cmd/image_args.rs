@@ -82,7 +82,13 @@ pub struct PullArgs {
     #[arg(long, requires = "focus_from", allow_hyphen_values = true)]
     pub focus_to: Option<f64>,
     /// Interpolation of the pull.
-    #[arg(long, default_value = "smooth", value_parser = ["step", "linear", "smooth", "monotone"])]
+    #[arg(
+        long,
+        default_value = "smooth",
+        value_parser = clap::builder::PossibleValuesParser::new(
+            rackfocus_core::track::Interp::ALL.map(rackfocus_core::track::Interp::name)
+        )
+    )]
     pub ease: String,
 }
 

@@ -59,9 +59,6 @@ use std::future::Future;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// The default `verify_fraction` (see docs/security.md for the measurement behind it).
-pub const DEFAULT_VERIFY_FRACTION: f64 = 0.02;
-
 /// The configuration's defaults, written once: `Config::default()` and the
 /// `rackfocus coordinator` flags both read them. (The byte sizes are written as the flags
 /// show them, "4G", beside `Config::default()`'s values; a test of the binary holds the
@@ -79,7 +76,8 @@ pub mod defaults {
     pub const MAX_JOB_FRAMES: usize = 100_000;
     pub const UPLOAD_TTL_SECS: f64 = 3600.0;
     pub const BACKUP_FACTOR: f64 = 4.0;
-    pub const VERIFY_FRACTION: f64 = super::DEFAULT_VERIFY_FRACTION;
+    /// See docs/security.md for the measurement behind it.
+    pub const VERIFY_FRACTION: f64 = 0.02;
 }
 
 /// How the coordinator runs. Every listener and limit is configurable.

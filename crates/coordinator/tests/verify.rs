@@ -101,7 +101,7 @@ fn assert_quarantined(st: &v1::StatusResponse, liar: u64) {
 async fn a_worker_returning_wrong_sums_is_quarantined_and_the_frame_is_exact() {
     // The default fraction: the liar's first results (always checked) give it away, and
     // the frames it had merged unchecked results into are traced again.
-    let (st, liar) = run_with_liar(rackfocus_coordinator::DEFAULT_VERIFY_FRACTION, 0, 2).await;
+    let (st, liar) = run_with_liar(rackfocus_coordinator::defaults::VERIFY_FRACTION, 0, 2).await;
     assert_quarantined(&st, liar);
     assert!(st.checks_passed >= 1, "honest workers' first units pass");
 }

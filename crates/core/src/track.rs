@@ -23,17 +23,20 @@ pub enum Interp {
 }
 
 impl Interp {
+    /// Every interpolation, in the order the docs list them.
+    pub const ALL: [Interp; 4] = [
+        Interp::Step,
+        Interp::Linear,
+        Interp::Smooth,
+        Interp::Monotone,
+    ];
+
+    /// The interpolation `name` names.
     pub fn parse(s: &str) -> Option<Interp> {
-        match s {
-            "step" => Some(Interp::Step),
-            "linear" => Some(Interp::Linear),
-            "smooth" => Some(Interp::Smooth),
-            "monotone" => Some(Interp::Monotone),
-            _ => None,
-        }
+        Interp::ALL.into_iter().find(|i| i.name() == s)
     }
 
-    /// The name `parse` reads.
+    /// Its name in files and flags (`parse` reads it back).
     pub fn name(self) -> &'static str {
         match self {
             Interp::Step => "step",

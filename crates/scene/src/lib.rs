@@ -58,7 +58,7 @@ pub use rackfocus_core::scene::{Scene, Settings};
 use std::path::{Path, PathBuf};
 
 /// Command-line values that replace the file's: the one overrides type. The command line
-/// builds it (`ImageArgs::overrides`), the wire carries it (`rackfocus_proto`'s
+/// builds it (`ImageArgs::overrides`), the wire carries it (`rackfocus_bundle`'s
 /// `overrides_to_wire` and `overrides_from_wire`), and the coordinator keeps it in each
 /// job's stored specification as JSON (every field may be absent there).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]

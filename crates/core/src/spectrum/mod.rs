@@ -200,37 +200,19 @@ impl Dense {
     /// Linear between (wavelength nm, value) `pairs` (wavelengths increasing), as pbrt-v4's
     /// `PiecewiseLinearSpectrum`, and the end values beyond them, where pbrt-v4 gives 0: for
     /// an index of refraction 0 is no material at all (its Fresnel term divides by zero).
-    /// [`sampled`] at each nm, in one pass over the pairs (wavelengths increasing, which
-    /// the scene builder checks): a spectrum file may hold 100,000 of them.
+    /// [`each_nm`] as f32.
     pub fn from_pairs(pairs: &[(f64, f64)]) -> Dense {
         Dense::from_pairs_beyond(pairs, Beyond::Ends)
     }
 
     /// As [`Dense::from_pairs`], with `beyond` saying what lies outside the pairs.
     pub fn from_pairs_beyond(pairs: &[(f64, f64)], beyond: Beyond) -> Dense {
-        let mut i = 0; // the first pair at or beyond the wavelength
-        let (lo, hi) = match (pairs.first(), pairs.last()) {
-            (Some(a), Some(b)) => (a.0, b.0),
-            _ => return Dense::from_fn(|_| 0.0),
-        };
-        let mut at = |l: f64| {
-            if beyond == Beyond::Zero && !(lo..=hi).contains(&l) {
-                return 0.0;
-            }
-            while i < pairs.len() && pairs[i].0 < l {
-                i += 1;
-            }
-            match pairs.get(i) {
-                _ if i == 0 => pairs[0].1,
-                None => pairs[pairs.len() - 1].1,
-                Some(&(l1, v1)) => {
-                    let (l0, v0) = pairs[i - 1];
-                    let t = (l - l0) / (l1 - l0).max(1e-12);
-                    v0 + t * (v1 - v0)
-                }
-            }
-        };
-        Dense((360..=830).map(|l| at(l as f64) as f32).collect())
+        Dense(
+            each_nm(pairs, beyond)
+                .into_iter()
+                .map(|v| v as f32)
+                .collect(),
+        )
     }
 
     /// `f` at each nm from 360 to 830.
@@ -295,6 +277,34 @@ pub fn sampled_beyond(pairs: &[(f64, f64)], l: f64, beyond: Beyond) -> f64 {
         }
     }
     last.1
+}
+
+/// [`sampled_beyond`] at each whole nm from 360 to 830 (entry `k` is `360 + k` nm), the
+/// same values in one pass over the pairs (wavelengths increasing, which the scene builder
+/// checks): a spectrum file may hold 100,000 of them.
+pub fn each_nm(pairs: &[(f64, f64)], beyond: Beyond) -> Vec<f64> {
+    let (Some(&(lo, _)), Some(&(hi, _))) = (pairs.first(), pairs.last()) else {
+        return vec![0.0; 471];
+    };
+    let mut i = 0; // the first pair at or beyond the wavelength
+    let mut at = |l: f64| {
+        if beyond == Beyond::Zero && !(lo..=hi).contains(&l) {
+            return 0.0;
+        }
+        while i < pairs.len() && pairs[i].0 < l {
+            i += 1;
+        }
+        match pairs.get(i) {
+            _ if i == 0 => pairs[0].1,
+            None => pairs[pairs.len() - 1].1,
+            Some(&(l1, v1)) => {
+                let (l0, v0) = pairs[i - 1];
+                let t = (l - l0) / (l1 - l0).max(1e-12);
+                v0 + t * (v1 - v0)
+            }
+        }
+    };
+    (360..=830).map(|l| at(f64::from(l))).collect()
 }
 
 /// A complex index of refraction as spectra (a conductor's eta and k).
@@ -606,9 +616,12 @@ mod tests {
                 .collect();
             for beyond in [Beyond::Ends, Beyond::Zero] {
                 let d = Dense::from_pairs_beyond(&pairs, beyond);
+                let exact = each_nm(&pairs, beyond);
                 for (k, v) in d.0.iter().enumerate() {
                     let l = 360.0 + k as f64;
-                    let want = sampled_beyond(&pairs, l, beyond) as f32;
+                    let want = sampled_beyond(&pairs, l, beyond);
+                    assert_eq!(exact[k].to_bits(), want.to_bits(), "{n} pairs, {l} nm");
+                    let want = want as f32;
                     assert_eq!(v.to_bits(), want.to_bits(), "{n} pairs, {l} nm, {beyond:?}");
                     let outside = pairs.first().is_none_or(|f| l < f.0)
                         || pairs.last().is_none_or(|f| l > f.0);

@@ -442,9 +442,10 @@ impl ParamSet {
     /// A parameter given as a sampled spectrum (inline pairs or a spectrum file's), as
     /// `[nm, value]` pairs; `None` for any other form. More pairs than the 471 whole nm
     /// from 360 to 830 (in increasing order) come back as the first and last pairs and the
-    /// spectrum at each of those between them, which is what both modes read of it: what each shape or material carries is bounded
-    /// however long the file (an area light's spectrum is copied to each of its shapes).
-    /// Others come back as given (the builder refuses pairs out of order).
+    /// spectrum at each of those between them, which is what both modes read of it: what
+    /// each shape or material carries is bounded however long the file (an area light's
+    /// spectrum is copied to each of its shapes). Others come back as given (the builder
+    /// refuses pairs out of order).
     pub fn sampled(&self, name: &str) -> Option<Vec<[f64; 2]>> {
         let v = match self.find(name) {
             Some(p) if p.ty == "spectrum" => match &p.values {
@@ -461,10 +462,11 @@ impl ParamSet {
         // values at every nm whether the spectrum is read with its end values beyond it (an
         // index) or 0 (a light).
         let (first, last) = (pairs[0], pairs[pairs.len() - 1]);
+        let at = rackfocus_core::spectrum::each_nm(&pairs, rackfocus_core::spectrum::Beyond::Ends);
         let inside = (360..=830)
-            .map(f64::from)
-            .filter(|&l| first.0 < l && l < last.0)
-            .map(|l| [l, rackfocus_core::spectrum::sampled(&pairs, l)]);
+            .zip(at)
+            .map(|(l, v)| [f64::from(l), v])
+            .filter(|&[l, _]| first.0 < l && l < last.0);
         Some(
             std::iter::once([first.0, first.1])
                 .chain(inside)

@@ -18,7 +18,7 @@
 //!   index spectrum (a named glass's from its Sellmeier coefficients), which disperses, and
 //!   a light's `blackbody` or sampled `L` or `I` (the native format's emission spectra).
 
-use rackfocus_core::spectrum::{planck, sampled, sampled_beyond, Beyond};
+use rackfocus_core::spectrum::{each_nm, planck, sampled, Beyond};
 
 /// CIE 1931 colour matching functions, analytic multi-lobe fit (Wyman et al. 2013).
 fn cie_xyz(lambda: f64) -> [f64; 3] {
@@ -68,9 +68,16 @@ pub fn blackbody_rgb(t: f64) -> [f64; 3] {
     clamp_rgb(xyz_to_srgb(xyz.map(|v| v / y)))
 }
 
+/// A sampled spectrum as the function of whole nm from 360 to 830 that `integrate` reads,
+/// computed in one pass (a spectrum may hold 100,000 pairs).
+fn per_nm(pairs: &[(f64, f64)], beyond: Beyond) -> impl Fn(f64) -> f64 {
+    let v = each_nm(pairs, beyond);
+    move |l| v[(l - 360.0) as usize]
+}
+
 /// RGB of a sampled emission spectrum, luminance 1 (0 beyond its wavelengths, as pbrt-v4).
 pub fn emission_rgb(pairs: &[(f64, f64)]) -> [f64; 3] {
-    let xyz = integrate(|l| sampled_beyond(pairs, l, Beyond::Zero));
+    let xyz = integrate(per_nm(pairs, Beyond::Zero));
     let y = xyz[1].max(1e-300);
     clamp_rgb(xyz_to_srgb(xyz.map(|v| v / y)))
 }
@@ -79,7 +86,8 @@ pub fn emission_rgb(pairs: &[(f64, f64)]) -> [f64; 3] {
 /// wavelengths, as pbrt-v4).
 pub fn reflectance_rgb(pairs: &[(f64, f64)]) -> [f64; 3] {
     let white = integrate(|l| planck(l, 6504.0));
-    let xyz = integrate(|l| sampled_beyond(pairs, l, Beyond::Zero) * planck(l, 6504.0));
+    let r = per_nm(pairs, Beyond::Zero);
+    let xyz = integrate(|l| r(l) * planck(l, 6504.0));
     let w = xyz_to_srgb(white.map(|v| v / white[1]));
     let c = xyz_to_srgb(xyz.map(|v| v / white[1]));
     // Divide by the illuminant's own RGB so a flat spectrum of 1 maps to (1, 1, 1).
