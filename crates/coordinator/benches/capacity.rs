@@ -2,8 +2,11 @@
 //! answer every unit at once with a precomputed result for a 32x32 tile. What is measured
 //! is the coordinator's side alone: receiving, checking, digesting and merging results,
 //! and handing out the next units. The simulated workers send no heartbeats: their steady
-//! stream of reports keeps their leases alive, as a real worker's would. Run with `cargo bench -p rackfocus-coordinator --bench
-//! capacity`; the target is 5,000 results per second.
+//! stream of reports keeps their leases alive, as a real worker's would. A 65th worker
+//! only heartbeats, every 20 ms, and its slowest calls are what an RPC waits for behind
+//! the merges and checkpoints. Each row runs in a process of its own. Run with
+//! `cargo bench -p rackfocus-coordinator --bench capacity`; the target is 5,000 results
+//! per second.
 //!
 //! Then a load test: 1,000 jobs submitted in a row to the same 64 workers, while a probe
 //! asks for `status` every 20 ms. It reports the coordinator's memory as the jobs finish
@@ -19,10 +22,6 @@ use rackfocus_proto::{chunks, encode_film, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
 use std::time::{Duration, Instant};
 
 const WORKERS: usize = 64;
-
-fn scene(dir: &std::path::Path, spp: u32) -> SceneBundle {
-    scene_of(dir, 1024, 1024, spp)
-}
 
 fn scene_of(dir: &std::path::Path, width: u32, height: u32, spp: u32) -> SceneBundle {
     let p = dir.join("capacity.toml");
@@ -115,13 +114,57 @@ async fn simulated_worker(url: String, spu: u64) {
     }
 }
 
-async fn run_once(spp: u32, spu: u32, checkpoint: Duration) -> (u64, f64, u64) {
+/// A worker that only heartbeats, every 20 ms, and times each call: what a real worker's
+/// heartbeat waits for while the coordinator merges and checkpoints. Returns the times in ms
+/// once `stop` is set.
+fn heartbeat_probe(
+    url: String,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> tokio::task::JoinHandle<Vec<f64>> {
+    tokio::spawn(async move {
+        let mut c = client(&url).await;
+        let reg = c
+            .register(v1::RegisterRequest {
+                name: "probe".into(),
+                threads: 1,
+                protocol_version: PROTOCOL_VERSION,
+                build_id: rackfocus_core::build_id().into(),
+                capacity: 1,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let mut times = Vec::new();
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            let t = Instant::now();
+            let _ = c
+                .heartbeat(v1::HeartbeatRequest {
+                    worker_id: reg.worker_id,
+                    stats: None,
+                    session_token: reg.session_token.clone(),
+                })
+                .await;
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        times
+    })
+}
+
+async fn run_once(row: Row) -> (u64, f64, u64, Vec<f64>) {
+    let Row {
+        size: (width, height),
+        spp,
+        spu,
+        checkpoint,
+        adaptive,
+    } = row;
     let dir = tempfile::tempdir().unwrap();
     let config = rackfocus_coordinator::Config {
         output_dir: dir.path().join("frames"),
         tile: 32,
         samples_per_unit: spu,
-        checkpoint_interval: checkpoint,
+        checkpoint_interval: Duration::from_secs(checkpoint),
         // The merge capacity itself: the simulated workers' sums are not a render's, and
         // what checks cost is measured with real workers by `bench cluster`.
         verify_fraction: 0.0,
@@ -143,7 +186,7 @@ async fn run_once(spp: u32, spu: u32, checkpoint: Duration) -> (u64, f64, u64) {
     {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
-    let b = scene(dir.path(), spp);
+    let b = scene_of(dir.path(), width, height, spp);
     let bytes = b.encode();
     let hash = c
         .upload_scene(tokio_stream::iter(chunks(&bytes)))
@@ -151,10 +194,19 @@ async fn run_once(spp: u32, spu: u32, checkpoint: Duration) -> (u64, f64, u64) {
         .unwrap()
         .into_inner()
         .scene_hash;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let probe = heartbeat_probe(url.clone(), stop.clone());
     let t0 = Instant::now();
     let job = c
         .submit(v1::SubmitRequest {
             scene_hash: hash,
+            // Adaptive: every pixel stops after the first stage (the simulated sums are
+            // black), and the boundary is decided over the whole frame once.
+            overrides: adaptive.then(|| v1::Overrides {
+                noise_threshold: Some(0.05),
+                min_spp: Some(4),
+                ..Default::default()
+            }),
             ..Default::default()
         })
         .await
@@ -174,12 +226,14 @@ async fn run_once(spp: u32, spu: u32, checkpoint: Duration) -> (u64, f64, u64) {
             break t0.elapsed().as_secs_f64();
         }
     };
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let beats = probe.await.unwrap();
     let _ = stop_tx.send(());
     let _ = server.await;
     for h in workers {
         h.abort();
     }
-    (job.units, secs, peak)
+    (job.units, secs, peak, beats)
 }
 
 type Server = tokio::task::JoinHandle<Result<(), rackfocus_coordinator::CoordinatorError>>;
@@ -322,38 +376,151 @@ async fn load(jobs: u64) {
     );
 }
 
+/// One row of the capacity table: a frame of `size` at `spp`, `spu` samples a unit,
+/// checkpoints every `checkpoint` seconds (3600: none within the run).
+#[derive(Clone, Copy)]
+struct Row {
+    size: (u32, u32),
+    spp: u32,
+    spu: u32,
+    checkpoint: u64,
+    /// Adaptive sampling, every pixel stopping after 4 samples.
+    adaptive: bool,
+}
+
+const ROWS: &[Row] = &[
+    // The first two rows differ only in checkpointing: every 2 s (the default), or never
+    // within the run; side by side, they show what durability costs.
+    Row {
+        size: (1024, 1024),
+        spp: 256,
+        spu: 4,
+        checkpoint: 2,
+        adaptive: false,
+    },
+    Row {
+        size: (1024, 1024),
+        spp: 256,
+        spu: 4,
+        checkpoint: 3600,
+        adaptive: false,
+    },
+    Row {
+        size: (1024, 1024),
+        spp: 4096,
+        spu: 64,
+        checkpoint: 2,
+        adaptive: false,
+    },
+    Row {
+        size: (1024, 1024),
+        spp: 1024,
+        spu: 4,
+        checkpoint: 2,
+        adaptive: false,
+    },
+    // A 4K frame (805 MB of sums; whole tiles, as the simulated workers answer 32x32): what a checkpoint of a large frame costs the RPCs.
+    Row {
+        size: (4096, 2048),
+        spp: 16,
+        spu: 4,
+        checkpoint: 2,
+        adaptive: false,
+    },
+    // The same frame adaptive: one stage boundary, decided over 8.4 M pixels.
+    Row {
+        size: (4096, 2048),
+        spp: 16,
+        spu: 4,
+        checkpoint: 2,
+        adaptive: true,
+    },
+];
+
+const SMOKE: Row = Row {
+    size: (256, 256),
+    spp: 16,
+    spu: 4,
+    checkpoint: 2,
+    adaptive: false,
+};
+
+/// Runs one row and prints its line. Each row runs in a process of its own (the bench
+/// starts itself again with `CAPACITY_ROW`), so the peak RSS is that row's alone: memory a
+/// row freed can stay with the allocator, and would be counted in the next one.
+fn row_line(rt: &tokio::runtime::Runtime, row: Row) {
+    let (units, secs, peak, beats) = rt.block_on(run_once(row));
+    let label = if row.checkpoint == 2 {
+        "every 2 s"
+    } else {
+        "none"
+    };
+    let (beat_max, beat_p99) = worst(beats);
+    let Row {
+        size: (w, h), spu, ..
+    } = row;
+    let spp = if row.adaptive {
+        format!("4-{}", row.spp)
+    } else {
+        row.spp.to_string()
+    };
+    println!(
+        "{:>10} {spp:>6} {spu:>4} {units:>8} {label:>11} {secs:>8.2} {:>10.0} {:>13.1} {:>20}",
+        format!("{w}x{h}"),
+        units as f64 / secs,
+        peak as f64 / (1 << 20) as f64,
+        format!("{beat_max:.1}/{beat_p99:.1}")
+    );
+}
+
 fn main() {
     // `cargo bench` passes --bench; `cargo test --all-targets` runs this too, without it:
     // then a short smoke run checks the bench works, and its figures mean nothing.
     let full = std::env::args().any(|a| a == "--bench");
-    if !full {
-        println!("smoke run (`cargo bench -p rackfocus-coordinator --bench capacity` measures)");
-    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .unwrap();
-    println!("coordinator capacity, {WORKERS} simulated workers, 1024x1024 frame in 32x32 tiles");
+    if let Some(k) = std::env::var("CAPACITY_ROW")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        row_line(&rt, if full { ROWS[k] } else { SMOKE });
+        return;
+    }
+    if !full {
+        println!("smoke run (`cargo bench -p rackfocus-coordinator --bench capacity` measures)");
+    }
     println!(
-        "{:>6} {:>6} {:>8} {:>12} {:>9} {:>12} {:>16}",
-        "spp", "spu", "units", "checkpoints", "seconds", "results/s", "peak RSS MiB"
+        "coordinator capacity, {WORKERS} simulated workers and one that only heartbeats \
+         (every 20 ms), 32x32 tiles"
     );
-    // The first two rows differ only in checkpointing: every 2 s (the default), or never
-    // within the run; side by side, they show what durability costs.
-    let every = |s| Duration::from_secs(s);
-    let runs: &[(u32, u32, u64)] = if full {
-        &[(256, 4, 2), (256, 4, 3600), (4096, 64, 2), (1024, 4, 2)]
-    } else {
-        &[(16, 4, 2)]
-    };
-    for &(spp, spu, ck) in runs {
-        let (units, secs, peak) = rt.block_on(run_once(spp, spu, every(ck)));
-        let label = if ck == 2 { "every 2 s" } else { "none" };
-        println!(
-            "{spp:>6} {spu:>6} {units:>8} {label:>12} {secs:>9.2} {:>12.0} {:>16.1}",
-            units as f64 / secs,
-            peak as f64 / (1 << 20) as f64
+    println!(
+        "{:>10} {:>6} {:>4} {:>8} {:>11} {:>8} {:>10} {:>13} {:>20}",
+        "frame",
+        "spp",
+        "spu",
+        "units",
+        "checkpoints",
+        "seconds",
+        "results/s",
+        "peak RSS MiB",
+        "heartbeat ms max/p99"
+    );
+    let rows = if full { ROWS.len() } else { 1 };
+    for k in 0..rows {
+        let me = std::env::current_exe().expect("the bench's own path");
+        let out = std::process::Command::new(me)
+            .args(std::env::args().skip(1))
+            .env("CAPACITY_ROW", k.to_string())
+            .output()
+            .expect("the bench starts itself");
+        assert!(
+            out.status.success(),
+            "row {k}: {}",
+            String::from_utf8_lossy(&out.stderr)
         );
+        print!("{}", String::from_utf8_lossy(&out.stdout));
     }
     // Memory: a frame in flight holds its exact sums and one bit per unit; units are never
     // listed, only those leased have a record. Nothing depends on the samples per pixel.

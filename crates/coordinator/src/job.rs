@@ -9,7 +9,8 @@
 //! is O(frames + units in flight), however many samples it asks for; only the frames being
 //! merged hold a film and a bitset of their merged units.
 
-use rackfocus_core::film::{Aovs, Film, PixelSums};
+use crate::sums::Sums;
+use rackfocus_core::film::{Aovs, PixelSums};
 use rackfocus_core::output::Metadata;
 use rackfocus_core::scene::Tonemap;
 use rackfocus_core::{Region, Scene};
@@ -303,7 +304,7 @@ pub struct Frame {
     /// The merged sums and which units they hold: allocated when the frame's first unit
     /// is given out, released once the frame is written. Memory follows the frames in
     /// flight, not the sample count.
-    pub merge: Option<(Film, Bits)>,
+    pub merge: Option<(Sums, Bits)>,
     /// Units merged (the bits set).
     pub merged: u64,
     /// Units its row in the store holds, as of the last committed checkpoint (0: no row).
@@ -321,6 +322,11 @@ pub struct Frame {
     /// and the pixels of the frame's rectangle that take it (`None` at stage 0: all).
     pub stage: u32,
     pub active: Option<rackfocus_core::adaptive::Mask>,
+    /// Every unit of `stage` is merged and which pixels take the next is being decided,
+    /// off the lock (`state::stages`).
+    pub deciding: bool,
+    /// Times the frame was reset: a decision taken before the last reset is void.
+    pub resets: u32,
     /// For the live view: the session whose result was merged last into each tile (0:
     /// none yet), while the film is open. Not checkpointed.
     pub painters: Vec<u64>,
@@ -412,6 +418,8 @@ pub struct Job {
     /// answered, or that worker's new result would pass for a resent old one.
     pub max_attempt: u32,
     pub attempt_floor: u32,
+    /// Frames whose adaptive stage is complete and waits to be decided (`state::stages`).
+    pub due: Vec<usize>,
 }
 
 /// How many lease-to-result times the backup deadline's median is taken over.
@@ -439,6 +447,7 @@ impl Job {
             dirty: true,
             max_attempt: 0,
             attempt_floor: 0,
+            due: Vec::new(),
         }
     }
 
@@ -477,7 +486,6 @@ impl Job {
     /// frame's first unit, so each unit is traced again. Returns the units taken out.
     pub fn reset_frame(&mut self, fi: usize) -> u64 {
         let upf = self.spec.layout.units_per_frame();
-        let (x, y, w, h) = self.spec.layout.rect;
         let f = &mut self.frames[fi];
         if f.sealed || f.written {
             return 0;
@@ -490,12 +498,14 @@ impl Job {
             let r = self.spec.layout.unit(i);
             samples += r.width as u64 * r.height as u64 * (r.s1 - r.s0);
         }
-        *film = Film::new(x, y, w, h, self.spec.aovs);
+        film.clear();
         *bits = Bits::new(upf);
         f.painters.iter_mut().for_each(|p| *p = 0);
         f.backed.clear();
         f.stage = 0;
         f.active = None;
+        f.deciding = false;
+        f.resets = f.resets.wrapping_add(1);
         let undone = std::mem::take(&mut f.merged);
         f.dirty = true;
         self.units_done = self.units_done.saturating_sub(undone);
@@ -582,9 +592,8 @@ impl Job {
         if f.merge.is_some() || f.written || f.sealed {
             return 0;
         }
-        let (x, y, w, h) = self.spec.layout.rect;
         f.merge = Some((
-            Film::new(x, y, w, h, self.spec.aovs),
+            Sums::new(&self.spec.layout, self.spec.aovs),
             Bits::new(self.spec.layout.units_per_frame()),
         ));
         frame_bytes(&self.spec.layout, self.spec.aovs)
@@ -600,6 +609,7 @@ impl Job {
         self.error = error;
         self.retry.clear();
         self.open.clear();
+        self.due.clear();
         self.latencies.clear();
         self.finished_ms = Some(now_ms);
         self.finished_unix = Some(unix_now());

@@ -24,9 +24,12 @@
 //!   merge progress (plain data).
 //! - `state`: the state machine: dispatch, merging, failures; `state::sessions`: worker
 //!   sessions, their leases, lapses and backups; `state::verify`: results checked against
-//!   other workers', quarantines and the units they put in question.
+//!   other workers', quarantines and the units they put in question; `state::stages`:
+//!   adaptive sampling's stage boundaries, decided off the lock.
 //! - `store`: the durable state (SQLite): job ids, jobs, finished frames, checkpoints.
 //! - `scenes`: scene bundles on disk by content hash, and their expiry.
+//! - `sums`: a frame's exact sums tile by tile, each tile shared, so a checkpoint takes
+//!   them without copying a film under the lock.
 //! - `checkpoint`: the periodic snapshot of the state into the store, what takes effect once
 //!   it is committed (quarantines), and eviction of old finished jobs.
 //! - `model`: the crash-anywhere model: a farm played on the state and the store alone,
@@ -49,6 +52,7 @@ mod scenes;
 mod service;
 mod state;
 mod store;
+mod sums;
 
 pub use job::{frame_bytes, Job, JobSpec, JobState, Layout, Plan, Preview};
 pub use service::{Farm, Tokens};

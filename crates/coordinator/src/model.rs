@@ -673,7 +673,7 @@ impl Model<'_> {
             .check_frame(
                 job,
                 ready.frame_index as usize,
-                &ready.film,
+                &ready.film.to_film(),
                 &Bits::full(upf),
                 restored,
             )
@@ -710,7 +710,7 @@ impl Model<'_> {
                 ready.number, ready.job
             ));
         }
-        self.disk.insert(key, ready.film);
+        self.disk.insert(key, ready.film.to_film());
         self.tally.frames_written += 1;
         self.st.frame_written(ready.job, ready.frame_index, now);
         Ok(())
@@ -817,13 +817,14 @@ impl Model<'_> {
         for job in self.st.jobs.values() {
             for (fi, f) in job.frames.iter().enumerate() {
                 if let Some((film, bits)) = &f.merge {
-                    self.check_frame(job, fi, film, bits, true).map_err(|e| {
-                        format!(
-                            "frame {} of job {}, restored: {e}",
-                            job.spec.frames[fi],
-                            job.id()
-                        )
-                    })?;
+                    self.check_frame(job, fi, &film.to_film(), bits, true)
+                        .map_err(|e| {
+                            format!(
+                                "frame {} of job {}, restored: {e}",
+                                job.spec.frames[fi],
+                                job.id()
+                            )
+                        })?;
                 }
             }
         }

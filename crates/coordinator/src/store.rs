@@ -20,8 +20,8 @@
 //! snapshots of it.
 
 use crate::job::{Bits, Job, JobSpec, JobState};
+use crate::sums::Sums;
 use rackfocus_core::adaptive::Mask;
-use rackfocus_core::film::Film;
 use rusqlite::{params, Connection, OptionalExtension};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -192,7 +192,7 @@ pub struct FrameRow {
     pub job: u64,
     pub idx: u32,
     pub written: bool,
-    pub merge: Option<(Film, Bits)>,
+    pub merge: Option<(Sums, Bits)>,
     /// Adaptive sampling's stage and pixels (`Frame::stage`, `Frame::active`).
     pub stage: u32,
     pub active: Option<Mask>,
@@ -626,7 +626,7 @@ impl Store {
                     let (x, y, w, h) = l.rect;
                     let film = rackfocus_proto::decode_film(x, y, w, h, spec.aovs, &s, &a)
                         .map_err(|e| bad(format!("frame {idx}: {e}")))?;
-                    Some((film, bits))
+                    Some((Sums::from_film(&film, l.tile), bits))
                 }
                 _ => None,
             };
@@ -703,18 +703,19 @@ fn write_suspects(tx: &rusqlite::Transaction<'_>, f: &FrameRow) -> rusqlite::Res
 const PIXELS_PER_WRITE: usize = 4096;
 
 /// A frame's partial sums, streamed into zero-filled blobs a slice at a time (incremental
-/// blob I/O): a checkpoint of a large frame holds the film's copy and a small buffer, not
-/// two more copies of it.
+/// blob I/O) in row-major order, read from the tiles the checkpoint shares with the state:
+/// a checkpoint of a large frame holds no copy of its film, only a small buffer.
 fn write_film(
     tx: &rusqlite::Transaction<'_>,
     f: &FrameRow,
-    film: &Film,
+    film: &Sums,
     bits: &Bits,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (job, idx) = (f.job, f.idx);
     use std::io::Write;
-    let sums_len = film.pixels.len() * rackfocus_proto::PIXEL_BYTES;
-    let aovs_len = film.aov_sums.len() * rackfocus_proto::AOV_BYTES;
+    let pixels = film.width() as usize * film.height() as usize;
+    let sums_len = pixels * rackfocus_proto::PIXEL_BYTES;
+    let aovs_len = pixels * film.aovs().channels() * rackfocus_proto::AOV_BYTES;
     tx.execute(
         "INSERT OR REPLACE INTO frames (job, idx, written, bits, sums, aovs, stage, active) \
          VALUES (?1, ?2, 0, ?3, zeroblob(?4), zeroblob(?5), ?6, ?7)",
@@ -732,20 +733,31 @@ fn write_film(
     )?;
     let row = tx.last_insert_rowid();
     let main = rusqlite::MAIN_DB;
-    let mut buf = Vec::with_capacity(PIXELS_PER_WRITE * rackfocus_proto::PIXEL_BYTES);
+    let full = PIXELS_PER_WRITE * rackfocus_proto::PIXEL_BYTES;
+    let mut buf = Vec::with_capacity(full + 4096);
     let mut blob = tx.blob_open(main, "frames", "sums", row, false)?;
-    for chunk in film.pixels.chunks(PIXELS_PER_WRITE) {
-        buf.clear();
-        rackfocus_proto::encode_pixels(chunk, &mut buf);
-        blob.write_all(&buf)?;
+    for (run, _) in film.rows() {
+        rackfocus_proto::encode_pixels(run, &mut buf);
+        if buf.len() >= full {
+            blob.write_all(&buf)?;
+            buf.clear();
+        }
     }
+    blob.write_all(&buf)?;
+    buf.clear();
     drop(blob);
-    let mut blob = tx.blob_open(main, "frames", "aovs", row, false)?;
-    for chunk in film.aov_sums.chunks(PIXELS_PER_WRITE) {
-        buf.clear();
-        rackfocus_proto::encode_aovs(chunk, &mut buf);
-        blob.write_all(&buf)?;
+    if aovs_len == 0 {
+        return Ok(());
     }
+    let mut blob = tx.blob_open(main, "frames", "aovs", row, false)?;
+    for (_, run) in film.rows() {
+        rackfocus_proto::encode_aovs(run, &mut buf);
+        if buf.len() >= full {
+            blob.write_all(&buf)?;
+            buf.clear();
+        }
+    }
+    blob.write_all(&buf)?;
     Ok(())
 }
 
@@ -797,7 +809,7 @@ pub fn restore_job(stored: StoredJob, on_disk: impl Fn(u32) -> bool) -> Job {
                 fr.merged = bits.count();
                 fr.stored = fr.merged;
                 job.units_done += fr.merged;
-                job.samples_done += film.pixels.iter().map(|p| p.count).sum::<u64>();
+                job.samples_done += film.samples();
                 fr.merge = Some((film, bits));
                 job.reopen_suspects(i, &suspects);
             }
@@ -906,7 +918,7 @@ mod tests {
         assert_eq!((row.spec.id, row.row.state), (1, JobState::Running));
         let f = row.frames.iter().find(|f| f.idx == 0).unwrap();
         let (got, got_bits) = f.merge.as_ref().unwrap();
-        assert_eq!(got.pixels, film.pixels);
+        assert_eq!(got.to_film(), film.to_film());
         assert_eq!(got_bits, &bits);
         let restored = restore_job(stored.remove(0), |_| false);
         assert_eq!(restored.frames[0].merged, bits.count());

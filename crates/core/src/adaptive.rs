@@ -180,15 +180,31 @@ impl Mask {
 /// rectangle) that took the stage just finished; afterwards, those that take the next.
 /// Returns the pixels still active.
 pub fn decide(film: &Film, active: &mut Mask, threshold: f64) -> u64 {
-    let (w, h) = (film.width, film.height);
+    let w = film.width;
+    decide_by(
+        (w, film.height),
+        |x, y| &film.pixels[(y * w + x) as usize],
+        active,
+        threshold,
+    )
+}
+
+/// [`decide`] for sums kept other than as one film (the coordinator keeps a frame's
+/// tile by tile): `pixel(x, y)` are the sums of pixel `(x, y)` of a `size` rectangle.
+pub fn decide_by<'a>(
+    size: (u32, u32),
+    pixel: impl Fn(u32, u32) -> &'a PixelSums,
+    active: &mut Mask,
+    threshold: f64,
+) -> u64 {
+    let (w, h) = size;
     debug_assert_eq!((active.width, active.height), (w, h));
     let t2 = threshold * threshold;
     // Pixels whose own error is still too large (only active ones can be).
     let mut noisy = Mask::full(w, h);
     for y in 0..h {
         for x in 0..w {
-            let p = &film.pixels[(y * w + x) as usize];
-            if !active.get(x, y) || error2(p) < t2 {
+            if !active.get(x, y) || error2(pixel(x, y)) < t2 {
                 noisy.clear(x, y);
             }
         }

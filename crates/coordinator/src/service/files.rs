@@ -1,6 +1,7 @@
 //! Frame files and job folders in the output folder, and files streamed as chunks.
 
 use crate::state::FrameReady;
+use rackfocus_core::film::Film;
 use rackfocus_proto::v1;
 use rackfocus_proto::CHUNK_BYTES;
 use std::path::{Path, PathBuf};
@@ -30,9 +31,13 @@ pub(super) fn frame_path(dir: &Path, job: u64, frame: u32, ext: &str) -> PathBuf
         .join(format!("frame_{frame:04}.{ext}"))
 }
 
-/// Writes the PNG (if asked for), then the EXR: an EXR on disk means the frame is complete.
-/// An EXR already there is never replaced.
-pub(super) fn write_frame_files(dir: &Path, r: &FrameReady) -> Result<PathBuf, String> {
+/// Writes the PNG (if asked for), then the EXR of `r`'s `film`: an EXR on disk means the
+/// frame is complete. An EXR already there is never replaced.
+pub(super) fn write_frame_files(
+    dir: &Path,
+    r: &FrameReady,
+    film: &Film,
+) -> Result<PathBuf, String> {
     let exr = frame_path(dir, r.job, r.number, "exr");
     if let Some(d) = exr.parent() {
         std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
@@ -45,10 +50,10 @@ pub(super) fn write_frame_files(dir: &Path, r: &FrameReady) -> Result<PathBuf, S
     }
     if let Some(p) = r.preview {
         let png = frame_path(dir, r.job, r.number, "png");
-        rackfocus_core::output::write_png(&png, &r.film, p.exposure, p.tonemap)
+        rackfocus_core::output::write_png(&png, film, p.exposure, p.tonemap)
             .map_err(|e| e.to_string())?;
     }
-    rackfocus_core::output::write_exr_as(&exr, &r.film, &r.meta, r.compression)
+    rackfocus_core::output::write_exr_as(&exr, film, &r.meta, r.compression)
         .map_err(|e| e.to_string())?;
     Ok(exr)
 }

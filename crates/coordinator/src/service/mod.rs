@@ -82,6 +82,8 @@ pub struct Farm {
     /// Wakes the checkpointer before its interval: a quarantine waits for its commit, and
     /// a frame that could not be written is stored whole.
     urgent: Arc<tokio::sync::Notify>,
+    /// Wakes the decider: an adaptive stage is complete and waits to be decided.
+    decide: Arc<tokio::sync::Notify>,
     /// The gRPC listener's connections, and the health watches open.
     conns: Arc<conns::Conns>,
     health_watches: Arc<std::sync::atomic::AtomicUsize>,
@@ -153,6 +155,7 @@ impl Farm {
             recent: Default::default(),
             writing: Default::default(),
             urgent: Default::default(),
+            decide: Default::default(),
             conns: conns::Conns::new(max_connections),
             health_watches: Default::default(),
         })
@@ -274,6 +277,7 @@ impl Farm {
         reporter.set_serving::<RenderFarmServer<Farm>>().await;
         let reaper = self.spawn_reaper();
         let checkpointer = self.spawn_checkpointer();
+        let decider = self.spawn_decider();
         // Frames every unit of which was merged before a restart: written now.
         let complete = self.state().complete_restored();
         for ready in complete {
@@ -343,6 +347,7 @@ impl Farm {
         };
         reaper.abort();
         checkpointer.abort();
+        decider.abort();
         acceptor.abort();
         // The last checkpoint: a restart resumes from exactly here.
         self.checkpoint().await;
@@ -386,11 +391,44 @@ impl Farm {
     }
 
     /// Wakes the checkpointer when the state has decided something that waits for the
-    /// store (a quarantine).
+    /// store (a quarantine), and the decider when an adaptive stage is complete.
     fn commit_soon(&self, st: &State) {
         if !st.quarantines_pending.is_empty() {
             self.urgent.notify_one();
         }
+        if st.decisions_due() {
+            self.decide.notify_one();
+        }
+    }
+
+    /// Decides adaptive stage boundaries off the lock (`state::stages`), one at a time, when
+    /// woken and every quarter second (whatever completed a stage, it is decided).
+    fn spawn_decider(&self) -> tokio::task::JoinHandle<()> {
+        let farm = self.clone();
+        tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    _ = farm.decide.notified() => {}
+                    _ = tokio::time::sleep(Duration::from_millis(250)) => {}
+                }
+                loop {
+                    let due = farm.state().take_decisions();
+                    if due.is_empty() {
+                        break;
+                    }
+                    for d in due {
+                        let Ok(decided) = tokio::task::spawn_blocking(move || d.run()).await else {
+                            continue;
+                        };
+                        let now = farm.now();
+                        let ready = farm.state().decided(decided, now);
+                        if let Some(ready) = ready {
+                            farm.write_frame(ready);
+                        }
+                    }
+                }
+            }
+        })
     }
 
     /// Writes a complete frame's files, off the async threads. A write that fails does
@@ -410,9 +448,16 @@ impl Farm {
         loop {
             let farm = self.clone();
             let (back, result) = tokio::task::spawn_blocking(move || {
-                let r = write_frame_files(&farm.config.output_dir, &ready);
+                // The film put together off the lock; its tiles are let go meanwhile, and
+                // cut again only if the write fails and the frame waits.
+                let tile = ready.film.tile();
+                let film = std::mem::take(&mut ready.film).to_film();
+                let r = write_frame_files(&farm.config.output_dir, &ready, &film);
                 if r.is_ok() && farm.web_on.load(std::sync::atomic::Ordering::Relaxed) {
-                    farm.keep_picture(&ready);
+                    farm.keep_picture(&ready, &film);
+                }
+                if r.is_err() {
+                    ready.film = crate::sums::Sums::from_film(&film, tile);
                 }
                 (ready, r)
             })
@@ -481,13 +526,13 @@ impl Farm {
     }
 
     /// Keeps a written frame's picture for the live view.
-    fn keep_picture(&self, ready: &FrameReady) {
+    fn keep_picture(&self, ready: &FrameReady, film: &rackfocus_core::film::Film) {
         let p = ready.preview.unwrap_or(crate::job::Preview {
             exposure: 0.0,
             tonemap: rackfocus_core::scene::Tonemap::Clamp,
         });
-        let bytes = rackfocus_core::output::to_srgb8(&ready.film.rgb(), p.exposure, p.tonemap);
-        match rackfocus_core::output::png_rgb8(ready.film.width, ready.film.height, &bytes) {
+        let bytes = rackfocus_core::output::to_srgb8(&film.rgb(), p.exposure, p.tonemap);
+        match rackfocus_core::output::png_rgb8(film.width, film.height, &bytes) {
             Ok(png) => self.recent.keep(web::Recent {
                 job: ready.job,
                 frame: ready.number,

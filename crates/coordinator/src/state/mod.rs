@@ -3,13 +3,14 @@
 //!
 //! All of it sits behind one mutex in the service and is synchronous: each operation is a
 //! short bookkeeping step (a result's bytes are decoded and checked before the lock is
-//! taken; no operation walks a job's units). Two steps are not short, and run under the
-//! lock all the same: the merge that completes an adaptive stage decides the next one
-//! (`advance`: O(pixels) for the decision, and O(units of the next stage) to mark the tiles
-//! whose pixels all stopped), once per stage of a frame; and a checkpoint copies out every
-//! dirty frame's film (`checkpoint::take`, 96 bytes a pixel). An RPC that arrives meanwhile
-//! waits for them. Time is passed in as milliseconds of the coordinator's monotonic clock,
-//! so the rules can be tested without waiting.
+//! taken; no operation walks a job's units). What is O(pixels) runs off the lock: a
+//! checkpoint shares each frame's tiles instead of copying its film (`crate::sums`: a
+//! merge copies one tile at most), an adaptive stage boundary is decided off the lock
+//! (`stages`: O(pixels) for the decision; applying it is O(units of the next stage), to
+//! mark the tiles whose pixels all stopped, once per stage of a frame), the film is put
+//! together by the frame's writer, and the live view reads it in bands. Time is passed in
+//! as milliseconds of the coordinator's monotonic clock, so the rules can be tested
+//! without waiting.
 //!
 //! Who may report what: a worker registers and gets a session (an id and an unguessable
 //! secret, for this coordinator run). Every lease is recorded in the session that got it,
@@ -32,6 +33,7 @@
 //! | register, heartbeat, lease, backup, lapse, expire, forget | never | sessions and leases belong to a run: a restart refuses every old token and lease, workers register again, units leased then are given out again |
 //! | accept, merge | next checkpoint: the frame's film and bitset in one row | the row pairs a film with exactly the units it holds; the units merged since are traced again, to the same bits (at most `units_not_checkpointed`) |
 //! | verify vote, held results | never | the unit was not merged: it is traced (and checked) again |
+//! | adaptive stage complete, its decision off the lock | never: the row keeps the stage undecided | the restored frame is due again (`add_job`) and decided from the same sums, to the same pixels |
 //! | adaptive stage decided | next checkpoint, with the frame's row (stage, pixels, bitset) | the stage is decided again from the same sums |
 //! | quarantine: session banned, the units it answered for in question | at once: the frames' rows with those units listed in `suspects` and its row in `quarantines`, in one transaction, before any unit is leased again (`quarantines_pending` holds `dispatch` back); the log line comes after | the store is as it was just before the quarantine, as if the liar were not caught yet: nothing was leased on its account |
 //! | check of a unit in question settled | next checkpoint: the frame's row and its suspects, in one transaction (agreed with the merged digest: no longer listed; outvoted it: the frame reset) | the restore finds the unit still listed and checks it again: the frame is never trusted with a result in question |
@@ -45,6 +47,7 @@
 //! every frame (see docs/cluster/farm.md for its seed count).
 
 use crate::job::{Job, JobState};
+use crate::sums::Sums;
 use rackfocus_core::adaptive::Mask;
 use rackfocus_core::film::Film;
 use rackfocus_proto::v1;
@@ -52,9 +55,11 @@ use std::collections::{BTreeMap, BTreeSet};
 use tokio::sync::mpsc;
 
 mod sessions;
+mod stages;
 mod verify;
 
 pub use sessions::{Lease, Worker};
+use stages::advance;
 pub use verify::{Check, Evidence, Quarantined};
 
 /// The sending half of a worker's `Work` stream.
@@ -93,7 +98,8 @@ pub struct FrameReady {
     pub job: u64,
     pub frame_index: u32,
     pub number: u32,
-    pub film: Film,
+    /// The frame's sums, still tile by tile: the writer puts the film together.
+    pub film: Sums,
     pub meta: rackfocus_core::output::Metadata,
     pub preview: Option<crate::job::Preview>,
     pub compression: rackfocus_core::output::ExrCompression,
@@ -287,9 +293,14 @@ impl State {
 
     /// Adds a job (new, or restored with frames being merged: their films count towards
     /// the budget).
-    pub fn add_job(&mut self, job: Job) {
+    pub fn add_job(&mut self, mut job: Job) {
         let open = job.frames.iter().filter(|f| f.merge.is_some()).count() as u64;
         self.open_bytes += open * crate::job::frame_bytes(&job.spec.layout, job.spec.aovs);
+        // A restored frame may hold a whole adaptive stage not decided yet: decided again,
+        // from the same sums.
+        for fi in 0..job.frames.len() {
+            advance(&mut job, fi);
+        }
         self.jobs.insert(job.id(), job);
     }
 
@@ -905,7 +916,7 @@ fn merge(
     let tiles = job.spec.layout.tiles();
     let f = &mut job.frames[fi];
     let (acc, bits) = f.merge.as_mut().expect("opened above");
-    acc.merge(film);
+    acc.add((unit % upf) % tiles, film);
     bits.set(unit % upf);
     if f.painters.is_empty() {
         f.painters = vec![0; tiles as usize];
@@ -919,58 +930,8 @@ fn merge(
     seal_if_complete(job, fi)
 }
 
-/// Adaptive sampling: once every unit of the frame's stage is merged, decides which pixels
-/// take the next stage from the frame's exact sums (as `render` does), counts the units of
-/// tiles with none left as merged without tracing them, and sends the cursor back to the
-/// new stage's first unit (the cursor skipped this frame while the stage was undecided).
-fn advance(job: &mut Job, fi: usize) {
-    let l = job.spec.layout;
-    let t = job.spec.noise_threshold;
-    if l.min_spp == 0 || t <= 0.0 {
-        return;
-    }
-    let base = fi as u64 * l.units_per_frame();
-    loop {
-        let f = &mut job.frames[fi];
-        let Some((film, bits)) = f.merge.as_mut() else {
-            return;
-        };
-        // Units of later stages are never merged before their stage is decided, so the
-        // stage is complete when the merged count reaches its last unit.
-        let stage = l.stage_units(f.stage);
-        if f.stage + 1 >= l.stages() || f.merged < stage.end {
-            return;
-        }
-        let (x, y, w, h) = l.rect;
-        let mut active = f.active.take().unwrap_or_else(|| Mask::full(w, h));
-        rackfocus_core::adaptive::decide(film, &mut active, t);
-        f.stage += 1;
-        let next = l.stage_units(f.stage);
-        for i in next.clone() {
-            let r = l.unit(i);
-            if !active.any_in(r.x0 - x, r.y0 - y, r.width, r.height) && !bits.get(i) {
-                bits.set(i);
-                f.merged += 1;
-                job.units_done += 1;
-            }
-        }
-        f.active = Some(active);
-        f.dirty = true;
-        job.cursor = job.cursor.min(base + next.start);
-        // The cursor skips units with a record: those left from before a frame reset
-        // (answered, dropped, nobody holding them) are queued instead.
-        let abs = base + next.start..base + next.end;
-        for (&u, o) in job.open.iter_mut() {
-            if abs.contains(&u) && o.holders == 0 && !o.queued && !bits.get(u - base) {
-                o.queued = true;
-                job.retry.push_back(u);
-            }
-        }
-    }
-}
-
 /// The frame to write, when every unit is merged and no check of one is open.
-fn seal_if_complete(job: &mut Job, fi: usize) -> Option<FrameReady> {
+pub(super) fn seal_if_complete(job: &mut Job, fi: usize) -> Option<FrameReady> {
     let upf = job.spec.layout.units_per_frame();
     let f = &mut job.frames[fi];
     if f.merged < upf || f.checks > 0 || f.sealed || f.merge.is_none() {
@@ -983,7 +944,7 @@ fn seal_if_complete(job: &mut Job, fi: usize) -> Option<FrameReady> {
 }
 
 /// A frame's film with what its file needs.
-fn ready_frame(job: &Job, fi: usize, film: Film) -> FrameReady {
+fn ready_frame(job: &Job, fi: usize, film: Sums) -> FrameReady {
     FrameReady {
         job: job.id(),
         frame_index: fi as u32,
@@ -1197,7 +1158,7 @@ mod tests {
         }
         let ready = ready.unwrap();
         assert_eq!((ready.job, ready.frame_index, ready.number), (1, 0, 1));
-        assert_eq!(ready.film.pixels, want.pixels);
+        assert_eq!(ready.film.to_film().pixels, want.pixels);
         assert_eq!(st.open_bytes, 0, "a sealed frame's film left the budget");
         assert_eq!(st.counters.accepted, UNITS);
         assert_eq!(st.jobs[&1].state, JobState::Running);
@@ -1337,7 +1298,7 @@ mod tests {
             ready = ready.or(report(&mut st, a.id, u, 1).unwrap().1);
         }
         let ready = ready.expect("frame 1 complete");
-        let pixels = ready.film.pixels.clone();
+        let pixels = ready.film.to_film().pixels;
         let before = st.open_bytes;
         assert!(st.frame_blocked(ready, "disk full".into(), 2));
         assert_eq!(st.frames_blocked(), 1);
@@ -1349,7 +1310,7 @@ mod tests {
             ("disk full", 2, 1)
         );
         let again = st.take_blocked(1, 0).expect("waiting");
-        assert_eq!(again.film.pixels, pixels, "the same sums");
+        assert_eq!(again.film.to_film().pixels, pixels, "the same sums");
         assert!(st.take_blocked(1, 0).is_none(), "taken once");
         assert!(st.frame_blocked(again, "still full".into(), 5));
         assert_eq!(st.jobs[&1].frames[0].blocked.as_ref().unwrap().attempts, 2);

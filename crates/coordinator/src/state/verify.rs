@@ -692,7 +692,7 @@ mod tests {
             if let Some(f) = ready {
                 let caught = st.workers[&1].quarantined.is_some();
                 let retraced = st.counters.units_retraced;
-                return Ok((f.film, told > truthful, caught, retraced));
+                return Ok((f.film.to_film(), told > truthful, caught, retraced));
             }
         }
         Err("no frame after 10,000 results".into())

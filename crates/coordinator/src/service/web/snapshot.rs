@@ -97,11 +97,7 @@ pub struct Partial {
 pub const BAND_PIXELS: usize = 1 << 15;
 
 /// The frame's film, if it is being merged.
-fn film_of(
-    st: &State,
-    job: u64,
-    frame: u32,
-) -> Option<(&rackfocus_core::film::Film, &crate::job::Job)> {
+fn film_of(st: &State, job: u64, frame: u32) -> Option<(&crate::sums::Sums, &crate::job::Job)> {
     let job = st.jobs.get(&job)?;
     let fi = job.spec.frames.iter().position(|&n| n == frame)?;
     job.frames[fi].merge.as_ref().map(|(f, _)| (f, job))
@@ -115,9 +111,9 @@ pub fn partial_shape(st: &State, job: u64, frame: u32) -> Option<Partial> {
         tonemap: Tonemap::Clamp,
     });
     Some(Partial {
-        width: film.width,
-        height: film.height,
-        rgb: Vec::with_capacity(film.pixels.len() * 3),
+        width: film.width(),
+        height: film.height(),
+        rgb: Vec::with_capacity(film.width() as usize * film.height() as usize * 3),
         exposure: preview.exposure,
         tonemap: preview.tonemap,
     })
@@ -129,15 +125,16 @@ pub fn partial_band(st: &State, job: u64, frame: u32, start: usize, p: &mut Part
     let Some((film, _)) = film_of(st, job, frame) else {
         return false;
     };
-    if (film.width, film.height) != (p.width, p.height) {
+    let (w, h) = (film.width(), film.height());
+    if (w, h) != (p.width, p.height) {
         return false;
     }
-    let end = (start + BAND_PIXELS).min(film.pixels.len());
-    p.rgb.extend(
-        film.pixels[start.min(end)..end]
-            .iter()
-            .flat_map(|px| film.aovs.rgb(px)),
-    );
+    let end = (start + BAND_PIXELS).min(w as usize * h as usize);
+    let aovs = film.aovs();
+    p.rgb.extend((start.min(end)..end).flat_map(|i| {
+        let (x, y) = ((i % w as usize) as u32, (i / w as usize) as u32);
+        aovs.rgb(film.pixel(x, y))
+    }));
     true
 }
 
@@ -196,12 +193,14 @@ mod tests {
         };
         let mut job = Job::new(spec);
         job.open_frame(0);
-        let (film, _) = job.frames[0].merge.as_mut().unwrap();
+        let (sums, _) = job.frames[0].merge.as_mut().unwrap();
+        let mut film = sums.to_film();
         for (i, p) in film.pixels.iter_mut().enumerate() {
             p.count = 1 + i as u64 % 5;
             p.sum = [i as u64 * 977, i as u64 * 13, 7];
         }
         let want = film.rgb();
+        *sums = crate::sums::Sums::from_film(&film, layout.tile);
         let mut st = State::default();
         st.add_job(job);
         let mut p = partial_shape(&st, 1, 1).unwrap();
