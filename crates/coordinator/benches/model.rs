@@ -62,6 +62,11 @@ fn main() {
         t.restored_in_question
     );
     println!(
+        "  {} adaptive stage decisions given back to the state (a crash or a checkpoint may \
+         fall between taking and giving back)",
+        t.decisions
+    );
+    println!(
         "  jobs: {} done, {} cancelled, {} failed (a unit failed three times or lost its worker ten)",
         t.jobs_done, t.jobs_cancelled, t.jobs_failed
     );

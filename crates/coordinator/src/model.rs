@@ -9,7 +9,10 @@
 //! results delivered in any order (late, twice, after the lease lapsed), failures,
 //! heartbeats, silences past the lease timeout, closed streams, new sessions,
 //! checkpoints (some failing), frame writes that succeed or fail and are tried again,
-//! cancels, new jobs, and crashes.
+//! cancels, new jobs, and crashes. A third of the jobs sample adaptively: their stage
+//! boundaries are taken as decisions and given back as events of their own, so a crash
+//! or a checkpoint can fall between (the honest sums have no variance: every pixel stops
+//! after the first stage, and the units of later stages are counted untraced).
 //!
 //! What is checked, every run:
 //! - every frame, when it is sealed to be written and whenever the store gives it back
@@ -26,7 +29,7 @@
 
 use crate::checkpoint;
 use crate::job::{Bits, Job, JobSpec, JobState, Layout};
-use crate::state::{FrameReady, Rules, State, UnitSender};
+use crate::state::{Decision, FrameReady, Rules, State, UnitSender};
 use crate::store::{restore_job, Store};
 use rackfocus_core::film::{Aovs, Film};
 use rackfocus_proto::v1;
@@ -62,6 +65,8 @@ pub struct Tally {
     pub jobs_done: u64,
     pub jobs_cancelled: u64,
     pub jobs_failed: u64,
+    /// Adaptive stage decisions given back to the state (applied, or void by then).
+    pub decisions: u64,
 }
 
 impl std::ops::AddAssign for Tally {
@@ -76,6 +81,7 @@ impl std::ops::AddAssign for Tally {
         self.lies += o.lies;
         self.lies_kept += o.lies_kept;
         self.units_lost += o.units_lost;
+        self.decisions += o.decisions;
         self.restored_in_question += o.restored_in_question;
         self.jobs_done += o.jobs_done;
         self.jobs_cancelled += o.jobs_cancelled;
@@ -135,6 +141,9 @@ struct Model<'a> {
     disk: BTreeMap<(u64, u32), Film>,
     writing: Vec<FrameReady>,
     blocked: Vec<(u64, u32)>,
+    /// Adaptive stage decisions taken out of the state, not given back yet (off the lock,
+    /// in the service); a crash loses them.
+    deciding: Vec<Decision>,
     /// Liar sessions, by (run, session), that lied on each (job, unit).
     lies: HashMap<(u64, u64), BTreeSet<(u64, u64)>>,
     /// Sessions whose quarantine reached the store, with the frames (job, number) their
@@ -189,6 +198,7 @@ pub fn run(dir: &Path, seed: u64) -> Result<Tally, String> {
         disk: BTreeMap::new(),
         writing: Vec::new(),
         blocked: Vec::new(),
+        deciding: Vec::new(),
         lies: HashMap::new(),
         committed: BTreeMap::new(),
         jobs_made: 0,
@@ -235,6 +245,7 @@ impl Model<'_> {
             if self.st.jobs.values().all(|j| j.state.is_terminal())
                 && self.writing.is_empty()
                 && self.blocked.is_empty()
+                && self.deciding.is_empty()
                 && (!stormy || self.jobs_made >= 4)
             {
                 break;
@@ -277,6 +288,7 @@ impl Model<'_> {
             w(0, 2),                      // 10 crash
             w(0, 1),                      // 11 cancel
             w(0, 2),                      // 12 a new job
+            10,                           // 13 a stage decision taken or given back
         ];
         let total: u64 = weights.iter().sum();
         let mut pick = self.rng.below(total);
@@ -308,6 +320,7 @@ impl Model<'_> {
             10 => self.crash()?,
             11 if self.rng.chance(25) => self.cancel()?,
             11 => {}
+            13 => self.decide()?,
             _ => {
                 if self.jobs_made < 4 {
                     self.submit()?;
@@ -424,12 +437,14 @@ impl Model<'_> {
         let r = &mut self.rng;
         let w = 2 + r.below(7) as u32;
         let h = 2 + r.below(7) as u32;
+        let spp = 1 + r.below(6);
+        let adaptive = spp > 1 && r.chance(33);
         let layout = Layout {
             rect: (r.below(3) as u32, r.below(3) as u32, w, h),
             tile: 1 + r.below(4) as u32,
-            spp: 1 + r.below(6),
+            spp,
             samples_per_unit: 1 + r.below(3),
-            min_spp: 0,
+            min_spp: if adaptive { 1 + r.below(spp - 1) } else { 0 },
         };
         let frames: Vec<u32> = (1..=1 + r.below(3) as u32).collect();
         let id = self.store().next_job_id(1).map_err(|e| e.to_string())?;
@@ -443,7 +458,7 @@ impl Model<'_> {
             metas: vec![Vec::new(); frames.len()],
             frames,
             preview: None,
-            noise_threshold: 0.0,
+            noise_threshold: if adaptive { 0.05 } else { 0.0 },
             exr_compression: String::new(),
         };
         self.store().insert_job(&spec).map_err(|e| e.to_string())?;
@@ -716,6 +731,23 @@ impl Model<'_> {
         Ok(())
     }
 
+    /// Takes the stage decisions due out of the state, or gives one taken earlier back
+    /// (as the service's decider does, off the lock).
+    fn decide(&mut self) -> Result<(), String> {
+        if self.deciding.is_empty() || self.rng.chance(30) {
+            self.deciding.extend(self.st.take_decisions());
+            return Ok(());
+        }
+        let i = self.rng.below(self.deciding.len() as u64) as usize;
+        let d = self.deciding.swap_remove(i).run();
+        self.tally.decisions += 1;
+        let now = self.now();
+        if let Some(ready) = self.st.decided(d, now) {
+            self.sealed(ready, false)?;
+        }
+        Ok(())
+    }
+
     fn retry_blocked(&mut self) {
         if self.blocked.is_empty() {
             return;
@@ -784,6 +816,7 @@ impl Model<'_> {
         self.st = st;
         self.writing.clear();
         self.blocked.clear();
+        self.deciding.clear();
         for a in &mut self.actors {
             a.session = None;
             a.old.clear();
@@ -847,7 +880,10 @@ impl Model<'_> {
         let mut kept = 0;
         let (x, y, w, h) = l.rect;
         let mut honest = Film::new(x, y, w, h, Aovs::default());
-        for i in (0..upf).filter(|&i| bits.get(i)) {
+        // Adaptive: every pixel stops after the first stage (see the module doc), so the
+        // units of later stages are merged untraced.
+        let traced = |i: u64| l.min_spp == 0 || l.stage_of(i) == 0;
+        for i in (0..upf).filter(|&i| bits.get(i) && traced(i)) {
             let unit = fi as u64 * upf + i;
             honest.merge(&honest_film(job.id(), unit, &job.work_unit(unit, 1, 0)));
         }

@@ -60,6 +60,7 @@ mod verify;
 
 pub use sessions::{Lease, Worker};
 use stages::advance;
+pub use stages::Decision;
 pub use verify::{Check, Evidence, Quarantined};
 
 /// The sending half of a worker's `Work` stream.
