@@ -50,6 +50,25 @@ fn rss_bytes() -> u64 {
         .map_or(0, |kb| kb * 1024)
 }
 
+/// Registers a simulated worker of this build.
+async fn register(
+    c: &mut RenderFarmClient<tonic::transport::Channel>,
+    name: &str,
+    threads: u32,
+    capacity: u32,
+) -> v1::RegisterResponse {
+    c.register(v1::RegisterRequest {
+        name: name.into(),
+        threads,
+        protocol_version: PROTOCOL_VERSION,
+        build_id: rackfocus_core::build_id().into(),
+        capacity,
+    })
+    .await
+    .unwrap()
+    .into_inner()
+}
+
 async fn simulated_worker(url: String, spu: u64) {
     let ch = tonic::transport::Endpoint::from_shared(url)
         .unwrap()
@@ -60,17 +79,7 @@ async fn simulated_worker(url: String, spu: u64) {
     let mut c = RenderFarmClient::new(ch)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let reg = c
-        .register(v1::RegisterRequest {
-            name: "sim".into(),
-            threads: 2,
-            protocol_version: PROTOCOL_VERSION,
-            build_id: rackfocus_core::build_id().into(),
-            capacity: 4,
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let reg = register(&mut c, "sim", 2, 4).await;
     let (id, token) = (reg.worker_id, reg.session_token);
     // A valid 32x32 result of `spu` samples a pixel (all black): the coordinator checks it
     // as it checks any other.
@@ -123,17 +132,7 @@ fn heartbeat_probe(
 ) -> tokio::task::JoinHandle<Vec<f64>> {
     tokio::spawn(async move {
         let mut c = client(&url).await;
-        let reg = c
-            .register(v1::RegisterRequest {
-                name: "probe".into(),
-                threads: 1,
-                protocol_version: PROTOCOL_VERSION,
-                build_id: rackfocus_core::build_id().into(),
-                capacity: 1,
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let reg = register(&mut c, "probe", 1, 1).await;
         let mut times = Vec::new();
         while !stop.load(std::sync::atomic::Ordering::Relaxed) {
             let t = Instant::now();
