@@ -227,7 +227,7 @@ mod tests {
         let mut f = Film::new(r.x0, r.y0, r.width, r.height, Aovs::default());
         let one = rackfocus_core::film::FIXED_ONE as u64;
         for p in &mut f.pixels {
-            let v = if unit % TILES == 0 {
+            let v = if unit.is_multiple_of(TILES) {
                 1 + 2 * (unit / TILES % 2)
             } else {
                 1
