@@ -418,7 +418,8 @@ const ROWS: &[Row] = &[
         checkpoint: 2,
         adaptive: false,
     },
-    // A 4K frame (805 MB of sums; whole tiles, as the simulated workers answer 32x32): what a checkpoint of a large frame costs the RPCs.
+    // A 4K frame (whole tiles, as the simulated workers answer 32x32): what a checkpoint
+    // of a large frame costs the RPCs.
     Row {
         size: (4096, 2048),
         spp: 16,
@@ -426,7 +427,7 @@ const ROWS: &[Row] = &[
         checkpoint: 2,
         adaptive: false,
     },
-    // The same frame adaptive: one stage boundary, decided over 8.4 M pixels.
+    // The same frame adaptive: one stage boundary, decided over the whole frame.
     Row {
         size: (4096, 2048),
         spp: 16,
@@ -523,11 +524,18 @@ fn main() {
     }
     // Memory: a frame in flight holds its exact sums and one bit per unit; units are never
     // listed, only those leased have a record. Nothing depends on the samples per pixel.
+    let per_pixel = std::mem::size_of::<rackfocus_core::PixelSums>();
+    let mib = |(w, h): (u32, u32)| {
+        format!(
+            "{} MiB for {w}x{h}",
+            (w as usize * h as usize * per_pixel) >> 20
+        )
+    };
     println!(
-        "per frame in flight: {} bytes a pixel ({} MiB for 1024x1024); no state per unit \
-         that is not leased",
-        std::mem::size_of::<rackfocus_core::PixelSums>(),
-        (1024 * 1024 * std::mem::size_of::<rackfocus_core::PixelSums>()) >> 20
+        "per frame in flight: {per_pixel} bytes a pixel ({}, {}); no state per unit that is \
+         not leased",
+        mib((1024, 1024)),
+        mib((4096, 2048))
     );
     rt.block_on(load(if full { 1000 } else { 50 }));
 }

@@ -712,7 +712,6 @@ fn write_film(
     bits: &Bits,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (job, idx) = (f.job, f.idx);
-    use std::io::Write;
     let pixels = film.width() as usize * film.height() as usize;
     let sums_len = pixels * rackfocus_proto::PIXEL_BYTES;
     let aovs_len = pixels * film.aovs().channels() * rackfocus_proto::AOV_BYTES;
@@ -732,27 +731,29 @@ fn write_film(
         ],
     )?;
     let row = tx.last_insert_rowid();
-    let main = rusqlite::MAIN_DB;
-    let full = PIXELS_PER_WRITE * rackfocus_proto::PIXEL_BYTES;
-    let mut buf = Vec::with_capacity(full + 4096);
-    let mut blob = tx.blob_open(main, "frames", "sums", row, false)?;
-    for (run, _) in film.rows() {
-        rackfocus_proto::encode_pixels(run, &mut buf);
-        if buf.len() >= full {
-            blob.write_all(&buf)?;
-            buf.clear();
-        }
-    }
-    blob.write_all(&buf)?;
-    buf.clear();
-    drop(blob);
-    if aovs_len == 0 {
-        return Ok(());
-    }
-    let mut blob = tx.blob_open(main, "frames", "aovs", row, false)?;
-    for (_, run) in film.rows() {
-        rackfocus_proto::encode_aovs(run, &mut buf);
-        if buf.len() >= full {
+    let pixels = film.rows().map(|(p, _)| p);
+    stream_blob(tx, row, "sums", pixels, rackfocus_proto::encode_pixels)?;
+    let aovs = film.rows().map(|(_, a)| a);
+    stream_blob(tx, row, "aovs", aovs, rackfocus_proto::encode_aovs)?;
+    Ok(())
+}
+
+/// Writes `runs`, encoded, into column `column` of frame row `row` (a zero-filled blob of
+/// their encoded size), about [`PIXELS_PER_WRITE`] pixels' bytes at a time.
+fn stream_blob<'a, T: 'a>(
+    tx: &rusqlite::Transaction<'_>,
+    row: i64,
+    column: &str,
+    runs: impl Iterator<Item = &'a [T]>,
+    encode: fn(&[T], &mut Vec<u8>),
+) -> Result<(), Box<dyn std::error::Error>> {
+    use std::io::Write;
+    const FULL: usize = PIXELS_PER_WRITE * rackfocus_proto::PIXEL_BYTES;
+    let mut blob = tx.blob_open(rusqlite::MAIN_DB, "frames", column, row, false)?;
+    let mut buf = Vec::with_capacity(FULL);
+    for run in runs {
+        encode(run, &mut buf);
+        if buf.len() >= FULL {
             blob.write_all(&buf)?;
             buf.clear();
         }

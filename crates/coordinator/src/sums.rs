@@ -2,7 +2,7 @@
 //!
 //! A checkpoint must take a consistent copy of every frame being merged (the film and the
 //! bitset of the units it holds) under the state's lock; a whole film is 96 bytes a pixel,
-//! 800 MB for a 4K frame, too much to copy while every RPC waits. Here a checkpoint shares
+//! 768 MiB for a 4096x2048 frame, too much to copy while every RPC waits. Here a checkpoint shares
 //! the tiles instead ([`Sums::clone`] copies one pointer a tile), and a merge into a tile
 //! that a checkpoint still holds copies that tile alone (`Arc::make_mut`): the lock is held
 //! for at most one tile's copy per merge, whatever the frame's size. A tile is allocated

@@ -390,13 +390,15 @@ impl Farm {
         })
     }
 
-    /// Wakes the checkpointer when the state has decided something that waits for the
-    /// store (a quarantine), and the decider when an adaptive stage is complete.
-    fn commit_soon(&self, st: &State) {
+    /// After a report of job `job`: wakes the checkpointer when the state has decided
+    /// something that waits for the store (a quarantine), and the decider when one of the
+    /// job's adaptive stages is complete (other ways a stage completes, a check settled
+    /// by another path, wait for the decider's quarter-second look).
+    fn commit_soon(&self, st: &State, job: u64) {
         if !st.quarantines_pending.is_empty() {
             self.urgent.notify_one();
         }
-        if st.decisions_due() {
+        if st.decision_due(job) {
             self.decide.notify_one();
         }
     }
@@ -417,9 +419,9 @@ impl Farm {
                         break;
                     }
                     for d in due {
-                        let Ok(decided) = tokio::task::spawn_blocking(move || d.run()).await else {
-                            continue;
-                        };
+                        let decided = tokio::task::spawn_blocking(move || d.run())
+                            .await
+                            .expect("a stage decision does not panic");
                         let now = farm.now();
                         let ready = farm.state().decided(decided, now);
                         if let Some(ready) = ready {

@@ -147,7 +147,7 @@ impl RenderFarm for Farm {
         let accepted = {
             let mut st = self.state();
             let a = st.accept(worker, r.job_id, r.unit_id, r.attempt, &film, digest, now);
-            self.commit_soon(&st);
+            self.commit_soon(&st, r.job_id);
             a
         };
         let (outcome, ready) = accepted.map_err(|e| self.refuse(e, &r))?;

@@ -2,7 +2,7 @@
 //!
 //! Once every unit of a frame's stage is merged, which pixels take the next stage is
 //! decided from the frame's exact sums, as `render` decides it (`adaptive::decide`). That is
-//! O(pixels): 0.35 s for a 4K frame, too long to hold the state's lock while every RPC
+//! O(pixels): for a 4096x2048 frame, far too long to hold the state's lock while every RPC
 //! waits. So a boundary is three steps:
 //!
 //! 1. [`advance`] (under the lock, at the merge that completes the stage) marks the frame
@@ -154,9 +154,10 @@ impl State {
         out
     }
 
-    /// Whether a decision is due (the service then takes them).
-    pub fn decisions_due(&self) -> bool {
-        self.jobs.values().any(|j| !j.due.is_empty())
+    /// Whether a decision of job `job` is due (the service then takes them): asked after
+    /// each report, of the report's job only, so no report walks the jobs.
+    pub fn decision_due(&self, job: u64) -> bool {
+        self.jobs.get(&job).is_some_and(|j| !j.due.is_empty())
     }
 
     /// A decision taken off the lock: applied if its frame is still where the decision
@@ -265,7 +266,7 @@ mod tests {
         let mut a = session(&mut st, 64, 64, 0);
         let (traced, ready) = trace_all(&mut st, &mut a);
         assert_eq!(traced.len() as u64, STAGE, "stage 0 only");
-        assert!(ready.is_none() && st.decisions_due());
+        assert!(ready.is_none() && st.decision_due(1));
         assert!(st.jobs[&1].frames[0].deciding);
         let due = st.take_decisions();
         assert_eq!(due.len(), 1);
@@ -289,7 +290,7 @@ mod tests {
             film.pixels[35].count, 2,
             "a quiet one stops after the first stage"
         );
-        assert!(!st.decisions_due());
+        assert!(!st.decision_due(1));
     }
 
     /// A decision that comes back after its frame was reset, or after its job ended,
@@ -328,7 +329,7 @@ mod tests {
         restored.frames[0].deciding = false;
         let mut again = fixture::state();
         again.add_job(restored);
-        assert!(again.decisions_due());
+        assert!(again.decision_due(1));
         let second = again.take_decisions().pop().unwrap().run();
         assert_eq!(first.active, second.active);
     }
