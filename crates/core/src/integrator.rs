@@ -6,11 +6,20 @@
 //! [`DIMS_PER_BOUNCE`] per bounce) so the value a bounce draws never depends on how many
 //! values an earlier bounce happened to use. The spectral mode draws its wavelengths from
 //! the first bounce's spare dimension, which the RGB path never reads.
+//!
+//! In a scene with participating media the same path tracer runs with `MEDIA` set
+//! (compiled apart, so scenes without media run exactly the code they ran before): each
+//! ray segment through a medium samples a collision ([`crate::medium`]) from dimensions
+//! of their own, [`DIM_MEDIUM`] on, two per segment; a collision is a scattering event
+//! like a surface's, with the bounce's dimensions for its light and phase samples; shadow
+//! rays pass through medium boundaries (pbrt-v4's `interface`) and are attenuated by the
+//! media they cross. This is pbrt-v4's `volpath` (see `medium` for where it differs).
 
 use crate::film::SampleValue;
-use crate::geometry::{Hit, Ray, SurfacePoint, NO_LIGHT};
+use crate::geometry::{Hit, Ray, SurfacePoint, INTERFACE_MATERIAL, NO_LIGHT};
 use crate::light::Light;
 use crate::math::{offset_ray_origin, Basis};
+use crate::medium::{Medium, Travel, NO_MEDIUM, NO_TRANSITION};
 use crate::sampling::{power_heuristic, PixelSampler};
 use crate::scene::Scene;
 use crate::spectrum::Wavelengths;
@@ -23,6 +32,12 @@ const DIM_BOUNCE0: u32 = 4;
 // point; +6 Russian roulette; +7 spare (the first bounce's: the spectral mode's wavelengths).
 pub const DIMS_PER_BOUNCE: u32 = 8;
 const DIM_WAVELENGTHS: u32 = DIM_BOUNCE0 + 7;
+/// The first dimension of the media's distance samples: far beyond any bounce's, so they
+/// never share one (a path would need 2^28 bounces to reach it).
+pub const DIM_MEDIUM: u32 = 1 << 31;
+/// The most medium boundaries one ray segment or shadow ray may cross before the path is
+/// given up (a ray caught between coincident boundaries would otherwise never end).
+const MAX_CROSSINGS: u32 = 256;
 
 /// Counters of one sample.
 #[derive(Clone, Copy, Debug, Default)]
@@ -84,11 +99,19 @@ pub fn trace_pixel_sample_in<const SPECTRAL: bool>(
     index: u64,
 ) -> (SampleValue, SampleStats) {
     debug_assert_eq!(SPECTRAL, scene.settings.spectral());
+    if !scene.media.is_empty() {
+        let [one] = if SPECTRAL {
+            media_samples::<Wavelengths, 1>(scene, camera, pixel_seed, (x, y), index)
+        } else {
+            media_samples::<Rgb, 1>(scene, camera, pixel_seed, (x, y), index)
+        };
+        return one;
+    }
     let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index);
     if SPECTRAL {
-        li_as::<Wavelengths>(scene, ray, &mut sampler)
+        li_as::<Wavelengths, false>(scene, ray, &mut sampler)
     } else {
-        li_as::<Rgb>(scene, ray, &mut sampler)
+        li_as::<Rgb, false>(scene, ray, &mut sampler)
     }
 }
 
@@ -149,10 +172,29 @@ fn samples_as<C: Carrier, const N: usize>(
     (x, y): (u32, u32),
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
+    if !scene.media.is_empty() {
+        return media_samples::<C, N>(scene, camera, pixel_seed, (x, y), index);
+    }
     let starts: [(Ray, PixelSampler); N] =
         std::array::from_fn(|k| camera_sample(scene, camera, pixel_seed, x, y, index + k as u64));
     let rays = std::array::from_fn(|k| starts[k].0);
     li_many::<C, N>(scene, rays, &mut starts.map(|(_, sampler)| sampler))
+}
+
+/// `samples_as` in a scene with media: each path through them in turn, kept out of line
+/// so that the render loop of a scene without media stays as it was.
+#[inline(never)]
+fn media_samples<C: Carrier, const N: usize>(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    (x, y): (u32, u32),
+    index: u64,
+) -> [(SampleValue, SampleStats); N] {
+    std::array::from_fn(|k| {
+        let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index + k as u64);
+        li_as::<C, true>(scene, ray, &mut sampler)
+    })
 }
 
 /// Sample `index`'s camera ray through frame pixel `(x, y)`, and its sampler.
@@ -183,12 +225,12 @@ fn camera_sample(
 /// first hit), with light carried as `C`: the RGB path is compiled apart from the spectral
 /// one, so it pays nothing for it.
 #[inline(always)]
-fn li_as<C: Carrier>(
+fn li_as<C: Carrier, const MEDIA: bool>(
     scene: &Scene,
     ray: Ray,
     sampler: &mut PixelSampler,
 ) -> (SampleValue, SampleStats) {
-    let mut path = Path::new(ray, C::start(sampler));
+    let mut path = Path::<C, MEDIA>::new(ray, C::start(sampler), scene.camera_medium);
     while path.bounce(scene, sampler) {}
     path.finish(&scene.settings.sensor)
 }
@@ -203,8 +245,8 @@ fn li_many<C: Carrier, const N: usize>(
     rays: [Ray; N],
     samplers: &mut [PixelSampler; N],
 ) -> [(SampleValue, SampleStats); N] {
-    let mut paths: [Path<C>; N] =
-        std::array::from_fn(|k| Path::new(rays[k], C::start(&mut samplers[k])));
+    let mut paths: [Path<C, false>; N] =
+        std::array::from_fn(|k| Path::new(rays[k], C::start(&mut samplers[k]), NO_MEDIUM));
     let mut on = [true; N];
     let mut left = N;
     while left > 0 {
@@ -238,6 +280,8 @@ trait Carrier: Copy {
     ) -> &'a crate::material::Material;
     /// The radiance gathered as the film receives it.
     fn expose(&self, l: Vec3A, sensor: &crate::sensor::Sensor) -> Vec3A;
+    /// The medium as the path sees it (its coefficients at the path's wavelengths).
+    fn medium(&self, m: &Medium) -> Medium;
 }
 
 /// Light as RGB: what the scene says, unchanged.
@@ -269,6 +313,10 @@ impl Carrier for Rgb {
         } else {
             sensor.expose(l)
         }
+    }
+    #[inline(always)]
+    fn medium(&self, m: &Medium) -> Medium {
+        *m
     }
 }
 
@@ -310,11 +358,23 @@ impl Carrier for Wavelengths {
             sensor.expose_xyz(xyz)
         }
     }
+    /// Its coefficients lifted as pbrt-v4 lifts an RGB `sigma_a` and `sigma_s`
+    /// (unbounded) and `Le` (an illuminant).
+    #[inline(always)]
+    fn medium(&self, m: &Medium) -> Medium {
+        Medium {
+            sigma_a: self.unbounded(m.sigma_a),
+            sigma_s: self.unbounded(m.sigma_s),
+            le: self.illuminant(m.le),
+            g: m.g,
+        }
+    }
 }
 
 /// A path between bounces: its next ray, radiance gathered, throughput and what MIS and
-/// Russian roulette remember of the last scattering.
-struct Path<C> {
+/// Russian roulette remember of the last scattering; with `MEDIA`, the medium its ray is
+/// in too.
+struct Path<C, const MEDIA: bool> {
     ray: Ray,
     out: SampleValue,
     stats: SampleStats,
@@ -327,12 +387,21 @@ struct Path<C> {
     prev_p: Vec3A,
     /// How `l` and `beta` carry light (for a spectral path, their lanes' wavelengths).
     carrier: C,
+    /// With `MEDIA`: the medium the ray is in, the ray segments sampled through media so
+    /// far (each has its own dimensions), and how far the ray has come through medium
+    /// boundaries since `prev_p` (for the light's density at what it hits).
+    medium: u32,
+    segments: u32,
+    skipped: f32,
 }
 
-impl<C: Carrier> Path<C> {
+impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
     #[inline(always)]
-    fn new(ray: Ray, carrier: C) -> Path<C> {
+    fn new(ray: Ray, carrier: C, medium: u32) -> Path<C, MEDIA> {
         Path {
+            medium,
+            segments: 0,
+            skipped: 0.0,
             carrier,
             ray,
             out: SampleValue::default(),
@@ -372,6 +441,12 @@ impl<C: Carrier> Path<C> {
         sampler.set_dimension(base);
         let u_bsdf = sampler.get_2d();
         let hit = geom.intersect(&self.ray, f32::INFINITY);
+        if MEDIA && self.medium != NO_MEDIUM {
+            let t_max = hit.as_ref().map_or(f32::INFINITY, |h| h.t);
+            if let Some(go_on) = self.travel(scene, sampler, t_max, (base, u_bsdf)) {
+                return go_on;
+            }
+        }
         let Some(hit) = hit else {
             if let Some(env) = env {
                 let le =
@@ -396,6 +471,9 @@ impl<C: Carrier> Path<C> {
             return false;
         };
         let mut sp = geom.surface(&self.ray, &hit);
+        if MEDIA && sp.info.material == INTERFACE_MATERIAL {
+            return self.cross(geom, &hit, &sp);
+        }
         if !scene.displacement.is_empty() {
             scene.bump(&self.ray, &hit, &mut sp);
         }
@@ -412,7 +490,8 @@ impl<C: Carrier> Path<C> {
                 if self.depth == 0 || self.specular_bounce {
                     self.l += self.beta * le;
                 } else {
-                    let lp = lights.pdf(geom, env, li, self.prev_p, self.ray.d, hit.t, sp.ng);
+                    let t = if MEDIA { hit.t + self.skipped } else { hit.t };
+                    let lp = lights.pdf(geom, env, li, self.prev_p, self.ray.d, t, sp.ng);
                     self.l += self.beta * le * power_heuristic(self.prev_pdf, lp);
                 }
             }
@@ -436,17 +515,22 @@ impl<C: Carrier> Path<C> {
         let basis = Basis::from_normal(sp.ns);
         let wo = basis.to_local(-self.ray.d);
 
+        let iface = if MEDIA {
+            geom.medium_interface(&hit)
+        } else {
+            NO_TRANSITION
+        };
+
         // Next-event estimation.
         if !material.is_specular() && !lights.is_empty() {
-            self.l += direct(
+            self.l += direct::<C, MEDIA>(
                 scene,
                 sampler,
-                material,
-                &basis,
-                wo,
+                (material, &basis, wo),
                 &sp,
                 base,
                 (self.beta, &self.carrier),
+                (iface, self.medium),
                 &mut self.stats,
             );
         }
@@ -482,7 +566,16 @@ impl<C: Carrier> Path<C> {
             o: offset_ray_origin(sp.p, sp.p_error, sp.ng, wi),
             d: wi,
         };
+        if MEDIA {
+            self.medium = crate::medium::entered(iface, sp.ng, wi, self.medium);
+            self.skipped = 0.0;
+        }
+        self.roulette(sampler, base, rr_depth)
+    }
 
+    /// Russian roulette after a scattering: whether the path goes on.
+    #[inline(always)]
+    fn roulette(&mut self, sampler: &mut PixelSampler, base: u32, rr_depth: u32) -> bool {
         // Russian roulette: after `rr_depth` scattering events, once the throughput is
         // below 1, continue with probability equal to it. pbrt-v4 starts after the first
         // event; at the shallow depths of most scenes that adds much more variance than it
@@ -499,22 +592,93 @@ impl<C: Carrier> Path<C> {
         }
         true
     }
+
+    /// The ray's travel through its medium up to `t_max` (its hit, or infinity): `None`
+    /// if it gets through (its throughput attenuated), else whether the path goes on
+    /// after scattering at the collision found, with the bounce's dimensions (`base`) and
+    /// its direction sample `u_dir`.
+    #[inline(never)]
+    fn travel(
+        &mut self,
+        scene: &Scene,
+        sampler: &mut PixelSampler,
+        t_max: f32,
+        (base, u_dir): (u32, Vec2),
+    ) -> Option<bool> {
+        let medium = self.carrier.medium(&scene.media[self.medium as usize]);
+        sampler.set_dimension(DIM_MEDIUM + 2 * self.segments);
+        self.segments += 1;
+        let (t, scatter, emit) = match medium.sample(t_max, sampler.get_2d(), self.beta) {
+            Travel::Through { weight } => {
+                self.beta *= weight;
+                return (self.beta == Vec3A::ZERO).then_some(false);
+            }
+            Travel::Collision { t, scatter, emit } => (t, scatter, emit),
+        };
+        let max_depth = scene.settings.max_depth;
+        if self.depth < max_depth && medium.le != Vec3A::ZERO {
+            self.l += self.beta * emit;
+        }
+        if self.depth == max_depth {
+            return Some(false);
+        }
+        self.depth += 1;
+        self.beta *= scatter;
+        if !self.beta.is_finite() || self.beta == Vec3A::ZERO {
+            return Some(false);
+        }
+        let p = self.ray.o + self.ray.d * t;
+        let wo = -self.ray.d;
+        if !scene.lights.is_empty() {
+            self.l += direct_medium(
+                scene,
+                sampler,
+                (p, wo, medium.g),
+                base,
+                (self.beta, &self.carrier),
+                self.medium,
+                &mut self.stats,
+            );
+        }
+        // The phase function is sampled exactly: its value over its density is 1.
+        let (wi, pdf) = crate::medium::sample_henyey_greenstein(wo, medium.g, u_dir);
+        self.specular_bounce = false;
+        self.prev_pdf = pdf;
+        self.prev_p = p;
+        self.skipped = 0.0;
+        self.ray = Ray { o: p, d: wi };
+        Some(self.roulette(sampler, base, scene.settings.rr_depth))
+    }
+
+    /// Goes on through a surface that only bounds media, into the medium beyond it:
+    /// whether the path goes on (not if it has crossed too many at once).
+    #[inline(never)]
+    fn cross(&mut self, geom: &crate::geometry::Geometry, hit: &Hit, sp: &SurfacePoint) -> bool {
+        let d = self.ray.d;
+        self.medium = crate::medium::entered(geom.medium_interface(hit), sp.ng, d, self.medium);
+        self.skipped += hit.t;
+        self.ray.o = offset_ray_origin(sp.p, sp.p_error, sp.ng, d);
+        self.segments < MAX_CROSSINGS * (self.depth + 1)
+    }
 }
 
 /// Light sampled directly from the lights at a non-specular hit, weighted by multiple
 /// importance sampling against the BSDF, times the path's throughput `beta` (in the order the
 /// golden hashes were taken with: floating-point products do not reassociate).
+///
+/// With `MEDIA` the shadow ray goes through medium boundaries and is attenuated by the
+/// media it crosses, starting in the one on the light's side of the surface
+/// (`iface` the surface's interface, `medium` the path's).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn direct<C: Carrier>(
+fn direct<C: Carrier, const MEDIA: bool>(
     scene: &Scene,
     sampler: &mut PixelSampler,
-    material: &crate::material::Material,
-    basis: &Basis,
-    wo: Vec3A,
+    (material, basis, wo): (&crate::material::Material, &Basis, Vec3A),
     sp: &SurfacePoint,
     base: u32,
     (beta, carrier): (Vec3A, &C),
+    (iface, medium): (u32, u32),
     stats: &mut SampleStats,
 ) -> Vec3A {
     let geom = &scene.geometry;
@@ -537,15 +701,100 @@ fn direct<C: Carrier>(
     let o = offset_ray_origin(sp.p, sp.p_error, sp.ng, ls.wi);
     stats.rays += 1;
     let shadow = Ray { o, d: ls.wi };
+    let mis = |ls: &crate::light::LightSample| {
+        if ls.delta {
+            1.0
+        } else {
+            power_heuristic(ls.pdf, bsdf_pdf)
+        }
+    };
+    if MEDIA {
+        let medium = crate::medium::entered(iface, sp.ng, ls.wi, medium);
+        let tr = shadow_transmittance(scene, shadow, ls.t_max, medium, carrier);
+        if tr == Vec3A::ZERO {
+            return Vec3A::ZERO;
+        }
+        let w = mis(&ls);
+        return beta * f * tr * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf);
+    }
     if geom.occluded(&shadow, ls.t_max) {
+        return Vec3A::ZERO;
+    }
+    let w = mis(&ls);
+    beta * f * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
+}
+
+/// `direct` at a collision in a medium at `p`, the path arriving from `wo`, with the
+/// medium's phase function of asymmetry `g` in place of a BSDF.
+#[inline(never)]
+fn direct_medium<C: Carrier>(
+    scene: &Scene,
+    sampler: &mut PixelSampler,
+    (p, wo, g): (Vec3A, Vec3A, f32),
+    base: u32,
+    (beta, carrier): (Vec3A, &C),
+    medium: u32,
+    stats: &mut SampleStats,
+) -> Vec3A {
+    sampler.set_dimension(base + 3);
+    let u_sel = sampler.get_1d();
+    let u_light = sampler.get_2d();
+    let env = scene.environment.as_ref();
+    let Some((ls, light)) = scene.lights.sample(&scene.geometry, env, p, u_sel, u_light) else {
+        return Vec3A::ZERO;
+    };
+    if ls.li == Vec3A::ZERO || ls.pdf <= 0.0 {
+        return Vec3A::ZERO;
+    }
+    let phase = crate::medium::henyey_greenstein(wo.dot(ls.wi), g);
+    stats.rays += 1;
+    let shadow = Ray { o: p, d: ls.wi };
+    let tr = shadow_transmittance(scene, shadow, ls.t_max, medium, carrier);
+    if tr == Vec3A::ZERO {
         return Vec3A::ZERO;
     }
     let w = if ls.delta {
         1.0
     } else {
-        power_heuristic(ls.pdf, bsdf_pdf)
+        power_heuristic(ls.pdf, phase)
     };
-    beta * f * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
+    beta * phase * tr * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
+}
+
+/// The transmittance along a shadow ray that starts in `medium` and ends at `t_max`:
+/// zero if a surface blocks it, else the product of the media's transmittances over the
+/// segments between the medium boundaries it crosses.
+#[inline(never)]
+fn shadow_transmittance<C: Carrier>(
+    scene: &Scene,
+    mut ray: Ray,
+    mut t_max: f32,
+    mut medium: u32,
+    carrier: &C,
+) -> Vec3A {
+    let geom = &scene.geometry;
+    let mut tr = Vec3A::ONE;
+    for _ in 0..MAX_CROSSINGS {
+        let hit = geom.intersect(&ray, t_max);
+        if medium != NO_MEDIUM {
+            let m = carrier.medium(&scene.media[medium as usize]);
+            tr *= m.transmittance(hit.as_ref().map_or(t_max, |h| h.t));
+            if tr == Vec3A::ZERO {
+                return tr;
+            }
+        }
+        let Some(hit) = hit else {
+            return tr;
+        };
+        let sp = geom.surface(&ray, &hit);
+        if sp.info.material != INTERFACE_MATERIAL {
+            return Vec3A::ZERO;
+        }
+        medium = crate::medium::entered(geom.medium_interface(&hit), sp.ng, ray.d, medium);
+        ray.o = offset_ray_origin(sp.p, sp.p_error, sp.ng, ray.d);
+        t_max -= hit.t;
+    }
+    Vec3A::ZERO
 }
 
 /// Depth, shading normal and albedo of a camera ray's first hit.

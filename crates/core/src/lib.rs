@@ -27,7 +27,10 @@
 //!   between coat and base; see docs/accuracy/layered.md).
 //! - `adaptive`: deterministic adaptive sampling (stages, the per-pixel error estimate).
 //! - `light`: area, point and environment lights with their sampling pdfs.
-//! - `integrator`: the path tracer (NEE, MIS, Russian roulette).
+//! - `integrator`: the path tracer (NEE, MIS, Russian roulette), through media where the
+//!   scene has them.
+//! - `medium`: participating media (pbrt-v4's homogeneous medium, Henyey-Greenstein),
+//!   shapes' medium interfaces and distance sampling.
 //! - `filter`: reconstruction filters, applied by importance sampling.
 //! - `film`: exact fixed-point accumulation and merging.
 //! - `sensor`: the film's sensor (pbrt-v4's imaging ratio and per-sample clamp).
@@ -55,6 +58,7 @@ pub mod light;
 pub mod limits;
 pub mod material;
 pub mod math;
+pub mod medium;
 pub mod output;
 pub mod render;
 pub mod sampling;

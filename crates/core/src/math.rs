@@ -37,6 +37,11 @@ pub fn acos(x: f32) -> f32 {
 pub fn exp(x: f32) -> f32 {
     libm::expf(x)
 }
+/// `ln(1 + x)`, exact near `x = 0`.
+#[inline]
+pub fn ln_1p(x: f32) -> f32 {
+    libm::log1pf(x)
+}
 #[inline]
 pub fn powf(x: f32, y: f32) -> f32 {
     libm::powf(x, y)

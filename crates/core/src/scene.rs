@@ -81,6 +81,10 @@ pub struct Scene {
     /// Conductors' complex indices as spectra (`Material::Conductor::spectra`), which the
     /// spectral mode reads.
     pub spectra: Vec<crate::spectrum::IndexSpectra>,
+    /// Participating media (empty for most scenes: the path tracer then never looks for
+    /// them), and the medium the camera is in (`medium::NO_MEDIUM`: vacuum).
+    pub media: Vec<crate::medium::Medium>,
+    pub camera_medium: u32,
 }
 
 impl Settings {

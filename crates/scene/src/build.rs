@@ -149,9 +149,14 @@ impl Builder<'_> {
         // --- textures and materials
         let (textures, materials, names, emission) = self.materials(&file)?;
 
-        // --- shapes and lights, relative to the eye
+        // --- media, then shapes and lights, relative to the eye
+        let (media, medium_names) = self.media(&file)?;
+        let camera_medium = match &cam.medium {
+            Some(m) => self.medium_index(p!["camera", "medium"], m, &medium_names)?,
+            None => rackfocus_core::medium::NO_MEDIUM,
+        };
         let (mut geom, mut lights, (spectrum_of, light_spectra)) =
-            self.shapes_and_lights(&file, eye, (&names, &emission), &textures)?;
+            self.shapes_and_lights(&file, eye, (&names, &emission), &textures, &medium_names)?;
         let displacement = self.displacements(&file, (&materials, &names), &textures.1)?;
         let textures = textures.0;
 
@@ -227,6 +232,8 @@ impl Builder<'_> {
             textures,
             displacement,
             spectra: self.spectra.take(),
+            media,
+            camera_medium,
         })
     }
 

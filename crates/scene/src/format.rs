@@ -32,6 +32,48 @@ pub struct SceneFile {
     pub objects: std::collections::BTreeMap<String, ObjectDesc>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub instances: Vec<InstanceDesc>,
+    /// Named participating media, which shapes bound (`medium` of a shape) and the camera
+    /// may be in (`camera.medium`).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub media: std::collections::BTreeMap<String, MediumDesc>,
+}
+
+/// `[media.NAME]`: a participating medium, as pbrt-v4's `MakeNamedMedium`.
+#[derive(Debug, Deserialize, Serialize, Clone)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum MediumDesc {
+    /// The same everywhere: absorption and scattering coefficients per unit distance
+    /// (times `scale`), a Henyey-Greenstein phase function of asymmetry `g` in (-1, 1), and
+    /// `le`, radiance emitted per unit absorption.
+    Homogeneous {
+        #[serde(default = "ones")]
+        sigma_a: V3,
+        #[serde(default = "ones")]
+        sigma_s: V3,
+        #[serde(default = "one")]
+        scale: f64,
+        #[serde(default)]
+        g: f64,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        le: Option<V3>,
+    },
+}
+
+fn ones() -> V3 {
+    [1.0; 3]
+}
+
+/// A shape's `medium`: the media inside it (the side its normal points away from: a
+/// sphere's inside, a triangle's back, whose vertices run clockwise seen from there) and
+/// outside it; "" (the default) is vacuum. A shape whose material is `interface` only
+/// bounds them; one of any other material also scatters as its material does.
+#[derive(Debug, Deserialize, Serialize, Clone, Default, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct MediumSides {
+    #[serde(default)]
+    pub inside: String,
+    #[serde(default)]
+    pub outside: String,
 }
 
 /// `[objects.NAME]`: shapes as in `[[shapes]]`, in the object's space; none may emit.
@@ -276,6 +318,9 @@ pub struct CameraDesc {
     /// landscape image of aspect a).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub screen_window: Option<[f64; 4]>,
+    /// The medium the camera is in (one of `[media]`; vacuum without).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub medium: Option<String>,
 }
 
 fn default_up() -> V3 {
@@ -529,6 +574,9 @@ pub enum MaterialDesc {
         #[serde(default)]
         two_sided: bool,
     },
+    /// No surface: a shape of this material only bounds media (pbrt-v4's `interface`);
+    /// without media it is left out.
+    Interface {},
     /// pbrt-v4's `coateddiffuse`: a dielectric coat over a diffuse base.
     CoatedDiffuse {
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -650,7 +698,9 @@ impl MaterialDesc {
                 displacement_texture,
                 ..
             } => displacement_texture.as_deref(),
-            MaterialDesc::Emissive { .. } | MaterialDesc::Mix { .. } => None,
+            MaterialDesc::Emissive { .. }
+            | MaterialDesc::Interface {}
+            | MaterialDesc::Mix { .. } => None,
         }
     }
 
@@ -681,7 +731,9 @@ impl MaterialDesc {
                 displacement_texture,
                 ..
             } => Some(displacement_texture),
-            MaterialDesc::Emissive { .. } | MaterialDesc::Mix { .. } => None,
+            MaterialDesc::Emissive { .. }
+            | MaterialDesc::Interface {}
+            | MaterialDesc::Mix { .. } => None,
         }
     }
 }
@@ -745,6 +797,9 @@ pub enum ShapeDesc {
         /// A texture giving the alpha at each hit instead.
         #[serde(skip_serializing_if = "Option::is_none")]
         alpha_texture: Option<String>,
+        /// The media it bounds (see `MediumSides`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        medium: Option<MediumSides>,
     },
     /// A parallelogram `origin + s edge_u + t edge_v`, s, t in [0, 1].
     Quad {
@@ -764,6 +819,9 @@ pub enum ShapeDesc {
         /// A texture giving the alpha at each hit instead.
         #[serde(skip_serializing_if = "Option::is_none")]
         alpha_texture: Option<String>,
+        /// The media it bounds (see `MediumSides`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        medium: Option<MediumSides>,
         #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -786,6 +844,9 @@ pub enum ShapeDesc {
         /// A texture giving the alpha at each hit instead.
         #[serde(skip_serializing_if = "Option::is_none")]
         alpha_texture: Option<String>,
+        /// The media it bounds (see `MediumSides`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        medium: Option<MediumSides>,
         #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -808,6 +869,9 @@ pub enum ShapeDesc {
         /// A texture giving the alpha at each hit instead.
         #[serde(skip_serializing_if = "Option::is_none")]
         alpha_texture: Option<String>,
+        /// The media it bounds (see `MediumSides`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        medium: Option<MediumSides>,
         #[serde(default = "yes")]
         smooth: bool,
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -873,6 +937,9 @@ pub enum ShapeDesc {
         /// A texture giving the alpha at each hit instead.
         #[serde(skip_serializing_if = "Option::is_none")]
         alpha_texture: Option<String>,
+        /// The media it bounds (see `MediumSides`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        medium: Option<MediumSides>,
         #[serde(skip_serializing_if = "Option::is_none")]
         scale: Option<Scale>,
         #[serde(skip_serializing_if = "Option::is_none")]
@@ -883,6 +950,42 @@ pub enum ShapeDesc {
 }
 
 impl ShapeDesc {
+    /// The name of the shape's material.
+    pub fn material(&self) -> &str {
+        match self {
+            ShapeDesc::Sphere { material, .. }
+            | ShapeDesc::Quad { material, .. }
+            | ShapeDesc::Triangle { material, .. }
+            | ShapeDesc::Mesh { material, .. }
+            | ShapeDesc::Curve { material, .. }
+            | ShapeDesc::TriangleMesh { material, .. } => material,
+        }
+    }
+
+    /// The media the shape bounds (never for a curve).
+    pub fn medium_mut(&mut self) -> Option<&mut Option<MediumSides>> {
+        match self {
+            ShapeDesc::Sphere { medium, .. }
+            | ShapeDesc::Quad { medium, .. }
+            | ShapeDesc::Triangle { medium, .. }
+            | ShapeDesc::Mesh { medium, .. }
+            | ShapeDesc::TriangleMesh { medium, .. } => Some(medium),
+            ShapeDesc::Curve { .. } => None,
+        }
+    }
+
+    /// The media the shape bounds.
+    pub fn medium(&self) -> Option<&MediumSides> {
+        match self {
+            ShapeDesc::Sphere { medium, .. }
+            | ShapeDesc::Quad { medium, .. }
+            | ShapeDesc::Triangle { medium, .. }
+            | ShapeDesc::Mesh { medium, .. }
+            | ShapeDesc::TriangleMesh { medium, .. } => medium.as_ref(),
+            ShapeDesc::Curve { .. } => None,
+        }
+    }
+
     /// The shape's `alpha` and `alpha_texture`.
     pub fn alpha_mut(&mut self) -> (&mut Option<f64>, &mut Option<String>) {
         match self {

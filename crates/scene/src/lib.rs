@@ -20,6 +20,7 @@
 //! - `build`: the builder that validates a parsed file and produces the [`Scene`].
 //! - `camera`: the builder's camera, aperture and focus.
 //! - `materials`: the builder's textures and materials.
+//! - `media`: the builder's participating media and the media shapes bound.
 //! - `shapes`: the builder's shapes and lights (meshes, quads, emission, uv).
 //! - `animation`: the builder's `[animation]`: keyframe tracks to one camera per frame.
 //! - `images`: reading texture and environment images (EXR, PFM, HDR, TGA, PNG, GIF).
@@ -43,6 +44,7 @@ pub mod format;
 pub mod images;
 mod locate;
 mod materials;
+mod media;
 pub mod mesh;
 pub mod pbrt;
 mod shapes;

@@ -514,6 +514,8 @@ impl Builder<'_> {
                 (m, None)
             }
             MaterialDesc::Dielectric { .. } => (self.dielectric(&base, m)?, None),
+            // A placeholder: its shapes' primitives carry `INTERFACE_MATERIAL` instead.
+            MaterialDesc::Interface {} => (Material::Emissive, None),
             MaterialDesc::Emissive {
                 radiance,
                 two_sided,

@@ -74,6 +74,14 @@ fn counts(g: &Geometry) -> (usize, usize, usize) {
     (g.spheres.len(), g.triangles.len(), g.curves.len())
 }
 
+/// Whether the shape's material is an `interface`, which only bounds media.
+fn is_interface(file: &SceneFile, shape: &ShapeDesc) -> bool {
+    matches!(
+        file.materials.get(shape.material()),
+        Some(crate::format::MaterialDesc::Interface {})
+    )
+}
+
 /// A transform's parts as a shape gives them.
 type Xf = (Option<Scale>, Option<V3>, Option<V3>);
 
@@ -84,11 +92,26 @@ impl Builder<'_> {
         eye: DVec3,
         (names, emission): MaterialNames,
         textures: &super::materials::Textures,
+        media: &super::media::MediumNames,
     ) -> Result<(Geometry, Vec<Light>, LightSpectra), SceneError> {
         let mut out = Built::default();
         for (i, shape) in file.shapes.iter().enumerate() {
             let base = vec![Seg::from("shapes"), Seg::Index(i)];
-            let (mid, emit, spectrum) = self.shape_material(&base, shape, names, emission)?;
+            let interface = is_interface(file, shape);
+            if interface && media.is_empty() {
+                // It bounds no media: nothing to see or to cross.
+                continue;
+            }
+            let (mut mid, emit, spectrum) = self.shape_material(&base, shape, names, emission)?;
+            if interface {
+                if emit.is_some() {
+                    return Err(self.invalid(
+                        &[&base[..], p!["emission"]].concat(),
+                        "a shape of an `interface` material has no surface to emit light",
+                    ));
+                }
+                mid = rackfocus_core::geometry::INTERFACE_MATERIAL;
+            }
             let s = Shaped {
                 base,
                 eye,
@@ -99,6 +122,7 @@ impl Builder<'_> {
             let first_light = out.lights.len();
             self.add_shape(&s, shape, &mut out)?;
             self.alpha_mask(&s, shape, textures, &mut out.geom, first)?;
+            self.shape_media(&s.base, shape, media, &mut out.geom, (first.0, first.1))?;
             out.light_spectrum(first_light, spectrum);
         }
         self.objects_and_instances(file, (names, emission), textures, eye, &mut out.geom)?;
@@ -137,6 +161,15 @@ impl Builder<'_> {
                     Seg::from("shapes"),
                     Seg::Index(i),
                 ];
+                if shape.medium().is_some_and(|m| *m != Default::default()) {
+                    return Err(self.invalid(
+                        &[&base[..], p!["medium"]].concat(),
+                        "an object's shapes cannot bound media; place the shape by itself",
+                    ));
+                }
+                if is_interface(file, shape) {
+                    continue;
+                }
                 let (mid, emit, _) = self.shape_material(&base, shape, names, emission)?;
                 // (pbrt-v4's `interface`, an emissive material of no radiance, may be.)
                 if emit.is_some_and(|(r, _)| r != Vec3A::ZERO) {

@@ -83,6 +83,9 @@ pub struct PrimInfo {
     pub light: u32,
 }
 pub const NO_LIGHT: u32 = u32::MAX;
+/// The `material` of a primitive that only bounds media (pbrt-v4's `interface`): a ray
+/// passes through it unchanged. Only scenes with media keep such primitives.
+pub const INTERFACE_MATERIAL: u32 = u32::MAX - 1;
 
 /// Everything about the surface at a hit point the integrator needs.
 #[derive(Clone, Copy, Debug)]
@@ -115,6 +118,10 @@ pub struct Geometry {
     pub alphas: Vec<AlphaMask>,
     pub sphere_alpha: Vec<u32>,
     pub tri_alpha: Vec<u32>,
+    /// Per sphere and per triangle its medium interface (`medium::interface`), or
+    /// `NO_TRANSITION`; both lists empty, or shorter than the shapes, where none has one.
+    pub sphere_media: Vec<u32>,
+    pub tri_media: Vec<u32>,
     pub bvh: Bvh,
     /// The objects instances show, each in its own space with its own BVH (and no
     /// instances or lights of its own).
@@ -374,6 +381,25 @@ impl Geometry {
             self.curve_surface(ray, hit)
         } else {
             self.instance_surface(ray, hit)
+        }
+    }
+
+    /// The medium interface of the primitive hit (`medium::NO_TRANSITION` for curves and
+    /// instances, which bound no media).
+    #[inline]
+    pub fn medium_interface(&self, hit: &Hit) -> u32 {
+        let none = crate::medium::NO_TRANSITION;
+        if hit.inst != NO_INSTANCE {
+            return none;
+        }
+        if hit.prim & SPHERE_BIT != 0 {
+            let i = (hit.prim & !SPHERE_BIT) as usize;
+            self.sphere_media.get(i).copied().unwrap_or(none)
+        } else {
+            self.tri_media
+                .get(hit.prim as usize)
+                .copied()
+                .unwrap_or(none)
         }
     }
 

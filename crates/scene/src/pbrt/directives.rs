@@ -414,18 +414,16 @@ impl Importer<'_> {
                 self.warn(path, line, "Option is not supported and was ignored")?;
             }
             "MediumInterface" => {
-                let _ = Self::string_arg(path, toks, i, dir, line)?;
+                let inside = Self::string_arg(path, toks, i, dir, line)?;
+                let mut outside = None;
                 if let Some(Token {
-                    tok: Tok::Str(_), ..
+                    tok: Tok::Str(s), ..
                 }) = toks.get(*i)
                 {
+                    outside = Some(s.clone());
                     *i += 1;
                 }
-                self.warn(
-                    path,
-                    line,
-                    "MediumInterface: participating media are not supported",
-                )?;
+                self.medium_interface(path, (inside, outside), line);
             }
             "TransformTimes" => {
                 let _ = Self::nums::<2>(path, toks, i, dir, line)?;
@@ -466,6 +464,7 @@ impl Importer<'_> {
                 }
                 self.check_placement(path, "Camera", line)?;
                 self.named_cs.insert("camera".into(), self.gs.ctm.inverse());
+                self.media.camera = Some(self.gs.media.1.clone());
                 self.camera = Some((ps, self.gs.ctm, path.to_path_buf(), line));
                 let what = "Camera \"perspective\"".to_string();
                 self.origins.record(
@@ -485,7 +484,8 @@ impl Importer<'_> {
             "Sampler" => self.sampler = Some((ty.to_string(), ps, line)),
             "Integrator" => self.integrator = Some((ty.to_string(), ps, line)),
             "PixelFilter" => self.filter = Some((ty.to_string(), ps, line)),
-            "Accelerator" | "ColorSpace" | "MakeNamedMedium" => {
+            "MakeNamedMedium" => self.make_medium(path, ty, ps, line)?,
+            "Accelerator" | "ColorSpace" => {
                 self.warn(
                     path,
                     line,

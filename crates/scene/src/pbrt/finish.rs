@@ -16,9 +16,12 @@ impl Importer<'_> {
             .ok_or_else(|| err(main, 1, "no Camera directive"))?;
         let film = self.film()?;
         let exposure_time = exposure_time(&directive)?;
-        let camera = self.camera(directive, film.width as f64 / film.height as f64)?;
+        let mut camera = self.camera(directive, film.width as f64 / film.height as f64)?;
         let (sampler, spp, seed) = self.sampler()?;
-        let max_depth = self.integrator()?;
+        let (max_depth, volpath) = self.integrator()?;
+        let mut shapes = std::mem::take(&mut self.shapes);
+        let (media, camera_medium) = self.resolve_media(volpath, &mut shapes)?;
+        camera.medium = camera_medium;
         let (filter, filter_radius, sigma) = self.filter()?;
         let image = ImageDesc {
             width: film.width,
@@ -54,13 +57,14 @@ impl Importer<'_> {
             render,
             environment: self.environment.take(),
             materials: std::mem::take(&mut self.materials),
-            shapes: std::mem::take(&mut self.shapes),
+            shapes,
             lights: std::mem::take(&mut self.lights),
             textures: std::mem::take(&mut self.texture_descs),
             animation: None,
             sampler: Default::default(),
             objects: std::mem::take(&mut self.instanced),
             instances: std::mem::take(&mut self.instances),
+            media,
         })
     }
 
@@ -254,6 +258,7 @@ impl Importer<'_> {
             aperture_ratio: 1.0,
             flip_x,
             screen_window,
+            medium: None,
         };
 
         Ok(camera)
@@ -310,8 +315,14 @@ impl Importer<'_> {
         Ok((sampler, spp, seed))
     }
 
-    /// The path depth; other integrators are approximated by a path tracer.
-    fn integrator(&mut self) -> Result<u32, SceneError> {
+    /// The path depth, and whether paths go through media (every integrator but `path`
+    /// and the default `volpath` reads them; the others are approximated by a path
+    /// tracer, through media where they have them).
+    fn integrator(&mut self) -> Result<(u32, bool), SceneError> {
+        let volpath = self
+            .integrator
+            .as_ref()
+            .is_none_or(|(ty, _, _)| ty != "path");
         let max_depth = match self.integrator.take() {
             Some((ty, ps, line)) => {
                 if ty != "path" && ty != "volpath" {
@@ -352,7 +363,7 @@ impl Importer<'_> {
             }
             None => 5,
         };
-        Ok(max_depth)
+        Ok((max_depth, volpath))
     }
 
     /// The pixel filter, its radius and (for a Gaussian) its sigma.

@@ -14,6 +14,7 @@
 //! - `spectrum`: spectral values to RGB.
 //! - `directives`: transforms, attributes, includes, instances; dispatch of typed directives.
 //! - `materials`: materials, textures and lights.
+//! - `media`: participating media and the medium interfaces of shapes and the camera.
 //! - `shapes`: shapes and object instances.
 //! - `finish`: camera, film, sampler, integrator and filter, resolved at the end.
 
@@ -23,6 +24,7 @@ mod finish;
 mod floats;
 mod lexer;
 mod materials;
+mod media;
 pub mod origin;
 mod params;
 mod shapes;
@@ -63,6 +65,8 @@ struct GraphicsState {
     reverse_orientation: bool,
     material: String,
     area_light: Option<(Emission, bool)>,
+    /// The current `MediumInterface`: inside and outside media ("" is vacuum).
+    media: (String, String),
 }
 
 struct ObjectDef {
@@ -110,6 +114,7 @@ struct Importer<'a> {
     /// Objects that instances show, as written to the native scene.
     instanced: BTreeMap<String, ObjectDesc>,
     instances: Vec<InstanceDesc>,
+    media: media::Media,
 }
 
 /// Reads a pbrt-v4 file from disk; included files, meshes and textures are read relative
@@ -148,6 +153,7 @@ pub fn import(
             reverse_orientation: false,
             material: String::new(),
             area_light: None,
+            media: Default::default(),
         },
         stack: Vec::new(),
         named_cs: HashMap::new(),
@@ -175,6 +181,7 @@ pub fn import(
         origins: origin::Origins::default(),
         instanced: BTreeMap::new(),
         instances: Vec::new(),
+        media: Default::default(),
     };
     // pbrt-v4's default material: diffuse, reflectance 0.5.
     im.materials.insert(

@@ -70,6 +70,7 @@ impl Placement {
             emission_two_sided: self.two_sided,
             alpha: None,
             alpha_texture: None,
+            medium: None,
             scale: None,
             rotate: None,
             translate: None,
@@ -124,15 +125,20 @@ impl Importer<'_> {
         line: usize,
     ) -> Result<Vec<ShapeDesc>, SceneError> {
         self.check_placement(path, &format!("Shape \"{ty}\""), line)?;
-        let material = self.gs.material.clone();
+        let mut material = self.gs.material.clone();
+        let flip = self.gs.reverse_orientation ^ (self.gs.ctm.determinant() < 0.0);
+        let sides = self.shape_sides(flip && ty == "sphere");
         if matches!(self.materials.get(&material), Some(MaterialDesc::Emissive { radiance, .. }) if *radiance == [0.0; 3])
             && self.gs.area_light.is_none()
         {
-            // An interface: it bounds media and is invisible.
-            for p in &ps.params {
-                p.used.set(true);
+            // An interface: invisible, and left out unless it bounds media.
+            if sides.is_none() {
+                for p in &ps.params {
+                    p.used.set(true);
+                }
+                return Ok(Vec::new());
             }
-            return Ok(Vec::new());
+            material = self.interface_material();
         }
         let (mut emission, two_sided) = match self.gs.area_light.clone() {
             Some((l, t)) => (Some(l), t),
@@ -189,6 +195,9 @@ impl Importer<'_> {
         };
         let (value, texture) = shape.alpha_mut();
         (*value, *texture) = alpha;
+        if let Some(m) = shape.medium_mut() {
+            *m = sides;
+        }
         Ok(vec![shape])
     }
 
@@ -270,6 +279,7 @@ impl Importer<'_> {
             emission_two_sided: at.two_sided,
             alpha: None,
             alpha_texture: None,
+            medium: None,
         })
     }
 
@@ -558,6 +568,7 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
             emission_two_sided,
             alpha,
             alpha_texture,
+            medium,
             ..
         } => {
             let nxf = xf.inverse().transpose();
@@ -584,6 +595,7 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
                 emission_two_sided: *emission_two_sided,
                 alpha: *alpha,
                 alpha_texture: alpha_texture.clone(),
+                medium: medium.clone(),
                 scale: None,
                 rotate: None,
                 translate: None,
@@ -597,6 +609,7 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
             emission_two_sided,
             alpha,
             alpha_texture,
+            medium,
         } => {
             let s = (xf.transform_vector3(DVec3::X).length()
                 + xf.transform_vector3(DVec3::Y).length()
@@ -610,6 +623,7 @@ pub(super) fn transform_shape(s: &ShapeDesc, xf: &DMat4) -> ShapeDesc {
                 emission_two_sided: *emission_two_sided,
                 alpha: *alpha,
                 alpha_texture: alpha_texture.clone(),
+                medium: medium.clone(),
             }
         }
         other => unreachable!("the importer only makes spheres and triangle meshes, not {other:?}"),
