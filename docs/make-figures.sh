@@ -18,15 +18,17 @@
 #                                and the soak (docs/cluster/make-figures.sh)
 #   docs/accuracy/pbrt-v4/       the pbrt-v4 scenes against pbrt-v4's own renders
 #                                (docs/accuracy/pbrt-v4.sh; needs ../shared/data)
+#   docs/accuracy/media/         the fog box against pbrt-v4's render of it
+#                                (docs/accuracy/media.sh)
 #
 # Usage: bash docs/make-figures.sh [PART...]   (from anywhere; builds in release mode)
-# PARTs: accuracy speed ablations peers instructions exr criterion cluster pbrt spectral; all
+# PARTs: accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media; all
 # of them when none is given (about 40 minutes on 2 cores). The others' files are kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-parts="${*:-accuracy speed ablations peers instructions exr criterion cluster pbrt spectral}"
+parts="${*:-accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media}"
 for p in $parts; do
-  case " accuracy speed ablations peers instructions exr criterion cluster pbrt spectral " in
+  case " accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media " in
     *" $p "*) ;;
     *) echo "make-figures.sh: unknown part '$p'" >&2; exit 2 ;;
   esac
@@ -203,4 +205,5 @@ fi
 want cluster && bash docs/cluster/make-figures.sh
 want pbrt && bash docs/accuracy/pbrt-v4.sh "$R"
 want spectral && bash docs/perf/spectral.sh "$R"
+want media && bash docs/accuracy/media.sh "$R"
 echo "wrote docs/perf, docs/accuracy and docs/cluster"

@@ -26,6 +26,7 @@ const FIGURE_FILES: &[&str] = &[
     "docs/accuracy/README.md",
     "docs/accuracy/stress.md",
     "docs/accuracy/pbrt-v4/README.md",
+    "docs/accuracy/media/README.md",
     "docs/accuracy/spectral-albedo.txt",
     "docs/perf/spectral.md",
     "docs/cluster/overhead.md",

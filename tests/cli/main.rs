@@ -11,6 +11,7 @@ mod farm;
 mod farm_restart;
 mod figures;
 mod house;
+mod media;
 mod netfault;
 mod ops;
 mod pbrt;
