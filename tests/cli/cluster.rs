@@ -36,9 +36,20 @@ fn each_layout_is_render(
     layouts: &[(u32, u32, u32, u32)],
     flags: &[&str],
 ) {
+    each_layout_renders(dir, &spheres(), reference, layouts, flags)
+}
+
+/// `each_layout_is_render` of `scene`.
+fn each_layout_renders(
+    dir: &Path,
+    scene: &str,
+    reference: &[u8],
+    layouts: &[(u32, u32, u32, u32)],
+    flags: &[&str],
+) {
     for (w, tile, spu, t) in layouts {
         let out = dir.join(format!("c-{w}-{tile}-{spu}-{t}.exr"));
-        let mut args: Vec<String> = ["cluster", &spheres(), "--workers", &w.to_string()]
+        let mut args: Vec<String> = ["cluster", scene, "--workers", &w.to_string()]
             .into_iter()
             .map(String::from)
             .collect();
@@ -551,4 +562,24 @@ fn a_spectral_cluster_render_is_bit_identical_to_render() {
         &[(2, 16, 5, 1), (1, 64, 24, 1)],
         &size,
     );
+}
+
+#[test]
+fn a_cluster_render_through_media_is_bit_identical_to_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = repo().join("scenes/fog-box.pbrt");
+    let scene = scene.to_str().unwrap();
+    let size = ["--width", "48", "--height", "48", "--spp", "12"];
+    let reference = render_reference(dir.path(), scene, &size);
+    each_layout_renders(
+        dir.path(),
+        scene,
+        &reference,
+        &[(2, 16, 5, 1), (3, 48, 12, 2)],
+        &size,
+    );
+    let mut spectral = size.to_vec();
+    spectral.push("--spectral");
+    let reference = render_reference(dir.path(), scene, &spectral);
+    each_layout_renders(dir.path(), scene, &reference, &[(2, 16, 5, 1)], &spectral);
 }

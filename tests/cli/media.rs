@@ -205,3 +205,29 @@ fn the_fog_box_matches_pbrt_v4s_render_of_it() {
         );
     }
 }
+
+#[test]
+fn convert_keeps_the_media_and_the_bits() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = repo().join("scenes/fog-box.pbrt");
+    let o = run(
+        &["convert", scene.to_str().unwrap(), "-o", "f.toml"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let toml = std::fs::read_to_string(dir.path().join("f.toml")).unwrap();
+    assert!(
+        toml.contains("[media.smoke]") && toml.contains("medium = \"fog\""),
+        "{toml}"
+    );
+    for (input, out) in [(scene.to_str().unwrap(), "a.exr"), ("f.toml", "b.exr")] {
+        let o = run(&["render", input, "--spp", "4", "-o", out], dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let o = run(&["diff", "a.exr", "b.exr"], dir.path());
+    assert!(
+        o.status.success() && stdout(&o).contains("bit-identical"),
+        "{}",
+        stdout(&o)
+    );
+}

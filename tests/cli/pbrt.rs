@@ -2292,3 +2292,34 @@ fn a_long_light_spectrum_is_kept_at_each_nm_only() {
         );
     }
 }
+
+#[test]
+fn diffusetransmission_takes_textures_without_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let body = r#"Texture "checks" "spectrum" "checkerboard" "float uscale" [4] "float vscale" [4]
+  "rgb tex1" [0.8 0.2 0.1] "rgb tex2" [0.1 0.3 0.9]
+Material "diffusetransmission" "texture transmittance" "checks" "float scale" [0.9]
+Shape "sphere" "float radius" [ 1 ]
+"#;
+    let p = write(dir.path(), "t.pbrt", &format!("{HEAD}{body}"));
+    let o = run(
+        &["convert", p.to_str().unwrap(), "-o", "t.toml"],
+        dir.path(),
+    );
+    assert!(
+        o.status.success() && !stderr(&o).contains("warning"),
+        "{}",
+        stderr(&o)
+    );
+    let toml = std::fs::read_to_string(dir.path().join("t.toml")).unwrap();
+    assert!(
+        toml.contains("transmittance_texture = ") && toml.contains("scale = 0.9"),
+        "{toml}"
+    );
+    let img = render_pbrt(body);
+    // The sphere's middle, lit through from the sky behind as well as from the front,
+    // differs from checker square to checker square.
+    let distinct: std::collections::BTreeSet<[u32; 3]> =
+        img.iter().map(|p| p.map(|v| (v * 20.0) as u32)).collect();
+    assert!(distinct.len() > 4, "{distinct:?}");
+}

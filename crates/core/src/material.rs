@@ -72,6 +72,15 @@ pub enum Material {
         reflectance: Vec3A,
         transmittance: Vec3A,
     },
+    /// `DiffuseTransmission` with its colours from textures at the hit's (u, v): each of
+    /// `textures` (reflectance, transmittance) is `Scene::textures[t]`, or for `NO_TEXTURE`
+    /// the constant in `colours`; each times `scale`, clamped to [0, 1], as pbrt-v4 does.
+    /// The integrator resolves it before shading.
+    TexturedTransmission {
+        textures: [u32; 2],
+        colours: [Vec3A; 2],
+        scale: f32,
+    },
     /// pbrt-v4's `mix`: at each hit, `Scene::materials[materials[1]]` with probability
     /// `amount`, else `materials[0]`, chosen by a hash of the hit point and the outgoing
     /// direction (see [`Material::choose`]); the integrator resolves it before shading.
@@ -158,7 +167,9 @@ impl Material {
             Material::TexturedDiffuse { .. } => false,
             Material::Coated(c) => c.is_specular(),
             Material::DiffuseTransmission { .. } => false,
-            Material::Mix { .. } | Material::Textured { .. } => false,
+            Material::Mix { .. }
+            | Material::Textured { .. }
+            | Material::TexturedTransmission { .. } => false,
         }
     }
 
@@ -206,7 +217,9 @@ impl Material {
             Material::TexturedDiffuse { .. } => Vec3A::splat(0.5),
             Material::Coated(c) => c.reflectance,
             Material::DiffuseTransmission { reflectance, .. } => *reflectance,
-            Material::Mix { .. } | Material::Textured { .. } => Vec3A::splat(0.5),
+            Material::Mix { .. }
+            | Material::Textured { .. }
+            | Material::TexturedTransmission { .. } => Vec3A::splat(0.5),
         }
     }
 
@@ -274,7 +287,8 @@ impl Material {
             Material::Emissive
             | Material::TexturedDiffuse { .. }
             | Material::Mix { .. }
-            | Material::Textured { .. } => {}
+            | Material::Textured { .. }
+            | Material::TexturedTransmission { .. } => {}
         }
         m
     }
@@ -284,9 +298,10 @@ impl Material {
     #[inline(always)]
     pub fn resolves(&self) -> bool {
         match self {
-            Material::TexturedDiffuse { .. } | Material::Mix { .. } | Material::Textured { .. } => {
-                true
-            }
+            Material::TexturedDiffuse { .. }
+            | Material::Mix { .. }
+            | Material::Textured { .. }
+            | Material::TexturedTransmission { .. } => true,
             Material::Coated(c) => c.texture.is_some(),
             _ => false,
         }
@@ -414,7 +429,8 @@ impl Material {
             | Material::Emissive
             | Material::TexturedDiffuse { .. }
             | Material::Mix { .. }
-            | Material::Textured { .. } => (Vec3A::ZERO, 0.0),
+            | Material::Textured { .. }
+            | Material::TexturedTransmission { .. } => (Vec3A::ZERO, 0.0),
         }
     }
 
@@ -560,7 +576,8 @@ impl Material {
             Material::Emissive
             | Material::TexturedDiffuse { .. }
             | Material::Mix { .. }
-            | Material::Textured { .. } => None,
+            | Material::Textured { .. }
+            | Material::TexturedTransmission { .. } => None,
         }
     }
 }

@@ -72,7 +72,8 @@ pub struct Scene {
     pub hash: [u8; 32],
     /// Output file named by the scene, relative paths resolved against the scene's folder.
     pub output: Option<PathBuf>,
-    /// Textures that materials (`TexturedDiffuse`, `Coated`, `Mix`, `Textured`) refer to.
+    /// Textures that materials (`TexturedDiffuse`, `TexturedTransmission`, `Coated`, `Mix`,
+    /// `Textured`) refer to.
     pub textures: Vec<std::sync::Arc<crate::texture::Texture>>,
     /// Per material, the texture that bump-maps it (pbrt-v4's `displacement`), `NO_TEXTURE`,
     /// or for a mix that may choose a bump-mapped material `MIX_DISPLACED`; empty when no
@@ -196,6 +197,23 @@ impl Scene {
             Material::TexturedDiffuse { texture } => Material::Diffuse {
                 albedo: self.textures[*texture as usize].eval(uv()),
             },
+            Material::TexturedTransmission {
+                textures,
+                colours,
+                scale,
+            } => {
+                let colour = |k: usize| {
+                    let c = match textures[k] {
+                        crate::material::NO_TEXTURE => colours[k],
+                        t => self.textures[t as usize].eval(uv()),
+                    };
+                    (c * *scale).clamp(glam::Vec3A::ZERO, glam::Vec3A::ONE)
+                };
+                Material::DiffuseTransmission {
+                    reflectance: colour(0),
+                    transmittance: colour(1),
+                }
+            }
             Material::Coated(c) if c.texture.is_some() => {
                 let t = c.texture.unwrap_or_default() as usize;
                 Material::Coated(crate::coated::Coated {

@@ -676,3 +676,42 @@ fn an_image_textures_encoding_decodes_its_8_bit_values() {
         "{e}"
     );
 }
+
+#[test]
+fn diffuse_transmission_reads_its_colours_from_textures_scaled_and_clamped() {
+    use rackfocus_core::material::Material;
+    let s = parse(&with_board(
+        "[materials.a]\ntype = \"diffuse-transmission\"\nreflectance_texture = \"c\"\n\
+         transmittance = [0.5, 0.6, 0.7]\nscale = 1.5\n\
+         [materials.b]\ntype = \"diffuse-transmission\"\ntransmittance_texture = \"c\"\n\
+         [materials.c]\ntype = \"diffuse-transmission\"\nreflectance = [0.2, 0.4, 0.8]\nscale = 0.5\n",
+    ));
+    let (even, odd) = (glam::Vec2::new(0.1, 0.1), glam::Vec2::new(0.35, 0.1));
+    let dt = |m: Material| match m {
+        Material::DiffuseTransmission {
+            reflectance,
+            transmittance,
+        } => (reflectance, transmittance),
+        m => panic!("{m:?}"),
+    };
+    let near = |(r, t): (Vec3A, Vec3A), (wr, wt): (Vec3A, Vec3A)| {
+        assert!(
+            (r - wr).abs().max_element() < 1e-6 && (t - wt).abs().max_element() < 1e-6,
+            "{r} {t} against {wr} {wt}"
+        )
+    };
+    // pbrt-v4 clamps scale times each colour to [0, 1].
+    let (r, t) = dt(shaded(&s, 0, even));
+    near((r, t), (Vec3A::splat(0.3), Vec3A::new(0.75, 0.9, 1.0)));
+    let (r, _) = dt(shaded(&s, 0, odd));
+    assert_eq!(r, Vec3A::ONE);
+    near(
+        dt(shaded(&s, 1, odd)),
+        (Vec3A::splat(0.25), Vec3A::splat(0.8)),
+    );
+    // Without textures the scale is applied once, when the scene is built.
+    near(
+        dt(shaded(&s, 2, even)),
+        (Vec3A::new(0.1, 0.2, 0.4), Vec3A::splat(0.125)),
+    );
+}

@@ -335,6 +335,9 @@ fn default_sensor() -> f64 {
 fn one() -> f64 {
     1.0
 }
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
+}
 
 #[derive(Debug, Deserialize, Serialize, Clone, Copy, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -654,6 +657,14 @@ pub enum MaterialDesc {
         reflectance: V3,
         #[serde(default = "quarter")]
         transmittance: V3,
+        /// Textures giving each colour at the hit's (u, v) instead.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        reflectance_texture: Option<String>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        transmittance_texture: Option<String>,
+        /// Multiplies both colours (clamped to [0, 1] after).
+        #[serde(default = "one", skip_serializing_if = "is_one")]
+        scale: f64,
         /// A texture that bump-maps the surface (pbrt-v4's `displacement`).
         #[serde(skip_serializing_if = "Option::is_none")]
         displacement_texture: Option<String>,

@@ -525,21 +525,9 @@ impl Builder<'_> {
             }
             MaterialDesc::CoatedDiffuse { .. } => (self.coated(&base, m, texture_names)?, None),
             MaterialDesc::CoatedConductor { .. } => (self.coated_conductor(&base, m)?, None),
-            MaterialDesc::DiffuseTransmission {
-                reflectance,
-                transmittance,
-                ..
-            } => (
-                Material::DiffuseTransmission {
-                    reflectance: self.colour(&base("reflectance"), *reflectance, Some(1.0))?,
-                    transmittance: self.colour(
-                        &base("transmittance"),
-                        *transmittance,
-                        Some(1.0),
-                    )?,
-                },
-                None,
-            ),
+            MaterialDesc::DiffuseTransmission { .. } => {
+                (self.diffuse_transmission(&base, m, texture_names)?, None)
+            }
             MaterialDesc::Mix {
                 amount,
                 amount_texture,
@@ -704,6 +692,57 @@ impl Builder<'_> {
             }),
             mis: *mis,
         }))
+    }
+
+    /// pbrt-v4's `diffusetransmission`: constant colours, or textures for either.
+    fn diffuse_transmission(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        m: &MaterialDesc,
+        texture_names: &BTreeMap<String, u32>,
+    ) -> Result<Material, SceneError> {
+        let MaterialDesc::DiffuseTransmission {
+            reflectance,
+            transmittance,
+            reflectance_texture,
+            transmittance_texture,
+            scale,
+            ..
+        } = m
+        else {
+            return Err(self.invalid(&base("type"), "not a diffuse-transmission material"));
+        };
+        let scale = self.finite(&base("scale"), *scale)?;
+        if scale < 0.0 {
+            return Err(self.invalid(&base("scale"), format!("must be >= 0 (got {scale})")));
+        }
+        let r = self.colour(&base("reflectance"), *reflectance, Some(1.0))?;
+        let t = self.colour(&base("transmittance"), *transmittance, Some(1.0))?;
+        let texture = |field: &'static str, name: &Option<String>| match name {
+            Some(n) => self.texture_index(&base(field), n, texture_names),
+            None => Ok(rackfocus_core::material::NO_TEXTURE),
+        };
+        let textures = [
+            texture("reflectance_texture", reflectance_texture)?,
+            texture("transmittance_texture", transmittance_texture)?,
+        ];
+        if textures == [rackfocus_core::material::NO_TEXTURE; 2] {
+            // Scaled in f64, from the file's numbers.
+            let scaled = |c: &V3| Vec3A::from_array(c.map(|v| (v * scale).clamp(0.0, 1.0) as f32));
+            return Ok(Material::DiffuseTransmission {
+                reflectance: if scale == 1.0 { r } else { scaled(reflectance) },
+                transmittance: if scale == 1.0 {
+                    t
+                } else {
+                    scaled(transmittance)
+                },
+            });
+        }
+        Ok(Material::TexturedTransmission {
+            textures,
+            colours: [r, t],
+            scale: scale as f32,
+        })
     }
 
     /// A diffuse material: a constant albedo or a texture by name.

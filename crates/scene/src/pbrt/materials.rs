@@ -702,24 +702,28 @@ impl Importer<'_> {
                 format!("diffusetransmission: \"scale\" must be >= 0 (got {scale})"),
             ));
         }
-        let colour = |this: &mut Self, name: &str| -> Result<[f64; 3], SceneError> {
-            let (c, key) = this.reflectance(path, ps, name, [0.25; 3], line)?;
-            if key.is_some() {
-                this.warn(
-                    path,
-                    ps.line_of(name).unwrap_or(line),
-                    format!(
-                        "diffusetransmission: an image or checkerboard \"{name}\" is not \
-                         supported; 0.25 is used"
-                    ),
-                )?;
-            }
-            Ok(c.unwrap_or([0.25; 3]).map(|v| (v * scale).clamp(0.0, 1.0)))
-        };
+        let (r, r_texture) = self.reflectance(path, ps, "reflectance", [0.25; 3], line)?;
+        let (t, t_texture) = self.reflectance(path, ps, "transmittance", [0.25; 3], line)?;
+        let (r, t) = (r.unwrap_or([0.25; 3]), t.unwrap_or([0.25; 3]));
+        if r_texture.is_none() && t_texture.is_none() {
+            // Scaled here, as before textures were read (the same bits).
+            let scaled = |c: [f64; 3]| c.map(|v| (v * scale).clamp(0.0, 1.0));
+            return Ok(MaterialDesc::DiffuseTransmission {
+                displacement_texture: None,
+                reflectance: scaled(r),
+                transmittance: scaled(t),
+                reflectance_texture: None,
+                transmittance_texture: None,
+                scale: 1.0,
+            });
+        }
         Ok(MaterialDesc::DiffuseTransmission {
             displacement_texture: None,
-            reflectance: colour(self, "reflectance")?,
-            transmittance: colour(self, "transmittance")?,
+            reflectance: r,
+            transmittance: t,
+            reflectance_texture: r_texture,
+            transmittance_texture: t_texture,
+            scale,
         })
     }
 
