@@ -7,7 +7,7 @@
 //! values an earlier bounce happened to use. The spectral mode draws its wavelengths from
 //! the first bounce's spare dimension, which the RGB path never reads.
 //!
-//! In a scene with participating media the same path tracer runs with `MEDIA` set
+//! In a scene with participating media the same path tracer runs with [`InMedia`]
 //! (compiled apart, so scenes without media run exactly the code they ran before): each
 //! ray segment through a medium samples a collision ([`crate::medium`]) from dimensions
 //! of their own, [`DIM_MEDIUM`] on, two per segment; a collision is a scattering event
@@ -70,6 +70,15 @@ pub fn trace_pixel_sample(
     y: u32,
     index: u64,
 ) -> (SampleValue, SampleStats) {
+    if !scene.media.is_empty() {
+        let spectral = scene.settings.spectral();
+        let [one] = if spectral {
+            trace_media_samples_in::<true, 1>(scene, camera, pixel_seed, (x, y), index)
+        } else {
+            trace_media_samples_in::<false, 1>(scene, camera, pixel_seed, (x, y), index)
+        };
+        return one;
+    }
     if scene.settings.spectral() {
         return spectral_sample(scene, camera, pixel_seed, (x, y), index);
     }
@@ -89,7 +98,8 @@ fn spectral_sample(
 }
 
 /// `trace_pixel_sample` in the mode `SPECTRAL` says the scene is in, chosen when compiled:
-/// for a loop over many samples that decides once (the render loop).
+/// for a loop over many samples that decides once (the render loop), in a scene without
+/// media (`trace_media_samples_in` traces those).
 #[inline]
 pub fn trace_pixel_sample_in<const SPECTRAL: bool>(
     scene: &Scene,
@@ -98,20 +108,12 @@ pub fn trace_pixel_sample_in<const SPECTRAL: bool>(
     (x, y): (u32, u32),
     index: u64,
 ) -> (SampleValue, SampleStats) {
-    debug_assert_eq!(SPECTRAL, scene.settings.spectral());
-    if !scene.media.is_empty() {
-        let [one] = if SPECTRAL {
-            media_samples::<Wavelengths, 1>(scene, camera, pixel_seed, (x, y), index)
-        } else {
-            media_samples::<Rgb, 1>(scene, camera, pixel_seed, (x, y), index)
-        };
-        return one;
-    }
+    debug_assert!(SPECTRAL == scene.settings.spectral() && scene.media.is_empty());
     let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index);
     if SPECTRAL {
-        li_as::<Wavelengths, false>(scene, ray, &mut sampler)
+        li_as::<Wavelengths, NoMedia>(scene, ray, &mut sampler)
     } else {
-        li_as::<Rgb, false>(scene, ray, &mut sampler)
+        li_as::<Rgb, NoMedia>(scene, ray, &mut sampler)
     }
 }
 
@@ -126,6 +128,13 @@ pub fn trace_pixel_samples<const N: usize>(
     y: u32,
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
+    if !scene.media.is_empty() {
+        return if scene.settings.spectral() {
+            trace_media_samples_in::<true, N>(scene, camera, pixel_seed, (x, y), index)
+        } else {
+            trace_media_samples_in::<false, N>(scene, camera, pixel_seed, (x, y), index)
+        };
+    }
     if scene.settings.spectral() {
         return spectral_samples::<N>(scene, camera, pixel_seed, (x, y), index);
     }
@@ -146,8 +155,8 @@ fn spectral_samples<const N: usize>(
     trace_pixel_samples_in::<true, N>(scene, camera, pixel_seed, xy, index)
 }
 
-/// `trace_pixel_samples` in the mode `SPECTRAL` says, chosen when compiled (see
-/// `trace_pixel_sample_in`).
+/// `trace_pixel_samples` in the mode `SPECTRAL` says, chosen when compiled, in a scene
+/// without media (see `trace_pixel_sample_in`).
 #[inline]
 pub fn trace_pixel_samples_in<const SPECTRAL: bool, const N: usize>(
     scene: &Scene,
@@ -156,7 +165,7 @@ pub fn trace_pixel_samples_in<const SPECTRAL: bool, const N: usize>(
     xy: (u32, u32),
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
-    debug_assert_eq!(SPECTRAL, scene.settings.spectral());
+    debug_assert!(SPECTRAL == scene.settings.spectral() && scene.media.is_empty());
     if SPECTRAL {
         samples_as::<Wavelengths, N>(scene, camera, pixel_seed, xy, index)
     } else {
@@ -172,18 +181,34 @@ fn samples_as<C: Carrier, const N: usize>(
     (x, y): (u32, u32),
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
-    if !scene.media.is_empty() {
-        return media_samples::<C, N>(scene, camera, pixel_seed, (x, y), index);
-    }
     let starts: [(Ray, PixelSampler); N] =
         std::array::from_fn(|k| camera_sample(scene, camera, pixel_seed, x, y, index + k as u64));
     let rays = std::array::from_fn(|k| starts[k].0);
     li_many::<C, N>(scene, rays, &mut starts.map(|(_, sampler)| sampler))
 }
 
-/// `samples_as` in a scene with media: each path through them in turn, kept out of line
-/// so that the render loop of a scene without media stays as it was.
-#[inline(never)]
+/// `trace_pixel_samples` in a scene with media, in the mode `SPECTRAL` says: each path
+/// through them in turn. The render loop decides once a region whether it calls this
+/// (deciding it at each sample cost the loop without media 32 instructions a sample on
+/// spheres-dof, by callgrind: a returned array copied through `memcpy`).
+#[inline]
+pub fn trace_media_samples_in<const SPECTRAL: bool, const N: usize>(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    xy: (u32, u32),
+    index: u64,
+) -> [(SampleValue, SampleStats); N] {
+    debug_assert_eq!(SPECTRAL, scene.settings.spectral());
+    if SPECTRAL {
+        media_samples::<Wavelengths, N>(scene, camera, pixel_seed, xy, index)
+    } else {
+        media_samples::<Rgb, N>(scene, camera, pixel_seed, xy, index)
+    }
+}
+
+/// `trace_media_samples_in` with light carried as `C`.
+#[inline(always)]
 fn media_samples<C: Carrier, const N: usize>(
     scene: &Scene,
     camera: &crate::camera::Camera,
@@ -193,7 +218,7 @@ fn media_samples<C: Carrier, const N: usize>(
 ) -> [(SampleValue, SampleStats); N] {
     std::array::from_fn(|k| {
         let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index + k as u64);
-        li_as::<C, true>(scene, ray, &mut sampler)
+        li_as::<C, InMedia>(scene, ray, &mut sampler)
     })
 }
 
@@ -225,12 +250,12 @@ fn camera_sample(
 /// first hit), with light carried as `C`: the RGB path is compiled apart from the spectral
 /// one, so it pays nothing for it.
 #[inline(always)]
-fn li_as<C: Carrier, const MEDIA: bool>(
+fn li_as<C: Carrier, V: Volume>(
     scene: &Scene,
     ray: Ray,
     sampler: &mut PixelSampler,
 ) -> (SampleValue, SampleStats) {
-    let mut path = Path::<C, MEDIA>::new(ray, C::start(sampler), scene.camera_medium);
+    let mut path = Path::<C, V>::new(ray, C::start(sampler), scene.camera_medium);
     while path.bounce(scene, sampler) {}
     path.finish(&scene.settings.sensor)
 }
@@ -245,7 +270,7 @@ fn li_many<C: Carrier, const N: usize>(
     rays: [Ray; N],
     samplers: &mut [PixelSampler; N],
 ) -> [(SampleValue, SampleStats); N] {
-    let mut paths: [Path<C, false>; N] =
+    let mut paths: [Path<C, NoMedia>; N] =
         std::array::from_fn(|k| Path::new(rays[k], C::start(&mut samplers[k]), NO_MEDIUM));
     let mut on = [true; N];
     let mut left = N;
@@ -257,8 +282,14 @@ fn li_many<C: Carrier, const N: usize>(
             }
         }
     }
+    // Indexed, not `paths.map`: through `map`'s closure the compiler left the finishing
+    // out of line and copied the paths (32 instructions a sample on spheres-dof).
     let sensor = &scene.settings.sensor;
-    paths.map(|p| p.finish(sensor))
+    let mut out = [(SampleValue::default(), SampleStats::default()); N];
+    for k in 0..N {
+        out[k] = paths[k].finish(sensor);
+    }
+    out
 }
 
 /// How a path carries light: as RGB ([`Rgb`], nothing to carry) or at three sampled
@@ -371,10 +402,67 @@ impl Carrier for Wavelengths {
     }
 }
 
+/// What a path knows of media: nothing, in a scene without them ([`NoMedia`], which takes
+/// no room, so such a path is what it was before media), or where its ray is
+/// ([`InMedia`]). Code under `if V::ON` is compiled for paths through media only.
+trait Volume: Copy {
+    const ON: bool;
+    fn new(medium: u32) -> Self;
+    fn get(&self) -> InMedia;
+    fn set(&mut self, v: InMedia);
+}
+
+/// A path in a scene without media.
+#[derive(Clone, Copy)]
+struct NoMedia;
+
+impl Volume for NoMedia {
+    const ON: bool = false;
+    #[inline(always)]
+    fn new(_: u32) -> Self {
+        NoMedia
+    }
+    #[inline(always)]
+    fn get(&self) -> InMedia {
+        InMedia::new(NO_MEDIUM)
+    }
+    #[inline(always)]
+    fn set(&mut self, _: InMedia) {}
+}
+
+/// A path through media: the medium its ray is in, the ray segments sampled through media
+/// so far (each has its own dimensions), and how far the ray has come through medium
+/// boundaries since the last scattering (for the light's density at what it hits).
+#[derive(Clone, Copy)]
+struct InMedia {
+    medium: u32,
+    segments: u32,
+    skipped: f32,
+}
+
+impl Volume for InMedia {
+    const ON: bool = true;
+    #[inline(always)]
+    fn new(medium: u32) -> Self {
+        InMedia {
+            medium,
+            segments: 0,
+            skipped: 0.0,
+        }
+    }
+    #[inline(always)]
+    fn get(&self) -> InMedia {
+        *self
+    }
+    #[inline(always)]
+    fn set(&mut self, v: InMedia) {
+        *self = v;
+    }
+}
+
 /// A path between bounces: its next ray, radiance gathered, throughput and what MIS and
-/// Russian roulette remember of the last scattering; with `MEDIA`, the medium its ray is
-/// in too.
-struct Path<C, const MEDIA: bool> {
+/// Russian roulette remember of the last scattering, and of media what `V` keeps.
+struct Path<C, V> {
     ray: Ray,
     out: SampleValue,
     stats: SampleStats,
@@ -387,21 +475,14 @@ struct Path<C, const MEDIA: bool> {
     prev_p: Vec3A,
     /// How `l` and `beta` carry light (for a spectral path, their lanes' wavelengths).
     carrier: C,
-    /// With `MEDIA`: the medium the ray is in, the ray segments sampled through media so
-    /// far (each has its own dimensions), and how far the ray has come through medium
-    /// boundaries since `prev_p` (for the light's density at what it hits).
-    medium: u32,
-    segments: u32,
-    skipped: f32,
+    vol: V,
 }
 
-impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
+impl<C: Carrier, V: Volume> Path<C, V> {
     #[inline(always)]
-    fn new(ray: Ray, carrier: C, medium: u32) -> Path<C, MEDIA> {
+    fn new(ray: Ray, carrier: C, medium: u32) -> Path<C, V> {
         Path {
-            medium,
-            segments: 0,
-            skipped: 0.0,
+            vol: V::new(medium),
             carrier,
             ray,
             out: SampleValue::default(),
@@ -419,9 +500,10 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
     #[inline(always)]
     /// The sample as the film receives it: its radiance through the film's sensor
     /// (unchanged by default).
-    fn finish(mut self, sensor: &crate::sensor::Sensor) -> (SampleValue, SampleStats) {
-        self.out.radiance = self.carrier.expose(self.l, sensor);
-        (self.out, self.stats)
+    fn finish(&self, sensor: &crate::sensor::Sensor) -> (SampleValue, SampleStats) {
+        let mut out = self.out;
+        out.radiance = self.carrier.expose(self.l, sensor);
+        (out, self.stats)
     }
 
     /// Traces the path's ray and scatters once: whether the path goes on.
@@ -441,7 +523,7 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
         sampler.set_dimension(base);
         let u_bsdf = sampler.get_2d();
         let hit = geom.intersect(&self.ray, f32::INFINITY);
-        if MEDIA && self.medium != NO_MEDIUM {
+        if V::ON && self.vol.get().medium != NO_MEDIUM {
             let t_max = hit.as_ref().map_or(f32::INFINITY, |h| h.t);
             if let Some(go_on) = self.travel(scene, sampler, t_max, (base, u_bsdf)) {
                 return go_on;
@@ -471,7 +553,7 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
             return false;
         };
         let mut sp = geom.surface(&self.ray, &hit);
-        if MEDIA && sp.info.material == INTERFACE_MATERIAL {
+        if V::ON && sp.info.material == INTERFACE_MATERIAL {
             return self.cross(geom, &hit, &sp);
         }
         if !scene.displacement.is_empty() {
@@ -490,7 +572,11 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
                 if self.depth == 0 || self.specular_bounce {
                     self.l += self.beta * le;
                 } else {
-                    let t = if MEDIA { hit.t + self.skipped } else { hit.t };
+                    let t = if V::ON {
+                        hit.t + self.vol.get().skipped
+                    } else {
+                        hit.t
+                    };
                     let lp = lights.pdf(geom, env, li, self.prev_p, self.ray.d, t, sp.ng);
                     self.l += self.beta * le * power_heuristic(self.prev_pdf, lp);
                 }
@@ -515,7 +601,7 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
         let basis = Basis::from_normal(sp.ns);
         let wo = basis.to_local(-self.ray.d);
 
-        let iface = if MEDIA {
+        let iface = if V::ON {
             geom.medium_interface(&hit)
         } else {
             NO_TRANSITION
@@ -523,14 +609,14 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
 
         // Next-event estimation.
         if !material.is_specular() && !lights.is_empty() {
-            self.l += direct::<C, MEDIA>(
+            self.l += direct::<C, V>(
                 scene,
                 sampler,
                 (material, &basis, wo),
                 &sp,
                 base,
                 (self.beta, &self.carrier),
-                (iface, self.medium),
+                (iface, self.vol.get().medium),
                 &mut self.stats,
             );
         }
@@ -566,9 +652,11 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
             o: offset_ray_origin(sp.p, sp.p_error, sp.ng, wi),
             d: wi,
         };
-        if MEDIA {
-            self.medium = crate::medium::entered(iface, sp.ng, wi, self.medium);
-            self.skipped = 0.0;
+        if V::ON {
+            let mut v = self.vol.get();
+            v.medium = crate::medium::entered(iface, sp.ng, wi, v.medium);
+            v.skipped = 0.0;
+            self.vol.set(v);
         }
         self.roulette(sampler, base, rr_depth)
     }
@@ -605,9 +693,11 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
         t_max: f32,
         (base, u_dir): (u32, Vec2),
     ) -> Option<bool> {
-        let medium = self.carrier.medium(&scene.media[self.medium as usize]);
-        sampler.set_dimension(DIM_MEDIUM + 2 * self.segments);
-        self.segments += 1;
+        let mut v = self.vol.get();
+        let medium = self.carrier.medium(&scene.media[v.medium as usize]);
+        sampler.set_dimension(DIM_MEDIUM + 2 * v.segments);
+        v.segments += 1;
+        self.vol.set(v);
         let (t, scatter, emit) = match medium.sample(t_max, sampler.get_2d(), self.beta) {
             Travel::Through { weight } => {
                 self.beta *= weight;
@@ -636,7 +726,7 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
                 (p, wo, medium.g),
                 base,
                 (self.beta, &self.carrier),
-                self.medium,
+                v.medium,
                 &mut self.stats,
             );
         }
@@ -645,7 +735,8 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
         self.specular_bounce = false;
         self.prev_pdf = pdf;
         self.prev_p = p;
-        self.skipped = 0.0;
+        v.skipped = 0.0;
+        self.vol.set(v);
         self.ray = Ray { o: p, d: wi };
         Some(self.roulette(sampler, base, scene.settings.rr_depth))
     }
@@ -655,10 +746,12 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
     #[inline(never)]
     fn cross(&mut self, geom: &crate::geometry::Geometry, hit: &Hit, sp: &SurfacePoint) -> bool {
         let d = self.ray.d;
-        self.medium = crate::medium::entered(geom.medium_interface(hit), sp.ng, d, self.medium);
-        self.skipped += hit.t;
+        let mut v = self.vol.get();
+        v.medium = crate::medium::entered(geom.medium_interface(hit), sp.ng, d, v.medium);
+        v.skipped += hit.t;
+        self.vol.set(v);
         self.ray.o = offset_ray_origin(sp.p, sp.p_error, sp.ng, d);
-        self.segments < MAX_CROSSINGS * (self.depth + 1)
+        v.segments < MAX_CROSSINGS * (self.depth + 1)
     }
 }
 
@@ -666,12 +759,12 @@ impl<C: Carrier, const MEDIA: bool> Path<C, MEDIA> {
 /// importance sampling against the BSDF, times the path's throughput `beta` (in the order the
 /// golden hashes were taken with: floating-point products do not reassociate).
 ///
-/// With `MEDIA` the shadow ray goes through medium boundaries and is attenuated by the
+/// Through media (`V`) the shadow ray goes through medium boundaries and is attenuated by the
 /// media it crosses, starting in the one on the light's side of the surface
 /// (`iface` the surface's interface, `medium` the path's).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn direct<C: Carrier, const MEDIA: bool>(
+fn direct<C: Carrier, V: Volume>(
     scene: &Scene,
     sampler: &mut PixelSampler,
     (material, basis, wo): (&crate::material::Material, &Basis, Vec3A),
@@ -708,7 +801,7 @@ fn direct<C: Carrier, const MEDIA: bool>(
             power_heuristic(ls.pdf, bsdf_pdf)
         }
     };
-    if MEDIA {
+    if V::ON {
         let medium = crate::medium::entered(iface, sp.ng, ls.wi, medium);
         let tr = shadow_transmittance(scene, shadow, ls.t_max, medium, carrier);
         if tr == Vec3A::ZERO {

@@ -435,7 +435,10 @@ impl Material {
     }
 
     /// Samples an incident direction. `u_lobe` chooses between reflection and refraction.
-    #[inline]
+    /// Always inlined: left to the compiler, the path tracer's one call site was kept out
+    /// of line once media were added beside it (spheres-dof 1533 instructions a sample
+    /// against 1524 inlined, by callgrind).
+    #[inline(always)]
     pub fn sample(&self, wo: Vec3A, u_lobe: f32, u: Vec2) -> Option<BsdfSample> {
         match self {
             Material::Diffuse { albedo } => {

@@ -6,7 +6,7 @@
 
 use crate::adaptive::Mask;
 use crate::film::{Film, PixelSums};
-use crate::integrator::{trace_pixel_sample_in, trace_pixel_samples_in};
+use crate::integrator::{trace_media_samples_in, trace_pixel_sample_in, trace_pixel_samples_in};
 use crate::sampling::PixelSampler;
 use crate::scene::Scene;
 use rayon::prelude::*;
@@ -64,10 +64,30 @@ pub fn render_region_masked(
     mask: Option<&Mask>,
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
+    if !scene.media.is_empty() {
+        return media_region(scene, frame, r, mask, progress);
+    }
     if scene.settings.spectral() {
         return spectral_region(scene, frame, r, mask, progress);
     }
-    region_in::<false>(scene, frame, r, mask, progress)
+    region_in::<false, false>(scene, frame, r, mask, progress)
+}
+
+/// `render_region_masked` in a scene with participating media, out of line, decided once a
+/// region as the spectral mode is.
+#[inline(never)]
+fn media_region(
+    scene: &Scene,
+    frame: u32,
+    r: &Region,
+    mask: Option<&Mask>,
+    progress: Option<&AtomicU64>,
+) -> (Film, RenderStats) {
+    if scene.settings.spectral() {
+        region_in::<true, true>(scene, frame, r, mask, progress)
+    } else {
+        region_in::<false, true>(scene, frame, r, mask, progress)
+    }
 }
 
 /// `render_region_masked` in the spectral mode, out of line, the mode decided once a
@@ -81,12 +101,13 @@ fn spectral_region(
     mask: Option<&Mask>,
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
-    region_in::<true>(scene, frame, r, mask, progress)
+    region_in::<true, false>(scene, frame, r, mask, progress)
 }
 
-/// `render_region_masked` with the scene's mode (`SPECTRAL`) chosen when compiled.
+/// `render_region_masked` with the scene's mode (`SPECTRAL`) and whether it has media
+/// (`MEDIA`) chosen when compiled.
 #[inline(always)]
-fn region_in<const SPECTRAL: bool>(
+fn region_in<const SPECTRAL: bool, const MEDIA: bool>(
     scene: &Scene,
     frame: u32,
     r: &Region,
@@ -118,8 +139,26 @@ fn region_in<const SPECTRAL: bool>(
             let mut sums = PixelSums::default();
             let mut s = r.s0;
             while s + LANES <= r.s1 {
-                let many = trace_pixel_samples_in::<SPECTRAL, { LANES as usize }>;
-                for (v, st) in many(scene, camera, ps, (x, y), s) {
+                // Called by name in each branch: through one variable the two would be a
+                // function pointer, and the call would not be inlined.
+                let batch = if MEDIA {
+                    trace_media_samples_in::<SPECTRAL, { LANES as usize }>(
+                        scene,
+                        camera,
+                        ps,
+                        (x, y),
+                        s,
+                    )
+                } else {
+                    trace_pixel_samples_in::<SPECTRAL, { LANES as usize }>(
+                        scene,
+                        camera,
+                        ps,
+                        (x, y),
+                        s,
+                    )
+                };
+                for (v, st) in batch {
                     sums.add_sample(v.radiance);
                     if aovs {
                         film.add_aovs(x, y, &v);
@@ -129,7 +168,12 @@ fn region_in<const SPECTRAL: bool>(
                 s += LANES;
             }
             while s < r.s1 {
-                let (v, st) = trace_pixel_sample_in::<SPECTRAL>(scene, camera, ps, (x, y), s);
+                let (v, st) = if MEDIA {
+                    let [one] = trace_media_samples_in::<SPECTRAL, 1>(scene, camera, ps, (x, y), s);
+                    one
+                } else {
+                    trace_pixel_sample_in::<SPECTRAL>(scene, camera, ps, (x, y), s)
+                };
                 sums.add_sample(v.radiance);
                 if aovs {
                     film.add_aovs(x, y, &v);
