@@ -240,7 +240,7 @@ mod tests {
         let (mut through, mut scatter, mut emit) = (Vec3A::ZERO, Vec3A::ZERO, Vec3A::ZERO);
         let mut k = 3u64;
         for _ in 0..n {
-            let beta = if k % 2 == 0 {
+            let beta = if k.is_multiple_of(2) {
                 Vec3A::ONE
             } else {
                 Vec3A::new(0.2, 1.0, 3.0)

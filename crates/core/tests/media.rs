@@ -1,6 +1,8 @@
 //! Participating media checked against what they must do: the transmittance of a slab as
 //! Beer-Lambert's law gives it, energy kept by a scattering medium of albedo 1 (alone and
 //! inside glass) under a uniform sky, and the same bits on any split of the frame.
+// Beer-Lambert's law uses the platform's exp: it judges renders, it decides no sample.
+#![allow(clippy::disallowed_methods)]
 
 use rackfocus_core::Scene;
 

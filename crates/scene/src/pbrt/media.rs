@@ -83,7 +83,7 @@ impl Importer<'_> {
                 format!("medium \"scale\" must be >= 0 (got {scale})"),
             ));
         }
-        if !(g.abs() < 1.0) {
+        if g.is_nan() || g.abs() >= 1.0 {
             return Err(bad(
                 "g",
                 format!("medium \"g\" must lie in (-1, 1) (got {g})"),
