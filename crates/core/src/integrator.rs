@@ -531,24 +531,7 @@ impl<C: Carrier, V: Volume> Path<C, V> {
         }
         let Some(hit) = hit else {
             if let Some(env) = env {
-                let le =
-                    self.carrier
-                        .light(env.radiance(self.ray.d), lights, crate::light::ENVIRONMENT);
-                match env_light {
-                    Some(i) if self.depth > 0 && !self.specular_bounce => {
-                        let lp = lights.pdf(
-                            geom,
-                            Some(env),
-                            i,
-                            self.prev_p,
-                            self.ray.d,
-                            0.0,
-                            Vec3A::ZERO,
-                        );
-                        self.l += self.beta * le * power_heuristic(self.prev_pdf, lp);
-                    }
-                    _ => self.l += self.beta * le,
-                }
+                self.escape(scene, env, env_light);
             }
             return false;
         };
@@ -659,6 +642,31 @@ impl<C: Carrier, V: Volume> Path<C, V> {
             self.vol.set(v);
         }
         self.roulette(sampler, base, rr_depth)
+    }
+
+    /// The environment's light where the ray escapes, weighted by MIS against the light
+    /// sampling at the last scattering when the environment is sampled there.
+    #[inline(always)]
+    fn escape(&mut self, scene: &Scene, env: &crate::light::Environment, env_light: Option<usize>) {
+        let lights = &scene.lights;
+        let le = self
+            .carrier
+            .light(env.radiance(self.ray.d), lights, crate::light::ENVIRONMENT);
+        match env_light {
+            Some(i) if self.depth > 0 && !self.specular_bounce => {
+                let lp = lights.pdf(
+                    &scene.geometry,
+                    Some(env),
+                    i,
+                    self.prev_p,
+                    self.ray.d,
+                    0.0,
+                    Vec3A::ZERO,
+                );
+                self.l += self.beta * le * power_heuristic(self.prev_pdf, lp);
+            }
+            _ => self.l += self.beta * le,
+        }
     }
 
     /// Russian roulette after a scattering: whether the path goes on.
