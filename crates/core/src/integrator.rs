@@ -188,9 +188,8 @@ fn samples_as<C: Carrier, const N: usize>(
 }
 
 /// `trace_pixel_samples` in a scene with media, in the mode `SPECTRAL` says: each path
-/// through them in turn. The render loop decides once a region whether it calls this
-/// (deciding it at each sample cost the loop without media 32 instructions a sample on
-/// spheres-dof, by callgrind: a returned array copied through `memcpy`).
+/// through them in turn. The render loop decides once a region whether it calls this, as
+/// it decides the spectral mode.
 #[inline]
 pub fn trace_media_samples_in<const SPECTRAL: bool, const N: usize>(
     scene: &Scene,
@@ -282,8 +281,9 @@ fn li_many<C: Carrier, const N: usize>(
             }
         }
     }
-    // Indexed, not `paths.map`: through `map`'s closure the compiler left the finishing
-    // out of line and copied the paths (32 instructions a sample on spheres-dof).
+    // Indexed, not `paths.map`: once media were added, the compiler left `map`'s closure
+    // out of line and copied the results through `memcpy` (spheres-dof: 1593 instructions
+    // a sample against 1524 indexed, by callgrind).
     let sensor = &scene.settings.sensor;
     let mut out = [(SampleValue::default(), SampleStats::default()); N];
     for k in 0..N {
