@@ -35,8 +35,9 @@ const DIM_WAVELENGTHS: u32 = DIM_BOUNCE0 + 7;
 /// The first dimension of the media's distance samples: far beyond any bounce's, so they
 /// never share one (a path would need 2^28 bounces to reach it).
 pub const DIM_MEDIUM: u32 = 1 << 31;
-/// The most medium boundaries one ray segment or shadow ray may cross before the path is
-/// given up (a ray caught between coincident boundaries would otherwise never end).
+/// The most medium boundaries a path may cross between two scatterings, or a shadow ray
+/// along its way, before it is given up (a ray caught between coincident boundaries would
+/// otherwise never end).
 const MAX_CROSSINGS: u32 = 256;
 
 /// Counters of one sample.
@@ -431,13 +432,15 @@ impl Volume for NoMedia {
 }
 
 /// A path through media: the medium its ray is in, the ray segments sampled through media
-/// so far (each has its own dimensions), and how far the ray has come through medium
-/// boundaries since the last scattering (for the light's density at what it hits).
+/// so far (each has its own dimensions), and how far and through how many medium
+/// boundaries the ray has come since the last scattering (the distance for the light's
+/// density at what it hits, the count to give up a ray caught between boundaries).
 #[derive(Clone, Copy)]
 struct InMedia {
     medium: u32,
     segments: u32,
     skipped: f32,
+    crossings: u32,
 }
 
 impl Volume for InMedia {
@@ -448,6 +451,7 @@ impl Volume for InMedia {
             medium,
             segments: 0,
             skipped: 0.0,
+            crossings: 0,
         }
     }
     #[inline(always)]
@@ -638,7 +642,7 @@ impl<C: Carrier, V: Volume> Path<C, V> {
         if V::ON {
             let mut v = self.vol.get();
             v.medium = crate::medium::entered(iface, sp.ng, wi, v.medium);
-            v.skipped = 0.0;
+            (v.skipped, v.crossings) = (0.0, 0);
             self.vol.set(v);
         }
         self.roulette(sampler, base, rr_depth)
@@ -743,23 +747,25 @@ impl<C: Carrier, V: Volume> Path<C, V> {
         self.specular_bounce = false;
         self.prev_pdf = pdf;
         self.prev_p = p;
-        v.skipped = 0.0;
+        (v.skipped, v.crossings) = (0.0, 0);
         self.vol.set(v);
         self.ray = Ray { o: p, d: wi };
         Some(self.roulette(sampler, base, scene.settings.rr_depth))
     }
 
     /// Goes on through a surface that only bounds media, into the medium beyond it:
-    /// whether the path goes on (not if it has crossed too many at once).
+    /// whether the path goes on (not past `MAX_CROSSINGS` boundaries between scatterings:
+    /// each crossing moves the ray on, but coincident boundaries could hold it in place).
     #[inline(never)]
     fn cross(&mut self, geom: &crate::geometry::Geometry, hit: &Hit, sp: &SurfacePoint) -> bool {
         let d = self.ray.d;
         let mut v = self.vol.get();
         v.medium = crate::medium::entered(geom.medium_interface(hit), sp.ng, d, v.medium);
         v.skipped += hit.t;
+        v.crossings += 1;
         self.vol.set(v);
         self.ray.o = offset_ray_origin(sp.p, sp.p_error, sp.ng, d);
-        v.segments < MAX_CROSSINGS * (self.depth + 1)
+        v.crossings <= MAX_CROSSINGS
     }
 }
 

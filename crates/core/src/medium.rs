@@ -15,9 +15,9 @@
 //! expectation, where pbrt-v4 samples by the first wavelength and corrects the rest with
 //! its rescaled path probabilities. Choosing by throughput keeps the channels' weights
 //! from drifting apart over many collisions: chosen uniformly, each collision may triple a
-//! channel's weight, and a dense channel's estimate becomes heavy-tailed (a furnace of
-//! albedo 1 with `sigma_s` 0.5, 2, 4 came out 1 to 4% low in its third channel over three
-//! seeds at 1,024 spp; chosen by throughput, within 0.1%). Absorption is carried as a weight (the collision
+//! channel's weight, and a dense channel's estimate becomes heavy-tailed (the coloured
+//! furnace in `tests/media.rs`, albedo 1 with `sigma_s` 0.5, 2, 4, fails its tolerance in
+//! the third channel with a uniform choice). Absorption is carried as a weight (the collision
 //! scatters with weight `sigma_s / sigma_t`) where pbrt-v4 ends the path with probability
 //! `sigma_a / sigma_t`: the same expectation, and Russian roulette ends paths that carry
 //! little.

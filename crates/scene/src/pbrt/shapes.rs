@@ -159,7 +159,7 @@ impl Importer<'_> {
             material,
             emission,
             two_sided,
-            flip: self.gs.reverse_orientation ^ (ctm.determinant() < 0.0),
+            flip,
         };
         let mut shape = match ty {
             "sphere" => self.sphere(path, ps, line, at)?,
