@@ -186,12 +186,20 @@ fn the_fog_box_matches_pbrt_v4s_render_of_it() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    // The reference is part of the project (a `.gitignore` exception keeps it tracked):
+    // its absence is a broken checkout, not a reason to skip.
     let reference = repo().join("docs/accuracy/media/fog-box-pbrt-v4-96x96-2048spp.exr");
+    assert!(
+        reference.is_file(),
+        "{} is missing: docs/accuracy/media.sh with PBRT set renders it",
+        reference.display()
+    );
     let o = run(
         &["diff", "--json", "o.exr", reference.to_str().unwrap()],
         dir.path(),
     );
-    let d: serde_json::Value = serde_json::from_slice(&o.stdout).expect("diff --json");
+    let d: serde_json::Value = serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("diff --json: {e}; its stderr: {}", stderr(&o)));
     let blocks = d["blocks_within_5pct"].as_f64().unwrap();
     assert!(blocks >= 0.95, "{:.1}% of blocks within 5%", 100.0 * blocks);
     for c in 0..3 {
