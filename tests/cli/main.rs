@@ -12,6 +12,7 @@ mod farm_restart;
 mod figures;
 mod house;
 mod media;
+mod motion;
 mod netfault;
 mod ops;
 mod pbrt;

@@ -146,3 +146,21 @@ pub fn eventually<T>(
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
 }
+
+/// An EXR's R, G and B, pixel by pixel (rows from the top).
+pub fn read_rgb(p: &Path) -> Vec<[f32; 3]> {
+    let img = exr::prelude::read_first_flat_layer_from_file(p).unwrap();
+    let ch = |n: &str| -> Vec<f32> {
+        img.layer_data
+            .channel_data
+            .list
+            .iter()
+            .find(|c| c.name.to_string() == n)
+            .unwrap()
+            .sample_data
+            .values_as_f32()
+            .collect()
+    };
+    let (r, g, b) = (ch("R"), ch("G"), ch("B"));
+    (0..r.len()).map(|i| [r[i], g[i], b[i]]).collect()
+}

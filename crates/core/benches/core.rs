@@ -28,6 +28,7 @@ fn rays(
             Ray {
                 o,
                 d: (t - o).normalize(),
+                time: 0.0,
             }
         })
         .collect()

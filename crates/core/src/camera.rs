@@ -73,6 +73,22 @@ pub struct Camera {
     /// Focus distance, measured along the view axis (plane) or from the eye (sphere).
     pub focus_distance: f32,
     pub focus_surface: FocusSurface,
+    /// Where the camera goes over the shutter interval, for a moving camera.
+    pub motion: Option<Box<CameraMotion>>,
+}
+
+/// A moving camera's frame at motion time 1 (its frame at time 0 is the camera's own), and
+/// the orientations between, as pbrt-v4 interpolates a camera transform: the eye on the
+/// straight line, the orientation by spherical interpolation (`motion::slerp`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraMotion {
+    eye: Vec3A,
+    right: Vec3A,
+    up: Vec3A,
+    forward: Vec3A,
+    /// The orientations at times 0 and 1 (with `right` turned back first where the image
+    /// is mirrored, which no rotation does).
+    rot: [glam::Quat; 2],
 }
 
 impl Camera {
@@ -111,7 +127,56 @@ impl Camera {
             },
             focus_distance: 1.0,
             focus_surface: FocusSurface::Plane,
+            motion: None,
         }
+    }
+
+    /// Sets the camera to move from its frame to `end`'s over motion times 0 to 1 (only
+    /// `end`'s eye and orientation are used; both must mirror the image alike).
+    pub fn move_to(&mut self, end: &Camera) {
+        let rot = |c: &Camera| {
+            let right = if self.mirrored() { -c.right } else { c.right };
+            let m = glam::Mat3::from_cols(right.into(), c.up.into(), c.forward.into());
+            glam::Quat::from_mat3(&m).normalize()
+        };
+        let (q0, mut q1) = (rot(self), rot(end));
+        if q0.dot(q1) < 0.0 {
+            q1 = -q1;
+        }
+        self.motion = Some(Box::new(CameraMotion {
+            eye: end.eye,
+            right: end.right,
+            up: end.up,
+            forward: end.forward,
+            rot: [q0, q1],
+        }));
+    }
+
+    /// Whether the image is mirrored left to right (`right` is then `forward x up`).
+    fn mirrored(&self) -> bool {
+        self.right.dot(self.up.cross(self.forward)) < 0.0
+    }
+
+    /// The camera at motion time `time` (held at the ends outside [0, 1]): itself when it
+    /// does not move.
+    pub fn at(&self, time: f32) -> Camera {
+        let mut c = self.clone();
+        let Some(m) = &self.motion else {
+            return c;
+        };
+        c.motion = None;
+        if time <= 0.0 {
+            return c;
+        }
+        if time >= 1.0 {
+            (c.eye, c.right, c.up, c.forward) = (m.eye, m.right, m.up, m.forward);
+            return c;
+        }
+        c.eye = self.eye + (m.eye - self.eye) * time;
+        let r = glam::Mat3A::from_quat(crate::motion::slerp(m.rot[0], m.rot[1], time));
+        let mirror = if self.mirrored() { -1.0 } else { 1.0 };
+        (c.right, c.up, c.forward) = (r.x_axis * mirror, r.y_axis, r.z_axis);
+        c
     }
 
     /// Direction of the primary ray in camera space (x right, y up, z forward, not
@@ -137,6 +202,7 @@ impl Camera {
         Ray {
             o: self.eye,
             d: self.to_world(d).normalize(),
+            time: 0.0,
         }
     }
 
@@ -170,6 +236,7 @@ impl Camera {
             return Ray {
                 o: self.eye,
                 d: self.to_world(d).normalize(),
+                time: 0.0,
             };
         }
         // Focal point C on the focal surface.
@@ -181,6 +248,7 @@ impl Camera {
         Ray {
             o: self.eye + self.to_world(o_lens),
             d: self.to_world(c - o_lens).normalize(),
+            time: 0.0,
         }
     }
 
@@ -219,6 +287,50 @@ mod tests {
         c.focus_distance = 5.0;
         c.focus_surface = surface;
         c
+    }
+
+    #[test]
+    fn a_moving_camera_travels_the_line_and_turns_the_short_way_at_a_steady_rate() {
+        for mirror in [false, true] {
+            let mut c = cam(0.1, FocusSurface::Plane);
+            // The end: 4 further along x, turned 60 degrees about y.
+            let mut end = Camera::look_at(
+                Vec3A::new(4.0, 1.0, 0.0),
+                Vec3A::new(4.0 + 3f32.sqrt(), 1.0, 1.0),
+                Vec3A::Y,
+                1.0,
+                320,
+                240,
+            );
+            if mirror {
+                c.right = -c.right;
+                end.right = -end.right;
+            }
+            c.move_to(&end);
+            let first = c.at(0.0);
+            assert!(first.motion.is_none());
+            assert_eq!(
+                (first.eye, first.forward, first.right),
+                (c.eye, c.forward, c.right)
+            );
+            let last = c.at(1.0);
+            assert_eq!(
+                (last.eye, last.forward, last.right),
+                (end.eye, end.forward, end.right)
+            );
+            for k in 1..8 {
+                let t = k as f32 / 8.0;
+                let m = c.at(t);
+                assert!((m.eye - Vec3A::new(4.0 * t, 1.0, 0.0)).length() < 1e-5);
+                let angle = math::atan2(m.forward.x, m.forward.z).to_degrees();
+                assert!((angle - 60.0 * t).abs() < 1e-3, "{t}: {angle}");
+                assert!((m.up - Vec3A::Y).length() < 1e-5, "{}", m.up);
+                // A mirrored camera stays mirrored.
+                let handed = m.right.dot(m.up.cross(m.forward)) > 0.0;
+                assert_eq!(handed, !mirror);
+                assert_eq!((m.focus_distance, m.aperture.radius), (5.0, 0.1));
+            }
+        }
     }
 
     #[test]

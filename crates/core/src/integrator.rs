@@ -14,6 +14,9 @@
 //! like a surface's, with the bounce's dimensions for its light and phase samples; shadow
 //! rays pass through medium boundaries (pbrt-v4's `interface`) and are attenuated by the
 //! media they cross. This is pbrt-v4's `volpath` (see `medium` for where it differs).
+//!
+//! Where something moves (`Scene::shutter`), each sample draws its time over the shutter
+//! interval from [`DIM_TIME`]; the camera ray, and every ray of its path, is traced at it.
 
 use crate::film::SampleValue;
 use crate::geometry::{Hit, Ray, SurfacePoint, INTERFACE_MATERIAL, NO_LIGHT};
@@ -35,6 +38,9 @@ const DIM_WAVELENGTHS: u32 = DIM_BOUNCE0 + 7;
 /// The first dimension of the media's distance samples: far beyond any bounce's, so they
 /// never share one (a path would need 2^28 bounces to reach it).
 pub const DIM_MEDIUM: u32 = 1 << 31;
+/// The dimension of a sample's motion time, drawn only where something moves: after every
+/// bounce's and before the media's.
+pub const DIM_TIME: u32 = 1 << 30;
 /// The most medium boundaries a path may cross between two scatterings, or a shadow ray
 /// along its way, before it is given up (a ray caught between coincident boundaries would
 /// otherwise never end).
@@ -237,6 +243,12 @@ fn camera_sample(
     sampler.set_dimension(DIM_FILM);
     let offset = set.filter.sample(sampler.get_2d());
     let film = Vec2::new(x as f32 + 0.5, y as f32 + 0.5) + offset;
+    if let Some(shutter) = scene.shutter {
+        return (
+            moving_camera_ray(camera, film, shutter, &mut sampler),
+            sampler,
+        );
+    }
     let ray = if camera.is_pinhole() {
         camera.primary_ray(film)
     } else {
@@ -244,6 +256,34 @@ fn camera_sample(
         camera.generate_ray(film, sampler.get_2d())
     };
     (ray, sampler)
+}
+
+/// `camera_sample`'s ray where something moves: at a time drawn over the shutter interval,
+/// from the camera where it is then.
+#[inline(never)]
+fn moving_camera_ray(
+    camera: &crate::camera::Camera,
+    film: Vec2,
+    [open, close]: [f32; 2],
+    sampler: &mut PixelSampler,
+) -> Ray {
+    sampler.set_dimension(DIM_TIME);
+    let time = open + (close - open) * sampler.get_1d();
+    let moved;
+    let camera = if camera.motion.is_some() {
+        moved = camera.at(time);
+        &moved
+    } else {
+        camera
+    };
+    let mut ray = if camera.is_pinhole() {
+        camera.primary_ray(film)
+    } else {
+        sampler.set_dimension(DIM_LENS);
+        camera.generate_ray(film, sampler.get_2d())
+    };
+    ray.time = time;
+    ray
 }
 
 /// Radiance along a camera ray through the film's sensor (and the auxiliary values of its
@@ -603,7 +643,7 @@ impl<C: Carrier, V: Volume> Path<C, V> {
                 &sp,
                 base,
                 (self.beta, &self.carrier),
-                (iface, self.vol.get().medium),
+                (iface, self.vol.get().medium, self.ray.time),
                 &mut self.stats,
             );
         }
@@ -638,6 +678,7 @@ impl<C: Carrier, V: Volume> Path<C, V> {
         self.ray = Ray {
             o: offset_ray_origin(sp.p, sp.p_error, sp.ng, wi),
             d: wi,
+            time: self.ray.time,
         };
         if V::ON {
             let mut v = self.vol.get();
@@ -738,7 +779,7 @@ impl<C: Carrier, V: Volume> Path<C, V> {
                 (p, wo, medium.g),
                 base,
                 (self.beta, &self.carrier),
-                v.medium,
+                (v.medium, self.ray.time),
                 &mut self.stats,
             );
         }
@@ -749,7 +790,11 @@ impl<C: Carrier, V: Volume> Path<C, V> {
         self.prev_p = p;
         (v.skipped, v.crossings) = (0.0, 0);
         self.vol.set(v);
-        self.ray = Ray { o: p, d: wi };
+        self.ray = Ray {
+            o: p,
+            d: wi,
+            time: self.ray.time,
+        };
         Some(self.roulette(sampler, base, scene.settings.rr_depth))
     }
 
@@ -775,7 +820,7 @@ impl<C: Carrier, V: Volume> Path<C, V> {
 ///
 /// Through media (`V`) the shadow ray goes through medium boundaries and is attenuated by the
 /// media it crosses, starting in the one on the light's side of the surface
-/// (`iface` the surface's interface, `medium` the path's).
+/// (`iface` the surface's interface, `medium` the path's); `time` is the path's.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn direct<C: Carrier, V: Volume>(
@@ -785,7 +830,7 @@ fn direct<C: Carrier, V: Volume>(
     sp: &SurfacePoint,
     base: u32,
     (beta, carrier): (Vec3A, &C),
-    (iface, medium): (u32, u32),
+    (iface, medium, time): (u32, u32, f32),
     stats: &mut SampleStats,
 ) -> Vec3A {
     let geom = &scene.geometry;
@@ -807,7 +852,7 @@ fn direct<C: Carrier, V: Volume>(
     }
     let o = offset_ray_origin(sp.p, sp.p_error, sp.ng, ls.wi);
     stats.rays += 1;
-    let shadow = Ray { o, d: ls.wi };
+    let shadow = Ray { o, d: ls.wi, time };
     let mis = |ls: &crate::light::LightSample| {
         if ls.delta {
             1.0
@@ -832,7 +877,7 @@ fn direct<C: Carrier, V: Volume>(
 }
 
 /// `direct` at a collision in a medium at `p`, the path arriving from `wo`, with the
-/// medium's phase function of asymmetry `g` in place of a BSDF.
+/// medium's phase function of asymmetry `g` in place of a BSDF, at the path's `time`.
 #[inline(never)]
 fn direct_medium<C: Carrier>(
     scene: &Scene,
@@ -840,7 +885,7 @@ fn direct_medium<C: Carrier>(
     (p, wo, g): (Vec3A, Vec3A, f32),
     base: u32,
     (beta, carrier): (Vec3A, &C),
-    medium: u32,
+    (medium, time): (u32, f32),
     stats: &mut SampleStats,
 ) -> Vec3A {
     sampler.set_dimension(base + 3);
@@ -855,7 +900,11 @@ fn direct_medium<C: Carrier>(
     }
     let phase = crate::medium::henyey_greenstein(wo.dot(ls.wi), g);
     stats.rays += 1;
-    let shadow = Ray { o: p, d: ls.wi };
+    let shadow = Ray {
+        o: p,
+        d: ls.wi,
+        time,
+    };
     let tr = shadow_transmittance(scene, shadow, ls.t_max, medium, carrier);
     if tr == Vec3A::ZERO {
         return Vec3A::ZERO;

@@ -31,6 +31,7 @@
 //!   scene has them.
 //! - `medium`: participating media (pbrt-v4's homogeneous medium, Henyey-Greenstein),
 //!   shapes' medium interfaces and distance sampling.
+//! - `motion`: motion blur's interpolated transforms (pbrt-v4's animated transforms).
 //! - `filter`: reconstruction filters, applied by importance sampling.
 //! - `film`: exact fixed-point accumulation and merging.
 //! - `sensor`: the film's sensor (pbrt-v4's imaging ratio and per-sample clamp).
@@ -59,6 +60,7 @@ pub mod limits;
 pub mod material;
 pub mod math;
 pub mod medium;
+pub mod motion;
 pub mod output;
 pub mod render;
 pub mod sampling;

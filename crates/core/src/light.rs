@@ -640,7 +640,11 @@ fn sample_sphere(s: &Sphere, radiance: Vec3A, p: Vec3A, u: Vec2) -> Option<Light
     let sin2 = r2 / dc2;
     let omc = one_minus_cos_max(sin2);
     let wi = uniform_cone(u, 1.0 - omc, axis);
-    let ray = crate::geometry::Ray { o: p, d: wi };
+    let ray = crate::geometry::Ray {
+        o: p,
+        d: wi,
+        time: 0.0,
+    };
     let t = s.intersect(&ray, f32::INFINITY).unwrap_or(dc - s.radius);
     Some(LightSample {
         li: radiance,

@@ -86,6 +86,10 @@ pub struct Scene {
     /// them), and the medium the camera is in (`medium::NO_MEDIUM`: vacuum).
     pub media: Vec<crate::medium::Medium>,
     pub camera_medium: u32,
+    /// The motion times the shutter is open over, `[open, close]`, where anything moves (a
+    /// moving camera or instance: `motion`); `None` where nothing does, and then no sample
+    /// draws a time.
+    pub shutter: Option<[f32; 2]>,
 }
 
 impl Settings {

@@ -325,6 +325,7 @@ fn alpha_masks_cut_shapes_where_the_texture_says_and_halve_at_one_half() {
         let ray = Ray {
             o: Vec3A::ZERO,
             d: Vec3A::new(x, y, 2.0).normalize(),
+            time: 0.0,
         };
         let hit = s.geometry.intersect(&ray, f32::INFINITY).map(|h| h.t);
         // Shadow rays see what camera rays see.
@@ -421,6 +422,7 @@ fn a_displacement_texture_bump_maps_the_shading_normal_by_its_slope() {
         let ray = Ray {
             o: Vec3A::ZERO,
             d: Vec3A::new(x, 0.1, 2.0).normalize(),
+            time: 0.0,
         };
         let hit = s.geometry.intersect(&ray, f32::INFINITY).unwrap();
         let mut sp = s.geometry.surface(&ray, &hit);
@@ -490,6 +492,7 @@ fn curves_are_hit_within_their_width_face_the_ray_and_are_checked() {
         let ray = Ray {
             o: Vec3A::ZERO,
             d: Vec3A::new(x, y, 2.0).normalize(),
+            time: 0.0,
         };
         let hit = s.geometry.intersect(&ray, f32::INFINITY)?;
         assert_eq!(s.geometry.occluded(&ray, 5.0), hit.t < 5.0);

@@ -202,7 +202,7 @@ proptest! {
         let c = [c32.x as f64, c32.y as f64, c32.z as f64];
         let r32 = r as f32;
         let reference = sphere_f64(o, d, c, r32 as f64);
-        let got = Sphere { center: c32, radius: r32 }.intersect(&Ray { o: o32, d: d32 }, f32::INFINITY);
+        let got = Sphere { center: c32, radius: r32 }.intersect(&Ray { o: o32, d: d32, time: 0.0 }, f32::INFINITY);
         match (reference, got) {
             (Some(a), Some(b)) => prop_assert!((a - b as f64).abs() <= 1e-4 * (1.0 + a), "f64 {a} vs {b}"),
             (None, None) => {}
@@ -230,7 +230,7 @@ proptest! {
         let d32 = (v3(target) - o32).normalize();
         prop_assume!(d32.is_finite());
         let reference = triangle_f64([o32.x as f64, o32.y as f64, o32.z as f64], [d32.x as f64, d32.y as f64, d32.z as f64], tri.p.map(|v| [v.x as f64, v.y as f64, v.z as f64]));
-        let got = tri.intersect(&Ray { o: o32, d: d32 }, &RayShear::new(d32), f32::INFINITY).map(|h| h.0);
+        let got = tri.intersect(&Ray { o: o32, d: d32, time: 0.0 }, &RayShear::new(d32), f32::INFINITY).map(|h| h.0);
         if let Some(a) = reference {
             prop_assume!(a > 1e-3);
             let b = got.expect("the watertight test misses a ray aimed inside the triangle");
@@ -254,7 +254,7 @@ proptest! {
         let on_edge = Vec3A::new((a[0] + (b[0] - a[0]) * s) as f32, (a[1] + (b[1] - a[1]) * s) as f32, 0.0);
         let o32 = v3([ox, oy, oz]);
         let d = (on_edge - o32).normalize();
-        let ray = Ray { o: o32, d };
+        let ray = Ray { o: o32, d, time: 0.0 };
         let sh = RayShear::new(d);
         prop_assert!(t1.intersect(&ray, &sh, f32::INFINITY).is_some() || t2.intersect(&ray, &sh, f32::INFINITY).is_some(), "slipped through at s = {s}");
     }

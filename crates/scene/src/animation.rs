@@ -32,9 +32,17 @@ impl Builder<'_> {
     ) -> Result<Vec<Camera>, SceneError> {
         let (frames, fps) = self.frame_count(a, retime)?;
         let tracks = self.tracks(a, fps)?;
+        let shutter = self.shutter(a)?;
         let mut cams = Vec::with_capacity(frames as usize);
         for k in 1..=frames {
-            let c = self.frame_camera(cam, &tracks, (k, frames), (width, height), eye, geom)?;
+            let c = self.frame_camera(
+                cam,
+                (&tracks, shutter),
+                (k, frames),
+                (width, height),
+                eye,
+                geom,
+            )?;
             cams.push(c);
         }
         Ok(cams)
@@ -70,6 +78,21 @@ impl Builder<'_> {
             None => a.frames,
         };
         Ok((frames, fps))
+    }
+
+    /// `animation.shutter`, checked.
+    fn shutter(&self, a: &AnimationDesc) -> Result<Option<f64>, SceneError> {
+        let Some(s) = a.shutter else {
+            return Ok(None);
+        };
+        let s = self.finite(p!["animation", "shutter"], s)?;
+        if !(0.0..=1.0).contains(&s) {
+            return Err(self.invalid(
+                p!["animation", "shutter"],
+                format!("is the part of a frame the shutter is open for: 0 to 1 (got {s})"),
+            ));
+        }
+        Ok(Some(s))
     }
 
     /// Each animated parameter's tracks (three for a vector), keys at normalised times.
@@ -178,7 +201,7 @@ impl Builder<'_> {
     fn frame_camera(
         &self,
         cam: &CameraDesc,
-        tracks: &[(AnimParam, Vec<Track>)],
+        (tracks, shutter): (&[(AnimParam, Vec<Track>)], Option<f64>),
         (k, frames): (u32, u32),
         (width, height): (u32, u32),
         eye: DVec3,
@@ -189,24 +212,7 @@ impl Builder<'_> {
         } else {
             (k - 1) as f64 / (frames - 1) as f64
         };
-        let mut d = cam.clone();
-        for (p, t) in tracks {
-            let s = t[0].eval(u);
-            let v = || [t[0].eval(u), t[1].eval(u), t[2].eval(u)];
-            match p {
-                AnimParam::FocusDistance => {
-                    (d.focus_distance, d.focus_point, d.autofocus) = (Some(s), None, None)
-                }
-                AnimParam::FocusPoint => {
-                    (d.focus_distance, d.focus_point, d.autofocus) = (None, Some(v()), None)
-                }
-                AnimParam::LensRadius => (d.lens_radius, d.f_number) = (Some(s), None),
-                AnimParam::FNumber => (d.lens_radius, d.f_number) = (None, Some(s)),
-                AnimParam::LookFrom => d.look_from = v(),
-                AnimParam::LookAt => d.look_at = v(),
-                AnimParam::Vfov => d.vfov = s,
-            }
-        }
+        let d = desc_at(cam, tracks, u);
         let in_frame = |e: SceneError| match e {
             SceneError::Invalid {
                 path,
@@ -235,6 +241,39 @@ impl Builder<'_> {
             ));
         }
         c.eye = (eye_k - eye).as_vec3a();
+        // With a shutter the camera moves on through the part of the frame it is open for.
+        if let Some(open) = shutter.filter(|s| *s > 0.0 && frames > 1) {
+            let d_end = desc_at(cam, tracks, u + open / (frames - 1) as f64);
+            let (mut end, eye_end, _) = self.camera(&d_end, width, height).map_err(in_frame)?;
+            end.eye = (eye_end - eye).as_vec3a();
+            // A camera held still over the shutter (a track's end) is a still.
+            if (end.eye, end.right, end.up, end.forward) != (c.eye, c.right, c.up, c.forward) {
+                c.move_to(&end);
+            }
+        }
         Ok(c)
     }
+}
+
+/// The camera section with the tracks' values at normalised time `u` written in.
+fn desc_at(cam: &CameraDesc, tracks: &[(AnimParam, Vec<Track>)], u: f64) -> CameraDesc {
+    let mut d = cam.clone();
+    for (p, t) in tracks {
+        let s = t[0].eval(u);
+        let v = || [t[0].eval(u), t[1].eval(u), t[2].eval(u)];
+        match p {
+            AnimParam::FocusDistance => {
+                (d.focus_distance, d.focus_point, d.autofocus) = (Some(s), None, None)
+            }
+            AnimParam::FocusPoint => {
+                (d.focus_distance, d.focus_point, d.autofocus) = (None, Some(v()), None)
+            }
+            AnimParam::LensRadius => (d.lens_radius, d.f_number) = (Some(s), None),
+            AnimParam::FNumber => (d.lens_radius, d.f_number) = (None, Some(s)),
+            AnimParam::LookFrom => d.look_from = v(),
+            AnimParam::LookAt => d.look_at = v(),
+            AnimParam::Vfov => d.vfov = s,
+        }
+    }
+    d
 }

@@ -200,8 +200,9 @@ impl Builder<'_> {
                 format!("resolves to {focus}, which is not a positive finite distance"),
             ));
         }
-        // --- animation: one camera per frame, all relative to this eye.
+        // --- motion, and the animation: one camera per frame, all relative to this eye.
         let animation = self.animation(&file, ov)?;
+        let interval = self.camera_motion(cam, &mut camera, eye, animation.is_some())?;
         let (frames, frame_cameras) = match &animation {
             Some(a) => {
                 let cams = self.frame_cameras(cam, a, ov.frames, width, height, eye, &geom)?;
@@ -210,6 +211,10 @@ impl Builder<'_> {
             }
             None => (1, Vec::new()),
         };
+        let moves = geom.instances.iter().any(|i| i.moves())
+            || camera.motion.is_some()
+            || frame_cameras.iter().any(|c| c.motion.is_some());
+        let shutter = moves.then_some(interval);
         settings.frames = frames;
 
         let output = file.image.output.as_ref().map(|o| self.base.join(o));
@@ -234,6 +239,7 @@ impl Builder<'_> {
             spectra: self.spectra.take(),
             media,
             camera_medium,
+            shutter,
         })
     }
 
@@ -493,6 +499,7 @@ impl Builder<'_> {
                         fps: 24.0,
                         noise: NoiseMode::PerFrame,
                         tracks: Vec::new(),
+                        shutter: None,
                     },
                     (None, None) => {
                         return Err(self.invalid(

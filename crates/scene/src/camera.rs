@@ -1,7 +1,8 @@
 //! The camera: its frame in f64, the aperture and the focus.
 
 use crate::build::{focal_length_mm, Builder};
-use crate::format::CameraDesc;
+use crate::format::{CameraDesc, V3};
+use crate::locate::Seg;
 use crate::SceneError;
 use glam::{DVec3, Vec2, Vec3A};
 use rackfocus_core::camera::{Aperture, Camera, FocusSurface};
@@ -15,26 +16,7 @@ impl Builder<'_> {
         height: u32,
     ) -> Result<(Camera, DVec3, f64), SceneError> {
         // --- camera frame (world, f64)
-        let eye = self.vec3(p!["camera", "look_from"], cam.look_from)?;
-        let target = self.vec3(p!["camera", "look_at"], cam.look_at)?;
-        let up = self.vec3(p!["camera", "up"], cam.up)?;
-        let fwd = target - eye;
-        if fwd.length() == 0.0 || fwd.length() <= eye.abs().max_element() * 1e-12 {
-            return Err(self.invalid(
-                p!["camera", "look_at"],
-                "look_at equals look_from: the camera has no view direction",
-            ));
-        }
-        let fwd = fwd.normalize();
-        if up.length() == 0.0 || up.normalize().cross(fwd).length() < 1e-9 {
-            return Err(self.invalid(
-                p!["camera", "up"],
-                format!(
-                    "up {:?} is parallel to the view direction (or zero)",
-                    cam.up
-                ),
-            ));
-        }
+        let (eye, target, up, fwd) = self.camera_frame(&[], cam.look_from, cam.look_at, cam.up)?;
         let vfov = self.finite(p!["camera", "vfov"], cam.vfov)?;
         if !(vfov > 0.0 && vfov < 180.0) {
             return Err(self.invalid(
@@ -70,6 +52,81 @@ impl Builder<'_> {
         }
         let focus = self.focus(cam, eye, fwd, target)?;
         Ok((camera, eye, focus))
+    }
+
+    /// The camera's eye, target, up and unit forward (world, f64) from `look_from`,
+    /// `look_at` and `up` under `camera.<under>`, checked.
+    fn camera_frame(
+        &self,
+        under: &[&'static str],
+        look_from: V3,
+        look_at: V3,
+        up: V3,
+    ) -> Result<(DVec3, DVec3, DVec3, DVec3), SceneError> {
+        let at = |f: &'static str| -> Vec<Seg> {
+            std::iter::once("camera")
+                .chain(under.iter().copied())
+                .chain(std::iter::once(f))
+                .map(Seg::from)
+                .collect()
+        };
+        let eye = self.vec3(&at("look_from"), look_from)?;
+        let target = self.vec3(&at("look_at"), look_at)?;
+        let up_v = self.vec3(&at("up"), up)?;
+        let fwd = target - eye;
+        if fwd.length() == 0.0 || fwd.length() <= eye.abs().max_element() * 1e-12 {
+            return Err(self.invalid(
+                &at("look_at"),
+                "look_at equals look_from: the camera has no view direction",
+            ));
+        }
+        let fwd = fwd.normalize();
+        if up_v.length() == 0.0 || up_v.normalize().cross(fwd).length() < 1e-9 {
+            return Err(self.invalid(
+                &at("up"),
+                format!("up {up:?} is parallel to the view direction (or zero)"),
+            ));
+        }
+        Ok((eye, target, up_v, fwd))
+    }
+
+    /// A moving camera's motion (`camera.motion_end`; `eye` is the render-space origin) and
+    /// the shutter interval (`camera.shutter`).
+    pub(super) fn camera_motion(
+        &self,
+        cam: &CameraDesc,
+        camera: &mut Camera,
+        eye: DVec3,
+        animated: bool,
+    ) -> Result<[f32; 2], SceneError> {
+        if let Some(end) = &cam.motion_end {
+            if animated {
+                return Err(self.invalid(
+                    p!["camera", "motion_end"],
+                    "an animated camera moves as its tracks go: give `animation.shutter` \
+                     instead",
+                ));
+            }
+            let (from, _, up, fwd) =
+                self.camera_frame(&["motion_end"], end.look_from, end.look_at, end.up)?;
+            let mut to = camera.clone();
+            to.eye = (from - eye).as_vec3a();
+            let right = up.cross(fwd).normalize();
+            (to.forward, to.up) = (fwd.as_vec3a(), fwd.cross(right).as_vec3a());
+            to.right = if cam.flip_x { -right } else { right }.as_vec3a();
+            camera.move_to(&to);
+        }
+        let [open, close] = cam.shutter.unwrap_or([0.0, 1.0]);
+        for v in [open, close] {
+            self.finite(p!["camera", "shutter"], v)?;
+        }
+        if open > close {
+            return Err(self.invalid(
+                p!["camera", "shutter"],
+                format!("opens at {open}, after it closes at {close}"),
+            ));
+        }
+        Ok([open as f32, close as f32])
     }
 
     /// The lens radius from `lens_radius` or from `f_number` (with the sensor's width).

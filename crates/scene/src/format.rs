@@ -84,13 +84,16 @@ pub struct ObjectDesc {
 }
 
 /// `[[instances]]`: an object placed by the affine `matrix` (three rows of four: world =
-/// matrix * object), the identity by default.
+/// matrix * object), the identity by default. With `matrix_end` the instance moves: from
+/// `matrix` at motion time 0 to `matrix_end` at time 1 (motion blur; `camera.shutter`).
 #[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct InstanceDesc {
     pub object: String,
     #[serde(default = "identity_rows")]
     pub matrix: [[f64; 4]; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matrix_end: Option<[[f64; 4]; 3]>,
 }
 
 fn identity_rows() -> [[f64; 4]; 3] {
@@ -133,6 +136,11 @@ pub struct AnimationDesc {
     pub noise: NoiseMode,
     #[serde(default)]
     pub tracks: Vec<TrackDesc>,
+    /// The part of each frame's interval (0 to 1; 0.5 is a 180-degree shutter) the shutter
+    /// is open for: each frame's camera moves over it as its tracks go (motion blur).
+    /// Without it every frame is a still.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shutter: Option<f64>,
 }
 
 #[derive(Debug, Deserialize, Serialize, Clone, Copy, PartialEq, Eq, Default)]
@@ -321,6 +329,24 @@ pub struct CameraDesc {
     /// The medium the camera is in (one of `[media]`; vacuum without).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub medium: Option<String>,
+    /// Where the camera is at motion time 1: it moves there from `look_from`, `look_at`
+    /// and `up` (at time 0) while the shutter is open (motion blur).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub motion_end: Option<CameraEndDesc>,
+    /// The motion times `[open, close]` the shutter is open over, where anything moves:
+    /// [0, 1] by default; times outside [0, 1] hold what moves at its end.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shutter: Option<[f64; 2]>,
+}
+
+/// `camera.motion_end`: the camera's frame at motion time 1.
+#[derive(Debug, Deserialize, Serialize, Clone, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CameraEndDesc {
+    pub look_from: V3,
+    pub look_at: V3,
+    #[serde(default = "default_up")]
+    pub up: V3,
 }
 
 fn default_up() -> V3 {

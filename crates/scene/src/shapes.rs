@@ -222,23 +222,42 @@ impl Builder<'_> {
                     ),
                 ));
             };
-            let mut rows = [[0.0f64; 4]; 3];
-            for (r, row) in inst.matrix.iter().enumerate() {
-                for (c, v) in row.iter().enumerate() {
-                    rows[r][c] = self.finite(&at("matrix"), *v)?;
+            let (m, t) = self.affine(&at("matrix"), &inst.matrix)?;
+            let t = t - eye;
+            let placed = match &inst.matrix_end {
+                None => rackfocus_core::geometry::Instance::new(o, m, t)
+                    .ok_or_else(|| self.invalid(&at("matrix"), "the matrix is singular"))?,
+                Some(end) => {
+                    let (m1, t1) = self.affine(&at("matrix_end"), end)?;
+                    rackfocus_core::geometry::Instance::new(o, m1, t1 - eye)
+                        .ok_or_else(|| self.invalid(&at("matrix_end"), "the matrix is singular"))?;
+                    rackfocus_core::geometry::Instance::moving(o, m, t, m1, t1 - eye)
+                        .ok_or_else(|| self.invalid(&at("matrix"), "the matrix is singular"))?
                 }
-            }
-            let m = glam::DMat3::from_cols_array_2d(&[
-                [rows[0][0], rows[1][0], rows[2][0]],
-                [rows[0][1], rows[1][1], rows[2][1]],
-                [rows[0][2], rows[1][2], rows[2][2]],
-            ]);
-            let t = DVec3::new(rows[0][3], rows[1][3], rows[2][3]) - eye;
-            let placed = rackfocus_core::geometry::Instance::new(o, m, t)
-                .ok_or_else(|| self.invalid(&at("matrix"), "the matrix is singular"))?;
+            };
             geom.instances.push(placed);
         }
         Ok(())
+    }
+
+    /// An instance's `matrix` (three rows of four) as its linear part and translation.
+    fn affine(
+        &self,
+        field: &[Seg],
+        matrix: &[[f64; 4]; 3],
+    ) -> Result<(glam::DMat3, DVec3), SceneError> {
+        let mut rows = [[0.0f64; 4]; 3];
+        for (r, row) in matrix.iter().enumerate() {
+            for (c, v) in row.iter().enumerate() {
+                rows[r][c] = self.finite(field, *v)?;
+            }
+        }
+        let m = glam::DMat3::from_cols_array_2d(&[
+            [rows[0][0], rows[1][0], rows[2][0]],
+            [rows[0][1], rows[1][1], rows[2][1]],
+            [rows[0][2], rows[1][2], rows[2][2]],
+        ]);
+        Ok((m, DVec3::new(rows[0][3], rows[1][3], rows[2][3])))
     }
 
     /// One shape into `out`.

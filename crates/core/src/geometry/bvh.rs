@@ -607,6 +607,7 @@ mod tests {
                 let ray = Ray {
                     o,
                     d: (target - o).normalize(),
+                    time: 0.0,
                 };
                 let sh = RayShear::new(ray.d);
                 let mut brute = f32::INFINITY;

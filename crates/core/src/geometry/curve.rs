@@ -461,6 +461,7 @@ mod tests {
         Ray {
             o: Vec3A::new(x, y, 5.0),
             d: Vec3A::NEG_Z,
+            time: 0.0,
         }
     }
 

@@ -43,6 +43,9 @@ use glam::Vec3A;
 pub struct Ray {
     pub o: Vec3A,
     pub d: Vec3A,
+    /// The motion time the ray is traced at (`motion`): what moving instances are placed by.
+    /// Every ray of a path keeps its camera ray's.
+    pub time: f32,
 }
 
 /// A primitive reference: bit 31 set for a sphere, clear for a triangle; in a hit, bit 30
@@ -501,6 +504,7 @@ mod tests {
                 let ray = Ray {
                     o,
                     d: (to - o).normalize_or(Vec3A::Z),
+                    time: 0.0,
                 };
                 let t_max = if i % 3 == 0 {
                     2.0 + unit() * 8.0

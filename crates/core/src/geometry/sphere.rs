@@ -91,11 +91,13 @@ mod tests {
         let r = Ray {
             o: Vec3A::ZERO,
             d: Vec3A::Z,
+            time: 0.0,
         };
         assert!((s.intersect(&r, f32::INFINITY).unwrap() - 4.0).abs() < 1e-6);
         let inside = Ray {
             o: Vec3A::new(0.0, 0.0, 5.0),
             d: Vec3A::Z,
+            time: 0.0,
         };
         assert!((s.intersect(&inside, f32::INFINITY).unwrap() - 1.0).abs() < 1e-6);
         assert!(s.intersect(&r, 3.0).is_none());
@@ -110,6 +112,7 @@ mod tests {
         let r = Ray {
             o: Vec3A::ZERO,
             d: Vec3A::Z,
+            time: 0.0,
         };
         let t = s.intersect(&r, f32::INFINITY).unwrap();
         assert!((t - (1e4 - 1e-3)).abs() < 2e-3, "{t}");

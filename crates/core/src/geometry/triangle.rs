@@ -185,6 +185,7 @@ mod tests {
         Ray {
             o,
             d: d.normalize(),
+            time: 0.0,
         }
     }
 

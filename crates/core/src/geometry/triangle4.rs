@@ -226,6 +226,7 @@ mod tests {
                 let ray = Ray {
                     o,
                     d: (target - o).normalize(),
+                    time: 0.0,
                 };
                 let t_max = if k % 3 == 0 {
                     f32::INFINITY

@@ -6,7 +6,7 @@ use super::params::Values;
 use super::params::{err, ParamSet};
 use super::shapes::transform_shape;
 use super::spectrum;
-use super::{lexer, origin, params, word, Importer, ObjectDef};
+use super::{lexer, motion, origin, params, word, Importer, ObjectDef};
 use crate::format::{Emission, InstanceDesc, MaterialDesc, ObjectDesc, ShapeDesc};
 use crate::SceneError;
 use glam::{DMat4, DVec3};
@@ -149,14 +149,14 @@ impl Importer<'_> {
         line: usize,
     ) -> Result<bool, SceneError> {
         match dir {
-            "Identity" => self.gs.ctm = DMat4::IDENTITY,
+            "Identity" => self.set_active(DMat4::IDENTITY),
             "Translate" => {
                 let [x, y, z] = Self::nums::<3>(path, toks, i, dir, line)?;
-                self.gs.ctm *= DMat4::from_translation(DVec3::new(x, y, z));
+                self.concat_active(DMat4::from_translation(DVec3::new(x, y, z)));
             }
             "Scale" => {
                 let [x, y, z] = Self::nums::<3>(path, toks, i, dir, line)?;
-                self.gs.ctm *= DMat4::from_scale(DVec3::new(x, y, z));
+                self.concat_active(DMat4::from_scale(DVec3::new(x, y, z)));
             }
             "Rotate" => {
                 let [a, x, y, z] = Self::nums::<4>(path, toks, i, dir, line)?;
@@ -164,7 +164,7 @@ impl Importer<'_> {
                 if axis.length() == 0.0 {
                     return Err(err(path, line, "Rotate about a zero axis"));
                 }
-                self.gs.ctm *= DMat4::from_axis_angle(axis.normalize(), a.to_radians());
+                self.concat_active(DMat4::from_axis_angle(axis.normalize(), a.to_radians()));
             }
             "LookAt" => {
                 let v = Self::nums::<9>(path, toks, i, dir, line)?;
@@ -195,7 +195,7 @@ impl Importer<'_> {
                     d.extend(0.0),
                     eye.extend(1.0),
                 );
-                self.gs.ctm *= world_from_camera.inverse();
+                self.concat_active(world_from_camera.inverse());
             }
             "Transform" | "ConcatTransform" => {
                 let m = Self::nums::<16>(path, toks, i, dir, line)?;
@@ -207,19 +207,19 @@ impl Importer<'_> {
                     return Err(err(path, line, format!("{dir}: the matrix is not finite")));
                 }
                 if dir == "Transform" {
-                    self.gs.ctm = t;
+                    self.set_active(t);
                 } else {
-                    self.gs.ctm *= t;
+                    self.concat_active(t);
                 }
             }
             "CoordinateSystem" => {
                 let n = Self::string_arg(path, toks, i, dir, line)?;
-                self.named_cs.insert(n, self.gs.ctm);
+                self.named_cs.insert(n, [self.gs.ctm, self.gs.ctm_end]);
             }
             "CoordSysTransform" => {
                 let n = Self::string_arg(path, toks, i, dir, line)?;
                 match self.named_cs.get(&n) {
-                    Some(m) => self.gs.ctm = *m,
+                    Some(m) => [self.gs.ctm, self.gs.ctm_end] = *m,
                     None => self.warn(
                         path,
                         line,
@@ -245,8 +245,9 @@ impl Importer<'_> {
         match dir {
             "WorldBegin" => {
                 self.in_world = true;
-                self.named_cs.insert("world".into(), DMat4::IDENTITY);
-                self.gs.ctm = DMat4::IDENTITY;
+                self.named_cs.insert("world".into(), [DMat4::IDENTITY; 2]);
+                (self.gs.ctm, self.gs.ctm_end) = (DMat4::IDENTITY, DMat4::IDENTITY);
+                self.gs.active = motion::ALL;
             }
             "WorldEnd" => {}
             "AttributeBegin" | "TransformBegin" => {
@@ -255,7 +256,7 @@ impl Importer<'_> {
             "AttributeEnd" | "TransformEnd" => match self.stack.pop() {
                 Some((gs, _, _)) => {
                     if dir == "TransformEnd" {
-                        self.gs.ctm = gs.ctm;
+                        (self.gs.ctm, self.gs.ctm_end) = (gs.ctm, gs.ctm_end);
                     } else {
                         self.gs = gs;
                     }
@@ -308,7 +309,19 @@ impl Importer<'_> {
                         format!("ObjectInstance: no object named \"{n}\""),
                     ));
                 };
-                if !obj.shapes.iter().any(|s| self.emits(s)) {
+                let emits = obj.shapes.iter().any(|s| self.emits(s));
+                if emits && self.moving() {
+                    self.warn(
+                        path,
+                        line,
+                        format!(
+                            "ObjectInstance \"{n}\" has area lights, which cannot move: it \
+                             stays at the start time's transform"
+                        ),
+                    )?;
+                }
+                let obj = &self.objects[&n];
+                if !emits {
                     self.instance(path, line, &n);
                     return Ok(true);
                 }
@@ -426,19 +439,13 @@ impl Importer<'_> {
                 self.medium_interface(path, (inside, outside), line);
             }
             "TransformTimes" => {
-                let _ = Self::nums::<2>(path, toks, i, dir, line)?;
-                self.warn(path, line, "TransformTimes: motion blur is not supported")?;
+                let [start, end] = Self::nums::<2>(path, toks, i, dir, line)?;
+                self.transform_times(path, line, start, end)?;
             }
             "ActiveTransform" => {
                 let w = toks.get(*i).and_then(word).unwrap_or("").to_string();
                 *i += 1;
-                if w != "All" {
-                    self.warn(
-                        path,
-                        line,
-                        format!("ActiveTransform {w}: motion blur is not supported"),
-                    )?;
-                }
+                self.active_transform(path, line, &w)?;
             }
             _ => return Ok(false),
         }
@@ -463,9 +470,11 @@ impl Importer<'_> {
                     ));
                 }
                 self.check_placement(path, "Camera", line)?;
-                self.named_cs.insert("camera".into(), self.gs.ctm.inverse());
+                let ends = [self.gs.ctm.inverse(), self.gs.ctm_end.inverse()];
+                self.named_cs.insert("camera".into(), ends);
                 self.media.camera = Some(self.gs.media.1.clone());
-                self.camera = Some((ps, self.gs.ctm, path.to_path_buf(), line));
+                let ends = [self.gs.ctm, self.gs.ctm_end];
+                self.camera = Some((ps, ends, path.to_path_buf(), line));
                 let what = "Camera \"perspective\"".to_string();
                 self.origins.record(
                     "camera".into(),
@@ -538,6 +547,16 @@ impl Importer<'_> {
                 self.gs.area_light = Some((l, two));
             }
             "LightSource" => {
+                if self.moving() {
+                    self.warn(
+                        path,
+                        line,
+                        format!(
+                            "LightSource \"{ty}\" under two transforms (ActiveTransform): \
+                             lights cannot move, it stays at the start time's transform"
+                        ),
+                    )?;
+                }
                 let n = self.lights.len();
                 self.light(path, ty, &ps, line)?;
                 let what = format!("LightSource \"{ty}\"");
@@ -555,6 +574,11 @@ impl Importer<'_> {
                 }
             }
             "Shape" => {
+                let moved = self.moving_shapes(path, line, |im| im.shape(path, ty, &ps, line))?;
+                if moved.is_some() {
+                    self.report_unused(path, &format!("Shape \"{ty}\""), &ps)?;
+                    return Ok(());
+                }
                 let shapes = self.shape(path, ty, &ps, line)?;
                 self.report_unused(path, &format!("Shape \"{ty}\""), &ps)?;
                 match &mut self.current_object {
@@ -598,8 +622,6 @@ impl Importer<'_> {
             );
             self.instanced.insert(n.to_string(), ObjectDesc { shapes });
         }
-        let m = self.gs.ctm;
-        let row = |r: usize| [m.x_axis[r], m.y_axis[r], m.z_axis[r], m.w_axis[r]];
         self.origins.record(
             format!("instances[{}]", self.instances.len()),
             (path, line),
@@ -609,7 +631,8 @@ impl Importer<'_> {
         );
         self.instances.push(InstanceDesc {
             object: n.to_string(),
-            matrix: [row(0), row(1), row(2)],
+            matrix: super::motion::rows(&self.gs.ctm),
+            matrix_end: self.moving().then(|| super::motion::rows(&self.gs.ctm_end)),
         });
     }
 

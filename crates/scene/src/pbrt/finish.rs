@@ -15,8 +15,12 @@ impl Importer<'_> {
             .take()
             .ok_or_else(|| err(main, 1, "no Camera directive"))?;
         let film = self.film()?;
-        let exposure_time = exposure_time(&directive)?;
-        let mut camera = self.camera(directive, film.width as f64 / film.height as f64)?;
+        let (exposure_time, shutter) = exposure_time(&directive)?;
+        let ends = directive.1;
+        let (ps, _, cam_path, cam_line) = directive;
+        let aspect = film.width as f64 / film.height as f64;
+        let mut camera = self.camera((ps, ends[0], cam_path, cam_line), aspect)?;
+        self.camera_motion(&mut camera, ends, shutter);
         let (sampler, spp, seed) = self.sampler()?;
         let (max_depth, volpath) = self.integrator()?;
         let mut shapes = std::mem::take(&mut self.shapes);
@@ -259,6 +263,8 @@ impl Importer<'_> {
             flip_x,
             screen_window,
             medium: None,
+            motion_end: None,
+            shutter: None,
         };
 
         Ok(camera)
@@ -430,10 +436,10 @@ struct Film {
 type SensorParams = (Option<f64>, Option<f64>, Option<f64>);
 
 /// The camera's exposure time, `shutterclose - shutteropen`, which pbrt-v4's imaging ratio
-/// multiplies (moving cameras and shapes are not supported; the times serve only this).
+/// multiplies, and the two times (over which what moves is seen).
 fn exposure_time(
-    (ps, _, path, line): &(ParamSet, DMat4, PathBuf, usize),
-) -> Result<f64, SceneError> {
+    (ps, _, path, line): &(ParamSet, [DMat4; 2], PathBuf, usize),
+) -> Result<(f64, [f64; 2]), SceneError> {
     let open = ps.float("shutteropen", 0.0)?;
     let close = ps.float("shutterclose", 1.0)?;
     let t = close - open;
@@ -449,5 +455,5 @@ fn exposure_time(
             ),
         ));
     }
-    Ok(t)
+    Ok((t, [open, close]))
 }

@@ -16,6 +16,8 @@
 //! - `materials`: materials, textures and lights.
 //! - `media`: participating media and the medium interfaces of shapes and the camera.
 //! - `shapes`: shapes and object instances.
+//! - `motion`: motion blur: the transforms at the start and end times, moving shapes,
+//!   instances and cameras.
 //! - `finish`: camera, film, sampler, integrator and filter, resolved at the end.
 
 mod curves;
@@ -25,6 +27,7 @@ mod floats;
 mod lexer;
 mod materials;
 mod media;
+mod motion;
 pub mod origin;
 mod params;
 mod shapes;
@@ -61,7 +64,12 @@ type ReadFile<'a> = dyn Fn(&Path) -> std::io::Result<Vec<u8>> + 'a;
 
 #[derive(Clone)]
 struct GraphicsState {
+    /// The current transform at the start time, and at the end time (`motion`).
     ctm: DMat4,
+    ctm_end: DMat4,
+    /// Which of the two transform directives change (`ActiveTransform`): bit 0 the start's,
+    /// bit 1 the end's.
+    active: u8,
     reverse_orientation: bool,
     material: String,
     area_light: Option<(Emission, bool)>,
@@ -83,13 +91,14 @@ struct Importer<'a> {
     files: Vec<(PathBuf, Vec<u8>)>,
     gs: GraphicsState,
     stack: Vec<(GraphicsState, PathBuf, usize)>,
-    named_cs: HashMap<String, DMat4>,
+    named_cs: HashMap<String, [DMat4; 2]>,
     named_materials: HashMap<String, String>,
     materials: BTreeMap<String, MaterialDesc>,
     shapes: Vec<ShapeDesc>,
     lights: Vec<LightDesc>,
     environment: Option<EnvironmentDesc>,
-    camera: Option<(ParamSet, DMat4, PathBuf, usize)>,
+    /// The camera's parameters, its transforms at the start and end times, and its place.
+    camera: Option<(ParamSet, [DMat4; 2], PathBuf, usize)>,
     film: Option<ParamSet>,
     sampler: Option<(String, ParamSet, usize)>,
     integrator: Option<(String, ParamSet, usize)>,
@@ -115,6 +124,7 @@ struct Importer<'a> {
     instanced: BTreeMap<String, ObjectDesc>,
     instances: Vec<InstanceDesc>,
     media: media::Media,
+    motion: motion::Motion,
 }
 
 /// Reads a pbrt-v4 file from disk; included files, meshes and textures are read relative
@@ -150,6 +160,8 @@ pub fn import(
         files: Vec::new(),
         gs: GraphicsState {
             ctm: DMat4::IDENTITY,
+            ctm_end: DMat4::IDENTITY,
+            active: motion::ALL,
             reverse_orientation: false,
             material: String::new(),
             area_light: None,
@@ -182,6 +194,7 @@ pub fn import(
         instanced: BTreeMap::new(),
         instances: Vec::new(),
         media: Default::default(),
+        motion: Default::default(),
     };
     // pbrt-v4's default material: diffuse, reflectance 0.5.
     im.materials.insert(
