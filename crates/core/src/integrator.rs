@@ -77,38 +77,54 @@ pub fn trace_pixel_sample(
     y: u32,
     index: u64,
 ) -> (SampleValue, SampleStats) {
-    if !scene.media.is_empty() {
-        let spectral = scene.settings.spectral();
-        let [one] = if spectral {
-            trace_media_samples_in::<true, 1>(scene, camera, pixel_seed, (x, y), index)
-        } else {
-            trace_media_samples_in::<false, 1>(scene, camera, pixel_seed, (x, y), index)
-        };
-        return one;
+    if scene.shutter.is_some() {
+        pixel_sample::<true>(scene, camera, pixel_seed, (x, y), index)
+    } else {
+        pixel_sample::<false>(scene, camera, pixel_seed, (x, y), index)
     }
-    if scene.settings.spectral() {
-        return spectral_sample(scene, camera, pixel_seed, (x, y), index);
-    }
-    trace_pixel_sample_in::<false>(scene, camera, pixel_seed, (x, y), index)
 }
 
-/// `trace_pixel_sample` in the spectral mode, out of line (see `spectral_samples`).
-#[inline(never)]
-fn spectral_sample(
+/// `trace_pixel_sample` with `MOVING` (as in `trace_pixel_samples_in`) decided.
+#[inline]
+fn pixel_sample<const MOVING: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
     xy: (u32, u32),
     index: u64,
 ) -> (SampleValue, SampleStats) {
-    trace_pixel_sample_in::<true>(scene, camera, pixel_seed, xy, index)
+    if !scene.media.is_empty() {
+        let spectral = scene.settings.spectral();
+        let [one] = if spectral {
+            trace_media_samples_in::<true, 1, MOVING>(scene, camera, pixel_seed, xy, index)
+        } else {
+            trace_media_samples_in::<false, 1, MOVING>(scene, camera, pixel_seed, xy, index)
+        };
+        return one;
+    }
+    if scene.settings.spectral() {
+        return spectral_sample::<MOVING>(scene, camera, pixel_seed, xy, index);
+    }
+    trace_pixel_sample_in::<false, MOVING>(scene, camera, pixel_seed, xy, index)
+}
+
+/// `trace_pixel_sample` in the spectral mode, out of line (see `spectral_samples`).
+#[inline(never)]
+fn spectral_sample<const MOVING: bool>(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    xy: (u32, u32),
+    index: u64,
+) -> (SampleValue, SampleStats) {
+    trace_pixel_sample_in::<true, MOVING>(scene, camera, pixel_seed, xy, index)
 }
 
 /// `trace_pixel_sample` in the mode `SPECTRAL` says the scene is in, chosen when compiled:
 /// for a loop over many samples that decides once (the render loop), in a scene without
 /// media (`trace_media_samples_in` traces those).
 #[inline]
-pub fn trace_pixel_sample_in<const SPECTRAL: bool>(
+pub fn trace_pixel_sample_in<const SPECTRAL: bool, const MOVING: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
@@ -116,7 +132,8 @@ pub fn trace_pixel_sample_in<const SPECTRAL: bool>(
     index: u64,
 ) -> (SampleValue, SampleStats) {
     debug_assert!(SPECTRAL == scene.settings.spectral() && scene.media.is_empty());
-    let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index);
+    debug_assert_eq!(MOVING, scene.shutter.is_some());
+    let (ray, mut sampler) = camera_sample::<MOVING>(scene, camera, pixel_seed, x, y, index);
     if SPECTRAL {
         li_as::<Wavelengths, NoMedia>(scene, ray, &mut sampler)
     } else {
@@ -135,37 +152,54 @@ pub fn trace_pixel_samples<const N: usize>(
     y: u32,
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
-    if !scene.media.is_empty() {
-        return if scene.settings.spectral() {
-            trace_media_samples_in::<true, N>(scene, camera, pixel_seed, (x, y), index)
-        } else {
-            trace_media_samples_in::<false, N>(scene, camera, pixel_seed, (x, y), index)
-        };
+    if scene.shutter.is_some() {
+        pixel_samples::<N, true>(scene, camera, pixel_seed, (x, y), index)
+    } else {
+        pixel_samples::<N, false>(scene, camera, pixel_seed, (x, y), index)
     }
-    if scene.settings.spectral() {
-        return spectral_samples::<N>(scene, camera, pixel_seed, (x, y), index);
-    }
-    trace_pixel_samples_in::<false, N>(scene, camera, pixel_seed, (x, y), index)
 }
 
-/// `trace_pixel_samples` in the spectral mode, kept out of line: inlined beside the RGB
-/// path it makes the render loop too big for the compiler to keep the RGB path's calls
-/// inlined (spheres-dof: 22 instructions a sample more, 1.4%, by callgrind).
-#[inline(never)]
-fn spectral_samples<const N: usize>(
+/// `trace_pixel_samples` with `MOVING` (as in `trace_pixel_samples_in`) decided.
+#[inline]
+fn pixel_samples<const N: usize, const MOVING: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
     xy: (u32, u32),
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
-    trace_pixel_samples_in::<true, N>(scene, camera, pixel_seed, xy, index)
+    if !scene.media.is_empty() {
+        return if scene.settings.spectral() {
+            trace_media_samples_in::<true, N, MOVING>(scene, camera, pixel_seed, xy, index)
+        } else {
+            trace_media_samples_in::<false, N, MOVING>(scene, camera, pixel_seed, xy, index)
+        };
+    }
+    if scene.settings.spectral() {
+        return spectral_samples::<N, MOVING>(scene, camera, pixel_seed, xy, index);
+    }
+    trace_pixel_samples_in::<false, N, MOVING>(scene, camera, pixel_seed, xy, index)
+}
+
+/// `trace_pixel_samples` in the spectral mode, kept out of line: inlined beside the RGB
+/// path it makes the render loop too big for the compiler to keep the RGB path's calls
+/// inlined (spheres-dof: 22 instructions a sample more, 1.4%, by callgrind).
+#[inline(never)]
+fn spectral_samples<const N: usize, const MOVING: bool>(
+    scene: &Scene,
+    camera: &crate::camera::Camera,
+    pixel_seed: u64,
+    xy: (u32, u32),
+    index: u64,
+) -> [(SampleValue, SampleStats); N] {
+    trace_pixel_samples_in::<true, N, MOVING>(scene, camera, pixel_seed, xy, index)
 }
 
 /// `trace_pixel_samples` in the mode `SPECTRAL` says, chosen when compiled, in a scene
-/// without media (see `trace_pixel_sample_in`).
+/// without media (see `trace_pixel_sample_in`); `MOVING` whether anything moves
+/// (`Scene::shutter`), chosen when compiled too, as the render loop decides it once a region.
 #[inline]
-pub fn trace_pixel_samples_in<const SPECTRAL: bool, const N: usize>(
+pub fn trace_pixel_samples_in<const SPECTRAL: bool, const N: usize, const MOVING: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
@@ -173,32 +207,36 @@ pub fn trace_pixel_samples_in<const SPECTRAL: bool, const N: usize>(
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
     debug_assert!(SPECTRAL == scene.settings.spectral() && scene.media.is_empty());
+    debug_assert_eq!(MOVING, scene.shutter.is_some());
     if SPECTRAL {
-        samples_as::<Wavelengths, N>(scene, camera, pixel_seed, xy, index)
+        samples_as::<Wavelengths, N, MOVING>(scene, camera, pixel_seed, xy, index)
     } else {
-        samples_as::<Rgb, N>(scene, camera, pixel_seed, xy, index)
+        samples_as::<Rgb, N, MOVING>(scene, camera, pixel_seed, xy, index)
     }
 }
 
+/// Samples `index` to `index + N - 1` with light carried as `C`; `MOVING` as in
+/// `camera_sample`.
 #[inline(always)]
-fn samples_as<C: Carrier, const N: usize>(
+fn samples_as<C: Carrier, const N: usize, const MOVING: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
     (x, y): (u32, u32),
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
-    let starts: [(Ray, PixelSampler); N] =
-        std::array::from_fn(|k| camera_sample(scene, camera, pixel_seed, x, y, index + k as u64));
+    let starts: [(Ray, PixelSampler); N] = std::array::from_fn(|k| {
+        camera_sample::<MOVING>(scene, camera, pixel_seed, x, y, index + k as u64)
+    });
     let rays = std::array::from_fn(|k| starts[k].0);
     li_many::<C, N>(scene, rays, &mut starts.map(|(_, sampler)| sampler))
 }
 
 /// `trace_pixel_samples` in a scene with media, in the mode `SPECTRAL` says: each path
 /// through them in turn. The render loop decides once a region whether it calls this, as
-/// it decides the spectral mode.
+/// it decides the spectral mode and `MOVING` (as in `trace_pixel_samples_in`).
 #[inline]
-pub fn trace_media_samples_in<const SPECTRAL: bool, const N: usize>(
+pub fn trace_media_samples_in<const SPECTRAL: bool, const N: usize, const MOVING: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
@@ -206,16 +244,17 @@ pub fn trace_media_samples_in<const SPECTRAL: bool, const N: usize>(
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
     debug_assert_eq!(SPECTRAL, scene.settings.spectral());
+    debug_assert_eq!(MOVING, scene.shutter.is_some());
     if SPECTRAL {
-        media_samples::<Wavelengths, N>(scene, camera, pixel_seed, xy, index)
+        media_samples::<Wavelengths, N, MOVING>(scene, camera, pixel_seed, xy, index)
     } else {
-        media_samples::<Rgb, N>(scene, camera, pixel_seed, xy, index)
+        media_samples::<Rgb, N, MOVING>(scene, camera, pixel_seed, xy, index)
     }
 }
 
 /// `trace_media_samples_in` with light carried as `C`.
 #[inline(always)]
-fn media_samples<C: Carrier, const N: usize>(
+fn media_samples<C: Carrier, const N: usize, const MOVING: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
@@ -223,14 +262,17 @@ fn media_samples<C: Carrier, const N: usize>(
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
     std::array::from_fn(|k| {
-        let (ray, mut sampler) = camera_sample(scene, camera, pixel_seed, x, y, index + k as u64);
+        let (ray, mut sampler) =
+            camera_sample::<MOVING>(scene, camera, pixel_seed, x, y, index + k as u64);
         li_as::<C, InMedia>(scene, ray, &mut sampler)
     })
 }
 
-/// Sample `index`'s camera ray through frame pixel `(x, y)`, and its sampler.
+/// Sample `index`'s camera ray through frame pixel `(x, y)`, and its sampler. `MOVING`
+/// where something moves (`Scene::shutter`): the ray then has a time drawn over the shutter,
+/// from the camera where it is then. A const, so a still scene's loop has no trace of it.
 #[inline(always)]
-fn camera_sample(
+fn camera_sample<const MOVING: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
@@ -243,11 +285,10 @@ fn camera_sample(
     sampler.set_dimension(DIM_FILM);
     let offset = set.filter.sample(sampler.get_2d());
     let film = Vec2::new(x as f32 + 0.5, y as f32 + 0.5) + offset;
-    if let Some(shutter) = scene.shutter {
-        return (
-            moving_camera_ray(camera, film, shutter, &mut sampler),
-            sampler,
-        );
+    if MOVING {
+        let shutter = scene.shutter.unwrap_or([0.0, 0.0]);
+        let ray = moving_camera_ray(camera, film, shutter, &mut sampler);
+        return (ray, sampler);
     }
     let ray = if camera.is_pinhole() {
         camera.primary_ray(film)
@@ -260,7 +301,7 @@ fn camera_sample(
 
 /// `camera_sample`'s ray where something moves: at a time drawn over the shutter interval,
 /// from the camera where it is then.
-#[inline(never)]
+#[inline(always)]
 fn moving_camera_ray(
     camera: &crate::camera::Camera,
     film: Vec2,
@@ -269,13 +310,8 @@ fn moving_camera_ray(
 ) -> Ray {
     sampler.set_dimension(DIM_TIME);
     let time = open + (close - open) * sampler.get_1d();
-    let moved;
-    let camera = if camera.motion.is_some() {
-        moved = camera.at(time);
-        &moved
-    } else {
-        camera
-    };
+    let moved = camera.motion.as_ref().map(|_| camera.at(time));
+    let camera = moved.as_ref().unwrap_or(camera);
     let mut ray = if camera.is_pinhole() {
         camera.primary_ray(film)
     } else {

@@ -64,13 +64,36 @@ pub fn render_region_masked(
     mask: Option<&Mask>,
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
+    if scene.shutter.is_some() {
+        return moving_region(scene, frame, r, mask, progress);
+    }
     if !scene.media.is_empty() {
         return media_region(scene, frame, r, mask, progress);
     }
     if scene.settings.spectral() {
         return spectral_region(scene, frame, r, mask, progress);
     }
-    region_in::<false, false>(scene, frame, r, mask, progress)
+    region_in::<false, false, false>(scene, frame, r, mask, progress)
+}
+
+/// `render_region_masked` in a scene where something moves (`Scene::shutter`), out of line,
+/// decided once a region as media and the spectral mode are: decided at each sample, a
+/// still scene's loop paid 33 instructions a sample on spheres-dof (1558 against 1525, by
+/// callgrind).
+#[inline(never)]
+fn moving_region(
+    scene: &Scene,
+    frame: u32,
+    r: &Region,
+    mask: Option<&Mask>,
+    progress: Option<&AtomicU64>,
+) -> (Film, RenderStats) {
+    match (scene.settings.spectral(), !scene.media.is_empty()) {
+        (false, false) => region_in::<false, false, true>(scene, frame, r, mask, progress),
+        (false, true) => region_in::<false, true, true>(scene, frame, r, mask, progress),
+        (true, false) => region_in::<true, false, true>(scene, frame, r, mask, progress),
+        (true, true) => region_in::<true, true, true>(scene, frame, r, mask, progress),
+    }
 }
 
 /// `render_region_masked` in a scene with participating media, out of line, decided once a
@@ -84,9 +107,9 @@ fn media_region(
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
     if scene.settings.spectral() {
-        region_in::<true, true>(scene, frame, r, mask, progress)
+        region_in::<true, true, false>(scene, frame, r, mask, progress)
     } else {
-        region_in::<false, true>(scene, frame, r, mask, progress)
+        region_in::<false, true, false>(scene, frame, r, mask, progress)
     }
 }
 
@@ -101,13 +124,13 @@ fn spectral_region(
     mask: Option<&Mask>,
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
-    region_in::<true, false>(scene, frame, r, mask, progress)
+    region_in::<true, false, false>(scene, frame, r, mask, progress)
 }
 
-/// `render_region_masked` with the scene's mode (`SPECTRAL`) and whether it has media
-/// (`MEDIA`) chosen when compiled.
+/// `render_region_masked` with the scene's mode (`SPECTRAL`), whether it has media (`MEDIA`)
+/// and whether anything in it moves (`MOVING`) chosen when compiled.
 #[inline(always)]
-fn region_in<const SPECTRAL: bool, const MEDIA: bool>(
+fn region_in<const SPECTRAL: bool, const MEDIA: bool, const MOVING: bool>(
     scene: &Scene,
     frame: u32,
     r: &Region,
@@ -142,7 +165,7 @@ fn region_in<const SPECTRAL: bool, const MEDIA: bool>(
                 // Called by name in each branch: through one variable the two would be a
                 // function pointer, and the call would not be inlined.
                 let batch = if MEDIA {
-                    trace_media_samples_in::<SPECTRAL, { LANES as usize }>(
+                    trace_media_samples_in::<SPECTRAL, { LANES as usize }, MOVING>(
                         scene,
                         camera,
                         ps,
@@ -150,7 +173,7 @@ fn region_in<const SPECTRAL: bool, const MEDIA: bool>(
                         s,
                     )
                 } else {
-                    trace_pixel_samples_in::<SPECTRAL, { LANES as usize }>(
+                    trace_pixel_samples_in::<SPECTRAL, { LANES as usize }, MOVING>(
                         scene,
                         camera,
                         ps,
@@ -169,10 +192,11 @@ fn region_in<const SPECTRAL: bool, const MEDIA: bool>(
             }
             while s < r.s1 {
                 let (v, st) = if MEDIA {
-                    let [one] = trace_media_samples_in::<SPECTRAL, 1>(scene, camera, ps, (x, y), s);
+                    let [one] =
+                        trace_media_samples_in::<SPECTRAL, 1, MOVING>(scene, camera, ps, (x, y), s);
                     one
                 } else {
-                    trace_pixel_sample_in::<SPECTRAL>(scene, camera, ps, (x, y), s)
+                    trace_pixel_sample_in::<SPECTRAL, MOVING>(scene, camera, ps, (x, y), s)
                 };
                 sums.add_sample(v.radiance);
                 if aovs {

@@ -216,9 +216,30 @@ fn the_frame_is_part_of_every_sample_address() {
 /// the scene, whichever path ends first.
 #[test]
 fn paths_traced_together_are_each_traced_alone() {
-    for s in [scene(SCENE), scene(&spectral(SCENE))] {
+    // And with a moving camera: the render loop decides it once a region, these at each call.
+    let moving = SCENE.replacen(
+        "focus_distance = 4\n",
+        "focus_distance = 4\nshutter = [0.2, 0.9]\n\n[camera.motion_end]\n\
+         look_from = [0.3, 1.1, -4]\nlook_at = [0.1, 0.8, 0]\n",
+        1,
+    );
+    for s in [scene(SCENE), scene(&spectral(SCENE)), scene(&moving)] {
         paths_traced_together_are_each_traced_alone_in(&s);
     }
+    let s = scene(&moving);
+    assert!(s.shutter.is_some() && s.camera_for(0).motion.is_some());
+    // The render loop's samples are these calls' samples.
+    let f = full(&s, 1, 12);
+    let camera = s.camera_for(0);
+    let seed = rackfocus_core::sampling::PixelSampler::pixel_seed(s.settings.seed, 0, 20, 15);
+    let mut one = rackfocus_core::film::Film::new(20, 15, 1, 1, s.settings.aovs);
+    for i in 0..12 {
+        let (v, _) = rackfocus_core::integrator::trace_pixel_sample(&s, camera, seed, 20, 15, i);
+        one.add(20, 15, &v);
+    }
+    let at = (15 * 40 + 20) * 3;
+    let bits = |v: &[f32]| v.iter().map(|c| c.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&f.rgb()[at..at + 3]), bits(&one.rgb()));
 }
 
 fn paths_traced_together_are_each_traced_alone_in(s: &Scene) {
