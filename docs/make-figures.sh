@@ -20,15 +20,18 @@
 #                                (docs/accuracy/pbrt-v4.sh; needs ../shared/data)
 #   docs/accuracy/media/         the fog box against pbrt-v4's render of it
 #                                (docs/accuracy/media.sh)
+#   docs/accuracy/motion/        killeroo-moving's motion blur against pbrt-v4's render
+#                                (docs/accuracy/motion.sh; needs ../shared/data)
 #
 # Usage: bash docs/make-figures.sh [PART...]   (from anywhere; builds in release mode)
-# PARTs: accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media; all
-# of them when none is given (about 40 minutes on 2 cores). The others' files are kept.
+# PARTs: accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media
+# motion; all of them when none is given (about 40 minutes on 2 cores). The others' files are
+# kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-parts="${*:-accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media}"
+parts="${*:-accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media motion}"
 for p in $parts; do
-  case " accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media " in
+  case " accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media motion " in
     *" $p "*) ;;
     *) echo "make-figures.sh: unknown part '$p'" >&2; exit 2 ;;
   esac
@@ -206,4 +209,5 @@ want cluster && bash docs/cluster/make-figures.sh
 want pbrt && bash docs/accuracy/pbrt-v4.sh "$R"
 want spectral && bash docs/perf/spectral.sh "$R"
 want media && bash docs/accuracy/media.sh "$R"
+want motion && bash docs/accuracy/motion.sh "$R"
 echo "wrote docs/perf, docs/accuracy and docs/cluster"

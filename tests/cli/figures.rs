@@ -27,6 +27,7 @@ const FIGURE_FILES: &[&str] = &[
     "docs/accuracy/stress.md",
     "docs/accuracy/pbrt-v4/README.md",
     "docs/accuracy/media/README.md",
+    "docs/accuracy/motion/README.md",
     "docs/accuracy/spectral-albedo.txt",
     "docs/perf/spectral.md",
     "docs/cluster/overhead.md",

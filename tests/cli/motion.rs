@@ -368,3 +368,71 @@ fn pbrt_motion_directives_are_read_and_bad_ones_named_by_line() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!d.join("bad.exr").exists());
 }
+
+#[test]
+fn killeroo_moving_matches_pbrt_v4s_render_of_it() {
+    // pbrt-v4-scenes' killeroo-moving: two killeroos under ActiveTransform, one sweeping
+    // across the frame. pbrt-v4 rendered it at 256x256 and 1024 spp (docs/accuracy/motion.sh);
+    // here 64 spp: two seeds measured 100% of the 12x12 blocks within 5% and channel means
+    // within 0.3% of pbrt-v4's, where the still (the shutter shut at the start) has 60%.
+    let Some(data) = shared_data() else {
+        return;
+    };
+    let reference = repo().join("docs/accuracy/motion/killeroo-moving-pbrt-v4-256x256-1024spp.exr");
+    assert!(
+        reference.is_file(),
+        "{} is missing: docs/accuracy/motion.sh with PBRT set renders it",
+        reference.display()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let killeroos = data.join("scenes/killeroos");
+    std::os::unix::fs::symlink(killeroos.join("geometry"), d.join("geometry")).unwrap();
+    let text = std::fs::read_to_string(killeroos.join("killeroo-moving.pbrt")).unwrap();
+    let text = text
+        .replace(
+            "\"integer yresolution\" [ 1024 ]",
+            "\"integer yresolution\" [ 256 ]",
+        )
+        .replace(
+            "\"integer xresolution\" [ 1024 ]",
+            "\"integer xresolution\" [ 256 ]",
+        );
+    assert_eq!(
+        text.matches("[ 256 ]").count(),
+        2,
+        "the shipped file's resolution moved"
+    );
+    let scene = write(d, "km.pbrt", &text);
+    let o = run(
+        &[
+            "render",
+            scene.to_str().unwrap(),
+            "--spp",
+            "64",
+            "-o",
+            "km.exr",
+        ],
+        d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    let o = run(
+        &["diff", "--json", "km.exr", reference.to_str().unwrap()],
+        d,
+    );
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("diff --json: {e}; its stderr: {}", stderr(&o)));
+    let blocks = j["blocks_within_5pct"].as_f64().unwrap();
+    assert!(blocks >= 0.95, "{:.1}% of blocks within 5%", 100.0 * blocks);
+    for c in 0..3 {
+        let (a, b) = (
+            j["means_a"][c].as_f64().unwrap(),
+            j["means_b"][c].as_f64().unwrap(),
+        );
+        assert!(
+            (a / b - 1.0).abs() < 0.01,
+            "channel {c}: {a} against pbrt-v4's {b}"
+        );
+    }
+}
