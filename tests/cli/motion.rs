@@ -367,6 +367,29 @@ fn pbrt_motion_directives_are_read_and_bad_ones_named_by_line() {
     );
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!d.join("bad.exr").exists());
+    // pbrt-v4 drops a mirror from a moving transform between its ends (docs/pbrt-v4.md):
+    // a mirrored camera or shape that moves is warned of, naming its line.
+    let head = "Scale -1 1 1\nActiveTransform EndTime\nTranslate 1 0 0\nActiveTransform All\n";
+    let world = "AttributeBegin\nScale 1 -1 1\nActiveTransform EndTime\nTranslate 1 0 0\n\
+                 Shape \"sphere\"\nAttributeEnd\n";
+    let p = pbrt(d, head, world);
+    let o = run(&["render", p.to_str().unwrap(), "-o", "mirrored.exr"], d);
+    let e = stderr(&o);
+    assert!(o.status.success(), "{e}");
+    for line in [6, 15] {
+        let at = format!("m.pbrt:{line}: warning");
+        assert!(
+            e.lines().any(|l| l.contains(&at) && l.contains("mirror")),
+            "line {line}: {e}"
+        );
+    }
+    // Unmirrored, the same motion is not warned of.
+    let p = pbrt(d, &head[13..], &world.replace("Scale 1 -1 1\n", ""));
+    let o = run(
+        &["render", p.to_str().unwrap(), "--strict", "-o", "plain.exr"],
+        d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
 }
 
 #[test]

@@ -322,6 +322,10 @@ impl Importer<'_> {
                 }
                 let obj = &self.objects[&n];
                 if !emits {
+                    if self.moving() {
+                        let ends = [self.gs.ctm, self.gs.ctm_end];
+                        self.warn_mirrored(path, line, "an ObjectInstance", ends)?;
+                    }
                     self.instance(path, line, &n);
                     return Ok(true);
                 }

@@ -19,8 +19,8 @@ impl Importer<'_> {
         let ends = directive.1;
         let (ps, _, cam_path, cam_line) = directive;
         let aspect = film.width as f64 / film.height as f64;
-        let mut camera = self.camera((ps, ends[0], cam_path, cam_line), aspect)?;
-        self.camera_motion(&mut camera, ends, shutter);
+        let mut camera = self.camera((ps, ends[0], cam_path.clone(), cam_line), aspect)?;
+        self.camera_motion(&mut camera, ends, shutter, (&cam_path, cam_line))?;
         let (sampler, spp, seed) = self.sampler()?;
         let (max_depth, volpath) = self.integrator()?;
         let mut shapes = std::mem::take(&mut self.shapes);

@@ -150,6 +150,7 @@ impl Importer<'_> {
             ));
         }
         let (ctm, ctm_end) = (self.gs.ctm, self.gs.ctm_end);
+        self.warn_mirrored(path, line, "a shape", [ctm, ctm_end])?;
         self.gs.ctm = DMat4::IDENTITY;
         self.gs.ctm_end = DMat4::IDENTITY;
         let media = std::mem::take(&mut self.gs.media);
@@ -206,15 +207,17 @@ impl Importer<'_> {
         camera: &mut CameraDesc,
         [start, end]: [DMat4; 2],
         [open, close]: [f64; 2],
-    ) {
+        (path, line): (&Path, usize),
+    ) -> Result<(), SceneError> {
         let [t0, t1] = self.motion.times;
         let shutter = [(open - t0) / (t1 - t0), (close - t0) / (t1 - t0)];
         if shutter != [0.0, 1.0] {
             camera.shutter = Some(shutter);
         }
         if start == end {
-            return;
+            return Ok(());
         }
+        self.warn_mirrored(path, line, "the camera", [start, end])?;
         let wfc = end.inverse();
         let eye = wfc.transform_point3(DVec3::ZERO);
         let fwd = wfc.transform_vector3(DVec3::Z).normalize();
@@ -224,5 +227,31 @@ impl Importer<'_> {
             look_at: (eye + fwd).to_array(),
             up: up.to_array(),
         });
+        Ok(())
+    }
+
+    /// A warning where a moving transform mirrors: pbrt-v4's `AnimatedTransform` takes no
+    /// reflection apart (`Transform::Decompose`: "XXX TODO FIXME deal with flip"), so between
+    /// the ends it renders a turned, unmirrored transform, where rackfocus keeps the mirror
+    /// (docs/pbrt-v4.md).
+    pub(super) fn warn_mirrored(
+        &mut self,
+        path: &Path,
+        line: usize,
+        what: &str,
+        ends: [DMat4; 2],
+    ) -> Result<(), SceneError> {
+        if ends.iter().all(|m| m.determinant() > 0.0) {
+            return Ok(());
+        }
+        self.warn(
+            path,
+            line,
+            format!(
+                "{what} moves under a mirroring transform, which pbrt-v4 does not interpolate \
+                 (it drops the mirror between the ends): rackfocus keeps the mirror, so the \
+                 image differs from pbrt-v4's"
+            ),
+        )
     }
 }
