@@ -22,16 +22,18 @@
 #                                (docs/accuracy/media.sh)
 #   docs/accuracy/motion/        killeroo-moving's motion blur against pbrt-v4's render
 #                                (docs/accuracy/motion.sh; needs ../shared/data)
+#   docs/accuracy/hair/          the hair scene against pbrt-v4's render of it
+#                                (docs/accuracy/hair.sh)
 #
 # Usage: bash docs/make-figures.sh [PART...]   (from anywhere; builds in release mode)
 # PARTs: accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media
-# motion; all of them when none is given (about 40 minutes on 2 cores). The others' files are
+# motion hair; all of them when none is given (about 40 minutes on 2 cores). The others' files are
 # kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-parts="${*:-accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media motion}"
+parts="${*:-accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media motion hair}"
 for p in $parts; do
-  case " accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media motion " in
+  case " accuracy speed ablations peers instructions exr criterion cluster pbrt spectral media motion hair " in
     *" $p "*) ;;
     *) echo "make-figures.sh: unknown part '$p'" >&2; exit 2 ;;
   esac
@@ -210,4 +212,5 @@ want pbrt && bash docs/accuracy/pbrt-v4.sh "$R"
 want spectral && bash docs/perf/spectral.sh "$R"
 want media && bash docs/accuracy/media.sh "$R"
 want motion && bash docs/accuracy/motion.sh "$R"
+want hair && bash docs/accuracy/hair.sh "$R"
 echo "wrote docs/perf, docs/accuracy and docs/cluster"

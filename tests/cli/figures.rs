@@ -28,6 +28,7 @@ const FIGURE_FILES: &[&str] = &[
     "docs/accuracy/pbrt-v4/README.md",
     "docs/accuracy/media/README.md",
     "docs/accuracy/motion/README.md",
+    "docs/accuracy/hair/README.md",
     "docs/accuracy/spectral-albedo.txt",
     "docs/perf/spectral.md",
     "docs/cluster/overhead.md",

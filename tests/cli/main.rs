@@ -10,6 +10,7 @@ mod edges;
 mod farm;
 mod farm_restart;
 mod figures;
+mod hair;
 mod house;
 mod media;
 mod motion;

@@ -661,7 +661,11 @@ impl<C: Carrier, V: Volume> Path<C, V> {
             return false;
         }
         self.depth += 1;
-        let basis = Basis::from_normal(sp.ns);
+        let basis = if let crate::material::Material::Hair(_) = material {
+            hair_basis(geom, &self.ray, &hit, sp.ns)
+        } else {
+            Basis::from_normal(sp.ns)
+        };
         let wo = basis.to_local(-self.ray.d);
 
         let iface = if V::ON {
@@ -847,6 +851,23 @@ impl<C: Carrier, V: Volume> Path<C, V> {
         self.vol.set(v);
         self.ray.o = offset_ray_origin(sp.p, sp.p_error, sp.ng, d);
         v.crossings <= MAX_CROSSINGS
+    }
+}
+
+/// The shading frame of a hit shaded as hair: x along the curve (its dp/du made
+/// perpendicular to the shading normal `ns`), z the normal (pbrt-v4's `Frame::FromXZ`).
+#[cold]
+#[inline(never)]
+fn hair_basis(geom: &crate::geometry::Geometry, ray: &Ray, hit: &Hit, ns: Vec3A) -> Basis {
+    let dpdu = geom.tangents(ray, hit, ns).dpdu;
+    let s = (dpdu - ns * ns.dot(dpdu)).normalize_or_zero();
+    if s == Vec3A::ZERO {
+        return Basis::from_normal(ns);
+    }
+    Basis {
+        s,
+        t: ns.cross(s),
+        n: ns,
     }
 }
 

@@ -23,6 +23,7 @@
 //!   dielectric, diffuse transmission, emissive, and pbrt-v4's mix.
 //! - `dielectric`: pbrt-v4's `DielectricBxDF`, smooth or Trowbridge-Reitz rough: rough
 //!   glass on its own and the coat of the layered materials.
+//! - `hair`: pbrt-v4's `HairBxDF`, a fiber's scattering, for curves shaded as hair.
 //! - `coated`: pbrt-v4's layered `coateddiffuse` and `coatedconductor` (a stochastic walk
 //!   between coat and base; see docs/accuracy/layered.md).
 //! - `adaptive`: deterministic adaptive sampling (stages, the per-pixel error estimate).
@@ -54,6 +55,7 @@ pub mod dof;
 pub mod film;
 pub mod filter;
 pub mod geometry;
+pub mod hair;
 pub mod integrator;
 pub mod light;
 pub mod limits;

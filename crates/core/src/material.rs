@@ -102,6 +102,10 @@ pub enum Material {
         metal_roughness: u32,
         map: RoughnessMap,
     },
+    /// pbrt-v4's `hair`: a fiber's scattering (`hair`), for curves; its offset across the
+    /// fiber is set at each hit (`Scene::shading_material`), and the integrator shades it
+    /// in the curve's frame (x along the curve).
+    Hair(crate::hair::Hair),
 }
 
 /// No spectra: a conductor whose `eta_k` is all there is, a dielectric of one `ior`.
@@ -166,7 +170,7 @@ impl Material {
             Material::Emissive => true,
             Material::TexturedDiffuse { .. } => false,
             Material::Coated(c) => c.is_specular(),
-            Material::DiffuseTransmission { .. } => false,
+            Material::DiffuseTransmission { .. } | Material::Hair(_) => false,
             Material::Mix { .. }
             | Material::Textured { .. }
             | Material::TexturedTransmission { .. } => false,
@@ -182,6 +186,7 @@ impl Material {
                 | Material::RoughDielectric { .. }
                 | Material::Coated(_)
                 | Material::DiffuseTransmission { .. }
+                | Material::Hair(_)
         )
     }
 
@@ -217,6 +222,8 @@ impl Material {
             Material::TexturedDiffuse { .. } => Vec3A::splat(0.5),
             Material::Coated(c) => c.reflectance,
             Material::DiffuseTransmission { reflectance, .. } => *reflectance,
+            Material::Hair(h) if h.from_reflectance => h.reflectance,
+            Material::Hair(_) => Vec3A::splat(0.5),
             Material::Mix { .. }
             | Material::Textured { .. }
             | Material::TexturedTransmission { .. } => Vec3A::splat(0.5),
@@ -284,6 +291,7 @@ impl Material {
                 *reflectance = w.albedo(*reflectance);
                 *transmittance = w.albedo(*transmittance);
             }
+            Material::Hair(h) => h.at_wavelengths(w),
             Material::Emissive
             | Material::TexturedDiffuse { .. }
             | Material::Mix { .. }
@@ -301,7 +309,8 @@ impl Material {
             Material::TexturedDiffuse { .. }
             | Material::Mix { .. }
             | Material::Textured { .. }
-            | Material::TexturedTransmission { .. } => true,
+            | Material::TexturedTransmission { .. }
+            | Material::Hair(_) => true,
             Material::Coated(c) => c.texture.is_some(),
             _ => false,
         }
@@ -405,6 +414,7 @@ impl Material {
                 (val, pdf)
             }
             Material::Coated(c) => c.eval(wo, wi),
+            Material::Hair(h) => h.eval(wo, wi),
             Material::RoughDielectric {
                 ior, tint, alpha, ..
             } => {
@@ -532,6 +542,7 @@ impl Material {
                 Some(sample_thin(wo, *ior, *tint, u_lobe))
             }
             Material::Coated(c) => c.sample(wo, u_lobe, u),
+            Material::Hair(h) => h.sample(wo, u_lobe, u),
             Material::RoughDielectric {
                 ior, tint, alpha, ..
             } => {

@@ -37,6 +37,15 @@ pub fn acos(x: f32) -> f32 {
 pub fn exp(x: f32) -> f32 {
     libm::expf(x)
 }
+#[inline]
+pub fn asin(x: f32) -> f32 {
+    libm::asinf(x.clamp(-1.0, 1.0))
+}
+/// The natural logarithm.
+#[inline]
+pub fn ln(x: f32) -> f32 {
+    libm::logf(x)
+}
 /// `ln(1 + x)`, exact near `x = 0`.
 #[inline]
 pub fn ln_1p(x: f32) -> f32 {

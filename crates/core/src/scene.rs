@@ -226,6 +226,12 @@ impl Scene {
                     ..c.clone()
                 })
             }
+            // pbrt-v4's offset across the fiber: -1 + 2 v.
+            Material::Hair(h) => {
+                let mut h = h.clone();
+                h.h = (2.0 * uv().y - 1.0).clamp(-1.0, 1.0);
+                Material::Hair(h)
+            }
             _ if alphas.is_some() => base.clone(),
             _ => return base,
         };

@@ -695,6 +695,31 @@ pub enum MaterialDesc {
         #[serde(skip_serializing_if = "Option::is_none")]
         displacement_texture: Option<String>,
     },
+    /// pbrt-v4's `hair`: a fiber's scattering, for curves. The fiber absorbs `sigma_a`
+    /// (per unit of its diameter), or what gives `reflectance` after many scatterings, or
+    /// what melanin of concentrations `eumelanin` and `pheomelanin` absorbs: one of the
+    /// three, eumelanin 1.3 when none is given (pbrt-v4's brown).
+    Hair {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        sigma_a: Option<V3>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        reflectance: Option<V3>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        eumelanin: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pheomelanin: Option<f64>,
+        /// The fiber's index of refraction.
+        #[serde(default = "hair_eta")]
+        eta: f64,
+        /// Longitudinal and azimuthal roughness, in [0, 1] (below 0.01 read as 0.01).
+        #[serde(default = "hair_beta")]
+        beta_m: f64,
+        #[serde(default = "hair_beta")]
+        beta_n: f64,
+        /// The tilt of the cuticle's scales, degrees.
+        #[serde(default = "hair_alpha")]
+        alpha: f64,
+    },
     /// pbrt-v4's `mix`: the second material with probability `amount`, else the first,
     /// chosen at each hit.
     Mix {
@@ -737,6 +762,7 @@ impl MaterialDesc {
             } => displacement_texture.as_deref(),
             MaterialDesc::Emissive { .. }
             | MaterialDesc::Interface {}
+            | MaterialDesc::Hair { .. }
             | MaterialDesc::Mix { .. } => None,
         }
     }
@@ -770,6 +796,7 @@ impl MaterialDesc {
             } => Some(displacement_texture),
             MaterialDesc::Emissive { .. }
             | MaterialDesc::Interface {}
+            | MaterialDesc::Hair { .. }
             | MaterialDesc::Mix { .. } => None,
         }
     }
@@ -777,6 +804,18 @@ impl MaterialDesc {
 
 fn quarter() -> V3 {
     [0.25; 3]
+}
+
+fn hair_eta() -> f64 {
+    1.55
+}
+
+fn hair_beta() -> f64 {
+    0.3
+}
+
+fn hair_alpha() -> f64 {
+    2.0
 }
 
 fn half() -> f64 {

@@ -528,6 +528,7 @@ impl Builder<'_> {
             MaterialDesc::DiffuseTransmission { .. } => {
                 (self.diffuse_transmission(&base, m, texture_names)?, None)
             }
+            MaterialDesc::Hair { .. } => (self.hair(&base, m)?, None),
             MaterialDesc::Mix {
                 amount,
                 amount_texture,
@@ -692,6 +693,77 @@ impl Builder<'_> {
             }),
             mis: *mis,
         }))
+    }
+
+    /// pbrt-v4's `hair`, checked: one way of giving the absorption, each number in range.
+    fn hair(
+        &self,
+        base: &dyn Fn(&'static str) -> Vec<Seg>,
+        m: &MaterialDesc,
+    ) -> Result<Material, SceneError> {
+        let MaterialDesc::Hair {
+            sigma_a,
+            reflectance,
+            eumelanin,
+            pheomelanin,
+            eta,
+            beta_m,
+            beta_n,
+            alpha,
+        } = m
+        else {
+            return Err(self.invalid(&base("type"), "not a hair material"));
+        };
+        let melanin = eumelanin.is_some() || pheomelanin.is_some();
+        let ways = [sigma_a.is_some(), reflectance.is_some(), melanin];
+        if ways.iter().filter(|w| **w).count() > 1 {
+            let field = if sigma_a.is_some() {
+                "sigma_a"
+            } else {
+                "reflectance"
+            };
+            return Err(self.invalid(
+                &base(field),
+                "give the fiber's absorption one way: sigma_a, reflectance, or \
+                 eumelanin/pheomelanin",
+            ));
+        }
+        let ranged = |f: &'static str, v: f64, (lo, hi): (f64, f64)| {
+            let v = self.finite(&base(f), v)?;
+            if !(lo..=hi).contains(&v) {
+                return Err(self.invalid(&base(f), format!("must lie in [{lo}, {hi}] (got {v})")));
+            }
+            Ok(v as f32)
+        };
+        let eta = ranged("eta", *eta, (1.0, 10.0))?;
+        let bm = ranged("beta_m", *beta_m, (0.0, 1.0))?;
+        let bn = ranged("beta_n", *beta_n, (0.0, 1.0))?;
+        let alpha = ranged("alpha", *alpha, (-90.0, 90.0))?;
+        let concentration = |f: &'static str, v: Option<f64>| match v {
+            Some(v) => ranged(f, v, (0.0, 1e4)),
+            None => Ok(0.0),
+        };
+        let (sigma, refl) = match (sigma_a, reflectance) {
+            (Some(s), _) => (self.colour(&base("sigma_a"), *s, None)?, None),
+            (None, Some(r)) => {
+                let r = self.colour(&base("reflectance"), *r, Some(1.0))?;
+                (Vec3A::ZERO, Some(r))
+            }
+            (None, None) if melanin => {
+                let ce = concentration("eumelanin", *eumelanin)?;
+                let cp = concentration("pheomelanin", *pheomelanin)?;
+                (
+                    rackfocus_core::hair::sigma_a_from_concentration(ce, cp),
+                    None,
+                )
+            }
+            (None, None) => (
+                rackfocus_core::hair::sigma_a_from_concentration(1.3, 0.0),
+                None,
+            ),
+        };
+        let fiber = rackfocus_core::hair::Hair::new(sigma, refl, eta, (bm, bn), alpha);
+        Ok(Material::Hair(fiber))
     }
 
     /// pbrt-v4's `diffusetransmission`: constant colours, or textures for either.

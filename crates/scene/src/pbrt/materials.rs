@@ -295,6 +295,7 @@ impl Importer<'_> {
             }
             "coatedconductor" => self.coated_conductor(path, ps, line)?,
             "diffusetransmission" => self.diffuse_transmission(path, ps, line)?,
+            "hair" => self.hair(path, ps, line)?,
             "mix" => self.mix(path, ps, line)?,
             "conductor" => {
                 let rough = self.prefixed_alpha(path, ps, ("conductor", ""), line)?;
@@ -401,6 +402,55 @@ impl Importer<'_> {
                     texture: None,
                 }
             }
+        })
+    }
+
+    /// pbrt-v4's `hair`: the absorption from `sigma_a`, else `reflectance` (or `color`),
+    /// else the melanin concentrations, else pbrt-v4's brown (eumelanin 1.3); the ones
+    /// passed over are warned of, as pbrt-v4 does.
+    fn hair(
+        &mut self,
+        path: &Path,
+        ps: &ParamSet,
+        line: usize,
+    ) -> Result<MaterialDesc, SceneError> {
+        let sigma_a = ps.colour("sigma_a", false)?;
+        let reflectance = match ps.colour("reflectance", false)? {
+            Some(c) => Some(c),
+            None => ps.colour("color", false)?,
+        };
+        let eumelanin = ps.float_opt("eumelanin")?.map(|v| v.0);
+        let pheomelanin = ps.float_opt("pheomelanin")?.map(|v| v.0);
+        let melanin = eumelanin.is_some() || pheomelanin.is_some();
+        let given = if sigma_a.is_some() {
+            Some("sigma_a")
+        } else if reflectance.is_some() {
+            Some("reflectance")
+        } else {
+            None
+        };
+        if let Some(g) = given {
+            let passed = [
+                (reflectance.is_some() && g == "sigma_a", "reflectance"),
+                (melanin, "eumelanin/pheomelanin"),
+            ];
+            for (_, name) in passed.iter().filter(|(p, _)| *p) {
+                self.warn(
+                    path,
+                    line,
+                    format!("hair: \"{name}\" is ignored since \"{g}\" was given (as in pbrt-v4)"),
+                )?;
+            }
+        }
+        Ok(MaterialDesc::Hair {
+            sigma_a,
+            reflectance: if sigma_a.is_some() { None } else { reflectance },
+            eumelanin: if given.is_some() { None } else { eumelanin },
+            pheomelanin: if given.is_some() { None } else { pheomelanin },
+            eta: ps.float("eta", 1.55)?,
+            beta_m: ps.float("beta_m", 0.3)?.clamp(0.0, 1.0),
+            beta_n: ps.float("beta_n", 0.3)?.clamp(0.0, 1.0),
+            alpha: ps.float("alpha", 2.0)?,
         })
     }
 
