@@ -3,57 +3,19 @@
 
 use crate::util::*;
 
-/// `scenes/hair.pbrt` rendered here at 256 spp against pbrt-v4's render at 1024: the share
-/// of 12x12 blocks within 5% and the channel means' ratios.
-fn against_pbrt_v4(extra: &[&str]) -> (f64, [f64; 3]) {
-    let reference = repo().join("docs/accuracy/hair/hair-pbrt-v4-96x96-1024spp.exr");
-    assert!(
-        reference.is_file(),
-        "{} is missing: docs/accuracy/hair.sh with PBRT set renders it",
-        reference.display()
-    );
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let scene = repo().join("scenes/hair.pbrt");
-    let mut args = vec![
-        "render",
-        scene.to_str().unwrap(),
-        "--spp",
-        "256",
-        "-o",
-        "h.exr",
-    ];
-    args.extend_from_slice(extra);
-    let o = run(&args, d);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
-    let o = run(&["diff", "--json", "h.exr", reference.to_str().unwrap()], d);
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout)
-        .unwrap_or_else(|e| panic!("diff --json: {e}; its stderr: {}", stderr(&o)));
-    let ratio = |c: usize| j["means_a"][c].as_f64().unwrap() / j["means_b"][c].as_f64().unwrap();
-    (
-        j["blocks_within_5pct"].as_f64().unwrap(),
-        [0, 1, 2].map(ratio),
-    )
-}
-
 #[test]
 fn hair_matches_pbrt_v4s_render_in_rgb_and_spectral() {
-    // Measured (docs/accuracy/hair.sh): 100% of blocks and means within 0.5% in both modes,
-    // two seeds; the same fibers read as diffuse 0.5 have 38% of blocks and blue 1.33.
+    // scenes/hair.pbrt at 256 spp against pbrt-v4's render at 1024. Measured
+    // (docs/accuracy/hair.sh): 100% of blocks and means within 0.5% in both modes, two
+    // seeds; the same fibers read as diffuse 0.5 have 38% of blocks and blue 1.33.
+    let reference = repo().join("docs/accuracy/hair/hair-pbrt-v4-96x96-1024spp.exr");
+    let scene = repo().join("scenes/hair.pbrt");
     for extra in [&[][..], &["--spectral"][..]] {
-        let (blocks, means) = against_pbrt_v4(extra);
-        assert!(
-            blocks >= 0.95,
-            "{extra:?}: {:.1}% of blocks within 5%",
-            100.0 * blocks
-        );
-        for (c, r) in means.iter().enumerate() {
-            assert!(
-                (r - 1.0).abs() < 0.01,
-                "{extra:?}: channel {c} at {r} of pbrt-v4's"
-            );
-        }
+        let dir = tempfile::tempdir().unwrap();
+        let mut args = vec!["--spp", "256"];
+        args.extend_from_slice(extra);
+        let got = render_against(dir.path(), &scene, &args, &reference);
+        assert_matches(got, &format!("hair {extra:?}"));
     }
 }
 

@@ -90,6 +90,17 @@ fn pbrt_media_the_importer_cannot_read_are_warned_of_or_refused_with_their_line(
         err.contains("m.pbrt:4: warning") && err.contains("\"uniformgrid\" is not supported"),
         "{err}"
     );
+    // A nanovdb medium, whose volume is a file not read, is refused.
+    let vdb = fog(
+        "",
+        "MakeNamedMedium \"grid\" \"string type\" \"nanovdb\" \"string filename\" \"c.nvdb\"",
+    );
+    let (code, err, _) = render_text(&vdb);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("m.pbrt:4") && err.contains("\"nanovdb\" is not supported"),
+        "{err}"
+    );
     // A name no MakeNamedMedium defines, a medium defined twice, a bad g or scale.
     let undefined = fog("", "").replace("\"smoke\" \"fog\"", "\"soot\" \"fog\"");
     let (code, err, _) = render_text(&undefined);
@@ -171,46 +182,14 @@ fn the_fog_box_matches_pbrt_v4s_render_of_it() {
     // pbrt-v4's volpath rendered scenes/fog-box.pbrt at 2048 spp (docs/accuracy/media.sh).
     // Here 256 spp: two seeds measured 98% and 100% of the 12x12 blocks within 5%, and
     // channel means within 0.7% of pbrt-v4's.
+    // The reference is part of the project (a `.gitignore` exception keeps it tracked).
     let dir = tempfile::tempdir().unwrap();
     let scene = repo().join("scenes/fog-box.pbrt");
-    let o = run(
-        &[
-            "render",
-            scene.to_str().unwrap(),
-            "--spp",
-            "256",
-            "-o",
-            "o.exr",
-        ],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
-    // The reference is part of the project (a `.gitignore` exception keeps it tracked):
-    // its absence is a broken checkout, not a reason to skip.
     let reference = repo().join("docs/accuracy/media/fog-box-pbrt-v4-96x96-2048spp.exr");
-    assert!(
-        reference.is_file(),
-        "{} is missing: docs/accuracy/media.sh with PBRT set renders it",
-        reference.display()
-    );
-    let o = run(
-        &["diff", "--json", "o.exr", reference.to_str().unwrap()],
-        dir.path(),
-    );
-    let d: serde_json::Value = serde_json::from_slice(&o.stdout)
-        .unwrap_or_else(|e| panic!("diff --json: {e}; its stderr: {}", stderr(&o)));
-    let blocks = d["blocks_within_5pct"].as_f64().unwrap();
+    let (blocks, means) = render_against(dir.path(), &scene, &["--spp", "256"], &reference);
     assert!(blocks >= 0.95, "{:.1}% of blocks within 5%", 100.0 * blocks);
-    for c in 0..3 {
-        let (a, b) = (
-            d["means_a"][c].as_f64().unwrap(),
-            d["means_b"][c].as_f64().unwrap(),
-        );
-        assert!(
-            (a / b - 1.0).abs() < 0.02,
-            "channel {c}: {a} against pbrt-v4's {b}"
-        );
+    for (c, r) in means.iter().enumerate() {
+        assert!((r - 1.0).abs() < 0.02, "channel {c} at {r} of pbrt-v4's");
     }
 }
 

@@ -402,11 +402,6 @@ fn killeroo_moving_matches_pbrt_v4s_render_of_it() {
         return;
     };
     let reference = repo().join("docs/accuracy/motion/killeroo-moving-pbrt-v4-256x256-1024spp.exr");
-    assert!(
-        reference.is_file(),
-        "{} is missing: docs/accuracy/motion.sh with PBRT set renders it",
-        reference.display()
-    );
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let killeroos = data.join("scenes/killeroos");
@@ -427,37 +422,10 @@ fn killeroo_moving_matches_pbrt_v4s_render_of_it() {
         "the shipped file's resolution moved"
     );
     let scene = write(d, "km.pbrt", &text);
-    let o = run(
-        &[
-            "render",
-            scene.to_str().unwrap(),
-            "--spp",
-            "64",
-            "-o",
-            "km.exr",
-        ],
-        d,
+    assert_matches(
+        render_against(d, &scene, &["--spp", "64"], &reference),
+        "killeroo-moving",
     );
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
-    let o = run(
-        &["diff", "--json", "km.exr", reference.to_str().unwrap()],
-        d,
-    );
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout)
-        .unwrap_or_else(|e| panic!("diff --json: {e}; its stderr: {}", stderr(&o)));
-    let blocks = j["blocks_within_5pct"].as_f64().unwrap();
-    assert!(blocks >= 0.95, "{:.1}% of blocks within 5%", 100.0 * blocks);
-    for c in 0..3 {
-        let (a, b) = (
-            j["means_a"][c].as_f64().unwrap(),
-            j["means_b"][c].as_f64().unwrap(),
-        );
-        assert!(
-            (a / b - 1.0).abs() < 0.01,
-            "channel {c}: {a} against pbrt-v4's {b}"
-        );
-    }
 }
 
 #[test]
@@ -467,36 +435,8 @@ fn a_moving_camera_matches_pbrt_v4s_render_of_it() {
     // 1024 spp (docs/accuracy/motion.sh); here 256: 100% of the 12x12 blocks within 5% and
     // channel means within 0.1% measured, where the still at the shutter's opening has 75%.
     let reference = repo().join("docs/accuracy/motion/moving-camera-pbrt-v4-96x72-1024spp.exr");
-    assert!(reference.is_file(), "{} is missing", reference.display());
     let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
     let scene = repo().join("scenes/moving-camera.pbrt");
-    let o = run(
-        &[
-            "render",
-            scene.to_str().unwrap(),
-            "--spp",
-            "256",
-            "-o",
-            "m.exr",
-        ],
-        d,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
-    let o = run(&["diff", "--json", "m.exr", reference.to_str().unwrap()], d);
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout)
-        .unwrap_or_else(|e| panic!("diff --json: {e}; its stderr: {}", stderr(&o)));
-    let blocks = j["blocks_within_5pct"].as_f64().unwrap();
-    assert!(blocks >= 0.95, "{:.1}% of blocks within 5%", 100.0 * blocks);
-    for c in 0..3 {
-        let (a, b) = (
-            j["means_a"][c].as_f64().unwrap(),
-            j["means_b"][c].as_f64().unwrap(),
-        );
-        assert!(
-            (a / b - 1.0).abs() < 0.01,
-            "channel {c}: {a} against pbrt-v4's {b}"
-        );
-    }
+    let got = render_against(dir.path(), &scene, &["--spp", "256"], &reference);
+    assert_matches(got, "moving-camera");
 }

@@ -164,3 +164,52 @@ pub fn read_rgb(p: &Path) -> Vec<[f32; 3]> {
     let (r, g, b) = (ch("R"), ch("G"), ch("B"));
     (0..r.len()).map(|i| [r[i], g[i], b[i]]).collect()
 }
+
+/// Renders `scene` in `dir` (`render SCENE -o image.exr` and `args`), with no warning, and
+/// compares it with `reference`, a file of the project (its absence is a broken checkout,
+/// not a reason to skip): the share of 12x12 blocks within 5% of the reference's, and each
+/// channel's mean over the reference's.
+pub fn render_against(
+    dir: &Path,
+    scene: &Path,
+    args: &[&str],
+    reference: &Path,
+) -> (f64, [f64; 3]) {
+    assert!(
+        reference.is_file(),
+        "{} is missing: its docs/accuracy script renders it",
+        reference.display()
+    );
+    let mut all = vec!["render", scene.to_str().unwrap(), "-o", "image.exr"];
+    all.extend_from_slice(args);
+    let o = run(&all, dir);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    let o = run(
+        &["diff", "--json", "image.exr", reference.to_str().unwrap()],
+        dir,
+    );
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("diff --json: {e}; its stderr: {}", stderr(&o)));
+    let ratio = |c: usize| j["means_a"][c].as_f64().unwrap() / j["means_b"][c].as_f64().unwrap();
+    (
+        j["blocks_within_5pct"].as_f64().unwrap(),
+        [0, 1, 2].map(ratio),
+    )
+}
+
+/// `render_against`'s figures hold pbrt-v4's bar: at least 95% of the blocks within 5%, and
+/// every channel's mean within 1%.
+pub fn assert_matches((blocks, means): (f64, [f64; 3]), what: &str) {
+    assert!(
+        blocks >= 0.95,
+        "{what}: {:.1}% of blocks within 5%",
+        100.0 * blocks
+    );
+    for (c, r) in means.iter().enumerate() {
+        assert!(
+            (r - 1.0).abs() < 0.01,
+            "{what}: channel {c} at {r} of the reference's"
+        );
+    }
+}

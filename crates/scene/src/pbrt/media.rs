@@ -45,6 +45,18 @@ impl Importer<'_> {
             ));
         }
         let ty = ps.string("type")?.unwrap_or_default();
+        if ty == "nanovdb" {
+            // Its volume is all in a .nvdb file this importer cannot read: vacuum in its
+            // place would be another scene, so it is refused, not warned of.
+            return Err(err(
+                path,
+                line,
+                format!(
+                    "MakeNamedMedium \"{name}\": medium type \"nanovdb\" is not supported \
+                     (its .nvdb volume is not read; only \"homogeneous\" media are)"
+                ),
+            ));
+        }
         if ty != "homogeneous" {
             for p in &ps.params {
                 p.used.set(true);
