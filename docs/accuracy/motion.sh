@@ -2,7 +2,9 @@
 # rackfocus's motion blur against pbrt-v4's: pbrt-v4-scenes' killeroo-moving
 # (../shared/data/scenes/killeroos/killeroo-moving.pbrt: two killeroos moving under
 # ActiveTransform) at 256x256, and scenes/moving-camera.pbrt (a camera sliding and turning
-# over part of the interval, past a ball that rises and turns) at 96x72; 256 spp each.
+# over part of the interval, past a ball that rises and turns) at 96x72, and that scene
+# mirrored (`Scale -1 1 1` first: pbrt-v4 drops the mirror between the ends of a moving
+# transform, rackfocus keeps it, docs/pbrt-v4.md); 256 spp each.
 #
 #   bash docs/accuracy/motion.sh [BINARY]   (default: a fresh target/release/rackfocus)
 #   PBRT=/path/to/pbrt bash docs/accuracy/motion.sh   (first renders the references anew)
@@ -28,8 +30,8 @@ sed -e 's/"integer \([xy]\)resolution" \[ [0-9]* \]/"integer \1resolution" [ 256
     -e 's/"integer pixelsamples" \[ [0-9]* \]/"integer pixelsamples" [ 1024 ]/' \
     "$data/killeroo-moving.pbrt" > "$tmp/km.pbrt"
 grep -q '\[ 256 \]' "$tmp/km.pbrt" && grep -q '\[ 1024 \]' "$tmp/km.pbrt"
-compare() { # NAME SCENE REFERENCE
-  local name=$1 scene=$2 ref=$3 rc=0
+compare() { # NAME SCENE REFERENCE [WARNED]: WARNED, the warning the scene must give
+  local name=$1 scene=$2 ref=$3 warned=${4:-} rc=0
   if [ -n "${PBRT:-}" ]; then
     "$PBRT" --quiet --nthreads 2 --outfile "$tmp/ref.exr" "$scene"
     mv "$tmp/ref.exr" "$ref"
@@ -37,7 +39,9 @@ compare() { # NAME SCENE REFERENCE
   [ -f "$ref" ] || { echo "motion.sh: $ref is absent (give PBRT to render it)" >&2; exit 2; }
   "$R" render "$scene" --spp 256 -o "$tmp/$name.exr" --json \
     > "$out/$name-render.json" 2> "$tmp/err" || { cat "$tmp/err" >&2; exit 1; }
-  if grep -qi warning "$tmp/err"; then cat "$tmp/err" >&2; exit 1; fi
+  if [ -n "$warned" ]; then
+    grep -q "$warned" "$tmp/err" || { cat "$tmp/err" >&2; exit 1; }
+  elif grep -qi warning "$tmp/err"; then cat "$tmp/err" >&2; exit 1; fi
   "$R" diff --json "$tmp/$name.exr" "$ref" --png-a "$out/$name-rackfocus.png" \
     --png-b "$out/$name-pbrt-v4.png" --diff-png "$out/$name-diff.png" \
     > "$out/$name-diff.json" || rc=$?
@@ -45,6 +49,9 @@ compare() { # NAME SCENE REFERENCE
 }
 compare killeroo-moving "$tmp/km.pbrt" "$out/killeroo-moving-pbrt-v4-256x256-1024spp.exr"
 compare moving-camera scenes/moving-camera.pbrt "$out/moving-camera-pbrt-v4-96x72-1024spp.exr"
+{ echo "Scale -1 1 1"; cat scenes/moving-camera.pbrt; } > "$tmp/mirrored.pbrt"
+compare moving-camera-mirrored "$tmp/mirrored.pbrt" \
+  "$out/moving-camera-mirrored-pbrt-v4-96x72-1024spp.exr" "mirroring transform"
 # The still: killeroo-moving converted, its shutter shut at the start.
 "$R" convert "$tmp/km.pbrt" -o "$tmp/km.toml" 2> "$tmp/err" || { cat "$tmp/err" >&2; exit 1; }
 python3 - "$tmp/km.toml" <<'PY'
@@ -65,10 +72,14 @@ print(f"{version}, 256 spp, both cores, against pbrt-v4 5f7a606 (spectral, 1024 
       "same size: pbrt-v4-scenes' `killeroo-moving.pbrt` (Apache-2.0; see "
       "`../shared/data/MANIFEST.md`), two killeroos under `ActiveTransform`, and "
       "`scenes/moving-camera.pbrt`, a camera sliding and turning over part of the interval "
-      "past a ball that rises and turns. Written by `docs/accuracy/motion.sh`.\n")
+      "past a ball that rises and turns, and that scene mirrored (`Scale -1 1 1` first): "
+      "pbrt-v4 drops the mirror of a moving transform between its ends, rackfocus keeps it "
+      "(docs/pbrt-v4.md), so there the images part. Written by `docs/accuracy/motion.sh`.\n")
 print("| scene | R | G | B | all | 12x12 blocks within 5% | CPU s |")
 print("|---|---|---|---|---|---|---|")
-for name, size in (("killeroo-moving", "256x256"), ("moving-camera", "96x72")):
+rows = (("killeroo-moving", "256x256"), ("moving-camera", "96x72"),
+        ("moving-camera-mirrored", "96x72"))
+for name, size in rows:
     d = json.load(open(f"{out}/{name}-diff.json"))
     r = json.load(open(f"{out}/{name}-render.json"))
     cells = " | ".join(f"{a / b:.3f}" for a, b in zip(d["means_a"], d["means_b"]))
@@ -77,7 +88,7 @@ for name, size in (("killeroo-moving", "256x256"), ("moving-camera", "96x72")):
 print("\nMeans are rackfocus / pbrt-v4 per channel. rackfocus, pbrt-v4, where rackfocus is "
       "brighter (red) or darker (blue), full at 25%, and for killeroo-moving rackfocus with "
       "the shutter shut at the start (a still, 64 spp):\n")
-for name in ("killeroo-moving", "moving-camera"):
+for name, _ in rows:
     print(f"![rackfocus]({name}-rackfocus.png) ![pbrt-v4]({name}-pbrt-v4.png) "
           f"![difference]({name}-diff.png)" +
           (" ![still](killeroo-moving-still.png)" if name == "killeroo-moving" else "") + "\n")

@@ -440,3 +440,39 @@ fn a_moving_camera_matches_pbrt_v4s_render_of_it() {
     let got = render_against(dir.path(), &scene, &["--spp", "256"], &reference);
     assert_matches(got, "moving-camera");
 }
+
+#[test]
+fn moving_instances_count_three_times_against_the_memory_budget() {
+    // A moving instance keeps its motion and its end's placement besides its own (768
+    // bytes, three triangles' worth): 2000 of them pass a budget of 4096 triangles still
+    // and are refused, naming the field, moving.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let many = |end: &str| {
+        let mut s = BALL.split("[[instances]]").next().unwrap().to_string();
+        for k in 0..2000 {
+            let x = k as f64 * 0.01;
+            s += &format!(
+                "[[instances]]\nobject = \"ball\"\nmatrix = [[1, 0, 0, {x}], [0, 1, 0, 0], [0, 0, 1, 5]]\n{end}"
+            );
+        }
+        s
+    };
+    let still = write(d, "still.toml", &many(""));
+    let moving = write(d, "moving.toml", &many(&format!("{END}\n")));
+    let budget = ["--max-scene-memory", "1M", "--spp", "1"];
+    let mut args = vec!["render", still.to_str().unwrap(), "-o", "still.exr"];
+    args.extend_from_slice(&budget);
+    let o = run(&args, d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    args[1] = moving.to_str().unwrap();
+    args[3] = "moving.exr";
+    let o = run(&args, d);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(
+        e.contains("instances") && e.contains("--max-scene-memory"),
+        "{e}"
+    );
+    assert!(!d.join("moving.exr").exists());
+}

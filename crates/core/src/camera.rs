@@ -160,11 +160,15 @@ impl Camera {
     /// The camera at motion time `time` (held at the ends outside [0, 1]): itself when it
     /// does not move.
     pub fn at(&self, time: f32) -> Camera {
-        let mut c = self.clone();
+        // Every field but the motion copied: a clone would allocate the motion's box for
+        // each sample, only to drop it.
+        let mut c = Camera {
+            motion: None,
+            ..*self
+        };
         let Some(m) = &self.motion else {
             return c;
         };
-        c.motion = None;
         if time <= 0.0 {
             return c;
         }

@@ -151,23 +151,40 @@ impl Hair {
         (gamma_t, tr)
     }
 
-    /// The value (divided by `|cos theta_i|`) and the sampling density for `wo`, `wi`.
-    pub fn eval(&self, wo: Vec3A, wi: Vec3A) -> (Vec3A, f32) {
+    /// What depends on `wo` alone: its elevation and azimuth, the offset angles outside and
+    /// inside the fiber, the lobes' attenuations and their sampling probabilities.
+    fn seen(&self, wo: Vec3A) -> Seen {
         let (sin_o, cos_o) = (wo.x, safe_sqrt(1.0 - wo.x * wo.x));
-        let (sin_i, cos_i) = (wi.x, safe_sqrt(1.0 - wi.x * wi.x));
-        let phi = math::atan2(wi.z, wi.y) - math::atan2(wo.z, wo.y);
-        let gamma_o = asin_safe(self.h);
         let (gamma_t, tr) = self.inside(sin_o, cos_o);
         let ap = attenuation(cos_o, self.eta, self.h, tr);
-        let weights = lobe_pdfs(&ap);
+        Seen {
+            sin_o,
+            cos_o,
+            phi_o: math::atan2(wo.z, wo.y),
+            gamma_o: asin_safe(self.h),
+            gamma_t,
+            weights: lobe_pdfs(&ap),
+            ap,
+        }
+    }
+
+    /// The value (divided by `|cos theta_i|`) and the sampling density for `wo`, `wi`.
+    pub fn eval(&self, wo: Vec3A, wi: Vec3A) -> (Vec3A, f32) {
+        self.eval_seen(&self.seen(wo), wi)
+    }
+
+    /// `eval` with what `wo` gives already worked out.
+    fn eval_seen(&self, o: &Seen, wi: Vec3A) -> (Vec3A, f32) {
+        let (sin_i, cos_i) = (wi.x, safe_sqrt(1.0 - wi.x * wi.x));
+        let phi = math::atan2(wi.z, wi.y) - o.phi_o;
         let (mut f, mut pdf) = (Vec3A::ZERO, 0.0);
-        for (p, (a, w)) in ap.iter().zip(weights).enumerate() {
+        for (p, (a, w)) in o.ap.iter().zip(o.weights).enumerate() {
             let (m, n) = if p < P_MAX {
-                let (sp, cp) = self.tilted(p, sin_o, cos_o);
+                let (sp, cp) = self.tilted(p, o.sin_o, o.cos_o);
                 let m = mp(cos_i, cp, sin_i, sp, self.v(p));
-                (m, np(phi, p, self.s, gamma_o, gamma_t))
+                (m, np(phi, p, self.s, o.gamma_o, o.gamma_t))
             } else {
-                let m = mp(cos_i, cos_o, sin_i, sin_o, self.v(P_MAX));
+                let m = mp(cos_i, o.cos_o, sin_i, o.sin_o, self.v(P_MAX));
                 (m, 1.0 / (2.0 * PI))
             };
             f += *a * (m * n);
@@ -182,22 +199,18 @@ impl Hair {
     /// Samples `wi` for `wo`: `u_lobe` chooses the lobe (and is used again, rescaled, for
     /// the azimuth, as pbrt-v4 does), `u` the elevation and its spread about the lobe.
     pub fn sample(&self, wo: Vec3A, u_lobe: f32, u: Vec2) -> Option<crate::material::BsdfSample> {
-        let (sin_o, cos_o) = (wo.x, safe_sqrt(1.0 - wo.x * wo.x));
-        let phi_o = math::atan2(wo.z, wo.y);
-        let gamma_o = asin_safe(self.h);
-        let (gamma_t, tr) = self.inside(sin_o, cos_o);
-        let weights = lobe_pdfs(&attenuation(cos_o, self.eta, self.h, tr));
+        let o = self.seen(wo);
         // The lobe, and `u_lobe` remapped to [0, 1) within it.
         let (mut p, mut lo) = (P_MAX, 0.0);
-        for (k, w) in weights.iter().enumerate() {
+        for (k, w) in o.weights.iter().enumerate() {
             if u_lobe < lo + w || k == P_MAX {
                 p = k;
                 break;
             }
             lo += w;
         }
-        let uc = ((u_lobe - lo) / weights[p]).clamp(0.0, 1.0 - f32::EPSILON / 2.0);
-        let (sp, cp) = self.tilted(p, sin_o, cos_o);
+        let uc = ((u_lobe - lo) / o.weights[p]).clamp(0.0, 1.0 - f32::EPSILON / 2.0);
+        let (sp, cp) = self.tilted(p, o.sin_o, o.cos_o);
         let v = self.v(p);
         let cos_theta = 1.0 + v * ln(u.x.max(1e-5) + (1.0 - u.x) * math::exp(-2.0 / v));
         let sin_theta = safe_sqrt(1.0 - cos_theta * cos_theta);
@@ -205,13 +218,13 @@ impl Hair {
         let sin_i = (-cos_theta * sp + sin_theta * cos_phi * cp).clamp(-1.0, 1.0);
         let cos_i = safe_sqrt(1.0 - sin_i * sin_i);
         let dphi = if p < P_MAX {
-            phi_of(p, gamma_o, gamma_t) + sample_trimmed_logistic(uc, self.s)
+            phi_of(p, o.gamma_o, o.gamma_t) + sample_trimmed_logistic(uc, self.s)
         } else {
             2.0 * PI * uc
         };
-        let (s, c) = math::sin_cos(phi_o + dphi);
+        let (s, c) = math::sin_cos(o.phi_o + dphi);
         let wi = Vec3A::new(sin_i, cos_i * c, cos_i * s);
-        let (f, pdf) = self.eval(wo, wi);
+        let (f, pdf) = self.eval_seen(&o, wi);
         (pdf > 0.0 && pdf.is_finite()).then_some(crate::material::BsdfSample {
             f,
             wi,
@@ -220,6 +233,17 @@ impl Hair {
             pdf_mis: pdf,
         })
     }
+}
+
+/// What a fiber's scattering depends on of the outgoing direction alone (`Hair::seen`).
+struct Seen {
+    sin_o: f32,
+    cos_o: f32,
+    phi_o: f32,
+    gamma_o: f32,
+    gamma_t: f32,
+    ap: [Vec3A; P_MAX + 1],
+    weights: [f32; P_MAX + 1],
 }
 
 /// The absorption that gives reflectance `c` after many scatterings (pbrt-v4's fit).

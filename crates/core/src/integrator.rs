@@ -285,32 +285,14 @@ fn camera_sample<const MOVING: bool>(
     sampler.set_dimension(DIM_FILM);
     let offset = set.filter.sample(sampler.get_2d());
     let film = Vec2::new(x as f32 + 0.5, y as f32 + 0.5) + offset;
+    // Where something moves, the sample's time over the shutter, and the camera then.
+    let (mut time, mut moved) = (0.0, None);
     if MOVING {
-        let shutter = scene.shutter.unwrap_or([0.0, 0.0]);
-        let ray = moving_camera_ray(camera, film, shutter, &mut sampler);
-        return (ray, sampler);
+        let [open, close] = scene.shutter.unwrap_or([0.0, 0.0]);
+        sampler.set_dimension(DIM_TIME);
+        time = open + (close - open) * sampler.get_1d();
+        moved = camera.motion.as_ref().map(|_| camera.at(time));
     }
-    let ray = if camera.is_pinhole() {
-        camera.primary_ray(film)
-    } else {
-        sampler.set_dimension(DIM_LENS);
-        camera.generate_ray(film, sampler.get_2d())
-    };
-    (ray, sampler)
-}
-
-/// `camera_sample`'s ray where something moves: at a time drawn over the shutter interval,
-/// from the camera where it is then.
-#[inline(always)]
-fn moving_camera_ray(
-    camera: &crate::camera::Camera,
-    film: Vec2,
-    [open, close]: [f32; 2],
-    sampler: &mut PixelSampler,
-) -> Ray {
-    sampler.set_dimension(DIM_TIME);
-    let time = open + (close - open) * sampler.get_1d();
-    let moved = camera.motion.as_ref().map(|_| camera.at(time));
     let camera = moved.as_ref().unwrap_or(camera);
     let mut ray = if camera.is_pinhole() {
         camera.primary_ray(film)
@@ -319,7 +301,7 @@ fn moving_camera_ray(
         camera.generate_ray(film, sampler.get_2d())
     };
     ray.time = time;
-    ray
+    (ray, sampler)
 }
 
 /// Radiance along a camera ray through the film's sensor (and the auxiliary values of its

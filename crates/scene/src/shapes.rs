@@ -203,8 +203,15 @@ impl Builder<'_> {
             index.insert(name.as_str(), geom.objects.len() as u32);
             geom.objects.push(built.geom);
         }
-        // An instance costs about as much as a triangle (a transform and a BVH node).
-        self.check_triangles(p!["instances"], triangles, file.instances.len())?;
+        // An instance costs about as much as a triangle (a transform and a BVH node); a
+        // moving one three (its motion and its end's placement besides: 768 bytes).
+        let moving = file
+            .instances
+            .iter()
+            .filter(|i| i.matrix_end.is_some())
+            .count();
+        let units = file.instances.len() + 2 * moving;
+        self.check_triangles(p!["instances"], triangles, units)?;
         for (k, inst) in file.instances.iter().enumerate() {
             let at = |f: &'static str| vec![Seg::from("instances"), Seg::Index(k), Seg::from(f)];
             let Some(&o) = index.get(inst.object.as_str()) else {
