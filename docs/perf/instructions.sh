@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Instructions per sample of the benchmark scenes, counted by callgrind: repeatable on a
+# Instructions per sample of the benchmark scenes (and, with ../shared/data, of coffee and
+# killeroo-coated-gold, whose coated materials are pbrt-v4's layered walk), counted by callgrind: repeatable on a
 # shared, noisy machine (the same binary and inputs give the same count), so a small change
 # to the sample path can be judged by it where seconds cannot. Each scene is rendered on one
 # thread at two sample counts; the difference over the extra samples is the per-sample cost,
@@ -15,19 +16,28 @@ command -v valgrind >/dev/null || { echo "instructions.sh: valgrind is not insta
 out=docs/perf/instructions.txt
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-count() { # scene width height spp -> instructions
-  valgrind --tool=callgrind --callgrind-out-file=/dev/null "$R" render "scenes/$1.toml" \
+count() { # scene-file width height spp -> instructions
+  valgrind --tool=callgrind --callgrind-out-file=/dev/null "$R" render "$1" \
     --threads 1 --width "$2" --height "$3" --spp "$4" -o "$tmp/x.exr" 2>&1 \
     | sed -n 's/.*Collected : \([0-9]*\).*/\1/p'
 }
 {
   echo "# Instructions per sample (callgrind), one thread, $("$R" --version)"
   echo "# scene, size, spp a -> b: instructions at a, at b, per extra sample"
-  for s in "spheres-dof 160 120 2 6" "cornell-dof 100 100 2 6" "bunny-dof 100 75 2 6"; do
+  data=../shared/data/scenes
+  scenes=("spheres-dof scenes/spheres-dof.toml 160 120 2 6"
+    "cornell-dof scenes/cornell-dof.toml 100 100 2 6" "bunny-dof scenes/bunny-dof.toml 100 75 2 6")
+  if [ -d "$data" ]; then
+    scenes+=("coffee $data/coffee/scene-v4.pbrt 40 50 2 6"
+      "killeroo-coated-gold $data/killeroos/killeroo-coated-gold.pbrt 50 50 2 6")
+  else
+    echo "# coffee and killeroo-coated-gold left out: $data is absent"
+  fi
+  for s in "${scenes[@]}"; do
     set -- $s
-    a=$(count "$1" "$2" "$3" "$4")
-    b=$(count "$1" "$2" "$3" "$5")
-    per=$(( (b - a) / ($2 * $3 * ($5 - $4)) ))
-    echo "$1 ${2}x${3} spp $4 -> $5: $a, $b, $per per sample"
+    a=$(count "$2" "$3" "$4" "$5")
+    b=$(count "$2" "$3" "$4" "$6")
+    per=$(( (b - a) / ($3 * $4 * ($6 - $5)) ))
+    echo "$1 ${3}x${4} spp $5 -> $6: $a, $b, $per per sample"
   done
 } | tee "$out"

@@ -19,7 +19,7 @@ use glam::{Vec2, Vec3A};
 
 /// A coated material's parameters (pbrt-v4's names and defaults in brackets): its base is
 /// Lambertian (`coateddiffuse`) or, with `metal`, a conductor (`coatedconductor`).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Coated {
     /// A diffuse base's Lambertian reflectance (`reflectance`, 0.5).
     pub reflectance: Vec3A,
@@ -82,8 +82,8 @@ impl Base {
         })
     }
 
-    fn f(&self, wo: Vec3A, wi: Vec3A) -> Vec3A {
-        self.0.eval(wo, wi).0
+    fn eval(&self, wo: Vec3A, wi: Vec3A) -> (Vec3A, f32) {
+        self.0.eval(wo, wi)
     }
 
     fn pdf(&self, wo: Vec3A, wi: Vec3A) -> f32 {
@@ -168,6 +168,14 @@ impl Coated {
         (self.f(wo, wi), self.pdf(wo, wi))
     }
 
+    /// The density `eval` gives for a pair `sample` returned: what its `pdf_mis` leaves to
+    /// be worked out where a path needs it (few paths do: only those that meet a light
+    /// next), the same bits as if it had been worked out then.
+    pub fn pdf_mis(&self, wo: Vec3A, wi: Vec3A) -> f32 {
+        let (wo, wi) = if wo.z < 0.0 { (-wo, -wi) } else { (wo, wi) };
+        self.pdf(wo, wi)
+    }
+
     /// `f` for both directions above the coat.
     fn f(&self, wo: Vec3A, wi: Vec3A) -> Vec3A {
         let coat = self.coat();
@@ -228,13 +236,13 @@ impl Coated {
             }
             // At the base: light through the coat towards wi, weighted against sampling.
             if !base.specular() {
+                let (base_f, base_pdf) = base.eval(-w, -wis.wi);
                 let wt = if coat.smooth() {
                     1.0
                 } else {
-                    power_heuristic(wis.pdf, base.pdf(-w, -wis.wi))
+                    power_heuristic(wis.pdf, base_pdf)
                 };
-                f += beta * base.f(-w, -wis.wi) * wis.wi.z.abs() * (wt * tr(thick, wis.wi)) * wis.f
-                    / wis.pdf;
+                f += beta * base_f * wis.wi.z.abs() * (wt * tr(thick, wis.wi)) * wis.f / wis.pdf;
             }
             let (uc, u) = (rng.uniform(), rng.uniform_2d());
             let Some(bs) = base.sample(-w, uc, u) else {
@@ -321,9 +329,9 @@ impl Coated {
             return None;
         }
         let out = |f: Vec3A, wi: Vec3A, pdf: f32, specular: bool| {
-            // wo and wi are on the upper side here: what eval() would flip them to. Only
-            // the density is needed, not another walk for f.
-            let pdf_mis = if specular { pdf } else { self.pdf(wo, wi) };
+            // The density for MIS is another walk (`pdf_mis`), left to the path to make
+            // if it meets a light.
+            let pdf_mis = if specular { pdf } else { f32::NAN };
             let wi = if flip { -wi } else { wi };
             Some(BsdfSample {
                 f,
@@ -522,7 +530,7 @@ mod tests {
         let balanced = coated(0.8, 0.2);
         let pbrt = Coated {
             mis: LayeredMis::PbrtV4,
-            ..balanced.clone()
+            ..balanced
         };
         let (s, i) = albedos(&balanced, wo, n);
         let (s2, i2) = albedos(&pbrt, wo, n);
@@ -593,6 +601,38 @@ mod tests {
                 "coat {ca} metal {ma}: sampled {s}, integrated {i}"
             );
             assert!(s > 0.5 && s < 1.0, "{s}");
+        }
+    }
+
+    #[test]
+    fn the_density_left_for_later_is_the_one_eval_gives() {
+        // Rough and smooth coats, diffuse and metal bases, from above and below.
+        for m in [
+            coated(0.6, 0.25),
+            coated(0.3, 0.0),
+            over_metal(0.3, 0.2, 3.0),
+        ] {
+            for (i, wo) in [Vec3A::new(0.2, 0.3, 0.93), Vec3A::new(-0.6, 0.1, -0.79)]
+                .into_iter()
+                .enumerate()
+            {
+                let wo = wo.normalize();
+                let mut s = PixelSampler::new(SamplerKind::Independent, 5, 1, 0, 0, i as u64);
+                for _ in 0..200 {
+                    let uc = s.get_1d();
+                    let Some(bs) = m.sample(wo, uc, s.get_2d()) else {
+                        continue;
+                    };
+                    if bs.specular {
+                        assert_eq!(bs.pdf_mis, bs.pdf);
+                        continue;
+                    }
+                    assert!(bs.pdf_mis.is_nan(), "left for later");
+                    let later = m.pdf_mis(wo, bs.wi);
+                    assert_eq!(later.to_bits(), m.eval(wo, bs.wi).1.to_bits());
+                    assert!(later > 0.0);
+                }
+            }
         }
     }
 

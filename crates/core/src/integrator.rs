@@ -533,8 +533,11 @@ struct Path<C, V> {
     eta_scale: f32,
     depth: u32,
     specular_bounce: bool,
+    /// The last scattering's density for MIS; NaN where it is `deferred`'s to work out.
     prev_pdf: f32,
     prev_p: Vec3A,
+    /// A layered material's MIS density, left until the path meets a light (`pdf_mis`).
+    deferred: Option<Deferred>,
     /// How `l` and `beta` carry light (for a spectral path, their lanes' wavelengths).
     carrier: C,
     vol: V,
@@ -556,6 +559,17 @@ impl<C: Carrier, V: Volume> Path<C, V> {
             specular_bounce: false,
             prev_pdf: 0.0,
             prev_p: ray.o,
+            deferred: None,
+        }
+    }
+
+    /// The last scattering's density for MIS, worked out now if it was left (NaN).
+    #[inline(always)]
+    fn prev_pdf(&self) -> f32 {
+        if self.prev_pdf.is_nan() {
+            deferred_pdf(&self.deferred)
+        } else {
+            self.prev_pdf
         }
     }
 
@@ -623,7 +637,7 @@ impl<C: Carrier, V: Volume> Path<C, V> {
                         hit.t
                     };
                     let lp = lights.pdf(geom, env, li, self.prev_p, self.ray.d, t, sp.ng);
-                    self.l += self.beta * le * power_heuristic(self.prev_pdf, lp);
+                    self.l += self.beta * le * power_heuristic(self.prev_pdf(), lp);
                 }
             }
         }
@@ -693,6 +707,9 @@ impl<C: Carrier, V: Volume> Path<C, V> {
         }
         self.specular_bounce = bs.specular;
         self.prev_pdf = bs.pdf_mis;
+        if bs.pdf_mis.is_nan() {
+            self.deferred = deferral(material, wo, bs.wi);
+        }
         self.prev_p = sp.p;
         if !self.beta.is_finite() || self.beta == Vec3A::ZERO {
             return false;
@@ -730,7 +747,7 @@ impl<C: Carrier, V: Volume> Path<C, V> {
                     0.0,
                     Vec3A::ZERO,
                 );
-                self.l += self.beta * le * power_heuristic(self.prev_pdf, lp);
+                self.l += self.beta * le * power_heuristic(self.prev_pdf(), lp);
             }
             _ => self.l += self.beta * le,
         }
@@ -851,6 +868,38 @@ fn hair_basis(geom: &crate::geometry::Geometry, ray: &Ray, hit: &Hit, ns: Vec3A)
         t: ns.cross(s),
         n: ns,
     }
+}
+
+/// What a layered material's MIS density needs when it is worked out later: the material
+/// as it was resolved at the hit (textures read, lifted to the path's wavelengths) and the
+/// pair in its frame.
+struct Deferred {
+    coated: crate::material::Coated,
+    wo: Vec3A,
+    wi: Vec3A,
+}
+
+/// The deferral of `material`'s density for (`wo`, `wi`); only a layered material defers.
+#[cold]
+#[inline(never)]
+fn deferral(material: &crate::material::Material, wo: Vec3A, wi: Vec3A) -> Option<Deferred> {
+    match material {
+        crate::material::Material::Coated(coated) => Some(Deferred {
+            coated: *coated,
+            wo,
+            wi,
+        }),
+        _ => None,
+    }
+}
+
+/// A deferred density, worked out (0 if there is none, which no material leaves).
+#[cold]
+#[inline(never)]
+fn deferred_pdf(deferred: &Option<Deferred>) -> f32 {
+    deferred
+        .as_ref()
+        .map_or(0.0, |d| d.coated.pdf_mis(d.wo, d.wi))
 }
 
 /// Light sampled directly from the lights at a non-specular hit, weighted by multiple

@@ -223,7 +223,7 @@ impl Scene {
                 Material::Coated(crate::coated::Coated {
                     reflectance: self.textures[t].eval(uv()),
                     texture: None,
-                    ..c.clone()
+                    ..*c
                 })
             }
             // pbrt-v4's offset across the fiber: -1 + 2 v.
