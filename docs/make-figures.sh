@@ -10,7 +10,8 @@
 #   docs/perf/ablations.md       the defaults' measurements: Russian roulette depth, next-event
 #                                estimation of a constant sky, pinhole against thin lens
 #   docs/perf/exr-compression.txt  EXR compressions, time and size (docs/perf/exr-compression.sh)
-#   docs/perf/peers.md           the peers' published figures and the targets, with sources
+#   docs/perf/peers.md           Mitsuba 3 and pbrt-v4 side by side (docs/perf/peers.sh; needs
+#                                PBRT and MITSUBA, see there)
 #   docs/perf/spectral.md        the spectral mode against RGB, samples per CPU-second
 #                                (docs/perf/spectral.sh; coffee needs ../shared/data)
 #   docs/accuracy/               run time against error (bench error) and stress.md
@@ -103,84 +104,9 @@ if want ablations; then
   cat docs/perf/ablations.md
 fi
 
-# The peers' figures were measured by others or in earlier sessions (they cannot all be
-# built here); they are written down with their source, beside the targets.
-want peers && cat > docs/perf/peers.md <<'EOF'
-# Peers' figures and targets
-
-Not measured by this script: where each figure comes from is given beside it.
-
-| | Ray Tracing in One Weekend as published | RTIOW with a fast random generator | pbrt-v4 | source |
-|---|---|---|---|---|
-| samples per CPU-second, spheres-dof, one thread | 5.3 M | 9.6 M | 0.37 M | issue 14 (RTIOW built from its public source and run side by side); the project's brief (pbrt-v4) |
-| instructions per sample | ~1,790 (29% in `rand()`) | ~1,340 | | issue 14 (callgrind) |
-| RMSE at about 1 CPU-second (vs pbrt-v4 4096 spp) | 0.0148 | 0.0113 | 0.0176 | issue 14; the project's brief (pbrt-v4) |
-| peak memory | 4 MiB | 4 MiB | | issue 14 |
-| RMSE growth of spheres-dof moved by 1e6 | | | 3.4% | the project's brief |
-
-rackfocus in issue 14's side-by-side run with RTIOW: 4.8 M samples per CPU-second, ~1,610
-instructions per sample, RMSE 0.0086 at about 1 CPU-second, 18 MiB at peak.
-
-Again on 2026-12-21 (rackfocus 6818e45; RTIOW as published, its world and camera set to
-spheres-dof's and its sky to white, g++ -O3, built in a temporary folder): whole processes,
-one thread, pinned, 9 pairs of `farm-bench`: rackfocus took 1.22x RTIOW's CPU time (1.311 s
-against 1.079 s, medians: 3.75 M against 4.55 M samples per CPU-second, RTIOW's PPM writing
-included).
-
-Again on 2026-12-22 (rackfocus 5730e5e, the same RTIOW build), in a noisy hour: two calls of
-`farm-bench`, pinned, gave rackfocus 0.98x and 0.92x RTIOW's CPU time (medians of 9 and 15
-pairs: 1.158 s against 1.196 s, and 1.196 s against 1.314 s; the pairs' ratios ranged
-0.83-1.10 and 0.68-1.10). About even, where the target is 1.5x faster.
-
-Again on 2026-12-22, later (rackfocus 9345391; RTIOW rebuilt the same way): 11 pinned pairs,
-rackfocus took 0.97x RTIOW's CPU time (1.095 s against 1.130 s, medians; the pairs' ratios
-ranged 0.80-1.16). The same hour, against issue 14's main (574fc3b, built beside it):
-bunny-dof at 64 spp took 0.71x its CPU time (4.061 s against 5.687 s, 7 pairs, 0.65-0.78),
-1.40x its samples per CPU-second where the target is 3x; spheres-dof (rackfocus 65d98e8,
-whose spheres path is 9345391's) 0.78x (9 pairs, 0.73-0.81), 1.28x its samples per
-CPU-second.
-
-Again on 2026-12-22, in a later session (rackfocus 0e64e59, the closest-hit traversal's
-two-lane order and the branch-free any-hit and tent-filter changes; RTIOW rebuilt the same
-way): 11 pinned pairs, rackfocus took 0.96x RTIOW's CPU time on spheres-dof (1.002 s against
-1.045 s, medians; pairs 0.88-0.99). Against issue 14's main (574fc3b, built beside it),
-bunny-dof at 64 spp took 0.66x its CPU time (3.461 s against 5.258 s, 9 pairs, 0.64-0.68):
-1.51x its samples per CPU-second, where the target is 3x.
-
-Again on 2026-12-22, in a later session (rackfocus bba87bc: a bounce's BSDF sample drawn
-before its ray is traced, the frame hashed only for --json; the same RTIOW build): 11 pinned
-pairs, rackfocus took 0.95x RTIOW's CPU time on spheres-dof (0.979 s against 1.033 s,
-medians; pairs 0.89-1.06), 1.05x its speed where the target is 1.5x. Against the session's
-start (14a16a4), 15 pairs: 0.98x the CPU time (0.981 s against 0.999 s; pairs 0.94-1.02).
-
-How far a cheaper sampler could go on spheres-dof (scratch builds of 14a16a4, not
-committed; `render --json`, one thread, three runs each, interleaved): with the scene's
-`sampler = "independent"` (three hashes a 2D value) 5.6-5.8 M samples per CPU-second against
-4.9-5.0 M with Sobol; with that sampler's values replaced by one multiply-and-shift of the
-address (no sampler work to speak of, and no use as a sampler) 6.0-6.1 M. Without any
-sampler work the render would run at about 1.2x: 8 M needs the rest of the path about 1.3x
-faster again.
-
-Where the instructions go, per sample of spheres-dof (80x60, 16 spp, one thread,
-callgrind, the render loop only; rackfocus built with its closest-hit query kept out of
-line to be counted, RTIOW as above with -O3 -g): rackfocus 1413 instructions, of which 373
-in intersection (1.86 rays a sample, 200 a ray, six spheres tested four at a time with
-pbrt-v4's error bounds) and 1040 outside it; RTIOW 1850, of which 928 in
-`hittable_list::hit` (1.89 rays a sample, 491 a ray, in double precision) and 922 outside
-it, 508 of those in glibc's `rand()` (9.8 calls a sample). Outside intersection rackfocus
-does 1.13x the work of RTIOW as published and 2.5x that of RTIOW without its `rand()`
-(414), where issue 14 asks for at most twice RTIOW's.
-
-| target | | source |
-|---|---|---|
-| spheres-dof, one thread | at least 8 M samples per CPU-second, and 1.5x RTIOW as published side by side | issue 14 |
-| bunny-dof, one thread | 3x the samples per CPU-second of the 2026-12 main | issue 14 |
-| RMSE at 64 and 256 spp | no worse than 0.0086 / 0.0044 | issue 14 |
-| peak memory of spheres-dof | under 12 MiB | issue 14 |
-| converged image mean against pbrt-v4's | within 0.3% (not checked: pbrt-v4 cannot be built here) | the project's first brief |
-| cluster --workers 2 against render --threads 2 | 1.10x the wall time | the cluster's issue |
-| coordinator capacity | 5,000 results merged per second | the farm's capacity issue |
-EOF
+# The peers side by side in one run (pbrt-v4 and Mitsuba 3 from PBRT and MITSUBA in the
+# environment; without them peers.sh says so and keeps the last peers.md).
+want peers && bash docs/perf/peers.sh "$R"
 
 want instructions && bash docs/perf/instructions.sh "$R"
 want exr && bash docs/perf/exr-compression.sh
