@@ -259,6 +259,8 @@ def pbrt_copy(src, width, height, work):
     text = open(src).read()
     for axis, n in (("x", width), ("y", height)):
         key = f'"integer {axis}resolution" [ '
+        if key not in text:
+            raise Unsupported(f"{src}: no {key}...] to set the size in")
         start = text.index(key) + len(key)
         end = text.index("]", start)
         text = text[:start] + f"{n} " + text[end:]
@@ -341,8 +343,9 @@ def mitsuba_run(python, scene, sampler, out, work):
     """CPU seconds of one Mitsuba render in a process of its own (its kernel compiled, or
     read from drjit's cache, by a first render that is not timed)."""
     runner = os.path.join(work, "mitsuba_runner.py")
-    with open(runner, "w") as f:
-        f.write(MITSUBA_RUNNER)
+    if not os.path.exists(runner):
+        with open(runner, "w") as f:
+            f.write(MITSUBA_RUNNER)
     job = json.dumps({"scene": scene, "sampler": sampler, "out": out})
     res = subprocess.run([python, runner, job], check=True, capture_output=True, text=True)
     return float(res.stdout.strip().splitlines()[-1])

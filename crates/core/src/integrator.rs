@@ -880,6 +880,7 @@ struct Deferred {
 }
 
 /// The deferral of `material`'s density for (`wo`, `wi`); only a layered material defers.
+/// Cold for the render loop's sake: scenes without layered materials never call it.
 #[cold]
 #[inline(never)]
 fn deferral(material: &crate::material::Material, wo: Vec3A, wi: Vec3A) -> Option<Deferred> {
