@@ -192,7 +192,10 @@ fn error(a: ErrorArgs) -> Result<()> {
 
     let (reference, ref_noise, ref_desc) = reference_for(&a, &scene)?;
     let rows = measure(&a, &scene, &samplers, &reference)?;
-    write_report(&a, &scene, &samplers, &rows, ref_noise, &ref_desc)?;
+    let reference_mean =
+        reference.iter().map(|&v| v as f64).sum::<f64>() / reference.len().max(1) as f64;
+    let reference = (ref_noise, ref_desc.as_str(), reference_mean);
+    write_report(&a, &scene, &samplers, &rows, reference)?;
     eprintln!(
         "wrote {}/results.csv, error-vs-time.svg, README.md",
         a.output.display()
@@ -254,9 +257,9 @@ fn write_report(
     scene: &Scene,
     samplers: &[(String, SamplerKind)],
     rows: &[Measured],
-    ref_noise: Option<f64>,
-    ref_desc: &str,
+    reference: (Option<f64>, &str, f64),
 ) -> Result<()> {
+    let (ref_noise, ref_desc, reference_mean) = reference;
     let (w, h) = (scene.settings.width, scene.settings.height);
     let mut csv = String::from(
         "sampler,spp,seconds,cpu_seconds,rmse,relmse,mae,noise_threshold,mean_spp,mean\n",
@@ -278,7 +281,14 @@ fn write_report(
         );
     }
     write_text(&a.output.join("results.csv"), &csv)?;
-    write_text(&a.output.join("error-vs-time.svg"), &svg(rows, ref_noise))?;
+    write_text(
+        &a.output.join("error-vs-time.svg"),
+        &svg(rows, ref_noise, Metric::Rmse),
+    )?;
+    write_text(
+        &a.output.join("relmse-vs-time.svg"),
+        &svg(rows, None, Metric::RelMse),
+    )?;
     let mut md = format!(
         "# Run time against error: `{}`\n\n{w}x{h}, path depth {}, {} thread(s). Reference: {ref_desc}.\n",
         a.scene.display(),
@@ -288,7 +298,8 @@ fn write_report(
     if let Some(n) = ref_noise {
         let _ = writeln!(md, "The reference's own noise is RMSE {n:.6}: errors near it are the reference's, not the render's.");
     }
-    md.push_str("\n![error against CPU time](error-vs-time.svg)\n\n| sampler | spp | threshold | mean spp | seconds | CPU seconds | RMSE | relative MSE | mean abs error | image mean |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    let _ = writeln!(md, "The reference's image mean is {reference_mean:.6}.");
+    md.push_str("\n![RMSE against CPU time](error-vs-time.svg) ![relative MSE against CPU time](relmse-vs-time.svg)\n\n| sampler | spp | threshold | mean spp | seconds | CPU seconds | RMSE | relative MSE | mean abs error | image mean |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         let _ = writeln!(
             md,
@@ -306,21 +317,7 @@ fn write_report(
         );
     }
     for (name, _) in samplers {
-        match adaptive_cost(rows, name, 256) {
-            Some((ratio, rmse, false)) => {
-                let _ = writeln!(
-                    md,
-                    "\n{name}: adaptive reaches uniform 256 spp's RMSE {rmse:.6} in {ratio:.3} of its CPU time (interpolated between thresholds)."
-                );
-            }
-            Some((ratio, rmse, true)) => {
-                let _ = writeln!(
-                    md,
-                    "\n{name}: adaptive reaches uniform 256 spp's RMSE {rmse:.6} in at most {ratio:.3} of its CPU time (its cheapest render is already below it)."
-                );
-            }
-            None => {}
-        }
+        adaptive_summary(&mut md, rows, name, reference_mean);
     }
     md.push_str("\nRegenerate with `rackfocus bench error` and the same arguments.\n");
     write_text(&a.output.join("README.md"), &md)?;
@@ -389,32 +386,127 @@ fn measure(
     Ok(rows)
 }
 
-/// What the adaptive renders of `sampler` cost to reach the RMSE its uniform render at
-/// `spp` reached: the CPU time interpolated (log-log) along the adaptive curve, as a
-/// fraction of the uniform render's; `(fraction, rmse, true)` when even the cheapest
-/// adaptive render is below that RMSE (the fraction is then its cost, an upper bound).
-/// `None` without such renders or when no adaptive render reaches that RMSE.
-fn adaptive_cost(rows: &[Measured], sampler: &str, spp: u32) -> Option<(f64, f64, bool)> {
+/// An error measure of a render: what the report's summaries and plots compare.
+#[derive(Clone, Copy, PartialEq)]
+enum Metric {
+    Rmse,
+    RelMse,
+}
+
+impl Metric {
+    fn of(self, m: &Measured) -> f64 {
+        match self {
+            Metric::Rmse => m.rmse,
+            Metric::RelMse => m.relmse,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Metric::Rmse => "RMSE",
+            Metric::RelMse => "relative MSE",
+        }
+    }
+}
+
+/// Where the adaptive renders of a sampler reach the error of one of its uniform renders.
+struct Reach {
+    /// The uniform render's error.
+    target: f64,
+    /// The adaptive CPU time there, as a fraction of the uniform render's.
+    fraction: f64,
+    /// The adaptive mean absolute error and image mean there.
+    mae: f64,
+    mean: f64,
+    /// Even the cheapest adaptive render is below the target: the figures are its own,
+    /// the fraction an upper bound.
+    bound: bool,
+}
+
+/// What the adaptive renders of `sampler` cost to reach the error (by `metric`) its
+/// uniform render at `spp` reached: CPU time and mean absolute error interpolated log-log
+/// along the adaptive curve, the image mean linearly. `None` without such renders or when
+/// no adaptive render reaches that error.
+fn reach(rows: &[Measured], sampler: &str, spp: u32, metric: Metric) -> Option<Reach> {
     let u = rows.iter().find(|m| m.sampler == sampler && m.spp == spp)?;
     let name = format!("{sampler}+adaptive");
-    let mut pts: Vec<(f64, f64)> = rows
+    let mut pts: Vec<&Measured> = rows
         .iter()
-        .filter(|m| m.sampler == name && m.rmse > 0.0 && m.cpu_seconds > 0.0)
-        .map(|m| (m.rmse.ln(), m.cpu_seconds.ln()))
+        .filter(|m| m.sampler == name && metric.of(m) > 0.0 && m.cpu_seconds > 0.0 && m.mae > 0.0)
         .collect();
-    pts.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let target = u.rmse.ln();
-    if let Some(&(_, c0)) = pts.first().filter(|p| p.0 <= target) {
-        return Some((c0.exp() / u.cpu_seconds, u.rmse, true));
+    pts.sort_by(|a, b| metric.of(b).total_cmp(&metric.of(a)));
+    let target = metric.of(u);
+    let at = |m: &Measured, bound| Reach {
+        target,
+        fraction: m.cpu_seconds / u.cpu_seconds,
+        mae: m.mae,
+        mean: m.mean,
+        bound,
+    };
+    if let Some(first) = pts.first().filter(|m| metric.of(m) <= target) {
+        return Some(at(first, true));
     }
+    let lt = target.ln();
     for w in pts.windows(2) {
-        let ((r0, c0), (r1, c1)) = (w[0], w[1]);
-        if r0 >= target && target >= r1 && r0 > r1 {
-            let c = c0 + (c1 - c0) * (r0 - target) / (r0 - r1);
-            return Some((c.exp() / u.cpu_seconds, u.rmse, false));
+        let (e0, e1) = (metric.of(w[0]).ln(), metric.of(w[1]).ln());
+        if e0 >= lt && lt >= e1 && e0 > e1 {
+            let f = (e0 - lt) / (e0 - e1);
+            let log_lerp = |a: f64, b: f64| (a.ln() + (b.ln() - a.ln()) * f).exp();
+            return Some(Reach {
+                target,
+                fraction: log_lerp(w[0].cpu_seconds, w[1].cpu_seconds) / u.cpu_seconds,
+                mae: log_lerp(w[0].mae, w[1].mae),
+                mean: w[0].mean + (w[1].mean - w[0].mean) * f,
+                bound: false,
+            });
         }
     }
     None
+}
+
+/// The report's summary of adaptive against uniform: the RMSE line of uniform 256 spp,
+/// and by relative MSE (the error the threshold targets) a row for every uniform budget.
+fn adaptive_summary(md: &mut String, rows: &[Measured], sampler: &str, reference_mean: f64) {
+    if !rows
+        .iter()
+        .any(|m| m.sampler == format!("{sampler}+adaptive"))
+    {
+        return;
+    }
+    if let Some(r) = reach(rows, sampler, 256, Metric::Rmse) {
+        let (bound, how) = if r.bound {
+            ("at most ", "its cheapest render is already below it")
+        } else {
+            ("", "interpolated between thresholds")
+        };
+        let _ = writeln!(
+            md,
+            "\n{sampler}: adaptive reaches uniform 256 spp's RMSE {:.6} in {bound}{:.3} of its CPU time ({how}).",
+            r.target, r.fraction,
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\n{sampler}, by relative MSE (the error the threshold targets): where adaptive first reaches each uniform render's, interpolated between thresholds (\"at most\": its cheapest render is already below it).\n\n| uniform spp | its relative MSE | adaptive CPU time, of uniform's | mean abs error, adaptive / uniform | adaptive image mean, against the reference's |\n|---|---|---|---|---|"
+    );
+    let mut budgets: Vec<&Measured> = rows.iter().filter(|m| m.sampler == sampler).collect();
+    budgets.sort_by_key(|m| m.spp);
+    for u in budgets {
+        let Some(r) = reach(rows, sampler, u.spp, Metric::RelMse) else {
+            let _ = writeln!(md, "| {} | {:.6} | not reached | | |", u.spp, u.relmse);
+            continue;
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {:.6} | {}{:.3} | {:.3} | {:+.3}% |",
+            u.spp,
+            r.target,
+            if r.bound { "at most " } else { "" },
+            r.fraction,
+            r.mae / u.mae,
+            100.0 * (r.mean / reference_mean - 1.0),
+        );
+    }
 }
 
 fn write_text(p: &Path, text: &str) -> Result<()> {
@@ -464,14 +556,15 @@ fn cached_reference(
     Ok((merged.rgb(), noise))
 }
 
-/// A log-log plot of RMSE against CPU time, one line per sampler (adaptive ones apart), written by hand (no
-/// font or plotting library needed).
-fn svg(rows: &[Measured], ref_noise: Option<f64>) -> String {
+/// A log-log plot of an error (by `metric`) against CPU time, one line per sampler
+/// (adaptive ones apart), written by hand (no font or plotting library needed);
+/// `ref_noise`, an RMSE, is drawn as a line.
+fn svg(rows: &[Measured], ref_noise: Option<f64>, metric: Metric) -> String {
     let (w, h, l, r, t, b) = (640.0, 420.0, 70.0, 150.0, 30.0, 50.0);
     let pts: Vec<(f64, f64)> = rows
         .iter()
-        .filter(|m| m.cpu_seconds > 0.0 && m.rmse > 0.0)
-        .map(|m| (m.cpu_seconds.log10(), m.rmse.log10()))
+        .filter(|m| m.cpu_seconds > 0.0 && metric.of(m) > 0.0)
+        .map(|m| (m.cpu_seconds.log10(), metric.of(m).log10()))
         .collect();
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for &(x, y) in &pts {
@@ -503,7 +596,7 @@ fn svg(rows: &[Measured], ref_noise: Option<f64>) -> String {
         let y = py(e as f64);
         let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{}\" text-anchor=\"end\">1e{e}</text>", w - r, l - 6.0, y + 4.0);
     }
-    let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">CPU seconds</text><text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">RMSE</text>", (l + w - r) / 2.0, h - 10.0, h / 2.0, h / 2.0);
+    let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">CPU seconds</text><text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">{}</text>", (l + w - r) / 2.0, h - 10.0, h / 2.0, h / 2.0, metric.name());
     if let Some(n) = ref_noise.filter(|n| *n > 0.0) {
         let y = py(n.log10());
         let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#999\" stroke-dasharray=\"4 3\"/><text x=\"{}\" y=\"{}\" fill=\"#666\">reference noise</text>", w - r, w - r + 6.0, y + 4.0);
@@ -515,8 +608,14 @@ fn svg(rows: &[Measured], ref_noise: Option<f64>) -> String {
         let c = colours[k % colours.len()];
         let line: Vec<String> = rows
             .iter()
-            .filter(|m| m.sampler == *name && m.cpu_seconds > 0.0 && m.rmse > 0.0)
-            .map(|m| format!("{:.1},{:.1}", px(m.cpu_seconds.log10()), py(m.rmse.log10())))
+            .filter(|m| m.sampler == *name && m.cpu_seconds > 0.0 && metric.of(m) > 0.0)
+            .map(|m| {
+                format!(
+                    "{:.1},{:.1}",
+                    px(m.cpu_seconds.log10()),
+                    py(metric.of(m).log10())
+                )
+            })
             .collect();
         let _ = writeln!(
             s,
@@ -644,4 +743,51 @@ fn stress(a: StressArgs) -> Result<()> {
         bail!("{total_invalid} invalid samples");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(sampler: &str, spp: u32, cpu: f64, relmse: f64, mae: f64, mean: f64) -> Measured {
+        Measured {
+            sampler: sampler.into(),
+            spp,
+            threshold: 0.0,
+            mean_spp: spp as f64,
+            mean,
+            seconds: cpu / 2.0,
+            cpu_seconds: cpu,
+            rmse: relmse.sqrt(),
+            relmse,
+            mae,
+        }
+    }
+
+    #[test]
+    fn adaptive_reaches_a_uniform_error_where_its_curve_crosses_it() {
+        let mut rows = vec![
+            row("sobol", 256, 10.0, 1e-4, 0.01, 1.0),
+            row("sobol+adaptive", 1024, 2.0, 4e-4, 0.02, 0.9),
+            row("sobol+adaptive", 1024, 8.0, 2.5e-5, 0.005, 1.1),
+        ];
+        // Half way along the log of the error: the CPU time and MAE half way along theirs.
+        let r = reach(&rows, "sobol", 256, Metric::RelMse).unwrap();
+        assert!(!r.bound);
+        assert!((r.fraction - 0.4).abs() < 1e-12, "{}", r.fraction);
+        assert!((r.mae - 0.01).abs() < 1e-12 && (r.mean - 1.0).abs() < 1e-12);
+        // By RMSE the same point (the square root halves both logs).
+        let r = reach(&rows, "sobol", 256, Metric::Rmse).unwrap();
+        assert!((r.fraction - 0.4).abs() < 1e-12, "{}", r.fraction);
+        // The cheapest adaptive render already below: its own figures, as a bound.
+        rows[1].relmse = 5e-5;
+        rows[2].relmse = 1e-5;
+        let r = reach(&rows, "sobol", 256, Metric::RelMse).unwrap();
+        assert!(r.bound && r.fraction == 0.2 && r.mae == 0.02);
+        // Never reached, or no adaptive renders: nothing.
+        rows[1].relmse = 3e-4;
+        rows[2].relmse = 2e-4;
+        assert!(reach(&rows, "sobol", 256, Metric::RelMse).is_none());
+        assert!(reach(&rows[..1], "sobol", 256, Metric::RelMse).is_none());
+    }
 }

@@ -49,8 +49,20 @@ fn bench_error_compares_adaptive_budgets() {
         "uniform and adaptive lines"
     );
     assert!(svg.contains("CPU seconds"));
+    let rel = std::fs::read_to_string(dir.path().join("rep/relmse-vs-time.svg")).unwrap();
+    assert!(rel.contains("relative MSE") && rel.matches("<polyline").count() == 2);
     let md = std::fs::read_to_string(dir.path().join("rep/README.md")).unwrap();
     assert!(md.contains("| sobol+adaptive | 64 | 0.05 |"), "{md}");
+    // By relative MSE, a row for each uniform budget: the cost fraction where adaptive
+    // reaches it, or that it does not.
+    assert!(md.contains("by relative MSE"), "{md}");
+    for spp in [4, 256] {
+        let row = md
+            .lines()
+            .find(|l| l.starts_with(&format!("| {spp} | ")))
+            .unwrap_or_else(|| panic!("no row for uniform {spp}: {md}"));
+        assert!(row.contains("not reached") || row.ends_with("% |"), "{row}");
+    }
 }
 
 #[test]

@@ -1,10 +1,12 @@
 //! How far any per-pixel choice of sample counts can go on a scene: the CPU time an oracle
-//! allocation needs to reach the RMSE of uniform 256 spp, as a fraction of uniform's.
+//! allocation needs to reach the RMSE, and the relative MSE (`bench error`'s: each
+//! channel's squared error over `reference^2 + 0.01`), of uniform 256 spp, as a fraction of
+//! uniform's.
 //!
 //! Adaptive sampling only chooses how many samples each pixel gets. Given each pixel's
 //! cost per sample `c` and its error at each stage's sample count, the allocation with the
 //! least total cost for a given mean squared error picks, for some multiplier `lam`, the
-//! stage minimising `error + lam * c * n` in every pixel (a Lagrangian relaxation; exact
+//! stage minimising `error + lam * c * n` in every pixel (the error weighted by the metric) (a Lagrangian relaxation; exact
 //! for this separable problem up to the stage quantisation). Two oracles, both honest (no
 //! hindsight on the realisation being scored):
 //!
@@ -29,16 +31,53 @@ use std::time::Instant;
 const STAGES: [u64; 6] = [32, 64, 128, 256, 512, 1024];
 const UNIFORM: usize = 3; // 256 spp
 const REFERENCE_SPP: u64 = 4096;
+/// `bench error`'s relative MSE: a channel's squared error over `reference^2 + EPSILON`.
+const EPSILON: f64 = 1e-2;
+
+/// What one pixel's renders measured.
+struct Measured {
+    reference: [f32; 3],
+    /// The pixel's mean at each stage, in the scored render and in the independent one.
+    means: [[f32; 3]; 6],
+    means_other: [[f32; 3]; 6],
+    /// Sample variance of each channel at 1024 spp.
+    var: [f64; 3],
+    /// Seconds per sample.
+    cost: f64,
+}
 
 struct Pixel {
-    /// Squared error (summed over channels) against the reference at each stage.
+    /// Error (summed over channels, weighted by the metric) against the reference at each
+    /// stage.
     err: [f64; 6],
     /// The same for the independent render.
     err_other: [f64; 6],
-    /// Sample variance summed over channels at 1024 spp.
+    /// Sample variance summed over channels (weighted by the metric) at 1024 spp.
     var: f64,
-    /// Seconds per sample.
     cost: f64,
+}
+
+impl Measured {
+    /// The pixel's errors by a metric whose weight of a channel depends on the reference.
+    fn score(&self, weight: impl Fn(f32) -> f64) -> Pixel {
+        let err = |means: &[[f32; 3]; 6]| {
+            means.map(|m| {
+                (0..3)
+                    .map(|c| {
+                        ((m[c] - self.reference[c]) as f64).powi(2) * weight(self.reference[c])
+                    })
+                    .sum()
+            })
+        };
+        Pixel {
+            err: err(&self.means),
+            err_other: err(&self.means_other),
+            var: (0..3)
+                .map(|c| self.var[c] * weight(self.reference[c]))
+                .sum(),
+            cost: self.cost,
+        }
+    }
 }
 
 fn one_pixel(x: u32, y: u32, r: u64) -> Region {
@@ -52,10 +91,10 @@ fn one_pixel(x: u32, y: u32, r: u64) -> Region {
     }
 }
 
-/// The pixel's squared error at every stage of `scene` against `reference`, and its film.
-fn stage_errors(scene: &Scene, x: u32, y: u32, reference: [f32; 3]) -> ([f64; 6], Film) {
+/// The pixel's mean at every stage of `scene`, and its film.
+fn stage_means(scene: &Scene, x: u32, y: u32) -> ([[f32; 3]; 6], Film) {
     let mut film: Option<Film> = None;
-    let mut err = [0.0; 6];
+    let mut means = [[0.0; 3]; 6];
     let mut s0 = 0;
     for (k, &n) in STAGES.iter().enumerate() {
         let region = Region {
@@ -71,24 +110,23 @@ fn stage_errors(scene: &Scene, x: u32, y: u32, reference: [f32; 3]) -> ([f64; 6]
             None => film.insert(f),
         };
         s0 = n;
-        let m = film.pixels[0].mean();
-        err[k] = (0..3).map(|c| ((m[c] - reference[c]) as f64).powi(2)).sum();
+        means[k] = film.pixels[0].mean();
     }
-    (err, film.expect("six stages"))
+    (means, film.expect("six stages"))
 }
 
-fn measure(scenes: &[Scene; 3], x: u32, y: u32) -> Pixel {
+fn measure(scenes: &[Scene; 3], x: u32, y: u32) -> Measured {
     let [scene, other, reference] = scenes;
     let (rf, _) = render_region(reference, 0, &one_pixel(x, y, REFERENCE_SPP), None);
-    let rm = rf.pixels[0].mean();
     let t = Instant::now();
-    let (err, film) = stage_errors(scene, x, y, rm);
+    let (means, film) = stage_means(scene, x, y);
     let cost = t.elapsed().as_secs_f64() / STAGES[5] as f64;
-    let (err_other, _) = stage_errors(other, x, y, rm);
-    Pixel {
-        err,
-        err_other,
-        var: film.pixels[0].variance().iter().sum(),
+    let (means_other, _) = stage_means(other, x, y);
+    Measured {
+        reference: rf.pixels[0].mean(),
+        means,
+        means_other,
+        var: film.pixels[0].variance(),
         cost,
     }
 }
@@ -161,39 +199,46 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         with_seed(Some(0x5eed_0002))?,
     ];
     let (w, h) = (scenes[0].settings.width, scenes[0].settings.height);
-    let px: Vec<Pixel> = (0..w * h)
+    let measured: Vec<Measured> = (0..w * h)
         .into_par_iter()
         .map(|i| measure(&scenes, i % w, i / w))
         .collect();
-    let n = px.len() as f64;
-    let target = px.iter().map(|p| p.err[UNIFORM]).sum::<f64>() / n;
-    let uniform = px.iter().map(|p| p.cost).sum::<f64>() * STAGES[UNIFORM] as f64;
-    let flat = px.iter().filter(|p| p.var == 0.0).count();
-    let sky_cost = px
-        .iter()
-        .filter(|p| p.var == 0.0)
-        .map(|p| p.cost)
-        .sum::<f64>();
-    let by_var: Vec<[f64; 6]> = px
-        .iter()
-        .map(|p| STAGES.map(|s| p.var / s as f64))
-        .collect();
-    let by_curve = smoothed(&px, w as usize, h as usize);
     println!("scene: {}", path.display());
     println!("pixels: {w}x{h}, reference {REFERENCE_SPP} spp, stages {STAGES:?}");
+    let squared: Vec<Pixel> = measured.iter().map(|m| m.score(|_| 1.0)).collect();
+    let n = squared.len() as f64;
+    let uniform = squared.iter().map(|p| p.cost).sum::<f64>() * STAGES[UNIFORM] as f64;
+    let flat: Vec<&Pixel> = squared.iter().filter(|p| p.var == 0.0).collect();
     println!(
         "pixels without variance: {:.1}%, their share of uniform CPU time: {:.1}%",
-        100.0 * flat as f64 / n,
-        100.0 * sky_cost * STAGES[UNIFORM] as f64 / uniform
+        100.0 * flat.len() as f64 / n,
+        100.0 * flat.iter().map(|p| p.cost).sum::<f64>() * STAGES[UNIFORM] as f64 / uniform
     );
-    println!("uniform 256 spp RMSE: {:.6}", (target / 3.0).sqrt());
-    println!(
-        "variance oracle: {:.3} of uniform's CPU time",
-        cheapest(&px, &by_var, target) / uniform
-    );
-    println!(
-        "error-curve oracle: {:.3} of uniform's CPU time",
-        cheapest(&px, &by_curve, target) / uniform
-    );
+    let relative: Vec<Pixel> = measured
+        .iter()
+        .map(|m| m.score(|r| 1.0 / ((r as f64).powi(2) + EPSILON)))
+        .collect();
+    for (name, px) in [("RMSE", &squared), ("relative MSE", &relative)] {
+        let target = px.iter().map(|p| p.err[UNIFORM]).sum::<f64>() / n;
+        let by_var: Vec<[f64; 6]> = px
+            .iter()
+            .map(|p| STAGES.map(|s| p.var / s as f64))
+            .collect();
+        let by_curve = smoothed(px, w as usize, h as usize);
+        let shown = if name == "RMSE" {
+            (target / 3.0).sqrt()
+        } else {
+            target / 3.0
+        };
+        println!("uniform 256 spp {name}: {shown:.6}");
+        println!(
+            "  variance oracle: {:.3} of uniform's CPU time",
+            cheapest(px, &by_var, target) / uniform
+        );
+        println!(
+            "  error-curve oracle: {:.3} of uniform's CPU time",
+            cheapest(px, &by_curve, target) / uniform
+        );
+    }
     Ok(())
 }

@@ -16,13 +16,17 @@
 //! which IEEE 754 rounds the same on every machine). The pixel's error is
 //!
 //! ```text
-//! e^2 = (var_r + var_g + var_b) / 3 / max(mean, DARK_FLOOR)^2,   mean = (m_r + m_g + m_b) / 3
+//! e^2 = (var_r / (m_r^2 + F^2) + var_g / (m_g^2 + F^2) + var_b / (m_b^2 + F^2)) / 3
 //! ```
 //!
-//! that is, the root-mean-square standard error of the channel means relative to the
-//! pixel's brightness: `e = 0.01` is about 1% noise. Pixels darker than [`DARK_FLOOR`]
-//! are measured against the floor instead of their own brightness, so a nearly black
-//! pixel does not chase a relative error it cannot see.
+//! with `m_c` the channel's mean and `F` the [`DARK_FLOOR`]: the root-mean-square standard
+//! error of the channel means relative to the channels themselves, `e = 0.01` being about
+//! 1% noise. It is the estimate of the pixel's share of the relative MSE that `bench error`
+//! reports (each channel's squared error over `reference^2 + 0.01`), so the threshold
+//! targets the error it is judged by. A channel darker than the floor is measured against
+//! the floor more than its own brightness, so a nearly black channel does not chase a
+//! relative error it cannot see; a dark channel of a bright pixel (the blue of a red wall)
+//! is still measured on its own, as the relative MSE measures it.
 //!
 //! A pixel keeps sampling after a stage when its own error or that of any of its 8
 //! neighbours (inside the film) is at or above the threshold, so an isolated pixel whose
@@ -34,9 +38,10 @@ use crate::film::{Film, PixelSums, FIXED_ONE};
 /// Samples every pixel takes before the first decision, unless the scene or the command
 /// line says otherwise.
 pub const DEFAULT_MIN_SPP: u32 = 32;
-/// Linear radiance below which a pixel's error is measured against this value instead of
-/// its own brightness (middle grey: about 0.54 in sRGB).
-pub const DARK_FLOOR: f64 = 0.25;
+/// Linear radiance below which a channel's error is measured mostly against this value
+/// instead of its own brightness: `F` in `m^2 + F^2`, the square root of the relative
+/// MSE's 0.01 (0.1 is about 0.35 in sRGB).
+pub const DARK_FLOOR: f64 = 0.1;
 
 /// Adaptive sampling of a render: `threshold` is the relative standard error at which a
 /// pixel stops, `min_spp` the samples every pixel takes first.
@@ -69,18 +74,17 @@ pub fn error2(p: &PixelSums) -> f64 {
         return 0.0;
     }
     let n = p.count as f64;
-    let mut var = 0.0;
-    let mut mean = 0.0;
+    let floor2 = DARK_FLOOR * DARK_FLOOR;
+    let mut e2 = 0.0;
     for c in 0..3 {
         let m = p.sum[c] as f64 / FIXED_ONE / n;
         let m2 = p.sum_sq[c] as f64 / (FIXED_ONE * FIXED_ONE) / n;
         let v = (m2 - m * m) / (n - 1.0);
-        var += if v > 0.0 { v } else { 0.0 };
-        mean += m;
+        if v > 0.0 {
+            e2 += v / (m * m + floor2);
+        }
     }
-    let mean = mean / 3.0;
-    let d = if mean > DARK_FLOOR { mean } else { DARK_FLOOR };
-    var / 3.0 / (d * d)
+    e2 / 3.0
 }
 
 /// One bit per pixel of a rectangle, row by row.
@@ -248,8 +252,9 @@ mod tests {
             let v = if i % 2 == 0 { 0.5 } else { 1.5 };
             p.add_sample(Vec3A::splat(v));
         }
-        // m2 - m^2 = 0.25 exactly here; over n - 1 = 99.
-        assert!((error2(&p) - 0.25 / 99.0).abs() < 1e-12, "{}", error2(&p));
+        // m2 - m^2 = 0.25 exactly here; over n - 1 = 99, over 1^2 + F^2.
+        let want = 0.25 / 99.0 / (1.0 + DARK_FLOOR * DARK_FLOOR);
+        assert!((error2(&p) - want).abs() < 1e-12, "{}", error2(&p));
         let mut flat = PixelSums::default();
         for _ in 0..64 {
             flat.add_sample(Vec3A::splat(0.6667));
@@ -262,7 +267,18 @@ mod tests {
         }
         let e = error2(&dark).sqrt();
         // 0.002 is not exact in 2^-24 steps: agreement to 1e-4 relative.
-        assert!((e - 0.001 / 99f64.sqrt() / DARK_FLOOR).abs() < 2e-7, "{e}");
+        let want = 0.001 / 99f64.sqrt() / (1e-6 + DARK_FLOOR * DARK_FLOOR).sqrt();
+        assert!((e - want).abs() < 2e-7, "{e}");
+        // Each channel against its own brightness: a bright red pixel whose dark blue is
+        // noisy is as noisy as that blue, not as its mean brightness.
+        let mut red = PixelSums::default();
+        for i in 0..100 {
+            let b = if i % 2 == 0 { 0.05 } else { 0.15 };
+            red.add_sample(Vec3A::new(4.0, 0.1, b));
+        }
+        let e2 = error2(&red);
+        let blue = 0.0025 / 99.0 / (0.01 + DARK_FLOOR * DARK_FLOOR) / 3.0;
+        assert!((e2 - blue).abs() < 1e-5 * blue, "{e2} against {blue}");
     }
 
     #[test]

@@ -88,10 +88,14 @@ fn the_threshold_bounds_the_measured_error() {
             continue;
         }
         stopped += 1;
+        // The estimator's measure: each channel's error over its brightness and the
+        // dark floor, the channels' mean square (the relative MSE `bench error` reports).
         let (m, mr) = (p.mean(), r.mean());
-        let lum = |v: [f32; 3]| (v[0] + v[1] + v[2]) as f64 / 3.0;
-        let d = lum(mr).max(rackfocus_core::adaptive::DARK_FLOOR);
-        sq += ((lum(m) - lum(mr)) / d).powi(2);
+        let f2 = rackfocus_core::adaptive::DARK_FLOOR.powi(2);
+        sq += (0..3)
+            .map(|c| ((m[c] - mr[c]) as f64).powi(2) / ((mr[c] as f64).powi(2) + f2))
+            .sum::<f64>()
+            / 3.0;
         n += 1;
     }
     let rms = (sq / n.max(1) as f64).sqrt();
