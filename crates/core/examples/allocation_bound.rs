@@ -1,7 +1,7 @@
 //! How far any per-pixel choice of sample counts can go on a scene: the CPU time an oracle
 //! allocation needs to reach the RMSE, and the relative MSE (`bench error`'s: each
 //! channel's squared error over `reference^2 + 0.01`), of uniform 256 spp, as a fraction of
-//! uniform's.
+//! uniform's; and the least for both the relative MSE and the mean absolute error at once.
 //!
 //! Adaptive sampling only chooses how many samples each pixel gets. Given each pixel's
 //! cost per sample `c` and its error at each stage's sample count, the allocation with the
@@ -77,6 +77,43 @@ impl Measured {
                 .sum(),
             cost: self.cost,
         }
+    }
+}
+
+/// A pixel's relative and absolute errors (channels summed) at each stage, for the joint
+/// bound.
+struct Both {
+    rel: [f64; 6],
+    abs: [f64; 6],
+    cost: f64,
+    /// No variance at 1024 spp: the same error at every stage.
+    flat: bool,
+}
+
+impl Measured {
+    fn both(&self) -> Both {
+        let r = self.reference;
+        let at = |m: &[f32; 3], f: fn(f64, f32) -> f64| {
+            (0..3).map(|c| f((m[c] - r[c]) as f64, r[c])).sum::<f64>()
+        };
+        Both {
+            rel: self
+                .means
+                .map(|m| at(&m, |d, r| d * d / ((r as f64).powi(2) + EPSILON))),
+            abs: self.means.map(|m| at(&m, |d, _| d.abs())),
+            cost: self.cost,
+            flat: self.var.iter().all(|&v| v == 0.0),
+        }
+    }
+
+    /// The expected absolute error of the pixel's mean at each stage from its variance
+    /// (a normal error: sqrt(2 / pi) standard errors).
+    fn expected_abs(&self) -> [f64; 6] {
+        STAGES.map(|n| {
+            (0..3)
+                .map(|c| (2.0 / std::f64::consts::PI * self.var[c] / n as f64).sqrt())
+                .sum()
+        })
     }
 }
 
@@ -160,6 +197,58 @@ fn cheapest(px: &[Pixel], predicted: &[[f64; 6]], target: f64) -> f64 {
     pick(lo).1
 }
 
+/// The cheapest allocation whose relative MSE and mean absolute error are both at most the
+/// targets (uniform 256 spp's): each pixel's stage minimises `rel + mu * abs + lam * cost`
+/// by the predictions, for `mu` on a grid and `lam` bisected to meet the relative MSE; the
+/// least cost of those that meet the mean absolute error too, or of uniform with the
+/// pixels without variance at the first stage (which meets both) when none is cheaper.
+fn cheapest_both(
+    px: &[Both],
+    rel_pred: &[[f64; 6]],
+    abs_pred: &[[f64; 6]],
+    targets: (f64, f64),
+) -> f64 {
+    let n = px.len() as f64;
+    let pick = |mu: f64, lam: f64| {
+        let (mut rel, mut abs, mut cost) = (0.0, 0.0, 0.0);
+        for ((p, r), a) in px.iter().zip(rel_pred).zip(abs_pred) {
+            let score = |k: usize| r[k] + mu * a[k] + lam * p.cost * STAGES[k] as f64;
+            let k = (0..STAGES.len())
+                .min_by(|&a, &b| score(a).total_cmp(&score(b)))
+                .unwrap_or(0);
+            rel += p.rel[k];
+            abs += p.abs[k];
+            cost += p.cost * STAGES[k] as f64;
+        }
+        (rel / n, abs / n, cost)
+    };
+    let mut best: f64 = px
+        .iter()
+        .map(|p| p.cost * STAGES[if p.flat { 0 } else { UNIFORM }] as f64)
+        .sum();
+    for i in 0..=40 {
+        let mu = if i == 0 {
+            0.0
+        } else {
+            1e-5 * libm::pow(10.0, i as f64 / 5.0)
+        };
+        let (mut lo, mut hi) = (1e-12f64, 1e9f64);
+        for _ in 0..80 {
+            let mid = (lo * hi).sqrt();
+            if pick(mu, mid).0 > targets.0 {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        let (rel, abs, cost) = pick(mu, lo);
+        if rel <= targets.0 && abs <= targets.1 {
+            best = best.min(cost);
+        }
+    }
+    best
+}
+
 /// Each pixel's stage errors averaged over its 3x3 neighbourhood inside the image.
 fn smoothed(px: &[Pixel], w: usize, h: usize) -> Vec<[f64; 6]> {
     let mut out = vec![[0.0; 6]; px.len()];
@@ -240,5 +329,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             cheapest(px, &by_curve, target) / uniform
         );
     }
+    // Both at once: the relative MSE and the mean absolute error at most uniform's.
+    let both: Vec<Both> = measured.iter().map(Measured::both).collect();
+    let targets = (
+        both.iter().map(|p| p.rel[UNIFORM]).sum::<f64>() / n,
+        both.iter().map(|p| p.abs[UNIFORM]).sum::<f64>() / n,
+    );
+    let rel_pred: Vec<[f64; 6]> = relative
+        .iter()
+        .map(|p| STAGES.map(|s| p.var / s as f64))
+        .collect();
+    let abs_pred: Vec<[f64; 6]> = measured.iter().map(Measured::expected_abs).collect();
+    println!(
+        "uniform 256 spp mean absolute error: {:.6}, with its relative MSE",
+        targets.1 / 3.0
+    );
+    println!(
+        "  variance oracle, both at most uniform's: {:.3} of uniform's CPU time",
+        cheapest_both(&both, &rel_pred, &abs_pred, targets) / uniform
+    );
     Ok(())
 }
