@@ -1,6 +1,8 @@
 //! `rackfocus bench error`: run time against error. Renders a scene at several budgets
 //! (samples per pixel or seconds) with each sampler, measures wall and CPU time and the
-//! error against a reference, and writes `results.csv`, `error-vs-time.svg` and `README.md`.
+//! error against a reference, and writes `results.csv`, `error-vs-time.svg` (RMSE),
+//! `relmse-vs-time.svg` (relative MSE, the error adaptive sampling's threshold targets) and
+//! `README.md`.
 //!
 //! The reference, when not given, is rendered once as two halves with seeds of its own
 //! (independent of the measured renders), cached by scene hash and settings; the
@@ -197,7 +199,7 @@ fn error(a: ErrorArgs) -> Result<()> {
     let reference = (ref_noise, ref_desc.as_str(), reference_mean);
     write_report(&a, &scene, &samplers, &rows, reference)?;
     eprintln!(
-        "wrote {}/results.csv, error-vs-time.svg, README.md",
+        "wrote {}/results.csv, error-vs-time.svg, relmse-vs-time.svg, README.md",
         a.output.display()
     );
     Ok(())
@@ -496,15 +498,19 @@ fn adaptive_summary(md: &mut String, rows: &[Measured], sampler: &str, reference
             let _ = writeln!(md, "| {} | {:.6} | not reached | | |", u.spp, u.relmse);
             continue;
         };
+        let shift = if reference_mean > 0.0 {
+            format!("{:+.3}%", 100.0 * (r.mean / reference_mean - 1.0))
+        } else {
+            format!("{:.6} (the reference is black)", r.mean)
+        };
         let _ = writeln!(
             md,
-            "| {} | {:.6} | {}{:.3} | {:.3} | {:+.3}% |",
+            "| {} | {:.6} | {}{:.3} | {:.3} | {shift} |",
             u.spp,
             r.target,
             if r.bound { "at most " } else { "" },
             r.fraction,
             r.mae / u.mae,
-            100.0 * (r.mean / reference_mean - 1.0),
         );
     }
 }

@@ -61,7 +61,10 @@ fn bench_error_compares_adaptive_budgets() {
             .lines()
             .find(|l| l.starts_with(&format!("| {spp} | ")))
             .unwrap_or_else(|| panic!("no row for uniform {spp}: {md}"));
-        assert!(row.contains("not reached") || row.ends_with("% |"), "{row}");
+        assert!(
+            row.contains("not reached") || row.ends_with("% |") || row.ends_with("black) |"),
+            "{row}"
+        );
     }
 }
 
