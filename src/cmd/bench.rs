@@ -11,6 +11,7 @@
 
 use super::resources::cpu_seconds;
 use anyhow::{bail, Context, Result};
+use rackfocus_core::adaptive::RELATIVE_MSE_EPSILON;
 use rackfocus_core::film::Film;
 use rackfocus_core::output::{read_exr_file, write_atomic, write_exr};
 use rackfocus_core::sampling::SamplerKind;
@@ -146,7 +147,7 @@ fn errors(img: &[f32], reference: &[f32]) -> (f64, f64, f64) {
     for (a, r) in img.iter().zip(reference) {
         let d = *a as f64 - *r as f64;
         se += d * d;
-        rel += d * d / ((*r as f64) * (*r as f64) + 1e-2);
+        rel += d * d / ((*r as f64) * (*r as f64) + RELATIVE_MSE_EPSILON);
         ae += d.abs();
     }
     ((se / n).sqrt(), rel / n, ae / n)

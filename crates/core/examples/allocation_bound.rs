@@ -22,6 +22,7 @@
 //! ```
 //! It renders a 4096-spp reference and two 1024-spp renders pixel by pixel, on every core.
 
+use rackfocus_core::adaptive::RELATIVE_MSE_EPSILON;
 use rackfocus_core::{render_region, Film, Region, Scene};
 use rackfocus_scene::{load_scene, Overrides};
 use rayon::prelude::*;
@@ -31,8 +32,6 @@ use std::time::Instant;
 const STAGES: [u64; 6] = [32, 64, 128, 256, 512, 1024];
 const UNIFORM: usize = 3; // 256 spp
 const REFERENCE_SPP: u64 = 4096;
-/// `bench error`'s relative MSE: a channel's squared error over `reference^2 + EPSILON`.
-const EPSILON: f64 = 1e-2;
 
 /// What one pixel's renders measured.
 struct Measured {
@@ -78,32 +77,14 @@ impl Measured {
             cost: self.cost,
         }
     }
-}
 
-/// A pixel's relative and absolute errors (channels summed) at each stage, for the joint
-/// bound.
-struct Both {
-    rel: [f64; 6],
-    abs: [f64; 6],
-    cost: f64,
-    /// No variance at 1024 spp: the same error at every stage.
-    flat: bool,
-}
-
-impl Measured {
-    fn both(&self) -> Both {
-        let r = self.reference;
-        let at = |m: &[f32; 3], f: fn(f64, f32) -> f64| {
-            (0..3).map(|c| f((m[c] - r[c]) as f64, r[c])).sum::<f64>()
-        };
-        Both {
-            rel: self
-                .means
-                .map(|m| at(&m, |d, r| d * d / ((r as f64).powi(2) + EPSILON))),
-            abs: self.means.map(|m| at(&m, |d, _| d.abs())),
-            cost: self.cost,
-            flat: self.var.iter().all(|&v| v == 0.0),
-        }
+    /// The pixel's absolute error (channels summed) at each stage.
+    fn abs_errors(&self) -> [f64; 6] {
+        self.means.map(|m| {
+            (0..3)
+                .map(|c| ((m[c] - self.reference[c]) as f64).abs())
+                .sum()
+        })
     }
 
     /// The expected absolute error of the pixel's mean at each stage from its variance
@@ -203,28 +184,28 @@ fn cheapest(px: &[Pixel], predicted: &[[f64; 6]], target: f64) -> f64 {
 /// least cost of those that meet the mean absolute error too, or of uniform with the
 /// pixels without variance at the first stage (which meets both) when none is cheaper.
 fn cheapest_both(
-    px: &[Both],
-    rel_pred: &[[f64; 6]],
-    abs_pred: &[[f64; 6]],
+    px: &[Pixel],
+    abs: &[[f64; 6]],
+    predicted: (&[[f64; 6]], &[[f64; 6]]),
     targets: (f64, f64),
 ) -> f64 {
     let n = px.len() as f64;
     let pick = |mu: f64, lam: f64| {
-        let (mut rel, mut abs, mut cost) = (0.0, 0.0, 0.0);
-        for ((p, r), a) in px.iter().zip(rel_pred).zip(abs_pred) {
-            let score = |k: usize| r[k] + mu * a[k] + lam * p.cost * STAGES[k] as f64;
+        let (mut rel, mut ae, mut cost) = (0.0, 0.0, 0.0);
+        for (((p, a), r), e) in px.iter().zip(abs).zip(predicted.0).zip(predicted.1) {
+            let score = |k: usize| r[k] + mu * e[k] + lam * p.cost * STAGES[k] as f64;
             let k = (0..STAGES.len())
                 .min_by(|&a, &b| score(a).total_cmp(&score(b)))
                 .unwrap_or(0);
-            rel += p.rel[k];
-            abs += p.abs[k];
+            rel += p.err[k];
+            ae += a[k];
             cost += p.cost * STAGES[k] as f64;
         }
-        (rel / n, abs / n, cost)
+        (rel / n, ae / n, cost)
     };
     let mut best: f64 = px
         .iter()
-        .map(|p| p.cost * STAGES[if p.flat { 0 } else { UNIFORM }] as f64)
+        .map(|p| p.cost * STAGES[if p.var == 0.0 { 0 } else { UNIFORM }] as f64)
         .sum();
     for i in 0..=40 {
         let mu = if i == 0 {
@@ -247,6 +228,13 @@ fn cheapest_both(
         }
     }
     best
+}
+
+/// Each pixel's expected error at each stage from its variance.
+fn by_variance(px: &[Pixel]) -> Vec<[f64; 6]> {
+    px.iter()
+        .map(|p| STAGES.map(|s| p.var / s as f64))
+        .collect()
 }
 
 /// Each pixel's stage errors averaged over its 3x3 neighbourhood inside the image.
@@ -305,14 +293,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let relative: Vec<Pixel> = measured
         .iter()
-        .map(|m| m.score(|r| 1.0 / ((r as f64).powi(2) + EPSILON)))
+        .map(|m| m.score(|r| 1.0 / ((r as f64).powi(2) + RELATIVE_MSE_EPSILON)))
         .collect();
     for (name, px) in [("RMSE", &squared), ("relative MSE", &relative)] {
         let target = px.iter().map(|p| p.err[UNIFORM]).sum::<f64>() / n;
-        let by_var: Vec<[f64; 6]> = px
-            .iter()
-            .map(|p| STAGES.map(|s| p.var / s as f64))
-            .collect();
+        let by_var = by_variance(px);
         let by_curve = smoothed(px, w as usize, h as usize);
         let shown = if name == "RMSE" {
             (target / 3.0).sqrt()
@@ -330,23 +315,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     // Both at once: the relative MSE and the mean absolute error at most uniform's.
-    let both: Vec<Both> = measured.iter().map(Measured::both).collect();
+    let abs: Vec<[f64; 6]> = measured.iter().map(Measured::abs_errors).collect();
     let targets = (
-        both.iter().map(|p| p.rel[UNIFORM]).sum::<f64>() / n,
-        both.iter().map(|p| p.abs[UNIFORM]).sum::<f64>() / n,
+        relative.iter().map(|p| p.err[UNIFORM]).sum::<f64>() / n,
+        abs.iter().map(|a| a[UNIFORM]).sum::<f64>() / n,
     );
-    let rel_pred: Vec<[f64; 6]> = relative
-        .iter()
-        .map(|p| STAGES.map(|s| p.var / s as f64))
-        .collect();
     let abs_pred: Vec<[f64; 6]> = measured.iter().map(Measured::expected_abs).collect();
     println!(
         "uniform 256 spp mean absolute error: {:.6}, with its relative MSE",
         targets.1 / 3.0
     );
+    let predicted = (by_variance(&relative), abs_pred);
     println!(
         "  variance oracle, both at most uniform's: {:.3} of uniform's CPU time",
-        cheapest_both(&both, &rel_pred, &abs_pred, targets) / uniform
+        cheapest_both(&relative, &abs, (&predicted.0, &predicted.1), targets) / uniform
     );
     Ok(())
 }

@@ -42,6 +42,10 @@ pub const DEFAULT_MIN_SPP: u32 = 32;
 /// instead of its own brightness: `F` in `m^2 + F^2`, the square root of the relative
 /// MSE's 0.01 (0.1 is about 0.35 in sRGB).
 pub const DARK_FLOOR: f64 = 0.1;
+/// The `epsilon` of the relative MSE adaptive sampling targets (and `bench error` and the
+/// `allocation_bound` example report): a channel's squared error over
+/// `reference^2 + epsilon`; [`DARK_FLOOR`] is its square root.
+pub const RELATIVE_MSE_EPSILON: f64 = 0.01;
 
 /// Adaptive sampling of a render: `threshold` is the relative standard error at which a
 /// pixel stops, `min_spp` the samples every pixel takes first.
