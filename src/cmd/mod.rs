@@ -1,5 +1,5 @@
 //! The subcommands: one module each (`token` lives in `access`, `bench`'s measurements in
-//! `bench_*` beside it), and what several share: `access` (the security flags: tokens and
+//! `bench_*` beside it, `bench error`'s report in `bench_report`), and what several share: `access` (the security flags: tokens and
 //! TLS files), `client` (the farm's client side: reaching a coordinator, uploading,
 //! submitting, fetching frames), `image_args` (the image flags render, submit, cluster and
 //! animate share), `metrics` (the metrics port), `resources` (CPU time and memory of the
@@ -9,8 +9,10 @@ pub mod animate;
 pub mod bench;
 pub mod bench_animate;
 pub mod bench_cluster;
+pub mod bench_report;
 pub mod bench_soak;
 pub mod bench_speed;
+pub mod bench_stress;
 pub mod client;
 pub mod cluster;
 pub mod convert;
