@@ -19,6 +19,7 @@ out=docs/accuracy/hair
 ref=$out/hair-pbrt-v4-96x96-1024spp.exr
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
+. docs/accuracy/compare.sh
 if [ -n "${PBRT:-}" ]; then
   "$PBRT" --quiet --nthreads 2 --outfile "$tmp/ref.exr" scenes/hair.pbrt
   mv "$tmp/ref.exr" "$ref"
@@ -33,17 +34,13 @@ for mode in rgb spectral diffuse; do
     spectral) tag="-spectral"; flag=(--spectral) ;;
     diffuse) tag="-diffuse"; scene="$tmp/diffuse.pbrt" ;;
   esac
-  "$R" render "$scene" --spp 256 -o "$tmp/hair.exr" "${flag[@]}" --json \
-    > "$out/hair$tag-render.json" 2> "$tmp/err" || { cat "$tmp/err" >&2; exit 1; }
-  if grep -qi warning "$tmp/err"; then cat "$tmp/err" >&2; exit 1; fi
-  rc=0
-  "$R" diff --json "$tmp/hair.exr" "$ref" --png-a "$out/hair$tag-rackfocus.png" \
-    --png-b "$out/hair-pbrt-v4.png" --diff-png "$out/hair$tag-diff.png" \
-    > "$out/hair$tag-diff.json" || rc=$?
-  [ "$rc" -le 1 ] || exit "$rc"
+  compare_one "$out" "hair$tag" "$scene" "$ref" "hair$tag-rackfocus.png" hair-pbrt-v4.png none \
+    --spp 256 "${flag[@]}"
 done
 python3 - "$out" "$("$R" --version)" > "$out/README.md" <<'PY'
-import json, sys
+import sys
+sys.path.insert(0, "docs/accuracy")
+from means import cells
 out, version = sys.argv[1], sys.argv[2]
 print("# Hair against pbrt-v4\n")
 print(f"{version} on `scenes/hair.pbrt` at the reference's size, 256 spp, both cores; "
@@ -53,11 +50,7 @@ print(f"{version} on `scenes/hair.pbrt` at the reference's size, 256 spp, both c
 print("| mode | R | G | B | all | 12x12 blocks within 5% | CPU s |")
 print("|---|---|---|---|---|---|---|")
 for mode, tag in (("RGB", ""), ("spectral", "-spectral"), ("diffuse 0.5", "-diffuse")):
-    d = json.load(open(f"{out}/hair{tag}-diff.json"))
-    r = json.load(open(f"{out}/hair{tag}-render.json"))
-    cells = " | ".join(f"{a / b:.3f}" for a, b in zip(d["means_a"], d["means_b"]))
-    print(f"| {mode} | {cells} | {d['mean_a'] / d['mean_b']:.3f} | "
-          f"{100 * d['blocks_within_5pct']:.0f}% | {r['cpu_seconds']:.1f} |")
+    print(f"| {mode} | {cells(out, f'hair{tag}', 1)[0]} |")
 print("\nMeans are rackfocus / pbrt-v4 per channel. rackfocus in RGB, in the spectral mode, "
       "with diffuse fibers, pbrt-v4, then where rackfocus is brighter (red) or darker (blue), "
       "full at 25%, in the same order:\n")

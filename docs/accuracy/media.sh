@@ -18,6 +18,7 @@ out=docs/accuracy/media
 ref=$out/fog-box-pbrt-v4-96x96-2048spp.exr
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
+. docs/accuracy/compare.sh
 if [ -n "${PBRT:-}" ]; then
   "$PBRT" --quiet --nthreads 1 --outfile "$tmp/ref.exr" scenes/fog-box.pbrt
   mv "$tmp/ref.exr" "$ref"
@@ -25,16 +26,13 @@ fi
 [ -f "$ref" ] || { echo "media.sh: $ref is absent (give PBRT to render it)" >&2; exit 2; }
 for mode in rgb spectral; do
   if [ "$mode" = rgb ]; then tag=""; flag=(); else tag="-spectral"; flag=(--spectral); fi
-  "$R" render scenes/fog-box.pbrt --threads 1 -o "$tmp/fog-box.exr" "${flag[@]}" --json \
-    > "$out/fog-box$tag-render.json" 2> "$tmp/err" || { cat "$tmp/err" >&2; exit 1; }
-  rc=0
-  "$R" diff --json "$tmp/fog-box.exr" "$ref" --png-a "$out/fog-box$tag-rackfocus.png" \
-    --png-b "$out/fog-box-pbrt-v4.png" --diff-png "$out/fog-box$tag-diff.png" \
-    > "$out/fog-box$tag-diff.json" || rc=$?
-  [ "$rc" -le 1 ] || exit "$rc"
+  compare_one "$out" "fog-box$tag" scenes/fog-box.pbrt "$ref" "fog-box$tag-rackfocus.png" \
+    fog-box-pbrt-v4.png any --threads 1 "${flag[@]}"
 done
 python3 - "$out" "$("$R" --version)" > "$out/README.md" <<'PY'
-import json, sys
+import sys
+sys.path.insert(0, "docs/accuracy")
+from means import cells
 out, version = sys.argv[1], sys.argv[2]
 print("# Participating media against pbrt-v4\n")
 print(f"{version} on `scenes/fog-box.pbrt` at the reference's size and spp, one thread; "
@@ -43,11 +41,7 @@ print(f"{version} on `scenes/fog-box.pbrt` at the reference's size and spp, one 
 print("| mode | R | G | B | all | 12x12 blocks within 5% | CPU s |")
 print("|---|---|---|---|---|---|---|")
 for mode, tag in (("RGB", ""), ("spectral", "-spectral")):
-    d = json.load(open(f"{out}/fog-box{tag}-diff.json"))
-    r = json.load(open(f"{out}/fog-box{tag}-render.json"))
-    cells = " | ".join(f"{a / b:.3f}" for a, b in zip(d["means_a"], d["means_b"]))
-    print(f"| {mode} | {cells} | {d['mean_a'] / d['mean_b']:.3f} | "
-          f"{100 * d['blocks_within_5pct']:.0f}% | {r['cpu_seconds']:.0f} |")
+    print(f"| {mode} | {cells(out, f'fog-box{tag}', 0)[0]} |")
 print("\nMeans are rackfocus / pbrt-v4 per channel. rackfocus in RGB, in the spectral "
       "mode, pbrt-v4, then where rackfocus is brighter (red) or darker (blue), full at "
       "25%, in RGB and spectral:\n")

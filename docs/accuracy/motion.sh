@@ -24,6 +24,7 @@ out=docs/accuracy/motion
 mkdir -p "$out"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
+. docs/accuracy/compare.sh
 # killeroo-moving at the reference's size, beside the shipped geometry.
 ln -s "$(cd "$data" && pwd)/geometry" "$tmp/geometry"
 sed -e 's/"integer \([xy]\)resolution" \[ [0-9]* \]/"integer \1resolution" [ 256 ]/' \
@@ -31,21 +32,14 @@ sed -e 's/"integer \([xy]\)resolution" \[ [0-9]* \]/"integer \1resolution" [ 256
     "$data/killeroo-moving.pbrt" > "$tmp/km.pbrt"
 grep -q '\[ 256 \]' "$tmp/km.pbrt" && grep -q '\[ 1024 \]' "$tmp/km.pbrt"
 compare() { # NAME SCENE REFERENCE [WARNED]: WARNED, the warning the scene must give
-  local name=$1 scene=$2 ref=$3 warned=${4:-} rc=0
+  local name=$1 scene=$2 ref=$3 warned=${4:-none}
   if [ -n "${PBRT:-}" ]; then
     "$PBRT" --quiet --nthreads 2 --outfile "$tmp/ref.exr" "$scene"
     mv "$tmp/ref.exr" "$ref"
   fi
   [ -f "$ref" ] || { echo "motion.sh: $ref is absent (give PBRT to render it)" >&2; exit 2; }
-  "$R" render "$scene" --spp 256 -o "$tmp/$name.exr" --json \
-    > "$out/$name-render.json" 2> "$tmp/err" || { cat "$tmp/err" >&2; exit 1; }
-  if [ -n "$warned" ]; then
-    grep -q "$warned" "$tmp/err" || { cat "$tmp/err" >&2; exit 1; }
-  elif grep -qi warning "$tmp/err"; then cat "$tmp/err" >&2; exit 1; fi
-  "$R" diff --json "$tmp/$name.exr" "$ref" --png-a "$out/$name-rackfocus.png" \
-    --png-b "$out/$name-pbrt-v4.png" --diff-png "$out/$name-diff.png" \
-    > "$out/$name-diff.json" || rc=$?
-  [ "$rc" -le 1 ] || exit "$rc"
+  compare_one "$out" "$name" "$scene" "$ref" "$name-rackfocus.png" "$name-pbrt-v4.png" \
+    "$warned" --spp 256
 }
 compare killeroo-moving "$tmp/km.pbrt" "$out/killeroo-moving-pbrt-v4-256x256-1024spp.exr"
 compare moving-camera scenes/moving-camera.pbrt "$out/moving-camera-pbrt-v4-96x72-1024spp.exr"
@@ -65,7 +59,9 @@ PY
 "$R" render "$tmp/km.toml" --spp 64 -o "$tmp/still.exr" --png "$out/killeroo-moving-still.png" \
   > /dev/null 2> "$tmp/err" || { cat "$tmp/err" >&2; exit 1; }
 python3 - "$out" "$("$R" --version)" > "$out/README.md" <<'PY'
-import json, sys
+import sys
+sys.path.insert(0, "docs/accuracy")
+from means import cells
 out, version = sys.argv[1], sys.argv[2]
 print("# Motion blur against pbrt-v4\n")
 print(f"{version}, 256 spp, both cores, against pbrt-v4 5f7a606 (spectral, 1024 spp) at the "
@@ -80,11 +76,7 @@ print("|---|---|---|---|---|---|---|")
 rows = (("killeroo-moving", "256x256"), ("moving-camera", "96x72"),
         ("moving-camera-mirrored", "96x72"))
 for name, size in rows:
-    d = json.load(open(f"{out}/{name}-diff.json"))
-    r = json.load(open(f"{out}/{name}-render.json"))
-    cells = " | ".join(f"{a / b:.3f}" for a, b in zip(d["means_a"], d["means_b"]))
-    print(f"| {name} {size} | {cells} | {d['mean_a'] / d['mean_b']:.3f} | "
-          f"{100 * d['blocks_within_5pct']:.0f}% | {r['cpu_seconds']:.1f} |")
+    print(f"| {name} {size} | {cells(out, name, 1)[0]} |")
 print("\nMeans are rackfocus / pbrt-v4 per channel. rackfocus, pbrt-v4, where rackfocus is "
       "brighter (red) or darker (blue), full at 25%, and for killeroo-moving rackfocus with "
       "the shutter shut at the start (a still, 64 spp):\n")

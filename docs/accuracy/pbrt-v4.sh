@@ -19,6 +19,7 @@ out=docs/accuracy/pbrt-v4
 mkdir -p "$out"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
+. docs/accuracy/compare.sh
 # name, scene file, reference
 scenes=(
   "coffee coffee/scene-v4.pbrt coffee/pbrt-v4/coffee-200x250-256spp.exr"
@@ -33,18 +34,14 @@ for s in "${scenes[@]}"; do
   for mode in rgb spectral; do
     if [ "$mode" = rgb ]; then tag=""; flag=(); png="$name-rackfocus.png"
     else tag="-spectral"; flag=(--spectral); png="$name-spectral.png"; fi
-    "$R" render "$data/$file" --width "$w" --height "$h" --spp "$spp" -o "$tmp/$name.exr" \
-      "${flag[@]}" --json > "$out/$name$tag-render.json" 2> "$tmp/$name.err" \
-      || { cat "$tmp/$name.err" >&2; exit 1; }
-    rc=0
-    "$R" diff --json "$tmp/$name.exr" "$data/$ref" --png-a "$out/$png" \
-      --png-b "$out/$name-pbrt-v4.png" --diff-png "$out/$name$tag-diff.png" \
-      > "$out/$name$tag-diff.json" || rc=$?
-    [ "$rc" -le 1 ] || exit "$rc"
+    compare_one "$out" "$name$tag" "$data/$file" "$data/$ref" "$png" "$name-pbrt-v4.png" any \
+      --width "$w" --height "$h" --spp "$spp" "${flag[@]}"
   done
 done
 python3 - "$out" "$("$R" --version)" > "$out/README.md" <<'PY'
-import json, sys
+import sys
+sys.path.insert(0, "docs/accuracy")
+from means import cells
 out, version = sys.argv[1], sys.argv[2]
 names = ["coffee", "classroom", "cornell-box", "killeroo-simple"]
 print("# rackfocus against pbrt-v4's own renders\n")
@@ -55,13 +52,8 @@ print("| scene | size, spp | mode | R | G | B | all | 12x12 blocks within 5% | C
 print("|---|---|---|---|---|---|---|---|---|")
 for n in names:
     for mode, tag in (("RGB", ""), ("spectral", "-spectral")):
-        d = json.load(open(f"{out}/{n}{tag}-diff.json"))
-        r = json.load(open(f"{out}/{n}{tag}-render.json"))
-        ratios = [a / b for a, b in zip(d["means_a"], d["means_b"])]
-        cells = " | ".join(f"{x:.3f}" for x in ratios)
-        print(f"| {n} | {r['width']}x{r['height']}, {r['spp']} | {mode} | {cells} | "
-              f"{d['mean_a'] / d['mean_b']:.3f} | {100 * d['blocks_within_5pct']:.0f}% | "
-              f"{r['cpu_seconds']:.0f} |")
+        row, r = cells(out, f"{n}{tag}", 0)
+        print(f"| {n} | {r['width']}x{r['height']}, {r['spp']} | {mode} | {row} |")
 print("\nMeans are rackfocus / pbrt-v4 per channel. Left rackfocus in RGB, then in the "
       "spectral mode, then pbrt-v4; then where rackfocus is brighter (red) or darker "
       "(blue), full at 25%, in RGB and spectral:\n")
