@@ -105,7 +105,7 @@ fn pixel_sample<const MOVING: bool>(
     if scene.settings.spectral() {
         return spectral_sample::<MOVING>(scene, camera, pixel_seed, xy, index);
     }
-    trace_pixel_sample_in::<false, MOVING>(scene, camera, pixel_seed, xy, index)
+    trace_pixel_sample_in::<false, MOVING, false>(scene, camera, pixel_seed, xy, index)
 }
 
 /// `trace_pixel_sample` in the spectral mode, out of line (see `spectral_samples`).
@@ -117,14 +117,14 @@ fn spectral_sample<const MOVING: bool>(
     xy: (u32, u32),
     index: u64,
 ) -> (SampleValue, SampleStats) {
-    trace_pixel_sample_in::<true, MOVING>(scene, camera, pixel_seed, xy, index)
+    trace_pixel_sample_in::<true, MOVING, false>(scene, camera, pixel_seed, xy, index)
 }
 
 /// `trace_pixel_sample` in the mode `SPECTRAL` says the scene is in, chosen when compiled:
 /// for a loop over many samples that decides once (the render loop), in a scene without
-/// media (`trace_media_samples_in` traces those).
+/// media (`trace_media_samples_in` traces those); `LAYERED` as in `trace_pixel_samples_in`.
 #[inline]
-pub fn trace_pixel_sample_in<const SPECTRAL: bool, const MOVING: bool>(
+pub fn trace_pixel_sample_in<const SPECTRAL: bool, const MOVING: bool, const LAYERED: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
@@ -134,10 +134,11 @@ pub fn trace_pixel_sample_in<const SPECTRAL: bool, const MOVING: bool>(
     debug_assert!(SPECTRAL == scene.settings.spectral() && scene.media.is_empty());
     debug_assert_eq!(MOVING, scene.shutter.is_some());
     let (ray, mut sampler) = camera_sample::<MOVING>(scene, camera, pixel_seed, x, y, index);
-    if SPECTRAL {
-        li_as::<Wavelengths, NoMedia>(scene, ray, &mut sampler)
-    } else {
-        li_as::<Rgb, NoMedia>(scene, ray, &mut sampler)
+    match (SPECTRAL, LAYERED) {
+        (true, false) => li_as::<Wavelengths, NoMedia>(scene, ray, &mut sampler),
+        (true, true) => li_as::<Wavelengths, NoMediaLayered>(scene, ray, &mut sampler),
+        (false, false) => li_as::<Rgb, NoMedia>(scene, ray, &mut sampler),
+        (false, true) => li_as::<Rgb, NoMediaLayered>(scene, ray, &mut sampler),
     }
 }
 
@@ -178,7 +179,7 @@ fn pixel_samples<const N: usize, const MOVING: bool>(
     if scene.settings.spectral() {
         return spectral_samples::<N, MOVING>(scene, camera, pixel_seed, xy, index);
     }
-    trace_pixel_samples_in::<false, N, MOVING>(scene, camera, pixel_seed, xy, index)
+    trace_pixel_samples_in::<false, N, MOVING, false>(scene, camera, pixel_seed, xy, index)
 }
 
 /// `trace_pixel_samples` in the spectral mode, kept out of line: inlined beside the RGB
@@ -192,14 +193,21 @@ fn spectral_samples<const N: usize, const MOVING: bool>(
     xy: (u32, u32),
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
-    trace_pixel_samples_in::<true, N, MOVING>(scene, camera, pixel_seed, xy, index)
+    trace_pixel_samples_in::<true, N, MOVING, false>(scene, camera, pixel_seed, xy, index)
 }
 
 /// `trace_pixel_samples` in the mode `SPECTRAL` says, chosen when compiled, in a scene
 /// without media (see `trace_pixel_sample_in`); `MOVING` whether anything moves
-/// (`Scene::shutter`), chosen when compiled too, as the render loop decides it once a region.
+/// (`Scene::shutter`), chosen when compiled too, as the render loop decides it once a region;
+/// `LAYERED` whether layered materials trace their shadow rays first (`Volume::DEFER_LAYERED`:
+/// the same values either way, and `Scene::has_layered` says where it pays).
 #[inline]
-pub fn trace_pixel_samples_in<const SPECTRAL: bool, const N: usize, const MOVING: bool>(
+pub fn trace_pixel_samples_in<
+    const SPECTRAL: bool,
+    const N: usize,
+    const MOVING: bool,
+    const LAYERED: bool,
+>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
@@ -209,27 +217,46 @@ pub fn trace_pixel_samples_in<const SPECTRAL: bool, const N: usize, const MOVING
     debug_assert!(SPECTRAL == scene.settings.spectral() && scene.media.is_empty());
     debug_assert_eq!(MOVING, scene.shutter.is_some());
     if SPECTRAL {
-        samples_as::<Wavelengths, N, MOVING>(scene, camera, pixel_seed, xy, index)
+        samples_as::<Wavelengths, N, MOVING, LAYERED>(scene, camera, pixel_seed, xy, index)
     } else {
-        samples_as::<Rgb, N, MOVING>(scene, camera, pixel_seed, xy, index)
+        samples_as::<Rgb, N, MOVING, LAYERED>(scene, camera, pixel_seed, xy, index)
     }
 }
 
 /// Samples `index` to `index + N - 1` with light carried as `C`; `MOVING` as in
-/// `camera_sample`.
+/// `camera_sample`, `LAYERED` as in `trace_pixel_samples_in`.
 #[inline(always)]
-fn samples_as<C: Carrier, const N: usize, const MOVING: bool>(
+fn samples_as<C: Carrier, const N: usize, const MOVING: bool, const LAYERED: bool>(
     scene: &Scene,
     camera: &crate::camera::Camera,
     pixel_seed: u64,
     (x, y): (u32, u32),
     index: u64,
 ) -> [(SampleValue, SampleStats); N] {
-    let starts: [(Ray, PixelSampler); N] = std::array::from_fn(|k| {
-        camera_sample::<MOVING>(scene, camera, pixel_seed, x, y, index + k as u64)
-    });
+    let starts: [(Ray, PixelSampler); N] =
+        array_of(|k| camera_sample::<MOVING>(scene, camera, pixel_seed, x, y, index + k as u64));
     let rays = std::array::from_fn(|k| starts[k].0);
-    li_many::<C, N>(scene, rays, &mut starts.map(|(_, sampler)| sampler))
+    let samplers = &mut starts.map(|(_, sampler)| sampler);
+    if LAYERED {
+        li_many::<C, NoMediaLayered, N>(scene, rays, samplers)
+    } else {
+        li_many::<C, NoMedia, N>(scene, rays, samplers)
+    }
+}
+
+/// `std::array::from_fn`, its calls to `f` inlined wherever this is: the standard one calls
+/// `f` through a wrapper the compiler may leave out of line, and did for the camera samples
+/// once the render loop had a copy for layered materials (spheres-dof: 1735 instructions a
+/// sample against 1534, by callgrind).
+#[inline(always)]
+fn array_of<T, const N: usize>(mut f: impl FnMut(usize) -> T) -> [T; N] {
+    let mut out = [const { std::mem::MaybeUninit::<T>::uninit() }; N];
+    for (k, slot) in out.iter_mut().enumerate() {
+        slot.write(f(k));
+    }
+    // SAFETY: every element is written above, and an array of `MaybeUninit<T>` has the
+    // layout of an array of `T`; `out` is not dropped (`MaybeUninit` drops nothing).
+    unsafe { std::mem::transmute_copy(&out) }
 }
 
 /// `trace_pixel_samples` in a scene with media, in the mode `SPECTRAL` says: each path
@@ -323,12 +350,12 @@ fn li_as<C: Carrier, V: Volume>(
 /// bounce with the next one's (one path alone leaves it waiting on each result in turn).
 /// Each path's arithmetic is exactly `li_as`'s.
 #[inline(always)]
-fn li_many<C: Carrier, const N: usize>(
+fn li_many<C: Carrier, V: Volume, const N: usize>(
     scene: &Scene,
     rays: [Ray; N],
     samplers: &mut [PixelSampler; N],
 ) -> [(SampleValue, SampleStats); N] {
-    let mut paths: [Path<C, NoMedia>; N] =
+    let mut paths: [Path<C, V>; N] =
         std::array::from_fn(|k| Path::new(rays[k], C::start(&mut samplers[k]), NO_MEDIUM));
     let mut on = [true; N];
     let mut left = N;
@@ -462,10 +489,14 @@ impl Carrier for Wavelengths {
 }
 
 /// What a path knows of media: nothing, in a scene without them ([`NoMedia`], which takes
-/// no room, so such a path is what it was before media), or where its ray is
-/// ([`InMedia`]). Code under `if V::ON` is compiled for paths through media only.
+/// no room, so such a path is what it was before media, or [`NoMediaLayered`]), or where
+/// its ray is ([`InMedia`]). Code under `if V::ON` is compiled for paths through media only.
 trait Volume: Copy {
     const ON: bool;
+    /// Whether a layered material's next-event estimate traces its shadow ray before it
+    /// evaluates the material (`direct_layered`): compiled only into the loops of scenes
+    /// that have such materials, so that every other scene's loop is what it was.
+    const DEFER_LAYERED: bool = false;
     fn new(medium: u32) -> Self;
     fn get(&self) -> InMedia;
     fn set(&mut self, v: InMedia);
@@ -480,6 +511,25 @@ impl Volume for NoMedia {
     #[inline(always)]
     fn new(_: u32) -> Self {
         NoMedia
+    }
+    #[inline(always)]
+    fn get(&self) -> InMedia {
+        InMedia::new(NO_MEDIUM)
+    }
+    #[inline(always)]
+    fn set(&mut self, _: InMedia) {}
+}
+
+/// A path in a scene without media that has layered materials (`Volume::DEFER_LAYERED`).
+#[derive(Clone, Copy)]
+struct NoMediaLayered;
+
+impl Volume for NoMediaLayered {
+    const ON: bool = false;
+    const DEFER_LAYERED: bool = true;
+    #[inline(always)]
+    fn new(_: u32) -> Self {
+        NoMediaLayered
     }
     #[inline(always)]
     fn get(&self) -> InMedia {
@@ -672,16 +722,16 @@ impl<C: Carrier, V: Volume> Path<C, V> {
 
         // Next-event estimation.
         if !material.is_specular() && !lights.is_empty() {
-            self.l += direct::<C, V>(
-                scene,
-                sampler,
-                (material, &basis, wo),
-                &sp,
-                base,
-                (self.beta, &self.carrier),
-                (iface, self.vol.get().medium, self.ray.time),
-                &mut self.stats,
-            );
+            let path = (iface, self.vol.get().medium, self.ray.time);
+            let at = (material, &basis, wo);
+            let beta = (self.beta, &self.carrier);
+            self.l += if V::DEFER_LAYERED
+                && matches!(material, crate::material::Material::Coated(_))
+            {
+                direct_layered::<C>(scene, sampler, at, &sp, base, beta, path.2, &mut self.stats)
+            } else {
+                direct::<C, V>(scene, sampler, at, &sp, base, beta, path, &mut self.stats)
+            };
         }
 
         // Sample the BSDF for the next direction.
@@ -923,14 +973,7 @@ fn direct<C: Carrier, V: Volume>(
     stats: &mut SampleStats,
 ) -> Vec3A {
     let geom = &scene.geometry;
-    sampler.set_dimension(base + 3);
-    let u_sel = sampler.get_1d();
-    let u_light = sampler.get_2d();
-    let Some((ls, light)) =
-        scene
-            .lights
-            .sample(geom, scene.environment.as_ref(), sp.p, u_sel, u_light)
-    else {
+    let Some((ls, light)) = sample_light(scene, sampler, sp.p, base) else {
         return Vec3A::ZERO;
     };
     let wi_local = basis.to_local(ls.wi);
@@ -963,6 +1006,69 @@ fn direct<C: Carrier, V: Volume>(
     }
     let w = mis(&ls);
     beta * f * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
+}
+
+/// `direct` at a layered material's hit in a scene without media, out of line: the
+/// material is evaluated only once the shadow ray is known to reach the light (its value and
+/// density are each a random walk, worth skipping where the light is hidden). The same
+/// value as `direct`'s, as the evaluation is a function of its arguments; the shadow ray is
+/// traced, and counted, also where the material's value is zero for another reason than
+/// the two sides (which `direct` finds without a ray).
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn direct_layered<C: Carrier>(
+    scene: &Scene,
+    sampler: &mut PixelSampler,
+    (material, basis, wo): (&crate::material::Material, &Basis, Vec3A),
+    sp: &SurfacePoint,
+    base: u32,
+    (beta, carrier): (Vec3A, &C),
+    time: f32,
+    stats: &mut SampleStats,
+) -> Vec3A {
+    let Some((ls, light)) = sample_light(scene, sampler, sp.p, base) else {
+        return Vec3A::ZERO;
+    };
+    let wi_local = basis.to_local(ls.wi);
+    // What `Coated::eval` gives zero for without a walk: the two sides.
+    if wo.z * wi_local.z <= 0.0 || ls.li == Vec3A::ZERO || ls.pdf <= 0.0 {
+        return Vec3A::ZERO;
+    }
+    let o = offset_ray_origin(sp.p, sp.p_error, sp.ng, ls.wi);
+    stats.rays += 1;
+    if scene
+        .geometry
+        .occluded(&Ray { o, d: ls.wi, time }, ls.t_max)
+    {
+        return Vec3A::ZERO;
+    }
+    let (f, bsdf_pdf) = material.eval(wo, wi_local);
+    let f = f * wi_local.z.abs();
+    if f == Vec3A::ZERO {
+        return Vec3A::ZERO;
+    }
+    let w = if ls.delta {
+        1.0
+    } else {
+        power_heuristic(ls.pdf, bsdf_pdf)
+    };
+    beta * f * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
+}
+
+/// The light sample of a next-event estimate at `p`: the light's index and its sample,
+/// from the dimensions after the bounce's `base` that the estimate keeps.
+#[inline(always)]
+fn sample_light(
+    scene: &Scene,
+    sampler: &mut PixelSampler,
+    p: Vec3A,
+    base: u32,
+) -> Option<(crate::light::LightSample, usize)> {
+    sampler.set_dimension(base + 3);
+    let u_sel = sampler.get_1d();
+    let u_light = sampler.get_2d();
+    let env = scene.environment.as_ref();
+    scene.lights.sample(&scene.geometry, env, p, u_sel, u_light)
 }
 
 /// `direct` at a collision in a medium at `p`, the path arriving from `wo`, with the

@@ -70,10 +70,33 @@ pub fn render_region_masked(
     if !scene.media.is_empty() {
         return media_region(scene, frame, r, mask, progress);
     }
+    if scene.has_layered() {
+        return layered_region(scene, frame, r, mask, progress);
+    }
     if scene.settings.spectral() {
         return spectral_region(scene, frame, r, mask, progress);
     }
-    region_in::<false, false, false>(scene, frame, r, mask, progress)
+    region_in::<false, false, false, false>(scene, frame, r, mask, progress)
+}
+
+/// `render_region_masked` in a still scene without media that has layered materials, out
+/// of line, decided once a region: their next-event estimates trace the shadow ray before
+/// the material's walks (the same values; by callgrind, coffee 14595 instructions a sample
+/// against 15199). The branch in the one loop every scene runs cost spheres-dof 13% (1735
+/// against 1534); decided here, it costs 0.8% (1546).
+#[inline(never)]
+fn layered_region(
+    scene: &Scene,
+    frame: u32,
+    r: &Region,
+    mask: Option<&Mask>,
+    progress: Option<&AtomicU64>,
+) -> (Film, RenderStats) {
+    if scene.settings.spectral() {
+        region_in::<true, false, false, true>(scene, frame, r, mask, progress)
+    } else {
+        region_in::<false, false, false, true>(scene, frame, r, mask, progress)
+    }
 }
 
 /// `render_region_masked` in a scene where something moves (`Scene::shutter`), out of line,
@@ -89,10 +112,10 @@ fn moving_region(
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
     match (scene.settings.spectral(), !scene.media.is_empty()) {
-        (false, false) => region_in::<false, false, true>(scene, frame, r, mask, progress),
-        (false, true) => region_in::<false, true, true>(scene, frame, r, mask, progress),
-        (true, false) => region_in::<true, false, true>(scene, frame, r, mask, progress),
-        (true, true) => region_in::<true, true, true>(scene, frame, r, mask, progress),
+        (false, false) => region_in::<false, false, true, false>(scene, frame, r, mask, progress),
+        (false, true) => region_in::<false, true, true, false>(scene, frame, r, mask, progress),
+        (true, false) => region_in::<true, false, true, false>(scene, frame, r, mask, progress),
+        (true, true) => region_in::<true, true, true, false>(scene, frame, r, mask, progress),
     }
 }
 
@@ -107,9 +130,9 @@ fn media_region(
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
     if scene.settings.spectral() {
-        region_in::<true, true, false>(scene, frame, r, mask, progress)
+        region_in::<true, true, false, false>(scene, frame, r, mask, progress)
     } else {
-        region_in::<false, true, false>(scene, frame, r, mask, progress)
+        region_in::<false, true, false, false>(scene, frame, r, mask, progress)
     }
 }
 
@@ -124,13 +147,15 @@ fn spectral_region(
     mask: Option<&Mask>,
     progress: Option<&AtomicU64>,
 ) -> (Film, RenderStats) {
-    region_in::<true, false, false>(scene, frame, r, mask, progress)
+    region_in::<true, false, false, false>(scene, frame, r, mask, progress)
 }
 
-/// `render_region_masked` with the scene's mode (`SPECTRAL`), whether it has media (`MEDIA`)
-/// and whether anything in it moves (`MOVING`) chosen when compiled.
+/// `render_region_masked` with the scene's mode (`SPECTRAL`), whether it has media (`MEDIA`),
+/// whether anything in it moves (`MOVING`) and whether layered materials trace their
+/// shadow rays first (`LAYERED`, as in `integrator::trace_pixel_samples_in`) chosen when
+/// compiled.
 #[inline(always)]
-fn region_in<const SPECTRAL: bool, const MEDIA: bool, const MOVING: bool>(
+fn region_in<const SPECTRAL: bool, const MEDIA: bool, const MOVING: bool, const LAYERED: bool>(
     scene: &Scene,
     frame: u32,
     r: &Region,
@@ -173,7 +198,7 @@ fn region_in<const SPECTRAL: bool, const MEDIA: bool, const MOVING: bool>(
                         s,
                     )
                 } else {
-                    trace_pixel_samples_in::<SPECTRAL, { LANES as usize }, MOVING>(
+                    trace_pixel_samples_in::<SPECTRAL, { LANES as usize }, MOVING, LAYERED>(
                         scene,
                         camera,
                         ps,
@@ -196,7 +221,7 @@ fn region_in<const SPECTRAL: bool, const MEDIA: bool, const MOVING: bool>(
                         trace_media_samples_in::<SPECTRAL, 1, MOVING>(scene, camera, ps, (x, y), s);
                     one
                 } else {
-                    trace_pixel_sample_in::<SPECTRAL, MOVING>(scene, camera, ps, (x, y), s)
+                    trace_pixel_sample_in::<SPECTRAL, MOVING, LAYERED>(scene, camera, ps, (x, y), s)
                 };
                 sums.add_sample(v.radiance);
                 if aovs {

@@ -120,6 +120,14 @@ impl Scene {
         }
     }
 
+    /// Whether any material is layered (`coateddiffuse`, `coatedconductor`): the render
+    /// loop then traces their shadow rays before their walks (`render::layered_region`).
+    pub fn has_layered(&self) -> bool {
+        self.materials
+            .iter()
+            .any(|m| matches!(m, Material::Coated(_)))
+    }
+
     /// The material that shades a hit on a surface of material `index` at `p` seen from
     /// `wo`, with surface coordinates `uv()`: mixes resolved to one of theirs and textures
     /// looked up, into `slot` when the material is made for this hit.

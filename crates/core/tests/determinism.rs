@@ -277,6 +277,55 @@ fn paths_traced_together_are_each_traced_alone_in(s: &Scene) {
     assert!(rays > 5 * 3 * 5);
 }
 
+/// A layered material's next-event estimate in the render loop traces its shadow ray before
+/// the material's walks (`render::layered_region`); the per-sample calls evaluate first, as
+/// for every other material. The same bits either way, pixel by pixel, on a coated floor
+/// that the spheres shadow and a coated metal sphere.
+#[test]
+fn layered_materials_give_the_same_bits_whether_their_shadow_rays_go_first() {
+    use rackfocus_core::integrator::trace_pixel_sample;
+    let text = SCENE
+        .replacen(
+            "[materials.white]\ntype = \"diffuse\"\n",
+            "[materials.white]\ntype = \"coated-diffuse\"\nroughness = 0.3\n",
+            1,
+        )
+        .replacen(
+            "[materials.metal]\ntype = \"conductor\"\nalbedo = [0.9, 0.7, 0.4]\nroughness = 0.3\n",
+            "[materials.metal]\ntype = \"coated-conductor\"\nalbedo = [0.9, 0.7, 0.4]\nmetal_roughness = 0.3\n",
+            1,
+        );
+    let s = scene(&text);
+    assert!(s.has_layered(), "the scene has its layered materials");
+    let f = full(&s, 1, 16);
+    let camera = s.camera_for(0);
+    let (w, h) = (s.settings.width, s.settings.height);
+    let mut alone = Film::new(0, 0, w, h, s.settings.aovs);
+    for y in 0..h {
+        for x in 0..w {
+            let frame = s.settings.sample_frame(1);
+            let seed =
+                rackfocus_core::sampling::PixelSampler::pixel_seed(s.settings.seed, frame, x, y);
+            for i in 0..s.settings.spp as u64 {
+                alone.add(x, y, &trace_pixel_sample(&s, camera, seed, x, y, i).0);
+            }
+        }
+    }
+    let (a, b) = (f.rgb(), alone.rgb());
+    let first = (0..a.len()).find(|&i| a[i].to_bits() != b[i].to_bits());
+    assert_eq!(
+        first,
+        None,
+        "the first channel that differs (of {})",
+        a.len()
+    );
+    assert_ne!(
+        f.digest(),
+        full(&scene(SCENE), 1, 16).digest(),
+        "the coats change the image"
+    );
+}
+
 /// The pinned bits of a small render. If an intended change to sampling, geometry or
 /// shading alters them, update the constant in the same commit and say why.
 #[test]
