@@ -83,7 +83,7 @@ pub fn render_region_masked(
 /// of line, decided once a region: their next-event estimates trace the shadow ray before
 /// the material's walks (the same values; by callgrind, coffee 14595 instructions a sample
 /// against 15199). The branch in the one loop every scene runs cost spheres-dof 13% (1735
-/// against 1534); decided here, it costs 0.8% (1546).
+/// against 1534); decided here, it costs 0.8% (1547).
 #[inline(never)]
 fn layered_region(
     scene: &Scene,
