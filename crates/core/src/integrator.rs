@@ -136,9 +136,9 @@ pub fn trace_pixel_sample_in<const SPECTRAL: bool, const MOVING: bool, const LAY
     let (ray, mut sampler) = camera_sample::<MOVING>(scene, camera, pixel_seed, x, y, index);
     match (SPECTRAL, LAYERED) {
         (true, false) => li_as::<Wavelengths, NoMedia>(scene, ray, &mut sampler),
-        (true, true) => li_as::<Wavelengths, NoMediaLayered>(scene, ray, &mut sampler),
+        (true, true) => li_as::<Wavelengths, NoMedia<true>>(scene, ray, &mut sampler),
         (false, false) => li_as::<Rgb, NoMedia>(scene, ray, &mut sampler),
-        (false, true) => li_as::<Rgb, NoMediaLayered>(scene, ray, &mut sampler),
+        (false, true) => li_as::<Rgb, NoMedia<true>>(scene, ray, &mut sampler),
     }
 }
 
@@ -238,7 +238,7 @@ fn samples_as<C: Carrier, const N: usize, const MOVING: bool, const LAYERED: boo
     let rays = std::array::from_fn(|k| starts[k].0);
     let samplers = &mut starts.map(|(_, sampler)| sampler);
     if LAYERED {
-        li_many::<C, NoMediaLayered, N>(scene, rays, samplers)
+        li_many::<C, NoMedia<true>, N>(scene, rays, samplers)
     } else {
         li_many::<C, NoMedia, N>(scene, rays, samplers)
     }
@@ -489,8 +489,8 @@ impl Carrier for Wavelengths {
 }
 
 /// What a path knows of media: nothing, in a scene without them ([`NoMedia`], which takes
-/// no room, so such a path is what it was before media, or [`NoMediaLayered`]), or where
-/// its ray is ([`InMedia`]). Code under `if V::ON` is compiled for paths through media only.
+/// no room, so such a path is what it was before media), or where its ray is
+/// ([`InMedia`]). Code under `if V::ON` is compiled for paths through media only.
 trait Volume: Copy {
     const ON: bool;
     /// Whether a layered material's next-event estimate traces its shadow ray before it
@@ -502,34 +502,17 @@ trait Volume: Copy {
     fn set(&mut self, v: InMedia);
 }
 
-/// A path in a scene without media.
+/// A path in a scene without media; with `LAYERED`, in one that has layered materials
+/// (`Volume::DEFER_LAYERED`).
 #[derive(Clone, Copy)]
-struct NoMedia;
+struct NoMedia<const LAYERED: bool = false>;
 
-impl Volume for NoMedia {
+impl<const LAYERED: bool> Volume for NoMedia<LAYERED> {
     const ON: bool = false;
+    const DEFER_LAYERED: bool = LAYERED;
     #[inline(always)]
     fn new(_: u32) -> Self {
-        NoMedia
-    }
-    #[inline(always)]
-    fn get(&self) -> InMedia {
-        InMedia::new(NO_MEDIUM)
-    }
-    #[inline(always)]
-    fn set(&mut self, _: InMedia) {}
-}
-
-/// A path in a scene without media that has layered materials (`Volume::DEFER_LAYERED`).
-#[derive(Clone, Copy)]
-struct NoMediaLayered;
-
-impl Volume for NoMediaLayered {
-    const ON: bool = false;
-    const DEFER_LAYERED: bool = true;
-    #[inline(always)]
-    fn new(_: u32) -> Self {
-        NoMediaLayered
+        Self
     }
     #[inline(always)]
     fn get(&self) -> InMedia {
