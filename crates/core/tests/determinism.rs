@@ -228,18 +228,38 @@ fn paths_traced_together_are_each_traced_alone() {
     }
     let s = scene(&moving);
     assert!(s.shutter.is_some() && s.camera_for(0).motion.is_some());
-    // The render loop's samples are these calls' samples.
-    let f = full(&s, 1, 12);
-    let camera = s.camera_for(0);
-    let seed = rackfocus_core::sampling::PixelSampler::pixel_seed(s.settings.seed, 0, 20, 15);
-    let mut one = rackfocus_core::film::Film::new(20, 15, 1, 1, s.settings.aovs);
-    for i in 0..12 {
-        let (v, _) = rackfocus_core::integrator::trace_pixel_sample(&s, camera, seed, 20, 15, i);
-        one.add(20, 15, &v);
+    // The render loop's samples are these calls' samples, in every pixel (the frame is
+    // frame 1, whose seeds `sample_frame` gives).
+    assert_eq!(
+        first_difference(&full(&s, 1, 12), &frame_by_calls(&s)),
+        None
+    );
+}
+
+/// The scene's frame 1 as `trace_pixel_sample` traces it, a sample at a time.
+fn frame_by_calls(s: &Scene) -> Film {
+    use rackfocus_core::integrator::trace_pixel_sample;
+    let camera = s.camera_for(1);
+    let (w, h) = (s.settings.width, s.settings.height);
+    let mut film = Film::new(0, 0, w, h, s.settings.aovs);
+    let frame = s.settings.sample_frame(1);
+    for y in 0..h {
+        for x in 0..w {
+            let seed =
+                rackfocus_core::sampling::PixelSampler::pixel_seed(s.settings.seed, frame, x, y);
+            for i in 0..s.settings.spp as u64 {
+                film.add(x, y, &trace_pixel_sample(s, camera, seed, x, y, i).0);
+            }
+        }
     }
-    let at = (15 * 40 + 20) * 3;
-    let bits = |v: &[f32]| v.iter().map(|c| c.to_bits()).collect::<Vec<_>>();
-    assert_eq!(bits(&f.rgb()[at..at + 3]), bits(&one.rgb()));
+    film
+}
+
+/// The first channel of `a`'s pixels whose bits differ from `b`'s.
+fn first_difference(a: &Film, b: &Film) -> Option<usize> {
+    let (a, b) = (a.rgb(), b.rgb());
+    assert_eq!(a.len(), b.len());
+    (0..a.len()).find(|&i| a[i].to_bits() != b[i].to_bits())
 }
 
 fn paths_traced_together_are_each_traced_alone_in(s: &Scene) {
@@ -283,7 +303,6 @@ fn paths_traced_together_are_each_traced_alone_in(s: &Scene) {
 /// that the spheres shadow and a coated metal sphere.
 #[test]
 fn layered_materials_give_the_same_bits_whether_their_shadow_rays_go_first() {
-    use rackfocus_core::integrator::trace_pixel_sample;
     let text = SCENE
         .replacen(
             "[materials.white]\ntype = \"diffuse\"\n",
@@ -298,27 +317,7 @@ fn layered_materials_give_the_same_bits_whether_their_shadow_rays_go_first() {
     let s = scene(&text);
     assert!(s.has_layered(), "the scene has its layered materials");
     let f = full(&s, 1, 16);
-    let camera = s.camera_for(0);
-    let (w, h) = (s.settings.width, s.settings.height);
-    let mut alone = Film::new(0, 0, w, h, s.settings.aovs);
-    for y in 0..h {
-        for x in 0..w {
-            let frame = s.settings.sample_frame(1);
-            let seed =
-                rackfocus_core::sampling::PixelSampler::pixel_seed(s.settings.seed, frame, x, y);
-            for i in 0..s.settings.spp as u64 {
-                alone.add(x, y, &trace_pixel_sample(&s, camera, seed, x, y, i).0);
-            }
-        }
-    }
-    let (a, b) = (f.rgb(), alone.rgb());
-    let first = (0..a.len()).find(|&i| a[i].to_bits() != b[i].to_bits());
-    assert_eq!(
-        first,
-        None,
-        "the first channel that differs (of {})",
-        a.len()
-    );
+    assert_eq!(first_difference(&f, &frame_by_calls(&s)), None);
     assert_ne!(
         f.digest(),
         full(&scene(SCENE), 1, 16).digest(),
