@@ -1038,7 +1038,7 @@ fn direct_layered<C: Carrier>(
     beta * f * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
 }
 
-/// The light sample of a next-event estimate at `p`: the light's index and its sample,
+/// The light sample of a next-event estimate at `p` and the sampled light's index, drawn
 /// from the dimensions after the bounce's `base` that the estimate keeps.
 #[inline(always)]
 fn sample_light(
