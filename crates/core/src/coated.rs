@@ -5,13 +5,14 @@
 //! for Arbitrary Layered BSDFs"), with next-event estimation at each bounce.
 //!
 //! The walk's random numbers come from a generator seeded by the bits of its inputs (`wo`
-//! and `wi` for `f` and `pdf`; the sample's own numbers for `sample`), as pbrt-v4 seeds its
-//! RNG, so a value is a function of its arguments: the same on every machine and at any
-//! farm layout. `sample` returns pbrt-v4's `pdfIsProportional` sample: its `f / pdf` is an
+//! and `wi` for `f` and a conductor base's `pdf`; the sample's own numbers for `sample`), as
+//! pbrt-v4 seeds its RNG, so a value is a function of its arguments: the same on every
+//! machine and at any farm layout. Over a diffuse base the density for MIS has no walk: it
+//! is worked out from the smooth coat's refractions (`Coated::pdf`). `sample` returns pbrt-v4's `pdfIsProportional` sample: its `f / pdf` is an
 //! unbiased weight, and the density for multiple importance sampling is `pdf()`'s estimate
 //! (`BsdfSample::pdf_mis`).
 
-use crate::dielectric::{Coat, Lobes, Mode, Sample};
+use crate::dielectric::{refract, Coat, Lobes, Mode, Sample};
 use crate::material::{BsdfSample, Material};
 use crate::math::{self, PI};
 use crate::sampling::{mix64, power_heuristic};
@@ -157,8 +158,8 @@ impl Coated {
         self.coat().smooth() && self.base().specular()
     }
 
-    /// The BSDF (an unbiased estimate) and the density `sample` draws from (an estimate
-    /// too), as pbrt-v4's `LayeredBxDF::f` and `PDF`.
+    /// The BSDF (an unbiased estimate), as pbrt-v4's `LayeredBxDF::f`, and an
+    /// approximation of the density `sample` draws from, for MIS (`Coated::pdf`).
     pub fn eval(&self, wo: Vec3A, wi: Vec3A) -> (Vec3A, f32) {
         if wo.z * wi.z <= 0.0 {
             // The base transmits nothing: light leaves on the side it came from.
@@ -275,9 +276,40 @@ impl Coated {
         f
     }
 
-    /// pbrt-v4's `LayeredBxDF::PDF` for both directions above the coat: the coat's
-    /// reflection, plus an estimate of in-base-out, mixed with a uniform sphere.
+    /// The density for multiple importance sampling, for both directions above the coat.
+    ///
+    /// Over a diffuse base: pbrt-v4's `LayeredBxDF::PDF` (the coat's reflection plus
+    /// in-base-out, mixed with a uniform sphere) with its walk replaced by the smooth coat's
+    /// refractions of `wo` and `wi`: exact for a smooth coat, an approximation for a rough
+    /// one, as the walk's estimate is. The weights it gives a light sample and a BSDF sample
+    /// of one pair still sum to one, as it is a function of the pair alone (one sharing
+    /// `f`'s walk would not be unbiased: its error would correlate with `f`'s). It costs a
+    /// lobe's evaluation where the walk cost a tenth of coffee's render (docs/perf).
+    ///
+    /// Over a conductor base, the walk (`walk_pdf`): the same proxy, the base's narrow lobe
+    /// at the smooth refractions, is far narrower than what the rough coat makes of it,
+    /// and darkened killeroo-coated-gold by 0.4% at 1024 spp.
     fn pdf(&self, wo: Vec3A, wi: Vec3A) -> f32 {
+        if self.metal.is_some() {
+            return self.walk_pdf(wo, wi);
+        }
+        let coat = self.coat();
+        let mut sum = coat.pdf(wo, wi, Lobes::Reflection);
+        if let (Some((to, _)), Some((ti, _))) = (
+            refract(wo, Vec3A::Z, self.eta),
+            refract(wi, Vec3A::Z, self.eta),
+        ) {
+            // Inside the slab going down; the base sees them from below, going up.
+            sum += self.base().pdf(-to.normalize(), -ti.normalize());
+        }
+        let uniform = 1.0 / (4.0 * PI);
+        0.1 * uniform + 0.9 * sum
+    }
+
+    /// pbrt-v4's `LayeredBxDF::PDF` for both directions above the coat: the coat's
+    /// reflection, plus an estimate of in-base-out by a short walk, mixed with a uniform
+    /// sphere.
+    fn walk_pdf(&self, wo: Vec3A, wi: Vec3A) -> f32 {
         let coat = self.coat();
         let n = self.samples.max(1);
         let mut rng = Rng::new(bits(wi), bits(wo));
@@ -329,8 +361,8 @@ impl Coated {
             return None;
         }
         let out = |f: Vec3A, wi: Vec3A, pdf: f32, specular: bool| {
-            // The density for MIS is another walk (`pdf_mis`), left to the path to make
-            // if it meets a light.
+            // The density for MIS (`pdf_mis`) is left to the path to work out if it
+            // meets a light.
             let pdf_mis = if specular { pdf } else { f32::NAN };
             let wi = if flip { -wi } else { wi };
             Some(BsdfSample {
@@ -632,6 +664,46 @@ mod tests {
                     assert_eq!(later.to_bits(), m.eval(wo, bs.wi).1.to_bits());
                     assert!(later > 0.0);
                 }
+            }
+        }
+    }
+
+    /// The walk's estimate of a pair's density, averaged over its randomness: `wi` moved
+    /// by a few ulps reseeds the walk and moves the density by next to nothing.
+    fn mean_walk_pdf(m: &Coated, wo: Vec3A, wi: Vec3A, n: u32) -> f32 {
+        let nudge = |c: f32, k: u32| f32::from_bits(c.to_bits() + k % 64);
+        let sum: f64 = (0..n)
+            .map(|k| {
+                let wi = Vec3A::new(nudge(wi.x, k), nudge(wi.y, k / 64), nudge(wi.z, k / 4096));
+                m.walk_pdf(wo, wi) as f64
+            })
+            .sum();
+        (sum / n as f64) as f32
+    }
+
+    #[test]
+    fn the_mis_density_over_a_diffuse_base_is_the_walks_mean() {
+        // The same for a smooth coat (the walk has no randomness there). For rough ones the
+        // proxy leaves out what the walk loses to transmissions it cannot sample: little
+        // near the normal, up to 8% (alpha 0.1) and 29% (alpha 0.3) towards grazing. Only
+        // the MIS weights' balance rests on it, not the image's mean.
+        let wo = Vec3A::new(0.3, 0.1, 0.95).normalize();
+        for (alpha, tol) in [(0.0, 1e-5), (0.1, 0.1), (0.3, 0.35)] {
+            let m = coated(0.5, alpha);
+            for wi in [
+                Vec3A::new(-0.3, -0.1, 0.95),
+                Vec3A::new(-0.5, 0.2, 0.84),
+                Vec3A::new(0.6, -0.6, 0.53),
+                Vec3A::new(0.1, 0.97, 0.2),
+            ] {
+                let wi = wi.normalize();
+                let walk = mean_walk_pdf(&m, wo, wi, 20_000);
+                let pdf = m.pdf(wo, wi);
+                eprintln!("alpha {alpha} wi {wi}: pdf {pdf}, walk {walk}");
+                assert!(
+                    (pdf - walk).abs() <= tol * walk,
+                    "alpha {alpha} wi {wi}: pdf {pdf}, the walk's mean {walk}"
+                );
             }
         }
     }

@@ -151,8 +151,8 @@ pub struct BsdfSample {
     pub specular: bool,
     /// The density to weigh this direction by in multiple importance sampling: `pdf`, but
     /// for a layered material (whose `f / pdf` is an unbiased weight of a random walk) the
-    /// estimate `eval` gives. NaN when that estimate is left to be made only if it is
-    /// needed (a layered material's, by `Coated::pdf_mis`: a walk of its own).
+    /// approximation `eval` gives. NaN when that is left to be worked out only if it is
+    /// needed (a layered material's, by `Coated::pdf_mis`).
     pub pdf_mis: f32,
 }
 
