@@ -81,9 +81,9 @@ pub fn render_region_masked(
 
 /// `render_region_masked` in a still scene without media that has layered materials, out
 /// of line, decided once a region: their next-event estimates trace the shadow ray before
-/// the material's walks (the same values; by callgrind, coffee 14595 instructions a sample
-/// against 15199). The branch in the one loop every scene runs cost spheres-dof 13% (1735
-/// against 1534); decided here, it costs 0.8% (1547).
+/// the material's walks (the same values; by callgrind, 4.0% fewer instructions a sample on
+/// coffee). The branch in the one loop every scene runs cost spheres-dof 13% (1735 against
+/// 1534); decided here, it costs 0.8% (1547).
 #[inline(never)]
 fn layered_region(
     scene: &Scene,
