@@ -3,6 +3,21 @@
 
 use serde::{Deserialize, Serialize};
 
+/// A `match` on `$value` binding the fields `$fields` (`{ a, b, .. }`) in each variant
+/// `[$has, ..]` of `$enum` (every one has them) for `$then`, and giving `$else` for the
+/// variants `[$lacks, ..]`, named as well so that the match stays exhaustive: a new variant
+/// must be put in one list or the other. The scene file's enums keep each variant's fields
+/// flat, as their serde form is; this is how a field several of them share is read.
+macro_rules! shared_fields {
+    ($value:expr, $enum:ident, [$($has:ident),+ $(,)?] $fields:tt => $then:expr
+        $(, [$($lacks:ident),+ $(,)?] => $else:expr)? $(,)?) => {
+        match $value {
+            $($enum::$has $fields)|+ => $then,
+            $($($enum::$lacks { .. })|+ => $else,)?
+        }
+    };
+}
+
 #[derive(Debug, Deserialize, Serialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct SceneFile {
@@ -735,70 +750,18 @@ pub enum MaterialDesc {
 impl MaterialDesc {
     /// The material's `displacement_texture`, if it has one.
     pub fn displacement(&self) -> Option<&str> {
-        match self {
-            MaterialDesc::Diffuse {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::Conductor {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::Dielectric {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::CoatedDiffuse {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::CoatedConductor {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::DiffuseTransmission {
-                displacement_texture,
-                ..
-            } => displacement_texture.as_deref(),
-            MaterialDesc::Emissive { .. }
-            | MaterialDesc::Interface {}
-            | MaterialDesc::Hair { .. }
-            | MaterialDesc::Mix { .. } => None,
-        }
+        shared_fields!(self, MaterialDesc,
+            [Diffuse, Conductor, Dielectric, CoatedDiffuse, CoatedConductor, DiffuseTransmission]
+            { displacement_texture, .. } => displacement_texture.as_deref(),
+            [Emissive, Interface, Hair, Mix] => None)
     }
 
     /// The material's `displacement_texture`, for the importer to set.
     pub fn displacement_mut(&mut self) -> Option<&mut Option<String>> {
-        match self {
-            MaterialDesc::Diffuse {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::Conductor {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::Dielectric {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::CoatedDiffuse {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::CoatedConductor {
-                displacement_texture,
-                ..
-            }
-            | MaterialDesc::DiffuseTransmission {
-                displacement_texture,
-                ..
-            } => Some(displacement_texture),
-            MaterialDesc::Emissive { .. }
-            | MaterialDesc::Interface {}
-            | MaterialDesc::Hair { .. }
-            | MaterialDesc::Mix { .. } => None,
-        }
+        shared_fields!(self, MaterialDesc,
+            [Diffuse, Conductor, Dielectric, CoatedDiffuse, CoatedConductor, DiffuseTransmission]
+            { displacement_texture, .. } => Some(displacement_texture),
+            [Emissive, Interface, Hair, Mix] => None)
     }
 }
 
@@ -1028,110 +991,36 @@ pub enum ShapeDesc {
 impl ShapeDesc {
     /// The name of the shape's material.
     pub fn material(&self) -> &str {
-        match self {
-            ShapeDesc::Sphere { material, .. }
-            | ShapeDesc::Quad { material, .. }
-            | ShapeDesc::Triangle { material, .. }
-            | ShapeDesc::Mesh { material, .. }
-            | ShapeDesc::Curve { material, .. }
-            | ShapeDesc::TriangleMesh { material, .. } => material,
-        }
+        shared_fields!(self, ShapeDesc,
+            [Sphere, Quad, Triangle, Mesh, Curve, TriangleMesh] { material, .. } => material)
     }
 
     /// The media the shape bounds (never for a curve).
     pub fn medium_mut(&mut self) -> Option<&mut Option<MediumSides>> {
-        match self {
-            ShapeDesc::Sphere { medium, .. }
-            | ShapeDesc::Quad { medium, .. }
-            | ShapeDesc::Triangle { medium, .. }
-            | ShapeDesc::Mesh { medium, .. }
-            | ShapeDesc::TriangleMesh { medium, .. } => Some(medium),
-            ShapeDesc::Curve { .. } => None,
-        }
+        shared_fields!(self, ShapeDesc,
+            [Sphere, Quad, Triangle, Mesh, TriangleMesh] { medium, .. } => Some(medium),
+            [Curve] => None)
     }
 
     /// The media the shape bounds.
     pub fn medium(&self) -> Option<&MediumSides> {
-        match self {
-            ShapeDesc::Sphere { medium, .. }
-            | ShapeDesc::Quad { medium, .. }
-            | ShapeDesc::Triangle { medium, .. }
-            | ShapeDesc::Mesh { medium, .. }
-            | ShapeDesc::TriangleMesh { medium, .. } => medium.as_ref(),
-            ShapeDesc::Curve { .. } => None,
-        }
+        shared_fields!(self, ShapeDesc,
+            [Sphere, Quad, Triangle, Mesh, TriangleMesh] { medium, .. } => medium.as_ref(),
+            [Curve] => None)
     }
 
     /// The shape's `alpha` and `alpha_texture`.
     pub fn alpha_mut(&mut self) -> (&mut Option<f64>, &mut Option<String>) {
-        match self {
-            ShapeDesc::Sphere {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::Quad {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::Triangle {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::Mesh {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::Curve {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::TriangleMesh {
-                alpha,
-                alpha_texture,
-                ..
-            } => (alpha, alpha_texture),
-        }
+        shared_fields!(self, ShapeDesc,
+            [Sphere, Quad, Triangle, Mesh, Curve, TriangleMesh]
+            { alpha, alpha_texture, .. } => (alpha, alpha_texture))
     }
 
     /// The shape's `alpha` and `alpha_texture`.
     pub fn alpha(&self) -> (Option<f64>, Option<&str>) {
-        match self {
-            ShapeDesc::Sphere {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::Quad {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::Triangle {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::Mesh {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::Curve {
-                alpha,
-                alpha_texture,
-                ..
-            }
-            | ShapeDesc::TriangleMesh {
-                alpha,
-                alpha_texture,
-                ..
-            } => (*alpha, alpha_texture.as_deref()),
-        }
+        shared_fields!(self, ShapeDesc,
+            [Sphere, Quad, Triangle, Mesh, Curve, TriangleMesh]
+            { alpha, alpha_texture, .. } => (*alpha, alpha_texture.as_deref()))
     }
 }
 
