@@ -75,7 +75,7 @@ pub(crate) fn ggx_sample_wm(w: Vec3A, alpha: f32, u: Vec2) -> Vec3A {
     let t2 = wh.cross(t1);
     // A uniform disk point, warped towards the visible half.
     let r = u.x.sqrt();
-    let (s, c) = math::sin_cos(2.0 * PI * u.y);
+    let (s, c) = math::sin_cos_turn(u.y);
     let (px, py) = (r * c, r * s);
     let h = safe_sqrt(1.0 - px * px);
     let py = (1.0 - (1.0 + wh.z) * 0.5) * h + (1.0 + wh.z) * 0.5 * py;

@@ -100,6 +100,23 @@ pub fn sin_cos_quarter(x: f32) -> (f32, f32) {
     (s, c)
 }
 
+/// Sine and cosine of a full turn's fraction `u` in [0, 1] (the angle 2 pi u), by the
+/// quarter kernels: `u` less its nearest quarter turn is exact (the two are within a factor
+/// of two, or the quarter is 0), and the quadrant swaps and negates the kernel's pair. The
+/// same bits on every machine, like the kernels, at about a third of `sincosf`'s cost.
+#[inline]
+pub fn sin_cos_turn(u: f32) -> (f32, f32) {
+    debug_assert!((0.0..=1.0).contains(&u), "{u}");
+    let k = (u * 4.0 + 0.5) as u32;
+    let (s, c) = sin_cos_quarter((u - k as f32 * 0.25) * (2.0 * PI));
+    match k & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
 /// `sqrt` of a value clamped at zero: rounding can push `1 - x*x` slightly negative.
 #[inline]
 pub fn safe_sqrt(x: f32) -> f32 {
@@ -357,6 +374,31 @@ mod tests {
             let (s, c) = sin_cos_quarter(x);
             assert!((s as f64 - (x as f64).sin()).abs() < 2e-7, "sin {x}");
             assert!((c as f64 - (x as f64).cos()).abs() < 2e-7, "cos {x}");
+        }
+    }
+
+    #[allow(clippy::disallowed_methods)]
+    #[test]
+    fn turn_sin_cos_is_accurate_over_the_whole_turn() {
+        // Every quadrant, its edges and the ends of the turn.
+        let n = 100_000;
+        for i in (0..=n).chain([1, n - 1]) {
+            let u = i as f32 / n as f32;
+            let (s, c) = sin_cos_turn(u);
+            let a = 2.0 * std::f64::consts::PI * u as f64;
+            assert!((s as f64 - a.sin()).abs() < 4e-7, "sin at {u}: {s}");
+            assert!((c as f64 - a.cos()).abs() < 4e-7, "cos at {u}: {c}");
+        }
+        for u in [
+            0.125,
+            0.375,
+            0.625,
+            0.875,
+            f32::EPSILON,
+            1.0 - f32::EPSILON / 2.0,
+        ] {
+            let (s, c) = sin_cos_turn(u);
+            assert!((s * s + c * c - 1.0).abs() < 1e-6, "{u}");
         }
     }
 
