@@ -4,7 +4,7 @@
 //! importance transported, either lobe or both.
 
 use crate::material::{fresnel_dielectric, ggx_d, ggx_lambda, reflect};
-use crate::math::{self, safe_sqrt, PI};
+use crate::math::{self, safe_sqrt};
 use glam::{Vec2, Vec3A};
 
 /// Below this alpha an interface is a perfect mirror and refractor (pbrt-v4's
