@@ -668,6 +668,59 @@ mod tests {
         }
     }
 
+    /// Under a uniform white sky, the albedo from `wo` two ways: by the BSDF's samples
+    /// alone, and as a path tracer weighs them, each sample's light also sampled uniformly
+    /// over the sphere and both weighted by the power heuristic with the material's density
+    /// for MIS (`eval`'s and `pdf_mis`, one function of the pair).
+    fn albedo_sampled_and_weighed(m: &Coated, wo: Vec3A, n: u64) -> (f64, f64) {
+        let light_pdf = 1.0 / (4.0 * PI);
+        let (mut sampled, mut weighed) = (0.0f64, 0.0f64);
+        for i in 0..n {
+            let mut s = PixelSampler::new(SamplerKind::Independent, 33, 1, 0, 0, i);
+            let uc = s.get_1d();
+            if let Some(bs) = m.sample(wo, uc, s.get_2d()) {
+                let w = (bs.f * bs.wi.z.abs() / bs.pdf).x as f64;
+                sampled += w;
+                let mis = if bs.specular {
+                    1.0
+                } else {
+                    power_heuristic(m.pdf_mis(wo, bs.wi), light_pdf)
+                };
+                weighed += w * mis as f64;
+            }
+            let wi = crate::sampling::uniform_sphere(s.get_2d());
+            let (f, pdf) = m.eval(wo, wi);
+            let mis = power_heuristic(light_pdf, pdf);
+            weighed += (f.x * wi.z.abs() / light_pdf * mis) as f64;
+        }
+        (sampled / n as f64, weighed / n as f64)
+    }
+
+    #[test]
+    fn light_and_bsdf_samples_weighed_by_the_mis_density_give_the_sampled_albedo() {
+        // The two strategies' weights sum to one for any density that is a function of the
+        // pair, so the weighed albedo is the sampled one as far as `f` is what `sample`
+        // draws from: a check of both, tighter than integrating `f` uniformly.
+        for (name, m) in [
+            ("smooth coat", coated(0.6, 0.0)),
+            ("rough coat", coated(0.6, 0.1)),
+            ("rougher coat", coated(0.6, 0.3)),
+            ("coated metal", over_metal(0.14, 0.045, 3.0)),
+        ] {
+            for wo in [Vec3A::Z, Vec3A::new(0.6, 0.2, 0.77).normalize()] {
+                let (s, w) = albedo_sampled_and_weighed(&m, wo, 400_000);
+                eprintln!(
+                    "{name} wo {wo}: sampled {s:.5}, weighed {w:.5}, {:+.3}%",
+                    100.0 * (w / s - 1.0)
+                );
+                assert!(
+                    (w - s).abs() < 0.003 * s,
+                    "{name} wo {wo}: sampled {s}, weighed {w}"
+                );
+            }
+        }
+    }
+
     /// The walk's estimate of a pair's density, averaged over its randomness: `wi` moved
     /// by a few ulps reseeds the walk and moves the density by next to nothing.
     fn mean_walk_pdf(m: &Coated, wo: Vec3A, wi: Vec3A, n: u32) -> f32 {
