@@ -209,6 +209,8 @@ impl Coated {
             return f;
         }
         let thick = self.thickness;
+        // The virtual light's way out through the slab, the same at every base bounce.
+        let tr_wi = tr(thick, wis.wi);
         let mut beta = wos.f * wos.wi.z.abs() / wos.pdf;
         let mut z = thick;
         let mut w = wos.wi;
@@ -243,7 +245,7 @@ impl Coated {
                 } else {
                     power_heuristic(wis.pdf, base_pdf)
                 };
-                f += beta * base_f * wis.wi.z.abs() * (wt * tr(thick, wis.wi)) * wis.f / wis.pdf;
+                f += beta * base_f * wis.wi.z.abs() * (wt * tr_wi) * wis.f / wis.pdf;
             }
             let (uc, u) = (rng.uniform(), rng.uniform_2d());
             let Some(bs) = base.sample(-w, uc, u) else {
