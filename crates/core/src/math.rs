@@ -103,7 +103,8 @@ pub fn sin_cos_quarter(x: f32) -> (f32, f32) {
 /// Sine and cosine of a full turn's fraction `u` in [0, 1] (the angle 2 pi u), by the
 /// quarter kernels: `u` less its nearest quarter turn is exact (the two are within a factor
 /// of two, or the quarter is 0), and the quadrant swaps and negates the kernel's pair. The
-/// same bits on every machine, like the kernels, at about a third of `sincosf`'s cost.
+/// same bits on every machine, like the kernels, in about two thirds of `sincosf`'s
+/// instructions (callgrind, coffee: about 36 a call against 54).
 #[inline]
 pub fn sin_cos_turn(u: f32) -> (f32, f32) {
     debug_assert!((0.0..=1.0).contains(&u), "{u}");
