@@ -968,27 +968,39 @@ fn direct<C: Carrier, V: Volume>(
     let o = offset_ray_origin(sp.p, sp.p_error, sp.ng, ls.wi);
     stats.rays += 1;
     let shadow = Ray { o, d: ls.wi, time };
-    let mis = |ls: &crate::light::LightSample| {
-        if ls.delta {
-            1.0
-        } else {
-            power_heuristic(ls.pdf, bsdf_pdf)
-        }
-    };
     if V::ON {
         let medium = crate::medium::entered(iface, sp.ng, ls.wi, medium);
         let tr = shadow_transmittance(scene, shadow, ls.t_max, medium, carrier);
         if tr == Vec3A::ZERO {
             return Vec3A::ZERO;
         }
-        let w = mis(&ls);
-        return beta * f * tr * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf);
+        return lit(beta * f * tr, carrier, scene, &ls, light, bsdf_pdf);
     }
     if geom.occluded(&shadow, ls.t_max) {
         return Vec3A::ZERO;
     }
-    let w = mis(&ls);
-    beta * f * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
+    lit(beta * f, carrier, scene, &ls, light, bsdf_pdf)
+}
+
+/// A light sample's contribution through an unblocked shadow ray, `beta_f` the path's
+/// throughput times the BSDF's value and cosine there (or a medium's phase function) and
+/// any transmittance, weighed by MIS against the density `bsdf_pdf` of sampling the BSDF
+/// (or the phase function) there; a delta light, which that cannot sample, by 1.
+#[inline(always)]
+fn lit<C: Carrier>(
+    beta_f: Vec3A,
+    carrier: &C,
+    scene: &Scene,
+    ls: &crate::light::LightSample,
+    light: usize,
+    bsdf_pdf: f32,
+) -> Vec3A {
+    let w = if ls.delta {
+        1.0
+    } else {
+        power_heuristic(ls.pdf, bsdf_pdf)
+    };
+    beta_f * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
 }
 
 /// `direct` at a layered material's hit in a scene without media, out of line: the
@@ -1030,12 +1042,7 @@ fn direct_layered<C: Carrier>(
     if f == Vec3A::ZERO {
         return Vec3A::ZERO;
     }
-    let w = if ls.delta {
-        1.0
-    } else {
-        power_heuristic(ls.pdf, bsdf_pdf)
-    };
-    beta * f * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
+    lit(beta * f, carrier, scene, &ls, light, bsdf_pdf)
 }
 
 /// The light sample of a next-event estimate at `p` and the sampled light's index, drawn
@@ -1066,11 +1073,7 @@ fn direct_medium<C: Carrier>(
     (medium, time): (u32, f32),
     stats: &mut SampleStats,
 ) -> Vec3A {
-    sampler.set_dimension(base + 3);
-    let u_sel = sampler.get_1d();
-    let u_light = sampler.get_2d();
-    let env = scene.environment.as_ref();
-    let Some((ls, light)) = scene.lights.sample(&scene.geometry, env, p, u_sel, u_light) else {
+    let Some((ls, light)) = sample_light(scene, sampler, p, base) else {
         return Vec3A::ZERO;
     };
     if ls.li == Vec3A::ZERO || ls.pdf <= 0.0 {
@@ -1087,12 +1090,7 @@ fn direct_medium<C: Carrier>(
     if tr == Vec3A::ZERO {
         return Vec3A::ZERO;
     }
-    let w = if ls.delta {
-        1.0
-    } else {
-        power_heuristic(ls.pdf, phase)
-    };
-    beta * phase * tr * carrier.light(ls.li, &scene.lights, light) * (w / ls.pdf)
+    lit(beta * phase * tr, carrier, scene, &ls, light, phase)
 }
 
 /// The transmittance along a shadow ray that starts in `medium` and ends at `t_max`:
