@@ -8,9 +8,9 @@
 //! and `wi` for `f` and a conductor base's `pdf`; the sample's own numbers for `sample`), as
 //! pbrt-v4 seeds its RNG, so a value is a function of its arguments: the same on every
 //! machine and at any farm layout. Over a diffuse base the density for MIS has no walk: it
-//! is worked out from the smooth coat's refractions (`Coated::pdf`). `sample` returns pbrt-v4's `pdfIsProportional` sample: its `f / pdf` is an
-//! unbiased weight, and the density for multiple importance sampling is `pdf()`'s estimate
-//! (`BsdfSample::pdf_mis`).
+//! is worked out from the smooth coat's refractions (`Coated::pdf`). `sample` returns
+//! pbrt-v4's `pdfIsProportional` sample: its `f / pdf` is an unbiased weight, and the
+//! density for multiple importance sampling is `pdf()`'s (`BsdfSample::pdf_mis`).
 
 use crate::dielectric::{refract, Coat, Lobes, Mode, Sample};
 use crate::material::{BsdfSample, Material};
@@ -289,8 +289,9 @@ impl Coated {
     /// lobe's evaluation where the walk cost a tenth of coffee's render (docs/perf).
     ///
     /// Over a conductor base, the walk (`walk_pdf`): the same proxy, the base's narrow lobe
-    /// at the smooth refractions, is far narrower than what the rough coat makes of it,
-    /// and darkened killeroo-coated-gold by 0.4% at 1024 spp.
+    /// at the smooth refractions, is far narrower than what the rough coat makes of it, and
+    /// left killeroo-coated-gold 0.4% darker at 1024 spp (a heavier tail, not a bias, by
+    /// `light_and_bsdf_samples_weighed_by_the_mis_density_give_the_sampled_albedo`).
     fn pdf(&self, wo: Vec3A, wi: Vec3A) -> f32 {
         if self.metal.is_some() {
             return self.walk_pdf(wo, wi);
